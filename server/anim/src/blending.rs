@@ -1,0 +1,266 @@
+//! Blending poses by weight, with optional per-joint weights from subtree masks.
+
+use glam::{Quat, Vec3};
+
+use crate::{AnimError, Skeleton, Transform};
+
+/// Per-joint weights in `[0, 1]`, usually built from subtree roots named on the skeleton
+/// (e.g. `["LeftShoulder", "RightShoulder"]` to wave the arms over a walk).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointMask {
+    weights: Vec<f32>,
+}
+
+impl JointMask {
+    /// A mask with weight 1 on every joint at or below any of `roots`, 0 elsewhere.
+    ///
+    /// # Errors
+    /// [`MaskError::UnknownJoint`] naming the first root that is not a joint.
+    pub fn from_subtrees(skeleton: &Skeleton, roots: &[&str]) -> Result<Self, MaskError> {
+        let mut root_ids = Vec::with_capacity(roots.len());
+        for name in roots {
+            match skeleton.find(name) {
+                Some(i) => root_ids.push(i),
+                None => return Err(MaskError::UnknownJoint((*name).to_string())),
+            }
+        }
+        let mut weights = vec![0.0; skeleton.joint_count()];
+        // Parents come first, so one pass propagates membership down the tree.
+        for j in 0..skeleton.joint_count() {
+            let inherited = skeleton.parent(j).map(|p| weights[p]).unwrap_or(0.0);
+            weights[j] = if root_ids.contains(&j) { 1.0 } else { inherited };
+        }
+        Ok(Self { weights })
+    }
+
+    /// A mask from explicit weights (one per joint, clamped to `[0, 1]`).
+    pub fn from_weights(weights: Vec<f32>) -> Self {
+        Self {
+            weights: weights
+                .into_iter()
+                .map(|w| if w.is_finite() { w.clamp(0.0, 1.0) } else { 0.0 })
+                .collect(),
+        }
+    }
+
+    /// The weight of each joint.
+    pub fn weights(&self) -> &[f32] {
+        &self.weights
+    }
+}
+
+/// A mask named a joint the skeleton does not have.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum MaskError {
+    /// To fix: use a joint name from `rigstream asset inspect`.
+    #[error("mask names joint `{0}`, which the skeleton does not have")]
+    UnknownJoint(String),
+}
+
+/// One input of [`blend_poses`].
+#[derive(Debug, Clone, Copy)]
+pub struct BlendLayer<'a> {
+    /// The local pose to blend in.
+    pub pose: &'a [Transform],
+    /// The layer's weight (≥ 0).
+    pub weight: f32,
+    /// Optional per-joint weights multiplied with `weight`.
+    pub mask: Option<&'a JointMask>,
+}
+
+/// Weight below which the rest pose fills in, so a joint never ends up undefined.
+pub const BLEND_THRESHOLD: f32 = 0.1;
+
+/// Blends `layers` into `out` by normalised weight.
+///
+/// Translations and scales are weighted averages; rotations are a weighted sum of
+/// quaternions flipped into the first layer's hemisphere and normalised (nlerp blending, as
+/// ozz and most engines do). Where a joint's total weight is below [`BLEND_THRESHOLD`] the
+/// rest pose makes up the difference. `weights_scratch` holds one float per joint (caller
+/// owned, so the job does not allocate).
+///
+/// # Errors
+/// [`AnimError::LengthMismatch`] when a pose, mask, `out` or the scratch does not match the
+/// rest pose's length.
+pub fn blend_poses(
+    layers: &[BlendLayer<'_>],
+    rest: &[Transform],
+    weights_scratch: &mut [f32],
+    out: &mut [Transform],
+) -> Result<(), AnimError> {
+    let n = rest.len();
+    check("blend output", n, out.len())?;
+    check("blend weight scratch", n, weights_scratch.len())?;
+    for layer in layers {
+        check("blend layer pose", n, layer.pose.len())?;
+        if let Some(m) = layer.mask {
+            check("blend layer mask", n, m.weights.len())?;
+        }
+    }
+    // Stage 1: clear accumulators.
+    for o in out.iter_mut() {
+        *o = Transform {
+            translation: Vec3::ZERO,
+            rotation: Quat::from_xyzw(0.0, 0.0, 0.0, 0.0),
+            scale: Vec3::ZERO,
+        };
+    }
+    weights_scratch.fill(0.0);
+    // Stage 2: accumulate every layer.
+    for layer in layers {
+        let w = if layer.weight.is_finite() { layer.weight.max(0.0) } else { 0.0 };
+        if w == 0.0 {
+            continue;
+        }
+        match layer.mask {
+            None => {
+                for ((o, acc), p) in out.iter_mut().zip(weights_scratch.iter_mut()).zip(layer.pose) {
+                    accumulate(o, acc, p, w);
+                }
+            }
+            Some(mask) => {
+                for (((o, acc), p), m) in out
+                    .iter_mut()
+                    .zip(weights_scratch.iter_mut())
+                    .zip(layer.pose)
+                    .zip(&mask.weights)
+                {
+                    let jw = w * m;
+                    if jw > 0.0 {
+                        accumulate(o, acc, p, jw);
+                    }
+                }
+            }
+        }
+    }
+    // Stage 3: fill in rest pose where weight is short, then normalise.
+    for ((o, &acc), r) in out.iter_mut().zip(weights_scratch.iter()).zip(rest) {
+        let mut total = acc;
+        if total < BLEND_THRESHOLD {
+            accumulate(o, &mut total, r, BLEND_THRESHOLD - acc);
+        }
+        let inv = 1.0 / total;
+        o.translation *= inv;
+        o.scale *= inv;
+        o.rotation = o.rotation.normalize();
+    }
+    Ok(())
+}
+
+#[inline]
+fn accumulate(o: &mut Transform, acc: &mut f32, p: &Transform, w: f32) {
+    let q = if *acc > 0.0 && o.rotation.dot(p.rotation) < 0.0 {
+        -p.rotation
+    } else {
+        p.rotation
+    };
+    o.translation += p.translation * w;
+    o.scale += p.scale * w;
+    o.rotation = o.rotation + q * w;
+    *acc += w;
+}
+
+fn check(what: &'static str, expected: usize, got: usize) -> Result<(), AnimError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(AnimError::LengthMismatch {
+            what,
+            expected,
+            got,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::NO_PARENT;
+
+    fn pose(x: f32, angle: f32) -> Vec<Transform> {
+        vec![
+            Transform {
+                translation: Vec3::new(x, 0.0, 0.0),
+                rotation: Quat::from_rotation_y(angle),
+                scale: Vec3::ONE,
+            };
+            3
+        ]
+    }
+
+    #[test]
+    fn equal_weights_average_translation_and_rotation() {
+        let (a, b) = (pose(0.0, 0.0), pose(2.0, 1.0));
+        let rest = vec![Transform::IDENTITY; 3];
+        let mut out = rest.clone();
+        let mut scratch = vec![0.0; 3];
+        let layers = [
+            BlendLayer { pose: &a, weight: 1.0, mask: None },
+            BlendLayer { pose: &b, weight: 1.0, mask: None },
+        ];
+        blend_poses(&layers, &rest, &mut scratch, &mut out).unwrap();
+        assert!((out[0].translation.x - 1.0).abs() < 1e-6);
+        assert!(out[0].rotation.angle_between(Quat::from_rotation_y(0.5)) < 1e-5);
+    }
+
+    #[test]
+    fn opposite_hemisphere_quaternions_blend_shortest_way() {
+        let a = pose(0.0, 0.2);
+        let mut b = pose(0.0, 0.4);
+        for t in &mut b {
+            t.rotation = -t.rotation;
+        }
+        let rest = vec![Transform::IDENTITY; 3];
+        let (mut out, mut scratch) = (rest.clone(), vec![0.0; 3]);
+        let layers = [
+            BlendLayer { pose: &a, weight: 1.0, mask: None },
+            BlendLayer { pose: &b, weight: 1.0, mask: None },
+        ];
+        blend_poses(&layers, &rest, &mut scratch, &mut out).unwrap();
+        assert!(out[1].rotation.angle_between(Quat::from_rotation_y(0.3)) < 1e-5);
+    }
+
+    #[test]
+    fn mask_limits_overlay_to_subtree() {
+        let sk = Skeleton::new(
+            vec!["hips".into(), "arm".into(), "leg".into()],
+            vec![NO_PARENT, 0, 0],
+            vec![Transform::IDENTITY; 3],
+        )
+        .unwrap();
+        let mask = JointMask::from_subtrees(&sk, &["arm"]).unwrap();
+        assert_eq!(mask.weights(), &[0.0, 1.0, 0.0]);
+        let (walk, wave) = (pose(0.0, 0.0), pose(5.0, 0.0));
+        let (mut out, mut scratch) = (vec![Transform::IDENTITY; 3], vec![0.0; 3]);
+        let layers = [
+            BlendLayer { pose: &walk, weight: 0.0001, mask: None },
+            BlendLayer { pose: &wave, weight: 1.0, mask: Some(&mask) },
+        ];
+        blend_poses(&layers, sk.rest_pose(), &mut scratch, &mut out).unwrap();
+        assert!((out[1].translation.x - 5.0).abs() < 1e-3, "arm follows the overlay");
+        assert!(out[2].translation.x.abs() < 1e-6, "leg keeps the base");
+        assert!(matches!(
+            JointMask::from_subtrees(&sk, &["tail"]),
+            Err(MaskError::UnknownJoint(_))
+        ));
+    }
+
+    #[test]
+    fn zero_weight_falls_back_to_rest() {
+        let a = pose(3.0, 1.0);
+        let rest = vec![Transform::IDENTITY; 3];
+        let (mut out, mut scratch) = (rest.clone(), vec![0.0; 3]);
+        let layers = [BlendLayer { pose: &a, weight: 0.0, mask: None }];
+        blend_poses(&layers, &rest, &mut scratch, &mut out).unwrap();
+        assert_eq!(out[0].translation, Vec3::ZERO);
+    }
+
+    #[test]
+    fn mismatched_lengths_are_errors() {
+        let a = pose(0.0, 0.0);
+        let rest = vec![Transform::IDENTITY; 2];
+        let (mut out, mut scratch) = (rest.clone(), vec![0.0; 2]);
+        let layers = [BlendLayer { pose: &a, weight: 1.0, mask: None }];
+        assert!(blend_poses(&layers, &rest, &mut scratch, &mut out).is_err());
+    }
+}
