@@ -1,0 +1,88 @@
+//! Asset import for rigstream: glTF 2.0 (`.glb`, `.gltf`) and BVH mocap into the animation
+//! core's types, with a cap on every size read from a file and a typed error naming the file
+//! and the problem for anything malformed.
+//!
+//! # Layout
+//! - [`asset`]: the imported [`Asset`] and the [`Limits`].
+//! - [`gltf_import`]: glTF import with guarded buffer resolution.
+//! - [`bvh`]: BVH import.
+//! - [`evaluate`]: a whole asset posed, morphed and skinned at one time.
+
+pub mod asset;
+pub mod bvh;
+mod error;
+pub mod evaluate;
+pub mod gltf_import;
+
+use std::path::Path;
+
+pub use asset::{Asset, AssetFormat, Limits, MeshInstance};
+pub use bvh::import_bvh;
+pub use error::AssetError;
+pub use evaluate::{DeformedMesh, EvaluatedPose, evaluate};
+pub use gltf_import::{BufferSource, import_gltf};
+
+/// Imports a file by extension (`.glb`, `.gltf`, `.bvh`). External glTF buffers are read
+/// only from the file's own folder. `unit_scale` (metres per file unit) applies to BVH.
+///
+/// # Errors
+/// Any [`AssetError`].
+pub fn import_file(path: &Path, unit_scale: f32, limits: &Limits) -> Result<Asset, AssetError> {
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("asset")
+        .to_string();
+    let display = path.display().to_string();
+    let meta = std::fs::metadata(path).map_err(|e| AssetError::Io {
+        file: display.clone(),
+        source: e,
+    })?;
+    if meta.len() > limits.max_file_bytes {
+        return Err(AssetError::TooLarge {
+            file: display,
+            what: "file size",
+            limit: limits.max_file_bytes,
+            got: meta.len(),
+        });
+    }
+    let bytes = std::fs::read(path).map_err(|e| AssetError::Io {
+        file: display.clone(),
+        source: e,
+    })?;
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    match ext.as_str() {
+        "glb" | "gltf" => {
+            let folder = path.parent().unwrap_or(Path::new("."));
+            import_gltf(&name, &bytes, BufferSource::Folder(folder), limits)
+        }
+        "bvh" => import_bvh(&name, &bytes, unit_scale, limits),
+        _ => Err(AssetError::Unsupported {
+            file: display,
+            detail: format!("unknown extension `.{ext}`; expected .glb, .gltf or .bvh"),
+        }),
+    }
+}
+
+/// Imports bytes whose format is sniffed (GLB magic, `{` for glTF JSON, `HIERARCHY` for BVH),
+/// with embedded glTF buffers only. The entry point for fuzzing and uploads.
+///
+/// # Errors
+/// Any [`AssetError`].
+pub fn import_bytes(name: &str, bytes: &[u8], unit_scale: f32, limits: &Limits) -> Result<Asset, AssetError> {
+    let head = bytes.iter().position(|b| !b.is_ascii_whitespace()).map(|i| &bytes[i..]).unwrap_or(&[]);
+    if bytes.starts_with(b"glTF") || head.starts_with(b"{") {
+        import_gltf(name, bytes, BufferSource::EmbeddedOnly, limits)
+    } else if head.len() >= 9 && head[..9].eq_ignore_ascii_case(b"HIERARCHY") {
+        import_bvh(name, bytes, unit_scale, limits)
+    } else {
+        Err(AssetError::Unsupported {
+            file: name.into(),
+            detail: "neither GLB, glTF JSON nor BVH".into(),
+        })
+    }
+}

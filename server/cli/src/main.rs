@@ -1,0 +1,40 @@
+//! `rigstream`: the command-line entry point. Each subcommand is a thin call into its crate.
+//!
+//! ```text
+//! cargo run -p rigstream-cli -- asset inspect assets/Fox.glb --json
+//! cargo run -p rigstream-cli -- asset pose assets/Fox.glb --clip Walk --time 0.3 --json
+//! ```
+
+mod asset_cmd;
+
+use clap::{Parser, Subcommand};
+
+/// rigstream: character animation as a service.
+#[derive(Debug, Parser)]
+#[command(name = "rigstream", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Inspect and pose asset files (glTF, GLB, BVH).
+    #[command(subcommand)]
+    Asset(asset_cmd::AssetCommand),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Asset(cmd) => asset_cmd::run(cmd),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            // 65 = EX_DATAERR: the input file was wrong.
+            std::process::ExitCode::from(65)
+        }
+    }
+}
