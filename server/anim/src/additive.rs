@@ -38,14 +38,22 @@ pub fn apply_additive(
     weight: f32,
     mask: Option<&[f32]>,
 ) -> Result<(), AnimError> {
-    lengths(pose.len(), delta.len(), mask.map_or(pose.len(), <[f32]>::len))?;
+    lengths(
+        pose.len(),
+        delta.len(),
+        mask.map_or(pose.len(), <[f32]>::len),
+    )?;
     let weight = if weight.is_finite() { weight } else { 0.0 };
     for (j, (p, d)) in pose.iter_mut().zip(delta).enumerate() {
         let w = weight * mask.map_or(1.0, |m| m[j]);
         if w == 0.0 {
             continue;
         }
-        let dq = if d.rotation.w < 0.0 { -d.rotation } else { d.rotation };
+        let dq = if d.rotation.w < 0.0 {
+            -d.rotation
+        } else {
+            d.rotation
+        };
         let q = Quat::IDENTITY.lerp(dq, w).normalize();
         p.translation += d.translation * w;
         p.rotation = (p.rotation * q).normalize();

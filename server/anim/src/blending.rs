@@ -28,7 +28,11 @@ impl JointMask {
         // Parents come first, so one pass propagates membership down the tree.
         for j in 0..skeleton.joint_count() {
             let inherited = skeleton.parent(j).map(|p| weights[p]).unwrap_or(0.0);
-            weights[j] = if root_ids.contains(&j) { 1.0 } else { inherited };
+            weights[j] = if root_ids.contains(&j) {
+                1.0
+            } else {
+                inherited
+            };
         }
         Ok(Self { weights })
     }
@@ -38,7 +42,13 @@ impl JointMask {
         Self {
             weights: weights
                 .into_iter()
-                .map(|w| if w.is_finite() { w.clamp(0.0, 1.0) } else { 0.0 })
+                .map(|w| {
+                    if w.is_finite() {
+                        w.clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    }
+                })
                 .collect(),
         }
     }
@@ -108,13 +118,21 @@ pub fn blend_poses(
     weights_scratch.fill(0.0);
     // Stage 2: accumulate every layer.
     for layer in layers {
-        let w = if layer.weight.is_finite() { layer.weight.max(0.0) } else { 0.0 };
+        let w = if layer.weight.is_finite() {
+            layer.weight.max(0.0)
+        } else {
+            0.0
+        };
         if w == 0.0 {
             continue;
         }
         match layer.mask {
             None => {
-                for ((o, acc), p) in out.iter_mut().zip(weights_scratch.iter_mut()).zip(layer.pose) {
+                for ((o, acc), p) in out
+                    .iter_mut()
+                    .zip(weights_scratch.iter_mut())
+                    .zip(layer.pose)
+                {
                     accumulate(o, acc, p, w);
                 }
             }
@@ -156,7 +174,7 @@ fn accumulate(o: &mut Transform, acc: &mut f32, p: &Transform, w: f32) {
     };
     o.translation += p.translation * w;
     o.scale += p.scale * w;
-    o.rotation = o.rotation + q * w;
+    o.rotation += q * w;
     *acc += w;
 }
 
@@ -195,8 +213,16 @@ mod tests {
         let mut out = rest.clone();
         let mut scratch = vec![0.0; 3];
         let layers = [
-            BlendLayer { pose: &a, weight: 1.0, mask: None },
-            BlendLayer { pose: &b, weight: 1.0, mask: None },
+            BlendLayer {
+                pose: &a,
+                weight: 1.0,
+                mask: None,
+            },
+            BlendLayer {
+                pose: &b,
+                weight: 1.0,
+                mask: None,
+            },
         ];
         blend_poses(&layers, &rest, &mut scratch, &mut out).unwrap();
         assert!((out[0].translation.x - 1.0).abs() < 1e-6);
@@ -213,8 +239,16 @@ mod tests {
         let rest = vec![Transform::IDENTITY; 3];
         let (mut out, mut scratch) = (rest.clone(), vec![0.0; 3]);
         let layers = [
-            BlendLayer { pose: &a, weight: 1.0, mask: None },
-            BlendLayer { pose: &b, weight: 1.0, mask: None },
+            BlendLayer {
+                pose: &a,
+                weight: 1.0,
+                mask: None,
+            },
+            BlendLayer {
+                pose: &b,
+                weight: 1.0,
+                mask: None,
+            },
         ];
         blend_poses(&layers, &rest, &mut scratch, &mut out).unwrap();
         assert!(out[1].rotation.angle_between(Quat::from_rotation_y(0.3)) < 1e-5);
@@ -233,11 +267,22 @@ mod tests {
         let (walk, wave) = (pose(0.0, 0.0), pose(5.0, 0.0));
         let (mut out, mut scratch) = (vec![Transform::IDENTITY; 3], vec![0.0; 3]);
         let layers = [
-            BlendLayer { pose: &walk, weight: 0.0001, mask: None },
-            BlendLayer { pose: &wave, weight: 1.0, mask: Some(&mask) },
+            BlendLayer {
+                pose: &walk,
+                weight: 0.0001,
+                mask: None,
+            },
+            BlendLayer {
+                pose: &wave,
+                weight: 1.0,
+                mask: Some(&mask),
+            },
         ];
         blend_poses(&layers, sk.rest_pose(), &mut scratch, &mut out).unwrap();
-        assert!((out[1].translation.x - 5.0).abs() < 1e-3, "arm follows the overlay");
+        assert!(
+            (out[1].translation.x - 5.0).abs() < 1e-3,
+            "arm follows the overlay"
+        );
         assert!(out[2].translation.x.abs() < 1e-6, "leg keeps the base");
         assert!(matches!(
             JointMask::from_subtrees(&sk, &["tail"]),
@@ -250,7 +295,11 @@ mod tests {
         let a = pose(3.0, 1.0);
         let rest = vec![Transform::IDENTITY; 3];
         let (mut out, mut scratch) = (rest.clone(), vec![0.0; 3]);
-        let layers = [BlendLayer { pose: &a, weight: 0.0, mask: None }];
+        let layers = [BlendLayer {
+            pose: &a,
+            weight: 0.0,
+            mask: None,
+        }];
         blend_poses(&layers, &rest, &mut scratch, &mut out).unwrap();
         assert_eq!(out[0].translation, Vec3::ZERO);
     }
@@ -260,7 +309,11 @@ mod tests {
         let a = pose(0.0, 0.0);
         let rest = vec![Transform::IDENTITY; 2];
         let (mut out, mut scratch) = (rest.clone(), vec![0.0; 2]);
-        let layers = [BlendLayer { pose: &a, weight: 1.0, mask: None }];
+        let layers = [BlendLayer {
+            pose: &a,
+            weight: 1.0,
+            mask: None,
+        }];
         assert!(blend_poses(&layers, &rest, &mut scratch, &mut out).is_err());
     }
 }

@@ -92,7 +92,12 @@ impl<T: TrackValue> Track<T> {
         width: usize,
         label: &str,
     ) -> Result<Self, AnimError> {
-        let per_key = width * if interpolation == Interpolation::CubicSpline { 3 } else { 1 };
+        let per_key = width
+            * if interpolation == Interpolation::CubicSpline {
+                3
+            } else {
+                1
+            };
         if times.is_empty() || width == 0 || values.len() != times.len() * per_key {
             return Err(AnimError::BadTrackShape {
                 target: label.to_string(),
@@ -101,7 +106,7 @@ impl<T: TrackValue> Track<T> {
             });
         }
         for (i, w) in times.windows(2).enumerate() {
-            if !(w[1] > w[0]) {
+            if w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater) {
                 return Err(AnimError::BadKeyTimes {
                     target: label.to_string(),
                     key: i + 1,
@@ -179,7 +184,7 @@ impl Track<Quat> {
             for q in self.values.iter_mut() {
                 let n = q.length();
                 if n > 0.0 {
-                    *q = *q / n;
+                    *q /= n;
                 } else {
                     *q = Quat::IDENTITY;
                 }
@@ -240,6 +245,9 @@ pub struct Clip {
     morph_weights: Vec<Track<f32>>,
     /// Named markers (seconds from clip start), e.g. foot-down or the hit frame of a punch.
     pub markers: Vec<(String, f32)>,
+    /// Whether every joint track has the same key times (mocap, baked exports): sampling then
+    /// finds the keys once per clip instead of once per track.
+    pub(crate) shared_times: bool,
 }
 
 impl Clip {
@@ -292,7 +300,17 @@ impl Clip {
             .chain(scales.iter().map(Track::end_time))
             .chain(morph_weights.iter().map(Track::end_time))
             .fold(0.0f32, f32::max);
+        let mut joint_times = translations
+            .iter()
+            .map(Track::times)
+            .chain(rotations.iter().map(Track::times))
+            .chain(scales.iter().map(Track::times));
+        let shared_times = match joint_times.next() {
+            Some(first) => joint_times.all(|t| t == first),
+            None => false,
+        };
         Ok(Self {
+            shared_times,
             name,
             duration,
             translations,
@@ -331,7 +349,10 @@ impl Clip {
 
     /// Total number of tracks.
     pub fn track_count(&self) -> usize {
-        self.translations.len() + self.rotations.len() + self.scales.len() + self.morph_weights.len()
+        self.translations.len()
+            + self.rotations.len()
+            + self.scales.len()
+            + self.morph_weights.len()
     }
 }
 
@@ -341,13 +362,27 @@ mod tests {
 
     #[test]
     fn rejects_decreasing_times() {
-        let r = Track::new(0, Interpolation::Linear, vec![0.0, 1.0, 0.5], vec![Vec3::ZERO; 3], 1, "t");
+        let r = Track::new(
+            0,
+            Interpolation::Linear,
+            vec![0.0, 1.0, 0.5],
+            vec![Vec3::ZERO; 3],
+            1,
+            "t",
+        );
         assert!(matches!(r, Err(AnimError::BadKeyTimes { key: 2, .. })));
     }
 
     #[test]
     fn rejects_nan_times_and_values() {
-        let r = Track::new(0, Interpolation::Linear, vec![f32::NAN], vec![Vec3::ZERO], 1, "t");
+        let r = Track::new(
+            0,
+            Interpolation::Linear,
+            vec![f32::NAN],
+            vec![Vec3::ZERO],
+            1,
+            "t",
+        );
         assert!(matches!(r, Err(AnimError::BadKeyTimes { .. })));
         let r = Track::new(0, Interpolation::Linear, vec![0.0], vec![Vec3::NAN], 1, "t");
         assert!(matches!(r, Err(AnimError::NonFinite { .. })));
@@ -355,17 +390,39 @@ mod tests {
 
     #[test]
     fn rejects_cubic_without_tangents() {
-        let r = Track::new(0, Interpolation::CubicSpline, vec![0.0, 1.0], vec![Vec3::ZERO; 2], 1, "t");
+        let r = Track::new(
+            0,
+            Interpolation::CubicSpline,
+            vec![0.0, 1.0],
+            vec![Vec3::ZERO; 2],
+            1,
+            "t",
+        );
         assert!(matches!(r, Err(AnimError::BadTrackShape { .. })));
     }
 
     #[test]
     fn detects_uniform_spacing() {
         let times: Vec<f32> = (0..100).map(|i| i as f32 / 120.0).collect();
-        let t = Track::new(0, Interpolation::Linear, times, vec![Vec3::ZERO; 100], 1, "t").unwrap();
+        let t = Track::new(
+            0,
+            Interpolation::Linear,
+            times,
+            vec![Vec3::ZERO; 100],
+            1,
+            "t",
+        )
+        .unwrap();
         assert!(t.uniform.is_some());
-        let t = Track::new(0, Interpolation::Linear, vec![0.0, 0.1, 0.5], vec![Vec3::ZERO; 3], 1, "t")
-            .unwrap();
+        let t = Track::new(
+            0,
+            Interpolation::Linear,
+            vec![0.0, 0.1, 0.5],
+            vec![Vec3::ZERO; 3],
+            1,
+            "t",
+        )
+        .unwrap();
         assert!(t.uniform.is_none());
     }
 
@@ -392,6 +449,9 @@ mod tests {
     fn clip_rejects_track_past_skeleton() {
         let t = Track::new(5, Interpolation::Step, vec![0.0], vec![Vec3::ZERO], 1, "t").unwrap();
         let r = Clip::new("c".into(), vec![t], vec![], vec![], vec![], 3, 0);
-        assert!(matches!(r, Err(AnimError::IndexOutOfRange { index: 5, .. })));
+        assert!(matches!(
+            r,
+            Err(AnimError::IndexOutOfRange { index: 5, .. })
+        ));
     }
 }

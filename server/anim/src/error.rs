@@ -52,7 +52,9 @@ pub enum AnimError {
     /// A track's key times are not finite or not strictly increasing.
     ///
     /// To fix: re-export the clip; key times must be finite and strictly increasing.
-    #[error("track for {target} has key times that are not finite and strictly increasing (key {key})")]
+    #[error(
+        "track for {target} has key times that are not finite and strictly increasing (key {key})"
+    )]
     BadKeyTimes {
         /// Which track (e.g. "rotation of joint 3").
         target: String,

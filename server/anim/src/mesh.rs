@@ -164,7 +164,10 @@ impl MeshPrimitive {
             ("normals", self.normals.as_ref().map(Vec::len)),
             ("tangents", self.tangents.as_ref().map(Vec::len)),
             ("uvs", self.uvs.as_ref().map(Vec::len)),
-            ("influences", self.influences.as_ref().map(Influences::vertex_count)),
+            (
+                "influences",
+                self.influences.as_ref().map(Influences::vertex_count),
+            ),
         ];
         for t in &self.morph_targets {
             lens.push(("morph position deltas", t.positions.as_ref().map(Vec::len)));
@@ -172,24 +175,24 @@ impl MeshPrimitive {
             lens.push(("morph tangent deltas", t.tangents.as_ref().map(Vec::len)));
         }
         for (what, len) in lens {
-            if let Some(got) = len {
-                if got != n {
-                    return Err(AnimError::LengthMismatch {
-                        what,
-                        expected: n,
-                        got,
-                    });
-                }
-            }
-        }
-        if let Some(idx) = &self.indices {
-            if let Some(&bad) = idx.iter().find(|&&i| i as usize >= n) {
-                return Err(AnimError::IndexOutOfRange {
-                    what: "vertex index",
-                    index: bad as usize,
-                    len: n,
+            if let Some(got) = len
+                && got != n
+            {
+                return Err(AnimError::LengthMismatch {
+                    what,
+                    expected: n,
+                    got,
                 });
             }
+        }
+        if let Some(idx) = &self.indices
+            && let Some(&bad) = idx.iter().find(|&&i| i as usize >= n)
+        {
+            return Err(AnimError::IndexOutOfRange {
+                what: "vertex index",
+                index: bad as usize,
+                len: n,
+            });
         }
         Ok(())
     }

@@ -35,10 +35,16 @@ pub fn apply_morph_targets(
             continue;
         }
         if let Some(d) = &target.positions {
-            out_positions.iter_mut().zip(d).for_each(|(o, d)| *o += *d * w);
+            out_positions
+                .iter_mut()
+                .zip(d)
+                .for_each(|(o, d)| *o += *d * w);
         }
         if let (Some(d), Some(_)) = (&target.normals, &mesh.normals) {
-            out_normals.iter_mut().zip(d).for_each(|(o, d)| *o += *d * w);
+            out_normals
+                .iter_mut()
+                .zip(d)
+                .for_each(|(o, d)| *o += *d * w);
         }
         if let (Some(d), Some(_)) = (&target.tangents, &mesh.tangents) {
             out_tangents

@@ -143,7 +143,10 @@ mod tests {
         let model = vec![Affine3A::from_mat4(bind)];
         let mut out = vec![Affine3A::ZERO; 1];
         skinning_palette(&skin, &model, &mut out).unwrap();
-        assert!(out[0].abs_diff_eq(Affine3A::IDENTITY, 1e-6), "bind pose gives identity");
+        assert!(
+            out[0].abs_diff_eq(Affine3A::IDENTITY, 1e-6),
+            "bind pose gives identity"
+        );
         let rows = rows_3x4(&Affine3A::from_translation(Vec3::new(1.0, 2.0, 3.0)));
         assert_eq!(rows[3], 1.0);
         assert_eq!(rows[7], 2.0);

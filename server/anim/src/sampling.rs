@@ -44,10 +44,18 @@ fn locate(times: &[f32], uniform: Option<Uniform>, t: f32, cursor: &mut u32) -> 
     let n = times.len();
     let last = n - 1;
     if n == 1 || t <= times[0] {
-        return Span { k: 0, s: 0.0, dt: 0.0 };
+        return Span {
+            k: 0,
+            s: 0.0,
+            dt: 0.0,
+        };
     }
     if t >= times[last] {
-        return Span { k: last, s: 0.0, dt: 0.0 };
+        return Span {
+            k: last,
+            s: 0.0,
+            dt: 0.0,
+        };
     }
     // Find k with times[k] <= t < times[k + 1], k in 0..last.
     let mut k = match uniform {
@@ -90,7 +98,11 @@ fn hermite(s: f32) -> (f32, f32, f32, f32) {
 
 #[inline]
 fn sample_vec3(track: &Track<Vec3>, t: f32, cursor: &mut u32) -> Vec3 {
-    let span = locate(track.times(), track.uniform, t, cursor);
+    vec3_at(track, locate(track.times(), track.uniform, t, cursor))
+}
+
+#[inline]
+fn vec3_at(track: &Track<Vec3>, span: Span) -> Vec3 {
     let v = track.values();
     match track.interpolation() {
         Interpolation::CubicSpline => {
@@ -112,7 +124,11 @@ fn sample_vec3(track: &Track<Vec3>, t: f32, cursor: &mut u32) -> Vec3 {
 
 #[inline]
 fn sample_quat(track: &Track<Quat>, t: f32, cursor: &mut u32) -> Quat {
-    let span = locate(track.times(), track.uniform, t, cursor);
+    quat_at(track, locate(track.times(), track.uniform, t, cursor))
+}
+
+#[inline]
+fn quat_at(track: &Track<Quat>, span: Span) -> Quat {
     let v = track.values();
     match track.interpolation() {
         Interpolation::CubicSpline => {
@@ -169,7 +185,10 @@ fn sample_weights(track: &Track<f32>, t: f32, cursor: &mut u32, out: &mut [f32])
         }
         Interpolation::Step => out.copy_from_slice(&v[span.k * w..span.k * w + w]),
         Interpolation::Linear => {
-            let (a, b) = (&v[span.k * w..span.k * w + w], &v[(span.k + 1) * w..(span.k + 2) * w]);
+            let (a, b) = (
+                &v[span.k * w..span.k * w + w],
+                &v[(span.k + 1) * w..(span.k + 2) * w],
+            );
             for i in 0..w {
                 out[i] = a[i] + (b[i] - a[i]) * span.s;
             }
@@ -204,15 +223,43 @@ pub fn sample_clip(
     let (cur_t, rest) = cursor.keys.split_at_mut(clip.translations().len());
     let (cur_r, rest) = rest.split_at_mut(clip.rotations().len());
     let (cur_s, cur_m) = rest.split_at_mut(clip.scales().len());
-    // Stage 2: joint tracks.
-    for (track, c) in clip.translations().iter().zip(cur_t) {
-        out_pose[track.target() as usize].translation = sample_vec3(track, time, c);
-    }
-    for (track, c) in clip.rotations().iter().zip(cur_r) {
-        out_pose[track.target() as usize].rotation = sample_quat(track, time, c);
-    }
-    for (track, c) in clip.scales().iter().zip(cur_s) {
-        out_pose[track.target() as usize].scale = sample_vec3(track, time, c);
+    // Stage 2: joint tracks; keys are found once per clip when all tracks share key times.
+    let first = clip
+        .translations()
+        .first()
+        .or(clip.scales().first())
+        .map(|t| (t.times(), t.uniform))
+        .or_else(|| clip.rotations().first().map(|t| (t.times(), t.uniform)));
+    match first {
+        Some((times, uniform)) if clip.shared_times => {
+            // One cursor serves the whole clip (the first joint track's slot).
+            let slot = cur_t.first_mut().or(cur_r.first_mut()).or(cur_s.first_mut());
+            let mut c = slot.as_deref().copied().unwrap_or(0);
+            let span = locate(times, uniform, time, &mut c);
+            if let Some(k) = slot {
+                *k = c;
+            }
+            for track in clip.translations() {
+                out_pose[track.target() as usize].translation = vec3_at(track, span);
+            }
+            for track in clip.rotations() {
+                out_pose[track.target() as usize].rotation = quat_at(track, span);
+            }
+            for track in clip.scales() {
+                out_pose[track.target() as usize].scale = vec3_at(track, span);
+            }
+        }
+        _ => {
+            for (track, c) in clip.translations().iter().zip(cur_t) {
+                out_pose[track.target() as usize].translation = sample_vec3(track, time, c);
+            }
+            for (track, c) in clip.rotations().iter().zip(cur_r) {
+                out_pose[track.target() as usize].rotation = sample_quat(track, time, c);
+            }
+            for (track, c) in clip.scales().iter().zip(cur_s) {
+                out_pose[track.target() as usize].scale = sample_vec3(track, time, c);
+            }
+        }
     }
     // Stage 3: morph weights.
     for (track, c) in clip.morph_weights().iter().zip(cur_m) {
@@ -232,7 +279,11 @@ fn validate(
 ) -> Result<(), AnimError> {
     let checks = [
         ("output pose", skeleton.joint_count(), out_pose.len()),
-        ("output morph weights", skeleton.morph_weight_count(), out_morph.len()),
+        (
+            "output morph weights",
+            skeleton.morph_weight_count(),
+            out_morph.len(),
+        ),
         ("sampling cursor", clip.track_count(), cursor.keys.len()),
     ];
     for (what, expected, got) in checks {
@@ -250,23 +301,23 @@ fn validate(
         .map(Track::target)
         .chain(clip.rotations().iter().map(Track::target))
         .chain(clip.scales().iter().map(Track::target));
-    if let Some(max) = joints.max() {
-        if max as usize >= skeleton.joint_count() {
-            return Err(AnimError::IndexOutOfRange {
-                what: "track joint",
-                index: max as usize,
-                len: skeleton.joint_count(),
-            });
-        }
+    if let Some(max) = joints.max()
+        && max as usize >= skeleton.joint_count()
+    {
+        return Err(AnimError::IndexOutOfRange {
+            what: "track joint",
+            index: max as usize,
+            len: skeleton.joint_count(),
+        });
     }
-    if let Some(max) = clip.morph_weights().iter().map(Track::target).max() {
-        if max as usize >= skeleton.morph_slots().len() {
-            return Err(AnimError::IndexOutOfRange {
-                what: "morph track slot",
-                index: max as usize,
-                len: skeleton.morph_slots().len(),
-            });
-        }
+    if let Some(max) = clip.morph_weights().iter().map(Track::target).max()
+        && max as usize >= skeleton.morph_slots().len()
+    {
+        return Err(AnimError::IndexOutOfRange {
+            what: "morph track slot",
+            index: max as usize,
+            len: skeleton.morph_slots().len(),
+        });
     }
     Ok(())
 }
@@ -416,13 +467,23 @@ mod tests {
             1,
             Interpolation::Linear,
             vec![0.0, 2.0],
-            vec![Quat::IDENTITY, Quat::from_rotation_z(std::f32::consts::FRAC_PI_2)],
+            vec![
+                Quat::IDENTITY,
+                Quat::from_rotation_z(std::f32::consts::FRAC_PI_2),
+            ],
             1,
             "r",
         )
         .unwrap();
-        let s = Track::new(1, Interpolation::Step, vec![0.0, 1.0], vec![Vec3::ONE, Vec3::splat(2.0)], 1, "s")
-            .unwrap();
+        let s = Track::new(
+            1,
+            Interpolation::Step,
+            vec![0.0, 1.0],
+            vec![Vec3::ONE, Vec3::splat(2.0)],
+            1,
+            "s",
+        )
+        .unwrap();
         Clip::new("c".into(), vec![t], vec![r], vec![s], vec![], 2, 0).unwrap()
     }
 
@@ -439,7 +500,10 @@ mod tests {
         let p = sample_at(&clip, &sk, 1.5, &mut cur);
         assert!((p[0].translation - Vec3::new(1.0, 1.0, 0.0)).length() < 1e-6);
         let expect = Quat::from_rotation_z(std::f32::consts::FRAC_PI_2 * 0.75);
-        assert!(p[1].rotation.angle_between(expect) < 1e-5, "sparse keys use exact slerp");
+        assert!(
+            p[1].rotation.angle_between(expect) < 1e-5,
+            "sparse keys use exact slerp"
+        );
         assert_eq!(p[1].scale, Vec3::splat(2.0), "step holds the previous key");
     }
 
@@ -447,14 +511,22 @@ mod tests {
     fn clamps_before_first_and_after_last_key() {
         let (clip, sk) = (linear_clip(), skeleton(2));
         let mut cur = SamplingCursor::new(&clip);
-        assert_eq!(sample_at(&clip, &sk, -1.0, &mut cur)[0].translation, Vec3::ZERO);
-        assert_eq!(sample_at(&clip, &sk, 9.0, &mut cur)[0].translation, Vec3::new(1.0, 2.0, 0.0));
+        assert_eq!(
+            sample_at(&clip, &sk, -1.0, &mut cur)[0].translation,
+            Vec3::ZERO
+        );
+        assert_eq!(
+            sample_at(&clip, &sk, 9.0, &mut cur)[0].translation,
+            Vec3::new(1.0, 2.0, 0.0)
+        );
     }
 
     #[test]
     fn cursor_gives_same_result_forward_backward_and_jumping() {
         let times: Vec<f32> = vec![0.0, 0.1, 0.15, 0.4, 0.41, 0.9, 1.3, 2.0];
-        let values: Vec<Vec3> = (0..times.len()).map(|i| Vec3::splat((i * i) as f32)).collect();
+        let values: Vec<Vec3> = (0..times.len())
+            .map(|i| Vec3::splat((i * i) as f32))
+            .collect();
         let t = Track::new(0, Interpolation::Linear, times, values, 1, "t").unwrap();
         let clip = Clip::new("c".into(), vec![t], vec![], vec![], vec![], 1, 0).unwrap();
         let sk = skeleton(1);
@@ -471,7 +543,14 @@ mod tests {
     #[test]
     fn cubic_spline_hits_keys_and_uses_tangents() {
         // Values 0 -> 1 over 1 s with zero tangents: Hermite gives smoothstep.
-        let v = vec![Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, Vec3::X, Vec3::ZERO];
+        let v = vec![
+            Vec3::ZERO,
+            Vec3::ZERO,
+            Vec3::ZERO,
+            Vec3::ZERO,
+            Vec3::X,
+            Vec3::ZERO,
+        ];
         let t = Track::new(0, Interpolation::CubicSpline, vec![0.0, 1.0], v, 1, "t").unwrap();
         let clip = Clip::new("c".into(), vec![t], vec![], vec![], vec![], 1, 0).unwrap();
         let sk = skeleton(1);

@@ -285,10 +285,14 @@ mod tests {
 
     #[test]
     fn morph_slots_lay_out_flat_buffer() {
-        let s = Skeleton::new(names(3), vec![NO_PARENT, 0, 0], vec![Transform::IDENTITY; 3])
-            .unwrap()
-            .with_morph_slots(vec![(1, vec![0.5, 0.25]), (2, vec![1.0])])
-            .unwrap();
+        let s = Skeleton::new(
+            names(3),
+            vec![NO_PARENT, 0, 0],
+            vec![Transform::IDENTITY; 3],
+        )
+        .unwrap()
+        .with_morph_slots(vec![(1, vec![0.5, 0.25]), (2, vec![1.0])])
+        .unwrap();
         assert_eq!(s.morph_weight_count(), 3);
         assert_eq!(s.default_morph_weights(), vec![0.5, 0.25, 1.0]);
         assert_eq!(s.morph_slots()[1].offset, 2);

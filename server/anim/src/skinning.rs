@@ -34,7 +34,14 @@ pub fn skin_linear(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    validate(influences, palette.len(), positions_in, normals_in, positions_out, normals_out)?;
+    validate(
+        influences,
+        palette.len(),
+        positions_in,
+        normals_in,
+        positions_out,
+        normals_out,
+    )?;
     let k = influences.per_vertex();
     let with_normals = !normals_in.is_empty();
     for v in 0..positions_in.len() {
@@ -68,7 +75,14 @@ pub fn skin_rigid(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    validate(influences, palette.len(), positions_in, normals_in, positions_out, normals_out)?;
+    validate(
+        influences,
+        palette.len(),
+        positions_in,
+        normals_in,
+        positions_out,
+        normals_out,
+    )?;
     let k = influences.per_vertex();
     for v in 0..positions_in.len() {
         let ws = &influences.weights()[v * k..v * k + k];
@@ -95,7 +109,14 @@ pub fn skin_dual_quat(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    validate(influences, palette.len(), positions_in, normals_in, positions_out, normals_out)?;
+    validate(
+        influences,
+        palette.len(),
+        positions_in,
+        normals_in,
+        positions_out,
+        normals_out,
+    )?;
     let k = influences.per_vertex();
     for v in 0..positions_in.len() {
         let js = &influences.joints()[v * k..v * k + k];
@@ -107,8 +128,8 @@ pub fn skin_dual_quat(
             if w != 0.0 {
                 let dq = &palette[*j as usize];
                 let w = if dq.real.dot(pivot) < 0.0 { -w } else { w };
-                real = real + dq.real * w;
-                dual = dual + dq.dual * w;
+                real += dq.real * w;
+                dual += dq.dual * w;
             }
         }
         let len = real.length();
@@ -182,7 +203,10 @@ mod tests {
     fn two_joint_palette(angle: f32) -> Vec<Affine3A> {
         vec![
             Affine3A::IDENTITY,
-            Affine3A::from_rotation_translation(Quat::from_rotation_z(angle), Vec3::new(0.0, 0.0, 0.0)),
+            Affine3A::from_rotation_translation(
+                Quat::from_rotation_z(angle),
+                Vec3::new(0.0, 0.0, 0.0),
+            ),
         ]
     }
 
@@ -261,6 +285,16 @@ mod tests {
         assert!(Influences::new(9, vec![0; 9], vec![0.1; 9], 1, 2).is_err());
         let inf = Influences::new(4, vec![1, 0, 0, 0], vec![1.0, 0.0, 0.0, 0.0], 1, 2).unwrap();
         let mut out = [Vec3::ZERO];
-        assert!(skin_linear(&inf, &[Affine3A::IDENTITY], &[Vec3::X], &[], &mut out, &mut []).is_err());
+        assert!(
+            skin_linear(
+                &inf,
+                &[Affine3A::IDENTITY],
+                &[Vec3::X],
+                &[],
+                &mut out,
+                &mut []
+            )
+            .is_err()
+        );
     }
 }

@@ -81,7 +81,10 @@ impl<'a> Tokens<'a> {
         let t = self.next(what)?;
         match t.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
-            _ => Err(self.err(format!("expected a finite number for {what}, found `{}`", clip_str(t)))),
+            _ => Err(self.err(format!(
+                "expected a finite number for {what}, found `{}`",
+                clip_str(t)
+            ))),
         }
     }
 }
@@ -117,7 +120,11 @@ pub fn import_bvh(
     }
     let text = std::str::from_utf8(bytes).map_err(|e| AssetError::Bvh {
         file: name.into(),
-        line: bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1,
+        line: bytes[..e.valid_up_to()]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count()
+            + 1,
         detail: "file is not UTF-8 text".into(),
     })?;
     let mut tok = Tokens::new(name, text);
@@ -148,7 +155,9 @@ pub fn import_bvh(
     tok.expect("Time:")?;
     let frame_time = tok.number("frame time")?;
     if frame_time <= 0.0 || frame_time > 60.0 {
-        return Err(tok.err(format!("frame time must be in (0, 60] seconds, got {frame_time}")));
+        return Err(tok.err(format!(
+            "frame time must be in (0, 60] seconds, got {frame_time}"
+        )));
     }
     let channel_count: usize = joints.iter().map(|j| j.channels.len()).sum();
     let total = frames as u64 * channel_count as u64;
@@ -171,7 +180,14 @@ pub fn import_bvh(
             clip_str(extra)
         )));
     }
-    build(name, &joints, frames, frame_time, &motion, unit_scale as f64)
+    build(
+        name,
+        &joints,
+        frames,
+        frame_time,
+        &motion,
+        unit_scale as f64,
+    )
 }
 
 fn parse_joint(
@@ -197,7 +213,11 @@ fn parse_joint(
     }
     tok.expect("{")?;
     tok.expect("OFFSET")?;
-    let offset = DVec3::new(tok.number("offset x")?, tok.number("offset y")?, tok.number("offset z")?);
+    let offset = DVec3::new(
+        tok.number("offset x")?,
+        tok.number("offset y")?,
+        tok.number("offset z")?,
+    );
     let index = joints.len() as u16;
     joints.push(Joint {
         name,
@@ -279,7 +299,9 @@ fn build(
     )
     .map_err(anim)?;
     let stride: usize = joints.iter().map(|j| j.channels.len()).sum();
-    let times: Vec<f32> = (0..frames).map(|f| (f as f64 * frame_time) as f32).collect();
+    let times: Vec<f32> = (0..frames)
+        .map(|f| (f as f64 * frame_time) as f32)
+        .collect();
     let mut translations = Vec::new();
     let mut rotations = Vec::new();
     let mut base = 0;
@@ -300,8 +322,15 @@ fn build(
                 .collect();
             let label = format!("translation of {}", j.name);
             translations.push(
-                Track::new(index as u16, Interpolation::Linear, times.clone(), values, 1, &label)
-                    .map_err(anim)?,
+                Track::new(
+                    index as u16,
+                    Interpolation::Linear,
+                    times.clone(),
+                    values,
+                    1,
+                    &label,
+                )
+                .map_err(anim)?,
             );
         }
         if frames > 0 && has_rot {
@@ -324,8 +353,15 @@ fn build(
                 .collect();
             let label = format!("rotation of {}", j.name);
             rotations.push(
-                Track::new(index as u16, Interpolation::Linear, times.clone(), values, 1, &label)
-                    .map_err(anim)?,
+                Track::new(
+                    index as u16,
+                    Interpolation::Linear,
+                    times.clone(),
+                    values,
+                    1,
+                    &label,
+                )
+                .map_err(anim)?,
             );
         }
         base += j.channels.len();
@@ -390,8 +426,17 @@ mod tests {
     #[test]
     fn malformed_files_name_the_line() {
         let cases = [
-            (TINY.replace("OFFSET 0 -10 0\n  CHANNELS", "OFFSET 0 nan 0\n  CHANNELS"), 8),
-            (TINY.replace("Xrotation Yrotation Zrotation", "Xrotation Qrotation Zrotation"), 9),
+            (
+                TINY.replace("OFFSET 0 -10 0\n  CHANNELS", "OFFSET 0 nan 0\n  CHANNELS"),
+                8,
+            ),
+            (
+                TINY.replace(
+                    "Xrotation Yrotation Zrotation",
+                    "Xrotation Qrotation Zrotation",
+                ),
+                9,
+            ),
             (TINY.replace("Frames: 2", "Frames: -2"), 17),
             (TINY.replace("1 2 3 90 0 0 45 0 0\n", "1 2 3\n"), 20),
             (TINY.replace("}\nMOTION", "MOTION"), 15),

@@ -43,7 +43,7 @@ pub enum AssetError {
     /// The glTF JSON or GLB container is malformed or fails validation.
     ///
     /// To fix: run the file through the Khronos glTF validator and re-export it.
-    #[error("{file}: invalid glTF: {detail}")]
+    #[error("{file}: {detail}")]
     Gltf {
         /// The file.
         file: String,

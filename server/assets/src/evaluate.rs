@@ -54,9 +54,20 @@ pub fn evaluate(
     let mut used_time = 0.0;
     // Stage 1: sample.
     if let Some(c) = clip.and_then(|c| asset.clips.get(c)) {
-        used_time = if time.is_finite() { time.clamp(0.0, c.duration()) } else { 0.0 };
+        used_time = if time.is_finite() {
+            time.clamp(0.0, c.duration())
+        } else {
+            0.0
+        };
         let mut cursor = SamplingCursor::new(c);
-        sample_clip(c, sk, used_time, &mut cursor, &mut local, &mut morph_weights)?;
+        sample_clip(
+            c,
+            sk,
+            used_time,
+            &mut cursor,
+            &mut local,
+            &mut morph_weights,
+        )?;
     }
     // Stage 2: forward kinematics in scene space.
     let mut world = vec![Affine3A::IDENTITY; sk.joint_count()];
@@ -93,8 +104,12 @@ pub fn evaluate(
         let mut out_nrm = vec![Vec3::ZERO; nrm.len()];
         match (m.skin, &prim.influences) {
             (Some(s), Some(inf)) => match method {
-                SkinningMethod::Linear => skin_linear(inf, &palettes[s], &pos, &nrm, &mut out_pos, &mut out_nrm)?,
-                SkinningMethod::Rigid => skin_rigid(inf, &palettes[s], &pos, &nrm, &mut out_pos, &mut out_nrm)?,
+                SkinningMethod::Linear => {
+                    skin_linear(inf, &palettes[s], &pos, &nrm, &mut out_pos, &mut out_nrm)?
+                }
+                SkinningMethod::Rigid => {
+                    skin_rigid(inf, &palettes[s], &pos, &nrm, &mut out_pos, &mut out_nrm)?
+                }
                 SkinningMethod::DualQuaternion => {
                     let mut dq = vec![DualQuat::IDENTITY; asset.skins[s].joints.len()];
                     dual_quat_palette(&asset.skins[s], &world, &mut dq)?;

@@ -82,9 +82,14 @@ impl<'l> Importer<'l> {
     }
 
     fn gltf_err(&self, detail: impl Into<String>) -> AssetError {
+        let detail = detail.into();
         AssetError::Gltf {
             file: self.file.clone(),
-            detail: detail.into(),
+            detail: if detail.starts_with("invalid glTF") {
+                detail
+            } else {
+                format!("invalid glTF: {detail}")
+            },
         }
     }
 
@@ -98,7 +103,11 @@ impl<'l> Importer<'l> {
     fn run(mut self, bytes: &[u8], source: BufferSource<'_>) -> Result<Asset, AssetError> {
         // Stage 1: container and JSON.
         if bytes.len() as u64 > self.limits.max_file_bytes {
-            return Err(self.too_large("file size", self.limits.max_file_bytes, bytes.len() as u64));
+            return Err(self.too_large(
+                "file size",
+                self.limits.max_file_bytes,
+                bytes.len() as u64,
+            ));
         }
         check_glb_header(bytes).map_err(|d| self.gltf_err(d))?;
         let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| self.gltf_err(e.to_string()))?;
@@ -118,7 +127,12 @@ impl<'l> Importer<'l> {
         let nodes: Vec<gltf::Node<'_>> = doc.nodes().collect();
         let names = order
             .iter()
-            .map(|&n| nodes[n].name().map(str::to_string).unwrap_or_else(|| format!("node{n}")))
+            .map(|&n| {
+                nodes[n]
+                    .name()
+                    .map(str::to_string)
+                    .unwrap_or_else(|| format!("node{n}"))
+            })
             .collect();
         let parents = order
             .iter()
@@ -140,13 +154,23 @@ impl<'l> Importer<'l> {
         let mut slot_of_node = vec![None; nodes.len()];
         let mut morph_target_names = Vec::new();
         for &n in &order {
-            let Some(mesh) = nodes[n].mesh() else { continue };
-            let count = mesh.primitives().map(|p| p.morph_targets().len()).max().unwrap_or(0);
+            let Some(mesh) = nodes[n].mesh() else {
+                continue;
+            };
+            let count = mesh
+                .primitives()
+                .map(|p| p.morph_targets().len())
+                .max()
+                .unwrap_or(0);
             if count == 0 {
                 continue;
             }
             if count as u64 > self.limits.max_morph_targets {
-                return Err(self.too_large("morph targets", self.limits.max_morph_targets, count as u64));
+                return Err(self.too_large(
+                    "morph targets",
+                    self.limits.max_morph_targets,
+                    count as u64,
+                ));
             }
             let mut defaults = nodes[n]
                 .weights()
@@ -168,7 +192,12 @@ impl<'l> Importer<'l> {
             }
             let inverse_bind = match skin.inverse_bind_matrices() {
                 Some(acc) => {
-                    self.expect(&acc, &[Dimensions::Mat4], &[DataType::F32], "inverse bind matrices")?;
+                    self.expect(
+                        &acc,
+                        &[Dimensions::Mat4],
+                        &[DataType::F32],
+                        "inverse bind matrices",
+                    )?;
                     let reader = skin.reader(|b| buffers.get(b.index()).map(Vec::as_slice));
                     reader
                         .read_inverse_bind_matrices()
@@ -216,11 +245,21 @@ impl<'l> Importer<'l> {
         // Stage 7: animations.
         let animations: Vec<_> = doc.animations().collect();
         if animations.len() as u64 > self.limits.max_clips {
-            return Err(self.too_large("animations", self.limits.max_clips, animations.len() as u64));
+            return Err(self.too_large(
+                "animations",
+                self.limits.max_clips,
+                animations.len() as u64,
+            ));
         }
         let mut clips = Vec::new();
         for anim in animations {
-            clips.push(self.read_clip(&anim, &buffers, &joint_of_node, &slot_of_node, &skeleton)?);
+            clips.push(self.read_clip(
+                &anim,
+                &buffers,
+                &joint_of_node,
+                &slot_of_node,
+                &skeleton,
+            )?);
         }
         Ok(Asset {
             name: self.file.clone(),
@@ -246,7 +285,9 @@ impl<'l> Importer<'l> {
         for buffer in doc.buffers() {
             let data = match buffer.source() {
                 gltf::buffer::Source::Bin => blob
-                    .ok_or_else(|| self.gltf_err("buffer refers to the GLB BIN chunk, which is missing"))?
+                    .ok_or_else(|| {
+                        self.gltf_err("buffer refers to the GLB BIN chunk, which is missing")
+                    })?
                     .to_vec(),
                 gltf::buffer::Source::Uri(uri) => self.read_uri(uri, source)?,
             };
@@ -271,7 +312,9 @@ impl<'l> Importer<'l> {
             reason,
         };
         if let Some(rest) = uri.strip_prefix("data:") {
-            let (meta, payload) = rest.split_once(',').ok_or_else(|| refuse("malformed data URI"))?;
+            let (meta, payload) = rest
+                .split_once(',')
+                .ok_or_else(|| refuse("malformed data URI"))?;
             if !meta.ends_with(";base64") {
                 return Err(refuse("data URI is not base64"));
             }
@@ -283,7 +326,9 @@ impl<'l> Importer<'l> {
                 .map_err(|_| refuse("data URI is not valid base64"));
         }
         if uri.contains(':') {
-            return Err(refuse("only data: URIs and relative paths are allowed (no file:// or other schemes)"));
+            return Err(refuse(
+                "only data: URIs and relative paths are allowed (no file:// or other schemes)",
+            ));
         }
         let decoded = percent_encoding::percent_decode_str(uri)
             .decode_utf8()
@@ -300,7 +345,9 @@ impl<'l> Importer<'l> {
             return Err(refuse("paths must stay inside the asset folder (no `..`)"));
         }
         let BufferSource::Folder(root) = source else {
-            return Err(refuse("external buffers are not allowed here; embed the buffer"));
+            return Err(refuse(
+                "external buffers are not allowed here; embed the buffer",
+            ));
         };
         let path = root.join(rel);
         let meta = std::fs::metadata(&path).map_err(|e| AssetError::Io {
@@ -308,7 +355,11 @@ impl<'l> Importer<'l> {
             source: e,
         })?;
         if meta.len() > self.limits.max_file_bytes {
-            return Err(self.too_large("external buffer size", self.limits.max_file_bytes, meta.len()));
+            return Err(self.too_large(
+                "external buffer size",
+                self.limits.max_file_bytes,
+                meta.len(),
+            ));
         }
         std::fs::read(&path).map_err(|e| AssetError::Io {
             file: format!("{} (buffer {})", self.file, path.display()),
@@ -328,7 +379,11 @@ impl<'l> Importer<'l> {
         };
         let count = acc.count() as u64;
         if count > self.limits.max_accessor_elements {
-            return Err(self.too_large("accessor element count", self.limits.max_accessor_elements, count));
+            return Err(self.too_large(
+                "accessor element count",
+                self.limits.max_accessor_elements,
+                count,
+            ));
         }
         let elem = acc.size() as u64;
         let range_ok = |view: &gltf::buffer::View<'_>, offset: u64, count: u64, elem: u64| {
@@ -361,7 +416,9 @@ impl<'l> Importer<'l> {
         if let Some(sparse) = acc.sparse() {
             let n = sparse.count() as u64;
             if n > count {
-                return Err(bad(format!("sparse count {n} exceeds the accessor count {count}")));
+                return Err(bad(format!(
+                    "sparse count {n} exceeds the accessor count {count}"
+                )));
             }
             let idx = sparse.indices();
             let isize = match idx.index_type() {
@@ -374,16 +431,19 @@ impl<'l> Importer<'l> {
             range_ok(&vals.view(), vals.offset() as u64, n, elem)?;
             // Indices must be in range, or the reader would write out of bounds.
             let data = &buffers[idx.view().buffer().index()];
-            let base = idx.view().offset() + idx.offset() as usize;
+            let base = idx.view().offset() + idx.offset();
             for i in 0..n as usize {
                 let at = base + i * isize as usize;
                 let v = match isize {
                     1 => data[at] as u64,
                     2 => u16::from_le_bytes([data[at], data[at + 1]]) as u64,
-                    _ => u32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]]) as u64,
+                    _ => u32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]])
+                        as u64,
                 };
                 if v >= count {
-                    return Err(bad(format!("sparse index {v} is past the accessor count {count}")));
+                    return Err(bad(format!(
+                        "sparse index {v} is past the accessor count {count}"
+                    )));
                 }
             }
         }
@@ -414,12 +474,19 @@ impl<'l> Importer<'l> {
     fn count_decoded(&mut self, bytes: u64) -> Result<(), AssetError> {
         self.decoded += bytes;
         if self.decoded > self.limits.max_decoded_bytes {
-            return Err(self.too_large("decoded data bytes", self.limits.max_decoded_bytes, self.decoded));
+            return Err(self.too_large(
+                "decoded data bytes",
+                self.limits.max_decoded_bytes,
+                self.decoded,
+            ));
         }
         Ok(())
     }
 
-    fn node_order(&self, doc: &gltf::Document) -> Result<(Vec<usize>, Vec<Option<usize>>), AssetError> {
+    fn node_order(
+        &self,
+        doc: &gltf::Document,
+    ) -> Result<(Vec<usize>, Vec<Option<usize>>), AssetError> {
         let n = doc.nodes().len();
         if n > MAX_JOINTS {
             return Err(self.too_large("node count", MAX_JOINTS as u64, n as u64));
@@ -469,10 +536,15 @@ impl<'l> Importer<'l> {
                 Semantic::Positions | Semantic::Normals => {
                     self.expect(&acc, &[Dimensions::Vec3], &f32_only, "POSITION/NORMAL")?
                 }
-                Semantic::Tangents => self.expect(&acc, &[Dimensions::Vec4], &f32_only, "TANGENT")?,
-                Semantic::Joints(_) => {
-                    self.expect(&acc, &[Dimensions::Vec4], &[DataType::U8, DataType::U16], "JOINTS_n")?
+                Semantic::Tangents => {
+                    self.expect(&acc, &[Dimensions::Vec4], &f32_only, "TANGENT")?
                 }
+                Semantic::Joints(_) => self.expect(
+                    &acc,
+                    &[Dimensions::Vec4],
+                    &[DataType::U8, DataType::U16],
+                    "JOINTS_n",
+                )?,
                 Semantic::Weights(_) => self.expect(
                     &acc,
                     &[Dimensions::Vec4],
@@ -489,10 +561,18 @@ impl<'l> Importer<'l> {
             }
         }
         if let Some(acc) = prim.indices() {
-            self.expect(&acc, &[Dimensions::Scalar], &[DataType::U8, DataType::U16, DataType::U32], "indices")?;
+            self.expect(
+                &acc,
+                &[Dimensions::Scalar],
+                &[DataType::U8, DataType::U16, DataType::U32],
+                "indices",
+            )?;
         }
         for target in prim.morph_targets() {
-            for acc in [target.positions(), target.normals(), target.tangents()].into_iter().flatten() {
+            for acc in [target.positions(), target.normals(), target.tangents()]
+                .into_iter()
+                .flatten()
+            {
                 self.expect(&acc, &[Dimensions::Vec3], &f32_only, "morph target deltas")?;
             }
         }
@@ -509,8 +589,12 @@ impl<'l> Importer<'l> {
         let targets = prim.morph_targets().len() as u64;
         self.count_decoded(n * (48 + 40 * targets))?;
         let normals = reader.read_normals().map(|it| it.map(Vec3::from).collect());
-        let tangents = reader.read_tangents().map(|it| it.map(Vec4::from).collect());
-        let uvs = reader.read_tex_coords(0).map(|it| it.into_f32().map(Vec2::from).collect());
+        let tangents = reader
+            .read_tangents()
+            .map(|it| it.map(Vec4::from).collect());
+        let uvs = reader
+            .read_tex_coords(0)
+            .map(|it| it.into_f32().map(Vec2::from).collect());
         let indices = reader.read_indices().map(|it| it.into_u32().collect());
         let morph_targets = reader
             .read_morph_targets()
@@ -541,7 +625,10 @@ impl<'l> Importer<'l> {
                     let mut weights = Vec::with_capacity(n as usize * per_vertex);
                     for v in 0..n as usize {
                         for (j, w) in &sets {
-                            let (jv, wv) = (j.get(v).copied().unwrap_or([0; 4]), w.get(v).copied().unwrap_or([0.0; 4]));
+                            let (jv, wv) = (
+                                j.get(v).copied().unwrap_or([0; 4]),
+                                w.get(v).copied().unwrap_or([0.0; 4]),
+                            );
                             joints.extend_from_slice(&jv);
                             weights.extend_from_slice(&wv);
                         }
@@ -595,9 +682,18 @@ impl<'l> Importer<'l> {
                 GltfInterp::CubicSpline => Interpolation::CubicSpline,
             };
             let input = sampler.input();
-            self.expect(&input, &[Dimensions::Scalar], &[DataType::F32], "animation input")?;
+            self.expect(
+                &input,
+                &[Dimensions::Scalar],
+                &[DataType::F32],
+                "animation input",
+            )?;
             if input.count() as u64 > self.limits.max_keys {
-                return Err(self.too_large("keys in one track", self.limits.max_keys, input.count() as u64));
+                return Err(self.too_large(
+                    "keys in one track",
+                    self.limits.max_keys,
+                    input.count() as u64,
+                ));
             }
             let output = sampler.output();
             self.count_decoded(output.count() as u64 * 16 + input.count() as u64 * 4)?;
@@ -606,42 +702,83 @@ impl<'l> Importer<'l> {
                 .read_inputs()
                 .ok_or_else(|| self.gltf_err("animation sampler without input"))?
                 .collect();
-            let label = format!("{} of node {node} in animation `{name}`", prop_name(channel.target().property()));
+            let label = format!(
+                "{} of node {node} in animation `{name}`",
+                prop_name(channel.target().property())
+            );
             let outputs = reader
                 .read_outputs()
                 .ok_or_else(|| self.gltf_err("animation sampler without output"))?;
             match (channel.target().property(), outputs) {
                 (Property::Translation, ReadOutputs::Translations(it)) => {
-                    self.expect(&output, &[Dimensions::Vec3], &[DataType::F32], "translation output")?;
+                    self.expect(
+                        &output,
+                        &[Dimensions::Vec3],
+                        &[DataType::F32],
+                        "translation output",
+                    )?;
                     let v = it.map(Vec3::from).collect();
-                    ts.push(Track::new(joint, interp, times, v, 1, &label).map_err(|e| self.anim(e))?);
+                    ts.push(
+                        Track::new(joint, interp, times, v, 1, &label).map_err(|e| self.anim(e))?,
+                    );
                 }
                 (Property::Rotation, ReadOutputs::Rotations(it)) => {
                     self.expect(
                         &output,
                         &[Dimensions::Vec4],
-                        &[DataType::F32, DataType::I8, DataType::U8, DataType::I16, DataType::U16],
+                        &[
+                            DataType::F32,
+                            DataType::I8,
+                            DataType::U8,
+                            DataType::I16,
+                            DataType::U16,
+                        ],
                         "rotation output",
                     )?;
                     let v = it.into_f32().map(Quat::from_array).collect();
-                    rs.push(Track::new(joint, interp, times, v, 1, &label).map_err(|e| self.anim(e))?);
+                    rs.push(
+                        Track::new(joint, interp, times, v, 1, &label).map_err(|e| self.anim(e))?,
+                    );
                 }
                 (Property::Scale, ReadOutputs::Scales(it)) => {
-                    self.expect(&output, &[Dimensions::Vec3], &[DataType::F32], "scale output")?;
+                    self.expect(
+                        &output,
+                        &[Dimensions::Vec3],
+                        &[DataType::F32],
+                        "scale output",
+                    )?;
                     let v = it.map(Vec3::from).collect();
-                    ss.push(Track::new(joint, interp, times, v, 1, &label).map_err(|e| self.anim(e))?);
+                    ss.push(
+                        Track::new(joint, interp, times, v, 1, &label).map_err(|e| self.anim(e))?,
+                    );
                 }
                 (Property::MorphTargetWeights, ReadOutputs::MorphTargetWeights(it)) => {
                     self.expect(
                         &output,
                         &[Dimensions::Scalar],
-                        &[DataType::F32, DataType::I8, DataType::U8, DataType::I16, DataType::U16],
+                        &[
+                            DataType::F32,
+                            DataType::I8,
+                            DataType::U8,
+                            DataType::I16,
+                            DataType::U16,
+                        ],
                         "weights output",
                     )?;
-                    let Some(slot) = slot_of_node[node] else { continue };
+                    let Some(slot) = slot_of_node[node] else {
+                        continue;
+                    };
                     let values: Vec<f32> = it.into_f32().collect();
-                    let per_key = if interp == Interpolation::CubicSpline { 3 } else { 1 };
-                    let width = if times.is_empty() { 0 } else { values.len() / (times.len() * per_key) };
+                    let per_key = if interp == Interpolation::CubicSpline {
+                        3
+                    } else {
+                        1
+                    };
+                    let width = if times.is_empty() {
+                        0
+                    } else {
+                        values.len() / (times.len() * per_key)
+                    };
                     let expected = skeleton.morph_slots()[slot].defaults.len();
                     if width != expected {
                         return Err(self.gltf_err(format!(
@@ -650,13 +787,28 @@ impl<'l> Importer<'l> {
                             times.len()
                         )));
                     }
-                    ws.push(Track::new(slot as u16, interp, times, values, width, &label).map_err(|e| self.anim(e))?);
+                    ws.push(
+                        Track::new(slot as u16, interp, times, values, width, &label)
+                            .map_err(|e| self.anim(e))?,
+                    );
                 }
-                _ => return Err(self.gltf_err(format!("{label}: output type does not match the path"))),
+                _ => {
+                    return Err(
+                        self.gltf_err(format!("{label}: output type does not match the path"))
+                    );
+                }
             }
         }
-        Clip::new(name, ts, rs, ss, ws, skeleton.joint_count(), skeleton.morph_slots().len())
-            .map_err(|e| self.anim(e))
+        Clip::new(
+            name,
+            ts,
+            rs,
+            ss,
+            ws,
+            skeleton.joint_count(),
+            skeleton.morph_slots().len(),
+        )
+        .map_err(|e| self.anim(e))
     }
 }
 
@@ -691,16 +843,24 @@ fn check_glb_header(bytes: &[u8]) -> Result<(), String> {
         return Ok(());
     }
     if bytes.len() < 20 {
-        return Err(format!("GLB is {} bytes, shorter than its 12-byte header and first chunk header", bytes.len()));
+        return Err(format!(
+            "GLB is {} bytes, shorter than its 12-byte header and first chunk header",
+            bytes.len()
+        ));
     }
-    let word = |at: usize| u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]) as u64;
+    let word = |at: usize| {
+        u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]) as u64
+    };
     let version = word(4);
     if version != 2 {
         return Err(format!("GLB version {version}, only 2 is supported"));
     }
     let length = word(8);
     if length < 20 || length > bytes.len() as u64 {
-        return Err(format!("GLB header declares {length} bytes but the file has {}", bytes.len()));
+        return Err(format!(
+            "GLB header declares {length} bytes but the file has {}",
+            bytes.len()
+        ));
     }
     let mut at = 12u64;
     while at < length {
@@ -709,7 +869,9 @@ fn check_glb_header(bytes: &[u8]) -> Result<(), String> {
         }
         let chunk_len = word(at as usize);
         if at + 8 + chunk_len > length {
-            return Err(format!("GLB chunk at byte {at} declares {chunk_len} bytes, past the end of the file"));
+            return Err(format!(
+                "GLB chunk at byte {at} declares {chunk_len} bytes, past the end of the file"
+            ));
         }
         at += 8 + chunk_len;
     }

@@ -73,8 +73,17 @@ pub fn import_file(path: &Path, unit_scale: f32, limits: &Limits) -> Result<Asse
 ///
 /// # Errors
 /// Any [`AssetError`].
-pub fn import_bytes(name: &str, bytes: &[u8], unit_scale: f32, limits: &Limits) -> Result<Asset, AssetError> {
-    let head = bytes.iter().position(|b| !b.is_ascii_whitespace()).map(|i| &bytes[i..]).unwrap_or(&[]);
+pub fn import_bytes(
+    name: &str,
+    bytes: &[u8],
+    unit_scale: f32,
+    limits: &Limits,
+) -> Result<Asset, AssetError> {
+    let head = bytes
+        .iter()
+        .position(|b| !b.is_ascii_whitespace())
+        .map(|i| &bytes[i..])
+        .unwrap_or(&[]);
     if bytes.starts_with(b"glTF") || head.starts_with(b"{") {
         import_gltf(name, bytes, BufferSource::EmbeddedOnly, limits)
     } else if head.len() >= 9 && head[..9].eq_ignore_ascii_case(b"HIERARCHY") {

@@ -81,7 +81,10 @@ pub fn run(cmd: AssetCommand) -> Result<(), Box<dyn std::error::Error>> {
             let clip = match &a.clip {
                 Some(key) => Some(asset.find_clip(key).ok_or_else(|| {
                     let names: Vec<&str> = asset.clips.iter().map(|c| c.name.as_str()).collect();
-                    format!("{}: no clip `{key}`; clips are {names:?} (or an index)", asset.name)
+                    format!(
+                        "{}: no clip `{key}`; clips are {names:?} (or an index)",
+                        asset.name
+                    )
                 })?),
                 None => (!asset.clips.is_empty()).then_some(0),
             };
@@ -217,7 +220,9 @@ fn inspect_json(asset: &Asset) -> Value {
 }
 
 fn matrix(m: &Affine3A) -> Vec<f32> {
-    rigstream_anim::glam::Mat4::from(*m).to_cols_array().to_vec()
+    rigstream_anim::glam::Mat4::from(*m)
+        .to_cols_array()
+        .to_vec()
 }
 
 fn pose_json(
@@ -276,7 +281,14 @@ fn print_summary(asset: &Asset) {
     use std::fmt::Write as _;
     let sk = &asset.skeleton;
     let mut o = String::new();
-    let _ = writeln!(o, "{} ({}): {} joints, {} skins", asset.name, kind(asset), sk.joint_count(), asset.skins.len());
+    let _ = writeln!(
+        o,
+        "{} ({}): {} joints, {} skins",
+        asset.name,
+        kind(asset),
+        sk.joint_count(),
+        asset.skins.len()
+    );
     for (i, s) in asset.skins.iter().enumerate() {
         let _ = writeln!(o, "  skin {i} {:?}: {} joints", s.name, s.joints.len());
     }

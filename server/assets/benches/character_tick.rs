@@ -1,0 +1,289 @@
+//! Per-character animation cost: sample 3 clips, blend, local-to-model, palette; on the real
+//! 31-joint CMU rig and on a 65-joint rig (the same rig padded with 34 animated helper
+//! joints). Also LBS and DQS nanoseconds per vertex on CesiumMan. After criterion, the same
+//! 3-clip workload runs through three.js's AnimationMixer in Node (tests/threejs/bench.mjs)
+//! and the ratio is printed.
+//!
+//! ```text
+//! cargo bench -p rigstream-assets --bench character_tick
+//! ```
+
+#![allow(missing_docs)]
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use criterion::{Criterion, Throughput};
+use rigstream_anim::glam::{Affine3A, Quat, Vec3};
+use rigstream_anim::{
+    BlendLayer, Clip, DualQuat, Interpolation, SamplingCursor, Skeleton, Skin, Track, Transform,
+    blend_poses, dual_quat_palette, local_to_model, sample_clip, skin_dual_quat, skin_linear,
+    skinning_palette,
+};
+use rigstream_assets::{Limits, import_file};
+
+const CLIPS: [&str; 3] = [
+    "cmu_02_01_walk.bvh",
+    "cmu_16_11_walk_veer_left.bvh",
+    "cmu_141_16_wave_hello.bvh",
+];
+const WEIGHTS: [f32; 3] = [0.5, 0.3, 0.2];
+const DT: f32 = 1.0 / 60.0;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+struct Rig {
+    skeleton: Skeleton,
+    clips: Vec<Clip>,
+    skin: Skin,
+    animated_joints: usize,
+}
+
+/// The CMU rig with the three clips; `extra` helper joints appended, each a child of animated
+/// joint `k % 31` driven by a copy of that joint's rotation track.
+fn rig(extra: usize) -> Rig {
+    let dir = repo().join("tests/assets/bvh");
+    let assets: Vec<_> = CLIPS
+        .iter()
+        .map(|f| import_file(&dir.join(f), 0.0564, &Limits::default()).expect("bench asset"))
+        .collect();
+    let base = &assets[0].skeleton;
+    let animated: Vec<usize> = (0..base.joint_count())
+        .filter(|&j| !assets[0].end_site[j])
+        .collect();
+    let mut names = base.names().to_vec();
+    let mut parents = base.parents().to_vec();
+    let mut rest = base.rest_pose().to_vec();
+    for k in 0..extra {
+        names.push(format!("helper{k}"));
+        parents.push(animated[k % animated.len()] as u16);
+        rest.push(Transform {
+            translation: Vec3::new(0.0, 0.05, 0.0),
+            ..Transform::IDENTITY
+        });
+    }
+    let skeleton = Skeleton::new(names, parents, rest).unwrap();
+    let n = skeleton.joint_count();
+    let clips = assets
+        .iter()
+        .map(|a| {
+            let c = &a.clips[0];
+            let mut rotations: Vec<Track<Quat>> = c.rotations().to_vec();
+            for k in 0..extra {
+                let src = &c.rotations()[k % c.rotations().len()];
+                rotations.push(
+                    Track::new(
+                        (base.joint_count() + k) as u16,
+                        Interpolation::Linear,
+                        src.times().to_vec(),
+                        src.values().to_vec(),
+                        1,
+                        "helper",
+                    )
+                    .unwrap(),
+                );
+            }
+            Clip::new(
+                c.name.clone(),
+                c.translations().to_vec(),
+                rotations,
+                vec![],
+                vec![],
+                n,
+                0,
+            )
+            .unwrap()
+        })
+        .collect();
+    let mut model = vec![Affine3A::IDENTITY; n];
+    local_to_model(
+        &skeleton,
+        skeleton.rest_pose(),
+        &Affine3A::IDENTITY,
+        &mut model,
+    )
+    .unwrap();
+    let skin = Skin {
+        name: None,
+        joints: (0..n as u16).collect(),
+        inverse_bind: model.iter().map(|m| (*m).inverse().into()).collect(),
+    };
+    Rig {
+        animated_joints: animated.len() + extra,
+        skeleton,
+        clips,
+        skin,
+    }
+}
+
+struct Character {
+    cursors: Vec<SamplingCursor>,
+    poses: Vec<Vec<Transform>>,
+    blended: Vec<Transform>,
+    scratch: Vec<f32>,
+    model: Vec<Affine3A>,
+    palette: Vec<Affine3A>,
+    time: f32,
+}
+
+impl Character {
+    fn new(rig: &Rig) -> Self {
+        let n = rig.skeleton.joint_count();
+        Self {
+            cursors: rig.clips.iter().map(SamplingCursor::new).collect(),
+            poses: vec![rig.skeleton.rest_pose().to_vec(); 3],
+            blended: rig.skeleton.rest_pose().to_vec(),
+            scratch: vec![0.0; n],
+            model: vec![Affine3A::IDENTITY; n],
+            palette: vec![Affine3A::IDENTITY; n],
+            time: 0.0,
+        }
+    }
+
+    fn tick(&mut self, rig: &Rig) {
+        self.time += DT;
+        for k in 0..3 {
+            let clip = &rig.clips[k];
+            let t = self.time % clip.duration();
+            sample_clip(
+                clip,
+                &rig.skeleton,
+                t,
+                &mut self.cursors[k],
+                &mut self.poses[k],
+                &mut [],
+            )
+            .unwrap();
+        }
+        let layers = [
+            BlendLayer {
+                pose: &self.poses[0],
+                weight: WEIGHTS[0],
+                mask: None,
+            },
+            BlendLayer {
+                pose: &self.poses[1],
+                weight: WEIGHTS[1],
+                mask: None,
+            },
+            BlendLayer {
+                pose: &self.poses[2],
+                weight: WEIGHTS[2],
+                mask: None,
+            },
+        ];
+        blend_poses(
+            &layers,
+            rig.skeleton.rest_pose(),
+            &mut self.scratch,
+            &mut self.blended,
+        )
+        .unwrap();
+        local_to_model(
+            &rig.skeleton,
+            &self.blended,
+            &Affine3A::IDENTITY,
+            &mut self.model,
+        )
+        .unwrap();
+        skinning_palette(&rig.skin, &self.model, &mut self.palette).unwrap();
+        black_box(&self.palette);
+    }
+}
+
+fn ticks_per_second(rig: &Rig) -> f64 {
+    let mut ch = Character::new(rig);
+    let mut best = 0.0f64;
+    for _ in 0..5 {
+        let n = 200_000;
+        let start = Instant::now();
+        for _ in 0..n {
+            ch.tick(rig);
+        }
+        best = best.max(n as f64 / start.elapsed().as_secs_f64());
+    }
+    best
+}
+
+fn main() {
+    let rigs = [("cmu31", rig(0)), ("cmu65", rig(34))];
+    let mut c = Criterion::default().configure_from_args();
+    {
+        let mut g = c.benchmark_group("character_tick");
+        g.throughput(Throughput::Elements(1));
+        for (name, rig) in &rigs {
+            let mut ch = Character::new(rig);
+            g.bench_function(format!("{name}_3clips_blend_fk_palette"), |b| {
+                b.iter(|| ch.tick(rig))
+            });
+        }
+        g.finish();
+    }
+    // Skinning on the CesiumMan mesh (3,273 vertices, 4 weights), posed mid-walk.
+    let cesium = import_file(
+        &repo().join("tests/assets/gltf/CesiumMan.glb"),
+        1.0,
+        &Limits::default(),
+    )
+    .expect("CesiumMan");
+    let mesh = &cesium.meshes[0];
+    let skin = &cesium.skins[mesh.skin.unwrap()];
+    let pose = rigstream_assets::evaluate(&cesium, Some(0), 1.0, Default::default()).unwrap();
+    let mut palette = vec![Affine3A::IDENTITY; skin.joints.len()];
+    skinning_palette(skin, &pose.world, &mut palette).unwrap();
+    let mut dq = vec![DualQuat::IDENTITY; skin.joints.len()];
+    dual_quat_palette(skin, &pose.world, &mut dq).unwrap();
+    let prim = &mesh.primitive;
+    let inf = prim.influences.as_ref().unwrap();
+    let normals = prim.normals.clone().unwrap();
+    let n = prim.vertex_count();
+    let (mut op, mut on) = (vec![Vec3::ZERO; n], vec![Vec3::ZERO; n]);
+    {
+        let mut g = c.benchmark_group("skinning_per_vertex");
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function("lbs4_cesiumman", |b| {
+            b.iter(|| {
+                skin_linear(inf, &palette, &prim.positions, &normals, &mut op, &mut on).unwrap()
+            })
+        });
+        g.bench_function("dqs4_cesiumman", |b| {
+            b.iter(|| {
+                skin_dual_quat(inf, &dq, &prim.positions, &normals, &mut op, &mut on).unwrap()
+            })
+        });
+        g.finish();
+    }
+    c.final_summary();
+    // Side by side: the same workload through three.js in Node.
+    println!(
+        "\nrigstream vs three.js AnimationMixer (3 clips, weights 0.5/0.3/0.2, FK, palette), one core:"
+    );
+    for (name, rig) in &rigs {
+        let ours = ticks_per_second(rig);
+        let script = repo().join("tests/threejs/bench.mjs");
+        let out = std::process::Command::new("node")
+            .arg(&script)
+            .arg(rig.animated_joints.to_string())
+            .output();
+        let theirs = out
+            .ok()
+            .filter(|o| o.status.success())
+            .and_then(|o| String::from_utf8(o.stdout).ok())
+            .and_then(|s| s.trim().parse::<f64>().ok());
+        match theirs {
+            Some(t) => println!(
+                "  {name} ({} animated joints): rigstream {:.0} character-ticks/s, three.js {:.0}, ratio {:.1}x",
+                rig.animated_joints,
+                ours,
+                t,
+                ours / t
+            ),
+            None => println!(
+                "  {name}: rigstream {ours:.0} character-ticks/s; three.js not run (needs node and `npm ci` in tests/threejs)"
+            ),
+        }
+    }
+}
