@@ -233,7 +233,10 @@ pub fn sample_clip(
     match first {
         Some((times, uniform)) if clip.shared_times => {
             // One cursor serves the whole clip (the first joint track's slot).
-            let slot = cur_t.first_mut().or(cur_r.first_mut()).or(cur_s.first_mut());
+            let slot = cur_t
+                .first_mut()
+                .or(cur_r.first_mut())
+                .or(cur_s.first_mut());
             let mut c = slot.as_deref().copied().unwrap_or(0);
             let span = locate(times, uniform, time, &mut c);
             if let Some(k) = slot {

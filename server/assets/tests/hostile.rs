@@ -7,11 +7,15 @@ use std::path::{Path, PathBuf};
 use base64::Engine;
 use rigstream_anim::SkinningMethod;
 use rigstream_anim::glam::Vec3;
-use rigstream_assets::{AssetError, BufferSource, Limits, evaluate, import_bytes, import_file, import_gltf};
+use rigstream_assets::{
+    AssetError, BufferSource, Limits, evaluate, import_bytes, import_file, import_gltf,
+};
 use serde_json::json;
 
 fn asset(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/assets").join(rel)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/assets")
+        .join(rel)
 }
 
 #[test]
@@ -21,7 +25,10 @@ fn truncated_glb_is_an_error_at_every_length() {
     for cut in cuts {
         let r = import_bytes("Fox.glb", &bytes[..cut], 1.0, &Limits::default());
         let err = r.expect_err("truncated file must not import");
-        assert!(err.to_string().starts_with("Fox.glb"), "error names the file: {err}");
+        assert!(
+            err.to_string().starts_with("Fox.glb"),
+            "error names the file: {err}"
+        );
     }
 }
 
@@ -49,9 +56,21 @@ fn with_buffer_uri(uri: &str) -> Vec<u8> {
 #[test]
 fn buffer_uris_outside_the_asset_folder_are_refused() {
     let dir = asset("gltf");
-    for uri in ["../bvh/cmu_02_01_walk.bvh", "/etc/passwd", "file:///etc/passwd", "%FF%FE.bin", "a/../../x.bin", "http://example.invalid/x.bin"] {
-        let err = import_gltf("evil.gltf", &with_buffer_uri(uri), BufferSource::Folder(&dir), &Limits::default())
-            .unwrap_err();
+    for uri in [
+        "../bvh/cmu_02_01_walk.bvh",
+        "/etc/passwd",
+        "file:///etc/passwd",
+        "%FF%FE.bin",
+        "a/../../x.bin",
+        "http://example.invalid/x.bin",
+    ] {
+        let err = import_gltf(
+            "evil.gltf",
+            &with_buffer_uri(uri),
+            BufferSource::Folder(&dir),
+            &Limits::default(),
+        )
+        .unwrap_err();
         assert!(matches!(err, AssetError::BadUri { .. }), "{uri}: {err}");
         assert!(err.to_string().contains("evil.gltf"));
     }
@@ -81,8 +100,12 @@ fn accessor_reading_past_its_buffer_is_refused() {
         "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
         "nodes": [{"mesh": 0}],
     });
-    let err = import_bytes("bad.gltf", &gltf_with(&data, doc), 1.0, &Limits::default()).unwrap_err();
-    assert!(matches!(err, AssetError::BadAccessor { accessor: 0, .. }), "{err}");
+    let err =
+        import_bytes("bad.gltf", &gltf_with(&data, doc), 1.0, &Limits::default()).unwrap_err();
+    assert!(
+        matches!(err, AssetError::BadAccessor { accessor: 0, .. }),
+        "{err}"
+    );
 }
 
 #[test]
@@ -94,13 +117,23 @@ fn wrong_accessor_type_for_positions_is_refused() {
         "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
         "nodes": [{"mesh": 0}],
     });
-    let err = import_bytes("bad.gltf", &gltf_with(&data, doc), 1.0, &Limits::default()).unwrap_err();
-    assert!(matches!(err, AssetError::BadAccessor { .. } | AssetError::Gltf { .. }), "{err}");
+    let err =
+        import_bytes("bad.gltf", &gltf_with(&data, doc), 1.0, &Limits::default()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            AssetError::BadAccessor { .. } | AssetError::Gltf { .. }
+        ),
+        "{err}"
+    );
 }
 
 #[test]
 fn nan_key_times_and_values_are_refused() {
-    for (times, values) in [([0.0, f32::NAN], [0.0f32; 6]), ([0.0, 1.0], [0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0])] {
+    for (times, values) in [
+        ([0.0, f32::NAN], [0.0f32; 6]),
+        ([0.0, 1.0], [0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0]),
+    ] {
         let mut data = floats(&times);
         data.extend(floats(&values));
         let doc = json!({
@@ -113,17 +146,31 @@ fn nan_key_times_and_values_are_refused() {
             "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
                             "samplers": [{"input": 0, "output": 1}]}],
         });
-        let err = import_bytes("nan.gltf", &gltf_with(&data, doc), 1.0, &Limits::default()).unwrap_err();
+        let err =
+            import_bytes("nan.gltf", &gltf_with(&data, doc), 1.0, &Limits::default()).unwrap_err();
         assert!(matches!(err, AssetError::Anim { .. }), "{err}");
     }
     let bvh = std::fs::read_to_string(asset("bvh/accad_male2_C3_run.bvh")).unwrap();
     let lines: Vec<&str> = bvh.lines().collect();
-    let motion = lines.iter().position(|l| l.starts_with("Frame Time")).unwrap() + 5;
+    let motion = lines
+        .iter()
+        .position(|l| l.starts_with("Frame Time"))
+        .unwrap()
+        + 5;
     let mut bad = lines.clone();
     let poisoned = lines[motion].replacen(' ', " nan ", 1);
     bad[motion] = &poisoned;
-    let err = import_bytes("nan.bvh", bad.join("\n").as_bytes(), 1.0, &Limits::default()).unwrap_err();
-    assert!(matches!(err, AssetError::Bvh { line, .. } if line == motion + 1), "{err}");
+    let err = import_bytes(
+        "nan.bvh",
+        bad.join("\n").as_bytes(),
+        1.0,
+        &Limits::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(err, AssetError::Bvh { line, .. } if line == motion + 1),
+        "{err}"
+    );
 }
 
 #[test]
@@ -135,18 +182,43 @@ fn huge_counts_are_refused_by_limits() {
         "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
         "nodes": [{"mesh": 0}],
     });
-    let err = import_bytes("huge.gltf", &gltf_with(&data, doc), 1.0, &Limits::default()).unwrap_err();
-    assert!(matches!(err, AssetError::TooLarge { .. } | AssetError::Gltf { .. }), "{err}");
-    let small = Limits { max_file_bytes: 1000, ..Limits::default() };
+    let err =
+        import_bytes("huge.gltf", &gltf_with(&data, doc), 1.0, &Limits::default()).unwrap_err();
+    assert!(
+        matches!(err, AssetError::TooLarge { .. } | AssetError::Gltf { .. }),
+        "{err}"
+    );
+    let small = Limits {
+        max_file_bytes: 1000,
+        ..Limits::default()
+    };
     let err = import_file(&asset("gltf/Fox.glb"), 1.0, &small).unwrap_err();
-    assert!(matches!(err, AssetError::TooLarge { what: "file size", .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            AssetError::TooLarge {
+                what: "file size",
+                ..
+            }
+        ),
+        "{err}"
+    );
 }
 
 #[test]
 fn node_cycles_are_refused() {
     let doc = json!({"nodes": [{"children": [1]}, {"children": [0]}]});
-    let err = import_bytes("cycle.gltf", &gltf_with(&[0; 4], doc), 1.0, &Limits::default()).unwrap_err();
-    assert!(matches!(err, AssetError::Hierarchy { .. } | AssetError::Gltf { .. }), "{err}");
+    let err = import_bytes(
+        "cycle.gltf",
+        &gltf_with(&[0; 4], doc),
+        1.0,
+        &Limits::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(err, AssetError::Hierarchy { .. } | AssetError::Gltf { .. }),
+        "{err}"
+    );
 }
 
 #[test]
@@ -169,10 +241,14 @@ fn synthetic(eight: bool) -> Vec<u8> {
     d.extend(floats(&[0.0, 2.0, 0.0, 0.0, 2.0, 0.0, 0.0, 2.0, 0.0])); // 36: morph deltas (36)
     let joints0: [u8; 12] = [0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0];
     d.extend(joints0); // 72: JOINTS_0 (12)
-    d.extend(floats(&[0.1, 0.1, 0.0, 0.0, 0.3, 0.1, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0])); // 84: WEIGHTS_0 (48)
+    d.extend(floats(&[
+        0.1, 0.1, 0.0, 0.0, 0.3, 0.1, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0,
+    ])); // 84: WEIGHTS_0 (48)
     let joints1: [u8; 12] = [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0];
     d.extend(joints1); // 132: JOINTS_1 (12)
-    d.extend(floats(&[0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0, 0.0])); // 144: WEIGHTS_1 (48)
+    d.extend(floats(&[
+        0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0, 0.0,
+    ])); // 144: WEIGHTS_1 (48)
     d.extend(floats(&[0.0])); // 192: key time
     d.extend(floats(&[1.0, 0.0, 0.0])); // 196: joint 1 translation
     d.extend(floats(&[0.5])); // 208: morph weight
@@ -216,7 +292,15 @@ fn synthetic(eight: bool) -> Vec<u8> {
 #[test]
 fn eight_unnormalised_weights_on_a_morphed_skinned_mesh() {
     let a = import_bytes("synthetic.gltf", &synthetic(true), 1.0, &Limits::default()).unwrap();
-    assert_eq!(a.meshes[0].primitive.influences.as_ref().unwrap().per_vertex(), 8);
+    assert_eq!(
+        a.meshes[0]
+            .primitive
+            .influences
+            .as_ref()
+            .unwrap()
+            .per_vertex(),
+        8
+    );
     assert_eq!(a.morph_target_names, vec![vec!["raise".to_string()]]);
     let pose = evaluate(&a, Some(0), 0.0, SkinningMethod::Linear).unwrap();
     // Weight on joint 1 (translated +1 x) after renormalisation, per vertex:
@@ -228,7 +312,13 @@ fn eight_unnormalised_weights_on_a_morphed_skinned_mesh() {
         assert!((*p - expect).length() < 1e-6, "vertex {v}: {p} vs {expect}");
     }
     // The same file with 4 slots only: other weights, other result.
-    let a4 = import_bytes("synthetic4.gltf", &synthetic(false), 1.0, &Limits::default()).unwrap();
+    let a4 = import_bytes(
+        "synthetic4.gltf",
+        &synthetic(false),
+        1.0,
+        &Limits::default(),
+    )
+    .unwrap();
     let p4 = evaluate(&a4, Some(0), 0.0, SkinningMethod::Linear).unwrap();
     assert!((p4.meshes[0].positions[0] - Vec3::new(0.5, 1.0, 0.0)).length() < 1e-6);
     // DQS agrees with LBS for pure translations.
