@@ -257,6 +257,11 @@ fn main() {
         g.finish();
     }
     c.final_summary();
+    // `cargo test --all-targets` runs this binary without `--bench` (criterion's test mode):
+    // stop here rather than time unoptimised code.
+    if !std::env::args().any(|a| a == "--bench") {
+        return;
+    }
     // Side by side: the same workload through three.js in Node.
     println!(
         "\nrigstream vs three.js AnimationMixer (3 clips, weights 0.5/0.3/0.2, FK, palette), one core:"
