@@ -570,7 +570,7 @@ mod tests {
         let mut short = vec![Transform::IDENTITY; 1];
         let r = sample_clip(&clip, &sk, 0.0, &mut cur, &mut short, &mut []);
         assert!(matches!(r, Err(AnimError::LengthMismatch { .. })));
-        let mut pose = vec![Transform::IDENTITY; 2];
+        let mut pose = [Transform::IDENTITY; 2];
         let r = sample_clip(&clip, &skeleton(1), 0.0, &mut cur, &mut pose[..1], &mut []);
         assert!(matches!(r, Err(AnimError::IndexOutOfRange { .. })));
     }
