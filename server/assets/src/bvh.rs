@@ -18,6 +18,9 @@ enum Channel {
     Rot(usize),
 }
 
+/// Deepest joint nesting accepted (real rigs nest well under 100; the parser recurses).
+pub const MAX_DEPTH: usize = 256;
+
 struct Joint {
     name: String,
     parent: u16,
@@ -131,10 +134,10 @@ pub fn import_bvh(
     tok.expect("HIERARCHY")?;
     let mut joints: Vec<Joint> = Vec::new();
     tok.expect("ROOT")?;
-    parse_joint(&mut tok, &mut joints, NO_PARENT, false)?;
+    parse_joint(&mut tok, &mut joints, NO_PARENT, false, 0)?;
     while tok.peek().is_some_and(|t| t.eq_ignore_ascii_case("ROOT")) {
         tok.next("ROOT")?;
-        parse_joint(&mut tok, &mut joints, NO_PARENT, false)?;
+        parse_joint(&mut tok, &mut joints, NO_PARENT, false, 0)?;
     }
     tok.expect("MOTION")?;
     tok.expect("Frames:")?;
@@ -195,7 +198,16 @@ fn parse_joint(
     joints: &mut Vec<Joint>,
     parent: u16,
     end_site: bool,
+    depth: usize,
 ) -> Result<(), AssetError> {
+    if depth >= MAX_DEPTH {
+        return Err(AssetError::TooLarge {
+            file: tok.file.into(),
+            what: "joint nesting depth",
+            limit: MAX_DEPTH as u64,
+            got: depth as u64 + 1,
+        });
+    }
     let name = if end_site {
         tok.expect("Site")?;
         let p = &joints[parent as usize].name;
@@ -258,10 +270,10 @@ fn parse_joint(
                 joints[index as usize].channels = channels;
             }
             _ if t.eq_ignore_ascii_case("JOINT") && !end_site => {
-                parse_joint(tok, joints, index, false)?;
+                parse_joint(tok, joints, index, false, depth + 1)?;
             }
             _ if t.eq_ignore_ascii_case("End") && !end_site => {
-                parse_joint(tok, joints, index, true)?;
+                parse_joint(tok, joints, index, true, depth + 1)?;
             }
             other => {
                 return Err(tok.err(format!(
