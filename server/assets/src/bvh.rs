@@ -7,7 +7,7 @@
 //! become leaf joints named `<parent>_EndSite`. Lengths are multiplied by `unit_scale`
 //! (metres per file unit).
 
-use rigstream_anim::glam::{DQuat, DVec3, Quat, Vec3};
+use rigstream_anim::glam::{DQuat, DVec3, Quat};
 use rigstream_anim::{Clip, Interpolation, MAX_JOINTS, NO_PARENT, Skeleton, Track, Transform};
 
 use crate::{Asset, AssetError, AssetFormat, Limits};
@@ -393,7 +393,6 @@ fn build(
         0,
     )
     .map_err(anim)?;
-    let _ = Vec3::ZERO;
     Ok(Asset {
         name: name.to_string(),
         format: AssetFormat::Bvh,
@@ -411,6 +410,7 @@ fn build(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rigstream_anim::glam::Vec3;
 
     const TINY: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Yrotation Xrotation Zrotation\n JOINT Leg\n {\n  OFFSET 0 -10 0\n  CHANNELS 3 Xrotation Yrotation Zrotation\n  End Site\n  {\n   OFFSET 0 -10 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3 0 0 0 0 0 0\n1 2 3 90 0 0 45 0 0\n";
 

@@ -303,9 +303,9 @@ fn eight_unnormalised_weights_on_a_morphed_skinned_mesh() {
     );
     assert_eq!(a.morph_target_names, vec![vec!["raise".to_string()]]);
     let pose = evaluate(&a, Some(0), 0.0, SkinningMethod::Linear).unwrap();
-    // Weight on joint 1 (translated +1 x) after renormalisation, per vertex:
-    // v0: (0.1 + 0.2) / 0.4, v1: 0.1 / 0.6 + 0.2... see the JOINTS/WEIGHTS layout above.
-    let w1 = [0.3 / 0.4, (0.1 + 0.0) / 0.4 + 0.0, 0.4 / 0.4];
+    // Weight on joint 1 (translated +1 x) after renormalisation over all 8 slots:
+    // v0: (0.1 + 0.2) / 0.4, v1: 0.1 / 0.4, v2: (0.2 + 0.2) / 0.4.
+    let w1 = [0.3 / 0.4, 0.1 / 0.4, 0.4 / 0.4];
     let base = [Vec3::ZERO, Vec3::X, Vec3::Y];
     for (v, p) in pose.meshes[0].positions.iter().enumerate() {
         let expect = base[v] + Vec3::new(w1[v], 1.0, 0.0);
