@@ -321,7 +321,7 @@ fn print_summary(asset: &Asset) {
 }
 
 /// Writes a line to stdout; a closed pipe (`| head`) is not an error worth a panic.
-fn emit(line: &str) {
+pub(crate) fn emit(line: &str) {
     use std::io::Write as _;
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "{line}");

@@ -3,9 +3,11 @@
 //! ```text
 //! cargo run -p rigstream-cli -- asset inspect assets/Fox.glb --json
 //! cargo run -p rigstream-cli -- asset pose assets/Fox.glb --clip Walk --time 0.3 --json
+//! cargo run -p rigstream-cli -- codec bench tests/assets/bvh/cmu_02_01_walk.bvh --unit-scale 0.0564 --hz 60 --profile exact
 //! ```
 
 mod asset_cmd;
+mod codec_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -22,12 +24,16 @@ enum Command {
     /// Inspect and pose asset files (glTF, GLB, BVH).
     #[command(subcommand)]
     Asset(asset_cmd::AssetCommand),
+    /// Encode, decode and measure pose streams.
+    #[command(subcommand)]
+    Codec(codec_cmd::CodecCommand),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Asset(cmd) => asset_cmd::run(cmd),
+        Command::Codec(cmd) => codec_cmd::run(cmd),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,521 @@
+//! The encoder of one delta chain: quantises each pose against the *decoded* parent
+//! (error compensation) and writes a keyframe or a delta.
+
+use std::sync::Arc;
+
+use rigstream_anim::Transform;
+use rigstream_anim::glam::{Quat, Vec3, Vec4};
+
+use crate::CodecError;
+use crate::bits::BitWriter;
+use crate::bytes::put_varint;
+use crate::layout::{Layout, NodeLayout, Profile};
+use crate::quant::{
+    FINE_BITS, dequantise_linear, dequantise_rotation, grid_position, quantise_linear,
+    rotation_index,
+};
+use crate::state::{
+    ChannelMap, FRAME_VERSION, FrameKind, State, groups, write_delta, write_keyframe,
+};
+
+/// One character's pose at one tick, as the simulation produces it.
+#[derive(Debug, Clone, Copy)]
+pub struct PoseRef<'a> {
+    /// The character's world transform.
+    pub world: Transform,
+    /// Local joint transforms, one per joint of the layout.
+    pub local: &'a [Transform],
+    /// Morph weights, one per weight of the layout.
+    pub morph: &'a [f32],
+    /// Ragdoll/physics blend weight (ignored unless the layout codes it).
+    pub physics: f32,
+}
+
+/// Tolerance for a channel the layout does not code to still count as its default (per
+/// component; for rotations about that many radians).
+const UNCODED_TOLERANCE: f32 = 1e-6;
+
+/// Largest component difference of two quaternions as rotations (sign aligned).
+pub(crate) fn quat_distance(a: Quat, b: Quat) -> f32 {
+    let (a, b) = (a.normalize(), b.normalize());
+    let b = if a.dot(b) < 0.0 { -b } else { b };
+    (Vec4::from(a) - Vec4::from(b)).abs().max_element()
+}
+
+#[derive(Debug, Clone)]
+struct Scratch {
+    orig_rot: Vec<Quat>,
+    orig_pos: Vec<Vec3>,
+    orig_scale: Vec<Vec3>,
+    dec_rot: Vec<Quat>,
+    dec_pos: Vec<Vec3>,
+    dec_scale: Vec<Vec3>,
+    x_new: Vec<i32>,
+    rot_res: Vec<i32>,
+    idx_new: Vec<u8>,
+    escape: Vec<bool>,
+    refine: Vec<bool>,
+    raw_new: Vec<f32>,
+}
+
+/// Encodes a sequence of poses of one character into frames. One encoder per chain
+/// (character × profile × rate × joint subset); its output bytes are shared by every
+/// subscriber on the chain.
+#[derive(Debug, Clone)]
+pub struct Encoder {
+    layout: Arc<Layout>,
+    map: ChannelMap,
+    groups: Vec<(u32, u8, Option<u16>)>,
+    state: State,
+    tick: Option<u64>,
+    scratch: Scratch,
+    refinements: u64,
+}
+
+/// Most quantisation passes per frame before every rotation is sent exactly.
+const MAX_PASSES: usize = 3;
+/// The encoder's own error check runs against this fraction of the bound, leaving room for
+/// f32 rounding between its estimate and an f64 measurement.
+const CHECK_FRACTION: f32 = 0.98;
+
+impl Encoder {
+    /// A fresh chain on `layout`; its first frame will be a keyframe.
+    pub fn new(layout: Arc<Layout>) -> Self {
+        let map = ChannelMap::new(&layout);
+        let n = layout.nodes.len();
+        let scratch = Scratch {
+            orig_rot: vec![Quat::IDENTITY; n],
+            orig_pos: vec![Vec3::ZERO; n],
+            orig_scale: vec![Vec3::ONE; n],
+            dec_rot: vec![Quat::IDENTITY; n],
+            dec_pos: vec![Vec3::ZERO; n],
+            dec_scale: vec![Vec3::ONE; n],
+            x_new: vec![0; map.scalars],
+            rot_res: vec![0; map.scalars],
+            idx_new: vec![0; n],
+            escape: vec![false; n],
+            refine: vec![false; n],
+            raw_new: vec![0.0; map.raw_len],
+        };
+        Self {
+            refinements: 0,
+            groups: groups(&layout, &map),
+            state: State::new(&layout, &map),
+            tick: None,
+            layout,
+            map,
+            scratch,
+        }
+    }
+
+    /// The chain's layout.
+    pub fn layout(&self) -> &Arc<Layout> {
+        &self.layout
+    }
+
+    /// The tick of the last encoded frame.
+    pub fn tick(&self) -> Option<u64> {
+        self.tick
+    }
+
+    /// How many joint-frames were refined (sent exactly) to keep the error bound.
+    pub fn refinements(&self) -> u64 {
+        self.refinements
+    }
+
+    /// Forgets the chain: the next frame is a keyframe.
+    pub fn reset(&mut self) {
+        self.tick = None;
+    }
+
+    /// Encodes `pose` at `tick`, appending the frame to `out`: a keyframe when the chain is
+    /// fresh, else a delta against the last encoded tick (raw frames for the raw profile).
+    ///
+    /// # Errors
+    /// [`CodecError::PoseMismatch`] when the pose does not fit the layout (lengths, an
+    /// uncoded channel away from its default, a tick not after the last);
+    /// [`CodecError::Unrepresentable`] for non-finite or out-of-range values. On error the
+    /// chain is unchanged and nothing is appended.
+    pub fn encode(
+        &mut self,
+        tick: u64,
+        pose: &PoseRef<'_>,
+        out: &mut Vec<u8>,
+    ) -> Result<FrameKind, CodecError> {
+        if let Some(last) = self.tick
+            && tick <= last
+        {
+            return Err(CodecError::PoseMismatch(format!(
+                "tick {tick} is not after the last encoded tick {last}"
+            )));
+        }
+        self.check_pose(pose)?;
+        self.scratch.refine.fill(false);
+        for pass in 0..=MAX_PASSES {
+            if pass == MAX_PASSES {
+                self.scratch.refine.fill(true);
+            }
+            self.quantise(pose)?;
+            if self.layout.profile == Profile::Raw || !self.mark_violations() {
+                break;
+            }
+        }
+        let layout = &*self.layout;
+        if layout.profile == Profile::Raw {
+            out.push(FRAME_VERSION << 4 | FrameKind::Raw as u8);
+            for v in &self.scratch.raw_new {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            self.state.raw.copy_from_slice(&self.scratch.raw_new);
+            self.tick = Some(tick);
+            return Ok(FrameKind::Raw);
+        }
+        let kind = match self.tick {
+            None => {
+                let s = &mut self.state;
+                s.x.copy_from_slice(&self.scratch.x_new);
+                s.v.fill(0);
+                s.rice.fill(crate::bits::RiceState::INITIAL);
+                s.idx.copy_from_slice(&self.scratch.idx_new);
+                out.push(FRAME_VERSION << 4 | FrameKind::Keyframe as u8);
+                let mut w = BitWriter::new(out);
+                write_keyframe(layout, &self.map, &self.state, &mut w);
+                w.finish();
+                FrameKind::Keyframe
+            }
+            Some(last) => {
+                out.push(FRAME_VERSION << 4 | FrameKind::Delta as u8);
+                put_varint(out, tick - last);
+                let mut w = BitWriter::new(out);
+                write_delta(
+                    &self.groups,
+                    &mut self.state,
+                    &self.scratch.x_new,
+                    &self.scratch.rot_res,
+                    &self.scratch.idx_new,
+                    &self.scratch.escape,
+                    &mut w,
+                );
+                w.finish();
+                FrameKind::Delta
+            }
+        };
+        self.tick = Some(tick);
+        Ok(kind)
+    }
+
+    /// Appends a keyframe of the chain's state at its last tick: a decoder that starts from
+    /// it can apply the chain's following deltas (for subscribers that join or resync).
+    ///
+    /// # Errors
+    /// [`CodecError::PoseMismatch`] before the first frame.
+    pub fn keyframe(&self, out: &mut Vec<u8>) -> Result<FrameKind, CodecError> {
+        if self.tick.is_none() {
+            return Err(CodecError::PoseMismatch("no frame encoded yet".into()));
+        }
+        if self.layout.profile == Profile::Raw {
+            out.push(FRAME_VERSION << 4 | FrameKind::Raw as u8);
+            for v in &self.state.raw {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            return Ok(FrameKind::Raw);
+        }
+        out.push(FRAME_VERSION << 4 | FrameKind::Keyframe as u8);
+        let mut w = BitWriter::new(out);
+        write_keyframe(&self.layout, &self.map, &self.state, &mut w);
+        w.finish();
+        Ok(FrameKind::Keyframe)
+    }
+
+    /// Marks for refinement every joint on the chain above a node whose virtual vertices
+    /// (estimated as `|Δp| + 2·3 cm·|Δq|`, which bounds them) exceed the bound. Returns
+    /// whether any did.
+    fn mark_violations(&mut self) -> bool {
+        let layout = &*self.layout;
+        let limit = layout.bound_m * CHECK_FRACTION;
+        let sc = &mut self.scratch;
+        let mut any = false;
+        for k in 0..layout.nodes.len() {
+            let dp = (sc.dec_pos[k] - sc.orig_pos[k]).length();
+            let (a, b) = (sc.dec_rot[k], sc.orig_rot[k]);
+            let b = if a.dot(b) < 0.0 { -b } else { b };
+            let dq = (Vec4::from(a) - Vec4::from(b)).length();
+            if dp + 2.0 * crate::layout::VIRTUAL_VERTEX_M * dq > limit {
+                any = true;
+                let mut j = k;
+                loop {
+                    let node = &layout.nodes[j];
+                    if node.channels.rotation && !sc.refine[j] {
+                        sc.refine[j] = true;
+                        self.refinements += 1;
+                    }
+                    if node.parent == rigstream_anim::NO_PARENT
+                        || (node.channels.rotation && node.channels.translation)
+                    {
+                        break;
+                    }
+                    j = node.parent as usize;
+                }
+            }
+        }
+        any
+    }
+
+    fn check_pose(&self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+        let layout = &*self.layout;
+        let joints = layout.joint_count();
+        if pose.local.len() != joints || pose.morph.len() != layout.morph_defaults.len() {
+            return Err(CodecError::PoseMismatch(format!(
+                "pose has {} joints and {} morph weights; the layout has {} and {}",
+                pose.local.len(),
+                pose.morph.len(),
+                joints,
+                layout.morph_defaults.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Quantises `pose` into the scratch buffers, compensating each joint for the decoded
+    /// error of its parent; rotations marked in `refine` are sent exactly.
+    #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
+    fn quantise(&mut self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+        let layout = &*self.layout;
+        let raw = layout.profile == Profile::Raw;
+        let sc = &mut self.scratch;
+        for (k, node) in layout.nodes.iter().enumerate() {
+            let local = if k == 0 {
+                &pose.world
+            } else {
+                &pose.local[k - 1]
+            };
+            if raw {
+                raw_node(
+                    k,
+                    node,
+                    local,
+                    &mut sc.raw_new[self.map.raw_first[k] as usize..],
+                )?;
+                continue;
+            }
+            let (pr_o, pp_o, ps_o, pr_d, pp_d, ps_d) = if node.parent == rigstream_anim::NO_PARENT {
+                (
+                    Quat::IDENTITY,
+                    Vec3::ZERO,
+                    Vec3::ONE,
+                    Quat::IDENTITY,
+                    Vec3::ZERO,
+                    Vec3::ONE,
+                )
+            } else {
+                let p = node.parent as usize;
+                (
+                    sc.orig_rot[p],
+                    sc.orig_pos[p],
+                    sc.orig_scale[p],
+                    sc.dec_rot[p],
+                    sc.dec_pos[p],
+                    sc.dec_scale[p],
+                )
+            };
+            if !local.is_finite() {
+                return Err(unrepresentable(k, "transform", "not finite"));
+            }
+            let rotation = if (local.rotation.length_squared() - 1.0).abs() > 1e-5 {
+                local.rotation.normalize()
+            } else {
+                local.rotation
+            };
+            sc.orig_rot[k] = pr_o * rotation;
+            sc.orig_pos[k] = pp_o + pr_o * (ps_o * local.translation);
+            sc.orig_scale[k] = ps_o * local.scale;
+            let mut c = self.map.node_first[k] as usize;
+            let dec_local_rot = if node.channels.rotation {
+                let target = pr_d.conjugate() * sc.orig_rot[k];
+                let fresh = self.tick.is_none();
+                let prev_idx = (!fresh).then(|| self.state.idx[k]);
+                let (idx, sign) = rotation_index(target, prev_idx);
+                let g = grid_position(target, idx, sign, FINE_BITS);
+                let max = (1i32 << FINE_BITS) - 1;
+                let mut escape = fresh || sc.refine[k] || prev_idx != Some(idx);
+                if !escape {
+                    // DPCM on the fine grid: the residual against the prediction, rounded to
+                    // the joint's step m.
+                    let shift = FINE_BITS - node.rot_bits;
+                    let inv_m = 1.0 / (1i32 << shift) as f32;
+                    for a in 0..3 {
+                        let pred = self.state.x[c + a].wrapping_add(self.state.v[c + a]);
+                        let d = (g[a] - pred as f32) * inv_m;
+                        let r = (d + 0.5f32.copysign(d)) as i32;
+                        let x = pred.wrapping_add(r << shift);
+                        if !(0..=max).contains(&x) || d.abs() > (1 << 24) as f32 {
+                            escape = true;
+                            break;
+                        }
+                        sc.rot_res[c + a] = r;
+                        sc.x_new[c + a] = x;
+                    }
+                }
+                if escape {
+                    for a in 0..3 {
+                        sc.x_new[c + a] = ((g[a] + 0.5) as i32).clamp(0, max);
+                    }
+                }
+                sc.escape[k] = escape;
+                sc.idx_new[k] = idx;
+                let ints = [sc.x_new[c], sc.x_new[c + 1], sc.x_new[c + 2]];
+                c += 3;
+                dequantise_rotation(idx, ints, FINE_BITS)
+            } else {
+                sc.escape[k] = false;
+                if local.rotation != node.default.rotation {
+                    check_default_rotation(k, local.rotation, node.default.rotation)?;
+                }
+                node.default.rotation
+            };
+            sc.dec_rot[k] = pr_d * dec_local_rot;
+            let dec_t = if node.channels.translation {
+                let target = (pr_d.conjugate() * (sc.orig_pos[k] - pp_d)) / ps_d;
+                let mut d = [0f32; 3];
+                for a in 0..3 {
+                    let (o, s) = (node.default.translation[a], node.trans_step);
+                    let i = quantise_linear(target[a], o, s).ok_or_else(|| {
+                        unrepresentable(k, "translation", "beyond ±2^30 grid steps")
+                    })?;
+                    sc.x_new[c] = i;
+                    d[a] = dequantise_linear(i, o, s);
+                    c += 1;
+                }
+                Vec3::from_array(d)
+            } else {
+                if local.translation != node.default.translation {
+                    check_default_vec(
+                        k,
+                        "translation",
+                        local.translation,
+                        node.default.translation,
+                    )?;
+                }
+                node.default.translation
+            };
+            sc.dec_pos[k] = pp_d + pr_d * (ps_d * dec_t);
+            let dec_s = if node.channels.scale {
+                let target = sc.orig_scale[k] / ps_d;
+                let mut d = [0f32; 3];
+                for a in 0..3 {
+                    let (o, s) = (node.default.scale[a], node.scale_step);
+                    let i = quantise_linear(target[a], o, s)
+                        .ok_or_else(|| unrepresentable(k, "scale", "beyond ±2^30 grid steps"))?;
+                    sc.x_new[c] = i;
+                    d[a] = dequantise_linear(i, o, s);
+                    c += 1;
+                }
+                Vec3::from_array(d)
+            } else {
+                if local.scale != node.default.scale {
+                    check_default_vec(k, "scale", local.scale, node.default.scale)?;
+                }
+                node.default.scale
+            };
+            sc.dec_scale[k] = ps_d * dec_s;
+        }
+        let weights = pose
+            .morph
+            .iter()
+            .zip(&layout.morph_defaults)
+            .map(|(w, d)| (*w, *d, layout.morph_step, "morph weight"))
+            .chain(layout.physics.then_some((
+                pose.physics,
+                0.0,
+                layout.physics_step,
+                "physics weight",
+            )));
+        let first = if raw {
+            self.map.raw_morph_first
+        } else {
+            self.map.morph_first
+        } as usize;
+        for (i, (w, d, step, what)) in weights.enumerate() {
+            if !w.is_finite() {
+                return Err(CodecError::Unrepresentable {
+                    what: format!("{what} {i}"),
+                    why: "not finite".into(),
+                });
+            }
+            if raw {
+                sc.raw_new[first + i] = w;
+            } else {
+                sc.x_new[first + i] =
+                    quantise_linear(w, d, step).ok_or_else(|| CodecError::Unrepresentable {
+                        what: format!("{what} {i}"),
+                        why: "beyond ±2^30 grid steps".into(),
+                    })?;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn raw_node(k: usize, node: &NodeLayout, t: &Transform, out: &mut [f32]) -> Result<(), CodecError> {
+    if !t.is_finite() {
+        return Err(unrepresentable(k, "transform", "not finite"));
+    }
+    let mut o = 0;
+    if node.channels.rotation {
+        out[..4].copy_from_slice(&t.rotation.to_array());
+        o = 4;
+    } else {
+        check_default_rotation(k, t.rotation, node.default.rotation)?;
+    }
+    if node.channels.translation {
+        out[o..o + 3].copy_from_slice(&t.translation.to_array());
+        o += 3;
+    } else {
+        check_default_vec(k, "translation", t.translation, node.default.translation)?;
+    }
+    if node.channels.scale {
+        out[o..o + 3].copy_from_slice(&t.scale.to_array());
+    } else {
+        check_default_vec(k, "scale", t.scale, node.default.scale)?;
+    }
+    Ok(())
+}
+
+fn node_name(k: usize) -> String {
+    if k == 0 {
+        "world transform".into()
+    } else {
+        format!("joint {}", k - 1)
+    }
+}
+
+fn unrepresentable(k: usize, what: &str, why: &str) -> CodecError {
+    CodecError::Unrepresentable {
+        what: format!("{what} of {}", node_name(k)),
+        why: why.into(),
+    }
+}
+
+#[cold]
+fn check_default_rotation(k: usize, q: Quat, d: Quat) -> Result<(), CodecError> {
+    if q == d || quat_distance(q, d) <= UNCODED_TOLERANCE {
+        Ok(())
+    } else {
+        Err(CodecError::PoseMismatch(format!(
+            "rotation of {} moved but the layout does not code it; build the layout with that channel",
+            node_name(k)
+        )))
+    }
+}
+
+#[cold]
+fn check_default_vec(k: usize, what: &str, v: Vec3, d: Vec3) -> Result<(), CodecError> {
+    if v == d || (v - d).abs().max_element() <= UNCODED_TOLERANCE * d.abs().max_element().max(1.0) {
+        Ok(())
+    } else {
+        Err(CodecError::PoseMismatch(format!(
+            "{what} of {} moved but the layout does not code it; build the layout with that channel",
+            node_name(k)
+        )))
+    }
+}

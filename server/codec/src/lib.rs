@@ -1,0 +1,39 @@
+//! rigstream's pose stream codec.
+//!
+//! What goes over the wire per character per tick is its *local* pose (joint rotations,
+//! and translations/scales where animated), its world transform, morph weights and a
+//! physics blend weight; the client rebuilds the bone palette (model × inverse bind) with
+//! one multiply per joint. Local rotations are smooth and small-ranged, so they quantise and
+//! predict far better than 3×4 matrices (12 floats with redundant, correlated entries).
+//!
+//! - [`Layout`]: which channels are coded and how precisely, chosen per joint from the
+//!   skeleton's geometry so the profile's error bound holds in world space.
+//! - [`Encoder`] / [`Decoder`]: one delta chain — a keyframe, then deltas (second-order
+//!   prediction, adaptive Rice codes). Any tick's state can be re-sent as a keyframe.
+//! - [`StreamFile`]: a chain on disk (`.rgst`), for tools and the test vectors.
+//! - [`ErrorStats`]: the virtual-vertex error metric.
+//!
+//! The format, operation by operation, is in `docs/wire-format.md`; the Python
+//! (`clients/python`) and TypeScript (`clients/web`) decoders follow it to the bit.
+
+pub mod baseline;
+pub mod bits;
+pub mod bytes;
+pub mod clip_stream;
+pub mod decoder;
+pub mod encoder;
+mod error;
+pub mod layout;
+pub mod metric;
+pub mod quant;
+mod state;
+pub mod stream_file;
+
+pub use clip_stream::{SampledPoses, channels_from_clip, encode_poses, sample_at_rate};
+pub use decoder::{DecodedPose, Decoder};
+pub use encoder::{Encoder, PoseRef};
+pub use error::CodecError;
+pub use layout::{Channels, Layout, LayoutSpec, NodeLayout, Profile};
+pub use metric::{ErrorStats, ErrorSummary};
+pub use state::{FRAME_VERSION, FrameKind, MAX_FRAME_BYTES};
+pub use stream_file::StreamFile;
