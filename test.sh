@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Runs every rigstream test: formatting and lints, Rust unit and integration tests, the
-# three.js and BVH reference comparisons. Installs what it needs first (idempotent), so a
+# Runs every rigstream test: formatting and lints (Rust, Python, TypeScript), Rust unit and
+# integration tests, the three.js and BVH reference comparisons, and the Python and
+# TypeScript stream decoders against the shared vectors. Installs what it needs first (idempotent), so a
 # fresh Debian machine with Rust, Python and Node needs nothing else.
 #
 #   ./test.sh
@@ -16,17 +17,27 @@ fi
 
 step "python environment (.venv)"
 if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
-if ! .venv/bin/python -c 'import numpy, pytest, bvh' 2>/dev/null; then
+if ! .venv/bin/python -c 'import numpy, pytest, bvh, rigstream' 2>/dev/null || [ ! -x .venv/bin/ruff ]; then
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
 fi
 
-step "node packages (tests/threejs)"
+step "node packages (tests/threejs, clients/web)"
 if [ ! -d tests/threejs/node_modules/three ]; then
   (cd tests/threejs && npm ci --no-audit --no-fund --loglevel=error)
+fi
+if [ ! -x clients/web/node_modules/.bin/tsc ]; then
+  (cd clients/web && npm ci --no-audit --no-fund --loglevel=error)
 fi
 
 step "cargo fmt --check"
 cargo fmt --all -- --check
+
+step "ruff (Python lint and format)"
+.venv/bin/ruff check clients/python tests
+.venv/bin/ruff format --check clients/python tests
+
+step "tsc --noEmit (TypeScript)"
+(cd clients/web && npx tsc -p . --noEmit)
 
 step "cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
@@ -46,6 +57,10 @@ node --test tests/threejs/
 
 step "BVH reference comparison (pytest)"
 .venv/bin/python -m pytest -q tests/bvh
+
+step "stream decoders: Python and TypeScript against tests/vectors"
+.venv/bin/python -m pytest -q clients/python/tests
+(cd clients/web && npm test --silent)
 
 echo
 echo "all rigstream tests passed"

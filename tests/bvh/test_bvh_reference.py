@@ -101,15 +101,23 @@ def test_joint_world_positions_match_reference(path: Path) -> None:
     frames = mocap.nframes
     worst = 0.0
     checked = 0
-    for frame in sorted({0, 1, frames // 3, frames // 2, (4 * frames) // 5, frames - 1}):
+    for frame in sorted(
+        {0, 1, frames // 3, frames // 2, (4 * frames) // 5, frames - 1}
+    ):
         ref = reference_world_positions(mocap, frame)
         ours = rigstream_pose(path, frame * mocap.frame_time)
-        positions = {j["name"]: np.array(j["world"][12:15]) for j in ours["joints"] if not j["end_site"]}
+        positions = {
+            j["name"]: np.array(j["world"][12:15])
+            for j in ours["joints"]
+            if not j["end_site"]
+        }
         assert set(positions) == set(ref), "same joint names"
         for name, p in positions.items():
             d = float(np.linalg.norm(p - ref[name])) / height
             worst = max(worst, d)
-            assert d <= TOLERANCE, f"{path.name} frame {frame}: {name} off by {d:.3g} of the height"
+            assert d <= TOLERANCE, (
+                f"{path.name} frame {frame}: {name} off by {d:.3g} of the height"
+            )
         checked += 1
     print(f"{path.name}: {checked} frames, worst {worst:.3g} of skeleton height")
     assert checked >= 5

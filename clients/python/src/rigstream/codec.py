@@ -1,0 +1,657 @@
+"""Decoder of rigstream pose streams (``.rgst`` files and the per-character frames the
+service streams), bit-exact with the Rust decoder in ``server/codec``.
+
+The format is specified in ``docs/wire-format.md``. Bit parsing is sequential (Rice codes
+are variable-length), so it runs in Python; the dequantisation of every frame and joint at
+once is vectorised with numpy in float32, with the same operations in the same order as the
+Rust decoder, so decoded values agree to the bit.
+
+Every failure is a :class:`CodecError` with a stable ``code`` shared with the other
+decoders: ``truncated``, ``bad_magic``, ``unsupported_version``, ``limit_exceeded``,
+``malformed``, ``out_of_sequence``.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "CodecError",
+    "Decoder",
+    "Layout",
+    "NodeLayout",
+    "Stream",
+    "decode_stream",
+    "read_stream",
+]
+
+LAYOUT_VERSION = 1
+FRAME_VERSION = 1
+FILE_VERSION = 1
+MAGIC = b"RGST"
+MAX_NODES = 1025
+MAX_MORPH_WEIGHTS = 1024
+MAX_FRAME_BYTES = 1 << 20
+MAX_STREAM_FRAMES = 1 << 20
+MAX_NAME_BYTES = 256
+FINE_BITS = 24
+ROT_BITS_RANGE = (4, 24)
+RICE_ESCAPE = 16
+MAX_RICE_K = 24
+RICE_SAMPLE_CAP = 1 << 20
+RICE_WINDOW = 8
+REINDEX = 0xFFFF_FFFF
+NO_PARENT = 0xFFFF
+PROFILES = {0: "raw", 1: "exact", 2: "preview"}
+
+_F32 = np.float32
+HALF_RANGE = _F32(0.70710677)  # 1/sqrt(2) rounded to f32
+# sqrt(2) / (2^24 - 1) computed in f32, as the Rust decoder does.
+FINE_STEP = _F32(_F32(2.0) * HALF_RANGE) / _F32((1 << FINE_BITS) - 1)
+
+
+class CodecError(ValueError):
+    """A stream or frame the decoder refuses. ``code`` names the kind of failure."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(f"{code}: {message}")
+        self.code = code
+
+
+def _wrap(v: int) -> int:
+    """Two's-complement wrap to i32, as Rust's ``wrapping_*`` arithmetic."""
+    return ((v + 0x8000_0000) & 0xFFFF_FFFF) - 0x8000_0000
+
+
+def _unzigzag(u: int) -> int:
+    return (u >> 1) ^ -(u & 1)
+
+
+def _f32(bits: int) -> float:
+    return struct.unpack("<f", struct.pack("<I", bits))[0]
+
+
+class _ByteReader:
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+        self.pos = 0
+
+    def remaining(self) -> int:
+        return len(self.data) - self.pos
+
+    def take(self, n: int, what: str) -> bytes:
+        if n > self.remaining():
+            raise CodecError("truncated", f"{what} needs more bytes than are left")
+        out = self.data[self.pos : self.pos + n]
+        self.pos += n
+        return out
+
+    def u8(self, what: str) -> int:
+        return self.take(1, what)[0]
+
+    def u16(self, what: str) -> int:
+        return int.from_bytes(self.take(2, what), "little")
+
+    def u32(self, what: str) -> int:
+        return int.from_bytes(self.take(4, what), "little")
+
+    def f32(self, what: str) -> float:
+        return _f32(self.u32(what))
+
+    def varint(self, what: str) -> int:
+        v = 0
+        for i in range(10):
+            b = self.u8(what)
+            if i == 9 and b > 1:
+                raise CodecError("malformed", f"{what}: varint overflows 64 bits")
+            v |= (b & 0x7F) << (7 * i)
+            if b & 0x80 == 0:
+                return v
+        raise CodecError("malformed", f"{what}: varint longer than 10 bytes")
+
+
+class _BitReader:
+    """Least-significant-bit-first reader over a payload (bit i is byte[i//8] >> i%8)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.value = int.from_bytes(data, "little")
+        self.total = 8 * len(data)
+        self.pos = 0
+
+    def read(self, n: int) -> int:
+        if n == 0:
+            return 0
+        if self.pos + n > self.total:
+            raise CodecError("truncated", "frame bits end early")
+        v = (self.value >> self.pos) & ((1 << n) - 1)
+        self.pos += n
+        return v
+
+    def rice(self, k: int) -> int:
+        avail = self.total - self.pos
+        full = (1 << RICE_ESCAPE) - 1
+        window = (self.value >> self.pos) & full
+        # Trailing ones: the lowest zero bit of the window, isolated.
+        ones = RICE_ESCAPE if window == full else (~window & (window + 1)).bit_length() - 1
+        ones = min(ones, avail)
+        if ones >= RICE_ESCAPE:
+            self.pos += RICE_ESCAPE
+            return self.read(32)
+        if ones == avail:
+            raise CodecError("truncated", "frame bits end inside a Rice code")
+        self.pos += ones + 1
+        low = self.read(k)
+        return (ones << k) | low
+
+    def uvar(self) -> int:
+        n = self.read(6)
+        if n <= 1:
+            return n
+        if n > 32:
+            raise CodecError("malformed", f"integer length {n} is over 32 bits")
+        return (1 << (n - 1)) | self.read(n - 1)
+
+    def finish(self) -> None:
+        left = self.total - self.pos
+        if left >= 8:
+            raise CodecError("malformed", f"{left // 8} unused bytes after the frame payload")
+        if self.value >> self.pos:
+            raise CodecError("malformed", "non-zero padding bits")
+
+
+def _rice_k(a: int, n: int) -> int:
+    k = 0
+    while k < MAX_RICE_K and (n << k) < a:
+        k += 1
+    return k
+
+
+@dataclass(frozen=True)
+class NodeLayout:
+    """One node of a layout (node 0 is the world transform)."""
+
+    parent: int
+    rotation: bool
+    translation: bool
+    scale: bool
+    default: tuple[float, ...]  # t xyz, r xyzw, s xyz (as f32 values)
+    default_bits: tuple[int, ...]  # the same as raw f32 bit patterns
+    rot_bits: int
+    trans_step: float
+    scale_step: float
+
+    @property
+    def scalar_count(self) -> int:
+        return 3 * (int(self.rotation) + int(self.translation) + int(self.scale))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What a stream codes and how precisely (see ``docs/wire-format.md``)."""
+
+    profile: str
+    bound_m: float
+    nodes: list[NodeLayout]
+    morph_defaults: list[int]  # f32 bit patterns
+    morph_step: float
+    physics: bool
+    physics_step: float
+
+    @property
+    def joint_count(self) -> int:
+        return len(self.nodes) - 1
+
+    @staticmethod
+    def read(r: _ByteReader) -> Layout:
+        version = r.u8("layout version")
+        if version == 0 or version > LAYOUT_VERSION:
+            raise CodecError(
+                "unsupported_version", f"layout version {version}; this decoder reads 1..=1"
+            )
+        pbyte = r.u8("layout profile")
+        if pbyte not in PROFILES:
+            raise CodecError("malformed", f"unknown profile {pbyte}")
+        profile = PROFILES[pbyte]
+        bound = r.f32("layout bound")
+        count = r.u16("node count")
+        if count == 0 or count > MAX_NODES:
+            raise CodecError("limit_exceeded", f"node count is {count}, over the limit")
+        raw = profile == "raw"
+        nodes: list[NodeLayout] = []
+        for i in range(count):
+            parent = r.u16("node parent")
+            ok = parent == NO_PARENT if i == 0 else parent < i
+            if not ok:
+                raise CodecError("malformed", f"node {i} has parent {parent}")
+            flags = r.u8("node channels")
+            if flags > 7:
+                raise CodecError("malformed", f"node {i}: channel flags {flags}")
+            bits = tuple(r.u32("node default") for _ in range(10))
+            vals = tuple(_f32(b) for b in bits)
+            if any(not math.isfinite(v) for v in vals):
+                raise CodecError("malformed", f"node {i}: non-finite default")
+            q = np.array(vals[3:7], dtype=np.float32)
+            length = float(np.sqrt(np.dot(q, q)))
+            if abs(length - 1.0) > 1e-3:
+                raise CodecError("malformed", f"node {i}: default rotation is not unit length")
+            rot_bits = r.u8("rotation bits")
+            trans_step = r.f32("translation step")
+            scale_step = r.f32("scale step")
+            rot, trans, scl = bool(flags & 1), bool(flags & 2), bool(flags & 4)
+            if rot and not raw:
+                bits_ok = ROT_BITS_RANGE[0] <= rot_bits <= ROT_BITS_RANGE[1]
+            else:
+                bits_ok = rot_bits == 0
+
+            def step_ok(on: bool, s: float) -> bool:
+                if on and not raw:
+                    return math.isfinite(s) and s > 0.0
+                return s == 0.0
+
+            if not bits_ok or not step_ok(trans, trans_step) or not step_ok(scl, scale_step):
+                raise CodecError(
+                    "malformed", f"node {i}: precision fields do not match its channels"
+                )
+            nodes.append(
+                NodeLayout(parent, rot, trans, scl, vals, bits, rot_bits, trans_step, scale_step)
+            )
+        morph_count = r.u16("morph count")
+        if morph_count > MAX_MORPH_WEIGHTS:
+            raise CodecError("limit_exceeded", f"morph weight count is {morph_count}")
+        morph_step = r.f32("morph step")
+        morph_defaults: list[int] = []
+        for _ in range(morph_count):
+            b = r.u32("morph default")
+            if not math.isfinite(_f32(b)):
+                raise CodecError("malformed", "non-finite morph default")
+            morph_defaults.append(b)
+        flag = r.u8("physics flag")
+        if flag > 1:
+            raise CodecError("malformed", f"physics flag {flag}")
+        physics_step = r.f32("physics step")
+        if raw:
+            steps_ok = morph_step == 0.0 and physics_step == 0.0
+        else:
+            steps_ok = (
+                math.isfinite(morph_step)
+                and morph_step > 0.0
+                and math.isfinite(physics_step)
+                and physics_step > 0.0
+            )
+        if not steps_ok:
+            raise CodecError("malformed", "morph or physics step does not fit the profile")
+        return Layout(profile, bound, nodes, morph_defaults, morph_step, flag == 1, physics_step)
+
+
+@dataclass
+class _State:
+    x: list[int]
+    v: list[int]
+    a: list[int]
+    n: list[int]
+    idx: list[int]
+    active: list[bool]
+    raw: list[float]
+
+    def copy(self) -> _State:
+        return _State(
+            self.x[:], self.v[:], self.a[:], self.n[:], self.idx[:], self.active[:], self.raw[:]
+        )
+
+
+class Decoder:
+    """Decodes the frames of one chain. Feed frames with :meth:`decode`; read the held
+    state's grid indices with :meth:`snapshot` or decode whole files with
+    :func:`decode_stream`."""
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self.node_first: list[int] = []
+        self.raw_first: list[int] = []
+        s = r = 0
+        for n in layout.nodes:
+            self.node_first.append(s)
+            self.raw_first.append(r)
+            s += n.scalar_count
+            r += n.scalar_count + int(n.rotation)
+        self.morph_first = s
+        self.raw_morph_first = r
+        self.scalars = s + len(layout.morph_defaults) + int(layout.physics)
+        self.raw_len = r + len(layout.morph_defaults) + int(layout.physics)
+        # Groups: (first scalar, count, node with coded rotation or None).
+        self.groups: list[tuple[int, int, int | None]] = []
+        for i, n in enumerate(layout.nodes):
+            if n.scalar_count:
+                self.groups.append((self.node_first[i], n.scalar_count, i if n.rotation else None))
+        for c in range(self.morph_first, self.scalars):
+            self.groups.append((c, 1, None))
+        self.raw = layout.profile == "raw"
+        self.tick: int | None = None
+        self.state = self._fresh()
+
+    def _fresh(self) -> _State:
+        m = 0 if self.raw else self.scalars
+        return _State(
+            [0] * m,
+            [0] * m,
+            [1] * m,
+            [1] * m,
+            [0] * len(self.layout.nodes),
+            [False] * (0 if self.raw else len(self.groups)),
+            [0.0] * (self.raw_len if self.raw else 0),
+        )
+
+    def decode(self, tick: int, frame: bytes) -> str:
+        """Applies the frame for ``tick``; returns its kind (``keyframe``, ``delta``,
+        ``raw``). On error the held frame is unchanged."""
+        if len(frame) > MAX_FRAME_BYTES:
+            raise CodecError("limit_exceeded", f"frame of {len(frame)} bytes")
+        br = _ByteReader(frame)
+        head = br.u8("frame header")
+        version, kind = head >> 4, head & 0x0F
+        if version == 0 or version > FRAME_VERSION:
+            raise CodecError("unsupported_version", f"frame version {version}")
+        if kind == 2 and self.raw:
+            body = br.take(br.remaining(), "raw frame")
+            if len(body) != 4 * self.raw_len:
+                need = 4 * self.raw_len
+                raise CodecError("malformed", f"raw frame has {len(body)} bytes; needs {need}")
+            vals = np.frombuffer(body, dtype="<f4")
+            bad = np.flatnonzero(~np.isfinite(vals))
+            if bad.size:
+                raise CodecError("malformed", f"raw value {int(bad[0])} is not finite")
+            nxt = self._fresh()
+            nxt.raw = vals.astype(np.float32).tolist()
+            self.state, self.tick = nxt, tick
+            return "raw"
+        if kind == 0 and not self.raw:
+            nxt = self._fresh()
+            r = _BitReader(frame[br.pos :])
+            self._read_keyframe(nxt, r)
+            r.finish()
+            self._check_range(nxt)
+            self.state, self.tick = nxt, tick
+            return "keyframe"
+        if kind == 1 and not self.raw:
+            gap = br.varint("delta base")
+            base = tick - gap if gap >= 1 and gap <= tick else None
+            if base is None or base != self.tick:
+                raise CodecError(
+                    "out_of_sequence",
+                    f"delta for tick {tick} is based on tick {base}, decoder holds {self.tick}",
+                )
+            nxt = self.state.copy()
+            r = _BitReader(frame[br.pos :])
+            self._read_delta(nxt, r)
+            r.finish()
+            self._check_range(nxt)
+            self.state, self.tick = nxt, tick
+            return "delta"
+        if kind <= 2:
+            raise CodecError(
+                "malformed", f"frame kind {kind} does not belong to a {self.layout.profile} stream"
+            )
+        raise CodecError("malformed", f"unknown frame kind {kind}")
+
+    def _read_keyframe(self, s: _State, r: _BitReader) -> None:
+        def get(c: int, raw_bits: int | None) -> None:
+            s.x[c] = r.read(raw_bits) if raw_bits is not None else _unzigzag(r.uvar())
+            s.v[c] = _unzigzag(r.uvar())
+            a = r.uvar()
+            n = r.read(4)
+            if not (1 <= n < RICE_WINDOW and a <= RICE_SAMPLE_CAP * RICE_WINDOW):
+                raise CodecError("malformed", f"keyframe channel {c}: coder state a={a} n={n}")
+            s.a[c], s.n[c] = a, n
+
+        for i, node in enumerate(self.layout.nodes):
+            c = self.node_first[i]
+            if node.rotation:
+                s.idx[i] = r.read(2)
+                for _ in range(3):
+                    get(c, FINE_BITS)
+                    c += 1
+            for _ in range(3 * (int(node.translation) + int(node.scale))):
+                get(c, None)
+                c += 1
+        for c in range(self.morph_first, self.scalars):
+            get(c, None)
+        for g in range(len(s.active)):
+            s.active[g] = r.read(1) == 1
+
+    def _update(self, s: _State, c: int, u: int) -> None:
+        s.a[c] += min(u, RICE_SAMPLE_CAP)
+        s.n[c] += 1
+        if s.n[c] >= RICE_WINDOW:
+            s.a[c] >>= 1
+            s.n[c] >>= 1
+
+    def _read_delta(self, s: _State, r: _BitReader) -> None:
+        for g, (first, count, rot) in enumerate(self.groups):
+            end = first + count
+            if not s.active[g] and r.read(1) == 0:
+                for c in range(first, end):
+                    s.x[c] = _wrap(s.x[c] + s.v[c])
+                continue
+            moved = False
+            c = first
+            if rot is not None:
+                u = r.rice(_rice_k(s.a[c], s.n[c]))
+                if u == REINDEX:
+                    idx = r.read(2)
+                    same = idx == s.idx[rot]
+                    for c in range(first, first + 3):
+                        x = r.read(FINE_BITS)
+                        s.v[c] = _wrap(x - s.x[c]) if same else 0
+                        s.x[c] = x
+                    s.idx[rot] = idx
+                    moved = True
+                else:
+                    m = 1 << (FINE_BITS - self.layout.nodes[rot].rot_bits)
+                    while True:
+                        self._update(s, c, u)
+                        moved |= u != 0
+                        x = _wrap(s.x[c] + s.v[c] + _wrap(_unzigzag(u) * m))
+                        s.v[c] = _wrap(x - s.x[c])
+                        s.x[c] = x
+                        c += 1
+                        if c == first + 3:
+                            break
+                        u = r.rice(_rice_k(s.a[c], s.n[c]))
+                        if u == REINDEX:
+                            raise CodecError(
+                                "malformed", f"escape on channel {c}, not the first of a rotation"
+                            )
+                c = first + 3
+            while c < end:
+                u = r.rice(_rice_k(s.a[c], s.n[c]))
+                self._update(s, c, u)
+                moved |= u != 0
+                x = _wrap(s.x[c] + s.v[c] + _unzigzag(u))
+                s.v[c] = _wrap(x - s.x[c])
+                s.x[c] = x
+                c += 1
+            s.active[g] = moved
+
+    def _check_range(self, s: _State) -> None:
+        top = (1 << FINE_BITS) - 1
+        for i, node in enumerate(self.layout.nodes):
+            if node.rotation:
+                c = self.node_first[i]
+                if any(x < 0 or x > top for x in s.x[c : c + 3]):
+                    raise CodecError("malformed", f"rotation of node {i} leaves the 24-bit grid")
+
+    def snapshot(self) -> tuple[list[int], list[int], list[float]]:
+        """The held state: grid indices, dropped components, raw values."""
+        if self.tick is None:
+            raise CodecError("out_of_sequence", "no keyframe decoded yet")
+        return self.state.x[:], self.state.idx[:], self.state.raw[:]
+
+
+@dataclass
+class Stream:
+    """A decoded stream. Arrays are float32 with one row per frame."""
+
+    hz: float
+    profile: str
+    joint_names: list[str]
+    morph_names: list[str]
+    parents: list[int]  # -1 for a root
+    layout: Layout
+    ticks: np.ndarray = field(repr=False)
+    world: np.ndarray = field(repr=False)  # (frames, 10): t xyz, r xyzw, s xyz
+    local: np.ndarray = field(repr=False)  # (frames, joints, 10)
+    morph: np.ndarray = field(repr=False)  # (frames, morph weights)
+    physics: np.ndarray = field(repr=False)  # (frames,)
+
+
+def read_stream(data: bytes) -> tuple[float, list[str], list[str], Layout, list[tuple[int, bytes]]]:
+    """Parses a stream file's structure: ``(hz, joint names, morph names, layout, frames)``."""
+    r = _ByteReader(bytes(data))
+    if r.remaining() < 4 or r.take(4, "magic") != MAGIC:
+        raise CodecError("bad_magic", 'not a rigstream stream: it must start with "RGST"')
+    version = r.u8("file version")
+    if version == 0 or version > FILE_VERSION:
+        raise CodecError("unsupported_version", f"stream file version {version}")
+    hz = r.f32("hz")
+    if not (math.isfinite(hz) and 0.0 < hz <= 10_000.0):
+        raise CodecError("malformed", f"sample rate {hz} Hz is not in (0, 10000]")
+    lists: list[list[str]] = [[], []]
+    for li in range(2):
+        what = "joint names" if li == 0 else "morph names"
+        for _ in range(r.u16(what)):
+            n = r.u16("name length")
+            if n > MAX_NAME_BYTES:
+                raise CodecError("limit_exceeded", f"name length is {n}, over {MAX_NAME_BYTES}")
+            raw = r.take(n, "name")
+            try:
+                lists[li].append(raw.decode("utf-8"))
+            except UnicodeDecodeError:
+                raise CodecError("malformed", f"{what}: name is not UTF-8") from None
+    layout_len = r.u32("layout length")
+    lr = _ByteReader(r.take(layout_len, "layout"))
+    layout = Layout.read(lr)
+    if lr.remaining():
+        raise CodecError("malformed", f"{lr.remaining()} bytes after the layout")
+    if len(lists[0]) != layout.joint_count or len(lists[1]) != len(layout.morph_defaults):
+        raise CodecError("malformed", "name counts do not match the layout")
+    count = r.u32("frame count")
+    if count > MAX_STREAM_FRAMES:
+        raise CodecError("limit_exceeded", f"frame count is {count}, over {MAX_STREAM_FRAMES}")
+    frames: list[tuple[int, bytes]] = []
+    last: int | None = None
+    for _ in range(count):
+        tick = r.varint("frame tick")
+        if last is not None and tick <= last:
+            raise CodecError("malformed", f"frame ticks must increase: {tick} after {last}")
+        last = tick
+        n = r.u32("frame length")
+        if n > MAX_FRAME_BYTES:
+            raise CodecError("limit_exceeded", f"frame size {n} bytes")
+        frames.append((tick, r.take(n, "frame")))
+    if r.remaining():
+        raise CodecError("malformed", f"{r.remaining()} bytes after the last frame")
+    return hz, lists[0], lists[1], layout, frames
+
+
+def _dequantise(dec: Decoder, xs: np.ndarray, idxs: np.ndarray, raws: np.ndarray) -> tuple:
+    """Vectorised dequantisation of every frame: the formulas of docs/wire-format.md in
+    float32, operation by operation."""
+    layout = dec.layout
+    frames = len(idxs)
+    nodes = len(layout.nodes)
+    out = np.zeros((frames, nodes, 10), dtype=np.float32)
+    for k, node in enumerate(layout.nodes):
+        out[:, k, :] = np.array(node.default_bits, dtype=np.uint32).view(np.float32)
+    if dec.raw:
+        for k, node in enumerate(layout.nodes):
+            o = dec.raw_first[k]
+            if node.rotation:
+                out[:, k, 3:7] = raws[:, o : o + 4]
+                o += 4
+            if node.translation:
+                out[:, k, 0:3] = raws[:, o : o + 3]
+                o += 3
+            if node.scale:
+                out[:, k, 7:10] = raws[:, o : o + 3]
+        m0 = dec.raw_morph_first
+        m = len(layout.morph_defaults)
+        morph = raws[:, m0 : m0 + m].astype(np.float32)
+        physics = raws[:, m0 + m] if layout.physics else np.zeros(frames, np.float32)
+        return out, morph, physics.astype(np.float32)
+    xf = xs.astype(np.int32).astype(np.float32)
+    for k, node in enumerate(layout.nodes):
+        c = dec.node_first[k]
+        if node.rotation:
+            comp = xf[:, c : c + 3] * FINE_STEP - HALF_RANGE
+            a, b, d = comp[:, 0], comp[:, 1], comp[:, 2]
+            w = np.sqrt(np.maximum(_F32(0.0), _F32(1.0) - ((a * a + b * b) + d * d)))
+            q = np.empty((frames, 4), dtype=np.float32)
+            idx = idxs[:, k]
+            for drop in range(4):
+                sel = idx == drop
+                if not sel.any():
+                    continue
+                kept = [i for i in range(4) if i != drop]
+                q[sel, drop] = w[sel]
+                for j, col in enumerate(kept):
+                    q[sel, col] = comp[sel, j]
+            out[:, k, 3:7] = q
+            c += 3
+        if node.translation:
+            d0 = out[0, k, 0:3].copy()
+            out[:, k, 0:3] = d0 + xf[:, c : c + 3] * _F32(node.trans_step)
+            c += 3
+        if node.scale:
+            d0 = out[0, k, 7:10].copy()
+            out[:, k, 7:10] = d0 + xf[:, c : c + 3] * _F32(node.scale_step)
+    m0 = dec.morph_first
+    m = len(layout.morph_defaults)
+    defaults = np.array(layout.morph_defaults, dtype=np.uint32).view(np.float32)
+    morph = defaults + xf[:, m0 : m0 + m] * _F32(layout.morph_step)
+    if layout.physics:
+        physics = _F32(0.0) + xf[:, m0 + m] * _F32(layout.physics_step)
+    else:
+        physics = np.zeros(frames, np.float32)
+    return out, morph.astype(np.float32), physics.astype(np.float32)
+
+
+def decode_stream(data: bytes) -> Stream:
+    """Parses and decodes a whole stream file; raises :class:`CodecError` on bad input."""
+    try:
+        hz, joints, morphs, layout, frames = read_stream(data)
+        dec = Decoder(layout)
+        xs, idxs, raws, ticks = [], [], [], []
+        for tick, frame in frames:
+            dec.decode(tick, frame)
+            x, idx, raw = dec.snapshot()
+            xs.append(x)
+            idxs.append(idx)
+            raws.append(raw)
+            ticks.append(tick)
+    except CodecError:
+        raise
+    except (IndexError, ValueError, OverflowError, struct.error) as e:  # pragma: no cover
+        raise CodecError("malformed", f"unexpected structure: {e}") from e
+    n = len(frames)
+    xa = np.array(xs, dtype=np.int64).reshape(n, 0 if dec.raw else dec.scalars)
+    ia = np.array(idxs, dtype=np.int64).reshape(n, len(layout.nodes))
+    ra = np.array(raws, dtype=np.float32).reshape(n, dec.raw_len if dec.raw else 0)
+    nodes, morph, physics = _dequantise(dec, xa, ia, ra)
+    parents = [(-1 if node.parent == 0 else node.parent - 1) for node in layout.nodes[1:]]
+    return Stream(
+        hz=hz,
+        profile=layout.profile,
+        joint_names=joints,
+        morph_names=morphs,
+        parents=parents,
+        layout=layout,
+        ticks=np.array(ticks, dtype=np.uint64),
+        world=nodes[:, 0, :],
+        local=nodes[:, 1:, :],
+        morph=morph,
+        physics=physics,
+    )

@@ -1,0 +1,88 @@
+// The shared test vectors (tests/vectors/) decode to the bit, and the malformed corpus gives
+// the listed error codes. Run by the repository's ./test.sh.
+import assert from "node:assert/strict";
+import { readFileSync } from "node:fs";
+import { dirname, join } from "node:path";
+import { test } from "node:test";
+import { fileURLToPath } from "node:url";
+
+import { decodeStream } from "../src/index.js";
+
+// Compiled to clients/web/dist/test/: the repository root is four levels up.
+const root = join(dirname(fileURLToPath(import.meta.url)), "..", "..", "..", "..");
+const vectors = join(root, "tests", "vectors");
+
+interface Entry {
+  name: string;
+  stream: string;
+  expected: string;
+  profile: string;
+  joints: number;
+  morph_weights: number;
+  frames: number;
+}
+
+const manifest = JSON.parse(readFileSync(join(vectors, "vectors.json"), "utf8")) as { vectors: Entry[] };
+const malformed = JSON.parse(readFileSync(join(vectors, "malformed", "malformed.json"), "utf8")) as {
+  cases: Array<{ file: string; error: string }>;
+};
+
+function bytes(path: string): Uint8Array {
+  return new Uint8Array(readFileSync(path));
+}
+
+for (const entry of manifest.vectors) {
+  test(`vector ${entry.name} decodes to the bit`, () => {
+    const r = decodeStream(bytes(join(vectors, entry.stream)));
+    assert.ok(r.ok, r.ok ? "" : r.error.message);
+    const s = r.value;
+    assert.equal(s.profile, entry.profile);
+    assert.equal(s.jointNames.length, entry.joints);
+    assert.equal(s.poses.length, entry.frames);
+    const exp = bytes(join(vectors, entry.expected));
+    const want = new Uint32Array(exp.buffer, exp.byteOffset, exp.byteLength / 4);
+    const perFrame = 10 + 10 * entry.joints + entry.morph_weights + 1;
+    assert.equal(want.length, perFrame * entry.frames);
+    s.poses.forEach((p, f) => {
+      const got = new Float32Array(perFrame);
+      got.set(p.world, 0);
+      got.set(p.local, 10);
+      got.set(p.morph, 10 + 10 * entry.joints);
+      got[perFrame - 1] = p.physics;
+      const bits = new Uint32Array(got.buffer);
+      for (let i = 0; i < perFrame; i++) {
+        if (bits[i] !== want[f * perFrame + i]) {
+          assert.fail(`frame ${f} value ${i}: got bits ${bits[i]}, want ${want[f * perFrame + i]}`);
+        }
+      }
+    });
+  });
+}
+
+for (const c of malformed.cases) {
+  test(`malformed ${c.file} gives ${c.error}`, () => {
+    const r = decodeStream(bytes(join(vectors, "malformed", c.file)));
+    assert.ok(!r.ok, "accepted");
+    assert.equal(r.error.code, c.error, r.error.message);
+  });
+}
+
+test("every truncation is an error result, never a throw", () => {
+  const data = bytes(join(vectors, "synthetic_exact_30.rgst"));
+  for (let cut = 0; cut < data.length; cut++) {
+    const r = decodeStream(data.subarray(0, cut));
+    assert.ok(!r.ok, `truncation at ${cut} accepted`);
+  }
+});
+
+test("byte flips never throw", () => {
+  const data = bytes(join(vectors, "synthetic_exact_30.rgst"));
+  let seed = 7;
+  for (let i = 0; i < 300; i++) {
+    seed = (seed * 1103515245 + 12345) >>> 0;
+    const flipped = data.slice();
+    const at = seed % flipped.length;
+    flipped[at] = (flipped[at] ?? 0) ^ (1 << (seed >>> 29));
+    decodeStream(flipped);
+  }
+});
