@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Prints the codec figures of docs/benchmarks.md and docs/wire-format.md: `rigstream codec
+# bench` on every BVH in tests/assets at 30 and 60 Hz, both error-bounded profiles, as a
+# markdown table (unit scales from tests/assets/manifest.toml).
+#
+#   ./docs/codec-figures.sh            # builds the release CLI first
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --quiet -p rigstream-cli
+bin="$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')/release/rigstream"
+python3 - "$bin" <<'PY'
+import json, re, subprocess, sys
+bin = sys.argv[1]
+files, cur = [], None
+for line in open("tests/assets/manifest.toml"):
+    m = re.match(r'\[files\."(bvh/[^"]+)"\]', line)
+    if m:
+        cur = m.group(1)
+    m = re.match(r"unit_scale_m = ([0-9.]+)", line)
+    if m and cur:
+        files.append((cur, m.group(1)))
+        cur = None
+print("| file | Hz | profile | joints | B/joint avg | delta | keyframe | max err mm | p99 mm | refined | encode ns | decode ns | 12-bit B/joint | 12-bit max mm | 12-bit ns |")
+print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+summary = {}
+for hz in ("30", "60"):
+    for prof in ("exact", "preview"):
+        for f, u in files:
+            r = json.loads(subprocess.check_output([bin, "codec", "bench", "tests/assets/" + f,
+                "--unit-scale", u, "--hz", hz, "--profile", prof, "--json"]))
+            b, e, base = r["bytes_per_joint"], r["error_m"], r["baseline_12bit"]
+            summary.setdefault((hz, prof), []).append((b["average"], e["max"] / e["bound"], r["encode_ns_per_character"], base["encode_ns_per_character"]))
+            print(f"| {f[4:]} | {hz} | {prof} | {r['joints']} | {b['average']:.3f} | {b['delta']:.3f} | {b['keyframe_mid']:.2f} "
+                  f"| {e['max']*1e3:.4f} | {e['p99']*1e3:.4f} | {r['refined_joint_frames']} | {r['encode_ns_per_character']:.0f} "
+                  f"| {r['decode_ns_per_character']:.0f} | {base['bytes_per_joint']:.3f} | {base['error_m']['max']*1e3:.3f} | {base['encode_ns_per_character']:.0f} |")
+print()
+print("| Hz | profile | mean B/joint | worst max err / bound | mean encode ns | mean 12-bit ns | encode / 12-bit |")
+print("|---|---|---|---|---|---|---|")
+for (hz, prof), rows in summary.items():
+    n = len(rows)
+    enc = sum(r[2] for r in rows) / n
+    base = sum(r[3] for r in rows) / n
+    print(f"| {hz} | {prof} | {sum(r[0] for r in rows)/n:.3f} | {max(r[1] for r in rows):.3f} | {enc:.0f} | {base:.0f} | {enc/base:.2f} |")
+PY
