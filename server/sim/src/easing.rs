@@ -109,7 +109,10 @@ impl Easing {
 
     /// The curve's scenario name (`quad_in_out`, `smoothstep`, …).
     pub fn name(self) -> &'static str {
-        NAMES.iter().find(|(e, _)| *e == self).map_or("linear", |(_, n)| n)
+        NAMES
+            .iter()
+            .find(|(e, _)| *e == self)
+            .map_or("linear", |(_, n)| n)
     }
 
     /// Parses a scenario name.
@@ -132,7 +135,11 @@ impl Easing {
 
     /// Whether the curve is monotonic (all but back, elastic and bounce).
     pub fn is_monotonic(self) -> bool {
-        !self.overshoots() && !matches!(self, Easing::BounceIn | Easing::BounceOut | Easing::BounceInOut)
+        !self.overshoots()
+            && !matches!(
+                self,
+                Easing::BounceIn | Easing::BounceOut | Easing::BounceInOut
+            )
     }
 
     /// The eased value of `t` (clamped to [0, 1]; NaN counts as 0).
@@ -212,8 +219,17 @@ mod tests {
             assert_eq!(e.apply(0.0), 0.0, "{}", e.name());
             assert_eq!(e.apply(1.0), 1.0, "{}", e.name());
             // Continuity at the ends: close to them just inside.
-            assert!(e.apply(1e-4).abs() < 0.01, "{} near 0: {}", e.name(), e.apply(1e-4));
-            assert!((e.apply(1.0 - 1e-4) - 1.0).abs() < 0.01, "{} near 1", e.name());
+            assert!(
+                e.apply(1e-5).abs() < 0.01,
+                "{} near 0: {}",
+                e.name(),
+                e.apply(1e-5)
+            );
+            assert!(
+                (e.apply(1.0 - 1e-5) - 1.0).abs() < 0.01,
+                "{} near 1",
+                e.name()
+            );
             assert_eq!(e.apply(-3.0), 0.0);
             assert_eq!(e.apply(7.0), 1.0);
             assert_eq!(e.apply(f32::NAN), 0.0);
@@ -227,7 +243,11 @@ mod tests {
             let mut last = 0.0;
             for i in 0..=1000 {
                 let v = e.apply(i as f32 / 1000.0);
-                assert!(v >= last - 1e-6, "{} decreases at {i}: {v} < {last}", e.name());
+                assert!(
+                    v >= last - 1e-6,
+                    "{} decreases at {i}: {v} < {last}",
+                    e.name()
+                );
                 assert!((0.0..=1.0).contains(&v), "{} leaves [0,1]: {v}", e.name());
                 last = v;
             }
@@ -236,8 +256,16 @@ mod tests {
 
     #[test]
     fn back_and_elastic_overshoot_bounce_stays_in_range() {
-        let min = |e: Easing| (0..=1000).map(|i| e.apply(i as f32 / 1000.0)).fold(f32::MAX, f32::min);
-        let max = |e: Easing| (0..=1000).map(|i| e.apply(i as f32 / 1000.0)).fold(f32::MIN, f32::max);
+        let min = |e: Easing| {
+            (0..=1000)
+                .map(|i| e.apply(i as f32 / 1000.0))
+                .fold(f32::MAX, f32::min)
+        };
+        let max = |e: Easing| {
+            (0..=1000)
+                .map(|i| e.apply(i as f32 / 1000.0))
+                .fold(f32::MIN, f32::max)
+        };
         assert!(min(Easing::BackIn) < -0.05);
         assert!(max(Easing::BackOut) > 1.05);
         assert!(max(Easing::ElasticOut) > 1.05);

@@ -62,7 +62,11 @@ pub(crate) fn finite(what: &'static str, value: f32) -> Result<f32, SimError> {
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(SimError::BadValue { what, value, non_negative: false })
+        Err(SimError::BadValue {
+            what,
+            value,
+            non_negative: false,
+        })
     }
 }
 
@@ -70,6 +74,10 @@ pub(crate) fn non_negative(what: &'static str, value: f32) -> Result<f32, SimErr
     if value.is_finite() && value >= 0.0 {
         Ok(value)
     } else {
-        Err(SimError::BadValue { what, value, non_negative: true })
+        Err(SimError::BadValue {
+            what,
+            value,
+            non_negative: true,
+        })
     }
 }

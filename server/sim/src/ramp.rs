@@ -21,12 +21,24 @@ pub struct Ramp {
 impl Ramp {
     /// A ramp that is already at `value`.
     pub fn constant(value: f32) -> Self {
-        Self { from: value, to: value, elapsed: 0.0, duration: 0.0, easing: Easing::Linear }
+        Self {
+            from: value,
+            to: value,
+            elapsed: 0.0,
+            duration: 0.0,
+            easing: Easing::Linear,
+        }
     }
 
     /// A ramp from the current value of `self` to `to`.
     pub fn retarget(&self, to: f32, duration: f32, easing: Easing) -> Self {
-        Self { from: self.value(), to, elapsed: 0.0, duration, easing }
+        Self {
+            from: self.value(),
+            to,
+            elapsed: 0.0,
+            duration,
+            easing,
+        }
     }
 
     /// The current value.
@@ -67,7 +79,10 @@ mod tests {
         assert!((r.value() - 0.4).abs() < 1e-6);
         assert_eq!(r.advance(0.1), None);
         let f = r.advance(0.1).unwrap();
-        assert!((f - 0.5).abs() < 1e-5, "arrived half way through the third step: {f}");
+        assert!(
+            (f - 0.5).abs() < 1e-5,
+            "arrived half way through the third step: {f}"
+        );
         assert_eq!(r.value(), 1.0);
         assert_eq!(r.advance(0.1), None, "only once");
     }

@@ -1,0 +1,476 @@
+//! The world: many characters advanced on a fixed tick, written as an ordered list of stages.
+//! Characters are evaluated in parallel (rayon); the output is the same whatever the thread
+//! count, because each character's work depends only on its own state and results are merged
+//! in character order.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use rigstream_anim::Transform;
+use rigstream_anim::glam::Vec3;
+use sha2::{Digest, Sha256};
+
+use crate::SimError;
+use crate::character_asset::CharacterAsset;
+use crate::controller::{Controller, EvalScratch, LayerOp};
+use crate::easing::Easing;
+use crate::error::finite;
+use crate::event::Event;
+use crate::ik::{IkChain, IkGoal, solve};
+use crate::ramp::Ramp;
+
+/// What drives a character's pose (the ragdoll issue adds simulated modes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PhysicsMode {
+    /// Animation only.
+    #[default]
+    Animated,
+}
+
+/// One character's live state.
+#[derive(Debug, Clone)]
+pub struct Character {
+    /// Stable id within the world.
+    pub id: u32,
+    /// Shared asset data.
+    pub asset: Arc<CharacterAsset>,
+    /// World transform (moved by root motion).
+    pub world: Transform,
+    /// The controller.
+    pub controller: Controller,
+    /// The last evaluated local pose.
+    pub pose: Vec<Transform>,
+    /// The last evaluated morph weights.
+    pub morph: Vec<f32>,
+    /// Physics mode slot.
+    pub physics: PhysicsMode,
+    /// Ragdoll/physics blend weight (0 = animated).
+    pub physics_weight: f32,
+    /// IK goals, one per chain of the asset, with weight ramps.
+    pub ik: Vec<(IkGoal, Ramp)>,
+}
+
+impl Character {
+    /// Bytes of live state beyond the shared asset (pose, morphs, controller, goals).
+    pub fn live_bytes(&self) -> usize {
+        use std::mem::size_of;
+        size_of::<Self>()
+            + self.pose.capacity() * size_of::<Transform>()
+            + self.morph.capacity() * 4
+            + self.controller.layers.capacity() * size_of::<crate::controller::Layer>()
+            + self.controller.live_bytes()
+            + self.controller.morph_override.capacity() * size_of::<Option<Ramp>>()
+            + self.ik.capacity() * size_of::<(IkGoal, Ramp)>()
+    }
+}
+
+/// A command for one character.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// A controller layer operation.
+    Layer {
+        /// Layer index.
+        layer: u8,
+        /// The operation.
+        op: LayerOp,
+    },
+    /// Set (ramp) a morph weight; `None` releases it back to the clips.
+    Morph {
+        /// Morph weight index.
+        index: u16,
+        /// (weight, ramp seconds, curve).
+        target: Option<(f32, f32, Easing)>,
+    },
+    /// Set an IK chain's target and ramp its weight.
+    Ik {
+        /// Chain index.
+        chain: u16,
+        /// World-space target.
+        target: Vec3,
+        /// World-space pole, if any.
+        pole: Option<Vec3>,
+        /// Target weight.
+        weight: f32,
+        /// Ramp seconds.
+        duration: f32,
+    },
+    /// Place the character.
+    Place(Transform),
+}
+
+/// The stages of a tick, in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Apply the commands scheduled for this tick (serial, in scheduling order).
+    ApplyCommands,
+    /// Advance controllers: playheads, fades, ramps, queues, events, root motion (parallel).
+    Advance,
+    /// Evaluate poses: sample, blend, layer, morph (parallel).
+    Evaluate,
+    /// IK post-process (parallel).
+    Ik,
+}
+
+/// The default stage list.
+pub const STAGES: [Stage; 4] = [
+    Stage::ApplyCommands,
+    Stage::Advance,
+    Stage::Evaluate,
+    Stage::Ik,
+];
+
+/// A fixed-timestep world.
+pub struct World {
+    tick_hz: u32,
+    tick: u64,
+    characters: Vec<Character>,
+    next_id: u32,
+    scheduled: BTreeMap<u64, Vec<(u32, Command)>>,
+    stages: Vec<Stage>,
+    pool: rayon::ThreadPool,
+    /// Events of the last tick, in character order.
+    events: Vec<Event>,
+    /// Commands refused at the last tick (a scheduled command can turn invalid, e.g. its
+    /// character despawned): (character, error).
+    rejected: Vec<(u32, SimError)>,
+}
+
+impl std::fmt::Debug for World {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("World")
+            .field("tick_hz", &self.tick_hz)
+            .field("tick", &self.tick)
+            .field("characters", &self.characters.len())
+            .finish()
+    }
+}
+
+impl World {
+    /// An empty world ticking at `tick_hz` with `threads` worker threads (0: one per core).
+    ///
+    /// # Errors
+    /// [`SimError::Definition`] for a rate of 0 or over 1000 Hz, or when the thread pool
+    /// cannot start.
+    pub fn new(tick_hz: u32, threads: usize) -> Result<Self, SimError> {
+        if tick_hz == 0 || tick_hz > 1000 {
+            return Err(SimError::Definition(format!(
+                "tick rate {tick_hz} Hz must be 1..=1000"
+            )));
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| SimError::Definition(format!("thread pool: {e}")))?;
+        Ok(Self {
+            tick_hz,
+            tick: 0,
+            characters: Vec::new(),
+            next_id: 0,
+            scheduled: BTreeMap::new(),
+            stages: STAGES.to_vec(),
+            pool,
+            events: Vec::new(),
+            rejected: Vec::new(),
+        })
+    }
+
+    /// Ticks per second.
+    pub fn tick_hz(&self) -> u32 {
+        self.tick_hz
+    }
+
+    /// Seconds per tick.
+    pub fn dt(&self) -> f32 {
+        1.0 / self.tick_hz as f32
+    }
+
+    /// Ticks completed.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// The characters, in id order.
+    pub fn characters(&self) -> &[Character] {
+        &self.characters
+    }
+
+    /// Events of the last tick.
+    pub fn events(&self) -> &[Event] {
+        &self.events
+    }
+
+    /// Commands refused during the last tick.
+    pub fn rejected(&self) -> &[(u32, SimError)] {
+        &self.rejected
+    }
+
+    /// Adds a character; returns its id.
+    pub fn spawn(&mut self, asset: Arc<CharacterAsset>, world: Transform) -> u32 {
+        let id = self.next_id;
+        self.next_id += 1;
+        let n = asset.skeleton.joint_count();
+        let goals = asset
+            .ik
+            .iter()
+            .map(|_| {
+                (
+                    IkGoal {
+                        target: Vec3::ZERO,
+                        pole: None,
+                        weight: 0.0,
+                    },
+                    Ramp::constant(0.0),
+                )
+            })
+            .collect();
+        self.characters.push(Character {
+            id,
+            controller: Controller::new(&asset),
+            pose: asset.skeleton.rest_pose().to_vec(),
+            morph: asset.skeleton.default_morph_weights(),
+            physics: PhysicsMode::Animated,
+            physics_weight: 0.0,
+            ik: goals,
+            world,
+            asset,
+        });
+        debug_assert!(n > 0);
+        id
+    }
+
+    /// Removes a character.
+    ///
+    /// # Errors
+    /// [`SimError::UnknownCharacter`].
+    pub fn despawn(&mut self, id: u32) -> Result<(), SimError> {
+        let i = self.index(id)?;
+        self.characters.remove(i);
+        Ok(())
+    }
+
+    fn index(&self, id: u32) -> Result<usize, SimError> {
+        self.characters
+            .binary_search_by_key(&id, |c| c.id)
+            .map_err(|_| SimError::UnknownCharacter(id))
+    }
+
+    /// Schedules `command` for `character` at the start of tick `at` (the tick the world
+    /// will compute next is `tick() + 1`).
+    ///
+    /// # Errors
+    /// [`SimError::InThePast`] for a tick already computed, [`SimError::UnknownCharacter`].
+    pub fn schedule(&mut self, at: u64, character: u32, command: Command) -> Result<(), SimError> {
+        if at <= self.tick {
+            return Err(SimError::InThePast { at, now: self.tick });
+        }
+        self.index(character)?;
+        self.scheduled
+            .entry(at)
+            .or_default()
+            .push((character, command));
+        Ok(())
+    }
+
+    /// Applies a command now (before the next tick).
+    ///
+    /// # Errors
+    /// Whatever the controller refuses.
+    pub fn apply(&mut self, character: u32, command: Command) -> Result<(), SimError> {
+        let i = self.index(character)?;
+        let tick = self.tick + 1;
+        let mut events = Vec::new();
+        apply_command(&mut self.characters[i], command, tick, &mut events)?;
+        self.events.extend(events);
+        Ok(())
+    }
+
+    /// Computes the next tick: runs every stage in order.
+    pub fn step(&mut self) {
+        self.tick += 1;
+        let tick = self.tick;
+        let dt = self.dt();
+        self.events.clear();
+        self.rejected.clear();
+        let stages = self.stages.clone();
+        for stage in stages {
+            match stage {
+                Stage::ApplyCommands => {
+                    let due = self.scheduled.remove(&tick).unwrap_or_default();
+                    for (id, cmd) in due {
+                        let r = self.index(id).and_then(|i| {
+                            apply_command(&mut self.characters[i], cmd, tick, &mut self.events)
+                        });
+                        if let Err(e) = r {
+                            self.rejected.push((id, e));
+                        }
+                    }
+                }
+                Stage::Advance => {
+                    let per: Vec<Vec<Event>> = self.pool.install(|| {
+                        self.characters
+                            .par_iter_mut()
+                            .map(|c| {
+                                let mut ev = Vec::new();
+                                let root = c.controller.advance(&c.asset, dt, tick, c.id, &mut ev);
+                                c.controller.advance_morphs(dt, tick, c.id, &mut ev);
+                                for (_, r) in &mut c.ik {
+                                    r.advance(dt);
+                                }
+                                if c.asset.root_joint.is_some() {
+                                    // Conjugate by the clip start root so the held root lands
+                                    // where the clip would have put it.
+                                    let start = c
+                                        .controller
+                                        .current_clip(&c.asset, 0)
+                                        .map_or(Default::default(), |(clip, _)| {
+                                            c.asset.root_tracks[clip as usize].start()
+                                        });
+                                    let start = crate::root_motion::Planar {
+                                        yaw: start.yaw,
+                                        ..start
+                                    };
+                                    start
+                                        .then(root)
+                                        .then(start.inverse())
+                                        .apply_to(&mut c.world);
+                                }
+                                ev
+                            })
+                            .collect()
+                    });
+                    for ev in per {
+                        self.events.extend(ev);
+                    }
+                }
+                Stage::Evaluate => {
+                    self.pool.install(|| {
+                        self.characters.par_iter_mut().for_each_init(
+                            EvalScratch::default,
+                            |s, c| {
+                                let (mut pose, mut morph) =
+                                    (std::mem::take(&mut c.pose), std::mem::take(&mut c.morph));
+                                let _ = c.controller.evaluate(&c.asset, s, &mut pose, &mut morph);
+                                c.pose = pose;
+                                c.morph = morph;
+                            },
+                        );
+                    });
+                }
+                Stage::Ik => {
+                    self.pool.install(|| {
+                        self.characters.par_iter_mut().for_each(|c| {
+                            for (chain, (goal, ramp)) in c.asset.ik.iter().zip(&c.ik) {
+                                let g = IkGoal {
+                                    weight: ramp.value() * goal.weight,
+                                    ..*goal
+                                };
+                                solve(chain, &g, &c.asset.skeleton, &c.world, &mut c.pose);
+                            }
+                        });
+                    });
+                }
+            }
+        }
+    }
+
+    /// A digest of every character's world transform, local pose and morph weights (exact
+    /// bits) and every event of the current tick, chained onto `prev`: the replay check.
+    pub fn digest_tick(&self, prev: &[u8; 32]) -> [u8; 32] {
+        let mut h = Sha256::new();
+        h.update(prev);
+        h.update(self.tick.to_le_bytes());
+        for c in &self.characters {
+            h.update(c.id.to_le_bytes());
+            let mut put = |t: &Transform| {
+                for v in t
+                    .translation
+                    .to_array()
+                    .into_iter()
+                    .chain(t.rotation.to_array())
+                    .chain(t.scale.to_array())
+                {
+                    h.update(v.to_bits().to_le_bytes());
+                }
+            };
+            put(&c.world);
+            for t in &c.pose {
+                put(t);
+            }
+            for w in &c.morph {
+                h.update(w.to_bits().to_le_bytes());
+            }
+        }
+        for e in &self.events {
+            h.update(e.tick.to_le_bytes());
+            h.update(e.sub_tick.to_bits().to_le_bytes());
+            h.update(e.character.to_le_bytes());
+            h.update([e.layer, e.kind as u8]);
+            h.update(e.clip.to_le_bytes());
+            h.update(e.marker.to_le_bytes());
+        }
+        h.finalize().into()
+    }
+}
+
+fn apply_command(
+    c: &mut Character,
+    cmd: Command,
+    tick: u64,
+    events: &mut Vec<Event>,
+) -> Result<(), SimError> {
+    match cmd {
+        Command::Layer { layer, op } => {
+            c.controller
+                .apply(&c.asset, layer as usize, op, tick, c.id, events)
+        }
+        Command::Morph { index, target } => {
+            let current = c.morph.get(index as usize).copied().unwrap_or(0.0);
+            c.controller.set_morph(index as usize, target, current)
+        }
+        Command::Ik {
+            chain,
+            target,
+            pole,
+            weight,
+            duration,
+        } => {
+            let count = c.ik.len();
+            let slot = c.ik.get_mut(chain as usize).ok_or_else(|| {
+                SimError::Definition(format!("IK chain {chain} does not exist ({count} chains)"))
+            })?;
+            for v in target
+                .to_array()
+                .into_iter()
+                .chain(pole.map_or([0.0; 3], |p| p.to_array()))
+            {
+                finite("IK target", v)?;
+            }
+            let weight = finite("IK weight", weight)?.clamp(0.0, 1.0);
+            let duration = crate::error::non_negative("duration", duration)?;
+            slot.0 = IkGoal {
+                target,
+                pole,
+                weight: 1.0,
+            };
+            slot.1 = slot.1.retarget(weight, duration, Easing::Smoothstep);
+            Ok(())
+        }
+        Command::Place(t) => {
+            if !t.is_finite() {
+                return Err(SimError::BadValue {
+                    what: "world transform",
+                    value: f32::NAN,
+                    non_negative: false,
+                });
+            }
+            c.world = t;
+            Ok(())
+        }
+    }
+}
+
+/// Finds an IK chain by name.
+pub fn find_chain(asset: &CharacterAsset, name: &str) -> Option<usize> {
+    asset.ik.iter().position(|c: &IkChain| c.name() == name)
+}
