@@ -7,7 +7,9 @@
 //! ```
 
 mod asset_cmd;
+mod bench_cmd;
 mod codec_cmd;
+mod scenario_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -27,6 +29,12 @@ enum Command {
     /// Encode, decode and measure pose streams.
     #[command(subcommand)]
     Codec(codec_cmd::CodecCommand),
+    /// Run, hash and validate scenario files.
+    #[command(subcommand)]
+    Scenario(scenario_cmd::ScenarioCommand),
+    /// Benchmarks of the simulation.
+    #[command(subcommand)]
+    Bench(bench_cmd::BenchCommand),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +42,8 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Asset(cmd) => asset_cmd::run(cmd),
         Command::Codec(cmd) => codec_cmd::run(cmd),
+        Command::Scenario(cmd) => scenario_cmd::run(cmd),
+        Command::Bench(cmd) => bench_cmd::run(cmd),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

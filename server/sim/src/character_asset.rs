@@ -41,8 +41,13 @@ pub struct CharacterAsset {
     pub skeleton: Skeleton,
     /// Clips.
     pub clips: Vec<Clip>,
-    /// Markers per clip: (name, time), sorted by time.
-    pub markers: Vec<Vec<(String, f32)>>,
+    /// Marker names; markers refer to them by index (the same name is the same marker in
+    /// every clip, so "queue at marker `left_foot`" works whatever clip is playing).
+    pub marker_names: Vec<String>,
+    /// Markers per clip: (name index, time), sorted by time.
+    pub markers: Vec<Vec<(u16, f32)>>,
+    /// Morph target names, one per morph weight (may be empty: then `weight{i}`).
+    pub morph_names: Vec<String>,
     /// Controller layers (index 0 is the base layer).
     pub layers: Vec<LayerDef>,
     /// Blend spaces.
@@ -96,26 +101,26 @@ impl CharacterAsset {
                 None => RootTrack::default(),
             });
         }
-        let markers = clips
-            .iter()
-            .map(|c| {
-                let mut m = c.markers.clone();
-                m.sort_by(|a, b| a.1.total_cmp(&b.1));
-                m
-            })
-            .collect();
-        Ok(Self {
+        let mut asset = Self {
             name,
             skeleton,
+            marker_names: Vec::new(),
+            morph_names: Vec::new(),
+            markers: vec![Vec::new(); clips.len()],
             clips,
-            markers,
             layers,
             blend_spaces: Vec::new(),
             ik: Vec::new(),
             root_joint,
             references,
             root_tracks,
-        })
+        };
+        for c in 0..asset.clips.len() {
+            for (n, t) in asset.clips[c].markers.clone() {
+                asset.add_marker(c, &n, t)?;
+            }
+        }
+        Ok(asset)
     }
 
     /// Adds a marker to a clip.
@@ -134,8 +139,15 @@ impl CharacterAsset {
                 c.duration()
             )));
         }
+        let id = match self.marker_names.iter().position(|n| n == name) {
+            Some(i) => i,
+            None => {
+                self.marker_names.push(name.to_owned());
+                self.marker_names.len() - 1
+            }
+        };
         let m = &mut self.markers[clip];
-        m.push((name.to_owned(), time));
+        m.push((id as u16, time));
         m.sort_by(|a, b| a.1.total_cmp(&b.1));
         Ok(())
     }
@@ -153,9 +165,9 @@ impl CharacterAsset {
         self.layers.iter().position(|l| l.name == name)
     }
 
-    /// A marker's index in a clip by name.
-    pub fn find_marker(&self, clip: usize, name: &str) -> Option<usize> {
-        self.markers.get(clip)?.iter().position(|m| m.0 == name)
+    /// A marker's name index.
+    pub fn find_marker(&self, name: &str) -> Option<usize> {
+        self.marker_names.iter().position(|n| n == name)
     }
 
     /// The in-place root of a clip at its start: translation (x, z) and yaw to hold the root at.

@@ -30,7 +30,8 @@ pub struct Queued {
     pub easing: Easing,
     /// Loop mode of the queued clip.
     pub mode: LoopMode,
-    /// Start when the current clip reaches this marker instead of its end.
+    /// Start when the current clip reaches this marker (a name index,
+    /// [`CharacterAsset::marker_names`]) instead of its end.
     pub at_marker: Option<u16>,
 }
 
@@ -445,7 +446,8 @@ impl Controller {
                             } else {
                                 (unclamped, from)
                             };
-                            for (mi, (_, mt)) in asset.markers[c as usize].iter().enumerate() {
+                            for (mi, mt) in asset.markers[c as usize].iter() {
+                                let mi = *mi as usize;
                                 let mut hits: Vec<f32> = Vec::new();
                                 if head.mode == LoopMode::Loop {
                                     let mut k = ((lo - mt) / d).floor();

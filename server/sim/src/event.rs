@@ -65,6 +65,7 @@ pub struct Event {
     pub kind: EventKind,
     /// The clip (or blend space source clip), or [`NO_CLIP`].
     pub clip: u16,
-    /// The marker index in the clip's marker list, for [`EventKind::MarkerReached`].
+    /// The marker's name index ([`crate::CharacterAsset::marker_names`]) for
+    /// [`EventKind::MarkerReached`]; the morph weight for a morph ramp's fade event.
     pub marker: u16,
 }

@@ -1,0 +1,168 @@
+//! `rigstream scenario run|hash|validate`: headless scenario replay.
+
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::{Args, Subcommand};
+use rigstream_scenario::{Runner, Scenario};
+
+use crate::asset_cmd::emit;
+
+/// `rigstream scenario` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum ScenarioCommand {
+    /// Run a scenario headless as fast as possible and print a summary.
+    Run(RunArgs),
+    /// Print the digest of every character's pose and every event at every tick.
+    Hash(HashArgs),
+    /// Check a scenario file: syntax, names, order.
+    Validate(ValidateArgs),
+}
+
+/// How long to run.
+#[derive(Debug, Args)]
+pub struct Length {
+    /// Ticks to compute (default: the scenario's `duration_s`).
+    #[arg(long, conflicts_with = "seconds")]
+    ticks: Option<u64>,
+    /// Seconds of simulation to compute.
+    #[arg(long)]
+    seconds: Option<f32>,
+    /// Worker threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+}
+
+/// Arguments of `scenario run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The scenario file.
+    file: PathBuf,
+    #[command(flatten)]
+    length: Length,
+    /// Write every tick's poses and events (JSON Lines, `rigstream.recording/1`).
+    #[arg(long)]
+    record: Option<PathBuf>,
+}
+
+/// Arguments of `scenario hash`.
+#[derive(Debug, Args)]
+pub struct HashArgs {
+    /// The scenario file.
+    file: PathBuf,
+    #[command(flatten)]
+    length: Length,
+}
+
+/// Arguments of `scenario validate`.
+#[derive(Debug, Args)]
+pub struct ValidateArgs {
+    /// The scenario file.
+    file: PathBuf,
+}
+
+fn ticks(length: &Length, s: &Scenario) -> u64 {
+    match (length.ticks, length.seconds) {
+        (Some(t), _) => t,
+        (None, Some(sec)) => (sec.max(0.0) * s.world.tick_hz() as f32).round() as u64,
+        (None, None) => (s.duration_s * s.world.tick_hz() as f32).round() as u64,
+    }
+}
+
+/// Runs a scenario subcommand.
+pub fn run(cmd: ScenarioCommand) -> Result<(), Box<dyn std::error::Error>> {
+    match cmd {
+        ScenarioCommand::Validate(a) => {
+            let s = Scenario::load_with_threads(&a.file, 1)?;
+            emit(&format!(
+                "{}: ok — {} characters, {} timeline ticks, {} handlers, {} camera keys",
+                a.file.display(),
+                s.names.len(),
+                s.timeline.len(),
+                s.handlers.len(),
+                s.camera.len()
+            ));
+        }
+        ScenarioCommand::Hash(a) => {
+            let s = Scenario::load_with_threads(&a.file, a.length.threads)?;
+            let n = ticks(&a.length, &s);
+            let mut r = Runner::new(s);
+            for _ in 0..n {
+                r.step();
+            }
+            emit(&format!("{}  {} ticks", r.digest_hex(), n));
+        }
+        ScenarioCommand::Run(a) => {
+            let s = Scenario::load_with_threads(&a.file, a.length.threads)?;
+            let n = ticks(&a.length, &s);
+            let chars = s.names.len();
+            let mut r = Runner::new(s);
+            let mut rec = match &a.record {
+                Some(p) => {
+                    let f =
+                        std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?;
+                    let mut w = std::io::BufWriter::new(f);
+                    r.record_header(&mut w)?;
+                    Some(w)
+                }
+                None => None,
+            };
+            let bar = std::io::stderr().is_terminal();
+            let mut times = Vec::with_capacity(n as usize);
+            let start = Instant::now();
+            for i in 0..n {
+                let t = Instant::now();
+                r.step();
+                times.push(t.elapsed().as_secs_f64());
+                if let Some(w) = rec.as_mut() {
+                    r.record_tick(w)?;
+                }
+                if bar && (i % 16 == 0 || i + 1 == n) {
+                    let done = (i + 1) as f64 / n.max(1) as f64;
+                    let filled = (done * 30.0) as usize;
+                    eprint!(
+                        "\r[{}{}] {:>5.1}% tick {}/{}",
+                        "#".repeat(filled),
+                        " ".repeat(30 - filled),
+                        done * 100.0,
+                        i + 1,
+                        n
+                    );
+                }
+            }
+            if bar {
+                eprintln!();
+            }
+            if let Some(mut w) = rec {
+                w.flush()?;
+            }
+            let wall = start.elapsed().as_secs_f64();
+            times.sort_by(f64::total_cmp);
+            let pct = |p: f64| {
+                times
+                    .get(((times.len().max(1) - 1) as f64 * p).round() as usize)
+                    .copied()
+                    .unwrap_or(0.0)
+                    * 1e3
+            };
+            emit(&format!(
+                "{}: {} ticks of {} characters in {:.2} s ({:.0} ticks/s, {:.0} character-ticks/s); tick p50 {:.3} ms, p99 {:.3} ms; {} events; digest {}",
+                a.file.display(),
+                n,
+                chars,
+                wall,
+                n as f64 / wall.max(1e-9),
+                (n as f64 * chars as f64) / wall.max(1e-9),
+                pct(0.5),
+                pct(0.99),
+                r.event_count,
+                r.digest_hex()
+            ));
+            for refused in &r.refused {
+                eprintln!("warning: refused: {refused}");
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,361 @@
+//! The scenario file format (TOML), as parsed. `docs/scenarios.md` documents every key.
+//! Names that refer to something (assets, clips, joints, layers…) keep their position in the
+//! file so a bad one is reported with its line and column.
+
+use serde::Deserialize;
+use toml::Spanned;
+
+/// A scenario file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Seed of every random choice (crowds).
+    #[serde(default)]
+    pub seed: u64,
+    /// Ticks per second.
+    #[serde(default = "default_rate")]
+    pub tick_rate: u32,
+    /// How long `scenario run` runs by default, seconds.
+    #[serde(default = "default_duration")]
+    pub duration_s: f32,
+    /// Assets.
+    #[serde(default, rename = "asset")]
+    pub assets: Vec<AssetDef>,
+    /// Single characters.
+    #[serde(default, rename = "character")]
+    pub characters: Vec<CharacterDef>,
+    /// Crowds of seeded random characters.
+    #[serde(default, rename = "crowd")]
+    pub crowds: Vec<CrowdDef>,
+    /// Commands at times or ticks.
+    #[serde(default)]
+    pub timeline: Vec<TimelineEntry>,
+    /// Event handlers.
+    #[serde(default)]
+    pub on: Vec<Handler>,
+    /// Camera keyframes.
+    #[serde(default)]
+    pub camera: Vec<CameraKey>,
+}
+
+fn default_rate() -> u32 {
+    60
+}
+
+fn default_duration() -> f32 {
+    10.0
+}
+
+/// An asset: a glTF/GLB/BVH file, clips from more files of the same rig, layers, markers,
+/// blend spaces, IK chains.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AssetDef {
+    /// Name characters refer to.
+    pub name: Spanned<String>,
+    /// The file, relative to the scenario.
+    pub file: Spanned<String>,
+    /// Metres per file unit (BVH).
+    #[serde(default = "one")]
+    pub unit_scale: f32,
+    /// More clips from files with the same joints.
+    #[serde(default)]
+    pub clips: Vec<ExtraClip>,
+    /// Controller layers (default: one base layer).
+    #[serde(default)]
+    pub layers: Vec<LayerSpec>,
+    /// Markers.
+    #[serde(default)]
+    pub markers: Vec<MarkerSpec>,
+    /// Blend spaces.
+    #[serde(default)]
+    pub blend_spaces: Vec<BlendSpaceSpec>,
+    /// IK chains.
+    #[serde(default)]
+    pub ik: Vec<IkSpec>,
+    /// Joint whose ground motion moves the character (root motion); off when unset.
+    pub root_motion: Option<Spanned<String>>,
+}
+
+fn one() -> f32 {
+    1.0
+}
+
+/// A clip from another file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtraClip {
+    /// The clip's name in this asset.
+    pub name: String,
+    /// The file (its first clip is taken).
+    pub file: Spanned<String>,
+}
+
+/// A layer.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayerSpec {
+    /// Name.
+    pub name: String,
+    /// `override` (default) or `additive`.
+    #[serde(default)]
+    pub kind: Option<Spanned<String>>,
+    /// Subtree roots the layer affects (all joints when empty).
+    #[serde(default)]
+    pub mask: Vec<Spanned<String>>,
+}
+
+/// A marker on a clip.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MarkerSpec {
+    /// Clip name.
+    pub clip: Spanned<String>,
+    /// Marker name.
+    pub name: String,
+    /// Time in the clip, seconds.
+    pub time: Spanned<f32>,
+}
+
+/// A blend space.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BlendSpaceSpec {
+    /// Name.
+    pub name: String,
+    /// Points.
+    pub points: Vec<BlendPoint>,
+}
+
+/// A point of a blend space: 1 or 2 coordinates.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BlendPoint {
+    /// Clip name.
+    pub clip: Spanned<String>,
+    /// Position.
+    pub at: Spanned<Vec<f32>>,
+}
+
+/// An IK chain.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IkSpec {
+    /// Name.
+    pub name: String,
+    /// `two_bone` or `look_at`.
+    pub kind: Spanned<String>,
+    /// Two-bone joints.
+    pub root: Option<Spanned<String>>,
+    /// Two-bone middle joint.
+    pub mid: Option<Spanned<String>>,
+    /// Two-bone tip.
+    pub tip: Option<Spanned<String>>,
+    /// Interior angle range at the middle joint, degrees (default 5..180).
+    pub bend_deg: Option<[f32; 2]>,
+    /// Look-at joint.
+    pub joint: Option<Spanned<String>>,
+    /// Look-at local forward axis (default +Z).
+    pub forward: Option<[f32; 3]>,
+    /// Look-at largest turn, degrees (default 70).
+    pub max_angle_deg: Option<f32>,
+}
+
+/// One character.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CharacterDef {
+    /// Name (timeline entries and handlers refer to it).
+    pub name: Spanned<String>,
+    /// Asset name.
+    pub asset: Spanned<String>,
+    /// Position, metres.
+    #[serde(default)]
+    pub position: [f32; 3],
+    /// Heading, degrees about +Y.
+    #[serde(default)]
+    pub yaw_deg: f32,
+    /// Clip to start looping on the base layer.
+    pub clip: Option<Spanned<String>>,
+}
+
+/// A crowd: `count` characters with seeded random clips, phases and positions.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CrowdDef {
+    /// Name (members are `NAME0`, `NAME1`, …; the name matches all of them).
+    pub name: Spanned<String>,
+    /// Asset name.
+    pub asset: Spanned<String>,
+    /// How many.
+    pub count: Spanned<u32>,
+    /// Clips to choose from (uniformly).
+    pub clips: Vec<Spanned<String>>,
+    /// Extent (x, z) of the area they stand in, centred on the origin, metres.
+    #[serde(default = "default_area")]
+    pub area: [f32; 2],
+    /// Start each at a random phase of its clip.
+    #[serde(default = "yes")]
+    pub random_phase: bool,
+    /// Playback speed range.
+    #[serde(default = "default_speed")]
+    pub speed: [f32; 2],
+}
+
+fn default_area() -> [f32; 2] {
+    [20.0, 20.0]
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn default_speed() -> [f32; 2] {
+    [1.0, 1.0]
+}
+
+/// A timeline entry: an action (the fields of [`Action`]) at a time (seconds) or a tick.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimelineEntry {
+    /// Seconds from the start.
+    pub at: Option<Spanned<f32>>,
+    /// Or a tick number (1 is the first computed tick).
+    pub tick: Option<Spanned<u64>>,
+    /// The command: `play`, `crossfade`, `queue`, `stop`, `speed`, `seek`, `weight`,
+    /// `play_space`, `param`, `morph`, `ik`, `place`.
+    #[serde(rename = "do")]
+    pub op: Spanned<String>,
+    /// Target character or crowd (handlers: default the event's character).
+    pub character: Option<Spanned<String>>,
+    /// Layer name (default the base layer).
+    pub layer: Option<Spanned<String>>,
+    /// Clip name.
+    pub clip: Option<Spanned<String>>,
+    /// Blend space name.
+    pub space: Option<Spanned<String>>,
+    /// Fade or ramp duration, seconds.
+    #[serde(default)]
+    pub duration: f32,
+    /// Easing name.
+    pub easing: Option<Spanned<String>>,
+    /// `loop` (default), `once`, `ping_pong`.
+    pub mode: Option<Spanned<String>>,
+    /// Queue: start at this marker of the current clip.
+    pub at_marker: Option<Spanned<String>>,
+    /// Speed, seek time, layer weight, morph weight, IK weight.
+    pub value: Option<f32>,
+    /// Blend space parameter.
+    pub param: Option<Vec<f32>>,
+    /// Morph target name or index.
+    pub target: Option<Spanned<String>>,
+    /// IK chain name.
+    pub chain: Option<Spanned<String>>,
+    /// IK target / place position.
+    pub position: Option<[f32; 3]>,
+    /// IK pole position.
+    pub pole: Option<[f32; 3]>,
+    /// Place heading, degrees.
+    pub yaw_deg: Option<f32>,
+}
+
+impl TimelineEntry {
+    /// The entry's action.
+    pub fn action(&self) -> Action {
+        Action {
+            op: self.op.clone(),
+            character: self.character.clone(),
+            layer: self.layer.clone(),
+            clip: self.clip.clone(),
+            space: self.space.clone(),
+            duration: self.duration,
+            easing: self.easing.clone(),
+            mode: self.mode.clone(),
+            at_marker: self.at_marker.clone(),
+            value: self.value,
+            param: self.param.clone(),
+            target: self.target.clone(),
+            chain: self.chain.clone(),
+            position: self.position,
+            pole: self.pole,
+            yaw_deg: self.yaw_deg,
+        }
+    }
+}
+
+/// An event handler: when `event` happens (optionally for a character, clip, marker), do the
+/// actions on the next tick.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Handler {
+    /// Event name (`clip_ended`, `clip_looped`, `marker`, …).
+    pub event: Spanned<String>,
+    /// Only for this character (or crowd).
+    pub character: Option<Spanned<String>>,
+    /// Only for this clip.
+    pub clip: Option<Spanned<String>>,
+    /// Only for this marker.
+    pub marker: Option<Spanned<String>>,
+    /// What to do; `character` defaults to the event's.
+    pub then: Vec<Action>,
+}
+
+/// One command.
+#[derive(Debug, Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct Action {
+    /// The command: `play`, `crossfade`, `queue`, `stop`, `speed`, `seek`, `weight`,
+    /// `play_space`, `param`, `morph`, `ik`, `place`.
+    #[serde(rename = "do")]
+    pub op: Spanned<String>,
+    /// Target character or crowd (handlers: default the event's character).
+    pub character: Option<Spanned<String>>,
+    /// Layer name (default the base layer).
+    pub layer: Option<Spanned<String>>,
+    /// Clip name.
+    pub clip: Option<Spanned<String>>,
+    /// Blend space name.
+    pub space: Option<Spanned<String>>,
+    /// Fade or ramp duration, seconds.
+    #[serde(default)]
+    pub duration: f32,
+    /// Easing name.
+    pub easing: Option<Spanned<String>>,
+    /// `loop` (default), `once`, `ping_pong`.
+    pub mode: Option<Spanned<String>>,
+    /// Queue: start at this marker of the current clip.
+    pub at_marker: Option<Spanned<String>>,
+    /// Speed, seek time, layer weight, morph weight, IK weight.
+    pub value: Option<f32>,
+    /// Blend space parameter.
+    pub param: Option<Vec<f32>>,
+    /// Morph target name or index.
+    pub target: Option<Spanned<String>>,
+    /// IK chain name.
+    pub chain: Option<Spanned<String>>,
+    /// IK target / place position.
+    pub position: Option<[f32; 3]>,
+    /// IK pole position.
+    pub pole: Option<[f32; 3]>,
+    /// Place heading, degrees.
+    pub yaw_deg: Option<f32>,
+}
+
+/// A camera keyframe (the render issue follows the path).
+#[derive(Debug, Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct CameraKey {
+    /// Seconds.
+    pub t: Spanned<f32>,
+    /// Eye position.
+    pub position: [f32; 3],
+    /// Look-at point.
+    pub target: [f32; 3],
+    /// Vertical field of view, degrees.
+    #[serde(default = "default_fov")]
+    pub fov_deg: f32,
+}
+
+fn default_fov() -> f32 {
+    45.0
+}

@@ -1,0 +1,155 @@
+//! The example scenarios replay to their golden digests, across thread counts and runs; bad
+//! files are refused with line and column.
+//!
+//! A digest mismatch means the simulation's output changed: if the change is intended (a
+//! controller fix, a new stage), update the golden values below and say why in the commit;
+//! if not, it is a determinism bug (see docs/scenarios.md, "Determinism").
+
+use std::path::{Path, PathBuf};
+
+use rigstream_scenario::{Runner, Scenario, ScenarioError};
+
+fn example(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../examples/scenarios")
+        .join(name)
+}
+
+fn digest(file: &str, ticks: u64, threads: usize) -> String {
+    let s = Scenario::load_with_threads(&example(file), threads).unwrap();
+    let mut r = Runner::new(s);
+    for _ in 0..ticks {
+        r.step();
+    }
+    assert!(r.refused.is_empty(), "{:?}", r.refused);
+    r.digest_hex()
+}
+
+/// (file, ticks, golden digest).
+const GOLDEN: [(&str, u64, &str); 3] = [
+    (
+        "walk_run_jab.toml",
+        480,
+        "85a51d97ea45d2340ade7583aec233d0acb8003d563fe9120bb95c145cb5d352",
+    ),
+    (
+        "fox_crowd.toml",
+        120,
+        "f0718690f1498f307a0e1a8617382a450f21b0e0eda1f24c155945932c543669",
+    ),
+    (
+        "morph_cube.toml",
+        300,
+        "bf5d304ac4034d82a465570ce889dd44614f145573a20d2a7d10c5a7f035060e",
+    ),
+];
+
+#[test]
+fn example_scenarios_match_their_golden_digests_on_one_and_two_threads() {
+    for (file, ticks, golden) in GOLDEN {
+        let one = digest(file, ticks, 1);
+        let two = digest(file, ticks, 2);
+        assert_eq!(one, two, "{file}: thread count changed the output");
+        assert_eq!(one, digest(file, ticks, 1), "{file}: two runs differ");
+        assert_eq!(
+            one, golden,
+            "{file}: digest changed (see this file's header)"
+        );
+    }
+}
+
+fn load_text(text: &str) -> Result<Scenario, ScenarioError> {
+    Scenario::from_str(text, &example("inline.toml"), 1)
+}
+
+fn position(e: ScenarioError) -> (usize, usize, String) {
+    match e {
+        ScenarioError::Invalid {
+            line,
+            column,
+            message,
+            ..
+        } => (line, column, message),
+        other => panic!("expected a positioned error, got {other}"),
+    }
+}
+
+const ASSET: &str = "[[asset]]\nname = \"cube\"\nfile = \"../../assets/AnimatedMorphCube.glb\"\n";
+
+#[test]
+fn bad_files_are_refused_with_line_and_column() {
+    let cases: [(&str, usize, usize, &str); 7] = [
+        ("seed = [1\n", 1, 10, ""),
+        ("sed = 1\n", 1, 1, "unknown field"),
+        (
+            "[[character]]\nname = \"a\"\nasset = \"nope\"\n",
+            3,
+            9,
+            "no asset `nope`",
+        ),
+        (
+            &format!("{ASSET}[[character]]\nname = \"a\"\nasset = \"cube\"\nclip = \"Wave\"\n"),
+            7,
+            8,
+            "no clip `Wave`",
+        ),
+        (
+            &format!("{ASSET}layers = [{{ name = \"b\", mask = [\"Spine\"] }}]\n"),
+            4,
+            33,
+            "no joint `Spine`",
+        ),
+        (
+            &format!(
+                "{ASSET}[[character]]\nname = \"a\"\nasset = \"cube\"\n[[timeline]]\nat = 2.0\ncharacter = \"a\"\ndo = \"stop\"\n[[timeline]]\nat = 1.0\ncharacter = \"a\"\ndo = \"stop\"\n"
+            ),
+            12,
+            6,
+            "out of order",
+        ),
+        (
+            &format!(
+                "{ASSET}[[character]]\nname = \"a\"\nasset = \"cube\"\n[[timeline]]\nat = 1.0\ncharacter = \"a\"\ndo = \"dance\"\n"
+            ),
+            10,
+            6,
+            "unknown command",
+        ),
+    ];
+    for (text, line, col, needle) in cases {
+        let (l, c, m) = position(load_text(text).expect_err(text));
+        assert_eq!((l, c), (line, col), "{text}\n→ {m}");
+        assert!(m.contains(needle), "{m}");
+    }
+}
+
+#[test]
+fn a_handler_reacts_on_the_next_tick() {
+    // morph_cube ramps target0 when its clip loops: the fade finishes later, after the loop.
+    let s = Scenario::load_with_threads(&example("morph_cube.toml"), 1).unwrap();
+    let mut r = Runner::new(s);
+    let mut looped = None;
+    let mut ramped = None;
+    for _ in 0..200 {
+        r.step();
+        let w = &r.scenario.world;
+        if looped.is_none()
+            && w.events()
+                .iter()
+                .any(|e| e.kind == rigstream_sim::EventKind::ClipLooped)
+        {
+            looped = Some(w.tick());
+        }
+        if let Some(t) = looped
+            && w.tick() == t + 1
+        {
+            ramped = Some(w.characters()[0].controller.morph_override[0].is_some());
+        }
+    }
+    assert!(looped.is_some());
+    assert_eq!(
+        ramped,
+        Some(true),
+        "the clip_looped handler set target0 on the next tick"
+    );
+}
