@@ -44,7 +44,9 @@ pub use local_to_model::local_to_model;
 pub use mesh::{Influences, MAX_INFLUENCES, MeshPrimitive, MorphTarget};
 pub use morph::apply_morph_targets;
 pub use palette::{DualQuat, dual_quat_palette, rows_3x4, skinning_palette};
-pub use sampling::{LoopMode, Playhead, PlayheadStep, SamplingCursor, sample_clip};
+pub use sampling::{
+    LoopMode, Playhead, PlayheadStep, SamplingCursor, sample_clip, sample_clip_masked,
+};
 pub use skeleton::{MAX_JOINTS, MorphSlot, NO_PARENT, Skeleton, Skin};
 pub use skinning::{SkinningMethod, skin_dual_quat, skin_linear, skin_rigid};
 pub use transform::Transform;

@@ -213,7 +213,34 @@ pub fn sample_clip(
     out_pose: &mut [Transform],
     out_morph: &mut [f32],
 ) -> Result<(), AnimError> {
+    sample_clip_masked(clip, skeleton, time, cursor, None, out_pose, out_morph)
+}
+
+/// [`sample_clip`] that samples only the joints whose `mask` weight is non-zero (the others
+/// keep the rest pose): a masked layer pays only for the joints it moves.
+///
+/// # Errors
+/// As [`sample_clip`], and [`AnimError::LengthMismatch`] for a mask of another length.
+pub fn sample_clip_masked(
+    clip: &Clip,
+    skeleton: &Skeleton,
+    time: f32,
+    cursor: &mut SamplingCursor,
+    mask: Option<&[f32]>,
+    out_pose: &mut [Transform],
+    out_morph: &mut [f32],
+) -> Result<(), AnimError> {
     validate(clip, skeleton, cursor, out_pose, out_morph)?;
+    if let Some(m) = mask
+        && m.len() != skeleton.joint_count()
+    {
+        return Err(AnimError::LengthMismatch {
+            what: "sampling mask",
+            expected: skeleton.joint_count(),
+            got: m.len(),
+        });
+    }
+    let skip = |j: u16| mask.is_some_and(|m| m[j as usize] == 0.0);
     // Stage 1: rest pose and default weights for everything the clip leaves alone.
     out_pose.copy_from_slice(skeleton.rest_pose());
     for slot in skeleton.morph_slots() {
@@ -243,24 +270,36 @@ pub fn sample_clip(
                 *k = c;
             }
             for track in clip.translations() {
-                out_pose[track.target() as usize].translation = vec3_at(track, span);
+                if !skip(track.target()) {
+                    out_pose[track.target() as usize].translation = vec3_at(track, span);
+                }
             }
             for track in clip.rotations() {
-                out_pose[track.target() as usize].rotation = quat_at(track, span);
+                if !skip(track.target()) {
+                    out_pose[track.target() as usize].rotation = quat_at(track, span);
+                }
             }
             for track in clip.scales() {
-                out_pose[track.target() as usize].scale = vec3_at(track, span);
+                if !skip(track.target()) {
+                    out_pose[track.target() as usize].scale = vec3_at(track, span);
+                }
             }
         }
         _ => {
             for (track, c) in clip.translations().iter().zip(cur_t) {
-                out_pose[track.target() as usize].translation = sample_vec3(track, time, c);
+                if !skip(track.target()) {
+                    out_pose[track.target() as usize].translation = sample_vec3(track, time, c);
+                }
             }
             for (track, c) in clip.rotations().iter().zip(cur_r) {
-                out_pose[track.target() as usize].rotation = sample_quat(track, time, c);
+                if !skip(track.target()) {
+                    out_pose[track.target() as usize].rotation = sample_quat(track, time, c);
+                }
             }
             for (track, c) in clip.scales().iter().zip(cur_s) {
-                out_pose[track.target() as usize].scale = sample_vec3(track, time, c);
+                if !skip(track.target()) {
+                    out_pose[track.target() as usize].scale = sample_vec3(track, time, c);
+                }
             }
         }
     }

@@ -8,7 +8,7 @@ use std::collections::{HashMap, VecDeque};
 use rigstream_anim::glam::Vec3;
 use rigstream_anim::{
     BlendLayer, LoopMode, Playhead, SamplingCursor, Transform, apply_additive, blend_poses,
-    make_additive, sample_clip,
+    make_additive, sample_clip_masked,
 };
 
 use crate::SimError;
@@ -133,6 +133,8 @@ pub struct Controller {
     pub layers: Vec<Layer>,
     /// Morph weights set by command (they override the clips' values while set).
     pub morph_override: Vec<Option<Ramp>>,
+    /// Reused buffer for blend-space weights (no allocation per tick).
+    scratch_weights: Vec<f32>,
 }
 
 /// Per-thread buffers for pose evaluation (not part of any character's state).
@@ -165,6 +167,7 @@ impl Controller {
                 })
                 .collect(),
             morph_override: vec![None; asset.skeleton.morph_weight_count()],
+            scratch_weights: Vec::new(),
         }
     }
 
@@ -386,7 +389,7 @@ impl Controller {
     ) -> Planar {
         let mut root = Planar::default();
         let mut root_w = 0.0;
-        let mut weights = Vec::new();
+        let mut weights = std::mem::take(&mut self.scratch_weights);
         for (li, l) in self.layers.iter_mut().enumerate() {
             let ev = |kind, sub_tick: f32, clip, marker| Event {
                 tick,
@@ -569,6 +572,7 @@ impl Controller {
                 events.push(ev(EventKind::ClipStarted, f, q.clip, 0));
             }
         }
+        self.scratch_weights = weights;
         if root_w > 0.0 && root_w != 1.0 {
             root = root.scaled(1.0 / root_w);
         }
@@ -592,7 +596,9 @@ impl Controller {
         let n = sk.joint_count();
         let m = sk.morph_weight_count();
         pose.copy_from_slice(sk.rest_pose());
-        morph.copy_from_slice(&sk.default_morph_weights());
+        for slot in sk.morph_slots() {
+            morph[slot.offset..slot.offset + slot.defaults.len()].copy_from_slice(&slot.defaults);
+        }
         for buf in [&mut s.layer_pose, &mut s.point_pose] {
             buf.resize(n, Transform::IDENTITY);
         }
@@ -606,6 +612,7 @@ impl Controller {
             }
             let def = &asset.layers[li];
             let additive = def.kind == LayerKind::Additive;
+            let mask = def.mask.as_deref().map(|mk| mk.weights());
             while s.poses.len() < l.entries.len() {
                 s.poses.push(vec![Transform::IDENTITY; n]);
                 s.morphs.push(vec![0.0; m]);
@@ -622,6 +629,7 @@ impl Controller {
                             *clip,
                             head.clip_time(),
                             &mut s.cursors,
+                            mask,
                             &mut s.poses[ei],
                             &mut s.morphs[ei],
                         )?;
@@ -643,22 +651,17 @@ impl Controller {
                         let mut w = std::mem::take(&mut s.space_weights);
                         bs.weights([param[0].value(), param[1].value()], &mut w);
                         // Accumulate the points' poses with the blend weights.
-                        let mut acc: Vec<(usize, f32)> = Vec::new();
-                        for (pi, ((c, _), pw)) in bs.points.iter().zip(&w).enumerate() {
-                            if *pw > 0.0 {
-                                acc.push((pi, *pw));
-                                let _ = c;
-                            }
-                        }
                         let mut total = 0.0;
-                        for (k, (pi, pw)) in acc.iter().enumerate() {
-                            let c = bs.points[*pi].0;
+                        let used = bs.points.iter().zip(&w).filter(|(_, pw)| **pw > 0.0);
+                        for (k, ((c, _), pw)) in used.enumerate() {
+                            let c = *c;
                             let d = asset.clips[c as usize].duration();
                             sample_into(
                                 asset,
                                 c,
                                 phase.fract() * d,
                                 &mut s.cursors,
+                                mask,
                                 &mut s.point_pose,
                                 &mut s.point_morph,
                             )?;
@@ -709,7 +712,6 @@ impl Controller {
                     }
                 }
             }
-            let mask = def.mask.as_deref().map(|mk| mk.weights());
             if additive {
                 apply_additive(pose, &s.layer_pose, lw, mask)?;
             } else if li == 0 && lw >= 1.0 && mask.is_none() {
@@ -787,13 +789,14 @@ fn sample_into(
     clip: u16,
     time: f32,
     cursors: &mut HashMap<(usize, u16), SamplingCursor>,
+    mask: Option<&[f32]>,
     pose: &mut [Transform],
     morph: &mut [f32],
 ) -> Result<(), SimError> {
     let c = &asset.clips[clip as usize];
     let key = (asset as *const CharacterAsset as usize, clip);
     let cursor = cursors.entry(key).or_insert_with(|| SamplingCursor::new(c));
-    sample_clip(c, &asset.skeleton, time, cursor, pose, morph)?;
+    sample_clip_masked(c, &asset.skeleton, time, cursor, mask, pose, morph)?;
     if let Some(r) = asset.root_joint {
         hold_in_place(&mut pose[r as usize], asset.root_start(clip as usize));
     }

@@ -77,6 +77,13 @@ fn safe_acos(x: f32) -> f32 {
     x.clamp(-1.0, 1.0).acos()
 }
 
+/// Reusable buffers of [`solve_with`].
+#[derive(Debug, Default)]
+pub struct IkScratch {
+    model: Vec<Affine3A>,
+    grot: Vec<Quat>,
+}
+
 /// Applies `chain` towards `goal` on `local` (in place).
 pub fn solve(
     chain: &IkChain,
@@ -85,16 +92,35 @@ pub fn solve(
     world: &Transform,
     local: &mut [Transform],
 ) {
+    solve_with(
+        chain,
+        goal,
+        skeleton,
+        world,
+        local,
+        &mut IkScratch::default(),
+    );
+}
+
+/// [`solve`] with caller-owned buffers (no allocation per call).
+pub fn solve_with(
+    chain: &IkChain,
+    goal: &IkGoal,
+    skeleton: &Skeleton,
+    world: &Transform,
+    local: &mut [Transform],
+    scratch: &mut IkScratch,
+) {
     let w = goal.weight.clamp(0.0, 1.0);
     if w.is_nan() || w <= 0.0 || !goal.target.is_finite() {
         return;
     }
-    let mut model = vec![Affine3A::IDENTITY; local.len()];
-    if local_to_model(skeleton, local, &world.to_affine(), &mut model).is_err() {
+    let IkScratch { model, grot } = scratch;
+    model.resize(local.len(), Affine3A::IDENTITY);
+    if local_to_model(skeleton, local, &world.to_affine(), model).is_err() {
         return;
     }
-    let mut grot = Vec::with_capacity(local.len());
-    global_rotations(skeleton, world, local, &mut grot);
+    global_rotations(skeleton, world, local, grot);
     fn pos(model: &[Affine3A], j: u16) -> Vec3 {
         Vec3::from(model[j as usize].translation)
     }
@@ -107,9 +133,9 @@ pub fn solve(
             ..
         } => {
             let (a, b, c, t) = (
-                pos(&model, *root),
-                pos(&model, *mid),
-                pos(&model, *tip),
+                pos(model, *root),
+                pos(model, *mid),
+                pos(model, *tip),
                 goal.target,
             );
             let (lab, lcb) = ((b - a).length(), (c - b).length());
@@ -150,9 +176,9 @@ pub fn solve(
             local[*root as usize].rotation = ra;
             local[*mid as usize].rotation = rb;
             // Second step: swing the bent chain so its tip points at the target.
-            let _ = local_to_model(skeleton, local, &world.to_affine(), &mut model);
-            global_rotations(skeleton, world, local, &mut grot);
-            let c1 = pos(&model, *tip);
+            let _ = local_to_model(skeleton, local, &world.to_affine(), model);
+            global_rotations(skeleton, world, local, grot);
+            let c1 = pos(model, *tip);
             let ga1 = grot[*root as usize];
             let swing = Quat::from_rotation_arc((c1 - a).normalize(), (t - a).normalize());
             let ra2 = (ga1.inverse() * swing * ga1).normalize();
@@ -167,7 +193,7 @@ pub fn solve(
             ..
         } => {
             let j = *joint as usize;
-            let p = pos(&model, *joint);
+            let p = pos(model, *joint);
             let g = grot[j];
             let cur = (g * *forward).normalize_or_zero();
             let want = (goal.target - p).normalize_or_zero();

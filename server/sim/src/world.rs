@@ -17,7 +17,7 @@ use crate::controller::{Controller, EvalScratch, LayerOp};
 use crate::easing::Easing;
 use crate::error::finite;
 use crate::event::Event;
-use crate::ik::{IkChain, IkGoal, solve};
+use crate::ik::{IkChain, IkGoal, IkScratch, solve_with};
 use crate::ramp::Ramp;
 
 /// What drives a character's pose (the ragdoll issue adds simulated modes).
@@ -359,15 +359,24 @@ impl World {
                 }
                 Stage::Ik => {
                     self.pool.install(|| {
-                        self.characters.par_iter_mut().for_each(|c| {
-                            for (chain, (goal, ramp)) in c.asset.ik.iter().zip(&c.ik) {
-                                let g = IkGoal {
-                                    weight: ramp.value() * goal.weight,
-                                    ..*goal
-                                };
-                                solve(chain, &g, &c.asset.skeleton, &c.world, &mut c.pose);
-                            }
-                        });
+                        self.characters
+                            .par_iter_mut()
+                            .for_each_init(IkScratch::default, |s, c| {
+                                for (chain, (goal, ramp)) in c.asset.ik.iter().zip(&c.ik) {
+                                    let g = IkGoal {
+                                        weight: ramp.value() * goal.weight,
+                                        ..*goal
+                                    };
+                                    solve_with(
+                                        chain,
+                                        &g,
+                                        &c.asset.skeleton,
+                                        &c.world,
+                                        &mut c.pose,
+                                        s,
+                                    );
+                                }
+                            });
                     });
                 }
             }
