@@ -16,6 +16,9 @@ bin="$target_dir/release/rigstream"
 "$bin" asset pose assets/Fox.glb --clip Walk --time 0.35
 "$bin" asset inspect assets/cmu_02_01_walk.bvh --unit-scale 0.0564
 echo
+echo "scenario (walk → run, jab overlay, limp), headless:"
+"$bin" scenario run examples/scenarios/walk_run_jab.toml
+echo
 echo "pose stream of the CMU walk (preview profile, 60 Hz):"
 "$bin" codec bench assets/cmu_02_01_walk.bvh --unit-scale 0.0564 --hz 60 --profile preview
 echo
