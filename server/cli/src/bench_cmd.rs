@@ -3,16 +3,12 @@
 //! single clip and no layers, in the same run.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Instant;
 
 use clap::{Args, Subcommand};
-use rigstream_anim::glam::{Quat, Vec3};
-use rigstream_anim::{JointMask, LoopMode, Transform};
 use rigstream_assets::{Limits, import_file};
-use rigstream_sim::{
-    BlendSpace, CharacterAsset, Command, Easing, IkChain, LayerDef, LayerOp, World,
-};
+use rigstream_sim::World;
+use rigstream_sim::crowd::{CrowdSpec, crowd_worlds};
 use serde_json::json;
 
 use crate::asset_cmd::emit;
@@ -92,148 +88,21 @@ pub fn run(cmd: BenchCommand) -> Result<(), Box<dyn std::error::Error>> {
         clip("Survey")? as u16,
     );
     let sk = &imported.skeleton;
-    let head = sk
+    let neck = sk
         .find("b_Neck_04")
         .or_else(|| sk.find("Neck"))
         .unwrap_or(0);
-    let head_name = sk.names()[head].clone();
-    let look_joint = sk.find("b_Head_05").unwrap_or(head) as u16;
-    let mask = Arc::new(JointMask::from_subtrees(sk, &[head_name.as_str()])?);
-    let layered_asset = {
-        let mut c = CharacterAsset::new(
-            "layered".into(),
-            sk.clone(),
-            imported.clips.clone(),
-            vec![
-                LayerDef {
-                    name: "base".into(),
-                    ..Default::default()
-                },
-                LayerDef {
-                    name: "head".into(),
-                    mask: Some(mask),
-                    ..Default::default()
-                },
-            ],
-            None,
-        )?;
-        c.blend_spaces.push(
-            BlendSpace {
-                name: "gait".into(),
-                dims: 1,
-                points: vec![(walk, [1.0, 0.0]), (run, [3.0, 0.0])],
-            }
-            .sorted(),
-        );
-        c.ik.push(IkChain::LookAt {
-            name: "look".into(),
-            joint: look_joint,
-            forward: Vec3::Y,
-            max_angle: 0.8,
-        });
-        Arc::new(c)
+    let head = sk.find("b_Head_05").unwrap_or(neck) as u16;
+    let spec = CrowdSpec {
+        count: a.count,
+        seconds: a.seconds,
+        threads: a.threads,
+        walk,
+        run,
+        survey,
     };
-    let plain_asset = Arc::new(CharacterAsset::new(
-        "plain".into(),
-        sk.clone(),
-        imported.clips.clone(),
-        vec![LayerDef::default()],
-        None,
-    )?);
+    let (mut plain, mut layered) = crowd_worlds(sk, &imported.clips, neck, head, spec)?;
     let ticks = (a.seconds.max(0.0) * 60.0).round().max(1.0) as u64;
-    let place = |i: u32| Transform {
-        translation: Vec3::new((i % 100) as f32 * 2.0, 0.0, (i / 100) as f32 * 2.0),
-        rotation: Quat::from_rotation_y(i as f32 * 0.37),
-        scale: Vec3::ONE,
-    };
-    // Same characters, single clip, no layers.
-    let mut plain = World::new(60, a.threads)?;
-    for i in 0..a.count {
-        let id = plain.spawn(plain_asset.clone(), place(i));
-        plain.apply(
-            id,
-            Command::Layer {
-                layer: 0,
-                op: LayerOp::Play {
-                    clip: walk,
-                    fade: 0.0,
-                    easing: Easing::Linear,
-                    mode: LoopMode::Loop,
-                },
-            },
-        )?;
-        plain.apply(
-            id,
-            Command::Layer {
-                layer: 0,
-                op: LayerOp::Seek(i as f32 * 0.013),
-            },
-        )?;
-    }
-    let mut layered = World::new(60, a.threads)?;
-    for i in 0..a.count {
-        let id = layered.spawn(layered_asset.clone(), place(i));
-        let p = 1.0 + 2.0 * ((i * 7919) % 100) as f32 / 100.0;
-        layered.apply(
-            id,
-            Command::Layer {
-                layer: 0,
-                op: LayerOp::PlaySpace {
-                    space: 0,
-                    fade: 0.0,
-                    easing: Easing::Linear,
-                    param: [p, 0.0],
-                },
-            },
-        )?;
-        layered.apply(
-            id,
-            Command::Layer {
-                layer: 0,
-                op: LayerOp::SetParam {
-                    param: [4.0 - p, 0.0],
-                    duration: a.seconds,
-                    easing: Easing::SineInOut,
-                },
-            },
-        )?;
-        layered.apply(
-            id,
-            Command::Layer {
-                layer: 1,
-                op: LayerOp::Play {
-                    clip: survey,
-                    fade: 0.0,
-                    easing: Easing::Linear,
-                    mode: LoopMode::Loop,
-                },
-            },
-        )?;
-        layered.apply(
-            id,
-            Command::Layer {
-                layer: 1,
-                op: LayerOp::Weight {
-                    weight: 0.7,
-                    duration: 0.0,
-                    easing: Easing::Linear,
-                },
-            },
-        )?;
-        if i % 10 == 0 {
-            let t = place(i).translation + Vec3::new(1.0, 1.0, 3.0);
-            layered.apply(
-                id,
-                Command::Ik {
-                    chain: 0,
-                    target: t,
-                    pole: None,
-                    weight: 1.0,
-                    duration: 0.0,
-                },
-            )?;
-        }
-    }
     // Warm up both (first ticks allocate per-thread scratch), then measure.
     for _ in 0..5 {
         plain.step();

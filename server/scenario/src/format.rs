@@ -61,6 +61,10 @@ pub struct AssetDef {
     /// More clips from files with the same joints.
     #[serde(default)]
     pub clips: Vec<ExtraClip>,
+    /// Authored pose offsets: one-key clips that add their difference from the rest pose on
+    /// an additive layer (a limp, a hunch).
+    #[serde(default)]
+    pub offsets: Vec<OffsetSpec>,
     /// Controller layers (default: one base layer).
     #[serde(default)]
     pub layers: Vec<LayerSpec>,
@@ -89,6 +93,31 @@ pub struct ExtraClip {
     pub name: String,
     /// The file (its first clip is taken).
     pub file: Spanned<String>,
+}
+
+/// An authored offset clip.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OffsetSpec {
+    /// The clip's name.
+    pub name: String,
+    /// Per joint: a rotation (degrees about x, y, z, applied after the rest rotation) and a
+    /// translation (metres, added to the rest translation).
+    pub joints: Vec<JointOffset>,
+}
+
+/// One joint of an offset.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointOffset {
+    /// Joint name.
+    pub joint: Spanned<String>,
+    /// Degrees about x, then y, then z.
+    #[serde(default)]
+    pub rotate_deg: [f32; 3],
+    /// Metres.
+    #[serde(default)]
+    pub translate: [f32; 3],
 }
 
 /// A layer.
@@ -215,6 +244,9 @@ fn default_speed() -> [f32; 2] {
 }
 
 /// A timeline entry: an action (the fields of [`Action`]) at a time (seconds) or a tick.
+///
+/// The fields repeat [`Action`]'s instead of `#[serde(flatten)]`ing it: flattening buffers
+/// the values and loses the spans, and the spans are what give errors their line and column.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TimelineEntry {

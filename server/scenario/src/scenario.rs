@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use rigstream_anim::glam::{Quat, Vec3};
-use rigstream_anim::{JointMask, LoopMode, Transform};
+use rigstream_anim::{Clip, Interpolation, JointMask, LoopMode, Track, Transform};
 use rigstream_assets::{Asset, Limits, import_file};
 use rigstream_sim::{
     BlendSpace, CharacterAsset, Command, Easing, EventKind, IkChain, LayerDef, LayerKind, LayerOp,
@@ -307,6 +307,54 @@ fn build_asset(
         clips.push(c);
     }
     let sk = &imported.skeleton;
+    let mut offset_clips = Vec::new();
+    for o in &def.offsets {
+        let mut rotations = Vec::new();
+        let mut translations = Vec::new();
+        for j in &o.joints {
+            let joint = joint_of(ctx, sk, def.name.get_ref(), &j.joint)?;
+            let rest = sk.rest_pose()[joint as usize];
+            let [x, y, z] = j.rotate_deg.map(f32::to_radians);
+            let q = rest.rotation * Quat::from_euler(rigstream_anim::glam::EulerRot::XYZ, x, y, z);
+            let t = rest.translation + Vec3::from_array(j.translate);
+            let track = |label: &str| format!("{}/{}/{label}", o.name, j.joint.get_ref());
+            let err = |e: rigstream_anim::AnimError| ctx.err(j.joint.span(), e.to_string());
+            rotations.push(
+                Track::new(
+                    joint,
+                    Interpolation::Linear,
+                    vec![0.0],
+                    vec![q],
+                    1,
+                    &track("r"),
+                )
+                .map_err(err)?,
+            );
+            translations.push(
+                Track::new(
+                    joint,
+                    Interpolation::Linear,
+                    vec![0.0],
+                    vec![t],
+                    1,
+                    &track("t"),
+                )
+                .map_err(err)?,
+            );
+        }
+        let clip = Clip::new(
+            o.name.clone(),
+            translations,
+            rotations,
+            vec![],
+            vec![],
+            sk.joint_count(),
+            sk.morph_slots().len(),
+        )
+        .map_err(|e| ctx.err(def.name.span(), e.to_string()))?;
+        offset_clips.push(clips.len());
+        clips.push(clip);
+    }
     let mut layers = Vec::new();
     for l in &def.layers {
         let kind = match l.kind.as_ref().map(|k| (k.get_ref().as_str(), k.span())) {
@@ -361,6 +409,11 @@ fn build_asset(
         .flatten()
         .cloned()
         .collect();
+    for c in offset_clips {
+        asset
+            .use_rest_as_reference(c)
+            .map_err(|e| ctx.err(def.name.span(), e.to_string()))?;
+    }
     for m in &def.markers {
         let clip = clip_of(ctx, &asset, &m.clip)?;
         asset

@@ -30,7 +30,7 @@ const GOLDEN: [(&str, u64, &str); 3] = [
     (
         "walk_run_jab.toml",
         480,
-        "85a51d97ea45d2340ade7583aec233d0acb8003d563fe9120bb95c145cb5d352",
+        "741622517c102fecc008fdcbd3b4de8892bb54177d46c8faf6d20309ebfbe88e",
     ),
     (
         "fox_crowd.toml",
@@ -151,5 +151,41 @@ fn a_handler_reacts_on_the_next_tick() {
         ramped,
         Some(true),
         "the clip_looped handler set target0 on the next tick"
+    );
+}
+
+#[test]
+fn the_authored_limp_adds_its_offset_to_the_walk() {
+    use rigstream_anim::{SamplingCursor, Transform, sample_clip};
+    let s = Scenario::load_with_threads(&example("walk_run_jab.toml"), 1).unwrap();
+    let mut r = Runner::new(s);
+    for _ in 0..90 {
+        r.step();
+    }
+    let hero = &r.scenario.world.characters()[0];
+    let a = &hero.asset;
+    let leg = a.skeleton.find("LeftLeg").unwrap();
+    // The walk alone at the same time (90 ticks = 1.5 s, root held in place as the world does).
+    let mut pose = vec![Transform::IDENTITY; a.skeleton.joint_count()];
+    let mut morph = vec![];
+    sample_clip(
+        &a.clips[0],
+        &a.skeleton,
+        1.5,
+        &mut SamplingCursor::new(&a.clips[0]),
+        &mut pose,
+        &mut morph,
+    )
+    .unwrap();
+    let delta = (pose[leg].rotation.conjugate() * hero.pose[leg].rotation).normalize();
+    let deg = 2.0 * delta.xyz().length().atan2(delta.w.abs()).to_degrees();
+    assert!(
+        (deg - 12.0).abs() < 0.5,
+        "LeftLeg offset {deg}° (authored 12°)"
+    );
+    let hips = a.skeleton.find("Spine").unwrap();
+    assert!(
+        (pose[hips].rotation.dot(hero.pose[hips].rotation).abs() - 1.0).abs() < 1e-5,
+        "outside the mask nothing changes"
     );
 }

@@ -152,6 +152,21 @@ impl CharacterAsset {
         Ok(())
     }
 
+    /// Makes the rest pose the reference of `clip` when it plays on an additive layer (for
+    /// authored offsets: a one-key clip then adds exactly its difference from the rest pose).
+    ///
+    /// # Errors
+    /// [`SimError::UnknownClip`].
+    pub fn use_rest_as_reference(&mut self, clip: usize) -> Result<(), SimError> {
+        let count = self.clips.len();
+        let r = self
+            .references
+            .get_mut(clip)
+            .ok_or(SimError::UnknownClip { clip, count })?;
+        r.copy_from_slice(self.skeleton.rest_pose());
+        Ok(())
+    }
+
     /// A clip's index by name (or decimal index).
     pub fn find_clip(&self, key: &str) -> Option<usize> {
         self.clips

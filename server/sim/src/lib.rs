@@ -7,6 +7,7 @@
 pub mod blend_space;
 pub mod character_asset;
 pub mod controller;
+pub mod crowd;
 pub mod easing;
 mod error;
 pub mod event;
