@@ -799,7 +799,7 @@ impl<'l> Importer<'l> {
                 }
             }
         }
-        Clip::new(
+        let mut clip = Clip::new(
             name,
             ts,
             rs,
@@ -808,8 +808,42 @@ impl<'l> Importer<'l> {
             skeleton.joint_count(),
             skeleton.morph_slots().len(),
         )
-        .map_err(|e| self.anim(e))
+        .map_err(|e| self.anim(e))?;
+        clip.markers = markers_from_extras(anim, clip.duration());
+        Ok(clip)
     }
+}
+
+/// Markers from an animation's `extras`: `{"markers": [{"name": "left_foot", "time": 0.4}]}`
+/// or `{"markers": {"left_foot": 0.4}}` (the convention rigstream reads; markers outside the
+/// clip or with non-finite times are dropped, at most 256 are kept).
+fn markers_from_extras(anim: &gltf::Animation<'_>, duration: f32) -> Vec<(String, f32)> {
+    let Some(v) = anim
+        .extras()
+        .as_ref()
+        .and_then(|raw| serde_json::from_str::<serde_json::Value>(raw.get()).ok())
+    else {
+        return Vec::new();
+    };
+    let mut out: Vec<(String, f32)> = match v.get("markers") {
+        Some(serde_json::Value::Array(list)) => list
+            .iter()
+            .filter_map(|m| {
+                Some((
+                    m.get("name")?.as_str()?.to_owned(),
+                    m.get("time")?.as_f64()? as f32,
+                ))
+            })
+            .collect(),
+        Some(serde_json::Value::Object(map)) => map
+            .iter()
+            .filter_map(|(k, t)| Some((k.clone(), t.as_f64()? as f32)))
+            .collect(),
+        _ => Vec::new(),
+    };
+    out.retain(|(n, t)| t.is_finite() && (0.0..=duration).contains(t) && n.len() <= 256);
+    out.truncate(256);
+    out
 }
 
 fn prop_name(p: Property) -> &'static str {

@@ -327,3 +327,33 @@ fn eight_unnormalised_weights_on_a_morphed_skinned_mesh() {
         assert!((*x - *y).length() < 1e-5);
     }
 }
+
+#[test]
+fn markers_come_from_animation_extras_and_bad_ones_are_dropped() {
+    let mut data = floats(&[0.0, 2.0]);
+    data.extend(floats(&[0.0; 6]));
+    for markers in [
+        json!([{"name": "left_foot", "time": 0.5}, {"name": "late", "time": 9.0}, {"name": 3}]),
+        json!({"left_foot": 0.5, "late": 9.0, "bad": "x"}),
+    ] {
+        let doc = json!({
+            "bufferViews": [{"buffer": 0, "byteLength": 8}, {"buffer": 0, "byteOffset": 8, "byteLength": 24}],
+            "accessors": [
+                {"bufferView": 0, "componentType": 5126, "count": 2, "type": "SCALAR"},
+                {"bufferView": 1, "componentType": 5126, "count": 2, "type": "VEC3"}
+            ],
+            "nodes": [{}],
+            "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
+                            "samplers": [{"input": 0, "output": 1}],
+                            "extras": {"markers": markers}}],
+        });
+        let a = import_bytes(
+            "markers.gltf",
+            &gltf_with(&data, doc),
+            1.0,
+            &Limits::default(),
+        )
+        .unwrap();
+        assert_eq!(a.clips[0].markers, vec![("left_foot".to_string(), 0.5)]);
+    }
+}

@@ -132,6 +132,9 @@ pub struct LayerSpec {
     /// Subtree roots the layer affects (all joints when empty).
     #[serde(default)]
     pub mask: Vec<Spanned<String>>,
+    /// Sync group: follow the base layer's normalised phase.
+    #[serde(default)]
+    pub sync: bool,
 }
 
 /// A marker on a clip.

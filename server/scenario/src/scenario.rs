@@ -383,6 +383,7 @@ fn build_asset(
             name: l.name.clone(),
             kind,
             mask,
+            sync: l.sync,
         });
     }
     if layers.is_empty() {

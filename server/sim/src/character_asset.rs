@@ -30,6 +30,9 @@ pub struct LayerDef {
     pub kind: LayerKind,
     /// Joints the layer affects (all when `None`).
     pub mask: Option<Arc<JointMask>>,
+    /// Sync group: the layer's clips follow the base layer's normalised phase (so feet and
+    /// arms stay in step across clips of different lengths) instead of their own clocks.
+    pub sync: bool,
 }
 
 /// Everything characters of one kind share.

@@ -390,7 +390,10 @@ impl Controller {
         let mut root = Planar::default();
         let mut root_w = 0.0;
         let mut weights = std::mem::take(&mut self.scratch_weights);
+        // The base layer's phase in cycles over this step, for layers in its sync group.
+        let mut sync: Option<(f32, f32)> = None;
         for (li, l) in self.layers.iter_mut().enumerate() {
+            let synced = li > 0 && asset.layers[li].sync;
             let ev = |kind, sub_tick: f32, clip, marker| Event {
                 tick,
                 sub_tick,
@@ -412,10 +415,20 @@ impl Controller {
                     Source::Clip { clip, head } => {
                         let c = *clip;
                         let d = head.duration;
+                        if synced && let Some((cf, ct)) = sync {
+                            head.time = cf * d;
+                            head.speed = if dt > 0.0 { (ct - cf) * d / dt } else { 0.0 };
+                        }
                         let from = head.time;
                         let unclamped = from + dt * head.speed;
                         let step = head.advance(dt);
                         let to = head.time;
+                        if li == 0 && Some(ei) == newest && d > 0.0 {
+                            sync = Some((from / d, unclamped / d));
+                        }
+                        if synced {
+                            head.speed = l.speed;
+                        }
                         let span = unclamped - from;
                         let frac = |x: f32| {
                             if span != 0.0 {
@@ -522,6 +535,9 @@ impl Controller {
                             *phase += dt * l.speed / period;
                         }
                         let to = *phase;
+                        if li == 0 && Some(ei) == newest {
+                            sync = Some((from, to));
+                        }
                         let new_dom = dominant(bs, &weights);
                         if to.floor() != from.floor() {
                             let b = from.floor().max(to.floor());

@@ -78,11 +78,19 @@ fn asset(root_motion: bool) -> CharacterAsset {
             name: "arms".into(),
             kind: LayerKind::Override,
             mask: Some(Arc::new(JointMask::from_subtrees(&sk, &["arm"]).unwrap())),
+            sync: false,
         },
         LayerDef {
             name: "limp".into(),
             kind: LayerKind::Additive,
             mask: None,
+            sync: false,
+        },
+        LayerDef {
+            name: "synced arms".into(),
+            mask: Some(Arc::new(JointMask::from_subtrees(&sk, &["arm"]).unwrap())),
+            sync: true,
+            ..Default::default()
         },
     ];
     let mut a =
@@ -684,4 +692,72 @@ fn output_is_identical_whatever_the_thread_count() {
     let one = run(1);
     assert_eq!(one, run(2));
     assert_eq!(one, run(1), "and across runs");
+}
+
+#[test]
+fn a_synced_layer_follows_the_base_phase_across_clip_lengths() {
+    let (mut w, id) = world_with(asset(false), 1);
+    // Base: the 1 s clip at 0.8× speed; synced overlay: the 2 s clip (arm angle = its time).
+    w.apply(id, play(0, 0.0, LoopMode::Loop)).unwrap();
+    w.apply(
+        id,
+        Command::Layer {
+            layer: 0,
+            op: LayerOp::Speed(0.8),
+        },
+    )
+    .unwrap();
+    w.apply(
+        id,
+        Command::Layer {
+            layer: 3,
+            op: LayerOp::Play {
+                clip: 2,
+                fade: 0.0,
+                easing: Easing::Linear,
+                mode: LoopMode::Loop,
+            },
+        },
+    )
+    .unwrap();
+    let mut loops = Vec::new();
+    for _ in 0..90 {
+        w.step();
+        loops.extend(
+            w.events()
+                .iter()
+                .filter(|e| e.kind == EventKind::ClipLooped)
+                .map(|e| (e.layer, e.tick)),
+        );
+    }
+    // 90 ticks × 0.8 = 1.2 base cycles → the 2 s clip is at 0.2 × 2 = 0.4 s.
+    assert!((arm_angle(&w) - 0.4).abs() < 1e-3, "{}", arm_angle(&w));
+    // Both layers wrap on the same tick.
+    let base: Vec<u64> = loops
+        .iter()
+        .filter(|(l, _)| *l == 0)
+        .map(|(_, t)| *t)
+        .collect();
+    let synced: Vec<u64> = loops
+        .iter()
+        .filter(|(l, _)| *l == 3)
+        .map(|(_, t)| *t)
+        .collect();
+    assert_eq!(base, synced);
+    assert_eq!(base.len(), 1);
+}
+
+#[test]
+fn ping_pong_turns_at_each_end_and_plays_backwards_between() {
+    let (mut w, id) = world_with(asset(false), 1);
+    w.apply(id, play(0, 0.0, LoopMode::PingPong)).unwrap();
+    let mut turns = Vec::new();
+    for _ in 0..150 {
+        w.step();
+        turns.extend(w.events().iter().filter(|e| e.kind == EventKind::ClipLooped).map(|e| (e.tick as f32 - 1.0 + e.sub_tick) / 60.0));
+    }
+    assert_eq!(turns.len(), 2, "{turns:?}");
+    assert!((turns[0] - 1.0).abs() < 1e-4 && (turns[1] - 2.0).abs() < 1e-4);
+    // 2.5 s: half-way back up again → clip time 0.5 (arm angle = clip time).
+    assert!((arm_angle(&w) - 0.5).abs() < 1e-3, "{}", arm_angle(&w));
 }
