@@ -19,6 +19,7 @@
 pub mod baseline;
 pub mod bits;
 pub mod bytes;
+pub mod chains;
 pub mod clip_stream;
 pub mod decoder;
 pub mod encoder;
@@ -29,6 +30,7 @@ pub mod quant;
 mod state;
 pub mod stream_file;
 
+pub use chains::{Chain, ChainKey, ChainSource, CharacterChains, SharedFrame};
 pub use clip_stream::{SampledPoses, channels_from_clip, encode_poses, sample_at_rate};
 pub use decoder::{DecodedPose, Decoder};
 pub use encoder::{Encoder, PoseRef};

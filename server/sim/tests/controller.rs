@@ -754,7 +754,12 @@ fn ping_pong_turns_at_each_end_and_plays_backwards_between() {
     let mut turns = Vec::new();
     for _ in 0..150 {
         w.step();
-        turns.extend(w.events().iter().filter(|e| e.kind == EventKind::ClipLooped).map(|e| (e.tick as f32 - 1.0 + e.sub_tick) / 60.0));
+        turns.extend(
+            w.events()
+                .iter()
+                .filter(|e| e.kind == EventKind::ClipLooped)
+                .map(|e| (e.tick as f32 - 1.0 + e.sub_tick) / 60.0),
+        );
     }
     assert_eq!(turns.len(), 2, "{turns:?}");
     assert!((turns[0] - 1.0).abs() < 1e-4 && (turns[1] - 2.0).abs() < 1e-4);

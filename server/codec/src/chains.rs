@@ -1,0 +1,239 @@
+//! Shared encoding: one delta chain per character per (profile, rate divisor, joint subset)
+//! in use. Each tick a chain encodes once and every subscriber on it gets the same bytes, so
+//! encoding cost does not grow with the number of subscribers. Joiners (a new subscription,
+//! a resync, a character entering a subscriber's interest) get the chain's keyframe, encoded
+//! at most once per tick and shared too, then the chain's deltas.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use rigstream_anim::{NO_PARENT, Transform};
+
+use crate::CodecError;
+use crate::encoder::{Encoder, PoseRef};
+use crate::layout::{Channels, Layout, LayoutSpec, Profile};
+
+/// Encoded frame bytes, shared by every subscriber of a chain.
+pub type SharedFrame = Arc<[u8]>;
+
+/// What a chain codes: profile, every n-th tick, and optionally a subset of joints.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct ChainKey {
+    /// The profile.
+    pub profile: Profile,
+    /// Encode every `rate_divisor`-th tick (1 = every tick).
+    pub rate_divisor: u32,
+    /// Joints to code (sorted skeleton indices, closed under ancestors), or all.
+    pub joints: Option<Arc<[u16]>>,
+}
+
+/// The skeleton-side description a character's chains are built from.
+#[derive(Debug, Clone)]
+pub struct ChainSource {
+    /// Joint parents (parents first).
+    pub parents: Vec<u16>,
+    /// Rest pose.
+    pub rest: Vec<Transform>,
+    /// Coded channels per joint.
+    pub channels: Vec<Channels>,
+    /// Coded channels of the world transform.
+    pub world: Channels,
+    /// Default morph weights.
+    pub morph_defaults: Vec<f32>,
+    /// Whether the physics weight is coded.
+    pub physics: bool,
+}
+
+impl ChainSource {
+    /// The smallest ancestor-closed set containing `joints`, sorted (what a chain needs so
+    /// that local transforms keep their meaning).
+    ///
+    /// # Errors
+    /// [`CodecError::PoseMismatch`] for a joint past the skeleton.
+    pub fn close_subset(&self, joints: &[u16]) -> Result<Arc<[u16]>, CodecError> {
+        let mut keep = vec![false; self.parents.len()];
+        for &j in joints {
+            let mut k = j as usize;
+            if k >= keep.len() {
+                return Err(CodecError::PoseMismatch(format!(
+                    "joint {j} is not in the skeleton"
+                )));
+            }
+            while !keep[k] {
+                keep[k] = true;
+                match self.parents[k] {
+                    NO_PARENT => break,
+                    p => k = p as usize,
+                }
+            }
+        }
+        Ok(keep
+            .iter()
+            .enumerate()
+            .filter(|(_, k)| **k)
+            .map(|(i, _)| i as u16)
+            .collect())
+    }
+}
+
+/// One chain: its layout, encoder, latest frame and shared keyframe.
+#[derive(Debug)]
+pub struct Chain {
+    /// The key.
+    pub key: ChainKey,
+    /// The layout subscribers decode with.
+    pub layout: Arc<Layout>,
+    /// Skeleton joint of each layout joint.
+    pub joint_map: Vec<u16>,
+    encoder: Encoder,
+    latest: Option<(u64, SharedFrame)>,
+    keyframe: Option<(u64, SharedFrame)>,
+    scratch: Vec<Transform>,
+    /// Frames encoded so far (one per coded tick, whatever the subscriber count).
+    pub frames_encoded: u64,
+    /// Keyframes serialised for joiners so far.
+    pub keyframes_encoded: u64,
+}
+
+impl Chain {
+    /// The latest frame: (tick, bytes).
+    pub fn latest(&self) -> Option<(u64, SharedFrame)> {
+        self.latest.clone()
+    }
+
+    /// What a subscriber joining now starts from: a keyframe of the chain's state at its
+    /// latest tick (serialised once per tick, then shared).
+    ///
+    /// # Errors
+    /// [`CodecError::PoseMismatch`] before the chain's first frame.
+    pub fn join(&mut self) -> Result<(u64, SharedFrame), CodecError> {
+        let tick = self.encoder.tick().ok_or_else(|| {
+            CodecError::PoseMismatch("the chain has not encoded a frame yet".into())
+        })?;
+        if let Some((t, k)) = &self.keyframe
+            && *t == tick
+        {
+            return Ok((tick, k.clone()));
+        }
+        let mut out = Vec::new();
+        self.encoder.keyframe(&mut out)?;
+        let k: SharedFrame = out.into();
+        self.keyframe = Some((tick, k.clone()));
+        self.keyframes_encoded += 1;
+        Ok((tick, k))
+    }
+}
+
+/// All chains of one character.
+#[derive(Debug)]
+pub struct CharacterChains {
+    source: ChainSource,
+    chains: HashMap<ChainKey, Chain>,
+}
+
+impl CharacterChains {
+    /// No chains yet; they are made when first asked for.
+    pub fn new(source: ChainSource) -> Self {
+        Self {
+            source,
+            chains: HashMap::new(),
+        }
+    }
+
+    /// The chain for `key`, created (with its layout) if no subscriber used it before.
+    ///
+    /// # Errors
+    /// [`CodecError`] from building the layout, or a rate divisor of 0.
+    pub fn chain(&mut self, key: &ChainKey) -> Result<&mut Chain, CodecError> {
+        if !self.chains.contains_key(key) {
+            if key.rate_divisor == 0 {
+                return Err(CodecError::PoseMismatch(
+                    "rate divisor must be at least 1".into(),
+                ));
+            }
+            let s = &self.source;
+            let joint_map: Vec<u16> = match &key.joints {
+                Some(j) => s.close_subset(j)?.to_vec(),
+                None => (0..s.parents.len() as u16).collect(),
+            };
+            let index_of = |j: u16| joint_map.binary_search(&j).ok().map(|i| i as u16);
+            let parents: Vec<u16> = joint_map
+                .iter()
+                .map(|&j| match s.parents[j as usize] {
+                    NO_PARENT => NO_PARENT,
+                    p => index_of(p).unwrap_or(NO_PARENT),
+                })
+                .collect();
+            let rest: Vec<Transform> = joint_map.iter().map(|&j| s.rest[j as usize]).collect();
+            let channels: Vec<Channels> =
+                joint_map.iter().map(|&j| s.channels[j as usize]).collect();
+            let layout = Arc::new(Layout::build(
+                &LayoutSpec {
+                    parents: &parents,
+                    rest: &rest,
+                    channels: &channels,
+                    world: s.world,
+                    morph_defaults: &s.morph_defaults,
+                    physics: s.physics,
+                },
+                key.profile,
+            )?);
+            let chain = Chain {
+                key: key.clone(),
+                encoder: Encoder::new(layout.clone()),
+                layout,
+                scratch: rest,
+                joint_map,
+                latest: None,
+                keyframe: None,
+                frames_encoded: 0,
+                keyframes_encoded: 0,
+            };
+            self.chains.insert(key.clone(), chain);
+        }
+        Ok(self.chains.get_mut(key).expect("inserted above"))
+    }
+
+    /// Drops a chain nobody uses any more.
+    pub fn release(&mut self, key: &ChainKey) {
+        self.chains.remove(key);
+    }
+
+    /// The chains in use.
+    pub fn len(&self) -> usize {
+        self.chains.len()
+    }
+
+    /// Whether no chain is in use.
+    pub fn is_empty(&self) -> bool {
+        self.chains.is_empty()
+    }
+
+    /// Encodes `pose` at `tick` once for every chain whose rate divisor divides the tick.
+    ///
+    /// # Errors
+    /// The first chain's [`CodecError`]; chains are encoded in no particular order and one
+    /// that fails keeps its previous frame.
+    pub fn encode_tick(&mut self, tick: u64, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+        for chain in self.chains.values_mut() {
+            if tick % u64::from(chain.key.rate_divisor) != 0 {
+                continue;
+            }
+            for (o, &j) in chain.scratch.iter_mut().zip(&chain.joint_map) {
+                *o =
+                    pose.local.get(j as usize).copied().ok_or_else(|| {
+                        CodecError::PoseMismatch(format!("pose has no joint {j}"))
+                    })?;
+            }
+            let sub = PoseRef {
+                local: &chain.scratch,
+                ..*pose
+            };
+            let mut out = Vec::new();
+            chain.encoder.encode(tick, &sub, &mut out)?;
+            chain.latest = Some((tick, out.into()));
+            chain.frames_encoded += 1;
+        }
+        Ok(())
+    }
+}

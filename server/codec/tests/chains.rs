@@ -1,0 +1,197 @@
+//! Shared chains: one encode per tick per chain whatever the subscriber count, rate
+//! divisors, joint subsets (levels of detail), joiners starting from a shared keyframe.
+
+mod common;
+
+use std::sync::Arc;
+
+use rigstream_anim::Transform;
+use rigstream_codec::{
+    ChainKey, ChainSource, CharacterChains, DecodedPose, Decoder, ErrorStats, PoseRef, Profile,
+    channels_from_clip, sample_at_rate,
+};
+
+fn walk() -> (rigstream_assets::Asset, Vec<(Vec<Transform>, Vec<f32>)>) {
+    let a = common::asset("bvh/cmu_02_01_walk.bvh", 0.0564);
+    let poses = sample_at_rate(&a.skeleton, &a.clips[0], 60.0).unwrap();
+    (a, poses)
+}
+
+fn source(a: &rigstream_assets::Asset) -> ChainSource {
+    ChainSource {
+        parents: a.skeleton.parents().to_vec(),
+        rest: a.skeleton.rest_pose().to_vec(),
+        channels: channels_from_clip(&a.skeleton, &a.clips[0]),
+        world: Default::default(),
+        morph_defaults: vec![],
+        physics: false,
+    }
+}
+
+fn pose_ref<'a>(local: &'a [Transform]) -> PoseRef<'a> {
+    PoseRef {
+        world: Transform::IDENTITY,
+        local,
+        morph: &[],
+        physics: 0.0,
+    }
+}
+
+#[test]
+fn many_subscribers_share_one_encode_and_the_same_bytes() {
+    let (a, poses) = walk();
+    let mut chains = CharacterChains::new(source(&a));
+    let key = ChainKey {
+        profile: Profile::Preview,
+        rate_divisor: 1,
+        joints: None,
+    };
+    let layout = chains.chain(&key).unwrap().layout.clone();
+    let mut subscribers: Vec<Decoder> = (0..100).map(|_| Decoder::new(layout.clone())).collect();
+    for (tick, (local, _)) in poses.iter().enumerate().take(60) {
+        chains.encode_tick(tick as u64, &pose_ref(local)).unwrap();
+        let (t, bytes) = chains.chain(&key).unwrap().latest().unwrap();
+        for d in &mut subscribers {
+            d.decode(t, &bytes).unwrap();
+        }
+        let again = chains.chain(&key).unwrap().latest().unwrap().1;
+        assert!(
+            Arc::ptr_eq(&bytes, &again),
+            "the same allocation for everyone"
+        );
+    }
+    assert_eq!(
+        chains.chain(&key).unwrap().frames_encoded,
+        60,
+        "one encode per tick, not per subscriber"
+    );
+}
+
+#[test]
+fn rate_divisors_encode_every_nth_tick_and_decode() {
+    let (a, poses) = walk();
+    let mut chains = CharacterChains::new(source(&a));
+    let key = ChainKey {
+        profile: Profile::Exact,
+        rate_divisor: 3,
+        joints: None,
+    };
+    let layout = chains.chain(&key).unwrap().layout.clone();
+    let mut dec = Decoder::new(layout.clone());
+    let mut last = None;
+    for (tick, (local, _)) in poses.iter().enumerate().take(31) {
+        chains.encode_tick(tick as u64, &pose_ref(local)).unwrap();
+        let (t, bytes) = chains.chain(&key).unwrap().latest().unwrap();
+        if last != Some(t) {
+            dec.decode(t, &bytes).unwrap();
+            last = Some(t);
+        }
+    }
+    assert_eq!(
+        chains.chain(&key).unwrap().frames_encoded,
+        11,
+        "ticks 0, 3, …, 30"
+    );
+    assert_eq!(dec.tick(), Some(30));
+}
+
+#[test]
+fn joint_subsets_close_over_ancestors_and_stay_within_the_bound() {
+    let (a, poses) = walk();
+    let mut chains = CharacterChains::new(source(&a));
+    let head = a.skeleton.find("Head").unwrap() as u16;
+    let hand = a.skeleton.find("LeftHand").unwrap() as u16;
+    let key = ChainKey {
+        profile: Profile::Exact,
+        rate_divisor: 1,
+        joints: Some(vec![head, hand].into()),
+    };
+    let chain = chains.chain(&key).unwrap();
+    let map = chain.joint_map.clone();
+    let layout = chain.layout.clone();
+    assert!(
+        map.contains(&head) && map.contains(&hand) && map.contains(&0),
+        "{map:?}"
+    );
+    assert!(
+        map.len() < a.skeleton.joint_count() / 2,
+        "a level of detail, not everything"
+    );
+    let mut dec = Decoder::new(layout.clone());
+    let mut out = DecodedPose::new(&layout);
+    let parents: Vec<u16> = layout.nodes[1..]
+        .iter()
+        .map(|n| {
+            if n.parent == 0 {
+                rigstream_anim::NO_PARENT
+            } else {
+                n.parent - 1
+            }
+        })
+        .collect();
+    let mut stats = ErrorStats::new();
+    for (tick, (local, _)) in poses.iter().enumerate() {
+        chains.encode_tick(tick as u64, &pose_ref(local)).unwrap();
+        let (t, bytes) = chains.chain(&key).unwrap().latest().unwrap();
+        dec.decode(t, &bytes).unwrap();
+        dec.pose(&mut out).unwrap();
+        let orig: Vec<Transform> = map.iter().map(|&j| local[j as usize]).collect();
+        stats.add(
+            &parents,
+            (&Transform::IDENTITY, &out.world),
+            (&orig, &out.local),
+        );
+    }
+    assert!(stats.summary().max_m <= 1e-4, "{:?}", stats.summary());
+}
+
+#[test]
+fn joiners_start_from_one_shared_keyframe_per_tick() {
+    let (a, poses) = walk();
+    let mut chains = CharacterChains::new(source(&a));
+    let key = ChainKey {
+        profile: Profile::Exact,
+        rate_divisor: 1,
+        joints: None,
+    };
+    let layout = chains.chain(&key).unwrap().layout.clone();
+    assert!(
+        chains.chain(&key).unwrap().join().is_err(),
+        "nothing to join before the first frame"
+    );
+    let mut early = Decoder::new(layout.clone());
+    let mut late: Vec<Decoder> = Vec::new();
+    let (mut x, mut y) = (DecodedPose::new(&layout), DecodedPose::new(&layout));
+    for (tick, (local, _)) in poses.iter().enumerate().take(80) {
+        let tick = tick as u64;
+        chains.encode_tick(tick, &pose_ref(local)).unwrap();
+        let chain = chains.chain(&key).unwrap();
+        let (t, bytes) = chain.latest().unwrap();
+        early.decode(t, &bytes).unwrap();
+        for d in &mut late {
+            d.decode(t, &bytes).unwrap();
+        }
+        if tick == 40 {
+            let (k1, kf1) = chain.join().unwrap();
+            let (_, kf2) = chain.join().unwrap();
+            assert!(
+                Arc::ptr_eq(&kf1, &kf2),
+                "joiners at one tick share the keyframe"
+            );
+            for _ in 0..3 {
+                let mut d = Decoder::new(layout.clone());
+                d.decode(k1, &kf1).unwrap();
+                late.push(d);
+            }
+        }
+    }
+    assert_eq!(chains.chain(&key).unwrap().keyframes_encoded, 1);
+    early.pose(&mut x).unwrap();
+    for d in &late {
+        d.pose(&mut y).unwrap();
+        assert_eq!(
+            x, y,
+            "joiners decode exactly what the first subscriber does"
+        );
+    }
+}
