@@ -216,7 +216,7 @@ impl CharacterChains {
     /// that fails keeps its previous frame.
     pub fn encode_tick(&mut self, tick: u64, pose: &PoseRef<'_>) -> Result<(), CodecError> {
         for chain in self.chains.values_mut() {
-            if tick % u64::from(chain.key.rate_divisor) != 0 {
+            if !tick.is_multiple_of(u64::from(chain.key.rate_divisor)) {
                 continue;
             }
             for (o, &j) in chain.scratch.iter_mut().zip(&chain.joint_map) {
