@@ -11,7 +11,7 @@ use rigstream_codec::{
     channels_from_clip, sample_at_rate,
 };
 
-fn walk() -> (rigstream_assets::Asset, Vec<(Vec<Transform>, Vec<f32>)>) {
+fn walk() -> (rigstream_assets::Asset, rigstream_codec::SampledPoses) {
     let a = common::asset("bvh/cmu_02_01_walk.bvh", 0.0564);
     let poses = sample_at_rate(&a.skeleton, &a.clips[0], 60.0).unwrap();
     (a, poses)
