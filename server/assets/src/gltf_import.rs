@@ -112,6 +112,7 @@ impl<'l> Importer<'l> {
         check_glb_header(bytes).map_err(|d| self.gltf_err(d))?;
         let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| self.gltf_err(e.to_string()))?;
         let doc = &gltf.document;
+        check_enums(doc).map_err(|d| self.gltf_err(d))?;
         // Stage 2: buffers.
         let buffers = self.load_buffers(doc, gltf.blob.as_deref(), source)?;
         // Stage 3: every accessor's range and the forest of nodes.
@@ -400,6 +401,14 @@ impl<'l> Importer<'l> {
                 return Ok(());
             }
             let stride = view.stride().map(|s| s as u64).unwrap_or(elem);
+            if stride < elem {
+                // The spec requires byteStride ≥ the element size; the gltf crate asserts it
+                // (found by the import_gltf fuzzer).
+                return Err(bad(format!(
+                    "buffer view {} has byteStride {stride}, smaller than its {elem}-byte elements",
+                    view.index()
+                )));
+            }
             let end = offset + stride * (count - 1) + elem;
             if end > view.length() as u64 {
                 return Err(bad(format!(
@@ -844,6 +853,50 @@ fn markers_from_extras(anim: &gltf::Animation<'_>, duration: f32) -> Vec<(String
     out.retain(|(n, t)| t.is_finite() && (0.0..=duration).contains(t) && n.len() <= 256);
     out.truncate(256);
     out
+}
+
+/// Refuses enum fields the `gltf` crate left as `Invalid` (an unknown animation path,
+/// interpolation, accessor type or primitive mode): its accessors `unwrap` them and would
+/// panic (found by the `import_gltf` fuzzer).
+fn check_enums(doc: &gltf::Document) -> Result<(), String> {
+    use gltf::json::validation::Checked;
+    let root = doc.as_json();
+    for (a, anim) in root.animations.iter().enumerate() {
+        for (c, ch) in anim.channels.iter().enumerate() {
+            if matches!(ch.target.path, Checked::Invalid) {
+                return Err(format!(
+                    "animation {a} channel {c}: unknown target path; use translation, rotation, scale or weights"
+                ));
+            }
+        }
+        for (i, sm) in anim.samplers.iter().enumerate() {
+            if matches!(sm.interpolation, Checked::Invalid) {
+                return Err(format!(
+                    "animation {a} sampler {i}: unknown interpolation; use STEP, LINEAR or CUBICSPLINE"
+                ));
+            }
+        }
+    }
+    for (i, acc) in root.accessors.iter().enumerate() {
+        if matches!(acc.component_type, Checked::Invalid) || matches!(acc.type_, Checked::Invalid) {
+            return Err(format!(
+                "accessor {i}: unknown component type or element type"
+            ));
+        }
+        if let Some(sp) = &acc.sparse
+            && matches!(sp.indices.component_type, Checked::Invalid)
+        {
+            return Err(format!("accessor {i}: unknown sparse index component type"));
+        }
+    }
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            if matches!(prim.mode, Checked::Invalid) {
+                return Err(format!("mesh {m} primitive {p}: unknown primitive mode"));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn prop_name(p: Property) -> &'static str {

@@ -357,3 +357,56 @@ fn markers_come_from_animation_extras_and_bad_ones_are_dropped() {
         assert_eq!(a.clips[0].markers, vec![("left_foot".to_string(), 0.5)]);
     }
 }
+
+/// Found by the `import_gltf` fuzzer: a buffer view whose byteStride is smaller than the
+/// accessor's element (the spec forbids it; the `gltf` crate asserts it). The input (a
+/// mutated RiggedFigure.glb, CC-BY 4.0 like its source) is kept beside this file.
+#[test]
+fn regression_stride_below_the_element_size_is_an_error() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/regressions/fuzz_stride_below_element.glb");
+    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("smaller than its 16-byte elements"),
+        "{err}"
+    );
+}
+
+/// Found by the `import_gltf` fuzzer: an animation channel whose target path is not one the
+/// `gltf` crate knows made its accessor `unwrap` and panic. The input (a mutated
+/// RiggedFigure.glb, CC-BY 4.0 like its source) is kept beside this file.
+#[test]
+fn regression_unknown_enum_values_are_errors_not_panics() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/regressions/fuzz_invalid_animation_path.glb");
+    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
+    assert!(err.to_string().contains("unknown target path"), "{err}");
+    let mut data = floats(&[0.0, 1.0]);
+    data.extend(floats(&[0.0; 6]));
+    for (path, interp) in [("scalexyz", "LINEAR"), ("translation", "SMOOTH")] {
+        let doc = json!({
+            "bufferViews": [{"buffer": 0, "byteLength": 8}, {"buffer": 0, "byteOffset": 8, "byteLength": 24}],
+            "accessors": [
+                {"bufferView": 0, "componentType": 5126, "count": 2, "type": "SCALAR"},
+                {"bufferView": 1, "componentType": 5126, "count": 2, "type": "VEC3"}
+            ],
+            "nodes": [{}],
+            "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": path}}],
+                            "samplers": [{"input": 0, "output": 1, "interpolation": interp}]}],
+        });
+        let r = std::panic::catch_unwind(|| {
+            import_bytes(
+                "enum.gltf",
+                &gltf_with(&data, doc.clone()),
+                1.0,
+                &Limits::default(),
+            )
+        });
+        let err = r.expect("no panic").unwrap_err();
+        assert!(
+            !matches!(err, AssetError::ParserPanic { .. }),
+            "caught before the parser could panic: {err}"
+        );
+    }
+}
