@@ -110,7 +110,16 @@ impl<'l> Importer<'l> {
             ));
         }
         check_glb_header(bytes).map_err(|d| self.gltf_err(d))?;
-        let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| self.gltf_err(e.to_string()))?;
+        // Parse, check what the gltf crate's own validator dereferences unchecked, then
+        // validate (its validator indexes attribute accessors without a bounds check: found by
+        // the import_gltf fuzzer).
+        let raw = gltf::Gltf::from_slice_without_validation(bytes)
+            .map_err(|e| self.gltf_err(e.to_string()))?;
+        check_attribute_indices(raw.document.as_json()).map_err(|d| self.gltf_err(d))?;
+        let blob = raw.blob;
+        let document = gltf::Document::from_json(raw.document.into_json())
+            .map_err(|e| self.gltf_err(e.to_string()))?;
+        let gltf = gltf::Gltf { document, blob };
         let doc = &gltf.document;
         check_enums(doc).map_err(|d| self.gltf_err(d))?;
         // Stage 2: buffers.
@@ -853,6 +862,33 @@ fn markers_from_extras(anim: &gltf::Animation<'_>, duration: f32) -> Vec<(String
     out.retain(|(n, t)| t.is_finite() && (0.0..=duration).contains(t) && n.len() <= 256);
     out.truncate(256);
     out
+}
+
+/// Every mesh attribute and morph target must name an existing accessor.
+fn check_attribute_indices(root: &gltf::json::Root) -> Result<(), String> {
+    let n = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            let targets = prim.targets.iter().flatten();
+            let target_indices =
+                targets.flat_map(|t| [t.positions, t.normals, t.tangents].into_iter().flatten());
+            let indices = prim
+                .attributes
+                .values()
+                .copied()
+                .chain(prim.indices)
+                .chain(target_indices);
+            for i in indices {
+                if i.value() >= n {
+                    return Err(format!(
+                        "mesh {m} primitive {p} uses accessor {}, but the file has {n}",
+                        i.value()
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Refuses enum fields the `gltf` crate left as `Invalid` (an unknown animation path,

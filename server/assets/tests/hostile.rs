@@ -358,6 +358,16 @@ fn markers_come_from_animation_extras_and_bad_ones_are_dropped() {
     }
 }
 
+/// Found by the `import_gltf` fuzzer: a mesh attribute naming an accessor past the end made
+/// the `gltf` crate's own validator index out of bounds. Kept beside this file.
+#[test]
+fn regression_attribute_accessor_out_of_range_is_an_error() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/regressions/fuzz_attribute_accessor_out_of_range.glb");
+    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
+    assert!(err.to_string().contains("uses accessor"), "{err}");
+}
+
 /// Found by the `import_gltf` fuzzer: a buffer view whose byteStride is smaller than the
 /// accessor's element (the spec forbids it; the `gltf` crate asserts it). The input (a
 /// mutated RiggedFigure.glb, CC-BY 4.0 like its source) is kept beside this file.
