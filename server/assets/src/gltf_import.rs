@@ -724,6 +724,21 @@ impl<'l> Importer<'l> {
                 "{} of node {node} in animation `{name}`",
                 prop_name(channel.target().property())
             );
+            // Check the output accessor's type before the gltf crate reads it (its readers
+            // assert the element size: found by the import_gltf fuzzer).
+            let ints = [
+                DataType::F32,
+                DataType::I8,
+                DataType::U8,
+                DataType::I16,
+                DataType::U16,
+            ];
+            let (dims, types): (&[Dimensions], &[DataType]) = match channel.target().property() {
+                Property::Translation | Property::Scale => (&[Dimensions::Vec3], &[DataType::F32]),
+                Property::Rotation => (&[Dimensions::Vec4], &ints),
+                Property::MorphTargetWeights => (&[Dimensions::Scalar], &ints),
+            };
+            self.expect(&output, dims, types, "animation output")?;
             let outputs = reader
                 .read_outputs()
                 .ok_or_else(|| self.gltf_err("animation sampler without output"))?;

@@ -358,6 +358,16 @@ fn markers_come_from_animation_extras_and_bad_ones_are_dropped() {
     }
 }
 
+/// Found by the `import_gltf` fuzzer: an animation output accessor of the wrong type reached
+/// the `gltf` crate's reader, which asserts the element size. Kept beside this file.
+#[test]
+fn regression_animation_output_of_the_wrong_type_is_an_error() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/regressions/fuzz_output_type_mismatch.glb");
+    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
+    assert!(err.to_string().contains("animation output"), "{err}");
+}
+
 /// Found by the `import_gltf` fuzzer: a mesh attribute naming an accessor past the end made
 /// the `gltf` crate's own validator index out of bounds. Kept beside this file.
 #[test]
