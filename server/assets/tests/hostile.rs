@@ -328,32 +328,33 @@ fn eight_unnormalised_weights_on_a_morphed_skinned_mesh() {
     }
 }
 
+/// A one-node glTF with one translation track (times 0 and `end`), its channel path, sampler
+/// interpolation and animation extras as given.
+fn one_track(end: f32, path: &str, interpolation: &str, extras: serde_json::Value) -> Vec<u8> {
+    let mut data = floats(&[0.0, end]);
+    data.extend(floats(&[0.0; 6]));
+    let doc = json!({
+        "bufferViews": [{"buffer": 0, "byteLength": 8}, {"buffer": 0, "byteOffset": 8, "byteLength": 24}],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 2, "type": "SCALAR"},
+            {"bufferView": 1, "componentType": 5126, "count": 2, "type": "VEC3"}
+        ],
+        "nodes": [{}],
+        "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": path}}],
+                        "samplers": [{"input": 0, "output": 1, "interpolation": interpolation}],
+                        "extras": extras}],
+    });
+    gltf_with(&data, doc)
+}
+
 #[test]
 fn markers_come_from_animation_extras_and_bad_ones_are_dropped() {
-    let mut data = floats(&[0.0, 2.0]);
-    data.extend(floats(&[0.0; 6]));
     for markers in [
         json!([{"name": "left_foot", "time": 0.5}, {"name": "late", "time": 9.0}, {"name": 3}]),
         json!({"left_foot": 0.5, "late": 9.0, "bad": "x"}),
     ] {
-        let doc = json!({
-            "bufferViews": [{"buffer": 0, "byteLength": 8}, {"buffer": 0, "byteOffset": 8, "byteLength": 24}],
-            "accessors": [
-                {"bufferView": 0, "componentType": 5126, "count": 2, "type": "SCALAR"},
-                {"bufferView": 1, "componentType": 5126, "count": 2, "type": "VEC3"}
-            ],
-            "nodes": [{}],
-            "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
-                            "samplers": [{"input": 0, "output": 1}],
-                            "extras": {"markers": markers}}],
-        });
-        let a = import_bytes(
-            "markers.gltf",
-            &gltf_with(&data, doc),
-            1.0,
-            &Limits::default(),
-        )
-        .unwrap();
+        let file = one_track(2.0, "translation", "LINEAR", json!({"markers": markers}));
+        let a = import_bytes("markers.gltf", &file, 1.0, &Limits::default()).unwrap();
         assert_eq!(a.clips[0].markers, vec![("left_foot".to_string(), 0.5)]);
     }
 }
@@ -402,27 +403,10 @@ fn regression_unknown_enum_values_are_errors_not_panics() {
         .join("tests/regressions/fuzz_invalid_animation_path.glb");
     let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
     assert!(err.to_string().contains("unknown target path"), "{err}");
-    let mut data = floats(&[0.0, 1.0]);
-    data.extend(floats(&[0.0; 6]));
     for (path, interp) in [("scalexyz", "LINEAR"), ("translation", "SMOOTH")] {
-        let doc = json!({
-            "bufferViews": [{"buffer": 0, "byteLength": 8}, {"buffer": 0, "byteOffset": 8, "byteLength": 24}],
-            "accessors": [
-                {"bufferView": 0, "componentType": 5126, "count": 2, "type": "SCALAR"},
-                {"bufferView": 1, "componentType": 5126, "count": 2, "type": "VEC3"}
-            ],
-            "nodes": [{}],
-            "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": path}}],
-                            "samplers": [{"input": 0, "output": 1, "interpolation": interp}]}],
-        });
-        let r = std::panic::catch_unwind(|| {
-            import_bytes(
-                "enum.gltf",
-                &gltf_with(&data, doc.clone()),
-                1.0,
-                &Limits::default(),
-            )
-        });
+        let file = one_track(1.0, path, interp, json!({}));
+        let r =
+            std::panic::catch_unwind(|| import_bytes("enum.gltf", &file, 1.0, &Limits::default()));
         let err = r.expect("no panic").unwrap_err();
         assert!(
             !matches!(err, AssetError::ParserPanic { .. }),
