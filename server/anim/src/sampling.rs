@@ -23,6 +23,12 @@ impl SamplingCursor {
         }
     }
 
+    /// Whether the cursor has one slot per track of `clip` (a cursor is only a hint: any
+    /// cursor that fits gives the same samples, just faster or slower).
+    pub fn fits(&self, clip: &Clip) -> bool {
+        self.keys.len() == clip.track_count()
+    }
+
     /// Forgets the remembered keys (after a seek the cursor recovers by itself; this is only
     /// needed to reuse a cursor for another clip with the same track count).
     pub fn reset(&mut self) {

@@ -811,7 +811,13 @@ fn sample_into(
 ) -> Result<(), SimError> {
     let c = &asset.clips[clip as usize];
     let key = (asset as *const CharacterAsset as usize, clip);
+    // Keyed by the asset's address: an asset dropped and another allocated at the same
+    // address could leave a cursor of another clip; one that does not fit is replaced (one
+    // that fits is only a hint, so results never depend on it).
     let cursor = cursors.entry(key).or_insert_with(|| SamplingCursor::new(c));
+    if !cursor.fits(c) {
+        *cursor = SamplingCursor::new(c);
+    }
     sample_clip_masked(c, &asset.skeleton, time, cursor, mask, pose, morph)?;
     if let Some(r) = asset.root_joint {
         hold_in_place(&mut pose[r as usize], asset.root_start(clip as usize));

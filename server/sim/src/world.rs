@@ -112,6 +112,10 @@ pub enum Stage {
     Ik,
 }
 
+thread_local! {
+    static EVAL_SCRATCH: std::cell::RefCell<EvalScratch> = std::cell::RefCell::new(EvalScratch::default());
+}
+
 /// The default stage list.
 pub const STAGES: [Stage; 4] = [
     Stage::ApplyCommands,
@@ -345,16 +349,18 @@ impl World {
                 }
                 Stage::Evaluate => {
                     self.pool.install(|| {
-                        self.characters.par_iter_mut().for_each_init(
-                            EvalScratch::default,
-                            |s, c| {
+                        self.characters.par_iter_mut().for_each(|c| {
+                            // Per-thread buffers that live across ticks (rayon would otherwise
+                            // make new ones for every split of the work).
+                            EVAL_SCRATCH.with(|s| {
+                                let s = &mut *s.borrow_mut();
                                 let (mut pose, mut morph) =
                                     (std::mem::take(&mut c.pose), std::mem::take(&mut c.morph));
                                 let _ = c.controller.evaluate(&c.asset, s, &mut pose, &mut morph);
                                 c.pose = pose;
                                 c.morph = morph;
-                            },
-                        );
+                            });
+                        });
                     });
                 }
                 Stage::Ik => {
