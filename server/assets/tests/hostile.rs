@@ -359,24 +359,27 @@ fn markers_come_from_animation_extras_and_bad_ones_are_dropped() {
     }
 }
 
+/// Imports a kept fuzzer input and checks it is refused with a message naming the problem.
+fn assert_regression_refused(file: &str, needle: &str) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/regressions")
+        .join(file);
+    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
+    assert!(err.to_string().contains(needle), "{file}: {err}");
+}
+
 /// Found by the `import_gltf` fuzzer: an animation output accessor of the wrong type reached
 /// the `gltf` crate's reader, which asserts the element size. Kept beside this file.
 #[test]
 fn regression_animation_output_of_the_wrong_type_is_an_error() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/regressions/fuzz_output_type_mismatch.glb");
-    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
-    assert!(err.to_string().contains("animation output"), "{err}");
+    assert_regression_refused("fuzz_output_type_mismatch.glb", "animation output");
 }
 
 /// Found by the `import_gltf` fuzzer: a mesh attribute naming an accessor past the end made
 /// the `gltf` crate's own validator index out of bounds. Kept beside this file.
 #[test]
 fn regression_attribute_accessor_out_of_range_is_an_error() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/regressions/fuzz_attribute_accessor_out_of_range.glb");
-    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
-    assert!(err.to_string().contains("uses accessor"), "{err}");
+    assert_regression_refused("fuzz_attribute_accessor_out_of_range.glb", "uses accessor");
 }
 
 /// Found by the `import_gltf` fuzzer: a buffer view whose byteStride is smaller than the
@@ -384,13 +387,9 @@ fn regression_attribute_accessor_out_of_range_is_an_error() {
 /// mutated RiggedFigure.glb, CC-BY 4.0 like its source) is kept beside this file.
 #[test]
 fn regression_stride_below_the_element_size_is_an_error() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/regressions/fuzz_stride_below_element.glb");
-    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
-    assert!(
-        err.to_string()
-            .contains("smaller than its 16-byte elements"),
-        "{err}"
+    assert_regression_refused(
+        "fuzz_stride_below_element.glb",
+        "smaller than its 16-byte elements",
     );
 }
 
@@ -399,10 +398,7 @@ fn regression_stride_below_the_element_size_is_an_error() {
 /// RiggedFigure.glb, CC-BY 4.0 like its source) is kept beside this file.
 #[test]
 fn regression_unknown_enum_values_are_errors_not_panics() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/regressions/fuzz_invalid_animation_path.glb");
-    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
-    assert!(err.to_string().contains("unknown target path"), "{err}");
+    assert_regression_refused("fuzz_invalid_animation_path.glb", "unknown target path");
     for (path, interp) in [("scalexyz", "LINEAR"), ("translation", "SMOOTH")] {
         let file = one_track(1.0, path, interp, json!({}));
         let r =

@@ -599,18 +599,7 @@ impl Scenario {
             if let Some(clip) = &c.clip {
                 let clip = clip_of(&ctx, &asset, clip)?;
                 world
-                    .apply(
-                        id,
-                        Command::Layer {
-                            layer: 0,
-                            op: LayerOp::Play {
-                                clip,
-                                fade: 0.0,
-                                easing: Easing::Linear,
-                                mode: LoopMode::Loop,
-                            },
-                        },
-                    )
+                    .apply(id, Command::play_looping(clip))
                     .map_err(|e| ctx.err(c.name.span(), e.to_string()))?;
             }
             names.push(c.name.get_ref().clone());
@@ -651,20 +640,7 @@ impl Scenario {
                 };
                 let id = world.spawn(asset.clone(), t);
                 let err = |e: rigstream_sim::SimError| ctx.err(crowd.name.span(), e.to_string());
-                world
-                    .apply(
-                        id,
-                        Command::Layer {
-                            layer: 0,
-                            op: LayerOp::Play {
-                                clip,
-                                fade: 0.0,
-                                easing: Easing::Linear,
-                                mode: LoopMode::Loop,
-                            },
-                        },
-                    )
-                    .map_err(err)?;
+                world.apply(id, Command::play_looping(clip)).map_err(err)?;
                 world
                     .apply(
                         id,

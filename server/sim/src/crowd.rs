@@ -97,18 +97,7 @@ pub fn crowd_worlds(
     let mut plain = World::new(60, a.threads)?;
     for i in 0..a.count {
         let id = plain.spawn(plain_asset.clone(), place(i));
-        plain.apply(
-            id,
-            Command::Layer {
-                layer: 0,
-                op: LayerOp::Play {
-                    clip: walk,
-                    fade: 0.0,
-                    easing: Easing::Linear,
-                    mode: LoopMode::Loop,
-                },
-            },
-        )?;
+        plain.apply(id, Command::play_looping(walk))?;
         plain.apply(
             id,
             Command::Layer {

@@ -99,6 +99,22 @@ pub enum Command {
     Place(Transform),
 }
 
+impl Command {
+    /// Start `clip` looping on the base layer, without a fade (how scenarios and crowds start
+    /// a character).
+    pub fn play_looping(clip: u16) -> Self {
+        Command::Layer {
+            layer: 0,
+            op: LayerOp::Play {
+                clip,
+                fade: 0.0,
+                easing: Easing::Linear,
+                mode: rigstream_anim::LoopMode::Loop,
+            },
+        }
+    }
+}
+
 /// The stages of a tick, in order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
@@ -296,9 +312,8 @@ impl World {
         let dt = self.dt();
         self.events.clear();
         self.rejected.clear();
-        let stages = self.stages.clone();
-        for stage in stages {
-            match stage {
+        for i in 0..self.stages.len() {
+            match self.stages[i] {
                 Stage::ApplyCommands => {
                     let due = self.scheduled.remove(&tick).unwrap_or_default();
                     for (id, cmd) in due {
