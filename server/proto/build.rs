@@ -1,5 +1,5 @@
 //! Generates the Rust types of proto/rigstream/v1 with protox (a pure-Rust protoc) and
-//! tonic-prost-build, and writes the file descriptor set for gRPC reflection.
+//! tonic-prost-build, their canonical proto3 JSON mapping with pbjson-build, and writes the file descriptor set for gRPC reflection.
 
 use std::path::PathBuf;
 
@@ -12,10 +12,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let fds = protox::compile(&files, [&root])?;
     let out = PathBuf::from(std::env::var("OUT_DIR")?);
-    std::fs::write(
-        out.join("rigstream_descriptor.bin"),
-        prost::Message::encode_to_vec(&fds),
-    )?;
+    let descriptor = prost::Message::encode_to_vec(&fds);
+    std::fs::write(out.join("rigstream_descriptor.bin"), &descriptor)?;
+    // serde impls in the canonical proto3 JSON mapping (the JSON control API).
+    pbjson_build::Builder::new()
+        .register_descriptors(&descriptor)?
+        .build(&[".rigstream"])?;
     tonic_prost_build::configure()
         .build_client(true)
         .build_server(true)

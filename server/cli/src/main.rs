@@ -3,6 +3,7 @@
 //! ```text
 //! cargo run -p rigstream-cli -- asset inspect assets/Fox.glb --json
 //! cargo run -p rigstream-cli -- asset pose assets/Fox.glb --clip Walk --time 0.3 --json
+//! cargo run -p rigstream-cli -- serve --http 127.0.0.1:8080 --grpc 127.0.0.1:50051
 //! cargo run -p rigstream-cli -- codec bench tests/assets/bvh/cmu_02_01_walk.bvh --unit-scale 0.0564 --hz 60 --profile exact
 //! ```
 
@@ -35,11 +36,25 @@ enum Command {
     /// Benchmarks of the simulation.
     #[command(subcommand)]
     Bench(bench_cmd::BenchCommand),
+    /// Run the service: gRPC, HTTP/WebSocket, the demo scene (docs/service.md).
+    Serve(rigstream_service::ServeArgs),
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) if e.use_stderr() => {
+            let _ = e.print();
+            // 64 = EX_USAGE: a bad flag or value.
+            return std::process::ExitCode::from(64);
+        }
+        Err(e) => {
+            let _ = e.print();
+            return std::process::ExitCode::SUCCESS;
+        }
+    };
     let result = match cli.command {
+        Command::Serve(args) => return rigstream_service::main(&args),
         Command::Asset(cmd) => asset_cmd::run(cmd),
         Command::Codec(cmd) => codec_cmd::run(cmd),
         Command::Scenario(cmd) => scenario_cmd::run(cmd),

@@ -1,11 +1,13 @@
 //! rigstream's wire contract: the messages and services of `proto/rigstream/v1`, generated
-//! at build time (see `build.rs`; no system `protoc`). Documented field by field in
+//! at build time (see `build.rs`; no system `protoc`), with serde impls in the canonical
+//! proto3 JSON mapping. Documented field by field in
 //! `docs/wire-format.md`.
 
 /// Package `rigstream.v1`.
 #[allow(missing_docs, clippy::all, clippy::pedantic)]
 pub mod v1 {
     include!(concat!(env!("OUT_DIR"), "/rigstream.v1.rs"));
+    include!(concat!(env!("OUT_DIR"), "/rigstream.v1.serde.rs"));
 }
 
 /// The encoded `FileDescriptorSet` of every rigstream proto file (for gRPC reflection).

@@ -73,7 +73,10 @@ impl Runner {
                 {
                     continue;
                 }
-                let asset = &s.world.characters()[e.character as usize].asset;
+                let Some(character) = s.world.character(e.character) else {
+                    continue;
+                };
+                let asset = &character.asset;
                 if let Some(c) = &h.clip
                     && (e.clip == NO_CLIP || asset.clips[e.clip as usize].name != *c)
                 {

@@ -49,6 +49,10 @@ pub struct ResolvedHandler {
 pub struct Scenario {
     /// The world.
     pub world: World,
+    /// The scenario's assets by name (as their layers, blend spaces and IK declare them).
+    pub assets: BTreeMap<String, Arc<CharacterAsset>>,
+    /// Each asset's main file, as written in the scenario.
+    pub asset_files: BTreeMap<String, String>,
     /// Character names, by id.
     pub names: Vec<String>,
     /// Commands by tick.
@@ -87,6 +91,7 @@ pub(crate) fn line_col(text: &str, offset: usize) -> (usize, usize) {
 struct Ctx<'a> {
     text: &'a str,
     path: &'a Path,
+    resolve: &'a dyn Fn(&str, f32) -> Result<Asset, String>,
 }
 
 impl Ctx<'_> {
@@ -270,24 +275,20 @@ fn morph_names(asset: &CharacterAsset) -> Vec<String> {
 
 fn import(
     ctx: &Ctx<'_>,
-    base: &Path,
     file: &Spanned<String>,
     unit_scale: f32,
 ) -> Result<Asset, ScenarioError> {
-    let path = base.join(file.get_ref());
-    import_file(&path, unit_scale, &Limits::default())
-        .map_err(|e| ctx.err(file.span(), format!("{}: {e}", path.display())))
+    (ctx.resolve)(file.get_ref(), unit_scale).map_err(|e| ctx.err(file.span(), e))
 }
 
 fn build_asset(
     ctx: &Ctx<'_>,
-    base: &Path,
     def: &AssetDef,
 ) -> Result<CharacterAsset, ScenarioError> {
-    let imported = import(ctx, base, &def.file, def.unit_scale)?;
+    let imported = import(ctx, &def.file, def.unit_scale)?;
     let mut clips = imported.clips.clone();
     for extra in &def.clips {
-        let other = import(ctx, base, &extra.file, def.unit_scale)?;
+        let other = import(ctx, &extra.file, def.unit_scale)?;
         if other.skeleton.names() != imported.skeleton.names() {
             return Err(ctx.err(
                 extra.file.span(),
@@ -534,7 +535,31 @@ impl Scenario {
     /// # Errors
     /// As [`Scenario::load`].
     pub fn from_str(text: &str, path: &Path, threads: usize) -> Result<Scenario, ScenarioError> {
-        let ctx = Ctx { text, path };
+        let base = path.parent().unwrap_or(Path::new(".")).to_owned();
+        let resolve = move |file: &str, unit_scale: f32| {
+            let path = base.join(file);
+            import_file(&path, unit_scale, &Limits::default())
+                .map_err(|e| format!("{}: {e}", path.display()))
+        };
+        Self::from_str_with(text, path, threads, &resolve)
+    }
+
+    /// [`Scenario::from_str`] with the asset files resolved by `resolve(file, unit_scale)`
+    /// instead of relative to `path` (the service resolves them in its asset store).
+    ///
+    /// # Errors
+    /// As [`Scenario::load`]; `resolve`'s message is reported at the file's position.
+    pub fn from_str_with(
+        text: &str,
+        path: &Path,
+        threads: usize,
+        resolve: &dyn Fn(&str, f32) -> Result<Asset, String>,
+    ) -> Result<Scenario, ScenarioError> {
+        let ctx = Ctx {
+            text,
+            path,
+            resolve,
+        };
         let file: ScenarioFile = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
             ScenarioError::Invalid {
@@ -553,8 +578,8 @@ impl Scenario {
         if !(file.duration_s.is_finite() && file.duration_s >= 0.0) {
             return Err(ctx.key_err("duration_s", "duration_s must be a number ≥ 0"));
         }
-        let base = path.parent().unwrap_or(Path::new("."));
         let mut assets: BTreeMap<String, Arc<CharacterAsset>> = BTreeMap::new();
+        let mut asset_files: BTreeMap<String, String> = BTreeMap::new();
         for def in &file.assets {
             if assets.contains_key(def.name.get_ref()) {
                 return Err(ctx.err(
@@ -562,7 +587,8 @@ impl Scenario {
                     format!("asset `{}` is defined twice", def.name.get_ref()),
                 ));
             }
-            let a = build_asset(&ctx, base, def)?;
+            let a = build_asset(&ctx, def)?;
+            asset_files.insert(def.name.get_ref().clone(), def.file.get_ref().clone());
             assets.insert(def.name.get_ref().clone(), Arc::new(a));
         }
         let asset_of = |name: &Spanned<String>| {
@@ -782,6 +808,8 @@ impl Scenario {
         }
         Ok(Scenario {
             world,
+            assets,
+            asset_files,
             names,
             timeline,
             handlers,
@@ -800,11 +828,18 @@ impl Scenario {
 
     /// Resolves a handler action for one character at run time.
     pub(crate) fn resolve_runtime(&self, a: &Action, id: u32) -> Result<Command, ScenarioError> {
+        let no_import = |_: &str, _: f32| Err("no imports at run time".to_owned());
         let ctx = Ctx {
             text: &self.text,
             path: &self.path,
+            resolve: &no_import,
         };
-        let asset = self.world.characters()[id as usize].asset.clone();
+        let asset = self
+            .world
+            .character(id)
+            .ok_or_else(|| ctx.err(0..0, format!("character {id} no longer exists")))?
+            .asset
+            .clone();
         resolve_action(&ctx, a, &asset)
     }
 

@@ -195,6 +195,20 @@ impl World {
         })
     }
 
+    /// Changes the tick rate from the next tick on.
+    ///
+    /// # Errors
+    /// [`SimError::Definition`] outside 1..=1000 Hz.
+    pub fn set_tick_hz(&mut self, tick_hz: u32) -> Result<(), SimError> {
+        if tick_hz == 0 || tick_hz > 1000 {
+            return Err(SimError::Definition(format!(
+                "tick rate {tick_hz} Hz must be 1..=1000"
+            )));
+        }
+        self.tick_hz = tick_hz;
+        Ok(())
+    }
+
     /// Ticks per second.
     pub fn tick_hz(&self) -> u32 {
         self.tick_hz
@@ -257,6 +271,11 @@ impl World {
         });
         debug_assert!(n > 0);
         id
+    }
+
+    /// The character with id `id`, if it exists.
+    pub fn character(&self, id: u32) -> Option<&Character> {
+        self.index(id).ok().map(|i| &self.characters[i])
     }
 
     /// Removes a character.

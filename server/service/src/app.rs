@@ -1,0 +1,665 @@
+//! The operations both transports serve, with authorisation, tenancy, quotas and the
+//! journal's acknowledgement rule in one place. gRPC (`grpc.rs`) and the JSON API
+//! (`http.rs`) are thin adapters over [`App`].
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::Instant;
+
+use prost::Message;
+use rigstream_proto::v1 as pb;
+
+use crate::auth::{Auth, OPERATOR_TENANT, Principal, Scope};
+use crate::config::Config;
+use crate::error::{Result, ServiceError};
+use crate::library::AssetLibrary;
+use crate::metrics::Metrics;
+use crate::scene::{self, Op, SceneHandle, SceneSpec, Subscription};
+use crate::store::{SceneRow, Store, hex, random_bytes};
+
+/// The service's shared state.
+#[derive(Debug)]
+pub struct App {
+    /// Configuration.
+    pub config: Config,
+    /// The store.
+    pub store: Arc<Store>,
+    /// Assets.
+    pub library: Arc<AssetLibrary>,
+    /// Tokens and tickets.
+    pub auth: Auth,
+    /// Metrics.
+    pub metrics: Arc<Metrics>,
+    scenes: RwLock<HashMap<String, Arc<SceneHandle>>>,
+    subscribers: Mutex<HashMap<String, usize>>,
+    /// Set once shutdown starts (readiness turns false, new work is refused).
+    pub shutting_down: std::sync::atomic::AtomicBool,
+}
+
+/// Releases a tenant's subscriber slot when the subscription ends.
+#[derive(Debug)]
+pub struct SubscriberSlot {
+    app: Arc<App>,
+    tenant: String,
+}
+
+impl Drop for SubscriberSlot {
+    fn drop(&mut self) {
+        let mut m = self
+            .app
+            .subscribers
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(n) = m.get_mut(&self.tenant) {
+            *n = n.saturating_sub(1);
+        }
+    }
+}
+
+async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T> + Send + 'static) -> Result<T> {
+    tokio::task::spawn_blocking(move || {
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|_| {
+            Err(ServiceError::Internal(
+                "the request's worker panicked; nothing was stored".into(),
+            ))
+        })
+    })
+    .await
+    .map_err(|e| ServiceError::Internal(format!("worker: {e}")))?
+}
+
+fn new_id(prefix: &str) -> Result<String> {
+    Ok(format!("{prefix}{}", hex(&random_bytes(8)?)))
+}
+
+impl App {
+    /// Opens the store, loads tokens and assets, and starts every stored scene (replaying
+    /// its journal). On first start also creates the operator tenant and its admin token
+    /// (returned, shown once) and, when configured, the demo scene.
+    ///
+    /// # Errors
+    /// Store and scenario errors.
+    pub async fn open(config: Config) -> Result<(Arc<App>, Option<String>)> {
+        let c = config.clone();
+        let (store, first) = blocking(move || {
+            let store = Arc::new(Store::open(&c.data_dir)?);
+            let first = store.is_empty()?;
+            Ok((store, first))
+        })
+        .await?;
+        let auth = Auth::load(&store, config.limits.ticket_ttl_s, config.limits.control_per_s)?;
+        let app = Arc::new(App {
+            library: Arc::new(AssetLibrary::new(store.clone())),
+            store,
+            auth,
+            metrics: Arc::new(Metrics::default()),
+            scenes: RwLock::new(HashMap::new()),
+            subscribers: Mutex::new(HashMap::new()),
+            shutting_down: false.into(),
+            config,
+        });
+        let mut admin = None;
+        if first {
+            app.store.create_tenant(OPERATOR_TENANT, "operator")?;
+            let (_, secret) = app.auth.create_token(&app.store, OPERATOR_TENANT, Scope::Admin)?;
+            crate::store::write_private(
+                &app.config.data_dir.join("admin-token"),
+                &format!("{secret}\n"),
+            )?;
+            admin = Some(secret);
+        }
+        let a = app.clone();
+        blocking(move || a.import_bundled()).await?;
+        let rows = app.store.live_scenes()?;
+        for row in rows {
+            let a = app.clone();
+            let id = row.id.clone();
+            match blocking(move || a.start_scene(row)).await {
+                Ok(()) => {}
+                Err(e) => tracing::error!(scene = %id, "scene not restored: {e}"),
+            }
+        }
+        if first && app.config.demo {
+            let demo = app.config.assets_dir.join("demo.toml");
+            let text = std::fs::read_to_string(&demo).map_err(|e| {
+                ServiceError::Config(format!("demo scenario {}: {e}", demo.display()))
+            })?;
+            let p = Principal {
+                tenant_id: OPERATOR_TENANT.into(),
+                token_id: "startup".into(),
+                scope: Scope::Admin,
+            };
+            app.create_scene(
+                &p,
+                pb::CreateSceneRequest {
+                    name: "demo".into(),
+                    tick_rate_hz: 60,
+                    scenario: text,
+                    idempotency_key: "demo".into(),
+                },
+            )
+            .await?;
+        }
+        Ok((app, admin))
+    }
+
+    /// Stores the bundled assets (every glTF/GLB/BVH file of the assets directory) as
+    /// public assets, once per content hash.
+    fn import_bundled(&self) -> Result<()> {
+        let dir = &self.config.assets_dir;
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return Ok(());
+        };
+        let mut files: Vec<_> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        files.sort();
+        let known = self.store.assets_for(crate::store::PUBLIC_TENANT)?;
+        for f in files {
+            let ext = f
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or("")
+                .to_ascii_lowercase();
+            if !["glb", "gltf", "bvh"].contains(&ext.as_str()) {
+                continue;
+            }
+            let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("").to_owned();
+            let bytes = std::fs::read(&f)
+                .map_err(|e| ServiceError::Config(format!("bundled asset {}: {e}", f.display())))?;
+            let hash = crate::store::sha256_hex(&bytes);
+            if known.iter().any(|r| r.hash == hash) {
+                continue;
+            }
+            let scale = if ext == "bvh" { bvh_scale(dir, &name) } else { 1.0 };
+            self.library.upload(
+                crate::store::PUBLIC_TENANT,
+                &name,
+                &bytes,
+                scale,
+                usize::MAX,
+                u64::MAX,
+            )?;
+        }
+        Ok(())
+    }
+
+    fn start_scene(&self, row: SceneRow) -> Result<()> {
+        let journal = self.store.journal(&row.id)?;
+        let handle = scene::start(
+            SceneSpec {
+                id: row.id.clone(),
+                tenant_id: row.tenant_id,
+                name: row.name,
+                scenario: row.scenario,
+                tick_rate_hz: row.tick_rate_hz,
+            },
+            journal,
+            self.store.clone(),
+            self.library.clone(),
+            self.metrics.clone(),
+            self.config.limits.clone(),
+        )?;
+        self.scenes
+            .write()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .insert(row.id, handle);
+        Ok(())
+    }
+
+    fn check_open(&self) -> Result<()> {
+        if self.shutting_down.load(std::sync::atomic::Ordering::Relaxed) {
+            Err(ServiceError::Unavailable("the server is shutting down".into()))
+        } else {
+            Ok(())
+        }
+    }
+
+    /// A control call's common gate: scope, rate limit, not shutting down.
+    fn gate(&self, p: &Principal, need: Scope) -> Result<()> {
+        self.check_open()?;
+        p.require(need)?;
+        self.auth.check_rate(p)
+    }
+
+    /// The tenant's scene (another tenant's scene is reported as not found).
+    ///
+    /// # Errors
+    /// [`ServiceError::NotFound`].
+    pub fn scene(&self, p: &Principal, id: &str) -> Result<Arc<SceneHandle>> {
+        self.scenes
+            .read()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .get(id)
+            .filter(|s| s.tenant_id == p.tenant_id)
+            .cloned()
+            .ok_or_else(|| {
+                ServiceError::NotFound(format!(
+                    "no scene `{id}` for this tenant; GET /v1/scenes lists them"
+                ))
+            })
+    }
+
+    fn tenant_scenes(&self, tenant: &str) -> Vec<Arc<SceneHandle>> {
+        let mut v: Vec<_> = self
+            .scenes
+            .read()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .values()
+            .filter(|s| s.tenant_id == tenant)
+            .cloned()
+            .collect();
+        v.sort_by(|a, b| a.id.cmp(&b.id));
+        v
+    }
+
+    fn character_count(&self, tenant: &str) -> usize {
+        self.tenant_scenes(tenant)
+            .iter()
+            .map(|s| s.info.characters.load(std::sync::atomic::Ordering::Relaxed) as usize)
+            .sum()
+    }
+
+    /// CreateScene.
+    ///
+    /// # Errors
+    /// Scope, quota, scenario errors.
+    pub async fn create_scene(self: &Arc<Self>, p: &Principal, req: pb::CreateSceneRequest) -> Result<pb::Scene> {
+        self.gate(p, Scope::Control)?;
+        if req.scenario.len() > 1 << 20 {
+            return Err(ServiceError::TooLarge("a scenario is at most 1 MiB of TOML".into()));
+        }
+        if req.name.len() > 256 {
+            return Err(ServiceError::InvalidArgument("name is at most 256 bytes".into()));
+        }
+        if req.tick_rate_hz > 1000 {
+            return Err(ServiceError::InvalidArgument(format!(
+                "tick_rate_hz must be 1..=1000 (0: 60), got {}",
+                req.tick_rate_hz
+            )));
+        }
+        if req.idempotency_key.len() > 128 {
+            return Err(ServiceError::InvalidArgument("idempotency_key is at most 128 bytes".into()));
+        }
+        let key = (!req.idempotency_key.is_empty()).then(|| req.idempotency_key.clone());
+        if self.tenant_scenes(&p.tenant_id).len() >= self.config.limits.scenes_per_tenant {
+            return Err(ServiceError::QuotaExceeded(format!(
+                "the tenant has {} scenes, its quota; delete one first",
+                self.config.limits.scenes_per_tenant
+            )));
+        }
+        let scenario = if req.scenario.is_empty() {
+            format!("tick_rate = {}\n", if req.tick_rate_hz == 0 { 60 } else { req.tick_rate_hz })
+        } else {
+            req.scenario.clone()
+        };
+        let row = SceneRow {
+            id: new_id("sc_")?,
+            tenant_id: p.tenant_id.clone(),
+            name: if req.name.is_empty() { "scene".into() } else { req.name.clone() },
+            tick_rate_hz: req.tick_rate_hz,
+            scenario,
+        };
+        let app = self.clone();
+        let tenant = p.tenant_id.clone();
+        let quota = self.config.limits.characters_per_tenant;
+        let id = blocking(move || {
+            // Validate before storing: a scenario that does not load is refused.
+            let probe = rigstream_scenario::Scenario::from_str_with(
+                &row.scenario,
+                std::path::Path::new("scene.toml"),
+                1,
+                &|file: &str, _| app.library.resolve(&tenant, file).map(|i| (*i.asset).clone()),
+            )
+            .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
+            let n = probe.world.characters().len();
+            if app.character_count(&tenant) + n > quota {
+                return Err(ServiceError::QuotaExceeded(format!(
+                    "{n} more characters would pass the tenant's quota of {quota}"
+                )));
+            }
+            drop(probe);
+            if let Some(existing) = app.store.insert_scene(&row, key.as_deref())? {
+                return Ok(existing);
+            }
+            let id = row.id.clone();
+            app.start_scene(row)?;
+            Ok(id)
+        })
+        .await?;
+        Ok(self.scene(p, &id)?.to_proto())
+    }
+
+    /// ListScenes.
+    ///
+    /// # Errors
+    /// Scope.
+    pub fn list_scenes(&self, p: &Principal) -> Result<pb::ListScenesResponse> {
+        p.require(Scope::View)?;
+        Ok(pb::ListScenesResponse {
+            scenes: self
+                .tenant_scenes(&p.tenant_id)
+                .iter()
+                .map(|s| s.to_proto())
+                .collect(),
+        })
+    }
+
+    /// GetScene.
+    ///
+    /// # Errors
+    /// Scope, not found.
+    pub fn get_scene(&self, p: &Principal, id: &str) -> Result<pb::Scene> {
+        p.require(Scope::View)?;
+        Ok(self.scene(p, id)?.to_proto())
+    }
+
+    /// DeleteScene.
+    ///
+    /// # Errors
+    /// Scope, not found.
+    pub async fn delete_scene(&self, p: &Principal, id: &str) -> Result<pb::Ack> {
+        self.gate(p, Scope::Control)?;
+        let s = self.scene(p, id)?;
+        self.store.delete_scene(id)?;
+        self.scenes
+            .write()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .remove(id);
+        let tick = s.info.tick.load(std::sync::atomic::Ordering::Relaxed);
+        s.shutdown(pb::Close {
+            code: scene::close_code::SCENE_GONE,
+            reason: format!("scene {id} was deleted"),
+        })
+        .await;
+        Ok(pb::Ack {
+            tick,
+            journal_seq: 0,
+        })
+    }
+
+    async fn op(&self, p: &Principal, scene_id: &str, op: Op) -> Result<Vec<u8>> {
+        self.gate(p, Scope::Control)?;
+        let s = self.scene(p, scene_id)?;
+        if let Op::Spawn(_) = &op {
+            let q = self.config.limits.characters_per_tenant;
+            if self.character_count(&p.tenant_id) >= q {
+                return Err(ServiceError::QuotaExceeded(format!(
+                    "the tenant has {q} characters, its quota"
+                )));
+            }
+        }
+        let t0 = Instant::now();
+        let accepted = s.op(op).await?;
+        if let Some(commit) = accepted.commit {
+            commit
+                .await
+                .map_err(|_| ServiceError::Internal("the journal writer stopped".into()))??;
+            self.metrics
+                .journal_commit_seconds
+                .observe(t0.elapsed().as_secs_f64());
+        }
+        Ok(accepted.response)
+    }
+
+    fn decode_ack(bytes: &[u8]) -> Result<pb::Ack> {
+        pb::Ack::decode(bytes).map_err(|e| ServiceError::Internal(format!("stored response: {e}")))
+    }
+
+    /// ControlScene.
+    ///
+    /// # Errors
+    /// Scope, not found, what the scene refuses.
+    pub async fn control_scene(&self, p: &Principal, req: pb::SceneControlRequest) -> Result<pb::Ack> {
+        let id = req.scene_id.clone();
+        Self::decode_ack(&self.op(p, &id, Op::Control(req)).await?)
+    }
+
+    /// GetSceneState.
+    ///
+    /// # Errors
+    /// Scope, not found, a tick that cannot be served.
+    pub async fn scene_state(&self, p: &Principal, id: &str, tick: u64) -> Result<pb::SceneState> {
+        p.require(Scope::View)?;
+        self.scene(p, id)?.state(tick).await
+    }
+
+    /// SpawnCharacter.
+    ///
+    /// # Errors
+    /// Scope, quota, unknown asset or clip.
+    pub async fn spawn(&self, p: &Principal, req: pb::SpawnCharacterRequest) -> Result<pb::SpawnCharacterResponse> {
+        let id = req.scene_id.clone();
+        let bytes = self.op(p, &id, Op::Spawn(req)).await?;
+        pb::SpawnCharacterResponse::decode(bytes.as_slice())
+            .map_err(|e| ServiceError::Internal(format!("stored response: {e}")))
+    }
+
+    /// DespawnCharacter.
+    ///
+    /// # Errors
+    /// Scope, not found.
+    pub async fn despawn(&self, p: &Principal, req: pb::DespawnCharacterRequest) -> Result<pb::Ack> {
+        let id = req.scene_id.clone();
+        Self::decode_ack(&self.op(p, &id, Op::Despawn(req)).await?)
+    }
+
+    /// SendCommands.
+    ///
+    /// # Errors
+    /// Scope, not found, invalid commands.
+    pub async fn commands(&self, p: &Principal, req: pb::CommandRequest) -> Result<pb::Ack> {
+        let id = req.scene_id.clone();
+        Self::decode_ack(&self.op(p, &id, Op::Commands(req)).await?)
+    }
+
+    /// RunScenario.
+    ///
+    /// # Errors
+    /// Scope, not found, scenario errors.
+    pub async fn run_scenario(&self, p: &Principal, req: pb::RunScenarioRequest) -> Result<pb::Ack> {
+        let id = req.scene_id.clone();
+        Self::decode_ack(&self.op(p, &id, Op::Scenario(req)).await?)
+    }
+
+    /// UploadAsset.
+    ///
+    /// # Errors
+    /// Scope, size, quota, import errors.
+    pub async fn upload(self: &Arc<Self>, p: &Principal, req: pb::UploadAssetRequest) -> Result<pb::AssetInfo> {
+        self.gate(p, Scope::Control)?;
+        if !matches!(req.format.as_str(), "" | "glb" | "gltf" | "bvh") {
+            return Err(ServiceError::InvalidArgument(format!(
+                "format `{}` is not glb, gltf or bvh",
+                req.format
+            )));
+        }
+        let app = self.clone();
+        let tenant = p.tenant_id.clone();
+        blocking(move || {
+            let l = &app.config.limits;
+            app.library
+                .upload(
+                    &tenant,
+                    &req.name,
+                    &req.data,
+                    req.unit_scale,
+                    l.max_upload_bytes,
+                    l.upload_bytes_per_tenant,
+                )
+                .map(|i| i.info())
+        })
+        .await
+    }
+
+    /// GetAsset.
+    ///
+    /// # Errors
+    /// Scope, not found.
+    pub async fn asset(self: &Arc<Self>, p: &Principal, hash: &str) -> Result<pb::AssetInfo> {
+        p.require(Scope::View)?;
+        let (app, tenant, hash) = (self.clone(), p.tenant_id.clone(), hash.to_owned());
+        blocking(move || app.library.get(&tenant, &hash).map(|i| i.info())).await
+    }
+
+    /// An asset's bytes (for the web viewer).
+    ///
+    /// # Errors
+    /// Scope, not found.
+    pub async fn asset_bytes(self: &Arc<Self>, p: &Principal, hash: &str) -> Result<(String, Vec<u8>)> {
+        p.require(Scope::View)?;
+        let (app, tenant, hash) = (self.clone(), p.tenant_id.clone(), hash.to_owned());
+        blocking(move || app.library.bytes(&tenant, &hash).map(|(r, b)| (r.format, b))).await
+    }
+
+    /// ListAssets.
+    ///
+    /// # Errors
+    /// Scope.
+    pub async fn list_assets(self: &Arc<Self>, p: &Principal) -> Result<pb::ListAssetsResponse> {
+        p.require(Scope::View)?;
+        let (app, tenant) = (self.clone(), p.tenant_id.clone());
+        blocking(move || {
+            Ok(pb::ListAssetsResponse {
+                assets: app.library.list(&tenant)?.iter().map(|i| i.info()).collect(),
+            })
+        })
+        .await
+    }
+
+    /// CreateTenant (admins of the operator tenant).
+    ///
+    /// # Errors
+    /// Scope.
+    pub fn create_tenant(&self, p: &Principal, req: pb::CreateTenantRequest) -> Result<pb::Tenant> {
+        self.gate(p, Scope::Admin)?;
+        if p.tenant_id != OPERATOR_TENANT {
+            return Err(ServiceError::PermissionDenied(
+                "only admins of the operator tenant create tenants".into(),
+            ));
+        }
+        if req.name.is_empty() || req.name.len() > 256 {
+            return Err(ServiceError::InvalidArgument("name must be 1..=256 bytes".into()));
+        }
+        let id = new_id("tn_")?;
+        self.store.create_tenant(&id, &req.name)?;
+        Ok(pb::Tenant { id, name: req.name })
+    }
+
+    /// CreateToken (admins, for their own tenant; operator admins for any).
+    ///
+    /// # Errors
+    /// Scope, unknown tenant.
+    pub fn create_token(&self, p: &Principal, req: pb::CreateTokenRequest) -> Result<pb::Token> {
+        self.gate(p, Scope::Admin)?;
+        let tenant = if req.tenant_id.is_empty() { p.tenant_id.clone() } else { req.tenant_id.clone() };
+        if tenant != p.tenant_id && p.tenant_id != OPERATOR_TENANT {
+            return Err(ServiceError::PermissionDenied(
+                "an admin token makes tokens for its own tenant only".into(),
+            ));
+        }
+        if !self.store.tenant_exists(&tenant)? {
+            return Err(ServiceError::NotFound(format!("no tenant `{tenant}`")));
+        }
+        let mut scope = Scope::View;
+        for s in &req.scopes {
+            let s = match pb::Scope::try_from(*s) {
+                Ok(pb::Scope::View) => Scope::View,
+                Ok(pb::Scope::Control) => Scope::Control,
+                Ok(pb::Scope::Admin) => Scope::Admin,
+                _ => {
+                    return Err(ServiceError::InvalidArgument(format!(
+                        "scope {s} is not view, control or admin"
+                    )));
+                }
+            };
+            scope = scope.max(s);
+        }
+        let (id, secret) = self.auth.create_token(&self.store, &tenant, scope)?;
+        let scopes = (1..=scope as i32).collect();
+        Ok(pb::Token {
+            id,
+            tenant_id: tenant,
+            scopes,
+            secret,
+        })
+    }
+
+    /// CreateTicket.
+    ///
+    /// # Errors
+    /// Scope, not found.
+    pub fn create_ticket(&self, p: &Principal, req: pb::CreateTicketRequest) -> Result<pb::Ticket> {
+        self.gate(p, Scope::View)?;
+        self.scene(p, &req.scene_id)?;
+        let (ticket, expires) = self.auth.create_ticket(p, &req.scene_id)?;
+        let left = expires.saturating_duration_since(Instant::now());
+        let expires_unix_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| (d + left).as_nanos() as i64);
+        Ok(pb::Ticket {
+            ticket,
+            expires_unix_ns,
+        })
+    }
+
+    /// Opens a subscription, holding one of the tenant's subscriber slots.
+    ///
+    /// # Errors
+    /// Scope, not found, quota, invalid request.
+    pub async fn subscribe(
+        self: &Arc<Self>,
+        p: &Principal,
+        req: pb::SubscribeRequest,
+        transport: &str,
+    ) -> Result<(Subscription, SubscriberSlot)> {
+        self.check_open()?;
+        p.require(Scope::View)?;
+        let s = self.scene(p, &req.scene_id)?;
+        {
+            let mut m = self
+                .subscribers
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            let n = m.entry(p.tenant_id.clone()).or_insert(0);
+            if *n >= self.config.limits.subscribers_per_tenant {
+                return Err(ServiceError::QuotaExceeded(format!(
+                    "the tenant has {} open subscriptions, its quota",
+                    self.config.limits.subscribers_per_tenant
+                )));
+            }
+            *n += 1;
+        }
+        let slot = SubscriberSlot {
+            app: self.clone(),
+            tenant: p.tenant_id.clone(),
+        };
+        let sub = s.subscribe(req, transport).await?;
+        Ok((sub, slot))
+    }
+
+    /// Stops every scene (subscribers get `close`), then waits for the journal.
+    pub async fn shutdown(&self) {
+        self.shutting_down
+            .store(true, std::sync::atomic::Ordering::Relaxed);
+        let scenes: Vec<_> = self
+            .scenes
+            .write()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .drain()
+            .map(|(_, s)| s)
+            .collect();
+        for s in scenes {
+            s.shutdown(pb::Close {
+                code: scene::close_code::GOING_AWAY,
+                reason: "the server is shutting down; reconnect later".into(),
+            })
+            .await;
+        }
+        self.store.flush().await;
+    }
+}
+
+/// Metres per unit of a bundled BVH file: the CMU conversions (`cmu_*`) use about
+/// 0.0564 m per unit, the ACCAD files centimetres (as `tests/assets/manifest.toml` records).
+fn bvh_scale(_dir: &std::path::Path, name: &str) -> f32 {
+    if name.starts_with("cmu_") { 0.0564 } else { 0.01 }
+}

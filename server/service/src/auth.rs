@@ -1,0 +1,265 @@
+//! Bearer tokens (tenant + scope, stored hashed), short-lived WebSocket tickets, and the
+//! per-token rate limit on control calls.
+
+use std::collections::HashMap;
+use std::num::NonZeroU32;
+use std::sync::RwLock;
+use std::time::{Duration, Instant};
+
+use base64::Engine;
+use governor::{DefaultKeyedRateLimiter, Quota, RateLimiter};
+
+use crate::error::{Result, ServiceError};
+use crate::store::{Store, TokenRow, random_bytes, sha256_hex};
+
+/// What a token may do. Each level includes the ones below it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Scope {
+    /// Read scenes, state and assets; subscribe.
+    View = 1,
+    /// Also change scenes: create, delete, spawn, command, upload.
+    Control = 2,
+    /// Also create tokens (and, in the operator tenant, tenants).
+    Admin = 3,
+}
+
+impl Scope {
+    /// From the stored level.
+    pub fn from_level(l: u8) -> Option<Scope> {
+        match l {
+            1 => Some(Scope::View),
+            2 => Some(Scope::Control),
+            3 => Some(Scope::Admin),
+            _ => None,
+        }
+    }
+
+    /// The name used in messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scope::View => "view",
+            Scope::Control => "control",
+            Scope::Admin => "admin",
+        }
+    }
+}
+
+/// Who is calling.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Principal {
+    /// The tenant.
+    pub tenant_id: String,
+    /// The token's id (rate limits are per token).
+    pub token_id: String,
+    /// The token's scope.
+    pub scope: Scope,
+}
+
+impl Principal {
+    /// Refuses unless the token has at least `need`.
+    ///
+    /// # Errors
+    /// [`ServiceError::PermissionDenied`].
+    pub fn require(&self, need: Scope) -> Result<()> {
+        if self.scope >= need {
+            Ok(())
+        } else {
+            Err(ServiceError::PermissionDenied(format!(
+                "this call needs the `{}` scope; the token has `{}`",
+                need.name(),
+                self.scope.name()
+            )))
+        }
+    }
+}
+
+struct Ticket {
+    principal: Principal,
+    scene_id: String,
+    expires: Instant,
+}
+
+/// Tokens, tickets and rate limits.
+pub struct Auth {
+    tokens: RwLock<HashMap<String, TokenRow>>,
+    tickets: std::sync::Mutex<HashMap<String, Ticket>>,
+    ticket_ttl: Duration,
+    control_limit: DefaultKeyedRateLimiter<String>,
+}
+
+impl std::fmt::Debug for Auth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Auth").finish_non_exhaustive()
+    }
+}
+
+fn b64(bytes: &[u8]) -> String {
+    base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(bytes)
+}
+
+/// The operator tenant (created on first start; its admins create tenants).
+pub const OPERATOR_TENANT: &str = "default";
+
+impl Auth {
+    /// Loads every token from the store.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn load(store: &Store, ticket_ttl_s: u32, control_per_s: u32) -> Result<Auth> {
+        let tokens = store
+            .tokens()?
+            .into_iter()
+            .map(|t| (t.id.clone(), t))
+            .collect();
+        let per_s = NonZeroU32::new(control_per_s).unwrap_or(NonZeroU32::MIN);
+        let burst = NonZeroU32::new(control_per_s.saturating_mul(2)).unwrap_or(per_s);
+        Ok(Auth {
+            tokens: RwLock::new(tokens),
+            tickets: std::sync::Mutex::new(HashMap::new()),
+            ticket_ttl: Duration::from_secs(u64::from(ticket_ttl_s)),
+            control_limit: RateLimiter::keyed(Quota::per_second(per_s).allow_burst(burst)),
+        })
+    }
+
+    /// Makes a token; returns its full secret form `rst_<id>.<secret>` (shown once).
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn create_token(&self, store: &Store, tenant: &str, scope: Scope) -> Result<(String, String)> {
+        let id = crate::store::hex(&random_bytes(8)?);
+        let secret = b64(&random_bytes(32)?);
+        let row = TokenRow {
+            id: id.clone(),
+            tenant_id: tenant.to_owned(),
+            secret_sha256: sha256_hex(secret.as_bytes()),
+            scope: scope as u8,
+        };
+        store.insert_token(&row)?;
+        self.tokens
+            .write()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .insert(id.clone(), row);
+        Ok((id.clone(), format!("rst_{id}.{secret}")))
+    }
+
+    /// Checks a bearer token.
+    ///
+    /// # Errors
+    /// [`ServiceError::Unauthenticated`] naming what is wrong with it.
+    pub fn verify(&self, token: &str) -> Result<Principal> {
+        let bad = || {
+            ServiceError::Unauthenticated(
+                "the bearer token is not valid; tokens look like rst_<id>.<secret>".into(),
+            )
+        };
+        let rest = token.strip_prefix("rst_").ok_or_else(bad)?;
+        let (id, secret) = rest.split_once('.').ok_or_else(bad)?;
+        let tokens = self
+            .tokens
+            .read()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let row = tokens.get(id).ok_or_else(bad)?;
+        // Both sides are hashes: comparing them leaks nothing about the secret.
+        if sha256_hex(secret.as_bytes()) != row.secret_sha256 {
+            return Err(bad());
+        }
+        Ok(Principal {
+            tenant_id: row.tenant_id.clone(),
+            token_id: row.id.clone(),
+            scope: Scope::from_level(row.scope).ok_or_else(bad)?,
+        })
+    }
+
+    /// Checks an `Authorization` header value.
+    ///
+    /// # Errors
+    /// [`ServiceError::Unauthenticated`].
+    pub fn verify_header(&self, header: Option<&str>) -> Result<Principal> {
+        let h = header.ok_or_else(|| {
+            ServiceError::Unauthenticated(
+                "no credentials: send `Authorization: Bearer <token>`".into(),
+            )
+        })?;
+        let token = h
+            .strip_prefix("Bearer ")
+            .or_else(|| h.strip_prefix("bearer "))
+            .ok_or_else(|| {
+                ServiceError::Unauthenticated(
+                    "the Authorization header must be `Bearer <token>`".into(),
+                )
+            })?;
+        self.verify(token.trim())
+    }
+
+    /// Counts a control call against the token's rate.
+    ///
+    /// # Errors
+    /// [`ServiceError::RateLimited`].
+    pub fn check_rate(&self, p: &Principal) -> Result<()> {
+        self.control_limit
+            .check_key(&p.token_id)
+            .map_err(|_| {
+                ServiceError::RateLimited(
+                    "too many control calls for this token; slow down and retry".into(),
+                )
+            })
+    }
+
+    /// Issues a single-use ticket for a browser's WebSocket to `scene_id`.
+    ///
+    /// # Errors
+    /// Randomness failure.
+    pub fn create_ticket(&self, p: &Principal, scene_id: &str) -> Result<(String, Instant)> {
+        let ticket = format!("rtk_{}", b64(&random_bytes(24)?));
+        let expires = Instant::now() + self.ticket_ttl;
+        let mut t = self
+            .tickets
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let now = Instant::now();
+        t.retain(|_, v| v.expires > now);
+        if t.len() >= 100_000 {
+            return Err(ServiceError::RateLimited(
+                "too many open tickets; use the ones issued".into(),
+            ));
+        }
+        t.insert(
+            ticket.clone(),
+            Ticket {
+                principal: p.clone(),
+                scene_id: scene_id.to_owned(),
+                expires,
+            },
+        );
+        Ok((ticket, expires))
+    }
+
+    /// Redeems a ticket for `scene_id` (once).
+    ///
+    /// # Errors
+    /// [`ServiceError::Unauthenticated`] for an unknown, used or expired ticket, or one for
+    /// another scene.
+    pub fn redeem_ticket(&self, ticket: &str, scene_id: &str) -> Result<Principal> {
+        let mut t = self
+            .tickets
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let entry = t.remove(ticket).ok_or_else(|| {
+            ServiceError::Unauthenticated(
+                "unknown or already used ticket; ask POST /v1/scenes/{id}/tickets for a new one".into(),
+            )
+        })?;
+        if entry.expires <= Instant::now() {
+            return Err(ServiceError::Unauthenticated(
+                "the ticket has expired; ask for a new one".into(),
+            ));
+        }
+        if entry.scene_id != scene_id {
+            return Err(ServiceError::Unauthenticated(format!(
+                "the ticket is for scene {}, not {scene_id}",
+                entry.scene_id
+            )));
+        }
+        Ok(entry.principal)
+    }
+}

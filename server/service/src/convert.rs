@@ -1,0 +1,350 @@
+//! Between the wire types (`rigstream_proto::v1`) and the simulation's: transforms, easing
+//! and loop modes, skeleton descriptions, and controller commands resolved by name.
+
+use rigstream_anim::glam::{Quat, Vec3};
+use rigstream_anim::{LoopMode, NO_PARENT, Transform};
+use rigstream_assets::Asset;
+use rigstream_proto::v1 as pb;
+use rigstream_sim::{CharacterAsset, Command, Easing, LayerOp, Queued};
+
+use crate::error::{Result, ServiceError};
+
+fn bad(msg: impl Into<String>) -> ServiceError {
+    ServiceError::InvalidArgument(msg.into())
+}
+
+fn finite(what: &str, v: f32) -> Result<f32> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(bad(format!("{what} must be a finite number, got {v}")))
+    }
+}
+
+fn duration(what: &str, v: f32) -> Result<f32> {
+    if v.is_finite() && (0.0..=3600.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(bad(format!("{what} must be 0..=3600 seconds, got {v}")))
+    }
+}
+
+/// A wire vector.
+pub fn vec3(v: Vec3) -> pb::Vec3 {
+    pb::Vec3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+/// A wire transform.
+pub fn transform(t: &Transform) -> pb::Transform {
+    pb::Transform {
+        translation: Some(vec3(t.translation)),
+        rotation: Some(pb::Quat {
+            x: t.rotation.x,
+            y: t.rotation.y,
+            z: t.rotation.z,
+            w: t.rotation.w,
+        }),
+        scale: Some(vec3(t.scale)),
+    }
+}
+
+fn from_vec3(what: &str, v: &pb::Vec3) -> Result<Vec3> {
+    Ok(Vec3::new(
+        finite(what, v.x)?,
+        finite(what, v.y)?,
+        finite(what, v.z)?,
+    ))
+}
+
+/// A transform from the wire: unset parts are identity, the rotation is normalised.
+///
+/// # Errors
+/// [`ServiceError::InvalidArgument`] for non-finite values or a zero rotation.
+pub fn from_transform(t: &pb::Transform) -> Result<Transform> {
+    let translation = t
+        .translation
+        .as_ref()
+        .map_or(Ok(Vec3::ZERO), |v| from_vec3("world.translation", v))?;
+    let scale = t
+        .scale
+        .as_ref()
+        .map_or(Ok(Vec3::ONE), |v| from_vec3("world.scale", v))?;
+    let rotation = match &t.rotation {
+        None => Quat::IDENTITY,
+        Some(q) => {
+            let q = Quat::from_xyzw(
+                finite("world.rotation", q.x)?,
+                finite("world.rotation", q.y)?,
+                finite("world.rotation", q.z)?,
+                finite("world.rotation", q.w)?,
+            );
+            if q.length_squared() < 1e-12 {
+                return Err(bad("world.rotation must not be all zeros"));
+            }
+            q.normalize()
+        }
+    };
+    Ok(Transform {
+        translation,
+        rotation,
+        scale,
+    })
+}
+
+/// The easing curve of a wire enum value (unset: linear).
+///
+/// # Errors
+/// [`ServiceError::InvalidArgument`] for an unknown value.
+pub fn easing(v: i32) -> Result<Easing> {
+    match v {
+        0 => Ok(Easing::Linear),
+        1..=32 => Ok(Easing::ALL[(v - 1) as usize]),
+        _ => Err(bad(format!("easing {v} is not an Easing value (0..=32)"))),
+    }
+}
+
+/// The loop mode of a wire enum value (unset: loop; clamp holds the end like once).
+///
+/// # Errors
+/// [`ServiceError::InvalidArgument`] for an unknown value.
+pub fn loop_mode(v: i32) -> Result<LoopMode> {
+    match v {
+        0 | 1 => Ok(LoopMode::Loop),
+        2 | 4 => Ok(LoopMode::Once),
+        3 => Ok(LoopMode::PingPong),
+        _ => Err(bad(format!("loop_mode {v} is not a LoopMode value (0..=4)"))),
+    }
+}
+
+/// A clip by name or index.
+///
+/// # Errors
+/// [`ServiceError::InvalidArgument`] listing the clips.
+pub fn clip(asset: &CharacterAsset, key: &str) -> Result<u16> {
+    asset.find_clip(key).map(|c| c as u16).ok_or_else(|| {
+        let names: Vec<&str> = asset.clips.iter().map(|c| c.name.as_str()).collect();
+        bad(format!(
+            "asset `{}` has no clip `{key}`; clips are {names:?} (or their index)",
+            asset.name
+        ))
+    })
+}
+
+/// Resolves one wire command against the character's asset.
+///
+/// # Errors
+/// [`ServiceError::InvalidArgument`] naming the field.
+pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
+    use pb::command::Op;
+    let layer_count = asset.layers.len();
+    if c.layer as usize >= layer_count {
+        return Err(bad(format!(
+            "layer {} does not exist: asset `{}` has {layer_count} layers",
+            c.layer, asset.name
+        )));
+    }
+    let layer = c.layer as u8;
+    let op = c
+        .op
+        .as_ref()
+        .ok_or_else(|| bad("command has no op: set one of play, crossfade, queue, stop, speed, seek_s, layer_weight, morph_weight, ik_target, world"))?;
+    let layer_op = |op| Ok(Command::Layer { layer, op });
+    match op {
+        Op::Play(p) => layer_op(LayerOp::Play {
+            clip: clip(asset, &p.clip)?,
+            fade: duration("play.fade_in_s", p.fade_in_s)?,
+            easing: easing(p.easing)?,
+            mode: loop_mode(p.loop_mode)?,
+        }),
+        Op::Crossfade(p) => layer_op(LayerOp::Play {
+            clip: clip(asset, &p.clip)?,
+            fade: duration("crossfade.duration_s", p.duration_s)?,
+            easing: easing(p.easing)?,
+            mode: loop_mode(p.loop_mode)?,
+        }),
+        Op::Queue(q) => {
+            let at_marker = if q.at_marker.is_empty() {
+                None
+            } else {
+                Some(asset.find_marker(&q.at_marker).ok_or_else(|| {
+                    bad(format!(
+                        "asset `{}` has no marker `{}`; markers are {:?}",
+                        asset.name, q.at_marker, asset.marker_names
+                    ))
+                })? as u16)
+            };
+            layer_op(LayerOp::Queue(Queued {
+                clip: clip(asset, &q.clip)?,
+                fade: duration("queue.fade_s", q.fade_s)?,
+                easing: easing(q.easing)?,
+                mode: LoopMode::Loop,
+                at_marker,
+            }))
+        }
+        Op::Stop(s) => layer_op(LayerOp::Stop {
+            fade: duration("stop.fade_out_s", s.fade_out_s)?,
+            easing: easing(s.easing)?,
+        }),
+        Op::Speed(s) => {
+            let s = finite("speed", *s)?;
+            if s.abs() > 100.0 {
+                return Err(bad(format!("speed must be within ±100, got {s}")));
+            }
+            layer_op(LayerOp::Speed(s))
+        }
+        Op::SeekS(t) => layer_op(LayerOp::Seek(duration("seek_s", *t)?)),
+        Op::LayerWeight(w) => layer_op(LayerOp::Weight {
+            weight: finite("layer_weight.weight", w.weight)?.clamp(0.0, 1.0),
+            duration: duration("layer_weight.ramp_s", w.ramp_s)?,
+            easing: easing(w.easing)?,
+        }),
+        Op::MorphWeight(m) => {
+            let index = asset
+                .morph_names
+                .iter()
+                .position(|n| *n == m.target)
+                .or_else(|| {
+                    m.target
+                        .parse::<usize>()
+                        .ok()
+                        .filter(|&i| i < asset.skeleton.morph_weight_count())
+                })
+                .ok_or_else(|| {
+                    bad(format!(
+                        "asset `{}` has no morph target `{}`; targets are {:?} (or their index)",
+                        asset.name, m.target, asset.morph_names
+                    ))
+                })?;
+            Ok(Command::Morph {
+                index: index as u16,
+                target: Some((
+                    finite("morph_weight.weight", m.weight)?,
+                    duration("morph_weight.ramp_s", m.ramp_s)?,
+                    easing(m.easing)?,
+                )),
+            })
+        }
+        Op::IkTarget(t) => {
+            let chain = asset
+                .ik
+                .iter()
+                .position(|c| c.name() == t.stage)
+                .ok_or_else(|| {
+                    let names: Vec<&str> = asset.ik.iter().map(|c| c.name()).collect();
+                    bad(format!(
+                        "asset `{}` has no IK stage `{}`; stages are {names:?}",
+                        asset.name, t.stage
+                    ))
+                })?;
+            let target = t
+                .target
+                .as_ref()
+                .ok_or_else(|| bad("ik_target.target is required"))?;
+            Ok(Command::Ik {
+                chain: chain as u16,
+                target: from_vec3("ik_target.target", target)?,
+                pole: None,
+                weight: finite("ik_target.weight", t.weight)?.clamp(0.0, 1.0),
+                duration: 0.0,
+            })
+        }
+        Op::World(w) => Ok(Command::Place(from_transform(w)?)),
+    }
+}
+
+/// The skeleton description of an imported asset (without a codec layout).
+pub fn skeleton_description(hash: &str, asset: &Asset) -> pb::SkeletonDescription {
+    let sk = &asset.skeleton;
+    let joints = sk
+        .names()
+        .iter()
+        .zip(sk.parents())
+        .zip(sk.rest_pose())
+        .map(|((name, &parent), rest)| pb::Joint {
+            name: name.clone(),
+            parent: if parent == NO_PARENT {
+                -1
+            } else {
+                i32::from(parent)
+            },
+            rest: Some(transform(rest)),
+        })
+        .collect();
+    let skins = asset
+        .skins
+        .iter()
+        .map(|s| pb::Skin {
+            name: s.name.clone().unwrap_or_default(),
+            joints: s.joints.iter().map(|&j| u32::from(j)).collect(),
+            inverse_bind_matrices: s
+                .inverse_bind
+                .iter()
+                .flat_map(|m| m.to_cols_array())
+                .collect(),
+        })
+        .collect();
+    let morph_sets = sk
+        .morph_slots()
+        .iter()
+        .enumerate()
+        .map(|(i, m)| pb::MorphSet {
+            joint: u32::from(m.joint),
+            target_names: asset.morph_target_names.get(i).cloned().unwrap_or_default(),
+            default_weights: m.defaults.clone(),
+        })
+        .collect();
+    pb::SkeletonDescription {
+        asset_hash: hash.to_owned(),
+        joints,
+        skins,
+        morph_sets,
+        codec_layout: Vec::new(),
+    }
+}
+
+/// The wire event kind.
+pub fn event_kind(k: rigstream_sim::EventKind) -> pb::EventKind {
+    use rigstream_sim::EventKind as K;
+    match k {
+        K::ClipStarted => pb::EventKind::ClipStarted,
+        K::ClipEnded => pb::EventKind::ClipEnded,
+        K::ClipLooped => pb::EventKind::ClipLooped,
+        K::MarkerReached => pb::EventKind::Marker,
+        K::FadeFinished => pb::EventKind::FadeFinished,
+        K::BlendTransition => pb::EventKind::BlendTransition,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn easing_values_follow_the_proto_enum() {
+        assert_eq!(easing(0).unwrap(), Easing::Linear);
+        assert_eq!(easing(pb::Easing::Smoothstep as i32).unwrap(), Easing::Smoothstep);
+        assert_eq!(easing(pb::Easing::BounceInOut as i32).unwrap(), Easing::BounceInOut);
+        assert_eq!(
+            easing(pb::Easing::ExpoOut as i32).unwrap().name(),
+            "expo_out"
+        );
+        assert!(easing(33).is_err());
+        assert_eq!(loop_mode(pb::LoopMode::PingPong as i32).unwrap(), LoopMode::PingPong);
+        assert!(loop_mode(-1).is_err());
+    }
+
+    #[test]
+    fn transforms_refuse_nan_and_zero_rotations() {
+        let mut t = transform(&Transform::IDENTITY);
+        assert_eq!(from_transform(&t).unwrap(), Transform::IDENTITY);
+        t.rotation = Some(pb::Quat::default());
+        assert!(from_transform(&t).unwrap_err().to_string().contains("all zeros"));
+        t.rotation = None;
+        t.translation = Some(pb::Vec3 { x: f32::NAN, y: 0.0, z: 0.0 });
+        assert!(from_transform(&t).unwrap_err().to_string().contains("world.translation"));
+    }
+}

@@ -1,0 +1,205 @@
+//! The gRPC adapter: ControlService and StreamService over [`App`], plus the standard health
+//! and reflection services.
+
+use std::pin::Pin;
+use std::sync::Arc;
+
+use futures_util::Stream;
+use rigstream_proto::v1 as pb;
+use rigstream_proto::v1::control_service_server::ControlService;
+use rigstream_proto::v1::stream_service_server::StreamService;
+use tonic::{Request, Response, Status};
+
+use crate::app::App;
+use crate::auth::Principal;
+use crate::error::ServiceError;
+
+/// Both rigstream services.
+#[derive(Debug, Clone)]
+pub struct Grpc {
+    app: Arc<App>,
+}
+
+impl Grpc {
+    /// Over the app.
+    pub fn new(app: Arc<App>) -> Self {
+        Self { app }
+    }
+
+    fn principal<T>(&self, r: &Request<T>) -> Result<Principal, Status> {
+        let header = r
+            .metadata()
+            .get("authorization")
+            .and_then(|v| v.to_str().ok());
+        self.app.auth.verify_header(header).map_err(|e| self.count(e))
+    }
+
+    fn count(&self, e: ServiceError) -> Status {
+        self.app.metrics.count_call(e.status_name());
+        e.to_status()
+    }
+
+    fn done<T>(&self, r: Result<T, ServiceError>) -> Result<Response<T>, Status> {
+        match r {
+            Ok(v) => {
+                self.app.metrics.count_call("OK");
+                Ok(Response::new(v))
+            }
+            Err(e) => Err(self.count(e)),
+        }
+    }
+}
+
+#[tonic::async_trait]
+impl ControlService for Grpc {
+    async fn create_scene(&self, r: Request<pb::CreateSceneRequest>) -> Result<Response<pb::Scene>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.create_scene(&p, r.into_inner()).await)
+    }
+
+    async fn list_scenes(&self, r: Request<pb::ListScenesRequest>) -> Result<Response<pb::ListScenesResponse>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.list_scenes(&p))
+    }
+
+    async fn get_scene(&self, r: Request<pb::SceneRef>) -> Result<Response<pb::Scene>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.get_scene(&p, &r.get_ref().scene_id))
+    }
+
+    async fn delete_scene(&self, r: Request<pb::SceneRef>) -> Result<Response<pb::Ack>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.delete_scene(&p, &r.get_ref().scene_id).await)
+    }
+
+    async fn control_scene(&self, r: Request<pb::SceneControlRequest>) -> Result<Response<pb::Ack>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.control_scene(&p, r.into_inner()).await)
+    }
+
+    async fn get_scene_state(&self, r: Request<pb::SceneRef>) -> Result<Response<pb::SceneState>, Status> {
+        let p = self.principal(&r)?;
+        let q = r.into_inner();
+        self.done(self.app.scene_state(&p, &q.scene_id, q.tick).await)
+    }
+
+    async fn spawn_character(
+        &self,
+        r: Request<pb::SpawnCharacterRequest>,
+    ) -> Result<Response<pb::SpawnCharacterResponse>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.spawn(&p, r.into_inner()).await)
+    }
+
+    async fn despawn_character(&self, r: Request<pb::DespawnCharacterRequest>) -> Result<Response<pb::Ack>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.despawn(&p, r.into_inner()).await)
+    }
+
+    async fn send_commands(&self, r: Request<pb::CommandRequest>) -> Result<Response<pb::Ack>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.commands(&p, r.into_inner()).await)
+    }
+
+    async fn run_scenario(&self, r: Request<pb::RunScenarioRequest>) -> Result<Response<pb::Ack>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.run_scenario(&p, r.into_inner()).await)
+    }
+
+    async fn upload_asset(&self, r: Request<pb::UploadAssetRequest>) -> Result<Response<pb::AssetInfo>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.upload(&p, r.into_inner()).await)
+    }
+
+    async fn get_asset(&self, r: Request<pb::AssetRef>) -> Result<Response<pb::AssetInfo>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.asset(&p, &r.get_ref().hash).await)
+    }
+
+    async fn list_assets(&self, r: Request<pb::ListAssetsRequest>) -> Result<Response<pb::ListAssetsResponse>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.list_assets(&p).await)
+    }
+
+    async fn create_tenant(&self, r: Request<pb::CreateTenantRequest>) -> Result<Response<pb::Tenant>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.create_tenant(&p, r.into_inner()))
+    }
+
+    async fn create_token(&self, r: Request<pb::CreateTokenRequest>) -> Result<Response<pb::Token>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.create_token(&p, r.into_inner()))
+    }
+
+    async fn create_ticket(&self, r: Request<pb::CreateTicketRequest>) -> Result<Response<pb::Ticket>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.create_ticket(&p, r.into_inner()))
+    }
+}
+
+type MessageStream = Pin<Box<dyn Stream<Item = Result<pb::ServerMessage, Status>> + Send>>;
+
+/// The gRPC status that ends a stream the server closed.
+fn close_status(c: &pb::Close) -> Status {
+    use crate::scene::close_code as cc;
+    let code = match c.code {
+        cc::GOING_AWAY => tonic::Code::Unavailable,
+        cc::FELL_BEHIND => tonic::Code::ResourceExhausted,
+        cc::SCENE_GONE => tonic::Code::NotFound,
+        _ => tonic::Code::Aborted,
+    };
+    Status::new(code, c.reason.clone())
+}
+
+#[tonic::async_trait]
+impl StreamService for Grpc {
+    type SubscribeStream = MessageStream;
+
+    async fn subscribe(&self, r: Request<pb::SubscribeRequest>) -> Result<Response<Self::SubscribeStream>, Status> {
+        let p = self.principal(&r)?;
+        let (mut sub, slot) = self
+            .app
+            .subscribe(&p, r.into_inner(), "grpc")
+            .await
+            .map_err(|e| self.count(e))?;
+        let bytes = self.app.metrics.bytes_of("grpc");
+        let stream = async_stream(move |tx| async move {
+            let _slot = slot;
+            let ack = pb::ServerMessage {
+                message: Some(pb::server_message::Message::Ack(sub.ack.clone())),
+            };
+            if tx.send(Ok(ack)).await.is_err() {
+                return;
+            }
+            while let Some(batch) = sub.rx.recv().await {
+                for m in batch {
+                    bytes.inc_by(prost::Message::encoded_len(&m) as u64);
+                    if tx.send(Ok(m)).await.is_err() {
+                        return;
+                    }
+                }
+            }
+            if let Some(c) = sub.control.close_reason() {
+                let _ = tx
+                    .send(Ok(pb::ServerMessage {
+                        message: Some(pb::server_message::Message::Close(c.clone())),
+                    }))
+                    .await;
+                let _ = tx.send(Err(close_status(&c))).await;
+            }
+        });
+        Ok(Response::new(stream))
+    }
+}
+
+/// A stream fed by a task through a one-slot channel, so the task waits for the client (the
+/// subscriber's own bounded queue is where backpressure is decided).
+fn async_stream<F, Fut>(f: F) -> MessageStream
+where
+    F: FnOnce(tokio::sync::mpsc::Sender<Result<pb::ServerMessage, Status>>) -> Fut,
+    Fut: std::future::Future<Output = ()> + Send + 'static,
+{
+    let (tx, rx) = tokio::sync::mpsc::channel(1);
+    tokio::spawn(f(tx));
+    Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))
+}

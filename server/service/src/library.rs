@@ -1,0 +1,238 @@
+//! The asset library: uploads validated by importing them (off the async threads), stored
+//! by content hash, imported once and shared; scenario files and spawns resolve assets by
+//! hash or by name within a tenant (its own first, then the bundled public ones).
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use rigstream_assets::{Asset, Limits, import_bytes};
+use rigstream_proto::v1 as pb;
+
+use crate::convert::skeleton_description;
+use crate::error::{Result, ServiceError};
+use crate::store::{AssetRow, PUBLIC_TENANT, Store, sha256_hex};
+
+/// An imported asset with what clients need to know of it.
+#[derive(Debug)]
+pub struct Imported {
+    /// Its metadata.
+    pub row: AssetRow,
+    /// The import.
+    pub asset: Arc<Asset>,
+    /// Skeleton, skins and morph sets for clients.
+    pub description: pb::SkeletonDescription,
+}
+
+impl Imported {
+    /// The wire description of the asset.
+    pub fn info(&self) -> pb::AssetInfo {
+        pb::AssetInfo {
+            hash: self.row.hash.clone(),
+            name: self.row.name.clone(),
+            format: self.row.format.clone(),
+            size_bytes: self.row.size_bytes,
+            clips: self.asset.clips.iter().map(|c| c.name.clone()).collect(),
+            skeleton: Some(self.description.clone()),
+        }
+    }
+}
+
+/// The library.
+#[derive(Debug)]
+pub struct AssetLibrary {
+    store: Arc<Store>,
+    cache: Mutex<HashMap<String, Arc<Imported>>>,
+    limits: Limits,
+}
+
+fn format_of(name: &str, bytes: &[u8]) -> &'static str {
+    if bytes.starts_with(b"glTF") {
+        "glb"
+    } else if name.to_ascii_lowercase().ends_with(".bvh")
+        || bytes
+            .iter()
+            .position(|b| !b.is_ascii_whitespace())
+            .is_some_and(|i| bytes[i..].starts_with(b"HIERARCHY"))
+    {
+        "bvh"
+    } else {
+        "gltf"
+    }
+}
+
+fn is_hash(s: &str) -> bool {
+    s.len() == 64 && s.bytes().all(|b| b.is_ascii_hexdigit() && !b.is_ascii_uppercase())
+}
+
+impl AssetLibrary {
+    /// A library over the store's assets.
+    pub fn new(store: Arc<Store>) -> Self {
+        Self {
+            store,
+            cache: Mutex::new(HashMap::new()),
+            limits: Limits::default(),
+        }
+    }
+
+    fn import_row(&self, row: AssetRow) -> Result<Arc<Imported>> {
+        if let Some(hit) = self
+            .cache
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .get(&row.hash)
+        {
+            return Ok(Arc::new(Imported {
+                row,
+                asset: hit.asset.clone(),
+                description: hit.description.clone(),
+            }));
+        }
+        let bytes = std::fs::read(self.store.asset_path(&row.hash)).map_err(|e| {
+            ServiceError::Internal(format!("asset {} is missing from the store: {e}", row.hash))
+        })?;
+        let asset = import_bytes(&row.name, &bytes, row.unit_scale, &self.limits)
+            .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+        let description = skeleton_description(&row.hash, &asset);
+        let imported = Arc::new(Imported {
+            row,
+            asset: Arc::new(asset),
+            description,
+        });
+        self.cache
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .insert(imported.row.hash.clone(), imported.clone());
+        Ok(imported)
+    }
+
+    /// An asset by hash, if the tenant may use it.
+    ///
+    /// # Errors
+    /// [`ServiceError::NotFound`].
+    pub fn get(&self, tenant: &str, hash: &str) -> Result<Arc<Imported>> {
+        let row = self
+            .store
+            .assets_for(tenant)?
+            .into_iter()
+            .find(|r| r.hash == hash)
+            .ok_or_else(|| {
+                ServiceError::NotFound(format!(
+                    "no asset {hash} for this tenant; GET /v1/assets lists them"
+                ))
+            })?;
+        self.import_row(row)
+    }
+
+    /// Resolves a scenario's `file` (a hash, or a name: the tenant's first asset of that
+    /// name, else the first public one — so later uploads under the same name never change
+    /// what an existing scene replays).
+    ///
+    /// # Errors
+    /// A message for the scenario error.
+    pub fn resolve(&self, tenant: &str, file: &str) -> std::result::Result<Arc<Imported>, String> {
+        let rows = self.store.assets_for(tenant).map_err(|e| e.to_string())?;
+        let row = if is_hash(file) {
+            rows.into_iter().find(|r| r.hash == file)
+        } else {
+            let named: Vec<AssetRow> = rows.into_iter().filter(|r| r.name == file).collect();
+            let own = named.iter().rev().find(|r| r.tenant_id == tenant);
+            own.or_else(|| named.iter().rev().find(|r| r.tenant_id == PUBLIC_TENANT))
+                .cloned()
+        };
+        let row = row.ok_or_else(|| {
+            format!("no asset `{file}` in the store; upload it (POST /v1/assets) or use a hash")
+        })?;
+        self.import_row(row).map_err(|e| e.to_string())
+    }
+
+    /// Every asset the tenant may use.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn list(&self, tenant: &str) -> Result<Vec<Arc<Imported>>> {
+        self.store
+            .assets_for(tenant)?
+            .into_iter()
+            .map(|r| self.import_row(r))
+            .collect()
+    }
+
+    /// Validates (imports) and stores an upload. Blocking: call it off the async threads.
+    ///
+    /// # Errors
+    /// [`ServiceError::InvalidArgument`] with the importer's message,
+    /// [`ServiceError::TooLarge`], [`ServiceError::QuotaExceeded`].
+    pub fn upload(
+        &self,
+        tenant: &str,
+        name: &str,
+        bytes: &[u8],
+        unit_scale: f32,
+        max_bytes: usize,
+        quota_bytes: u64,
+    ) -> Result<Arc<Imported>> {
+        if bytes.len() > max_bytes {
+            return Err(ServiceError::TooLarge(format!(
+                "the asset is {} bytes; the limit is {max_bytes}",
+                bytes.len()
+            )));
+        }
+        if name.is_empty() || name.len() > 256 || name.contains(['/', '\\', '\0']) {
+            return Err(ServiceError::InvalidArgument(
+                "name must be 1..=256 bytes without slashes (e.g. Fox.glb)".into(),
+            ));
+        }
+        if !(unit_scale.is_finite() && unit_scale >= 0.0) {
+            return Err(ServiceError::InvalidArgument(format!(
+                "unit_scale must be a number ≥ 0 (0: the default), got {unit_scale}"
+            )));
+        }
+        let used = self.store.tenant_asset_bytes(tenant)?;
+        if used + bytes.len() as u64 > quota_bytes {
+            return Err(ServiceError::QuotaExceeded(format!(
+                "the tenant stores {used} asset bytes; {} more would pass its {quota_bytes}-byte quota",
+                bytes.len()
+            )));
+        }
+        let scale = if unit_scale == 0.0 { 1.0 } else { unit_scale };
+        let asset = import_bytes(name, bytes, scale, &self.limits)
+            .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+        let row = AssetRow {
+            tenant_id: tenant.to_owned(),
+            hash: sha256_hex(bytes),
+            name: name.to_owned(),
+            format: format_of(name, bytes).to_owned(),
+            size_bytes: bytes.len() as u64,
+            unit_scale: scale,
+        };
+        self.store.put_asset(&row, bytes)?;
+        let description = skeleton_description(&row.hash, &asset);
+        let imported = Arc::new(Imported {
+            row,
+            asset: Arc::new(asset),
+            description,
+        });
+        self.cache
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .entry(imported.row.hash.clone())
+            .or_insert_with(|| imported.clone());
+        Ok(imported)
+    }
+
+    /// The stored bytes of an asset the tenant may use.
+    ///
+    /// # Errors
+    /// [`ServiceError::NotFound`].
+    pub fn bytes(&self, tenant: &str, hash: &str) -> Result<(AssetRow, Vec<u8>)> {
+        let row = self
+            .store
+            .assets_for(tenant)?
+            .into_iter()
+            .find(|r| r.hash == hash)
+            .ok_or_else(|| ServiceError::NotFound(format!("no asset {hash} for this tenant")))?;
+        let bytes = std::fs::read(self.store.asset_path(hash))
+            .map_err(|e| ServiceError::Internal(format!("asset {hash}: {e}")))?;
+        Ok((row, bytes))
+    }
+}

@@ -1,0 +1,173 @@
+//! Prometheus metrics (`GET /metrics`): tick duration, scenes, characters, subscribers,
+//! bytes and frames sent, frames dropped, resyncs, closes, control calls, journal commits.
+
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
+use prometheus_client::registry::Registry;
+
+/// A transport label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct TransportLabel {
+    /// `grpc` or `ws`.
+    pub transport: String,
+}
+
+/// A reason label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ReasonLabel {
+    /// Why.
+    pub reason: String,
+}
+
+/// A status label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct StatusLabel {
+    /// gRPC status name (`OK`, `NOT_FOUND`, …).
+    pub status: String,
+}
+
+/// Every metric.
+#[derive(Debug)]
+pub struct Metrics {
+    registry: Registry,
+    /// Seconds per scene tick (simulate, encode, fan out).
+    pub tick_seconds: Histogram,
+    /// Ticks that ran later than a whole tick period behind their schedule.
+    pub tick_overruns: Counter,
+    /// Live scenes.
+    pub scenes: Gauge,
+    /// Characters over all scenes.
+    pub characters: Gauge,
+    /// Open subscriptions.
+    pub subscribers: Family<TransportLabel, Gauge>,
+    /// Bytes written to subscribers (encoded messages).
+    pub bytes_sent: Family<TransportLabel, Counter>,
+    /// Frames queued to subscribers.
+    pub frames_sent: Counter,
+    /// Frames a slow subscriber skipped.
+    pub frames_dropped: Counter,
+    /// Keyframe resyncs sent (after skipping or on request).
+    pub resyncs: Counter,
+    /// Subscriptions the server closed, by reason.
+    pub closed: Family<ReasonLabel, Counter>,
+    /// Control calls, by result.
+    pub control_calls: Family<StatusLabel, Counter>,
+    /// Seconds from accepting a command to its journal commit.
+    pub journal_commit_seconds: Histogram,
+    /// Restarts whose replayed digest differed from the snapshot (should stay 0).
+    pub replay_mismatches: Counter,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        let mut registry = Registry::with_prefix("rigstream");
+        let m = Metrics {
+            tick_seconds: Histogram::new(exponential_buckets(0.000_05, 2.0, 16)),
+            tick_overruns: Counter::default(),
+            scenes: Gauge::default(),
+            characters: Gauge::default(),
+            subscribers: Family::default(),
+            bytes_sent: Family::default(),
+            frames_sent: Counter::default(),
+            frames_dropped: Counter::default(),
+            resyncs: Counter::default(),
+            closed: Family::default(),
+            control_calls: Family::default(),
+            journal_commit_seconds: Histogram::new(exponential_buckets(0.000_1, 2.0, 14)),
+            replay_mismatches: Counter::default(),
+            registry: Registry::default(),
+        };
+        registry.register(
+            "tick_duration_seconds",
+            "Seconds per scene tick (simulate, encode, fan out)",
+            m.tick_seconds.clone(),
+        );
+        registry.register(
+            "tick_overruns",
+            "Ticks that started a whole period late",
+            m.tick_overruns.clone(),
+        );
+        registry.register("scenes", "Live scenes", m.scenes.clone());
+        registry.register("characters", "Characters over all scenes", m.characters.clone());
+        registry.register("subscribers", "Open subscriptions", m.subscribers.clone());
+        registry.register("bytes_sent", "Bytes written to subscribers", m.bytes_sent.clone());
+        registry.register("frames_sent", "Frames queued to subscribers", m.frames_sent.clone());
+        registry.register(
+            "frames_dropped",
+            "Frames slow subscribers skipped",
+            m.frames_dropped.clone(),
+        );
+        registry.register("resyncs", "Keyframe resyncs sent", m.resyncs.clone());
+        registry.register(
+            "subscribers_closed",
+            "Subscriptions closed by the server, by reason",
+            m.closed.clone(),
+        );
+        registry.register(
+            "control_calls",
+            "Control calls by result",
+            m.control_calls.clone(),
+        );
+        registry.register(
+            "journal_commit_seconds",
+            "Seconds from accepting a command to its journal commit",
+            m.journal_commit_seconds.clone(),
+        );
+        registry.register(
+            "replay_mismatches",
+            "Restarts whose replayed digest differed from the snapshot",
+            m.replay_mismatches.clone(),
+        );
+        Metrics { registry, ..m }
+    }
+}
+
+impl Metrics {
+    /// The Prometheus text exposition.
+    pub fn render(&self) -> String {
+        let mut out = String::new();
+        if prometheus_client::encoding::text::encode(&mut out, &self.registry).is_err() {
+            out.clear();
+        }
+        out
+    }
+
+    /// The subscriber gauge of a transport.
+    pub fn subscribers_of(&self, transport: &str) -> Gauge {
+        self.subscribers
+            .get_or_create(&TransportLabel {
+                transport: transport.into(),
+            })
+            .clone()
+    }
+
+    /// The bytes counter of a transport.
+    pub fn bytes_of(&self, transport: &str) -> Counter {
+        self.bytes_sent
+            .get_or_create(&TransportLabel {
+                transport: transport.into(),
+            })
+            .clone()
+    }
+
+    /// Counts a close.
+    pub fn count_close(&self, reason: &str) {
+        self.closed
+            .get_or_create(&ReasonLabel {
+                reason: reason.into(),
+            })
+            .inc();
+    }
+
+    /// Counts a control call's result.
+    pub fn count_call(&self, status: &str) {
+        self.control_calls
+            .get_or_create(&StatusLabel {
+                status: status.into(),
+            })
+            .inc();
+    }
+}

@@ -1,0 +1,204 @@
+//! Starting and stopping the service: listeners, the gRPC and HTTP servers, signals, and the
+//! graceful shutdown (stop accepting, close streams with a reason, flush the journal).
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use rigstream_proto::v1::control_service_server::ControlServiceServer;
+use rigstream_proto::v1::stream_service_server::StreamServiceServer;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+
+use crate::app::App;
+use crate::config::Config;
+use crate::error::{Result, ServiceError};
+use crate::grpc::Grpc;
+
+/// Where a started service listens.
+#[derive(Debug, Clone)]
+pub struct Addresses {
+    /// HTTP (JSON API, WebSocket, health, metrics).
+    pub http: SocketAddr,
+    /// gRPC.
+    pub grpc: SocketAddr,
+    /// Separate metrics listener.
+    pub metrics: Option<SocketAddr>,
+}
+
+async fn bind(what: &str, addr: SocketAddr) -> Result<TcpListener> {
+    TcpListener::bind(addr).await.map_err(|e| {
+        ServiceError::Config(format!(
+            "cannot listen on {addr} for {what}: {e}; pick another address or port 0"
+        ))
+    })
+}
+
+/// Runs the service until SIGINT or SIGTERM, then shuts down gracefully. `ready` receives
+/// the bound addresses and, on first start, the admin token.
+///
+/// # Errors
+/// [`ServiceError::Config`] for addresses that cannot be bound; store errors.
+pub async fn serve(
+    config: Config,
+    ready: impl FnOnce(&Addresses, Option<&str>),
+) -> Result<()> {
+    let http_l = bind("http", config.http).await?;
+    let grpc_l = bind("grpc", config.grpc).await?;
+    let metrics_l = match config.metrics {
+        Some(a) => Some(bind("metrics", a).await?),
+        None => None,
+    };
+    let addrs = Addresses {
+        http: http_l.local_addr().map_err(|e| ServiceError::Internal(e.to_string()))?,
+        grpc: grpc_l.local_addr().map_err(|e| ServiceError::Internal(e.to_string()))?,
+        metrics: metrics_l.as_ref().and_then(|l| l.local_addr().ok()),
+    };
+    let (app, admin) = App::open(config).await?;
+    let (stop_tx, stop_rx) = watch::channel(false);
+
+    let (health_reporter, health_service) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<ControlServiceServer<Grpc>>()
+        .await;
+    health_reporter
+        .set_serving::<StreamServiceServer<Grpc>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(rigstream_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .map_err(|e| ServiceError::Internal(format!("reflection: {e}")))?;
+    let g = Grpc::new(app.clone());
+    let l = &app.config.limits;
+    let grpc = tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(
+            ControlServiceServer::new(g.clone())
+                .max_decoding_message_size(l.max_upload_bytes + (64 << 10)),
+        )
+        .add_service(StreamServiceServer::new(g).max_decoding_message_size(l.max_request_bytes))
+        .serve_with_incoming_shutdown(
+            tokio_stream::wrappers::TcpListenerStream::new(grpc_l),
+            wait(stop_rx.clone()),
+        );
+    let http = axum::serve(http_l, crate::http::router(app.clone()))
+        .with_graceful_shutdown(wait(stop_rx.clone()));
+    let grpc_task = tokio::spawn(grpc);
+    let http_task = tokio::spawn(async move { http.await });
+    let metrics_task = metrics_l.map(|l| {
+        let s = axum::serve(l, crate::http::metrics_router(app.clone()))
+            .with_graceful_shutdown(wait(stop_rx.clone()));
+        tokio::spawn(async move { s.await })
+    });
+    ready(&addrs, admin.as_deref());
+
+    shutdown_signal().await;
+    tracing::info!("shutting down: closing streams, flushing the journal");
+    app.shutdown().await;
+    let _ = stop_tx.send(true);
+    let _ = tokio::time::timeout(Duration::from_secs(10), async {
+        let _ = grpc_task.await;
+        let _ = http_task.await;
+        if let Some(t) = metrics_task {
+            let _ = t.await;
+        }
+    })
+    .await;
+    Ok(())
+}
+
+async fn wait(mut rx: watch::Receiver<bool>) {
+    while !*rx.borrow() {
+        if rx.changed().await.is_err() {
+            return;
+        }
+    }
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {}
+        () = term => {}
+    }
+}
+
+/// `rigstream serve`: loads the configuration (exit 64 when invalid), runs the service, and
+/// prints where it listens (one JSON line on stdout first, then a human summary).
+pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("RIGSTREAM_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+    let config = match Config::load(args) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("rigstream serve: {e}");
+            return std::process::ExitCode::from(64);
+        }
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("rigstream serve: cannot start the runtime: {e}");
+            return std::process::ExitCode::from(70);
+        }
+    };
+    let data_dir = config.data_dir.clone();
+    let r = runtime.block_on(serve(config, |a, admin| {
+        use std::io::Write;
+        let line = serde_json::json!({
+            "event": "listening",
+            "http": a.http.to_string(),
+            "grpc": a.grpc.to_string(),
+            "metrics": a.metrics.map(|m| m.to_string()),
+            "admin_token": admin,
+        });
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "{line}");
+        let _ = writeln!(out, "rigstream: HTTP + WebSocket  http://{}/  (JSON API under /v1/)", a.http);
+        let _ = writeln!(out, "rigstream: gRPC              {}  (reflection and health on)", a.grpc);
+        let _ = writeln!(out, "rigstream: metrics           http://{}/metrics", a.metrics.unwrap_or(a.http));
+        match admin {
+            Some(t) => {
+                let _ = writeln!(out, "rigstream: first start: admin token (shown once, also in {}): {t}", data_dir.join("admin-token").display());
+            }
+            None => {
+                let _ = writeln!(out, "rigstream: admin token of the first start: {}", data_dir.join("admin-token").display());
+            }
+        }
+        let _ = out.flush();
+    }));
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e @ ServiceError::Config(_)) => {
+            eprintln!("rigstream serve: {e}");
+            std::process::ExitCode::from(64)
+        }
+        Err(e) => {
+            eprintln!("rigstream serve: {e}");
+            std::process::ExitCode::from(70)
+        }
+    }
+}
+
+/// Keeps `Arc<App>` nameable for tests that embed the service.
+pub type SharedApp = Arc<App>;

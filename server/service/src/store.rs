@@ -1,0 +1,563 @@
+//! The durable store: one SQLite database (WAL) under the data directory with tenants,
+//! hashed tokens, scenes, scenario revisions, asset metadata (asset bytes live next to it,
+//! named by content hash), the journal of accepted control commands and tick/digest
+//! snapshots. Journal rows are committed by one writer thread that batches whatever is
+//! waiting into one transaction (group commit); a command is acknowledged after its commit.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::mpsc;
+
+use rusqlite::{Connection, OptionalExtension, params};
+use sha2::{Digest, Sha256};
+use tokio::sync::oneshot;
+
+use crate::error::{Result, ServiceError};
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS tenants(
+  id TEXT PRIMARY KEY, name TEXT NOT NULL, created_unix INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS tokens(
+  id TEXT PRIMARY KEY, tenant_id TEXT NOT NULL REFERENCES tenants(id),
+  secret_sha256 TEXT NOT NULL, scope INTEGER NOT NULL, created_unix INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS scenes(
+  id TEXT PRIMARY KEY, tenant_id TEXT NOT NULL REFERENCES tenants(id), name TEXT NOT NULL,
+  tick_rate_hz INTEGER NOT NULL, deleted INTEGER NOT NULL DEFAULT 0,
+  idempotency_key TEXT, created_unix INTEGER NOT NULL);
+CREATE UNIQUE INDEX IF NOT EXISTS scenes_idem ON scenes(tenant_id, idempotency_key)
+  WHERE idempotency_key IS NOT NULL;
+CREATE TABLE IF NOT EXISTS scenario_revisions(
+  scene_id TEXT NOT NULL REFERENCES scenes(id), revision INTEGER NOT NULL, text TEXT NOT NULL,
+  created_unix INTEGER NOT NULL, PRIMARY KEY(scene_id, revision));
+CREATE TABLE IF NOT EXISTS assets(
+  tenant_id TEXT NOT NULL, hash TEXT NOT NULL, name TEXT NOT NULL, format TEXT NOT NULL,
+  size_bytes INTEGER NOT NULL, unit_scale REAL NOT NULL, created_unix INTEGER NOT NULL,
+  PRIMARY KEY(tenant_id, hash));
+CREATE TABLE IF NOT EXISTS journal(
+  scene_id TEXT NOT NULL, seq INTEGER NOT NULL, after_tick INTEGER NOT NULL,
+  kind TEXT NOT NULL, body BLOB NOT NULL, idempotency_key TEXT, response BLOB NOT NULL,
+  created_unix INTEGER NOT NULL, PRIMARY KEY(scene_id, seq));
+CREATE TABLE IF NOT EXISTS snapshots(
+  scene_id TEXT NOT NULL, seq INTEGER NOT NULL, tick INTEGER NOT NULL, digest TEXT NOT NULL,
+  PRIMARY KEY(scene_id, seq, tick));
+";
+
+/// The tenant every public (bundled) asset belongs to.
+pub const PUBLIC_TENANT: &str = "*";
+
+fn now_unix() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs() as i64)
+}
+
+/// Lower-case hex.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// SHA-256 of `bytes`, hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    hex(&Sha256::digest(bytes))
+}
+
+/// `n` random bytes from the operating system.
+///
+/// # Errors
+/// [`ServiceError::Internal`] when the OS has no randomness.
+pub fn random_bytes(n: usize) -> Result<Vec<u8>> {
+    let mut b = vec![0u8; n];
+    getrandom::fill(&mut b).map_err(|e| ServiceError::Internal(format!("randomness: {e}")))?;
+    Ok(b)
+}
+
+fn open_connection(path: &Path) -> Result<Connection> {
+    let c = Connection::open(path).map_err(|e| {
+        ServiceError::Internal(format!("cannot open database {}: {e}", path.display()))
+    })?;
+    c.busy_timeout(std::time::Duration::from_secs(5))?;
+    c.pragma_update(None, "journal_mode", "WAL")?;
+    c.pragma_update(None, "synchronous", "FULL")?;
+    c.pragma_update(None, "foreign_keys", "ON")?;
+    Ok(c)
+}
+
+/// A stored token.
+#[derive(Debug, Clone)]
+pub struct TokenRow {
+    /// Public id (the part before the dot).
+    pub id: String,
+    /// Owning tenant.
+    pub tenant_id: String,
+    /// SHA-256 of the secret, hex.
+    pub secret_sha256: String,
+    /// Scope level (1 view, 2 control, 3 admin).
+    pub scope: u8,
+}
+
+/// A stored scene.
+#[derive(Debug, Clone)]
+pub struct SceneRow {
+    /// Id.
+    pub id: String,
+    /// Owner.
+    pub tenant_id: String,
+    /// Name.
+    pub name: String,
+    /// Tick rate at creation.
+    pub tick_rate_hz: u32,
+    /// The first scenario revision.
+    pub scenario: String,
+}
+
+/// Stored asset metadata (the bytes are in `assets/<hash>`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssetRow {
+    /// Owner (or [`PUBLIC_TENANT`]).
+    pub tenant_id: String,
+    /// SHA-256 of the bytes, hex.
+    pub hash: String,
+    /// File name given at upload.
+    pub name: String,
+    /// `glb`, `gltf` or `bvh`.
+    pub format: String,
+    /// Bytes.
+    pub size_bytes: u64,
+    /// BVH metres per unit.
+    pub unit_scale: f32,
+}
+
+/// One accepted control command of a scene.
+#[derive(Debug, Clone)]
+pub struct JournalRow {
+    /// Scene.
+    pub scene_id: String,
+    /// Order within the scene (1, 2, …).
+    pub seq: u64,
+    /// The scene's tick when the command was accepted (it applies from the next one).
+    pub after_tick: u64,
+    /// Which request (`commands`, `spawn`, `despawn`, `control`, `scenario`).
+    pub kind: String,
+    /// The request, protobuf-encoded.
+    pub body: Vec<u8>,
+    /// The client's idempotency key.
+    pub idempotency_key: Option<String>,
+    /// The response, protobuf-encoded (returned again for a retried key).
+    pub response: Vec<u8>,
+}
+
+/// A scene's tick and digest after journal row `seq`: where a restart resumes the clock, and
+/// the check that replay reproduced the run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Snapshot {
+    /// Scene.
+    pub scene_id: String,
+    /// The last journal row applied.
+    pub seq: u64,
+    /// The tick.
+    pub tick: u64,
+    /// The scene's digest at that tick.
+    pub digest: String,
+}
+
+enum WriterMsg {
+    Journal(JournalRow, oneshot::Sender<Result<()>>),
+    Snapshot(Snapshot),
+    Flush(oneshot::Sender<()>),
+}
+
+/// The store.
+pub struct Store {
+    db: Mutex<Connection>,
+    writer: Mutex<mpsc::Sender<WriterMsg>>,
+    assets_dir: PathBuf,
+}
+
+impl std::fmt::Debug for Store {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Store").field("assets_dir", &self.assets_dir).finish()
+    }
+}
+
+impl Store {
+    /// Opens (creating) the database under `data_dir`.
+    ///
+    /// # Errors
+    /// [`ServiceError::Internal`] when the directory or database cannot be opened.
+    pub fn open(data_dir: &Path) -> Result<Store> {
+        let assets_dir = data_dir.join("assets");
+        std::fs::create_dir_all(&assets_dir).map_err(|e| {
+            ServiceError::Internal(format!(
+                "cannot create data directory {}: {e}",
+                assets_dir.display()
+            ))
+        })?;
+        let path = data_dir.join("rigstream.db");
+        let db = open_connection(&path)?;
+        db.execute_batch(SCHEMA)?;
+        let wconn = open_connection(&path)?;
+        let (tx, rx) = mpsc::channel();
+        std::thread::Builder::new()
+            .name("rigstream-journal".into())
+            .spawn(move || writer_loop(wconn, rx))
+            .map_err(|e| ServiceError::Internal(format!("journal thread: {e}")))?;
+        Ok(Store {
+            db: Mutex::new(db),
+            writer: Mutex::new(tx),
+            assets_dir,
+        })
+    }
+
+    fn db(&self) -> std::sync::MutexGuard<'_, Connection> {
+        self.db.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Whether no tenant exists yet (first start).
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn is_empty(&self) -> Result<bool> {
+        let n: i64 = self
+            .db()
+            .query_row("SELECT COUNT(*) FROM tenants", [], |r| r.get(0))?;
+        Ok(n == 0)
+    }
+
+    /// Creates a tenant.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn create_tenant(&self, id: &str, name: &str) -> Result<()> {
+        self.db().execute(
+            "INSERT INTO tenants(id, name, created_unix) VALUES (?1, ?2, ?3)",
+            params![id, name, now_unix()],
+        )?;
+        Ok(())
+    }
+
+    /// Whether a tenant exists.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn tenant_exists(&self, id: &str) -> Result<bool> {
+        Ok(self
+            .db()
+            .query_row("SELECT 1 FROM tenants WHERE id = ?1", [id], |_| Ok(()))
+            .optional()?
+            .is_some())
+    }
+
+    /// Stores a token (its secret only as a hash).
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn insert_token(&self, t: &TokenRow) -> Result<()> {
+        self.db().execute(
+            "INSERT INTO tokens(id, tenant_id, secret_sha256, scope, created_unix) VALUES (?1, ?2, ?3, ?4, ?5)",
+            params![t.id, t.tenant_id, t.secret_sha256, t.scope, now_unix()],
+        )?;
+        Ok(())
+    }
+
+    /// Every token.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn tokens(&self) -> Result<Vec<TokenRow>> {
+        let db = self.db();
+        let mut st = db.prepare("SELECT id, tenant_id, secret_sha256, scope FROM tokens")?;
+        let rows = st.query_map([], |r| {
+            Ok(TokenRow {
+                id: r.get(0)?,
+                tenant_id: r.get(1)?,
+                secret_sha256: r.get(2)?,
+                scope: r.get(3)?,
+            })
+        })?;
+        Ok(rows.collect::<std::result::Result<_, _>>()?)
+    }
+
+    /// Stores a new scene with its first scenario revision. Returns the existing scene id
+    /// when the tenant already used `idempotency_key`.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn insert_scene(&self, s: &SceneRow, idempotency_key: Option<&str>) -> Result<Option<String>> {
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        if let Some(k) = idempotency_key {
+            let existing: Option<String> = tx
+                .query_row(
+                    "SELECT id FROM scenes WHERE tenant_id = ?1 AND idempotency_key = ?2",
+                    params![s.tenant_id, k],
+                    |r| r.get(0),
+                )
+                .optional()?;
+            if existing.is_some() {
+                return Ok(existing);
+            }
+        }
+        tx.execute(
+            "INSERT INTO scenes(id, tenant_id, name, tick_rate_hz, idempotency_key, created_unix) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+            params![s.id, s.tenant_id, s.name, s.tick_rate_hz, idempotency_key, now_unix()],
+        )?;
+        tx.execute(
+            "INSERT INTO scenario_revisions(scene_id, revision, text, created_unix) VALUES (?1, 1, ?2, ?3)",
+            params![s.id, s.scenario, now_unix()],
+        )?;
+        tx.commit()?;
+        Ok(None)
+    }
+
+    /// Marks a scene deleted (its journal stays for audit).
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn delete_scene(&self, id: &str) -> Result<()> {
+        self.db()
+            .execute("UPDATE scenes SET deleted = 1 WHERE id = ?1", [id])?;
+        Ok(())
+    }
+
+    /// Scenes not deleted, oldest first.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn live_scenes(&self) -> Result<Vec<SceneRow>> {
+        let db = self.db();
+        let mut st = db.prepare(
+            "SELECT s.id, s.tenant_id, s.name, s.tick_rate_hz, r.text FROM scenes s
+             JOIN scenario_revisions r ON r.scene_id = s.id AND r.revision = 1
+             WHERE s.deleted = 0 ORDER BY s.created_unix, s.rowid",
+        )?;
+        let rows = st.query_map([], |r| {
+            Ok(SceneRow {
+                id: r.get(0)?,
+                tenant_id: r.get(1)?,
+                name: r.get(2)?,
+                tick_rate_hz: r.get(3)?,
+                scenario: r.get(4)?,
+            })
+        })?;
+        Ok(rows.collect::<std::result::Result<_, _>>()?)
+    }
+
+    /// Stores a scenario revision of a scene (RunScenario).
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn add_scenario_revision(&self, scene: &str, text: &str) -> Result<()> {
+        self.db().execute(
+            "INSERT INTO scenario_revisions(scene_id, revision, text, created_unix)
+             SELECT ?1, COALESCE(MAX(revision), 0) + 1, ?2, ?3 FROM scenario_revisions WHERE scene_id = ?1",
+            params![scene, text, now_unix()],
+        )?;
+        Ok(())
+    }
+
+    /// The file holding an asset's bytes.
+    pub fn asset_path(&self, hash: &str) -> PathBuf {
+        self.assets_dir.join(hash)
+    }
+
+    /// Stores asset bytes (by content hash; written once) and the tenant's metadata row.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn put_asset(&self, row: &AssetRow, bytes: &[u8]) -> Result<()> {
+        let path = self.asset_path(&row.hash);
+        if !path.exists() {
+            let tmp = path.with_extension("partial");
+            std::fs::write(&tmp, bytes)
+                .and_then(|()| std::fs::rename(&tmp, &path))
+                .map_err(|e| ServiceError::Internal(format!("cannot store asset: {e}")))?;
+        }
+        self.db().execute(
+            "INSERT OR IGNORE INTO assets(tenant_id, hash, name, format, size_bytes, unit_scale, created_unix)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+            params![row.tenant_id, row.hash, row.name, row.format, row.size_bytes as i64, row.unit_scale, now_unix()],
+        )?;
+        Ok(())
+    }
+
+    /// Assets a tenant can use: its own and the public ones, newest first.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn assets_for(&self, tenant: &str) -> Result<Vec<AssetRow>> {
+        let db = self.db();
+        let mut st = db.prepare(
+            "SELECT tenant_id, hash, name, format, size_bytes, unit_scale FROM assets
+             WHERE tenant_id = ?1 OR tenant_id = ?2 ORDER BY (tenant_id = ?1) DESC, created_unix DESC, rowid DESC",
+        )?;
+        let rows = st.query_map(params![tenant, PUBLIC_TENANT], |r| {
+            Ok(AssetRow {
+                tenant_id: r.get(0)?,
+                hash: r.get(1)?,
+                name: r.get(2)?,
+                format: r.get(3)?,
+                size_bytes: r.get::<_, i64>(4)? as u64,
+                unit_scale: r.get(5)?,
+            })
+        })?;
+        Ok(rows.collect::<std::result::Result<_, _>>()?)
+    }
+
+    /// Bytes of assets a tenant stored.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn tenant_asset_bytes(&self, tenant: &str) -> Result<u64> {
+        let n: i64 = self.db().query_row(
+            "SELECT COALESCE(SUM(size_bytes), 0) FROM assets WHERE tenant_id = ?1",
+            [tenant],
+            |r| r.get(0),
+        )?;
+        Ok(n as u64)
+    }
+
+    /// A scene's journal, in order.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn journal(&self, scene: &str) -> Result<Vec<JournalRow>> {
+        let db = self.db();
+        let mut st = db.prepare(
+            "SELECT seq, after_tick, kind, body, idempotency_key, response FROM journal
+             WHERE scene_id = ?1 ORDER BY seq",
+        )?;
+        let rows = st.query_map([scene], |r| {
+            Ok(JournalRow {
+                scene_id: scene.to_owned(),
+                seq: r.get::<_, i64>(0)? as u64,
+                after_tick: r.get::<_, i64>(1)? as u64,
+                kind: r.get(2)?,
+                body: r.get(3)?,
+                idempotency_key: r.get(4)?,
+                response: r.get(5)?,
+            })
+        })?;
+        Ok(rows.collect::<std::result::Result<_, _>>()?)
+    }
+
+    /// The latest snapshot of a scene taken after journal row `seq` (0: before any).
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn last_snapshot(&self, scene: &str, seq: u64) -> Result<Option<Snapshot>> {
+        Ok(self
+            .db()
+            .query_row(
+                "SELECT tick, digest FROM snapshots WHERE scene_id = ?1 AND seq = ?2 ORDER BY tick DESC LIMIT 1",
+                params![scene, seq as i64],
+                |r| {
+                    Ok(Snapshot {
+                        scene_id: scene.to_owned(),
+                        seq,
+                        tick: r.get::<_, i64>(0)? as u64,
+                        digest: r.get(1)?,
+                    })
+                },
+            )
+            .optional()?)
+    }
+
+    fn send(&self, m: WriterMsg) -> Result<()> {
+        self.writer
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .send(m)
+            .map_err(|_| ServiceError::Unavailable("the journal writer has stopped".into()))
+    }
+
+    /// Queues a journal row; the receiver resolves once it is committed.
+    ///
+    /// # Errors
+    /// [`ServiceError::Unavailable`] when the writer has stopped.
+    pub fn append_journal(&self, row: JournalRow) -> Result<oneshot::Receiver<Result<()>>> {
+        let (tx, rx) = oneshot::channel();
+        self.send(WriterMsg::Journal(row, tx))?;
+        Ok(rx)
+    }
+
+    /// Queues a snapshot row (not waited for).
+    pub fn snapshot(&self, s: Snapshot) {
+        let _ = self.send(WriterMsg::Snapshot(s));
+    }
+
+    /// Waits until everything queued before is committed.
+    pub async fn flush(&self) {
+        let (tx, rx) = oneshot::channel();
+        if self.send(WriterMsg::Flush(tx)).is_ok() {
+            let _ = rx.await;
+        }
+    }
+}
+
+fn writer_loop(mut conn: Connection, rx: mpsc::Receiver<WriterMsg>) {
+    while let Ok(first) = rx.recv() {
+        let mut batch = vec![first];
+        while let Ok(m) = rx.try_recv() {
+            batch.push(m);
+            if batch.len() >= 1024 {
+                break;
+            }
+        }
+        let result = (|| -> rusqlite::Result<()> {
+            let tx = conn.transaction()?;
+            for m in &batch {
+                match m {
+                    WriterMsg::Journal(r, _) => {
+                        tx.execute(
+                            "INSERT INTO journal(scene_id, seq, after_tick, kind, body, idempotency_key, response, created_unix)
+                             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                            params![r.scene_id, r.seq as i64, r.after_tick as i64, r.kind, r.body, r.idempotency_key, r.response, now_unix()],
+                        )?;
+                    }
+                    WriterMsg::Snapshot(s) => {
+                        tx.execute(
+                            "INSERT OR REPLACE INTO snapshots(scene_id, seq, tick, digest) VALUES (?1, ?2, ?3, ?4)",
+                            params![s.scene_id, s.seq as i64, s.tick as i64, s.digest],
+                        )?;
+                    }
+                    WriterMsg::Flush(_) => {}
+                }
+            }
+            tx.commit()
+        })();
+        for m in batch {
+            match m {
+                WriterMsg::Journal(_, reply) => {
+                    let _ = reply.send(
+                        result
+                            .as_ref()
+                            .map(|_| ())
+                            .map_err(|e| ServiceError::Internal(format!("journal commit: {e}"))),
+                    );
+                }
+                WriterMsg::Flush(reply) => {
+                    let _ = reply.send(());
+                }
+                WriterMsg::Snapshot(..) => {}
+            }
+        }
+        if let Err(e) = result {
+            tracing::error!("journal commit failed: {e}");
+        }
+    }
+}
+
+/// Writes `text` to `path` readable by the owner only.
+///
+/// # Errors
+/// [`ServiceError::Internal`].
+pub fn write_private(path: &Path, text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut o, 0o600);
+    o.open(path)
+        .and_then(|mut f| f.write_all(text.as_bytes()))
+        .map_err(|e| ServiceError::Internal(format!("cannot write {}: {e}", path.display())))
+}
