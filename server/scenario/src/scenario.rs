@@ -273,18 +273,11 @@ fn morph_names(asset: &CharacterAsset) -> Vec<String> {
         .collect()
 }
 
-fn import(
-    ctx: &Ctx<'_>,
-    file: &Spanned<String>,
-    unit_scale: f32,
-) -> Result<Asset, ScenarioError> {
+fn import(ctx: &Ctx<'_>, file: &Spanned<String>, unit_scale: f32) -> Result<Asset, ScenarioError> {
     (ctx.resolve)(file.get_ref(), unit_scale).map_err(|e| ctx.err(file.span(), e))
 }
 
-fn build_asset(
-    ctx: &Ctx<'_>,
-    def: &AssetDef,
-) -> Result<CharacterAsset, ScenarioError> {
+fn build_asset(ctx: &Ctx<'_>, def: &AssetDef) -> Result<CharacterAsset, ScenarioError> {
     let imported = import(ctx, &def.file, def.unit_scale)?;
     let mut clips = imported.clips.clone();
     for extra in &def.clips {

@@ -87,7 +87,11 @@ impl App {
             Ok((store, first))
         })
         .await?;
-        let auth = Auth::load(&store, config.limits.ticket_ttl_s, config.limits.control_per_s)?;
+        let auth = Auth::load(
+            &store,
+            config.limits.ticket_ttl_s,
+            config.limits.control_per_s,
+        )?;
         let app = Arc::new(App {
             library: Arc::new(AssetLibrary::new(store.clone())),
             store,
@@ -101,7 +105,9 @@ impl App {
         let mut admin = None;
         if first {
             app.store.create_tenant(OPERATOR_TENANT, "operator")?;
-            let (_, secret) = app.auth.create_token(&app.store, OPERATOR_TENANT, Scope::Admin)?;
+            let (_, secret) = app
+                .auth
+                .create_token(&app.store, OPERATOR_TENANT, Scope::Admin)?;
             crate::store::write_private(
                 &app.config.data_dir.join("admin-token"),
                 &format!("{secret}\n"),
@@ -162,14 +168,22 @@ impl App {
             if !["glb", "gltf", "bvh"].contains(&ext.as_str()) {
                 continue;
             }
-            let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("").to_owned();
+            let name = f
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or("")
+                .to_owned();
             let bytes = std::fs::read(&f)
                 .map_err(|e| ServiceError::Config(format!("bundled asset {}: {e}", f.display())))?;
             let hash = crate::store::sha256_hex(&bytes);
             if known.iter().any(|r| r.hash == hash) {
                 continue;
             }
-            let scale = if ext == "bvh" { bvh_scale(dir, &name) } else { 1.0 };
+            let scale = if ext == "bvh" {
+                bvh_scale(dir, &name)
+            } else {
+                1.0
+            };
             self.library.upload(
                 crate::store::PUBLIC_TENANT,
                 &name,
@@ -206,18 +220,23 @@ impl App {
     }
 
     fn check_open(&self) -> Result<()> {
-        if self.shutting_down.load(std::sync::atomic::Ordering::Relaxed) {
-            Err(ServiceError::Unavailable("the server is shutting down".into()))
+        if self
+            .shutting_down
+            .load(std::sync::atomic::Ordering::Relaxed)
+        {
+            Err(ServiceError::Unavailable(
+                "the server is shutting down".into(),
+            ))
         } else {
             Ok(())
         }
     }
 
-    /// A control call's common gate: scope, rate limit, not shutting down.
+    /// A changing call's common gate: not shutting down, scope. (The adapters count every
+    /// authenticated call against the token's rate limit.)
     fn gate(&self, p: &Principal, need: Scope) -> Result<()> {
         self.check_open()?;
-        p.require(need)?;
-        self.auth.check_rate(p)
+        p.require(need)
     }
 
     /// The tenant's scene (another tenant's scene is reported as not found).
@@ -262,13 +281,21 @@ impl App {
     ///
     /// # Errors
     /// Scope, quota, scenario errors.
-    pub async fn create_scene(self: &Arc<Self>, p: &Principal, req: pb::CreateSceneRequest) -> Result<pb::Scene> {
+    pub async fn create_scene(
+        self: &Arc<Self>,
+        p: &Principal,
+        req: pb::CreateSceneRequest,
+    ) -> Result<pb::Scene> {
         self.gate(p, Scope::Control)?;
         if req.scenario.len() > 1 << 20 {
-            return Err(ServiceError::TooLarge("a scenario is at most 1 MiB of TOML".into()));
+            return Err(ServiceError::TooLarge(
+                "a scenario is at most 1 MiB of TOML".into(),
+            ));
         }
         if req.name.len() > 256 {
-            return Err(ServiceError::InvalidArgument("name is at most 256 bytes".into()));
+            return Err(ServiceError::InvalidArgument(
+                "name is at most 256 bytes".into(),
+            ));
         }
         if req.tick_rate_hz > 1000 {
             return Err(ServiceError::InvalidArgument(format!(
@@ -277,7 +304,9 @@ impl App {
             )));
         }
         if req.idempotency_key.len() > 128 {
-            return Err(ServiceError::InvalidArgument("idempotency_key is at most 128 bytes".into()));
+            return Err(ServiceError::InvalidArgument(
+                "idempotency_key is at most 128 bytes".into(),
+            ));
         }
         let key = (!req.idempotency_key.is_empty()).then(|| req.idempotency_key.clone());
         if self.tenant_scenes(&p.tenant_id).len() >= self.config.limits.scenes_per_tenant {
@@ -287,14 +316,25 @@ impl App {
             )));
         }
         let scenario = if req.scenario.is_empty() {
-            format!("tick_rate = {}\n", if req.tick_rate_hz == 0 { 60 } else { req.tick_rate_hz })
+            format!(
+                "tick_rate = {}\n",
+                if req.tick_rate_hz == 0 {
+                    60
+                } else {
+                    req.tick_rate_hz
+                }
+            )
         } else {
             req.scenario.clone()
         };
         let row = SceneRow {
             id: new_id("sc_")?,
             tenant_id: p.tenant_id.clone(),
-            name: if req.name.is_empty() { "scene".into() } else { req.name.clone() },
+            name: if req.name.is_empty() {
+                "scene".into()
+            } else {
+                req.name.clone()
+            },
             tick_rate_hz: req.tick_rate_hz,
             scenario,
         };
@@ -307,7 +347,11 @@ impl App {
                 &row.scenario,
                 std::path::Path::new("scene.toml"),
                 1,
-                &|file: &str, _| app.library.resolve(&tenant, file).map(|i| (*i.asset).clone()),
+                &|file: &str, _| {
+                    app.library
+                        .resolve(&tenant, file)
+                        .map(|i| (*i.asset).clone())
+                },
             )
             .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
             let n = probe.world.characters().len();
@@ -408,7 +452,11 @@ impl App {
     ///
     /// # Errors
     /// Scope, not found, what the scene refuses.
-    pub async fn control_scene(&self, p: &Principal, req: pb::SceneControlRequest) -> Result<pb::Ack> {
+    pub async fn control_scene(
+        &self,
+        p: &Principal,
+        req: pb::SceneControlRequest,
+    ) -> Result<pb::Ack> {
         let id = req.scene_id.clone();
         Self::decode_ack(&self.op(p, &id, Op::Control(req)).await?)
     }
@@ -426,7 +474,11 @@ impl App {
     ///
     /// # Errors
     /// Scope, quota, unknown asset or clip.
-    pub async fn spawn(&self, p: &Principal, req: pb::SpawnCharacterRequest) -> Result<pb::SpawnCharacterResponse> {
+    pub async fn spawn(
+        &self,
+        p: &Principal,
+        req: pb::SpawnCharacterRequest,
+    ) -> Result<pb::SpawnCharacterResponse> {
         let id = req.scene_id.clone();
         let bytes = self.op(p, &id, Op::Spawn(req)).await?;
         pb::SpawnCharacterResponse::decode(bytes.as_slice())
@@ -437,7 +489,11 @@ impl App {
     ///
     /// # Errors
     /// Scope, not found.
-    pub async fn despawn(&self, p: &Principal, req: pb::DespawnCharacterRequest) -> Result<pb::Ack> {
+    pub async fn despawn(
+        &self,
+        p: &Principal,
+        req: pb::DespawnCharacterRequest,
+    ) -> Result<pb::Ack> {
         let id = req.scene_id.clone();
         Self::decode_ack(&self.op(p, &id, Op::Despawn(req)).await?)
     }
@@ -455,7 +511,11 @@ impl App {
     ///
     /// # Errors
     /// Scope, not found, scenario errors.
-    pub async fn run_scenario(&self, p: &Principal, req: pb::RunScenarioRequest) -> Result<pb::Ack> {
+    pub async fn run_scenario(
+        &self,
+        p: &Principal,
+        req: pb::RunScenarioRequest,
+    ) -> Result<pb::Ack> {
         let id = req.scene_id.clone();
         Self::decode_ack(&self.op(p, &id, Op::Scenario(req)).await?)
     }
@@ -464,7 +524,11 @@ impl App {
     ///
     /// # Errors
     /// Scope, size, quota, import errors.
-    pub async fn upload(self: &Arc<Self>, p: &Principal, req: pb::UploadAssetRequest) -> Result<pb::AssetInfo> {
+    pub async fn upload(
+        self: &Arc<Self>,
+        p: &Principal,
+        req: pb::UploadAssetRequest,
+    ) -> Result<pb::AssetInfo> {
         self.gate(p, Scope::Control)?;
         if !matches!(req.format.as_str(), "" | "glb" | "gltf" | "bvh") {
             return Err(ServiceError::InvalidArgument(format!(
@@ -504,10 +568,19 @@ impl App {
     ///
     /// # Errors
     /// Scope, not found.
-    pub async fn asset_bytes(self: &Arc<Self>, p: &Principal, hash: &str) -> Result<(String, Vec<u8>)> {
+    pub async fn asset_bytes(
+        self: &Arc<Self>,
+        p: &Principal,
+        hash: &str,
+    ) -> Result<(String, Vec<u8>)> {
         p.require(Scope::View)?;
         let (app, tenant, hash) = (self.clone(), p.tenant_id.clone(), hash.to_owned());
-        blocking(move || app.library.bytes(&tenant, &hash).map(|(r, b)| (r.format, b))).await
+        blocking(move || {
+            app.library
+                .bytes(&tenant, &hash)
+                .map(|(r, b)| (r.format, b))
+        })
+        .await
     }
 
     /// ListAssets.
@@ -519,7 +592,12 @@ impl App {
         let (app, tenant) = (self.clone(), p.tenant_id.clone());
         blocking(move || {
             Ok(pb::ListAssetsResponse {
-                assets: app.library.list(&tenant)?.iter().map(|i| i.info()).collect(),
+                assets: app
+                    .library
+                    .list(&tenant)?
+                    .iter()
+                    .map(|i| i.info())
+                    .collect(),
             })
         })
         .await
@@ -537,7 +615,9 @@ impl App {
             ));
         }
         if req.name.is_empty() || req.name.len() > 256 {
-            return Err(ServiceError::InvalidArgument("name must be 1..=256 bytes".into()));
+            return Err(ServiceError::InvalidArgument(
+                "name must be 1..=256 bytes".into(),
+            ));
         }
         let id = new_id("tn_")?;
         self.store.create_tenant(&id, &req.name)?;
@@ -550,7 +630,11 @@ impl App {
     /// Scope, unknown tenant.
     pub fn create_token(&self, p: &Principal, req: pb::CreateTokenRequest) -> Result<pb::Token> {
         self.gate(p, Scope::Admin)?;
-        let tenant = if req.tenant_id.is_empty() { p.tenant_id.clone() } else { req.tenant_id.clone() };
+        let tenant = if req.tenant_id.is_empty() {
+            p.tenant_id.clone()
+        } else {
+            req.tenant_id.clone()
+        };
         if tenant != p.tenant_id && p.tenant_id != OPERATOR_TENANT {
             return Err(ServiceError::PermissionDenied(
                 "an admin token makes tokens for its own tenant only".into(),
@@ -661,5 +745,9 @@ impl App {
 /// Metres per unit of a bundled BVH file: the CMU conversions (`cmu_*`) use about
 /// 0.0564 m per unit, the ACCAD files centimetres (as `tests/assets/manifest.toml` records).
 fn bvh_scale(_dir: &std::path::Path, name: &str) -> f32 {
-    if name.starts_with("cmu_") { 0.0564 } else { 0.01 }
+    if name.starts_with("cmu_") {
+        0.0564
+    } else {
+        0.01
+    }
 }

@@ -125,7 +125,12 @@ impl Auth {
     ///
     /// # Errors
     /// Store errors.
-    pub fn create_token(&self, store: &Store, tenant: &str, scope: Scope) -> Result<(String, String)> {
+    pub fn create_token(
+        &self,
+        store: &Store,
+        tenant: &str,
+        scope: Scope,
+    ) -> Result<(String, String)> {
         let id = crate::store::hex(&random_bytes(8)?);
         let secret = b64(&random_bytes(32)?);
         let row = TokenRow {
@@ -196,13 +201,11 @@ impl Auth {
     /// # Errors
     /// [`ServiceError::RateLimited`].
     pub fn check_rate(&self, p: &Principal) -> Result<()> {
-        self.control_limit
-            .check_key(&p.token_id)
-            .map_err(|_| {
-                ServiceError::RateLimited(
-                    "too many control calls for this token; slow down and retry".into(),
-                )
-            })
+        self.control_limit.check_key(&p.token_id).map_err(|_| {
+            ServiceError::RateLimited(
+                "too many control calls for this token; slow down and retry".into(),
+            )
+        })
     }
 
     /// Issues a single-use ticket for a browser's WebSocket to `scene_id`.
@@ -246,7 +249,8 @@ impl Auth {
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         let entry = t.remove(ticket).ok_or_else(|| {
             ServiceError::Unauthenticated(
-                "unknown or already used ticket; ask POST /v1/scenes/{id}/tickets for a new one".into(),
+                "unknown or already used ticket; ask POST /v1/scenes/{id}/tickets for a new one"
+                    .into(),
             )
         })?;
         if entry.expires <= Instant::now() {

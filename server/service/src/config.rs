@@ -181,9 +181,7 @@ impl Config {
                 .allowed_origins
                 .clone()
                 .or(file.allowed_origins)
-                .unwrap_or_else(|| {
-                    vec!["http://localhost".into(), "http://127.0.0.1".into()]
-                }),
+                .unwrap_or_else(|| vec!["http://localhost".into(), "http://127.0.0.1".into()]),
             limits: file.limits,
         };
         config.validate()?;
@@ -194,8 +192,14 @@ impl Config {
         let l = &self.limits;
         let positive = [
             ("limits.scenes_per_tenant", l.scenes_per_tenant as u64),
-            ("limits.characters_per_tenant", l.characters_per_tenant as u64),
-            ("limits.subscribers_per_tenant", l.subscribers_per_tenant as u64),
+            (
+                "limits.characters_per_tenant",
+                l.characters_per_tenant as u64,
+            ),
+            (
+                "limits.subscribers_per_tenant",
+                l.subscribers_per_tenant as u64,
+            ),
             ("limits.max_upload_bytes", l.max_upload_bytes as u64),
             ("limits.max_request_bytes", l.max_request_bytes as u64),
             ("limits.max_ws_message_bytes", l.max_ws_message_bytes as u64),
@@ -268,7 +272,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rigstream-config-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let f = dir.join("c.toml");
-        std::fs::write(&f, "http = \"127.0.0.1:9000\"\n[limits]\nsubscriber_queue = 4\n").unwrap();
+        std::fs::write(
+            &f,
+            "http = \"127.0.0.1:9000\"\n[limits]\nsubscriber_queue = 4\n",
+        )
+        .unwrap();
         let args = ServeArgs {
             config: Some(f.clone()),
             grpc: Some("127.0.0.1:0".into()),

@@ -116,7 +116,9 @@ pub fn loop_mode(v: i32) -> Result<LoopMode> {
         0 | 1 => Ok(LoopMode::Loop),
         2 | 4 => Ok(LoopMode::Once),
         3 => Ok(LoopMode::PingPong),
-        _ => Err(bad(format!("loop_mode {v} is not a LoopMode value (0..=4)"))),
+        _ => Err(bad(format!(
+            "loop_mode {v} is not a LoopMode value (0..=4)"
+        ))),
     }
 }
 
@@ -326,14 +328,23 @@ mod tests {
     #[test]
     fn easing_values_follow_the_proto_enum() {
         assert_eq!(easing(0).unwrap(), Easing::Linear);
-        assert_eq!(easing(pb::Easing::Smoothstep as i32).unwrap(), Easing::Smoothstep);
-        assert_eq!(easing(pb::Easing::BounceInOut as i32).unwrap(), Easing::BounceInOut);
+        assert_eq!(
+            easing(pb::Easing::Smoothstep as i32).unwrap(),
+            Easing::Smoothstep
+        );
+        assert_eq!(
+            easing(pb::Easing::BounceInOut as i32).unwrap(),
+            Easing::BounceInOut
+        );
         assert_eq!(
             easing(pb::Easing::ExpoOut as i32).unwrap().name(),
             "expo_out"
         );
         assert!(easing(33).is_err());
-        assert_eq!(loop_mode(pb::LoopMode::PingPong as i32).unwrap(), LoopMode::PingPong);
+        assert_eq!(
+            loop_mode(pb::LoopMode::PingPong as i32).unwrap(),
+            LoopMode::PingPong
+        );
         assert!(loop_mode(-1).is_err());
     }
 
@@ -342,9 +353,23 @@ mod tests {
         let mut t = transform(&Transform::IDENTITY);
         assert_eq!(from_transform(&t).unwrap(), Transform::IDENTITY);
         t.rotation = Some(pb::Quat::default());
-        assert!(from_transform(&t).unwrap_err().to_string().contains("all zeros"));
+        assert!(
+            from_transform(&t)
+                .unwrap_err()
+                .to_string()
+                .contains("all zeros")
+        );
         t.rotation = None;
-        t.translation = Some(pb::Vec3 { x: f32::NAN, y: 0.0, z: 0.0 });
-        assert!(from_transform(&t).unwrap_err().to_string().contains("world.translation"));
+        t.translation = Some(pb::Vec3 {
+            x: f32::NAN,
+            y: 0.0,
+            z: 0.0,
+        });
+        assert!(
+            from_transform(&t)
+                .unwrap_err()
+                .to_string()
+                .contains("world.translation")
+        );
     }
 }

@@ -31,7 +31,13 @@ impl Grpc {
             .metadata()
             .get("authorization")
             .and_then(|v| v.to_str().ok());
-        self.app.auth.verify_header(header).map_err(|e| self.count(e))
+        let p = self
+            .app
+            .auth
+            .verify_header(header)
+            .map_err(|e| self.count(e))?;
+        self.app.auth.check_rate(&p).map_err(|e| self.count(e))?;
+        Ok(p)
     }
 
     fn count(&self, e: ServiceError) -> Status {
@@ -52,12 +58,18 @@ impl Grpc {
 
 #[tonic::async_trait]
 impl ControlService for Grpc {
-    async fn create_scene(&self, r: Request<pb::CreateSceneRequest>) -> Result<Response<pb::Scene>, Status> {
+    async fn create_scene(
+        &self,
+        r: Request<pb::CreateSceneRequest>,
+    ) -> Result<Response<pb::Scene>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.create_scene(&p, r.into_inner()).await)
     }
 
-    async fn list_scenes(&self, r: Request<pb::ListScenesRequest>) -> Result<Response<pb::ListScenesResponse>, Status> {
+    async fn list_scenes(
+        &self,
+        r: Request<pb::ListScenesRequest>,
+    ) -> Result<Response<pb::ListScenesResponse>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.list_scenes(&p))
     }
@@ -72,12 +84,18 @@ impl ControlService for Grpc {
         self.done(self.app.delete_scene(&p, &r.get_ref().scene_id).await)
     }
 
-    async fn control_scene(&self, r: Request<pb::SceneControlRequest>) -> Result<Response<pb::Ack>, Status> {
+    async fn control_scene(
+        &self,
+        r: Request<pb::SceneControlRequest>,
+    ) -> Result<Response<pb::Ack>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.control_scene(&p, r.into_inner()).await)
     }
 
-    async fn get_scene_state(&self, r: Request<pb::SceneRef>) -> Result<Response<pb::SceneState>, Status> {
+    async fn get_scene_state(
+        &self,
+        r: Request<pb::SceneRef>,
+    ) -> Result<Response<pb::SceneState>, Status> {
         let p = self.principal(&r)?;
         let q = r.into_inner();
         self.done(self.app.scene_state(&p, &q.scene_id, q.tick).await)
@@ -91,22 +109,34 @@ impl ControlService for Grpc {
         self.done(self.app.spawn(&p, r.into_inner()).await)
     }
 
-    async fn despawn_character(&self, r: Request<pb::DespawnCharacterRequest>) -> Result<Response<pb::Ack>, Status> {
+    async fn despawn_character(
+        &self,
+        r: Request<pb::DespawnCharacterRequest>,
+    ) -> Result<Response<pb::Ack>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.despawn(&p, r.into_inner()).await)
     }
 
-    async fn send_commands(&self, r: Request<pb::CommandRequest>) -> Result<Response<pb::Ack>, Status> {
+    async fn send_commands(
+        &self,
+        r: Request<pb::CommandRequest>,
+    ) -> Result<Response<pb::Ack>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.commands(&p, r.into_inner()).await)
     }
 
-    async fn run_scenario(&self, r: Request<pb::RunScenarioRequest>) -> Result<Response<pb::Ack>, Status> {
+    async fn run_scenario(
+        &self,
+        r: Request<pb::RunScenarioRequest>,
+    ) -> Result<Response<pb::Ack>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.run_scenario(&p, r.into_inner()).await)
     }
 
-    async fn upload_asset(&self, r: Request<pb::UploadAssetRequest>) -> Result<Response<pb::AssetInfo>, Status> {
+    async fn upload_asset(
+        &self,
+        r: Request<pb::UploadAssetRequest>,
+    ) -> Result<Response<pb::AssetInfo>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.upload(&p, r.into_inner()).await)
     }
@@ -116,22 +146,34 @@ impl ControlService for Grpc {
         self.done(self.app.asset(&p, &r.get_ref().hash).await)
     }
 
-    async fn list_assets(&self, r: Request<pb::ListAssetsRequest>) -> Result<Response<pb::ListAssetsResponse>, Status> {
+    async fn list_assets(
+        &self,
+        r: Request<pb::ListAssetsRequest>,
+    ) -> Result<Response<pb::ListAssetsResponse>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.list_assets(&p).await)
     }
 
-    async fn create_tenant(&self, r: Request<pb::CreateTenantRequest>) -> Result<Response<pb::Tenant>, Status> {
+    async fn create_tenant(
+        &self,
+        r: Request<pb::CreateTenantRequest>,
+    ) -> Result<Response<pb::Tenant>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.create_tenant(&p, r.into_inner()))
     }
 
-    async fn create_token(&self, r: Request<pb::CreateTokenRequest>) -> Result<Response<pb::Token>, Status> {
+    async fn create_token(
+        &self,
+        r: Request<pb::CreateTokenRequest>,
+    ) -> Result<Response<pb::Token>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.create_token(&p, r.into_inner()))
     }
 
-    async fn create_ticket(&self, r: Request<pb::CreateTicketRequest>) -> Result<Response<pb::Ticket>, Status> {
+    async fn create_ticket(
+        &self,
+        r: Request<pb::CreateTicketRequest>,
+    ) -> Result<Response<pb::Ticket>, Status> {
         let p = self.principal(&r)?;
         self.done(self.app.create_ticket(&p, r.into_inner()))
     }
@@ -155,7 +197,10 @@ fn close_status(c: &pb::Close) -> Status {
 impl StreamService for Grpc {
     type SubscribeStream = MessageStream;
 
-    async fn subscribe(&self, r: Request<pb::SubscribeRequest>) -> Result<Response<Self::SubscribeStream>, Status> {
+    async fn subscribe(
+        &self,
+        r: Request<pb::SubscribeRequest>,
+    ) -> Result<Response<Self::SubscribeStream>, Status> {
         let p = self.principal(&r)?;
         let (mut sub, slot) = self
             .app

@@ -34,8 +34,8 @@ struct ApiError(ServiceError);
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let status = StatusCode::from_u16(self.0.http_status())
-            .unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
+        let status =
+            StatusCode::from_u16(self.0.http_status()).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
         (status, axum::Json(self.0.to_json())).into_response()
     }
 }
@@ -59,7 +59,9 @@ fn principal(app: &App, headers: &HeaderMap) -> Result<Principal, ApiError> {
     let h = headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok());
-    app.auth.verify_header(h).map_err(|e| counted(app, e))
+    let p = app.auth.verify_header(h).map_err(|e| counted(app, e))?;
+    app.auth.check_rate(&p).map_err(|e| counted(app, e))?;
+    Ok(p)
 }
 
 fn counted(app: &App, e: ServiceError) -> ApiError {
@@ -89,7 +91,9 @@ fn body<T: DeserializeOwned + Default>(
     serde_json::from_slice(&b).map_err(|e| {
         counted(
             app,
-            ServiceError::InvalidArgument(format!("the body is not a valid {what} (proto3 JSON): {e}")),
+            ServiceError::InvalidArgument(format!(
+                "the body is not a valid {what} (proto3 JSON): {e}"
+            )),
         )
     })
 }
@@ -140,7 +144,9 @@ pub fn router(app: Arc<App>) -> Router {
 
 /// The metrics-only router (for a separate metrics address).
 pub fn metrics_router(app: Arc<App>) -> Router {
-    Router::new().route("/metrics", get(metrics)).with_state(app)
+    Router::new()
+        .route("/metrics", get(metrics))
+        .with_state(app)
 }
 
 async fn not_found() -> ApiError {
@@ -159,7 +165,10 @@ async fn readyz(State(app): State<AppState>) -> Response {
 
 async fn metrics(State(app): State<AppState>) -> Response {
     (
-        [(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")],
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
         app.metrics.render(),
     )
         .into_response()
@@ -176,7 +185,11 @@ async fn index() -> Response {
         .into_response()
 }
 
-async fn create_scene(State(app): State<AppState>, h: HeaderMap, b: Result<Bytes, BytesRejection>) -> ApiResult {
+async fn create_scene(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> ApiResult {
     let p = principal(&app, &h)?;
     let req: pb::CreateSceneRequest = body(&app, b, "CreateSceneRequest")?;
     done(&app, app.create_scene(&p, req).await)
@@ -192,7 +205,11 @@ async fn get_scene(State(app): State<AppState>, h: HeaderMap, Path(id): Path<Str
     done(&app, app.get_scene(&p, &id))
 }
 
-async fn delete_scene(State(app): State<AppState>, h: HeaderMap, Path(id): Path<String>) -> ApiResult {
+async fn delete_scene(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    Path(id): Path<String>,
+) -> ApiResult {
     let p = principal(&app, &h)?;
     done(&app, app.delete_scene(&p, &id).await)
 }
@@ -222,7 +239,8 @@ async fn scene_state(
     q: Result<Query<TickQuery>, axum::extract::rejection::QueryRejection>,
 ) -> ApiResult {
     let p = principal(&app, &h)?;
-    let Query(q) = q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
+    let Query(q) =
+        q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
     done(&app, app.scene_state(&p, &id, q.tick).await)
 }
 
@@ -245,7 +263,10 @@ async fn despawn(
 ) -> ApiResult {
     let p = principal(&app, &h)?;
     let character_id = cid.parse().map_err(|_| {
-        counted(&app, ServiceError::InvalidArgument(format!("character id `{cid}` is not a number")))
+        counted(
+            &app,
+            ServiceError::InvalidArgument(format!("character id `{cid}` is not a number")),
+        )
     })?;
     done(
         &app,
@@ -285,9 +306,16 @@ async fn run_scenario(
     done(&app, app.run_scenario(&p, req).await)
 }
 
-async fn create_ticket(State(app): State<AppState>, h: HeaderMap, Path(id): Path<String>) -> ApiResult {
+async fn create_ticket(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    Path(id): Path<String>,
+) -> ApiResult {
     let p = principal(&app, &h)?;
-    done(&app, app.create_ticket(&p, pb::CreateTicketRequest { scene_id: id }))
+    done(
+        &app,
+        app.create_ticket(&p, pb::CreateTicketRequest { scene_id: id }),
+    )
 }
 
 #[derive(Debug, Deserialize)]
@@ -304,7 +332,8 @@ async fn upload(
     b: Result<Bytes, BytesRejection>,
 ) -> ApiResult {
     let p = principal(&app, &h)?;
-    let Query(q) = q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
+    let Query(q) =
+        q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
     let data = b.map_err(|r| {
         counted(
             &app,
@@ -319,7 +348,10 @@ async fn upload(
         )
     })?;
     let name = q.name.ok_or_else(|| {
-        counted(&app, ServiceError::InvalidArgument("add ?name=<file name> to the upload URL".into()))
+        counted(
+            &app,
+            ServiceError::InvalidArgument("add ?name=<file name> to the upload URL".into()),
+        )
     })?;
     done(
         &app,
@@ -341,14 +373,25 @@ async fn list_assets(State(app): State<AppState>, h: HeaderMap) -> ApiResult {
     done(&app, app.list_assets(&p).await)
 }
 
-async fn asset_info(State(app): State<AppState>, h: HeaderMap, Path(hash): Path<String>) -> ApiResult {
+async fn asset_info(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    Path(hash): Path<String>,
+) -> ApiResult {
     let p = principal(&app, &h)?;
     done(&app, app.asset(&p, &hash).await)
 }
 
-async fn asset_bytes(State(app): State<AppState>, h: HeaderMap, Path(hash): Path<String>) -> ApiResult {
+async fn asset_bytes(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    Path(hash): Path<String>,
+) -> ApiResult {
     let p = principal(&app, &h)?;
-    let (format, bytes) = app.asset_bytes(&p, &hash).await.map_err(|e| counted(&app, e))?;
+    let (format, bytes) = app
+        .asset_bytes(&p, &hash)
+        .await
+        .map_err(|e| counted(&app, e))?;
     let mime = match format.as_str() {
         "glb" => "model/gltf-binary",
         "gltf" => "model/gltf+json",
@@ -357,7 +400,11 @@ async fn asset_bytes(State(app): State<AppState>, h: HeaderMap, Path(hash): Path
     Ok(([(header::CONTENT_TYPE, mime)], bytes).into_response())
 }
 
-async fn create_tenant(State(app): State<AppState>, h: HeaderMap, b: Result<Bytes, BytesRejection>) -> ApiResult {
+async fn create_tenant(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> ApiResult {
     let p = principal(&app, &h)?;
     let req: pb::CreateTenantRequest = body(&app, b, "CreateTenantRequest")?;
     done(&app, app.create_tenant(&p, req))
@@ -388,7 +435,10 @@ async fn stream(
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> ApiResult {
     let ws = ws.map_err(|e| {
-        counted(&app, ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")))
+        counted(
+            &app,
+            ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")),
+        )
     })?;
     if let Some(origin) = h.get(header::ORIGIN) {
         let origin = origin.to_str().unwrap_or("");
@@ -401,12 +451,21 @@ async fn stream(
             ));
         }
     }
-    let Query(q) = q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
+    let Query(q) =
+        q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
     let p = match q.ticket {
-        Some(t) => app.auth.redeem_ticket(&t, &id).map_err(|e| counted(&app, e))?,
+        Some(t) => {
+            let p = app
+                .auth
+                .redeem_ticket(&t, &id)
+                .map_err(|e| counted(&app, e))?;
+            app.auth.check_rate(&p).map_err(|e| counted(&app, e))?;
+            p
+        }
         None => principal(&app, &h)?,
     };
-    p.require(crate::auth::Scope::View).map_err(|e| counted(&app, e))?;
+    p.require(crate::auth::Scope::View)
+        .map_err(|e| counted(&app, e))?;
     app.scene(&p, &id).map_err(|e| counted(&app, e))?;
     let l = &app.config.limits;
     let ws = ws
@@ -445,7 +504,10 @@ fn client_message(m: &Message) -> Result<Option<pb::ClientMessage>, (u32, String
 fn read_error(e: &axum::Error) -> (u32, String) {
     let s = e.to_string();
     if s.contains("too long") || s.contains("too big") || s.contains("limit") {
-        (close_code::TOO_BIG, format!("message over the size limit: {s}"))
+        (
+            close_code::TOO_BIG,
+            format!("message over the size limit: {s}"),
+        )
     } else {
         (close_code::PROTOCOL, s)
     }
@@ -456,7 +518,12 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
     let first = tokio::time::timeout(Duration::from_secs(10), socket.recv()).await;
     let req = match first {
         Err(_) => {
-            return close(&mut socket, close_code::PROTOCOL, "no subscribe message within 10 s").await;
+            return close(
+                &mut socket,
+                close_code::PROTOCOL,
+                "no subscribe message within 10 s",
+            )
+            .await;
         }
         Ok(None) => return,
         Ok(Some(Err(e))) => {
@@ -468,7 +535,12 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
                 message: Some(pb::client_message::Message::Subscribe(s)),
             })) => s,
             Ok(_) => {
-                return close(&mut socket, close_code::PROTOCOL, "the first message must be `subscribe`").await;
+                return close(
+                    &mut socket,
+                    close_code::PROTOCOL,
+                    "the first message must be `subscribe`",
+                )
+                .await;
             }
             Err((c, r)) => return close(&mut socket, c, &r).await,
         },
@@ -481,7 +553,10 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
         )
         .await;
     }
-    let req = pb::SubscribeRequest { scene_id: scene_id.clone(), ..req };
+    let req = pb::SubscribeRequest {
+        scene_id: scene_id.clone(),
+        ..req
+    };
     let (mut sub, _slot) = match app.subscribe(&p, req, "ws").await {
         Ok(s) => s,
         Err(e) => {
@@ -505,7 +580,11 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
     let ack = pb::ServerMessage {
         message: Some(pb::server_message::Message::Ack(sub.ack.clone())),
     };
-    if socket.send(Message::Binary(ack.encode_to_vec().into())).await.is_err() {
+    if socket
+        .send(Message::Binary(ack.encode_to_vec().into()))
+        .await
+        .is_err()
+    {
         return;
     }
     loop {

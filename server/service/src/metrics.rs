@@ -91,10 +91,22 @@ impl Default for Metrics {
             m.tick_overruns.clone(),
         );
         registry.register("scenes", "Live scenes", m.scenes.clone());
-        registry.register("characters", "Characters over all scenes", m.characters.clone());
+        registry.register(
+            "characters",
+            "Characters over all scenes",
+            m.characters.clone(),
+        );
         registry.register("subscribers", "Open subscriptions", m.subscribers.clone());
-        registry.register("bytes_sent", "Bytes written to subscribers", m.bytes_sent.clone());
-        registry.register("frames_sent", "Frames queued to subscribers", m.frames_sent.clone());
+        registry.register(
+            "bytes_sent",
+            "Bytes written to subscribers",
+            m.bytes_sent.clone(),
+        );
+        registry.register(
+            "frames_sent",
+            "Frames queued to subscribers",
+            m.frames_sent.clone(),
+        );
         registry.register(
             "frames_dropped",
             "Frames slow subscribers skipped",

@@ -14,7 +14,9 @@ use std::time::{Duration, Instant};
 use prost::Message;
 use rigstream_anim::Transform;
 use rigstream_anim::glam::Vec3;
-use rigstream_codec::{ChainKey, ChainSource, Channels, CharacterChains, PoseRef, Profile, channels_from_clip};
+use rigstream_codec::{
+    ChainKey, ChainSource, Channels, CharacterChains, PoseRef, Profile, channels_from_clip,
+};
 use rigstream_proto::v1 as pb;
 use rigstream_scenario::{Runner, Scenario};
 use rigstream_sim::{CharacterAsset, Command, IkChain, LayerDef, NO_CLIP};
@@ -183,7 +185,11 @@ pub struct Subscription {
 enum Msg {
     Op(Op, oneshot::Sender<Result<Accepted>>),
     State(u64, oneshot::Sender<Result<pb::SceneState>>),
-    Subscribe(Box<pb::SubscribeRequest>, String, oneshot::Sender<Result<Subscription>>),
+    Subscribe(
+        Box<pb::SubscribeRequest>,
+        String,
+        oneshot::Sender<Result<Subscription>>,
+    ),
     Shutdown(pb::Close, oneshot::Sender<()>),
 }
 
@@ -244,7 +250,11 @@ impl SceneHandle {
     ///
     /// # Errors
     /// [`ServiceError::InvalidArgument`] for a bad request.
-    pub async fn subscribe(&self, req: pb::SubscribeRequest, transport: &str) -> Result<Subscription> {
+    pub async fn subscribe(
+        &self,
+        req: pb::SubscribeRequest,
+        transport: &str,
+    ) -> Result<Subscription> {
         let t = transport.to_owned();
         self.ask(|tx| Msg::Subscribe(Box::new(req), t, tx)).await
     }
@@ -281,7 +291,10 @@ fn chain_source(a: &CharacterAsset) -> ChainSource {
     let n = a.skeleton.joint_count();
     let mut channels = vec![Channels::NONE; n];
     for clip in &a.clips {
-        for (c, k) in channels.iter_mut().zip(channels_from_clip(&a.skeleton, clip)) {
+        for (c, k) in channels
+            .iter_mut()
+            .zip(channels_from_clip(&a.skeleton, clip))
+        {
             c.rotation |= k.rotation;
             c.translation |= k.translation;
             c.scale |= k.scale;
@@ -338,11 +351,14 @@ struct Outcome {
 
 const SCENE_PATH: &str = "scene.toml";
 
-fn load_scenario(
-    library: &AssetLibrary,
-    tenant: &str,
-    text: &str,
-) -> Result<(Runner, HashMap<usize, Arc<AssetEntry>>, HashMap<String, Arc<CharacterAsset>>)> {
+/// A loaded scenario: its runner, the wire side of its assets, and its assets by hash.
+type Loaded = (
+    Runner,
+    HashMap<usize, Arc<AssetEntry>>,
+    HashMap<String, Arc<CharacterAsset>>,
+);
+
+fn load_scenario(library: &AssetLibrary, tenant: &str, text: &str) -> Result<Loaded> {
     let resolved = std::cell::RefCell::new(HashMap::<String, Arc<Imported>>::new());
     let resolve = |file: &str, _unit_scale: f32| {
         let imported = library.resolve(tenant, file)?;
@@ -765,7 +781,9 @@ pub fn start(
                     sim.step();
                 }
             }
-            Err(e) => tracing::error!(scene = %spec.id, seq = row.seq, "journal row refused on replay: {e}"),
+            Err(e) => {
+                tracing::error!(scene = %spec.id, seq = row.seq, "journal row refused on replay: {e}")
+            }
         }
         if let Some(k) = &row.idempotency_key {
             idem.insert(k.clone(), row.response.clone());
@@ -836,10 +854,11 @@ impl Actor {
     fn run(mut self, rx: mpsc::Receiver<Msg>) {
         let mut next = Instant::now();
         loop {
-            let period = Duration::from_secs_f64(1.0 / f64::from(self.sim.runner.scenario.world.tick_hz()));
+            let period =
+                Duration::from_secs_f64(1.0 / f64::from(self.sim.runner.scenario.world.tick_hz()));
             let now = Instant::now();
             let wait = if self.sim.paused {
-                Duration::from_millis(200)
+                Duration::from_millis(50)
             } else {
                 next.saturating_duration_since(now)
             };
@@ -865,7 +884,14 @@ impl Actor {
                 Err(mpsc::RecvTimeoutError::Timeout) => {}
                 Err(mpsc::RecvTimeoutError::Disconnected) => return,
             }
-            if self.sim.paused || Instant::now() < next {
+            if self.sim.paused {
+                if self.subs.iter().any(|s| s.behind_since.is_some()) {
+                    let now = self.sim.tick();
+                    self.fan_out(now, true);
+                }
+                continue;
+            }
+            if Instant::now() < next {
                 continue;
             }
             self.tick_live();
@@ -991,8 +1017,16 @@ impl Actor {
         })
     }
 
-    fn add_subscriber(&mut self, req: pb::SubscribeRequest, transport: &str) -> Result<Subscription> {
-        let rate = if req.rate_divisor == 0 { 1 } else { req.rate_divisor };
+    fn add_subscriber(
+        &mut self,
+        req: pb::SubscribeRequest,
+        transport: &str,
+    ) -> Result<Subscription> {
+        let rate = if req.rate_divisor == 0 {
+            1
+        } else {
+            req.rate_divisor
+        };
         if ![1, 2, 3, 4, 6].contains(&rate) {
             return Err(ServiceError::InvalidArgument(format!(
                 "rate_divisor must be 1, 2, 3, 4 or 6, got {rate}"
@@ -1015,8 +1049,13 @@ impl Actor {
             ));
         }
         let filter = if let Some(s) = &req.interest {
-            let c = s.center.clone().unwrap_or_default();
-            if !(s.radius.is_finite() && s.radius >= 0.0 && c.x.is_finite() && c.y.is_finite() && c.z.is_finite()) {
+            let c = s.center.unwrap_or_default();
+            if !(s.radius.is_finite()
+                && s.radius >= 0.0
+                && c.x.is_finite()
+                && c.y.is_finite()
+                && c.z.is_finite())
+            {
                 return Err(ServiceError::InvalidArgument(
                     "interest needs a finite center and a radius ≥ 0".into(),
                 ));
@@ -1171,10 +1210,12 @@ impl Actor {
             if !tick.is_multiple_of(u64::from(self.subs[si].rate)) {
                 continue;
             }
-            let mut sub = std::mem::replace(&mut self.subs[si].members, BTreeMap::new());
+            let mut sub = std::mem::take(&mut self.subs[si].members);
             if self.subs[si].epoch != epoch {
                 self.subs[si].epoch = epoch;
-                self.subs[si].removed.extend(sub.keys().map(|&id| u64::from(id)));
+                self.subs[si]
+                    .removed
+                    .extend(sub.keys().map(|&id| u64::from(id)));
                 sub.clear();
                 self.subs[si].fresh.clear();
             }
@@ -1190,7 +1231,11 @@ impl Actor {
                 .map(|c| c.id)
                 .collect();
             let desired_set: BTreeSet<u32> = desired.iter().copied().collect();
-            let gone: Vec<u32> = sub.keys().filter(|id| !desired_set.contains(id)).copied().collect();
+            let gone: Vec<u32> = sub
+                .keys()
+                .filter(|id| !desired_set.contains(id))
+                .copied()
+                .collect();
             for id in gone {
                 if let Some(key) = sub.remove(&id) {
                     self.release((id, key));
@@ -1239,17 +1284,29 @@ impl Actor {
                 tracing::error!(scene = %self.id, character = id, "encode failed: {e}");
             }
         }
-        // Fan out.
+        self.fan_out(tick, false);
+    }
+
+    /// Sends each due subscriber its frame for `tick`. With `catch_up`, only subscribers
+    /// that fell behind get one: a resync at their chain's latest tick (used while paused,
+    /// when no further tick would resync them).
+    fn fan_out(&mut self, now: u64, catch_up: bool) {
+        let world = &self.sim.runner.scenario.world;
         let hz = world.tick_hz();
         let max_behind = (f64::from(self.limits.max_behind_s) * f64::from(hz)) as u64;
         let mut closed = Vec::new();
         let mut to_release = Vec::new();
         for si in 0..self.subs.len() {
             let s = &mut self.subs[si];
-            if !tick.is_multiple_of(u64::from(s.rate)) {
+            let rate = u64::from(s.rate);
+            let tick = if catch_up { now - now % rate } else { now };
+            if !tick.is_multiple_of(rate) || (catch_up && s.behind_since.is_none()) {
                 continue;
             }
             if s.tx.capacity() == 0 {
+                if catch_up {
+                    continue;
+                }
                 s.skipped += 1;
                 self.metrics.frames_dropped.inc();
                 let since = *s.behind_since.get_or_insert(tick);
@@ -1265,7 +1322,8 @@ impl Actor {
                 }
                 continue;
             }
-            let resync = s.behind_since.take().is_some() || s.control.resync.swap(false, Ordering::Relaxed);
+            let resync =
+                s.behind_since.take().is_some() || s.control.resync.swap(false, Ordering::Relaxed);
             if resync {
                 self.metrics.resyncs.inc();
             }
@@ -1293,7 +1351,9 @@ impl Actor {
                             deferred.push(id);
                             continue;
                         }
-                        let Some(c) = world.character(id) else { continue };
+                        let Some(c) = world.character(id) else {
+                            continue;
+                        };
                         let Some(entry) = self.sim.assets.get(&asset_key(&c.asset)) else {
                             continue;
                         };

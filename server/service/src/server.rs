@@ -39,10 +39,7 @@ async fn bind(what: &str, addr: SocketAddr) -> Result<TcpListener> {
 ///
 /// # Errors
 /// [`ServiceError::Config`] for addresses that cannot be bound; store errors.
-pub async fn serve(
-    config: Config,
-    ready: impl FnOnce(&Addresses, Option<&str>),
-) -> Result<()> {
+pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>)) -> Result<()> {
     let http_l = bind("http", config.http).await?;
     let grpc_l = bind("grpc", config.grpc).await?;
     let metrics_l = match config.metrics {
@@ -50,8 +47,12 @@ pub async fn serve(
         None => None,
     };
     let addrs = Addresses {
-        http: http_l.local_addr().map_err(|e| ServiceError::Internal(e.to_string()))?,
-        grpc: grpc_l.local_addr().map_err(|e| ServiceError::Internal(e.to_string()))?,
+        http: http_l
+            .local_addr()
+            .map_err(|e| ServiceError::Internal(e.to_string()))?,
+        grpc: grpc_l
+            .local_addr()
+            .map_err(|e| ServiceError::Internal(e.to_string()))?,
         metrics: metrics_l.as_ref().and_then(|l| l.local_addr().ok()),
     };
     let (app, admin) = App::open(config).await?;
@@ -155,7 +156,10 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
             return std::process::ExitCode::from(64);
         }
     };
-    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(r) => r,
         Err(e) => {
             eprintln!("rigstream serve: cannot start the runtime: {e}");
@@ -174,15 +178,35 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
         });
         let mut out = std::io::stdout().lock();
         let _ = writeln!(out, "{line}");
-        let _ = writeln!(out, "rigstream: HTTP + WebSocket  http://{}/  (JSON API under /v1/)", a.http);
-        let _ = writeln!(out, "rigstream: gRPC              {}  (reflection and health on)", a.grpc);
-        let _ = writeln!(out, "rigstream: metrics           http://{}/metrics", a.metrics.unwrap_or(a.http));
+        let _ = writeln!(
+            out,
+            "rigstream: HTTP + WebSocket  http://{}/  (JSON API under /v1/)",
+            a.http
+        );
+        let _ = writeln!(
+            out,
+            "rigstream: gRPC              {}  (reflection and health on)",
+            a.grpc
+        );
+        let _ = writeln!(
+            out,
+            "rigstream: metrics           http://{}/metrics",
+            a.metrics.unwrap_or(a.http)
+        );
         match admin {
             Some(t) => {
-                let _ = writeln!(out, "rigstream: first start: admin token (shown once, also in {}): {t}", data_dir.join("admin-token").display());
+                let _ = writeln!(
+                    out,
+                    "rigstream: first start: admin token (shown once, also in {}): {t}",
+                    data_dir.join("admin-token").display()
+                );
             }
             None => {
-                let _ = writeln!(out, "rigstream: admin token of the first start: {}", data_dir.join("admin-token").display());
+                let _ = writeln!(
+                    out,
+                    "rigstream: admin token of the first start: {}",
+                    data_dir.join("admin-token").display()
+                );
             }
         }
         let _ = out.flush();

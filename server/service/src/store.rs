@@ -175,7 +175,9 @@ pub struct Store {
 
 impl std::fmt::Debug for Store {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Store").field("assets_dir", &self.assets_dir).finish()
+        f.debug_struct("Store")
+            .field("assets_dir", &self.assets_dir)
+            .finish()
     }
 }
 
@@ -209,7 +211,9 @@ impl Store {
     }
 
     fn db(&self) -> std::sync::MutexGuard<'_, Connection> {
-        self.db.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+        self.db
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// Whether no tenant exists yet (first start).
@@ -282,7 +286,11 @@ impl Store {
     ///
     /// # Errors
     /// Store errors.
-    pub fn insert_scene(&self, s: &SceneRow, idempotency_key: Option<&str>) -> Result<Option<String>> {
+    pub fn insert_scene(
+        &self,
+        s: &SceneRow,
+        idempotency_key: Option<&str>,
+    ) -> Result<Option<String>> {
         let mut db = self.db();
         let tx = db.transaction()?;
         if let Some(k) = idempotency_key {
