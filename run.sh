@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# Runs rigstream's main job on the bundled demo assets. Until the service exists this is the
-# asset debugger: it inspects the bundled Fox and poses it mid-walk.
+# Runs rigstream: the service with its bundled demo scene (Fox cycling Survey → Walk → Run,
+# CesiumMan and RiggedFigure walking, the morphing cube). Prints where to connect and a
+# development token. Data (SQLite journal, stored assets) lives in ./data unless
+# RIGSTREAM_DATA_DIR or --data-dir says otherwise; extra flags go to `rigstream serve`.
 #
-#   ./run.sh
+#   ./run.sh                      # HTTP on 127.0.0.1:8080, gRPC on 127.0.0.1:50051
+#   ./run.sh --http 0.0.0.0:8080  # see `rigstream serve --help` and docs/service.md
 set -euo pipefail
 cd "$(dirname "$0")"
 if ! command -v cargo >/dev/null; then
@@ -12,14 +15,6 @@ fi
 cargo build --release --quiet -p rigstream-cli
 target_dir=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
 bin="$target_dir/release/rigstream"
-"$bin" asset inspect assets/Fox.glb
-"$bin" asset pose assets/Fox.glb --clip Walk --time 0.35
-"$bin" asset inspect assets/cmu_02_01_walk.bvh --unit-scale 0.0564
-echo
-echo "scenario (walk → run, jab overlay, limp), headless:"
-"$bin" scenario run examples/scenarios/walk_run_jab.toml
-echo
-echo "pose stream of the CMU walk (preview profile, 60 Hz):"
-"$bin" codec bench assets/cmu_02_01_walk.bvh --unit-scale 0.0564 --hz 60 --profile preview
-echo
-echo "JSON for scripts: $bin asset pose assets/Fox.glb --clip Walk --time 0.35 --json"
+echo "rigstream: starting the service (Ctrl-C stops it gracefully)"
+echo "  try: curl -H \"Authorization: Bearer \$(cat \${RIGSTREAM_DATA_DIR:-data}/admin-token)\" http://127.0.0.1:8080/v1/scenes"
+exec "$bin" serve --assets-dir assets "$@"

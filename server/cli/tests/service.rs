@@ -792,7 +792,7 @@ fn bad_requests_get_the_right_status_and_a_clear_message() {
 #[test]
 fn reflection_health_and_metrics_are_open() {
     let data = data_dir("discover");
-    let s = Server::start(&data, &[]);
+    let mut s = Server::start(&data, &[]);
     let rt = runtime();
     rt.block_on(async {
         use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
@@ -863,7 +863,39 @@ fn reflection_health_and_metrics_are_open() {
         assert_eq!(st, 200);
         let (st, _) = tokio::task::block_in_place(|| s.http("GET", "/readyz", None, None));
         assert_eq!(st, 200);
+        // Deleting a scene closes its streams with 4004.
+        let t = s.admin.clone();
+        let doomed = tokio::task::block_in_place(|| s.create_scene(&t, FOX));
+        let mut ws2 = s.ws(&doomed, &t, pb::SubscribeRequest::default()).await;
+        ws_next(&mut ws2).await.unwrap();
+        tokio::task::block_in_place(|| {
+            let (st, v) = s.http("DELETE", &format!("/v1/scenes/{doomed}"), Some(&t), None);
+            assert_eq!(st, 200, "{v}");
+        });
+        let close = loop {
+            match ws_next(&mut ws2).await {
+                Ok(_) => continue,
+                Err(c) => break c,
+            }
+        };
+        assert_eq!(close.map(|c| c.0), Some(4004));
+        // SIGTERM: streams close with 1001 and a reason.
+        std::process::Command::new("kill")
+            .arg("-TERM")
+            .arg(s.child.id().to_string())
+            .status()
+            .unwrap();
+        let close = loop {
+            match ws_next(&mut ws).await {
+                Ok(_) => continue,
+                Err(c) => break c,
+            }
+        };
+        let (code, reason) = close.expect("a close frame");
+        assert_eq!(code, 1001);
+        assert!(reason.contains("shutting down"), "{reason}");
     });
+    assert_eq!(s.child.wait().unwrap().code(), Some(0));
 }
 
 #[test]
