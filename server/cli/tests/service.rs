@@ -926,3 +926,89 @@ fn bad_configuration_exits_64_with_a_message() {
     assert_eq!(o.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&o.stderr).contains("grpc `also-nonsense`"));
 }
+
+#[test]
+fn tls_serves_https_and_grpc_with_the_configured_certificate() {
+    let data = data_dir("tls");
+    let ck = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
+    let (cert, key) = (data.join("cert.pem"), data.join("key.pem"));
+    std::fs::write(&cert, ck.cert.pem()).unwrap();
+    std::fs::write(&key, ck.signing_key.serialize_pem()).unwrap();
+    let s = Server::start(
+        &data,
+        &[
+            "--no-demo",
+            "--tls-cert",
+            cert.to_str().unwrap(),
+            "--tls-key",
+            key.to_str().unwrap(),
+        ],
+    );
+    let rt = runtime();
+    rt.block_on(async {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        use tokio_rustls::rustls;
+        let mut roots = rustls::RootCertStore::empty();
+        roots.add(ck.cert.der().clone()).unwrap();
+        #[allow(deprecated)]
+        let provider = std::sync::Arc::new(rustls::crypto::ring::default_provider());
+        let config = rustls::ClientConfig::builder_with_provider(provider)
+            .with_safe_default_protocol_versions()
+            .unwrap()
+            .with_root_certificates(roots)
+            .with_no_client_auth();
+        let connector = tokio_rustls::TlsConnector::from(std::sync::Arc::new(config));
+        let tcp = tokio::net::TcpStream::connect(&s.http).await.unwrap();
+        let name = rustls::pki_types::ServerName::try_from("localhost").unwrap();
+        let mut tls = connector.connect(name, tcp).await.unwrap();
+        tls.write_all(b"GET /v1/scenes HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n")
+            .await
+            .unwrap();
+        tls.write_all(format!("Authorization: Bearer {}\r\n\r\n", s.admin).as_bytes())
+            .await
+            .unwrap();
+        let mut resp = Vec::new();
+        let _ = tls.read_to_end(&mut resp).await;
+        let text = String::from_utf8_lossy(&resp);
+        assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+        assert!(
+            text.ends_with("{}"),
+            "no scenes yet (proto3 JSON omits empty lists): {text}"
+        );
+        // Plain HTTP on the TLS port gets no HTTP answer.
+        let mut plain = tokio::net::TcpStream::connect(&s.http).await.unwrap();
+        plain
+            .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let mut buf = Vec::new();
+        let _ = tokio::time::timeout(Duration::from_secs(5), plain.read_to_end(&mut buf)).await;
+        assert!(!String::from_utf8_lossy(&buf).starts_with("HTTP/1.1 200"));
+        // gRPC over TLS.
+        let tls = tonic::transport::ClientTlsConfig::new()
+            .ca_certificate(tonic::transport::Certificate::from_pem(ck.cert.pem()))
+            .domain_name("localhost");
+        let channel = tonic::transport::Endpoint::from_shared(format!("https://{}", s.grpc))
+            .unwrap()
+            .tls_config(tls)
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let list = ControlServiceClient::new(channel)
+            .list_scenes(bearer(pb::ListScenesRequest {}, &s.admin))
+            .await
+            .unwrap();
+        assert!(list.into_inner().scenes.is_empty());
+    });
+    // A key without its certificate is a configuration error.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_rigstream"))
+        .args(["serve", "--tls-key"])
+        .arg(&key)
+        .arg("--data-dir")
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(64));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("tls_cert and tls_key go together"));
+}

@@ -32,6 +32,12 @@ pub struct ServeArgs {
     /// Do not create the demo scene on first start.
     #[arg(long, env = "RIGSTREAM_NO_DEMO")]
     pub no_demo: bool,
+    /// TLS certificate chain (PEM); with `--tls-key`, HTTP and gRPC serve TLS only.
+    #[arg(long, env = "RIGSTREAM_TLS_CERT")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM).
+    #[arg(long, env = "RIGSTREAM_TLS_KEY")]
+    pub tls_key: Option<PathBuf>,
     /// Allowed WebSocket `Origin`s, comma separated (`*` allows any).
     #[arg(long, env = "RIGSTREAM_ALLOWED_ORIGINS", value_delimiter = ',')]
     pub allowed_origins: Option<Vec<String>>,
@@ -108,6 +114,8 @@ struct FileConfig {
     assets_dir: Option<PathBuf>,
     demo: Option<bool>,
     allowed_origins: Option<Vec<String>>,
+    tls_cert: Option<PathBuf>,
+    tls_key: Option<PathBuf>,
     limits: Limits,
 }
 
@@ -129,6 +137,8 @@ pub struct Config {
     /// Allowed WebSocket origins (`*` = any); requests without `Origin` are not browsers
     /// and need a bearer token instead of a ticket.
     pub allowed_origins: Vec<String>,
+    /// TLS, when configured.
+    pub tls: Option<crate::tls::TlsFiles>,
     /// Limits.
     pub limits: Limits,
 }
@@ -182,6 +192,18 @@ impl Config {
                 .clone()
                 .or(file.allowed_origins)
                 .unwrap_or_else(|| vec!["http://localhost".into(), "http://127.0.0.1".into()]),
+            tls: match (
+                args.tls_cert.clone().or(file.tls_cert),
+                args.tls_key.clone().or(file.tls_key),
+            ) {
+                (None, None) => None,
+                (Some(c), Some(k)) => Some(crate::tls::TlsFiles::load(&c, &k)?),
+                _ => {
+                    return Err(ServiceError::Config(
+                        "tls_cert and tls_key go together: give both or neither".into(),
+                    ));
+                }
+            },
             limits: file.limits,
         };
         config.validate()?;

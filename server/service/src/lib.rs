@@ -18,6 +18,7 @@ pub mod metrics;
 pub mod scene;
 pub mod server;
 pub mod store;
+pub mod tls;
 
 pub use app::App;
 pub use config::{Config, Limits, ServeArgs};

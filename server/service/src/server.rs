@@ -72,7 +72,15 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
         .map_err(|e| ServiceError::Internal(format!("reflection: {e}")))?;
     let g = Grpc::new(app.clone());
     let l = &app.config.limits;
-    let grpc = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = &app.config.tls {
+        builder = builder
+            .tls_config(tonic::transport::ServerTlsConfig::new().identity(
+                tonic::transport::Identity::from_pem(&tls.cert_pem, &tls.key_pem),
+            ))
+            .map_err(|e| ServiceError::Config(format!("gRPC TLS: {e}")))?;
+    }
+    let grpc = builder
         .add_service(health_service)
         .add_service(reflection)
         .add_service(
@@ -84,10 +92,19 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
             tokio_stream::wrappers::TcpListenerStream::new(grpc_l),
             wait(stop_rx.clone()),
         );
-    let http = axum::serve(http_l, crate::http::router(app.clone()))
-        .with_graceful_shutdown(wait(stop_rx.clone()));
+    let router = crate::http::router(app.clone());
+    let http_task = match &app.config.tls {
+        Some(tls) => {
+            let l = crate::tls::TlsListener::new(http_l, tls)?;
+            let s = axum::serve(l, router).with_graceful_shutdown(wait(stop_rx.clone()));
+            tokio::spawn(async move { s.await })
+        }
+        None => {
+            let s = axum::serve(http_l, router).with_graceful_shutdown(wait(stop_rx.clone()));
+            tokio::spawn(async move { s.await })
+        }
+    };
     let grpc_task = tokio::spawn(grpc);
-    let http_task = tokio::spawn(async move { http.await });
     let metrics_task = metrics_l.map(|l| {
         let s = axum::serve(l, crate::http::metrics_router(app.clone()))
             .with_graceful_shutdown(wait(stop_rx.clone()));
@@ -167,7 +184,8 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
         }
     };
     let data_dir = config.data_dir.clone();
-    let r = runtime.block_on(serve(config, |a, admin| {
+    let tls = config.tls.is_some();
+    let r = runtime.block_on(serve(config, move |a, admin| {
         use std::io::Write;
         let line = serde_json::json!({
             "event": "listening",
@@ -178,9 +196,10 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
         });
         let mut out = std::io::stdout().lock();
         let _ = writeln!(out, "{line}");
+        let scheme = if tls { "https" } else { "http" };
         let _ = writeln!(
             out,
-            "rigstream: HTTP + WebSocket  http://{}/  (JSON API under /v1/)",
+            "rigstream: HTTP + WebSocket  {scheme}://{}/  (JSON API under /v1/)",
             a.http
         );
         let _ = writeln!(
@@ -190,7 +209,7 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
         );
         let _ = writeln!(
             out,
-            "rigstream: metrics           http://{}/metrics",
+            "rigstream: metrics           {scheme}://{}/metrics",
             a.metrics.unwrap_or(a.http)
         );
         match admin {
