@@ -15,9 +15,18 @@ if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 
   rustup component add rustfmt clippy
 fi
 
+step "system packages (lavapipe: the GPU of the wgpu tests)"
+if [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; then
+  sudo_=""; [ "$(id -u)" = 0 ] || sudo_="sudo"
+  $sudo_ apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1
+fi
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+chmod 700 "$XDG_RUNTIME_DIR"
+
 step "python environment (.venv)"
 if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
-if ! .venv/bin/python -c 'import numpy, pytest, bvh, rigstream' 2>/dev/null || [ ! -x .venv/bin/ruff ]; then
+if ! .venv/bin/python -c 'import numpy, pytest, bvh, grpc, grpc_tools, websockets, wgpu, rigstream.client' 2>/dev/null || [ ! -x .venv/bin/ruff ]; then
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
 fi
 
@@ -58,8 +67,10 @@ node --test tests/threejs/
 step "BVH reference comparison (pytest)"
 .venv/bin/python -m pytest -q tests/bvh
 
-step "stream decoders: Python and TypeScript against tests/vectors"
+step "Python client (decoder vectors; a real server: control, both transports, CPU vs wgpu skinning)"
 .venv/bin/python -m pytest -q clients/python/tests
+
+step "TypeScript stream decoder against tests/vectors"
 (cd clients/web && npm test --silent)
 
 echo

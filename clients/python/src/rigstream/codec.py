@@ -655,3 +655,23 @@ def decode_stream(data: bytes) -> Stream:
         morph=morph,
         physics=physics,
     )
+
+
+def current_pose(dec: Decoder) -> tuple[np.ndarray, np.ndarray, float]:
+    """The decoder's current pose: ``(nodes, morph, physics)`` with ``nodes`` of shape
+    ``(1 + joints, 10)`` (node 0 the world transform; t xyz, r xyzw, s xyz), float32."""
+    x, idx, raw = dec.snapshot()
+    xa = np.array([x], dtype=np.int64).reshape(1, 0 if dec.raw else dec.scalars)
+    ia = np.array([idx], dtype=np.int64).reshape(1, len(dec.layout.nodes))
+    ra = np.array([raw], dtype=np.float32).reshape(1, dec.raw_len if dec.raw else 0)
+    nodes, morph, physics = _dequantise(dec, xa, ia, ra)
+    return nodes[0], morph[0], float(physics[0])
+
+
+def read_layout(data: bytes) -> Layout:
+    """Parses a serialised layout (``SkeletonDescription.codec_layout``)."""
+    r = _ByteReader(bytes(data))
+    layout = Layout.read(r)
+    if r.remaining():
+        raise CodecError("malformed", f"{r.remaining()} bytes after the layout")
+    return layout

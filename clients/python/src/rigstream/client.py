@@ -1,0 +1,655 @@
+"""The rigstream client: control calls over gRPC, pose subscriptions over gRPC or WebSocket
+that yield decoded numpy poses, with reconnection and resync. Sync (:class:`Client`) and
+asyncio (:class:`AsyncClient`) flavours share the decoding (:class:`FrameDecoder`).
+
+Errors the server returns are raised as :class:`RigstreamError` subclasses carrying the
+server's status name and message.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+import urllib.error
+import urllib.request
+from collections.abc import AsyncIterator, Iterator
+from dataclasses import dataclass, field
+
+import grpc
+import numpy as np
+
+from rigstream.codec import Decoder, current_pose, read_layout
+from rigstream.poses import CharacterPose, Skeleton
+from rigstream.v1 import control_pb2, control_pb2_grpc, stream_pb2, stream_pb2_grpc, types_pb2
+
+_PROFILES = {
+    "exact": types_pb2.PROFILE_EXACT,
+    "preview": types_pb2.PROFILE_PREVIEW,
+    "raw": types_pb2.PROFILE_RAW,
+}
+MAX_MESSAGE_BYTES = 64 << 20
+
+
+class RigstreamError(Exception):
+    """An error the server returned: ``status`` is the gRPC code name, ``message`` its text."""
+
+    def __init__(self, status: str, message: str) -> None:
+        super().__init__(f"{status}: {message}")
+        self.status = status
+        self.message = message
+
+
+class InvalidArgumentError(RigstreamError):
+    """The request was malformed or named something that does not exist in it."""
+
+
+class UnauthenticatedError(RigstreamError):
+    """No or a bad token."""
+
+
+class PermissionDeniedError(RigstreamError):
+    """The token lacks the scope, or the object belongs to another tenant."""
+
+
+class NotFoundError(RigstreamError):
+    """The scene, character or asset does not exist for this tenant."""
+
+
+class FailedPreconditionError(RigstreamError):
+    """The request conflicts with the scene's state (e.g. stepping a running scene)."""
+
+
+class ResourceExhaustedError(RigstreamError):
+    """A rate limit or quota."""
+
+
+class UnavailableError(RigstreamError):
+    """The server is shutting down or unreachable."""
+
+
+class StreamClosedError(RigstreamError):
+    """The server ended a subscription (``code`` is the close code of docs/service.md)."""
+
+    def __init__(self, code: int, reason: str) -> None:
+        super().__init__("CLOSED", f"{code} {reason}")
+        self.code = code
+
+
+_BY_CODE: dict[grpc.StatusCode, type[RigstreamError]] = {
+    grpc.StatusCode.INVALID_ARGUMENT: InvalidArgumentError,
+    grpc.StatusCode.OUT_OF_RANGE: InvalidArgumentError,
+    grpc.StatusCode.UNAUTHENTICATED: UnauthenticatedError,
+    grpc.StatusCode.PERMISSION_DENIED: PermissionDeniedError,
+    grpc.StatusCode.NOT_FOUND: NotFoundError,
+    grpc.StatusCode.FAILED_PRECONDITION: FailedPreconditionError,
+    grpc.StatusCode.RESOURCE_EXHAUSTED: ResourceExhaustedError,
+    grpc.StatusCode.UNAVAILABLE: UnavailableError,
+}
+
+
+def _error(e: grpc.RpcError) -> RigstreamError:
+    code = e.code()
+    cls = _BY_CODE.get(code, RigstreamError)
+    return cls(code.name, e.details() or "")
+
+
+@dataclass
+class Event:
+    """A controller event (docs/scenarios.md)."""
+
+    tick: int
+    sub_tick: float
+    character_id: int
+    layer: int
+    kind: str  # e.g. "CLIP_LOOPED"
+    clip: str
+    marker: str
+
+
+@dataclass
+class Frame:
+    """One streamed tick: every subscribed character's decoded pose."""
+
+    scene_id: str
+    tick: int
+    sim_time_s: float
+    server_time_unix_ns: int
+    received_unix_ns: int
+    characters: dict[int, CharacterPose]
+    events: list[Event] = field(default_factory=list)
+    removed: list[int] = field(default_factory=list)
+    skipped_ticks: int = 0
+    resynced: bool = False
+
+    @property
+    def latency_s(self) -> float:
+        """Seconds from the server publishing the frame to this client decoding it."""
+        return (self.received_unix_ns - self.server_time_unix_ns) / 1e9
+
+
+class FrameDecoder:
+    """Turns a subscription's server messages into :class:`Frame` objects."""
+
+    def __init__(self) -> None:
+        self._chars: dict[int, tuple[Skeleton, Decoder, np.ndarray | None]] = {}
+        self.ack: stream_pb2.SubscribeAck | None = None
+
+    def reset(self) -> None:
+        """Forgets every character (a new connection starts from keyframes)."""
+        self._chars.clear()
+
+    def apply(self, m: stream_pb2.ServerMessage) -> Frame | None:
+        """Applies one message; returns a frame for ``Frame`` messages.
+
+        Raises :class:`StreamClosedError` for a ``Close`` message.
+        """
+        kind = m.WhichOneof("message")
+        if kind == "ack":
+            self.ack = m.ack
+            return None
+        if kind == "character_added":
+            a = m.character_added
+            sk = Skeleton.from_description(a.skeleton)
+            coded = np.array(a.coded_joints, dtype=np.int64) if a.coded_joints else None
+            self._chars[a.character_id] = (sk, Decoder(read_layout(a.skeleton.codec_layout)), coded)
+            return None
+        if kind == "close":
+            raise StreamClosedError(m.close.code, m.close.reason)
+        if kind != "frame":
+            return None
+        f = m.frame
+        received = time.time_ns()
+        poses: dict[int, CharacterPose] = {}
+        keyframes = 0
+        for c in f.characters:
+            sk, dec, coded = self._chars[c.character_id]
+            if dec.decode(f.tick, c.payload) == "keyframe":
+                keyframes += 1
+            nodes, morph, _ = current_pose(dec)
+            local = sk.rest.copy()
+            if coded is None:
+                local[:] = nodes[1:]
+            else:
+                local[coded] = nodes[1:]
+            poses[c.character_id] = CharacterPose(c.character_id, sk, nodes[0], local, morph)
+        for r in f.removed_characters:
+            self._chars.pop(r, None)
+        events = [
+            Event(
+                e.tick,
+                e.sub_tick,
+                e.character_id,
+                e.layer,
+                stream_pb2.EventKind.Name(e.kind).removeprefix("EVENT_KIND_"),
+                e.clip,
+                e.marker,
+            )
+            for e in f.events
+        ]
+        return Frame(
+            scene_id=f.scene_id,
+            tick=f.tick,
+            sim_time_s=f.sim_time_s,
+            server_time_unix_ns=f.server_time_unix_ns,
+            received_unix_ns=received,
+            characters=poses,
+            events=events,
+            removed=list(f.removed_characters),
+            skipped_ticks=f.skipped_ticks,
+            resynced=keyframes > 0 and f.skipped_ticks > 0,
+        )
+
+
+def subscribe_request(
+    scene_id: str,
+    *,
+    profile: str = "preview",
+    rate_divisor: int = 1,
+    characters: list[int] | None = None,
+    interest: tuple[tuple[float, float, float], float] | None = None,
+    joints: list[str] | None = None,
+    events: bool = False,
+) -> stream_pb2.SubscribeRequest:
+    """Builds a ``SubscribeRequest`` (docs/service.md, "Streaming")."""
+    if profile not in _PROFILES:
+        raise ValueError(f"profile must be one of {sorted(_PROFILES)}, got {profile!r}")
+    req = stream_pb2.SubscribeRequest(
+        scene_id=scene_id,
+        profile=_PROFILES[profile],
+        rate_divisor=rate_divisor,
+        character_ids=characters or [],
+        joints=joints or [],
+        events=events,
+    )
+    if interest is not None:
+        (x, y, z), r = interest
+        req.interest.center.x, req.interest.center.y, req.interest.center.z = x, y, z
+        req.interest.radius = r
+    return req
+
+
+# Close codes after which a new connection is pointless.
+_FINAL_CLOSES = {4003, 4004, 4400, 4429, 1002, 1008, 1009}
+
+
+class Subscription:
+    """A pose subscription (sync): iterate it for :class:`Frame` objects; reconnects (with a
+    keyframe resync) when the connection drops, up to ``max_reconnects`` times in a row."""
+
+    def __init__(
+        self,
+        client: Client,
+        req: stream_pb2.SubscribeRequest,
+        transport: str,
+        reconnect: bool,
+        max_reconnects: int,
+    ) -> None:
+        if transport not in ("grpc", "ws"):
+            raise ValueError("transport must be 'grpc' or 'ws'")
+        self._client, self._req, self.transport = client, req, transport
+        self._reconnect, self._max = reconnect, max_reconnects
+        self.decoder = FrameDecoder()
+        self.reconnects = 0
+        self._conn: object = None
+        self._closed = False
+        self._messages = self._connect()
+
+    def _connect(self) -> Iterator[stream_pb2.ServerMessage]:
+        """Opens a connection and waits for the server's acknowledgement, so frames of ticks
+        after this call returns are not missed."""
+        try:
+            messages = self._open()
+            for m in messages:
+                self.decoder.apply(m)
+                if self.decoder.ack is not None:
+                    return messages
+        except grpc.RpcError as e:
+            raise _error(e) from None
+        raise UnavailableError("UNAVAILABLE", "the stream ended before its acknowledgement")
+
+    def _open(self) -> Iterator[stream_pb2.ServerMessage]:
+        self.decoder.reset()
+        self.decoder.ack = None
+        if self.transport == "grpc":
+            call = self._client._stream.Subscribe(self._req, metadata=self._client._metadata)
+            self._conn = call
+            return iter(call)
+        from websockets.sync.client import connect
+
+        # Entered as a context manager (websockets 17 asks for it); closed by
+        # drop_connection/close or when the connection ends.
+        ws = contextlib.ExitStack().enter_context(
+            connect(
+                self._client.ws_url(self._req.scene_id),
+                additional_headers={"Authorization": f"Bearer {self._client.token}"},
+                max_size=MAX_MESSAGE_BYTES,
+            )
+        )
+        self._conn = ws
+        ws.send(stream_pb2.ClientMessage(subscribe=self._req).SerializeToString())
+
+        def messages() -> Iterator[stream_pb2.ServerMessage]:
+            from websockets.exceptions import ConnectionClosed
+
+            try:
+                for data in ws:
+                    yield stream_pb2.ServerMessage.FromString(data)
+            except ConnectionClosed as e:
+                rcvd = e.rcvd
+                if rcvd is not None and rcvd.code != 1000:
+                    raise StreamClosedError(rcvd.code, rcvd.reason) from None
+                raise UnavailableError("UNAVAILABLE", "the WebSocket closed") from None
+
+        return messages()
+
+    def drop_connection(self) -> None:
+        """Closes the current connection underneath (the next read reconnects)."""
+        c = self._conn
+        if c is None:
+            return
+        if self.transport == "grpc":
+            c.cancel()
+        else:
+            c.close()
+
+    def resync(self) -> None:
+        """Asks for keyframes of every character (WebSocket only)."""
+        if self.transport == "ws" and self._conn is not None:
+            msg = stream_pb2.ClientMessage(resync=stream_pb2.Resync())
+            self._conn.send(msg.SerializeToString())
+
+    def close(self) -> None:
+        """Ends the subscription."""
+        self._closed = True
+        self.drop_connection()
+
+    def __iter__(self) -> Iterator[Frame]:
+        failures = 0
+        while not self._closed:
+            try:
+                messages, self._messages = self._messages, None
+                if messages is None:
+                    messages = self._connect()
+                for m in messages:
+                    f = self.decoder.apply(m)
+                    if f is not None:
+                        failures = 0
+                        yield f
+                return
+            except grpc.RpcError as e:
+                if self._closed:
+                    return
+                err = _error(e)
+                if (
+                    e.code()
+                    not in (
+                        grpc.StatusCode.UNAVAILABLE,
+                        grpc.StatusCode.CANCELLED,
+                        grpc.StatusCode.RESOURCE_EXHAUSTED,
+                    )
+                    or not self._reconnect
+                ):
+                    raise err from None
+            except StreamClosedError as e:
+                if self._closed:
+                    return
+                if e.code in _FINAL_CLOSES or not self._reconnect:
+                    raise
+            except (UnavailableError, OSError):
+                if self._closed:
+                    return
+                if not self._reconnect:
+                    raise
+            failures += 1
+            self.reconnects += 1
+            if failures > self._max:
+                raise UnavailableError("UNAVAILABLE", f"gave up after {self._max} reconnects")
+            time.sleep(min(2.0, 0.05 * 2**failures))
+
+
+class Client:
+    """A synchronous client. ``target`` is the gRPC address (``host:port``), ``http`` the
+    HTTP address (for WebSocket streams and asset downloads)."""
+
+    def __init__(self, target: str, token: str, http: str | None = None) -> None:
+        self.target, self.token, self.http = target, token, http
+        opts = [
+            ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+            ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+        ]
+        self._channel = grpc.insecure_channel(target, options=opts)
+        self._control = control_pb2_grpc.ControlServiceStub(self._channel)
+        self._stream = stream_pb2_grpc.StreamServiceStub(self._channel)
+        self._metadata = (("authorization", f"Bearer {token}"),)
+
+    def close(self) -> None:
+        """Closes the channel."""
+        self._channel.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def ws_url(self, scene_id: str) -> str:
+        """The WebSocket URL of a scene's stream."""
+        if self.http is None:
+            raise ValueError("pass http='host:port' to use WebSocket streams")
+        return f"ws://{self.http}/v1/scenes/{scene_id}/stream"
+
+    def _call(self, name: str, req: object) -> object:
+        try:
+            return getattr(self._control, name)(req, metadata=self._metadata)
+        except grpc.RpcError as e:
+            raise _error(e) from None
+
+    # Scenes.
+    def create_scene(
+        self, name: str = "", scenario: str = "", tick_rate_hz: int = 0, idempotency_key: str = ""
+    ) -> control_pb2.Scene:
+        """Creates a scene from scenario text (docs/scenarios.md; empty: an empty scene)."""
+        return self._call(
+            "CreateScene",
+            control_pb2.CreateSceneRequest(
+                name=name,
+                scenario=scenario,
+                tick_rate_hz=tick_rate_hz,
+                idempotency_key=idempotency_key,
+            ),
+        )
+
+    def list_scenes(self) -> list[control_pb2.Scene]:
+        """The tenant's scenes."""
+        return list(self._call("ListScenes", control_pb2.ListScenesRequest()).scenes)
+
+    def get_scene(self, scene_id: str) -> control_pb2.Scene:
+        """One scene."""
+        return self._call("GetScene", control_pb2.SceneRef(scene_id=scene_id))
+
+    def delete_scene(self, scene_id: str) -> control_pb2.Ack:
+        """Deletes a scene (its streams close with 4004)."""
+        return self._call("DeleteScene", control_pb2.SceneRef(scene_id=scene_id))
+
+    def pause(self, scene_id: str, paused: bool = True) -> control_pb2.Ack:
+        """Pauses (or resumes) a scene."""
+        return self._call(
+            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, pause=paused)
+        )
+
+    def step(self, scene_id: str, ticks: int = 1) -> control_pb2.Ack:
+        """Advances a paused scene."""
+        return self._call(
+            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, step=ticks)
+        )
+
+    def seek(self, scene_id: str, tick: int) -> control_pb2.Ack:
+        """Moves a scene to a tick (recomputing it)."""
+        return self._call(
+            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, seek_tick=tick)
+        )
+
+    def set_tick_rate(self, scene_id: str, hz: int) -> control_pb2.Ack:
+        """Changes a scene's tick rate."""
+        return self._call(
+            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, tick_rate_hz=hz)
+        )
+
+    def state(self, scene_id: str, tick: int = 0) -> control_pb2.SceneState:
+        """A scene's state (digest and every character's pose) at ``tick`` (0: now)."""
+        return self._call("GetSceneState", control_pb2.SceneRef(scene_id=scene_id, tick=tick))
+
+    # Characters and commands.
+    def spawn(
+        self,
+        scene_id: str,
+        asset_hash: str,
+        clip: str = "",
+        position: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> int:
+        """Spawns a character; returns its id."""
+        req = control_pb2.SpawnCharacterRequest(scene_id=scene_id, asset_hash=asset_hash, clip=clip)
+        req.world.translation.x, req.world.translation.y, req.world.translation.z = position
+        return self._call("SpawnCharacter", req).character_id
+
+    def despawn(self, scene_id: str, character_id: int) -> control_pb2.Ack:
+        """Removes a character."""
+        return self._call(
+            "DespawnCharacter",
+            control_pb2.DespawnCharacterRequest(scene_id=scene_id, character_id=character_id),
+        )
+
+    def send_commands(
+        self,
+        scene_id: str,
+        commands: list[control_pb2.Command],
+        at_tick: int = 0,
+        idempotency_key: str = "",
+    ) -> control_pb2.Ack:
+        """Sends controller commands (applied at ``at_tick``, 0: the next tick)."""
+        return self._call(
+            "SendCommands",
+            control_pb2.CommandRequest(
+                scene_id=scene_id,
+                commands=commands,
+                at_tick=at_tick,
+                idempotency_key=idempotency_key,
+            ),
+        )
+
+    def run_scenario(self, scene_id: str, scenario: str) -> control_pb2.Ack:
+        """Replaces a scene's content with a scenario (its clock restarts)."""
+        return self._call(
+            "RunScenario", control_pb2.RunScenarioRequest(scene_id=scene_id, scenario=scenario)
+        )
+
+    # Assets.
+    def upload_asset(
+        self, name: str, data: bytes, unit_scale: float = 0.0
+    ) -> control_pb2.AssetInfo:
+        """Uploads a glTF/GLB/BVH file (validated, stored by content hash)."""
+        return self._call(
+            "UploadAsset",
+            control_pb2.UploadAssetRequest(name=name, data=data, unit_scale=unit_scale),
+        )
+
+    def get_asset(self, asset_hash: str) -> control_pb2.AssetInfo:
+        """What the server knows of an asset."""
+        return self._call("GetAsset", control_pb2.AssetRef(hash=asset_hash))
+
+    def list_assets(self) -> list[control_pb2.AssetInfo]:
+        """Every asset the tenant may use."""
+        return list(self._call("ListAssets", control_pb2.ListAssetsRequest()).assets)
+
+    def download_asset(self, asset_hash: str) -> bytes:
+        """An asset's bytes (HTTP ``GET /v1/assets/{hash}``)."""
+        if self.http is None:
+            raise ValueError("pass http='host:port' to download assets")
+        req = urllib.request.Request(
+            f"http://{self.http}/v1/assets/{asset_hash}",
+            headers={"Authorization": f"Bearer {self.token}"},
+        )
+        try:
+            with urllib.request.urlopen(req, timeout=30) as r:
+                return r.read()
+        except urllib.error.HTTPError as e:
+            raise RigstreamError(str(e.code), e.read().decode("utf-8", "replace")) from None
+
+    # Tenants.
+    def create_tenant(self, name: str) -> control_pb2.Tenant:
+        """Creates a tenant (operator admins)."""
+        return self._call("CreateTenant", control_pb2.CreateTenantRequest(name=name))
+
+    def create_token(self, tenant_id: str, scope: str = "view") -> control_pb2.Token:
+        """Creates a token; ``scope`` is view, control or admin. The secret is shown once."""
+        s = {
+            "view": control_pb2.SCOPE_VIEW,
+            "control": control_pb2.SCOPE_CONTROL,
+            "admin": control_pb2.SCOPE_ADMIN,
+        }[scope]
+        return self._call(
+            "CreateToken", control_pb2.CreateTokenRequest(tenant_id=tenant_id, scopes=[s])
+        )
+
+    def create_ticket(self, scene_id: str) -> control_pb2.Ticket:
+        """A single-use WebSocket ticket for a browser."""
+        return self._call("CreateTicket", control_pb2.CreateTicketRequest(scene_id=scene_id))
+
+    # Streaming.
+    def subscribe(
+        self,
+        scene_id: str,
+        *,
+        transport: str = "grpc",
+        reconnect: bool = True,
+        max_reconnects: int = 5,
+        **options: object,
+    ) -> Subscription:
+        """Subscribes to a scene's poses; options as :func:`subscribe_request`."""
+        req = subscribe_request(scene_id, **options)  # type: ignore[arg-type]
+        return Subscription(self, req, transport, reconnect, max_reconnects)
+
+
+class AsyncClient:
+    """The asyncio client: the same control calls as :class:`Client` (awaitable) and
+    :meth:`subscribe` as an async iterator of :class:`Frame` objects."""
+
+    def __init__(self, target: str, token: str, http: str | None = None) -> None:
+        self.target, self.token, self.http = target, token, http
+        opts = [
+            ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+            ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+        ]
+        self._channel = grpc.aio.insecure_channel(target, options=opts)
+        self._control = control_pb2_grpc.ControlServiceStub(self._channel)
+        self._stream = stream_pb2_grpc.StreamServiceStub(self._channel)
+        self._metadata = (("authorization", f"Bearer {token}"),)
+
+    async def close(self) -> None:
+        """Closes the channel."""
+        await self._channel.close()
+
+    async def call(self, name: str, req: object) -> object:
+        """Any ControlService method by name, e.g. ``await c.call("ListScenes", req)``."""
+        try:
+            return await getattr(self._control, name)(req, metadata=self._metadata)
+        except grpc.aio.AioRpcError as e:
+            raise _error(e) from None
+
+    async def create_scene(self, name: str = "", scenario: str = "") -> control_pb2.Scene:
+        """Creates a scene."""
+        return await self.call(
+            "CreateScene", control_pb2.CreateSceneRequest(name=name, scenario=scenario)
+        )
+
+    async def list_scenes(self) -> list[control_pb2.Scene]:
+        """The tenant's scenes."""
+        return list((await self.call("ListScenes", control_pb2.ListScenesRequest())).scenes)
+
+    async def state(self, scene_id: str, tick: int = 0) -> control_pb2.SceneState:
+        """A scene's state."""
+        return await self.call("GetSceneState", control_pb2.SceneRef(scene_id=scene_id, tick=tick))
+
+    async def pause(self, scene_id: str, paused: bool = True) -> control_pb2.Ack:
+        """Pauses (or resumes) a scene."""
+        return await self.call(
+            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, pause=paused)
+        )
+
+    async def step(self, scene_id: str, ticks: int = 1) -> control_pb2.Ack:
+        """Advances a paused scene."""
+        return await self.call(
+            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, step=ticks)
+        )
+
+    async def subscribe(
+        self, scene_id: str, *, transport: str = "grpc", **options: object
+    ) -> AsyncIterator[Frame]:
+        """Streams frames (one connection; reconnecting is the sync client's job)."""
+        req = subscribe_request(scene_id, **options)  # type: ignore[arg-type]
+        dec = FrameDecoder()
+        if transport == "grpc":
+            call = self._stream.Subscribe(req, metadata=self._metadata)
+            try:
+                async for m in call:
+                    f = dec.apply(m)
+                    if f is not None:
+                        yield f
+            except grpc.aio.AioRpcError as e:
+                raise _error(e) from None
+            return
+        from websockets.asyncio.client import connect
+
+        if self.http is None:
+            raise ValueError("pass http='host:port' to use WebSocket streams")
+        url = f"ws://{self.http}/v1/scenes/{scene_id}/stream"
+        async with connect(
+            url,
+            additional_headers={"Authorization": f"Bearer {self.token}"},
+            max_size=MAX_MESSAGE_BYTES,
+        ) as ws:
+            await ws.send(stream_pb2.ClientMessage(subscribe=req).SerializeToString())
+            async for data in ws:
+                f = dec.apply(stream_pb2.ServerMessage.FromString(data))
+                if f is not None:
+                    yield f
