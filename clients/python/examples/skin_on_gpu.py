@@ -1,6 +1,6 @@
 """Skin CesiumMan of a streamed frame on the CPU (numpy) and on the GPU (wgpu), and compare.
-
-python clients/python/examples/skin_on_gpu.py 127.0.0.1:50051 127.0.0.1:8080 "$(cat data/admin-token)"
+    python clients/python/examples/skin_on_gpu.py \
+        127.0.0.1:50051 127.0.0.1:8080 "$(cat data/admin-token)"
 """
 
 from __future__ import annotations
