@@ -19,6 +19,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .register_descriptors(&descriptor)?
         .build(&[".rigstream"])?;
     tonic_prost_build::configure()
+        // Frame payloads are shared by every subscriber of a chain: `Bytes`, not copies.
+        .bytes(".rigstream.v1.CharacterFrame.payload")
         .build_client(true)
         .build_server(true)
         .build_transport(false)

@@ -13,8 +13,8 @@ use crate::CodecError;
 use crate::encoder::{Encoder, PoseRef};
 use crate::layout::{Channels, Layout, LayoutSpec, Profile};
 
-/// Encoded frame bytes, shared by every subscriber of a chain.
-pub type SharedFrame = Arc<[u8]>;
+/// Encoded frame bytes, shared by every subscriber of a chain (cloning is a reference count).
+pub type SharedFrame = bytes::Bytes;
 
 /// What a chain codes: profile, every n-th tick, and optionally a subset of joints.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -192,6 +192,11 @@ impl CharacterChains {
             self.chains.insert(key.clone(), chain);
         }
         Ok(self.chains.get_mut(key).expect("inserted above"))
+    }
+
+    /// The chain for `key`, if one exists (one lookup; [`CharacterChains::chain`] creates).
+    pub fn get_mut(&mut self, key: &ChainKey) -> Option<&mut Chain> {
+        self.chains.get_mut(key)
     }
 
     /// Drops a chain nobody uses any more.

@@ -3,7 +3,6 @@
 
 mod common;
 
-use std::sync::Arc;
 
 use rigstream_anim::Transform;
 use rigstream_codec::{
@@ -56,7 +55,7 @@ fn many_subscribers_share_one_encode_and_the_same_bytes() {
         }
         let again = chains.chain(&key).unwrap().latest().unwrap().1;
         assert!(
-            Arc::ptr_eq(&bytes, &again),
+            bytes.as_ptr() == again.as_ptr(),
             "the same allocation for everyone"
         );
     }
@@ -175,7 +174,7 @@ fn joiners_start_from_one_shared_keyframe_per_tick() {
             let (k1, kf1) = chain.join().unwrap();
             let (_, kf2) = chain.join().unwrap();
             assert!(
-                Arc::ptr_eq(&kf1, &kf2),
+                kf1.as_ptr() == kf2.as_ptr(),
                 "joiners at one tick share the keyframe"
             );
             for _ in 0..3 {

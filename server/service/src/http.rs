@@ -470,7 +470,9 @@ async fn stream(
     let l = &app.config.limits;
     let ws = ws
         .max_message_size(l.max_ws_message_bytes)
-        .max_frame_size(l.max_ws_message_bytes);
+        .max_frame_size(l.max_ws_message_bytes)
+        .read_buffer_size(4096)
+        .write_buffer_size(64 << 10);
     let app2 = app.clone();
     Ok(ws.on_upgrade(move |socket| serve_socket(app2, p, id, socket)))
 }
@@ -575,7 +577,6 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
     let bytes = app.metrics.bytes_of("ws");
     let per_s = NonZeroU32::new(app.config.limits.ws_messages_per_s).unwrap_or(NonZeroU32::MIN);
     let burst = NonZeroU32::new(per_s.get().saturating_mul(2)).unwrap_or(per_s);
-    let limiter = RateLimiter::direct(Quota::per_second(per_s).allow_burst(burst));
     let write_timeout = Duration::from_secs_f32(app.config.limits.max_behind_s);
     let ack = pb::ServerMessage {
         message: Some(pb::server_message::Message::Ack(sub.ack.clone())),
@@ -587,6 +588,53 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
     {
         return;
     }
+    // The reader runs on its own task: polling a fresh `recv` between every write would
+    // re-arm (and zero) the read buffer once per frame.
+    let (mut sink, mut stream) = futures_util::StreamExt::split(socket);
+    let (ended_tx, mut ended) = tokio::sync::oneshot::channel::<Option<(u32, String)>>();
+    let control = sub.control.clone();
+    let app_r = app.clone();
+    let reader = tokio::spawn(async move {
+        let limiter = RateLimiter::direct(Quota::per_second(per_s).allow_burst(burst));
+        let verdict = loop {
+            let m = match futures_util::StreamExt::next(&mut stream).await {
+                None => break None,
+                Some(Err(e)) => break Some(read_error(&e)),
+                Some(Ok(m)) => m,
+            };
+            if matches!(m, Message::Close(_)) {
+                break None;
+            }
+            if limiter.check().is_err() {
+                app_r.metrics.count_close("rate_limited");
+                break Some((close_code::POLICY, "too many messages per second".to_owned()));
+            }
+            match client_message(&m) {
+                Ok(Some(pb::ClientMessage {
+                    message: Some(pb::client_message::Message::Resync(_)),
+                })) => control.resync.store(true, std::sync::atomic::Ordering::Relaxed),
+                Ok(Some(_)) => {
+                    break Some((
+                        close_code::PROTOCOL,
+                        "already subscribed; only `resync` may follow".to_owned(),
+                    ));
+                }
+                Ok(None) => {}
+                Err(e) => break Some(e),
+            }
+        };
+        let _ = ended_tx.send(verdict);
+    });
+    let close_frame = |code: u32, reason: &str| {
+        let mut reason = reason.to_owned();
+        while reason.len() > 120 {
+            reason.pop();
+        }
+        Message::Close(Some(CloseFrame {
+            code: code as u16,
+            reason: reason.into(),
+        }))
+    };
     loop {
         tokio::select! {
             batch = sub.rx.recv() => {
@@ -595,56 +643,44 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
                     for m in &batch {
                         let b = m.encode_to_vec();
                         bytes.inc_by(b.len() as u64);
-                        socket.feed(Message::Binary(b.into())).await?;
+                        sink.feed(Message::Binary(b.into())).await?;
                     }
-                    socket.flush().await
+                    sink.flush().await
                 };
                 match tokio::time::timeout(write_timeout, send).await {
                     Ok(Ok(())) => {}
-                    Ok(Err(_)) => return,
+                    Ok(Err(_)) => {
+                        reader.abort();
+                        return;
+                    }
                     Err(_) => {
                         app.metrics.count_close("write_timeout");
+                        reader.abort();
                         return;
                     }
                 }
             }
-            msg = socket.recv() => {
-                let m = match msg {
-                    None => return,
-                    Some(Err(e)) => {
-                        let (c, r) = read_error(&e);
-                        return close(&mut socket, c, &r).await;
-                    }
-                    Some(Ok(m)) => m,
-                };
-                if matches!(m, Message::Close(_)) {
-                    return;
+            verdict = &mut ended => {
+                if let Ok(Some((code, reason))) = verdict {
+                    let _ = sink.send(close_frame(code, &reason)).await;
                 }
-                if limiter.check().is_err() {
-                    app.metrics.count_close("rate_limited");
-                    return close(&mut socket, close_code::POLICY, "too many messages per second").await;
-                }
-                match client_message(&m) {
-                    Ok(Some(pb::ClientMessage { message: Some(pb::client_message::Message::Resync(_)) })) => {
-                        sub.control.resync.store(true, std::sync::atomic::Ordering::Relaxed);
-                    }
-                    Ok(Some(_)) => {
-                        return close(&mut socket, close_code::PROTOCOL, "already subscribed; only `resync` may follow").await;
-                    }
-                    Ok(None) => {}
-                    Err((c, r)) => return close(&mut socket, c, &r).await,
-                }
+                return;
             }
         }
     }
+    reader.abort();
     match sub.control.close_reason() {
         Some(c) => {
             let m = pb::ServerMessage {
                 message: Some(pb::server_message::Message::Close(c.clone())),
             };
-            let _ = socket.send(Message::Binary(m.encode_to_vec().into())).await;
-            close(&mut socket, c.code, &c.reason).await;
+            let _ = sink.send(Message::Binary(m.encode_to_vec().into())).await;
+            let _ = sink.send(close_frame(c.code, &c.reason)).await;
         }
-        None => close(&mut socket, close_code::INTERNAL, "the stream ended").await,
+        None => {
+            let _ = sink
+                .send(close_frame(close_code::INTERNAL, "the stream ended"))
+                .await;
+        }
     }
 }

@@ -65,7 +65,7 @@ impl Default for Metrics {
     fn default() -> Self {
         let mut registry = Registry::with_prefix("rigstream");
         let m = Metrics {
-            tick_seconds: Histogram::new(exponential_buckets(0.000_05, 2.0, 16)),
+            tick_seconds: Histogram::new(exponential_buckets(0.000_05, 1.25, 44)),
             tick_overruns: Counter::default(),
             scenes: Gauge::default(),
             characters: Gauge::default(),

@@ -12,6 +12,7 @@ use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 use prost::Message;
+use rayon::prelude::*;
 use rigstream_anim::Transform;
 use rigstream_anim::glam::Vec3;
 use rigstream_codec::{
@@ -366,7 +367,7 @@ fn load_scenario(library: &AssetLibrary, tenant: &str, text: &str) -> Result<Loa
         resolved.borrow_mut().insert(file.to_owned(), imported);
         Ok(asset)
     };
-    let scenario = Scenario::from_str_with(text, Path::new(SCENE_PATH), 1, &resolve)
+    let scenario = Scenario::from_str_with(text, Path::new(SCENE_PATH), 0, &resolve)
         .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
     let resolved = resolved.into_inner();
     let mut assets = HashMap::new();
@@ -1220,16 +1221,27 @@ impl Actor {
                 self.subs[si].fresh.clear();
             }
             let world = &self.sim.runner.scenario.world;
-            let desired: Vec<u32> = world
-                .characters()
-                .iter()
-                .filter(|c| match &self.subs[si].filter {
-                    Filter::All => true,
-                    Filter::Ids(ids) => ids.contains(&c.id),
-                    Filter::Sphere(center, r) => c.world.translation.distance(*center) <= *r,
-                })
-                .map(|c| c.id)
-                .collect();
+            // A list of ids is looked up (O(k log n)), not matched against every character.
+            let desired: Vec<u32> = match &self.subs[si].filter {
+                Filter::Ids(ids) => ids
+                    .iter()
+                    .copied()
+                    .filter(|&id| world.character(id).is_some())
+                    .collect(),
+                filter => world
+                    .characters()
+                    .iter()
+                    .filter(|c| match filter {
+                        Filter::Sphere(center, r) => c.world.translation.distance(*center) <= *r,
+                        _ => true,
+                    })
+                    .map(|c| c.id)
+                    .collect(),
+            };
+            if desired.len() == sub.len() && desired.iter().all(|id| sub.contains_key(id)) {
+                self.subs[si].members = sub;
+                continue;
+            }
             let desired_set: BTreeSet<u32> = desired.iter().copied().collect();
             let gone: Vec<u32> = sub
                 .keys()
@@ -1269,20 +1281,27 @@ impl Actor {
             self.subs[si].members = sub;
         }
         // Encode once per chain.
+        // Characters are independent: their chains encode in parallel.
         let world = &self.sim.runner.scenario.world;
-        for (id, chains) in &mut self.chains {
-            let Some(c) = world.character(*id) else {
-                continue;
-            };
-            let pose = PoseRef {
-                world: c.world,
-                local: &c.pose,
-                morph: &c.morph,
-                physics: c.physics_weight,
-            };
-            if let Err(e) = chains.encode_tick(tick, &pose) {
-                tracing::error!(scene = %self.id, character = id, "encode failed: {e}");
-            }
+        let failed: Vec<(u32, String)> = self
+            .chains
+            .par_iter_mut()
+            .filter_map(|(id, chains)| {
+                let c = world.character(*id)?;
+                let pose = PoseRef {
+                    world: c.world,
+                    local: &c.pose,
+                    morph: &c.morph,
+                    physics: c.physics_weight,
+                };
+                chains
+                    .encode_tick(tick, &pose)
+                    .err()
+                    .map(|e| (*id, e.to_string()))
+            })
+            .collect();
+        for (id, e) in failed {
+            tracing::error!(scene = %self.id, character = id, "encode failed: {e}");
         }
         self.fan_out(tick, false);
     }
@@ -1341,7 +1360,7 @@ impl Actor {
             let mut bytes = 0usize;
             let mut deferred = Vec::new();
             for (&id, key) in &s.members {
-                let Some(chain) = self.chains.get_mut(&id).and_then(|c| c.chain(key).ok()) else {
+                let Some(chain) = self.chains.get_mut(&id).and_then(|c| c.get_mut(key)) else {
                     continue;
                 };
                 let fresh = s.fresh.contains(&id);
@@ -1388,7 +1407,7 @@ impl Actor {
                 bytes += payload.len() + 8;
                 frame.characters.push(pb::CharacterFrame {
                     character_id: u64::from(id),
-                    payload: payload.to_vec(),
+                    payload,
                 });
             }
             for id in &deferred {
