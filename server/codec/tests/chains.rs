@@ -3,7 +3,6 @@
 
 mod common;
 
-
 use rigstream_anim::Transform;
 use rigstream_codec::{
     ChainKey, ChainSource, CharacterChains, DecodedPose, Decoder, ErrorStats, PoseRef, Profile,

@@ -98,7 +98,13 @@ fn now_ns() -> i64 {
 }
 
 /// A tiny HTTP/1.1 client for the JSON API and /metrics (one request per connection).
-async fn http(addr: &str, method: &str, path: &str, token: Option<&str>, body: &str) -> Result<(u16, String), BoxError> {
+async fn http(
+    addr: &str,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    body: &str,
+) -> Result<(u16, String), BoxError> {
     let mut s = tokio::net::TcpStream::connect(addr).await?;
     let mut req = format!(
         "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n",
@@ -115,7 +121,10 @@ async fn http(addr: &str, method: &str, path: &str, token: Option<&str>, body: &
     let text = String::from_utf8_lossy(&resp).into_owned();
     let (head, body) = text.split_once("\r\n\r\n").ok_or("no HTTP head")?;
     let status = head.split_whitespace().nth(1).ok_or("no status")?.parse()?;
-    let body = if head.to_ascii_lowercase().contains("transfer-encoding: chunked") {
+    let body = if head
+        .to_ascii_lowercase()
+        .contains("transfer-encoding: chunked")
+    {
         dechunk(body)
     } else {
         body.to_owned()
@@ -143,7 +152,11 @@ fn histogram(metrics: &str, name: &str) -> Vec<(f64, f64)> {
         .filter(|l| l.starts_with(&format!("{name}_bucket{{")))
         .filter_map(|l| {
             let le = l.split("le=\"").nth(1)?.split('"').next()?;
-            let le = if le == "+Inf" { f64::INFINITY } else { le.parse().ok()? };
+            let le = if le == "+Inf" {
+                f64::INFINITY
+            } else {
+                le.parse().ok()?
+            };
             Some((le, l.rsplit(' ').next()?.parse().ok()?))
         })
         .collect()
@@ -162,7 +175,12 @@ fn counter(metrics: &str, name: &str) -> f64 {
 fn quantile(before: &[(f64, f64)], after: &[(f64, f64)], q: f64) -> f64 {
     let d: Vec<(f64, f64)> = after
         .iter()
-        .map(|&(le, c)| (le, c - before.iter().find(|b| b.0 == le).map_or(0.0, |b| b.1)))
+        .map(|&(le, c)| {
+            (
+                le,
+                c - before.iter().find(|b| b.0 == le).map_or(0.0, |b| b.1),
+            )
+        })
         .collect();
     let total = d.last().map_or(0.0, |x| x.1);
     if total <= 0.0 {
@@ -175,7 +193,11 @@ fn quantile(before: &[(f64, f64)], after: &[(f64, f64)], q: f64) -> f64 {
             if le.is_infinite() {
                 return lo.0;
             }
-            let f = if c > lo.1 { (want - lo.1) / (c - lo.1) } else { 1.0 };
+            let f = if c > lo.1 {
+                (want - lo.1) / (c - lo.1)
+            } else {
+                1.0
+            };
             return lo.0 + f * (le - lo.0);
         }
         lo = (le, c);
@@ -205,7 +227,13 @@ async fn start_server(bin: &PathBuf, args: &Args) -> Result<Target, BoxError> {
     let data = std::env::temp_dir().join(format!("rigstream-loadgen-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&data);
     std::fs::create_dir_all(&data)?;
-    let max_chars = args.sweep.iter().copied().max().unwrap_or(args.characters).max(1);
+    let max_chars = args
+        .sweep
+        .iter()
+        .copied()
+        .max()
+        .unwrap_or(args.characters)
+        .max(1);
     std::fs::write(
         data.join("loadgen.toml"),
         format!(
@@ -217,7 +245,13 @@ async fn start_server(bin: &PathBuf, args: &Args) -> Result<Target, BoxError> {
     let assets = std::env::current_dir()?.join("assets");
     let mut child = tokio::process::Command::new(bin)
         .arg("serve")
-        .args(["--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0", "--no-demo"])
+        .args([
+            "--http",
+            "127.0.0.1:0",
+            "--grpc",
+            "127.0.0.1:0",
+            "--no-demo",
+        ])
         .arg("--data-dir")
         .arg(&data)
         .arg("--assets-dir")
@@ -230,10 +264,15 @@ async fn start_server(bin: &PathBuf, args: &Args) -> Result<Target, BoxError> {
         .spawn()?;
     let stdout = child.stdout.take().ok_or("no stdout")?;
     let mut lines = tokio::io::BufReader::new(stdout).lines();
-    let first = lines.next_line().await?.ok_or("the server printed nothing")?;
+    let first = lines
+        .next_line()
+        .await?
+        .ok_or("the server printed nothing")?;
     tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
     let v: serde_json::Value = serde_json::from_str(&first)?;
-    let token = std::fs::read_to_string(data.join("admin-token"))?.trim().to_owned();
+    let token = std::fs::read_to_string(data.join("admin-token"))?
+        .trim()
+        .to_owned();
     Ok(Target {
         http: v["http"].as_str().ok_or("no http")?.to_owned(),
         grpc: v["grpc"].as_str().ok_or("no grpc")?.to_owned(),
@@ -282,7 +321,10 @@ async fn subscriber(
         latency_us: Some(hist()),
         ..Default::default()
     };
-    let r = run_subscriber(&t, &transport, req, decode, &measuring, &stop, start, &mut st).await;
+    let r = run_subscriber(
+        &t, &transport, req, decode, &measuring, &stop, start, &mut st,
+    )
+    .await;
     if let Err(e) = r {
         st.errors += 1;
         st.first_error.get_or_insert(e.to_string());
@@ -305,59 +347,67 @@ async fn run_subscriber(
     let mut decoders: BTreeMap<u64, rigstream_codec::Decoder> = BTreeMap::new();
     let mut last_tick: Option<u64> = None;
     let rate = u64::from(req.rate_divisor.max(1));
-    let mut handle = |m: pb::ServerMessage, size: usize, st: &mut SubStats| -> Result<(), BoxError> {
-        use pb::server_message::Message as M;
-        match m.message {
-            Some(M::CharacterAdded(a)) if decode => {
-                let sk = a.skeleton.ok_or("character without skeleton")?;
-                let mut r = rigstream_codec::bytes::ByteReader::new(&sk.codec_layout);
-                let layout = rigstream_codec::Layout::read(&mut r)?;
-                decoders.insert(a.character_id, rigstream_codec::Decoder::new(Arc::new(layout)));
-            }
-            Some(M::Frame(f)) => {
-                let lat = (now_ns() - f.server_time_unix_ns).max(1) as u64 / 1000;
-                if let Some(prev) = last_tick
-                    && f.tick != prev + rate * (f.skipped_ticks + 1)
-                    && f.tick > prev
-                    && f.skipped_ticks == 0
-                {
-                    return Err(format!("tick {} after {prev} without skipped ticks", f.tick).into());
+    let mut handle =
+        |m: pb::ServerMessage, size: usize, st: &mut SubStats| -> Result<(), BoxError> {
+            use pb::server_message::Message as M;
+            match m.message {
+                Some(M::CharacterAdded(a)) if decode => {
+                    let sk = a.skeleton.ok_or("character without skeleton")?;
+                    let mut r = rigstream_codec::bytes::ByteReader::new(&sk.codec_layout);
+                    let layout = rigstream_codec::Layout::read(&mut r)?;
+                    decoders.insert(
+                        a.character_id,
+                        rigstream_codec::Decoder::new(Arc::new(layout)),
+                    );
                 }
-                last_tick = Some(f.tick);
-                if f.characters.iter().any(|c| c.payload.is_empty()) {
-                    return Err("an empty payload".into());
-                }
-                if decode {
-                    for c in &f.characters {
-                        let d = decoders.get_mut(&c.character_id).ok_or("frame before CharacterAdded")?;
-                        d.decode(f.tick, &c.payload)?;
+                Some(M::Frame(f)) => {
+                    let lat = (now_ns() - f.server_time_unix_ns).max(1) as u64 / 1000;
+                    if let Some(prev) = last_tick
+                        && f.tick != prev + rate * (f.skipped_ticks + 1)
+                        && f.tick > prev
+                        && f.skipped_ticks == 0
+                    {
+                        return Err(
+                            format!("tick {} after {prev} without skipped ticks", f.tick).into(),
+                        );
                     }
-                    for r in &f.removed_characters {
-                        decoders.remove(r);
-                    }
-                }
-                if measuring.load(Ordering::Relaxed) {
-                    st.frames += 1;
-                    st.bytes += size as u64;
-                    st.skipped += f.skipped_ticks;
-                    if f.skipped_ticks > 0 {
-                        st.resyncs += 1;
+                    last_tick = Some(f.tick);
+                    if f.characters.iter().any(|c| c.payload.is_empty()) {
+                        return Err("an empty payload".into());
                     }
                     if decode {
-                        st.decoded_frames += 1;
+                        for c in &f.characters {
+                            let d = decoders
+                                .get_mut(&c.character_id)
+                                .ok_or("frame before CharacterAdded")?;
+                            d.decode(f.tick, &c.payload)?;
+                        }
+                        for r in &f.removed_characters {
+                            decoders.remove(r);
+                        }
                     }
-                    if let Some(h) = st.latency_us.as_mut() {
-                        let _ = h.record(lat);
+                    if measuring.load(Ordering::Relaxed) {
+                        st.frames += 1;
+                        st.bytes += size as u64;
+                        st.skipped += f.skipped_ticks;
+                        if f.skipped_ticks > 0 {
+                            st.resyncs += 1;
+                        }
+                        if decode {
+                            st.decoded_frames += 1;
+                        }
+                        if let Some(h) = st.latency_us.as_mut() {
+                            let _ = h.record(lat);
+                        }
+                        let sec = start.elapsed().as_secs();
+                        let _ = st.per_second.entry(sec).or_insert_with(hist).record(lat);
                     }
-                    let sec = start.elapsed().as_secs();
-                    let _ = st.per_second.entry(sec).or_insert_with(hist).record(lat);
                 }
+                Some(M::Close(c)) => return Err(format!("closed {}: {}", c.code, c.reason).into()),
+                _ => {}
             }
-            Some(M::Close(c)) => return Err(format!("closed {}: {}", c.code, c.reason).into()),
-            _ => {}
-        }
-        Ok(())
-    };
+            Ok(())
+        };
     if transport == "grpc" {
         let ch = tonic::transport::Endpoint::from_shared(format!("http://{grpc}"))?
             .connect()
@@ -383,26 +433,56 @@ async fn run_subscriber(
         }
         return Ok(());
     }
-    let mut rq = tokio_tungstenite::tungstenite::client::IntoClientRequest::into_client_request(format!(
-        "ws://{http}/v1/scenes/{}/stream",
-        req.scene_id
-    ))?;
+    let mut rq = tokio_tungstenite::tungstenite::client::IntoClientRequest::into_client_request(
+        format!("ws://{http}/v1/scenes/{}/stream", req.scene_id),
+    )?;
     rq.headers_mut()
         .insert("authorization", format!("Bearer {token}").parse()?);
     let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default()
         .max_message_size(Some(64 << 20));
     let (mut ws, _) = tokio_tungstenite::connect_async_with_config(rq, Some(config), true).await?;
+    let mut last_seen: Option<u64> = None;
     let sub = pb::ClientMessage {
         message: Some(pb::client_message::Message::Subscribe(req)),
     };
-    ws.send(tokio_tungstenite::tungstenite::Message::Binary(sub.encode_to_vec().into()))
-        .await?;
+    ws.send(tokio_tungstenite::tungstenite::Message::Binary(
+        sub.encode_to_vec().into(),
+    ))
+    .await?;
     while !stop.load(Ordering::Relaxed) {
         match tokio::time::timeout(Duration::from_secs(1), ws.next()).await {
             Err(_) => continue,
             Ok(None) => return Err("the WebSocket ended".into()),
             Ok(Some(m)) => match m? {
                 tokio_tungstenite::tungstenite::Message::Binary(b) => {
+                    if !decode && let Some((tick, sent, skipped, chars)) = scan_frame(&b) {
+                        // Checked by sequence and size only.
+                        if chars == 0 && skipped == 0 && last_seen.is_some() {
+                            return Err("a frame without characters".into());
+                        }
+                        if let Some(prev) = last_seen
+                            && skipped == 0
+                            && tick != prev + rate
+                        {
+                            return Err(
+                                format!("tick {tick} after {prev} without skipped ticks").into()
+                            );
+                        }
+                        last_seen = Some(tick);
+                        if measuring.load(Ordering::Relaxed) {
+                            let lat = (now_ns() - sent).max(1) as u64 / 1000;
+                            st.frames += 1;
+                            st.bytes += b.len() as u64;
+                            st.skipped += skipped;
+                            st.resyncs += u64::from(skipped > 0);
+                            if let Some(h) = st.latency_us.as_mut() {
+                                let _ = h.record(lat);
+                            }
+                            let sec = start.elapsed().as_secs();
+                            let _ = st.per_second.entry(sec).or_insert_with(hist).record(lat);
+                        }
+                        continue;
+                    }
                     let m = pb::ServerMessage::decode(b.as_ref())?;
                     handle(m, b.len(), st)?;
                 }
@@ -415,6 +495,66 @@ async fn run_subscriber(
     }
     let _ = ws.close(None).await;
     Ok(())
+}
+
+/// What a frame check needs, read from an encoded `ServerMessage` without materialising
+/// it: `(tick, server_time_unix_ns, skipped_ticks, characters)` of a `Frame`, or `None` for
+/// other messages. Protobuf wire format: field 3 of `ServerMessage`, fields 2, 4, 5 and 8 of
+/// `Frame`.
+fn scan_frame(b: &[u8]) -> Option<(u64, i64, u64, usize)> {
+    fn varint(b: &[u8], i: &mut usize) -> Option<u64> {
+        let mut v = 0u64;
+        for shift in (0..64).step_by(7) {
+            let byte = *b.get(*i)?;
+            *i += 1;
+            v |= u64::from(byte & 0x7f) << shift;
+            if byte & 0x80 == 0 {
+                return Some(v);
+            }
+        }
+        None
+    }
+    fn skip(b: &[u8], i: &mut usize, wire: u64) -> Option<()> {
+        match wire {
+            0 => varint(b, i).map(|_| ()),
+            1 => (*i + 8 <= b.len()).then(|| *i += 8),
+            2 => {
+                let n = varint(b, i)? as usize;
+                (*i + n <= b.len()).then(|| *i += n)
+            }
+            5 => (*i + 4 <= b.len()).then(|| *i += 4),
+            _ => None,
+        }
+    }
+    let mut i = 0;
+    while i < b.len() {
+        let key = varint(b, &mut i)?;
+        if key == (3 << 3 | 2) {
+            let n = varint(b, &mut i)? as usize;
+            let f = b.get(i..i + n)?;
+            let (mut j, mut out) = (0, (0u64, 0i64, 0u64, 0usize));
+            while j < f.len() {
+                let k = varint(f, &mut j)?;
+                match k {
+                    0x10 => out.0 = varint(f, &mut j)?,
+                    0x20 => out.1 = varint(f, &mut j)? as i64,
+                    0x40 => out.2 = varint(f, &mut j)?,
+                    0x2a => {
+                        out.3 += 1;
+                        skip(f, &mut j, 2)?;
+                    }
+                    _ => skip(f, &mut j, k & 7)?,
+                }
+            }
+            return Some(out);
+        }
+        skip(b, &mut i, key & 7)?;
+    }
+    None
+}
+
+fn self_cpu_seconds() -> Option<f64> {
+    cpu_seconds(std::process::id())
 }
 
 /// The summary of one run.
@@ -447,6 +587,7 @@ struct RunSummary {
     first_error: Option<String>,
     decoded_frames: u64,
     server_cpu_cores: Option<f64>,
+    loadgen_cpu_cores: Option<f64>,
     latency_p99_per_second_ms: Vec<f64>,
 }
 
@@ -469,9 +610,17 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
     let n = scene_characters(t, &scene).await?;
     // Idle baseline: the same scene, no subscribers.
     tokio::time::sleep(Duration::from_secs_f64(args.warmup)).await;
-    let (m0, c0, w0) = (metrics(t).await?, t.pid.and_then(cpu_seconds), Instant::now());
+    let (m0, c0, w0) = (
+        metrics(t).await?,
+        t.pid.and_then(cpu_seconds),
+        Instant::now(),
+    );
     tokio::time::sleep(Duration::from_secs_f64(args.seconds / 2.0)).await;
-    let (m1, c1, w1) = (metrics(t).await?, t.pid.and_then(cpu_seconds), Instant::now());
+    let (m1, c1, w1) = (
+        metrics(t).await?,
+        t.pid.and_then(cpu_seconds),
+        Instant::now(),
+    );
     let (h0, h1) = (
         histogram(&m0, "rigstream_tick_duration_seconds"),
         histogram(&m1, "rigstream_tick_duration_seconds"),
@@ -483,7 +632,9 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
         "raw" => pb::Profile::Raw,
         _ => pb::Profile::Preview,
     } as i32;
-    let every = (1.0 / args.decode_fraction.clamp(1e-6, 1.0)).round().max(1.0) as usize;
+    let every = (1.0 / args.decode_fraction.clamp(1e-6, 1.0))
+        .round()
+        .max(1.0) as usize;
     let measuring = Arc::new(AtomicBool::new(false));
     let stop = Arc::new(AtomicBool::new(false));
     let shared = Arc::new((t.http.clone(), t.grpc.clone(), t.token.clone()));
@@ -493,7 +644,9 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
         let ids: Vec<u64> = if args.interest == 0 || args.interest >= n {
             Vec::new()
         } else {
-            (0..args.interest).map(|k| ((i * args.interest + k) % n) as u64).collect()
+            (0..args.interest)
+                .map(|k| ((i * args.interest + k) % n) as u64)
+                .collect()
         };
         let req = pb::SubscribeRequest {
             scene_id: scene.clone(),
@@ -516,12 +669,22 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
         }
     }
     tokio::time::sleep(Duration::from_secs_f64(args.warmup)).await;
-    let (m2, c2, w2) = (metrics(t).await?, t.pid.and_then(cpu_seconds), Instant::now());
+    let (m2, c2, w2) = (
+        metrics(t).await?,
+        t.pid.and_then(cpu_seconds),
+        Instant::now(),
+    );
+    let l2 = self_cpu_seconds();
     measuring.store(true, Ordering::Relaxed);
     let measure_start = start.elapsed().as_secs();
     tokio::time::sleep(Duration::from_secs_f64(args.seconds)).await;
     measuring.store(false, Ordering::Relaxed);
-    let (m3, c3, w3) = (metrics(t).await?, t.pid.and_then(cpu_seconds), Instant::now());
+    let (m3, c3, w3) = (
+        metrics(t).await?,
+        t.pid.and_then(cpu_seconds),
+        Instant::now(),
+    );
+    let l3 = self_cpu_seconds();
     stop.store(true, Ordering::Relaxed);
     let mut all = SubStats {
         latency_us: Some(hist()),
@@ -552,8 +715,19 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
     let secs = (w3 - w2).as_secs_f64();
     let lat = all.latency_us.as_ref().ok_or("no histogram")?;
     let ms = |us: u64| us as f64 / 1000.0;
-    let _ = http(&t.http, "DELETE", &format!("/v1/scenes/{scene}"), Some(&t.token), "").await;
-    let per_sub = if args.interest == 0 { n } else { args.interest.min(n) };
+    let _ = http(
+        &t.http,
+        "DELETE",
+        &format!("/v1/scenes/{scene}"),
+        Some(&t.token),
+        "",
+    )
+    .await;
+    let per_sub = if args.interest == 0 {
+        n
+    } else {
+        args.interest.min(n)
+    };
     let _ = per_sub;
     Ok(RunSummary {
         characters: n,
@@ -579,11 +753,13 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
         resyncs: all.resyncs,
         server_frames_dropped: counter(&m3, "rigstream_frames_dropped_total")
             - counter(&m2, "rigstream_frames_dropped_total"),
-        server_resyncs: counter(&m3, "rigstream_resyncs_total") - counter(&m2, "rigstream_resyncs_total"),
+        server_resyncs: counter(&m3, "rigstream_resyncs_total")
+            - counter(&m2, "rigstream_resyncs_total"),
         errors: all.errors,
         first_error: all.first_error,
         decoded_frames: all.decoded_frames,
         server_cpu_cores: c2.zip(c3).map(|(a, b)| (b - a) / secs),
+        loadgen_cpu_cores: l2.zip(l3).map(|(a, b)| (b - a) / secs),
         latency_p99_per_second_ms: all
             .per_second
             .range(measure_start..)
@@ -593,7 +769,14 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
 }
 
 async fn scene_characters(t: &Target, scene: &str) -> Result<usize, BoxError> {
-    let (_, v) = http(&t.http, "GET", &format!("/v1/scenes/{scene}"), Some(&t.token), "").await?;
+    let (_, v) = http(
+        &t.http,
+        "GET",
+        &format!("/v1/scenes/{scene}"),
+        Some(&t.token),
+        "",
+    )
+    .await?;
     let v: serde_json::Value = serde_json::from_str(&v)?;
     Ok(v["characterCount"].as_u64().unwrap_or(0) as usize)
 }
@@ -618,17 +801,28 @@ fn plot(path: &PathBuf, runs: &[RunSummary]) -> Result<(), BoxError> {
             .x_label_area_size(35)
             .y_label_area_size(55)
             .build_cartesian_2d(0f64..(ys.len().max(1) as f64), 0f64..top)?;
-        chart.configure_mesh().x_desc("second").y_desc("ms").draw()?;
         chart
-            .draw_series(LineSeries::new(ys.iter().enumerate().map(|(i, y)| (i as f64, *y)), &BLUE))?
+            .configure_mesh()
+            .x_desc("second")
+            .y_desc("ms")
+            .draw()?;
+        chart
+            .draw_series(LineSeries::new(
+                ys.iter().enumerate().map(|(i, y)| (i as f64, *y)),
+                &BLUE,
+            ))?
             .label("latency p99")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE));
-        chart.draw_series(LineSeries::new(
-            [(0.0, r.tick_p99_ms), (ys.len().max(1) as f64, r.tick_p99_ms)],
-            &RED,
-        ))?
-        .label("tick p99")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED));
+        chart
+            .draw_series(LineSeries::new(
+                [
+                    (0.0, r.tick_p99_ms),
+                    (ys.len().max(1) as f64, r.tick_p99_ms),
+                ],
+                &RED,
+            ))?
+            .label("tick p99")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED));
         chart.configure_series_labels().border_style(BLACK).draw()?;
     } else {
         let xmax = runs.iter().map(|r| r.characters).max().unwrap_or(1) as f64 * 1.05;
@@ -649,18 +843,29 @@ fn plot(path: &PathBuf, runs: &[RunSummary]) -> Result<(), BoxError> {
             .x_label_area_size(35)
             .y_label_area_size(55)
             .build_cartesian_2d(0f64..xmax, 0f64..top)?;
-        chart.configure_mesh().x_desc("characters").y_desc("ms").draw()?;
-        let series: [(&str, RGBColor, fn(&RunSummary) -> f64); 3] = [
+        chart
+            .configure_mesh()
+            .x_desc("characters")
+            .y_desc("ms")
+            .draw()?;
+        type Series<'a> = (&'a str, RGBColor, fn(&RunSummary) -> f64);
+        let series: [Series; 3] = [
             ("tick p99", RED, |r| r.tick_p99_ms),
             ("idle tick p99", GREEN, |r| r.idle_tick_p99_ms),
             ("latency p99", BLUE, |r| r.latency_p99_ms),
         ];
         for (name, color, f) in series {
             chart
-                .draw_series(LineSeries::new(runs.iter().map(|r| (r.characters as f64, f(r))), color))?
+                .draw_series(LineSeries::new(
+                    runs.iter().map(|r| (r.characters as f64, f(r))),
+                    color,
+                ))?
                 .label(name)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color));
-            chart.draw_series(runs.iter().map(|r| Circle::new((r.characters as f64, f(r)), 3, color.filled())))?;
+            chart.draw_series(
+                runs.iter()
+                    .map(|r| Circle::new((r.characters as f64, f(r)), 3, color.filled())),
+            )?;
         }
         chart
             .draw_series(LineSeries::new([(0.0, 16.7), (xmax, 16.7)], BLACK.mix(0.4)))?
@@ -682,26 +887,40 @@ async fn run(args: Args) -> Result<(), BoxError> {
     let target = match &args.serve {
         Some(bin) => start_server(bin, &args).await?,
         None => Target {
-            http: args.http.clone().ok_or("give --serve BIN or --http/--grpc/--token")?,
+            http: args
+                .http
+                .clone()
+                .ok_or("give --serve BIN or --http/--grpc/--token")?,
             grpc: args.grpc.clone().ok_or("--grpc is required with --http")?,
-            token: args.token.clone().ok_or("--token is required with --http")?,
+            token: args
+                .token
+                .clone()
+                .ok_or("--token is required with --http")?,
             pid: args.server_pid,
             _child: None,
             _data: None,
         },
     };
     for (a, what) in [(&target.http, "http"), (&target.grpc, "grpc")] {
-        let ip: std::net::SocketAddr = a.parse().map_err(|_| format!("--{what} {a} is not host:port"))?;
+        let ip: std::net::SocketAddr = a
+            .parse()
+            .map_err(|_| format!("--{what} {a} is not host:port"))?;
         if !ip.ip().is_loopback() {
-            return Err(format!("--{what} {a}: rigstream-loadgen only loads loopback servers").into());
+            return Err(
+                format!("--{what} {a}: rigstream-loadgen only loads loopback servers").into(),
+            );
         }
     }
-    let sizes = if args.sweep.is_empty() { vec![args.characters] } else { args.sweep.clone() };
+    let sizes = if args.sweep.is_empty() {
+        vec![args.characters]
+    } else {
+        args.sweep.clone()
+    };
     let mut runs = Vec::new();
     for n in sizes {
         let r = one_run(&target, &args, n).await?;
         println!(
-            "{:>6} characters, {:>5} {} subscribers × {}: tick p50/p99 {:.2}/{:.2} ms (idle {:.2}/{:.2}), latency p50/p99 {:.2}/{:.2} ms, {:.0} frames/s of {:.0}, {:.1} MB/s, skipped {}, resyncs {}, errors {}, server CPU {} (idle {})",
+            "{:>6} characters, {:>5} {} subscribers × {}: tick p50/p99 {:.2}/{:.2} ms (idle {:.2}/{:.2}), latency p50/p99 {:.2}/{:.2} ms, {:.0} frames/s of {:.0}, {:.1} MB/s, skipped {}, resyncs {}, errors {}, server CPU {} (idle {}), loadgen CPU {}",
             r.characters,
             r.subscribers,
             r.transport,
@@ -718,8 +937,12 @@ async fn run(args: Args) -> Result<(), BoxError> {
             r.skipped_ticks,
             r.resyncs,
             r.errors,
-            r.server_cpu_cores.map_or("?".into(), |c| format!("{c:.2} cores")),
-            r.idle_server_cpu_cores.map_or("?".into(), |c| format!("{c:.2}")),
+            r.server_cpu_cores
+                .map_or("?".into(), |c| format!("{c:.2} cores")),
+            r.idle_server_cpu_cores
+                .map_or("?".into(), |c| format!("{c:.2}")),
+            r.loadgen_cpu_cores
+                .map_or("?".into(), |c| format!("{c:.2}")),
         );
         if let Some(e) = &r.first_error {
             println!("  first error: {e}");
@@ -727,7 +950,10 @@ async fn run(args: Args) -> Result<(), BoxError> {
         runs.push(r);
     }
     if let Some(p) = &args.out {
-        std::fs::write(p, serde_json::to_string_pretty(&serde_json::json!({ "runs": runs }))?)?;
+        std::fs::write(
+            p,
+            serde_json::to_string_pretty(&serde_json::json!({ "runs": runs }))?,
+        )?;
     }
     if let Some(p) = &args.plot {
         plot(p, &runs)?;
@@ -747,7 +973,10 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::SUCCESS;
         }
     };
-    let rt = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(r) => r,
         Err(e) => {
             eprintln!("rigstream-loadgen: {e}");
@@ -760,5 +989,48 @@ fn main() -> std::process::ExitCode {
             eprintln!("rigstream-loadgen: {e}");
             std::process::ExitCode::from(1)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_frame_scan_reads_what_prost_encodes() {
+        let m = pb::ServerMessage {
+            message: Some(pb::server_message::Message::Frame(pb::Frame {
+                scene_id: "sc_1".into(),
+                tick: 123_456,
+                sim_time_s: 2.5,
+                server_time_unix_ns: 1_765_000_000_123_456_789,
+                characters: (0..7)
+                    .map(|i| pb::CharacterFrame {
+                        character_id: i,
+                        payload: vec![1, 2, 3].into(),
+                    })
+                    .collect(),
+                skipped_ticks: 4,
+                ..Default::default()
+            })),
+        };
+        let b = m.encode_to_vec();
+        assert_eq!(
+            scan_frame(&b),
+            Some((123_456, 1_765_000_000_123_456_789, 4, 7))
+        );
+        let ack = pb::ServerMessage {
+            message: Some(pb::server_message::Message::Ack(pb::SubscribeAck::default())),
+        };
+        assert_eq!(scan_frame(&ack.encode_to_vec()), None);
+        assert_eq!(scan_frame(&b[..b.len() - 2]), None, "truncated");
+    }
+
+    #[test]
+    fn quantiles_interpolate_inside_buckets() {
+        let before = vec![(0.001, 0.0), (0.002, 0.0), (f64::INFINITY, 0.0)];
+        let after = vec![(0.001, 50.0), (0.002, 100.0), (f64::INFINITY, 100.0)];
+        assert!((quantile(&before, &after, 0.5) - 0.001).abs() < 1e-12);
+        assert!((quantile(&before, &after, 0.75) - 0.0015).abs() < 1e-12);
     }
 }

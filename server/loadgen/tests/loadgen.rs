@@ -31,8 +31,22 @@ fn a_short_bounded_run_writes_json_and_a_plot() {
         .current_dir(&root)
         .arg("--serve")
         .arg(rigstream_bin())
-        .args(["--characters", "60", "--subscribers", "8", "--interest", "20"])
-        .args(["--seconds", "2", "--warmup", "0.5", "--decode-fraction", "0.25"])
+        .args([
+            "--characters",
+            "60",
+            "--subscribers",
+            "8",
+            "--interest",
+            "20",
+        ])
+        .args([
+            "--seconds",
+            "2",
+            "--warmup",
+            "0.5",
+            "--decode-fraction",
+            "0.25",
+        ])
         .arg("--out")
         .arg(&json)
         .arg("--plot")
@@ -40,7 +54,11 @@ fn a_short_bounded_run_writes_json_and_a_plot() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let r = &v["runs"][0];
     assert_eq!(r["characters"], 60);
@@ -54,10 +72,22 @@ fn a_short_bounded_run_writes_json_and_a_plot() {
     assert!(r["latency_p99_ms"].as_f64().unwrap() > 0.0);
     assert!(r["tick_p99_ms"].as_f64().unwrap() > 0.0);
     let svg = std::fs::read_to_string(&svg).unwrap();
-    assert!(svg.starts_with("<svg") && svg.contains("latency p99"), "an SVG plot");
+    assert!(
+        svg.starts_with("<svg") && svg.contains("latency p99"),
+        "an SVG plot"
+    );
     // Only loopback servers are loaded.
     let refused = Command::new(env!("CARGO_BIN_EXE_rigstream-loadgen"))
-        .args(["--http", "10.1.2.3:80", "--grpc", "10.1.2.3:81", "--token", "x", "--seconds", "1"])
+        .args([
+            "--http",
+            "10.1.2.3:80",
+            "--grpc",
+            "10.1.2.3:81",
+            "--token",
+            "x",
+            "--seconds",
+            "1",
+        ])
         .output()
         .unwrap();
     assert!(!refused.status.success());

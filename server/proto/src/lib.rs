@@ -28,7 +28,7 @@ mod tests {
                 server_time_unix_ns: 1_700_000_000_000_000_000,
                 characters: vec![CharacterFrame {
                     character_id: 7,
-                    payload: vec![0x11, 2, 3],
+                    payload: vec![0x11, 2, 3].into(),
                 }],
                 ..Default::default()
             })),

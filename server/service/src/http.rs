@@ -607,12 +607,17 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
             }
             if limiter.check().is_err() {
                 app_r.metrics.count_close("rate_limited");
-                break Some((close_code::POLICY, "too many messages per second".to_owned()));
+                break Some((
+                    close_code::POLICY,
+                    "too many messages per second".to_owned(),
+                ));
             }
             match client_message(&m) {
                 Ok(Some(pb::ClientMessage {
                     message: Some(pb::client_message::Message::Resync(_)),
-                })) => control.resync.store(true, std::sync::atomic::Ordering::Relaxed),
+                })) => control
+                    .resync
+                    .store(true, std::sync::atomic::Ordering::Relaxed),
                 Ok(Some(_)) => {
                     break Some((
                         close_code::PROTOCOL,
