@@ -1012,3 +1012,64 @@ fn tls_serves_https_and_grpc_with_the_configured_certificate() {
     assert_eq!(o.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&o.stderr).contains("tls_cert and tls_key go together"));
 }
+
+#[test]
+fn per_tenant_quotas_refuse_with_429() {
+    let data = data_dir("quota");
+    std::fs::write(
+        data.join("c.toml"),
+        "[limits]\nscenes_per_tenant = 2\ncharacters_per_tenant = 3\nsubscribers_per_tenant = 1\nupload_bytes_per_tenant = 1000\n",
+    )
+    .unwrap();
+    let cfg = data.join("c.toml");
+    let s = Server::start(&data, &["--no-demo", "--config", cfg.to_str().unwrap()]);
+    let t = s.admin.clone();
+    let scene = s.create_scene(&t, FOX); // 2 characters
+    let (st, v) = s.http(
+        "POST",
+        "/v1/scenes",
+        Some(&t),
+        Some(json!({ "scenario": FOX }).to_string().as_bytes()),
+    );
+    assert_eq!(st, 429, "2 + 2 characters pass the quota of 3: {v}");
+    assert!(
+        v["error"]["message"].as_str().unwrap().contains("quota"),
+        "{v}"
+    );
+    s.create_scene(&t, "tick_rate = 60\n");
+    let (st, v) = s.http("POST", "/v1/scenes", Some(&t), Some(b"{}"));
+    assert_eq!(st, 429, "a third scene: {v}");
+    let hash = s.state(&t, &scene)["characters"][0]["assetHash"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    s.post_ok(
+        &format!("/v1/scenes/{scene}/characters"),
+        &t,
+        json!({ "assetHash": hash }),
+    );
+    let (st, v) = s.http(
+        "POST",
+        &format!("/v1/scenes/{scene}/characters"),
+        Some(&t),
+        Some(json!({ "assetHash": hash }).to_string().as_bytes()),
+    );
+    assert_eq!(st, 429, "a fourth character: {v}");
+    let bvh = std::fs::read(common::root().join("assets/cmu_02_01_walk.bvh")).unwrap();
+    let (st, v) = s.http_with(
+        "POST",
+        "/v1/assets?name=walk.bvh",
+        Some(&t),
+        Some(&bvh),
+        &[("Content-Type", "application/octet-stream")],
+    );
+    assert_eq!(st, 429, "upload bytes: {v}");
+    let rt = runtime();
+    rt.block_on(async {
+        let mut first = s.ws(&scene, &t, pb::SubscribeRequest::default()).await;
+        ws_next(&mut first).await.unwrap();
+        let mut second = s.ws(&scene, &t, pb::SubscribeRequest::default()).await;
+        let closed = ws_next(&mut second).await.unwrap_err();
+        assert_eq!(closed.map(|c| c.0), Some(4429), "a second subscriber");
+    });
+}
