@@ -214,17 +214,28 @@ async fn delete_scene(
     done(&app, app.delete_scene(&p, &id).await)
 }
 
-async fn control_scene(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(id): Path<String>,
-    b: Result<Bytes, BytesRejection>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    let mut req: pb::SceneControlRequest = body(&app, b, "SceneControlRequest")?;
-    req.scene_id = id;
-    done(&app, app.control_scene(&p, req).await)
+/// A handler for `POST /v1/scenes/{id}/…` whose JSON body is `$ty` with the scene id taken
+/// from the path, answered by `App::$method`.
+macro_rules! scene_body_handler {
+    ($name:ident, $ty:ident, $method:ident) => {
+        async fn $name(
+            State(app): State<AppState>,
+            h: HeaderMap,
+            Path(id): Path<String>,
+            b: Result<Bytes, BytesRejection>,
+        ) -> ApiResult {
+            let p = principal(&app, &h)?;
+            let mut req: pb::$ty = body(&app, b, stringify!($ty))?;
+            req.scene_id = id;
+            done(&app, app.$method(&p, req).await)
+        }
+    };
 }
+
+scene_body_handler!(control_scene, SceneControlRequest, control_scene);
+scene_body_handler!(spawn, SpawnCharacterRequest, spawn);
+scene_body_handler!(commands, CommandRequest, commands);
+scene_body_handler!(run_scenario, RunScenarioRequest, run_scenario);
 
 #[derive(Debug, Deserialize)]
 struct TickQuery {
@@ -242,18 +253,6 @@ async fn scene_state(
     let Query(q) =
         q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
     done(&app, app.scene_state(&p, &id, q.tick).await)
-}
-
-async fn spawn(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(id): Path<String>,
-    b: Result<Bytes, BytesRejection>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    let mut req: pb::SpawnCharacterRequest = body(&app, b, "SpawnCharacterRequest")?;
-    req.scene_id = id;
-    done(&app, app.spawn(&p, req).await)
 }
 
 async fn despawn(
@@ -280,30 +279,6 @@ async fn despawn(
         )
         .await,
     )
-}
-
-async fn commands(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(id): Path<String>,
-    b: Result<Bytes, BytesRejection>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    let mut req: pb::CommandRequest = body(&app, b, "CommandRequest")?;
-    req.scene_id = id;
-    done(&app, app.commands(&p, req).await)
-}
-
-async fn run_scenario(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(id): Path<String>,
-    b: Result<Bytes, BytesRejection>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    let mut req: pb::RunScenarioRequest = body(&app, b, "RunScenarioRequest")?;
-    req.scene_id = id;
-    done(&app, app.run_scenario(&p, req).await)
 }
 
 async fn create_ticket(

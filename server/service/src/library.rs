@@ -94,6 +94,11 @@ impl AssetLibrary {
         })?;
         let asset = import_bytes(&row.name, &bytes, row.unit_scale, &self.limits)
             .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+        Ok(self.remember(row, asset))
+    }
+
+    /// Caches an import under its hash (the first import of a hash stays).
+    fn remember(&self, row: AssetRow, asset: Asset) -> Arc<Imported> {
         let description = skeleton_description(&row.hash, &asset);
         let imported = Arc::new(Imported {
             row,
@@ -103,17 +108,14 @@ impl AssetLibrary {
         self.cache
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .insert(imported.row.hash.clone(), imported.clone());
-        Ok(imported)
+            .entry(imported.row.hash.clone())
+            .or_insert_with(|| imported.clone());
+        imported
     }
 
-    /// An asset by hash, if the tenant may use it.
-    ///
-    /// # Errors
-    /// [`ServiceError::NotFound`].
-    pub fn get(&self, tenant: &str, hash: &str) -> Result<Arc<Imported>> {
-        let row = self
-            .store
+    /// The tenant's (or the public) row of an asset.
+    fn row(&self, tenant: &str, hash: &str) -> Result<AssetRow> {
+        self.store
             .assets_for(tenant)?
             .into_iter()
             .find(|r| r.hash == hash)
@@ -121,8 +123,15 @@ impl AssetLibrary {
                 ServiceError::NotFound(format!(
                     "no asset {hash} for this tenant; GET /v1/assets lists them"
                 ))
-            })?;
-        self.import_row(row)
+            })
+    }
+
+    /// An asset by hash, if the tenant may use it.
+    ///
+    /// # Errors
+    /// [`ServiceError::NotFound`].
+    pub fn get(&self, tenant: &str, hash: &str) -> Result<Arc<Imported>> {
+        self.import_row(self.row(tenant, hash)?)
     }
 
     /// Resolves a scenario's `file` (a hash, or a name: the tenant's first asset of that
@@ -208,18 +217,7 @@ impl AssetLibrary {
             unit_scale: scale,
         };
         self.store.put_asset(&row, bytes)?;
-        let description = skeleton_description(&row.hash, &asset);
-        let imported = Arc::new(Imported {
-            row,
-            asset: Arc::new(asset),
-            description,
-        });
-        self.cache
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .entry(imported.row.hash.clone())
-            .or_insert_with(|| imported.clone());
-        Ok(imported)
+        Ok(self.remember(row, asset))
     }
 
     /// The stored bytes of an asset the tenant may use.
@@ -227,12 +225,7 @@ impl AssetLibrary {
     /// # Errors
     /// [`ServiceError::NotFound`].
     pub fn bytes(&self, tenant: &str, hash: &str) -> Result<(AssetRow, Vec<u8>)> {
-        let row = self
-            .store
-            .assets_for(tenant)?
-            .into_iter()
-            .find(|r| r.hash == hash)
-            .ok_or_else(|| ServiceError::NotFound(format!("no asset {hash} for this tenant")))?;
+        let row = self.row(tenant, hash)?;
         let bytes = std::fs::read(self.store.asset_path(hash))
             .map_err(|e| ServiceError::Internal(format!("asset {hash}: {e}")))?;
         Ok((row, bytes))
