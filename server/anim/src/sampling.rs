@@ -371,7 +371,7 @@ fn validate(
 }
 
 /// How playback time maps onto a clip's `[0, duration]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum LoopMode {
     /// Play once and hold the end (or the start, when playing backwards).
     Once,
@@ -420,7 +420,7 @@ impl LoopMode {
 
 /// A playback position in a clip with speed and loop mode: the time bookkeeping a controller
 /// layer needs, with no clip data.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Playhead {
     /// Unbounded playback time in seconds (before looping).
     pub time: f32,

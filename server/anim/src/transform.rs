@@ -3,7 +3,7 @@
 use glam::{Affine3A, Quat, Vec3};
 
 /// A local joint transform (TRS), applied as scale, then rotation, then translation.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Transform {
     /// Translation relative to the parent joint.
     pub translation: Vec3,

@@ -233,12 +233,16 @@ fn a_subscriber_that_stops_reading_does_not_change_what_a_healthy_one_gets() {
 /// Drives a scene with a fixed script: pause, commands at ticks, steps. `kill_after` kills
 /// the server (-9) after that many script steps and restarts it on the same data.
 fn scripted(kill_after: Option<usize>) -> (String, Vec<String>) {
-    let data = data_dir(if kill_after.is_some() {
-        "kill"
-    } else {
-        "clean"
-    });
-    let mut s = Server::start(&data, &["--no-demo"]);
+    let data = data_dir(&format!("kill-{kill_after:?}"));
+    // Whole-state snapshots every 10 ticks: a restart continues from the newest one and
+    // replays only the journal after it.
+    std::fs::write(
+        data.join("c.toml"),
+        "[limits]\nstate_snapshot_every_ticks = 10\n",
+    )
+    .unwrap();
+    let cfg = data.join("c.toml").to_str().unwrap().to_owned();
+    let mut s = Server::start(&data, &["--no-demo", "--config", &cfg]);
     let t = s.admin.clone();
     let scene = s.create_scene(&t, FOX);
     let mut digests = Vec::new();
@@ -292,7 +296,7 @@ fn scripted(kill_after: Option<usize>) -> (String, Vec<String>) {
         if kill_after == Some(i) {
             let data = s.data.clone();
             s.kill9();
-            s = Server::start(&data, &["--no-demo"]);
+            s = Server::start(&data, &["--no-demo", "--config", &cfg]);
             let after = s.state(&t, &scene);
             assert_eq!(
                 after["digest"].as_str().unwrap(),
@@ -300,6 +304,10 @@ fn scripted(kill_after: Option<usize>) -> (String, Vec<String>) {
                 "replay reproduces the digest"
             );
             assert_eq!(s.metric("rigstream_replay_mismatches_total"), 0.0);
+            if i > 0 {
+                // Past tick 10 there is a state snapshot to continue from.
+                assert_eq!(s.metric("rigstream_state_snapshot_restores_total"), 1.0);
+            }
         }
     }
     s.step(&t, &scene, 10);

@@ -10,5 +10,5 @@ pub mod runner;
 pub mod scenario;
 
 pub use error::ScenarioError;
-pub use runner::Runner;
+pub use runner::{Runner, RunnerState};
 pub use scenario::{MAX_CHARACTERS, Scenario};

@@ -10,6 +10,19 @@ use serde_json::json;
 use crate::ScenarioError;
 use crate::scenario::Scenario;
 
+/// A runner's saved state: the world's, the digest chain, and what the timeline has left.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RunnerState {
+    /// The world.
+    pub world: rigstream_sim::WorldState,
+    /// The digest so far.
+    pub digest: [u8; 32],
+    /// Events seen so far.
+    pub event_count: u64,
+    /// Timeline commands not yet scheduled, by tick.
+    pub timeline: Vec<(u64, Vec<(u32, rigstream_sim::Command)>)>,
+}
+
 /// Drives a [`Scenario`] tick by tick.
 pub struct Runner {
     /// The scenario (its world advances).
@@ -38,6 +51,49 @@ impl Runner {
             event_count: 0,
             refused: Vec::new(),
         }
+    }
+
+    /// Everything later ticks depend on (`asset_key` names each character's asset).
+    pub fn save(
+        &self,
+        asset_key: impl Fn(&std::sync::Arc<rigstream_sim::CharacterAsset>) -> String,
+    ) -> RunnerState {
+        RunnerState {
+            world: self.scenario.world.save_state(asset_key),
+            digest: self.digest,
+            event_count: self.event_count,
+            timeline: self
+                .scenario
+                .timeline
+                .iter()
+                .map(|(t, v)| (*t, v.clone()))
+                .collect(),
+        }
+    }
+
+    /// Continues from a saved state, on a runner of the same scenario (`asset_of` finds
+    /// each character's asset by its key).
+    ///
+    /// # Errors
+    /// [`ScenarioError::Invalid`] when the state does not fit the scenario.
+    pub fn restore(
+        &mut self,
+        state: RunnerState,
+        asset_of: impl Fn(&str) -> Option<std::sync::Arc<rigstream_sim::CharacterAsset>>,
+    ) -> Result<(), ScenarioError> {
+        self.scenario
+            .world
+            .restore_state(state.world, asset_of)
+            .map_err(|e| ScenarioError::Invalid {
+                file: self.scenario.path.display().to_string(),
+                line: 1,
+                column: 1,
+                message: format!("saved state: {e}"),
+            })?;
+        self.digest = state.digest;
+        self.event_count = state.event_count;
+        self.scenario.timeline = state.timeline.into_iter().collect();
+        Ok(())
     }
 
     /// The digest so far (hex).

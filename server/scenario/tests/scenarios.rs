@@ -189,3 +189,47 @@ fn the_authored_limp_adds_its_offset_to_the_walk() {
         "outside the mask nothing changes"
     );
 }
+
+/// A runner saved mid-run (through JSON), restored into a freshly loaded copy of the same
+/// scenario, continues tick for tick with the same digests as the uninterrupted run — for
+/// each example (crossfades, additive layers, handlers, blend spaces, IK, morph ramps).
+#[test]
+fn a_saved_runner_restored_into_a_fresh_load_continues_bit_for_bit() {
+    for (file, ticks, _) in GOLDEN {
+        let load = || Scenario::load_with_threads(&example(file), 2).unwrap();
+        let mut a = Runner::new(load());
+        for _ in 0..ticks / 2 {
+            a.step();
+        }
+        let names: Vec<(String, std::sync::Arc<rigstream_sim::CharacterAsset>)> = a
+            .scenario
+            .assets
+            .iter()
+            .map(|(n, x)| (n.clone(), x.clone()))
+            .collect();
+        let saved = a.save(|x| {
+            names
+                .iter()
+                .find(|(_, y)| std::sync::Arc::ptr_eq(x, y))
+                .map(|(n, _)| n.clone())
+                .unwrap()
+        });
+        let json = serde_json::to_string(&saved).unwrap();
+        let mut b = Runner::new(load());
+        let fresh = b.scenario.assets.clone();
+        b.restore(serde_json::from_str(&json).unwrap(), |k| {
+            fresh.get(k).cloned()
+        })
+        .unwrap();
+        assert_eq!(b.digest_hex(), a.digest_hex(), "{file}");
+        for t in 0..ticks / 2 {
+            a.step();
+            b.step();
+            assert_eq!(
+                b.digest_hex(),
+                a.digest_hex(),
+                "{file}: tick {t} after the restore"
+            );
+        }
+    }
+}

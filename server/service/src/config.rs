@@ -79,6 +79,9 @@ pub struct Limits {
     pub max_jump_ticks: u64,
     /// Snapshot (tick and digest checkpoint) every this many ticks.
     pub snapshot_every_ticks: u64,
+    /// Save the scene's whole state every this many ticks (a restart replays only the
+    /// journal after it).
+    pub state_snapshot_every_ticks: u64,
 }
 
 impl Default for Limits {
@@ -100,6 +103,7 @@ impl Default for Limits {
             commands_per_request: 10_000,
             max_jump_ticks: 1_000_000,
             snapshot_every_ticks: 60,
+            state_snapshot_every_ticks: 600,
         }
     }
 }
@@ -232,6 +236,10 @@ impl Config {
             ("limits.ticket_ttl_s", u64::from(l.ticket_ttl_s)),
             ("limits.commands_per_request", l.commands_per_request as u64),
             ("limits.snapshot_every_ticks", l.snapshot_every_ticks),
+            (
+                "limits.state_snapshot_every_ticks",
+                l.state_snapshot_every_ticks,
+            ),
         ];
         for (k, v) in positive {
             if v == 0 {

@@ -59,6 +59,8 @@ pub struct Metrics {
     pub journal_commit_seconds: Histogram,
     /// Restarts whose replayed digest differed from the snapshot (should stay 0).
     pub replay_mismatches: Counter,
+    /// Scenes restored from a state snapshot at start (instead of replayed from the start).
+    pub state_restores: Counter,
 }
 
 impl Default for Metrics {
@@ -78,6 +80,7 @@ impl Default for Metrics {
             control_calls: Family::default(),
             journal_commit_seconds: Histogram::new(exponential_buckets(0.000_1, 2.0, 14)),
             replay_mismatches: Counter::default(),
+            state_restores: Counter::default(),
             registry: Registry::default(),
         };
         registry.register(
@@ -132,6 +135,11 @@ impl Default for Metrics {
             "replay_mismatches",
             "Restarts whose replayed digest differed from the snapshot",
             m.replay_mismatches.clone(),
+        );
+        registry.register(
+            "state_snapshot_restores",
+            "Scenes restored from a state snapshot at start",
+            m.state_restores.clone(),
         );
         Metrics { registry, ..m }
     }

@@ -332,6 +332,8 @@ struct Sim {
     scenario_text: String,
     assets: HashMap<usize, Arc<AssetEntry>>,
     by_hash: HashMap<String, Arc<CharacterAsset>>,
+    /// What a saved state calls each asset: `scenario:<name>` or `hash:<sha256>`.
+    keys: HashMap<usize, String>,
     /// Operations since the last scenario load, for seeking back.
     history: Vec<(u64, Op)>,
     paused: bool,
@@ -351,6 +353,24 @@ struct Outcome {
 }
 
 const SCENE_PATH: &str = "scene.toml";
+
+/// A scene's saved state (the `state_snapshots` rows).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SavedScene {
+    scenario: String,
+    paused: bool,
+    history: Vec<(u64, String, Vec<u8>)>,
+    runner: rigstream_scenario::RunnerState,
+}
+
+fn scenario_keys(runner: &Runner) -> HashMap<usize, String> {
+    runner
+        .scenario
+        .assets
+        .iter()
+        .map(|(n, a)| (asset_key(a), format!("scenario:{n}")))
+        .collect()
+}
 
 /// A loaded scenario: its runner, the wire side of its assets, and its assets by hash.
 type Loaded = (
@@ -393,6 +413,7 @@ fn load_scenario(library: &AssetLibrary, tenant: &str, text: &str) -> Result<Loa
 impl Sim {
     fn new(library: Arc<AssetLibrary>, tenant: &str, text: &str, limits: Limits) -> Result<Sim> {
         let (runner, assets, by_hash) = load_scenario(&library, tenant, text)?;
+        let keys = scenario_keys(&runner);
         Ok(Sim {
             tenant_id: tenant.to_owned(),
             library,
@@ -400,6 +421,7 @@ impl Sim {
             scenario_text: text.to_owned(),
             assets,
             by_hash,
+            keys,
             history: Vec::new(),
             paused: false,
             epoch: 0,
@@ -460,11 +482,72 @@ impl Sim {
             }),
         );
         self.by_hash.insert(hash.to_owned(), ca.clone());
+        self.keys.insert(asset_key(&ca), format!("hash:{hash}"));
         Ok(ca)
+    }
+
+    /// The scene's saved state (JSON): scenario, pause, seek history and the runner.
+    fn save(&self) -> Result<Vec<u8>> {
+        let keys = &self.keys;
+        let snap = SavedScene {
+            scenario: self.scenario_text.clone(),
+            paused: self.paused,
+            history: self
+                .history
+                .iter()
+                .map(|(t, op)| (*t, op.kind().to_owned(), op.encode()))
+                .collect(),
+            runner: self
+                .runner
+                .save(|a| keys.get(&asset_key(a)).cloned().unwrap_or_default()),
+        };
+        serde_json::to_vec(&snap)
+            .map_err(|e| ServiceError::Internal(format!("state snapshot: {e}")))
+    }
+
+    /// A scene continued from a saved state.
+    fn restore(
+        library: Arc<AssetLibrary>,
+        tenant: &str,
+        bytes: &[u8],
+        limits: Limits,
+    ) -> Result<Sim> {
+        let snap: SavedScene = serde_json::from_slice(bytes)
+            .map_err(|e| ServiceError::Internal(format!("state snapshot: {e}")))?;
+        let mut sim = Sim::new(library, tenant, &snap.scenario, limits)?;
+        for c in &snap.runner.world.characters {
+            if let Some(hash) = c.asset.strip_prefix("hash:") {
+                sim.asset_for_hash(hash)?;
+            }
+        }
+        let by_key: HashMap<String, Arc<CharacterAsset>> = {
+            let mut m: HashMap<String, Arc<CharacterAsset>> = sim
+                .runner
+                .scenario
+                .assets
+                .iter()
+                .map(|(n, a)| (format!("scenario:{n}"), a.clone()))
+                .collect();
+            for (h, a) in &sim.by_hash {
+                m.entry(format!("hash:{h}")).or_insert_with(|| a.clone());
+            }
+            m
+        };
+        sim.runner
+            .restore(snap.runner, |k| by_key.get(k).cloned())
+            .map_err(|e| ServiceError::Internal(e.to_string()))?;
+        sim.paused = snap.paused;
+        sim.history = snap
+            .history
+            .into_iter()
+            .map(|(t, kind, body)| Op::decode(&kind, &body).map(|op| (t, op)))
+            .collect::<Result<_>>()?;
+        Ok(sim)
     }
 
     fn rebuild(&mut self, text: &str) -> Result<()> {
         let (runner, assets, by_hash) = load_scenario(&self.library, &self.tenant_id, text)?;
+        self.keys = scenario_keys(&runner);
         self.runner = runner;
         self.assets = assets;
         self.by_hash = by_hash;
@@ -763,17 +846,43 @@ pub fn start(
     metrics: Arc<Metrics>,
     limits: Limits,
 ) -> Result<Arc<SceneHandle>> {
-    let mut sim = Sim::new(library, &spec.tenant_id, &spec.scenario, limits.clone())?;
-    if spec.tick_rate_hz != 0 {
-        sim.runner
-            .scenario
-            .world
-            .set_tick_hz(spec.tick_rate_hz)
-            .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
-    }
+    let saved = store.last_state_snapshot(&spec.id)?;
+    let restored = saved.and_then(|(seq, tick, bytes)| {
+        match Sim::restore(library.clone(), &spec.tenant_id, &bytes, limits.clone()) {
+            Ok(sim) => Some((sim, seq)),
+            Err(e) => {
+                tracing::error!(scene = %spec.id, tick, "state snapshot not usable, replaying from the start: {e}");
+                None
+            }
+        }
+    });
+    let (mut sim, from_seq) = match restored {
+        Some((sim, seq)) => {
+            metrics.state_restores.inc();
+            (sim, seq)
+        }
+        None => {
+            let mut sim = Sim::new(library, &spec.tenant_id, &spec.scenario, limits.clone())?;
+            if spec.tick_rate_hz != 0 {
+                sim.runner
+                    .scenario
+                    .world
+                    .set_tick_hz(spec.tick_rate_hz)
+                    .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+            }
+            (sim, 0)
+        }
+    };
     let mut idem = HashMap::new();
     let mut seq = 0;
     for row in &journal {
+        if let Some(k) = &row.idempotency_key {
+            idem.insert(k.clone(), row.response.clone());
+        }
+        seq = row.seq;
+        if row.seq <= from_seq {
+            continue;
+        }
         sim.advance_to(row.after_tick);
         let op = Op::decode(&row.kind, &row.body)?;
         match sim.execute(&op) {
@@ -786,10 +895,6 @@ pub fn start(
                 tracing::error!(scene = %spec.id, seq = row.seq, "journal row refused on replay: {e}")
             }
         }
-        if let Some(k) = &row.idempotency_key {
-            idem.insert(k.clone(), row.response.clone());
-        }
-        seq = row.seq;
     }
     if let Some(snap) = store.last_snapshot(&spec.id, seq)? {
         sim.advance_to(snap.tick);
@@ -843,6 +948,15 @@ impl Actor {
             .inc_by(i64::from(n) - i64::from(old));
     }
 
+    fn save_state(&self) {
+        match self.sim.save() {
+            Ok(bytes) => self
+                .store
+                .state_snapshot(&self.id, self.seq, self.sim.tick(), bytes),
+            Err(e) => tracing::error!(scene = %self.id, "{e}"),
+        }
+    }
+
     fn snapshot(&self) {
         self.store.snapshot(Snapshot {
             scene_id: self.id.clone(),
@@ -867,6 +981,7 @@ impl Actor {
                 Ok(Msg::Shutdown(close, reply)) => {
                     self.close_all(&close);
                     self.snapshot();
+                    self.save_state();
                     self.metrics.scenes.dec();
                     self.metrics
                         .characters
@@ -919,6 +1034,9 @@ impl Actor {
         self.publish(tick);
         if tick.is_multiple_of(self.limits.snapshot_every_ticks) {
             self.snapshot();
+        }
+        if tick.is_multiple_of(self.limits.state_snapshot_every_ticks) {
+            self.save_state();
         }
         self.publish_info();
         let mut i = 0;

@@ -37,6 +37,9 @@ CREATE TABLE IF NOT EXISTS journal(
   scene_id TEXT NOT NULL, seq INTEGER NOT NULL, after_tick INTEGER NOT NULL,
   kind TEXT NOT NULL, body BLOB NOT NULL, idempotency_key TEXT, response BLOB NOT NULL,
   created_unix INTEGER NOT NULL, PRIMARY KEY(scene_id, seq));
+CREATE TABLE IF NOT EXISTS state_snapshots(
+  scene_id TEXT NOT NULL, seq INTEGER NOT NULL, tick INTEGER NOT NULL, state BLOB NOT NULL,
+  PRIMARY KEY(scene_id, seq, tick));
 CREATE TABLE IF NOT EXISTS snapshots(
   scene_id TEXT NOT NULL, seq INTEGER NOT NULL, tick INTEGER NOT NULL, digest TEXT NOT NULL,
   PRIMARY KEY(scene_id, seq, tick));
@@ -163,6 +166,7 @@ pub struct Snapshot {
 enum WriterMsg {
     Journal(JournalRow, oneshot::Sender<Result<()>>),
     Snapshot(Snapshot),
+    State(String, u64, u64, Vec<u8>),
     Flush(oneshot::Sender<()>),
 }
 
@@ -488,6 +492,27 @@ impl Store {
         Ok(rx)
     }
 
+    /// Queues a state snapshot (the scene's saved state after journal row `seq`); older
+    /// ones of the scene are dropped in the same transaction.
+    pub fn state_snapshot(&self, scene: &str, seq: u64, tick: u64, state: Vec<u8>) {
+        let _ = self.send(WriterMsg::State(scene.to_owned(), seq, tick, state));
+    }
+
+    /// The newest state snapshot of a scene: `(seq, tick, state)`.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn last_state_snapshot(&self, scene: &str) -> Result<Option<(u64, u64, Vec<u8>)>> {
+        Ok(self
+            .db()
+            .query_row(
+                "SELECT seq, tick, state FROM state_snapshots WHERE scene_id = ?1 ORDER BY seq DESC, tick DESC LIMIT 1",
+                [scene],
+                |r| Ok((r.get::<_, i64>(0)? as u64, r.get::<_, i64>(1)? as u64, r.get(2)?)),
+            )
+            .optional()?)
+    }
+
     /// Queues a snapshot row (not waited for).
     pub fn snapshot(&self, s: Snapshot) {
         let _ = self.send(WriterMsg::Snapshot(s));
@@ -528,6 +553,16 @@ fn writer_loop(mut conn: Connection, rx: mpsc::Receiver<WriterMsg>) {
                             params![s.scene_id, s.seq as i64, s.tick as i64, s.digest],
                         )?;
                     }
+                    WriterMsg::State(scene, seq, tick, state) => {
+                        tx.execute(
+                            "DELETE FROM state_snapshots WHERE scene_id = ?1",
+                            params![scene],
+                        )?;
+                        tx.execute(
+                            "INSERT INTO state_snapshots(scene_id, seq, tick, state) VALUES (?1, ?2, ?3, ?4)",
+                            params![scene, *seq as i64, *tick as i64, state],
+                        )?;
+                    }
                     WriterMsg::Flush(_) => {}
                 }
             }
@@ -546,7 +581,7 @@ fn writer_loop(mut conn: Connection, rx: mpsc::Receiver<WriterMsg>) {
                 WriterMsg::Flush(reply) => {
                     let _ = reply.send(());
                 }
-                WriterMsg::Snapshot(..) => {}
+                WriterMsg::Snapshot(..) | WriterMsg::State(..) => {}
             }
         }
         if let Err(e) = result {

@@ -20,7 +20,7 @@ use crate::ramp::Ramp;
 use crate::root_motion::Planar;
 
 /// A clip waiting on a layer for the current clip to end (or reach a marker).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Queued {
     /// The clip to start.
     pub clip: u16,
@@ -36,7 +36,7 @@ pub struct Queued {
 }
 
 /// An operation on one layer.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum LayerOp {
     /// Start `clip`, fading it in over `fade` seconds while everything else on the layer
     /// fades out (0: cut).
@@ -94,7 +94,7 @@ pub enum LayerOp {
     },
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 enum Source {
     Clip {
         clip: u16,
@@ -108,7 +108,7 @@ enum Source {
     },
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 struct Entry {
     source: Source,
     weight: Ramp,
@@ -116,7 +116,7 @@ struct Entry {
 }
 
 /// One controller layer's live state.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Layer {
     /// The layer's weight.
     pub weight: Ramp,
@@ -127,13 +127,14 @@ pub struct Layer {
 }
 
 /// A character's controller.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Controller {
     /// Layers, as the asset defines them.
     pub layers: Vec<Layer>,
     /// Morph weights set by command (they override the clips' values while set).
     pub morph_override: Vec<Option<Ramp>>,
     /// Reused buffer for blend-space weights (no allocation per tick).
+    #[serde(skip)]
     scratch_weights: Vec<f32>,
 }
 

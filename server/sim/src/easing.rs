@@ -5,7 +5,9 @@
 use std::f32::consts::PI;
 
 /// An easing curve.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
 #[allow(missing_docs)] // the names are the curves
 pub enum Easing {
     #[default]

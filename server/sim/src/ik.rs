@@ -45,7 +45,7 @@ impl IkChain {
 
 /// A chain's live goal: world-space target, optional pole (where the middle joint should
 /// point), weight 0..1.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct IkGoal {
     /// Target position, world space.
     pub target: Vec3,

@@ -24,4 +24,6 @@ pub use error::SimError;
 pub use event::{Event, EventKind, NO_CLIP};
 pub use ik::{IkChain, IkGoal};
 pub use ramp::Ramp;
-pub use world::{Character, Command, PhysicsMode, STAGES, Stage, World};
+pub use world::{
+    Character, CharacterState, Command, PhysicsMode, STAGES, Stage, World, WorldState,
+};

@@ -4,7 +4,7 @@
 use crate::easing::Easing;
 
 /// An eased transition between two values.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Ramp {
     /// Value at the start.
     pub from: f32,

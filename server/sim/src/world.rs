@@ -21,7 +21,7 @@ use crate::ik::{IkChain, IkGoal, IkScratch, solve_with};
 use crate::ramp::Ramp;
 
 /// What drives a character's pose (the ragdoll issue adds simulated modes).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum PhysicsMode {
     /// Animation only.
     #[default]
@@ -66,7 +66,7 @@ impl Character {
 }
 
 /// A command for one character.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Command {
     /// A controller layer operation.
     Layer {
@@ -113,6 +113,40 @@ impl Command {
             },
         }
     }
+}
+
+/// A character's saved state (without its shared asset, named by `asset`).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct CharacterState {
+    /// Id.
+    pub id: u32,
+    /// The asset's key (what `save_state`'s caller named it).
+    pub asset: String,
+    /// World transform.
+    pub world: Transform,
+    /// Controller.
+    pub controller: Controller,
+    /// Physics mode.
+    pub physics: PhysicsMode,
+    /// Physics weight.
+    pub physics_weight: f32,
+    /// IK goals and their weight ramps.
+    pub ik: Vec<(IkGoal, Ramp)>,
+}
+
+/// A world's saved state: what later ticks depend on ([`World::save_state`]).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct WorldState {
+    /// The last computed tick.
+    pub tick: u64,
+    /// Tick rate.
+    pub tick_hz: u32,
+    /// The next character id.
+    pub next_id: u32,
+    /// Characters, in id order.
+    pub characters: Vec<CharacterState>,
+    /// Scheduled commands by tick.
+    pub scheduled: Vec<(u64, Vec<(u32, Command)>)>,
 }
 
 /// The stages of a tick, in order.
@@ -381,46 +415,123 @@ impl World {
                         self.events.extend(ev);
                     }
                 }
-                Stage::Evaluate => {
-                    self.pool.install(|| {
-                        self.characters.par_iter_mut().for_each(|c| {
-                            // Per-thread buffers that live across ticks (rayon would otherwise
-                            // make new ones for every split of the work).
-                            EVAL_SCRATCH.with(|s| {
-                                let s = &mut *s.borrow_mut();
-                                let (mut pose, mut morph) =
-                                    (std::mem::take(&mut c.pose), std::mem::take(&mut c.morph));
-                                let _ = c.controller.evaluate(&c.asset, s, &mut pose, &mut morph);
-                                c.pose = pose;
-                                c.morph = morph;
-                            });
-                        });
-                    });
-                }
-                Stage::Ik => {
-                    self.pool.install(|| {
-                        self.characters
-                            .par_iter_mut()
-                            .for_each_init(IkScratch::default, |s, c| {
-                                for (chain, (goal, ramp)) in c.asset.ik.iter().zip(&c.ik) {
-                                    let g = IkGoal {
-                                        weight: ramp.value() * goal.weight,
-                                        ..*goal
-                                    };
-                                    solve_with(
-                                        chain,
-                                        &g,
-                                        &c.asset.skeleton,
-                                        &c.world,
-                                        &mut c.pose,
-                                        s,
-                                    );
-                                }
-                            });
-                    });
-                }
+                Stage::Evaluate => self.stage_evaluate(),
+                Stage::Ik => self.stage_ik(),
             }
         }
+    }
+
+    /// The Evaluate stage: every character's pose and morph weights from its controller.
+    fn stage_evaluate(&mut self) {
+        self.pool.install(|| {
+            self.characters.par_iter_mut().for_each(|c| {
+                // Per-thread buffers that live across ticks (rayon would otherwise
+                // make new ones for every split of the work).
+                EVAL_SCRATCH.with(|s| {
+                    let s = &mut *s.borrow_mut();
+                    let (mut pose, mut morph) =
+                        (std::mem::take(&mut c.pose), std::mem::take(&mut c.morph));
+                    let _ = c.controller.evaluate(&c.asset, s, &mut pose, &mut morph);
+                    c.pose = pose;
+                    c.morph = morph;
+                });
+            });
+        });
+    }
+
+    /// The IK stage: post-process poses toward their goals.
+    fn stage_ik(&mut self) {
+        self.pool.install(|| {
+            self.characters
+                .par_iter_mut()
+                .for_each_init(IkScratch::default, |s, c| {
+                    for (chain, (goal, ramp)) in c.asset.ik.iter().zip(&c.ik) {
+                        let g = IkGoal {
+                            weight: ramp.value() * goal.weight,
+                            ..*goal
+                        };
+                        solve_with(chain, &g, &c.asset.skeleton, &c.world, &mut c.pose, s);
+                    }
+                });
+        });
+    }
+
+    /// Everything later ticks depend on (poses are derived: [`World::restore_state`]
+    /// re-evaluates them). `asset_key` names each character's asset for the restore.
+    pub fn save_state(&self, asset_key: impl Fn(&Arc<CharacterAsset>) -> String) -> WorldState {
+        WorldState {
+            tick: self.tick,
+            tick_hz: self.tick_hz,
+            next_id: self.next_id,
+            characters: self
+                .characters
+                .iter()
+                .map(|c| CharacterState {
+                    id: c.id,
+                    asset: asset_key(&c.asset),
+                    world: c.world,
+                    controller: c.controller.clone(),
+                    physics: c.physics,
+                    physics_weight: c.physics_weight,
+                    ik: c.ik.clone(),
+                })
+                .collect(),
+            scheduled: self
+                .scheduled
+                .iter()
+                .map(|(t, v)| (*t, v.clone()))
+                .collect(),
+        }
+    }
+
+    /// Replaces the world's state with a saved one (assets found by `asset_of`), then
+    /// re-derives every pose as the saved tick computed it (Evaluate and IK, no advance).
+    ///
+    /// # Errors
+    /// [`SimError::Definition`] for an asset `asset_of` does not know or a state that does
+    /// not fit its asset.
+    pub fn restore_state(
+        &mut self,
+        state: WorldState,
+        asset_of: impl Fn(&str) -> Option<Arc<CharacterAsset>>,
+    ) -> Result<(), SimError> {
+        let mut characters = Vec::with_capacity(state.characters.len());
+        for c in state.characters {
+            let asset = asset_of(&c.asset).ok_or_else(|| {
+                SimError::Definition(format!(
+                    "saved character {}: unknown asset `{}`",
+                    c.id, c.asset
+                ))
+            })?;
+            if c.controller.layers.len() != asset.layers.len() || c.ik.len() != asset.ik.len() {
+                return Err(SimError::Definition(format!(
+                    "saved character {} does not fit asset `{}`",
+                    c.id, c.asset
+                )));
+            }
+            characters.push(Character {
+                id: c.id,
+                pose: asset.skeleton.rest_pose().to_vec(),
+                morph: asset.skeleton.default_morph_weights(),
+                world: c.world,
+                controller: c.controller,
+                physics: c.physics,
+                physics_weight: c.physics_weight,
+                ik: c.ik,
+                asset,
+            });
+        }
+        characters.sort_by_key(|c| c.id);
+        self.set_tick_hz(state.tick_hz)?;
+        self.tick = state.tick;
+        self.next_id = state.next_id;
+        self.characters = characters;
+        self.scheduled = state.scheduled.into_iter().collect();
+        self.events.clear();
+        self.rejected.clear();
+        self.stage_evaluate();
+        self.stage_ik();
+        Ok(())
     }
 
     /// A digest of every character's world transform, local pose and morph weights (exact
