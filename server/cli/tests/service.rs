@@ -1081,3 +1081,57 @@ fn per_tenant_quotas_refuse_with_429() {
         assert_eq!(closed.map(|c| c.0), Some(4429), "a second subscriber");
     });
 }
+
+#[test]
+fn blend_space_commands_drive_the_gait() {
+    let data = data_dir("space");
+    let s = Server::start(&data, &["--no-demo"]);
+    let t = s.admin.clone();
+    let scenario = r#"
+tick_rate = 60
+[[asset]]
+name = "fox"
+file = "Fox.glb"
+blend_spaces = [{ name = "gait", points = [{ clip = "Walk", at = [1.0] }, { clip = "Run", at = [3.0] }] }]
+[[character]]
+name = "fox"
+asset = "fox"
+clip = "Survey"
+"#;
+    let poses: Vec<serde_json::Value> = [1.0, 3.0]
+        .iter()
+        .map(|x| {
+            let scene = s.create_scene(&t, scenario);
+            s.pause(&t, &scene, true);
+            let cmds = format!("/v1/scenes/{scene}/commands");
+            s.post_ok(&cmds, &t, json!({ "commands": [{ "characterId": "0", "playSpace": { "space": "gait", "fadeInS": 0.1, "x": 1.0 } }] }));
+            s.step(&t, &scene, 5);
+            s.post_ok(&cmds, &t, json!({ "commands": [{ "characterId": "0", "setParam": { "x": x, "durationS": 0.2, "easing": "EASING_SINE_IN_OUT" } }] }));
+            s.step(&t, &scene, 40);
+            s.state(&t, &scene)["characters"][0]["local"].clone()
+        })
+        .collect();
+    assert_ne!(poses[0], poses[1], "walking and running poses differ");
+    let scene = s.get_ok("/v1/scenes", &t)["scenes"][0]["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let (st, v) = s.http(
+        "POST",
+        &format!("/v1/scenes/{scene}/commands"),
+        Some(&t),
+        Some(
+            json!({ "commands": [{ "characterId": "0", "playSpace": { "space": "trot" } }] })
+                .to_string()
+                .as_bytes(),
+        ),
+    );
+    assert_eq!(st, 400);
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("no blend space `trot`"),
+        "{v}"
+    );
+}

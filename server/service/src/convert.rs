@@ -153,7 +153,7 @@ pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
     let op = c
         .op
         .as_ref()
-        .ok_or_else(|| bad("command has no op: set one of play, crossfade, queue, stop, speed, seek_s, layer_weight, morph_weight, ik_target, world"))?;
+        .ok_or_else(|| bad("command has no op: set one of play, crossfade, queue, stop, speed, seek_s, layer_weight, morph_weight, ik_target, world, play_space, set_param"))?;
     let layer_op = |op| Ok(Command::Layer { layer, op });
     match op {
         Op::Play(p) => layer_op(LayerOp::Play {
@@ -255,6 +255,31 @@ pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
             })
         }
         Op::World(w) => Ok(Command::Place(from_transform(w)?)),
+        Op::PlaySpace(p) => {
+            let space = asset
+                .blend_spaces
+                .iter()
+                .position(|b| b.name == p.space)
+                .ok_or_else(|| {
+                    let names: Vec<&str> =
+                        asset.blend_spaces.iter().map(|b| b.name.as_str()).collect();
+                    bad(format!(
+                        "asset `{}` has no blend space `{}`; blend spaces are {names:?}",
+                        asset.name, p.space
+                    ))
+                })?;
+            layer_op(LayerOp::PlaySpace {
+                space: space as u16,
+                fade: duration("play_space.fade_in_s", p.fade_in_s)?,
+                easing: easing(p.easing)?,
+                param: [finite("play_space.x", p.x)?, finite("play_space.y", p.y)?],
+            })
+        }
+        Op::SetParam(p) => layer_op(LayerOp::SetParam {
+            param: [finite("set_param.x", p.x)?, finite("set_param.y", p.y)?],
+            duration: duration("set_param.duration_s", p.duration_s)?,
+            easing: easing(p.easing)?,
+        }),
     }
 }
 

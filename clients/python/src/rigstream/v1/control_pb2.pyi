@@ -231,7 +231,7 @@ class DespawnCharacterRequest(_message.Message):
     def __init__(self, scene_id: _Optional[str] = ..., character_id: _Optional[int] = ..., idempotency_key: _Optional[str] = ...) -> None: ...
 
 class Command(_message.Message):
-    __slots__ = ("character_id", "layer", "play", "crossfade", "queue", "stop", "speed", "seek_s", "layer_weight", "morph_weight", "ik_target", "world")
+    __slots__ = ("character_id", "layer", "play", "crossfade", "queue", "stop", "speed", "seek_s", "layer_weight", "morph_weight", "ik_target", "world", "play_space", "set_param")
     CHARACTER_ID_FIELD_NUMBER: _ClassVar[int]
     LAYER_FIELD_NUMBER: _ClassVar[int]
     PLAY_FIELD_NUMBER: _ClassVar[int]
@@ -244,6 +244,8 @@ class Command(_message.Message):
     MORPH_WEIGHT_FIELD_NUMBER: _ClassVar[int]
     IK_TARGET_FIELD_NUMBER: _ClassVar[int]
     WORLD_FIELD_NUMBER: _ClassVar[int]
+    PLAY_SPACE_FIELD_NUMBER: _ClassVar[int]
+    SET_PARAM_FIELD_NUMBER: _ClassVar[int]
     character_id: int
     layer: int
     play: Play
@@ -256,7 +258,35 @@ class Command(_message.Message):
     morph_weight: MorphWeight
     ik_target: IkTarget
     world: _types_pb2.Transform
-    def __init__(self, character_id: _Optional[int] = ..., layer: _Optional[int] = ..., play: _Optional[_Union[Play, _Mapping]] = ..., crossfade: _Optional[_Union[Crossfade, _Mapping]] = ..., queue: _Optional[_Union[Queue, _Mapping]] = ..., stop: _Optional[_Union[Stop, _Mapping]] = ..., speed: _Optional[float] = ..., seek_s: _Optional[float] = ..., layer_weight: _Optional[_Union[LayerWeight, _Mapping]] = ..., morph_weight: _Optional[_Union[MorphWeight, _Mapping]] = ..., ik_target: _Optional[_Union[IkTarget, _Mapping]] = ..., world: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ...) -> None: ...
+    play_space: PlaySpace
+    set_param: SetParam
+    def __init__(self, character_id: _Optional[int] = ..., layer: _Optional[int] = ..., play: _Optional[_Union[Play, _Mapping]] = ..., crossfade: _Optional[_Union[Crossfade, _Mapping]] = ..., queue: _Optional[_Union[Queue, _Mapping]] = ..., stop: _Optional[_Union[Stop, _Mapping]] = ..., speed: _Optional[float] = ..., seek_s: _Optional[float] = ..., layer_weight: _Optional[_Union[LayerWeight, _Mapping]] = ..., morph_weight: _Optional[_Union[MorphWeight, _Mapping]] = ..., ik_target: _Optional[_Union[IkTarget, _Mapping]] = ..., world: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ..., play_space: _Optional[_Union[PlaySpace, _Mapping]] = ..., set_param: _Optional[_Union[SetParam, _Mapping]] = ...) -> None: ...
+
+class PlaySpace(_message.Message):
+    __slots__ = ("space", "fade_in_s", "easing", "x", "y")
+    SPACE_FIELD_NUMBER: _ClassVar[int]
+    FADE_IN_S_FIELD_NUMBER: _ClassVar[int]
+    EASING_FIELD_NUMBER: _ClassVar[int]
+    X_FIELD_NUMBER: _ClassVar[int]
+    Y_FIELD_NUMBER: _ClassVar[int]
+    space: str
+    fade_in_s: float
+    easing: Easing
+    x: float
+    y: float
+    def __init__(self, space: _Optional[str] = ..., fade_in_s: _Optional[float] = ..., easing: _Optional[_Union[Easing, str]] = ..., x: _Optional[float] = ..., y: _Optional[float] = ...) -> None: ...
+
+class SetParam(_message.Message):
+    __slots__ = ("x", "y", "duration_s", "easing")
+    X_FIELD_NUMBER: _ClassVar[int]
+    Y_FIELD_NUMBER: _ClassVar[int]
+    DURATION_S_FIELD_NUMBER: _ClassVar[int]
+    EASING_FIELD_NUMBER: _ClassVar[int]
+    x: float
+    y: float
+    duration_s: float
+    easing: Easing
+    def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., duration_s: _Optional[float] = ..., easing: _Optional[_Union[Easing, str]] = ...) -> None: ...
 
 class Play(_message.Message):
     __slots__ = ("clip", "fade_in_s", "easing", "loop_mode")
