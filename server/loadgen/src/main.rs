@@ -723,12 +723,6 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
         "",
     )
     .await;
-    let per_sub = if args.interest == 0 {
-        n
-    } else {
-        args.interest.min(n)
-    };
-    let _ = per_sub;
     Ok(RunSummary {
         characters: n,
         subscribers: args.subscribers,
