@@ -1,5 +1,6 @@
 //! The imported asset: a skeleton, skins, mesh instances and clips, in core types.
 
+use rigstream_anim::glam;
 use rigstream_anim::{Clip, MeshPrimitive, Skeleton, Skin};
 
 /// Where an asset came from.
@@ -74,6 +75,84 @@ impl Asset {
             }
         }
         (0..used.len()).filter(|&j| used[j]).collect()
+    }
+
+    /// A standing pose to build ragdolls in: the rest pose of a glTF (its bind pose), the
+    /// first frame of a BVH's clip (BVH rest poses need not stand: ACCAD's spine points
+    /// along +x until the motion turns it).
+    pub fn neutral_pose(&self) -> Vec<rigstream_anim::Transform> {
+        let mut pose = self.skeleton.rest_pose().to_vec();
+        if self.format == AssetFormat::Bvh
+            && let Some(clip) = self.clips.first()
+        {
+            let mut cursor = rigstream_anim::SamplingCursor::new(clip);
+            let mut morph = vec![0.0; self.skeleton.morph_weight_count()];
+            if rigstream_anim::sample_clip(clip, &self.skeleton, 0.0, &mut cursor, &mut pose, &mut morph)
+                .is_err()
+            {
+                return self.skeleton.rest_pose().to_vec();
+            }
+        }
+        pose
+    }
+
+    /// Joints that may carry a ragdoll body: the skin joints of a skinned glTF (every node
+    /// of an unskinned one), every joint but the End Sites of a BVH.
+    pub fn body_candidates(&self) -> Vec<bool> {
+        let n = self.skeleton.joint_count();
+        let skin = self.skin_joints();
+        if skin.is_empty() {
+            return (0..n).map(|j| !self.end_site.get(j).copied().unwrap_or(false)).collect();
+        }
+        let mut out = vec![false; n];
+        for j in skin {
+            out[j] = true;
+        }
+        out
+    }
+
+    /// Every skinned vertex at the rest pose in model space, with the joint that carries most
+    /// of its weight (what sizes ragdoll bodies).
+    pub fn rest_vertices(&self) -> Vec<(glam::Vec3, u16)> {
+        let sk = &self.skeleton;
+        let mut model = vec![glam::Affine3A::IDENTITY; sk.joint_count()];
+        if rigstream_anim::local_to_model(sk, sk.rest_pose(), &glam::Affine3A::IDENTITY, &mut model)
+            .is_err()
+        {
+            return Vec::new();
+        }
+        let mut out = Vec::new();
+        for m in &self.meshes {
+            let (Some(skin), Some(inf)) = (m.skin.and_then(|s| self.skins.get(s)), m.primitive.influences.as_ref())
+            else {
+                continue;
+            };
+            let k = inf.per_vertex();
+            for (v, p) in m.primitive.positions.iter().enumerate() {
+                let mut skinned = glam::Vec3::ZERO;
+                let (mut best, mut best_w) = (None, 0.0f32);
+                for i in v * k..(v + 1) * k {
+                    let (sj, w) = (inf.joints()[i] as usize, inf.weights()[i]);
+                    let (Some(&j), Some(ib)) = (skin.joints.get(sj), skin.inverse_bind.get(sj)) else {
+                        continue;
+                    };
+                    if w <= 0.0 {
+                        continue;
+                    }
+                    let mat = glam::Mat4::from(model[j as usize]) * *ib;
+                    skinned += mat.transform_point3(*p) * w;
+                    if w > best_w {
+                        (best, best_w) = (Some(j), w);
+                    }
+                }
+                if let Some(j) = best
+                    && skinned.is_finite()
+                {
+                    out.push((skinned, j));
+                }
+            }
+        }
+        out
     }
 }
 

@@ -1,0 +1,273 @@
+//! Ragdolls of real rigs in a rapier world: falls, limits, contacts, hits, partial and
+//! powered ragdolls.
+
+mod common;
+
+use rigstream_anim::glam::Vec3;
+use rigstream_anim::{SamplingCursor, Transform, sample_clip};
+use rigstream_physics::{JointLimits, PhysicsConfig, RagdollWorld, SceneCollider};
+
+/// How far past a limit any joint may go during a fall (a step at impact), degrees.
+const LIMIT_TOLERANCE_DEG: f32 = 8.0;
+
+/// How far past a limit 99 % of (joint, step) samples and every resting joint may be: the
+/// solver's steady state under load, which the projection leaves alone
+/// (`PROJECTION_RESTING_DEG`).
+const REST_TOLERANCE_DEG: f32 = 6.0;
+
+#[test]
+fn a_dropped_ragdoll_comes_to_rest_within_3_s_within_its_limits_and_stays() {
+    let mut failures = Vec::new();
+    for (file, scale) in common::RIGS {
+        // The Fox is modelled in centimetres.
+        let s = if file.contains("Fox") { 0.01 } else { 1.0 };
+        let (asset, def) = common::rig(file, scale);
+        let sk = &asset.skeleton;
+        let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
+        world.add_collider(SceneCollider::Ground { y: 0.0 }).unwrap();
+        let neutral = asset.neutral_pose();
+        let mut place = common::lifted(sk, &neutral, &def, 0.0);
+        place.translation = place.translation * s + Vec3::Y;
+        place.scale = Vec3::splat(s);
+        let joints = common::world_joints(sk, &neutral, &place);
+        let mut r = world.add_ragdoll(0, &def, &joints, s);
+        world.set_simulated(&mut r, &vec![true; def.bodies.len()]);
+        let g = 9.81;
+        let n = def.bodies.len();
+        let energy = |w: &RagdollWorld| -> f32 {
+            (0..n)
+                .map(|b| {
+                    let m = w.body_mass(&r, b).unwrap();
+                    let (p, _) = w.body_pose(&r, b).unwrap();
+                    let (v, _) = w.body_velocity(&r, b).unwrap();
+                    m * g * p.y + 0.5 * m * v.length_squared()
+                })
+                .sum()
+        };
+        let e0 = energy(&world);
+        let mut worst_limit = 0.0f32;
+        let mut samples: Vec<f32> = Vec::new();
+        let mut settled = 0.0f32;
+        let mut at_3s = Vec::new();
+        for step in 1..=300 {
+            world.step();
+            for b in 0..n {
+                let (p, q) = world.body_pose(&r, b).unwrap();
+                assert!(p.is_finite() && q.is_finite(), "{file}: NaN at step {step}");
+                // Landing, the projection can turn a limb into the ground for a few steps
+                // before the contacts push it out; at rest everything is above it.
+                assert!(p.y > -0.25, "{file}: body {b} fell through the ground");
+                if step > 180 {
+                    assert!(p.y > -0.03, "{file}: body {b} rests in the ground ({})", p.y);
+                }
+                if let Some(a) = world.joint_angles(&r, &def, b) {
+                    let e = excess(def.bodies[b].limits, a);
+                    worst_limit = worst_limit.max(e);
+                    samples.push(e);
+                    if step > 180 {
+                        settled = settled.max(e);
+                    }
+                }
+                if let Some(p) = def.bodies[b].parent {
+                    assert!(
+                        !world.touching(&r, b, p as usize),
+                        "{file}: jointed bodies {b} and {p} collided"
+                    );
+                }
+            }
+            // Kinetic + potential energy never grows (the fall only loses it).
+            let e = energy(&world);
+            assert!(e <= e0 + 0.01 * e0.abs() + 0.5, "{file}: energy {e} > start {e0}");
+            if step == 180 {
+                at_3s = (0..n).map(|b| world.body_pose(&r, b).unwrap().0).collect();
+                for b in 0..n {
+                    let (v, w) = world.body_velocity(&r, b).unwrap();
+                    if !(v.length() < 0.05 && w.length() < 0.6) {
+                        failures.push(format!("{file}: body {b} still moving at 3 s: {v} {w}"));
+                    }
+                }
+            }
+        }
+        // Still there two seconds later: no jitter, no creep.
+        let drift = (0..n)
+            .map(|b| (world.body_pose(&r, b).unwrap().0 - at_3s[b]).length())
+            .fold(0.0f32, f32::max);
+        samples.sort_by(f32::total_cmp);
+        let p99 = samples[(samples.len() - 1) * 99 / 100];
+        if drift >= 0.01 {
+            failures.push(format!("{file}: moved {drift} m after coming to rest"));
+        }
+        if p99 > REST_TOLERANCE_DEG {
+            failures.push(format!("{file}: 1 % of joint samples went over {REST_TOLERANCE_DEG}° past their limits ({p99}°)"));
+        }
+        if settled > REST_TOLERANCE_DEG {
+            failures.push(format!("{file}: a resting joint is {settled}° past its limit"));
+        }
+        if worst_limit > LIMIT_TOLERANCE_DEG {
+            failures.push(format!("{file}: a joint went {worst_limit}° past its limit"));
+        }
+        eprintln!("{file}: rest drift {drift:.5} m, limit excess p99 {p99:.2}° worst {worst_limit:.2}° at rest {settled:.2}°");
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Degrees past the limits (0 inside).
+fn excess(limits: JointLimits, a: [f32; 3]) -> f32 {
+    let past = |v: f32, [lo, hi]: [f32; 2]| (lo - v).max(v - hi).max(0.0);
+    match limits {
+        JointLimits::Spherical {
+            twist_deg,
+            swing_deg,
+        } => past(a[0], twist_deg).max(a[1] - swing_deg).max(0.0),
+        JointLimits::Revolute { limits_deg } => past(a[0], limits_deg).max(a[2]),
+        JointLimits::Fixed => a.iter().fold(0.0f32, |m, v| m.max(v.abs())),
+        JointLimits::Free => 0.0,
+    }
+}
+
+#[test]
+fn a_hit_moves_the_bone_it_hits_first() {
+    let (asset, def) = common::rig("bvh/accad_male2_B3_walk.bvh", 0.01);
+    let sk = &asset.skeleton;
+    for target in ["LeftForeArm", "RightLeg", "Neck"] {
+        let mut world = RagdollWorld::new(
+            PhysicsConfig {
+                gravity: Vec3::ZERO,
+                ..Default::default()
+            },
+            60,
+        );
+        let joints = common::world_joints(sk, &asset.neutral_pose(), &Transform::IDENTITY);
+        let mut r = world.add_ragdoll(0, &def, &joints, 1.0);
+        world.set_simulated(&mut r, &vec![true; def.bodies.len()]);
+        let b = def.body_for(sk, sk.find(target).unwrap()).unwrap();
+        world.impulse(&r, &def, b, Vec3::new(0.0, 0.0, 8.0)).unwrap();
+        world.step();
+        let fastest = (0..def.bodies.len())
+            .max_by(|x, y| {
+                let v = |i| world.body_velocity(&r, i).unwrap().0.length();
+                v(*x).total_cmp(&v(*y))
+            })
+            .unwrap();
+        assert_eq!(def.bodies[fastest].name, target, "hit on {target}");
+    }
+    // An animated (kinematic) bone cannot be pushed: a typed error says what to do.
+    let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
+    let joints = common::world_joints(sk, sk.rest_pose(), &Transform::IDENTITY);
+    let r = world.add_ragdoll(0, &def, &joints, 1.0);
+    let e = world.impulse(&r, &def, 3, Vec3::X).unwrap_err();
+    assert!(e.to_string().contains("switch the character"), "{e}");
+    let e = world.impulse(&r, &def, 3, Vec3::NAN);
+    assert!(e.is_err());
+}
+
+/// The ACCAD walk sampled at `t` and its world joints.
+fn walk_pose(
+    asset: &rigstream_assets::Asset,
+    t: f32,
+    place: &Transform,
+    cursor: &mut SamplingCursor,
+) -> (Vec<Transform>, Vec<rigstream_anim::glam::Affine3A>) {
+    let sk = &asset.skeleton;
+    let mut pose = sk.rest_pose().to_vec();
+    let mut morph = vec![];
+    let clip = &asset.clips[0];
+    sample_clip(clip, sk, t % clip.duration(), cursor, &mut pose, &mut morph).unwrap();
+    // Hold the root in place (no root motion here).
+    pose[0].translation = sk.rest_pose()[0].translation;
+    let joints = common::world_joints(sk, &pose, place);
+    (pose, joints)
+}
+
+#[test]
+fn a_partial_ragdoll_leaves_every_other_joint_exactly_on_the_animation() {
+    let (asset, def) = common::rig("bvh/accad_male2_B3_walk.bvh", 0.01);
+    let sk = &asset.skeleton;
+    let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
+    let place = Transform {
+        translation: Vec3::new(0.0, 1.0, 0.0),
+        ..Transform::IDENTITY
+    };
+    let mut cursor = SamplingCursor::new(&asset.clips[0]);
+    let (_, joints) = walk_pose(&asset, 0.0, &place, &mut cursor);
+    let mut r = world.add_ragdoll(0, &def, &joints, 1.0);
+    let arm = def.body_for(sk, sk.find("LeftArm").unwrap()).unwrap();
+    let limp = def.subtree(arm);
+    world.set_simulated(&mut r, &limp);
+    let mut moved = 0.0f32;
+    for step in 1..=120 {
+        let (anim, joints) = walk_pose(&asset, step as f32 / 60.0, &place, &mut cursor);
+        world.drive(&r, &def, &joints);
+        world.step();
+        let mut pose = anim.clone();
+        world.write_back(&r, &def, sk, &place, &mut pose);
+        for j in 0..sk.joint_count() {
+            let in_arm = def.body_of_joint[j].is_some_and(|b| limp[b as usize]);
+            let lead = def.bodies.iter().any(|b| b.lead as usize == j);
+            if in_arm && lead {
+                moved = moved.max(pose[j].rotation.angle_between(anim[j].rotation));
+            } else {
+                assert_eq!(pose[j], anim[j], "joint {} left the animation", sk.names()[j]);
+            }
+        }
+    }
+    assert!(moved.to_degrees() > 5.0, "the limp arm should hang, not follow ({moved})");
+}
+
+#[test]
+fn a_powered_ragdoll_tracks_the_animation_when_undisturbed() {
+    let (asset, def) = common::rig("bvh/accad_male2_B3_walk.bvh", 0.01);
+    let sk = &asset.skeleton;
+    let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
+    let place = Transform {
+        translation: Vec3::new(0.0, 1.5, 0.0),
+        ..Transform::IDENTITY
+    };
+    let mut cursor = SamplingCursor::new(&asset.clips[0]);
+    let (_, joints) = walk_pose(&asset, 0.0, &place, &mut cursor);
+    let mut r = world.add_ragdoll(0, &def, &joints, 1.0);
+    world.set_simulated(&mut r, &vec![true; def.bodies.len()]);
+    world.set_powered(&mut r, &def, Some([200_000.0, 900.0])).unwrap();
+    let mut all = Vec::new();
+    let mut hinge_free = Vec::new();
+    for step in 1..=240 {
+        let (_, joints) = walk_pose(&asset, step as f32 / 60.0, &place, &mut cursor);
+        world.drive(&r, &def, &joints);
+        world.step();
+        if step > 30 {
+            for (b, body) in def.bodies.iter().enumerate() {
+                let (_, q) = world.body_pose(&r, b).unwrap();
+                let want = joints[body.lead as usize].to_scale_rotation_translation().1.normalize();
+                let a = q.angle_between(want).to_degrees();
+                all.push(a);
+                // Bodies at or below a hinge: the clip bends ACCAD's knees and elbows off
+                // any single axis (up to 26°), which a revolute joint cannot follow.
+                let mut below_hinge = false;
+                let mut c = Some(b as u16);
+                while let Some(i) = c {
+                    below_hinge |= matches!(def.bodies[i as usize].limits, JointLimits::Revolute { .. });
+                    c = def.bodies[i as usize].parent;
+                }
+                if !below_hinge {
+                    hinge_free.push(a);
+                }
+            }
+        }
+    }
+    let stats = |v: &mut Vec<f32>| {
+        v.sort_by(f32::total_cmp);
+        let mean = v.iter().sum::<f32>() / v.len() as f32;
+        (mean, v[(v.len() - 1) * 99 / 100], v[v.len() - 1])
+    };
+    let (mean, p99, worst) = stats(&mut all);
+    let (hf_mean, hf_p99, hf_worst) = stats(&mut hinge_free);
+    eprintln!(
+        "powered tracking: all bodies mean {mean:.2}° p99 {p99:.2}° worst {worst:.2}°; above the hinges mean {hf_mean:.2}° p99 {hf_p99:.2}° worst {hf_worst:.2}°"
+    );
+    assert!(mean < 5.0 && p99 < 25.0 && worst < 30.0, "{mean} {p99} {worst}");
+    assert!(hf_worst < POWERED_TOLERANCE_DEG, "{hf_worst}");
+}
+
+/// How far a powered ragdoll's bodies may lag the walk they track, degrees.
+const POWERED_TOLERANCE_DEG: f32 = 10.0;
+
