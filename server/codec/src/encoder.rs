@@ -75,8 +75,9 @@ pub struct Encoder {
 /// Most quantisation passes per frame before every rotation is sent exactly.
 const MAX_PASSES: usize = 3;
 /// The encoder's own error check runs against this fraction of the bound, leaving room for
-/// f32 rounding between its estimate and an f64 measurement.
-const CHECK_FRACTION: f32 = 0.98;
+/// f32 rounding between its estimate and an f64 measurement (the Fox, modelled in
+/// centimetres, needs 5 %).
+const CHECK_FRACTION: f32 = 0.95;
 
 impl Encoder {
     /// A fresh chain on `layout`; its first frame will be a keyframe.

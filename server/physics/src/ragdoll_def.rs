@@ -85,6 +85,32 @@ pub struct RigInput {
     pub motion: Vec<Vec<rigstream_anim::Transform>>,
 }
 
+impl RigInput {
+    /// `per_clip` poses sampled evenly over each of (at most 8 of) `clips`: what
+    /// [`RigInput::motion`] fits hinges and limits to.
+    pub fn sample_motion(
+        skeleton: &Skeleton,
+        clips: &[rigstream_anim::Clip],
+        per_clip: usize,
+    ) -> Vec<Vec<rigstream_anim::Transform>> {
+        let mut out = Vec::new();
+        for clip in clips.iter().take(8) {
+            let mut cursor = rigstream_anim::SamplingCursor::new(clip);
+            let mut morph = vec![0.0; skeleton.morph_weight_count()];
+            for k in 0..per_clip {
+                let mut pose = skeleton.rest_pose().to_vec();
+                let t = clip.duration() * k as f32 / per_clip.max(1) as f32;
+                if rigstream_anim::sample_clip(clip, skeleton, t, &mut cursor, &mut pose, &mut morph)
+                    .is_ok()
+                {
+                    out.push(pose);
+                }
+            }
+        }
+        out
+    }
+}
+
 impl RagdollDef {
     /// Builds the ragdoll of `skeleton` in the build pose `pose` (local transforms: a glTF's
     /// rest pose, a BVH's first frame, since BVH rest poses need not be standing), which

@@ -36,6 +36,46 @@ pub struct ScenarioFile {
     /// Camera keyframes.
     #[serde(default)]
     pub camera: Vec<CameraKey>,
+    /// Physics settings (before any collider or ragdoll).
+    #[serde(default)]
+    pub physics: Option<PhysicsSpec>,
+    /// Fixed scene colliders for ragdolls.
+    #[serde(default, rename = "collider")]
+    pub colliders: Vec<ColliderSpec>,
+}
+
+/// Physics settings.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhysicsSpec {
+    /// Gravity, m/s² (default [0, -9.81, 0]).
+    pub gravity: Option<[f32; 3]>,
+    /// Contact force in newtons over which a ragdoll body raises an `impact` event.
+    pub impact_threshold_n: Option<f32>,
+    /// Whether different characters' ragdolls collide (default true).
+    pub ragdoll_vs_ragdoll: Option<bool>,
+}
+
+/// A fixed collider: `ground` (at height `y`), `box` (`center`, `half_extents`, `yaw_deg`)
+/// or `sphere` (`center`, `radius`).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ColliderSpec {
+    /// `ground`, `box` or `sphere`.
+    pub kind: Spanned<String>,
+    /// Ground height.
+    #[serde(default)]
+    pub y: f32,
+    /// Box or sphere centre.
+    #[serde(default)]
+    pub center: [f32; 3],
+    /// Box half extents.
+    pub half_extents: Option<[f32; 3]>,
+    /// Box heading, degrees.
+    #[serde(default)]
+    pub yaw_deg: f32,
+    /// Sphere radius.
+    pub radius: Option<f32>,
 }
 
 fn default_rate() -> u32 {
@@ -58,6 +98,9 @@ pub struct AssetDef {
     /// Metres per file unit (BVH).
     #[serde(default = "one")]
     pub unit_scale: f32,
+    /// Ragdoll overrides (mass, merged/split bones, joint limits, radii, soft limits).
+    #[serde(default)]
+    pub ragdoll: Option<rigstream_sim::rigstream_physics::Overrides>,
     /// More clips from files with the same joints.
     #[serde(default)]
     pub clips: Vec<ExtraClip>,
@@ -209,6 +252,9 @@ pub struct CharacterDef {
     pub yaw_deg: f32,
     /// Clip to start looping on the base layer.
     pub clip: Option<Spanned<String>>,
+    /// Attach the ragdoll at spawn (kinematic, so other ragdolls can hit it).
+    #[serde(default)]
+    pub ragdoll: bool,
 }
 
 /// A crowd: `count` characters with seeded random clips, phases and positions.
@@ -292,6 +338,16 @@ pub struct TimelineEntry {
     pub pole: Option<[f32; 3]>,
     /// Place heading, degrees.
     pub yaw_deg: Option<f32>,
+    /// Ragdoll: the joint hit or made limp.
+    pub joint: Option<Spanned<String>>,
+    /// Ragdoll: impulse in N·s.
+    pub impulse: Option<[f32; 3]>,
+    /// Ragdoll: motor stiffness.
+    pub stiffness: Option<f32>,
+    /// Ragdoll: motor damping.
+    pub damping: Option<f32>,
+    /// Blend back: the clip when lying face down (`clip` is the face-up one).
+    pub clip_down: Option<Spanned<String>>,
 }
 
 impl TimelineEntry {
@@ -314,6 +370,11 @@ impl TimelineEntry {
             position: self.position,
             pole: self.pole,
             yaw_deg: self.yaw_deg,
+            joint: self.joint.clone(),
+            impulse: self.impulse,
+            stiffness: self.stiffness,
+            damping: self.damping,
+            clip_down: self.clip_down.clone(),
         }
     }
 }
@@ -374,6 +435,16 @@ pub struct Action {
     pub pole: Option<[f32; 3]>,
     /// Place heading, degrees.
     pub yaw_deg: Option<f32>,
+    /// Ragdoll: the joint hit or made limp.
+    pub joint: Option<Spanned<String>>,
+    /// Ragdoll: impulse in N·s.
+    pub impulse: Option<[f32; 3]>,
+    /// Ragdoll: motor stiffness.
+    pub stiffness: Option<f32>,
+    /// Ragdoll: motor damping.
+    pub damping: Option<f32>,
+    /// Blend back: the clip when lying face down (`clip` is the face-up one).
+    pub clip_down: Option<Spanned<String>>,
 }
 
 /// A camera keyframe (the render issue follows the path).

@@ -13,7 +13,13 @@ use rigstream_sim::{
     BlendSpace, CharacterAsset, Command, Easing, EventKind, IkChain, LayerDef, LayerKind, LayerOp,
     Queued, World,
 };
+use rigstream_sim::rigstream_physics::{PhysicsConfig, RagdollDef, RigInput, SceneCollider};
+use rigstream_sim::RagdollCommand;
 use toml::Spanned;
+
+/// Motor stiffness of `power` when the action gives none (acceleration-based, 1/s² per
+/// radian; the powered-ragdoll test tracks a walk within a few degrees with it).
+pub const DEFAULT_MOTOR_STIFFNESS: f32 = 200_000.0;
 
 use crate::format::{Action, AssetDef, CameraKey, ScenarioFile};
 
@@ -257,7 +263,53 @@ fn resolve_action(
             let p = Vec3::from_array(*need(ctx, &a.op, &a.position, "position")?);
             Ok(Command::Place(Transform { translation: p, rotation: Quat::from_rotation_y(a.yaw_deg.unwrap_or(0.0).to_radians()), scale: Vec3::ONE }))
         }
-        other => Err(ctx.err(a.op.span(), format!("unknown command `{other}`; use play, crossfade, queue, stop, speed, seek, weight, play_space, param, morph, ik or place"))),
+        "ragdoll" => Ok(Command::Ragdoll(RagdollCommand::Ragdoll)),
+        "animate" => Ok(Command::Ragdoll(RagdollCommand::Animate)),
+        "unpower" => Ok(Command::Ragdoll(RagdollCommand::Unpower)),
+        "partial_ragdoll" => {
+            let joint = joint_of(ctx, &asset.skeleton, &asset.name, need(ctx, &a.op, &a.joint, "joint")?)?;
+            Ok(Command::Ragdoll(RagdollCommand::Partial { joint }))
+        }
+        "power" => {
+            let stiffness = a.stiffness.unwrap_or(DEFAULT_MOTOR_STIFFNESS);
+            let damping = a.damping.unwrap_or(2.0 * stiffness.max(0.0).sqrt());
+            Ok(Command::Ragdoll(RagdollCommand::Power { stiffness, damping }))
+        }
+        "impulse" => {
+            let joint = joint_of(ctx, &asset.skeleton, &asset.name, need(ctx, &a.op, &a.joint, "joint")?)?;
+            let impulse = Vec3::from_array(*need(ctx, &a.op, &a.impulse, "impulse")?);
+            Ok(Command::Ragdoll(RagdollCommand::Impulse { joint, impulse }))
+        }
+        "blend_back" => {
+            let up = clip_of(ctx, asset, need(ctx, &a.op, &a.clip, "clip")?)?;
+            let down = match &a.clip_down {
+                Some(c) => clip_of(ctx, asset, c)?,
+                None => up,
+            };
+            Ok(Command::Ragdoll(RagdollCommand::BlendBack { duration: a.duration, face_up_clip: up, face_down_clip: down }))
+        }
+        other => Err(ctx.err(a.op.span(), format!("unknown command `{other}`; use play, crossfade, queue, stop, speed, seek, weight, play_space, param, morph, ik, place, ragdoll, partial_ragdoll, power, unpower, impulse, blend_back or animate"))),
+    }
+}
+
+/// The asset's ragdoll: built for every rig the builder accepts (a few milliseconds), with
+/// the scenario's overrides; an error only when overrides were given and do not fit.
+fn ragdoll_of(
+    ctx: &Ctx<'_>,
+    def: &AssetDef,
+    imported: &Asset,
+    clips: &[rigstream_anim::Clip],
+) -> Result<Option<Arc<RagdollDef>>, ScenarioError> {
+    let input = RigInput {
+        candidates: imported.body_candidates(),
+        points: imported.rest_vertices(),
+        motion: RigInput::sample_motion(&imported.skeleton, clips, 30),
+    };
+    let overrides = def.ragdoll.clone().unwrap_or_default();
+    match RagdollDef::build(&imported.skeleton, &imported.neutral_pose(), &input, &overrides) {
+        Ok(r) => Ok(Some(Arc::new(r))),
+        Err(e) if def.ragdoll.is_some() => Err(ctx.err(def.name.span(), e.to_string())),
+        Err(_) => Ok(None),
     }
 }
 
@@ -398,6 +450,7 @@ fn build_asset(ctx: &Ctx<'_>, def: &AssetDef) -> Result<CharacterAsset, Scenario
         root,
     )
     .map_err(|e| ctx.err(def.name.span(), e.to_string()))?;
+    asset.ragdoll = ragdoll_of(ctx, def, &imported, &asset.clips)?;
     asset.morph_names = imported
         .morph_target_names
         .iter()
@@ -598,6 +651,40 @@ impl Scenario {
         };
         let mut world = World::new(file.tick_rate, threads)
             .map_err(|e| ctx.key_err("tick_rate", e.to_string()))?;
+        if let Some(p) = &file.physics {
+            let mut config = PhysicsConfig::default();
+            if let Some(g) = p.gravity {
+                config.gravity = Vec3::from_array(g);
+            }
+            if let Some(t) = p.impact_threshold_n {
+                config.impact_threshold = t;
+            }
+            if let Some(v) = p.ragdoll_vs_ragdoll {
+                config.ragdoll_vs_ragdoll = v;
+            }
+            if !(config.gravity.is_finite() && config.impact_threshold.is_finite() && config.impact_threshold >= 0.0) {
+                return Err(ctx.key_err("physics", "gravity and impact_threshold_n must be finite (the threshold ≥ 0)"));
+            }
+            world.set_physics_config(config).map_err(|e| ctx.key_err("physics", e.to_string()))?;
+        }
+        for c in &file.colliders {
+            let collider = match c.kind.get_ref().as_str() {
+                "ground" => SceneCollider::Ground { y: c.y },
+                "box" => SceneCollider::Box {
+                    center: Vec3::from_array(c.center),
+                    half_extents: Vec3::from_array(c.half_extents.ok_or_else(|| ctx.err(c.kind.span(), "a box collider needs `half_extents`"))?),
+                    yaw_deg: c.yaw_deg,
+                },
+                "sphere" => SceneCollider::Sphere {
+                    center: Vec3::from_array(c.center),
+                    radius: c.radius.ok_or_else(|| ctx.err(c.kind.span(), "a sphere collider needs `radius`"))?,
+                },
+                other => {
+                    return Err(ctx.err(c.kind.span(), format!("unknown collider kind `{other}`; use ground, box or sphere")));
+                }
+            };
+            world.add_collider(collider).map_err(|e| ctx.err(c.kind.span(), e.to_string()))?;
+        }
         let mut names = Vec::new();
         let mut groups: BTreeMap<String, Vec<u32>> = BTreeMap::new();
         let mut total = 0u32;
@@ -619,6 +706,11 @@ impl Scenario {
                 let clip = clip_of(&ctx, &asset, clip)?;
                 world
                     .apply(id, Command::play_looping(clip))
+                    .map_err(|e| ctx.err(c.name.span(), e.to_string()))?;
+            }
+            if c.ragdoll {
+                world
+                    .apply(id, Command::Ragdoll(RagdollCommand::Animate))
                     .map_err(|e| ctx.err(c.name.span(), e.to_string()))?;
             }
             names.push(c.name.get_ref().clone());

@@ -25,22 +25,32 @@ fn digest(file: &str, ticks: u64, threads: usize) -> String {
     r.digest_hex()
 }
 
-/// (file, ticks, golden digest).
-const GOLDEN: [(&str, u64, &str); 3] = [
+/// (file, ticks, golden digest). The digests changed once when rapier's
+/// `enhanced-determinism` arrived with the ragdolls: it turns on glam's `libm` and
+/// `scalar-math` for the whole workspace (Cargo feature unification), which makes every
+/// float result platform-independent and moved the low bits of the walk and the crowd.
+const GOLDEN: [(&str, u64, &str); 4] = [
     (
         "walk_run_jab.toml",
         480,
-        "741622517c102fecc008fdcbd3b4de8892bb54177d46c8faf6d20309ebfbe88e",
+        "6e731ca384dae9ef99fc1e1916c80762fcbf27216aaed5ead7057660bde47889",
     ),
     (
         "fox_crowd.toml",
         120,
-        "f0718690f1498f307a0e1a8617382a450f21b0e0eda1f24c155945932c543669",
+        "bd495824f8d685a21ff355d37e73858551d90f5fecfa0492699ab5ecf021cc3f",
     ),
     (
         "morph_cube.toml",
         300,
         "bf5d304ac4034d82a465570ce889dd44614f145573a20d2a7d10c5a7f035060e",
+    ),
+    // Saved at tick 270 by the restore test below: mid-ragdoll, so the physics state
+    // (rapier's, serialised) must restore bit for bit.
+    (
+        "ragdoll_hit.toml",
+        540,
+        "39c4bea92d85d2f900b056c553a594254aeafe89132d9cd4349f41a4feae973d",
     ),
 ];
 

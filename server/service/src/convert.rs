@@ -343,6 +343,8 @@ pub fn event_kind(k: rigstream_sim::EventKind) -> pb::EventKind {
         K::MarkerReached => pb::EventKind::Marker,
         K::FadeFinished => pb::EventKind::FadeFinished,
         K::BlendTransition => pb::EventKind::BlendTransition,
+        K::Impact => pb::EventKind::Impact,
+        K::BlendedBack => pb::EventKind::BlendedBack,
     }
 }
 

@@ -59,6 +59,8 @@ pub struct CharacterAsset {
     pub ik: Vec<IkChain>,
     /// The root-motion joint, when root motion is extracted.
     pub root_joint: Option<u16>,
+    /// The ragdoll, when the asset has one.
+    pub ragdoll: Option<Arc<rigstream_physics::RagdollDef>>,
     /// Each clip's first frame: the reference of additive layers.
     pub(crate) references: Vec<Vec<Transform>>,
     /// Each clip's root joint trajectory (when `root_joint` is set).
@@ -115,6 +117,7 @@ impl CharacterAsset {
             blend_spaces: Vec::new(),
             ik: Vec::new(),
             root_joint,
+            ragdoll: None,
             references,
             root_tracks,
         };

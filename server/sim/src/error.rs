@@ -53,6 +53,12 @@ pub enum SimError {
     /// The animation core refused something (a programming error in the caller's data).
     #[error("animation core: {0}")]
     Anim(#[from] rigstream_anim::AnimError),
+    /// The ragdoll refused something (no ragdoll on the asset, an animated bone pushed…).
+    #[error("{0}")]
+    Physics(#[from] rigstream_physics::PhysicsError),
+    /// A ragdoll command for an asset without a ragdoll.
+    #[error("asset `{0}` has no ragdoll; give the asset a `ragdoll` table (or build one with RagdollDef::build)")]
+    NoRagdoll(String),
     /// An IK or blend-space definition that does not fit the skeleton.
     #[error("{0}")]
     Definition(String),

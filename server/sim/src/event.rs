@@ -16,6 +16,11 @@ pub enum EventKind {
     FadeFinished,
     /// The dominant clip of a blend space changed.
     BlendTransition,
+    /// A ragdoll body was pushed past the world's impact threshold (`marker` holds the
+    /// body's lead joint).
+    Impact,
+    /// A ragdoll finished blending back to its animation.
+    BlendedBack,
 }
 
 impl EventKind {
@@ -28,6 +33,8 @@ impl EventKind {
             EventKind::MarkerReached => "marker",
             EventKind::FadeFinished => "fade_finished",
             EventKind::BlendTransition => "blend_transition",
+            EventKind::Impact => "impact",
+            EventKind::BlendedBack => "blended_back",
         }
     }
 
@@ -40,6 +47,8 @@ impl EventKind {
             EventKind::MarkerReached,
             EventKind::FadeFinished,
             EventKind::BlendTransition,
+            EventKind::Impact,
+            EventKind::BlendedBack,
         ]
         .into_iter()
         .find(|k| k.name() == name)
@@ -66,6 +75,7 @@ pub struct Event {
     /// The clip (or blend space source clip), or [`NO_CLIP`].
     pub clip: u16,
     /// The marker's name index ([`crate::CharacterAsset::marker_names`]) for
-    /// [`EventKind::MarkerReached`]; the morph weight for a morph ramp's fade event.
+    /// [`EventKind::MarkerReached`]; the morph weight for a morph ramp's fade event; the hit
+    /// body's lead joint for [`EventKind::Impact`].
     pub marker: u16,
 }

@@ -1,6 +1,7 @@
 //! rigstream's simulation: a fixed-tick [`World`] of characters, each driven by a layered
 //! [`Controller`] (clips and blend spaces with fades, queues, markers, easing), with morph
-//! weights, IK post-processing ([`ik`]) and root motion ([`root_motion`]). Events carry the
+//! weights, IK post-processing ([`ik`]), root motion ([`root_motion`]) and ragdolls
+//! ([`ragdoll`], on `rigstream-physics`). Events carry the
 //! exact tick and sub-tick time. No I/O and no networking: scenario files load in
 //! `rigstream-scenario`, the service puts the world behind gRPC/WebSocket.
 
@@ -12,6 +13,7 @@ pub mod easing;
 mod error;
 pub mod event;
 pub mod ik;
+pub mod ragdoll;
 pub mod ramp;
 pub mod root_motion;
 pub mod world;
@@ -23,7 +25,9 @@ pub use easing::Easing;
 pub use error::SimError;
 pub use event::{Event, EventKind, NO_CLIP};
 pub use ik::{IkChain, IkGoal};
+pub use ragdoll::RagdollCommand;
 pub use ramp::Ramp;
+pub use rigstream_physics;
 pub use world::{
     Character, CharacterState, Command, PhysicsMode, STAGES, Stage, World, WorldState,
 };

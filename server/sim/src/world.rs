@@ -20,12 +20,40 @@ use crate::event::Event;
 use crate::ik::{IkChain, IkGoal, IkScratch, solve_with};
 use crate::ramp::Ramp;
 
-/// What drives a character's pose (the ragdoll issue adds simulated modes).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+/// What drives a character's pose.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub enum PhysicsMode {
-    /// Animation only.
+    /// Animation only (a ragdoll, if attached, follows it kinematically).
     #[default]
     Animated,
+    /// Full ragdoll: every body simulated.
+    Ragdoll,
+    /// The subtree of the body carrying `joint` is simulated, the rest animated.
+    Partial {
+        /// A joint of the limp subtree's root body.
+        joint: u16,
+    },
+    /// Every body simulated, joint motors pulling toward the animation.
+    Powered {
+        /// Motor stiffness (acceleration-based, 1/s² per radian).
+        stiffness: f32,
+        /// Motor damping (1/s).
+        damping: f32,
+    },
+    /// Blending from the physical pose into the animation.
+    BlendBack {
+        /// Seconds since the blend started.
+        elapsed: f32,
+        /// Blend length in seconds.
+        duration: f32,
+    },
+}
+
+impl PhysicsMode {
+    /// Whether root motion is held (the body lies where it fell).
+    pub fn holds_root(self) -> bool {
+        matches!(self, PhysicsMode::Ragdoll | PhysicsMode::BlendBack { .. })
+    }
 }
 
 /// One character's live state.
@@ -49,6 +77,10 @@ pub struct Character {
     pub physics_weight: f32,
     /// IK goals, one per chain of the asset, with weight ramps.
     pub ik: Vec<(IkGoal, Ramp)>,
+    /// The character's ragdoll in the world's physics, once it has one.
+    pub ragdoll: Option<rigstream_physics::Ragdoll>,
+    /// The physical pose a blend back starts from.
+    pub blend_from: Vec<Transform>,
 }
 
 impl Character {
@@ -97,6 +129,8 @@ pub enum Command {
     },
     /// Place the character.
     Place(Transform),
+    /// A ragdoll command.
+    Ragdoll(crate::ragdoll::RagdollCommand),
 }
 
 impl Command {
@@ -132,6 +166,12 @@ pub struct CharacterState {
     pub physics_weight: f32,
     /// IK goals and their weight ramps.
     pub ik: Vec<(IkGoal, Ramp)>,
+    /// Ragdoll handles, when the character has a ragdoll.
+    #[serde(default)]
+    pub ragdoll: Option<rigstream_physics::Ragdoll>,
+    /// The pose a blend back starts from.
+    #[serde(default)]
+    pub blend_from: Vec<Transform>,
 }
 
 /// A world's saved state: what later ticks depend on ([`World::save_state`]).
@@ -147,6 +187,9 @@ pub struct WorldState {
     pub characters: Vec<CharacterState>,
     /// Scheduled commands by tick.
     pub scheduled: Vec<(u64, Vec<(u32, Command)>)>,
+    /// The physics world (rapier's whole state, JSON), when the world has one.
+    #[serde(default)]
+    pub physics: Option<String>,
 }
 
 /// The stages of a tick, in order.
@@ -160,6 +203,9 @@ pub enum Stage {
     Evaluate,
     /// IK post-process (parallel).
     Ik,
+    /// Ragdolls: drive bodies from the pose, step the physics, write simulated bodies back
+    /// (serial, deterministic; nothing happens in a world without ragdolls).
+    Physics,
 }
 
 thread_local! {
@@ -167,27 +213,32 @@ thread_local! {
 }
 
 /// The default stage list.
-pub const STAGES: [Stage; 4] = [
+pub const STAGES: [Stage; 5] = [
     Stage::ApplyCommands,
     Stage::Advance,
     Stage::Evaluate,
     Stage::Ik,
+    Stage::Physics,
 ];
 
 /// A fixed-timestep world.
 pub struct World {
     tick_hz: u32,
-    tick: u64,
-    characters: Vec<Character>,
+    pub(crate) tick: u64,
+    pub(crate) characters: Vec<Character>,
     next_id: u32,
     scheduled: BTreeMap<u64, Vec<(u32, Command)>>,
     stages: Vec<Stage>,
     pool: rayon::ThreadPool,
     /// Events of the last tick, in character order.
-    events: Vec<Event>,
+    pub(crate) events: Vec<Event>,
     /// Commands refused at the last tick (a scheduled command can turn invalid, e.g. its
     /// character despawned): (character, error).
     rejected: Vec<(u32, SimError)>,
+    /// The ragdoll physics, created with the first collider or ragdoll.
+    pub(crate) physics: Option<rigstream_physics::RagdollWorld>,
+    /// Settings the physics world is created with.
+    pub(crate) physics_config: rigstream_physics::PhysicsConfig,
 }
 
 impl std::fmt::Debug for World {
@@ -226,6 +277,8 @@ impl World {
             pool,
             events: Vec::new(),
             rejected: Vec::new(),
+            physics: None,
+            physics_config: Default::default(),
         })
     }
 
@@ -240,6 +293,9 @@ impl World {
             )));
         }
         self.tick_hz = tick_hz;
+        if let Some(p) = &mut self.physics {
+            p.set_tick_hz(tick_hz);
+        }
         Ok(())
     }
 
@@ -300,6 +356,8 @@ impl World {
             physics: PhysicsMode::Animated,
             physics_weight: 0.0,
             ik: goals,
+            ragdoll: None,
+            blend_from: Vec::new(),
             world,
             asset,
         });
@@ -318,7 +376,10 @@ impl World {
     /// [`SimError::UnknownCharacter`].
     pub fn despawn(&mut self, id: u32) -> Result<(), SimError> {
         let i = self.index(id)?;
-        self.characters.remove(i);
+        let c = self.characters.remove(i);
+        if let (Some(r), Some(p)) = (&c.ragdoll, &mut self.physics) {
+            p.remove_ragdoll(r);
+        }
         Ok(())
     }
 
@@ -353,7 +414,11 @@ impl World {
         let i = self.index(character)?;
         let tick = self.tick + 1;
         let mut events = Vec::new();
-        apply_command(&mut self.characters[i], command, tick, &mut events)?;
+        if let Command::Ragdoll(rc) = command {
+            self.apply_ragdoll(i, rc, tick, &mut events)?;
+        } else {
+            apply_command(&mut self.characters[i], command, tick, &mut events)?;
+        }
         self.events.extend(events);
         Ok(())
     }
@@ -370,8 +435,14 @@ impl World {
                 Stage::ApplyCommands => {
                     let due = self.scheduled.remove(&tick).unwrap_or_default();
                     for (id, cmd) in due {
-                        let r = self.index(id).and_then(|i| {
-                            apply_command(&mut self.characters[i], cmd, tick, &mut self.events)
+                        let r = self.index(id).and_then(|i| match cmd {
+                            Command::Ragdoll(rc) => {
+                                let mut ev = Vec::new();
+                                let r = self.apply_ragdoll(i, rc, tick, &mut ev);
+                                self.events.extend(ev);
+                                r
+                            }
+                            _ => apply_command(&mut self.characters[i], cmd, tick, &mut self.events),
                         });
                         if let Err(e) = r {
                             self.rejected.push((id, e));
@@ -389,7 +460,7 @@ impl World {
                                 for (_, r) in &mut c.ik {
                                     r.advance(dt);
                                 }
-                                if c.asset.root_joint.is_some() {
+                                if c.asset.root_joint.is_some() && !c.physics.holds_root() {
                                     // Conjugate by the clip start root so the held root lands
                                     // where the clip would have put it.
                                     let start = c
@@ -417,6 +488,7 @@ impl World {
                 }
                 Stage::Evaluate => self.stage_evaluate(),
                 Stage::Ik => self.stage_ik(),
+                Stage::Physics => self.stage_physics(),
             }
         }
     }
@@ -474,6 +546,8 @@ impl World {
                     physics: c.physics,
                     physics_weight: c.physics_weight,
                     ik: c.ik.clone(),
+                    ragdoll: c.ragdoll.clone(),
+                    blend_from: c.blend_from.clone(),
                 })
                 .collect(),
             scheduled: self
@@ -481,6 +555,10 @@ impl World {
                 .iter()
                 .map(|(t, v)| (*t, v.clone()))
                 .collect(),
+            physics: self
+                .physics
+                .as_ref()
+                .and_then(|p| serde_json::to_string(p).ok()),
         }
     }
 
@@ -518,19 +596,29 @@ impl World {
                 physics: c.physics,
                 physics_weight: c.physics_weight,
                 ik: c.ik,
+                ragdoll: c.ragdoll,
+                blend_from: c.blend_from,
                 asset,
             });
         }
+        let physics = match state.physics {
+            None => None,
+            Some(text) => Some(serde_json::from_str(&text).map_err(|e| {
+                SimError::Definition(format!("saved physics state does not load: {e}"))
+            })?),
+        };
         characters.sort_by_key(|c| c.id);
         self.set_tick_hz(state.tick_hz)?;
         self.tick = state.tick;
         self.next_id = state.next_id;
         self.characters = characters;
         self.scheduled = state.scheduled.into_iter().collect();
+        self.physics = physics;
         self.events.clear();
         self.rejected.clear();
         self.stage_evaluate();
         self.stage_ik();
+        self.rederive_physics_poses();
         Ok(())
     }
 
@@ -559,6 +647,10 @@ impl World {
             }
             for w in &c.morph {
                 h.update(w.to_bits().to_le_bytes());
+            }
+            // Only when non-zero, so worlds without ragdolls keep their digests.
+            if c.physics_weight != 0.0 {
+                h.update(c.physics_weight.to_bits().to_le_bytes());
             }
         }
         for e in &self.events {
@@ -616,6 +708,9 @@ fn apply_command(
             slot.1 = slot.1.retarget(weight, duration, Easing::Smoothstep);
             Ok(())
         }
+        Command::Ragdoll(_) => Err(SimError::Definition(
+            "ragdoll commands go through World::apply or World::schedule".into(),
+        )),
         Command::Place(t) => {
             if !t.is_finite() {
                 return Err(SimError::BadValue {

@@ -25,21 +25,9 @@ pub fn rig(file: &str, unit_scale: f32) -> (Asset, RagdollDef) {
     (asset, def)
 }
 
-/// Up to 120 poses sampled over the asset's clips.
+/// Poses sampled over the asset's clips.
 pub fn motion(asset: &Asset) -> Vec<Vec<Transform>> {
-    let mut out = Vec::new();
-    for clip in asset.clips.iter().take(4) {
-        let mut cursor = rigstream_anim::SamplingCursor::new(clip);
-        for k in 0..30 {
-            let mut pose = asset.skeleton.rest_pose().to_vec();
-            let mut morph = vec![0.0; asset.skeleton.morph_weight_count()];
-            let t = clip.duration() * k as f32 / 30.0;
-            if rigstream_anim::sample_clip(clip, &asset.skeleton, t, &mut cursor, &mut pose, &mut morph).is_ok() {
-                out.push(pose);
-            }
-        }
-    }
-    out
+    RigInput::sample_motion(&asset.skeleton, &asset.clips, 30)
 }
 
 /// World transforms of every joint.
