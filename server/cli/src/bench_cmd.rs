@@ -1,4 +1,5 @@
-//! `rigstream bench crowd`: ticks of many characters with a two-layer blend (a base blend
+//! `rigstream bench ragdoll`: steps of N active ragdolls beside a plain rapier world of the
+//! same ragdolls. `rigstream bench crowd`: ticks of many characters with a two-layer blend (a base blend
 //! space and a masked overlay) and IK on a tenth of them, beside the same characters with a
 //! single clip and no layers, in the same run.
 
@@ -18,6 +19,72 @@ use crate::asset_cmd::emit;
 pub enum BenchCommand {
     /// Tick a crowd: layered + IK against single-clip, same run.
     Crowd(CrowdArgs),
+    /// Step N active ragdolls: rigstream's ragdoll world against a plain rapier world of the
+    /// same ragdolls, same run.
+    Ragdoll(RagdollArgs),
+}
+
+/// Arguments of `bench ragdoll`.
+#[derive(Debug, Args)]
+pub struct RagdollArgs {
+    /// Ragdolls (comma-separated for a sweep).
+    #[arg(long, default_value = "100", value_delimiter = ',')]
+    count: Vec<usize>,
+    /// Simulated seconds (at 60 Hz); dropped from 0.5 m they are all awake for about 2 s.
+    #[arg(long, default_value_t = 2.0)]
+    seconds: f32,
+    /// The rig (a BVH: its first frame is the pose they drop in).
+    #[arg(long, default_value = "assets/cmu_02_01_walk.bvh")]
+    asset: PathBuf,
+    /// Metres per file unit.
+    #[arg(long, default_value_t = 0.0564)]
+    unit_scale: f32,
+    /// Print JSON lines.
+    #[arg(long)]
+    json: bool,
+}
+
+fn ragdoll_bench(a: RagdollArgs) -> Result<(), Box<dyn std::error::Error>> {
+    use rigstream_sim::rigstream_physics::{Overrides, RagdollDef, RigInput, bench};
+    let imported = import_file(&a.asset, a.unit_scale, &Limits::default())?;
+    let input = RigInput {
+        candidates: imported.body_candidates(),
+        points: imported.rest_vertices(),
+        motion: RigInput::sample_motion(&imported.skeleton, &imported.clips, 30),
+    };
+    let pose = imported.neutral_pose();
+    let def = RagdollDef::build(&imported.skeleton, &pose, &input, &Overrides::default())?;
+    let mut joints = vec![rigstream_anim::glam::Affine3A::IDENTITY; pose.len()];
+    rigstream_anim::local_to_model(&imported.skeleton, &pose, &rigstream_anim::glam::Affine3A::IDENTITY, &mut joints)?;
+    let steps = (a.seconds.max(0.0) * 60.0).round().max(1.0) as usize;
+    let budget_ms = 1000.0 / 60.0;
+    for &n in &a.count {
+        let (mut world, ragdolls) = bench::ragdoll_grid(&def, &joints, n);
+        let ours = bench::run_ragdolls(&mut world, &ragdolls, steps);
+        let mut plain = bench::plain_grid(&def, &joints, n);
+        let base = bench::run_plain(&mut plain, steps);
+        if a.json {
+            let s = |x: &bench::StepTimes| json!({"step_p50_ms": x.pct(0.5), "step_p99_ms": x.pct(0.99), "steps_per_s": x.steps_per_s(), "min_awake_ragdolls": x.min_awake});
+            emit(&serde_json::to_string(&json!({
+                "format": "rigstream.bench-ragdoll/1", "count": n, "bodies_per_ragdoll": def.bodies.len(), "steps": steps,
+                "rigstream": s(&ours), "plain_rapier": s(&base), "ratio": base.steps_per_s() / ours.steps_per_s(),
+            }))?);
+        } else {
+            for (name, x) in [("rigstream ragdoll world", &ours), ("plain rapier world", &base)] {
+                emit(&format!(
+                    "{name}: {n} ragdolls × {} bodies, {steps} steps: step p50 {:.2} ms, p99 {:.2} ms ({}), {:.0} steps/s, at least {} awake",
+                    def.bodies.len(),
+                    x.pct(0.5),
+                    x.pct(0.99),
+                    if x.pct(0.99) <= budget_ms { "holds 60 Hz" } else { "over 16.7 ms" },
+                    x.steps_per_s(),
+                    x.min_awake
+                ));
+            }
+            emit(&format!("plain / rigstream steps/s: {:.2}×", base.steps_per_s() / ours.steps_per_s()));
+        }
+    }
+    Ok(())
 }
 
 /// Arguments of `bench crowd`.
@@ -75,7 +142,10 @@ fn measure(world: &mut World, ticks: u64) -> Stats {
 
 /// Runs a bench subcommand.
 pub fn run(cmd: BenchCommand) -> Result<(), Box<dyn std::error::Error>> {
-    let BenchCommand::Crowd(a) = cmd;
+    let a = match cmd {
+        BenchCommand::Crowd(a) => a,
+        BenchCommand::Ragdoll(a) => return ragdoll_bench(a),
+    };
     let imported = import_file(&a.asset, 1.0, &Limits::default())?;
     let clip = |name: &str| {
         imported

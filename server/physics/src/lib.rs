@@ -13,6 +13,7 @@
 //! The world is deterministic (rapier's `enhanced-determinism`) and its whole state
 //! serialises with serde, so a scene snapshot restores it bit for bit. No I/O.
 
+pub mod bench;
 mod error;
 pub mod profile;
 pub mod ragdoll_def;

@@ -193,16 +193,6 @@ impl EventHandler for Collector {
     fn handle_soft_body_tear_event(&self, _: &SoftBodySet, _: &SoftBodyTearEvent) {}
 }
 
-/// A ball joint's twist limit (see [`RagdollWorld::add_ragdoll`]).
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-struct TwistJoint {
-    joint: ImpulseJointHandle,
-    parent: RigidBodyHandle,
-    child: RigidBodyHandle,
-    frame_parent: Quat,
-    frame_child: Quat,
-}
-
 /// A joint the projection pass keeps within its limits (see [`RagdollWorld::step`]).
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Projected {
@@ -227,7 +217,6 @@ pub struct RagdollWorld {
     world: PhysicsWorld,
     config: PhysicsConfig,
     scene: Vec<SceneCollider>,
-    twists: Vec<TwistJoint>,
     projected: Vec<Projected>,
 }
 
@@ -259,7 +248,6 @@ impl RagdollWorld {
             world,
             config,
             scene: Vec::new(),
-            twists: Vec::new(),
             projected: Vec::new(),
         }
     }
@@ -406,30 +394,15 @@ impl RagdollWorld {
                 JointLimits::Spherical {
                     twist_deg,
                     swing_deg,
-                } => {
-                    // The twist limit lives on a second joint whose parent frame follows the
-                    // swing before every step, so it measures (and pushes) about the bone
-                    // itself; a box limit on the first joint would push about the parent's
-                    // axis and let a swung bone spin freely.
-                    let twist = GenericJointBuilder::new(JointAxesMask::empty())
-                        .limits(JointAxis::AngX, deg2(twist_deg))
-                        .local_frame1(f1)
-                        .local_frame2(f2)
-                        .contacts_enabled(false)
-                        .build();
-                    let h = self.world.impulse_joints.insert(bodies[p as usize], bodies[i], twist, true);
-                    self.twists.push(TwistJoint {
-                        joint: h,
-                        parent: bodies[p as usize],
-                        child: bodies[i],
-                        frame_parent: b.frame_parent,
-                        frame_child: b.frame_child,
-                    });
-                    GenericJointBuilder::new(JointAxesMask::LOCKED_SPHERICAL_AXES)
-                        .coupled_axes(JointAxesMask::ANG_Y | JointAxesMask::ANG_Z)
-                        .limits(JointAxis::AngY, [0.0, swing_deg.to_radians()])
-                        .limits(JointAxis::AngZ, [0.0, swing_deg.to_radians()])
-                }
+                } => GenericJointBuilder::new(JointAxesMask::LOCKED_SPHERICAL_AXES)
+                    // A swing cone (rapier's coupled limit on the angle between the two
+                    // bone axes) and a twist range. The twist row pushes about the parent's
+                    // axis, which lets a far-swung bone spin past its twist limit under load:
+                    // the projection pass puts it back.
+                    .coupled_axes(JointAxesMask::ANG_Y | JointAxesMask::ANG_Z)
+                    .limits(JointAxis::AngX, deg2(twist_deg))
+                    .limits(JointAxis::AngY, [0.0, swing_deg.to_radians()])
+                    .limits(JointAxis::AngZ, [0.0, swing_deg.to_radians()]),
             }
             .local_frame1(f1)
             .local_frame2(f2)
@@ -482,7 +455,6 @@ impl RagdollWorld {
         for h in r.bodies.iter().chain([&r.anchor]) {
             self.world.remove_body(*h);
         }
-        self.twists.retain(|t| !r.bodies.contains(&t.child));
         self.projected.retain(|t| !r.bodies.contains(&t.child));
     }
 
@@ -646,22 +618,6 @@ impl RagdollWorld {
             ragdoll_vs_ragdoll: self.config.ragdoll_vs_ragdoll,
         };
         let events = Collector::default();
-        // Twist frames follow the swing: the parent frame turned so its x axis is the bone's.
-        for t in &self.twists {
-            let (Some(b1), Some(b2)) = (self.world.bodies.get(t.parent), self.world.bodies.get(t.child)) else {
-                continue;
-            };
-            let (r1, r2) = (*b1.rotation(), *b2.rotation());
-            let f1 = r1 * t.frame_parent;
-            let f2 = r2 * t.frame_child;
-            let swing = Quat::from_rotation_arc(f1 * Vec3::X, f2 * Vec3::X);
-            let fp = (r1.inverse() * swing * f1).normalize();
-            if let Some(j) = self.world.impulse_joints.get_mut(t.joint, false) {
-                let mut frame = j.data.local_frame1;
-                frame.rotation = fp;
-                j.data.set_local_frame1(frame);
-            }
-        }
         self.world.step_with_events(&hooks, &events);
         self.project();
         let mut out = Vec::new();

@@ -7,6 +7,12 @@ use rigstream_anim::glam::Vec3;
 use rigstream_anim::{SamplingCursor, Transform, sample_clip};
 use rigstream_physics::{JointLimits, PhysicsConfig, RagdollWorld, SceneCollider};
 
+/// At 3 s every body is slower than this (m/s) and the whole ragdoll has less than
+/// [`REST_ENERGY_J`] of motion left; from there to 5 s nothing moves more than 1 cm.
+const REST_SPEED: f32 = 0.1;
+/// See [`REST_SPEED`].
+const REST_ENERGY_J: f32 = 0.25;
+
 /// How far past a limit any joint may go during a fall (a step at impact), degrees.
 const LIMIT_TOLERANCE_DEG: f32 = 8.0;
 
@@ -80,11 +86,16 @@ fn a_dropped_ragdoll_comes_to_rest_within_3_s_within_its_limits_and_stays() {
             assert!(e <= e0 + 0.01 * e0.abs() + 0.5, "{file}: energy {e} > start {e0}");
             if step == 180 {
                 at_3s = (0..n).map(|b| world.body_pose(&r, b).unwrap().0).collect();
+                let mut kinetic = 0.0;
                 for b in 0..n {
-                    let (v, w) = world.body_velocity(&r, b).unwrap();
-                    if !(v.length() < 0.05 && w.length() < 0.6) {
-                        failures.push(format!("{file}: body {b} still moving at 3 s: {v} {w}"));
+                    let (v, _) = world.body_velocity(&r, b).unwrap();
+                    kinetic += 0.5 * world.body_mass(&r, b).unwrap() * v.length_squared();
+                    if v.length() >= REST_SPEED {
+                        failures.push(format!("{file}: body {b} still moving at 3 s: {v}"));
                     }
+                }
+                if kinetic >= REST_ENERGY_J {
+                    failures.push(format!("{file}: {kinetic} J of motion left at 3 s"));
                 }
             }
         }

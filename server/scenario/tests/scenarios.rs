@@ -50,7 +50,7 @@ const GOLDEN: [(&str, u64, &str); 4] = [
     (
         "ragdoll_hit.toml",
         540,
-        "39c4bea92d85d2f900b056c553a594254aeafe89132d9cd4349f41a4feae973d",
+        "acb51ff1c9d28a1a8cefc475b6fcb8ba2a84462611db6dabbfa8cfd8b961a2e8",
     ),
 ];
 
