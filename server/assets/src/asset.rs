@@ -87,8 +87,15 @@ impl Asset {
         {
             let mut cursor = rigstream_anim::SamplingCursor::new(clip);
             let mut morph = vec![0.0; self.skeleton.morph_weight_count()];
-            if rigstream_anim::sample_clip(clip, &self.skeleton, 0.0, &mut cursor, &mut pose, &mut morph)
-                .is_err()
+            if rigstream_anim::sample_clip(
+                clip,
+                &self.skeleton,
+                0.0,
+                &mut cursor,
+                &mut pose,
+                &mut morph,
+            )
+            .is_err()
             {
                 return self.skeleton.rest_pose().to_vec();
             }
@@ -102,7 +109,9 @@ impl Asset {
         let n = self.skeleton.joint_count();
         let skin = self.skin_joints();
         if skin.is_empty() {
-            return (0..n).map(|j| !self.end_site.get(j).copied().unwrap_or(false)).collect();
+            return (0..n)
+                .map(|j| !self.end_site.get(j).copied().unwrap_or(false))
+                .collect();
         }
         let mut out = vec![false; n];
         for j in skin {
@@ -123,8 +132,10 @@ impl Asset {
         }
         let mut out = Vec::new();
         for m in &self.meshes {
-            let (Some(skin), Some(inf)) = (m.skin.and_then(|s| self.skins.get(s)), m.primitive.influences.as_ref())
-            else {
+            let (Some(skin), Some(inf)) = (
+                m.skin.and_then(|s| self.skins.get(s)),
+                m.primitive.influences.as_ref(),
+            ) else {
                 continue;
             };
             let k = inf.per_vertex();
@@ -133,7 +144,8 @@ impl Asset {
                 let (mut best, mut best_w) = (None, 0.0f32);
                 for i in v * k..(v + 1) * k {
                     let (sj, w) = (inf.joints()[i] as usize, inf.weights()[i]);
-                    let (Some(&j), Some(ib)) = (skin.joints.get(sj), skin.inverse_bind.get(sj)) else {
+                    let (Some(&j), Some(ib)) = (skin.joints.get(sj), skin.inverse_bind.get(sj))
+                    else {
                         continue;
                     };
                     if w <= 0.0 {

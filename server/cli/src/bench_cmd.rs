@@ -55,7 +55,12 @@ fn ragdoll_bench(a: RagdollArgs) -> Result<(), Box<dyn std::error::Error>> {
     let pose = imported.neutral_pose();
     let def = RagdollDef::build(&imported.skeleton, &pose, &input, &Overrides::default())?;
     let mut joints = vec![rigstream_anim::glam::Affine3A::IDENTITY; pose.len()];
-    rigstream_anim::local_to_model(&imported.skeleton, &pose, &rigstream_anim::glam::Affine3A::IDENTITY, &mut joints)?;
+    rigstream_anim::local_to_model(
+        &imported.skeleton,
+        &pose,
+        &rigstream_anim::glam::Affine3A::IDENTITY,
+        &mut joints,
+    )?;
     let steps = (a.seconds.max(0.0) * 60.0).round().max(1.0) as usize;
     let budget_ms = 1000.0 / 60.0;
     for &n in &a.count {
@@ -70,18 +75,28 @@ fn ragdoll_bench(a: RagdollArgs) -> Result<(), Box<dyn std::error::Error>> {
                 "rigstream": s(&ours), "plain_rapier": s(&base), "ratio": base.steps_per_s() / ours.steps_per_s(),
             }))?);
         } else {
-            for (name, x) in [("rigstream ragdoll world", &ours), ("plain rapier world", &base)] {
+            for (name, x) in [
+                ("rigstream ragdoll world", &ours),
+                ("plain rapier world", &base),
+            ] {
                 emit(&format!(
                     "{name}: {n} ragdolls × {} bodies, {steps} steps: step p50 {:.2} ms, p99 {:.2} ms ({}), {:.0} steps/s, at least {} awake",
                     def.bodies.len(),
                     x.pct(0.5),
                     x.pct(0.99),
-                    if x.pct(0.99) <= budget_ms { "holds 60 Hz" } else { "over 16.7 ms" },
+                    if x.pct(0.99) <= budget_ms {
+                        "holds 60 Hz"
+                    } else {
+                        "over 16.7 ms"
+                    },
                     x.steps_per_s(),
                     x.min_awake
                 ));
             }
-            emit(&format!("plain / rigstream steps/s: {:.2}×", base.steps_per_s() / ours.steps_per_s()));
+            emit(&format!(
+                "plain / rigstream steps/s: {:.2}×",
+                base.steps_per_s() / ours.steps_per_s()
+            ));
         }
     }
     Ok(())

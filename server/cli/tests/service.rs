@@ -1135,3 +1135,69 @@ clip = "Survey"
         "{v}"
     );
 }
+
+#[test]
+fn ragdoll_commands_over_the_wire_knock_a_walker_down_and_bring_it_back() {
+    let data = data_dir("ragdoll");
+    let s = Server::start(&data, &["--no-demo"]);
+    let t = s.admin.clone();
+    let scenario = r#"
+tick_rate = 60
+[[collider]]
+kind = "ground"
+[[asset]]
+name = "accad"
+file = "accad_male2_B3_walk.bvh"
+unit_scale = 0.01
+[[character]]
+name = "hero"
+asset = "accad"
+clip = "accad_male2_B3_walk"
+"#;
+    let scene = s.create_scene(&t, scenario);
+    s.pause(&t, &scene, true);
+    let cmds = format!("/v1/scenes/{scene}/commands");
+    let weight = |s: &Server| {
+        s.state(&t, &scene)["characters"][0]["physicsWeight"]
+            .as_f64()
+            .unwrap_or(0.0)
+    };
+    // Names are checked when the request arrives (state-dependent refusals, such as pushing
+    // a bone that still follows the animation, happen at the command's tick).
+    let (st, v) = s.http(
+        "POST",
+        &cmds,
+        Some(&t),
+        Some(json!({ "commands": [{ "characterId": "0", "ragdoll": { "action": "ACTION_PARTIAL", "joint": "NoSuchBone" } }] }).to_string().as_bytes()),
+    );
+    assert_eq!(st, 400, "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("no joint `NoSuchBone`"),
+        "{v}"
+    );
+    // Go limp and get shoved; the physics weight is 1 while down.
+    s.post_ok(&cmds, &t, json!({ "commands": [
+        { "characterId": "0", "ragdoll": { "action": "ACTION_RAGDOLL" } },
+        { "characterId": "0", "ragdoll": { "action": "ACTION_IMPULSE", "joint": "Spine1", "impulse": { "x": 0.0, "y": 0.0, "z": -50.0 } } },
+    ] }));
+    let before = s.state(&t, &scene)["characters"][0]["local"].clone();
+    s.step(&t, &scene, 90);
+    assert_eq!(weight(&s), 1.0);
+    assert_ne!(
+        s.state(&t, &scene)["characters"][0]["local"],
+        before,
+        "the body moved"
+    );
+    // Blend back into the walk over half a second: the weight drops, then reaches 0.
+    s.post_ok(&cmds, &t, json!({ "commands": [
+        { "characterId": "0", "ragdoll": { "action": "ACTION_BLEND_BACK", "clip": "accad_male2_B3_walk", "durationS": 0.5 } },
+    ] }));
+    s.step(&t, &scene, 15);
+    let mid = weight(&s);
+    assert!(mid > 0.0 && mid < 1.0, "mid-blend weight {mid}");
+    s.step(&t, &scene, 30);
+    assert_eq!(weight(&s), 0.0);
+}

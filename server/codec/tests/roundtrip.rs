@@ -53,7 +53,13 @@ fn error_bound_holds_on_every_test_bvh_at_30_and_60_hz() {
 fn model_extent(asset: &rigstream_assets::Asset) -> f32 {
     let sk = &asset.skeleton;
     let mut m = vec![rigstream_anim::glam::Affine3A::IDENTITY; sk.joint_count()];
-    rigstream_anim::local_to_model(sk, sk.rest_pose(), &rigstream_anim::glam::Affine3A::IDENTITY, &mut m).unwrap();
+    rigstream_anim::local_to_model(
+        sk,
+        sk.rest_pose(),
+        &rigstream_anim::glam::Affine3A::IDENTITY,
+        &mut m,
+    )
+    .unwrap();
     m.iter().map(|a| a.translation.length()).fold(1.0, f32::max)
 }
 
@@ -71,7 +77,10 @@ fn error_bound_holds_on_every_gltf_clip() {
         for clip in 0..asset.clips.len() {
             let (poses, stream) = common::clip_stream(&asset, clip, 60.0, Profile::Exact, 240);
             let max = measure(asset.skeleton.parents(), &poses, &stream);
-            assert!(max <= tolerance, "{name} clip {clip}: {max} m (tolerance {tolerance})");
+            assert!(
+                max <= tolerance,
+                "{name} clip {clip}: {max} m (tolerance {tolerance})"
+            );
         }
     }
 }

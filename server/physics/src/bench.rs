@@ -53,7 +53,11 @@ fn grid_place(joints: &[Affine3A], def: &RagdollDef, i: usize, count: usize) -> 
 
 /// `count` full ragdolls of `def` in the pose `joints` (model-space joint transforms),
 /// 2 m apart, 0.5 m above a ground plane.
-pub fn ragdoll_grid(def: &RagdollDef, joints: &[Affine3A], count: usize) -> (RagdollWorld, Vec<Ragdoll>) {
+pub fn ragdoll_grid(
+    def: &RagdollDef,
+    joints: &[Affine3A],
+    count: usize,
+) -> (RagdollWorld, Vec<Ragdoll>) {
     let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
     let _ = world.add_collider(SceneCollider::Ground { y: 0.0 });
     let all = vec![true; def.bodies.len()];
@@ -99,9 +103,11 @@ pub struct PlainWorld {
 /// Builds [`PlainWorld`] for the same grid as [`ragdoll_grid`].
 pub fn plain_grid(def: &RagdollDef, joints: &[Affine3A], count: usize) -> PlainWorld {
     let mut world = PhysicsWorld::new();
-    world
-        .colliders
-        .insert(ColliderBuilder::cuboid(1.0e3, 1.0, 1.0e3).translation(Vec3::new(0.0, -1.0, 0.0)).build());
+    world.colliders.insert(
+        ColliderBuilder::cuboid(1.0e3, 1.0, 1.0e3)
+            .translation(Vec3::new(0.0, -1.0, 0.0))
+            .build(),
+    );
     let pose_of = |m: &Affine3A| {
         let (_, r, t) = m.to_scale_rotation_translation();
         Pose::from_parts(t, r.normalize())
@@ -111,11 +117,14 @@ pub fn plain_grid(def: &RagdollDef, joints: &[Affine3A], count: usize) -> PlainW
         let placed = grid_place(joints, def, i, count);
         let mut bodies = Vec::with_capacity(def.bodies.len());
         for b in &def.bodies {
-            let h = world
-                .bodies
-                .insert(RigidBodyBuilder::dynamic().pose(pose_of(&placed[b.lead as usize])).build());
+            let h = world.bodies.insert(
+                RigidBodyBuilder::dynamic()
+                    .pose(pose_of(&placed[b.lead as usize]))
+                    .build(),
+            );
             let r = b.radius;
-            let volume = std::f32::consts::PI * r * r * 2.0 * b.half_height + 4.0 / 3.0 * std::f32::consts::PI * r.powi(3);
+            let volume = std::f32::consts::PI * r * r * 2.0 * b.half_height
+                + 4.0 / 3.0 * std::f32::consts::PI * r.powi(3);
             let c = ColliderBuilder::capsule_y(b.half_height, r)
                 .position(Pose::from_parts(b.shape_offset, b.shape_rotation))
                 .density(b.mass / volume.max(1e-12))
@@ -126,16 +135,27 @@ pub fn plain_grid(def: &RagdollDef, joints: &[Affine3A], count: usize) -> PlainW
         for (k, b) in def.bodies.iter().enumerate() {
             let Some(p) = b.parent else { continue };
             let parent = pose_of(&placed[def.bodies[p as usize].lead as usize]);
-            let anchor = parent.inverse_transform_point(pose_of(&placed[b.lead as usize]).translation);
+            let anchor =
+                parent.inverse_transform_point(pose_of(&placed[b.lead as usize]).translation);
             let deg2 = |d: [f32; 2]| [d[0].to_radians(), d[1].to_radians()];
             let builder = match b.limits {
                 JointLimits::Revolute { limits_deg } => {
-                    GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES).limits(JointAxis::AngX, deg2(limits_deg))
+                    GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                        .limits(JointAxis::AngX, deg2(limits_deg))
                 }
-                JointLimits::Spherical { twist_deg, swing_deg } => GenericJointBuilder::new(JointAxesMask::LOCKED_SPHERICAL_AXES)
+                JointLimits::Spherical {
+                    twist_deg,
+                    swing_deg,
+                } => GenericJointBuilder::new(JointAxesMask::LOCKED_SPHERICAL_AXES)
                     .limits(JointAxis::AngX, deg2(twist_deg))
-                    .limits(JointAxis::AngY, [-swing_deg.to_radians(), swing_deg.to_radians()])
-                    .limits(JointAxis::AngZ, [-swing_deg.to_radians(), swing_deg.to_radians()]),
+                    .limits(
+                        JointAxis::AngY,
+                        [-swing_deg.to_radians(), swing_deg.to_radians()],
+                    )
+                    .limits(
+                        JointAxis::AngZ,
+                        [-swing_deg.to_radians(), swing_deg.to_radians()],
+                    ),
                 JointLimits::Fixed => GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES),
                 JointLimits::Free => continue,
             };
@@ -144,7 +164,9 @@ pub fn plain_grid(def: &RagdollDef, joints: &[Affine3A], count: usize) -> PlainW
                 .local_frame2(Pose::from_parts(Vec3::ZERO, b.frame_child))
                 .contacts_enabled(false)
                 .build();
-            world.impulse_joints.insert(bodies[p as usize], bodies[k], joint, true);
+            world
+                .impulse_joints
+                .insert(bodies[p as usize], bodies[k], joint, true);
         }
         ragdolls.push(bodies);
     }
@@ -164,7 +186,10 @@ pub fn run_plain(p: &mut PlainWorld, steps: usize) -> StepTimes {
         let awake = p
             .ragdolls
             .iter()
-            .filter(|r| r.iter().any(|h| p.world.bodies.get(*h).is_some_and(|b| !b.is_sleeping())))
+            .filter(|r| {
+                r.iter()
+                    .any(|h| p.world.bodies.get(*h).is_some_and(|b| !b.is_sleeping()))
+            })
             .count();
         min_awake = min_awake.min(awake);
     }

@@ -100,8 +100,15 @@ impl RigInput {
             for k in 0..per_clip {
                 let mut pose = skeleton.rest_pose().to_vec();
                 let t = clip.duration() * k as f32 / per_clip.max(1) as f32;
-                if rigstream_anim::sample_clip(clip, skeleton, t, &mut cursor, &mut pose, &mut morph)
-                    .is_ok()
+                if rigstream_anim::sample_clip(
+                    clip,
+                    skeleton,
+                    t,
+                    &mut cursor,
+                    &mut pose,
+                    &mut morph,
+                )
+                .is_ok()
                 {
                     out.push(pose);
                 }
@@ -158,10 +165,10 @@ impl RagdollDef {
             }
         }
         let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
-        for j in root..n {
+        for (j, p) in pos.iter().enumerate().skip(root) {
             if skeleton.is_in_subtree(j, root) {
-                lo = lo.min(pos[j]);
-                hi = hi.max(pos[j]);
+                lo = lo.min(*p);
+                hi = hi.max(*p);
             }
         }
         let extent = (hi - lo).max_element();
@@ -170,9 +177,8 @@ impl RagdollDef {
                 "the rest pose has no extent (every joint at one point)".into(),
             ));
         }
-        let cands = |j: usize| -> Vec<usize> {
-            children[j].iter().copied().filter(|&c| cand(c)).collect()
-        };
+        let cands =
+            |j: usize| -> Vec<usize> { children[j].iter().copied().filter(|&c| cand(c)).collect() };
 
         // Pelvis: follow single-child chains from the root to the first branching.
         let mut pelvis = root;
@@ -193,7 +199,10 @@ impl RagdollDef {
                 .find_map(|j| side_of(&skeleton.names()[j]))
         };
         // A limb: the two longest consecutive bones, then the extremity.
-        let limb = |start: usize, roles: [Role; 3], lead: &mut Vec<Option<(Role, Option<Side>)>>| -> Option<usize> {
+        let limb = |start: usize,
+                    roles: [Role; 3],
+                    lead: &mut Vec<Option<(Role, Option<Side>)>>|
+         -> Option<usize> {
             let mut chain = vec![start];
             let mut j = start;
             loop {
@@ -215,7 +224,9 @@ impl RagdollDef {
             let pre = chain
                 .iter()
                 .enumerate()
-                .take_while(|&(k, &j)| is_pre_limb(&names[j], chain.get(k + 1).map(|&c| names[c].as_str())))
+                .take_while(|&(k, &j)| {
+                    is_pre_limb(&names[j], chain.get(k + 1).map(|&c| names[c].as_str()))
+                })
                 .count();
             if pre > 0 && chain.len() >= pre + 2 {
                 let side = chain_side(start);
@@ -286,7 +297,9 @@ impl RagdollDef {
                     if Some(k) == neck {
                         continue;
                     }
-                    if size[k] < 3 || limb(k, [Role::UpperArm, Role::Forearm, Role::Hand], &mut lead).is_none() {
+                    if size[k] < 3
+                        || limb(k, [Role::UpperArm, Role::Forearm, Role::Hand], &mut lead).is_none()
+                    {
                         generic(k, &cands, &pos, extent, &mut lead);
                     }
                 }
@@ -390,7 +403,11 @@ impl RagdollDef {
                     .iter()
                     .map(|&j| pos[j as usize])
                     .chain(children[b.lead as usize].iter().map(|&c| pos[c]))
-                    .max_by(|x, y| (*x - l).length_squared().total_cmp(&(*y - l).length_squared()))
+                    .max_by(|x, y| {
+                        (*x - l)
+                            .length_squared()
+                            .total_cmp(&(*y - l).length_squared())
+                    })
                     .unwrap_or(l);
                 let d = far - l;
                 Vec3::new(d.x, 0.0, d.z).normalize_or_zero()
@@ -447,7 +464,12 @@ impl RagdollDef {
                         .iter()
                         .copied()
                         .find(|&c| matches!(bodies[c].role, Role::Spine | Role::Chest | Role::Head))
-                        .unwrap_or_else(|| *kids.iter().max_by_key(|&&c| size[bodies[c].lead as usize]).unwrap_or(&kids[0]));
+                        .unwrap_or_else(|| {
+                            *kids
+                                .iter()
+                                .max_by_key(|&&c| size[bodies[c].lead as usize])
+                                .unwrap_or(&kids[0])
+                        });
                     pos[bodies[pick].lead as usize]
                 }
             };
@@ -484,7 +506,11 @@ impl RagdollDef {
             let bone = (end - pos[lead_j]).normalize_or(axis);
             body.joint_frame = match body.limits {
                 JointLimits::Revolute { .. } => {
-                    let bend = if role == Role::Shin { -forward } else { forward };
+                    let bend = if role == Role::Shin {
+                        -forward
+                    } else {
+                        forward
+                    };
                     let mut hinge = bone.cross(bend);
                     if hinge.length() < 1e-4 {
                         hinge = bone.any_orthonormal_vector();
@@ -519,7 +545,9 @@ impl RagdollDef {
             .filter(|p| p.len() == n)
             .filter_map(|p| {
                 let mut m = vec![Affine3A::IDENTITY; n];
-                local_to_model(skeleton, p, &Affine3A::IDENTITY, &mut m).ok().map(|_| m)
+                local_to_model(skeleton, p, &Affine3A::IDENTITY, &mut m)
+                    .ok()
+                    .map(|_| m)
             })
             .collect();
         if motion_models.len() >= 8 {
@@ -549,7 +577,8 @@ impl RagdollDef {
                             .collect();
                         let mut cov = rigstream_anim::glam::Mat3::ZERO;
                         for v in &vs {
-                            cov += rigstream_anim::glam::Mat3::from_cols(*v * v.x, *v * v.y, *v * v.z);
+                            cov +=
+                                rigstream_anim::glam::Mat3::from_cols(*v * v.x, *v * v.y, *v * v.z);
                         }
                         let mut h = Vec3::new(0.6, 0.7, 0.4);
                         for _ in 0..32 {
@@ -566,10 +595,14 @@ impl RagdollDef {
                         }
                         let bone = bodies[b].frame_parent * Vec3::Y;
                         bodies[b].frame_parent = frame_from(h, bone);
-                        bodies[b].frame_child = (rel0.inverse() * bodies[b].frame_parent).normalize();
+                        bodies[b].frame_child =
+                            (rel0.inverse() * bodies[b].frame_parent).normalize();
                         let span = limits_deg[1] - limits_deg[0];
                         bodies[b].limits = JointLimits::Revolute {
-                            limits_deg: [(lo - 10.0).max(-175.0), (hi + 10.0).max(lo + span - 10.0).min(175.0)],
+                            limits_deg: [
+                                (lo - 10.0).max(-175.0),
+                                (hi + 10.0).max(lo + span - 10.0).min(175.0),
+                            ],
                         };
                     }
                     JointLimits::Spherical {
@@ -641,7 +674,9 @@ impl RagdollDef {
             .iter()
             .zip(&vol)
             .map(|(b, v)| match (humanoid, b.role) {
-                (true, Role::Chest) if !has_spine => Role::Chest.mass_fraction() + Role::Spine.mass_fraction(),
+                (true, Role::Chest) if !has_spine => {
+                    Role::Chest.mass_fraction() + Role::Spine.mass_fraction()
+                }
                 (true, Role::Other) | (false, _) => v / total_vol * 0.3,
                 (true, r) => r.mass_fraction(),
             })
@@ -705,7 +740,10 @@ fn is_pre_limb(name: &str, next: Option<&str>) -> bool {
 }
 
 fn min_max(v: &[f32]) -> (f32, f32) {
-    v.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)))
+    v.iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &x| {
+            (lo.min(x), hi.max(x))
+        })
 }
 
 /// A rotation whose x axis is `x` and whose y axis is `y` (made orthogonal to x).

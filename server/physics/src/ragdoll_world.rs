@@ -123,14 +123,12 @@ fn pack(character: u32, body: u16, parent: u16, grand: u16) -> u128 {
 }
 
 fn unpack(data: u128) -> Option<(u32, u16, u16, u16)> {
-    (data & RAGDOLL_FLAG != 0).then(|| {
-        (
-            (data >> 48) as u32,
-            (data >> 32) as u16,
-            (data >> 16) as u16,
-            data as u16,
-        )
-    })
+    (data & RAGDOLL_FLAG != 0).then_some((
+        (data >> 48) as u32,
+        (data >> 32) as u16,
+        (data >> 16) as u16,
+        data as u16,
+    ))
 }
 
 struct Filter {
@@ -332,7 +330,11 @@ impl RagdollWorld {
         joints: &[Affine3A],
         scale: f32,
     ) -> Ragdoll {
-        let s = if scale.is_finite() && scale > 0.0 { scale } else { 1.0 };
+        let s = if scale.is_finite() && scale > 0.0 {
+            scale
+        } else {
+            1.0
+        };
         let mut bodies = Vec::with_capacity(def.bodies.len());
         let root_pose = pose_of(&joints[def.bodies[0].lead as usize]);
         let anchor = self.world.bodies.insert(
@@ -358,7 +360,8 @@ impl RagdollWorld {
                 .unwrap_or(u16::MAX);
             let r = b.radius * s;
             let h = b.half_height * s;
-            let volume = std::f32::consts::PI * r * r * 2.0 * h + 4.0 / 3.0 * std::f32::consts::PI * r.powi(3);
+            let volume = std::f32::consts::PI * r * r * 2.0 * h
+                + 4.0 / 3.0 * std::f32::consts::PI * r.powi(3);
             let collider = ColliderBuilder::capsule_y(h, r)
                 .position(Pose::from_parts(b.shape_offset * s, b.shape_rotation))
                 .density(b.mass / volume.max(1e-12))
@@ -383,7 +386,8 @@ impl RagdollWorld {
             let Some(p) = b.parent else { continue };
             let (mut f1, f2) = joint_frames(def, i);
             let parent = pose_of(&joints[def.bodies[p as usize].lead as usize]);
-            f1.translation = parent.inverse_transform_point(pose_of(&joints[b.lead as usize]).translation);
+            f1.translation =
+                parent.inverse_transform_point(pose_of(&joints[b.lead as usize]).translation);
             let mut builder = match b.limits {
                 JointLimits::Free => continue,
                 JointLimits::Fixed => GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES),
@@ -520,11 +524,17 @@ impl RagdollWorld {
                     [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ].as_slice(),
                 ),
             };
-            let mut builder = GenericJointBuilder::new(JointAxesMask::empty()).contacts_enabled(false);
+            let mut builder =
+                GenericJointBuilder::new(JointAxesMask::empty()).contacts_enabled(false);
             for a in axes {
                 builder = builder.motor_position(*a, 0.0, k, d);
             }
-            r.motor_joints[i] = Some(self.world.impulse_joints.insert(p, r.bodies[i], builder.build(), true));
+            r.motor_joints[i] = Some(self.world.impulse_joints.insert(
+                p,
+                r.bodies[i],
+                builder.build(),
+                true,
+            ));
         }
         Ok(())
     }
@@ -553,10 +563,10 @@ impl RagdollWorld {
                     }
                 }
             }
-            if !r.simulated[i] {
-                if let Some(body) = self.world.bodies.get_mut(r.bodies[i]) {
-                    body.set_next_kinematic_position(target);
-                }
+            if !r.simulated[i]
+                && let Some(body) = self.world.bodies.get_mut(r.bodies[i])
+            {
+                body.set_next_kinematic_position(target);
             }
             if let Some(h) = r.motor_joints[i] {
                 // Motor frames: the child's frame is the body itself, the parent's frame is
@@ -623,7 +633,12 @@ impl RagdollWorld {
         let mut out = Vec::new();
         for (c1, c2, force) in events.impacts.into_inner().unwrap_or_default() {
             for c in [c1, c2] {
-                if let Some((character, body, _, _)) = self.world.colliders.get(c).and_then(|c| unpack(c.user_data)) {
+                if let Some((character, body, _, _)) = self
+                    .world
+                    .colliders
+                    .get(c)
+                    .and_then(|c| unpack(c.user_data))
+                {
                     out.push(Impact {
                         character,
                         body,
@@ -632,7 +647,7 @@ impl RagdollWorld {
                 }
             }
         }
-        out.sort_by(|a, b| (a.character, a.body).cmp(&(b.character, b.body)));
+        out.sort_by_key(|a| (a.character, a.body));
         out.dedup_by(|a, b| a.character == b.character && a.body == b.body);
         out
     }
@@ -645,21 +660,28 @@ impl RagdollWorld {
     fn project(&mut self) {
         let tol = PROJECTION_TOLERANCE_DEG.to_radians();
         for t in &self.projected {
-            let (Some(b1), Some(b2)) = (self.world.bodies.get(t.parent), self.world.bodies.get(t.child)) else {
+            let (Some(b1), Some(b2)) = (
+                self.world.bodies.get(t.parent),
+                self.world.bodies.get(t.child),
+            ) else {
                 continue;
             };
             if !b2.is_dynamic() || b2.is_sleeping() {
                 continue;
             }
             let (r1, p1, w1) = (*b1.rotation(), *b1.position(), b1.angvel());
-            let Some(j) = self.world.impulse_joints.get(t.joint) else { continue };
+            let Some(j) = self.world.impulse_joints.get(t.joint) else {
+                continue;
+            };
             let anchor = p1 * j.data.local_frame1.translation;
             let f1 = r1 * t.frame_parent;
             let mut q = f1.inverse() * (*b2.rotation() * t.frame_child);
             if q.w < 0.0 {
                 q = -q;
             }
-            let Some(fixed) = clamp_to_limits(q, t.limits, tol) else { continue };
+            let Some(fixed) = clamp_to_limits(q, t.limits, tol) else {
+                continue;
+            };
             // A limb resting a few degrees past its limit under load is the solver's steady
             // state: putting it back every step would fight the contacts and keep the
             // island awake. Slow joints are projected only when far out.
@@ -695,7 +717,10 @@ impl RagdollWorld {
 
     /// A body's mass, kg.
     pub fn body_mass(&self, r: &Ragdoll, body: usize) -> Option<f32> {
-        self.world.bodies.get(*r.bodies.get(body)?).map(|b| b.mass())
+        self.world
+            .bodies
+            .get(*r.bodies.get(body)?)
+            .map(|b| b.mass())
     }
 
     /// Whether bodies `a` and `b` of the ragdoll have an active contact this step.
@@ -781,13 +806,14 @@ impl RagdollWorld {
                 (rot[parents[j] as usize], aff[parents[j] as usize])
             };
             let b = lead_of[j];
-            if b != u16::MAX && r.simulated[b as usize] {
-                if let Some(body) = self.world.bodies.get(r.bodies[b as usize]) {
-                    let q = (prot.inverse() * *body.rotation()).normalize();
-                    pose[j].rotation = q;
-                    if b == 0 {
-                        pose[j].translation = paff.inverse().transform_point3(body.translation());
-                    }
+            if b != u16::MAX
+                && r.simulated[b as usize]
+                && let Some(body) = self.world.bodies.get(r.bodies[b as usize])
+            {
+                let q = (prot.inverse() * *body.rotation()).normalize();
+                pose[j].rotation = q;
+                if b == 0 {
+                    pose[j].translation = paff.inverse().transform_point3(body.translation());
                 }
             }
             rot[j] = (prot * pose[j].rotation).normalize();
@@ -824,11 +850,18 @@ fn clamp_to_limits(q: Quat, limits: JointLimits, tol: f32) -> Option<Quat> {
     let t = 2.0 * twist.x.atan2(twist.w);
     let swing = (q * twist.inverse()).normalize();
     match limits {
-        JointLimits::Spherical { twist_deg, swing_deg } => {
+        JointLimits::Spherical {
+            twist_deg,
+            swing_deg,
+        } => {
             let [lo, hi] = deg2(twist_deg);
             let cone = swing_deg.to_radians();
             let s = 2.0 * swing.w.clamp(-1.0, 1.0).acos();
-            let s = if s > std::f32::consts::PI { 2.0 * std::f32::consts::PI - s } else { s };
+            let s = if s > std::f32::consts::PI {
+                2.0 * std::f32::consts::PI - s
+            } else {
+                s
+            };
             if t >= lo - tol && t <= hi + tol && s <= cone + tol {
                 return None;
             }

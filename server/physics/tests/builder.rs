@@ -11,9 +11,22 @@ fn humanoid_rigs_get_the_expected_bodies() {
         let names: Vec<String> = def
             .bodies
             .iter()
-            .map(|b| format!("{}:{:?}{}", b.name, b.role, if b.from_mesh { "*" } else { "" }))
+            .map(|b| {
+                format!(
+                    "{}:{:?}{}",
+                    b.name,
+                    b.role,
+                    if b.from_mesh { "*" } else { "" }
+                )
+            })
             .collect();
-        eprintln!("{file}: size {:.2} humanoid {} bodies {}: {}", def.size, def.humanoid, def.bodies.len(), names.join(" "));
+        eprintln!(
+            "{file}: size {:.2} humanoid {} bodies {}: {}",
+            def.size,
+            def.humanoid,
+            def.bodies.len(),
+            names.join(" ")
+        );
         for b in &def.bodies {
             eprintln!(
                 "   {:<28} r {:.3} hh {:.3} mass {:6.2} {:?}",
@@ -22,7 +35,10 @@ fn humanoid_rigs_get_the_expected_bodies() {
         }
         let total: f32 = def.bodies.iter().map(|b| b.mass).sum();
         assert!(total > 0.0 && total.is_finite());
-        assert!(def.humanoid, "{file}: the humanoid profile should recognise it");
+        assert!(
+            def.humanoid,
+            "{file}: the humanoid profile should recognise it"
+        );
         // One pelvis, one chest, one head, two of every limb part.
         let count = |r: Role| def.bodies.iter().filter(|b| b.role == r).count();
         assert_eq!(count(Role::Pelvis), 1, "{file}");
@@ -52,13 +68,23 @@ fn small_bones_merge_into_their_parents() {
     let (asset, def) = common::rig("bvh/cmu_02_01_walk.bvh", 0.0564);
     let body = |name: &str| {
         let j = asset.skeleton.find(name).unwrap();
-        def.bodies[def.body_of_joint[j].unwrap() as usize].name.clone()
+        def.bodies[def.body_of_joint[j].unwrap() as usize]
+            .name
+            .clone()
     };
     assert_eq!(body("LeftHandIndex1"), "LeftHand");
     assert_eq!(body("LThumb"), "LeftHand");
     assert_eq!(body("LeftToeBase"), "LeftFoot");
-    assert_eq!(body("LHipJoint"), "Hips", "the hip bone at the branching joins the pelvis");
-    assert_eq!(body("LeftShoulder"), body("Spine1"), "the clavicle joins the chest");
+    assert_eq!(
+        body("LHipJoint"),
+        "Hips",
+        "the hip bone at the branching joins the pelvis"
+    );
+    assert_eq!(
+        body("LeftShoulder"),
+        body("Spine1"),
+        "the clavicle joins the chest"
+    );
     assert_eq!(body("Head"), body("Neck"));
 }
 
@@ -75,21 +101,40 @@ fn overrides_merge_split_and_limit() {
         points: vec![],
         motion: vec![],
     };
-    let plain = rigstream_physics::RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, &Default::default()).unwrap();
+    let plain = rigstream_physics::RagdollDef::build(
+        &asset.skeleton,
+        &asset.neutral_pose(),
+        &input,
+        &Default::default(),
+    )
+    .unwrap();
     let o: rigstream_physics::Overrides = toml_like();
-    let def = rigstream_physics::RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, &o).unwrap();
+    let def =
+        rigstream_physics::RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, &o)
+            .unwrap();
     assert_eq!(def.bodies.len(), plain.bodies.len() - 2 + 2);
-    assert!(def.bodies.iter().all(|b| b.name != "LeftHand" && b.name != "RightHand"));
+    assert!(
+        def.bodies
+            .iter()
+            .all(|b| b.name != "LeftHand" && b.name != "RightHand")
+    );
     assert!(def.bodies.iter().any(|b| b.name == "LeftToeBase"));
     let knee = def.bodies.iter().find(|b| b.name == "LeftLeg").unwrap();
-    assert_eq!(knee.limits, JointLimits::Revolute { limits_deg: [0.0, 120.0] });
+    assert_eq!(
+        knee.limits,
+        JointLimits::Revolute {
+            limits_deg: [0.0, 120.0]
+        }
+    );
     let total: f32 = def.bodies.iter().map(|b| b.mass).sum();
     assert!((total - 80.0).abs() < 0.01);
     let bad = rigstream_physics::Overrides {
         merge: vec!["NoSuchJoint".into()],
         ..Default::default()
     };
-    let e = rigstream_physics::RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, &bad).unwrap_err();
+    let e =
+        rigstream_physics::RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, &bad)
+            .unwrap_err();
     assert!(e.to_string().contains("NoSuchJoint"), "{e}");
 }
 

@@ -30,7 +30,9 @@ fn a_dropped_ragdoll_comes_to_rest_within_3_s_within_its_limits_and_stays() {
         let (asset, def) = common::rig(file, scale);
         let sk = &asset.skeleton;
         let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
-        world.add_collider(SceneCollider::Ground { y: 0.0 }).unwrap();
+        world
+            .add_collider(SceneCollider::Ground { y: 0.0 })
+            .unwrap();
         let neutral = asset.neutral_pose();
         let mut place = common::lifted(sk, &neutral, &def, 0.0);
         place.translation = place.translation * s + Vec3::Y;
@@ -64,7 +66,11 @@ fn a_dropped_ragdoll_comes_to_rest_within_3_s_within_its_limits_and_stays() {
                 // before the contacts push it out; at rest everything is above it.
                 assert!(p.y > -0.25, "{file}: body {b} fell through the ground");
                 if step > 180 {
-                    assert!(p.y > -0.03, "{file}: body {b} rests in the ground ({})", p.y);
+                    assert!(
+                        p.y > -0.03,
+                        "{file}: body {b} rests in the ground ({})",
+                        p.y
+                    );
                 }
                 if let Some(a) = world.joint_angles(&r, &def, b) {
                     let e = excess(def.bodies[b].limits, a);
@@ -83,7 +89,10 @@ fn a_dropped_ragdoll_comes_to_rest_within_3_s_within_its_limits_and_stays() {
             }
             // Kinetic + potential energy never grows (the fall only loses it).
             let e = energy(&world);
-            assert!(e <= e0 + 0.01 * e0.abs() + 0.5, "{file}: energy {e} > start {e0}");
+            assert!(
+                e <= e0 + 0.01 * e0.abs() + 0.5,
+                "{file}: energy {e} > start {e0}"
+            );
             if step == 180 {
                 at_3s = (0..n).map(|b| world.body_pose(&r, b).unwrap().0).collect();
                 let mut kinetic = 0.0;
@@ -112,12 +121,18 @@ fn a_dropped_ragdoll_comes_to_rest_within_3_s_within_its_limits_and_stays() {
             failures.push(format!("{file}: 1 % of joint samples went over {REST_TOLERANCE_DEG}° past their limits ({p99}°)"));
         }
         if settled > REST_TOLERANCE_DEG {
-            failures.push(format!("{file}: a resting joint is {settled}° past its limit"));
+            failures.push(format!(
+                "{file}: a resting joint is {settled}° past its limit"
+            ));
         }
         if worst_limit > LIMIT_TOLERANCE_DEG {
-            failures.push(format!("{file}: a joint went {worst_limit}° past its limit"));
+            failures.push(format!(
+                "{file}: a joint went {worst_limit}° past its limit"
+            ));
         }
-        eprintln!("{file}: rest drift {drift:.5} m, limit excess p99 {p99:.2}° worst {worst_limit:.2}° at rest {settled:.2}°");
+        eprintln!(
+            "{file}: rest drift {drift:.5} m, limit excess p99 {p99:.2}° worst {worst_limit:.2}° at rest {settled:.2}°"
+        );
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
@@ -152,7 +167,9 @@ fn a_hit_moves_the_bone_it_hits_first() {
         let mut r = world.add_ragdoll(0, &def, &joints, 1.0);
         world.set_simulated(&mut r, &vec![true; def.bodies.len()]);
         let b = def.body_for(sk, sk.find(target).unwrap()).unwrap();
-        world.impulse(&r, &def, b, Vec3::new(0.0, 0.0, 8.0)).unwrap();
+        world
+            .impulse(&r, &def, b, Vec3::new(0.0, 0.0, 8.0))
+            .unwrap();
         world.step();
         let fastest = (0..def.bodies.len())
             .max_by(|x, y| {
@@ -218,17 +235,24 @@ fn a_partial_ragdoll_leaves_every_other_joint_exactly_on_the_animation() {
             if in_arm && lead {
                 moved = moved.max(pose[j].rotation.angle_between(anim[j].rotation));
             } else {
-                assert_eq!(pose[j], anim[j], "joint {} left the animation", sk.names()[j]);
+                assert_eq!(
+                    pose[j],
+                    anim[j],
+                    "joint {} left the animation",
+                    sk.names()[j]
+                );
             }
         }
     }
-    assert!(moved.to_degrees() > 5.0, "the limp arm should hang, not follow ({moved})");
+    assert!(
+        moved.to_degrees() > 5.0,
+        "the limp arm should hang, not follow ({moved})"
+    );
 }
 
 #[test]
 fn a_powered_ragdoll_tracks_the_animation_when_undisturbed() {
     let (asset, def) = common::rig("bvh/accad_male2_B3_walk.bvh", 0.01);
-    let sk = &asset.skeleton;
     let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
     let place = Transform {
         translation: Vec3::new(0.0, 1.5, 0.0),
@@ -238,7 +262,9 @@ fn a_powered_ragdoll_tracks_the_animation_when_undisturbed() {
     let (_, joints) = walk_pose(&asset, 0.0, &place, &mut cursor);
     let mut r = world.add_ragdoll(0, &def, &joints, 1.0);
     world.set_simulated(&mut r, &vec![true; def.bodies.len()]);
-    world.set_powered(&mut r, &def, Some([200_000.0, 900.0])).unwrap();
+    world
+        .set_powered(&mut r, &def, Some([200_000.0, 900.0]))
+        .unwrap();
     let mut all = Vec::new();
     let mut hinge_free = Vec::new();
     for step in 1..=240 {
@@ -248,7 +274,10 @@ fn a_powered_ragdoll_tracks_the_animation_when_undisturbed() {
         if step > 30 {
             for (b, body) in def.bodies.iter().enumerate() {
                 let (_, q) = world.body_pose(&r, b).unwrap();
-                let want = joints[body.lead as usize].to_scale_rotation_translation().1.normalize();
+                let want = joints[body.lead as usize]
+                    .to_scale_rotation_translation()
+                    .1
+                    .normalize();
                 let a = q.angle_between(want).to_degrees();
                 all.push(a);
                 // Bodies at or below a hinge: the clip bends ACCAD's knees and elbows off
@@ -256,7 +285,8 @@ fn a_powered_ragdoll_tracks_the_animation_when_undisturbed() {
                 let mut below_hinge = false;
                 let mut c = Some(b as u16);
                 while let Some(i) = c {
-                    below_hinge |= matches!(def.bodies[i as usize].limits, JointLimits::Revolute { .. });
+                    below_hinge |=
+                        matches!(def.bodies[i as usize].limits, JointLimits::Revolute { .. });
                     c = def.bodies[i as usize].parent;
                 }
                 if !below_hinge {
@@ -275,10 +305,12 @@ fn a_powered_ragdoll_tracks_the_animation_when_undisturbed() {
     eprintln!(
         "powered tracking: all bodies mean {mean:.2}° p99 {p99:.2}° worst {worst:.2}°; above the hinges mean {hf_mean:.2}° p99 {hf_p99:.2}° worst {hf_worst:.2}°"
     );
-    assert!(mean < 5.0 && p99 < 25.0 && worst < 30.0, "{mean} {p99} {worst}");
+    assert!(
+        mean < 5.0 && p99 < 25.0 && worst < 30.0,
+        "{mean} {p99} {worst}"
+    );
     assert!(hf_worst < POWERED_TOLERANCE_DEG, "{hf_worst}");
 }
 
 /// How far a powered ragdoll's bodies may lag the walk they track, degrees.
 const POWERED_TOLERANCE_DEG: f32 = 10.0;
-

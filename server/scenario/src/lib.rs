@@ -11,4 +11,4 @@ pub mod scenario;
 
 pub use error::ScenarioError;
 pub use runner::{Runner, RunnerState};
-pub use scenario::{MAX_CHARACTERS, Scenario};
+pub use scenario::{DEFAULT_MOTOR_STIFFNESS, MAX_CHARACTERS, Scenario};

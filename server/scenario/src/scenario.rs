@@ -9,12 +9,12 @@ use std::sync::Arc;
 use rigstream_anim::glam::{Quat, Vec3};
 use rigstream_anim::{Clip, Interpolation, JointMask, LoopMode, Track, Transform};
 use rigstream_assets::{Asset, Limits, import_file};
+use rigstream_sim::RagdollCommand;
+use rigstream_sim::rigstream_physics::{PhysicsConfig, RagdollDef, RigInput, SceneCollider};
 use rigstream_sim::{
     BlendSpace, CharacterAsset, Command, Easing, EventKind, IkChain, LayerDef, LayerKind, LayerOp,
     Queued, World,
 };
-use rigstream_sim::rigstream_physics::{PhysicsConfig, RagdollDef, RigInput, SceneCollider};
-use rigstream_sim::RagdollCommand;
 use toml::Spanned;
 
 /// Motor stiffness of `power` when the action gives none (acceleration-based, 1/s² per
@@ -306,7 +306,12 @@ fn ragdoll_of(
         motion: RigInput::sample_motion(&imported.skeleton, clips, 30),
     };
     let overrides = def.ragdoll.clone().unwrap_or_default();
-    match RagdollDef::build(&imported.skeleton, &imported.neutral_pose(), &input, &overrides) {
+    match RagdollDef::build(
+        &imported.skeleton,
+        &imported.neutral_pose(),
+        &input,
+        &overrides,
+    ) {
         Ok(r) => Ok(Some(Arc::new(r))),
         Err(e) if def.ragdoll.is_some() => Err(ctx.err(def.name.span(), e.to_string())),
         Err(_) => Ok(None),
@@ -662,28 +667,45 @@ impl Scenario {
             if let Some(v) = p.ragdoll_vs_ragdoll {
                 config.ragdoll_vs_ragdoll = v;
             }
-            if !(config.gravity.is_finite() && config.impact_threshold.is_finite() && config.impact_threshold >= 0.0) {
-                return Err(ctx.key_err("physics", "gravity and impact_threshold_n must be finite (the threshold ≥ 0)"));
+            if !(config.gravity.is_finite()
+                && config.impact_threshold.is_finite()
+                && config.impact_threshold >= 0.0)
+            {
+                return Err(ctx.key_err(
+                    "physics",
+                    "gravity and impact_threshold_n must be finite (the threshold ≥ 0)",
+                ));
             }
-            world.set_physics_config(config).map_err(|e| ctx.key_err("physics", e.to_string()))?;
+            world
+                .set_physics_config(config)
+                .map_err(|e| ctx.key_err("physics", e.to_string()))?;
         }
         for c in &file.colliders {
             let collider = match c.kind.get_ref().as_str() {
                 "ground" => SceneCollider::Ground { y: c.y },
                 "box" => SceneCollider::Box {
                     center: Vec3::from_array(c.center),
-                    half_extents: Vec3::from_array(c.half_extents.ok_or_else(|| ctx.err(c.kind.span(), "a box collider needs `half_extents`"))?),
+                    half_extents: Vec3::from_array(c.half_extents.ok_or_else(|| {
+                        ctx.err(c.kind.span(), "a box collider needs `half_extents`")
+                    })?),
                     yaw_deg: c.yaw_deg,
                 },
                 "sphere" => SceneCollider::Sphere {
                     center: Vec3::from_array(c.center),
-                    radius: c.radius.ok_or_else(|| ctx.err(c.kind.span(), "a sphere collider needs `radius`"))?,
+                    radius: c.radius.ok_or_else(|| {
+                        ctx.err(c.kind.span(), "a sphere collider needs `radius`")
+                    })?,
                 },
                 other => {
-                    return Err(ctx.err(c.kind.span(), format!("unknown collider kind `{other}`; use ground, box or sphere")));
+                    return Err(ctx.err(
+                        c.kind.span(),
+                        format!("unknown collider kind `{other}`; use ground, box or sphere"),
+                    ));
                 }
             };
-            world.add_collider(collider).map_err(|e| ctx.err(c.kind.span(), e.to_string()))?;
+            world
+                .add_collider(collider)
+                .map_err(|e| ctx.err(c.kind.span(), e.to_string()))?;
         }
         let mut names = Vec::new();
         let mut groups: BTreeMap<String, Vec<u32>> = BTreeMap::new();

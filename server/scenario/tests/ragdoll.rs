@@ -9,7 +9,8 @@ use rigstream_scenario::{Runner, Scenario};
 use rigstream_sim::{EvalScratch, EventKind, PhysicsMode};
 
 fn load() -> Scenario {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/scenarios/ragdoll_hit.toml");
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/scenarios/ragdoll_hit.toml");
     Scenario::load_with_threads(&path, 2).unwrap()
 }
 
@@ -26,7 +27,10 @@ fn pelvis_height(r: &Runner, id: u32) -> f32 {
 fn the_hero_is_hit_falls_lies_gets_up_and_walks_on_while_the_others_walk() {
     let mut r = Runner::new(load());
     let hero = r.scenario.members("hero").unwrap()[0];
-    let others = [r.scenario.members("left").unwrap()[0], r.scenario.members("right").unwrap()[0]];
+    let others = [
+        r.scenario.members("left").unwrap()[0],
+        r.scenario.members("right").unwrap()[0],
+    ];
     let standing = pelvis_height(&r, hero);
     let (mut lowest, mut blended_at, mut weights) = (f32::INFINITY, None, Vec::new());
     let mut world_at_blend = None;
@@ -55,9 +59,15 @@ fn the_hero_is_hit_falls_lies_gets_up_and_walks_on_while_the_others_walk() {
     assert!(r.refused.is_empty(), "{:?}", r.refused);
     // Animated before the hit (tick 120 = 2 s), fully physical while down.
     assert!(weights[..119].iter().all(|w| *w == 0.0));
-    assert!(weights[125..295].iter().all(|w| *w == 1.0), "ragdoll weight while down");
+    assert!(
+        weights[125..295].iter().all(|w| *w == 1.0),
+        "ragdoll weight while down"
+    );
     // It fell: the pelvis came down from standing height to near the ground.
-    assert!(lowest < 0.45 * standing, "pelvis {lowest} m (standing {standing} m)");
+    assert!(
+        lowest < 0.45 * standing,
+        "pelvis {lowest} m (standing {standing} m)"
+    );
     // Blend back from 5 s over 1 s: the weight goes down smoothly to 0.
     let blend = &weights[300..360];
     assert!(blend.windows(2).all(|w| w[1] <= w[0]), "blend weight rises");

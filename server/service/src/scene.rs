@@ -751,6 +751,7 @@ impl Sim {
                         .unwrap_or_default(),
                     world: Some(convert::transform(&c.world)),
                     local: c.pose.iter().map(convert::transform).collect(),
+                    physics_weight: c.physics_weight,
                     morph_weights: c.morph.clone(),
                 })
                 .collect(),

@@ -57,7 +57,9 @@ pub enum SimError {
     #[error("{0}")]
     Physics(#[from] rigstream_physics::PhysicsError),
     /// A ragdoll command for an asset without a ragdoll.
-    #[error("asset `{0}` has no ragdoll; give the asset a `ragdoll` table (or build one with RagdollDef::build)")]
+    #[error(
+        "asset `{0}` has no ragdoll; give the asset a `ragdoll` table (or build one with RagdollDef::build)"
+    )]
     NoRagdoll(String),
     /// An IK or blend-space definition that does not fit the skeleton.
     #[error("{0}")]

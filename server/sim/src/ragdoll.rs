@@ -210,7 +210,8 @@ impl World {
                     &mut start,
                 );
                 if let Some((p, _)) = physics.body_pose(r, 0) {
-                    let offset = c.world.rotation * (Vec3::from(start[pelvis].translation) * c.world.scale);
+                    let offset =
+                        c.world.rotation * (Vec3::from(start[pelvis].translation) * c.world.scale);
                     c.world.translation.x = p.x - offset.x;
                     c.world.translation.z = p.z - offset.z;
                 }
@@ -252,7 +253,9 @@ impl World {
             if c.ragdoll.is_none() {
                 continue;
             }
-            let Some(def) = c.asset.ragdoll.clone() else { continue };
+            let Some(def) = c.asset.ragdoll.clone() else {
+                continue;
+            };
             if let PhysicsMode::BlendBack { elapsed, duration } = &mut c.physics {
                 *elapsed += dt;
                 if *elapsed >= *duration {
@@ -281,11 +284,16 @@ impl World {
             write_back(c, physics);
         }
         for hit in impacts {
-            let Ok(i) = self.characters.binary_search_by_key(&hit.character, |c| c.id) else {
+            let Ok(i) = self
+                .characters
+                .binary_search_by_key(&hit.character, |c| c.id)
+            else {
                 continue;
             };
             let c = &self.characters[i];
-            let Some(def) = &c.asset.ragdoll else { continue };
+            let Some(def) = &c.asset.ragdoll else {
+                continue;
+            };
             self.events.push(Event {
                 tick,
                 sub_tick: 1.0,

@@ -442,7 +442,9 @@ impl World {
                                 self.events.extend(ev);
                                 r
                             }
-                            _ => apply_command(&mut self.characters[i], cmd, tick, &mut self.events),
+                            _ => {
+                                apply_command(&mut self.characters[i], cmd, tick, &mut self.events)
+                            }
                         });
                         if let Err(e) = r {
                             self.rejected.push((id, e));

@@ -21,7 +21,13 @@ pub fn rig(file: &str, unit_scale: f32) -> (Asset, RagdollDef) {
         points: asset.rest_vertices(),
         motion: motion(&asset),
     };
-    let def = RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, &Overrides::default()).unwrap();
+    let def = RagdollDef::build(
+        &asset.skeleton,
+        &asset.neutral_pose(),
+        &input,
+        &Overrides::default(),
+    )
+    .unwrap();
     (asset, def)
 }
 

@@ -185,18 +185,20 @@ class SceneState(_message.Message):
     def __init__(self, scene_id: _Optional[str] = ..., tick: _Optional[int] = ..., digest: _Optional[str] = ..., characters: _Optional[_Iterable[_Union[CharacterState, _Mapping]]] = ...) -> None: ...
 
 class CharacterState(_message.Message):
-    __slots__ = ("character_id", "asset_hash", "world", "local", "morph_weights")
+    __slots__ = ("character_id", "asset_hash", "world", "local", "morph_weights", "physics_weight")
     CHARACTER_ID_FIELD_NUMBER: _ClassVar[int]
     ASSET_HASH_FIELD_NUMBER: _ClassVar[int]
     WORLD_FIELD_NUMBER: _ClassVar[int]
     LOCAL_FIELD_NUMBER: _ClassVar[int]
     MORPH_WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    PHYSICS_WEIGHT_FIELD_NUMBER: _ClassVar[int]
     character_id: int
     asset_hash: str
     world: _types_pb2.Transform
     local: _containers.RepeatedCompositeFieldContainer[_types_pb2.Transform]
     morph_weights: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, character_id: _Optional[int] = ..., asset_hash: _Optional[str] = ..., world: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ..., local: _Optional[_Iterable[_Union[_types_pb2.Transform, _Mapping]]] = ..., morph_weights: _Optional[_Iterable[float]] = ...) -> None: ...
+    physics_weight: float
+    def __init__(self, character_id: _Optional[int] = ..., asset_hash: _Optional[str] = ..., world: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ..., local: _Optional[_Iterable[_Union[_types_pb2.Transform, _Mapping]]] = ..., morph_weights: _Optional[_Iterable[float]] = ..., physics_weight: _Optional[float] = ...) -> None: ...
 
 class SpawnCharacterRequest(_message.Message):
     __slots__ = ("scene_id", "asset_hash", "world", "clip", "idempotency_key")
@@ -231,7 +233,7 @@ class DespawnCharacterRequest(_message.Message):
     def __init__(self, scene_id: _Optional[str] = ..., character_id: _Optional[int] = ..., idempotency_key: _Optional[str] = ...) -> None: ...
 
 class Command(_message.Message):
-    __slots__ = ("character_id", "layer", "play", "crossfade", "queue", "stop", "speed", "seek_s", "layer_weight", "morph_weight", "ik_target", "world", "play_space", "set_param")
+    __slots__ = ("character_id", "layer", "play", "crossfade", "queue", "stop", "speed", "seek_s", "layer_weight", "morph_weight", "ik_target", "world", "play_space", "set_param", "ragdoll")
     CHARACTER_ID_FIELD_NUMBER: _ClassVar[int]
     LAYER_FIELD_NUMBER: _ClassVar[int]
     PLAY_FIELD_NUMBER: _ClassVar[int]
@@ -246,6 +248,7 @@ class Command(_message.Message):
     WORLD_FIELD_NUMBER: _ClassVar[int]
     PLAY_SPACE_FIELD_NUMBER: _ClassVar[int]
     SET_PARAM_FIELD_NUMBER: _ClassVar[int]
+    RAGDOLL_FIELD_NUMBER: _ClassVar[int]
     character_id: int
     layer: int
     play: Play
@@ -260,7 +263,46 @@ class Command(_message.Message):
     world: _types_pb2.Transform
     play_space: PlaySpace
     set_param: SetParam
-    def __init__(self, character_id: _Optional[int] = ..., layer: _Optional[int] = ..., play: _Optional[_Union[Play, _Mapping]] = ..., crossfade: _Optional[_Union[Crossfade, _Mapping]] = ..., queue: _Optional[_Union[Queue, _Mapping]] = ..., stop: _Optional[_Union[Stop, _Mapping]] = ..., speed: _Optional[float] = ..., seek_s: _Optional[float] = ..., layer_weight: _Optional[_Union[LayerWeight, _Mapping]] = ..., morph_weight: _Optional[_Union[MorphWeight, _Mapping]] = ..., ik_target: _Optional[_Union[IkTarget, _Mapping]] = ..., world: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ..., play_space: _Optional[_Union[PlaySpace, _Mapping]] = ..., set_param: _Optional[_Union[SetParam, _Mapping]] = ...) -> None: ...
+    ragdoll: Ragdoll
+    def __init__(self, character_id: _Optional[int] = ..., layer: _Optional[int] = ..., play: _Optional[_Union[Play, _Mapping]] = ..., crossfade: _Optional[_Union[Crossfade, _Mapping]] = ..., queue: _Optional[_Union[Queue, _Mapping]] = ..., stop: _Optional[_Union[Stop, _Mapping]] = ..., speed: _Optional[float] = ..., seek_s: _Optional[float] = ..., layer_weight: _Optional[_Union[LayerWeight, _Mapping]] = ..., morph_weight: _Optional[_Union[MorphWeight, _Mapping]] = ..., ik_target: _Optional[_Union[IkTarget, _Mapping]] = ..., world: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ..., play_space: _Optional[_Union[PlaySpace, _Mapping]] = ..., set_param: _Optional[_Union[SetParam, _Mapping]] = ..., ragdoll: _Optional[_Union[Ragdoll, _Mapping]] = ...) -> None: ...
+
+class Ragdoll(_message.Message):
+    __slots__ = ("action", "joint", "impulse", "stiffness", "damping", "duration_s", "clip", "clip_down")
+    class Action(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+        __slots__ = ()
+        ACTION_UNSPECIFIED: _ClassVar[Ragdoll.Action]
+        ACTION_ANIMATE: _ClassVar[Ragdoll.Action]
+        ACTION_RAGDOLL: _ClassVar[Ragdoll.Action]
+        ACTION_PARTIAL: _ClassVar[Ragdoll.Action]
+        ACTION_POWER: _ClassVar[Ragdoll.Action]
+        ACTION_UNPOWER: _ClassVar[Ragdoll.Action]
+        ACTION_IMPULSE: _ClassVar[Ragdoll.Action]
+        ACTION_BLEND_BACK: _ClassVar[Ragdoll.Action]
+    ACTION_UNSPECIFIED: Ragdoll.Action
+    ACTION_ANIMATE: Ragdoll.Action
+    ACTION_RAGDOLL: Ragdoll.Action
+    ACTION_PARTIAL: Ragdoll.Action
+    ACTION_POWER: Ragdoll.Action
+    ACTION_UNPOWER: Ragdoll.Action
+    ACTION_IMPULSE: Ragdoll.Action
+    ACTION_BLEND_BACK: Ragdoll.Action
+    ACTION_FIELD_NUMBER: _ClassVar[int]
+    JOINT_FIELD_NUMBER: _ClassVar[int]
+    IMPULSE_FIELD_NUMBER: _ClassVar[int]
+    STIFFNESS_FIELD_NUMBER: _ClassVar[int]
+    DAMPING_FIELD_NUMBER: _ClassVar[int]
+    DURATION_S_FIELD_NUMBER: _ClassVar[int]
+    CLIP_FIELD_NUMBER: _ClassVar[int]
+    CLIP_DOWN_FIELD_NUMBER: _ClassVar[int]
+    action: Ragdoll.Action
+    joint: str
+    impulse: _types_pb2.Vec3
+    stiffness: float
+    damping: float
+    duration_s: float
+    clip: str
+    clip_down: str
+    def __init__(self, action: _Optional[_Union[Ragdoll.Action, str]] = ..., joint: _Optional[str] = ..., impulse: _Optional[_Union[_types_pb2.Vec3, _Mapping]] = ..., stiffness: _Optional[float] = ..., damping: _Optional[float] = ..., duration_s: _Optional[float] = ..., clip: _Optional[str] = ..., clip_down: _Optional[str] = ...) -> None: ...
 
 class PlaySpace(_message.Message):
     __slots__ = ("space", "fade_in_s", "easing", "x", "y")

@@ -18,6 +18,8 @@ class EventKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     EVENT_KIND_MARKER: _ClassVar[EventKind]
     EVENT_KIND_FADE_FINISHED: _ClassVar[EventKind]
     EVENT_KIND_BLEND_TRANSITION: _ClassVar[EventKind]
+    EVENT_KIND_IMPACT: _ClassVar[EventKind]
+    EVENT_KIND_BLENDED_BACK: _ClassVar[EventKind]
 EVENT_KIND_UNSPECIFIED: EventKind
 EVENT_KIND_CLIP_STARTED: EventKind
 EVENT_KIND_CLIP_ENDED: EventKind
@@ -25,6 +27,8 @@ EVENT_KIND_CLIP_LOOPED: EventKind
 EVENT_KIND_MARKER: EventKind
 EVENT_KIND_FADE_FINISHED: EventKind
 EVENT_KIND_BLEND_TRANSITION: EventKind
+EVENT_KIND_IMPACT: EventKind
+EVENT_KIND_BLENDED_BACK: EventKind
 
 class Sphere(_message.Message):
     __slots__ = ("center", "radius")
