@@ -107,3 +107,58 @@ fn the_blend_back_ends_exactly_on_the_clip() {
     }
     panic!("the blend back never ended");
 }
+
+/// A scenario from text, with assets resolved against `tests/assets`.
+fn inline(text: &str) -> Runner {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/assets/inline.toml");
+    Runner::new(Scenario::from_str(text, &path, 1).unwrap())
+}
+
+#[test]
+fn a_marker_and_a_hard_landing_trigger_ragdoll_actions() {
+    let mut r = inline(
+        r#"
+tick_rate = 60
+[physics]
+impact_threshold_n = 400.0
+[[collider]]
+kind = "ground"
+[[asset]]
+name = "accad"
+file = "bvh/accad_male2_B3_walk.bvh"
+unit_scale = 0.01
+markers = [{ clip = "accad_male2_B3_walk", name = "trip", time = 0.5 }]
+[[character]]
+name = "hero"
+asset = "accad"
+clip = "accad_male2_B3_walk"
+[[on]]
+event = "marker"
+marker = "trip"
+then = [{ do = "ragdoll" }]
+[[on]]
+event = "impact"
+then = [{ do = "power", stiffness = 50000.0 }]
+"#,
+    );
+    let (mut limp_at, mut impact_at, mut powered_at) = (None, None, None);
+    for tick in 1..=240u64 {
+        r.step();
+        let c = r.scenario.world.character(0).unwrap();
+        if limp_at.is_none() && c.physics == PhysicsMode::Ragdoll {
+            limp_at = Some(tick);
+        }
+        if impact_at.is_none() && r.scenario.world.events().iter().any(|e| e.kind == EventKind::Impact) {
+            impact_at = Some(tick);
+        }
+        if powered_at.is_none() && matches!(c.physics, PhysicsMode::Powered { .. }) {
+            powered_at = Some(tick);
+        }
+    }
+    assert!(r.refused.is_empty(), "{:?}", r.refused);
+    // The marker at 0.5 s fires on tick 30; its action runs on the next tick.
+    assert_eq!(limp_at, Some(31));
+    let impact = impact_at.expect("the fall never hit hard enough");
+    assert!(impact > 31, "impact at {impact}");
+    assert_eq!(powered_at, Some(impact + 1), "the impact handler powers the ragdoll");
+}
