@@ -148,7 +148,13 @@ then = [{ do = "power", stiffness = 50000.0 }]
         if limp_at.is_none() && c.physics == PhysicsMode::Ragdoll {
             limp_at = Some(tick);
         }
-        if impact_at.is_none() && r.scenario.world.events().iter().any(|e| e.kind == EventKind::Impact) {
+        if impact_at.is_none()
+            && r.scenario
+                .world
+                .events()
+                .iter()
+                .any(|e| e.kind == EventKind::Impact)
+        {
             impact_at = Some(tick);
         }
         if powered_at.is_none() && matches!(c.physics, PhysicsMode::Powered { .. }) {
@@ -160,5 +166,9 @@ then = [{ do = "power", stiffness = 50000.0 }]
     assert_eq!(limp_at, Some(31));
     let impact = impact_at.expect("the fall never hit hard enough");
     assert!(impact > 31, "impact at {impact}");
-    assert_eq!(powered_at, Some(impact + 1), "the impact handler powers the ragdoll");
+    assert_eq!(
+        powered_at,
+        Some(impact + 1),
+        "the impact handler powers the ragdoll"
+    );
 }
