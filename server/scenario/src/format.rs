@@ -101,6 +101,8 @@ pub struct AssetDef {
     /// Ragdoll overrides (mass, merged/split bones, joint limits, radii, soft limits).
     #[serde(default)]
     pub ragdoll: Option<rigstream_sim::rigstream_physics::Overrides>,
+    /// The same overrides in a TOML file next to the scenario (scenarios loaded from disk).
+    pub ragdoll_file: Option<Spanned<String>>,
     /// More clips from files with the same joints.
     #[serde(default)]
     pub clips: Vec<ExtraClip>,

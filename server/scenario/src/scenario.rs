@@ -98,7 +98,13 @@ struct Ctx<'a> {
     text: &'a str,
     path: &'a Path,
     resolve: &'a dyn Fn(&str, f32) -> Result<Asset, String>,
+    /// Reads a small text file relative to the scenario (None: the scenario did not come
+    /// from disk, as in the service).
+    read_text: Option<&'a dyn Fn(&str) -> Result<String, String>>,
 }
+
+/// The largest ragdoll overrides file read.
+const MAX_RAGDOLL_FILE_BYTES: u64 = 64 * 1024;
 
 impl Ctx<'_> {
     fn err(&self, span: Range<usize>, message: impl Into<String>) -> ScenarioError {
@@ -305,7 +311,26 @@ fn ragdoll_of(
         points: imported.rest_vertices(),
         motion: RigInput::sample_motion(&imported.skeleton, clips, 30),
     };
-    let overrides = def.ragdoll.clone().unwrap_or_default();
+    let from_file = match &def.ragdoll_file {
+        None => None,
+        Some(f) => {
+            if def.ragdoll.is_some() {
+                return Err(ctx.err(f.span(), "give `ragdoll` or `ragdoll_file`, not both"));
+            }
+            let read = ctx.read_text.ok_or_else(|| {
+                ctx.err(
+                    f.span(),
+                    "`ragdoll_file` is read only for scenarios loaded from disk; inline it as `ragdoll = { … }`",
+                )
+            })?;
+            let text = read(f.get_ref()).map_err(|e| ctx.err(f.span(), e))?;
+            let o: rigstream_sim::rigstream_physics::Overrides = toml::from_str(&text)
+                .map_err(|e| ctx.err(f.span(), format!("{}: {}", f.get_ref(), e.message())))?;
+            Some(o)
+        }
+    };
+    let given = def.ragdoll.is_some() || from_file.is_some();
+    let overrides = def.ragdoll.clone().or(from_file).unwrap_or_default();
     match RagdollDef::build(
         &imported.skeleton,
         &imported.neutral_pose(),
@@ -313,7 +338,7 @@ fn ragdoll_of(
         &overrides,
     ) {
         Ok(r) => Ok(Some(Arc::new(r))),
-        Err(e) if def.ragdoll.is_some() => Err(ctx.err(def.name.span(), e.to_string())),
+        Err(e) if given => Err(ctx.err(def.name.span(), e.to_string())),
         Err(_) => Ok(None),
     }
 }
@@ -587,12 +612,26 @@ impl Scenario {
     /// As [`Scenario::load`].
     pub fn from_str(text: &str, path: &Path, threads: usize) -> Result<Scenario, ScenarioError> {
         let base = path.parent().unwrap_or(Path::new(".")).to_owned();
+        let asset_base = base.clone();
         let resolve = move |file: &str, unit_scale: f32| {
-            let path = base.join(file);
+            let path = asset_base.join(file);
             import_file(&path, unit_scale, &Limits::default())
                 .map_err(|e| format!("{}: {e}", path.display()))
         };
-        Self::from_str_with(text, path, threads, &resolve)
+        let read_text = move |file: &str| {
+            let path = base.join(file);
+            let len = std::fs::metadata(&path)
+                .map_err(|e| format!("{}: {e}", path.display()))?
+                .len();
+            if len > MAX_RAGDOLL_FILE_BYTES {
+                return Err(format!(
+                    "{}: {len} bytes; a ragdoll file may have at most {MAX_RAGDOLL_FILE_BYTES}",
+                    path.display()
+                ));
+            }
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))
+        };
+        Self::parse(text, path, threads, &resolve, Some(&read_text))
     }
 
     /// [`Scenario::from_str`] with the asset files resolved by `resolve(file, unit_scale)`
@@ -606,10 +645,21 @@ impl Scenario {
         threads: usize,
         resolve: &dyn Fn(&str, f32) -> Result<Asset, String>,
     ) -> Result<Scenario, ScenarioError> {
+        Self::parse(text, path, threads, resolve, None)
+    }
+
+    fn parse(
+        text: &str,
+        path: &Path,
+        threads: usize,
+        resolve: &dyn Fn(&str, f32) -> Result<Asset, String>,
+        read_text: Option<&dyn Fn(&str) -> Result<String, String>>,
+    ) -> Result<Scenario, ScenarioError> {
         let ctx = Ctx {
             text,
             path,
             resolve,
+            read_text,
         };
         let file: ScenarioFile = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
@@ -940,6 +990,7 @@ impl Scenario {
             text: &self.text,
             path: &self.path,
             resolve: &no_import,
+            read_text: None,
         };
         let asset = self
             .world

@@ -172,3 +172,37 @@ then = [{ do = "power", stiffness = 50000.0 }]
         "the impact handler powers the ragdoll"
     );
 }
+
+#[test]
+fn per_asset_overrides_come_from_a_file_next_to_the_scenario() {
+    let s = load();
+    let def = s.assets["accad"].ragdoll.clone().unwrap();
+    let knee = def.bodies.iter().find(|b| b.name == "LeftLeg").unwrap();
+    assert_eq!(
+        knee.limits,
+        rigstream_sim::rigstream_physics::JointLimits::Revolute {
+            limits_deg: [-5.0, 135.0]
+        }
+    );
+    let mass: f32 = def.bodies.iter().map(|b| b.mass).sum();
+    assert!((mass - 75.0).abs() < 1e-3, "{mass}");
+    // A scenario that did not come from disk (the service's) cannot name a file.
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/scenarios/ragdoll_hit.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let resolve = |f: &str, u: f32| {
+        rigstream_assets::import_file(&path.parent().unwrap().join(f), u, &Default::default())
+            .map_err(|e| e.to_string())
+    };
+    let e = Scenario::from_str_with(&text, &path, 1, &resolve)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("inline it") && e.contains(":36:"), "{e}");
+    // A bad key in the file is reported with the file's name.
+    let bad = text.replace("../ragdolls/accad.toml", "../scenarios/fox_crowd.toml");
+    let e = Scenario::from_str(&bad, &path, 1).unwrap_err().to_string();
+    assert!(
+        e.contains("fox_crowd.toml") && e.contains("unknown field"),
+        "{e}"
+    );
+}

@@ -50,7 +50,7 @@ const GOLDEN: [(&str, u64, &str); 4] = [
     (
         "ragdoll_hit.toml",
         540,
-        "acb51ff1c9d28a1a8cefc475b6fcb8ba2a84462611db6dabbfa8cfd8b961a2e8",
+        "40d1acd1a63b1bfce34a8ba502aae12f653a05fe29ea0f42425e94fe62500516",
     ),
 ];
 
