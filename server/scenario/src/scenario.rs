@@ -100,8 +100,11 @@ struct Ctx<'a> {
     resolve: &'a dyn Fn(&str, f32) -> Result<Asset, String>,
     /// Reads a small text file relative to the scenario (None: the scenario did not come
     /// from disk, as in the service).
-    read_text: Option<&'a dyn Fn(&str) -> Result<String, String>>,
+    read_text: Option<&'a ReadText>,
 }
+
+/// Reads a text file named relative to the scenario.
+type ReadText = dyn Fn(&str) -> Result<String, String>;
 
 /// The largest ragdoll overrides file read.
 const MAX_RAGDOLL_FILE_BYTES: u64 = 64 * 1024;
@@ -653,7 +656,7 @@ impl Scenario {
         path: &Path,
         threads: usize,
         resolve: &dyn Fn(&str, f32) -> Result<Asset, String>,
-        read_text: Option<&dyn Fn(&str) -> Result<String, String>>,
+        read_text: Option<&ReadText>,
     ) -> Result<Scenario, ScenarioError> {
         let ctx = Ctx {
             text,
