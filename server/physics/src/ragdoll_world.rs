@@ -433,14 +433,17 @@ impl RagdollWorld {
                 true,
             );
             limit_joints[i] = Some(h);
-            self.projected.push(Projected {
-                joint: h,
-                parent: bodies[p as usize],
-                child: bodies[i],
-                frame_parent: b.frame_parent,
-                frame_child: b.frame_child,
-                limits: b.limits,
-            });
+            // Soft limits are meant to give: no projection for them.
+            if def.soft_limits.is_none() {
+                self.projected.push(Projected {
+                    joint: h,
+                    parent: bodies[p as usize],
+                    child: bodies[i],
+                    frame_parent: b.frame_parent,
+                    frame_child: b.frame_child,
+                    limits: b.limits,
+                });
+            }
         }
         Ragdoll {
             character,

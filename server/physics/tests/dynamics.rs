@@ -314,3 +314,60 @@ fn a_powered_ragdoll_tracks_the_animation_when_undisturbed() {
 
 /// How far a powered ragdoll's bodies may lag the walk they track, degrees.
 const POWERED_TOLERANCE_DEG: f32 = 10.0;
+
+#[test]
+fn soft_limits_give_where_hard_limits_hold() {
+    let worst = |soft: Option<[f32; 2]>| {
+        let asset = rigstream_assets::import_file(
+            &common::assets().join("bvh/accad_male2_B3_walk.bvh"),
+            0.01,
+            &Default::default(),
+        )
+        .unwrap();
+        let input = rigstream_physics::RigInput {
+            candidates: asset.body_candidates(),
+            points: vec![],
+            motion: common::motion(&asset),
+        };
+        let overrides = rigstream_physics::Overrides {
+            soft_limits: soft,
+            ..Default::default()
+        };
+        let pose = asset.neutral_pose();
+        let def = rigstream_physics::RagdollDef::build(&asset.skeleton, &pose, &input, &overrides)
+            .unwrap();
+        let mut world = RagdollWorld::new(
+            PhysicsConfig {
+                gravity: Vec3::ZERO,
+                ..Default::default()
+            },
+            60,
+        );
+        let joints = common::world_joints(&asset.skeleton, &pose, &Transform::IDENTITY);
+        let mut r = world.add_ragdoll(0, &def, &joints, 1.0);
+        world.set_simulated(&mut r, &vec![true; def.bodies.len()]);
+        let head = def
+            .body_for(&asset.skeleton, asset.skeleton.find("Neck").unwrap())
+            .unwrap();
+        world
+            .impulse(&r, &def, head, Vec3::new(0.0, 0.0, 40.0))
+            .unwrap();
+        let mut worst = 0.0f32;
+        for _ in 0..60 {
+            world.step();
+            worst = worst.max(excess(
+                def.bodies[head].limits,
+                world.joint_angles(&r, &def, head).unwrap(),
+            ));
+        }
+        worst
+    };
+    let hard = worst(None);
+    let soft = worst(Some([2.0, 0.5]));
+    eprintln!("neck past its limit after a 40 N·s shove: hard {hard:.2}°, soft (2 Hz) {soft:.2}°");
+    assert!(hard <= LIMIT_TOLERANCE_DEG, "hard limit went {hard}° past");
+    assert!(
+        soft > hard + 5.0,
+        "a soft limit should give more (soft {soft}°, hard {hard}°)"
+    );
+}
