@@ -72,16 +72,16 @@ pub fn ragdoll_grid(
     (world, ragdolls)
 }
 
-/// Steps a [`RagdollWorld`] grid `steps` times.
-pub fn run_ragdolls(world: &mut RagdollWorld, ragdolls: &[Ragdoll], steps: usize) -> StepTimes {
+/// Times `steps` calls of `step`, counting awake ragdolls with `awake` after each.
+fn timed(steps: usize, mut step: impl FnMut(), mut awake: impl FnMut() -> usize) -> StepTimes {
     let mut ms = Vec::with_capacity(steps);
     let mut min_awake = usize::MAX;
     let start = Instant::now();
     for _ in 0..steps {
         let t = Instant::now();
-        world.step();
+        step();
         ms.push(t.elapsed().as_secs_f64() * 1e3);
-        min_awake = min_awake.min(ragdolls.iter().filter(|r| !world.is_resting(r)).count());
+        min_awake = min_awake.min(awake());
     }
     let wall_s = start.elapsed().as_secs_f64();
     ms.sort_by(f64::total_cmp);
@@ -90,6 +90,21 @@ pub fn run_ragdolls(world: &mut RagdollWorld, ragdolls: &[Ragdoll], steps: usize
         wall_s,
         min_awake: if steps == 0 { 0 } else { min_awake },
     }
+}
+
+/// Steps a [`RagdollWorld`] grid `steps` times.
+pub fn run_ragdolls(world: &mut RagdollWorld, ragdolls: &[Ragdoll], steps: usize) -> StepTimes {
+    let world = std::cell::RefCell::new(world);
+    timed(
+        steps,
+        || {
+            world.borrow_mut().step();
+        },
+        || {
+            let w = world.borrow();
+            ragdolls.iter().filter(|r| !w.is_resting(r)).count()
+        },
+    )
 }
 
 /// The same ragdolls in a plain rapier world: the same capsules, masses, anchors and limit
@@ -176,28 +191,19 @@ pub fn plain_grid(def: &RagdollDef, joints: &[Affine3A], count: usize) -> PlainW
 
 /// Steps a [`PlainWorld`] `steps` times.
 pub fn run_plain(p: &mut PlainWorld, steps: usize) -> StepTimes {
-    let mut ms = Vec::with_capacity(steps);
-    let mut min_awake = usize::MAX;
-    let start = Instant::now();
-    for _ in 0..steps {
-        let t = Instant::now();
-        p.world.step();
-        ms.push(t.elapsed().as_secs_f64() * 1e3);
-        let awake = p
-            .ragdolls
-            .iter()
-            .filter(|r| {
-                r.iter()
-                    .any(|h| p.world.bodies.get(*h).is_some_and(|b| !b.is_sleeping()))
-            })
-            .count();
-        min_awake = min_awake.min(awake);
-    }
-    let wall_s = start.elapsed().as_secs_f64();
-    ms.sort_by(f64::total_cmp);
-    StepTimes {
-        sorted_ms: ms,
-        wall_s,
-        min_awake: if steps == 0 { 0 } else { min_awake },
-    }
+    let p = std::cell::RefCell::new(p);
+    timed(
+        steps,
+        || p.borrow_mut().world.step(),
+        || {
+            let p = p.borrow();
+            p.ragdolls
+                .iter()
+                .filter(|r| {
+                    r.iter()
+                        .any(|h| p.world.bodies.get(*h).is_some_and(|b| !b.is_sleeping()))
+                })
+                .count()
+        },
+    )
 }

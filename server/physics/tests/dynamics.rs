@@ -318,24 +318,12 @@ const POWERED_TOLERANCE_DEG: f32 = 10.0;
 #[test]
 fn soft_limits_give_where_hard_limits_hold() {
     let worst = |soft: Option<[f32; 2]>| {
-        let asset = rigstream_assets::import_file(
-            &common::assets().join("bvh/accad_male2_B3_walk.bvh"),
-            0.01,
-            &Default::default(),
-        )
-        .unwrap();
-        let input = rigstream_physics::RigInput {
-            candidates: asset.body_candidates(),
-            points: vec![],
-            motion: common::motion(&asset),
-        };
         let overrides = rigstream_physics::Overrides {
             soft_limits: soft,
             ..Default::default()
         };
+        let (asset, def) = common::rig_with("bvh/accad_male2_B3_walk.bvh", 0.01, &overrides);
         let pose = asset.neutral_pose();
-        let def = rigstream_physics::RagdollDef::build(&asset.skeleton, &pose, &input, &overrides)
-            .unwrap();
         let mut world = RagdollWorld::new(
             PhysicsConfig {
                 gravity: Vec3::ZERO,

@@ -15,19 +15,18 @@ pub fn assets() -> PathBuf {
 
 /// An asset and its ragdoll.
 pub fn rig(file: &str, unit_scale: f32) -> (Asset, RagdollDef) {
+    rig_with(file, unit_scale, &Overrides::default())
+}
+
+/// An asset and its ragdoll with overrides.
+pub fn rig_with(file: &str, unit_scale: f32, overrides: &Overrides) -> (Asset, RagdollDef) {
     let asset = import_file(&assets().join(file), unit_scale, &Limits::default()).unwrap();
     let input = RigInput {
         candidates: asset.body_candidates(),
         points: asset.rest_vertices(),
         motion: motion(&asset),
     };
-    let def = RagdollDef::build(
-        &asset.skeleton,
-        &asset.neutral_pose(),
-        &input,
-        &Overrides::default(),
-    )
-    .unwrap();
+    let def = RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, overrides).unwrap();
     (asset, def)
 }
 
