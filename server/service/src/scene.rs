@@ -435,6 +435,12 @@ impl Sim {
 
     fn step(&mut self) {
         self.runner.step();
+        // Commands that turned invalid by their tick (a despawned character, an impulse on a
+        // bone that still follows the animation): logged, not kept (the list would grow for
+        // as long as the scene runs).
+        for refused in self.runner.refused.drain(..) {
+            tracing::warn!("command refused at its tick: {refused}");
+        }
     }
 
     fn advance_to(&mut self, tick: u64) {
