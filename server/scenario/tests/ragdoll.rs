@@ -206,3 +206,34 @@ fn per_asset_overrides_come_from_a_file_next_to_the_scenario() {
         "{e}"
     );
 }
+
+#[test]
+fn a_world_caps_its_ragdolls() {
+    let mut r = inline(
+        r#"
+[[asset]]
+name = "accad"
+file = "bvh/accad_male2_B3_walk.bvh"
+unit_scale = 0.01
+[[crowd]]
+name = "c"
+asset = "accad"
+count = 257
+clips = ["accad_male2_B3_walk"]
+area = [40.0, 40.0]
+"#,
+    );
+    let w = &mut r.scenario.world;
+    let animate = rigstream_sim::Command::Ragdoll(rigstream_sim::RagdollCommand::Animate);
+    for id in 0..rigstream_sim::ragdoll::MAX_RAGDOLLS as u32 {
+        w.apply(id, animate).unwrap();
+    }
+    let e = w.apply(256, animate).unwrap_err().to_string();
+    assert!(e.contains("at most 256 ragdolls"), "{e}");
+    // One that already has its ragdoll can still switch modes.
+    w.apply(
+        3,
+        rigstream_sim::Command::Ragdoll(rigstream_sim::RagdollCommand::Ragdoll),
+    )
+    .unwrap();
+}

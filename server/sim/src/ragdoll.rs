@@ -14,6 +14,10 @@ use crate::easing::Easing;
 use crate::event::{Event, EventKind, NO_CLIP};
 use crate::world::{Character, PhysicsMode, World};
 
+/// The most characters with a ragdoll in one world (about 5 ms of physics per 50 here, see
+/// `docs/benchmarks.md`).
+pub const MAX_RAGDOLLS: usize = 256;
+
 /// A ragdoll command for one character.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum RagdollCommand {
@@ -141,6 +145,18 @@ impl World {
         if let RagdollCommand::Impulse { impulse, .. } = cmd {
             for v in impulse.to_array() {
                 crate::error::finite("impulse", v)?;
+            }
+        }
+        if self.characters[i].ragdoll.is_none() {
+            let attached = self
+                .characters
+                .iter()
+                .filter(|c| c.ragdoll.is_some())
+                .count();
+            if attached >= MAX_RAGDOLLS {
+                return Err(SimError::Definition(format!(
+                    "a world holds at most {MAX_RAGDOLLS} ragdolls (physics cost grows with each); despawn one first"
+                )));
             }
         }
         self.physics_mut();
