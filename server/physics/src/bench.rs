@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use rapier3d::prelude::*;
-use rigstream_anim::glam::{Affine3A, Quat, Vec3};
+use rigstream_anim::glam::{Affine3A, Vec3};
 
 use crate::profile::JointLimits;
 use crate::ragdoll_def::RagdollDef;
@@ -185,7 +185,6 @@ pub fn plain_grid(def: &RagdollDef, joints: &[Affine3A], count: usize) -> PlainW
         }
         ragdolls.push(bodies);
     }
-    let _ = Quat::IDENTITY;
     PlainWorld { world, ragdolls }
 }
 
