@@ -34,7 +34,7 @@ fn skin(@builtin(global_invocation_id) id: vec3<u32>) {
         m += palette[j.x] * w.x + palette[j.y] * w.y + palette[j.z] * w.z + palette[j.w] * w.w;
     }
     let p = m * vec4<f32>(positions[v].xyz, 1.0);
-    let n = (m * vec4<f32>(normals[v].xyz, 0.0)).xyz;
+    let n = cofactor_normal(m, normals[v].xyz);
     out_positions[v] = vec4<f32>(p.xyz, 1.0);
     out_normals[v] = vec4<f32>(safe_normalize(n), 0.0);
 }

@@ -92,12 +92,12 @@ fn skinned(v: VsIn) -> VsOut {
             m += lbs(base, v.joints1, v.weights1);
         }
         world = (m * vec4<f32>(p, 1.0)).xyz;
-        normal = (m * vec4<f32>(n, 0.0)).xyz;
+        normal = cofactor_normal(m, n);
     } else {
         // Rigid: the palette holds the mesh node's world matrix.
         let m = palette[base];
         world = (m * vec4<f32>(p, 1.0)).xyz;
-        normal = (m * vec4<f32>(n, 0.0)).xyz;
+        normal = cofactor_normal(m, n);
     }
     var out: VsOut;
     out.world = world;

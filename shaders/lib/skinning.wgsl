@@ -46,3 +46,14 @@ fn safe_normalize(n: vec3<f32>) -> vec3<f32> {
     let l = length(n);
     return select(vec3<f32>(0.0), n / l, l > 1e-20);
 }
+
+// A normal through a blended skinning matrix: by its cofactor (det · inverse-transpose, right
+// under non-uniform scale), sign-corrected for mirroring; the CPU reference does the same.
+fn cofactor_normal(m: mat4x4<f32>, n: vec3<f32>) -> vec3<f32> {
+    let c0 = m[0].xyz;
+    let c1 = m[1].xyz;
+    let c2 = m[2].xyz;
+    let cof = mat3x3<f32>(cross(c1, c2), cross(c2, c0), cross(c0, c1));
+    let r = cof * n;
+    return select(r, -r, dot(c0, cross(c1, c2)) < 0.0);
+}

@@ -29,6 +29,42 @@ pub struct MeshInstance {
     pub morph_slot: Option<usize>,
     /// The vertex data.
     pub primitive: MeshPrimitive,
+    /// Material (index into [`Asset::materials`]); `None` draws the glTF default material.
+    pub material: Option<usize>,
+}
+
+/// The parts of a glTF metallic-roughness material a renderer needs for base colour.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Material {
+    /// Name from the file, if any.
+    pub name: Option<String>,
+    /// `baseColorFactor` (linear RGBA).
+    pub base_color: [f32; 4],
+    /// `baseColorTexture`: index into [`Asset::images`] (sampled with `TEXCOORD_0`).
+    pub base_color_texture: Option<usize>,
+    /// `doubleSided`.
+    pub double_sided: bool,
+}
+
+impl Default for Material {
+    /// The glTF default material: white, no texture, single-sided.
+    fn default() -> Self {
+        Self {
+            name: None,
+            base_color: [1.0; 4],
+            base_color_texture: None,
+            double_sided: false,
+        }
+    }
+}
+
+/// An encoded image from the asset (PNG or JPEG bytes, decoded by the renderer).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageData {
+    /// `image/png` or `image/jpeg` (sniffed from the bytes when the file does not say).
+    pub mime: String,
+    /// The encoded bytes.
+    pub bytes: Vec<u8>,
 }
 
 /// An imported asset in animation-core types.
@@ -55,6 +91,10 @@ pub struct Asset {
     pub unit_scale: f32,
     /// Morph target names per morph slot (from `mesh.extras.targetNames`).
     pub morph_target_names: Vec<Vec<String>>,
+    /// Materials (glTF; empty for BVH).
+    pub materials: Vec<Material>,
+    /// Encoded base-colour images the materials refer to.
+    pub images: Vec<ImageData>,
 }
 
 impl Asset {

@@ -404,6 +404,8 @@ fn build(
         clips: vec![clip],
         unit_scale: scale as f32,
         morph_target_names: vec![],
+        materials: Vec::new(),
+        images: Vec::new(),
     })
 }
 

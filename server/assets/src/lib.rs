@@ -16,7 +16,7 @@ pub mod gltf_import;
 
 use std::path::Path;
 
-pub use asset::{Asset, AssetFormat, Limits, MeshInstance};
+pub use asset::{Asset, AssetFormat, ImageData, Limits, Material, MeshInstance};
 pub use bvh::import_bvh;
 pub use error::AssetError;
 pub use evaluate::{DeformedMesh, EvaluatedPose, evaluate};
