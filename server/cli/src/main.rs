@@ -3,6 +3,7 @@
 //! ```text
 //! cargo run -p rigstream-cli -- asset inspect assets/Fox.glb --json
 //! cargo run -p rigstream-cli -- asset pose assets/Fox.glb --clip Walk --time 0.3 --json
+//! cargo run -p rigstream-cli -- render assets/demo.toml --time 2 --out frame.png
 //! cargo run -p rigstream-cli -- serve --http 127.0.0.1:8080 --grpc 127.0.0.1:50051
 //! cargo run -p rigstream-cli -- codec bench tests/assets/bvh/cmu_02_01_walk.bvh --unit-scale 0.0564 --hz 60 --profile exact
 //! ```
@@ -10,6 +11,7 @@
 mod asset_cmd;
 mod bench_cmd;
 mod codec_cmd;
+mod render_cmd;
 mod scenario_cmd;
 
 use clap::{Parser, Subcommand};
@@ -36,6 +38,8 @@ enum Command {
     /// Benchmarks of the simulation.
     #[command(subcommand)]
     Bench(bench_cmd::BenchCommand),
+    /// Render frames of a scenario or an asset on the GPU (headless wgpu) to PNG/JPEG.
+    Render(render_cmd::RenderArgs),
     /// Run the service: gRPC, HTTP/WebSocket, the demo scene (docs/service.md).
     Serve(rigstream_service::ServeArgs),
 }
@@ -59,6 +63,7 @@ fn main() -> std::process::ExitCode {
         Command::Codec(cmd) => codec_cmd::run(cmd),
         Command::Scenario(cmd) => scenario_cmd::run(cmd),
         Command::Bench(cmd) => bench_cmd::run(cmd),
+        Command::Render(args) => render_cmd::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -22,7 +22,7 @@ pub use compute::{ComputeSkinner, SkinJob, SkinOutput};
 pub use error::RenderError;
 pub use gpu::{Backend, Gpu};
 pub use image_out::{Encoding, Image, ImageDiff, diff};
-pub use pose::pose_instance;
+pub use pose::{instance_from_pose, pose_instance};
 pub use renderer::{
     AssetHandle, Frame, Instance, MAX_IMAGE_SIDE, MAX_INSTANCES, Renderer, Shading, Skinning,
 };

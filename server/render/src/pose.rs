@@ -50,3 +50,25 @@ pub fn pose_instance(
         morph_weights,
     })
 }
+
+/// A character of the simulation as an instance: its local pose through forward kinematics,
+/// placed by its world transform, with its morph weights.
+///
+/// # Errors
+/// [`RenderError::BadRequest`] when the pose does not fit the skeleton.
+pub fn instance_from_pose(
+    handle: AssetHandle,
+    skeleton: &rigstream_anim::Skeleton,
+    local: &[rigstream_anim::Transform],
+    place: Affine3A,
+    morph_weights: &[f32],
+) -> Result<Instance, RenderError> {
+    let mut joints = vec![Affine3A::IDENTITY; skeleton.joint_count()];
+    local_to_model(skeleton, local, &place, &mut joints)
+        .map_err(|e| RenderError::BadRequest(e.to_string()))?;
+    Ok(Instance {
+        asset: handle,
+        joints,
+        morph_weights: morph_weights.to_vec(),
+    })
+}

@@ -110,11 +110,8 @@ fn a_hundred_characters_in_one_frame() {
     let h = r.upload(&a).unwrap();
     let mut many = Vec::new();
     for i in 0..100 {
-        let place = Affine3A::from_translation(Vec3::new(
-            (i % 10) as f32 - 4.5,
-            0.0,
-            -((i / 10) as f32),
-        ));
+        let place =
+            Affine3A::from_translation(Vec3::new((i % 10) as f32 - 4.5, 0.0, -((i / 10) as f32)));
         many.push(pose_instance(&a, h, Some(0), i as f32 * 0.02, place).unwrap());
     }
     let camera = Camera {
