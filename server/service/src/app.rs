@@ -34,6 +34,8 @@ pub struct App {
     subscribers: Mutex<HashMap<String, usize>>,
     /// Set once shutdown starts (readiness turns false, new work is refused).
     pub shutting_down: std::sync::atomic::AtomicBool,
+    /// The GPU renderer's thread.
+    pub render: crate::render::RenderWorker,
 }
 
 /// Releases a tenant's subscriber slot when the subscription ends.
@@ -100,6 +102,7 @@ impl App {
             scenes: RwLock::new(HashMap::new()),
             subscribers: Mutex::new(HashMap::new()),
             shutting_down: false.into(),
+            render: crate::render::RenderWorker::start(),
             config,
         });
         let mut admin = None;
@@ -698,26 +701,57 @@ impl App {
         self.check_open()?;
         p.require(Scope::View)?;
         let s = self.scene(p, &req.scene_id)?;
-        {
-            let mut m = self
-                .subscribers
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner);
-            let n = m.entry(p.tenant_id.clone()).or_insert(0);
-            if *n >= self.config.limits.subscribers_per_tenant {
-                return Err(ServiceError::QuotaExceeded(format!(
-                    "the tenant has {} open subscriptions, its quota",
-                    self.config.limits.subscribers_per_tenant
-                )));
-            }
-            *n += 1;
-        }
-        let slot = SubscriberSlot {
-            app: self.clone(),
-            tenant: p.tenant_id.clone(),
-        };
+        let slot = self.subscriber_slot(p)?;
         let sub = s.subscribe(req, transport).await?;
         Ok((sub, slot))
+    }
+
+    /// Takes one of the tenant's subscription slots (pose and frame streams share the quota).
+    ///
+    /// # Errors
+    /// [`ServiceError::QuotaExceeded`].
+    pub fn subscriber_slot(self: &Arc<Self>, p: &Principal) -> Result<SubscriberSlot> {
+        let mut m = self
+            .subscribers
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let n = m.entry(p.tenant_id.clone()).or_insert(0);
+        if *n >= self.config.limits.subscribers_per_tenant {
+            return Err(ServiceError::QuotaExceeded(format!(
+                "the tenant has {} open subscriptions, its quota",
+                self.config.limits.subscribers_per_tenant
+            )));
+        }
+        *n += 1;
+        Ok(SubscriberSlot {
+            app: self.clone(),
+            tenant: p.tenant_id.clone(),
+        })
+    }
+
+    /// Renders a frame of a scene on the server's GPU.
+    ///
+    /// # Errors
+    /// Scope, not found, a bad request, [`ServiceError::Unavailable`] with no GPU.
+    pub async fn render_frame(
+        &self,
+        p: &Principal,
+        req: pb::RenderRequest,
+    ) -> Result<pb::RenderResponse> {
+        self.check_open()?;
+        p.require(Scope::View)?;
+        let job = crate::render::RenderJob::from_request(&req)?;
+        let state = self.scene(p, &req.scene_id)?.state(req.tick).await?;
+        let mut assets = HashMap::new();
+        for c in &state.characters {
+            if !assets.contains_key(&c.asset_hash) && !c.asset_hash.is_empty() {
+                assets.insert(
+                    c.asset_hash.clone(),
+                    self.library.get(&p.tenant_id, &c.asset_hash)?,
+                );
+            }
+        }
+        self.render.render(job, state, assets).await
     }
 
     /// Stops every scene (subscribers get `close`), then waits for the journal.

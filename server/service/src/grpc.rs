@@ -1,4 +1,4 @@
-//! The gRPC adapter: ControlService and StreamService over [`App`], plus the standard health
+//! The gRPC adapter: ControlService, StreamService and RenderService over [`App`], plus the standard health
 //! and reflection services.
 
 use std::pin::Pin;
@@ -7,6 +7,7 @@ use std::sync::Arc;
 use futures_util::Stream;
 use rigstream_proto::v1 as pb;
 use rigstream_proto::v1::control_service_server::ControlService;
+use rigstream_proto::v1::render_service_server::RenderService;
 use rigstream_proto::v1::stream_service_server::StreamService;
 use tonic::{Request, Response, Status};
 
@@ -234,6 +235,17 @@ impl StreamService for Grpc {
             }
         });
         Ok(Response::new(stream))
+    }
+}
+
+#[tonic::async_trait]
+impl RenderService for Grpc {
+    async fn render_frame(
+        &self,
+        r: Request<pb::RenderRequest>,
+    ) -> Result<Response<pb::RenderResponse>, Status> {
+        let p = self.principal(&r)?;
+        self.done(self.app.render_frame(&p, r.into_inner()).await)
     }
 }
 

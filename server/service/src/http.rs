@@ -119,6 +119,9 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/scenes/{id}/scenario", post(run_scenario))
         .route("/v1/scenes/{id}/tickets", post(create_ticket))
         .route("/v1/scenes/{id}/stream", get(stream))
+        .route("/v1/scenes/{id}/frame.png", get(frame_png))
+        .route("/v1/scenes/{id}/frame.jpg", get(frame_jpg))
+        .route("/v1/scenes/{id}/frames", get(frame_stream))
         .route("/v1/assets", get(list_assets))
         .route("/v1/assets/{hash}", get(asset_bytes))
         .route("/v1/assets/{hash}/info", get(asset_info))
@@ -662,5 +665,205 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
                 .send(close_frame(close_code::INTERNAL, "the stream ended"))
                 .await;
         }
+    }
+}
+
+type FrameQueryResult =
+    Result<Query<crate::render::FrameQuery>, axum::extract::rejection::QueryRejection>;
+
+async fn frame_png(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    Path(id): Path<String>,
+    q: FrameQueryResult,
+) -> ApiResult {
+    frame(app, h, id, q, pb::ImageFormat::Png).await
+}
+
+async fn frame_jpg(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    Path(id): Path<String>,
+    q: FrameQueryResult,
+) -> ApiResult {
+    frame(app, h, id, q, pb::ImageFormat::Jpeg).await
+}
+
+async fn frame(
+    app: AppState,
+    h: HeaderMap,
+    id: String,
+    q: FrameQueryResult,
+    format: pb::ImageFormat,
+) -> ApiResult {
+    let p = principal(&app, &h)?;
+    let Query(q) =
+        q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
+    let req = q.to_request(&id, format).map_err(|e| counted(&app, e))?;
+    let r = app
+        .render_frame(&p, req)
+        .await
+        .map_err(|e| counted(&app, e))?;
+    app.metrics.count_call("OK");
+    let mime = if format == pb::ImageFormat::Jpeg {
+        "image/jpeg"
+    } else {
+        "image/png"
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, mime.to_owned()),
+            (
+                header::HeaderName::from_static("x-rigstream-tick"),
+                r.tick.to_string(),
+            ),
+            (header::CACHE_CONTROL, "no-store".to_owned()),
+        ],
+        r.image,
+    )
+        .into_response())
+}
+
+/// A stream of rendered frames (each binary message one `RenderResponse`): rendered at the
+/// asked rate; while the client has not taken the last frame, frames are skipped (counted in
+/// `skipped`), and a client behind for longer than `max_behind_s` is closed with 4001.
+async fn frame_stream(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    Path(id): Path<String>,
+    q: FrameQueryResult,
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> ApiResult {
+    let ws = ws.map_err(|e| {
+        counted(
+            &app,
+            ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")),
+        )
+    })?;
+    if let Some(origin) = h.get(header::ORIGIN) {
+        let origin = origin.to_str().unwrap_or("");
+        if !app.config.origin_allowed(origin) {
+            return Err(counted(
+                &app,
+                ServiceError::PermissionDenied(format!(
+                    "Origin `{origin}` is not allowed; add it to allowed_origins"
+                )),
+            ));
+        }
+    }
+    let Query(q) =
+        q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
+    let p = match &q.ticket {
+        Some(t) => {
+            let p = app
+                .auth
+                .redeem_ticket(t, &id)
+                .map_err(|e| counted(&app, e))?;
+            app.auth.check_rate(&p).map_err(|e| counted(&app, e))?;
+            p
+        }
+        None => principal(&app, &h)?,
+    };
+    p.require(crate::auth::Scope::View)
+        .map_err(|e| counted(&app, e))?;
+    app.scene(&p, &id).map_err(|e| counted(&app, e))?;
+    let format = match q.format.as_deref() {
+        None | Some("jpeg") | Some("jpg") => pb::ImageFormat::Jpeg,
+        Some("png") => pb::ImageFormat::Png,
+        Some(o) => {
+            return Err(counted(
+                &app,
+                ServiceError::InvalidArgument(format!("format `{o}`: use jpeg or png")),
+            ));
+        }
+    };
+    let fps = q.fps.unwrap_or(10.0);
+    if !(fps.is_finite() && (0.1..=30.0).contains(&fps)) {
+        return Err(counted(
+            &app,
+            ServiceError::InvalidArgument(format!("fps {fps}: 0.1..=30")),
+        ));
+    }
+    let mut req = q.to_request(&id, format).map_err(|e| counted(&app, e))?;
+    req.tick = 0;
+    crate::render::RenderJob::from_request(&req).map_err(|e| counted(&app, e))?;
+    let slot = app.subscriber_slot(&p).map_err(|e| counted(&app, e))?;
+    let ws = ws.write_buffer_size(0).max_write_buffer_size(32 << 20);
+    let app2 = app.clone();
+    Ok(ws.on_upgrade(move |socket| serve_frames(app2, p, req, fps, socket, slot)))
+}
+
+async fn serve_frames(
+    app: Arc<App>,
+    p: Principal,
+    req: pb::RenderRequest,
+    fps: f32,
+    mut socket: WebSocket,
+    _slot: crate::app::SubscriberSlot,
+) {
+    let period = Duration::from_secs_f32(1.0 / fps);
+    let mut ticker = tokio::time::interval(period);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let max_behind = Duration::from_secs_f32(app.config.limits.max_behind_s.max(0.1));
+    let bytes = app.metrics.bytes_of("ws");
+    let mut skipped = 0u64;
+    let mut last_tick = None;
+    loop {
+        tokio::select! {
+            _ = ticker.tick() => {}
+            m = socket.recv() => match m {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
+                Some(Ok(_)) => continue,
+            },
+        }
+        if app.shutting_down.load(std::sync::atomic::Ordering::Relaxed) {
+            return close(
+                &mut socket,
+                close_code::GOING_AWAY,
+                "the server is shutting down",
+            )
+            .await;
+        }
+        let mut r = match app.render_frame(&p, req.clone()).await {
+            Ok(r) => r,
+            Err(ServiceError::Unavailable(m)) if m.contains("already waiting") => {
+                skipped += 1;
+                continue;
+            }
+            Err(e) => {
+                let code = match e {
+                    ServiceError::NotFound(_) => close_code::SCENE_GONE,
+                    ServiceError::Unavailable(_) => close_code::INTERNAL,
+                    _ => close_code::BAD_REQUEST,
+                };
+                return close(&mut socket, code, &e.to_string()).await;
+            }
+        };
+        if last_tick == Some(r.tick) {
+            // A paused scene: the same picture again is not news.
+            continue;
+        }
+        last_tick = Some(r.tick);
+        r.skipped = skipped;
+        let msg = r.encode_to_vec();
+        let n = msg.len() as u64;
+        // The send waits for the socket; frames that fall due meanwhile are skipped.
+        let started = tokio::time::Instant::now();
+        match tokio::time::timeout(max_behind, socket.send(Message::Binary(msg.into()))).await {
+            Ok(Ok(())) => {
+                bytes.inc_by(n);
+            }
+            Ok(Err(_)) => return,
+            Err(_) => {
+                return close(
+                    &mut socket,
+                    close_code::FELL_BEHIND,
+                    "the client stayed behind the frame stream",
+                )
+                .await;
+            }
+        }
+        let waited = started.elapsed();
+        skipped += (waited.as_secs_f32() / period.as_secs_f32()) as u64;
     }
 }

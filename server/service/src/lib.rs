@@ -15,6 +15,7 @@ pub mod grpc;
 pub mod http;
 pub mod library;
 pub mod metrics;
+pub mod render;
 pub mod scene;
 pub mod server;
 pub mod store;

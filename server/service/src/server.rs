@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use rigstream_proto::v1::control_service_server::ControlServiceServer;
+use rigstream_proto::v1::render_service_server::RenderServiceServer;
 use rigstream_proto::v1::stream_service_server::StreamServiceServer;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
@@ -65,6 +66,9 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
     health_reporter
         .set_serving::<StreamServiceServer<Grpc>>()
         .await;
+    health_reporter
+        .set_serving::<RenderServiceServer<Grpc>>()
+        .await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(rigstream_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -87,7 +91,14 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
             ControlServiceServer::new(g.clone())
                 .max_decoding_message_size(l.max_upload_bytes + (64 << 10)),
         )
-        .add_service(StreamServiceServer::new(g).max_decoding_message_size(l.max_request_bytes))
+        .add_service(
+            StreamServiceServer::new(g.clone()).max_decoding_message_size(l.max_request_bytes),
+        )
+        .add_service(
+            RenderServiceServer::new(g)
+                .max_decoding_message_size(l.max_request_bytes)
+                .max_encoding_message_size(64 << 20),
+        )
         .serve_with_incoming_shutdown(
             tokio_stream::wrappers::TcpListenerStream::new(grpc_l),
             wait(stop_rx.clone()),

@@ -41,7 +41,13 @@ pub struct Server {
 impl Server {
     /// Starts `rigstream serve` on `data` with extra flags; waits for its listening line.
     pub fn start(data: &Path, extra: &[&str]) -> Server {
+        Self::start_with_env(data, extra, &[])
+    }
+
+    /// [`Server::start`] with extra environment variables.
+    pub fn start_with_env(data: &Path, extra: &[&str], env: &[(&str, &str)]) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_rigstream"))
+            .envs(env.iter().copied())
             .arg("serve")
             .args(["--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"])
             .arg("--data-dir")
