@@ -376,8 +376,10 @@ pub fn skeleton_description(hash: &str, asset: &Asset) -> pb::SkeletonDescriptio
         .iter()
         .zip(sk.parents())
         .zip(sk.rest_pose())
-        .map(|((name, &parent), rest)| pb::Joint {
+        .zip(&asset.source_index)
+        .map(|(((name, &parent), rest), &source)| pb::Joint {
             name: name.clone(),
+            source_index: source as u32,
             parent: if parent == NO_PARENT {
                 -1
             } else {

@@ -8,14 +8,16 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class Joint(_message.Message):
-    __slots__ = ("name", "parent", "rest")
+    __slots__ = ("name", "parent", "rest", "source_index")
     NAME_FIELD_NUMBER: _ClassVar[int]
     PARENT_FIELD_NUMBER: _ClassVar[int]
     REST_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_INDEX_FIELD_NUMBER: _ClassVar[int]
     name: str
     parent: int
     rest: _types_pb2.Transform
-    def __init__(self, name: _Optional[str] = ..., parent: _Optional[int] = ..., rest: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ...) -> None: ...
+    source_index: int
+    def __init__(self, name: _Optional[str] = ..., parent: _Optional[int] = ..., rest: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ..., source_index: _Optional[int] = ...) -> None: ...
 
 class Skin(_message.Message):
     __slots__ = ("name", "joints", "inverse_bind_matrices")
