@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs every rigstream test: formatting and lints (Rust, Python, TypeScript), Rust unit and
-# integration tests, the three.js and BVH reference comparisons, and the Python and
-# TypeScript stream decoders against the shared vectors. Installs what it needs first (idempotent), so a
+# integration tests (the wgpu ones on lavapipe), the three.js and BVH reference comparisons,
+# the Python and TypeScript clients, and the viewer end to end in headless chromium. Installs what it needs first (idempotent), so a
 # fresh Debian machine with Rust, Python and Node needs nothing else.
 #
 #   ./test.sh
@@ -15,11 +15,11 @@ if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 
   rustup component add rustfmt clippy
 fi
 
-step "system packages (lavapipe: the GPU of the wgpu tests)"
-if [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; then
+step "system packages (lavapipe: the GPU of the wgpu tests; chromium: the browser test)"
+if { [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; } || [ ! -x /usr/bin/chromium ]; then
   sudo_=""; [ "$(id -u)" = 0 ] || sudo_="sudo"
   $sudo_ apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1
+  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 chromium
 fi
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 chmod 700 "$XDG_RUNTIME_DIR"
@@ -34,7 +34,7 @@ step "node packages (tests/threejs, clients/web)"
 if [ ! -d tests/threejs/node_modules/three ]; then
   (cd tests/threejs && npm ci --no-audit --no-fund --loglevel=error)
 fi
-if [ ! -x clients/web/node_modules/.bin/tsc ]; then
+if [ ! -x clients/web/node_modules/.bin/vitest ] || [ ! -d clients/web/node_modules/three ]; then
   (cd clients/web && npm ci --no-audit --no-fund --loglevel=error)
 fi
 
@@ -70,8 +70,11 @@ step "BVH reference comparison (pytest)"
 step "Python client (decoder vectors; a real server: control, both transports, CPU vs wgpu skinning)"
 .venv/bin/python -m pytest -q clients/python/tests
 
-step "TypeScript stream decoder against tests/vectors"
+step "TypeScript client (vitest: decoder vectors, wire messages, pose maths)"
 (cd clients/web && npm test --silent)
+
+step "browser end to end (real server, the viewer in headless chromium; screenshots in target/e2e-artifacts)"
+(cd clients/web && npm run --silent build:viewer && RIGSTREAM_BIN="$RIGSTREAM_BIN" npm run --silent test:e2e)
 
 echo
 echo "all rigstream tests passed"

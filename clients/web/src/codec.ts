@@ -616,6 +616,16 @@ function readStreamOrThrow(bytes: Uint8Array): Stream {
   return { hz, profile: layout.profile, jointNames, morphNames, parents, layout, ticks: frames.map((f) => f[0]), poses };
 }
 
+/** Parses a serialised layout (`SkeletonDescription.codecLayout` on the wire). */
+export function parseLayout(bytes: Uint8Array): Result<Layout> {
+  return guard(() => {
+    const r = new ByteReader(bytes);
+    const layout = readLayout(r);
+    if (r.remaining() !== 0) throw new CodecError("malformed", `${r.remaining()} bytes after the layout`);
+    return layout;
+  });
+}
+
 /** Parses and decodes a whole stream file. */
 export function decodeStream(bytes: Uint8Array): Result<Stream> {
   return guard(() => readStreamOrThrow(bytes));

@@ -1,3 +1,14 @@
-/** rigstream browser client. This release holds the pose-stream decoder. */
-export { CodecError, Decoder, decodeStream } from "./codec.js";
+/**
+ * rigstream browser client: the pose-stream decoder (bit-exact with the Rust and Python
+ * decoders), the wire messages, pose maths, a reconnecting WebSocket subscription and the
+ * JSON control API. The viewer (`viewer/`) builds on these.
+ */
+export { CodecError, Decoder, decodeStream, parseLayout } from "./codec.js";
 export type { Layout, NodeLayout, Pose, Profile, Result, Stream } from "./codec.js";
+export { ApiError, ControlClient } from "./control.js";
+export type { SceneInfo } from "./control.js";
+export { modelMatrices, mul4, skinPalette, trsMatrix } from "./pose.js";
+export { decodeRenderResponse, decodeServerMessage, encodeResync, encodeSubscribe } from "./proto.js";
+export type { RenderResponse, ServerMessage, SkeletonDescription, SubscribeRequest } from "./proto.js";
+export { FrameDecoder, PoseStream, skeletonOf } from "./stream.js";
+export type { CharacterPose, PoseFrame, Skeleton, StreamStatus } from "./stream.js";

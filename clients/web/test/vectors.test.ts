@@ -3,13 +3,13 @@
 import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
 import { dirname, join } from "node:path";
-import { test } from "node:test";
+import { test } from "vitest";
 import { fileURLToPath } from "node:url";
 
 import { decodeStream } from "../src/index.js";
 
-// Compiled to clients/web/dist/test/: the repository root is four levels up.
-const root = join(dirname(fileURLToPath(import.meta.url)), "..", "..", "..", "..");
+// clients/web/test/: the repository root is three levels up.
+const root = join(dirname(fileURLToPath(import.meta.url)), "..", "..", "..");
 const vectors = join(root, "tests", "vectors");
 
 interface Entry {

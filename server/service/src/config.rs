@@ -29,6 +29,10 @@ pub struct ServeArgs {
     /// The bundled assets and demo scenario (default: `assets/` of the working directory).
     #[arg(long, env = "RIGSTREAM_ASSETS_DIR")]
     pub assets_dir: Option<PathBuf>,
+    /// The built web viewer served at `/viewer/` (default: `clients/web/dist/www` of the
+    /// working directory; `npm run build:viewer` in clients/web builds it).
+    #[arg(long, env = "RIGSTREAM_VIEWER_DIR")]
+    pub viewer_dir: Option<PathBuf>,
     /// Do not create the demo scene on first start.
     #[arg(long, env = "RIGSTREAM_NO_DEMO")]
     pub no_demo: bool,
@@ -116,6 +120,7 @@ struct FileConfig {
     metrics: Option<String>,
     data_dir: Option<PathBuf>,
     assets_dir: Option<PathBuf>,
+    viewer_dir: Option<PathBuf>,
     demo: Option<bool>,
     allowed_origins: Option<Vec<String>>,
     tls_cert: Option<PathBuf>,
@@ -136,6 +141,8 @@ pub struct Config {
     pub data_dir: PathBuf,
     /// Bundled assets directory (with `demo.toml`).
     pub assets_dir: PathBuf,
+    /// The built web viewer.
+    pub viewer_dir: PathBuf,
     /// Create the demo scene on first start.
     pub demo: bool,
     /// Allowed WebSocket origins (`*` = any); requests without `Origin` are not browsers
@@ -190,6 +197,11 @@ impl Config {
                 .clone()
                 .or(file.assets_dir)
                 .unwrap_or_else(|| PathBuf::from("assets")),
+            viewer_dir: args
+                .viewer_dir
+                .clone()
+                .or(file.viewer_dir)
+                .unwrap_or_else(|| PathBuf::from("clients/web/dist/www")),
             demo: !args.no_demo && file.demo.unwrap_or(true),
             allowed_origins: args
                 .allowed_origins

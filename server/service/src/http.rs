@@ -141,6 +141,8 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
         .route("/", get(index))
+        .route("/viewer", get(|| async { axum::response::Redirect::permanent("/viewer/") }))
+        .nest_service("/viewer/", viewer(&app))
         .fallback(not_found)
         .with_state(app)
 }
@@ -177,13 +179,28 @@ async fn metrics(State(app): State<AppState>) -> Response {
         .into_response()
 }
 
+/// The built web viewer's files, or a page saying how to build it.
+fn viewer(app: &App) -> axum::routing::MethodRouter {
+    let dir = app.config.viewer_dir.clone();
+    if dir.join("index.html").is_file() {
+        axum::routing::get_service(tower_http::services::ServeDir::new(dir))
+    } else {
+        let msg = format!(
+            "the web viewer is not built ({} has no index.html): run `npm ci && npm run build:viewer` \
+             in clients/web, or point --viewer-dir at a build",
+            dir.display()
+        );
+        get(move || async move { (StatusCode::NOT_FOUND, msg).into_response() })
+    }
+}
+
 async fn index() -> Response {
     (
         [(header::CONTENT_TYPE, "text/html; charset=utf-8")],
         "<!doctype html><title>rigstream</title><h1>rigstream</h1>\
          <p>JSON API under <code>/v1/</code>, WebSocket streams at \
-         <code>/v1/scenes/{id}/stream</code>, metrics at <code>/metrics</code>. \
-         See docs/service.md.</p>",
+         <code>/v1/scenes/{id}/stream</code>, metrics at <code>/metrics</code>, \
+         the viewer at <a href=\"/viewer/\">/viewer/</a>. See docs/service.md.</p>",
     )
         .into_response()
 }

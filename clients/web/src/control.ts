@@ -1,0 +1,96 @@
+/** The JSON control API (`/v1/…`, proto3 JSON) as the viewer uses it. */
+
+/** A scene as listed. */
+export interface SceneInfo {
+  id: string;
+  name: string;
+  tickRateHz: number;
+  tick: string;
+  paused: boolean;
+  characterCount: number;
+}
+
+/** An error the server answered with. */
+export class ApiError extends Error {
+  constructor(
+    readonly status: number,
+    readonly code: string,
+    message: string,
+  ) {
+    super(message);
+  }
+}
+
+/** Calls the control API with a bearer token. */
+export class ControlClient {
+  constructor(
+    readonly base: string,
+    private readonly token: string,
+  ) {}
+
+  private async call<T>(method: string, path: string, body?: unknown): Promise<T> {
+    const init: RequestInit = { method, headers: { authorization: `Bearer ${this.token}` } };
+    if (body !== undefined) {
+      init.body = JSON.stringify(body);
+      (init.headers as Record<string, string>)["content-type"] = "application/json";
+    }
+    const r = await fetch(`${this.base}${path}`, init);
+    const text = await r.text();
+    const v = text ? (JSON.parse(text) as unknown) : {};
+    if (!r.ok) {
+      const e = (v as { error?: { status?: string; message?: string } }).error;
+      throw new ApiError(r.status, e?.status ?? "UNKNOWN", e?.message ?? text);
+    }
+    return v as T;
+  }
+
+  /** Scenes of the token's tenant. */
+  async listScenes(): Promise<SceneInfo[]> {
+    return (await this.call<{ scenes?: SceneInfo[] }>("GET", "/v1/scenes")).scenes ?? [];
+  }
+
+  /** One scene. */
+  getScene(id: string): Promise<SceneInfo> {
+    return this.call("GET", `/v1/scenes/${id}`);
+  }
+
+  /** Pause (true) or resume (false). */
+  pause(id: string, paused: boolean): Promise<unknown> {
+    return this.call("POST", `/v1/scenes/${id}/control`, { pause: paused });
+  }
+
+  /** Advance a paused scene. */
+  step(id: string, ticks: number): Promise<unknown> {
+    return this.call("POST", `/v1/scenes/${id}/control`, { step: ticks });
+  }
+
+  /** Seek to a tick (back: rebuilt and replayed by the server). */
+  seek(id: string, tick: number): Promise<unknown> {
+    return this.call("POST", `/v1/scenes/${id}/control`, { seekTick: String(tick) });
+  }
+
+  /** Controller commands (proto3 JSON `Command`s). */
+  commands(id: string, commands: unknown[]): Promise<unknown> {
+    return this.call("POST", `/v1/scenes/${id}/commands`, { commands });
+  }
+
+  /** A single-use WebSocket ticket for the scene. */
+  async ticket(id: string): Promise<string> {
+    return (await this.call<{ ticket: string }>("POST", `/v1/scenes/${id}/tickets`, {})).ticket;
+  }
+
+  /** An asset's bytes by content hash. */
+  async assetBytes(hash: string): Promise<ArrayBuffer> {
+    const r = await fetch(`${this.base}/v1/assets/${hash}`, { headers: { authorization: `Bearer ${this.token}` } });
+    if (!r.ok) throw new ApiError(r.status, "ASSET", `asset ${hash}: HTTP ${r.status}`);
+    return r.arrayBuffer();
+  }
+
+  /** A server-rendered frame as a blob (PNG or JPEG). */
+  async frame(id: string, query: Record<string, string | number>, format: "png" | "jpg" = "png"): Promise<Blob> {
+    const q = new URLSearchParams(Object.entries(query).map(([k, v]) => [k, String(v)]));
+    const r = await fetch(`${this.base}/v1/scenes/${id}/frame.${format}?${q}`, { headers: { authorization: `Bearer ${this.token}` } });
+    if (!r.ok) throw new ApiError(r.status, "RENDER", await r.text());
+    return r.blob();
+  }
+}

@@ -1,0 +1,269 @@
+/**
+ * Pose streams in the browser: `FrameDecoder` turns server messages into per-character poses
+ * (every joint, uncoded ones at rest), and `PoseStream` keeps a WebSocket subscription
+ * alive: ticket auth, reconnect with backoff, and a resync from keyframes after a drop.
+ */
+import { Decoder, parseLayout } from "./codec.js";
+import {
+  type ServerMessage,
+  type SkeletonDescription,
+  type SubscribeRequest,
+  type WireEvent,
+  type WireTransform,
+  decodeServerMessage,
+  encodeSubscribe,
+} from "./proto.js";
+
+/** A skeleton as the client uses it. */
+export interface Skeleton {
+  assetHash: string;
+  names: string[];
+  /** -1 for a root. */
+  parents: Int32Array;
+  /** 10 per joint: t xyz, r xyzw, s xyz. */
+  rest: Float32Array;
+  /** glTF node index per joint. */
+  sourceIndex: Int32Array;
+  skins: Array<{ joints: Int32Array; inverseBind: Float32Array }>;
+  /** Per morph set: its node's joint, first flat weight index, target names. */
+  morphSets: Array<{ joint: number; offset: number; names: string[] }>;
+  morphCount: number;
+}
+
+/** One character's pose at a tick. */
+export interface CharacterPose {
+  characterId: number;
+  skeleton: Skeleton;
+  /** 10 floats. */
+  world: Float32Array;
+  /** 10 per joint, every joint. */
+  local: Float32Array;
+  morph: Float32Array;
+}
+
+/** A decoded frame. */
+export interface PoseFrame {
+  tick: number;
+  simTimeS: number;
+  serverTimeUnixNs: number;
+  receivedMs: number;
+  characters: Map<number, CharacterPose>;
+  events: WireEvent[];
+  removed: number[];
+  skippedTicks: number;
+  /** Whether a character's frame was a keyframe after skipped ticks (a resync). */
+  resynced: boolean;
+}
+
+function row(t: WireTransform | null | undefined, out: Float32Array, o: number): void {
+  out.set([0, 0, 0, 0, 0, 0, 1, 1, 1, 1], o);
+  if (t?.translation) out.set([t.translation.x, t.translation.y, t.translation.z], o);
+  if (t?.rotation) out.set([t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w], o + 3);
+  if (t?.scale) out.set([t.scale.x, t.scale.y, t.scale.z], o + 7);
+}
+
+/** Reads a wire skeleton description. */
+export function skeletonOf(d: SkeletonDescription): Skeleton {
+  const n = d.joints.length;
+  const rest = new Float32Array(n * 10);
+  d.joints.forEach((j, i) => row(j.rest, rest, i * 10));
+  let offset = 0;
+  const morphSets = d.morphSets.map((m) => {
+    const s = { joint: m.joint, offset, names: m.targetNames };
+    offset += m.defaultWeights.length;
+    return s;
+  });
+  return {
+    assetHash: d.assetHash,
+    names: d.joints.map((j) => j.name),
+    parents: Int32Array.from(d.joints.map((j) => j.parent)),
+    rest,
+    sourceIndex: Int32Array.from(d.joints.map((j) => j.sourceIndex)),
+    skins: d.skins.map((s) => ({ joints: Int32Array.from(s.joints), inverseBind: Float32Array.from(s.inverseBindMatrices) })),
+    morphSets,
+    morphCount: offset,
+  };
+}
+
+/** Applies server messages; keeps one decoder per character. */
+export class FrameDecoder {
+  private chars = new Map<number, { skeleton: Skeleton; decoder: Decoder; coded: Int32Array | null }>();
+  tickRateHz = 0;
+
+  /** Forgets every character (a new connection starts from keyframes). */
+  reset(): void {
+    this.chars.clear();
+  }
+
+  /** Characters known now. */
+  characterIds(): number[] {
+    return [...this.chars.keys()];
+  }
+
+  /** Applies one message; returns a frame for `frame` messages, throws on a bad payload. */
+  apply(m: ServerMessage, receivedMs = Date.now()): PoseFrame | null {
+    if (m.message === "ack" && m.ack) {
+      this.tickRateHz = m.ack.tickRateHz;
+      return null;
+    }
+    if (m.message === "characterAdded" && m.characterAdded) {
+      const a = m.characterAdded;
+      const layout = parseLayout(a.skeleton.codecLayout);
+      if (!layout.ok) throw layout.error;
+      this.chars.set(a.characterId, {
+        skeleton: skeletonOf(a.skeleton),
+        decoder: new Decoder(layout.value),
+        coded: a.codedJoints.length > 0 ? Int32Array.from(a.codedJoints) : null,
+      });
+      return null;
+    }
+    if (m.message !== "frame" || !m.frame) return null;
+    const f = m.frame;
+    const characters = new Map<number, CharacterPose>();
+    let keyframes = 0;
+    for (const c of f.characters) {
+      const ch = this.chars.get(c.characterId);
+      if (!ch) continue;
+      const d = ch.decoder.decode(f.tick, c.payload);
+      if (!d.ok) throw d.error;
+      if (d.value === "keyframe") keyframes++;
+      const p = ch.decoder.pose();
+      if (!p.ok) throw p.error;
+      const local = ch.skeleton.rest.slice();
+      const coded = ch.coded;
+      const count = p.value.local.length / 10;
+      for (let i = 0; i < count; i++) {
+        const j = coded ? (coded[i] ?? 0) : i;
+        local.set(p.value.local.subarray(i * 10, i * 10 + 10), j * 10);
+      }
+      characters.set(c.characterId, { characterId: c.characterId, skeleton: ch.skeleton, world: p.value.world, local, morph: p.value.morph });
+    }
+    for (const r of f.removedCharacters) this.chars.delete(r);
+    return {
+      tick: f.tick,
+      simTimeS: f.simTimeS,
+      serverTimeUnixNs: f.serverTimeUnixNs,
+      receivedMs,
+      characters,
+      events: f.events,
+      removed: f.removedCharacters,
+      skippedTicks: f.skippedTicks,
+      resynced: keyframes > 0 && f.skippedTicks > 0,
+    };
+  }
+}
+
+/** What a `PoseStream` reports. */
+export interface StreamStatus {
+  state: "connecting" | "open" | "reconnecting" | "closed";
+  reconnects: number;
+  bytes: number;
+  messages: number;
+  closeCode?: number;
+  closeReason?: string;
+}
+
+/** Options of a `PoseStream`. */
+export interface PoseStreamOptions {
+  /** `ws://host/v1/scenes/{id}/stream?ticket=…` for a fresh ticket. */
+  url: () => Promise<string>;
+  request: SubscribeRequest;
+  onFrame: (f: PoseFrame) => void;
+  onStatus?: (s: StreamStatus) => void;
+  onError?: (e: Error) => void;
+}
+
+/** Close codes after which reconnecting cannot help. */
+const FINAL = new Set([1000, 4003, 4004, 4400, 4429]);
+
+/** A pose subscription over WebSocket that reconnects (with a fresh ticket) when dropped. */
+export class PoseStream {
+  readonly decoder = new FrameDecoder();
+  readonly status: StreamStatus = { state: "connecting", reconnects: 0, bytes: 0, messages: 0 };
+  private ws: WebSocket | null = null;
+  private stopped = false;
+  private backoffMs = 250;
+
+  constructor(private readonly opts: PoseStreamOptions) {}
+
+  /** Connects. */
+  start(): void {
+    void this.connect();
+  }
+
+  /** Closes for good. */
+  stop(): void {
+    this.stopped = true;
+    this.ws?.close(1000, "client stopped");
+    this.setState("closed");
+  }
+
+  /** Drops the connection as a network failure would (it reconnects and resyncs). */
+  dropConnection(): void {
+    this.ws?.close(4000, "dropped by the client");
+  }
+
+  private setState(state: StreamStatus["state"]): void {
+    this.status.state = state;
+    this.opts.onStatus?.(this.status);
+  }
+
+  private async connect(): Promise<void> {
+    if (this.stopped) return;
+    let url: string;
+    try {
+      url = await this.opts.url();
+    } catch (e) {
+      this.opts.onError?.(e as Error);
+      this.retry();
+      return;
+    }
+    const ws = new WebSocket(url);
+    ws.binaryType = "arraybuffer";
+    this.ws = ws;
+    ws.onopen = () => {
+      this.backoffMs = 250;
+      this.decoder.reset();
+      ws.send(new Uint8Array(encodeSubscribe(this.opts.request)));
+      this.setState("open");
+    };
+    ws.onmessage = (ev: MessageEvent) => {
+      if (!(ev.data instanceof ArrayBuffer)) return;
+      const bytes = new Uint8Array(ev.data);
+      this.status.bytes += bytes.length;
+      this.status.messages++;
+      try {
+        const m = decodeServerMessage(bytes);
+        if (m.message === "close" && m.close) {
+          this.status.closeCode = m.close.code;
+          this.status.closeReason = m.close.reason;
+          return;
+        }
+        const f = this.decoder.apply(m);
+        if (f) this.opts.onFrame(f);
+      } catch (e) {
+        this.opts.onError?.(e as Error);
+        ws.close(4000, "undecodable message");
+      }
+    };
+    ws.onclose = (ev: CloseEvent) => {
+      if (this.ws !== ws) return;
+      this.status.closeCode = ev.code;
+      this.status.closeReason = ev.reason;
+      if (this.stopped || FINAL.has(ev.code)) {
+        this.setState("closed");
+        return;
+      }
+      this.retry();
+    };
+  }
+
+  private retry(): void {
+    if (this.stopped) return;
+    this.status.reconnects++;
+    this.setState("reconnecting");
+    const wait = this.backoffMs;
+    this.backoffMs = Math.min(this.backoffMs * 2, 4000);
+    setTimeout(() => void this.connect(), wait);
+  }
+}
