@@ -22,6 +22,158 @@ pub enum BenchCommand {
     /// Step N active ragdolls: rigstream's ragdoll world against a plain rapier world of the
     /// same ragdolls, same run.
     Ragdoll(RagdollArgs),
+    /// Frames per second of headless renders (one character and a crowd per frame) and
+    /// compute-skinning throughput against the CPU reference, same run.
+    Render(RenderBenchArgs),
+}
+
+/// Arguments of `bench render`.
+#[derive(Debug, Args)]
+pub struct RenderBenchArgs {
+    /// The character (glTF).
+    #[arg(long, default_value = "assets/CesiumMan.glb")]
+    asset: PathBuf,
+    /// Characters in the crowd frame.
+    #[arg(long, default_value_t = 100)]
+    crowd: usize,
+    /// Image side in pixels.
+    #[arg(long, default_value_t = 512)]
+    size: u32,
+    /// Frames timed per case.
+    #[arg(long, default_value_t = 60)]
+    frames: usize,
+    /// Vertices of the compute-skinning mesh (the character's, repeated).
+    #[arg(long, default_value_t = 100_000)]
+    vertices: usize,
+    /// Print JSON lines.
+    #[arg(long)]
+    json: bool,
+}
+
+fn render_bench(a: RenderBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
+    use rigstream_anim::glam::{Affine3A, Vec3};
+    use rigstream_render::{
+        Backend, Camera, ComputeSkinner, Frame, Gpu, Renderer, Skinning, pose_instance,
+    };
+    use std::sync::Arc;
+    use std::time::Instant;
+    let asset = import_file(&a.asset, 1.0, &Limits::default())?;
+    let gpu = Arc::new(Gpu::new(Backend::from_env()?)?);
+    let adapter = gpu.describe();
+    let mut r = Renderer::new(gpu.clone())?;
+    let h = r.upload(&asset)?;
+    let clip = (!asset.clips.is_empty()).then_some(0);
+    let side = (a.crowd as f32).sqrt().ceil() as usize;
+    let crowd: Vec<_> = (0..a.crowd)
+        .map(|i| {
+            let place = Affine3A::from_translation(Vec3::new(
+                (i % side) as f32 - side as f32 / 2.0,
+                0.0,
+                -((i / side) as f32),
+            ));
+            pose_instance(&asset, h, clip, i as f32 * 0.03, place)
+        })
+        .collect::<Result<_, _>>()?;
+    let one = &crowd[..1];
+    let (c1, r1) = r.bounds(one).ok_or("the character has no joints")?;
+    let (cn, rn) = r.bounds(&crowd).ok_or("the character has no joints")?;
+    let mut results = Vec::new();
+    for (name, instances, camera) in [
+        ("one character", one, Camera::framing(c1, r1)),
+        ("crowd", &crowd[..], Camera::framing(cn, rn)),
+    ] {
+        let frame = Frame::new(a.size, a.size, camera, instances);
+        r.render(&frame)?; // warm-up: pipeline compilation
+        let mut times = Vec::with_capacity(a.frames);
+        for _ in 0..a.frames {
+            let t = Instant::now();
+            r.render(&frame)?;
+            times.push(t.elapsed().as_secs_f64());
+        }
+        times.sort_by(f64::total_cmp);
+        let mean = times.iter().sum::<f64>() / times.len() as f64;
+        let p50 = times[times.len() / 2];
+        results.push((name, instances.len(), 1.0 / mean, p50 * 1e3));
+    }
+    // Compute skinning: the character's skinned primitive repeated to `vertices`.
+    let m = asset
+        .meshes
+        .iter()
+        .find(|m| m.skin.is_some())
+        .ok_or("the asset has no skinned mesh")?;
+    let inf = m.primitive.influences.as_ref().ok_or("no influences")?;
+    let base = m.primitive.vertex_count();
+    let reps = a.vertices.div_ceil(base).max(1);
+    let k = inf.per_vertex();
+    let mut prim = m.primitive.clone();
+    prim.positions = (0..reps)
+        .flat_map(|_| m.primitive.positions.clone())
+        .collect();
+    prim.normals = m
+        .primitive
+        .normals
+        .as_ref()
+        .map(|n| (0..reps).flat_map(|_| n.clone()).collect());
+    prim.uvs = None;
+    prim.tangents = None;
+    prim.indices = None;
+    prim.morph_targets.clear();
+    let skin = &asset.skins[m.skin.unwrap_or(0)];
+    prim.influences = Some(rigstream_anim::Influences::new(
+        k,
+        (0..reps).flat_map(|_| inf.joints().to_vec()).collect(),
+        (0..reps).flat_map(|_| inf.weights().to_vec()).collect(),
+        base * reps,
+        skin.joints.len(),
+    )?);
+    let n = prim.vertex_count();
+    let pose = &crowd[0];
+    let mut pal = vec![Affine3A::IDENTITY; skin.joints.len()];
+    rigstream_anim::skinning_palette(skin, &pose.joints, &mut pal)?;
+    let skinner = ComputeSkinner::new(gpu)?;
+    let job = skinner.prepare(&prim, None)?;
+    skinner.dispatch(&job, Skinning::Linear, &pal, &[])?;
+    let reps_t = 20;
+    let t = Instant::now();
+    for _ in 0..reps_t {
+        skinner.dispatch(&job, Skinning::Linear, &pal, &[])?;
+    }
+    let gpu_vps = (n * reps_t) as f64 / t.elapsed().as_secs_f64();
+    let normals = prim.normals.clone().unwrap_or_default();
+    let (mut p, mut nn) = (vec![Vec3::ZERO; n], vec![Vec3::ZERO; normals.len()]);
+    let influences = prim.influences.as_ref().ok_or("no influences")?;
+    let t = Instant::now();
+    for _ in 0..reps_t {
+        rigstream_anim::skin_linear(influences, &pal, &prim.positions, &normals, &mut p, &mut nn)?;
+    }
+    let cpu_vps = (n * reps_t) as f64 / t.elapsed().as_secs_f64();
+    if a.json {
+        for (name, count, fps, p50) in &results {
+            println!(
+                "{}",
+                serde_json::json!({"bench": "render", "case": name, "characters": count, "size": a.size, "fps": fps, "p50_ms": p50, "adapter": adapter})
+            );
+        }
+        println!(
+            "{}",
+            serde_json::json!({"bench": "compute_skinning", "vertices": n, "gpu_vertices_per_s": gpu_vps, "cpu_vertices_per_s": cpu_vps, "adapter": adapter})
+        );
+    } else {
+        println!("adapter: {adapter}");
+        for (name, count, fps, p50) in &results {
+            println!(
+                "{name:>14}: {count:>4} characters, {0}×{0}: {fps:7.1} frames/s (p50 {p50:.2} ms)",
+                a.size
+            );
+        }
+        println!(
+            "compute LBS, {n} vertices × {k} influences: GPU {:.1} M vertices/s, CPU reference (1 thread) {:.1} M vertices/s, ratio {:.2}",
+            gpu_vps / 1e6,
+            cpu_vps / 1e6,
+            gpu_vps / cpu_vps
+        );
+    }
+    Ok(())
 }
 
 /// Arguments of `bench ragdoll`.
@@ -160,6 +312,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), Box<dyn std::error::Error>> {
     let a = match cmd {
         BenchCommand::Crowd(a) => a,
         BenchCommand::Ragdoll(a) => return ragdoll_bench(a),
+        BenchCommand::Render(a) => return render_bench(a),
     };
     let imported = import_file(&a.asset, 1.0, &Limits::default())?;
     let clip = |name: &str| {

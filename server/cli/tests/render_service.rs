@@ -37,7 +37,11 @@ fn frames_over_http_grpc_and_a_websocket_stream() {
     let t = s.admin.clone();
     let scene = s.create_scene(&t, MAN);
     s.pause(&t, &scene, true);
-    let stepped: u64 = s.step(&t, &scene, 30)["tick"].as_str().unwrap().parse().unwrap();
+    let stepped: u64 = s.step(&t, &scene, 30)["tick"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
     // PNG over HTTP, lit.
     let (code, png) = s.http_raw(
         "GET",

@@ -33,6 +33,7 @@ pub(crate) struct GpuMesh {
 #[derive(Debug)]
 pub(crate) struct GpuMaterial {
     pub base_color: [f32; 4],
+    pub double_sided: bool,
     pub uniform: wgpu::Buffer,
     pub bind_group: wgpu::BindGroup,
 }
@@ -231,6 +232,7 @@ impl GpuAsset {
                 let bind_group = material_bind_group(s, &uniform, tex);
                 GpuMaterial {
                     base_color: m.base_color,
+                    double_sided: m.double_sided,
                     uniform,
                     bind_group,
                 }

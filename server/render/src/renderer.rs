@@ -118,9 +118,10 @@ pub struct Renderer {
     camera_layout: wgpu::BindGroupLayout,
     draw_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
-    lit: wgpu::RenderPipeline,
-    toon: wgpu::RenderPipeline,
-    flat: wgpu::RenderPipeline,
+    /// Per shading: [single-sided (back faces culled), double-sided].
+    lit: [wgpu::RenderPipeline; 2],
+    toon: [wgpu::RenderPipeline; 2],
+    flat: [wgpu::RenderPipeline; 2],
     outline: wgpu::RenderPipeline,
     white: wgpu::TextureView,
     warp: wgpu::TextureView,
@@ -317,9 +318,16 @@ impl Renderer {
                 cache: None,
             })
         };
-        let lit = pipeline("vs_main", &lit_fs, "fs_lit", None);
-        let toon = pipeline("vs_main", &toon_fs, "fs_toon", None);
-        let flat = pipeline("vs_main", &flat_fs, "fs_flat", None);
+        // glTF: back faces are culled unless the material is double-sided.
+        let sides = |fs_module, fs_entry| {
+            [
+                pipeline("vs_main", fs_module, fs_entry, Some(wgpu::Face::Back)),
+                pipeline("vs_main", fs_module, fs_entry, None),
+            ]
+        };
+        let lit = sides(&lit_fs, "fs_lit");
+        let toon = sides(&toon_fs, "fs_toon");
+        let flat = sides(&flat_fs, "fs_flat");
         let outline = pipeline(
             "vs_outline",
             &toon_fs,
@@ -552,15 +560,19 @@ impl Renderer {
                 Shading::Toon => &self.toon,
                 Shading::Flat => &self.flat,
             };
-            let mut passes = vec![main];
+            let mut passes = vec![Some(main)];
             if frame.shading == Shading::Toon && frame.outline {
-                passes.push(&self.outline);
+                passes.push(None);
             }
-            for pipeline in passes {
-                pass.set_pipeline(pipeline);
+            for pipelines in passes {
                 for d in &draws {
                     let asset = &self.assets[d.asset];
                     let mesh = &asset.meshes[d.mesh];
+                    let double_sided = asset.materials[mesh.material].double_sided || d.mirrored;
+                    pass.set_pipeline(match pipelines {
+                        Some(p) => &p[usize::from(double_sided)],
+                        None => &self.outline,
+                    });
                     pass.set_bind_group(1, &d.group, &[]);
                     let material = if frame.shading == Shading::Flat {
                         &flat_group
@@ -754,9 +766,14 @@ impl Renderer {
                         },
                     ],
                 });
+                let mirrored = skin.is_none()
+                    && instances
+                        .iter()
+                        .any(|i| i.joints[mesh.joint as usize].matrix3.determinant() < 0.0);
                 out.push(DrawGroup {
                     asset: ai,
                     mesh: mi,
+                    mirrored,
                     instances: instances.len() as u32,
                     group,
                 });
@@ -769,6 +786,9 @@ impl Renderer {
 struct DrawGroup {
     asset: usize,
     mesh: usize,
+    /// Some instance's transform mirrors the mesh (negative determinant): its winding flips,
+    /// so it is drawn double-sided rather than culled wrongly.
+    mirrored: bool,
     instances: u32,
     group: wgpu::BindGroup,
 }

@@ -141,7 +141,10 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
         .route("/", get(index))
-        .route("/viewer", get(|| async { axum::response::Redirect::permanent("/viewer/") }))
+        .route(
+            "/viewer",
+            get(|| async { axum::response::Redirect::permanent("/viewer/") }),
+        )
         .nest_service("/viewer/", viewer(&app))
         .fallback(not_found)
         .with_state(app)
