@@ -130,7 +130,8 @@ def test_subscribe_decodes_the_servers_own_poses(client, transport):
     frames = []
     while not frames or frames[-1].tick != stepped:
         frames.append(next(it))
-    assert [f.tick for f in frames] == list(range(stepped - 7, stepped + 1))
+    # The paused tick's keyframes on joining, then one frame per stepped tick.
+    assert [f.tick for f in frames] == list(range(stepped - 8, stepped + 1))
     _compare_with_state(frames[-1], client.state(scene))
     assert frames[-1].latency_s > 0
     sub.close()

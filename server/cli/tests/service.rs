@@ -132,10 +132,11 @@ fn subscribe_over_grpc_and_websocket_decodes_the_servers_own_poses() {
             }
             dg.apply(&m);
         }
+        // The paused tick's keyframes on joining, then one frame per stepped tick.
         assert_eq!(
             dw.frames.len(),
-            12,
-            "one frame per stepped tick: {:?}",
+            1 + 12,
+            "the paused tick, then one frame per stepped tick: {:?}",
             dw.frames
         );
         assert_eq!(dw.frames, dg.frames);
@@ -858,7 +859,7 @@ fn reflection_health_and_metrics_are_open() {
         let text = v.as_str().unwrap();
         for name in [
             "rigstream_tick_duration_seconds_bucket",
-            "rigstream_characters 4",
+            "rigstream_characters 5",
             "rigstream_subscribers{transport=\"ws\"} 1",
             "rigstream_bytes_sent_total{transport=\"ws\"}",
             "rigstream_frames_dropped_total",
@@ -1200,4 +1201,42 @@ clip = "accad_male2_B3_walk"
     assert!(mid > 0.0 && mid < 1.0, "mid-blend weight {mid}");
     s.step(&t, &scene, 30);
     assert_eq!(weight(&s), 0.0);
+}
+
+#[test]
+fn a_subscriber_to_a_paused_scene_gets_the_current_tick_at_once() {
+    let data = data_dir("paused-join");
+    let s = Server::start(&data, &["--no-demo"]);
+    let t = s.admin.clone();
+    let scene = s.create_scene(&t, FOX);
+    s.pause(&t, &scene, true);
+    let tick: u64 = s.step(&t, &scene, 5)["tick"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let rt = runtime();
+    rt.block_on(async {
+        let req = pb::SubscribeRequest {
+            scene_id: scene.clone(),
+            profile: pb::Profile::Exact as i32,
+            ..Default::default()
+        };
+        let mut ws = s.ws(&scene, &t, req).await;
+        let mut d = Decoders::default();
+        // Ack, CharacterAdded per character, then the paused tick's frame: no step needed.
+        while d.last_tick.is_none() {
+            let m = ws_next(&mut ws).await.unwrap();
+            d.apply(&m);
+        }
+        assert_eq!(d.last_tick, Some(tick));
+        assert_eq!(d.decoders.len(), 2, "both characters arrive");
+        // The next step continues the same chains (deltas decode on the keyframe).
+        tokio::task::block_in_place(|| s.step(&t, &scene, 1));
+        while d.last_tick == Some(tick) {
+            let m = ws_next(&mut ws).await.unwrap();
+            d.apply(&m);
+        }
+        assert_eq!(d.last_tick, Some(tick + 1));
+    });
 }

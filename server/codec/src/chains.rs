@@ -214,6 +214,34 @@ impl CharacterChains {
         self.chains.is_empty()
     }
 
+    /// Encodes `pose` at `tick` for the chains that have no frame yet (made while the scene
+    /// is paused, so a joiner has something to start from).
+    ///
+    /// # Errors
+    /// As [`CharacterChains::encode_tick`].
+    pub fn encode_missing(&mut self, tick: u64, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+        for chain in self.chains.values_mut() {
+            if chain.latest.is_some() {
+                continue;
+            }
+            for (o, &j) in chain.scratch.iter_mut().zip(&chain.joint_map) {
+                *o =
+                    pose.local.get(j as usize).copied().ok_or_else(|| {
+                        CodecError::PoseMismatch(format!("pose has no joint {j}"))
+                    })?;
+            }
+            let sub = PoseRef {
+                local: &chain.scratch,
+                ..*pose
+            };
+            let mut out = Vec::new();
+            chain.encoder.encode(tick, &sub, &mut out)?;
+            chain.latest = Some((tick, out.into()));
+            chain.frames_encoded += 1;
+        }
+        Ok(())
+    }
+
     /// Encodes `pose` at `tick` once for every chain whose rate divisor divides the tick.
     ///
     /// # Errors

@@ -1082,7 +1082,11 @@ impl Actor {
             }
             Msg::Subscribe(req, transport, reply) => {
                 let r = self.add_subscriber(*req, &transport);
+                let joined = r.is_ok();
                 let _ = reply.send(r);
+                if joined && self.sim.paused {
+                    self.join_paused();
+                }
             }
             Msg::Shutdown(..) => {}
         }
@@ -1331,79 +1335,10 @@ impl Actor {
             }
         }
         // Membership (chains are made before this tick's encode).
-        let epoch = self.sim.epoch;
         for si in 0..self.subs.len() {
-            if !tick.is_multiple_of(u64::from(self.subs[si].rate)) {
-                continue;
+            if tick.is_multiple_of(u64::from(self.subs[si].rate)) {
+                self.update_membership(si);
             }
-            let mut sub = std::mem::take(&mut self.subs[si].members);
-            if self.subs[si].epoch != epoch {
-                self.subs[si].epoch = epoch;
-                self.subs[si]
-                    .removed
-                    .extend(sub.keys().map(|&id| u64::from(id)));
-                sub.clear();
-                self.subs[si].fresh.clear();
-            }
-            let world = &self.sim.runner.scenario.world;
-            // A list of ids is looked up (O(k log n)), not matched against every character.
-            let desired: Vec<u32> = match &self.subs[si].filter {
-                Filter::Ids(ids) => ids
-                    .iter()
-                    .copied()
-                    .filter(|&id| world.character(id).is_some())
-                    .collect(),
-                filter => world
-                    .characters()
-                    .iter()
-                    .filter(|c| match filter {
-                        Filter::Sphere(center, r) => c.world.translation.distance(*center) <= *r,
-                        _ => true,
-                    })
-                    .map(|c| c.id)
-                    .collect(),
-            };
-            if desired.len() == sub.len() && desired.iter().all(|id| sub.contains_key(id)) {
-                self.subs[si].members = sub;
-                continue;
-            }
-            let desired_set: BTreeSet<u32> = desired.iter().copied().collect();
-            let gone: Vec<u32> = sub
-                .keys()
-                .filter(|id| !desired_set.contains(id))
-                .copied()
-                .collect();
-            for id in gone {
-                if let Some(key) = sub.remove(&id) {
-                    self.release((id, key));
-                }
-                self.subs[si].fresh.remove(&id);
-                self.subs[si].removed.push(u64::from(id));
-            }
-            for id in desired {
-                if sub.contains_key(&id) {
-                    continue;
-                }
-                let Some(c) = self.sim.runner.scenario.world.character(id) else {
-                    continue;
-                };
-                let asset = c.asset.clone();
-                let Some(entry) = self.sim.assets.get(&asset_key(&asset)).cloned() else {
-                    continue;
-                };
-                let key = self.chain_key(&self.subs[si], &asset);
-                let chains = self
-                    .chains
-                    .entry(id)
-                    .or_insert_with(|| CharacterChains::new(entry.source.clone()));
-                if chains.chain(&key).is_err() {
-                    continue;
-                }
-                self.retain((id, key.clone()));
-                sub.insert(id, key);
-                self.subs[si].fresh.insert(id);
-            }
-            self.subs[si].members = sub;
         }
         // Encode once per chain.
         // Characters are independent: their chains encode in parallel.
@@ -1429,6 +1364,107 @@ impl Actor {
             tracing::error!(scene = %self.id, character = id, "encode failed: {e}");
         }
         self.fan_out(tick, false);
+    }
+
+    /// Brings subscriber `si`'s members up to date with its filter: characters leaving are
+    /// released and listed as removed, characters entering get their chain (and are fresh).
+    fn update_membership(&mut self, si: usize) {
+        let epoch = self.sim.epoch;
+        let mut sub = std::mem::take(&mut self.subs[si].members);
+        if self.subs[si].epoch != epoch {
+            self.subs[si].epoch = epoch;
+            self.subs[si]
+                .removed
+                .extend(sub.keys().map(|&id| u64::from(id)));
+            sub.clear();
+            self.subs[si].fresh.clear();
+        }
+        let world = &self.sim.runner.scenario.world;
+        // A list of ids is looked up (O(k log n)), not matched against every character.
+        let desired: Vec<u32> = match &self.subs[si].filter {
+            Filter::Ids(ids) => ids
+                .iter()
+                .copied()
+                .filter(|&id| world.character(id).is_some())
+                .collect(),
+            filter => world
+                .characters()
+                .iter()
+                .filter(|c| match filter {
+                    Filter::Sphere(center, r) => c.world.translation.distance(*center) <= *r,
+                    _ => true,
+                })
+                .map(|c| c.id)
+                .collect(),
+        };
+        if desired.len() == sub.len() && desired.iter().all(|id| sub.contains_key(id)) {
+            self.subs[si].members = sub;
+            return;
+        }
+        let desired_set: BTreeSet<u32> = desired.iter().copied().collect();
+        let gone: Vec<u32> = sub
+            .keys()
+            .filter(|id| !desired_set.contains(id))
+            .copied()
+            .collect();
+        for id in gone {
+            if let Some(key) = sub.remove(&id) {
+                self.release((id, key));
+            }
+            self.subs[si].fresh.remove(&id);
+            self.subs[si].removed.push(u64::from(id));
+        }
+        for id in desired {
+            if sub.contains_key(&id) {
+                continue;
+            }
+            let Some(c) = self.sim.runner.scenario.world.character(id) else {
+                continue;
+            };
+            let asset = c.asset.clone();
+            let Some(entry) = self.sim.assets.get(&asset_key(&asset)).cloned() else {
+                continue;
+            };
+            let key = self.chain_key(&self.subs[si], &asset);
+            let chains = self
+                .chains
+                .entry(id)
+                .or_insert_with(|| CharacterChains::new(entry.source.clone()));
+            if chains.chain(&key).is_err() {
+                continue;
+            }
+            self.retain((id, key.clone()));
+            sub.insert(id, key);
+            self.subs[si].fresh.insert(id);
+        }
+        self.subs[si].members = sub;
+    }
+
+    /// A subscriber that joins a paused scene gets the current tick's keyframes at once
+    /// (no tick would send it anything until the scene runs again).
+    fn join_paused(&mut self) {
+        let Some(si) = self.subs.len().checked_sub(1) else {
+            return;
+        };
+        let tick = self.sim.tick();
+        self.update_membership(si);
+        let world = &self.sim.runner.scenario.world;
+        for id in self.subs[si].members.keys() {
+            let (Some(c), Some(chains)) = (world.character(*id), self.chains.get_mut(id)) else {
+                continue;
+            };
+            let pose = PoseRef {
+                world: c.world,
+                local: &c.pose,
+                morph: &c.morph,
+                physics: c.physics_weight,
+            };
+            if let Err(e) = chains.encode_missing(tick, &pose) {
+                tracing::error!(scene = %self.id, character = id, "encode failed: {e}");
+            }
+        }
+        self.subs[si].behind_since = Some(tick);
+        self.fan_out(tick, true);
     }
 
     /// Sends each due subscriber its frame for `tick`. With `catch_up`, only subscribers

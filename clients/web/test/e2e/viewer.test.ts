@@ -163,16 +163,16 @@ test("a morph weight changes the morph cube's mesh", async () => {
 
 test("a paused tick's silhouette in the browser matches the server's render (IoU ≥ 0.97)", async () => {
   const [w, h] = [512, 384];
-  // Opened on the running scene (a subscription gets frames as ticks happen), then paused:
-  // the viewer holds the paused tick's frame.
-  const page = await open({ size: `${w}x${h}`, camera: CAMERA, shading: "flat" });
+  // Paused first: the subscription gets the paused tick's keyframes at once.
   await api("POST", `/v1/scenes/${sceneId}/control`, { pause: true });
+  const camera = "0,0.9,3.6:0,0.85,0:50";
+  const page = await open({ size: `${w}x${h}`, camera, shading: "flat" });
   const scene = (await api("GET", `/v1/scenes/${sceneId}`)) as { tick: string };
   const tick = Number(scene.tick);
   await page.waitForFunction((t) => window.rigstreamViewer.ticks().displayed === t, tick, { timeout: 30_000 });
   await page.waitForTimeout(500);
   const browserPng = await canvasShot(page, "silhouette_browser");
-  const r = await fetch(`${http}/v1/scenes/${sceneId}/frame.png?${new URLSearchParams({ shading: "flat", width: String(w), height: String(h), camera: CAMERA, tick: String(tick) })}`, {
+  const r = await fetch(`${http}/v1/scenes/${sceneId}/frame.png?${new URLSearchParams({ shading: "flat", width: String(w), height: String(h), camera, tick: String(tick) })}`, {
     headers: { authorization: `Bearer ${token}` },
   });
   expect(r.status).toBe(200);
@@ -182,21 +182,27 @@ test("a paused tick's silhouette in the browser matches the server's render (IoU
   const a = await pixels(page, browserPng);
   const b = await pixels(page, serverPng);
   expect([a.w, a.h]).toEqual([b.w, b.h]);
-  let inter = 0;
-  let union = 0;
-  let covered = 0;
-  for (let i = 0; i < a.data.length; i += 4) {
-    const x = (a.data[i] ?? 0) > 127;
-    const y = (b.data[i] ?? 0) > 127;
-    if (x && y) inter++;
-    if (x || y) union++;
-    if (y) covered++;
-  }
-  const iou = inter / Math.max(union, 1);
-  console.log(`silhouette IoU ${iou.toFixed(4)} over ${union} pixels (server covers ${covered} of ${w * h})`);
-  writeFileSync(join(artifacts, "silhouette_iou.json"), JSON.stringify({ tick, iou, inter, union, covered }, null, 1));
-  expect(covered, "the characters must cover part of the frame").toBeGreaterThan(2000);
-  expect(iou).toBeGreaterThanOrEqual(0.97);
+  // The whole frame, and the side strips where only the two skinned walkers are (the large
+  // Fox far behind and the cube would otherwise dominate the count).
+  const iouOf = (inside: (x: number) => boolean) => {
+    let inter = 0;
+    let union = 0;
+    for (let p = 0; p < w * h; p++) {
+      if (!inside(p % w)) continue;
+      const x = (a.data[p * 4] ?? 0) > 127;
+      const y = (b.data[p * 4] ?? 0) > 127;
+      if (x && y) inter++;
+      if (x || y) union++;
+    }
+    return { iou: inter / Math.max(union, 1), union };
+  };
+  const all = iouOf(() => true);
+  const walkers = iouOf((x) => x < w * 0.2 || x > w * 0.76);
+  console.log(`silhouette IoU ${all.iou.toFixed(4)} over ${all.union} pixels; walkers only ${walkers.iou.toFixed(4)} over ${walkers.union}`);
+  writeFileSync(join(artifacts, "silhouette_iou.json"), JSON.stringify({ tick, all, walkers }, null, 1));
+  expect(walkers.union, "the walkers must cover part of their strips").toBeGreaterThan(3000);
+  expect(all.iou).toBeGreaterThanOrEqual(0.97);
+  expect(walkers.iou).toBeGreaterThanOrEqual(0.97);
   await api("POST", `/v1/scenes/${sceneId}/control`, { pause: false });
   await page.close();
 });
