@@ -151,12 +151,12 @@ fn render_bench(a: RenderBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         for (name, count, fps, p50) in &results {
             println!(
                 "{}",
-                serde_json::json!({"bench": "render", "case": name, "characters": count, "size": a.size, "fps": fps, "p50_ms": p50, "adapter": adapter})
+                serde_json::json!({"format": "rigstream.bench-render/1", "case": name, "characters": count, "size": a.size, "frames_per_s": fps, "frame_p50_ms": p50, "adapter": adapter})
             );
         }
         println!(
             "{}",
-            serde_json::json!({"bench": "compute_skinning", "vertices": n, "gpu_vertices_per_s": gpu_vps, "cpu_vertices_per_s": cpu_vps, "adapter": adapter})
+            serde_json::json!({"format": "rigstream.bench-render/1", "case": "compute skinning", "vertices": n, "influences": k, "gpu_vertices_per_s": gpu_vps, "cpu_vertices_per_s": cpu_vps, "ratio": gpu_vps / cpu_vps, "adapter": adapter})
         );
     } else {
         println!("adapter: {adapter}");
