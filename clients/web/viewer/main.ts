@@ -455,8 +455,10 @@ async function driveKey(key: string): Promise<void> {
   } else {
     return;
   }
-  await client.commands(sceneId, commands).catch(showError);
+  const ack = await client.commands(sceneId, commands).catch(showError);
+  if (ack) driveAcks.push({ key, id, ack });
 }
+const driveAcks: Array<{ key: string; id: number; ack: unknown }> = [];
 window.addEventListener("keydown", (e) => {
   if (e.target instanceof HTMLInputElement && e.target.type !== "checkbox") return;
   void driveKey(e.key.toLowerCase());
@@ -535,6 +537,8 @@ window.rigstreamViewer = {
     $<HTMLSelectElement>("character").value = String(id);
   },
   error: () => errorBox.textContent ?? "",
+  /** Keyboard-drive commands the server acknowledged. */
+  driveAcks: () => driveAcks,
   stream: () => stream?.status,
   dropConnection: () => stream?.dropConnection(),
   fps: () => fps,

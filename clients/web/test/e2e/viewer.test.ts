@@ -76,6 +76,8 @@ type Viewer = {
   stream(): { state: string; reconnects: number } | undefined;
   dropConnection(): void;
   error(): string;
+  selectCharacter(id: number): void;
+  driveAcks(): Array<{ key: string; id: number; ack: { tick?: string } }>;
 };
 declare const window: { rigstreamViewer: Viewer };
 
@@ -127,6 +129,19 @@ test("the characters move, a dropped connection resyncs, and the server-rendered
     const s = window.rigstreamViewer.stream();
     return s !== undefined && s.reconnects >= 1 && s.state === "open" && window.rigstreamViewer.ticks().received > t + 10;
   }, before, { timeout: 30_000 });
+  // Keyboard drive: W speeds the second Fox up through its `gait` blend space, A turns it;
+  // the server acknowledges each command.
+  const state = (await api("GET", `/v1/scenes/${sceneId}/state`)) as { characters: Array<{ characterId: string; world: { rotation: { y?: number } } }> };
+  const player = Number(state.characters[1]!.characterId);
+  await page.evaluate((id) => window.rigstreamViewer.selectCharacter(id), player);
+  await page.keyboard.press("w");
+  await page.keyboard.press("w");
+  await page.keyboard.press("a");
+  await page.waitForFunction(() => window.rigstreamViewer.driveAcks().length === 3, null, { timeout: 20_000 });
+  expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
+  await page.waitForTimeout(500);
+  const turned = (await api("GET", `/v1/scenes/${sceneId}/state`)) as typeof state;
+  expect(turned.characters[1]!.world.rotation.y ?? 0, "A turns the driven character").not.toBeCloseTo(state.characters[1]!.world.rotation.y ?? 0, 3);
   // Server-rendered mode: the page shows the frame stream's images.
   await page.selectOption("#mode", "server");
   await page.waitForFunction(() => {
