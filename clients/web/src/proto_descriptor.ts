@@ -1396,6 +1396,11 @@ export const descriptor = {
          "type": "bool",
          "id": 11,
          "protoName": "no_outline"
+        },
+        "noMsaa": {
+         "type": "bool",
+         "id": 12,
+         "protoName": "no_msaa"
         }
        }
       },

@@ -78,11 +78,19 @@ fn render_bench(a: RenderBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     let (c1, r1) = r.bounds(one).ok_or("the character has no joints")?;
     let (cn, rn) = r.bounds(&crowd).ok_or("the character has no joints")?;
     let mut results = Vec::new();
-    for (name, instances, camera) in [
-        ("one character", one, Camera::framing(c1, r1)),
-        ("crowd", &crowd[..], Camera::framing(cn, rn)),
+    for (name, instances, camera, msaa) in [
+        ("one character", one, Camera::framing(c1, r1), true),
+        ("crowd", &crowd[..], Camera::framing(cn, rn), true),
+        (
+            "one character, no MSAA",
+            one,
+            Camera::framing(c1, r1),
+            false,
+        ),
+        ("crowd, no MSAA", &crowd[..], Camera::framing(cn, rn), false),
     ] {
-        let frame = Frame::new(a.size, a.size, camera, instances);
+        let mut frame = Frame::new(a.size, a.size, camera, instances);
+        frame.msaa = msaa;
         r.render(&frame)?; // warm-up: pipeline compilation
         let mut times = Vec::with_capacity(a.frames);
         for _ in 0..a.frames {

@@ -45,6 +45,9 @@ pub struct RenderArgs {
     /// Toon shading without outlines.
     #[arg(long)]
     pub no_outline: bool,
+    /// No 4× multisampling (faster, jagged edges).
+    #[arg(long)]
+    pub no_msaa: bool,
     /// Camera: `X,Y,Z:TX,TY,TZ[:FOV]` (default: the scenario's camera path, else framing).
     #[arg(long)]
     pub camera: Option<String>,
@@ -269,6 +272,7 @@ pub fn run(a: RenderArgs) -> Result<(), Box<dyn std::error::Error>> {
         frame.shading = shading;
         frame.skinning = skinning;
         frame.outline = !a.no_outline;
+        frame.msaa = !a.no_msaa;
         let img = renderer.render(&frame)?;
         let path = if a.frames > 1 {
             a.out.join(format!("frame_{f:05}.png"))

@@ -16,7 +16,8 @@ use crate::{Camera, Gpu, Image, RenderError, shaders};
 pub const MAX_IMAGE_SIDE: u32 = 4096;
 /// The most character instances in one frame.
 pub const MAX_INSTANCES: usize = 4096;
-const SAMPLES: u32 = 4;
+/// Sample counts: [`Frame::msaa`] picks 4, else 1.
+const SAMPLE_COUNTS: [u32; 2] = [1, 4];
 const COLOR: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const DEPTH: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
@@ -86,6 +87,8 @@ pub struct Frame<'a> {
     pub skinning: Skinning,
     /// Toon outlines (toon shading only).
     pub outline: bool,
+    /// 4× multisampling (smoother edges; about half the frame rate on lavapipe).
+    pub msaa: bool,
     /// Clear colour (linear RGBA).
     pub background: [f32; 4],
     /// The colour of flat shading (linear RGBA).
@@ -104,11 +107,21 @@ impl<'a> Frame<'a> {
             shading: Shading::Lit,
             skinning: Skinning::Linear,
             outline: true,
+            msaa: true,
             background: [0.18, 0.2, 0.24, 1.0],
             flat_color: [1.0; 4],
             instances,
         }
     }
+}
+
+/// The pipelines of one sample count.
+#[derive(Debug)]
+struct Pipelines {
+    /// Lit, toon, flat; each [single-sided (back faces culled), double-sided].
+    shaded: [[wgpu::RenderPipeline; 2]; 3],
+    /// The toon outline (front faces culled).
+    outline: wgpu::RenderPipeline,
 }
 
 /// The headless renderer.
@@ -118,11 +131,8 @@ pub struct Renderer {
     camera_layout: wgpu::BindGroupLayout,
     draw_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
-    /// Per shading: [single-sided (back faces culled), double-sided].
-    lit: [wgpu::RenderPipeline; 2],
-    toon: [wgpu::RenderPipeline; 2],
-    flat: [wgpu::RenderPipeline; 2],
-    outline: wgpu::RenderPipeline,
+    /// Per sample count of [`SAMPLE_COUNTS`].
+    pipelines: [Pipelines; 2],
     white: wgpu::TextureView,
     warp: wgpu::TextureView,
     sampler: wgpu::Sampler,
@@ -276,7 +286,8 @@ impl Renderer {
         let toon_fs = module(device, "toon.frag.wgsl")?;
         let flat_fs = module(device, "flat.frag.wgsl")?;
         let buffers = vertex_layouts();
-        let pipeline = |vs_entry: &str,
+        let pipeline = |samples: u32,
+                        vs_entry: &str,
                         fs_module: &wgpu::ShaderModule,
                         fs_entry: &str,
                         cull: Option<wgpu::Face>| {
@@ -301,7 +312,7 @@ impl Renderer {
                     bias: Default::default(),
                 }),
                 multisample: wgpu::MultisampleState {
-                    count: SAMPLES,
+                    count: samples,
                     ..Default::default()
                 },
                 fragment: Some(wgpu::FragmentState {
@@ -319,21 +330,28 @@ impl Renderer {
             })
         };
         // glTF: back faces are culled unless the material is double-sided.
-        let sides = |fs_module, fs_entry| {
-            [
-                pipeline("vs_main", fs_module, fs_entry, Some(wgpu::Face::Back)),
-                pipeline("vs_main", fs_module, fs_entry, None),
-            ]
-        };
-        let lit = sides(&lit_fs, "fs_lit");
-        let toon = sides(&toon_fs, "fs_toon");
-        let flat = sides(&flat_fs, "fs_flat");
-        let outline = pipeline(
-            "vs_outline",
-            &toon_fs,
-            "fs_outline",
-            Some(wgpu::Face::Front),
-        );
+        let pipelines = SAMPLE_COUNTS.map(|n| {
+            let sides = |fs_module, fs_entry| {
+                [
+                    pipeline(n, "vs_main", fs_module, fs_entry, Some(wgpu::Face::Back)),
+                    pipeline(n, "vs_main", fs_module, fs_entry, None),
+                ]
+            };
+            Pipelines {
+                shaded: [
+                    sides(&lit_fs, "fs_lit"),
+                    sides(&toon_fs, "fs_toon"),
+                    sides(&flat_fs, "fs_flat"),
+                ],
+                outline: pipeline(
+                    n,
+                    "vs_outline",
+                    &toon_fs,
+                    "fs_outline",
+                    Some(wgpu::Face::Front),
+                ),
+            }
+        });
         let white = texture_rgba(device, &gpu.queue, "white", 1, 1, &[255; 4]);
         let warp = texture_rgba(device, &gpu.queue, "warp", 256, 1, &warp_ramp());
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
@@ -349,10 +367,7 @@ impl Renderer {
             camera_layout,
             draw_layout,
             material_layout,
-            lit,
-            toon,
-            flat,
-            outline,
+            pipelines,
             white,
             warp,
             sampler,
@@ -509,9 +524,11 @@ impl Renderer {
                 view_formats: &[],
             })
         };
+        let samples = SAMPLE_COUNTS[usize::from(frame.msaa)];
+        let set = &self.pipelines[usize::from(frame.msaa)];
         let msaa = target(
             COLOR,
-            SAMPLES,
+            samples,
             wgpu::TextureUsages::RENDER_ATTACHMENT,
             "msaa",
         );
@@ -523,7 +540,7 @@ impl Renderer {
         );
         let depth = target(
             DEPTH,
-            SAMPLES,
+            samples,
             wgpu::TextureUsages::RENDER_ATTACHMENT,
             "depth",
         );
@@ -536,12 +553,20 @@ impl Renderer {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("frame"),
                 color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &msaa_view,
+                    view: if samples > 1 {
+                        &msaa_view
+                    } else {
+                        &resolved_view
+                    },
                     depth_slice: None,
-                    resolve_target: Some(&resolved_view),
+                    resolve_target: (samples > 1).then_some(&resolved_view),
                     ops: wgpu::Operations {
                         load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a }),
-                        store: wgpu::StoreOp::Discard,
+                        store: if samples > 1 {
+                            wgpu::StoreOp::Discard
+                        } else {
+                            wgpu::StoreOp::Store
+                        },
                     },
                 })],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
@@ -555,11 +580,11 @@ impl Renderer {
                 ..Default::default()
             });
             pass.set_bind_group(0, &camera_group, &[]);
-            let main = match frame.shading {
-                Shading::Lit => &self.lit,
-                Shading::Toon => &self.toon,
-                Shading::Flat => &self.flat,
-            };
+            let main = &set.shaded[match frame.shading {
+                Shading::Lit => 0,
+                Shading::Toon => 1,
+                Shading::Flat => 2,
+            }];
             let mut passes = vec![Some(main)];
             if frame.shading == Shading::Toon && frame.outline {
                 passes.push(None);
@@ -571,7 +596,7 @@ impl Renderer {
                     let double_sided = asset.materials[mesh.material].double_sided || d.mirrored;
                     pass.set_pipeline(match pipelines {
                         Some(p) => &p[usize::from(double_sided)],
-                        None => &self.outline,
+                        None => &set.outline,
                     });
                     pass.set_bind_group(1, &d.group, &[]);
                     let material = if frame.shading == Shading::Flat {

@@ -155,3 +155,15 @@ fn bad_requests_are_typed_errors() {
     // The renderer still works after refusing.
     assert!(r.render(&Frame::new(64, 64, cam, &inst)).is_ok());
 }
+
+#[test]
+fn without_msaa_the_silhouette_is_the_same_with_harder_edges() {
+    let (r, inst) = one("gltf/CesiumMan.glb", Some(0), 0.5);
+    let mut frame = Frame::new(256, 256, framed(&r, &inst), &inst);
+    let smooth = r.render(&frame).unwrap();
+    frame.msaa = false;
+    let hard = r.render(&frame).unwrap();
+    let (a, b) = (covered(&smooth, srgb(BG)), covered(&hard, srgb(BG)));
+    assert!(a.abs_diff(b) * 20 < a, "coverage {a} with MSAA vs {b} without");
+    assert_ne!(smooth, hard, "multisampling must soften some edge pixels");
+}

@@ -36,6 +36,7 @@ pub struct RenderJob {
     format: pb::ImageFormat,
     quality: u8,
     outline: bool,
+    msaa: bool,
     characters: Vec<u64>,
     /// Frames a stream skipped before this one.
     pub skipped: u64,
@@ -131,6 +132,7 @@ impl RenderJob {
             format,
             quality: if r.quality == 0 { 85 } else { r.quality as u8 },
             outline: !r.no_outline,
+            msaa: !r.no_msaa,
             characters: r.character_ids.clone(),
             skipped: 0,
         })
@@ -311,6 +313,7 @@ fn draw(g: &mut Gpus, j: &Job) -> Result<pb::RenderResponse> {
     frame.shading = j.job.shading;
     frame.skinning = j.job.skinning;
     frame.outline = j.job.outline;
+    frame.msaa = j.job.msaa;
     if frame.shading == Shading::Flat {
         frame.background = [0.0, 0.0, 0.0, 1.0];
     }
@@ -357,6 +360,8 @@ pub struct FrameQuery {
     pub quality: u32,
     /// `false` turns toon outlines off.
     pub outline: Option<bool>,
+    /// `false` turns 4× multisampling off.
+    pub msaa: Option<bool>,
     /// `png` or `jpeg` (streams; default jpeg).
     pub format: Option<String>,
     /// Frames per second of a stream (1..=30, default 10).
@@ -445,6 +450,7 @@ impl FrameQuery {
             character_ids,
             quality: self.quality,
             no_outline: self.outline == Some(false),
+            no_msaa: self.msaa == Some(false),
         })
     }
 }

@@ -25,25 +25,25 @@ _sym_db = _symbol_database.Default()
 from rigstream.v1 import types_pb2 as rigstream_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19rigstream/v1/render.proto\x12\x0crigstream.v1\x1a\x18rigstream/v1/types.proto\"e\n\x06\x43\x61mera\x12$\n\x08position\x18\x01 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12\"\n\x06target\x18\x02 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12\x11\n\tfov_y_deg\x18\x03 \x01(\x02\"\xad\x02\n\rRenderRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x0c\n\x04tick\x18\x02 \x01(\x04\x12$\n\x06\x63\x61mera\x18\x03 \x01(\x0b\x32\x14.rigstream.v1.Camera\x12\r\n\x05width\x18\x04 \x01(\r\x12\x0e\n\x06height\x18\x05 \x01(\r\x12)\n\x06\x66ormat\x18\x06 \x01(\x0e\x32\x19.rigstream.v1.ImageFormat\x12&\n\x07shading\x18\x07 \x01(\x0e\x32\x15.rigstream.v1.Shading\x12(\n\x08skinning\x18\x08 \x01(\x0e\x32\x16.rigstream.v1.Skinning\x12\x15\n\rcharacter_ids\x18\t \x03(\x04\x12\x0f\n\x07quality\x18\n \x01(\r\x12\x12\n\nno_outline\x18\x0b \x01(\x08\"\x99\x01\n\x0eRenderResponse\x12\x0c\n\x04tick\x18\x01 \x01(\x04\x12\r\n\x05width\x18\x02 \x01(\r\x12\x0e\n\x06height\x18\x03 \x01(\r\x12)\n\x06\x66ormat\x18\x04 \x01(\x0e\x32\x19.rigstream.v1.ImageFormat\x12\r\n\x05image\x18\x05 \x01(\x0c\x12\x0f\n\x07\x61\x64\x61pter\x18\x06 \x01(\t\x12\x0f\n\x07skipped\x18\x07 \x01(\x04*p\n\x0bImageFormat\x12\x1c\n\x18IMAGE_FORMAT_UNSPECIFIED\x10\x00\x12\x14\n\x10IMAGE_FORMAT_PNG\x10\x01\x12\x16\n\x12IMAGE_FORMAT_RGBA8\x10\x02\x12\x15\n\x11IMAGE_FORMAT_JPEG\x10\x03*W\n\x07Shading\x12\x17\n\x13SHADING_UNSPECIFIED\x10\x00\x12\x0f\n\x0bSHADING_LIT\x10\x01\x12\x10\n\x0cSHADING_TOON\x10\x02\x12\x10\n\x0cSHADING_FLAT\x10\x03*W\n\x08Skinning\x12\x18\n\x14SKINNING_UNSPECIFIED\x10\x00\x12\x13\n\x0fSKINNING_LINEAR\x10\x01\x12\x1c\n\x18SKINNING_DUAL_QUATERNION\x10\x02\x32Y\n\rRenderService\x12H\n\x0bRenderFrame\x12\x1b.rigstream.v1.RenderRequest\x1a\x1c.rigstream.v1.RenderResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19rigstream/v1/render.proto\x12\x0crigstream.v1\x1a\x18rigstream/v1/types.proto\"e\n\x06\x43\x61mera\x12$\n\x08position\x18\x01 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12\"\n\x06target\x18\x02 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12\x11\n\tfov_y_deg\x18\x03 \x01(\x02\"\xbe\x02\n\rRenderRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x0c\n\x04tick\x18\x02 \x01(\x04\x12$\n\x06\x63\x61mera\x18\x03 \x01(\x0b\x32\x14.rigstream.v1.Camera\x12\r\n\x05width\x18\x04 \x01(\r\x12\x0e\n\x06height\x18\x05 \x01(\r\x12)\n\x06\x66ormat\x18\x06 \x01(\x0e\x32\x19.rigstream.v1.ImageFormat\x12&\n\x07shading\x18\x07 \x01(\x0e\x32\x15.rigstream.v1.Shading\x12(\n\x08skinning\x18\x08 \x01(\x0e\x32\x16.rigstream.v1.Skinning\x12\x15\n\rcharacter_ids\x18\t \x03(\x04\x12\x0f\n\x07quality\x18\n \x01(\r\x12\x12\n\nno_outline\x18\x0b \x01(\x08\x12\x0f\n\x07no_msaa\x18\x0c \x01(\x08\"\x99\x01\n\x0eRenderResponse\x12\x0c\n\x04tick\x18\x01 \x01(\x04\x12\r\n\x05width\x18\x02 \x01(\r\x12\x0e\n\x06height\x18\x03 \x01(\r\x12)\n\x06\x66ormat\x18\x04 \x01(\x0e\x32\x19.rigstream.v1.ImageFormat\x12\r\n\x05image\x18\x05 \x01(\x0c\x12\x0f\n\x07\x61\x64\x61pter\x18\x06 \x01(\t\x12\x0f\n\x07skipped\x18\x07 \x01(\x04*p\n\x0bImageFormat\x12\x1c\n\x18IMAGE_FORMAT_UNSPECIFIED\x10\x00\x12\x14\n\x10IMAGE_FORMAT_PNG\x10\x01\x12\x16\n\x12IMAGE_FORMAT_RGBA8\x10\x02\x12\x15\n\x11IMAGE_FORMAT_JPEG\x10\x03*W\n\x07Shading\x12\x17\n\x13SHADING_UNSPECIFIED\x10\x00\x12\x0f\n\x0bSHADING_LIT\x10\x01\x12\x10\n\x0cSHADING_TOON\x10\x02\x12\x10\n\x0cSHADING_FLAT\x10\x03*W\n\x08Skinning\x12\x18\n\x14SKINNING_UNSPECIFIED\x10\x00\x12\x13\n\x0fSKINNING_LINEAR\x10\x01\x12\x1c\n\x18SKINNING_DUAL_QUATERNION\x10\x02\x32Y\n\rRenderService\x12H\n\x0bRenderFrame\x12\x1b.rigstream.v1.RenderRequest\x1a\x1c.rigstream.v1.RenderResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'rigstream.v1.render_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_IMAGEFORMAT']._serialized_start=632
-  _globals['_IMAGEFORMAT']._serialized_end=744
-  _globals['_SHADING']._serialized_start=746
-  _globals['_SHADING']._serialized_end=833
-  _globals['_SKINNING']._serialized_start=835
-  _globals['_SKINNING']._serialized_end=922
+  _globals['_IMAGEFORMAT']._serialized_start=649
+  _globals['_IMAGEFORMAT']._serialized_end=761
+  _globals['_SHADING']._serialized_start=763
+  _globals['_SHADING']._serialized_end=850
+  _globals['_SKINNING']._serialized_start=852
+  _globals['_SKINNING']._serialized_end=939
   _globals['_CAMERA']._serialized_start=69
   _globals['_CAMERA']._serialized_end=170
   _globals['_RENDERREQUEST']._serialized_start=173
-  _globals['_RENDERREQUEST']._serialized_end=474
-  _globals['_RENDERRESPONSE']._serialized_start=477
-  _globals['_RENDERRESPONSE']._serialized_end=630
-  _globals['_RENDERSERVICE']._serialized_start=924
-  _globals['_RENDERSERVICE']._serialized_end=1013
+  _globals['_RENDERREQUEST']._serialized_end=491
+  _globals['_RENDERRESPONSE']._serialized_start=494
+  _globals['_RENDERRESPONSE']._serialized_end=647
+  _globals['_RENDERSERVICE']._serialized_start=941
+  _globals['_RENDERSERVICE']._serialized_end=1030
 # @@protoc_insertion_point(module_scope)

@@ -50,7 +50,7 @@ class Camera(_message.Message):
     def __init__(self, position: _Optional[_Union[_types_pb2.Vec3, _Mapping]] = ..., target: _Optional[_Union[_types_pb2.Vec3, _Mapping]] = ..., fov_y_deg: _Optional[float] = ...) -> None: ...
 
 class RenderRequest(_message.Message):
-    __slots__ = ("scene_id", "tick", "camera", "width", "height", "format", "shading", "skinning", "character_ids", "quality", "no_outline")
+    __slots__ = ("scene_id", "tick", "camera", "width", "height", "format", "shading", "skinning", "character_ids", "quality", "no_outline", "no_msaa")
     SCENE_ID_FIELD_NUMBER: _ClassVar[int]
     TICK_FIELD_NUMBER: _ClassVar[int]
     CAMERA_FIELD_NUMBER: _ClassVar[int]
@@ -62,6 +62,7 @@ class RenderRequest(_message.Message):
     CHARACTER_IDS_FIELD_NUMBER: _ClassVar[int]
     QUALITY_FIELD_NUMBER: _ClassVar[int]
     NO_OUTLINE_FIELD_NUMBER: _ClassVar[int]
+    NO_MSAA_FIELD_NUMBER: _ClassVar[int]
     scene_id: str
     tick: int
     camera: Camera
@@ -73,7 +74,8 @@ class RenderRequest(_message.Message):
     character_ids: _containers.RepeatedScalarFieldContainer[int]
     quality: int
     no_outline: bool
-    def __init__(self, scene_id: _Optional[str] = ..., tick: _Optional[int] = ..., camera: _Optional[_Union[Camera, _Mapping]] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., format: _Optional[_Union[ImageFormat, str]] = ..., shading: _Optional[_Union[Shading, str]] = ..., skinning: _Optional[_Union[Skinning, str]] = ..., character_ids: _Optional[_Iterable[int]] = ..., quality: _Optional[int] = ..., no_outline: _Optional[bool] = ...) -> None: ...
+    no_msaa: bool
+    def __init__(self, scene_id: _Optional[str] = ..., tick: _Optional[int] = ..., camera: _Optional[_Union[Camera, _Mapping]] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., format: _Optional[_Union[ImageFormat, str]] = ..., shading: _Optional[_Union[Shading, str]] = ..., skinning: _Optional[_Union[Skinning, str]] = ..., character_ids: _Optional[_Iterable[int]] = ..., quality: _Optional[int] = ..., no_outline: _Optional[bool] = ..., no_msaa: _Optional[bool] = ...) -> None: ...
 
 class RenderResponse(_message.Message):
     __slots__ = ("tick", "width", "height", "format", "image", "adapter", "skipped")
