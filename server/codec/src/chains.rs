@@ -101,6 +101,26 @@ impl Chain {
         self.latest.clone()
     }
 
+    /// Encodes `pose` (every skeleton joint; the chain takes its subset) at `tick`.
+    fn encode(&mut self, tick: u64, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+        for (o, &j) in self.scratch.iter_mut().zip(&self.joint_map) {
+            *o = pose
+                .local
+                .get(j as usize)
+                .copied()
+                .ok_or_else(|| CodecError::PoseMismatch(format!("pose has no joint {j}")))?;
+        }
+        let sub = PoseRef {
+            local: &self.scratch,
+            ..*pose
+        };
+        let mut out = Vec::new();
+        self.encoder.encode(tick, &sub, &mut out)?;
+        self.latest = Some((tick, out.into()));
+        self.frames_encoded += 1;
+        Ok(())
+    }
+
     /// What a subscriber joining now starts from: a keyframe of the chain's state at its
     /// latest tick (serialised once per tick, then shared).
     ///
@@ -221,23 +241,9 @@ impl CharacterChains {
     /// As [`CharacterChains::encode_tick`].
     pub fn encode_missing(&mut self, tick: u64, pose: &PoseRef<'_>) -> Result<(), CodecError> {
         for chain in self.chains.values_mut() {
-            if chain.latest.is_some() {
-                continue;
+            if chain.latest.is_none() {
+                chain.encode(tick, pose)?;
             }
-            for (o, &j) in chain.scratch.iter_mut().zip(&chain.joint_map) {
-                *o =
-                    pose.local.get(j as usize).copied().ok_or_else(|| {
-                        CodecError::PoseMismatch(format!("pose has no joint {j}"))
-                    })?;
-            }
-            let sub = PoseRef {
-                local: &chain.scratch,
-                ..*pose
-            };
-            let mut out = Vec::new();
-            chain.encoder.encode(tick, &sub, &mut out)?;
-            chain.latest = Some((tick, out.into()));
-            chain.frames_encoded += 1;
         }
         Ok(())
     }
@@ -249,23 +255,9 @@ impl CharacterChains {
     /// that fails keeps its previous frame.
     pub fn encode_tick(&mut self, tick: u64, pose: &PoseRef<'_>) -> Result<(), CodecError> {
         for chain in self.chains.values_mut() {
-            if !tick.is_multiple_of(u64::from(chain.key.rate_divisor)) {
-                continue;
+            if tick.is_multiple_of(u64::from(chain.key.rate_divisor)) {
+                chain.encode(tick, pose)?;
             }
-            for (o, &j) in chain.scratch.iter_mut().zip(&chain.joint_map) {
-                *o =
-                    pose.local.get(j as usize).copied().ok_or_else(|| {
-                        CodecError::PoseMismatch(format!("pose has no joint {j}"))
-                    })?;
-            }
-            let sub = PoseRef {
-                local: &chain.scratch,
-                ..*pose
-            };
-            let mut out = Vec::new();
-            chain.encoder.encode(tick, &sub, &mut out)?;
-            chain.latest = Some((tick, out.into()));
-            chain.frames_encoded += 1;
         }
         Ok(())
     }

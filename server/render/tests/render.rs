@@ -164,6 +164,9 @@ fn without_msaa_the_silhouette_is_the_same_with_harder_edges() {
     frame.msaa = false;
     let hard = r.render(&frame).unwrap();
     let (a, b) = (covered(&smooth, srgb(BG)), covered(&hard, srgb(BG)));
-    assert!(a.abs_diff(b) * 20 < a, "coverage {a} with MSAA vs {b} without");
+    assert!(
+        a.abs_diff(b) * 20 < a,
+        "coverage {a} with MSAA vs {b} without"
+    );
     assert_ne!(smooth, hard, "multisampling must soften some edge pixels");
 }

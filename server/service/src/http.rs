@@ -438,33 +438,9 @@ async fn stream(
             ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")),
         )
     })?;
-    if let Some(origin) = h.get(header::ORIGIN) {
-        let origin = origin.to_str().unwrap_or("");
-        if !app.config.origin_allowed(origin) {
-            return Err(counted(
-                &app,
-                ServiceError::PermissionDenied(format!(
-                    "Origin `{origin}` is not allowed; add it to allowed_origins"
-                )),
-            ));
-        }
-    }
     let Query(q) =
         q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
-    let p = match q.ticket {
-        Some(t) => {
-            let p = app
-                .auth
-                .redeem_ticket(&t, &id)
-                .map_err(|e| counted(&app, e))?;
-            app.auth.check_rate(&p).map_err(|e| counted(&app, e))?;
-            p
-        }
-        None => principal(&app, &h)?,
-    };
-    p.require(crate::auth::Scope::View)
-        .map_err(|e| counted(&app, e))?;
-    app.scene(&p, &id).map_err(|e| counted(&app, e))?;
+    let p = ws_principal(&app, &h, &id, q.ticket.as_deref())?;
     let l = &app.config.limits;
     let ws = ws
         .max_message_size(l.max_ws_message_bytes)
@@ -473,6 +449,39 @@ async fn stream(
         .write_buffer_size(64 << 10);
     let app2 = app.clone();
     Ok(ws.on_upgrade(move |socket| serve_socket(app2, p, id, socket)))
+}
+
+/// Who opens a WebSocket on scene `id`: an allowed Origin (browsers), then a single-use
+/// ticket or a bearer token, with view scope on an existing scene.
+fn ws_principal(
+    app: &App,
+    h: &HeaderMap,
+    id: &str,
+    ticket: Option<&str>,
+) -> Result<Principal, ApiError> {
+    if let Some(origin) = h.get(header::ORIGIN) {
+        let origin = origin.to_str().unwrap_or("");
+        if !app.config.origin_allowed(origin) {
+            return Err(counted(
+                app,
+                ServiceError::PermissionDenied(format!(
+                    "Origin `{origin}` is not allowed; add it to allowed_origins"
+                )),
+            ));
+        }
+    }
+    let p = match ticket {
+        Some(t) => {
+            let p = app.auth.redeem_ticket(t, id).map_err(|e| counted(app, e))?;
+            app.auth.check_rate(&p).map_err(|e| counted(app, e))?;
+            p
+        }
+        None => principal(app, h)?,
+    };
+    p.require(crate::auth::Scope::View)
+        .map_err(|e| counted(app, e))?;
+    app.scene(&p, id).map_err(|e| counted(app, e))?;
+    Ok(p)
 }
 
 async fn close(socket: &mut WebSocket, code: u32, reason: &str) {
@@ -760,33 +769,9 @@ async fn frame_stream(
             ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")),
         )
     })?;
-    if let Some(origin) = h.get(header::ORIGIN) {
-        let origin = origin.to_str().unwrap_or("");
-        if !app.config.origin_allowed(origin) {
-            return Err(counted(
-                &app,
-                ServiceError::PermissionDenied(format!(
-                    "Origin `{origin}` is not allowed; add it to allowed_origins"
-                )),
-            ));
-        }
-    }
     let Query(q) =
         q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
-    let p = match &q.ticket {
-        Some(t) => {
-            let p = app
-                .auth
-                .redeem_ticket(t, &id)
-                .map_err(|e| counted(&app, e))?;
-            app.auth.check_rate(&p).map_err(|e| counted(&app, e))?;
-            p
-        }
-        None => principal(&app, &h)?,
-    };
-    p.require(crate::auth::Scope::View)
-        .map_err(|e| counted(&app, e))?;
-    app.scene(&p, &id).map_err(|e| counted(&app, e))?;
+    let p = ws_principal(&app, &h, &id, q.ticket.as_deref())?;
     let format = match q.format.as_deref() {
         None | Some("jpeg") | Some("jpg") => pb::ImageFormat::Jpeg,
         Some("png") => pb::ImageFormat::Png,
