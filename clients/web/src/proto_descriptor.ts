@@ -577,6 +577,11 @@ export const descriptor = {
          "rule": "repeated",
          "type": "CharacterState",
          "id": 4
+        },
+        "scenarioCamera": {
+         "type": "Camera",
+         "id": 5,
+         "protoName": "scenario_camera"
         }
        }
       },

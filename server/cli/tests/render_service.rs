@@ -100,6 +100,36 @@ fn frames_over_http_grpc_and_a_websocket_stream() {
     }
     let (code, _) = s.http("GET", &format!("/v1/scenes/{scene}/frame.png"), None, None);
     assert_eq!(code, 401);
+    // A scenario camera path is the default camera.
+    let pan = s.create_scene(
+        &t,
+        &format!(
+            "{MAN}\n[[camera]]\nt = 0.0\nposition = [0.5, 1.2, 3.0]\ntarget = [0.0, 0.9, 0.0]\nfov_deg = 40.0\n"
+        ),
+    );
+    s.pause(&t, &pan, true);
+    let (code, state) = s.http("GET", &format!("/v1/scenes/{pan}/state"), Some(&t), None);
+    assert_eq!(code, 200);
+    assert_eq!(state["scenarioCamera"]["fovYDeg"], 40.0, "{state}");
+    let q = "width=96&height=96";
+    let (_, by_path) = s.http_raw(
+        "GET",
+        &format!("/v1/scenes/{pan}/frame.png?{q}"),
+        Some(&t),
+        None,
+        &[],
+    );
+    let (_, explicit) = s.http_raw(
+        "GET",
+        &format!("/v1/scenes/{pan}/frame.png?{q}&camera=0.5,1.2,3.0:0.0,0.9,0.0:40"),
+        Some(&t),
+        None,
+        &[],
+    );
+    assert_eq!(
+        by_path, explicit,
+        "no camera in the request: the scenario's path"
+    );
     let (code, v) = s.http(
         "GET",
         &format!("/v1/scenes/{scene}/frame.png?characters=999"),

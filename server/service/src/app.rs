@@ -740,8 +740,17 @@ impl App {
     ) -> Result<pb::RenderResponse> {
         self.check_open()?;
         p.require(Scope::View)?;
-        let job = crate::render::RenderJob::from_request(&req)?;
+        let mut job = crate::render::RenderJob::from_request(&req)?;
         let state = self.scene(p, &req.scene_id)?.state(req.tick).await?;
+        if req.camera.is_none()
+            && let Some(c) = &state.scenario_camera
+        {
+            let with_camera = pb::RenderRequest {
+                camera: Some(c.clone()),
+                ..req.clone()
+            };
+            job = crate::render::RenderJob::from_request(&with_camera)?;
+        }
         let mut assets = HashMap::new();
         for c in &state.characters {
             if !assets.contains_key(&c.asset_hash) && !c.asset_hash.is_empty() {

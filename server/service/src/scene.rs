@@ -741,7 +741,22 @@ impl Sim {
 
     fn state(&self, scene_id: &str) -> pb::SceneState {
         let world = &self.runner.scenario.world;
+        let t = world.tick() as f32 / world.tick_hz() as f32;
+        let v = |p: [f32; 3]| pb::Vec3 {
+            x: p[0],
+            y: p[1],
+            z: p[2],
+        };
         pb::SceneState {
+            scenario_camera: self
+                .runner
+                .scenario
+                .camera_at(t)
+                .map(|(p, target, fov)| pb::Camera {
+                    position: Some(v(p)),
+                    target: Some(v(target)),
+                    fov_y_deg: fov,
+                }),
             scene_id: scene_id.to_owned(),
             tick: world.tick(),
             digest: self.runner.digest_hex(),

@@ -1,3 +1,4 @@
+from rigstream.v1 import render_pb2 as _render_pb2
 from rigstream.v1 import skeleton_pb2 as _skeleton_pb2
 from rigstream.v1 import types_pb2 as _types_pb2
 from google.protobuf.internal import containers as _containers
@@ -173,16 +174,18 @@ class Ack(_message.Message):
     def __init__(self, tick: _Optional[int] = ..., journal_seq: _Optional[int] = ...) -> None: ...
 
 class SceneState(_message.Message):
-    __slots__ = ("scene_id", "tick", "digest", "characters")
+    __slots__ = ("scene_id", "tick", "digest", "characters", "scenario_camera")
     SCENE_ID_FIELD_NUMBER: _ClassVar[int]
     TICK_FIELD_NUMBER: _ClassVar[int]
     DIGEST_FIELD_NUMBER: _ClassVar[int]
     CHARACTERS_FIELD_NUMBER: _ClassVar[int]
+    SCENARIO_CAMERA_FIELD_NUMBER: _ClassVar[int]
     scene_id: str
     tick: int
     digest: str
     characters: _containers.RepeatedCompositeFieldContainer[CharacterState]
-    def __init__(self, scene_id: _Optional[str] = ..., tick: _Optional[int] = ..., digest: _Optional[str] = ..., characters: _Optional[_Iterable[_Union[CharacterState, _Mapping]]] = ...) -> None: ...
+    scenario_camera: _render_pb2.Camera
+    def __init__(self, scene_id: _Optional[str] = ..., tick: _Optional[int] = ..., digest: _Optional[str] = ..., characters: _Optional[_Iterable[_Union[CharacterState, _Mapping]]] = ..., scenario_camera: _Optional[_Union[_render_pb2.Camera, _Mapping]] = ...) -> None: ...
 
 class CharacterState(_message.Message):
     __slots__ = ("character_id", "asset_hash", "world", "local", "morph_weights", "physics_weight")
