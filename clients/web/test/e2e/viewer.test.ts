@@ -122,6 +122,22 @@ test("the characters move, a dropped connection resyncs, and the server-rendered
   await page.waitForFunction((t) => window.rigstreamViewer.ticks().displayed > t + 40, t0, { timeout: 30_000 });
   const b = await pixels(page, await canvasShot(page, "viewer_moving_b"));
   expect(meanDiff(a, b), "pixels must change while the scene plays").toBeGreaterThan(0.5);
+  // The client-side buffer: scrub back to its start (playback pauses there), then go live.
+  await page.evaluate(() => {
+    const scrub = document.getElementById("scrub") as HTMLInputElement;
+    scrub.value = "0";
+    scrub.dispatchEvent(new Event("input"));
+  });
+  await page.waitForTimeout(300);
+  const scrubbed = await page.evaluate(() => window.rigstreamViewer.ticks());
+  expect(scrubbed.displayed, "scrubbed to the start of the buffer").toBeLessThan(scrubbed.received - 30);
+  await page.waitForTimeout(500);
+  expect(await page.evaluate(() => window.rigstreamViewer.ticks().displayed), "paused on the scrubbed frame").toBe(scrubbed.displayed);
+  await page.click("#live");
+  await page.waitForFunction(() => {
+    const t = window.rigstreamViewer.ticks();
+    return t.received - t.displayed <= 3;
+  }, null, { timeout: 10_000 });
   // Drop the socket: it reconnects with a fresh ticket and new frames arrive.
   const before = await page.evaluate(() => window.rigstreamViewer.ticks().received);
   await page.evaluate(() => window.rigstreamViewer.dropConnection());
