@@ -54,6 +54,14 @@ export class ControlClient {
     return this.call("GET", `/v1/scenes/${id}`);
   }
 
+  /** The scene's state now (characters' poses, digest, the scenario camera if any). */
+  state(id: string): Promise<{
+    tick: string;
+    scenarioCamera?: { position?: { x?: number; y?: number; z?: number }; target?: { x?: number; y?: number; z?: number }; fovYDeg?: number };
+  }> {
+    return this.call("GET", `/v1/scenes/${id}/state`);
+  }
+
   /** Pause (true) or resume (false). */
   pause(id: string, paused: boolean): Promise<unknown> {
     return this.call("POST", `/v1/scenes/${id}/control`, { pause: paused });

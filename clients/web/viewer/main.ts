@@ -412,6 +412,18 @@ async function openScene(id: string): Promise<void> {
   const c = client;
   const info = await c.getScene(id);
   tickRate = info.tickRateHz || 60;
+  // The scenario's camera, unless the URL names one.
+  if (!cameraParam) {
+    const cam = (await c.state(id)).scenarioCamera;
+    if (cam?.position && cam.target) {
+      camera.position.set(cam.position.x ?? 0, cam.position.y ?? 0, cam.position.z ?? 0);
+      controls.target.set(cam.target.x ?? 0, cam.target.y ?? 0, cam.target.z ?? 0);
+      camera.fov = cam.fovYDeg || 45;
+      camera.updateProjectionMatrix();
+      controls.update();
+      framed = true;
+    }
+  }
   stream = new PoseStream({
     url: async () => `${base.replace(/^http/, "ws")}/v1/scenes/${id}/stream?ticket=${await c.ticket(id)}`,
     request: { sceneId: id, profile: "PROFILE_EXACT", events: true },
