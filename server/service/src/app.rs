@@ -746,7 +746,7 @@ impl App {
             && let Some(c) = &state.scenario_camera
         {
             let with_camera = pb::RenderRequest {
-                camera: Some(c.clone()),
+                camera: Some(*c),
                 ..req.clone()
             };
             job = crate::render::RenderJob::from_request(&with_camera)?;
