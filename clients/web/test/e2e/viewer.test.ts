@@ -193,7 +193,7 @@ test("a morph weight changes the morph cube's mesh", async () => {
 });
 
 test("a paused tick's silhouette in the browser matches the server's render (IoU ≥ 0.97)", async () => {
-  const [w, h] = [512, 384];
+  const [w, h] = [800, 600];
   // Paused first: the subscription gets the paused tick's keyframes at once.
   await api("POST", `/v1/scenes/${sceneId}/control`, { pause: true });
   const camera = "0,0.9,3.6:0,0.85,0:50";
