@@ -1,20 +1,6 @@
 // Lit material: the glTF base colour (factor × texture) under one directional light with
 // Lambert diffuse and a constant ambient term.
 
-struct Material {
-    base_color: vec4<f32>,
-    // xyz: direction the light travels (world); w: ambient.
-    light: vec4<f32>,
-    // Outline, rim and warp settings of toon.frag.wgsl share this block.
-    rim: vec4<f32>,
-}
-
-struct FsIn {
-    @location(0) world: vec3<f32>,
-    @location(1) normal: vec3<f32>,
-    @location(2) uv: vec2<f32>,
-}
-
 @group(2) @binding(0) var<uniform> material: Material;
 @group(2) @binding(1) var base_texture: texture_2d<f32>;
 @group(2) @binding(2) var base_sampler: sampler;

@@ -3,11 +3,6 @@
 // characters per draw (instance i reads palette i). `vs_main` draws the mesh; `vs_outline`
 // pushes it out along the normal for the toon outline (drawn with front faces culled).
 
-struct Camera {
-    view_proj: mat4x4<f32>,
-    eye: vec4<f32>,
-}
-
 struct Draw {
     vertex_count: u32,
     // Skin joints per palette (instance i's palette starts at i · joint_count).

@@ -3,25 +3,6 @@
 // on the glTF base colour. Outlines come from skinned.vert.wgsl's `vs_outline` with
 // `fs_outline` here.
 
-struct Camera {
-    view_proj: mat4x4<f32>,
-    eye: vec4<f32>,
-}
-
-struct Material {
-    base_color: vec4<f32>,
-    // xyz: direction the light travels (world); w: ambient.
-    light: vec4<f32>,
-    // x: rim strength, y: rim exponent, z: outline darkness (0..1), w: unused.
-    rim: vec4<f32>,
-}
-
-struct FsIn {
-    @location(0) world: vec3<f32>,
-    @location(1) normal: vec3<f32>,
-    @location(2) uv: vec2<f32>,
-}
-
 @group(0) @binding(0) var<uniform> camera: Camera;
 @group(2) @binding(0) var<uniform> material: Material;
 @group(2) @binding(1) var base_texture: texture_2d<f32>;

@@ -1,5 +1,6 @@
-// Shared by every skinning stage (prepended by rigstream-render's loader): the quaternion and
-// dual-quaternion helpers of dual quaternion skinning. Quaternions are (x, y, z, w).
+// Shared by every stage (prepended by rigstream-render's loader): the quaternion and
+// dual-quaternion helpers of dual quaternion skinning (quaternions are (x, y, z, w)), and the
+// camera, material and fragment-input types the vertex and fragment stages agree on.
 
 struct DualQuat {
     real: vec4<f32>,
@@ -56,4 +57,26 @@ fn cofactor_normal(m: mat4x4<f32>, n: vec3<f32>) -> vec3<f32> {
     let cof = mat3x3<f32>(cross(c1, c2), cross(c2, c0), cross(c0, c1));
     let r = cof * n;
     return select(r, -r, dot(c0, cross(c1, c2)) < 0.0);
+}
+
+// The camera uniform (group 0, binding 0).
+struct Camera {
+    view_proj: mat4x4<f32>,
+    eye: vec4<f32>,
+}
+
+// The material uniform (group 2, binding 0) of the lit and toon stages.
+struct Material {
+    base_color: vec4<f32>,
+    // xyz: direction the light travels (world); w: ambient.
+    light: vec4<f32>,
+    // Toon: x rim strength, y rim exponent, z outline darkness (0..1), w unused.
+    rim: vec4<f32>,
+}
+
+// What the vertex stage hands the fragment stages.
+struct FsIn {
+    @location(0) world: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) uv: vec2<f32>,
 }

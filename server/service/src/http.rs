@@ -430,16 +430,9 @@ async fn stream(
     h: HeaderMap,
     Path(id): Path<String>,
     q: Result<Query<StreamQuery>, axum::extract::rejection::QueryRejection>,
-    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+    ws: UpgradeResult,
 ) -> ApiResult {
-    let ws = ws.map_err(|e| {
-        counted(
-            &app,
-            ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")),
-        )
-    })?;
-    let Query(q) =
-        q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
+    let (ws, Query(q)) = ws_request(&app, ws, q)?;
     let p = ws_principal(&app, &h, &id, q.ticket.as_deref())?;
     let l = &app.config.limits;
     let ws = ws
@@ -449,6 +442,25 @@ async fn stream(
         .write_buffer_size(64 << 10);
     let app2 = app.clone();
     Ok(ws.on_upgrade(move |socket| serve_socket(app2, p, id, socket)))
+}
+
+type UpgradeResult =
+    Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
+
+/// A WebSocket request's upgrade and query, or the error naming which is wrong.
+fn ws_request<Q>(
+    app: &App,
+    ws: UpgradeResult,
+    q: Result<Query<Q>, axum::extract::rejection::QueryRejection>,
+) -> Result<(WebSocketUpgrade, Query<Q>), ApiError> {
+    let ws = ws.map_err(|e| {
+        counted(
+            app,
+            ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")),
+        )
+    })?;
+    let q = q.map_err(|e| counted(app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
+    Ok((ws, q))
 }
 
 /// Who opens a WebSocket on scene `id`: an allowed Origin (browsers), then a single-use
@@ -761,16 +773,9 @@ async fn frame_stream(
     h: HeaderMap,
     Path(id): Path<String>,
     q: FrameQueryResult,
-    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+    ws: UpgradeResult,
 ) -> ApiResult {
-    let ws = ws.map_err(|e| {
-        counted(
-            &app,
-            ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")),
-        )
-    })?;
-    let Query(q) =
-        q.map_err(|e| counted(&app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
+    let (ws, Query(q)) = ws_request(&app, ws, q)?;
     let p = ws_principal(&app, &h, &id, q.ticket.as_deref())?;
     let format = match q.format.as_deref() {
         None | Some("jpeg") | Some("jpg") => pb::ImageFormat::Jpeg,
