@@ -2,6 +2,7 @@
 
 use glam::{Quat, Vec3};
 
+use crate::transform::normalize_quat;
 use crate::{AnimError, Skeleton, Transform};
 
 /// Per-joint weights in `[0, 1]`, usually built from subtree roots named on the skeleton
@@ -160,7 +161,7 @@ pub fn blend_poses(
         let inv = 1.0 / total;
         o.translation *= inv;
         o.scale *= inv;
-        o.rotation = o.rotation.normalize();
+        o.rotation = normalize_quat(o.rotation);
     }
     Ok(())
 }

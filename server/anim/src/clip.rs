@@ -8,6 +8,7 @@
 use glam::{Quat, Vec3};
 
 use crate::AnimError;
+use crate::dense_keys::DenseKeys;
 
 /// How values between two keys are computed (glTF's `sampler.interpolation`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,8 +28,9 @@ pub enum Interpolation {
 /// For two keys `Ω` apart (the 4-D angle between the quaternions, half the rotation angle),
 /// nlerp's rotation angle differs from slerp's by at most
 /// `2·max_t |atan2(t·sin Ω, 1 − t + t·cos Ω) − t·Ω| ≈ 0.032·Ω³`. A track whose widest key
-/// interval stays within this bound (about 7.8° of rotation between keys: any mocap at
-/// 30 Hz and up) is sampled with nlerp; other tracks use exact slerp.
+/// interval stays within this bound (about 7.8° of rotation between keys: nearly every
+/// interval of mocap at 30 Hz and up) is sampled with nlerp; wider intervals use exact slerp.
+/// The choice is made per key interval when the clip is built.
 pub const NLERP_MAX_ERROR_RAD: f32 = 1.0e-5;
 
 /// Values a track can hold.
@@ -72,7 +74,11 @@ pub struct Track<T> {
     /// Values per key per output element: 1 for joint tracks, the target count for morph tracks.
     width: usize,
     pub(crate) uniform: Option<Uniform>,
-    pub(crate) nlerp: bool,
+    /// Linear rotation tracks: per key interval, the angle `θ` between its keys (4-D, after
+    /// the shortest-path flip) and `1 / sin θ` where the interval needs slerp (nlerp would
+    /// miss by more than [`NLERP_MAX_ERROR_RAD`]), `θ = 0` where nlerp is used; empty when
+    /// every interval takes nlerp.
+    pub(crate) slerp: Box<[[f32; 2]]>,
 }
 
 impl<T: TrackValue> Track<T> {
@@ -132,7 +138,7 @@ impl<T: TrackValue> Track<T> {
             values: values.into_boxed_slice(),
             width,
             uniform,
-            nlerp: false,
+            slerp: Box::default(),
         })
     }
 
@@ -191,14 +197,101 @@ impl Track<Quat> {
             }
         }
         if self.interpolation == Interpolation::Linear {
-            let mut widest = 0.0f32;
-            for w in self.values.windows(2) {
-                let d = w[0].dot(w[1]).abs().min(1.0);
-                widest = widest.max(d.acos());
+            // nlerp is accurate enough on an interval whose keys are at most `nlerp_max_omega`
+            // apart (4-D angle), i.e. whose |dot| is at least its cosine.
+            let min_dot = nlerp_max_omega().cos();
+            let table: Vec<[f32; 2]> = self
+                .values
+                .windows(2)
+                .map(|w| {
+                    let d = w[0].dot(w[1]).abs();
+                    if d >= min_dot {
+                        return [0.0, 0.0];
+                    }
+                    // What glam's `Quat::slerp` computes for these keys, once.
+                    let theta = acos_approx(d);
+                    [theta, 1.0 / libm::sinf(theta)]
+                })
+                .collect();
+            if table.iter().any(|t| t[0] > 0.0) {
+                self.slerp = table.into_boxed_slice();
             }
-            self.nlerp = nlerp_error(widest) <= NLERP_MAX_ERROR_RAD;
         }
     }
+}
+
+impl Track<Quat> {
+    /// Whether the interval from key `k` to `k + 1` is sampled with exact slerp rather than
+    /// nlerp (see [`NLERP_MAX_ERROR_RAD`]).
+    #[inline]
+    pub fn needs_slerp(&self, k: usize) -> bool {
+        self.slerp.get(k).is_some_and(|t| t[0] > 0.0)
+    }
+
+    /// Slerp of the interval from key `k` to `k + 1` at fraction `s`, bit for bit what
+    /// `glam`'s `Quat::slerp` gives, with its angle and `1 / sin θ` from the table:
+    /// `(a·sin((1 − s)θ) + ±b·sin(sθ)) · (1 / sin θ)`, `b` flipped onto `a`'s hemisphere.
+    #[inline]
+    pub(crate) fn slerp_at(&self, k: usize, s: f32) -> Quat {
+        let [theta, inv_sin] = self.slerp[k];
+        let (a, b) = (self.values[k], self.values[k + 1]);
+        let b = if a.dot(b) < 0.0 { -b } else { b };
+        slerp_weights(a, b, theta, inv_sin, s)
+    }
+}
+
+/// `(a·sin((1 − s)θ) + b·sin(sθ)) · inv_sin`, in `glam`'s operation order.
+#[inline]
+pub(crate) fn slerp_weights(a: Quat, b: Quat, theta: f32, inv_sin: f32, s: f32) -> Quat {
+    let s1 = libm::sinf(theta * (1.0 - s));
+    let s2 = libm::sinf(theta * s);
+    (a * s1 + b * s2) * inv_sin
+}
+
+/// `glam`'s `acos_approx` (after DirectXMath's `XMScalarAcos`, a 7-degree minimax
+/// polynomial), copied so the slerp table holds exactly the angle `Quat::slerp` computes.
+fn acos_approx(v: f32) -> f32 {
+    let nonnegative = v >= 0.0;
+    let x = v.abs();
+    let mut omx = 1.0 - x;
+    if omx < 0.0 {
+        omx = 0.0;
+    }
+    let root = omx.sqrt();
+    #[allow(clippy::approx_constant)]
+    let mut result =
+        ((((((-0.001_262_491_1 * x + 0.006_670_09) * x - 0.017_088_126) * x + 0.030_891_88) * x
+            - 0.050_174_303)
+            * x
+            + 0.088_978_99)
+            * x
+            - 0.214_598_8)
+            * x
+            + 1.570_796_3;
+    result *= root;
+    if nonnegative {
+        result
+    } else {
+        std::f32::consts::PI - result
+    }
+}
+
+/// The widest key interval (4-D angle between the quaternions) nlerp may span within
+/// [`NLERP_MAX_ERROR_RAD`]; [`nlerp_error`] grows monotonically, so one bisection finds it.
+fn nlerp_max_omega() -> f32 {
+    static OMEGA: std::sync::OnceLock<f32> = std::sync::OnceLock::new();
+    *OMEGA.get_or_init(|| {
+        let (mut lo, mut hi) = (0.0f32, 1.0f32);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if nlerp_error(mid) <= NLERP_MAX_ERROR_RAD {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    })
 }
 
 /// The largest rotation-angle error of nlerp against slerp for keys `omega` apart (4-D angle).
@@ -248,6 +341,11 @@ pub struct Clip {
     /// Whether every joint track has the same key times (mocap, baked exports): sampling then
     /// finds the keys once per clip instead of once per track.
     pub(crate) shared_times: bool,
+    /// The joint keys laid out frame-major when the tracks allow it (see
+    /// [`crate::dense_keys`]).
+    pub(crate) dense: Option<DenseKeys>,
+    /// One past the largest joint target and morph slot of any track (0 when none).
+    target_bounds: (usize, usize),
 }
 
 impl Clip {
@@ -309,8 +407,30 @@ impl Clip {
             Some(first) => joint_times.all(|t| t == first),
             None => false,
         };
+        let dense = if shared_times {
+            DenseKeys::build(&translations, &rotations, &scales, joint_count)
+        } else {
+            None
+        };
+        let target_bounds = (
+            translations
+                .iter()
+                .map(Track::target)
+                .chain(rotations.iter().map(Track::target))
+                .chain(scales.iter().map(Track::target))
+                .map(|t| t as usize + 1)
+                .max()
+                .unwrap_or(0),
+            morph_weights
+                .iter()
+                .map(|t| t.target() as usize + 1)
+                .max()
+                .unwrap_or(0),
+        );
         Ok(Self {
             shared_times,
+            dense,
+            target_bounds,
             name,
             duration,
             translations,
@@ -345,6 +465,11 @@ impl Clip {
     /// Morph-weight tracks (target = morph slot index).
     pub fn morph_weights(&self) -> &[Track<f32>] {
         &self.morph_weights
+    }
+
+    /// One past the largest joint target and the largest morph slot of any track.
+    pub(crate) fn target_bounds(&self) -> (usize, usize) {
+        self.target_bounds
     }
 
     /// Total number of tracks.
@@ -434,8 +559,74 @@ mod tests {
             let t = Track::new(0, Interpolation::Linear, vec![0.0, 1.0], v, 1, "r").unwrap();
             Clip::new("c".into(), vec![], vec![t], vec![], vec![], 1, 0).unwrap()
         };
-        assert!(make(dense).rotations()[0].nlerp);
-        assert!(!make(sparse).rotations()[0].nlerp);
+        assert!(!make(dense).rotations()[0].needs_slerp(0));
+        assert!(make(sparse).rotations()[0].needs_slerp(0));
+        // Chosen per interval: a dense interval followed by a sparse one.
+        let t = Track::new(
+            0,
+            Interpolation::Linear,
+            vec![0.0, 1.0, 2.0],
+            vec![
+                Quat::IDENTITY,
+                Quat::from_rotation_y(0.05),
+                Quat::from_rotation_y(1.5),
+            ],
+            1,
+            "r",
+        )
+        .unwrap();
+        let c = Clip::new("c".into(), vec![], vec![t], vec![], vec![], 1, 0).unwrap();
+        assert!(!c.rotations()[0].needs_slerp(0));
+        assert!(c.rotations()[0].needs_slerp(1));
+    }
+
+    #[test]
+    fn table_slerp_is_glams_slerp_bit_for_bit() {
+        for (angle, s) in [(0.2f32, 0.3f32), (1.0, 0.5), (2.5, 0.9), (3.1, 0.01)] {
+            let a = Quat::from_rotation_x(0.4);
+            let b = a * Quat::from_axis_angle(Vec3::new(1.0, 2.0, -0.5).normalize(), angle);
+            let t = Track::new(
+                0,
+                Interpolation::Linear,
+                vec![0.0, 1.0],
+                vec![a, -b],
+                1,
+                "r",
+            )
+            .unwrap();
+            let c = Clip::new("c".into(), vec![], vec![t], vec![], vec![], 1, 0).unwrap();
+            let r = &c.rotations()[0];
+            assert!(r.needs_slerp(0));
+            let got = r.slerp_at(0, s);
+            let want = Quat::from_rotation_x(0.4)
+                * Quat::from_axis_angle(Vec3::new(1.0, 2.0, -0.5).normalize(), angle * s);
+            // Component distance (about half the rotation error; `angle_between` is too coarse
+            // in f32 near zero).
+            let want = if got.dot(want) < 0.0 { -want } else { want };
+            let err = (got - want).length();
+            assert!(err < 1e-6, "{angle} {s}: {err}");
+            assert!((got.length() - 1.0).abs() < 1e-6);
+        }
+        // Bit for bit glam's slerp, on wide intervals of any angle.
+        for i in 2..40 {
+            let a = Quat::from_rotation_z(0.3 * i as f32);
+            let b =
+                a * Quat::from_axis_angle(Vec3::new(0.2, 1.0, 0.3).normalize(), 0.08 * i as f32);
+            let b = if i % 3 == 0 { -b } else { b };
+            let t =
+                Track::new(0, Interpolation::Linear, vec![0.0, 1.0], vec![a, b], 1, "r").unwrap();
+            let c = Clip::new("c".into(), vec![], vec![t], vec![], vec![], 1, 0).unwrap();
+            let r = &c.rotations()[0];
+            assert!(r.needs_slerp(0), "{i}");
+            let (a, b) = (r.values()[0], r.values()[1]);
+            for s in [0.01, 0.25, 0.5, 0.9] {
+                assert_eq!(
+                    r.slerp_at(0, s).to_array(),
+                    a.slerp(b, s).to_array(),
+                    "{i} {s}"
+                );
+            }
+        }
     }
 
     #[test]

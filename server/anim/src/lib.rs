@@ -12,12 +12,15 @@
 //! # Layout
 //! - [`transform`]: the local TRS transform.
 //! - [`skeleton`]: joint tree, rest pose, skins, morph slots.
-//! - [`clip`]: tracks and clips.
+//! - [`clip`]: tracks and clips (dense mocap clips also keep a frame-major copy of their
+//!   keys, `dense_keys`, that samples a vector of tracks per loop).
 //! - [`sampling`]: clip sampling with key cursors; loop modes and playheads.
 //! - [`blending`]: weighted blending with subtree masks.
 //! - [`additive`]: additive layers.
 //! - [`local_to_model`]: forward kinematics.
 //! - [`palette`]: skinning matrices and dual quaternions.
+//! - [`pose_soa`]: poses as planes, and sampling, blending and FK a vector of joints at a
+//!   time (the fast path for many characters; same bits as the per-joint jobs).
 //! - [`mesh`]: mesh primitives, influences, morph targets.
 //! - [`morph`]: applying morph targets.
 //! - [`skinning`]: CPU skinning reference.
@@ -25,11 +28,15 @@
 pub mod additive;
 pub mod blending;
 pub mod clip;
+mod columns;
+pub(crate) mod dense_keys;
 mod error;
+mod isa;
 pub mod local_to_model;
 pub mod mesh;
 pub mod morph;
 pub mod palette;
+pub mod pose_soa;
 pub mod sampling;
 pub mod skeleton;
 pub mod skinning;
@@ -44,9 +51,10 @@ pub use local_to_model::local_to_model;
 pub use mesh::{Influences, MAX_INFLUENCES, MeshPrimitive, MorphTarget};
 pub use morph::apply_morph_targets;
 pub use palette::{DualQuat, dual_quat_palette, rows_3x4, skinning_palette};
+pub use pose_soa::{PoseSoa, blend_soa, local_to_model_soa, sample_clip_soa};
 pub use sampling::{
     LoopMode, Playhead, PlayheadStep, SamplingCursor, sample_clip, sample_clip_masked,
 };
 pub use skeleton::{MAX_JOINTS, MorphSlot, NO_PARENT, Skeleton, Skin};
 pub use skinning::{SkinningMethod, skin_dual_quat, skin_linear, skin_rigid};
-pub use transform::Transform;
+pub use transform::{Transform, lerp_quat, normalize_quat};

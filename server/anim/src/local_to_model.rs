@@ -3,6 +3,7 @@
 
 use glam::Affine3A;
 
+use crate::columns::Columns;
 use crate::{AnimError, NO_PARENT, Skeleton, Transform};
 
 /// Computes model-space transforms: `model[j] = model[parent(j)] · local[j]`, roots
@@ -27,15 +28,17 @@ pub fn local_to_model(
         }
     }
     let parents = skeleton.parents();
+    let root = Columns::from_affine(root);
     for j in 0..n {
-        let l = local[j].to_affine();
+        let l = Columns::from_affine(&local[j].to_affine());
         let p = parents[j];
         // Parents precede children (checked when the skeleton was built), so out[p] is ready.
-        out[j] = if p == NO_PARENT {
-            *root * l
+        let parent = if p == NO_PARENT {
+            root
         } else {
-            out[p as usize] * l
+            Columns::from_affine(&out[p as usize])
         };
+        out[j] = parent.mul(&l).to_affine();
     }
     Ok(())
 }

@@ -3,6 +3,7 @@
 
 use glam::{Affine3A, Mat4, Quat, Vec3};
 
+use crate::columns::Columns;
 use crate::{AnimError, Skin};
 
 /// Computes the 3×4 skinning matrices `model[skin.joints[i]] · inverse_bind[i]`.
@@ -17,7 +18,9 @@ pub fn skinning_palette(
 ) -> Result<(), AnimError> {
     validate(skin, model.len(), out.len())?;
     for ((o, &j), ibm) in out.iter_mut().zip(&skin.joints).zip(&skin.inverse_bind) {
-        *o = model[j as usize] * affine_of(ibm);
+        *o = Columns::from_affine(&model[j as usize])
+            .mul(&Columns::from_affine(&affine_of(ibm)))
+            .to_affine();
     }
     Ok(())
 }

@@ -7,6 +7,7 @@
 use glam::{Quat, Vec3};
 
 use crate::clip::{Interpolation, Track, Uniform};
+use crate::transform::normalize_quat;
 use crate::{AnimError, Clip, Skeleton, Transform};
 
 /// Per-track key positions remembered between samples of one clip instance.
@@ -39,9 +40,9 @@ impl SamplingCursor {
 /// Where a time falls among a track's keys: key `k` and the fraction `s` towards key `k + 1`.
 /// `s == 0` means "exactly key `k`" (and covers clamping before the first / after the last).
 #[derive(Debug, Clone, Copy)]
-struct Span {
-    k: usize,
-    s: f32,
+pub(crate) struct Span {
+    pub(crate) k: usize,
+    pub(crate) s: f32,
     dt: f32,
 }
 
@@ -108,7 +109,7 @@ fn sample_vec3(track: &Track<Vec3>, t: f32, cursor: &mut u32) -> Vec3 {
 }
 
 #[inline]
-fn vec3_at(track: &Track<Vec3>, span: Span) -> Vec3 {
+pub(crate) fn vec3_at(track: &Track<Vec3>, span: Span) -> Vec3 {
     let v = track.values();
     match track.interpolation() {
         Interpolation::CubicSpline => {
@@ -134,31 +135,31 @@ fn sample_quat(track: &Track<Quat>, t: f32, cursor: &mut u32) -> Quat {
 }
 
 #[inline]
-fn quat_at(track: &Track<Quat>, span: Span) -> Quat {
+pub(crate) fn quat_at(track: &Track<Quat>, span: Span) -> Quat {
     let v = track.values();
     match track.interpolation() {
         Interpolation::CubicSpline => {
             let k = span.k;
             if span.s == 0.0 {
-                return v[3 * k + 1].normalize();
+                return normalize_quat(v[3 * k + 1]);
             }
             let (h00, h10, h01, h11) = hermite(span.s);
             let q = v[3 * k + 1] * h00
                 + v[3 * k + 2] * (h10 * span.dt)
                 + v[3 * (k + 1) + 1] * h01
                 + v[3 * (k + 1)] * (h11 * span.dt);
-            q.normalize()
+            normalize_quat(q)
         }
         _ if span.s == 0.0 => v[span.k],
         Interpolation::Step => v[span.k],
         Interpolation::Linear => {
             let a = v[span.k];
             let b = v[span.k + 1];
-            if track.nlerp {
+            if !track.needs_slerp(span.k) {
                 let b = if a.dot(b) < 0.0 { -b } else { b };
-                (a + (b - a) * span.s).normalize()
+                normalize_quat(a + (b - a) * span.s)
             } else {
-                a.slerp(b, span.s)
+                track.slerp_at(span.k, span.s)
             }
         }
     }
@@ -253,61 +254,19 @@ pub fn sample_clip_masked(
         out_morph[slot.offset..slot.offset + slot.defaults.len()].copy_from_slice(&slot.defaults);
     }
     let time = if time.is_finite() { time } else { 0.0 };
-    let (cur_t, rest) = cursor.keys.split_at_mut(clip.translations().len());
-    let (cur_r, rest) = rest.split_at_mut(clip.rotations().len());
-    let (cur_s, cur_m) = rest.split_at_mut(clip.scales().len());
+    let joint_tracks = clip.track_count() - clip.morph_weights().len();
+    let (joint_keys, cur_m) = cursor.keys.split_at_mut(joint_tracks);
     // Stage 2: joint tracks; keys are found once per clip when all tracks share key times.
-    let first = clip
-        .translations()
-        .first()
-        .or(clip.scales().first())
-        .map(|t| (t.times(), t.uniform))
-        .or_else(|| clip.rotations().first().map(|t| (t.times(), t.uniform)));
-    match first {
-        Some((times, uniform)) if clip.shared_times => {
-            // One cursor serves the whole clip (the first joint track's slot).
-            let slot = cur_t
-                .first_mut()
-                .or(cur_r.first_mut())
-                .or(cur_s.first_mut());
-            let mut c = slot.as_deref().copied().unwrap_or(0);
-            let span = locate(times, uniform, time, &mut c);
-            if let Some(k) = slot {
-                *k = c;
-            }
-            for track in clip.translations() {
-                if !skip(track.target()) {
-                    out_pose[track.target() as usize].translation = vec3_at(track, span);
-                }
-            }
-            for track in clip.rotations() {
-                if !skip(track.target()) {
-                    out_pose[track.target() as usize].rotation = quat_at(track, span);
-                }
-            }
-            for track in clip.scales() {
-                if !skip(track.target()) {
-                    out_pose[track.target() as usize].scale = vec3_at(track, span);
-                }
-            }
+    match (shared_span(clip, time, joint_keys), &clip.dense) {
+        (Some(span), Some(dense)) => {
+            dense.sample_joints(span.k, span.s, mask, out_pose);
         }
-        _ => {
-            for (track, c) in clip.translations().iter().zip(cur_t) {
-                if !skip(track.target()) {
-                    out_pose[track.target() as usize].translation = sample_vec3(track, time, c);
-                }
-            }
-            for (track, c) in clip.rotations().iter().zip(cur_r) {
-                if !skip(track.target()) {
-                    out_pose[track.target() as usize].rotation = sample_quat(track, time, c);
-                }
-            }
-            for (track, c) in clip.scales().iter().zip(cur_s) {
-                if !skip(track.target()) {
-                    out_pose[track.target() as usize].scale = sample_vec3(track, time, c);
-                }
-            }
-        }
+        (span, _) => joint_values(clip, time, span, joint_keys, |v| match v {
+            JointValue::Translation(j, v) if !skip(j) => out_pose[j as usize].translation = v,
+            JointValue::Rotation(j, q) if !skip(j) => out_pose[j as usize].rotation = q,
+            JointValue::Scale(j, v) if !skip(j) => out_pose[j as usize].scale = v,
+            _ => {}
+        }),
     }
     // Stage 3: morph weights.
     for (track, c) in clip.morph_weights().iter().zip(cur_m) {
@@ -316,6 +275,63 @@ pub fn sample_clip_masked(
         sample_weights(track, time, c, &mut out_morph[slot.offset..slot.offset + n]);
     }
     Ok(())
+}
+
+/// One sampled joint-track value.
+pub(crate) enum JointValue {
+    Translation(u16, Vec3),
+    Rotation(u16, Quat),
+    Scale(u16, Vec3),
+}
+
+/// Where `time` falls for a clip whose joint tracks share key times (`None` for other
+/// clips), stepping the clip's one cursor slot (the first of `joint_keys`).
+pub(crate) fn shared_span(clip: &Clip, time: f32, joint_keys: &mut [u32]) -> Option<Span> {
+    if !clip.shared_times {
+        return None;
+    }
+    let (times, uniform) = clip
+        .translations()
+        .first()
+        .or(clip.scales().first())
+        .map(|t| (t.times(), t.uniform))
+        .or_else(|| clip.rotations().first().map(|t| (t.times(), t.uniform)))?;
+    let slot = joint_keys.first_mut()?;
+    Some(locate(times, uniform, time, slot))
+}
+
+/// Every joint track's value at `time`, in track order (translations, rotations, scales):
+/// with the shared `span` when the clip has one, else each track with its own cursor.
+pub(crate) fn joint_values(
+    clip: &Clip,
+    time: f32,
+    span: Option<Span>,
+    joint_keys: &mut [u32],
+    mut f: impl FnMut(JointValue),
+) {
+    let (cur_t, rest) = joint_keys.split_at_mut(clip.translations().len());
+    let (cur_r, cur_s) = rest.split_at_mut(clip.rotations().len());
+    if let Some(span) = span {
+        for t in clip.translations() {
+            f(JointValue::Translation(t.target(), vec3_at(t, span)));
+        }
+        for t in clip.rotations() {
+            f(JointValue::Rotation(t.target(), quat_at(t, span)));
+        }
+        for t in clip.scales() {
+            f(JointValue::Scale(t.target(), vec3_at(t, span)));
+        }
+        return;
+    }
+    for (t, c) in clip.translations().iter().zip(cur_t) {
+        f(JointValue::Translation(t.target(), sample_vec3(t, time, c)));
+    }
+    for (t, c) in clip.rotations().iter().zip(cur_r) {
+        f(JointValue::Rotation(t.target(), sample_quat(t, time, c)));
+    }
+    for (t, c) in clip.scales().iter().zip(cur_s) {
+        f(JointValue::Scale(t.target(), sample_vec3(t, time, c)));
+    }
 }
 
 fn validate(
@@ -332,7 +348,6 @@ fn validate(
             skeleton.morph_weight_count(),
             out_morph.len(),
         ),
-        ("sampling cursor", clip.track_count(), cursor.keys.len()),
     ];
     for (what, expected, got) in checks {
         if expected != got {
@@ -343,31 +358,44 @@ fn validate(
             });
         }
     }
-    let joints = clip
-        .translations()
-        .iter()
-        .map(Track::target)
-        .chain(clip.rotations().iter().map(Track::target))
-        .chain(clip.scales().iter().map(Track::target));
-    if let Some(max) = joints.max()
-        && max as usize >= skeleton.joint_count()
-    {
+    validate_tracks(clip, skeleton, cursor)
+}
+
+/// Checks that the cursor fits the clip and the clip's tracks fit the skeleton.
+pub(crate) fn validate_tracks(
+    clip: &Clip,
+    skeleton: &Skeleton,
+    cursor: &SamplingCursor,
+) -> Result<(), AnimError> {
+    if cursor.keys.len() != clip.track_count() {
+        return Err(AnimError::LengthMismatch {
+            what: "sampling cursor",
+            expected: clip.track_count(),
+            got: cursor.keys.len(),
+        });
+    }
+    let (joints, slots) = clip.target_bounds();
+    if joints > skeleton.joint_count() {
         return Err(AnimError::IndexOutOfRange {
             what: "track joint",
-            index: max as usize,
+            index: joints - 1,
             len: skeleton.joint_count(),
         });
     }
-    if let Some(max) = clip.morph_weights().iter().map(Track::target).max()
-        && max as usize >= skeleton.morph_slots().len()
-    {
+    if slots > skeleton.morph_slots().len() {
         return Err(AnimError::IndexOutOfRange {
             what: "morph track slot",
-            index: max as usize,
+            index: slots - 1,
             len: skeleton.morph_slots().len(),
         });
     }
     Ok(())
+}
+
+/// The joint-track part of a cursor.
+pub(crate) fn joint_keys<'a>(clip: &Clip, cursor: &'a mut SamplingCursor) -> &'a mut [u32] {
+    let n = clip.track_count() - clip.morph_weights().len();
+    &mut cursor.keys[..n]
 }
 
 /// How playback time maps onto a clip's `[0, duration]`.

@@ -17,9 +17,9 @@ use std::time::Instant;
 use criterion::{Criterion, Throughput};
 use rigstream_anim::glam::{Affine3A, Quat, Vec3};
 use rigstream_anim::{
-    BlendLayer, Clip, DualQuat, Interpolation, SamplingCursor, Skeleton, Skin, Track, Transform,
-    blend_poses, dual_quat_palette, local_to_model, sample_clip, skin_dual_quat, skin_linear,
-    skinning_palette,
+    BlendLayer, Clip, DualQuat, Interpolation, PoseSoa, SamplingCursor, Skeleton, Skin, Track,
+    Transform, blend_poses, blend_soa, dual_quat_palette, local_to_model, local_to_model_soa,
+    sample_clip, sample_clip_soa, skin_dual_quat, skin_linear, skinning_palette,
 };
 use rigstream_assets::{Limits, import_file};
 
@@ -37,6 +37,7 @@ fn repo() -> PathBuf {
 
 struct Rig {
     skeleton: Skeleton,
+    rest: PoseSoa,
     clips: Vec<Clip>,
     skin: Skin,
     animated_joints: usize,
@@ -112,6 +113,7 @@ fn rig(extra: usize) -> Rig {
         inverse_bind: model.iter().map(|m| (*m).inverse().into()).collect(),
     };
     Rig {
+        rest: PoseSoa::from_pose(skeleton.rest_pose()),
         animated_joints: animated.len() + extra,
         skeleton,
         clips,
@@ -119,7 +121,67 @@ fn rig(extra: usize) -> Rig {
     }
 }
 
+/// One character's state on the plane (structure-of-arrays) path: the core's fast jobs.
 struct Character {
+    cursors: Vec<SamplingCursor>,
+    poses: Vec<PoseSoa>,
+    blended: PoseSoa,
+    scratch: Vec<f32>,
+    model: Vec<Affine3A>,
+    palette: Vec<Affine3A>,
+    time: f32,
+}
+
+impl Character {
+    fn new(rig: &Rig) -> Self {
+        let n = rig.skeleton.joint_count();
+        Self {
+            cursors: rig.clips.iter().map(SamplingCursor::new).collect(),
+            poses: vec![rig.rest.clone(); 3],
+            blended: rig.rest.clone(),
+            scratch: vec![0.0; n.div_ceil(8) * 8],
+            model: vec![Affine3A::IDENTITY; n],
+            palette: vec![Affine3A::IDENTITY; n],
+            time: 0.0,
+        }
+    }
+
+    fn tick(&mut self, rig: &Rig) {
+        self.time += DT;
+        for k in 0..3 {
+            let clip = &rig.clips[k];
+            let t = self.time % clip.duration();
+            sample_clip_soa(
+                clip,
+                &rig.skeleton,
+                t,
+                &mut self.cursors[k],
+                &rig.rest,
+                &mut self.poses[k],
+            )
+            .unwrap();
+        }
+        let layers = [
+            (&self.poses[0], WEIGHTS[0]),
+            (&self.poses[1], WEIGHTS[1]),
+            (&self.poses[2], WEIGHTS[2]),
+        ];
+        blend_soa(&layers, &rig.rest, &mut self.scratch, &mut self.blended).unwrap();
+        local_to_model_soa(
+            &rig.skeleton,
+            &self.blended,
+            &Affine3A::IDENTITY,
+            &mut self.model,
+        )
+        .unwrap();
+        skinning_palette(&rig.skin, &self.model, &mut self.palette).unwrap();
+        black_box(&self.palette);
+    }
+}
+
+/// The same workload through the per-joint jobs (`Transform` slices): the baseline the
+/// plane path is measured against in the same run.
+struct PerJointCharacter {
     cursors: Vec<SamplingCursor>,
     poses: Vec<Vec<Transform>>,
     blended: Vec<Transform>,
@@ -129,7 +191,7 @@ struct Character {
     time: f32,
 }
 
-impl Character {
+impl PerJointCharacter {
     fn new(rig: &Rig) -> Self {
         let n = rig.skeleton.joint_count();
         Self {
@@ -158,23 +220,11 @@ impl Character {
             )
             .unwrap();
         }
-        let layers = [
-            BlendLayer {
-                pose: &self.poses[0],
-                weight: WEIGHTS[0],
-                mask: None,
-            },
-            BlendLayer {
-                pose: &self.poses[1],
-                weight: WEIGHTS[1],
-                mask: None,
-            },
-            BlendLayer {
-                pose: &self.poses[2],
-                weight: WEIGHTS[2],
-                mask: None,
-            },
-        ];
+        let layers: [BlendLayer<'_>; 3] = std::array::from_fn(|k| BlendLayer {
+            pose: &self.poses[k],
+            weight: WEIGHTS[k],
+            mask: None,
+        });
         blend_poses(
             &layers,
             rig.skeleton.rest_pose(),
@@ -194,18 +244,25 @@ impl Character {
     }
 }
 
-fn ticks_per_second(rig: &Rig) -> f64 {
+/// Best of 5 runs of 200k ticks, for the plane path and the per-joint path interleaved.
+fn ticks_per_second(rig: &Rig) -> (f64, f64) {
     let mut ch = Character::new(rig);
-    let mut best = 0.0f64;
+    let mut pj = PerJointCharacter::new(rig);
+    let (mut best, mut best_pj) = (0.0f64, 0.0f64);
+    let n = 200_000;
     for _ in 0..5 {
-        let n = 200_000;
         let start = Instant::now();
         for _ in 0..n {
             ch.tick(rig);
         }
         best = best.max(n as f64 / start.elapsed().as_secs_f64());
+        let start = Instant::now();
+        for _ in 0..n {
+            pj.tick(rig);
+        }
+        best_pj = best_pj.max(n as f64 / start.elapsed().as_secs_f64());
     }
-    best
+    (best, best_pj)
 }
 
 fn main() {
@@ -218,6 +275,10 @@ fn main() {
             let mut ch = Character::new(rig);
             g.bench_function(format!("{name}_3clips_blend_fk_palette"), |b| {
                 b.iter(|| ch.tick(rig))
+            });
+            let mut pj = PerJointCharacter::new(rig);
+            g.bench_function(format!("{name}_3clips_blend_fk_palette_per_joint"), |b| {
+                b.iter(|| pj.tick(rig))
             });
         }
         g.finish();
@@ -267,7 +328,7 @@ fn main() {
         "\nrigstream vs three.js AnimationMixer (3 clips, weights 0.5/0.3/0.2, FK, palette), one core:"
     );
     for (name, rig) in &rigs {
-        let ours = ticks_per_second(rig);
+        let (ours, per_joint) = ticks_per_second(rig);
         let script = repo().join("tests/threejs/bench.mjs");
         let out = std::process::Command::new("node")
             .arg(&script)
@@ -280,9 +341,11 @@ fn main() {
             .and_then(|s| s.trim().parse::<f64>().ok());
         match theirs {
             Some(t) => println!(
-                "  {name} ({} animated joints): rigstream {:.0} character-ticks/s, three.js {:.0}, ratio {:.1}x",
+                "  {name} ({} animated joints): rigstream {:.0} character-ticks/s (per-joint jobs {:.0}, {:.2}x), three.js {:.0}, ratio {:.1}x",
                 rig.animated_joints,
                 ours,
+                per_joint,
+                ours / per_joint,
                 t,
                 ours / t
             ),

@@ -29,16 +29,19 @@ fn digest(file: &str, ticks: u64, threads: usize) -> String {
 /// `enhanced-determinism` arrived with the ragdolls: it turns on glam's `libm` and
 /// `scalar-math` for the whole workspace (Cargo feature unification), which makes every
 /// float result platform-independent and moved the low bits of the walk and the crowd.
+/// They changed again when clip sampling chose nlerp or slerp per key interval instead of
+/// per track (the same error bound, fewer slerps) and the blend-space lerp stopped
+/// normalising twice; the morph cube (no rotations) kept its digest.
 const GOLDEN: [(&str, u64, &str); 4] = [
     (
         "walk_run_jab.toml",
         480,
-        "6e731ca384dae9ef99fc1e1916c80762fcbf27216aaed5ead7057660bde47889",
+        "11598823a658fb4559c7a91450d5c322b7daf7f1f23bb95ed2468a4d124fe47f",
     ),
     (
         "fox_crowd.toml",
         120,
-        "bd495824f8d685a21ff355d37e73858551d90f5fecfa0492699ab5ecf021cc3f",
+        "a0f764ad5ebd2f7ff32a44f73e1309220bca128ef049dc1d51ea74ca928a854a",
     ),
     (
         "morph_cube.toml",
@@ -50,7 +53,7 @@ const GOLDEN: [(&str, u64, &str); 4] = [
     (
         "ragdoll_hit.toml",
         540,
-        "40d1acd1a63b1bfce34a8ba502aae12f653a05fe29ea0f42425e94fe62500516",
+        "94ba6893e730ebdadc38497df71e215ef1f49558434f1b5fe28fd31f53253562",
     ),
 ];
 

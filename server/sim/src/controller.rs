@@ -4,11 +4,12 @@
 //! sub-tick times; morph weights set or ramped by command; root motion extraction.
 
 use std::collections::{HashMap, VecDeque};
+use std::hash::{BuildHasherDefault, Hasher};
 
 use rigstream_anim::glam::Vec3;
 use rigstream_anim::{
     BlendLayer, LoopMode, Playhead, SamplingCursor, Transform, apply_additive, blend_poses,
-    make_additive, sample_clip_masked,
+    lerp_quat, make_additive, sample_clip_masked,
 };
 
 use crate::SimError;
@@ -150,7 +151,39 @@ pub struct EvalScratch {
     blend_scratch: Vec<f32>,
     weights: Vec<f32>,
     space_weights: Vec<f32>,
-    cursors: HashMap<(usize, u16), SamplingCursor>,
+    cursors: Cursors,
+}
+
+/// Key cursors per (asset address, clip), hashed by [`KeyHasher`].
+type Cursors = HashMap<(usize, u16), SamplingCursor, BuildHasherDefault<KeyHasher>>;
+
+/// One multiply per word: the cursor keys are addresses and clip indices the server made,
+/// not input an outsider chooses, so SipHash's flooding resistance buys nothing here.
+#[derive(Debug, Default, Clone, Copy)]
+struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.write_u64(u64::from(*b));
+        }
+    }
+
+    fn write_u64(&mut self, n: u64) {
+        self.0 = (self.0.rotate_left(5) ^ n).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+
+    fn write_usize(&mut self, n: usize) {
+        self.write_u64(n as u64);
+    }
+
+    fn write_u16(&mut self, n: u16) {
+        self.write_u64(u64::from(n));
+    }
+
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 impl Controller {
@@ -673,20 +706,23 @@ impl Controller {
                         for (k, ((c, _), pw)) in used.enumerate() {
                             let c = *c;
                             let d = asset.clips[c as usize].duration();
+                            // The first point samples straight into the entry's pose.
+                            let (pose, morph) = if k == 0 {
+                                (&mut s.poses[ei], &mut s.morphs[ei])
+                            } else {
+                                (&mut s.point_pose, &mut s.point_morph)
+                            };
                             sample_into(
                                 asset,
                                 c,
                                 phase.fract() * d,
                                 &mut s.cursors,
                                 mask,
-                                &mut s.point_pose,
-                                &mut s.point_morph,
+                                pose,
+                                morph,
                             )?;
                             total += pw;
-                            if k == 0 {
-                                s.poses[ei].copy_from_slice(&s.point_pose);
-                                s.morphs[ei].copy_from_slice(&s.point_morph);
-                            } else {
+                            if k > 0 {
                                 let a = pw / total;
                                 lerp_pose(&mut s.poses[ei], &s.point_pose, a, None);
                                 for (o, v) in s.morphs[ei].iter_mut().zip(&s.point_morph) {
@@ -700,8 +736,9 @@ impl Controller {
             }
             // The layer's own pose: its entries blended by their fade weights.
             if l.entries.len() == 1 {
-                s.layer_pose.copy_from_slice(&s.poses[0]);
-                s.layer_morph.copy_from_slice(&s.morphs[0]);
+                // Every sample overwrites the whole pose, so swapping is as good as copying.
+                std::mem::swap(&mut s.layer_pose, &mut s.poses[0]);
+                std::mem::swap(&mut s.layer_morph, &mut s.morphs[0]);
             } else {
                 let layers: Vec<BlendLayer<'_>> = s
                     .weights
@@ -805,7 +842,7 @@ fn sample_into(
     asset: &CharacterAsset,
     clip: u16,
     time: f32,
-    cursors: &mut HashMap<(usize, u16), SamplingCursor>,
+    cursors: &mut Cursors,
     mask: Option<&[f32]>,
     pose: &mut [Transform],
     morph: &mut [f32],
@@ -849,12 +886,8 @@ fn lerp_pose(out: &mut [Transform], other: &[Transform], a: f32, mask: Option<&[
             *o = *p;
             continue;
         }
-        let q = if o.rotation.dot(p.rotation) < 0.0 {
-            -p.rotation
-        } else {
-            p.rotation
-        };
-        o.rotation = o.rotation.lerp(q, w).normalize();
+        // Shortest arc: `lerp_quat` flips `p` onto `o`'s hemisphere.
+        o.rotation = lerp_quat(o.rotation, p.rotation, w);
         o.translation = o.translation.lerp(p.translation, w);
         o.scale = o.scale.lerp(p.scale, w);
     }

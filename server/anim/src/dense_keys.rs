@@ -1,0 +1,377 @@
+//! Frame-major, structure-of-arrays key storage for clips whose joint tracks share one
+//! linear key grid (mocap, baked exports): what makes sampling a few vector loops.
+//!
+//! Lanes are joints. Each key is one contiguous run of planes: translation x, y, z of every
+//! joint (when the clip has translation tracks), rotation x, y, z, w (when it has rotation
+//! tracks), scale x, y, z (when it has scale tracks), each plane padded to [`LANES`] floats.
+//! Joints a group does not animate hold identity values there and are marked, so samplers
+//! take the rest pose for them. Sampling two keys reads two such runs and interpolates
+//! [`LANES`] joints per loop iteration; the loops have no branches the compiler cannot turn
+//! into selects, so they vectorise (SSE2 on any x86-64, NEON on arm64).
+//!
+//! The results are bit-identical to the per-track path: every lane performs the same IEEE
+//! operations in the same order as the scalar code (`glam`'s `Quat::dot`, `Vec4::normalize`
+//! and `Vec3::lerp`), and square roots and divisions are exactly rounded in both.
+
+// Lane loops index several parallel arrays by lane on purpose: that is what vectorises.
+#![allow(clippy::needless_range_loop)]
+
+use glam::{Quat, Vec3};
+
+use crate::Transform;
+use crate::clip::{Interpolation, Track, slerp_weights};
+use crate::isa::isa_dispatch;
+
+/// Joints interpolated per loop iteration (the plane padding).
+pub const LANES: usize = 8;
+
+/// Clips larger than this many floats (64 MiB) keep the per-track layout only.
+pub(crate) const MAX_DENSE_FLOATS: usize = 16 << 20;
+
+/// One group of planes (translations, rotations or scales) in each key.
+///
+/// Only the chunks of [`LANES`] joints that hold at least one animated joint are stored (a
+/// BVH's root translation is one chunk, not one per joint).
+#[derive(Debug, Clone, PartialEq)]
+struct Group {
+    /// Offset of the group's first stored float in a key.
+    offset: usize,
+    /// Which lanes (joints) the clip animates in this group.
+    animated: Box<[bool]>,
+    /// Per chunk of the skeleton: its index among the stored chunks, if stored.
+    slot: Box<[Option<u32>]>,
+    /// How many chunks are stored.
+    stored: usize,
+    /// Rotation groups of clips with intervals that need slerp carry two more planes per
+    /// key: the interval's angle `θ` (0 where nlerp is used) and `1 / sin θ`.
+    slerp: bool,
+}
+
+impl Group {
+    fn new(targets: impl Iterator<Item = u16>, width: usize) -> Self {
+        let mut animated = vec![false; width];
+        for j in targets {
+            animated[j as usize] = true;
+        }
+        let mut stored = 0;
+        let slot = animated
+            .chunks(LANES)
+            .map(|c| {
+                c.iter().any(|&a| a).then(|| {
+                    stored += 1;
+                    stored as u32 - 1
+                })
+            })
+            .collect();
+        Self {
+            offset: 0,
+            animated: animated.into_boxed_slice(),
+            slot,
+            stored,
+            slerp: false,
+        }
+    }
+
+    /// Where plane `p` of stored chunk `i` starts in a key.
+    #[inline(always)]
+    fn at(&self, p: usize, i: usize) -> usize {
+        self.offset + (p * self.stored + i) * LANES
+    }
+}
+
+/// A clip's joint keys laid out frame-major (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct DenseKeys {
+    /// Padded lane count (joints rounded up to [`LANES`]).
+    width: usize,
+    translation: Option<Group>,
+    rotation: Option<Group>,
+    scale: Option<Group>,
+    /// Floats per key.
+    stride: usize,
+    data: Box<[f32]>,
+}
+
+impl DenseKeys {
+    /// Lays out the tracks of a clip for a skeleton of `joints` joints when they all share
+    /// one key grid with linear interpolation (the grid need not be uniform: the
+    /// sampler finds the span once per clip either way), and the result fits
+    /// [`MAX_DENSE_FLOATS`]; `None` otherwise.
+    pub fn build(
+        translations: &[Track<Vec3>],
+        rotations: &[Track<Quat>],
+        scales: &[Track<Vec3>],
+        joints: usize,
+    ) -> Option<Self> {
+        let first = translations
+            .first()
+            .map(Track::times)
+            .or(rotations.first().map(Track::times))
+            .or(scales.first().map(Track::times))?;
+        let times = first;
+        let fits = |i: Interpolation, t: &[f32]| i == Interpolation::Linear && t == times;
+        let all = translations
+            .iter()
+            .all(|t| fits(t.interpolation(), t.times()))
+            && rotations.iter().all(|t| fits(t.interpolation(), t.times()))
+            && scales.iter().all(|t| fits(t.interpolation(), t.times()));
+        if !all {
+            return None;
+        }
+        let width = joints.div_ceil(LANES).max(1) * LANES;
+        let mut stride = 0;
+        let mut group = |targets: Vec<u16>, planes: usize| {
+            (!targets.is_empty()).then(|| {
+                let mut g = Group::new(targets.into_iter(), width);
+                g.offset = stride;
+                stride += planes * g.stored * LANES;
+                g
+            })
+        };
+        let translation = group(translations.iter().map(Track::target).collect(), 3);
+        let slerp = rotations.iter().any(|t| !t.slerp.is_empty());
+        let mut rotation = group(
+            rotations.iter().map(Track::target).collect(),
+            if slerp { 6 } else { 4 },
+        );
+        if let Some(g) = &mut rotation {
+            g.slerp = slerp;
+        }
+        let scale = group(scales.iter().map(Track::target).collect(), 3);
+        let keys = times.len();
+        if keys.checked_mul(stride)? > MAX_DENSE_FLOATS {
+            return None;
+        }
+        let mut data = vec![0.0f32; keys * stride];
+        for k in 0..keys {
+            let key = &mut data[k * stride..(k + 1) * stride];
+            // Identity in every stored lane first, so unanimated lanes stay finite.
+            if let Some(g) = &rotation {
+                key[g.at(3, 0)..g.at(4, 0)].fill(1.0);
+            }
+            if let Some(g) = &scale {
+                key[g.at(0, 0)..g.at(3, 0)].fill(1.0);
+            }
+            let mut put = |g: &Option<Group>, j: u16, vals: &[f32]| {
+                if let Some(g) = g {
+                    let (c, l) = (j as usize / LANES, j as usize % LANES);
+                    let i = g.slot[c].expect("an animated joint's chunk is stored") as usize;
+                    for (p, v) in vals.iter().enumerate() {
+                        key[g.at(p, i) + l] = *v;
+                    }
+                }
+            };
+            for t in translations {
+                put(&translation, t.target(), &t.values()[k].to_array());
+            }
+            for t in rotations {
+                let q = t.values()[k].to_array();
+                let [theta, inv_sin] = t.slerp.get(k).copied().unwrap_or([0.0, 0.0]);
+                let n = if slerp { 6 } else { 4 };
+                put(
+                    &rotation,
+                    t.target(),
+                    &[q[0], q[1], q[2], q[3], theta, inv_sin][..n],
+                );
+            }
+            for t in scales {
+                put(&scale, t.target(), &t.values()[k].to_array());
+            }
+        }
+        Some(Self {
+            width,
+            translation,
+            rotation,
+            scale,
+            stride,
+            data: data.into_boxed_slice(),
+        })
+    }
+
+    /// Padded lane count.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// The `planes` planes of `group` at key `k`, stored chunk `i`, interpolated towards key
+    /// `k + 1` by `s` (key `k` itself when `s == 0`).
+    #[inline(always)]
+    fn chunk(&self, g: &Group, planes: usize, k: usize, s: f32, i: usize) -> [[f32; LANES]; 4] {
+        let at = |key: usize, p: usize| {
+            let i = key * self.stride + g.at(p, i);
+            lanes(&self.data[i..i + LANES])
+        };
+        let mut out = [[0.0f32; LANES]; 4];
+        if s == 0.0 {
+            for (p, o) in out.iter_mut().enumerate().take(planes) {
+                *o = *at(k, p);
+            }
+        } else if planes == 4 {
+            let (a, b) = (
+                [at(k, 0), at(k, 1), at(k, 2), at(k, 3)],
+                [at(k + 1, 0), at(k + 1, 1), at(k + 1, 2), at(k + 1, 3)],
+            );
+            nlerp_lanes(a, b, s, &mut out);
+            if g.slerp {
+                slerp_lanes(a, b, [at(k, 4), at(k, 5)], s, &mut out);
+            }
+        } else {
+            for (p, o) in out.iter_mut().enumerate().take(planes) {
+                lerp_lanes(at(k, p), at(k + 1, p), s, o);
+            }
+        }
+        out
+    }
+
+    fn groups(&self) -> [(Option<&Group>, usize, usize); 3] {
+        [
+            (self.translation.as_ref(), 0, 3),
+            (self.rotation.as_ref(), 3, 4),
+            (self.scale.as_ref(), 7, 3),
+        ]
+    }
+
+    /// Samples keys `k`/`k + 1` at fraction `s` into pose planes `out` (ten planes of
+    /// [`DenseKeys::width`] floats, see `PoseSoa`), taking `rest`'s planes for unanimated
+    /// joints. Groups the clip has no tracks for are left untouched.
+    pub fn sample_planes(&self, k: usize, s: f32, rest: &[f32], out: &mut [f32]) {
+        sample_planes(self, k, s, rest, out);
+    }
+
+    /// Samples keys `k`/`k + 1` at fraction `s` into the animated joints of `out` (all
+    /// joints' transforms), except those whose `mask` weight is 0.
+    pub fn sample_joints(&self, k: usize, s: f32, mask: Option<&[f32]>, out: &mut [Transform]) {
+        sample_joints(self, k, s, mask, out);
+    }
+
+    /// Whether the clip has translation, rotation and scale tracks.
+    pub fn present(&self) -> [bool; 3] {
+        [
+            self.translation.is_some(),
+            self.rotation.is_some(),
+            self.scale.is_some(),
+        ]
+    }
+}
+
+isa_dispatch! {
+    fn sample_planes(keys: &DenseKeys, k: usize, s: f32, rest: &[f32], out: &mut [f32]) {
+        let w = keys.width;
+        for (g, first_plane, planes) in keys.groups() {
+            let Some(g) = g else { continue };
+            for c in 0..w / LANES {
+                let Some(i) = g.slot[c] else {
+                    for p in first_plane..first_plane + planes {
+                        let i = p * w + c * LANES;
+                        out[i..i + LANES].copy_from_slice(&rest[i..i + LANES]);
+                    }
+                    continue;
+                };
+                let v = keys.chunk(g, planes, k, s, i as usize);
+                let animated = lanes_bool(&g.animated[c * LANES..(c + 1) * LANES]);
+                for (p, vp) in v.iter().enumerate().take(planes) {
+                    let i = (first_plane + p) * w + c * LANES;
+                    let r = *lanes(&rest[i..i + LANES]);
+                    let o: &mut [f32; LANES] = (&mut out[i..i + LANES])
+                        .try_into()
+                        .expect("planes are padded to LANES");
+                    for l in 0..LANES {
+                        o[l] = if animated[l] { vp[l] } else { r[l] };
+                    }
+                }
+            }
+        }
+    }
+}
+
+isa_dispatch! {
+    fn sample_joints(
+        keys: &DenseKeys,
+        k: usize,
+        s: f32,
+        mask: Option<&[f32]>,
+        out: &mut [Transform],
+    ) {
+        for (g, first_plane, planes) in keys.groups() {
+            let Some(g) = g else { continue };
+            for c in 0..keys.width / LANES {
+                let Some(i) = g.slot[c] else { continue };
+                let v = keys.chunk(g, planes, k, s, i as usize);
+                for j in c * LANES..((c + 1) * LANES).min(out.len()) {
+                    if !g.animated[j] || mask.is_some_and(|m| m[j] == 0.0) {
+                        continue;
+                    }
+                    let l = j - c * LANES;
+                    let t = &mut out[j];
+                    match first_plane {
+                        0 => t.translation = Vec3::new(v[0][l], v[1][l], v[2][l]),
+                        3 => t.rotation = Quat::from_xyzw(v[0][l], v[1][l], v[2][l], v[3][l]),
+                        _ => t.scale = Vec3::new(v[0][l], v[1][l], v[2][l]),
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[inline]
+fn lanes_bool(s: &[bool]) -> &[bool; LANES] {
+    s.try_into().expect("lanes are padded to LANES")
+}
+
+#[inline]
+fn lanes(s: &[f32]) -> &[f32; LANES] {
+    s.try_into().expect("planes are padded to LANES")
+}
+
+/// Shortest-path normalised lerp of `LANES` quaternions, in `glam`'s scalar operation
+/// order: `d = a·b`, `b = -b` when `d < 0`, `q = a + (b − a)·s`, `q · (1 / √(q·q))`.
+#[inline]
+fn nlerp_lanes(a: [&[f32; LANES]; 4], b: [&[f32; LANES]; 4], s: f32, out: &mut [[f32; LANES]; 4]) {
+    for i in 0..LANES {
+        let d = a[0][i] * b[0][i] + a[1][i] * b[1][i] + a[2][i] * b[2][i] + a[3][i] * b[3][i];
+        let sign = if d < 0.0 { -1.0 } else { 1.0 };
+        let x = a[0][i] + (b[0][i] * sign - a[0][i]) * s;
+        let y = a[1][i] + (b[1][i] * sign - a[1][i]) * s;
+        let z = a[2][i] + (b[2][i] * sign - a[2][i]) * s;
+        let w = a[3][i] + (b[3][i] * sign - a[3][i]) * s;
+        let inv = 1.0 / (x * x + y * y + z * z + w * w).sqrt();
+        out[0][i] = x * inv;
+        out[1][i] = y * inv;
+        out[2][i] = z * inv;
+        out[3][i] = w * inv;
+    }
+}
+
+/// Where a lane's angle `θ` is non-zero, its slerp replaces `out`, as `Track::slerp_at`
+/// (the lanes that need it are few, so this loop stays scalar).
+#[inline]
+fn slerp_lanes(
+    a: [&[f32; LANES]; 4],
+    b: [&[f32; LANES]; 4],
+    table: [&[f32; LANES]; 2],
+    s: f32,
+    out: &mut [[f32; LANES]; 4],
+) {
+    for i in 0..LANES {
+        let theta = table[0][i];
+        if theta > 0.0 {
+            let qa = Quat::from_xyzw(a[0][i], a[1][i], a[2][i], a[3][i]);
+            let qb = Quat::from_xyzw(b[0][i], b[1][i], b[2][i], b[3][i]);
+            let qb = if qa.dot(qb) < 0.0 { -qb } else { qb };
+            let q = slerp_weights(qa, qb, theta, table[1][i], s);
+            for (c, v) in q.to_array().into_iter().enumerate() {
+                out[c][i] = v;
+            }
+        }
+    }
+}
+
+/// `a·(1 − s) + b·s` per lane (`glam`'s `Vec3::lerp`).
+#[inline]
+fn lerp_lanes(a: &[f32; LANES], b: &[f32; LANES], s: f32, out: &mut [f32; LANES]) {
+    let t = 1.0 - s;
+    for i in 0..LANES {
+        out[i] = a[i] * t + b[i] * s;
+    }
+}
