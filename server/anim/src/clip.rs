@@ -243,9 +243,41 @@ impl Track<Quat> {
 /// `(a·sin((1 − s)θ) + b·sin(sθ)) · inv_sin`, in `glam`'s operation order.
 #[inline]
 pub(crate) fn slerp_weights(a: Quat, b: Quat, theta: f32, inv_sin: f32, s: f32) -> Quat {
-    let s1 = libm::sinf(theta * (1.0 - s));
-    let s2 = libm::sinf(theta * s);
+    let s1 = sinf_first_quadrant(theta * (1.0 - s));
+    let s2 = sinf_first_quadrant(theta * s);
     (a * s1 + b * s2) * inv_sin
+}
+
+/// `libm::sinf` (what glam's slerp calls), bit for bit, inlined for `x` in `[0, 3π/4]`: the
+/// first quadrant is where slerp weights live. musl's kernels (FreeBSD's `k_sinf` and
+/// `k_cosf`, f64 polynomials) and thresholds, copied; other inputs go to `libm::sinf`.
+#[inline]
+pub(crate) fn sinf_first_quadrant(x: f32) -> f32 {
+    let ix = x.to_bits();
+    if ix < 0x3980_0000 {
+        // |x| < 2⁻¹² (and +0): sin x = x; negative inputs have the sign bit set.
+        return x;
+    }
+    if ix <= 0x3f49_0fda {
+        // x ≲ π/4
+        let x = f64::from(x);
+        let z = x * x;
+        let w = z * z;
+        let r = -0.000198393348360966317347 + z * 0.0000027183114939898219064;
+        let s = z * x;
+        return ((x + s * (-0.166666666416265235595 + z * 0.0083333293858894631756)) + s * w * r)
+            as f32;
+    }
+    if ix <= 0x4016_cbe3 {
+        // x ≲ 3π/4: cos(x − π/2)
+        let x = f64::from(x) - std::f64::consts::FRAC_PI_2;
+        let z = x * x;
+        let w = z * z;
+        let r = -0.00138867637746099294692 + z * 0.0000243904487962774090654;
+        return (((1.0 + z * -0.499999997251031003120) + w * 0.0416666233237390631894) + (w * z) * r)
+            as f32;
+    }
+    libm::sinf(x)
 }
 
 /// `glam`'s `acos_approx` (after DirectXMath's `XMScalarAcos`, a 7-degree minimax
@@ -626,6 +658,24 @@ mod tests {
                     "{i} {s}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn inlined_sine_is_libms_bit_for_bit() {
+        let end = std::f32::consts::PI.to_bits();
+        let thresholds = [0x3980_0000u32, 0x3f49_0fda, 0x4016_cbe3];
+        let near = thresholds.iter().flat_map(|&t| t - 3..t + 3);
+        for bits in (0..end).step_by(1021).chain(near).chain([end]) {
+            let x = f32::from_bits(bits);
+            assert_eq!(
+                sinf_first_quadrant(x).to_bits(),
+                libm::sinf(x).to_bits(),
+                "sin({x})"
+            );
+        }
+        for x in [-0.5f32, -0.0, 4.0, 100.0] {
+            assert_eq!(sinf_first_quadrant(x).to_bits(), libm::sinf(x).to_bits());
         }
     }
 

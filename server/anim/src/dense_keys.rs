@@ -19,7 +19,7 @@
 use glam::{Quat, Vec3};
 
 use crate::Transform;
-use crate::clip::{Interpolation, Track, slerp_weights};
+use crate::clip::{Interpolation, Track};
 use crate::isa::isa_dispatch;
 
 /// Joints interpolated per loop iteration (the plane padding).
@@ -344,8 +344,8 @@ fn nlerp_lanes(a: [&[f32; LANES]; 4], b: [&[f32; LANES]; 4], s: f32, out: &mut [
 }
 
 /// Where a lane's angle `θ` is non-zero, its slerp replaces `out`, as `Track::slerp_at`
-/// (the lanes that need it are few, so this loop stays scalar).
-#[inline]
+/// (`glam`'s slerp bit for bit), all lanes at once.
+#[inline(always)]
 fn slerp_lanes(
     a: [&[f32; LANES]; 4],
     b: [&[f32; LANES]; 4],
@@ -353,18 +353,54 @@ fn slerp_lanes(
     s: f32,
     out: &mut [[f32; LANES]; 4],
 ) {
+    let (theta, inv_sin) = (table[0], table[1]);
+    if theta.iter().all(|&t| t <= 0.0) {
+        return;
+    }
+    let mut x1 = [0.0f32; LANES];
+    let mut x2 = [0.0f32; LANES];
     for i in 0..LANES {
-        let theta = table[0][i];
-        if theta > 0.0 {
-            let qa = Quat::from_xyzw(a[0][i], a[1][i], a[2][i], a[3][i]);
-            let qb = Quat::from_xyzw(b[0][i], b[1][i], b[2][i], b[3][i]);
-            let qb = if qa.dot(qb) < 0.0 { -qb } else { qb };
-            let q = slerp_weights(qa, qb, theta, table[1][i], s);
-            for (c, v) in q.to_array().into_iter().enumerate() {
-                out[c][i] = v;
-            }
+        x1[i] = theta[i] * (1.0 - s);
+        x2[i] = theta[i] * s;
+    }
+    let (s1, s2) = (sinf_lanes(&x1), sinf_lanes(&x2));
+    for i in 0..LANES {
+        let d = a[0][i] * b[0][i] + a[1][i] * b[1][i] + a[2][i] * b[2][i] + a[3][i] * b[3][i];
+        let sign = if d < 0.0 { -1.0 } else { 1.0 };
+        for c in 0..4 {
+            let v = (a[c][i] * s1[i] + (b[c][i] * sign) * s2[i]) * inv_sin[i];
+            out[c][i] = if theta[i] > 0.0 { v } else { out[c][i] };
         }
     }
+}
+
+/// `clip::sinf_first_quadrant` (libm's `sinf`, bit for bit) of `LANES` arguments in `[0, π/2]` (slerp weights), branch-free
+/// so it vectorises: both of musl's kernels for every lane, then a select.
+#[inline(always)]
+fn sinf_lanes(x: &[f32; LANES]) -> [f32; LANES] {
+    let mut out = [0.0f32; LANES];
+    for i in 0..LANES {
+        let ix = x[i].to_bits();
+        let xd = f64::from(x[i]);
+        let (z, w) = (xd * xd, xd * xd * (xd * xd));
+        let r = -0.000198393348360966317347 + z * 0.0000027183114939898219064;
+        let s = z * xd;
+        let k_sin = ((xd + s * (-0.166666666416265235595 + z * 0.0083333293858894631756))
+            + s * w * r) as f32;
+        let y = xd - std::f64::consts::FRAC_PI_2;
+        let (z, w) = (y * y, y * y * (y * y));
+        let r = -0.00138867637746099294692 + z * 0.0000243904487962774090654;
+        let k_cos = (((1.0 + z * -0.499999997251031003120) + w * 0.0416666233237390631894)
+            + (w * z) * r) as f32;
+        out[i] = if ix < 0x3980_0000 {
+            x[i]
+        } else if ix <= 0x3f49_0fda {
+            k_sin
+        } else {
+            k_cos
+        };
+    }
+    out
 }
 
 /// `a·(1 − s) + b·s` per lane (`glam`'s `Vec3::lerp`).
@@ -373,5 +409,30 @@ fn lerp_lanes(a: &[f32; LANES], b: &[f32; LANES], s: f32, out: &mut [f32; LANES]
     let t = 1.0 - s;
     for i in 0..LANES {
         out[i] = a[i] * t + b[i] * s;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lane_sines_are_libms_bit_for_bit() {
+        let end = std::f32::consts::FRAC_PI_2.to_bits();
+        let near = [0x3980_0000u32, 0x3f49_0fda]
+            .into_iter()
+            .flat_map(|t| t - 3..t + 3);
+        let xs: Vec<f32> = (0..end)
+            .step_by(997)
+            .chain(near)
+            .chain([end])
+            .map(f32::from_bits)
+            .collect();
+        for chunk in xs.chunks_exact(LANES) {
+            let got = sinf_lanes(chunk.try_into().unwrap());
+            for (g, x) in got.iter().zip(chunk) {
+                assert_eq!(g.to_bits(), libm::sinf(*x).to_bits(), "sin({x})");
+            }
+        }
     }
 }
