@@ -296,8 +296,13 @@ isa_dispatch! {
             let Some(g) = g else { continue };
             for c in 0..keys.width / LANES {
                 let Some(i) = g.slot[c] else { continue };
+                let joints = c * LANES..((c + 1) * LANES).min(out.len());
+                // A masked layer pays only for the chunks it moves.
+                if mask.is_some_and(|m| joints.clone().all(|j| m[j] == 0.0)) {
+                    continue;
+                }
                 let v = keys.chunk(g, planes, k, s, i as usize);
-                for j in c * LANES..((c + 1) * LANES).min(out.len()) {
+                for j in joints {
                     if !g.animated[j] || mask.is_some_and(|m| m[j] == 0.0) {
                         continue;
                     }
