@@ -260,22 +260,11 @@ pub(crate) fn sinf_first_quadrant(x: f32) -> f32 {
     }
     if ix <= 0x3f49_0fda {
         // x ≲ π/4
-        let x = f64::from(x);
-        let z = x * x;
-        let w = z * z;
-        let r = -0.000198393348360966317347 + z * 0.0000027183114939898219064;
-        let s = z * x;
-        return ((x + s * (-0.166666666416265235595 + z * 0.0083333293858894631756)) + s * w * r)
-            as f32;
+        return k_sinf(f64::from(x));
     }
     if ix <= 0x4016_cbe3 {
         // x ≲ 3π/4: cos(x − π/2)
-        let x = f64::from(x) - std::f64::consts::FRAC_PI_2;
-        let z = x * x;
-        let w = z * z;
-        let r = -0.00138867637746099294692 + z * 0.0000243904487962774090654;
-        return (((1.0 + z * -0.499999997251031003120) + w * 0.0416666233237390631894) + (w * z) * r)
-            as f32;
+        return k_cosf(f64::from(x) - std::f64::consts::FRAC_PI_2);
     }
     libm::sinf(x)
 }
@@ -306,6 +295,41 @@ fn acos_approx(v: f32) -> f32 {
     } else {
         std::f32::consts::PI - result
     }
+}
+
+// musl's kernel coefficients, verbatim (each literal parses to the f64 musl uses).
+#[allow(clippy::excessive_precision)]
+const K_SIN: [f64; 4] = [
+    -0.166666666416265235595,
+    0.0083333293858894631756,
+    -0.000198393348360966317347,
+    0.0000027183114939898219064,
+];
+#[allow(clippy::excessive_precision)]
+const K_COS: [f64; 4] = [
+    -0.499999997251031003120,
+    0.0416666233237390631894,
+    -0.00138867637746099294692,
+    0.0000243904487962774090654,
+];
+
+/// musl's `__sindf`: `sin x` for `|x| ≤ π/4`, rounded to f32.
+#[inline(always)]
+pub(crate) fn k_sinf(x: f64) -> f32 {
+    let z = x * x;
+    let w = z * z;
+    let r = K_SIN[2] + z * K_SIN[3];
+    let s = z * x;
+    ((x + s * (K_SIN[0] + z * K_SIN[1])) + s * w * r) as f32
+}
+
+/// musl's `__cosdf`: `cos x` for `|x| ≤ π/4`, rounded to f32.
+#[inline(always)]
+pub(crate) fn k_cosf(x: f64) -> f32 {
+    let z = x * x;
+    let w = z * z;
+    let r = K_COS[2] + z * K_COS[3];
+    (((1.0 + z * K_COS[0]) + w * K_COS[1]) + (w * z) * r) as f32
 }
 
 /// The widest key interval (4-D angle between the quaternions) nlerp may span within

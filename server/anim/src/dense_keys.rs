@@ -19,7 +19,7 @@
 use glam::{Quat, Vec3};
 
 use crate::Transform;
-use crate::clip::{Interpolation, Track};
+use crate::clip::{Interpolation, Track, k_cosf, k_sinf};
 use crate::isa::isa_dispatch;
 
 /// Joints interpolated per loop iteration (the plane padding).
@@ -387,16 +387,8 @@ fn sinf_lanes(x: &[f32; LANES]) -> [f32; LANES] {
     for i in 0..LANES {
         let ix = x[i].to_bits();
         let xd = f64::from(x[i]);
-        let (z, w) = (xd * xd, xd * xd * (xd * xd));
-        let r = -0.000198393348360966317347 + z * 0.0000027183114939898219064;
-        let s = z * xd;
-        let k_sin = ((xd + s * (-0.166666666416265235595 + z * 0.0083333293858894631756))
-            + s * w * r) as f32;
-        let y = xd - std::f64::consts::FRAC_PI_2;
-        let (z, w) = (y * y, y * y * (y * y));
-        let r = -0.00138867637746099294692 + z * 0.0000243904487962774090654;
-        let k_cos = (((1.0 + z * -0.499999997251031003120) + w * 0.0416666233237390631894)
-            + (w * z) * r) as f32;
+        let k_sin = k_sinf(xd);
+        let k_cos = k_cosf(xd - std::f64::consts::FRAC_PI_2);
         out[i] = if ix < 0x3980_0000 {
             x[i]
         } else if ix <= 0x3f49_0fda {

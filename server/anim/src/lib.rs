@@ -51,7 +51,7 @@ pub use local_to_model::local_to_model;
 pub use mesh::{Influences, MAX_INFLUENCES, MeshPrimitive, MorphTarget};
 pub use morph::apply_morph_targets;
 pub use palette::{DualQuat, dual_quat_palette, rows_3x4, skinning_palette};
-pub use pose_soa::{PoseSoa, blend_soa, local_to_model_soa, sample_clip_soa};
+pub use pose_soa::{PoseSoa, blend_soa, lerp_soa, local_to_model_soa, sample_clip_soa};
 pub use sampling::{
     LoopMode, Playhead, PlayheadStep, SamplingCursor, sample_clip, sample_clip_masked,
 };

@@ -34,6 +34,13 @@ pub struct PoseSoa {
     data: Box<[f32]>,
 }
 
+impl Default for PoseSoa {
+    /// A pose of no joints.
+    fn default() -> Self {
+        Self::new(0)
+    }
+}
+
 impl PoseSoa {
     /// A pose of `joints` identity transforms. Allocates once.
     pub fn new(joints: usize) -> Self {
@@ -335,6 +342,63 @@ fn finish_lanes(o: &mut [f32], acc: &mut [f32], rest: &[f32], w: usize) {
     }
 }
 
+/// `out = lerp(out, other, w)` on every joint, as the controller's per-joint pose lerp:
+/// rotations by [`crate::lerp_quat`] (shortest arc, normalised), translations and scales by
+/// `glam`'s `Vec3::lerp`; `w ≤ 0` leaves `out`, `w ≥ 1` copies `other`.
+///
+/// # Errors
+/// [`AnimError::LengthMismatch`] when the poses have different joint counts.
+pub fn lerp_soa(out: &mut PoseSoa, other: &PoseSoa, w: f32) -> Result<(), AnimError> {
+    check("lerp planes", out.joints, other.joints)?;
+    if w.is_nan() || w <= 0.0 {
+        return Ok(());
+    }
+    if w >= 1.0 {
+        out.data.copy_from_slice(&other.data);
+        return Ok(());
+    }
+    lerp_planes(&mut out.data, &other.data, out.width, w);
+    Ok(())
+}
+
+isa_dispatch! {
+    fn lerp_planes(o: &mut [f32], p: &[f32], w: usize, s: f32) {
+        let t = 1.0 - s;
+        for c in 0..w / LANES {
+            let base = c * LANES;
+            for plane in (TX..TX + 3).chain(SX..SX + 3) {
+                let i = plane * w + base;
+                let (a, b) = (arr(o, i), arr(p, i));
+                let mut v = [0.0f32; LANES];
+                for l in 0..LANES {
+                    v[l] = a[l] * t + b[l] * s;
+                }
+                o[i..i + LANES].copy_from_slice(&v);
+            }
+            let a: [[f32; LANES]; 4] = std::array::from_fn(|k| arr(o, (QX + k) * w + base));
+            let b: [[f32; LANES]; 4] = std::array::from_fn(|k| arr(p, (QX + k) * w + base));
+            let mut q = [[0.0f32; LANES]; 4];
+            for l in 0..LANES {
+                let d = a[0][l] * b[0][l] + a[1][l] * b[1][l] + a[2][l] * b[2][l] + a[3][l] * b[3][l];
+                let bias = if d >= 0.0 { 1.0 } else { -1.0 };
+                let x = a[0][l] * t + (b[0][l] * bias) * s;
+                let y = a[1][l] * t + (b[1][l] * bias) * s;
+                let z = a[2][l] * t + (b[2][l] * bias) * s;
+                let qw = a[3][l] * t + (b[3][l] * bias) * s;
+                let inv = 1.0 / (x * x + y * y + z * z + qw * qw).sqrt();
+                q[0][l] = x * inv;
+                q[1][l] = y * inv;
+                q[2][l] = z * inv;
+                q[3][l] = qw * inv;
+            }
+            for (k, qk) in q.iter().enumerate() {
+                let i = (QX + k) * w + base;
+                o[i..i + LANES].copy_from_slice(qk);
+            }
+        }
+    }
+}
+
 /// [`crate::local_to_model`] from planes.
 ///
 /// # Errors
@@ -615,6 +679,42 @@ mod tests {
             local_to_model_soa(&sk, &blended_soa, &root, &mut m2).unwrap();
             assert_eq!(m1, m2, "fk at {t}");
         }
+    }
+
+    #[test]
+    fn plane_lerp_equals_the_per_joint_lerp_bit_for_bit() {
+        let mut rng = Lcg(11);
+        let n = 19;
+        let pose = |rng: &mut Lcg| -> Vec<Transform> {
+            (0..n)
+                .map(|_| Transform {
+                    translation: Vec3::new(rng.next(), rng.next(), rng.next()),
+                    rotation: rng.quat(3.0),
+                    scale: Vec3::splat(1.0 + 0.2 * rng.next()),
+                })
+                .collect()
+        };
+        for w in [-1.0, 0.0, 0.13, 0.5, 0.999, 1.0, 2.0] {
+            let (mut a, b) = (pose(&mut rng), pose(&mut rng));
+            let mut pa = PoseSoa::from_pose(&a);
+            lerp_soa(&mut pa, &PoseSoa::from_pose(&b), w).unwrap();
+            for (o, p) in a.iter_mut().zip(&b) {
+                if w <= 0.0 {
+                    continue;
+                }
+                if w >= 1.0 {
+                    *o = *p;
+                    continue;
+                }
+                o.rotation = o.rotation.lerp(p.rotation, w);
+                o.translation = o.translation.lerp(p.translation, w);
+                o.scale = o.scale.lerp(p.scale, w);
+            }
+            let mut out = vec![Transform::IDENTITY; n];
+            pa.write_to(&mut out).unwrap();
+            assert_eq!(bits(&a), bits(&out), "w {w}");
+        }
+        assert!(lerp_soa(&mut PoseSoa::new(3), &PoseSoa::new(4), 0.5).is_err());
     }
 
     #[test]

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use rigstream_anim::glam::{Quat, Vec3};
-use rigstream_anim::{Clip, JointMask, SamplingCursor, Skeleton, Transform, sample_clip};
+use rigstream_anim::{Clip, JointMask, PoseSoa, SamplingCursor, Skeleton, Transform, sample_clip};
 
 use crate::SimError;
 use crate::blend_space::BlendSpace;
@@ -65,6 +65,9 @@ pub struct CharacterAsset {
     pub(crate) references: Vec<Vec<Transform>>,
     /// Each clip's root joint trajectory (when `root_joint` is set).
     pub(crate) root_tracks: Vec<RootTrack>,
+    /// The skeleton's rest pose in planes, for the plane jobs (characters share assets behind
+    /// an `Arc`, so this cannot go stale).
+    pub(crate) rest_planes: PoseSoa,
 }
 
 impl CharacterAsset {
@@ -106,6 +109,7 @@ impl CharacterAsset {
                 None => RootTrack::default(),
             });
         }
+        let rest_planes = PoseSoa::from_pose(skeleton.rest_pose());
         let mut asset = Self {
             name,
             skeleton,
@@ -120,6 +124,7 @@ impl CharacterAsset {
             ragdoll: None,
             references,
             root_tracks,
+            rest_planes,
         };
         for c in 0..asset.clips.len() {
             for (n, t) in asset.clips[c].markers.clone() {

@@ -8,8 +8,8 @@ use std::hash::{BuildHasherDefault, Hasher};
 
 use rigstream_anim::glam::Vec3;
 use rigstream_anim::{
-    BlendLayer, LoopMode, Playhead, SamplingCursor, Transform, apply_additive, blend_poses,
-    lerp_quat, make_additive, sample_clip_masked,
+    BlendLayer, LoopMode, Playhead, PoseSoa, SamplingCursor, Transform, apply_additive,
+    blend_poses, lerp_quat, lerp_soa, make_additive, sample_clip_masked, sample_clip_soa,
 };
 
 use crate::SimError;
@@ -152,6 +152,9 @@ pub struct EvalScratch {
     weights: Vec<f32>,
     space_weights: Vec<f32>,
     cursors: Cursors,
+    /// Blend-space points sampled and lerped on planes (see `Controller::evaluate`).
+    plane_acc: PoseSoa,
+    plane_point: PoseSoa,
 }
 
 /// Key cursors per (asset address, clip), hashed by [`KeyHasher`].
@@ -703,6 +706,34 @@ impl Controller {
                         // Accumulate the points' poses with the blend weights.
                         let mut total = 0.0;
                         let used = bs.points.iter().zip(&w).filter(|(_, pw)| **pw > 0.0);
+                        if mask.is_none() && m == 0 {
+                            // On planes (vector loops; the same bits as the per-joint lerp
+                            // below): no mask and no morph weights to carry.
+                            if s.plane_acc.joint_count() != n {
+                                s.plane_acc = PoseSoa::new(n);
+                                s.plane_point = PoseSoa::new(n);
+                            }
+                            let mut any = false;
+                            for (k, ((c, _), pw)) in used.enumerate() {
+                                let t = phase.fract() * asset.clips[*c as usize].duration();
+                                let target = if k == 0 {
+                                    &mut s.plane_acc
+                                } else {
+                                    &mut s.plane_point
+                                };
+                                sample_planes_into(asset, *c, t, &mut s.cursors, target)?;
+                                total += pw;
+                                if k > 0 {
+                                    lerp_soa(&mut s.plane_acc, &s.plane_point, pw / total)?;
+                                }
+                                any = true;
+                            }
+                            if any {
+                                s.plane_acc.write_to(&mut s.poses[ei])?;
+                            }
+                            s.space_weights = w;
+                            continue;
+                        }
                         for (k, ((c, _), pw)) in used.enumerate() {
                             let c = *c;
                             let d = asset.clips[c as usize].duration();
@@ -859,6 +890,29 @@ fn sample_into(
     sample_clip_masked(c, &asset.skeleton, time, cursor, mask, pose, morph)?;
     if let Some(r) = asset.root_joint {
         hold_in_place(&mut pose[r as usize], asset.root_start(clip as usize));
+    }
+    Ok(())
+}
+
+/// [`sample_into`] on planes (no mask, no morph weights).
+fn sample_planes_into(
+    asset: &CharacterAsset,
+    clip: u16,
+    time: f32,
+    cursors: &mut Cursors,
+    pose: &mut PoseSoa,
+) -> Result<(), SimError> {
+    let c = &asset.clips[clip as usize];
+    let key = (asset as *const CharacterAsset as usize, clip);
+    let cursor = cursors.entry(key).or_insert_with(|| SamplingCursor::new(c));
+    if !cursor.fits(c) {
+        *cursor = SamplingCursor::new(c);
+    }
+    sample_clip_soa(c, &asset.skeleton, time, cursor, &asset.rest_planes, pose)?;
+    if let Some(r) = asset.root_joint {
+        let mut t = pose.get(r as usize);
+        hold_in_place(&mut t, asset.root_start(clip as usize));
+        pose.set(r as usize, &t);
     }
     Ok(())
 }
