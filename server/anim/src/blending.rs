@@ -2,6 +2,7 @@
 
 use glam::{Quat, Vec3};
 
+use crate::error::check;
 use crate::transform::normalize_quat;
 use crate::{AnimError, Skeleton, Transform};
 
@@ -177,18 +178,6 @@ fn accumulate(o: &mut Transform, acc: &mut f32, p: &Transform, w: f32) {
     o.scale += p.scale * w;
     o.rotation += q * w;
     *acc += w;
-}
-
-fn check(what: &'static str, expected: usize, got: usize) -> Result<(), AnimError> {
-    if expected == got {
-        Ok(())
-    } else {
-        Err(AnimError::LengthMismatch {
-            what,
-            expected,
-            got,
-        })
-    }
 }
 
 #[cfg(test)]

@@ -83,3 +83,16 @@ pub enum AnimError {
         values: usize,
     },
 }
+
+/// [`AnimError::LengthMismatch`] unless `got == expected`.
+pub(crate) fn check(what: &'static str, expected: usize, got: usize) -> Result<(), AnimError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(AnimError::LengthMismatch {
+            what,
+            expected,
+            got,
+        })
+    }
+}

@@ -2,6 +2,7 @@
 
 use glam::{Vec3, Vec4};
 
+use crate::error::check;
 use crate::{AnimError, MeshPrimitive};
 
 /// Applies the primitive's morph targets with `weights` (one per target) to its positions,
@@ -54,18 +55,6 @@ pub fn apply_morph_targets(
         }
     }
     Ok(())
-}
-
-fn check(what: &'static str, expected: usize, got: usize) -> Result<(), AnimError> {
-    if expected == got {
-        Ok(())
-    } else {
-        Err(AnimError::LengthMismatch {
-            what,
-            expected,
-            got,
-        })
-    }
 }
 
 #[cfg(test)]

@@ -16,6 +16,7 @@ use glam::{Affine3A, Quat, Vec3};
 use crate::blending::BLEND_THRESHOLD;
 use crate::columns::Columns;
 use crate::dense_keys::LANES;
+use crate::error::check;
 use crate::isa::isa_dispatch;
 use crate::sampling::{JointValue, joint_keys, joint_values, shared_span, validate_tracks};
 use crate::{AnimError, Clip, NO_PARENT, SamplingCursor, Skeleton, Transform};
@@ -134,18 +135,6 @@ impl PoseSoa {
         let w = self.width;
         self.data[group * w..(group + n) * w]
             .copy_from_slice(&from.data[group * w..(group + n) * w]);
-    }
-}
-
-fn check(what: &'static str, expected: usize, got: usize) -> Result<(), AnimError> {
-    if expected == got {
-        Ok(())
-    } else {
-        Err(AnimError::LengthMismatch {
-            what,
-            expected,
-            got,
-        })
     }
 }
 
