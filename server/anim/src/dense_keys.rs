@@ -19,11 +19,15 @@
 use glam::{Quat, Vec3};
 
 use crate::Transform;
-use crate::clip::{Interpolation, Track, k_cosf, k_sinf};
+use crate::clip::{Interpolation, Track, k_cosf, k_sinf, slerp_weights};
 use crate::isa::isa_dispatch;
 
 /// Joints interpolated per loop iteration (the plane padding).
 pub const LANES: usize = 8;
+
+/// Up to this many slerp lanes in a chunk, each is computed on its own (measured on the Fox
+/// crowd, where about a third of the intervals slerp).
+const SCALAR_SLERP_LANES: usize = 3;
 
 /// Clips larger than this many floats (64 MiB) keep the per-track layout only.
 pub(crate) const MAX_DENSE_FLOATS: usize = 16 << 20;
@@ -359,7 +363,22 @@ fn slerp_lanes(
     out: &mut [[f32; LANES]; 4],
 ) {
     let (theta, inv_sin) = (table[0], table[1]);
-    if theta.iter().all(|&t| t <= 0.0) {
+    let count = theta.iter().filter(|&&t| t > 0.0).count();
+    if count == 0 {
+        return;
+    }
+    if count <= SCALAR_SLERP_LANES {
+        // Few lanes: one scalar slerp each (one sine kernel per weight instead of both for
+        // all eight lanes). Same operations per lane, so the same bits.
+        for i in (0..LANES).filter(|&i| theta[i] > 0.0) {
+            let qa = Quat::from_xyzw(a[0][i], a[1][i], a[2][i], a[3][i]);
+            let qb = Quat::from_xyzw(b[0][i], b[1][i], b[2][i], b[3][i]);
+            let qb = if qa.dot(qb) < 0.0 { -qb } else { qb };
+            let q = slerp_weights(qa, qb, theta[i], inv_sin[i], s);
+            for (c, v) in q.to_array().into_iter().enumerate() {
+                out[c][i] = v;
+            }
+        }
         return;
     }
     let mut x1 = [0.0f32; LANES];

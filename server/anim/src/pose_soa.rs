@@ -527,7 +527,12 @@ mod tests {
                 let mut q = rng.quat(1.0);
                 let values = (0..keys)
                     .map(|k| {
-                        let step = if k % 17 == 5 { 0.6 } else { 0.03 };
+                        // Every lane slerps on some intervals (the vector path), a few on others.
+                        let step = if k % 17 == 5 || (k + j) % 11 == 0 {
+                            0.6
+                        } else {
+                            0.03
+                        };
                         q = (q * rng.quat(step)).normalize();
                         if k % 7 == 0 { -q } else { q }
                     })
