@@ -340,15 +340,23 @@ fn nlerp_lanes(a: [&[f32; LANES]; 4], b: [&[f32; LANES]; 4], s: f32, out: &mut [
     for i in 0..LANES {
         let d = a[0][i] * b[0][i] + a[1][i] * b[1][i] + a[2][i] * b[2][i] + a[3][i] * b[3][i];
         let sign = if d < 0.0 { -1.0 } else { 1.0 };
-        let x = a[0][i] + (b[0][i] * sign - a[0][i]) * s;
-        let y = a[1][i] + (b[1][i] * sign - a[1][i]) * s;
-        let z = a[2][i] + (b[2][i] * sign - a[2][i]) * s;
-        let w = a[3][i] + (b[3][i] * sign - a[3][i]) * s;
+        for c in 0..4 {
+            out[c][i] = a[c][i] + (b[c][i] * sign - a[c][i]) * s;
+        }
+    }
+    normalize_lanes(out);
+}
+
+/// `q · (1 / √(q·q))` per lane, in `glam`'s scalar order (`Quat::normalize`, bit for bit).
+#[inline(always)]
+pub(crate) fn normalize_lanes(q: &mut [[f32; LANES]; 4]) {
+    for l in 0..LANES {
+        let (x, y, z, w) = (q[0][l], q[1][l], q[2][l], q[3][l]);
         let inv = 1.0 / (x * x + y * y + z * z + w * w).sqrt();
-        out[0][i] = x * inv;
-        out[1][i] = y * inv;
-        out[2][i] = z * inv;
-        out[3][i] = w * inv;
+        q[0][l] = x * inv;
+        q[1][l] = y * inv;
+        q[2][l] = z * inv;
+        q[3][l] = w * inv;
     }
 }
 

@@ -15,7 +15,7 @@ use glam::{Affine3A, Quat, Vec3};
 
 use crate::blending::BLEND_THRESHOLD;
 use crate::columns::Columns;
-use crate::dense_keys::LANES;
+use crate::dense_keys::{LANES, normalize_lanes};
 use crate::error::check;
 use crate::isa::isa_dispatch;
 use crate::sampling::{JointValue, joint_keys, joint_values, shared_span, validate_tracks};
@@ -240,6 +240,15 @@ isa_dispatch! {
 
 /// `o += p · weight` per lane of one chunk, with the hemisphere flip, where `apply` (as
 /// `blending::accumulate`).
+/// Writes chunk `base`'s four rotation planes.
+#[inline(always)]
+fn store_rotation(o: &mut [f32], w: usize, base: usize, q: &[[f32; LANES]; 4]) {
+    for (k, qk) in q.iter().enumerate() {
+        let i = (QX + k) * w + base;
+        o[i..i + LANES].copy_from_slice(qk);
+    }
+}
+
 #[inline(always)]
 fn arr(d: &[f32], i: usize) -> [f32; LANES] {
     d[i..i + LANES]
@@ -316,18 +325,8 @@ fn finish_lanes(o: &mut [f32], acc: &mut [f32], rest: &[f32], w: usize) {
             o[i..i + LANES].copy_from_slice(&v);
         }
         let mut q: [[f32; LANES]; 4] = std::array::from_fn(|k| arr(o, (QX + k) * w + base));
-        for l in 0..LANES {
-            let (x, y, z, qw) = (q[0][l], q[1][l], q[2][l], q[3][l]);
-            let inv_len = 1.0 / (x * x + y * y + z * z + qw * qw).sqrt();
-            q[0][l] = x * inv_len;
-            q[1][l] = y * inv_len;
-            q[2][l] = z * inv_len;
-            q[3][l] = qw * inv_len;
-        }
-        for (k, qk) in q.iter().enumerate() {
-            let i = (QX + k) * w + base;
-            o[i..i + LANES].copy_from_slice(qk);
-        }
+        normalize_lanes(&mut q);
+        store_rotation(o, w, base, &q);
     }
 }
 
@@ -374,16 +373,13 @@ isa_dispatch! {
                 let y = a[1][l] * t + (b[1][l] * bias) * s;
                 let z = a[2][l] * t + (b[2][l] * bias) * s;
                 let qw = a[3][l] * t + (b[3][l] * bias) * s;
-                let inv = 1.0 / (x * x + y * y + z * z + qw * qw).sqrt();
-                q[0][l] = x * inv;
-                q[1][l] = y * inv;
-                q[2][l] = z * inv;
-                q[3][l] = qw * inv;
+                q[0][l] = x;
+                q[1][l] = y;
+                q[2][l] = z;
+                q[3][l] = qw;
             }
-            for (k, qk) in q.iter().enumerate() {
-                let i = (QX + k) * w + base;
-                o[i..i + LANES].copy_from_slice(qk);
-            }
+            normalize_lanes(&mut q);
+            store_rotation(o, w, base, &q);
         }
     }
 }
