@@ -335,7 +335,7 @@ fn lanes(s: &[f32]) -> &[f32; LANES] {
 
 /// Shortest-path normalised lerp of `LANES` quaternions, in `glam`'s scalar operation
 /// order: `d = a·b`, `b = -b` when `d < 0`, `q = a + (b − a)·s`, `q · (1 / √(q·q))`.
-#[inline]
+#[inline(always)]
 fn nlerp_lanes(a: [&[f32; LANES]; 4], b: [&[f32; LANES]; 4], s: f32, out: &mut [[f32; LANES]; 4]) {
     for i in 0..LANES {
         let d = a[0][i] * b[0][i] + a[1][i] * b[1][i] + a[2][i] * b[2][i] + a[3][i] * b[3][i];
@@ -428,7 +428,7 @@ fn sinf_lanes(x: &[f32; LANES]) -> [f32; LANES] {
 }
 
 /// `a·(1 − s) + b·s` per lane (`glam`'s `Vec3::lerp`).
-#[inline]
+#[inline(always)]
 fn lerp_lanes(a: &[f32; LANES], b: &[f32; LANES], s: f32, out: &mut [f32; LANES]) {
     let t = 1.0 - s;
     for i in 0..LANES {
