@@ -70,6 +70,10 @@ pub struct Encoder {
     tick: Option<u64>,
     scratch: Scratch,
     refinements: u64,
+    /// Per node, the range of `kid_nodes` holding its children whose position it sets
+    /// (those without a coded translation).
+    kids: Vec<(u32, u32)>,
+    kid_nodes: Vec<u16>,
 }
 
 /// Most quantisation passes per frame before every rotation is sent exactly.
@@ -98,8 +102,25 @@ impl Encoder {
             refine: vec![false; n],
             raw_new: vec![0.0; map.raw_len],
         };
+        let mut kid_nodes = Vec::new();
+        let kids = (0..n)
+            .map(|k| {
+                let from = kid_nodes.len() as u32;
+                kid_nodes.extend(
+                    (k + 1..n)
+                        .filter(|&c| {
+                            let node = &layout.nodes[c];
+                            node.parent as usize == k && !node.channels.translation
+                        })
+                        .map(|c| c as u16),
+                );
+                (from, kid_nodes.len() as u32)
+            })
+            .collect();
         Self {
             refinements: 0,
+            kids,
+            kid_nodes,
             groups: groups(&layout, &map),
             state: State::new(&layout, &map),
             tick: None,
@@ -157,7 +178,7 @@ impl Encoder {
                 self.scratch.refine.fill(true);
             }
             self.quantise(pose)?;
-            if self.layout.profile == Profile::Raw || !self.mark_violations() {
+            if self.layout.profile == Profile::Raw || !self.mark_violations(pass) {
                 break;
             }
         }
@@ -228,10 +249,13 @@ impl Encoder {
         Ok(FrameKind::Keyframe)
     }
 
-    /// Marks for refinement every joint on the chain above a node whose virtual vertices
-    /// (estimated as `|Δp| + 2·3 cm·|Δq|`, which bounds them) exceed the bound. Returns
-    /// whether any did.
-    fn mark_violations(&mut self) -> bool {
+    /// Marks for refinement (sending exactly) the joints behind a node whose virtual
+    /// vertices (estimated as `|Δp| + 2·3 cm·|Δq|`, which bounds them) exceed the bound:
+    /// after the first pass only the node's own rotation (which removes its orientation
+    /// error, usually enough), after later passes every rotation on the chain above it.
+    /// Returns whether any node exceeded the bound.
+    fn mark_violations(&mut self, pass: usize) -> bool {
+        let depth = if pass == 0 { 1 } else { usize::MAX };
         let layout = &*self.layout;
         let limit = layout.bound_m * CHECK_FRACTION;
         let sc = &mut self.scratch;
@@ -244,13 +268,16 @@ impl Encoder {
             if dp + 2.0 * crate::layout::VIRTUAL_VERTEX_M * dq > limit {
                 any = true;
                 let mut j = k;
+                let mut marked = 0;
                 loop {
                     let node = &layout.nodes[j];
                     if node.channels.rotation && !sc.refine[j] {
                         sc.refine[j] = true;
                         self.refinements += 1;
                     }
-                    if node.parent == rigstream_anim::NO_PARENT
+                    marked += usize::from(node.channels.rotation);
+                    if marked >= depth
+                        || node.parent == rigstream_anim::NO_PARENT
                         || (node.channels.rotation && node.channels.translation)
                     {
                         break;
@@ -330,51 +357,10 @@ impl Encoder {
             sc.orig_rot[k] = pr_o * rotation;
             sc.orig_pos[k] = pp_o + pr_o * (ps_o * local.translation);
             sc.orig_scale[k] = ps_o * local.scale;
-            let mut c = self.map.node_first[k] as usize;
-            let dec_local_rot = if node.channels.rotation {
-                let target = pr_d.conjugate() * sc.orig_rot[k];
-                let fresh = self.tick.is_none();
-                let prev_idx = (!fresh).then(|| self.state.idx[k]);
-                let (idx, sign) = rotation_index(target, prev_idx);
-                let g = grid_position(target, idx, sign, FINE_BITS);
-                let max = (1i32 << FINE_BITS) - 1;
-                let mut escape = fresh || sc.refine[k] || prev_idx != Some(idx);
-                if !escape {
-                    // DPCM on the fine grid: the residual against the prediction, rounded to
-                    // the joint's step m.
-                    let shift = FINE_BITS - node.rot_bits;
-                    let inv_m = 1.0 / (1i32 << shift) as f32;
-                    for a in 0..3 {
-                        let pred = self.state.x[c + a].wrapping_add(self.state.v[c + a]);
-                        let d = (g[a] - pred as f32) * inv_m;
-                        let r = (d + 0.5f32.copysign(d)) as i32;
-                        let x = pred.wrapping_add(r << shift);
-                        if !(0..=max).contains(&x) || d.abs() > (1 << 24) as f32 {
-                            escape = true;
-                            break;
-                        }
-                        sc.rot_res[c + a] = r;
-                        sc.x_new[c + a] = x;
-                    }
-                }
-                if escape {
-                    for a in 0..3 {
-                        sc.x_new[c + a] = ((g[a] + 0.5) as i32).clamp(0, max);
-                    }
-                }
-                sc.escape[k] = escape;
-                sc.idx_new[k] = idx;
-                let ints = [sc.x_new[c], sc.x_new[c + 1], sc.x_new[c + 2]];
-                c += 3;
-                dequantise_rotation(idx, ints, FINE_BITS)
-            } else {
-                sc.escape[k] = false;
-                if local.rotation != node.default.rotation {
-                    check_default_rotation(k, local.rotation, node.default.rotation)?;
-                }
-                node.default.rotation
-            };
-            sc.dec_rot[k] = pr_d * dec_local_rot;
+            let first = self.map.node_first[k] as usize;
+            let mut c = first + if node.channels.rotation { 3 } else { 0 };
+            // Translation and scale first: they do not depend on this node's rotation, and
+            // the rotation's rounding is chosen knowing where the node ended up.
             let dec_t = if node.channels.translation {
                 let target = (pr_d.conjugate() * (sc.orig_pos[k] - pp_d)) / ps_d;
                 let mut d = [0f32; 3];
@@ -419,6 +405,68 @@ impl Encoder {
                 node.default.scale
             };
             sc.dec_scale[k] = ps_d * dec_s;
+            let c = first;
+            let dec_local_rot = if node.channels.rotation {
+                let target = pr_d.conjugate() * sc.orig_rot[k];
+                let fresh = self.tick.is_none();
+                let prev_idx = (!fresh).then(|| self.state.idx[k]);
+                let (idx, sign) = rotation_index(target, prev_idx);
+                let g = grid_position(target, idx, sign, FINE_BITS);
+                let max = (1i32 << FINE_BITS) - 1;
+                let mut escape = fresh || sc.refine[k] || prev_idx != Some(idx);
+                let unit = 1i32 << (FINE_BITS - node.rot_bits);
+                let mut pred = [0i32; 3];
+                let mut frac = [0f32; 3];
+                if !escape {
+                    // DPCM on the fine grid: the residual against the prediction, rounded to
+                    // the joint's unit.
+                    let inv_m = 1.0 / unit as f32;
+                    for a in 0..3 {
+                        pred[a] = self.state.x[c + a].wrapping_add(self.state.v[c + a]);
+                        let d = (g[a] - pred[a] as f32) * inv_m;
+                        let r = (d + 0.5f32.copysign(d)) as i32;
+                        let x = pred[a].wrapping_add(r.wrapping_mul(unit));
+                        if !(0..=max).contains(&x) || d.abs() > (1 << 24) as f32 {
+                            escape = true;
+                            break;
+                        }
+                        frac[a] = d;
+                        sc.rot_res[c + a] = r;
+                        sc.x_new[c + a] = x;
+                    }
+                }
+                if escape {
+                    for a in 0..3 {
+                        sc.x_new[c + a] = ((g[a] + 0.5) as i32).clamp(0, max);
+                    }
+                } else {
+                    let (from, to) = self.kids[k];
+                    if to > from {
+                        let kids = &self.kid_nodes[from as usize..to as usize];
+                        let rounding = Rounding {
+                            k,
+                            c,
+                            parent: pr_d,
+                            pred,
+                            frac,
+                            idx,
+                            unit,
+                        };
+                        choose_rounding(sc, layout, pose, kids, &rounding);
+                    }
+                }
+                sc.escape[k] = escape;
+                sc.idx_new[k] = idx;
+                let ints = [sc.x_new[c], sc.x_new[c + 1], sc.x_new[c + 2]];
+                dequantise_rotation(idx, ints, FINE_BITS)
+            } else {
+                sc.escape[k] = false;
+                if local.rotation != node.default.rotation {
+                    check_default_rotation(k, local.rotation, node.default.rotation)?;
+                }
+                node.default.rotation
+            };
+            sc.dec_rot[k] = pr_d * dec_local_rot;
         }
         let weights = pose
             .morph
@@ -454,6 +502,82 @@ impl Encoder {
             }
         }
         Ok(())
+    }
+}
+
+/// Where a rotation's residual was rounded, for [`choose_rounding`].
+struct Rounding {
+    k: usize,
+    c: usize,
+    parent: Quat,
+    pred: [i32; 3],
+    frac: [f32; 3],
+    idx: u8,
+    unit: i32,
+}
+
+/// Most children of one node whose positions [`choose_rounding`] weighs.
+const MAX_WEIGHED_KIDS: usize = 8;
+
+/// Error diffusion down the chain: of the eight ways to round the three residuals of node
+/// `k`'s rotation (each down or up), keeps the one whose decoded pose leaves the smallest
+/// worst error at its own virtual vertices and at its children's positions. The children's
+/// positions carry the error of every rotation above them (the format has no translation to
+/// re-anchor them), so turning this joint a fraction of a step the right way cancels part
+/// of what its ancestors left, instead of adding to it. The nearest rounding wins ties.
+fn choose_rounding(
+    sc: &mut Scratch,
+    layout: &Layout,
+    pose: &PoseRef<'_>,
+    kids: &[u16],
+    r: &Rounding,
+) {
+    let k = r.k;
+    let (orig_r, orig_p, orig_s) = (sc.orig_rot[k], sc.orig_pos[k], sc.orig_scale[k]);
+    let (dec_p, dec_s) = (sc.dec_pos[k], sc.dec_scale[k]);
+    let own_p = (dec_p - orig_p).length();
+    let kids = &kids[..kids.len().min(MAX_WEIGHED_KIDS)];
+    let mut targets = [Vec3::ZERO; MAX_WEIGHED_KIDS];
+    for (t, &ch) in targets.iter_mut().zip(kids) {
+        *t = orig_p + orig_r * (orig_s * pose.local[ch as usize - 1].translation);
+    }
+    let cost = |x: [i32; 3]| -> f32 {
+        let m = r.parent * dequantise_rotation(r.idx, x, FINE_BITS);
+        let o = if m.dot(orig_r) < 0.0 { -orig_r } else { orig_r };
+        let mut worst = own_p
+            + 2.0 * crate::layout::VIRTUAL_VERTEX_M * (Vec4::from(m) - Vec4::from(o)).length();
+        for (t, &ch) in targets.iter().zip(kids) {
+            let p = dec_p + m * (dec_s * layout.nodes[ch as usize].default.translation);
+            worst = worst.max((p - *t).length());
+        }
+        worst
+    };
+    let c = r.c;
+    let nearest = [sc.rot_res[c], sc.rot_res[c + 1], sc.rot_res[c + 2]];
+    let mut best = (
+        cost([sc.x_new[c], sc.x_new[c + 1], sc.x_new[c + 2]]),
+        nearest,
+    );
+    let floor = r.frac.map(|d| d.floor() as i32);
+    let max = (1i32 << FINE_BITS) - 1;
+    for mask in 0..8 {
+        let res: [i32; 3] = std::array::from_fn(|a| floor[a] + ((mask >> a) & 1));
+        if res == nearest {
+            continue;
+        }
+        let x: [i32; 3] =
+            std::array::from_fn(|a| r.pred[a].wrapping_add(res[a].wrapping_mul(r.unit)));
+        if x.iter().any(|v| !(0..=max).contains(v)) {
+            continue;
+        }
+        let e = cost(x);
+        if e < best.0 {
+            best = (e, res);
+        }
+    }
+    for a in 0..3 {
+        sc.rot_res[c + a] = best.1[a];
+        sc.x_new[c + a] = r.pred[a].wrapping_add(best.1[a].wrapping_mul(r.unit));
     }
 }
 

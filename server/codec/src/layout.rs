@@ -84,8 +84,8 @@ impl Profile {
     pub fn margin(self) -> f32 {
         match self {
             Profile::Raw => 1.0,
-            Profile::Exact => 2.5,
-            Profile::Preview => 2.0,
+            Profile::Exact => 2.4,
+            Profile::Preview => 2.4,
         }
     }
 
@@ -379,18 +379,29 @@ impl Layout {
                 .max(m.z_axis.length())
                 .max(1e-12)
         };
-        // Bottom-up: the most terms below each node, and its reach.
+        // Bottom-up: the most terms below each node, and its reach: how far from the node
+        // lie the vertices its orientation error turns. A child whose translation is coded
+        // is re-positioned against the decoded parent, so the bone to it does not count; a
+        // child whose rotation is coded is re-oriented, so what lies beyond it is only
+        // displaced by the bone's error (one vector carried down), not turned further. Only
+        // children that inherit the orientation extend the reach.
         let mut most = terms.clone();
         let mut reach = vec![VIRTUAL_VERTEX_M; count];
         for j in (1..count).rev() {
-            let p = self.nodes[j].parent as usize;
-            if anchored[j] {
-                continue;
+            let node = &self.nodes[j];
+            let p = node.parent as usize;
+            if !anchored[j] {
+                most[p] = most[p].max(most[j]);
             }
-            most[p] = most[p].max(most[j]);
             let bone =
                 (Vec3::from(model[j].translation) - Vec3::from(model[p].translation)).length();
-            reach[p] = reach[p].max(bone + reach[j]);
+            let carried = if node.channels.translation { 0.0 } else { bone }
+                + if node.channels.rotation {
+                    0.0
+                } else {
+                    reach[j]
+                };
+            reach[p] = reach[p].max(carried);
         }
         for j in 0..count {
             let share = bound / (most[j].max(1) as f32).sqrt();
