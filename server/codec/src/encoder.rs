@@ -74,6 +74,7 @@ pub struct Encoder {
     /// (those without a coded translation).
     kids: Vec<(u32, u32)>,
     kid_nodes: Vec<u16>,
+    diffusion: bool,
 }
 
 /// Most quantisation passes per frame before every rotation is sent exactly.
@@ -121,6 +122,7 @@ impl Encoder {
             refinements: 0,
             kids,
             kid_nodes,
+            diffusion: true,
             groups: groups(&layout, &map),
             state: State::new(&layout, &map),
             tick: None,
@@ -128,6 +130,14 @@ impl Encoder {
             map,
             scratch,
         }
+    }
+
+    /// Turns error diffusion (on by default) on or off: off, every residual is rounded to
+    /// the nearest unit, which encodes about twice as fast but leaves larger errors, so the
+    /// encoder refines more often at the profile's precision and the stream grows
+    /// (`docs/wire-format.md` §3). Decoders are not affected either way.
+    pub fn set_error_diffusion(&mut self, on: bool) {
+        self.diffusion = on;
     }
 
     /// The chain's layout.
@@ -441,7 +451,7 @@ impl Encoder {
                     }
                 } else {
                     let (from, to) = self.kids[k];
-                    if to > from {
+                    if to > from && self.diffusion {
                         let kids = &self.kid_nodes[from as usize..to as usize];
                         let rounding = Rounding {
                             k,
@@ -452,7 +462,7 @@ impl Encoder {
                             idx,
                             unit,
                         };
-                        choose_rounding(sc, layout, pose, kids, &rounding);
+                        choose_rounding(sc, pose, kids, &rounding);
                     }
                 }
                 sc.escape[k] = escape;
@@ -525,52 +535,110 @@ const MAX_WEIGHED_KIDS: usize = 8;
 /// positions carry the error of every rotation above them (the format has no translation to
 /// re-anchor them), so turning this joint a fraction of a step the right way cancels part
 /// of what its ancestors left, instead of adding to it. The nearest rounding wins ties.
-fn choose_rounding(
-    sc: &mut Scratch,
-    layout: &Layout,
-    pose: &PoseRef<'_>,
-    kids: &[u16],
-    r: &Rounding,
-) {
+fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Rounding) {
     let k = r.k;
     let (orig_r, orig_p, orig_s) = (sc.orig_rot[k], sc.orig_pos[k], sc.orig_scale[k]);
-    let (dec_p, dec_s) = (sc.dec_pos[k], sc.dec_scale[k]);
-    let own_p = (dec_p - orig_p).length();
+    let dp = sc.dec_pos[k] - orig_p;
+    let own_p = dp.dot(dp).sqrt();
     let kids = &kids[..kids.len().min(MAX_WEIGHED_KIDS)];
-    let mut targets = [Vec3::ZERO; MAX_WEIGHED_KIDS];
-    for (t, &ch) in targets.iter_mut().zip(kids) {
-        *t = orig_p + orig_r * (orig_s * pose.local[ch as usize - 1].translation);
+    // The children's bones in model space: a small turn ε of this node's orientation moves
+    // child i by ε × bone_i on top of the displacement `dp` this node already has.
+    let mut bones = [Vec3::ZERO; MAX_WEIGHED_KIDS];
+    for (b, &ch) in bones.iter_mut().zip(kids) {
+        *b = orig_r * (orig_s * pose.local[ch as usize - 1].translation);
     }
-    let cost = |x: [i32; 3]| -> f32 {
-        let m = r.parent * dequantise_rotation(r.idx, x, FINE_BITS);
-        let o = if m.dot(orig_r) < 0.0 { -orig_r } else { orig_r };
-        let mut worst = own_p
-            + 2.0 * crate::layout::VIRTUAL_VERTEX_M * (Vec4::from(m) - Vec4::from(o)).length();
-        for (t, &ch) in targets.iter().zip(kids) {
-            let p = dec_p + m * (dec_s * layout.nodes[ch as usize].default.translation);
-            worst = worst.max((p - *t).length());
-        }
-        worst
-    };
+    let bones = &bones[..kids.len()];
     let c = r.c;
-    let nearest = [sc.rot_res[c], sc.rot_res[c + 1], sc.rot_res[c + 2]];
-    let mut best = (
-        cost([sc.x_new[c], sc.x_new[c + 1], sc.x_new[c + 2]]),
-        nearest,
-    );
-    let floor = r.frac.map(|d| d.floor() as i32);
+    // `floor` without a library call: truncate, then step down for negative fractions.
+    let floor = r.frac.map(|d| {
+        let t = d as i32;
+        t - i32::from((t as f32) > d)
+    });
     let max = (1i32 << FINE_BITS) - 1;
-    for mask in 0..8 {
-        let res: [i32; 3] = std::array::from_fn(|a| floor[a] + ((mask >> a) & 1));
-        if res == nearest {
-            continue;
-        }
+    let grid = |res: [i32; 3]| -> Option<[i32; 3]> {
         let x: [i32; 3] =
             std::array::from_fn(|a| r.pred[a].wrapping_add(res[a].wrapping_mul(r.unit)));
-        if x.iter().any(|v| !(0..=max).contains(v)) {
+        ((0..=max).contains(&x[0]) && (0..=max).contains(&x[1]) && (0..=max).contains(&x[2]))
+            .then_some(x)
+    };
+    // The orientation error of a rounding as a rotation vector (model space):
+    // 2·vec(parent ⊗ q ⊗ orig⁻¹), linear in q. With every residual rounded down it is
+    // exact; rounding residual a up adds one unit of component a (and the matching change
+    // of the reconstructed one, ∂w/∂c = −c/w): one unit is a tiny turn, so the other
+    // combinations follow by superposition to within f32 rounding.
+    let points: [i32; 3] = match grid(floor) {
+        Some(x) => x,
+        None => return, // at the edge of the grid: keep the nearest rounding
+    };
+    if (0..3).any(|a| grid(std::array::from_fn(|b| floor[b] + i32::from(a == b))).is_none()) {
+        return;
+    }
+    let q0 = dequantise_rotation(r.idx, points, FINE_BITS).to_array();
+    let idx = r.idx as usize;
+    if q0[idx] < 1e-3 {
+        return;
+    }
+    let oc = orig_r.conjugate();
+    let cols: [Vec4; 4] = std::array::from_fn(|i| {
+        let mut e = [0.0f32; 4];
+        e[i] = 1.0;
+        Vec4::from(r.parent * Quat::from_array(e) * oc)
+    });
+    let full = cols
+        .iter()
+        .zip(q0)
+        .fold(Vec4::ZERO, |acc, (c, v)| acc + *c * v);
+    let sign = if full.w < 0.0 { -2.0 } else { 2.0 };
+    let e0 = full.truncate() * sign;
+    let kept: [usize; 3] = {
+        let mut k = [0usize; 3];
+        for (o, i) in (0..4).filter(|&i| i != idx).enumerate() {
+            k[o] = i;
+        }
+        k
+    };
+    let dc = r.unit as f32 * Layout::rot_step(FINE_BITS);
+    let steps: [Vec3; 3] = std::array::from_fn(|a| {
+        let i = kept[a];
+        (cols[i] - cols[idx] * (q0[i] / q0[idx])).truncate() * (sign * dc)
+    });
+    // Per child: its error with every residual rounded down, and what each one rounded up
+    // adds.
+    let mut kid0 = [Vec3::ZERO; MAX_WEIGHED_KIDS];
+    let mut kid_steps = [[Vec3::ZERO; 3]; MAX_WEIGHED_KIDS];
+    for (i, b) in bones.iter().enumerate() {
+        kid0[i] = dp + e0.cross(*b);
+        kid_steps[i] = steps.map(|s| s.cross(*b));
+    }
+    let (kid0, kid_steps) = (&kid0[..bones.len()], &kid_steps[..bones.len()]);
+    let cost = |res: [i32; 3]| -> f32 {
+        let mut e = e0;
+        for a in 0..3 {
+            if res[a] != floor[a] {
+                e += steps[a];
+            }
+        }
+        // Own virtual vertices: 3 cm × the turn (|Δq| ≈ |ε|/2, and the check's 2·3 cm·|Δq|).
+        let own = own_p + crate::layout::VIRTUAL_VERTEX_M * e.dot(e).sqrt();
+        let kid = kid0.iter().zip(kid_steps).fold(0.0f32, |m, (d0, ds)| {
+            let mut d = *d0;
+            for a in 0..3 {
+                if res[a] != floor[a] {
+                    d += ds[a];
+                }
+            }
+            m.max(d.dot(d))
+        });
+        own.max(kid.sqrt())
+    };
+    let nearest = [sc.rot_res[c], sc.rot_res[c + 1], sc.rot_res[c + 2]];
+    let mut best = (cost(nearest), nearest);
+    for mask in 0..8 {
+        let res: [i32; 3] = std::array::from_fn(|a| floor[a] + ((mask >> a) & 1));
+        if res == nearest || grid(res).is_none() {
             continue;
         }
-        let e = cost(x);
+        let e = cost(res);
         if e < best.0 {
             best = (e, res);
         }

@@ -49,6 +49,63 @@ fn error_bound_holds_on_every_test_bvh_at_30_and_60_hz() {
     }
 }
 
+/// Error diffusion (the encoder's choice of rounding down the chain) must leave smaller
+/// errors than rounding to the nearest unit, on real mocap, at the same precision and for
+/// about the same bytes.
+#[test]
+fn error_diffusion_lowers_the_error_at_the_same_precision() {
+    let asset = common::asset("bvh/cmu_02_01_walk.bvh", 0.0564);
+    let clip = &asset.clips[0];
+    let poses = rigstream_codec::sample_at_rate(&asset.skeleton, clip, 60.0).unwrap();
+    let channels = rigstream_codec::channels_from_clip(&asset.skeleton, clip);
+    let spec = LayoutSpec {
+        parents: asset.skeleton.parents(),
+        rest: asset.skeleton.rest_pose(),
+        channels: &channels,
+        world: Channels::NONE,
+        morph_defaults: &[],
+        physics: false,
+    };
+    // Margin 1: fine enough that neither run needs refinements, so only the rounding differs.
+    let layout = Arc::new(Layout::build_with_margin(&spec, Profile::Exact, 1.0).unwrap());
+    let run = |diffusion: bool| {
+        let mut enc = Encoder::new(layout.clone());
+        enc.set_error_diffusion(diffusion);
+        let mut frames = Vec::new();
+        for (tick, (local, _)) in poses.iter().enumerate() {
+            let mut bytes = Vec::new();
+            let pose = PoseRef {
+                world: Transform::IDENTITY,
+                local,
+                morph: &[],
+                physics: 0.0,
+            };
+            enc.encode(tick as u64, &pose, &mut bytes).unwrap();
+            frames.push((tick as u64, bytes));
+        }
+        assert_eq!(enc.refinements(), 0, "diffusion {diffusion}: refined");
+        let size: usize = frames.iter().map(|(_, f)| f.len()).sum();
+        let stream = rigstream_codec::StreamFile {
+            hz: 60.0,
+            joint_names: asset.skeleton.names().to_vec(),
+            morph_names: vec![],
+            layout: layout.clone(),
+            frames,
+        };
+        (measure(asset.skeleton.parents(), &poses, &stream), size)
+    };
+    let (nearest, nearest_bytes) = run(false);
+    let (diffused, diffused_bytes) = run(true);
+    assert!(
+        diffused < 0.8 * nearest,
+        "max error {diffused} m with diffusion, {nearest} m without"
+    );
+    assert!(
+        (diffused_bytes as f64) < 1.05 * nearest_bytes as f64,
+        "{diffused_bytes} bytes with diffusion, {nearest_bytes} without"
+    );
+}
+
 /// The largest distance of a rest-pose joint from the model origin.
 fn model_extent(asset: &rigstream_assets::Asset) -> f32 {
     let sk = &asset.skeleton;
