@@ -34,27 +34,32 @@ fn bench(c: &mut Criterion) {
             let stream =
                 encode_poses(&asset.skeleton, &channels, &poses, 60.0, profile, vec![]).unwrap();
             let layout: Arc<Layout> = stream.layout.clone();
-            c.bench_function(&format!("encode/{}/{tag}", profile.name()), |b| {
-                let mut enc = Encoder::new(layout.clone());
-                let mut buf = Vec::with_capacity(4096);
-                let mut tick = 0u64;
-                b.iter(|| {
-                    let (local, morph) = &poses[tick as usize % poses.len()];
-                    buf.clear();
-                    enc.encode(
-                        tick,
-                        &PoseRef {
-                            world: Transform::IDENTITY,
-                            local,
-                            morph,
-                            physics: 0.0,
-                        },
-                        &mut buf,
-                    )
-                    .unwrap();
-                    tick += 1;
+            // With error diffusion (the default) and with nearest rounding, same run.
+            for (suffix, diffusion) in [("", true), ("_nearest", false)] {
+                let name = format!("encode/{}{suffix}/{tag}", profile.name());
+                c.bench_function(&name, |b| {
+                    let mut enc = Encoder::new(layout.clone());
+                    enc.set_error_diffusion(diffusion);
+                    let mut buf = Vec::with_capacity(4096);
+                    let mut tick = 0u64;
+                    b.iter(|| {
+                        let (local, morph) = &poses[tick as usize % poses.len()];
+                        buf.clear();
+                        enc.encode(
+                            tick,
+                            &PoseRef {
+                                world: Transform::IDENTITY,
+                                local,
+                                morph,
+                                physics: 0.0,
+                            },
+                            &mut buf,
+                        )
+                        .unwrap();
+                        tick += 1;
+                    });
                 });
-            });
+            }
             c.bench_function(&format!("decode/{}/{tag}", profile.name()), |b| {
                 let mut dec = Decoder::new(layout.clone());
                 let mut pose = DecodedPose::new(&layout);

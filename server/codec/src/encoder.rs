@@ -183,13 +183,21 @@ impl Encoder {
         }
         self.check_pose(pose)?;
         self.scratch.refine.fill(false);
+        // Each pass re-quantises from the first node whose refinement changed: the nodes
+        // before it (and so everything they depend on) come out as in the last pass.
+        let mut from = 0;
         for pass in 0..=MAX_PASSES {
             if pass == MAX_PASSES {
                 self.scratch.refine.fill(true);
+                from = 0;
             }
-            self.quantise(pose)?;
-            if self.layout.profile == Profile::Raw || !self.mark_violations(pass) {
+            self.quantise(pose, from)?;
+            if self.layout.profile == Profile::Raw {
                 break;
+            }
+            match self.mark_violations(pass) {
+                Some(first) => from = first,
+                None => break,
             }
         }
         let layout = &*self.layout;
@@ -263,13 +271,15 @@ impl Encoder {
     /// vertices (estimated as `|Δp| + 2·3 cm·|Δq|`, which bounds them) exceed the bound:
     /// after the first pass only the node's own rotation (which removes its orientation
     /// error, usually enough), after later passes every rotation on the chain above it.
-    /// Returns whether any node exceeded the bound.
-    fn mark_violations(&mut self, pass: usize) -> bool {
+    /// Returns `None` when no node exceeded the bound, else the first node newly marked
+    /// (the node count when none was: only the last pass changes anything then).
+    fn mark_violations(&mut self, pass: usize) -> Option<usize> {
         let depth = if pass == 0 { 1 } else { usize::MAX };
         let layout = &*self.layout;
         let limit = layout.bound_m * CHECK_FRACTION;
         let sc = &mut self.scratch;
         let mut any = false;
+        let mut first = layout.nodes.len();
         for k in 0..layout.nodes.len() {
             let dp = (sc.dec_pos[k] - sc.orig_pos[k]).length();
             let (a, b) = (sc.dec_rot[k], sc.orig_rot[k]);
@@ -284,6 +294,7 @@ impl Encoder {
                     if node.channels.rotation && !sc.refine[j] {
                         sc.refine[j] = true;
                         self.refinements += 1;
+                        first = first.min(j);
                     }
                     marked += usize::from(node.channels.rotation);
                     if marked >= depth
@@ -296,7 +307,7 @@ impl Encoder {
                 }
             }
         }
-        any
+        any.then_some(first)
     }
 
     fn check_pose(&self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
@@ -314,14 +325,16 @@ impl Encoder {
         Ok(())
     }
 
-    /// Quantises `pose` into the scratch buffers, compensating each joint for the decoded
-    /// error of its parent; rotations marked in `refine` are sent exactly.
+    /// Quantises `pose` into the scratch buffers from node `from` on (the nodes before it,
+    /// and the morph and physics weights unless `from` is 0, keep the last pass's values),
+    /// compensating each joint for the decoded error of its parent; rotations marked in
+    /// `refine` are sent exactly.
     #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
-    fn quantise(&mut self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+    fn quantise(&mut self, pose: &PoseRef<'_>, from: usize) -> Result<(), CodecError> {
         let layout = &*self.layout;
         let raw = layout.profile == Profile::Raw;
         let sc = &mut self.scratch;
-        for (k, node) in layout.nodes.iter().enumerate() {
+        for (k, node) in layout.nodes.iter().enumerate().skip(from) {
             let local = if k == 0 {
                 &pose.world
             } else {
@@ -477,6 +490,9 @@ impl Encoder {
                 node.default.rotation
             };
             sc.dec_rot[k] = pr_d * dec_local_rot;
+        }
+        if from > 0 {
+            return Ok(());
         }
         let weights = pose
             .morph
