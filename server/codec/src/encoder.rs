@@ -566,8 +566,9 @@ fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Round
     let bones = &bones[..kids.len()];
     let c = r.c;
     // `floor` without a library call: truncate, then step down for negative fractions.
-    let floor = r.frac.map(|d| {
-        let t = d as i32;
+    // (`from_fn` rather than `map`: the array `map` was left out of line here.)
+    let floor: [i32; 3] = std::array::from_fn(|a| {
+        let (d, t) = (r.frac[a], r.frac[a] as i32);
         t - i32::from((t as f32) > d)
     });
     let max = (1i32 << FINE_BITS) - 1;
@@ -595,11 +596,15 @@ fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Round
         return;
     }
     let oc = orig_r.conjugate();
-    let cols: [Vec4; 4] = std::array::from_fn(|i| {
-        let mut e = [0.0f32; 4];
-        e[i] = 1.0;
-        Vec4::from(r.parent * Quat::from_array(e) * oc)
-    });
+    // parent ⊗ (unit basis quaternion i) is parent's components permuted with signs.
+    let [px, py, pz, pw] = r.parent.to_array();
+    let basis = [
+        Quat::from_xyzw(pw, pz, -py, -px),
+        Quat::from_xyzw(-pz, pw, px, -py),
+        Quat::from_xyzw(py, -px, pw, -pz),
+        r.parent,
+    ];
+    let cols: [Vec4; 4] = std::array::from_fn(|i| Vec4::from(basis[i] * oc));
     let full = cols
         .iter()
         .zip(q0)
@@ -618,50 +623,40 @@ fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Round
         let i = kept[a];
         (cols[i] - cols[idx] * (q0[i] / q0[idx])).truncate() * (sign * dc)
     });
-    // Per child: its error with every residual rounded down, and what each one rounded up
-    // adds.
-    let mut kid0 = [Vec3::ZERO; MAX_WEIGHED_KIDS];
-    let mut kid_steps = [[Vec3::ZERO; 3]; MAX_WEIGHED_KIDS];
-    for (i, b) in bones.iter().enumerate() {
-        kid0[i] = dp + e0.cross(*b);
-        kid_steps[i] = steps.map(|s| s.cross(*b));
-    }
-    let (kid0, kid_steps) = (&kid0[..bones.len()], &kid_steps[..bones.len()]);
-    let cost = |res: [i32; 3]| -> f32 {
-        let mut e = e0;
-        for a in 0..3 {
-            if res[a] != floor[a] {
-                e += steps[a];
-            }
-        }
-        // Own virtual vertices: 3 cm × the turn (|Δq| ≈ |ε|/2, and the check's 2·3 cm·|Δq|).
-        let own = own_p + crate::layout::VIRTUAL_VERTEX_M * e.dot(e).sqrt();
-        let kid = kid0.iter().zip(kid_steps).fold(0.0f32, |m, (d0, ds)| {
-            let mut d = *d0;
-            for a in 0..3 {
-                if res[a] != floor[a] {
-                    d += ds[a];
-                }
-            }
-            m.max(d.dot(d))
-        });
-        own.max(kid.sqrt())
-    };
-    let nearest = [sc.rot_res[c], sc.rot_res[c + 1], sc.rot_res[c + 2]];
-    let mut best = (cost(nearest), nearest);
-    for mask in 0..8 {
-        let res: [i32; 3] = std::array::from_fn(|a| floor[a] + ((mask >> a) & 1));
-        if res == nearest || grid(res).is_none() {
-            continue;
-        }
-        let e = cost(res);
-        if e < best.0 {
-            best = (e, res);
+    // Every combination (bit a of `mask`: residual a rounded up), built by doubling, with
+    // no branches: the orientation error, then each child's squared position error.
+    let mut turns = [e0; 8];
+    for (a, step) in steps.iter().enumerate() {
+        let b = 1 << a;
+        for m in 0..b {
+            turns[m + b] = turns[m] + *step;
         }
     }
-    for a in 0..3 {
-        sc.rot_res[c + a] = best.1[a];
-        sc.x_new[c + a] = r.pred[a].wrapping_add(best.1[a].wrapping_mul(r.unit));
+    // Squared worst errors (the square is monotone, so the order is the same).
+    let mut cost: [f32; 8] = std::array::from_fn(|m| {
+        let own = own_p + crate::layout::VIRTUAL_VERTEX_M * turns[m].dot(turns[m]).sqrt();
+        own * own
+    });
+    for b in bones {
+        for (w, e) in cost.iter_mut().zip(&turns) {
+            let d = dp + e.cross(*b);
+            *w = w.max(d.dot(d));
+        }
+    }
+    // The four corner points are on the grid, so every combination is.
+    let nearest: usize = (0..3)
+        .map(|a| usize::from(sc.rot_res[c + a] != floor[a]) << a)
+        .sum();
+    let mut best = nearest;
+    for (m, &e) in cost.iter().enumerate() {
+        if e < cost[best] {
+            best = m;
+        }
+    }
+    for (a, f) in floor.iter().enumerate() {
+        let res = f + ((best as i32 >> a) & 1);
+        sc.rot_res[c + a] = res;
+        sc.x_new[c + a] = r.pred[a].wrapping_add(res.wrapping_mul(r.unit));
     }
 }
 
