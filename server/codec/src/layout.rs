@@ -230,9 +230,10 @@ impl Layout {
     /// decoded pose.
     ///
     /// The model: with error compensation each coded rotation contributes its own angle
-    /// error `δ_k` times the distance to the vertices it moves (its reach `R_k`: the longest
-    /// model-space chain of bones to a descendant not re-anchored by a coded rotation *and*
-    /// translation, plus 3 cm); each coded translation contributes its own rounding. The
+    /// error `δ_k` times the distance to the vertices it turns (its reach `R_k`: the longest
+    /// bone to a child, extended through children that inherit the orientation because
+    /// their rotation is not coded, at least 3 cm; beyond a re-oriented child the error is
+    /// only a displacement carried down); each coded translation contributes its own rounding. The
     /// contributions of different joints are independent, so they add in quadrature: each
     /// gets `share = margin · bound / √n_k`, `n_k` the most contributions a vertex below `k`
     /// has, and `δ_k = share / R_k`. A rotation gets `⌈log2(√2 / (δ_k / 2))⌉` bits per
