@@ -133,9 +133,10 @@ impl Encoder {
     }
 
     /// Turns error diffusion (on by default) on or off: off, every residual is rounded to
-    /// the nearest unit, which encodes about twice as fast but leaves larger errors, so the
-    /// encoder refines more often at the profile's precision and the stream grows
-    /// (`docs/wire-format.md` §3). Decoders are not affected either way.
+    /// the nearest unit, which skips the rounding search but leaves larger errors, so the
+    /// encoder refines more often at the profile's precision: the stream grows and less
+    /// time is saved than the search costs (`docs/wire-format.md` §3, `docs/benchmarks.md`).
+    /// Decoders are not affected either way.
     pub fn set_error_diffusion(&mut self, on: bool) {
         self.diffusion = on;
     }
