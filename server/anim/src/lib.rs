@@ -21,6 +21,8 @@
 //! - [`palette`]: skinning matrices and dual quaternions.
 //! - [`pose_soa`]: poses as planes, and sampling, blending and FK a vector of joints at a
 //!   time (the fast path for many characters; same bits as the per-joint jobs).
+//! - [`model_soa`]: FK from planes and skinning palettes as `Mat4`s (the fast path's last
+//!   two stages).
 //! - [`mesh`]: mesh primitives, influences, morph targets.
 //! - [`morph`]: applying morph targets.
 //! - [`skinning`]: CPU skinning reference.
@@ -34,6 +36,7 @@ mod error;
 mod isa;
 pub mod local_to_model;
 pub mod mesh;
+pub mod model_soa;
 pub mod morph;
 pub mod palette;
 pub mod pose_soa;
@@ -49,9 +52,10 @@ pub use error::AnimError;
 pub use glam;
 pub use local_to_model::local_to_model;
 pub use mesh::{Influences, MAX_INFLUENCES, MeshPrimitive, MorphTarget};
+pub use model_soa::{local_to_model_soa, skinning_palette_mat4};
 pub use morph::apply_morph_targets;
 pub use palette::{DualQuat, dual_quat_palette, rows_3x4, skinning_palette};
-pub use pose_soa::{PoseSoa, blend_soa, lerp_soa, local_to_model_soa, sample_clip_soa};
+pub use pose_soa::{PoseSoa, blend_soa, lerp_soa, sample_clip_soa};
 pub use sampling::{
     LoopMode, Playhead, PlayheadStep, SamplingCursor, sample_clip, sample_clip_masked,
 };

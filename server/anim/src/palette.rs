@@ -103,7 +103,7 @@ pub fn dual_quat_palette(
     Ok(())
 }
 
-fn validate(skin: &Skin, model_len: usize, out_len: usize) -> Result<(), AnimError> {
+pub(crate) fn validate(skin: &Skin, model_len: usize, out_len: usize) -> Result<(), AnimError> {
     if out_len != skin.joints.len() || skin.inverse_bind.len() != skin.joints.len() {
         return Err(AnimError::LengthMismatch {
             what: "palette output",

@@ -1,6 +1,6 @@
 //! Local poses as planes (structure of arrays) and the jobs that run on them a vector of
 //! joints at a time: sampling ([`sample_clip_soa`]), blending ([`blend_soa`]) and forward
-//! kinematics ([`local_to_model_soa`]).
+//! kinematics ([`crate::local_to_model_soa`], in [`crate::model_soa`]).
 //!
 //! A [`PoseSoa`] holds ten planes — translation x, y, z, rotation x, y, z, w, scale x, y, z —
 //! of one float per joint, each padded to [`LANES`]. The jobs' inner loops are plain lane
@@ -11,15 +11,14 @@
 // Lane loops index several parallel arrays by lane on purpose: that is what vectorises.
 #![allow(clippy::needless_range_loop)]
 
-use glam::{Affine3A, Quat, Vec3};
+use glam::{Quat, Vec3};
 
 use crate::blending::BLEND_THRESHOLD;
-use crate::columns::Columns;
 use crate::dense_keys::{LANES, normalize_lanes};
 use crate::error::check;
 use crate::isa::isa_dispatch;
 use crate::sampling::{JointValue, joint_keys, joint_values, shared_span, validate_tracks};
-use crate::{AnimError, Clip, NO_PARENT, SamplingCursor, Skeleton, Transform};
+use crate::{AnimError, Clip, SamplingCursor, Skeleton, Transform};
 
 /// Plane indices.
 const TX: usize = 0;
@@ -122,6 +121,12 @@ impl PoseSoa {
             *o = self.get(j);
         }
         Ok(())
+    }
+
+    /// Padded lane count of each plane.
+    #[inline]
+    pub(crate) fn width(&self) -> usize {
+        self.width
     }
 
     #[inline]
@@ -384,51 +389,11 @@ isa_dispatch! {
     }
 }
 
-/// [`crate::local_to_model`] from planes.
-///
-/// # Errors
-/// [`AnimError::LengthMismatch`] when `local` or `out` does not have one entry per joint.
-pub fn local_to_model_soa(
-    skeleton: &Skeleton,
-    local: &PoseSoa,
-    root: &Affine3A,
-    out: &mut [Affine3A],
-) -> Result<(), AnimError> {
-    let n = skeleton.joint_count();
-    check("local pose planes", n, local.joints)?;
-    check("model output", n, out.len())?;
-    fk_planes(skeleton.parents(), local, root, out);
-    Ok(())
-}
-
-isa_dispatch! {
-    fn fk_planes(parents: &[u16], local: &PoseSoa, root: &Affine3A, out: &mut [Affine3A]) {
-        let n = parents.len();
-        let root = Columns::from_affine(root);
-        for c in 0..local.width / LANES {
-            let m = local_matrices(local, c);
-            for l in 0..LANES.min(n - c * LANES) {
-                let j = c * LANES + l;
-                let col = |i: usize| [m[3 * i][l], m[3 * i + 1][l], m[3 * i + 2][l]];
-                let local = Columns::from_cols(col(0), col(1), col(2), col(3));
-                let p = parents[j];
-                // Parents precede children, so out[p] is ready (this chunk's too).
-                let parent = if p == NO_PARENT {
-                    root
-                } else {
-                    Columns::from_affine(&out[p as usize])
-                };
-                out[j] = parent.mul(&local).to_affine();
-            }
-        }
-}
-}
-
 /// The local matrices (`T · R · S`, as `glam`'s `Affine3A::from_scale_rotation_translation`)
 /// of chunk `c`'s joints: nine planes of the 3×3 part, column by column, then the
 /// translation.
 #[inline(always)]
-fn local_matrices(local: &PoseSoa, c: usize) -> [[f32; LANES]; 12] {
+pub(crate) fn local_matrices(local: &PoseSoa, c: usize) -> [[f32; LANES]; 12] {
     let w = local.width;
     let v: [[f32; LANES]; PLANES] = std::array::from_fn(|p| arr(&local.data, p * w + c * LANES));
     let mut m = [[0.0f32; LANES]; 12];
@@ -458,7 +423,11 @@ fn local_matrices(local: &PoseSoa, c: usize) -> [[f32; LANES]; 12] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{BlendLayer, Interpolation, Track, blend_poses, local_to_model, sample_clip};
+    use crate::{
+        BlendLayer, Interpolation, NO_PARENT, Track, blend_poses, local_to_model,
+        local_to_model_soa, sample_clip,
+    };
+    use glam::Affine3A;
 
     /// A small deterministic generator (tests only).
     struct Lcg(u64);
@@ -626,7 +595,7 @@ mod tests {
         let mut soa_scratch = vec![0.0; n.div_ceil(LANES) * LANES];
         let mut blended = vec![Transform::IDENTITY; n];
         let mut blended_soa = PoseSoa::new(n);
-        let (mut m1, mut m2) = (vec![Affine3A::IDENTITY; n], vec![Affine3A::IDENTITY; n]);
+        let (mut m1, mut m2) = (vec![Affine3A::IDENTITY; n], vec![glam::Mat4::IDENTITY; n]);
         let root = Affine3A::from_rotation_translation(Quat::from_rotation_y(0.3), Vec3::X);
         let mut out = vec![Transform::IDENTITY; n];
         for step in 0..400 {
@@ -667,6 +636,7 @@ mod tests {
             assert_eq!(bits(&blended), bits(&out), "blend at {t}");
             local_to_model(&sk, &blended, &root, &mut m1).unwrap();
             local_to_model_soa(&sk, &blended_soa, &root, &mut m2).unwrap();
+            let m1: Vec<glam::Mat4> = m1.iter().map(|m| glam::Mat4::from(*m)).collect();
             assert_eq!(m1, m2, "fk at {t}");
         }
     }
@@ -724,7 +694,7 @@ mod tests {
         assert!(sample_clip_soa(&c, &sk, 0.1, &mut wrong, &rest, &mut out).is_err());
         assert!(blend_soa(&[(&out, 1.0)], &rest, &mut [0.0; 3], &mut small).is_err());
         assert!(blend_soa(&[(&out, 1.0)], &rest, &mut [0.0; 3], &mut out.clone()).is_err());
-        let mut m = vec![Affine3A::IDENTITY; 4];
+        let mut m = vec![glam::Mat4::IDENTITY; 4];
         assert!(local_to_model_soa(&sk, &out, &Affine3A::IDENTITY, &mut m).is_err());
     }
 

@@ -18,6 +18,8 @@ pub const NO_PARENT: u16 = u16::MAX;
 pub struct Skeleton {
     names: Vec<String>,
     parents: Vec<u16>,
+    /// The order forward kinematics visits joints in (see `model_soa::fk_order`).
+    fk_order: Vec<u16>,
     rest: Vec<Transform>,
     morph_slots: Vec<MorphSlot>,
     morph_weight_count: usize,
@@ -76,6 +78,7 @@ impl Skeleton {
         }
         Ok(Self {
             names,
+            fk_order: crate::model_soa::fk_order(&parents),
             parents,
             rest,
             morph_slots: Vec::new(),
@@ -132,6 +135,13 @@ impl Skeleton {
     #[inline]
     pub fn parents(&self) -> &[u16] {
         &self.parents
+    }
+
+    /// Every joint once, in the order the plane FK visits them: parents first, windows of
+    /// joints in index order, by depth within a window.
+    #[inline]
+    pub(crate) fn fk_order(&self) -> &[u16] {
+        &self.fk_order
     }
 
     /// The parent of one joint, or `None` for a root.

@@ -15,11 +15,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use criterion::{Criterion, Throughput};
-use rigstream_anim::glam::{Affine3A, Quat, Vec3};
+use rigstream_anim::glam::{Affine3A, Mat4, Quat, Vec3};
 use rigstream_anim::{
     BlendLayer, Clip, DualQuat, Interpolation, PoseSoa, SamplingCursor, Skeleton, Skin, Track,
     Transform, blend_poses, blend_soa, dual_quat_palette, local_to_model, local_to_model_soa,
     sample_clip, sample_clip_soa, skin_dual_quat, skin_linear, skinning_palette,
+    skinning_palette_mat4,
 };
 use rigstream_assets::{Limits, import_file};
 
@@ -127,8 +128,8 @@ struct Character {
     poses: Vec<PoseSoa>,
     blended: PoseSoa,
     scratch: Vec<f32>,
-    model: Vec<Affine3A>,
-    palette: Vec<Affine3A>,
+    model: Vec<Mat4>,
+    palette: Vec<Mat4>,
     time: f32,
 }
 
@@ -140,8 +141,8 @@ impl Character {
             poses: vec![rig.rest.clone(); 3],
             blended: rig.rest.clone(),
             scratch: vec![0.0; n.div_ceil(8) * 8],
-            model: vec![Affine3A::IDENTITY; n],
-            palette: vec![Affine3A::IDENTITY; n],
+            model: vec![Mat4::IDENTITY; n],
+            palette: vec![Mat4::IDENTITY; n],
             time: 0.0,
         }
     }
@@ -174,7 +175,7 @@ impl Character {
             &mut self.model,
         )
         .unwrap();
-        skinning_palette(&rig.skin, &self.model, &mut self.palette).unwrap();
+        skinning_palette_mat4(&rig.skin, &self.model, &mut self.palette).unwrap();
         black_box(&self.palette);
     }
 }
