@@ -227,6 +227,7 @@ impl DenseKeys {
         out
     }
 
+    #[inline(always)]
     fn groups(&self) -> [(Option<&Group>, usize, usize); 3] {
         [
             (self.translation.as_ref(), 0, 3),
@@ -246,6 +247,40 @@ impl DenseKeys {
     /// joints' transforms), except those whose `mask` weight is 0.
     pub fn sample_joints(&self, k: usize, s: f32, mask: Option<&[f32]>, out: &mut [Transform]) {
         sample_joints(self, k, s, mask, out);
+    }
+
+    /// Whether the clip stores keys for chunk `c` (joints `c·LANES..`) of group `g`
+    /// (0 translation, 1 rotation, 2 scale).
+    #[inline(always)]
+    pub fn stores(&self, g: usize, c: usize) -> bool {
+        self.groups()[g].0.is_some_and(|grp| grp.slot[c].is_some())
+    }
+
+    /// Group `g` (as [`DenseKeys::stores`]) of chunk `c` sampled at keys `k`/`k + 1`,
+    /// fraction `s`, with `rest`'s values in the lanes the clip does not animate: what
+    /// [`DenseKeys::sample_planes`] writes there. `rest` when the clip stores nothing for the
+    /// chunk. Translation and scale use the first three planes.
+    #[inline(always)]
+    pub fn sample_chunk(
+        &self,
+        g: usize,
+        c: usize,
+        k: usize,
+        s: f32,
+        rest: &[[f32; LANES]; 4],
+    ) -> [[f32; LANES]; 4] {
+        let (group, _, planes) = self.groups()[g];
+        let Some(grp) = group else { return *rest };
+        let Some(i) = grp.slot[c] else { return *rest };
+        let v = self.chunk(grp, planes, k, s, i as usize);
+        let animated = lanes_bool(&grp.animated[c * LANES..(c + 1) * LANES]);
+        let mut out = *rest;
+        for p in 0..planes {
+            for l in 0..LANES {
+                out[p][l] = if animated[l] { v[p][l] } else { rest[p][l] };
+            }
+        }
+        out
     }
 
     /// Whether the clip has translation, rotation and scale tracks.

@@ -23,6 +23,8 @@
 //!   time (the fast path for many characters; same bits as the per-joint jobs).
 //! - [`model_soa`]: FK from planes and skinning palettes as `Mat4`s (the fast path's last
 //!   two stages).
+//! - [`sample_blend`]: sampling and blending several clips in one pass over the planes
+//!   (the fast path's first stage).
 //! - [`mesh`]: mesh primitives, influences, morph targets.
 //! - [`morph`]: applying morph targets.
 //! - [`skinning`]: CPU skinning reference.
@@ -40,6 +42,7 @@ pub mod model_soa;
 pub mod morph;
 pub mod palette;
 pub mod pose_soa;
+pub mod sample_blend;
 pub mod sampling;
 pub mod skeleton;
 pub mod skinning;
@@ -56,6 +59,7 @@ pub use model_soa::{local_to_model_soa, skinning_palette_mat4};
 pub use morph::apply_morph_targets;
 pub use palette::{DualQuat, dual_quat_palette, rows_3x4, skinning_palette};
 pub use pose_soa::{PoseSoa, blend_soa, lerp_soa, sample_clip_soa};
+pub use sample_blend::{ClipLayer, SampleBlendScratch, sample_blend_soa};
 pub use sampling::{
     LoopMode, Playhead, PlayheadStep, SamplingCursor, sample_clip, sample_clip_masked,
 };

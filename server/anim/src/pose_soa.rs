@@ -21,10 +21,10 @@ use crate::sampling::{JointValue, joint_keys, joint_values, shared_span, validat
 use crate::{AnimError, Clip, SamplingCursor, Skeleton, Transform};
 
 /// Plane indices.
-const TX: usize = 0;
-const QX: usize = 3;
-const SX: usize = 7;
-const PLANES: usize = 10;
+pub(crate) const TX: usize = 0;
+pub(crate) const QX: usize = 3;
+pub(crate) const SX: usize = 7;
+pub(crate) const PLANES: usize = 10;
 
 /// A local pose as ten padded planes (see the module docs).
 #[derive(Debug, Clone, PartialEq)]
@@ -129,6 +129,18 @@ impl PoseSoa {
         self.width
     }
 
+    /// The ten planes, one after another.
+    #[inline]
+    pub(crate) fn data(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// The ten planes, one after another.
+    #[inline]
+    pub(crate) fn data_mut(&mut self) -> &mut [f32] {
+        &mut self.data
+    }
+
     #[inline]
     fn plane_mut(&mut self, p: usize) -> &mut [f32] {
         &mut self.data[p * self.width..(p + 1) * self.width]
@@ -230,15 +242,31 @@ isa_dispatch! {
         out.fill(0.0);
         acc.fill(0.0);
         for (pose, weight) in layers {
-            let wt = if weight.is_finite() { weight.max(0.0) } else { 0.0 };
-            if wt == 0.0 {
-                continue;
-            }
-            for c in 0..w / LANES {
-                accumulate_chunk(out, acc, &pose.data, w, c * LANES, &[wt; LANES], &[true; LANES]);
-            }
+            accumulate_planes(out, acc, &pose.data, w, *weight);
         }
         // Rest fills in where the weight is short; then normalise.
+        finish_lanes(out, acc, rest, w);
+    }
+}
+
+isa_dispatch! {
+    /// One layer of [`blend_planes`]: `out += pose · weight` (rotations in the accumulated
+    /// hemisphere), `acc += weight`; nothing for a weight that is not positive and finite.
+    pub(crate) fn accumulate_planes(out: &mut [f32], acc: &mut [f32], pose: &[f32], w: usize, weight: f32) {
+        let wt = if weight.is_finite() { weight.max(0.0) } else { 0.0 };
+        if wt == 0.0 {
+            return;
+        }
+        for c in 0..w / LANES {
+            accumulate_chunk(out, acc, pose, w, c * LANES, &[wt; LANES], &[true; LANES]);
+        }
+    }
+}
+
+isa_dispatch! {
+    /// The end of [`blend_planes`]: rest fills in where the weight is short, then the
+    /// weighted sums are divided by the weight and rotations normalised.
+    pub(crate) fn finish_planes(out: &mut [f32], acc: &mut [f32], rest: &[f32], w: usize) {
         finish_lanes(out, acc, rest, w);
     }
 }
@@ -255,7 +283,7 @@ fn store_rotation(o: &mut [f32], w: usize, base: usize, q: &[[f32; LANES]; 4]) {
 }
 
 #[inline(always)]
-fn arr(d: &[f32], i: usize) -> [f32; LANES] {
+pub(crate) fn arr(d: &[f32], i: usize) -> [f32; LANES] {
     d[i..i + LANES]
         .try_into()
         .expect("planes are padded to LANES")
@@ -421,7 +449,7 @@ pub(crate) fn local_matrices(local: &PoseSoa, c: usize) -> [[f32; LANES]; 12] {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::{
         BlendLayer, Interpolation, NO_PARENT, Track, blend_poses, local_to_model,
@@ -430,16 +458,16 @@ mod tests {
     use glam::Affine3A;
 
     /// A small deterministic generator (tests only).
-    struct Lcg(u64);
+    pub(crate) struct Lcg(pub(crate) u64);
     impl Lcg {
-        fn next(&mut self) -> f32 {
+        pub(crate) fn next(&mut self) -> f32 {
             self.0 = self
                 .0
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         }
-        fn quat(&mut self, spread: f32) -> Quat {
+        pub(crate) fn quat(&mut self, spread: f32) -> Quat {
             Quat::from_euler(
                 glam::EulerRot::XYZ,
                 self.next() * spread,
@@ -449,7 +477,7 @@ mod tests {
         }
     }
 
-    fn skeleton(n: usize, rng: &mut Lcg) -> Skeleton {
+    pub(crate) fn skeleton(n: usize, rng: &mut Lcg) -> Skeleton {
         Skeleton::new(
             (0..n).map(|i| format!("j{i}")).collect(),
             (0..n)
@@ -468,12 +496,18 @@ mod tests {
 
     /// Rotation tracks on most joints (mostly small steps, a few wide ones that need slerp),
     /// a root translation and a scale track; `times` shared or per track.
-    fn clip(n: usize, keys: usize, uniform: bool, rng: &mut Lcg) -> Clip {
+    pub(crate) fn clip(n: usize, keys: usize, uniform: bool, rng: &mut Lcg) -> Clip {
         clip_with(n, keys, uniform, false, rng)
     }
 
     /// `shared`: irregular key times, but the same on every track.
-    fn clip_with(n: usize, keys: usize, uniform: bool, shared: bool, rng: &mut Lcg) -> Clip {
+    pub(crate) fn clip_with(
+        n: usize,
+        keys: usize,
+        uniform: bool,
+        shared: bool,
+        rng: &mut Lcg,
+    ) -> Clip {
         let times = |off: f32| -> Vec<f32> {
             (0..keys)
                 .map(|k| {
@@ -541,7 +575,7 @@ mod tests {
         Clip::new("c".into(), tra, rot, sca, vec![], n, 0).unwrap()
     }
 
-    fn bits(p: &[Transform]) -> Vec<u32> {
+    pub(crate) fn bits(p: &[Transform]) -> Vec<u32> {
         p.iter()
             .flat_map(|t| {
                 t.translation

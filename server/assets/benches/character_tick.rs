@@ -17,10 +17,10 @@ use std::time::Instant;
 use criterion::{Criterion, Throughput};
 use rigstream_anim::glam::{Affine3A, Mat4, Quat, Vec3};
 use rigstream_anim::{
-    BlendLayer, Clip, DualQuat, Interpolation, PoseSoa, SamplingCursor, Skeleton, Skin, Track,
-    Transform, blend_poses, blend_soa, dual_quat_palette, local_to_model, local_to_model_soa,
-    sample_clip, sample_clip_soa, skin_dual_quat, skin_linear, skinning_palette,
-    skinning_palette_mat4,
+    BlendLayer, Clip, ClipLayer, DualQuat, Interpolation, PoseSoa, SampleBlendScratch,
+    SamplingCursor, Skeleton, Skin, Track, Transform, blend_poses, blend_soa, dual_quat_palette,
+    local_to_model, local_to_model_soa, sample_blend_soa, sample_clip, sample_clip_soa,
+    skin_dual_quat, skin_linear, skinning_palette, skinning_palette_mat4,
 };
 use rigstream_assets::{Limits, import_file};
 
@@ -124,23 +124,29 @@ fn rig(extra: usize) -> Rig {
 
 /// One character's state on the plane (structure-of-arrays) path: the core's fast jobs.
 struct Character {
+    /// Sample and blend in one pass (`sample_blend_soa`), or one pose per clip
+    /// (`sample_clip_soa`, then `blend_soa`).
+    fused: bool,
     cursors: Vec<SamplingCursor>,
     poses: Vec<PoseSoa>,
+    weights: Vec<f32>,
     blended: PoseSoa,
-    scratch: Vec<f32>,
+    scratch: SampleBlendScratch,
     model: Vec<Mat4>,
     palette: Vec<Mat4>,
     time: f32,
 }
 
 impl Character {
-    fn new(rig: &Rig) -> Self {
+    fn new(rig: &Rig, fused: bool) -> Self {
         let n = rig.skeleton.joint_count();
         Self {
+            fused,
             cursors: rig.clips.iter().map(SamplingCursor::new).collect(),
             poses: vec![rig.rest.clone(); 3],
+            weights: vec![0.0; n.div_ceil(8) * 8],
             blended: rig.rest.clone(),
-            scratch: vec![0.0; n.div_ceil(8) * 8],
+            scratch: SampleBlendScratch::new(n),
             model: vec![Mat4::IDENTITY; n],
             palette: vec![Mat4::IDENTITY; n],
             time: 0.0,
@@ -149,25 +155,36 @@ impl Character {
 
     fn tick(&mut self, rig: &Rig) {
         self.time += DT;
-        for k in 0..3 {
-            let clip = &rig.clips[k];
-            let t = self.time % clip.duration();
-            sample_clip_soa(
-                clip,
+        let layers: [ClipLayer; 3] = std::array::from_fn(|k| ClipLayer {
+            clip: &rig.clips[k],
+            time: self.time % rig.clips[k].duration(),
+            weight: WEIGHTS[k],
+        });
+        if self.fused {
+            sample_blend_soa(
                 &rig.skeleton,
-                t,
-                &mut self.cursors[k],
+                &layers,
+                &mut self.cursors,
                 &rig.rest,
-                &mut self.poses[k],
+                &mut self.scratch,
+                &mut self.blended,
             )
             .unwrap();
+        } else {
+            for (k, l) in layers.iter().enumerate() {
+                sample_clip_soa(
+                    l.clip,
+                    &rig.skeleton,
+                    l.time,
+                    &mut self.cursors[k],
+                    &rig.rest,
+                    &mut self.poses[k],
+                )
+                .unwrap();
+            }
+            let blend: [(&PoseSoa, f32); 3] = std::array::from_fn(|k| (&self.poses[k], WEIGHTS[k]));
+            blend_soa(&blend, &rig.rest, &mut self.weights, &mut self.blended).unwrap();
         }
-        let layers = [
-            (&self.poses[0], WEIGHTS[0]),
-            (&self.poses[1], WEIGHTS[1]),
-            (&self.poses[2], WEIGHTS[2]),
-        ];
-        blend_soa(&layers, &rig.rest, &mut self.scratch, &mut self.blended).unwrap();
         local_to_model_soa(
             &rig.skeleton,
             &self.blended,
@@ -247,7 +264,7 @@ impl PerJointCharacter {
 
 /// Best of 5 runs of 200k ticks, for the plane path and the per-joint path interleaved.
 fn ticks_per_second(rig: &Rig) -> (f64, f64) {
-    let mut ch = Character::new(rig);
+    let mut ch = Character::new(rig, true);
     let mut pj = PerJointCharacter::new(rig);
     let (mut best, mut best_pj) = (0.0f64, 0.0f64);
     let n = 200_000;
@@ -273,15 +290,115 @@ fn main() {
         let mut g = c.benchmark_group("character_tick");
         g.throughput(Throughput::Elements(1));
         for (name, rig) in &rigs {
-            let mut ch = Character::new(rig);
+            let mut ch = Character::new(rig, true);
             g.bench_function(format!("{name}_3clips_blend_fk_palette"), |b| {
                 b.iter(|| ch.tick(rig))
             });
+            let mut st = Character::new(rig, false);
+            g.bench_function(
+                format!("{name}_3clips_blend_fk_palette_plane_stages"),
+                |b| b.iter(|| st.tick(rig)),
+            );
             let mut pj = PerJointCharacter::new(rig);
             g.bench_function(format!("{name}_3clips_blend_fk_palette_per_joint"), |b| {
                 b.iter(|| pj.tick(rig))
             });
         }
+        g.finish();
+    }
+    // The fast path's stages alone, on the 65-joint rig.
+    {
+        let rig = &rigs[1].1;
+        let mut g = c.benchmark_group("character_stage_cmu65");
+        g.throughput(Throughput::Elements(1));
+        let mut ch = Character::new(rig, true);
+        ch.tick(rig);
+        g.bench_function("sample_blend", |b| {
+            b.iter(|| {
+                ch.time += DT;
+                let layers: [ClipLayer; 3] = std::array::from_fn(|k| ClipLayer {
+                    clip: &rig.clips[k],
+                    time: ch.time % rig.clips[k].duration(),
+                    weight: WEIGHTS[k],
+                });
+                sample_blend_soa(
+                    &rig.skeleton,
+                    &layers,
+                    &mut ch.cursors,
+                    &rig.rest,
+                    &mut ch.scratch,
+                    &mut ch.blended,
+                )
+                .unwrap();
+                black_box(&ch.blended);
+            })
+        });
+        let mut st = Character::new(rig, false);
+        st.tick(rig);
+        g.bench_function("sample_clip_soa_x3", |b| {
+            b.iter(|| {
+                st.time += DT;
+                for k in 0..3 {
+                    let clip = &rig.clips[k];
+                    sample_clip_soa(
+                        clip,
+                        &rig.skeleton,
+                        st.time % clip.duration(),
+                        &mut st.cursors[k],
+                        &rig.rest,
+                        &mut st.poses[k],
+                    )
+                    .unwrap();
+                }
+                black_box(&st.poses);
+            })
+        });
+        g.bench_function("blend_soa", |b| {
+            b.iter(|| {
+                let blend: [(&PoseSoa, f32); 3] =
+                    std::array::from_fn(|k| (&st.poses[k], WEIGHTS[k]));
+                blend_soa(&blend, &rig.rest, &mut st.weights, &mut st.blended).unwrap();
+                black_box(&st.blended);
+            })
+        });
+        let t0 = ch.time;
+        g.bench_function("sample_blend_same_time", |b| {
+            b.iter(|| {
+                let layers: [ClipLayer; 3] = std::array::from_fn(|k| ClipLayer {
+                    clip: &rig.clips[k],
+                    time: t0 % rig.clips[k].duration(),
+                    weight: WEIGHTS[k],
+                });
+                sample_blend_soa(
+                    &rig.skeleton,
+                    &layers,
+                    &mut ch.cursors,
+                    &rig.rest,
+                    &mut ch.scratch,
+                    &mut ch.blended,
+                )
+                .unwrap();
+                black_box(&ch.blended);
+            })
+        });
+        g.bench_function("local_to_model", |b| {
+            b.iter(|| {
+                local_to_model_soa(
+                    &rig.skeleton,
+                    black_box(&ch.blended),
+                    &Affine3A::IDENTITY,
+                    &mut ch.model,
+                )
+                .unwrap();
+                black_box(&ch.model);
+            })
+        });
+        g.bench_function("palette", |b| {
+            b.iter(|| {
+                skinning_palette_mat4(&rig.skin, black_box(&ch.model), &mut ch.palette).unwrap();
+                black_box(&ch.palette);
+            })
+        });
         g.finish();
     }
     // Skinning on the CesiumMan mesh (3,273 vertices, 4 weights), posed mid-walk.
