@@ -475,9 +475,9 @@ mod tests {
                 ..
             })
         ));
-        let other = clip(12, 10, false, &mut rng);
-        let mut wrong = vec![SamplingCursor::new(&other)];
-        wrong[0].reset();
+        let other = Clip::new("e".into(), vec![], vec![], vec![], vec![], 12, 0).unwrap();
+        let mut wrong = [SamplingCursor::new(&other)];
+        assert!(sample_blend_soa(&sk, &layers, &mut wrong, &rest, &mut scratch, &mut out).is_err());
         let mut small = PoseSoa::new(11);
         let mut cur = vec![SamplingCursor::new(&c)];
         assert!(sample_blend_soa(&sk, &layers, &mut cur, &rest, &mut scratch, &mut small).is_err());
