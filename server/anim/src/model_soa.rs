@@ -40,7 +40,7 @@ pub fn local_to_model_soa(
     check("local pose planes", n, local.joint_count())?;
     check("model output", n, out.len())?;
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if crate::isa::allowed(crate::isa::Isa::Avx2) && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: `x86::fk` only needs the CPU to support AVX2, checked on this line.
         #[allow(unsafe_code)]
         unsafe {
@@ -66,7 +66,7 @@ pub fn skinning_palette_mat4(
 ) -> Result<(), AnimError> {
     crate::palette::validate(skin, model.len(), out.len())?;
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if crate::isa::allowed(crate::isa::Isa::Avx2) && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: `x86::palette` only needs the CPU to support AVX2, checked on this line.
         #[allow(unsafe_code)]
         unsafe {
@@ -80,7 +80,7 @@ pub fn skinning_palette_mat4(
 
 /// Joints per FK window: [`local_to_model_soa`] computes the local matrices of this many
 /// joints at a time (on the stack), then combines them in [`fk_order`].
-const FK_WINDOW: usize = 16 * LANES;
+const FK_WINDOW: usize = 128;
 
 /// The order [`local_to_model_soa`] visits joints in: window by window ([`FK_WINDOW`]
 /// joints in index order), and by depth within a window, so consecutive joints rarely

@@ -123,9 +123,10 @@ impl PoseSoa {
         Ok(())
     }
 
-    /// Padded lane count of each plane.
+    /// Floats per plane: the joint count rounded up to a whole chunk of lanes (the size
+    /// [`blend_soa`]'s weight scratch takes).
     #[inline]
-    pub(crate) fn width(&self) -> usize {
+    pub fn width(&self) -> usize {
         self.width
     }
 
@@ -590,6 +591,11 @@ pub(crate) mod tests {
 
     #[test]
     fn planes_sample_blend_and_fk_to_the_same_bits_as_per_joint_jobs() {
+        check_planes_against_per_joint();
+    }
+
+    /// The plane jobs against the per-joint jobs, bit for bit (see the test above).
+    pub(crate) fn check_planes_against_per_joint() {
         let mut rng = Lcg(7);
         let n = 21;
         let sk = skeleton(n, &mut rng);
@@ -673,6 +679,22 @@ pub(crate) mod tests {
             let m1: Vec<glam::Mat4> = m1.iter().map(|m| glam::Mat4::from(*m)).collect();
             assert_eq!(m1, m2, "fk at {t}");
         }
+    }
+
+    #[test]
+    fn every_instruction_set_copy_gives_the_same_bits() {
+        use crate::isa::{Isa, set_max_isa};
+        #[cfg(target_arch = "x86_64")]
+        assert!(
+            std::arch::is_x86_feature_detected!("avx512f"),
+            "this test runs the portable, AVX2 and AVX-512 copies: run it on a CPU with AVX-512"
+        );
+        for isa in [Isa::Portable, Isa::Avx2, Isa::Avx512] {
+            set_max_isa(isa);
+            check_planes_against_per_joint();
+            crate::sample_blend::tests::check_against_two_steps();
+        }
+        set_max_isa(Isa::Avx512);
     }
 
     #[test]

@@ -336,7 +336,7 @@ fn add_vector(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::pose_soa::tests::{Lcg, bits, clip, clip_with, skeleton};
     use crate::{Transform, blend_soa};
@@ -387,6 +387,11 @@ mod tests {
 
     #[test]
     fn equals_sampling_then_blending_bit_for_bit_with_rest_where_nothing_moves() {
+        check_against_two_steps();
+    }
+
+    /// [`sample_blend_soa`] against sampling then blending (see the test above).
+    pub(crate) fn check_against_two_steps() {
         let mut rng = Lcg(5);
         let n = 29;
         let sk = skeleton(n, &mut rng);

@@ -144,7 +144,7 @@ impl Character {
             fused,
             cursors: rig.clips.iter().map(SamplingCursor::new).collect(),
             poses: vec![rig.rest.clone(); 3],
-            weights: vec![0.0; n.div_ceil(8) * 8],
+            weights: vec![0.0; rig.rest.width()],
             blended: rig.rest.clone(),
             scratch: SampleBlendScratch::new(n),
             model: vec![Mat4::IDENTITY; n],
