@@ -153,37 +153,52 @@ impl Character {
         }
     }
 
-    fn tick(&mut self, rig: &Rig) {
-        self.time += DT;
+    /// The three clips at `time`, sampled and blended in one pass into `blended`.
+    fn sample_blend(&mut self, rig: &Rig, time: f32) {
         let layers: [ClipLayer; 3] = std::array::from_fn(|k| ClipLayer {
             clip: &rig.clips[k],
-            time: self.time % rig.clips[k].duration(),
+            time: time % rig.clips[k].duration(),
             weight: WEIGHTS[k],
         });
-        if self.fused {
-            sample_blend_soa(
+        sample_blend_soa(
+            &rig.skeleton,
+            &layers,
+            &mut self.cursors,
+            &rig.rest,
+            &mut self.scratch,
+            &mut self.blended,
+        )
+        .unwrap();
+    }
+
+    /// The three clips at `time`, each sampled into its own pose.
+    fn sample_each(&mut self, rig: &Rig, time: f32) {
+        for (k, clip) in rig.clips.iter().enumerate() {
+            sample_clip_soa(
+                clip,
                 &rig.skeleton,
-                &layers,
-                &mut self.cursors,
+                time % clip.duration(),
+                &mut self.cursors[k],
                 &rig.rest,
-                &mut self.scratch,
-                &mut self.blended,
+                &mut self.poses[k],
             )
             .unwrap();
+        }
+    }
+
+    /// The three poses of [`Character::sample_each`] blended into `blended`.
+    fn blend_each(&mut self, rig: &Rig) {
+        let blend: [(&PoseSoa, f32); 3] = std::array::from_fn(|k| (&self.poses[k], WEIGHTS[k]));
+        blend_soa(&blend, &rig.rest, &mut self.weights, &mut self.blended).unwrap();
+    }
+
+    fn tick(&mut self, rig: &Rig) {
+        self.time += DT;
+        if self.fused {
+            self.sample_blend(rig, self.time);
         } else {
-            for (k, l) in layers.iter().enumerate() {
-                sample_clip_soa(
-                    l.clip,
-                    &rig.skeleton,
-                    l.time,
-                    &mut self.cursors[k],
-                    &rig.rest,
-                    &mut self.poses[k],
-                )
-                .unwrap();
-            }
-            let blend: [(&PoseSoa, f32); 3] = std::array::from_fn(|k| (&self.poses[k], WEIGHTS[k]));
-            blend_soa(&blend, &rig.rest, &mut self.weights, &mut self.blended).unwrap();
+            self.sample_each(rig, self.time);
+            self.blend_each(rig);
         }
         local_to_model_soa(
             &rig.skeleton,
@@ -316,20 +331,7 @@ fn main() {
         g.bench_function("sample_blend", |b| {
             b.iter(|| {
                 ch.time += DT;
-                let layers: [ClipLayer; 3] = std::array::from_fn(|k| ClipLayer {
-                    clip: &rig.clips[k],
-                    time: ch.time % rig.clips[k].duration(),
-                    weight: WEIGHTS[k],
-                });
-                sample_blend_soa(
-                    &rig.skeleton,
-                    &layers,
-                    &mut ch.cursors,
-                    &rig.rest,
-                    &mut ch.scratch,
-                    &mut ch.blended,
-                )
-                .unwrap();
+                ch.sample_blend(rig, ch.time);
                 black_box(&ch.blended);
             })
         });
@@ -338,46 +340,21 @@ fn main() {
         g.bench_function("sample_clip_soa_x3", |b| {
             b.iter(|| {
                 st.time += DT;
-                for k in 0..3 {
-                    let clip = &rig.clips[k];
-                    sample_clip_soa(
-                        clip,
-                        &rig.skeleton,
-                        st.time % clip.duration(),
-                        &mut st.cursors[k],
-                        &rig.rest,
-                        &mut st.poses[k],
-                    )
-                    .unwrap();
-                }
+                st.sample_each(rig, st.time);
                 black_box(&st.poses);
             })
         });
         g.bench_function("blend_soa", |b| {
             b.iter(|| {
-                let blend: [(&PoseSoa, f32); 3] =
-                    std::array::from_fn(|k| (&st.poses[k], WEIGHTS[k]));
-                blend_soa(&blend, &rig.rest, &mut st.weights, &mut st.blended).unwrap();
+                st.blend_each(rig);
                 black_box(&st.blended);
             })
         });
+        // The same instant every time: the keys stay in the first-level cache.
         let t0 = ch.time;
         g.bench_function("sample_blend_same_time", |b| {
             b.iter(|| {
-                let layers: [ClipLayer; 3] = std::array::from_fn(|k| ClipLayer {
-                    clip: &rig.clips[k],
-                    time: t0 % rig.clips[k].duration(),
-                    weight: WEIGHTS[k],
-                });
-                sample_blend_soa(
-                    &rig.skeleton,
-                    &layers,
-                    &mut ch.cursors,
-                    &rig.rest,
-                    &mut ch.scratch,
-                    &mut ch.blended,
-                )
-                .unwrap();
+                ch.sample_blend(rig, t0);
                 black_box(&ch.blended);
             })
         });
