@@ -355,10 +355,13 @@ fn acknowledged_commands_survive_kill_9_and_idempotency_keys_too() {
         .unwrap()
         .parse()
         .unwrap();
-    let acked: u64 = a["tick"].as_str().unwrap().parse().unwrap();
+    // The ack names the tick the command applies at: the one after the tick it was accepted
+    // on. A restarted scene resumes at or after the accepting tick, with the command still
+    // due (it has not ticked yet when this request comes quickly, as on a loaded machine).
+    let applies_at: u64 = a["tick"].as_str().unwrap().parse().unwrap();
     assert!(
-        tick >= acked,
-        "the clock resumes at or after the last acknowledged tick"
+        tick + 1 >= applies_at,
+        "the clock resumes at or after the tick the command was accepted on ({tick} against {applies_at} - 1)"
     );
 }
 
