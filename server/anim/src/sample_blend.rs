@@ -179,18 +179,14 @@ fn mark_animated(clip: &Clip, w: usize, animated: &mut [[bool; MAX_CHUNKS]; 3]) 
         }
         return;
     }
-    let targets = [
-        clip.translations()
-            .iter()
-            .map(|t| t.target())
-            .collect::<Vec<_>>(),
-        clip.rotations().iter().map(|t| t.target()).collect(),
-        clip.scales().iter().map(|t| t.target()).collect(),
-    ];
-    for (g, t) in targets.iter().enumerate() {
-        for &j in t {
-            animated[g][j as usize / LANES] = true;
-        }
+    for t in clip.translations() {
+        animated[0][t.target() as usize / LANES] = true;
+    }
+    for t in clip.rotations() {
+        animated[1][t.target() as usize / LANES] = true;
+    }
+    for t in clip.scales() {
+        animated[2][t.target() as usize / LANES] = true;
     }
 }
 
