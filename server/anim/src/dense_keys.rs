@@ -7,8 +7,8 @@
 //! Joints a group does not animate hold identity values there and are marked, so samplers
 //! take the rest pose for them. Sampling two keys reads two such runs and interpolates
 //! [`LANES`] joints per loop iteration; the loops have no branches the compiler cannot turn
-//! into selects, so they vectorise (SSE2 on any x86-64, AVX2 or AVX-512 where the CPU has
-//! them, see `isa.rs`; NEON on arm64).
+//! into selects, so they vectorise (SSE2 on any x86-64, AVX2 where the CPU has it, see
+//! `isa.rs`; NEON on arm64).
 //!
 //! The results are bit-identical to the per-track path: every lane performs the same IEEE
 //! operations in the same order as the scalar code (`glam`'s `Quat::dot`, `Vec4::normalize`
@@ -24,7 +24,7 @@ use crate::clip::{Interpolation, Track, k_cosf, k_sinf, slerp_weights};
 use crate::isa::isa_dispatch;
 
 /// Joints interpolated per loop iteration (the plane padding).
-pub const LANES: usize = 16;
+pub const LANES: usize = 8;
 
 /// Up to this many slerp lanes in a chunk, each is computed on its own (measured on the Fox
 /// crowd, where about a third of the intervals slerp).

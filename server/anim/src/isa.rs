@@ -1,23 +1,23 @@
 //! Running the plane (structure-of-arrays) loops with the widest vector instructions the CPU
 //! has.
 //!
-//! The loops in [`crate::pose_soa`] and `dense_keys` are written for 16-lane chunks
-//! (`dense_keys::LANES`): the baseline x86-64 build runs each chunk as four SSE2 vectors, an
-//! AVX2 build as two, an AVX-512 build as one. [`isa_dispatch!`] compiles a function three
-//! times and picks at run time. Every version performs the same IEEE operations in the same
-//! order (neither AVX2 nor AVX-512 contracts `a * b + c` into a fused multiply-add; Rust never
-//! does), so the results are the same bits on every CPU.
+//! The loops in [`crate::pose_soa`] and `dense_keys` are written for 8-lane chunks
+//! (`dense_keys::LANES`): the baseline x86-64 build runs each chunk as two SSE2 vectors, an
+//! AVX2 build as one. [`isa_dispatch!`] compiles a function twice and picks at run time. Both
+//! versions perform the same IEEE operations in the same order (AVX2 does not contract
+//! `a * b + c` into a fused multiply-add; Rust never does), so the results are the same bits
+//! on every CPU.
 //!
-//! Measured on this project's machine (an AVX-512 Xeon): going from 8-lane chunks on AVX2 to
-//! 16-lane chunks on AVX-512 made the 65-joint character tick 15 % faster against the
-//! per-joint jobs in the same run, the 31-joint one 30 % (docs/benchmarks.md).
+//! 16-lane chunks with an AVX-512 copy were measured and not kept: the 65-joint character
+//! tick gained about 15 %, but the Fox crowd's blend spaces (24 joints, so 32 lanes instead
+//! of 24) lost 12–16 % (docs/benchmarks.md).
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
-/// The widest instruction set the dispatched functions may use: [`Isa::Avx512`] (whatever the
-/// CPU has) unless a test lowers it to check the narrower copies against the same reference.
+/// The widest instruction set the dispatched functions may use: [`Isa::Avx2`] (whatever the
+/// CPU has) unless a test lowers it to check the portable copy against the same reference.
 /// Every copy computes the same bits, so lowering it changes speed only.
-static MAX_ISA: AtomicU8 = AtomicU8::new(Isa::Avx512 as u8);
+static MAX_ISA: AtomicU8 = AtomicU8::new(Isa::Avx2 as u8);
 
 /// The instruction-set levels [`isa_dispatch!`] compiles for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -28,8 +28,6 @@ pub(crate) enum Isa {
     Portable = 0,
     /// AVX2.
     Avx2 = 1,
-    /// AVX-512F.
-    Avx512 = 2,
 }
 
 /// Whether the dispatched functions may use `isa` (the CPU must also have it).
@@ -44,8 +42,8 @@ pub(crate) fn set_max_isa(isa: Isa) {
     MAX_ISA.store(isa as u8, Ordering::Relaxed);
 }
 
-/// Defines `fn $name(args) -> R { body }` three times (portable, AVX2, AVX-512F) and calls
-/// the widest one the CPU supports (each check is a cached atomic load).
+/// Defines `fn $name(args) -> R { body }` twice (portable, AVX2) and calls the AVX2 one when
+/// the CPU supports it and [`allowed`] permits (each check is a cached atomic load).
 macro_rules! isa_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
         $(#[$m])*
@@ -56,19 +54,6 @@ macro_rules! isa_dispatch {
             #[target_feature(enable = "avx2")]
             fn avx2($($arg: $ty),*) {
                 portable($($arg),*)
-            }
-            #[cfg(target_arch = "x86_64")]
-            #[target_feature(enable = "avx512f")]
-            fn avx512($($arg: $ty),*) {
-                portable($($arg),*)
-            }
-            #[cfg(target_arch = "x86_64")]
-            if $crate::isa::allowed($crate::isa::Isa::Avx512)
-                && std::arch::is_x86_feature_detected!("avx512f")
-            {
-                // SAFETY: `avx512` only needs the CPU to support AVX-512F, checked on this line.
-                #[allow(unsafe_code)]
-                return unsafe { avx512($($arg),*) };
             }
             #[cfg(target_arch = "x86_64")]
             if $crate::isa::allowed($crate::isa::Isa::Avx2)

@@ -686,15 +686,15 @@ pub(crate) mod tests {
         use crate::isa::{Isa, set_max_isa};
         #[cfg(target_arch = "x86_64")]
         assert!(
-            std::arch::is_x86_feature_detected!("avx512f"),
-            "this test runs the portable, AVX2 and AVX-512 copies: run it on a CPU with AVX-512"
+            std::arch::is_x86_feature_detected!("avx2"),
+            "this test runs the portable and AVX2 copies: run it on a CPU with AVX2"
         );
-        for isa in [Isa::Portable, Isa::Avx2, Isa::Avx512] {
+        for isa in [Isa::Portable, Isa::Avx2] {
             set_max_isa(isa);
             check_planes_against_per_joint();
             crate::sample_blend::tests::check_against_two_steps();
         }
-        set_max_isa(Isa::Avx512);
+        set_max_isa(Isa::Avx2);
     }
 
     #[test]
