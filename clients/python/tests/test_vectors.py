@@ -13,12 +13,25 @@ import pytest
 from rigstream import CodecError, decode_stream
 
 VECTORS = Path(__file__).resolve().parents[3] / "tests" / "vectors"
-MANIFEST = json.loads((VECTORS / "vectors.json").read_text())
-MALFORMED = json.loads((VECTORS / "malformed" / "malformed.json").read_text())
+# The current vectors, and those of format version 1 (tests/vectors/v1/), which must keep
+# decoding: (directory, manifest entry) pairs.
+DIRS = [VECTORS, VECTORS / "v1"]
+ENTRIES = [(d, e) for d in DIRS for e in json.loads((d / "vectors.json").read_text())["vectors"]]
+CASES = [
+    (d, c)
+    for d in DIRS
+    for c in json.loads((d / "malformed" / "malformed.json").read_text())["cases"]
+]
 
 
-def expected(entry: dict) -> np.ndarray:
-    raw = np.frombuffer((VECTORS / entry["expected"]).read_bytes(), dtype="<u4")
+def _id(item: tuple[Path, dict]) -> str:
+    d, e = item
+    tag = "" if d == VECTORS else "v1/"
+    return tag + e.get("name", e.get("file", ""))
+
+
+def expected(d: Path, entry: dict) -> np.ndarray:
+    raw = np.frombuffer((d / entry["expected"]).read_bytes(), dtype="<u4")
     per_frame = 10 + 10 * entry["joints"] + entry["morph_weights"] + 1
     assert raw.size == per_frame * entry["frames"]
     return raw.reshape(entry["frames"], per_frame)
@@ -35,19 +48,21 @@ def decoded_bits(stream) -> np.ndarray:
     return np.concatenate(parts, axis=1).astype(np.float32).view(np.uint32)
 
 
-@pytest.mark.parametrize("entry", MANIFEST["vectors"], ids=lambda e: e["name"])
-def test_vector_decodes_to_the_bit(entry: dict) -> None:
-    stream = decode_stream((VECTORS / entry["stream"]).read_bytes())
+@pytest.mark.parametrize("item", ENTRIES, ids=_id)
+def test_vector_decodes_to_the_bit(item: tuple[Path, dict]) -> None:
+    d, entry = item
+    stream = decode_stream((d / entry["stream"]).read_bytes())
     assert stream.profile == entry["profile"]
     assert len(stream.joint_names) == entry["joints"]
-    got, want = decoded_bits(stream), expected(entry)
+    got, want = decoded_bits(stream), expected(d, entry)
     mismatch = np.argwhere(got != want)
     assert mismatch.size == 0, f"first differing (frame, value): {mismatch[:3].tolist()}"
 
 
-@pytest.mark.parametrize("case", MALFORMED["cases"], ids=lambda c: c["file"])
-def test_malformed_stream_gives_the_listed_error(case: dict) -> None:
-    data = (VECTORS / "malformed" / case["file"]).read_bytes()
+@pytest.mark.parametrize("item", CASES, ids=_id)
+def test_malformed_stream_gives_the_listed_error(item: tuple[Path, dict]) -> None:
+    d, case = item
+    data = (d / "malformed" / case["file"]).read_bytes()
     with pytest.raises(CodecError) as err:
         decode_stream(data)
     assert err.value.code == case["error"], str(err.value)

@@ -11,8 +11,8 @@
 
 const fround = Math.fround;
 
-export const LAYOUT_VERSION = 1;
-export const FRAME_VERSION = 1;
+export const LAYOUT_VERSION = 2;
+export const FRAME_VERSION = 2;
 export const FILE_VERSION = 1;
 export const MAX_NODES = 1025;
 export const MAX_MORPH_WEIGHTS = 1024;
@@ -20,6 +20,7 @@ export const MAX_FRAME_BYTES = 1 << 20;
 export const MAX_STREAM_FRAMES = 1 << 20;
 export const MAX_NAME_BYTES = 256;
 const FINE_BITS = 24;
+const MAX_ROT_UNIT = 1 << 20;
 const RICE_ESCAPE = 16;
 const MAX_RICE_K = 24;
 const RICE_SAMPLE_CAP = 1 << 20;
@@ -154,6 +155,129 @@ function riceK(a: number, n: number): number {
   return k;
 }
 
+// Version-2 deltas: LZMA's binary range coder with static 11-bit probabilities (the chance
+// of a 0, of 2048) and the residual binarisation of docs/wire-format.md.
+const PROB_BITS = 11;
+const P_UNCHANGED = 1731;
+const P_NO_ESCAPE = 2032;
+const P_ZERO: readonly (readonly number[])[] = [[1193,602,394,233,130,71,42,25,21,16,20,41,78,89,512,1024,1024],[765,567,381,239,140,67,31,16,16,16,46,44,410,1024,1024,1024,1024]];
+const SPAN_LO = -6;
+const SPAN_HI = 8;
+const P_STOP: readonly (readonly number[])[] = [[1024,1024,1024,1024,1024,1024,1024,1558,1810,724,519,547,512,644,963],[1024,1024,1024,1024,1024,1024,1251,1879,1925,1635,1024,731,1434,1024,1024],[50,89,159,294,551,974,1544,1822,1812,1604,1427,1321,1365,819,1536]];
+const P_MANTISSA_ZERO: readonly (readonly number[])[] = [[1024,1024,1024,1024,1024,1024,1024,1024,1800,1481,1275,1142,1155,1245,1229],[1024,1024,1024,1024,1024,1024,1024,1578,1802,1761,1463,683,1536,683,1365],[1053,1047,1052,1051,1088,1177,1369,1631,1712,1552,1726,878,1593,683,1536]];
+
+function span(d: number): number {
+  return Math.min(Math.max(d, SPAN_LO), SPAN_HI) - SPAN_LO;
+}
+
+function prob(t: readonly (readonly number[])[], i: number, j: number): number {
+  return t[i]?.[j] ?? 1024;
+}
+
+/** Range decoder over a payload; bytes past its end read as zeros. */
+class RangeReader {
+  private pos = 0;
+  private range = 0xffffffff;
+  private code = 0;
+  constructor(private readonly bytes: Uint8Array) {
+    for (let i = 0; i < 4; i++) this.code = ((this.code << 8) | this.next()) >>> 0;
+  }
+  private next(): number {
+    const b = this.bytes[this.pos] ?? 0;
+    this.pos++;
+    return b;
+  }
+  private normalize(): void {
+    while (this.range < 0x1000000) {
+      this.range = (this.range << 8) >>> 0;
+      this.code = ((this.code << 8) | this.next()) >>> 0;
+    }
+  }
+  bit(p0: number): number {
+    // (range >> 11) * p0 < 2^32: exact in a double.
+    const bound = (this.range >>> PROB_BITS) * p0;
+    let bit: number;
+    if (this.code >= bound) {
+      this.code -= bound;
+      this.range -= bound;
+      bit = 1;
+    } else {
+      this.range = bound;
+      bit = 0;
+    }
+    this.normalize();
+    return bit;
+  }
+  bypass(n: number): number {
+    let v = 0;
+    for (let i = 0; i < n; i++) {
+      this.range = this.range >>> 1;
+      const bit = this.code >= this.range ? 1 : 0;
+      if (bit) this.code -= this.range;
+      v = v * 2 + bit;
+      this.normalize();
+    }
+    return v;
+  }
+  residual(k: number, cls: number): number {
+    if (!this.bit(prob(P_ZERO, cls, Math.min(k, 16)))) return 0;
+    const negative = this.bypass(1);
+    const kc = Math.min(k, 2);
+    let c = 1;
+    while (c < 31 && this.bit(prob(P_STOP, kc, span(c - k)))) c++;
+    let mag = 1;
+    if (c >= 2) {
+      mag = mag * 2 + this.bit(prob(P_MANTISSA_ZERO, kc, span(c - k)));
+      mag = mag * 2 ** (c - 2) + this.bypass(c - 2);
+    }
+    return negative ? -mag : mag;
+  }
+  finish(): void {
+    const end = this.bytes.length + 3;
+    if (this.pos > end) throw new CodecError("truncated", "range-coded payload ends early");
+    if (this.pos < end) throw new CodecError("malformed", `${end - this.pos} unused bytes after the payload`);
+    if (this.code >= this.range) throw new CodecError("malformed", "range-coded payload is not a valid code");
+  }
+}
+
+function zigzag(r: number): number {
+  return r >= 0 ? r * 2 : -r * 2 - 1;
+}
+
+/** Where a delta's symbols come from: Rice codes (version 1) or the range coder (2). */
+interface DeltaSource {
+  changed(): boolean;
+  /** `null` for an escape, else the first residual's zigzag value. */
+  rotationStart(k: number): number | null;
+  residual(k: number, cls: number, c: number): number;
+  raw(n: number): number;
+}
+
+function riceSource(r: BitReader): DeltaSource {
+  return {
+    changed: () => r.read(1) === 1,
+    rotationStart: (k) => {
+      const u = r.rice(k);
+      return u === REINDEX ? null : u;
+    },
+    residual: (k, cls, c) => {
+      const u = r.rice(k);
+      if (cls === 0 && u === REINDEX) throw new CodecError("malformed", `escape on channel ${c}, not the first of a rotation`);
+      return u;
+    },
+    raw: (n) => r.read(n),
+  };
+}
+
+function rangeSource(r: RangeReader): DeltaSource {
+  return {
+    changed: () => r.bit(P_UNCHANGED) === 1,
+    rotationStart: (k) => (r.bit(P_NO_ESCAPE) ? null : zigzag(r.residual(k, 0))),
+    residual: (k, cls) => zigzag(r.residual(k, cls)),
+    raw: (n) => r.bypass(n),
+  };
+}
+
 /** One node of a layout (node 0 is the world transform). */
 export interface NodeLayout {
   parent: number;
@@ -162,7 +286,8 @@ export interface NodeLayout {
   scale: boolean;
   /** t xyz, r xyzw, s xyz as f32 values. */
   default: Float32Array;
-  rotBits: number;
+  /** Residual unit of the rotation in fine-grid steps (0 when not coded or raw). */
+  rotUnit: number;
   transStep: number;
   scaleStep: number;
 }
@@ -185,7 +310,7 @@ function scalarCount(n: NodeLayout): number {
 function readLayout(r: ByteReader): Layout {
   const version = r.u8("layout version");
   if (version === 0 || version > LAYOUT_VERSION) {
-    throw new CodecError("unsupported_version", `layout version ${version}; this decoder reads 1..=1`);
+    throw new CodecError("unsupported_version", `layout version ${version}; this decoder reads 1..=2`);
   }
   const pbyte = r.u8("layout profile");
   const profile = PROFILES[pbyte];
@@ -207,18 +332,25 @@ function readLayout(r: ByteReader): Layout {
     const [, , , qx = 0, qy = 0, qz = 0, qw = 0] = def;
     const len = Math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw);
     if (Math.abs(len - 1) > 1e-3) throw new CodecError("malformed", `node ${i}: default rotation is not unit length`);
-    const rotBits = r.u8("rotation bits");
+    let rotUnit: number;
+    if (version === 1) {
+      // A power of two as rot_bits.
+      const b = r.u8("rotation bits");
+      rotUnit = b === 0 ? 0 : b >= 4 && b <= 24 ? 2 ** (FINE_BITS - b) : -1;
+    } else {
+      rotUnit = r.u32("rotation unit");
+    }
     const transStep = r.f32("translation step");
     const scaleStep = r.f32("scale step");
     const rotation = (flags & 1) !== 0;
     const translation = (flags & 2) !== 0;
     const scale = (flags & 4) !== 0;
-    const bitsOk = rotation && !raw ? rotBits >= 4 && rotBits <= 24 : rotBits === 0;
+    const bitsOk = rotation && !raw ? rotUnit >= 1 && rotUnit <= MAX_ROT_UNIT : rotUnit === 0;
     const stepOk = (on: boolean, s: number) => (on && !raw ? Number.isFinite(s) && s > 0 : s === 0);
     if (!bitsOk || !stepOk(translation, transStep) || !stepOk(scale, scaleStep)) {
       throw new CodecError("malformed", `node ${i}: precision fields do not match its channels`);
     }
-    nodes.push({ parent, rotation, translation, scale, default: def, rotBits, transStep, scaleStep });
+    nodes.push({ parent, rotation, translation, scale, default: def, rotUnit, transStep, scaleStep });
   }
   const morphCount = r.u16("morph count");
   if (morphCount > MAX_MORPH_WEIGHTS) throw new CodecError("limit_exceeded", `morph weight count is ${morphCount}`);
@@ -348,38 +480,47 @@ export class Decoder {
       this.tick = tick;
       return "raw";
     }
-    if (kind === 0 && !this.raw) {
+    const v2 = version >= 2;
+    if ((kind === 0 || (v2 && kind === 4)) && !this.raw) {
       const next = this.fresh();
       const r = new BitReader(frame.subarray(br.pos));
-      this.readKeyframe(next, r);
+      this.readKeyframe(next, r, kind === 4);
       r.finish();
       this.checkRange(next);
       this.state = next;
       this.tick = tick;
       return "keyframe";
     }
-    if (kind === 1 && !this.raw) {
-      const gap = br.varint("delta base");
+    if ((kind === 1 || (v2 && kind === 3)) && !this.raw) {
+      const gap = kind === 1 ? br.varint("delta base") : 1;
       const base = gap >= 1 && gap <= tick ? tick - gap : null;
       if (base === null || base !== this.tick) {
         throw new CodecError("out_of_sequence", `delta for tick ${tick} is based on tick ${base}, decoder holds ${this.tick}`);
       }
       const next = cloneState(this.state);
-      const r = new BitReader(frame.subarray(br.pos));
-      this.readDelta(next, r);
-      r.finish();
+      if (v2) {
+        const r = new RangeReader(frame.subarray(br.pos));
+        this.readDelta(next, rangeSource(r));
+        r.finish();
+      } else {
+        const r = new BitReader(frame.subarray(br.pos));
+        this.readDelta(next, riceSource(r));
+        r.finish();
+      }
       this.checkRange(next);
       this.state = next;
       this.tick = tick;
       return "delta";
     }
-    if (kind <= 2) throw new CodecError("malformed", `frame kind ${kind} does not belong to a ${this.layout.profile} stream`);
+    if (kind <= 2 || (v2 && kind <= 4)) throw new CodecError("malformed", `frame kind ${kind} does not belong to a ${this.layout.profile} stream`);
     throw new CodecError("malformed", `unknown frame kind ${kind}`);
   }
 
-  private readKeyframe(s: State, r: BitReader): void {
+  /** A keyframe payload; a fresh one (version 2, kind 4) sends only `idx` and `x`. */
+  private readKeyframe(s: State, r: BitReader, fresh: boolean): void {
     const get = (c: number, rawBits: number | null) => {
       s.x[c] = rawBits !== null ? r.read(rawBits) : unzigzag(r.uvar());
+      if (fresh) return;
       s.v[c] = unzigzag(r.uvar());
       const a = r.uvar();
       const n = r.read(4);
@@ -398,7 +539,7 @@ export class Decoder {
       for (let j = 0; j < 3 * (Number(node.translation) + Number(node.scale)); j++) get(c++, null);
     });
     for (let c = this.morphFirst; c < this.scalars; c++) get(c, null);
-    for (let g = 0; g < s.active.length; g++) s.active[g] = r.read(1);
+    if (!fresh) for (let g = 0; g < s.active.length; g++) s.active[g] = r.read(1);
   }
 
   private update(s: State, c: number, u: number): void {
@@ -412,32 +553,32 @@ export class Decoder {
     s.n[c] = n;
   }
 
-  private readDelta(s: State, r: BitReader): void {
+  private readDelta(s: State, r: DeltaSource): void {
     const k = (c: number) => riceK(s.a[c] ?? 0, s.n[c] ?? 0);
     const x = (c: number) => s.x[c] ?? 0;
     const v = (c: number) => s.v[c] ?? 0;
     this.groups.forEach(([first, count, rot], g) => {
       const end = first + count;
-      if (!s.active[g] && r.read(1) === 0) {
+      if (!s.active[g] && !r.changed()) {
         for (let c = first; c < end; c++) s.x[c] = (x(c) + v(c)) | 0;
         return;
       }
       let moved = false;
       let c = first;
       if (rot !== null) {
-        let u = r.rice(k(c));
-        if (u === REINDEX) {
-          const idx = r.read(2);
+        let u = r.rotationStart(k(c));
+        if (u === null) {
+          const idx = r.raw(2);
           const same = idx === s.idx[rot];
           for (let j = first; j < first + 3; j++) {
-            const nx = r.read(FINE_BITS);
+            const nx = r.raw(FINE_BITS);
             s.v[j] = same ? (nx - x(j)) | 0 : 0;
             s.x[j] = nx;
           }
           s.idx[rot] = idx;
           moved = true;
         } else {
-          const m = 1 << (FINE_BITS - (this.layout.nodes[rot]?.rotBits ?? 0));
+          const m = this.layout.nodes[rot]?.rotUnit ?? 0;
           for (;;) {
             this.update(s, c, u);
             moved ||= u !== 0;
@@ -446,14 +587,13 @@ export class Decoder {
             s.x[c] = nx;
             c++;
             if (c === first + 3) break;
-            u = r.rice(k(c));
-            if (u === REINDEX) throw new CodecError("malformed", `escape on channel ${c}, not the first of a rotation`);
+            u = r.residual(k(c), 0, c);
           }
         }
         c = first + 3;
       }
       for (; c < end; c++) {
-        const u = r.rice(k(c));
+        const u = r.residual(k(c), 1, c);
         this.update(s, c, u);
         moved ||= u !== 0;
         const nx = (x(c) + v(c) + unzigzag(u)) | 0;

@@ -22,24 +22,34 @@ interface Entry {
   frames: number;
 }
 
-const manifest = JSON.parse(readFileSync(join(vectors, "vectors.json"), "utf8")) as { vectors: Entry[] };
-const malformed = JSON.parse(readFileSync(join(vectors, "malformed", "malformed.json"), "utf8")) as {
-  cases: Array<{ file: string; error: string }>;
-};
+// The current vectors, and those of format version 1 (tests/vectors/v1/), which must keep
+// decoding.
+const dirs = [vectors, join(vectors, "v1")];
+const manifests = dirs.map((d) => ({
+  dir: d,
+  tag: d === vectors ? "" : "v1 ",
+  vectors: (JSON.parse(readFileSync(join(d, "vectors.json"), "utf8")) as { vectors: Entry[] }).vectors,
+  cases: (
+    JSON.parse(readFileSync(join(d, "malformed", "malformed.json"), "utf8")) as {
+      cases: Array<{ file: string; error: string }>;
+    }
+  ).cases,
+}));
 
 function bytes(path: string): Uint8Array {
   return new Uint8Array(readFileSync(path));
 }
 
-for (const entry of manifest.vectors) {
-  test(`vector ${entry.name} decodes to the bit`, () => {
-    const r = decodeStream(bytes(join(vectors, entry.stream)));
+for (const { dir, tag, vectors: entries } of manifests) {
+for (const entry of entries) {
+  test(`${tag}vector ${entry.name} decodes to the bit`, () => {
+    const r = decodeStream(bytes(join(dir, entry.stream)));
     assert.ok(r.ok, r.ok ? "" : r.error.message);
     const s = r.value;
     assert.equal(s.profile, entry.profile);
     assert.equal(s.jointNames.length, entry.joints);
     assert.equal(s.poses.length, entry.frames);
-    const exp = bytes(join(vectors, entry.expected));
+    const exp = bytes(join(dir, entry.expected));
     const want = new Uint32Array(exp.buffer, exp.byteOffset, exp.byteLength / 4);
     const perFrame = 10 + 10 * entry.joints + entry.morph_weights + 1;
     assert.equal(want.length, perFrame * entry.frames);
@@ -59,12 +69,16 @@ for (const entry of manifest.vectors) {
   });
 }
 
-for (const c of malformed.cases) {
-  test(`malformed ${c.file} gives ${c.error}`, () => {
-    const r = decodeStream(bytes(join(vectors, "malformed", c.file)));
-    assert.ok(!r.ok, "accepted");
-    assert.equal(r.error.code, c.error, r.error.message);
-  });
+}
+
+for (const { dir, tag, cases } of manifests) {
+  for (const c of cases) {
+    test(`${tag}malformed ${c.file} gives ${c.error}`, () => {
+      const r = decodeStream(bytes(join(dir, "malformed", c.file)));
+      assert.ok(!r.ok, "accepted");
+      assert.equal(r.error.code, c.error, r.error.message);
+    });
+  }
 }
 
 test("every truncation is an error result, never a throw", () => {

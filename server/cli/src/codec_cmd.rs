@@ -242,7 +242,7 @@ fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
     let frames = stream.frames.len();
     let (mut key_bytes, mut delta_bytes, mut deltas) = (0usize, 0usize, 0usize);
     for (_, f) in &stream.frames {
-        if f[0] & 0x0f == FrameKind::Delta as u8 {
+        if rigstream_codec::frame_kind(f) == Some(FrameKind::Delta) {
             delta_bytes += f.len();
             deltas += 1;
         } else {

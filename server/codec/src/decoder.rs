@@ -10,8 +10,10 @@ use crate::bits::BitReader;
 use crate::bytes::ByteReader;
 use crate::layout::{Layout, Profile};
 use crate::quant::{FINE_BITS, dequantise_linear, dequantise_rotation};
+use crate::range::RangeReader;
 use crate::state::{
-    ChannelMap, FRAME_VERSION, FrameKind, MAX_FRAME_BYTES, State, groups, read_delta, read_keyframe,
+    ChannelMap, FRAME_VERSION, FrameKind, MAX_FRAME_BYTES, State, groups, read_delta,
+    read_keyframe, wire,
 };
 
 /// A decoded pose: what a client skins with.
@@ -101,8 +103,9 @@ impl Decoder {
             });
         }
         let raw = self.layout.profile == Profile::Raw;
+        let v2 = version >= 2;
         match (kind, raw) {
-            (2, true) => {
+            (wire::RAW, true) => {
                 let body = br.take(br.remaining(), "raw frame")?;
                 if body.len() != 4 * self.map.raw_len {
                     return Err(CodecError::Malformed(format!(
@@ -120,21 +123,24 @@ impl Decoder {
                     }
                     self.next.raw[i] = v;
                 }
-                std::mem::swap(&mut self.state, &mut self.next);
-                self.tick = Some(tick);
-                Ok(FrameKind::Raw)
+                self.commit(tick, FrameKind::Raw)
             }
-            (0, false) => {
+            (wire::KEYFRAME, false) | (wire::FRESH_KEYFRAME, false)
+                if kind == wire::KEYFRAME || v2 =>
+            {
+                let fresh = kind == wire::FRESH_KEYFRAME;
                 let mut r = BitReader::new(&frame[br.position()..]);
-                read_keyframe(&self.layout, &self.map, &mut self.next, &mut r)?;
+                read_keyframe(&self.layout, &self.map, &mut self.next, fresh, &mut r)?;
                 r.finish()?;
                 self.check_rotation_range(&self.next)?;
-                std::mem::swap(&mut self.state, &mut self.next);
-                self.tick = Some(tick);
-                Ok(FrameKind::Keyframe)
+                self.commit(tick, FrameKind::Keyframe)
             }
-            (1, false) => {
-                let gap = br.varint("delta base")?;
+            (wire::DELTA, false) | (wire::DELTA_NEXT, false) if kind == wire::DELTA || v2 => {
+                let gap = if kind == wire::DELTA {
+                    br.varint("delta base")?
+                } else {
+                    1
+                };
                 let base = tick.checked_sub(gap).filter(|_| gap >= 1);
                 if base.is_none() || base != self.tick {
                     return Err(CodecError::OutOfSequence {
@@ -144,20 +150,36 @@ impl Decoder {
                     });
                 }
                 self.next.clone_from(&self.state);
-                let mut r = BitReader::new(&frame[br.position()..]);
-                read_delta(&self.layout, &self.groups, &mut self.next, &mut r)?;
-                r.finish()?;
+                let payload = &frame[br.position()..];
+                if v2 {
+                    let mut r = RangeReader::new(payload);
+                    read_delta(&self.layout, &self.groups, &mut self.next, &mut r)?;
+                    r.finish()?;
+                } else {
+                    let mut r = BitReader::new(payload);
+                    read_delta(&self.layout, &self.groups, &mut self.next, &mut r)?;
+                    r.finish()?;
+                }
                 self.check_rotation_range(&self.next)?;
-                std::mem::swap(&mut self.state, &mut self.next);
-                self.tick = Some(tick);
-                Ok(FrameKind::Delta)
+                self.commit(tick, FrameKind::Delta)
             }
-            (0..=2, _) => Err(CodecError::Malformed(format!(
-                "frame kind {kind} does not belong to a {} stream",
-                self.layout.profile.name()
+            _ if kind <= 2 || (v2 && kind <= wire::FRESH_KEYFRAME) => {
+                Err(CodecError::Malformed(format!(
+                    "frame kind {kind} does not belong to a {} stream",
+                    self.layout.profile.name()
+                )))
+            }
+            _ => Err(CodecError::Malformed(format!(
+                "unknown frame kind {kind} (frame version {version})"
             ))),
-            _ => Err(CodecError::Malformed(format!("unknown frame kind {kind}"))),
         }
+    }
+
+    /// Makes the state just read the held one.
+    fn commit(&mut self, tick: u64, kind: FrameKind) -> Result<FrameKind, CodecError> {
+        std::mem::swap(&mut self.state, &mut self.next);
+        self.tick = Some(tick);
+        Ok(kind)
     }
 
     fn check_rotation_range(&self, s: &State) -> Result<(), CodecError> {

@@ -14,8 +14,9 @@ use crate::quant::{
     FINE_BITS, dequantise_linear, dequantise_rotation, grid_position, quantise_linear,
     rotation_index,
 };
+use crate::range::RangeWriter;
 use crate::state::{
-    ChannelMap, FRAME_VERSION, FrameKind, State, groups, write_delta, write_keyframe,
+    ChannelMap, FRAME_VERSION, FrameKind, State, groups, wire, write_delta, write_keyframe,
 };
 
 /// One character's pose at one tick, as the simulation produces it.
@@ -203,7 +204,7 @@ impl Encoder {
         }
         let layout = &*self.layout;
         if layout.profile == Profile::Raw {
-            out.push(FRAME_VERSION << 4 | FrameKind::Raw as u8);
+            out.push(FRAME_VERSION << 4 | wire::RAW);
             for v in &self.scratch.raw_new {
                 out.extend_from_slice(&v.to_le_bytes());
             }
@@ -217,17 +218,22 @@ impl Encoder {
                 s.x.copy_from_slice(&self.scratch.x_new);
                 s.v.fill(0);
                 s.rice.fill(crate::bits::RiceState::INITIAL);
+                s.active.fill(false);
                 s.idx.copy_from_slice(&self.scratch.idx_new);
-                out.push(FRAME_VERSION << 4 | FrameKind::Keyframe as u8);
+                out.push(FRAME_VERSION << 4 | wire::FRESH_KEYFRAME);
                 let mut w = BitWriter::new(out);
-                write_keyframe(layout, &self.map, &self.state, &mut w);
+                write_keyframe(layout, &self.map, &self.state, true, &mut w);
                 w.finish();
                 FrameKind::Keyframe
             }
             Some(last) => {
-                out.push(FRAME_VERSION << 4 | FrameKind::Delta as u8);
-                put_varint(out, tick - last);
-                let mut w = BitWriter::new(out);
+                if tick - last == 1 {
+                    out.push(FRAME_VERSION << 4 | wire::DELTA_NEXT);
+                } else {
+                    out.push(FRAME_VERSION << 4 | wire::DELTA);
+                    put_varint(out, tick - last);
+                }
+                let mut w = RangeWriter::new(out);
                 write_delta(
                     &self.groups,
                     &mut self.state,
@@ -255,15 +261,15 @@ impl Encoder {
             return Err(CodecError::PoseMismatch("no frame encoded yet".into()));
         }
         if self.layout.profile == Profile::Raw {
-            out.push(FRAME_VERSION << 4 | FrameKind::Raw as u8);
+            out.push(FRAME_VERSION << 4 | wire::RAW);
             for v in &self.state.raw {
                 out.extend_from_slice(&v.to_le_bytes());
             }
             return Ok(FrameKind::Raw);
         }
-        out.push(FRAME_VERSION << 4 | FrameKind::Keyframe as u8);
+        out.push(FRAME_VERSION << 4 | wire::KEYFRAME);
         let mut w = BitWriter::new(out);
-        write_keyframe(&self.layout, &self.map, &self.state, &mut w);
+        write_keyframe(&self.layout, &self.map, &self.state, false, &mut w);
         w.finish();
         Ok(FrameKind::Keyframe)
     }
@@ -438,7 +444,7 @@ impl Encoder {
                 let g = grid_position(target, idx, sign, FINE_BITS);
                 let max = (1i32 << FINE_BITS) - 1;
                 let mut escape = fresh || sc.refine[k] || prev_idx != Some(idx);
-                let unit = 1i32 << (FINE_BITS - node.rot_bits);
+                let unit = node.rot_unit as i32;
                 let mut pred = [0i32; 3];
                 let mut frac = [0f32; 3];
                 if !escape {

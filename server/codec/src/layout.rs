@@ -11,8 +11,11 @@ use rigstream_anim::{NO_PARENT, Transform};
 use crate::CodecError;
 use crate::bytes::ByteReader;
 
-/// The layout format version written by this crate.
-pub const LAYOUT_VERSION: u8 = 1;
+/// The layout format version written by this crate: 2 gives each rotation its residual
+/// unit as an integer (`rot_unit`); version 1 (still read) gave a power of two as `rot_bits`.
+pub const LAYOUT_VERSION: u8 = 2;
+/// The coarsest residual unit of a rotation, in fine-grid steps (`2^20`: 4 bits).
+pub const MAX_ROT_UNIT: u32 = 1 << 20;
 /// Most nodes (world + joints) a layout may have.
 pub const MAX_NODES: usize = rigstream_anim::MAX_JOINTS + 1;
 /// Most morph weights a layout may have.
@@ -84,8 +87,8 @@ impl Profile {
     pub fn margin(self) -> f32 {
         match self {
             Profile::Raw => 1.0,
-            Profile::Exact => 2.4,
-            Profile::Preview => 2.4,
+            Profile::Exact => 1.9,
+            Profile::Preview => 1.9,
         }
     }
 
@@ -178,9 +181,10 @@ pub struct NodeLayout {
     /// The value of channels that are not coded, and the origin of coded translations and
     /// scales.
     pub default: Transform,
-    /// Precision of the rotation's residuals: a residual unit is `2^(24 - rot_bits)` steps of
-    /// the 24-bit fine grid (0 when rotation is not coded or the profile is raw).
-    pub rot_bits: u8,
+    /// Precision of the rotation's residuals: a residual unit is `rot_unit` steps of the
+    /// 24-bit fine grid, 1..=[`MAX_ROT_UNIT`] (0 when rotation is not coded or the profile is
+    /// raw).
+    pub rot_unit: u32,
     /// Translation quantisation step in metres (0 when not coded or raw).
     pub trans_step: f32,
     /// Scale quantisation step (0 when not coded or raw).
@@ -284,7 +288,7 @@ impl Layout {
             parent: NO_PARENT,
             channels: spec.world,
             default: Transform::IDENTITY,
-            rot_bits: 0,
+            rot_unit: 0,
             trans_step: 0.0,
             scale_step: 0.0,
         });
@@ -306,7 +310,7 @@ impl Layout {
                 parent: if p == NO_PARENT { 0 } else { p + 1 },
                 channels: spec.channels[j],
                 default: rest,
-                rot_bits: 0,
+                rot_unit: 0,
                 trans_step: 0.0,
                 scale_step: 0.0,
             });
@@ -410,9 +414,8 @@ impl Layout {
             let delta = share / reach[j];
             if node.channels.rotation {
                 let step = delta / ANGLE_PER_STEP;
-                let levels = (2.0 * HALF_RANGE / step).log2().ceil() as i32;
-                node.rot_bits =
-                    levels.clamp(ROT_BITS_RANGE.0 as i32, ROT_BITS_RANGE.1 as i32) as u8;
+                let unit = (step / Self::rot_step(crate::quant::FINE_BITS)).floor();
+                node.rot_unit = unit.clamp(1.0, MAX_ROT_UNIT as f32) as u32;
             }
             // Steps are in the parent's units: divide by its accumulated scale.
             let parent_scale = match node.parent {
@@ -479,7 +482,7 @@ impl Layout {
             for v in d.scale.to_array() {
                 out.extend_from_slice(&v.to_le_bytes());
             }
-            out.push(n.rot_bits);
+            out.extend_from_slice(&n.rot_unit.to_le_bytes());
             out.extend_from_slice(&n.trans_step.to_le_bytes());
             out.extend_from_slice(&n.scale_step.to_le_bytes());
         }
@@ -557,13 +560,24 @@ impl Layout {
                 rotation,
                 scale: Vec3::new(f[7], f[8], f[9]),
             };
-            let rot_bits = r.u8("rotation bits")?;
+            // Version 1: a power of two as `rot_bits` (4..=24, or 0).
+            let rot_unit = if version == 1 {
+                match r.u8("rotation bits")? {
+                    0 => 0,
+                    b if (ROT_BITS_RANGE.0..=ROT_BITS_RANGE.1).contains(&b) => {
+                        1u32 << (crate::quant::FINE_BITS - b)
+                    }
+                    _ => u32::MAX,
+                }
+            } else {
+                r.u32("rotation unit")?
+            };
             let trans_step = r.f32("translation step")?;
             let scale_step = r.f32("scale step")?;
             let bits_ok = if channels.rotation && !raw {
-                (ROT_BITS_RANGE.0..=ROT_BITS_RANGE.1).contains(&rot_bits)
+                (1..=MAX_ROT_UNIT).contains(&rot_unit)
             } else {
-                rot_bits == 0
+                rot_unit == 0
             };
             let step_ok = |on: bool, s: f32| {
                 if on && !raw {
@@ -584,7 +598,7 @@ impl Layout {
                 parent,
                 channels,
                 default,
-                rot_bits,
+                rot_unit,
                 trans_step,
                 scale_step,
             });
@@ -679,11 +693,12 @@ mod tests {
         };
         let exact = Layout::build(&spec, Profile::Exact).unwrap();
         let preview = Layout::build(&spec, Profile::Preview).unwrap();
-        let bits: Vec<u8> = exact.nodes[1..].iter().map(|n| n.rot_bits).collect();
-        assert!(bits.windows(2).all(|w| w[0] >= w[1]), "{bits:?}");
-        assert!(bits[0] > bits[7]);
+        // A finer unit is a smaller one.
+        let units: Vec<u32> = exact.nodes[1..].iter().map(|n| n.rot_unit).collect();
+        assert!(units.windows(2).all(|w| w[0] <= w[1]), "{units:?}");
+        assert!(units[0] < units[7]);
         for (e, p) in exact.nodes.iter().zip(&preview.nodes).skip(1) {
-            assert!(e.rot_bits > p.rot_bits);
+            assert!(e.rot_unit < p.rot_unit);
         }
         // Roundtrip.
         let mut buf = Vec::new();

@@ -9,7 +9,8 @@
 //! - [`Layout`]: which channels are coded and how precisely, chosen per joint from the
 //!   skeleton's geometry so the profile's error bound holds in world space.
 //! - [`Encoder`] / [`Decoder`]: one delta chain — a keyframe, then deltas (second-order
-//!   prediction, adaptive Rice codes). Any tick's state can be re-sent as a keyframe.
+//!   prediction, range-coded residuals with static probabilities scaled per channel by an
+//!   adaptive Rice state; [`range`]). Any tick's state can be re-sent as a keyframe.
 //! - [`StreamFile`]: a chain on disk (`.rgst`), for tools and the test vectors.
 //! - [`ErrorStats`]: the virtual-vertex error metric.
 //!
@@ -27,6 +28,7 @@ mod error;
 pub mod layout;
 pub mod metric;
 pub mod quant;
+pub mod range;
 mod state;
 pub mod stream_file;
 
@@ -37,5 +39,5 @@ pub use encoder::{Encoder, PoseRef};
 pub use error::CodecError;
 pub use layout::{Channels, Layout, LayoutSpec, NodeLayout, Profile};
 pub use metric::{ErrorStats, ErrorSummary};
-pub use state::{FRAME_VERSION, FrameKind, MAX_FRAME_BYTES};
+pub use state::{FRAME_VERSION, FrameKind, MAX_FRAME_BYTES, frame_kind};
 pub use stream_file::StreamFile;

@@ -2,20 +2,25 @@
 //! of keyframes (the state itself) and deltas (residuals against the state's prediction).
 //!
 //! Each scalar channel holds a grid index `x`, its last change `v` and an adaptive Rice
-//! state. A delta codes the residual against the second-order prediction `x + v` as
-//! `rice(zigzag(r), k)`: for translations, scales and weights `x_new = x + v + r`; rotation
-//! components live on the 24-bit fine grid and their residual is in units of the joint's
-//! step `m = 2^(24 - rot_bits)`: `x_new = x + v + r·m` (wrapping i32 arithmetic). Channels are grouped per node (rotation,
+//! state. A delta codes the residual against the second-order prediction `x + v`: as
+//! `rice(zigzag(r), k)` in version 1, range-coded with static probabilities chosen by `k`
+//! in version 2 ([`crate::range`]). For translations, scales and weights `x_new = x + v + r`;
+//! rotation components live on the 24-bit fine grid and their residual is in units of the
+//! joint's step `m = rot_unit`: `x_new = x + v + r·m` (wrapping i32 arithmetic). Channels are grouped per node (rotation,
 //! translation, scale), per morph weight and for the physics weight. A group whose last
 //! coded frame had a non-zero residual is *active* and codes its residuals directly; an
-//! inactive group first sends one bit saying whether anything in it changed. An escape in a
-//! rotation's first residual ([`REINDEX`]) sends the rotation exactly on the fine grid: when
-//! its dropped component changes, or when the encoder refines it to keep the error bound.
+//! inactive group first sends one bit saying whether anything in it changed. An escape (in
+//! version 1 a rotation's first residual [`REINDEX`], in version 2 a flag) sends the rotation
+//! exactly on the fine grid: when its dropped component changes, or when the encoder refines
+//! it to keep the error bound.
 
 use crate::CodecError;
 use crate::bits::{BitReader, BitWriter, RiceState, unzigzag, zigzag};
 use crate::layout::{Layout, Profile};
 use crate::quant::FINE_BITS;
+use crate::range::{
+    P_NO_ESCAPE, P_UNCHANGED, RangeReader, RangeWriter, read_residual, write_residual,
+};
 
 /// Frame kinds: the low nibble of a frame's first byte.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,8 +38,39 @@ pub enum FrameKind {
 /// residual of `i32::MIN`, which the encoder never produces.)
 pub const REINDEX: u32 = u32::MAX;
 
-/// Frame format version (the high nibble of a frame's first byte).
-pub const FRAME_VERSION: u8 = 1;
+/// Frame format version (the high nibble of a frame's first byte): 2 range-codes deltas
+/// and adds kinds 3 and 4; decoders still read version 1 (Rice-coded deltas).
+pub const FRAME_VERSION: u8 = 2;
+
+/// Wire kinds (the low nibble of a frame's first byte).
+pub(crate) mod wire {
+    /// The whole chain state.
+    pub const KEYFRAME: u8 = 0;
+    /// A delta with its gap (varint) before the payload.
+    pub const DELTA: u8 = 1;
+    /// f32 values.
+    pub const RAW: u8 = 2;
+    /// Version 2: a delta based on the tick just before it (gap 1, not sent).
+    pub const DELTA_NEXT: u8 = 3;
+    /// Version 2: the state of a fresh chain (every `v` 0, every Rice state and `active`
+    /// flag initial), so only the dropped components and grid indices are sent.
+    pub const FRESH_KEYFRAME: u8 = 4;
+}
+
+/// The kind of `frame` (by its first byte), or `None` when it is empty or of an unknown
+/// version or kind.
+pub fn frame_kind(frame: &[u8]) -> Option<FrameKind> {
+    let head = *frame.first()?;
+    let (version, kind) = (head >> 4, head & 0x0f);
+    match (version, kind) {
+        (1..=FRAME_VERSION, wire::KEYFRAME) | (2, wire::FRESH_KEYFRAME) => {
+            Some(FrameKind::Keyframe)
+        }
+        (1..=FRAME_VERSION, wire::DELTA) | (2, wire::DELTA_NEXT) => Some(FrameKind::Delta),
+        (1..=FRAME_VERSION, wire::RAW) => Some(FrameKind::Raw),
+        _ => None,
+    }
+}
 /// The largest frame a decoder accepts.
 pub const MAX_FRAME_BYTES: usize = 1 << 20;
 
@@ -111,12 +147,23 @@ impl State {
     }
 }
 
-/// Writes the payload of a keyframe: per group, the state of each channel.
-pub(crate) fn write_keyframe(layout: &Layout, map: &ChannelMap, s: &State, w: &mut BitWriter<'_>) {
+/// Writes the payload of a keyframe: per group, the state of each channel. A `fresh`
+/// keyframe (version 2, kind 4) is of a state whose `v`, Rice states and `active` flags are
+/// all initial, and sends only the grid indices and dropped components.
+pub(crate) fn write_keyframe(
+    layout: &Layout,
+    map: &ChannelMap,
+    s: &State,
+    fresh: bool,
+    w: &mut BitWriter<'_>,
+) {
     let put = |c: usize, w: &mut BitWriter<'_>, raw_bits: Option<u8>| {
         match raw_bits {
             Some(b) => w.write(s.x[c] as u32, u32::from(b)),
             None => w.uvar(zigzag(s.x[c])),
+        }
+        if fresh {
+            return;
         }
         w.uvar(zigzag(s.v[c]));
         w.uvar(s.rice[c].a);
@@ -140,16 +187,21 @@ pub(crate) fn write_keyframe(layout: &Layout, map: &ChannelMap, s: &State, w: &m
     for c in map.morph_first as usize..map.scalars {
         put(c, w, None);
     }
+    if fresh {
+        return;
+    }
     for &a in &s.active {
         w.bit(a);
     }
 }
 
-/// Reads a keyframe payload into `s` (which must have the layout's sizes).
+/// Reads a keyframe payload into `s` (which must have the layout's sizes); `fresh` as in
+/// [`write_keyframe`].
 pub(crate) fn read_keyframe(
     layout: &Layout,
     map: &ChannelMap,
     s: &mut State,
+    fresh: bool,
     r: &mut BitReader<'_>,
 ) -> Result<(), CodecError> {
     let mut get =
@@ -158,6 +210,11 @@ pub(crate) fn read_keyframe(
                 Some(b) => r.read(u32::from(b))? as i32,
                 None => unzigzag(r.uvar()?),
             };
+            if fresh {
+                s.v[c] = 0;
+                s.rice[c] = RiceState::INITIAL;
+                return Ok(());
+            }
             s.v[c] = unzigzag(r.uvar()?);
             let rice = RiceState {
                 a: r.uvar()?,
@@ -191,7 +248,7 @@ pub(crate) fn read_keyframe(
         get(c, r, None)?;
     }
     for a in s.active.iter_mut() {
-        *a = r.bit()?;
+        *a = !fresh && r.bit()?;
     }
     Ok(())
 }
@@ -213,9 +270,9 @@ pub(crate) fn groups(layout: &Layout, map: &ChannelMap) -> Vec<(u32, u8, Option<
     g
 }
 
-/// Writes a delta payload taking `s` to the new indices `x_new`/`idx_new`, and updates `s`.
-/// `rot_res` holds the rotation residuals (in units of each joint's step) and `escape` says
-/// which rotations are sent exactly instead.
+/// Writes a version-2 delta payload (range-coded) taking `s` to the new indices
+/// `x_new`/`idx_new`, and updates `s`. `rot_res` holds the rotation residuals (in units of
+/// each joint's step) and `escape` says which rotations are sent exactly instead.
 #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
 pub(crate) fn write_delta(
     groups: &[(u32, u8, Option<u16>)],
@@ -224,7 +281,7 @@ pub(crate) fn write_delta(
     rot_res: &[i32],
     idx_new: &[u8],
     escape: &[bool],
-    w: &mut BitWriter<'_>,
+    w: &mut RangeWriter<'_>,
 ) {
     for (g, &(first, count, rot)) in groups.iter().enumerate() {
         let first = first as usize;
@@ -235,7 +292,7 @@ pub(crate) fn write_delta(
             || (rot.is_some() && rot_res[first..first + 3].iter().any(|&r| r != 0))
             || (lin_first..end).any(|c| x_new[c] != s.x[c].wrapping_add(s.v[c]));
         if !s.active[g] {
-            w.bit(moved);
+            w.bit(P_UNCHANGED, moved);
             if !moved {
                 s.x[first..end].copy_from_slice(&x_new[first..end]);
                 continue;
@@ -244,12 +301,12 @@ pub(crate) fn write_delta(
         s.active[g] = moved;
         if let Some(node) = rot {
             let node = node as usize;
+            w.bit(P_NO_ESCAPE, esc);
             if esc {
-                w.rice(REINDEX, s.rice[first].k());
-                w.write(u32::from(idx_new[node]), 2);
+                w.bypass(u32::from(idx_new[node]), 2);
                 let same = idx_new[node] == s.idx[node];
                 for c in first..first + 3 {
-                    w.write(x_new[c] as u32, u32::from(FINE_BITS));
+                    w.bypass(x_new[c] as u32, u32::from(FINE_BITS));
                     s.v[c] = if same {
                         x_new[c].wrapping_sub(s.x[c])
                     } else {
@@ -260,9 +317,8 @@ pub(crate) fn write_delta(
                 s.idx[node] = idx_new[node];
             } else {
                 for c in first..first + 3 {
-                    let u = zigzag(rot_res[c]);
-                    w.rice(u, s.rice[c].k());
-                    s.rice[c].update(u);
+                    write_residual(w, rot_res[c], s.rice[c].k(), 0);
+                    s.rice[c].update(zigzag(rot_res[c]));
                     s.v[c] = x_new[c].wrapping_sub(s.x[c]);
                     s.x[c] = x_new[c];
                 }
@@ -270,12 +326,75 @@ pub(crate) fn write_delta(
         }
         for c in lin_first..end {
             let r = x_new[c].wrapping_sub(s.x[c].wrapping_add(s.v[c]));
-            let u = zigzag(r);
-            w.rice(u, s.rice[c].k());
-            s.rice[c].update(u);
+            write_residual(w, r, s.rice[c].k(), 1);
+            s.rice[c].update(zigzag(r));
             s.v[c] = x_new[c].wrapping_sub(s.x[c]);
             s.x[c] = x_new[c];
         }
+    }
+}
+
+/// The first thing a coded rotation group reads: an escape, or its first residual.
+pub(crate) enum RotationStart {
+    /// The rotation is sent exactly.
+    Escape,
+    /// The zigzag value of the first residual.
+    Residual(u32),
+}
+
+/// Where [`read_delta`] gets its symbols: the Rice-coded bits of version 1 or the range
+/// coder of version 2. Residuals come back as zigzag values.
+pub(crate) trait DeltaSource {
+    /// Whether a group inactive in the last frame changed.
+    fn changed(&mut self) -> Result<bool, CodecError>;
+    /// The start of a coded rotation group; `k` is its first channel's Rice parameter.
+    fn rotation_start(&mut self, k: u32) -> Result<RotationStart, CodecError>;
+    /// A residual after the first of a rotation (`class` 0) or of another channel (1).
+    fn residual(&mut self, k: u32, class: usize, channel: usize) -> Result<u32, CodecError>;
+    /// `n` raw bits.
+    fn raw(&mut self, n: u32) -> Result<u32, CodecError>;
+}
+
+impl DeltaSource for BitReader<'_> {
+    fn changed(&mut self) -> Result<bool, CodecError> {
+        self.bit()
+    }
+    fn rotation_start(&mut self, k: u32) -> Result<RotationStart, CodecError> {
+        Ok(match self.rice(k)? {
+            REINDEX => RotationStart::Escape,
+            u => RotationStart::Residual(u),
+        })
+    }
+    fn residual(&mut self, k: u32, class: usize, channel: usize) -> Result<u32, CodecError> {
+        let u = self.rice(k)?;
+        if class == 0 && u == REINDEX {
+            return Err(CodecError::Malformed(format!(
+                "escape on channel {channel}, which is not the first of a rotation"
+            )));
+        }
+        Ok(u)
+    }
+    fn raw(&mut self, n: u32) -> Result<u32, CodecError> {
+        self.read(n)
+    }
+}
+
+impl DeltaSource for RangeReader<'_> {
+    fn changed(&mut self) -> Result<bool, CodecError> {
+        Ok(self.bit(P_UNCHANGED))
+    }
+    fn rotation_start(&mut self, k: u32) -> Result<RotationStart, CodecError> {
+        Ok(if self.bit(P_NO_ESCAPE) {
+            RotationStart::Escape
+        } else {
+            RotationStart::Residual(zigzag(read_residual(self, k, 0)))
+        })
+    }
+    fn residual(&mut self, k: u32, class: usize, _channel: usize) -> Result<u32, CodecError> {
+        Ok(zigzag(read_residual(self, k, class)))
+    }
+    fn raw(&mut self, n: u32) -> Result<u32, CodecError> {
+        Ok(self.bypass(n))
     }
 }
 
@@ -286,12 +405,12 @@ pub(crate) fn read_delta(
     layout: &Layout,
     groups: &[(u32, u8, Option<u16>)],
     out: &mut State,
-    r: &mut BitReader<'_>,
+    r: &mut impl DeltaSource,
 ) -> Result<(), CodecError> {
     for (g, &(first, count, rot)) in groups.iter().enumerate() {
         let first = first as usize;
         let end = first + count as usize;
-        if !out.active[g] && !r.bit()? {
+        if !out.active[g] && !r.changed()? {
             for c in first..end {
                 out.x[c] = out.x[c].wrapping_add(out.v[c]);
             }
@@ -301,44 +420,40 @@ pub(crate) fn read_delta(
         let mut c = first;
         if let Some(node) = rot {
             let node = node as usize;
-            let u = r.rice(out.rice[c].k())?;
-            if u == REINDEX {
-                let idx = r.read(2)? as u8;
-                let same = idx == out.idx[node];
-                for c in first..first + 3 {
-                    let x = r.read(u32::from(FINE_BITS))? as i32;
-                    out.v[c] = if same { x.wrapping_sub(out.x[c]) } else { 0 };
-                    out.x[c] = x;
-                }
-                out.idx[node] = idx;
-                moved = true;
-            } else {
-                let m = 1i32 << (FINE_BITS - layout.nodes[node].rot_bits);
-                let mut u = u;
-                loop {
-                    out.rice[c].update(u);
-                    moved |= u != 0;
-                    let x = out.x[c]
-                        .wrapping_add(out.v[c])
-                        .wrapping_add(unzigzag(u).wrapping_mul(m));
-                    out.v[c] = x.wrapping_sub(out.x[c]);
-                    out.x[c] = x;
-                    c += 1;
-                    if c == first + 3 {
-                        break;
+            match r.rotation_start(out.rice[c].k())? {
+                RotationStart::Escape => {
+                    let idx = r.raw(2)? as u8;
+                    let same = idx == out.idx[node];
+                    for c in first..first + 3 {
+                        let x = r.raw(u32::from(FINE_BITS))? as i32;
+                        out.v[c] = if same { x.wrapping_sub(out.x[c]) } else { 0 };
+                        out.x[c] = x;
                     }
-                    u = r.rice(out.rice[c].k())?;
-                    if u == REINDEX {
-                        return Err(CodecError::Malformed(format!(
-                            "escape on channel {c}, which is not the first of a rotation"
-                        )));
+                    out.idx[node] = idx;
+                    moved = true;
+                }
+                RotationStart::Residual(mut u) => {
+                    let m = layout.nodes[node].rot_unit as i32;
+                    loop {
+                        out.rice[c].update(u);
+                        moved |= u != 0;
+                        let x = out.x[c]
+                            .wrapping_add(out.v[c])
+                            .wrapping_add(unzigzag(u).wrapping_mul(m));
+                        out.v[c] = x.wrapping_sub(out.x[c]);
+                        out.x[c] = x;
+                        c += 1;
+                        if c == first + 3 {
+                            break;
+                        }
+                        u = r.residual(out.rice[c].k(), 0, c)?;
                     }
                 }
             }
             c = first + 3;
         }
         while c < end {
-            let u = r.rice(out.rice[c].k())?;
+            let u = r.residual(out.rice[c].k(), 1, c)?;
             out.rice[c].update(u);
             moved |= u != 0;
             let x = out.x[c].wrapping_add(out.v[c]).wrapping_add(unzigzag(u));

@@ -63,6 +63,46 @@ fn committed_vectors_decode_to_their_expected_values_and_encoding_is_stable() {
     assert_eq!(committed, manifest, "vectors.json is stale");
 }
 
+/// Streams of the first format version (layout 1, frames 1: Rice-coded deltas), kept as the
+/// encoder wrote them: every decoder must go on decoding them to the same values.
+#[test]
+fn version_1_streams_still_decode_to_their_expected_values() {
+    let v1 = dir().join("v1");
+    let manifest: Value =
+        serde_json::from_slice(&std::fs::read(v1.join("vectors.json")).unwrap()).unwrap();
+    let entries = manifest["vectors"].as_array().unwrap();
+    assert!(entries.len() >= 8);
+    for e in entries {
+        let name = e["name"].as_str().unwrap();
+        let bytes = std::fs::read(v1.join(e["stream"].as_str().unwrap())).unwrap();
+        let parsed = StreamFile::read(&bytes).unwrap_or_else(|err| panic!("{name}: {err}"));
+        assert_eq!(parsed.frames[0].1[0] >> 4, 1, "{name}: a version-1 frame");
+        assert_eq!(
+            common::expected_bytes(&parsed),
+            std::fs::read(v1.join(e["expected"].as_str().unwrap())).unwrap(),
+            "{name}: decoded values changed"
+        );
+    }
+}
+
+/// The malformed corpus of version 1 (`tests/vectors/v1/malformed/`), kept as it was: the
+/// version-1 paths must go on refusing it with the same codes.
+#[test]
+fn version_1_malformed_corpus_gives_the_listed_error() {
+    let d = dir().join("v1/malformed");
+    let list: Value =
+        serde_json::from_slice(&std::fs::read(d.join("malformed.json")).unwrap()).unwrap();
+    let cases = list["cases"].as_array().unwrap();
+    assert!(cases.len() >= 20);
+    for c in cases {
+        let file = c["file"].as_str().unwrap();
+        let bytes = std::fs::read(d.join(file)).unwrap();
+        let got = StreamFile::read(&bytes).and_then(|s| s.decode_all().map(|_| ()));
+        let err = got.expect_err(file);
+        assert_eq!(err.code(), c["error"].as_str().unwrap(), "{file}: {err}");
+    }
+}
+
 /// Byte offset of the layout and of each frame record in a stream file.
 struct Offsets {
     layout: usize,
@@ -148,6 +188,7 @@ fn malformed() -> Vec<(&'static str, Vec<u8>, &'static str)> {
     let (_, f3, f3len) = o.frames[3];
     let mut extra = good[f3..f3 + f3len].to_vec();
     extra.push(0);
+    let cut = good[f3..f3 + f3len - 1].to_vec();
     let (_, r0, _) = offsets(&raw).frames[0];
     vec![
         ("empty.rgst", vec![], "bad_magic"),
@@ -222,6 +263,21 @@ fn malformed() -> Vec<(&'static str, Vec<u8>, &'static str)> {
             "unknown_frame_kind.rgst",
             set(&good, f0, &[0x13]),
             "malformed",
+        ),
+        (
+            "unknown_frame_kind_v2.rgst",
+            set(&good, f0, &[0x25]),
+            "malformed",
+        ),
+        (
+            "fresh_keyframe_in_version_1.rgst",
+            set(&good, f0, &[0x14]),
+            "malformed",
+        ),
+        (
+            "delta_cut_short.rgst",
+            replace_payload(&good, 3, &cut),
+            "truncated",
         ),
         (
             "raw_frame_in_exact_stream.rgst",

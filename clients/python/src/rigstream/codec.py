@@ -2,9 +2,10 @@
 service streams), bit-exact with the Rust decoder in ``server/codec``.
 
 The format is specified in ``docs/wire-format.md``. Bit parsing is sequential (Rice codes
-are variable-length), so it runs in Python; the dequantisation of every frame and joint at
-once is vectorised with numpy in float32, with the same operations in the same order as the
-Rust decoder, so decoded values agree to the bit.
+in version-1 frames, a range coder in version-2 deltas), so it runs in Python; the
+dequantisation of every frame and joint at once is vectorised with numpy in float32, with
+the same operations in the same order as the Rust decoder, so decoded values agree to the
+bit.
 
 Every failure is a :class:`CodecError` with a stable ``code`` shared with the other
 decoders: ``truncated``, ``bad_magic``, ``unsupported_version``, ``limit_exceeded``,
@@ -29,8 +30,8 @@ __all__ = [
     "read_stream",
 ]
 
-LAYOUT_VERSION = 1
-FRAME_VERSION = 1
+LAYOUT_VERSION = 2
+FRAME_VERSION = 2
 FILE_VERSION = 1
 MAGIC = b"RGST"
 MAX_NODES = 1025
@@ -40,6 +41,7 @@ MAX_STREAM_FRAMES = 1 << 20
 MAX_NAME_BYTES = 256
 FINE_BITS = 24
 ROT_BITS_RANGE = (4, 24)
+MAX_ROT_UNIT = 1 << 20
 RICE_ESCAPE = 16
 MAX_RICE_K = 24
 RICE_SAMPLE_CAP = 1 << 20
@@ -65,6 +67,10 @@ class CodecError(ValueError):
 def _wrap(v: int) -> int:
     """Two's-complement wrap to i32, as Rust's ``wrapping_*`` arithmetic."""
     return ((v + 0x8000_0000) & 0xFFFF_FFFF) - 0x8000_0000
+
+
+def _zigzag(r: int) -> int:
+    return (r << 1) if r >= 0 else ((-r) << 1) - 1
 
 
 def _unzigzag(u: int) -> int:
@@ -170,6 +176,144 @@ def _rice_k(a: int, n: int) -> int:
     return k
 
 
+# Version-2 deltas: LZMA's binary range coder with static 11-bit probabilities (the chance
+# of a 0, of 2048) and the residual binarisation of docs/wire-format.md.
+PROB_BITS = 11
+P_UNCHANGED = 1731
+P_NO_ESCAPE = 2032
+P_ZERO = [
+    [1193, 602, 394, 233, 130, 71, 42, 25, 21, 16, 20, 41, 78, 89, 512, 1024, 1024],
+    [765, 567, 381, 239, 140, 67, 31, 16, 16, 16, 46, 44, 410, 1024, 1024, 1024, 1024],
+]
+SPAN = (-6, 8)
+P_STOP = [
+    [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1558, 1810, 724, 519, 547, 512, 644, 963],
+    [1024, 1024, 1024, 1024, 1024, 1024, 1251, 1879, 1925, 1635, 1024, 731, 1434, 1024, 1024],
+    [50, 89, 159, 294, 551, 974, 1544, 1822, 1812, 1604, 1427, 1321, 1365, 819, 1536],
+]
+P_MANTISSA_ZERO = [
+    [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024, 1800, 1481, 1275, 1142, 1155, 1245, 1229],
+    [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1578, 1802, 1761, 1463, 683, 1536, 683, 1365],
+    [1053, 1047, 1052, 1051, 1088, 1177, 1369, 1631, 1712, 1552, 1726, 878, 1593, 683, 1536],
+]
+
+
+def _span(d: int) -> int:
+    return min(max(d, SPAN[0]), SPAN[1]) - SPAN[0]
+
+
+class _RangeReader:
+    """Range decoder over a payload; bytes past its end read as zeros."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+        self.pos = 0
+        self.range = 0xFFFF_FFFF
+        self.code = 0
+        for _ in range(4):
+            self.code = ((self.code << 8) | self._next()) & 0xFFFF_FFFF
+
+    def _next(self) -> int:
+        b = self.data[self.pos] if self.pos < len(self.data) else 0
+        self.pos += 1
+        return b
+
+    def _normalize(self) -> None:
+        while self.range < (1 << 24):
+            self.range = (self.range << 8) & 0xFFFF_FFFF
+            self.code = ((self.code << 8) | self._next()) & 0xFFFF_FFFF
+
+    def bit(self, p0: int) -> int:
+        bound = (self.range >> PROB_BITS) * p0
+        if self.code >= bound:
+            self.code -= bound
+            self.range -= bound
+            bit = 1
+        else:
+            self.range = bound
+            bit = 0
+        self._normalize()
+        return bit
+
+    def bypass(self, n: int) -> int:
+        v = 0
+        for _ in range(n):
+            self.range >>= 1
+            bit = 1 if self.code >= self.range else 0
+            if bit:
+                self.code -= self.range
+            v = (v << 1) | bit
+            self._normalize()
+        return v
+
+    def residual(self, k: int, cls: int) -> int:
+        if not self.bit(P_ZERO[cls][min(k, 16)]):
+            return 0
+        negative = self.bypass(1)
+        kc = min(k, 2)
+        c = 1
+        while c < 31 and self.bit(P_STOP[kc][_span(c - k)]):
+            c += 1
+        mag = 1
+        if c >= 2:
+            mag = (mag << 1) | self.bit(P_MANTISSA_ZERO[kc][_span(c - k)])
+            mag = (mag << (c - 2)) | self.bypass(c - 2)
+        return -mag if negative else mag
+
+    def finish(self) -> None:
+        end = len(self.data) + 3
+        if self.pos > end:
+            raise CodecError("truncated", "range-coded payload ends early")
+        if self.pos < end:
+            raise CodecError("malformed", f"{end - self.pos} unused bytes after the payload")
+        if self.code >= self.range:
+            raise CodecError("malformed", "range-coded payload is not a valid code")
+
+
+class _RiceSource:
+    """Version-1 delta symbols (Rice codes); residuals as zigzag values."""
+
+    def __init__(self, r: _BitReader) -> None:
+        self.r = r
+
+    def changed(self) -> bool:
+        return self.r.read(1) == 1
+
+    def rotation_start(self, k: int) -> int | None:
+        u = self.r.rice(k)
+        return None if u == REINDEX else u
+
+    def residual(self, k: int, cls: int, c: int) -> int:
+        u = self.r.rice(k)
+        if cls == 0 and u == REINDEX:
+            raise CodecError("malformed", f"escape on channel {c}, not the first of a rotation")
+        return u
+
+    def raw(self, n: int) -> int:
+        return self.r.read(n)
+
+
+class _RangeSource:
+    """Version-2 delta symbols (range-coded); residuals as zigzag values."""
+
+    def __init__(self, r: _RangeReader) -> None:
+        self.r = r
+
+    def changed(self) -> bool:
+        return self.r.bit(P_UNCHANGED) == 1
+
+    def rotation_start(self, k: int) -> int | None:
+        if self.r.bit(P_NO_ESCAPE):
+            return None
+        return _zigzag(self.r.residual(k, 0))
+
+    def residual(self, k: int, cls: int, c: int) -> int:
+        return _zigzag(self.r.residual(k, cls))
+
+    def raw(self, n: int) -> int:
+        return self.r.bypass(n)
+
+
 @dataclass(frozen=True)
 class NodeLayout:
     """One node of a layout (node 0 is the world transform)."""
@@ -180,7 +324,7 @@ class NodeLayout:
     scale: bool
     default: tuple[float, ...]  # t xyz, r xyzw, s xyz (as f32 values)
     default_bits: tuple[int, ...]  # the same as raw f32 bit patterns
-    rot_bits: int
+    rot_unit: int  # residual unit in fine-grid steps
     trans_step: float
     scale_step: float
 
@@ -210,7 +354,7 @@ class Layout:
         version = r.u8("layout version")
         if version == 0 or version > LAYOUT_VERSION:
             raise CodecError(
-                "unsupported_version", f"layout version {version}; this decoder reads 1..=1"
+                "unsupported_version", f"layout version {version}; this decoder reads 1..=2"
             )
         pbyte = r.u8("layout profile")
         if pbyte not in PROFILES:
@@ -238,14 +382,16 @@ class Layout:
             length = float(np.sqrt(np.dot(q, q)))
             if abs(length - 1.0) > 1e-3:
                 raise CodecError("malformed", f"node {i}: default rotation is not unit length")
-            rot_bits = r.u8("rotation bits")
+            if version == 1:  # a power of two as rot_bits
+                b = r.u8("rotation bits")
+                ok_bits = ROT_BITS_RANGE[0] <= b <= ROT_BITS_RANGE[1]
+                rot_unit = 0 if b == 0 else (1 << (FINE_BITS - b)) if ok_bits else -1
+            else:
+                rot_unit = r.u32("rotation unit")
             trans_step = r.f32("translation step")
             scale_step = r.f32("scale step")
             rot, trans, scl = bool(flags & 1), bool(flags & 2), bool(flags & 4)
-            if rot and not raw:
-                bits_ok = ROT_BITS_RANGE[0] <= rot_bits <= ROT_BITS_RANGE[1]
-            else:
-                bits_ok = rot_bits == 0
+            bits_ok = 1 <= rot_unit <= MAX_ROT_UNIT if rot and not raw else rot_unit == 0
 
             def step_ok(on: bool, s: float) -> bool:
                 if on and not raw:
@@ -257,7 +403,7 @@ class Layout:
                     "malformed", f"node {i}: precision fields do not match its channels"
                 )
             nodes.append(
-                NodeLayout(parent, rot, trans, scl, vals, bits, rot_bits, trans_step, scale_step)
+                NodeLayout(parent, rot, trans, scl, vals, bits, rot_unit, trans_step, scale_step)
             )
         morph_count = r.u16("morph count")
         if morph_count > MAX_MORPH_WEIGHTS:
@@ -368,16 +514,17 @@ class Decoder:
             nxt.raw = vals.astype(np.float32).tolist()
             self.state, self.tick = nxt, tick
             return "raw"
-        if kind == 0 and not self.raw:
+        v2 = version >= 2
+        if (kind == 0 or (v2 and kind == 4)) and not self.raw:
             nxt = self._fresh()
             r = _BitReader(frame[br.pos :])
-            self._read_keyframe(nxt, r)
+            self._read_keyframe(nxt, r, fresh=kind == 4)
             r.finish()
             self._check_range(nxt)
             self.state, self.tick = nxt, tick
             return "keyframe"
-        if kind == 1 and not self.raw:
-            gap = br.varint("delta base")
+        if (kind == 1 or (v2 and kind == 3)) and not self.raw:
+            gap = br.varint("delta base") if kind == 1 else 1
             base = tick - gap if gap >= 1 and gap <= tick else None
             if base is None or base != self.tick:
                 raise CodecError(
@@ -385,21 +532,30 @@ class Decoder:
                     f"delta for tick {tick} is based on tick {base}, decoder holds {self.tick}",
                 )
             nxt = self.state.copy()
-            r = _BitReader(frame[br.pos :])
-            self._read_delta(nxt, r)
-            r.finish()
+            if v2:
+                rr = _RangeReader(frame[br.pos :])
+                self._read_delta(nxt, _RangeSource(rr))
+                rr.finish()
+            else:
+                r = _BitReader(frame[br.pos :])
+                self._read_delta(nxt, _RiceSource(r))
+                r.finish()
             self._check_range(nxt)
             self.state, self.tick = nxt, tick
             return "delta"
-        if kind <= 2:
+        if kind <= 2 or (v2 and kind <= 4):
             raise CodecError(
                 "malformed", f"frame kind {kind} does not belong to a {self.layout.profile} stream"
             )
         raise CodecError("malformed", f"unknown frame kind {kind}")
 
-    def _read_keyframe(self, s: _State, r: _BitReader) -> None:
+    def _read_keyframe(self, s: _State, r: _BitReader, fresh: bool) -> None:
+        """A keyframe payload; a fresh one (v2 kind 4) sends only ``idx`` and ``x``."""
+
         def get(c: int, raw_bits: int | None) -> None:
             s.x[c] = r.read(raw_bits) if raw_bits is not None else _unzigzag(r.uvar())
+            if fresh:
+                return
             s.v[c] = _unzigzag(r.uvar())
             a = r.uvar()
             n = r.read(4)
@@ -420,7 +576,7 @@ class Decoder:
         for c in range(self.morph_first, self.scalars):
             get(c, None)
         for g in range(len(s.active)):
-            s.active[g] = r.read(1) == 1
+            s.active[g] = not fresh and r.read(1) == 1
 
     def _update(self, s: _State, c: int, u: int) -> None:
         s.a[c] += min(u, RICE_SAMPLE_CAP)
@@ -429,28 +585,28 @@ class Decoder:
             s.a[c] >>= 1
             s.n[c] >>= 1
 
-    def _read_delta(self, s: _State, r: _BitReader) -> None:
+    def _read_delta(self, s: _State, src: _RiceSource | _RangeSource) -> None:
         for g, (first, count, rot) in enumerate(self.groups):
             end = first + count
-            if not s.active[g] and r.read(1) == 0:
+            if not s.active[g] and not src.changed():
                 for c in range(first, end):
                     s.x[c] = _wrap(s.x[c] + s.v[c])
                 continue
             moved = False
             c = first
             if rot is not None:
-                u = r.rice(_rice_k(s.a[c], s.n[c]))
-                if u == REINDEX:
-                    idx = r.read(2)
+                u = src.rotation_start(_rice_k(s.a[c], s.n[c]))
+                if u is None:
+                    idx = src.raw(2)
                     same = idx == s.idx[rot]
                     for c in range(first, first + 3):
-                        x = r.read(FINE_BITS)
+                        x = src.raw(FINE_BITS)
                         s.v[c] = _wrap(x - s.x[c]) if same else 0
                         s.x[c] = x
                     s.idx[rot] = idx
                     moved = True
                 else:
-                    m = 1 << (FINE_BITS - self.layout.nodes[rot].rot_bits)
+                    m = self.layout.nodes[rot].rot_unit
                     while True:
                         self._update(s, c, u)
                         moved |= u != 0
@@ -460,14 +616,10 @@ class Decoder:
                         c += 1
                         if c == first + 3:
                             break
-                        u = r.rice(_rice_k(s.a[c], s.n[c]))
-                        if u == REINDEX:
-                            raise CodecError(
-                                "malformed", f"escape on channel {c}, not the first of a rotation"
-                            )
+                        u = src.residual(_rice_k(s.a[c], s.n[c]), 0, c)
                 c = first + 3
             while c < end:
-                u = r.rice(_rice_k(s.a[c], s.n[c]))
+                u = src.residual(_rice_k(s.a[c], s.n[c]), 1, c)
                 self._update(s, c, u)
                 moved |= u != 0
                 x = _wrap(s.x[c] + s.v[c] + _unzigzag(u))
