@@ -78,23 +78,27 @@ impl<'a> RangeWriter<'a> {
     #[inline]
     pub fn bit(&mut self, p0: u16, bit: bool) {
         let bound = (self.range >> PROB_BITS) * u32::from(p0);
-        if bit {
-            self.low += u64::from(bound);
-            self.range -= bound;
-        } else {
-            self.range = bound;
-        }
+        // Branch-free: the bits of a residual are not predictable.
+        let mask = 0u32.wrapping_sub(u32::from(bit));
+        self.low += u64::from(bound & mask);
+        self.range = ((self.range - bound) & mask) | (bound & !mask);
         self.normalize();
     }
 
     /// Codes the low `n` bits of `value` (`n` ≤ 32), most significant first, each with
     /// probability one half.
     pub fn bypass(&mut self, value: u32, n: u32) {
+        if n < 8 && (self.range >> n) >= TOP {
+            // No renormalisation falls inside: the same halvings and sums without its checks.
+            for i in (0..n).rev() {
+                self.range >>= 1;
+                self.low += u64::from(self.range & 0u32.wrapping_sub((value >> i) & 1));
+            }
+            return;
+        }
         for i in (0..n).rev() {
             self.range >>= 1;
-            if (value >> i) & 1 == 1 {
-                self.low += u64::from(self.range);
-            }
+            self.low += u64::from(self.range & 0u32.wrapping_sub((value >> i) & 1));
             self.normalize();
         }
     }
@@ -158,12 +162,9 @@ impl<'a> RangeReader<'a> {
     pub fn bit(&mut self, p0: u16) -> bool {
         let bound = (self.range >> PROB_BITS) * u32::from(p0);
         let bit = self.code >= bound;
-        if bit {
-            self.code -= bound;
-            self.range -= bound;
-        } else {
-            self.range = bound;
-        }
+        let mask = 0u32.wrapping_sub(u32::from(bit));
+        self.code -= bound & mask;
+        self.range = ((self.range - bound) & mask) | (bound & !mask);
         self.normalize();
         bit
     }
@@ -171,14 +172,15 @@ impl<'a> RangeReader<'a> {
     /// Reads `n` bypass bits (most significant first).
     pub fn bypass(&mut self, n: u32) -> u32 {
         let mut v = 0u32;
+        let batch = n < 8 && (self.range >> n) >= TOP;
         for _ in 0..n {
             self.range >>= 1;
             let bit = self.code >= self.range;
-            if bit {
-                self.code -= self.range;
-            }
+            self.code -= self.range & 0u32.wrapping_sub(u32::from(bit));
             v = (v << 1) | u32::from(bit);
-            self.normalize();
+            if !batch {
+                self.normalize();
+            }
         }
         v
     }

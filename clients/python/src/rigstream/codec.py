@@ -247,17 +247,78 @@ class _RangeReader:
         return v
 
     def residual(self, k: int, cls: int) -> int:
-        if not self.bit(P_ZERO[cls][min(k, 16)]):
+        """One residual (docs/wire-format.md §5). bit() and bypass() are inlined with the
+        coder state in locals: this is the decoder's hot loop."""
+        data, n = self.data, len(self.data)
+        rng, code, pos = self.range, self.code, self.pos
+        bound = (rng >> 11) * P_ZERO[cls][k if k < 16 else 16]
+        nonzero = code >= bound
+        if nonzero:
+            code -= bound
+            rng -= bound
+        else:
+            rng = bound
+        while rng < 0x100_0000:
+            rng = (rng << 8) & 0xFFFF_FFFF
+            code = ((code << 8) | (data[pos] if pos < n else 0)) & 0xFFFF_FFFF
+            pos += 1
+        if not nonzero:
+            self.range, self.code, self.pos = rng, code, pos
             return 0
-        negative = self.bypass(1)
-        kc = min(k, 2)
+        rng >>= 1
+        negative = code >= rng
+        if negative:
+            code -= rng
+        while rng < 0x100_0000:
+            rng = (rng << 8) & 0xFFFF_FFFF
+            code = ((code << 8) | (data[pos] if pos < n else 0)) & 0xFFFF_FFFF
+            pos += 1
+        kc = k if k < 2 else 2
+        stops, lo, hi = P_STOP[kc], SPAN[0], SPAN[1]
         c = 1
-        while c < 31 and self.bit(P_STOP[kc][_span(c - k)]):
+        while c < 31:
+            d = min(max(c - k, lo), hi) - lo
+            bound = (rng >> 11) * stops[d]
+            more = code >= bound
+            if more:
+                code -= bound
+                rng -= bound
+            else:
+                rng = bound
+            while rng < 0x100_0000:
+                rng = (rng << 8) & 0xFFFF_FFFF
+                code = ((code << 8) | (data[pos] if pos < n else 0)) & 0xFFFF_FFFF
+                pos += 1
+            if not more:
+                break
             c += 1
         mag = 1
         if c >= 2:
-            mag = (mag << 1) | self.bit(P_MANTISSA_ZERO[kc][_span(c - k)])
-            mag = (mag << (c - 2)) | self.bypass(c - 2)
+            d = min(max(c - k, lo), hi) - lo
+            bound = (rng >> 11) * P_MANTISSA_ZERO[kc][d]
+            if code >= bound:
+                code -= bound
+                rng -= bound
+                mag = 3
+            else:
+                rng = bound
+                mag = 2
+            while rng < 0x100_0000:
+                rng = (rng << 8) & 0xFFFF_FFFF
+                code = ((code << 8) | (data[pos] if pos < n else 0)) & 0xFFFF_FFFF
+                pos += 1
+            for _ in range(c - 2):
+                rng >>= 1
+                if code >= rng:
+                    code -= rng
+                    mag = (mag << 1) | 1
+                else:
+                    mag <<= 1
+                while rng < 0x100_0000:
+                    rng = (rng << 8) & 0xFFFF_FFFF
+                    code = ((code << 8) | (data[pos] if pos < n else 0)) & 0xFFFF_FFFF
+                    pos += 1
+        self.range, self.code, self.pos = rng, code, pos
         return -mag if negative else mag
 
     def finish(self) -> None:
