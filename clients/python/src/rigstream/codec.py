@@ -202,6 +202,10 @@ def _span(d: int) -> int:
     return min(max(d, SPAN[0]), SPAN[1]) - SPAN[0]
 
 
+# _SPANS[k][c] = _span(c - k) for the bit lengths c = 0..31 (k is at most MAX_RICE_K).
+_SPANS = [[_span(c - k) for c in range(32)] for k in range(32)]
+
+
 class _RangeReader:
     """Range decoder over a payload; bytes past its end read as zeros."""
 
@@ -274,10 +278,10 @@ class _RangeReader:
             code = ((code << 8) | (data[pos] if pos < n else 0)) & 0xFFFF_FFFF
             pos += 1
         kc = k if k < 2 else 2
-        stops, lo, hi = P_STOP[kc], SPAN[0], SPAN[1]
+        stops, spans = P_STOP[kc], _SPANS[k]
         c = 1
         while c < 31:
-            d = min(max(c - k, lo), hi) - lo
+            d = spans[c]
             bound = (rng >> 11) * stops[d]
             more = code >= bound
             if more:
@@ -294,7 +298,7 @@ class _RangeReader:
             c += 1
         mag = 1
         if c >= 2:
-            d = min(max(c - k, lo), hi) - lo
+            d = spans[c]
             bound = (rng >> 11) * P_MANTISSA_ZERO[kc][d]
             if code >= bound:
                 code -= bound
