@@ -95,6 +95,18 @@ pub(crate) struct DenseKeys {
     /// Floats per key.
     stride: usize,
     data: Box<[f32]>,
+    /// Per joint: whether its rotation track has an interval sampled with slerp.
+    slerp_joints: Box<[bool]>,
+    /// Per joint and group: where its first plane starts in a key, `u32::MAX` where the clip
+    /// does not animate it (see [`DenseKeys::joint_planes`]).
+    joint_at: Box<[[u32; 3]]>,
+    /// Per group: floats from one plane of a joint to the next.
+    plane_step: [usize; 3],
+    /// The rotation keys once more, joint-major within a key: `x y z w` of every joint (of
+    /// the padded width, identity where not animated), key after key; empty without rotation
+    /// tracks. The batched sampler reads a character's quaternion with one 64-bit gather per
+    /// pair of components (`pose_batch`).
+    quats: Box<[f32]>,
 }
 
 impl DenseKeys {
@@ -143,9 +155,25 @@ impl DenseKeys {
             g.slerp = slerp;
         }
         let scale = group(scales.iter().map(Track::target).collect(), 3);
+        let mut slerp_joints = vec![false; width];
+        for t in rotations.iter().filter(|t| !t.slerp.is_empty()) {
+            slerp_joints[t.target() as usize] = true;
+        }
         let keys = times.len();
-        if keys.checked_mul(stride)? > MAX_DENSE_FLOATS {
+        let quat_stride = if rotations.is_empty() { 0 } else { 4 * width };
+        if keys.checked_mul(stride + quat_stride)? > MAX_DENSE_FLOATS {
             return None;
+        }
+        let mut quats = vec![0.0f32; keys * quat_stride];
+        for q in quats.chunks_exact_mut(4) {
+            q[3] = 1.0;
+        }
+        for t in rotations {
+            let j = t.target() as usize;
+            for (k, q) in t.values().iter().enumerate().take(keys) {
+                let at = k * quat_stride + 4 * j;
+                quats[at..at + 4].copy_from_slice(&q.to_array());
+            }
         }
         let mut data = vec![0.0f32; keys * stride];
         for k in 0..keys {
@@ -183,6 +211,20 @@ impl DenseKeys {
                 put(&scale, t.target(), &t.values()[k].to_array());
             }
         }
+        let groups = [&translation, &rotation, &scale];
+        let joint_at = (0..width)
+            .map(|j| {
+                groups.map(|g| {
+                    g.as_ref()
+                        .filter(|g| g.animated[j])
+                        .and_then(|g| {
+                            g.slot[j / LANES].map(|i| (g.at(0, i as usize) + j % LANES) as u32)
+                        })
+                        .unwrap_or(u32::MAX)
+                })
+            })
+            .collect();
+        let plane_step = groups.map(|g| g.as_ref().map_or(0, |g| g.stored * LANES));
         Some(Self {
             width,
             translation,
@@ -190,6 +232,10 @@ impl DenseKeys {
             scale,
             stride,
             data: data.into_boxed_slice(),
+            slerp_joints: slerp_joints.into_boxed_slice(),
+            joint_at,
+            plane_step,
+            quats: quats.into_boxed_slice(),
         })
     }
 
@@ -282,6 +328,42 @@ impl DenseKeys {
             }
         }
         out
+    }
+
+    /// Where the first plane of group `g` (as [`DenseKeys::stores`]) of joint `j` starts in a
+    /// key and how far apart its planes are, when the clip animates that group of the joint:
+    /// plane `p` is at `start + p · step` (rotation planes 4 and 5 are a slerp group's angle
+    /// and `1 / sin θ`).
+    #[inline(always)]
+    pub(crate) fn joint_planes(&self, g: usize, j: usize) -> Option<(usize, usize)> {
+        let at = self.joint_at[j][g];
+        (at != u32::MAX).then_some((at as usize, self.plane_step[g]))
+    }
+
+    /// The joint-major rotation keys (see the field): `4 · width` floats per key, joint `j`'s
+    /// quaternion at `4 · j` in a key.
+    #[inline(always)]
+    pub(crate) fn quats(&self) -> &[f32] {
+        &self.quats
+    }
+
+    /// Floats per key.
+    #[inline(always)]
+    pub(crate) fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Every key, one after another ([`DenseKeys::stride`] floats each).
+    #[inline(always)]
+    pub(crate) fn data(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// Whether joint `j`'s rotation has an interval sampled with slerp (its angle plane is
+    /// then non-zero somewhere).
+    #[inline(always)]
+    pub(crate) fn slerps(&self, j: usize) -> bool {
+        self.slerp_joints[j]
     }
 
     /// Whether the clip has translation, rotation and scale tracks.

@@ -82,6 +82,17 @@ pub enum AnimError {
         /// Number of values.
         values: usize,
     },
+    /// A batched job got more layers than it takes.
+    ///
+    /// To fix: blend at most `max` clips per batch, or sample the characters one at a time
+    /// with `sample_blend_soa` (no limit).
+    #[error("{count} layers, more than the batched sampler's limit of {max}")]
+    TooManyLayers {
+        /// Layers given.
+        count: usize,
+        /// The limit.
+        max: usize,
+    },
 }
 
 /// [`AnimError::LengthMismatch`] unless `got == expected`.

@@ -14,10 +14,10 @@
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
-/// The widest instruction set the dispatched functions may use: [`Isa::Avx2`] (whatever the
-/// CPU has) unless a test lowers it to check the portable copy against the same reference.
-/// Every copy computes the same bits, so lowering it changes speed only.
-static MAX_ISA: AtomicU8 = AtomicU8::new(Isa::Avx2 as u8);
+/// The widest instruction set the dispatched functions may use: [`Isa::Avx512`] (whatever
+/// the CPU has) unless a test lowers it to check the narrower copies against the same
+/// reference. Every copy computes the same bits, so lowering it changes speed only.
+static MAX_ISA: AtomicU8 = AtomicU8::new(Isa::Avx512 as u8);
 
 /// The instruction-set levels [`isa_dispatch!`] compiles for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -28,6 +28,14 @@ pub(crate) enum Isa {
     Portable = 0,
     /// AVX2.
     Avx2 = 1,
+    /// AVX-512F (the batched jobs of `pose_batch` only).
+    Avx512 = 2,
+}
+
+impl Isa {
+    /// The widest level, what [`allowed`] permits unless a test lowers it.
+    #[cfg(test)]
+    pub(crate) const BEST: Isa = Isa::Avx512;
 }
 
 /// Whether the dispatched functions may use `isa` (the CPU must also have it).

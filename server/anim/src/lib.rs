@@ -25,6 +25,8 @@
 //!   two stages).
 //! - [`sample_blend`]: sampling and blending several clips in one pass over the planes
 //!   (the fast path's first stage).
+//! - [`pose_batch`]: the same three stages for a batch of characters that share a skeleton
+//!   and clips, one character per vector lane (the crowd path; same bits per character).
 //! - [`mesh`]: mesh primitives, influences, morph targets.
 //! - [`morph`]: applying morph targets.
 //! - [`skinning`]: CPU skinning reference.
@@ -41,6 +43,7 @@ pub mod mesh;
 pub mod model_soa;
 pub mod morph;
 pub mod palette;
+pub mod pose_batch;
 pub mod pose_soa;
 pub mod sample_blend;
 pub mod sampling;
@@ -58,6 +61,10 @@ pub use mesh::{Influences, MAX_INFLUENCES, MeshPrimitive, MorphTarget};
 pub use model_soa::{local_to_model_soa, skinning_palette_mat4};
 pub use morph::apply_morph_targets;
 pub use palette::{DualQuat, dual_quat_palette, rows_3x4, skinning_palette};
+pub use pose_batch::{
+    BATCH, BatchLayer, BatchScratch, MAX_BATCH_LAYERS, MatrixBatch, PoseBatch,
+    local_to_model_batch, sample_blend_batch, skinning_palette_batch,
+};
 pub use pose_soa::{PoseSoa, blend_soa, lerp_soa, sample_clip_soa};
 pub use sample_blend::{ClipLayer, SampleBlendScratch, sample_blend_soa};
 pub use sampling::{

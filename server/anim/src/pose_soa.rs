@@ -694,7 +694,7 @@ pub(crate) mod tests {
             check_planes_against_per_joint();
             crate::sample_blend::tests::check_against_two_steps();
         }
-        set_max_isa(Isa::Avx2);
+        set_max_isa(Isa::BEST);
     }
 
     #[test]

@@ -17,10 +17,11 @@ use std::time::Instant;
 use criterion::{Criterion, Throughput};
 use rigstream_anim::glam::{Affine3A, Mat4, Quat, Vec3};
 use rigstream_anim::{
-    BlendLayer, Clip, ClipLayer, DualQuat, Interpolation, PoseSoa, SampleBlendScratch,
-    SamplingCursor, Skeleton, Skin, Track, Transform, blend_poses, blend_soa, dual_quat_palette,
-    local_to_model, local_to_model_soa, sample_blend_soa, sample_clip, sample_clip_soa,
-    skin_dual_quat, skin_linear, skinning_palette, skinning_palette_mat4,
+    BATCH, BatchLayer, BatchScratch, BlendLayer, Clip, ClipLayer, DualQuat, Interpolation,
+    MatrixBatch, PoseBatch, PoseSoa, SampleBlendScratch, SamplingCursor, Skeleton, Skin, Track,
+    Transform, blend_poses, blend_soa, dual_quat_palette, local_to_model, local_to_model_batch,
+    local_to_model_soa, sample_blend_batch, sample_blend_soa, sample_clip, sample_clip_soa,
+    skin_dual_quat, skin_linear, skinning_palette, skinning_palette_batch, skinning_palette_mat4,
 };
 use rigstream_assets::{Limits, import_file};
 
@@ -212,6 +213,65 @@ impl Character {
     }
 }
 
+/// [`BATCH`] characters through the batched jobs (one character per lane), each at its own
+/// point of the clips (0.37 s apart) with its own key cursors.
+struct Crowd {
+    cursors: Vec<SamplingCursor>,
+    scratch: BatchScratch,
+    pose: PoseBatch,
+    model: MatrixBatch,
+    palette: MatrixBatch,
+    time: f32,
+}
+
+impl Crowd {
+    fn new(rig: &Rig) -> Self {
+        let n = rig.skeleton.joint_count();
+        Self {
+            cursors: (0..BATCH * 3)
+                .map(|i| SamplingCursor::new(&rig.clips[i % 3]))
+                .collect(),
+            scratch: BatchScratch::new(n),
+            pose: PoseBatch::new(n),
+            model: MatrixBatch::new(n),
+            palette: MatrixBatch::new(rig.skin.joints.len()),
+            time: 0.0,
+        }
+    }
+
+    fn sample_blend(&mut self, rig: &Rig, time: f32) {
+        let layers: [BatchLayer; 3] = std::array::from_fn(|k| BatchLayer {
+            clip: &rig.clips[k],
+            time: std::array::from_fn(|l| (time + l as f32 * 0.37) % rig.clips[k].duration()),
+            weight: [WEIGHTS[k]; BATCH],
+        });
+        sample_blend_batch(
+            &rig.skeleton,
+            &layers,
+            &mut self.cursors,
+            &rig.rest,
+            &mut self.scratch,
+            &mut self.pose,
+        )
+        .unwrap();
+    }
+
+    /// One tick of all [`BATCH`] characters.
+    fn tick(&mut self, rig: &Rig) {
+        self.time += DT;
+        self.sample_blend(rig, self.time);
+        local_to_model_batch(
+            &rig.skeleton,
+            &self.pose,
+            &Affine3A::IDENTITY,
+            &mut self.model,
+        )
+        .unwrap();
+        skinning_palette_batch(&rig.skin, &self.model, &mut self.palette).unwrap();
+        black_box(&self.palette);
+    }
+}
+
 /// The same workload through the per-joint jobs (`Transform` slices): the baseline the
 /// plane path is measured against in the same run.
 struct PerJointCharacter {
@@ -277,13 +337,20 @@ impl PerJointCharacter {
     }
 }
 
-/// Best of 5 runs of 200k ticks, for the plane path and the per-joint path interleaved.
-fn ticks_per_second(rig: &Rig) -> (f64, f64) {
+/// Best of 5 runs of 200k character-ticks, for the batched path, the plane path and the
+/// per-joint path interleaved.
+fn ticks_per_second(rig: &Rig) -> (f64, f64, f64) {
+    let mut crowd = Crowd::new(rig);
     let mut ch = Character::new(rig, true);
     let mut pj = PerJointCharacter::new(rig);
-    let (mut best, mut best_pj) = (0.0f64, 0.0f64);
+    let (mut best_batch, mut best, mut best_pj) = (0.0f64, 0.0f64, 0.0f64);
     let n = 200_000;
     for _ in 0..5 {
+        let start = Instant::now();
+        for _ in 0..n / BATCH {
+            crowd.tick(rig);
+        }
+        best_batch = best_batch.max((n / BATCH * BATCH) as f64 / start.elapsed().as_secs_f64());
         let start = Instant::now();
         for _ in 0..n {
             ch.tick(rig);
@@ -295,7 +362,7 @@ fn ticks_per_second(rig: &Rig) -> (f64, f64) {
         }
         best_pj = best_pj.max(n as f64 / start.elapsed().as_secs_f64());
     }
-    (best, best_pj)
+    (best_batch, best, best_pj)
 }
 
 fn main() {
@@ -318,6 +385,14 @@ fn main() {
             g.bench_function(format!("{name}_3clips_blend_fk_palette_per_joint"), |b| {
                 b.iter(|| pj.tick(rig))
             });
+            // Criterion times one batch; its throughput is per character.
+            g.throughput(Throughput::Elements(BATCH as u64));
+            let mut crowd = Crowd::new(rig);
+            g.bench_function(
+                format!("{name}_3clips_blend_fk_palette_batch{BATCH}"),
+                |b| b.iter(|| crowd.tick(rig)),
+            );
+            g.throughput(Throughput::Elements(1));
         }
         g.finish();
     }
@@ -376,6 +451,36 @@ fn main() {
                 black_box(&ch.palette);
             })
         });
+        // The batched stages, per batch of `BATCH` characters (throughput per character).
+        g.throughput(Throughput::Elements(BATCH as u64));
+        let mut crowd = Crowd::new(rig);
+        crowd.tick(rig);
+        g.bench_function(format!("sample_blend_batch{BATCH}"), |b| {
+            b.iter(|| {
+                crowd.time += DT;
+                crowd.sample_blend(rig, crowd.time);
+                black_box(&crowd.pose);
+            })
+        });
+        g.bench_function(format!("local_to_model_batch{BATCH}"), |b| {
+            b.iter(|| {
+                local_to_model_batch(
+                    &rig.skeleton,
+                    black_box(&crowd.pose),
+                    &Affine3A::IDENTITY,
+                    &mut crowd.model,
+                )
+                .unwrap();
+                black_box(&crowd.model);
+            })
+        });
+        g.bench_function(format!("palette_batch{BATCH}"), |b| {
+            b.iter(|| {
+                skinning_palette_batch(&rig.skin, black_box(&crowd.model), &mut crowd.palette)
+                    .unwrap();
+                black_box(&crowd.palette);
+            })
+        });
         g.finish();
     }
     // Skinning on the CesiumMan mesh (3,273 vertices, 4 weights), posed mid-walk.
@@ -415,7 +520,10 @@ fn main() {
     c.final_summary();
     // `cargo test --all-targets` runs this binary without `--bench` (criterion's test mode):
     // stop here rather than time unoptimised code.
-    if !std::env::args().any(|a| a == "--bench") {
+    // `--profile-time` (criterion's profiling mode) skips the summary too, so a profiler sees
+    // only the benchmarks asked for.
+    if !std::env::args().any(|a| a == "--bench") || std::env::args().any(|a| a == "--profile-time")
+    {
         return;
     }
     // Side by side: the same workload through three.js in Node.
@@ -423,7 +531,7 @@ fn main() {
         "\nrigstream vs three.js AnimationMixer (3 clips, weights 0.5/0.3/0.2, FK, palette), one core:"
     );
     for (name, rig) in &rigs {
-        let (ours, per_joint) = ticks_per_second(rig);
+        let (batched, ours, per_joint) = ticks_per_second(rig);
         let script = repo().join("tests/threejs/bench.mjs");
         let out = std::process::Command::new("node")
             .arg(&script)
@@ -436,16 +544,18 @@ fn main() {
             .and_then(|s| s.trim().parse::<f64>().ok());
         match theirs {
             Some(t) => println!(
-                "  {name} ({} animated joints): rigstream {:.0} character-ticks/s (per-joint jobs {:.0}, {:.2}x), three.js {:.0}, ratio {:.1}x",
+                "  {name} ({} animated joints): rigstream batched ({BATCH} characters per batch) {:.0} character-ticks/s, one character at a time {:.0} (per-joint jobs {:.0}, {:.2}x), three.js {:.0}, ratio {:.1}x batched, {:.1}x one at a time",
                 rig.animated_joints,
+                batched,
                 ours,
                 per_joint,
                 ours / per_joint,
                 t,
+                batched / t,
                 ours / t
             ),
             None => println!(
-                "  {name}: rigstream {ours:.0} character-ticks/s; three.js not run (needs node and `npm ci` in tests/threejs)"
+                "  {name}: rigstream batched {batched:.0}, one at a time {ours:.0} character-ticks/s; three.js not run (needs node and `npm ci` in tests/threejs)"
             ),
         }
     }
