@@ -756,16 +756,61 @@ fn sample_planes<S: Simd>(
             }
         }
     }
+    // Rotations, `JB` joints at a time and layer by layer within them: the joints' chains
+    // (gathers, nlerp, square root, division, accumulation) do not depend on each other, so
+    // the CPU overlaps them. A last, partial block repeats its last joint and stores it once.
+    const JB: usize = 4;
+    for j0 in (0..n).step_by(JB) {
+        let joint = |b: usize| (j0 + b).min(n - 1);
+        let mut r = [[zero; 4]; JB];
+        let mut lv = [none; JB];
+        for b in 0..JB {
+            for p in 0..4 {
+                r[b][p] = v.splat(rest[(QX + p) * w + joint(b)]);
+            }
+            lv[b] = live[1][joint(b) / LANES];
+        }
+        let mut o = [[zero; 4]; JB];
+        if lv.iter().any(|&m| v.any(m)) {
+            for (i, layer) in layers.iter().enumerate() {
+                let Some(keys) = layer.keys else { continue };
+                let (inc, wt, s, at_key) = masks[i];
+                for b in 0..JB {
+                    let q =
+                        sample_rotation(v, keys, &layer.rows, s, at_key, joint(b)).unwrap_or(r[b]);
+                    add_rotation(v, &mut o[b], &q, before[i], wt, inc);
+                }
+            }
+        }
+        for b in 0..JB.min(n - j0) {
+            let j = j0 + b;
+            let dst = &mut out[j * PLANES + QX..j * PLANES + QX + 4];
+            if !v.any(lv[b]) {
+                for p in 0..4 {
+                    v.store(r[b][p], &mut dst[p]);
+                }
+                continue;
+            }
+            if any_short {
+                add_rotation(v, &mut o[b], &r[b], a, wl, short);
+            }
+            normalize(v, &mut o[b]);
+            for p in 0..4 {
+                v.store(v.select(lv[b], o[b][p], r[b][p]), &mut dst[p]);
+            }
+        }
+    }
+    // Translations and scales, joint by joint (a mocap clip animates few of them).
     for j in 0..n {
-        for (group, first, planes) in [(1, QX, 4), (0, TX, 3), (2, SX, 3)] {
+        for (group, first) in [(0, TX), (2, SX)] {
             let mut r = [zero; 4];
-            for p in 0..planes {
+            for p in 0..3 {
                 r[p] = v.splat(rest[(first + p) * w + j]);
             }
             let live = live[group][j / LANES];
-            let dst = &mut out[j * PLANES + first..j * PLANES + first + planes];
+            let dst = &mut out[j * PLANES + first..j * PLANES + first + 3];
             if !v.any(live) {
-                for p in 0..planes {
+                for p in 0..3 {
                     v.store(r[p], &mut dst[p]);
                 }
                 continue;
@@ -774,30 +819,14 @@ fn sample_planes<S: Simd>(
             for (i, layer) in layers.iter().enumerate() {
                 let Some(keys) = layer.keys else { continue };
                 let (inc, wt, s, at_key) = masks[i];
-                if group == 1 {
-                    let q = sample_rotation(v, keys, &layer.rows, s, at_key, j).unwrap_or(r);
-                    add_rotation(v, &mut o, &q, before[i], wt, inc);
-                } else {
-                    let x = sample_vector(v, keys, group, &layer.rows, s, at_key, j).unwrap_or(r);
-                    add_vector(v, &mut o, &x, wt, inc);
-                }
+                let x = sample_vector(v, keys, group, &layer.rows, s, at_key, j).unwrap_or(r);
+                add_vector(v, &mut o, &x, wt, inc);
             }
             if any_short {
-                if group == 1 {
-                    add_rotation(v, &mut o, &r, a, wl, short);
-                } else {
-                    add_vector(v, &mut o, &r, wl, short);
-                }
+                add_vector(v, &mut o, &r, wl, short);
             }
-            if group == 1 {
-                normalize(v, &mut o);
-            } else {
-                for p in 0..3 {
-                    o[p] = v.mul(o[p], inv);
-                }
-            }
-            for p in 0..planes {
-                v.store(v.select(live, o[p], r[p]), &mut dst[p]);
+            for p in 0..3 {
+                v.store(v.select(live, v.mul(o[p], inv), r[p]), &mut dst[p]);
             }
         }
     }
