@@ -10,7 +10,8 @@
 //!
 //! 16-lane chunks with an AVX-512 copy were measured and not kept: the 65-joint character
 //! tick gained about 15 %, but the Fox crowd's blend spaces (24 joints, so 32 lanes instead
-//! of 24) lost 12–16 % (docs/benchmarks.md).
+//! of 24) lost 12–16 % (docs/benchmarks.md). The batched jobs (`pose_batch`, characters in
+//! the lanes) do have an AVX-512 copy, dispatched there with the level [`Isa::Avx512`].
 
 use std::sync::atomic::{AtomicU8, Ordering};
 

@@ -7,8 +7,11 @@
 //! its parent's at a time with broadcasts, and the blend normalises eight joints per square
 //! root. Here the lanes are [`BATCH`] characters: every step of every stage is the same
 //! operation for all lanes, so FK and the palette are plain lane arithmetic (no broadcasts, no
-//! shuffles), and sampling reads each character's keys with one gather per plane (AVX2
-//! `vgatherdps` where the CPU has it).
+//! shuffles), and sampling reads each character's keys with gathers (AVX-512 where the CPU
+//! has it: a batch is one 512-bit register per plane; rotations come from a joint-major copy
+//! of the keys, two components per 64-bit gather element). CPUs without AVX-512 run the same
+//! lane loops on arrays (an AVX2 copy and a portable one): correct, but no faster than one
+//! character at a time.
 //!
 //! Every lane computes exactly what the one-character jobs compute for that character:
 //! [`sample_blend_batch`] what [`crate::sample_blend_soa`] writes, [`local_to_model_batch`]
@@ -38,7 +41,7 @@ use crate::{
     Skin, Transform, sample_blend_soa,
 };
 
-/// Characters per batch (vector lanes).
+/// Characters per batch (vector lanes): sixteen `f32`, one AVX-512 register per plane.
 pub const BATCH: usize = 16;
 
 /// Clips [`sample_blend_batch`] blends per character.
