@@ -177,6 +177,21 @@ pub struct BatchLayer<'a> {
     pub weight: [f32; BATCH],
 }
 
+impl<'a> BatchLayer<'a> {
+    /// The layer as character `lane` plays it (what [`crate::sample_blend_soa`] takes for
+    /// that character alone).
+    ///
+    /// # Panics
+    /// When `lane` is not below [`BATCH`].
+    pub fn lane(&self, lane: usize) -> ClipLayer<'a> {
+        ClipLayer {
+            clip: self.clip,
+            time: self.time[lane],
+            weight: self.weight[lane],
+        }
+    }
+}
+
 /// Buffers [`sample_blend_batch`] needs when a clip cannot go through the batched pass
 /// (clips without a shared linear key grid): it then samples each character alone. Allocate
 /// once per worker.
@@ -303,14 +318,8 @@ fn sample_each(
         *scratch = BatchScratch::new(n);
     }
     for l in 0..BATCH {
-        let one: [ClipLayer; MAX_BATCH_LAYERS] = std::array::from_fn(|i| {
-            let layer = &layers[i.min(layers.len() - 1)];
-            ClipLayer {
-                clip: layer.clip,
-                time: layer.time[l],
-                weight: layer.weight[l],
-            }
-        });
+        let one: [ClipLayer; MAX_BATCH_LAYERS] =
+            std::array::from_fn(|i| layers[i.min(layers.len() - 1)].lane(l));
         let lane_cursors = &mut cursors[l * layers.len()..(l + 1) * layers.len()];
         sample_blend_soa(
             skeleton,
@@ -1281,14 +1290,7 @@ mod tests {
                     local_to_model_batch(&sk, &pose, &root, &mut model).unwrap();
                     skinning_palette_batch(&skin, &model, &mut pal).unwrap();
                     for l in 0..BATCH {
-                        let one_layers: Vec<ClipLayer> = layers
-                            .iter()
-                            .map(|b| ClipLayer {
-                                clip: b.clip,
-                                time: b.time[l],
-                                weight: b.weight[l],
-                            })
-                            .collect();
+                        let one_layers: Vec<ClipLayer> = layers.iter().map(|b| b.lane(l)).collect();
                         let cur = &mut ref_cursors[l * 3..(l + 1) * 3];
                         sample_blend_soa(&sk, &one_layers, cur, &rest, &mut single, &mut one)
                             .unwrap();

@@ -58,14 +58,7 @@ fn a_batch_of_cmu_characters_matches_each_character_alone() {
         local_to_model_batch(sk, &pose, &Affine3A::IDENTITY, &mut mb).unwrap();
         skinning_palette_batch(&skin, &mb, &mut pb).unwrap();
         for l in 0..BATCH {
-            let one_layers: Vec<ClipLayer> = layers
-                .iter()
-                .map(|b| ClipLayer {
-                    clip: b.clip,
-                    time: b.time[l],
-                    weight: b.weight[l],
-                })
-                .collect();
+            let one_layers: Vec<ClipLayer> = layers.iter().map(|b| b.lane(l)).collect();
             let cur = &mut ref_cursors[l * 3..(l + 1) * 3];
             sample_blend_soa(sk, &one_layers, cur, &rest, &mut single, &mut one).unwrap();
             local_to_model_soa(sk, &one, &Affine3A::IDENTITY, &mut m1).unwrap();
