@@ -8,7 +8,7 @@ use std::time::Instant;
 use clap::{Args, Subcommand};
 use rigstream_anim::Transform;
 use rigstream_assets::{Asset, Limits, import_file};
-use rigstream_codec::baseline::pack_plain;
+use rigstream_codec::baseline::{pack_plain, pack_plain_into};
 use rigstream_codec::{
     DecodedPose, Decoder, Encoder, ErrorStats, FrameKind, Layout, PoseRef, Profile, StreamFile,
     channels_from_clip, encode_poses, sample_at_rate,
@@ -309,10 +309,12 @@ fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
         );
     }
     let base_err = base_stats.summary();
+    let mut unpacked = poses.first().map(|p| p.0.clone()).unwrap_or_default();
     let base_ns = time_per_call(frames, || {
         for (orig, _) in &poses {
             packed.clear();
-            std::hint::black_box(pack_plain(&layout, orig, &mut packed));
+            pack_plain_into(&layout, orig, &mut packed, &mut unpacked);
+            std::hint::black_box((&packed, &unpacked));
         }
     });
     let per_joint = |bytes: usize, count: usize| bytes as f64 / (joints * count.max(1) as f64);

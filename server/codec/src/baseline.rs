@@ -15,16 +15,28 @@ pub const BASELINE_BITS: u8 = 12;
 /// baseline decodes to.
 pub fn pack_plain(layout: &Layout, local: &[Transform], out: &mut Vec<u8>) -> Vec<Transform> {
     let mut decoded = local.to_vec();
+    pack_plain_into(layout, local, out, &mut decoded);
+    decoded
+}
+
+/// [`pack_plain`] into a caller's buffer: `decoded` (as long as `local`) gets the decoded
+/// rotations of the coded joints; its other values are left as they are. What the encode
+/// figures time, so that the baseline is not charged an allocation per frame.
+pub fn pack_plain_into(
+    layout: &Layout,
+    local: &[Transform],
+    out: &mut Vec<u8>,
+    decoded: &mut [Transform],
+) {
     let mut w = BitWriter::new(out);
-    for (j, t) in local.iter().enumerate() {
-        let node = &layout.nodes[j + 1];
+    for ((t, node), d) in local.iter().zip(&layout.nodes[1..]).zip(decoded.iter_mut()) {
         if node.channels.rotation {
             let (idx, ints) = quantise_rotation(t.rotation.normalize(), None, BASELINE_BITS);
             w.write(u32::from(idx), 2);
             for i in ints {
                 w.write(i as u32, u32::from(BASELINE_BITS));
             }
-            decoded[j].rotation = dequantise_rotation(idx, ints, BASELINE_BITS);
+            d.rotation = dequantise_rotation(idx, ints, BASELINE_BITS);
         }
         if node.channels.translation {
             for v in t.translation.to_array() {
@@ -33,5 +45,4 @@ pub fn pack_plain(layout: &Layout, local: &[Transform], out: &mut Vec<u8>) -> Ve
         }
     }
     w.finish();
-    decoded
 }

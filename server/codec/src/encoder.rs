@@ -34,7 +34,7 @@ pub struct PoseRef<'a> {
 
 /// Tolerance for a channel the layout does not code to still count as its default (per
 /// component; for rotations about that many radians).
-const UNCODED_TOLERANCE: f32 = 1e-6;
+pub(crate) const UNCODED_TOLERANCE: f32 = 1e-6;
 
 /// Largest component difference of two quaternions as rotations (sign aligned).
 pub(crate) fn quat_distance(a: Quat, b: Quat) -> f32 {
@@ -43,18 +43,20 @@ pub(crate) fn quat_distance(a: Quat, b: Quat) -> f32 {
     (Vec4::from(a) - Vec4::from(b)).abs().max_element()
 }
 
+/// One frame's quantisation: the original and decoded model-space transforms per node and
+/// what is sent (the batched encoder fills `x_new`, `rot_res`, `idx_new` and `escape`).
 #[derive(Debug, Clone)]
-struct Scratch {
+pub(crate) struct Scratch {
     orig_rot: Vec<Quat>,
     orig_pos: Vec<Vec3>,
     orig_scale: Vec<Vec3>,
     dec_rot: Vec<Quat>,
     dec_pos: Vec<Vec3>,
     dec_scale: Vec<Vec3>,
-    x_new: Vec<i32>,
-    rot_res: Vec<i32>,
-    idx_new: Vec<u8>,
-    escape: Vec<bool>,
+    pub(crate) x_new: Vec<i32>,
+    pub(crate) rot_res: Vec<i32>,
+    pub(crate) idx_new: Vec<u8>,
+    pub(crate) escape: Vec<bool>,
     refine: Vec<bool>,
     raw_new: Vec<f32>,
 }
@@ -65,17 +67,17 @@ struct Scratch {
 #[derive(Debug, Clone)]
 pub struct Encoder {
     layout: Arc<Layout>,
-    map: ChannelMap,
+    pub(crate) map: ChannelMap,
     groups: Vec<(u32, u8, Option<u16>)>,
-    state: State,
+    pub(crate) state: State,
     tick: Option<u64>,
-    scratch: Scratch,
-    refinements: u64,
+    pub(crate) scratch: Scratch,
+    pub(crate) refinements: u64,
     /// Per node, the range of `kid_nodes` holding its children whose position it sets
     /// (those without a coded translation).
-    kids: Vec<(u32, u32)>,
-    kid_nodes: Vec<u16>,
-    diffusion: bool,
+    pub(crate) kids: Vec<(u32, u32)>,
+    pub(crate) kid_nodes: Vec<u16>,
+    pub(crate) diffusion: bool,
 }
 
 /// Most quantisation passes per frame before every rotation is sent exactly.
@@ -83,7 +85,7 @@ const MAX_PASSES: usize = 3;
 /// The encoder's own error check runs against this fraction of the bound, leaving room for
 /// f32 rounding between its estimate and an f64 measurement (the Fox, modelled in
 /// centimetres, needs 5 %).
-const CHECK_FRACTION: f32 = 0.95;
+pub(crate) const CHECK_FRACTION: f32 = 0.95;
 
 impl Encoder {
     /// A fresh chain on `layout`; its first frame will be a keyframe.
@@ -202,6 +204,12 @@ impl Encoder {
                 None => break,
             }
         }
+        Ok(self.emit(tick, out))
+    }
+
+    /// Writes the frame the scratch holds (a keyframe when the chain is fresh, else a
+    /// delta; raw frames for the raw profile) and makes it the chain's state at `tick`.
+    pub(crate) fn emit(&mut self, tick: u64, out: &mut Vec<u8>) -> FrameKind {
         let layout = &*self.layout;
         if layout.profile == Profile::Raw {
             out.push(FRAME_VERSION << 4 | wire::RAW);
@@ -210,7 +218,7 @@ impl Encoder {
             }
             self.state.raw.copy_from_slice(&self.scratch.raw_new);
             self.tick = Some(tick);
-            return Ok(FrameKind::Raw);
+            return FrameKind::Raw;
         }
         let kind = match self.tick {
             None => {
@@ -248,7 +256,7 @@ impl Encoder {
             }
         };
         self.tick = Some(tick);
-        Ok(kind)
+        kind
     }
 
     /// Appends a keyframe of the chain's state at its last tick: a decoder that starts from
@@ -317,7 +325,7 @@ impl Encoder {
         any.then_some(first)
     }
 
-    fn check_pose(&self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+    pub(crate) fn check_pose(&self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
         let layout = &*self.layout;
         let joints = layout.joint_count();
         if pose.local.len() != joints || pose.morph.len() != layout.morph_defaults.len() {
@@ -491,7 +499,9 @@ impl Encoder {
                 dequantise_rotation(idx, ints, FINE_BITS)
             } else {
                 sc.escape[k] = false;
-                if local.rotation != node.default.rotation {
+                if local.rotation != node.default.rotation
+                    && !near_rotation(local.rotation, node.default.rotation)
+                {
                     check_default_rotation(k, local.rotation, node.default.rotation)?;
                 }
                 node.default.rotation
@@ -550,7 +560,7 @@ struct Rounding {
 }
 
 /// Most children of one node whose positions [`choose_rounding`] weighs.
-const MAX_WEIGHED_KIDS: usize = 8;
+pub(crate) const MAX_WEIGHED_KIDS: usize = 8;
 
 /// Error diffusion down the chain: of the eight ways to round the three residuals of node
 /// `k`'s rotation (each down or up), keeps the one whose decoded pose leaves the smallest
@@ -705,6 +715,18 @@ fn unrepresentable(k: usize, what: &str, why: &str) -> CodecError {
         what: format!("{what} of {}", node_name(k)),
         why: why.into(),
     }
+}
+
+/// The common case of [`check_default_rotation`] without its normalisations: both unit
+/// quaternions to within f32 rounding and every component (sign aligned) within half the
+/// tolerance.
+#[inline]
+fn near_rotation(q: Quat, d: Quat) -> bool {
+    let unit = |q: Quat| (q.length_squared() - 1.0).abs() <= 1e-6;
+    let d = if q.dot(d) < 0.0 { -d } else { d };
+    unit(q)
+        && unit(d)
+        && (Vec4::from(q) - Vec4::from(d)).abs().max_element() <= UNCODED_TOLERANCE * 0.5
 }
 
 #[cold]

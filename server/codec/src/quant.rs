@@ -27,7 +27,10 @@ pub fn rotation_index(q: Quat, prev: Option<u8>) -> (u8, f32) {
     }
     if let Some(p) = prev {
         let p = p as usize;
-        let fits = (0..4).all(|i| i == p || a[i].abs() <= HALF_RANGE);
+        let mut fits = true;
+        for (i, c) in a.iter().enumerate() {
+            fits &= i == p || c.abs() <= HALF_RANGE;
+        }
         if a[p].abs() >= 0.5 && fits {
             idx = p;
         }

@@ -17,15 +17,18 @@ pub const PROB_BITS: u32 = 11;
 const TOP: u32 = 1 << 24;
 
 /// Appends range-coded decisions to a byte buffer.
+///
+/// LZMA's encoder keeps the byte it last shifted out back (its cache, and a count of 0xFF
+/// bytes after it) until it knows no carry can reach it. This one writes every byte at once
+/// and, when a carry comes, adds it to the bytes already written (turning trailing 0xFF
+/// bytes into 0x00): the same bytes, with the common path free of that bookkeeping.
 #[derive(Debug)]
 pub struct RangeWriter<'a> {
     out: &'a mut Vec<u8>,
     start: usize,
+    /// The low end of the interval: 32 bits and a carry in bit 32.
     low: u64,
     range: u32,
-    cache: u8,
-    pending: u64,
-    first: bool,
 }
 
 impl<'a> RangeWriter<'a> {
@@ -37,36 +40,11 @@ impl<'a> RangeWriter<'a> {
             start,
             low: 0,
             range: u32::MAX,
-            cache: 0,
-            pending: 1,
-            first: true,
         }
     }
 
-    fn shift_low(&mut self) {
-        if (self.low as u32) < 0xFF00_0000 || (self.low >> 32) != 0 {
-            let carry = (self.low >> 32) as u8;
-            let mut byte = self.cache;
-            loop {
-                if self.first {
-                    // LZMA's first byte: always 0, not sent.
-                    self.first = false;
-                } else {
-                    self.out.push(byte.wrapping_add(carry));
-                }
-                byte = 0xFF;
-                self.pending -= 1;
-                if self.pending == 0 {
-                    break;
-                }
-            }
-            self.cache = (self.low >> 24) as u8;
-        }
-        self.pending += 1;
-        self.low = (self.low & 0x00FF_FFFF) << 8;
-    }
-
-    #[inline]
+    /// Shifts the top byte of `low` out while the range is under 2^24.
+    #[inline(always)]
     fn normalize(&mut self) {
         while self.range < TOP {
             self.range <<= 8;
@@ -74,8 +52,34 @@ impl<'a> RangeWriter<'a> {
         }
     }
 
+    #[inline(always)]
+    fn shift_low(&mut self) {
+        if self.low >> 32 != 0 {
+            self.carry();
+        }
+        self.out.push((self.low >> 24) as u8);
+        self.low = (self.low << 8) & 0xFFFF_FFFF;
+    }
+
+    /// Adds the carry in bit 32 of `low` to the bytes written. It never passes the first
+    /// byte of the payload (LZMA's leading byte, which this coder does not write, is always
+    /// 0: `low + range` starts below 2^32 and no decision raises it).
+    #[cold]
+    #[inline(never)]
+    fn carry(&mut self) {
+        self.low &= 0xFFFF_FFFF;
+        for b in self.out[self.start..].iter_mut().rev() {
+            let (v, overflow) = b.overflowing_add(1);
+            *b = v;
+            if !overflow {
+                return;
+            }
+        }
+        debug_assert!(false, "carry past the first byte of the payload");
+    }
+
     /// Codes `bit` with `p0` (the chance of a 0, in `1..2048`).
-    #[inline]
+    #[inline(always)]
     pub fn bit(&mut self, p0: u16, bit: bool) {
         let bound = (self.range >> PROB_BITS) * u32::from(p0);
         // Branch-free: the bits of a residual are not predictable.
@@ -87,6 +91,7 @@ impl<'a> RangeWriter<'a> {
 
     /// Codes the low `n` bits of `value` (`n` ≤ 32), most significant first, each with
     /// probability one half.
+    #[inline(always)]
     pub fn bypass(&mut self, value: u32, n: u32) {
         if n < 8 && (self.range >> n) >= TOP {
             // No renormalisation falls inside: the same halvings and sums without its checks.
@@ -96,6 +101,11 @@ impl<'a> RangeWriter<'a> {
             }
             return;
         }
+        self.bypass_slow(value, n);
+    }
+
+    #[inline(never)]
+    fn bypass_slow(&mut self, value: u32, n: u32) {
         for i in (0..n).rev() {
             self.range >>= 1;
             self.low += u64::from(self.range & 0u32.wrapping_sub((value >> i) & 1));
@@ -109,12 +119,8 @@ impl<'a> RangeWriter<'a> {
         let high = self.low + u64::from(self.range) - 1;
         self.low = high & !(u64::from(TOP) - 1);
         debug_assert!(self.low >= high + 1 - u64::from(self.range));
-        for _ in 0..5 {
-            self.shift_low();
-        }
-        let len = self.out.len() - self.start;
-        debug_assert!(len >= 4 && self.out[self.out.len() - 3..] == [0, 0, 0]);
-        self.out.truncate(self.start + len - 3);
+        // The top byte of `low`; its three low bytes are zero and left out.
+        self.shift_low();
     }
 }
 
@@ -267,7 +273,7 @@ fn span(d: i32) -> usize {
 /// parameter is `k`: zero or not; the sign (bypass); the bit length `c` of `|r|` as stops
 /// at j = 1, 2, … (up to 31); the bit below the leading one; the other `c − 2` bits
 /// (bypass).
-#[inline]
+#[inline(always)]
 pub fn write_residual(w: &mut RangeWriter<'_>, r: i32, k: u32, class: usize) {
     let k = k as i32;
     let mag = r.unsigned_abs();
@@ -387,6 +393,125 @@ mod tests {
         // different number of bytes: almost always refused (no end marker makes it certain).
         eprintln!("{cuts_refused} of {cuts} cut payloads refused");
         assert!(cuts_refused * 100 >= cuts * 95, "{cuts_refused} of {cuts}");
+    }
+
+    /// LZMA's encoder as version 2 first shipped it (a cached byte and a count of pending
+    /// 0xFF bytes), the reference the writer's bytes must equal.
+    struct Lzma {
+        out: Vec<u8>,
+        low: u64,
+        range: u32,
+        cache: u8,
+        pending: u64,
+        first: bool,
+        /// Carries that went into the cached byte or pending 0xFF bytes.
+        carries: usize,
+    }
+
+    impl Lzma {
+        fn new() -> Self {
+            Self {
+                out: Vec::new(),
+                low: 0,
+                range: u32::MAX,
+                cache: 0,
+                pending: 1,
+                first: true,
+                carries: 0,
+            }
+        }
+        fn shift_low(&mut self) {
+            if (self.low as u32) < 0xFF00_0000 || (self.low >> 32) != 0 {
+                let carry = (self.low >> 32) as u8;
+                self.carries += usize::from(carry);
+                let mut byte = self.cache;
+                loop {
+                    if self.first {
+                        self.first = false;
+                    } else {
+                        self.out.push(byte.wrapping_add(carry));
+                    }
+                    byte = 0xFF;
+                    self.pending -= 1;
+                    if self.pending == 0 {
+                        break;
+                    }
+                }
+                self.cache = (self.low >> 24) as u8;
+            }
+            self.pending += 1;
+            self.low = (self.low & 0x00FF_FFFF) << 8;
+        }
+        fn normalize(&mut self) {
+            while self.range < TOP {
+                self.range <<= 8;
+                self.shift_low();
+            }
+        }
+        fn bit(&mut self, p0: u16, bit: bool) {
+            let bound = (self.range >> PROB_BITS) * u32::from(p0);
+            if bit {
+                self.low += u64::from(bound);
+                self.range -= bound;
+            } else {
+                self.range = bound;
+            }
+            self.normalize();
+        }
+        fn bypass(&mut self, value: u32, n: u32) {
+            for i in (0..n).rev() {
+                self.range >>= 1;
+                if (value >> i) & 1 == 1 {
+                    self.low += u64::from(self.range);
+                }
+                self.normalize();
+            }
+        }
+        fn finish(mut self) -> (Vec<u8>, usize) {
+            let high = self.low + u64::from(self.range) - 1;
+            self.low = high & !(u64::from(TOP) - 1);
+            for _ in 0..5 {
+                self.shift_low();
+            }
+            let len = self.out.len();
+            self.out.truncate(len - 3);
+            (self.out, self.carries)
+        }
+    }
+
+    #[test]
+    fn bytes_equal_lzmas_encoder_with_its_carries() {
+        let mut seed = 11;
+        let mut carries = 0;
+        for case in 0..2000 {
+            let n = (rng(&mut seed) % 400) as usize;
+            // Skewed decisions, so that runs of 0xFF bytes and carries into them happen.
+            let skew = 1 + rng(&mut seed) % 64;
+            let mut out = vec![0x5A];
+            let mut w = RangeWriter::new(&mut out);
+            let mut reference = Lzma::new();
+            for _ in 0..n {
+                let p = if rng(&mut seed).is_multiple_of(4) {
+                    1 + (rng(&mut seed) % 2047) as u16
+                } else {
+                    skew as u16
+                };
+                let bit = rng(&mut seed) % 2048 >= u64::from(p);
+                w.bit(p, bit);
+                reference.bit(p, bit);
+                if rng(&mut seed).is_multiple_of(8) {
+                    let (v, k) = (rng(&mut seed) as u32, (rng(&mut seed) % 25) as u32);
+                    w.bypass(v, k);
+                    reference.bypass(v, k);
+                }
+            }
+            w.finish();
+            let (expected, c) = reference.finish();
+            carries += c;
+            assert_eq!(out[0], 0x5A);
+            assert_eq!(&out[1..], &expected[..], "case {case}");
+        }
+        assert!(carries > 100, "only {carries} carries exercised");
     }
 
     #[test]

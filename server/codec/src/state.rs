@@ -288,9 +288,15 @@ pub(crate) fn write_delta(
         let end = first + count as usize;
         let esc = rot.is_some_and(|n| escape[n as usize]);
         let lin_first = if rot.is_some() { first + 3 } else { first };
-        let moved = esc
-            || (rot.is_some() && rot_res[first..first + 3].iter().any(|&r| r != 0))
-            || (lin_first..end).any(|c| x_new[c] != s.x[c].wrapping_add(s.v[c]));
+        // Whether anything moved off its prediction (branch-free over the channels).
+        let mut off = 0i32;
+        if rot.is_some() {
+            off = rot_res[first] | rot_res[first + 1] | rot_res[first + 2];
+        }
+        for c in lin_first..end {
+            off |= x_new[c] ^ s.x[c].wrapping_add(s.v[c]);
+        }
+        let moved = esc || off != 0;
         if !s.active[g] {
             w.bit(P_UNCHANGED, moved);
             if !moved {
