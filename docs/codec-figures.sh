@@ -20,8 +20,8 @@ for line in open("tests/assets/manifest.toml"):
     if m and cur:
         files.append((cur, m.group(1)))
         cur = None
-print("| file | Hz | profile | joints | B/joint avg | delta | keyframe | max err mm | p99 mm | refined | encode ns | decode ns | 12-bit B/joint | 12-bit max mm | 12-bit ns |")
-print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+print("| file | Hz | profile | joints | B/joint avg | delta | keyframe | max err mm | p99 mm | refined | encode ns | batch16 ns | decode ns | 12-bit B/joint | 12-bit max mm | 12-bit ns |")
+print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 summary = {}
 for hz in ("30", "60"):
     for prof in ("exact", "preview"):
@@ -29,16 +29,17 @@ for hz in ("30", "60"):
             r = json.loads(subprocess.check_output([bin, "codec", "bench", "tests/assets/" + f,
                 "--unit-scale", u, "--hz", hz, "--profile", prof, "--json"]))
             b, e, base = r["bytes_per_joint"], r["error_m"], r["baseline_12bit"]
-            summary.setdefault((hz, prof), []).append((b["average"], e["max"] / e["bound"], r["encode_ns_per_character"], base["encode_ns_per_character"]))
+            summary.setdefault((hz, prof), []).append((b["average"], e["max"] / e["bound"], r["encode_ns_per_character"], base["encode_ns_per_character"], r["encode_batch16_ns_per_character"]))
             print(f"| {f[4:]} | {hz} | {prof} | {r['joints']} | {b['average']:.3f} | {b['delta']:.3f} | {b['keyframe_mid']:.2f} "
-                  f"| {e['max']*1e3:.4f} | {e['p99']*1e3:.4f} | {r['refined_joint_frames']} | {r['encode_ns_per_character']:.0f} "
+                  f"| {e['max']*1e3:.4f} | {e['p99']*1e3:.4f} | {r['refined_joint_frames']} | {r['encode_ns_per_character']:.0f} | {r['encode_batch16_ns_per_character']:.0f} "
                   f"| {r['decode_ns_per_character']:.0f} | {base['bytes_per_joint']:.3f} | {base['error_m']['max']*1e3:.3f} | {base['encode_ns_per_character']:.0f} |")
 print()
-print("| Hz | profile | mean B/joint | worst max err / bound | mean encode ns | mean 12-bit ns | encode / 12-bit |")
-print("|---|---|---|---|---|---|---|")
+print("| Hz | profile | mean B/joint | worst max err / bound | mean encode ns | mean batch16 ns | mean 12-bit ns | encode / 12-bit | batch16 / 12-bit |")
+print("|---|---|---|---|---|---|---|---|---|")
 for (hz, prof), rows in summary.items():
     n = len(rows)
     enc = sum(r[2] for r in rows) / n
     base = sum(r[3] for r in rows) / n
-    print(f"| {hz} | {prof} | {sum(r[0] for r in rows)/n:.3f} | {max(r[1] for r in rows):.3f} | {enc:.0f} | {base:.0f} | {enc/base:.2f} |")
+    batch = sum(r[4] for r in rows) / n
+    print(f"| {hz} | {prof} | {sum(r[0] for r in rows)/n:.3f} | {max(r[1] for r in rows):.3f} | {enc:.0f} | {batch:.0f} | {base:.0f} | {enc/base:.2f} | {batch/base:.2f} |")
 PY

@@ -9,9 +9,10 @@ use clap::{Args, Subcommand};
 use rigstream_anim::Transform;
 use rigstream_assets::{Asset, Limits, import_file};
 use rigstream_codec::baseline::{pack_plain, pack_plain_into};
+use rigstream_codec::encoder_batch::BATCH;
 use rigstream_codec::{
-    DecodedPose, Decoder, Encoder, ErrorStats, FrameKind, Layout, PoseRef, Profile, StreamFile,
-    channels_from_clip, encode_poses, sample_at_rate,
+    DecodedPose, Decoder, Encoder, EncoderBatch, ErrorStats, FrameKind, Layout, PoseRef, Profile,
+    StreamFile, channels_from_clip, encode_poses, sample_at_rate,
 };
 use serde_json::{Value, json};
 
@@ -286,6 +287,24 @@ fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
             let _ = enc.encode(tick as u64, &pose_ref(local, morph), &mut buf);
         }
     });
+    // Sixteen characters on the take at once, one per vector lane (`EncoderBatch`): lane l
+    // starts l/64 of the take in and every lane plays the same number of frames.
+    let offset = |l: usize| l * frames / 64;
+    let span = frames - offset(BATCH - 1);
+    let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::with_capacity(1 << 12));
+    let batch_ns = time_per_call(span * BATCH, || {
+        let mut batch = EncoderBatch::new(layout.clone());
+        for t in 0..span {
+            let refs: [PoseRef<'_>; BATCH] = std::array::from_fn(|l| {
+                let (local, morph) = &poses[offset(l) + t];
+                pose_ref(local, morph)
+            });
+            for o in &mut outs {
+                o.clear();
+            }
+            let _ = batch.encode(t as u64, &refs, &mut outs);
+        }
+    });
     let mut out_pose = DecodedPose::new(&layout);
     let decode_ns = time_per_call(frames, || {
         let mut dec = Decoder::new(layout.clone());
@@ -335,6 +354,7 @@ fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
         },
         "error_m": {"max": err.max_m, "p99": err.p99_m, "root_max": err.root_max_m, "bound": layout.bound_m},
         "encode_ns_per_character": encode_ns,
+        "encode_batch16_ns_per_character": batch_ns,
         "decode_ns_per_character": decode_ns,
         "baseline_12bit": {
             "bytes_per_joint": per_joint(base_bytes, frames),
@@ -374,7 +394,7 @@ fn bench_text(r: &Value) -> String {
         "{file} @ {hz} Hz, {profile}: {joints} joints × {frames} frames\n  \
          bytes/joint/frame: average {avg:.3}, delta {delta:.3}, first keyframe {key:.3}, mid-stream keyframe {mid:.3}\n  \
          error: max {max:.3e} m, p99 {p99:.3e} m, root {root:.3e} m (bound {bound:.1e} m); {refined} joint-frames refined\n  \
-         encode {enc:.0} ns/character, decode {dec:.0} ns/character\n  \
+         encode {enc:.0} ns/character ({batch:.0} in batches of 16), decode {dec:.0} ns/character\n  \
          baseline 12-bit smallest-three: {bb:.3} bytes/joint, max {bmax:.3e} m, p99 {bp99:.3e} m, encode {benc:.0} ns/character",
         file = r["file"].as_str().unwrap_or(""),
         hz = r["hz"],
@@ -391,6 +411,7 @@ fn bench_text(r: &Value) -> String {
         bound = e["bound"].as_f64().unwrap_or(0.0),
         refined = r["refined_joint_frames"],
         enc = r["encode_ns_per_character"].as_f64().unwrap_or(0.0),
+        batch = r["encode_batch16_ns_per_character"].as_f64().unwrap_or(0.0),
         dec = r["decode_ns_per_character"].as_f64().unwrap_or(0.0),
         bb = base["bytes_per_joint"].as_f64().unwrap_or(0.0),
         bmax = base["error_m"]["max"].as_f64().unwrap_or(0.0),

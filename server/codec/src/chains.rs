@@ -11,6 +11,7 @@ use rigstream_anim::{NO_PARENT, Transform};
 
 use crate::CodecError;
 use crate::encoder::{Encoder, PoseRef};
+use crate::encoder_batch::{BatchScratch, encode_batch};
 use crate::layout::{Channels, Layout, LayoutSpec, Profile};
 
 /// Encoded frame bytes, shared by every subscriber of a chain (cloning is a reference count).
@@ -86,6 +87,9 @@ pub struct Chain {
     /// Skeleton joint of each layout joint.
     pub joint_map: Vec<u16>,
     encoder: Encoder,
+    /// A hash of the layout's bytes: chains with equal layouts (characters of one rig on
+    /// one key) have equal hashes, which is how [`encode_chains`] callers group them.
+    layout_hash: u64,
     latest: Option<(u64, SharedFrame)>,
     keyframe: Option<(u64, SharedFrame)>,
     scratch: Vec<Transform>,
@@ -101,8 +105,14 @@ impl Chain {
         self.latest.clone()
     }
 
-    /// Encodes `pose` (every skeleton joint; the chain takes its subset) at `tick`.
-    fn encode(&mut self, tick: u64, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+    /// A hash of the layout: chains to batch together have equal ones (sort by it before
+    /// [`encode_chains`]; equal hashes of unequal layouts are still encoded apart).
+    pub fn layout_hash(&self) -> u64 {
+        self.layout_hash
+    }
+
+    /// Copies the chain's joints of `pose` into its scratch.
+    fn take_subset(&mut self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
         for (o, &j) in self.scratch.iter_mut().zip(&self.joint_map) {
             *o = pose
                 .local
@@ -110,6 +120,12 @@ impl Chain {
                 .copied()
                 .ok_or_else(|| CodecError::PoseMismatch(format!("pose has no joint {j}")))?;
         }
+        Ok(())
+    }
+
+    /// Encodes `pose` (every skeleton joint; the chain takes its subset) at `tick`.
+    fn encode(&mut self, tick: u64, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+        self.take_subset(pose)?;
         let sub = PoseRef {
             local: &self.scratch,
             ..*pose
@@ -198,9 +214,18 @@ impl CharacterChains {
                 },
                 key.profile,
             )?);
+            let layout_hash = {
+                use std::hash::{Hash, Hasher};
+                let mut bytes = Vec::new();
+                layout.write(&mut bytes);
+                let mut h = std::collections::hash_map::DefaultHasher::new();
+                bytes.hash(&mut h);
+                h.finish()
+            };
             let chain = Chain {
                 key: key.clone(),
                 encoder: Encoder::new(layout.clone()),
+                layout_hash,
                 layout,
                 scratch: rest,
                 joint_map,
@@ -248,6 +273,14 @@ impl CharacterChains {
         Ok(())
     }
 
+    /// The chains whose rate divisor divides `tick` (what [`CharacterChains::encode_tick`]
+    /// encodes), for callers that batch chains of many characters with [`encode_chains`].
+    pub fn due(&mut self, tick: u64) -> impl Iterator<Item = &mut Chain> {
+        self.chains
+            .values_mut()
+            .filter(move |c| tick.is_multiple_of(u64::from(c.key.rate_divisor)))
+    }
+
     /// Encodes `pose` at `tick` once for every chain whose rate divisor divides the tick.
     ///
     /// # Errors
@@ -261,4 +294,61 @@ impl CharacterChains {
         }
         Ok(())
     }
+}
+
+/// Encodes `work[i].1` at `tick` on chain `work[i].0` for every `i`, with the batched encoder
+/// ([`encode_batch`]): runs of chains with equal layouts (sort `work` by
+/// [`Chain::layout_hash`]) are quantised 16 at a time on vector lanes. Returns each chain's
+/// result in order; a chain that fails keeps its previous frame.
+pub fn encode_chains(
+    work: &mut [(&mut Chain, PoseRef<'_>)],
+    tick: u64,
+    scratch: &mut BatchScratch,
+) -> Vec<Result<(), CodecError>> {
+    let mut results: Vec<Result<(), CodecError>> = work
+        .iter_mut()
+        .map(|(chain, pose)| chain.take_subset(pose))
+        .collect();
+    let mut outs: Vec<Vec<u8>> = vec![Vec::new(); work.len()];
+    let mut coded = Vec::with_capacity(work.len());
+    {
+        let mut encoders = Vec::with_capacity(work.len());
+        let mut poses = Vec::with_capacity(work.len());
+        let mut lanes = Vec::with_capacity(work.len());
+        for (i, (chain, pose)) in work.iter_mut().enumerate() {
+            if results[i].is_ok() {
+                let Chain {
+                    encoder, scratch, ..
+                } = &mut **chain;
+                encoders.push(encoder);
+                poses.push(PoseRef {
+                    local: scratch.as_slice(),
+                    ..*pose
+                });
+                lanes.push(i);
+            }
+        }
+        let mut outs_ok: Vec<Vec<u8>> = vec![Vec::new(); lanes.len()];
+        encode_batch(
+            &mut encoders,
+            scratch,
+            tick,
+            &poses,
+            &mut outs_ok,
+            &mut coded,
+        );
+        for (&i, out) in lanes.iter().zip(outs_ok) {
+            outs[i] = out;
+        }
+        for (r, &i) in coded.drain(..).zip(&lanes) {
+            results[i] = r.map(|_| ());
+        }
+    }
+    for (i, (chain, _)) in work.iter_mut().enumerate() {
+        if results[i].is_ok() {
+            chain.latest = Some((tick, std::mem::take(&mut outs[i]).into()));
+            chain.frames_encoded += 1;
+        }
+    }
+    results
 }

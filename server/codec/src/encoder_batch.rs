@@ -27,12 +27,8 @@ pub const BATCH: usize = 16;
 /// Sixteen chains on one layout, encoded together ([module docs](self)).
 #[derive(Debug, Clone)]
 pub struct EncoderBatch {
-    layout: Arc<Layout>,
     lanes: Vec<Encoder>,
-    /// Whether the layout fits the vector path (not raw, no coded scale).
-    fits: bool,
-    /// Per node, its model-space transforms per lane (see [`Planes`]).
-    planes: Vec<Planes>,
+    scratch: BatchScratch,
     vector_frames: u64,
 }
 
@@ -43,12 +39,9 @@ type Planes = [[f32; BATCH]; 20];
 impl EncoderBatch {
     /// Sixteen fresh chains on `layout`; the first frame of each will be a keyframe.
     pub fn new(layout: Arc<Layout>) -> Self {
-        let fits = layout.profile != Profile::Raw && !layout.nodes.iter().any(|n| n.channels.scale);
         Self {
             lanes: (0..BATCH).map(|_| Encoder::new(layout.clone())).collect(),
-            planes: vec![[[0.0; BATCH]; 20]; layout.nodes.len()],
-            fits,
-            layout,
+            scratch: BatchScratch::default(),
             vector_frames: 0,
         }
     }
@@ -91,37 +84,110 @@ impl EncoderBatch {
         poses: &[PoseRef<'_>; BATCH],
         outs: &mut [Vec<u8>; BATCH],
     ) -> [Result<FrameKind, CodecError>; BATCH] {
-        // Lanes the vector path may take: a delta after an earlier tick, of a pose that
-        // fits the layout.
-        let mut ready = [false; BATCH];
-        for (l, e) in self.lanes.iter().enumerate() {
-            ready[l] = self.fits
-                && e.tick().is_some_and(|last| tick > last)
-                && e.check_pose(&poses[l]).is_ok();
-        }
-        let mut done = [false; BATCH];
-        #[cfg(target_arch = "x86_64")]
-        if ready.iter().any(|&r| r)
-            && let Some(token) = avx512::Token::detect()
-        {
-            done = avx512::quantise(
-                token,
-                &self.layout,
-                &mut self.lanes,
-                &mut self.planes,
-                poses,
-                ready,
-            );
-        }
-        std::array::from_fn(|l| {
-            if done[l] {
-                self.vector_frames += 1;
-                Ok(self.lanes[l].emit(tick, &mut outs[l]))
-            } else {
-                self.lanes[l].encode(tick, &poses[l], &mut outs[l])
-            }
-        })
+        let mut lanes: Vec<&mut Encoder> = self.lanes.iter_mut().collect();
+        let mut results = Vec::with_capacity(BATCH);
+        let vector = encode_lanes(
+            &mut lanes,
+            &mut self.scratch,
+            tick,
+            poses,
+            outs,
+            &mut results,
+        );
+        self.vector_frames += vector as u64;
+        let mut results = results.into_iter();
+        std::array::from_fn(|_| results.next().expect("one result per lane"))
     }
+}
+
+/// What the batched encoder keeps between calls (per-node lane planes), so that encoding
+/// allocates nothing once warm. One may serve any layouts, one call at a time.
+#[derive(Debug, Clone, Default)]
+pub struct BatchScratch {
+    planes: Vec<Planes>,
+}
+
+/// Encodes `poses[i]` at `tick` on `encoders[i]` for every `i`, appending each frame to
+/// `outs[i]` and each result ([`Encoder::encode`]'s) to `results`, in order: runs of up to
+/// [`BATCH`] consecutive encoders on equal layouts go through the vector path together
+/// (sort encoders by layout to batch them). Returns how many frames the vector path encoded.
+///
+/// # Panics
+/// When the three slices differ in length.
+pub fn encode_batch(
+    encoders: &mut [&mut Encoder],
+    scratch: &mut BatchScratch,
+    tick: u64,
+    poses: &[PoseRef<'_>],
+    outs: &mut [Vec<u8>],
+    results: &mut Vec<Result<FrameKind, CodecError>>,
+) -> usize {
+    assert!(encoders.len() == poses.len() && poses.len() == outs.len());
+    let mut vector = 0;
+    let mut i = 0;
+    while i < encoders.len() {
+        let layout = encoders[i].layout().clone();
+        let mut end = i + 1;
+        while end < encoders.len()
+            && end - i < BATCH
+            && (Arc::ptr_eq(encoders[end].layout(), &layout) || **encoders[end].layout() == *layout)
+        {
+            end += 1;
+        }
+        vector += encode_lanes(
+            &mut encoders[i..end],
+            scratch,
+            tick,
+            &poses[i..end],
+            &mut outs[i..end],
+            results,
+        );
+        i = end;
+    }
+    vector
+}
+
+/// One run of 1..=[`BATCH`] encoders on equal layouts; pushes a result per encoder.
+fn encode_lanes(
+    lanes: &mut [&mut Encoder],
+    scratch: &mut BatchScratch,
+    tick: u64,
+    poses: &[PoseRef<'_>],
+    outs: &mut [Vec<u8>],
+    results: &mut Vec<Result<FrameKind, CodecError>>,
+) -> usize {
+    let n = lanes.len();
+    let layout = lanes[0].layout().clone();
+    let fits = layout.profile != Profile::Raw && !layout.nodes.iter().any(|n| n.channels.scale);
+    // Lanes the vector path may take: a delta after an earlier tick, of a pose that fits
+    // the layout.
+    let mut ready = [false; BATCH];
+    for (l, e) in lanes.iter().enumerate() {
+        ready[l] =
+            fits && e.tick().is_some_and(|last| tick > last) && e.check_pose(&poses[l]).is_ok();
+    }
+    let mut done = [false; BATCH];
+    #[cfg(target_arch = "x86_64")]
+    if ready.iter().any(|&r| r)
+        && let Some(token) = avx512::Token::detect()
+    {
+        if scratch.planes.len() < layout.nodes.len() {
+            scratch
+                .planes
+                .resize(layout.nodes.len(), [[0.0; BATCH]; 20]);
+        }
+        done = avx512::quantise(token, &layout, lanes, &mut scratch.planes, poses, ready);
+    }
+    let mut vector = 0;
+    for l in 0..n {
+        results.push(if done[l] {
+            vector += 1;
+            Ok(lanes[l].emit(tick, &mut outs[l]))
+        } else {
+            lanes[l].encode(tick, &poses[l], &mut outs[l])
+        });
+    }
+    vector
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -457,9 +523,9 @@ mod avx512 {
     pub(super) fn quantise(
         token: Token,
         layout: &Layout,
-        lanes: &mut [Encoder],
+        lanes: &mut [&mut Encoder],
         planes: &mut [Planes],
-        poses: &[PoseRef<'_>; BATCH],
+        poses: &[PoseRef<'_>],
         ready: [bool; BATCH],
     ) -> [bool; BATCH] {
         // SAFETY: `token` proves the CPU has AVX-512F.
@@ -471,11 +537,15 @@ mod avx512 {
     fn quantise_avx512(
         _token: Token,
         layout: &Layout,
-        lanes: &mut [Encoder],
+        lanes: &mut [&mut Encoder],
         planes: &mut [Planes],
-        poses: &[PoseRef<'_>; BATCH],
+        poses: &[PoseRef<'_>],
         ready: [bool; BATCH],
     ) -> [bool; BATCH] {
+        // Lanes past the last encoder compute on the first one's pose and are never ready.
+        let n = lanes.len();
+        assert!((1..=BATCH).contains(&n) && poses.len() == n);
+        let src = |l: usize| l.min(n - 1);
         let mut ok: M = 0;
         for (l, &r) in ready.iter().enumerate() {
             ok |= u16::from(r) << l;
@@ -493,9 +563,9 @@ mod avx512 {
             // This node's local transform per lane.
             for l in 0..BATCH {
                 let t = if k == 0 {
-                    &poses[l].world
+                    &poses[src(l)].world
                 } else {
-                    &poses[l].local[k - 1]
+                    &poses[src(l)].local[k - 1]
                 };
                 let v = [
                     t.translation.x,
@@ -571,7 +641,7 @@ mod avx512 {
                     let i = x.round();
                     i.store(&mut ibuf[a]);
                     out[a] = o + i.to_f() * step;
-                    for l in 0..BATCH {
+                    for l in 0..n {
                         lanes[l].scratch.x_new[c] = ibuf[a][l];
                     }
                     c += 1;
@@ -593,9 +663,9 @@ mod avx512 {
                     let c = first;
                     let target = qmul(conj(pr_d), orig_rot);
                     for l in 0..BATCH {
-                        ibuf[0][l] = i32::from(lanes[l].state.idx[k]);
+                        ibuf[0][l] = i32::from(lanes[src(l)].state.idx[k]);
                         for a in 0..3 {
-                            let s = &lanes[l].state;
+                            let s = &lanes[src(l)].state;
                             ibuf[1 + a][l] = s.x[c + a].wrapping_add(s.v[c + a]);
                         }
                     }
@@ -653,7 +723,7 @@ mod avx512 {
                         let mut bones = [[zero; 3]; crate::encoder::MAX_WEIGHED_KIDS];
                         for (b, &ch) in bones.iter_mut().zip(kids) {
                             for l in 0..BATCH {
-                                let t = poses[l].local[ch as usize - 1].translation;
+                                let t = poses[src(l)].local[ch as usize - 1].translation;
                                 buf[0][l] = t.x;
                                 buf[1][l] = t.y;
                                 buf[2][l] = t.z;
@@ -688,7 +758,7 @@ mod avx512 {
                         x[a].store(&mut ibuf[1 + a]);
                         res[a].store(&mut ibuf[4 + a]);
                     }
-                    for l in 0..BATCH {
+                    for l in 0..n {
                         let sc = &mut lanes[l].scratch;
                         sc.escape[k] = escape >> l & 1 == 1;
                         sc.idx_new[k] = ibuf[0][l] as u8;
@@ -699,7 +769,7 @@ mod avx512 {
                     }
                     dequantise(idx, x)
                 } else {
-                    for l in 0..BATCH {
+                    for l in 0..n {
                         lanes[l].scratch.escape[k] = false;
                     }
                     let dr = d.rotation.to_array();
@@ -742,7 +812,7 @@ mod avx512 {
                     continue;
                 }
                 ok &= !broken;
-                for l in 0..BATCH {
+                for l in 0..n {
                     if force >> l & ok >> l & 1 == 1 {
                         lanes[l].refinements += 1;
                     }
@@ -767,7 +837,7 @@ mod avx512 {
         // Morph and physics weights, lane by lane.
         let first = lanes[0].map.morph_first as usize;
         let mut done = [false; BATCH];
-        for l in 0..BATCH {
+        for l in 0..n {
             if ok >> l & 1 == 0 {
                 continue;
             }

@@ -11,6 +11,8 @@
 //! - [`Encoder`] / [`Decoder`]: one delta chain — a keyframe, then deltas (second-order
 //!   prediction, range-coded residuals with static probabilities scaled per channel by an
 //!   adaptive Rice state; [`range`]). Any tick's state can be re-sent as a keyframe.
+//! - [`EncoderBatch`]: sixteen chains of one layout (a crowd of one rig) quantised together
+//!   on AVX-512 lanes; each lane is an [`Encoder`] and writes an ordinary chain.
 //! - [`StreamFile`]: a chain on disk (`.rgst`), for tools and the test vectors.
 //! - [`ErrorStats`]: the virtual-vertex error metric.
 //!
@@ -33,11 +35,11 @@ pub mod range;
 mod state;
 pub mod stream_file;
 
-pub use chains::{Chain, ChainKey, ChainSource, CharacterChains, SharedFrame};
+pub use chains::{Chain, ChainKey, ChainSource, CharacterChains, SharedFrame, encode_chains};
 pub use clip_stream::{SampledPoses, channels_from_clip, encode_poses, sample_at_rate};
 pub use decoder::{DecodedPose, Decoder};
 pub use encoder::{Encoder, PoseRef};
-pub use encoder_batch::EncoderBatch;
+pub use encoder_batch::{BatchScratch, EncoderBatch, encode_batch};
 pub use error::CodecError;
 pub use layout::{Channels, Layout, LayoutSpec, NodeLayout, Profile};
 pub use metric::{ErrorStats, ErrorSummary};

@@ -19,18 +19,22 @@ fn pose_ref<'a>(p: &'a (Vec<Transform>, Vec<f32>)) -> PoseRef<'a> {
     }
 }
 
+/// Whether the batched encoder's vector path can run here (it needs AVX-512F; elsewhere
+/// every lane goes to its own encoder, which the tests check too).
+fn avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 #[test]
 fn every_lane_decodes_within_the_bound_and_as_small_as_the_scalar_encoder() {
-    let avx512 = cfg!(target_arch = "x86_64") && {
-        #[cfg(target_arch = "x86_64")]
-        {
-            std::arch::is_x86_feature_detected!("avx512f")
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            false
-        }
-    };
+    let avx512 = avx512();
     for (file, scale) in [
         ("bvh/cmu_02_01_walk.bvh", 0.0564),
         ("bvh/accad_male2_C3_run.bvh", 0.01),
@@ -155,6 +159,84 @@ fn a_bad_lane_fails_alone_and_keeps_its_chain() {
                 k.as_ref().unwrap();
                 assert_eq!(batch.lane(l).tick(), Some(t));
             }
+        }
+    }
+}
+
+#[test]
+fn encode_batch_takes_runs_of_equal_layouts_and_every_encoder_decodes() {
+    let walk = common::asset("bvh/cmu_02_01_walk.bvh", 0.0564);
+    let kick = common::asset("bvh/cmu_10_01_soccer_kick_daz.bvh", 0.01);
+    let take = |a: &rigstream_assets::Asset, profile| {
+        let clip = &a.clips[0];
+        let poses = rigstream_codec::sample_at_rate(&a.skeleton, clip, 60.0).unwrap();
+        let channels = rigstream_codec::channels_from_clip(&a.skeleton, clip);
+        let layout = encode_poses(&a.skeleton, &channels, &poses[..1], 60.0, profile, vec![])
+            .unwrap()
+            .layout;
+        (poses, layout, a.skeleton.parents().to_vec())
+    };
+    let takes = [take(&walk, Profile::Preview), take(&kick, Profile::Exact)];
+    // 21 characters: 13 walking, 8 kicking; first interleaved (runs of one), then sorted.
+    for sorted in [false, true] {
+        let mut which: Vec<usize> = (0..21).map(|i| usize::from(i % 3 == 1 || i > 17)).collect();
+        if sorted {
+            which.sort();
+        }
+        let mut encoders: Vec<Encoder> = which
+            .iter()
+            .map(|&w| Encoder::new(takes[w].1.clone()))
+            .collect();
+        let mut decoders: Vec<Decoder> = which
+            .iter()
+            .map(|&w| Decoder::new(takes[w].1.clone()))
+            .collect();
+        let mut scratch = rigstream_codec::BatchScratch::default();
+        let mut vector = 0;
+        let mut worst = 0f32;
+        for t in 0..60usize {
+            let poses: Vec<PoseRef<'_>> = which
+                .iter()
+                .enumerate()
+                .map(|(i, &w)| pose_ref(&takes[w].0[(t + i * 5) % takes[w].0.len()]))
+                .collect();
+            let mut refs: Vec<&mut Encoder> = encoders.iter_mut().collect();
+            let mut outs = vec![Vec::new(); which.len()];
+            let mut results = Vec::new();
+            vector += rigstream_codec::encode_batch(
+                &mut refs,
+                &mut scratch,
+                t as u64,
+                &poses,
+                &mut outs,
+                &mut results,
+            );
+            assert_eq!(results.len(), which.len());
+            for (i, &w) in which.iter().enumerate() {
+                results[i].as_ref().unwrap();
+                let (layout, parents) = (&takes[w].1, &takes[w].2);
+                let mut out = DecodedPose::new(layout);
+                decoders[i].decode(t as u64, &outs[i]).unwrap();
+                decoders[i].pose(&mut out).unwrap();
+                let mut stats = ErrorStats::new();
+                stats.add(
+                    parents,
+                    (&Transform::IDENTITY, &out.world),
+                    (poses[i].local, &out.local),
+                );
+                worst = worst.max(stats.summary().max_m / layout.bound_m);
+            }
+        }
+        assert!(worst <= 1.0, "worst error {worst} of the bound");
+        eprintln!(
+            "sorted {sorted}: {vector} of {} frames on the vector path",
+            60 * which.len()
+        );
+        if avx512() {
+            assert!(
+                vector * 10 >= 59 * which.len() * 9,
+                "{vector} on the vector path"
+            );
         }
     }
 }

@@ -1355,25 +1355,44 @@ impl Actor {
                 self.update_membership(si);
             }
         }
-        // Encode once per chain.
-        // Characters are independent: their chains encode in parallel.
+        // Encode once per chain. Chains of equal layouts (characters of one rig on one key)
+        // are sorted together and encoded 16 at a time on vector lanes; batches run in
+        // parallel. A chain's bytes do not depend on which others share its batch.
         let world = &self.sim.runner.scenario.world;
-        let failed: Vec<(u32, String)> = self
-            .chains
-            .par_iter_mut()
-            .filter_map(|(id, chains)| {
-                let c = world.character(*id)?;
-                let pose = PoseRef {
-                    world: c.world,
-                    local: &c.pose,
-                    morph: &c.morph,
-                    physics: c.physics_weight,
-                };
-                chains
-                    .encode_tick(tick, &pose)
-                    .err()
-                    .map(|e| (*id, e.to_string()))
-            })
+        let mut due: Vec<(u64, u32, &mut rigstream_codec::Chain, PoseRef<'_>)> = Vec::new();
+        for (id, chains) in self.chains.iter_mut() {
+            let Some(c) = world.character(*id) else {
+                continue;
+            };
+            let pose = PoseRef {
+                world: c.world,
+                local: &c.pose,
+                morph: &c.morph,
+                physics: c.physics_weight,
+            };
+            for chain in chains.due(tick) {
+                due.push((chain.layout_hash(), *id, chain, pose));
+            }
+        }
+        due.sort_by_key(|d| (d.0, d.1));
+        let (ids, mut work): (Vec<u32>, Vec<_>) = due
+            .into_iter()
+            .map(|(_, id, chain, pose)| (id, (chain, pose)))
+            .unzip();
+        let failed: Vec<(u32, String)> = work
+            .par_chunks_mut(rigstream_codec::encoder_batch::BATCH)
+            .zip(ids.par_chunks(rigstream_codec::encoder_batch::BATCH))
+            .map_init(
+                rigstream_codec::BatchScratch::default,
+                |scratch, (chunk, ids)| {
+                    rigstream_codec::encode_chains(chunk, tick, scratch)
+                        .into_iter()
+                        .zip(ids)
+                        .filter_map(|(r, id)| r.err().map(|e| (*id, e.to_string())))
+                        .collect::<Vec<_>>()
+                },
+            )
+            .flatten()
             .collect();
         for (id, e) in failed {
             tracing::error!(scene = %self.id, character = id, "encode failed: {e}");
