@@ -14,7 +14,6 @@ use crate::quant::{
     FINE_BITS, dequantise_linear, dequantise_rotation, grid_position, quantise_linear,
     rotation_index,
 };
-use crate::range::RangeWriter;
 use crate::state::{
     ChannelMap, FRAME_VERSION, FrameKind, State, groups, wire, write_delta, write_keyframe,
 };
@@ -241,7 +240,6 @@ impl Encoder {
                     out.push(FRAME_VERSION << 4 | wire::DELTA);
                     put_varint(out, tick - last);
                 }
-                let mut w = RangeWriter::new(out);
                 write_delta(
                     &self.groups,
                     &mut self.state,
@@ -249,9 +247,8 @@ impl Encoder {
                     &self.scratch.rot_res,
                     &self.scratch.idx_new,
                     &self.scratch.escape,
-                    &mut w,
+                    out,
                 );
-                w.finish();
                 FrameKind::Delta
             }
         };

@@ -55,27 +55,11 @@ impl<'a> RangeWriter<'a> {
     #[inline(always)]
     fn shift_low(&mut self) {
         if self.low >> 32 != 0 {
-            self.carry();
+            self.low &= 0xFFFF_FFFF;
+            carry(&mut self.out[self.start..]);
         }
         self.out.push((self.low >> 24) as u8);
         self.low = (self.low << 8) & 0xFFFF_FFFF;
-    }
-
-    /// Adds the carry in bit 32 of `low` to the bytes written. It never passes the first
-    /// byte of the payload (LZMA's leading byte, which this coder does not write, is always
-    /// 0: `low + range` starts below 2^32 and no decision raises it).
-    #[cold]
-    #[inline(never)]
-    fn carry(&mut self) {
-        self.low &= 0xFFFF_FFFF;
-        for b in self.out[self.start..].iter_mut().rev() {
-            let (v, overflow) = b.overflowing_add(1);
-            *b = v;
-            if !overflow {
-                return;
-            }
-        }
-        debug_assert!(false, "carry past the first byte of the payload");
     }
 
     /// Codes `bit` with `p0` (the chance of a 0, in `1..2048`).
@@ -104,7 +88,7 @@ impl<'a> RangeWriter<'a> {
         self.bypass_slow(value, n);
     }
 
-    #[inline(never)]
+    #[inline(always)]
     fn bypass_slow(&mut self, value: u32, n: u32) {
         for i in (0..n).rev() {
             self.range >>= 1;
@@ -122,6 +106,23 @@ impl<'a> RangeWriter<'a> {
         // The top byte of `low`; its three low bytes are zero and left out.
         self.shift_low();
     }
+}
+
+/// Adds a carry to the bytes of a payload written so far. It never passes the first byte
+/// (LZMA's leading byte, which this coder does not write, is always 0: `low + range` starts
+/// below 2^32 and no decision raises it). Not a method, so that a writer's state can stay in
+/// registers (a writer whose address went to an out-of-line call could not).
+#[cold]
+#[inline(never)]
+fn carry(payload: &mut [u8]) {
+    for b in payload.iter_mut().rev() {
+        let (v, overflow) = b.overflowing_add(1);
+        *b = v;
+        if !overflow {
+            return;
+        }
+    }
+    debug_assert!(false, "carry past the first byte of the payload");
 }
 
 /// Reads decisions written by [`RangeWriter`]; bytes past the end read as zeros.

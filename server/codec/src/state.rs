@@ -270,8 +270,9 @@ pub(crate) fn groups(layout: &Layout, map: &ChannelMap) -> Vec<(u32, u8, Option<
     g
 }
 
-/// Writes a version-2 delta payload (range-coded) taking `s` to the new indices
-/// `x_new`/`idx_new`, and updates `s`. `rot_res` holds the rotation residuals (in units of
+/// Writes a version-2 delta payload (range-coded) to `out` taking `s` to the new indices
+/// `x_new`/`idx_new`, and updates `s`. (The range writer is made here, a local whose state
+/// the compiler keeps in registers; behind a reference it went through memory.) `rot_res` holds the rotation residuals (in units of
 /// each joint's step) and `escape` says which rotations are sent exactly instead.
 #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
 pub(crate) fn write_delta(
@@ -281,8 +282,9 @@ pub(crate) fn write_delta(
     rot_res: &[i32],
     idx_new: &[u8],
     escape: &[bool],
-    w: &mut RangeWriter<'_>,
+    out: &mut Vec<u8>,
 ) {
+    let mut w = RangeWriter::new(out);
     for (g, &(first, count, rot)) in groups.iter().enumerate() {
         let first = first as usize;
         let end = first + count as usize;
@@ -323,7 +325,7 @@ pub(crate) fn write_delta(
                 s.idx[node] = idx_new[node];
             } else {
                 for c in first..first + 3 {
-                    write_residual(w, rot_res[c], s.rice[c].k(), 0);
+                    write_residual(&mut w, rot_res[c], s.rice[c].k(), 0);
                     s.rice[c].update(zigzag(rot_res[c]));
                     s.v[c] = x_new[c].wrapping_sub(s.x[c]);
                     s.x[c] = x_new[c];
@@ -332,12 +334,13 @@ pub(crate) fn write_delta(
         }
         for c in lin_first..end {
             let r = x_new[c].wrapping_sub(s.x[c].wrapping_add(s.v[c]));
-            write_residual(w, r, s.rice[c].k(), 1);
+            write_residual(&mut w, r, s.rice[c].k(), 1);
             s.rice[c].update(zigzag(r));
             s.v[c] = x_new[c].wrapping_sub(s.x[c]);
             s.x[c] = x_new[c];
         }
     }
+    w.finish();
 }
 
 /// The first thing a coded rotation group reads: an escape, or its first residual.
