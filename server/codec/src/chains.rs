@@ -309,12 +309,12 @@ pub fn encode_chains(
         .iter_mut()
         .map(|(chain, pose)| chain.take_subset(pose))
         .collect();
-    let mut outs: Vec<Vec<u8>> = vec![Vec::new(); work.len()];
-    let mut coded = Vec::with_capacity(work.len());
+    let lanes: Vec<usize> = (0..work.len()).filter(|&i| results[i].is_ok()).collect();
+    let mut outs = vec![Vec::new(); lanes.len()];
+    let mut coded = Vec::with_capacity(lanes.len());
     {
-        let mut encoders = Vec::with_capacity(work.len());
-        let mut poses = Vec::with_capacity(work.len());
-        let mut lanes = Vec::with_capacity(work.len());
+        let mut encoders = Vec::with_capacity(lanes.len());
+        let mut poses = Vec::with_capacity(lanes.len());
         for (i, (chain, pose)) in work.iter_mut().enumerate() {
             if results[i].is_ok() {
                 let Chain {
@@ -325,29 +325,18 @@ pub fn encode_chains(
                     local: scratch.as_slice(),
                     ..*pose
                 });
-                lanes.push(i);
             }
         }
-        let mut outs_ok: Vec<Vec<u8>> = vec![Vec::new(); lanes.len()];
-        encode_batch(
-            &mut encoders,
-            scratch,
-            tick,
-            &poses,
-            &mut outs_ok,
-            &mut coded,
-        );
-        for (&i, out) in lanes.iter().zip(outs_ok) {
-            outs[i] = out;
-        }
-        for (r, &i) in coded.drain(..).zip(&lanes) {
-            results[i] = r.map(|_| ());
-        }
+        encode_batch(&mut encoders, scratch, tick, &poses, &mut outs, &mut coded);
     }
-    for (i, (chain, _)) in work.iter_mut().enumerate() {
-        if results[i].is_ok() {
-            chain.latest = Some((tick, std::mem::take(&mut outs[i]).into()));
-            chain.frames_encoded += 1;
+    for ((&i, out), r) in lanes.iter().zip(outs).zip(coded) {
+        match r {
+            Ok(_) => {
+                let chain = &mut work[i].0;
+                chain.latest = Some((tick, out.into()));
+                chain.frames_encoded += 1;
+            }
+            Err(e) => results[i] = Err(e),
         }
     }
     results

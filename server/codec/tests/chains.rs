@@ -193,3 +193,76 @@ fn joiners_start_from_one_shared_keyframe_per_tick() {
         );
     }
 }
+
+#[test]
+fn chains_of_many_characters_encode_in_batches_and_a_bad_pose_fails_alone() {
+    let (a, poses) = walk();
+    let key = ChainKey {
+        profile: Profile::Exact,
+        rate_divisor: 1,
+        joints: None,
+    };
+    // 20 characters of one rig, each at its own phase; character 3 gets a short pose once.
+    let mut characters: Vec<CharacterChains> =
+        (0..20).map(|_| CharacterChains::new(source(&a))).collect();
+    let layout = characters[0].chain(&key).unwrap().layout.clone();
+    for c in &mut characters[1..] {
+        c.chain(&key).unwrap();
+    }
+    let hashes: Vec<u64> = characters
+        .iter_mut()
+        .map(|c| c.get_mut(&key).unwrap().layout_hash())
+        .collect();
+    assert!(
+        hashes.iter().all(|&h| h == hashes[0]),
+        "one rig, one layout hash"
+    );
+    let mut decoders: Vec<Decoder> = (0..20).map(|_| Decoder::new(layout.clone())).collect();
+    let short = &poses[0].0[..5];
+    let mut scratch = rigstream_codec::BatchScratch::default();
+    let parents = a.skeleton.parents();
+    for tick in 0..40u64 {
+        let locals: Vec<&[Transform]> = (0..20)
+            .map(|i| {
+                if i == 3 && tick == 10 {
+                    short
+                } else {
+                    poses[(tick as usize + i * 7) % poses.len()].0.as_slice()
+                }
+            })
+            .collect();
+        let mut work: Vec<_> = characters
+            .iter_mut()
+            .zip(&locals)
+            .flat_map(|(c, local)| c.due(tick).map(move |chain| (chain, pose_ref(local))))
+            .collect();
+        let results = rigstream_codec::encode_chains(&mut work, tick, &mut scratch);
+        drop(work);
+        for (i, r) in results.iter().enumerate() {
+            if i == 3 && tick == 10 {
+                assert_eq!(r.as_ref().unwrap_err().code(), "pose_mismatch");
+                // The chain keeps its last frame; its next delta spans the gap.
+                assert_eq!(characters[i].get_mut(&key).unwrap().latest().unwrap().0, 9);
+                continue;
+            }
+            r.as_ref().unwrap();
+            let (t, bytes) = characters[i].get_mut(&key).unwrap().latest().unwrap();
+            assert_eq!(t, tick);
+            decoders[i].decode(t, &bytes).unwrap();
+            let mut out = DecodedPose::new(&layout);
+            decoders[i].pose(&mut out).unwrap();
+            let mut stats = ErrorStats::new();
+            stats.add(
+                parents,
+                (&Transform::IDENTITY, &out.world),
+                (locals[i], &out.local),
+            );
+            assert!(
+                stats.summary().max_m <= layout.bound_m,
+                "character {i} tick {tick}"
+            );
+        }
+    }
+    assert_eq!(characters[3].get_mut(&key).unwrap().frames_encoded, 39);
+    assert_eq!(characters[0].get_mut(&key).unwrap().frames_encoded, 40);
+}

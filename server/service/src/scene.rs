@@ -1364,12 +1364,7 @@ impl Actor {
             let Some(c) = world.character(*id) else {
                 continue;
             };
-            let pose = PoseRef {
-                world: c.world,
-                local: &c.pose,
-                morph: &c.morph,
-                physics: c.physics_weight,
-            };
+            let pose = pose_of(c);
             for chain in chains.due(tick) {
                 due.push((chain.layout_hash(), *id, chain, pose));
             }
@@ -1487,12 +1482,7 @@ impl Actor {
             let (Some(c), Some(chains)) = (world.character(*id), self.chains.get_mut(id)) else {
                 continue;
             };
-            let pose = PoseRef {
-                world: c.world,
-                local: &c.pose,
-                morph: &c.morph,
-                physics: c.physics_weight,
-            };
+            let pose = pose_of(c);
             if let Err(e) = chains.encode_missing(tick, &pose) {
                 tracing::error!(scene = %self.id, character = id, "encode failed: {e}");
             }
@@ -1634,5 +1624,15 @@ impl Actor {
                 self.release((id, key));
             }
         }
+    }
+}
+
+/// What the codec encodes of a character this tick.
+fn pose_of(c: &rigstream_sim::Character) -> PoseRef<'_> {
+    PoseRef {
+        world: c.world,
+        local: &c.pose,
+        morph: &c.morph,
+        physics: c.physics_weight,
     }
 }
