@@ -542,10 +542,14 @@ mod avx512 {
         poses: &[PoseRef<'_>],
         ready: [bool; BATCH],
     ) -> [bool; BATCH] {
-        // Lanes past the last encoder compute on the first one's pose and are never ready.
+        // Lanes that are not ready (a pose that does not fit, or past the last encoder)
+        // compute on a ready lane's pose, whose arrays have the layout's lengths.
         let n = lanes.len();
         assert!((1..=BATCH).contains(&n) && poses.len() == n);
-        let src = |l: usize| l.min(n - 1);
+        let Some(first_ready) = ready.iter().position(|&r| r) else {
+            return [false; BATCH];
+        };
+        let src = |l: usize| if ready[l] { l } else { first_ready };
         let mut ok: M = 0;
         for (l, &r) in ready.iter().enumerate() {
             ok |= u16::from(r) << l;

@@ -139,10 +139,13 @@ fn a_bad_lane_fails_alone_and_keeps_its_chain() {
     let mut batch = EncoderBatch::new(layout.clone());
     let mut bad = poses[5].clone();
     bad.0[3].rotation.x = f32::NAN;
+    let short = (poses[5].0[..3].to_vec(), poses[5].1.clone());
     for t in 0..10u64 {
         let refs: [PoseRef<'_>; BATCH] = std::array::from_fn(|l| {
             if l == 7 && t == 6 {
                 pose_ref(&bad)
+            } else if (l == 0 || l == 15) && t == 8 {
+                pose_ref(&short)
             } else {
                 pose_ref(&poses[t as usize + l])
             }
@@ -155,6 +158,11 @@ fn a_bad_lane_fails_alone_and_keeps_its_chain() {
                 assert_eq!(err.code(), "unrepresentable", "{err}");
                 assert!(outs[l].is_empty());
                 assert_eq!(batch.lane(l).tick(), Some(5));
+            } else if (l == 0 || l == 15) && t == 8 {
+                // A pose with too few joints: refused, without reading past it.
+                let err = k.as_ref().unwrap_err();
+                assert_eq!(err.code(), "pose_mismatch", "{err}");
+                assert_eq!(batch.lane(l).tick(), Some(7));
             } else {
                 k.as_ref().unwrap();
                 assert_eq!(batch.lane(l).tick(), Some(t));
