@@ -1,14 +1,16 @@
-//! Sixteen chains on one layout encoded together, one character per vector lane: the
-//! quantisation (error compensation, error diffusion, the bound check) runs on AVX-512
-//! registers for all sixteen, then each lane's frame is written by its own [`Encoder`].
+//! Chains on one layout encoded together, one character per vector lane: the quantisation
+//! (error compensation, error diffusion, the bound check and the first refinement, the
+//! offending joint sent exactly) runs on AVX-512 registers for up to sixteen, then each
+//! lane's frame is written by its own [`Encoder`]. [`EncoderBatch`] owns sixteen chains;
+//! [`encode_batch`] borrows any number of encoders and batches runs with equal layouts.
 //!
 //! Each lane is an ordinary [`Encoder`] and its stream an ordinary chain: any decoder reads
 //! it, and [`EncoderBatch::lane`] gives the encoder for keyframes and joiners. What does
 //! not fit the vector path is left to the lane's own encoder, for that lane and frame only:
-//! a chain's first frame, a frame that would break the error bound (the scalar encoder
-//! refines it), poses it would refuse (it returns the error) and grid edges. On a CPU
-//! without AVX-512F, or for layouts with coded scales or the raw profile, every lane runs
-//! its encoder.
+//! a chain's first frame, a frame whose bound needs more than the first refinement (the
+//! scalar encoder refines further), and poses it would refuse (it returns the error). On a
+//! CPU without AVX-512F, or for layouts with coded scales or the raw profile, every lane
+//! runs its encoder.
 //!
 //! The lanes compute in another order of f32 operations than [`Encoder`] does, so a lane's
 //! bytes can differ from the scalar encoder's by a rounding chosen the other way; both keep
