@@ -13,9 +13,9 @@ import pytest
 from rigstream import CodecError, decode_stream
 
 VECTORS = Path(__file__).resolve().parents[3] / "tests" / "vectors"
-# The current vectors, and those of format version 1 (tests/vectors/v1/), which must keep
-# decoding: (directory, manifest entry) pairs.
-DIRS = [VECTORS, VECTORS / "v1"]
+# The current vectors, and those of format versions 1 and 2 (tests/vectors/v1/, v2/), which
+# must keep decoding: (directory, manifest entry) pairs.
+DIRS = [VECTORS, VECTORS / "v1", VECTORS / "v2"]
 ENTRIES = [(d, e) for d in DIRS for e in json.loads((d / "vectors.json").read_text())["vectors"]]
 CASES = [
     (d, c)
@@ -26,7 +26,7 @@ CASES = [
 
 def _id(item: tuple[Path, dict]) -> str:
     d, e = item
-    tag = "" if d == VECTORS else "v1/"
+    tag = "" if d == VECTORS else d.name + "/"
     return tag + e.get("name", e.get("file", ""))
 
 

@@ -12,7 +12,15 @@
 const fround = Math.fround;
 
 export const LAYOUT_VERSION = 2;
-export const FRAME_VERSION = 2;
+export const FRAME_VERSION = 3;
+/** Version 3's velocity weights in eighths by Rice parameter k (0..=4; from 5 on, 8). */
+export const DAMPING: readonly number[] = [0, 2, 4, 6, 7];
+
+/** A channel's prediction: `x + v`, in version 3 with `v` damped by `k` (int32 wrapping). */
+export function predict(x: number, v: number, k: number, damped: boolean): number {
+  if (damped && k < 5) return (x + (Math.imul(v, DAMPING[k] ?? 8) >> 3)) | 0;
+  return (x + v) | 0;
+}
 export const FILE_VERSION = 1;
 export const MAX_NODES = 1025;
 export const MAX_MORPH_WEIGHTS = 1024;
@@ -244,7 +252,7 @@ function zigzag(r: number): number {
   return r >= 0 ? r * 2 : -r * 2 - 1;
 }
 
-/** Where a delta's symbols come from: Rice codes (version 1) or the range coder (2). */
+/** Where a delta's symbols come from: Rice codes (version 1) or the range coder (2, 3). */
 interface DeltaSource {
   changed(): boolean;
   /** `null` for an escape, else the first residual's zigzag value. */
@@ -500,11 +508,11 @@ export class Decoder {
       const next = cloneState(this.state);
       if (v2) {
         const r = new RangeReader(frame.subarray(br.pos));
-        this.readDelta(next, rangeSource(r));
+        this.readDelta(next, rangeSource(r), version >= 3);
         r.finish();
       } else {
         const r = new BitReader(frame.subarray(br.pos));
-        this.readDelta(next, riceSource(r));
+        this.readDelta(next, riceSource(r), false);
         r.finish();
       }
       this.checkRange(next);
@@ -553,14 +561,18 @@ export class Decoder {
     s.n[c] = n;
   }
 
-  private readDelta(s: State, r: DeltaSource): void {
+  private readDelta(s: State, r: DeltaSource, damped: boolean): void {
     const k = (c: number) => riceK(s.a[c] ?? 0, s.n[c] ?? 0);
     const x = (c: number) => s.x[c] ?? 0;
     const v = (c: number) => s.v[c] ?? 0;
     this.groups.forEach(([first, count, rot], g) => {
       const end = first + count;
       if (!s.active[g] && !r.changed()) {
-        for (let c = first; c < end; c++) s.x[c] = (x(c) + v(c)) | 0;
+        for (let c = first; c < end; c++) {
+          const nx = predict(x(c), v(c), k(c), damped);
+          s.v[c] = (nx - x(c)) | 0;
+          s.x[c] = nx;
+        }
         return;
       }
       let moved = false;
@@ -580,9 +592,10 @@ export class Decoder {
         } else {
           const m = this.layout.nodes[rot]?.rotUnit ?? 0;
           for (;;) {
+            const kc = k(c);
             this.update(s, c, u);
             moved ||= u !== 0;
-            const nx = (x(c) + v(c) + Math.imul(unzigzag(u), m)) | 0;
+            const nx = (predict(x(c), v(c), kc, damped) + Math.imul(unzigzag(u), m)) | 0;
             s.v[c] = (nx - x(c)) | 0;
             s.x[c] = nx;
             c++;
@@ -593,10 +606,11 @@ export class Decoder {
         c = first + 3;
       }
       for (; c < end; c++) {
-        const u = r.residual(k(c), 1, c);
+        const kc = k(c);
+        const u = r.residual(kc, 1, c);
         this.update(s, c, u);
         moved ||= u !== 0;
-        const nx = (x(c) + v(c) + unzigzag(u)) | 0;
+        const nx = (predict(x(c), v(c), kc, damped) + unzigzag(u)) | 0;
         s.v[c] = (nx - x(c)) | 0;
         s.x[c] = nx;
       }

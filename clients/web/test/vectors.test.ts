@@ -2,7 +2,7 @@
 // the listed error codes. Run by the repository's ./test.sh.
 import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
-import { dirname, join } from "node:path";
+import { basename, dirname, join } from "node:path";
 import { test } from "vitest";
 import { fileURLToPath } from "node:url";
 
@@ -22,12 +22,12 @@ interface Entry {
   frames: number;
 }
 
-// The current vectors, and those of format version 1 (tests/vectors/v1/), which must keep
-// decoding.
-const dirs = [vectors, join(vectors, "v1")];
+// The current vectors, and those of format versions 1 and 2 (tests/vectors/v1/, v2/), which
+// must keep decoding.
+const dirs = [vectors, join(vectors, "v1"), join(vectors, "v2")];
 const manifests = dirs.map((d) => ({
   dir: d,
-  tag: d === vectors ? "" : "v1 ",
+  tag: d === vectors ? "" : `${basename(d)} `,
   vectors: (JSON.parse(readFileSync(join(d, "vectors.json"), "utf8")) as { vectors: Entry[] }).vectors,
   cases: (
     JSON.parse(readFileSync(join(d, "malformed", "malformed.json"), "utf8")) as {

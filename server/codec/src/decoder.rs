@@ -153,11 +153,12 @@ impl Decoder {
                 let payload = &frame[br.position()..];
                 if v2 {
                     let mut r = RangeReader::new(payload);
-                    read_delta(&self.layout, &self.groups, &mut self.next, &mut r)?;
+                    let damped = version >= 3;
+                    read_delta(&self.layout, &self.groups, &mut self.next, &mut r, damped)?;
                     r.finish()?;
                 } else {
                     let mut r = BitReader::new(payload);
-                    read_delta(&self.layout, &self.groups, &mut self.next, &mut r)?;
+                    read_delta(&self.layout, &self.groups, &mut self.next, &mut r, false)?;
                     r.finish()?;
                 }
                 self.check_rotation_range(&self.next)?;

@@ -15,7 +15,7 @@ use crate::quant::{
     rotation_index,
 };
 use crate::state::{
-    ChannelMap, FRAME_VERSION, FrameKind, State, groups, wire, write_delta, write_keyframe,
+    ChannelMap, FRAME_VERSION, FrameKind, State, groups, predict, wire, write_delta, write_keyframe,
 };
 
 /// One character's pose at one tick, as the simulation produces it.
@@ -457,7 +457,8 @@ impl Encoder {
                     // the joint's unit.
                     let inv_m = 1.0 / unit as f32;
                     for a in 0..3 {
-                        pred[a] = self.state.x[c + a].wrapping_add(self.state.v[c + a]);
+                        let (x, v) = (self.state.x[c + a], self.state.v[c + a]);
+                        pred[a] = predict(x, v, self.state.rice[c + a].k(), true);
                         let d = (g[a] - pred[a] as f32) * inv_m;
                         let r = (d + 0.5f32.copysign(d)) as i32;
                         let x = pred[a].wrapping_add(r.wrapping_mul(unit));

@@ -89,8 +89,8 @@ impl Profile {
     pub fn margin(self) -> f32 {
         match self {
             Profile::Raw => 1.0,
-            Profile::Exact => 1.9,
-            Profile::Preview => 1.9,
+            Profile::Exact => 2.0,
+            Profile::Preview => 2.0,
         }
     }
 

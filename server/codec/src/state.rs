@@ -2,17 +2,21 @@
 //! of keyframes (the state itself) and deltas (residuals against the state's prediction).
 //!
 //! Each scalar channel holds a grid index `x`, its last change `v` and an adaptive Rice
-//! state. A delta codes the residual against the second-order prediction `x + v`: as
-//! `rice(zigzag(r), k)` in version 1, range-coded with static probabilities chosen by `k`
-//! in version 2 ([`crate::range`]). For translations, scales and weights `x_new = x + v + r`;
-//! rotation components live on the 24-bit fine grid and their residual is in units of the
-//! joint's step `m = rot_unit`: `x_new = x + v + r·m` (wrapping i32 arithmetic). Channels are grouped per node (rotation,
-//! translation, scale), per morph weight and for the physics weight. A group whose last
-//! coded frame had a non-zero residual is *active* and codes its residuals directly; an
-//! inactive group first sends one bit saying whether anything in it changed. An escape (in
-//! version 1 a rotation's first residual [`REINDEX`], in version 2 a flag) sends the rotation
-//! exactly on the fine grid: when its dropped component changes, or when the encoder refines
-//! it to keep the error bound.
+//! state. A delta codes the residual against a prediction from `x` and `v` ([`predict`]):
+//! `x + v` in versions 1 and 2, and in version 3 `x` plus `v` damped by the channel's Rice
+//! parameter `k` (a channel with small residuals moves by less than its quantisation noise,
+//! so its last change is mostly noise). Residuals are `rice(zigzag(r), k)` in version 1 and
+//! range-coded with static probabilities chosen by `k` in versions 2 and 3
+//! ([`crate::range`]). For translations, scales and weights `x_new = p + r`; rotation
+//! components live on the 24-bit fine grid and their residual is in units of the joint's
+//! step `m = rot_unit`: `x_new = p + r·m` (wrapping i32 arithmetic). Channels are grouped
+//! per node (rotation, translation, scale), per morph weight and for the physics weight. A
+//! group whose last coded frame had a non-zero residual is *active* and codes its residuals
+//! directly; an inactive group first sends one bit saying whether anything in it changed
+//! (if not, every channel takes its prediction). An escape (in version 1 a rotation's first
+//! residual [`REINDEX`], in versions 2 and 3 a flag) sends the rotation exactly on the fine
+//! grid: when its dropped component changes, or when the encoder refines it to keep the
+//! error bound.
 
 use crate::CodecError;
 use crate::bits::{BitReader, BitWriter, RiceState, unzigzag, zigzag};
@@ -39,8 +43,27 @@ pub enum FrameKind {
 pub const REINDEX: u32 = u32::MAX;
 
 /// Frame format version (the high nibble of a frame's first byte): 2 range-codes deltas
-/// and adds kinds 3 and 4; decoders still read version 1 (Rice-coded deltas).
-pub const FRAME_VERSION: u8 = 2;
+/// and adds kinds 3 and 4; 3 damps the predicted velocity by the channel's Rice parameter
+/// ([`predict`]). Decoders still read versions 1 (Rice-coded deltas) and 2.
+pub const FRAME_VERSION: u8 = 3;
+
+/// Version 3's velocity weights in eighths, by Rice parameter `k` (0, 1, 2, 3, 4, 5 and
+/// above): a channel whose residuals are small (small `k`) moves by less than its
+/// quantisation noise per frame, so its last change is mostly noise and predicts little.
+pub const DAMPING: [i32; 6] = [0, 2, 4, 6, 7, 8];
+
+/// The prediction of a channel at grid index `x` whose last change was `v` and whose Rice
+/// parameter is `k`: `x + v` in versions 1 and 2 (`damped` false); in version 3
+/// `x + ((v · DAMPING[k]) >> 3)` for `k < 5` (wrapping i32 multiply, arithmetic shift) and
+/// `x + v` from `k = 5` on.
+#[inline(always)]
+pub fn predict(x: i32, v: i32, k: u32, damped: bool) -> i32 {
+    if damped && k < 5 {
+        x.wrapping_add(v.wrapping_mul(DAMPING[k as usize]) >> 3)
+    } else {
+        x.wrapping_add(v)
+    }
+}
 
 /// Wire kinds (the low nibble of a frame's first byte).
 pub(crate) mod wire {
@@ -63,10 +86,12 @@ pub fn frame_kind(frame: &[u8]) -> Option<FrameKind> {
     let head = *frame.first()?;
     let (version, kind) = (head >> 4, head & 0x0f);
     match (version, kind) {
-        (1..=FRAME_VERSION, wire::KEYFRAME) | (2, wire::FRESH_KEYFRAME) => {
+        (1..=FRAME_VERSION, wire::KEYFRAME) | (2..=FRAME_VERSION, wire::FRESH_KEYFRAME) => {
             Some(FrameKind::Keyframe)
         }
-        (1..=FRAME_VERSION, wire::DELTA) | (2, wire::DELTA_NEXT) => Some(FrameKind::Delta),
+        (1..=FRAME_VERSION, wire::DELTA) | (2..=FRAME_VERSION, wire::DELTA_NEXT) => {
+            Some(FrameKind::Delta)
+        }
         (1..=FRAME_VERSION, wire::RAW) => Some(FrameKind::Raw),
         _ => None,
     }
@@ -270,7 +295,7 @@ pub(crate) fn groups(layout: &Layout, map: &ChannelMap) -> Vec<(u32, u8, Option<
     g
 }
 
-/// Writes a version-2 delta payload (range-coded) to `out` taking `s` to the new indices
+/// Writes a version-3 delta payload (range-coded, damped prediction) to `out` taking `s` to the new indices
 /// `x_new`/`idx_new`, and updates `s`. (The range writer is made here, a local whose state
 /// the compiler keeps in registers; behind a reference it went through memory.) `rot_res` holds the rotation residuals (in units of
 /// each joint's step) and `escape` says which rotations are sent exactly instead.
@@ -296,13 +321,16 @@ pub(crate) fn write_delta(
             off = rot_res[first] | rot_res[first + 1] | rot_res[first + 2];
         }
         for c in lin_first..end {
-            off |= x_new[c] ^ s.x[c].wrapping_add(s.v[c]);
+            off |= x_new[c] ^ predict(s.x[c], s.v[c], s.rice[c].k(), true);
         }
         let moved = esc || off != 0;
         if !s.active[g] {
             w.bit(P_UNCHANGED, moved);
             if !moved {
-                s.x[first..end].copy_from_slice(&x_new[first..end]);
+                for c in first..end {
+                    s.v[c] = x_new[c].wrapping_sub(s.x[c]);
+                    s.x[c] = x_new[c];
+                }
                 continue;
             }
         }
@@ -333,7 +361,7 @@ pub(crate) fn write_delta(
             }
         }
         for c in lin_first..end {
-            let r = x_new[c].wrapping_sub(s.x[c].wrapping_add(s.v[c]));
+            let r = x_new[c].wrapping_sub(predict(s.x[c], s.v[c], s.rice[c].k(), true));
             write_residual(&mut w, r, s.rice[c].k(), 1);
             s.rice[c].update(zigzag(r));
             s.v[c] = x_new[c].wrapping_sub(s.x[c]);
@@ -352,7 +380,7 @@ pub(crate) enum RotationStart {
 }
 
 /// Where [`read_delta`] gets its symbols: the Rice-coded bits of version 1 or the range
-/// coder of version 2. Residuals come back as zigzag values.
+/// coder of versions 2 and 3. Residuals come back as zigzag values.
 pub(crate) trait DeltaSource {
     /// Whether a group inactive in the last frame changed.
     fn changed(&mut self) -> Result<bool, CodecError>;
@@ -408,20 +436,24 @@ impl DeltaSource for RangeReader<'_> {
 }
 
 /// Reads a delta payload into `out` (a copy of the state being updated), so that a bad
-/// frame leaves the decoder's state untouched.
+/// frame leaves the decoder's state untouched. `damped`: version 3's prediction
+/// ([`predict`]).
 #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
 pub(crate) fn read_delta(
     layout: &Layout,
     groups: &[(u32, u8, Option<u16>)],
     out: &mut State,
     r: &mut impl DeltaSource,
+    damped: bool,
 ) -> Result<(), CodecError> {
     for (g, &(first, count, rot)) in groups.iter().enumerate() {
         let first = first as usize;
         let end = first + count as usize;
         if !out.active[g] && !r.changed()? {
             for c in first..end {
-                out.x[c] = out.x[c].wrapping_add(out.v[c]);
+                let x = predict(out.x[c], out.v[c], out.rice[c].k(), damped);
+                out.v[c] = x.wrapping_sub(out.x[c]);
+                out.x[c] = x;
             }
             continue;
         }
@@ -444,10 +476,10 @@ pub(crate) fn read_delta(
                 RotationStart::Residual(mut u) => {
                     let m = layout.nodes[node].rot_unit as i32;
                     loop {
+                        let k = out.rice[c].k();
                         out.rice[c].update(u);
                         moved |= u != 0;
-                        let x = out.x[c]
-                            .wrapping_add(out.v[c])
+                        let x = predict(out.x[c], out.v[c], k, damped)
                             .wrapping_add(unzigzag(u).wrapping_mul(m));
                         out.v[c] = x.wrapping_sub(out.x[c]);
                         out.x[c] = x;
@@ -462,10 +494,11 @@ pub(crate) fn read_delta(
             c = first + 3;
         }
         while c < end {
-            let u = r.residual(out.rice[c].k(), 1, c)?;
+            let k = out.rice[c].k();
+            let u = r.residual(k, 1, c)?;
             out.rice[c].update(u);
             moved |= u != 0;
-            let x = out.x[c].wrapping_add(out.v[c]).wrapping_add(unzigzag(u));
+            let x = predict(out.x[c], out.v[c], k, damped).wrapping_add(unzigzag(u));
             out.v[c] = x.wrapping_sub(out.x[c]);
             out.x[c] = x;
             c += 1;
@@ -473,4 +506,26 @@ pub(crate) fn read_delta(
         out.active[g] = moved;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn version_3_damps_the_velocity_by_the_rice_parameter_and_floors() {
+        // Undamped (versions 1 and 2), and version 3 from k = 5 on: x + v.
+        assert_eq!(predict(100, 16, 0, false), 116);
+        assert_eq!(predict(100, 16, 5, true), 116);
+        assert_eq!(predict(100, 16, 24, true), 116);
+        // Eighths by k: 0, 2, 4, 6, 7.
+        let damped: Vec<i32> = (0..5).map(|k| predict(100, 16, k, true)).collect();
+        assert_eq!(damped, [100, 104, 108, 112, 114]);
+        // The shift floors: −3 · 2 / 8 = −0.75 → −1, not 0.
+        assert_eq!(predict(0, -3, 1, true), -1);
+        assert_eq!(predict(0, 3, 1, true), 0);
+        // Wrapping i32 arithmetic, as the other decoders do it (no panic on a hostile state).
+        assert_eq!(predict(i32::MAX, 1, 5, true), i32::MIN);
+        assert_eq!(predict(0, i32::MAX, 4, true), i32::MAX.wrapping_mul(7) >> 3);
+    }
 }

@@ -63,43 +63,57 @@ fn committed_vectors_decode_to_their_expected_values_and_encoding_is_stable() {
     assert_eq!(committed, manifest, "vectors.json is stale");
 }
 
-/// Streams of the first format version (layout 1, frames 1: Rice-coded deltas), kept as the
-/// encoder wrote them: every decoder must go on decoding them to the same values.
+/// Streams of earlier format versions (`tests/vectors/v1/`: layout 1, frames 1 with
+/// Rice-coded deltas; `tests/vectors/v2/`: layout 2, frames 2 with range-coded deltas and an
+/// undamped prediction), kept as the encoder wrote them: every decoder must go on decoding
+/// them to the same values.
 #[test]
-fn version_1_streams_still_decode_to_their_expected_values() {
-    let v1 = dir().join("v1");
-    let manifest: Value =
-        serde_json::from_slice(&std::fs::read(v1.join("vectors.json")).unwrap()).unwrap();
-    let entries = manifest["vectors"].as_array().unwrap();
-    assert!(entries.len() >= 8);
-    for e in entries {
-        let name = e["name"].as_str().unwrap();
-        let bytes = std::fs::read(v1.join(e["stream"].as_str().unwrap())).unwrap();
-        let parsed = StreamFile::read(&bytes).unwrap_or_else(|err| panic!("{name}: {err}"));
-        assert_eq!(parsed.frames[0].1[0] >> 4, 1, "{name}: a version-1 frame");
-        assert_eq!(
-            common::expected_bytes(&parsed),
-            std::fs::read(v1.join(e["expected"].as_str().unwrap())).unwrap(),
-            "{name}: decoded values changed"
-        );
+fn earlier_versions_streams_still_decode_to_their_expected_values() {
+    for version in [1u8, 2] {
+        let d = dir().join(format!("v{version}"));
+        let manifest: Value =
+            serde_json::from_slice(&std::fs::read(d.join("vectors.json")).unwrap()).unwrap();
+        let entries = manifest["vectors"].as_array().unwrap();
+        assert!(entries.len() >= 8);
+        for e in entries {
+            let name = e["name"].as_str().unwrap();
+            let bytes = std::fs::read(d.join(e["stream"].as_str().unwrap())).unwrap();
+            let parsed = StreamFile::read(&bytes).unwrap_or_else(|err| panic!("{name}: {err}"));
+            assert!(
+                parsed.frames.iter().all(|(_, f)| f[0] >> 4 == version),
+                "v{version}/{name}: every frame of version {version}"
+            );
+            assert_eq!(
+                common::expected_bytes(&parsed),
+                std::fs::read(d.join(e["expected"].as_str().unwrap())).unwrap(),
+                "v{version}/{name}: decoded values changed"
+            );
+        }
     }
 }
 
-/// The malformed corpus of version 1 (`tests/vectors/v1/malformed/`), kept as it was: the
-/// version-1 paths must go on refusing it with the same codes.
+/// The malformed corpora of earlier versions (`tests/vectors/v1/malformed/`,
+/// `tests/vectors/v2/malformed/`), kept as they were: the old paths must go on refusing
+/// them with the same codes.
 #[test]
-fn version_1_malformed_corpus_gives_the_listed_error() {
-    let d = dir().join("v1/malformed");
-    let list: Value =
-        serde_json::from_slice(&std::fs::read(d.join("malformed.json")).unwrap()).unwrap();
-    let cases = list["cases"].as_array().unwrap();
-    assert!(cases.len() >= 20);
-    for c in cases {
-        let file = c["file"].as_str().unwrap();
-        let bytes = std::fs::read(d.join(file)).unwrap();
-        let got = StreamFile::read(&bytes).and_then(|s| s.decode_all().map(|_| ()));
-        let err = got.expect_err(file);
-        assert_eq!(err.code(), c["error"].as_str().unwrap(), "{file}: {err}");
+fn earlier_versions_malformed_corpora_give_the_listed_error() {
+    for version in [1, 2] {
+        let d = dir().join(format!("v{version}/malformed"));
+        let list: Value =
+            serde_json::from_slice(&std::fs::read(d.join("malformed.json")).unwrap()).unwrap();
+        let cases = list["cases"].as_array().unwrap();
+        assert!(cases.len() >= 20);
+        for c in cases {
+            let file = c["file"].as_str().unwrap();
+            let bytes = std::fs::read(d.join(file)).unwrap();
+            let got = StreamFile::read(&bytes).and_then(|s| s.decode_all().map(|_| ()));
+            let err = got.expect_err(file);
+            assert_eq!(
+                err.code(),
+                c["error"].as_str().unwrap(),
+                "v{version}/{file}: {err}"
+            );
+        }
     }
 }
 
@@ -267,6 +281,11 @@ fn malformed() -> Vec<(&'static str, Vec<u8>, &'static str)> {
         (
             "unknown_frame_kind_v2.rgst",
             set(&good, f0, &[0x25]),
+            "malformed",
+        ),
+        (
+            "unknown_frame_kind_v3.rgst",
+            set(&good, f0, &[0x35]),
             "malformed",
         ),
         (

@@ -2,7 +2,7 @@
 service streams), bit-exact with the Rust decoder in ``server/codec``.
 
 The format is specified in ``docs/wire-format.md``. Bit parsing is sequential (Rice codes
-in version-1 frames, a range coder in version-2 deltas), so it runs in Python; the
+in version-1 frames, a range coder in version-2 and -3 deltas), so it runs in Python; the
 dequantisation of every frame and joint at once is vectorised with numpy in float32, with
 the same operations in the same order as the Rust decoder, so decoded values agree to the
 bit.
@@ -31,7 +31,9 @@ __all__ = [
 ]
 
 LAYOUT_VERSION = 2
-FRAME_VERSION = 2
+FRAME_VERSION = 3
+# Version 3's velocity weights in eighths by Rice parameter k (0..=4; from 5 on, 8).
+DAMPING = (0, 2, 4, 6, 7)
 FILE_VERSION = 1
 MAGIC = b"RGST"
 MAX_NODES = 1025
@@ -67,6 +69,13 @@ class CodecError(ValueError):
 def _wrap(v: int) -> int:
     """Two's-complement wrap to i32, as Rust's ``wrapping_*`` arithmetic."""
     return ((v + 0x8000_0000) & 0xFFFF_FFFF) - 0x8000_0000
+
+
+def _predict(x: int, v: int, k: int, damped: bool) -> int:
+    """A channel's prediction: ``x + v``, in version 3 with ``v`` damped by ``k``."""
+    if damped and k < 5:
+        return _wrap(x + (_wrap(v * DAMPING[k]) >> 3))
+    return _wrap(x + v)
 
 
 def _zigzag(r: int) -> int:
@@ -599,11 +608,11 @@ class Decoder:
             nxt = self.state.copy()
             if v2:
                 rr = _RangeReader(frame[br.pos :])
-                self._read_delta(nxt, _RangeSource(rr))
+                self._read_delta(nxt, _RangeSource(rr), damped=version >= 3)
                 rr.finish()
             else:
                 r = _BitReader(frame[br.pos :])
-                self._read_delta(nxt, _RiceSource(r))
+                self._read_delta(nxt, _RiceSource(r), damped=False)
                 r.finish()
             self._check_range(nxt)
             self.state, self.tick = nxt, tick
@@ -650,12 +659,14 @@ class Decoder:
             s.a[c] >>= 1
             s.n[c] >>= 1
 
-    def _read_delta(self, s: _State, src: _RiceSource | _RangeSource) -> None:
+    def _read_delta(self, s: _State, src: _RiceSource | _RangeSource, damped: bool) -> None:
         for g, (first, count, rot) in enumerate(self.groups):
             end = first + count
             if not s.active[g] and not src.changed():
                 for c in range(first, end):
-                    s.x[c] = _wrap(s.x[c] + s.v[c])
+                    x = _predict(s.x[c], s.v[c], _rice_k(s.a[c], s.n[c]), damped)
+                    s.v[c] = _wrap(x - s.x[c])
+                    s.x[c] = x
                 continue
             moved = False
             c = first
@@ -673,9 +684,10 @@ class Decoder:
                 else:
                     m = self.layout.nodes[rot].rot_unit
                     while True:
+                        k = _rice_k(s.a[c], s.n[c])
                         self._update(s, c, u)
                         moved |= u != 0
-                        x = _wrap(s.x[c] + s.v[c] + _wrap(_unzigzag(u) * m))
+                        x = _wrap(_predict(s.x[c], s.v[c], k, damped) + _wrap(_unzigzag(u) * m))
                         s.v[c] = _wrap(x - s.x[c])
                         s.x[c] = x
                         c += 1
@@ -684,10 +696,11 @@ class Decoder:
                         u = src.residual(_rice_k(s.a[c], s.n[c]), 0, c)
                 c = first + 3
             while c < end:
-                u = src.residual(_rice_k(s.a[c], s.n[c]), 1, c)
+                k = _rice_k(s.a[c], s.n[c])
+                u = src.residual(k, 1, c)
                 self._update(s, c, u)
                 moved |= u != 0
-                x = _wrap(s.x[c] + s.v[c] + _unzigzag(u))
+                x = _wrap(_predict(s.x[c], s.v[c], k, damped) + _unzigzag(u))
                 s.v[c] = _wrap(x - s.x[c])
                 s.x[c] = x
                 c += 1
