@@ -15,7 +15,8 @@ use crate::quant::{
     rotation_index,
 };
 use crate::state::{
-    ChannelMap, FRAME_VERSION, FrameKind, State, groups, predict, wire, write_delta, write_keyframe,
+    ChannelMap, FRAME_VERSION, FrameKind, Quantised, State, groups, wire, write_delta,
+    write_keyframe,
 };
 
 /// One character's pose at one tick, as the simulation produces it.
@@ -69,6 +70,9 @@ pub struct Encoder {
     pub(crate) map: ChannelMap,
     groups: Vec<(u32, u8, Option<u16>)>,
     pub(crate) state: State,
+    /// Every channel's prediction for the next frame (version 3, [`predict`]), kept by
+    /// [`write_delta`] and the keyframe path of [`Encoder::emit`].
+    pub(crate) pred: Vec<i32>,
     tick: Option<u64>,
     pub(crate) scratch: Scratch,
     pub(crate) refinements: u64,
@@ -127,6 +131,7 @@ impl Encoder {
             diffusion: true,
             groups: groups(&layout, &map),
             state: State::new(&layout, &map),
+            pred: vec![0; map.scalars],
             tick: None,
             layout,
             map,
@@ -227,6 +232,8 @@ impl Encoder {
                 s.rice.fill(crate::bits::RiceState::INITIAL);
                 s.active.fill(false);
                 s.idx.copy_from_slice(&self.scratch.idx_new);
+                // v = 0: every prediction is the index itself.
+                self.pred.copy_from_slice(&s.x);
                 out.push(FRAME_VERSION << 4 | wire::FRESH_KEYFRAME);
                 let mut w = BitWriter::new(out);
                 write_keyframe(layout, &self.map, &self.state, true, &mut w);
@@ -240,15 +247,13 @@ impl Encoder {
                     out.push(FRAME_VERSION << 4 | wire::DELTA);
                     put_varint(out, tick - last);
                 }
-                write_delta(
-                    &self.groups,
-                    &mut self.state,
-                    &self.scratch.x_new,
-                    &self.scratch.rot_res,
-                    &self.scratch.idx_new,
-                    &self.scratch.escape,
-                    out,
-                );
+                let q = Quantised {
+                    x_new: &self.scratch.x_new,
+                    rot_res: &self.scratch.rot_res,
+                    idx_new: &self.scratch.idx_new,
+                    escape: &self.scratch.escape,
+                };
+                write_delta(&self.groups, &mut self.state, &q, &mut self.pred, out);
                 FrameKind::Delta
             }
         };
@@ -457,8 +462,7 @@ impl Encoder {
                     // the joint's unit.
                     let inv_m = 1.0 / unit as f32;
                     for a in 0..3 {
-                        let (x, v) = (self.state.x[c + a], self.state.v[c + a]);
-                        pred[a] = predict(x, v, self.state.rice[c + a].k(), true);
+                        pred[a] = self.pred[c + a];
                         let d = (g[a] - pred[a] as f32) * inv_m;
                         let r = (d + 0.5f32.copysign(d)) as i32;
                         let x = pred[a].wrapping_add(r.wrapping_mul(unit));

@@ -204,7 +204,6 @@ mod avx512 {
     use crate::encoder::{Encoder, PoseRef};
     use crate::layout::{HALF_RANGE, Layout, VIRTUAL_VERTEX_M};
     use crate::quant::{FINE_BITS, quantise_linear};
-    use crate::state::predict;
     use rigstream_anim::NO_PARENT;
 
     /// Proof that the CPU has AVX-512F: only [`Token::detect`] makes one, after checking.
@@ -672,9 +671,7 @@ mod avx512 {
                     for l in 0..BATCH {
                         ibuf[0][l] = i32::from(lanes[src(l)].state.idx[k]);
                         for a in 0..3 {
-                            let s = &lanes[src(l)].state;
-                            let k = s.rice[c + a].k();
-                            ibuf[1 + a][l] = predict(s.x[c + a], s.v[c + a], k, true);
+                            ibuf[1 + a][l] = lanes[src(l)].pred[c + a];
                         }
                     }
                     let prev = I::load(&ibuf[0]);

@@ -295,20 +295,38 @@ pub(crate) fn groups(layout: &Layout, map: &ChannelMap) -> Vec<(u32, u8, Option<
     g
 }
 
-/// Writes a version-3 delta payload (range-coded, damped prediction) to `out` taking `s` to the new indices
-/// `x_new`/`idx_new`, and updates `s`. (The range writer is made here, a local whose state
-/// the compiler keeps in registers; behind a reference it went through memory.) `rot_res` holds the rotation residuals (in units of
-/// each joint's step) and `escape` says which rotations are sent exactly instead.
+/// One frame's quantisation as [`write_delta`] codes it.
+pub(crate) struct Quantised<'a> {
+    /// Every channel's new grid index.
+    pub x_new: &'a [i32],
+    /// The rotation residuals, in units of each joint's step.
+    pub rot_res: &'a [i32],
+    /// Every node's new dropped component.
+    pub idx_new: &'a [u8],
+    /// Which rotations are sent exactly (escapes) instead of by residuals.
+    pub escape: &'a [bool],
+}
+
+/// Writes a version-3 delta payload (range-coded, damped prediction) to `out` taking `s` to
+/// the frame `q`, and updates `s`. (The range writer is made here, a local whose state the
+/// compiler keeps in registers; behind a reference it went through memory.) `pred` holds
+/// every channel's prediction for this frame and gets the one for the next (so the encoder's
+/// quantisation reads one value per channel, computed here while the channel's state is at
+/// hand).
 #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
 pub(crate) fn write_delta(
     groups: &[(u32, u8, Option<u16>)],
     s: &mut State,
-    x_new: &[i32],
-    rot_res: &[i32],
-    idx_new: &[u8],
-    escape: &[bool],
+    q: &Quantised<'_>,
+    pred: &mut [i32],
     out: &mut Vec<u8>,
 ) {
+    let Quantised {
+        x_new,
+        rot_res,
+        idx_new,
+        escape,
+    } = *q;
     let mut w = RangeWriter::new(out);
     for (g, &(first, count, rot)) in groups.iter().enumerate() {
         let first = first as usize;
@@ -321,7 +339,7 @@ pub(crate) fn write_delta(
             off = rot_res[first] | rot_res[first + 1] | rot_res[first + 2];
         }
         for c in lin_first..end {
-            off |= x_new[c] ^ predict(s.x[c], s.v[c], s.rice[c].k(), true);
+            off |= x_new[c] ^ pred[c];
         }
         let moved = esc || off != 0;
         if !s.active[g] {
@@ -330,6 +348,7 @@ pub(crate) fn write_delta(
                 for c in first..end {
                     s.v[c] = x_new[c].wrapping_sub(s.x[c]);
                     s.x[c] = x_new[c];
+                    pred[c] = predict(s.x[c], s.v[c], s.rice[c].k(), true);
                 }
                 continue;
             }
@@ -349,6 +368,7 @@ pub(crate) fn write_delta(
                         0
                     };
                     s.x[c] = x_new[c];
+                    pred[c] = predict(s.x[c], s.v[c], s.rice[c].k(), true);
                 }
                 s.idx[node] = idx_new[node];
             } else {
@@ -357,15 +377,17 @@ pub(crate) fn write_delta(
                     s.rice[c].update(zigzag(rot_res[c]));
                     s.v[c] = x_new[c].wrapping_sub(s.x[c]);
                     s.x[c] = x_new[c];
+                    pred[c] = predict(s.x[c], s.v[c], s.rice[c].k(), true);
                 }
             }
         }
         for c in lin_first..end {
-            let r = x_new[c].wrapping_sub(predict(s.x[c], s.v[c], s.rice[c].k(), true));
+            let r = x_new[c].wrapping_sub(pred[c]);
             write_residual(&mut w, r, s.rice[c].k(), 1);
             s.rice[c].update(zigzag(r));
             s.v[c] = x_new[c].wrapping_sub(s.x[c]);
             s.x[c] = x_new[c];
+            pred[c] = predict(s.x[c], s.v[c], s.rice[c].k(), true);
         }
     }
     w.finish();
