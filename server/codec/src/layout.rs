@@ -33,8 +33,9 @@ pub const HALF_RANGE: f32 = std::f32::consts::FRAC_1_SQRT_2;
 pub const ANGLE_PER_STEP: f32 = 2.0;
 /// Fraction of a share given to a coded translation's rounding: translations are cheap
 /// (one joint in most rigs) and their error adds to every vertex below them. 0.5 gave the
-/// smallest streams over the test BVHs (0.25: 1.931 / 1.220 bytes per joint at 60 Hz, exact
-/// / preview; 0.4: 1.927 / 1.214; 0.5: 1.921 / 1.213; 0.7: 1.922 / 1.219; 1.0: 1.941 / 1.233).
+/// smallest streams over the test BVHs with format version 2 (0.25: 1.931 / 1.220 bytes per
+/// joint at 60 Hz, exact / preview; 0.4: 1.927 / 1.214; 0.5: 1.921 / 1.213; 0.7: 1.922 /
+/// 1.219; 1.0: 1.941 / 1.233).
 pub const TRANSLATION_SHARE: f32 = 0.5;
 
 /// `√2 / (2^b − 1)` in f32 for b in 1..=24 (index 0 and 25.. unused).
