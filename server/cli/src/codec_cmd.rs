@@ -79,6 +79,10 @@ pub struct BenchArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
+    /// Skip the timing runs (encode, batched encode, decode, baseline): sizes and errors
+    /// only, in a fraction of the time, for tuning the encoder. The times are `null`.
+    #[arg(long)]
+    no_timing: bool,
 }
 
 fn parse_profile(s: &str) -> Result<Profile, String> {
@@ -126,7 +130,7 @@ pub fn run(cmd: CodecCommand) -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         CodecCommand::Bench(a) => {
-            let report = bench(&a.source)?;
+            let report = bench(&a.source, !a.no_timing)?;
             if a.json {
                 emit(&serde_json::to_string(&report)?);
             } else {
@@ -223,7 +227,12 @@ fn stream_json(stream: &StreamFile, frames: &[(u64, DecodedPose)]) -> Value {
 }
 
 /// Best mean over repeated runs of `f` (at least 3 runs and 0.3 s).
-fn time_per_call(calls: usize, mut f: impl FnMut()) -> f64 {
+/// Best mean time per call of `f` (which makes `calls` calls) over repeated runs, or `None`
+/// when `timing` is off.
+fn time_per_call(timing: bool, calls: usize, mut f: impl FnMut()) -> Option<f64> {
+    if !timing {
+        return None;
+    }
     let mut best = f64::INFINITY;
     let start = Instant::now();
     let mut runs = 0;
@@ -233,10 +242,10 @@ fn time_per_call(calls: usize, mut f: impl FnMut()) -> f64 {
         best = best.min(t.elapsed().as_secs_f64() * 1e9 / calls as f64);
         runs += 1;
     }
-    best
+    Some(best)
 }
 
-fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
+fn bench(src: &Source, timing: bool) -> Result<Value, Box<dyn std::error::Error>> {
     let (poses, stream, real_joints) = encode_source_with(src)?;
     let layout: Arc<Layout> = stream.layout.clone();
     let joints = real_joints.max(1) as f64;
@@ -280,7 +289,7 @@ fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
     let refined = counter.refinements();
     // Encode timing: the whole stream per run.
     let mut buf = Vec::with_capacity(1 << 16);
-    let encode_ns = time_per_call(frames, || {
+    let encode_ns = time_per_call(timing, frames, || {
         let mut enc = Encoder::new(layout.clone());
         for (tick, (local, morph)) in poses.iter().enumerate() {
             buf.clear();
@@ -292,7 +301,7 @@ fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
     let offset = |l: usize| l * frames / 64;
     let span = frames - offset(BATCH - 1);
     let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::with_capacity(1 << 12));
-    let batch_ns = time_per_call(span * BATCH, || {
+    let batch_ns = time_per_call(timing, span * BATCH, || {
         let mut batch = EncoderBatch::new(layout.clone());
         for t in 0..span {
             let refs: [PoseRef<'_>; BATCH] = std::array::from_fn(|l| {
@@ -306,7 +315,7 @@ fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
         }
     });
     let mut out_pose = DecodedPose::new(&layout);
-    let decode_ns = time_per_call(frames, || {
+    let decode_ns = time_per_call(timing, frames, || {
         let mut dec = Decoder::new(layout.clone());
         for (tick, f) in &stream.frames {
             let _ = dec.decode(*tick, f);
@@ -329,7 +338,7 @@ fn bench(src: &Source) -> Result<Value, Box<dyn std::error::Error>> {
     }
     let base_err = base_stats.summary();
     let mut unpacked = poses.first().map(|p| p.0.clone()).unwrap_or_default();
-    let base_ns = time_per_call(frames, || {
+    let base_ns = time_per_call(timing, frames, || {
         for (orig, _) in &poses {
             packed.clear();
             pack_plain_into(&layout, orig, &mut packed, &mut unpacked);
@@ -394,8 +403,8 @@ fn bench_text(r: &Value) -> String {
         "{file} @ {hz} Hz, {profile}: {joints} joints × {frames} frames\n  \
          bytes/joint/frame: average {avg:.3}, delta {delta:.3}, first keyframe {key:.3}, mid-stream keyframe {mid:.3}\n  \
          error: max {max:.3e} m, p99 {p99:.3e} m, root {root:.3e} m (bound {bound:.1e} m); {refined} joint-frames refined\n  \
-         encode {enc:.0} ns/character ({batch:.0} in batches of 16), decode {dec:.0} ns/character\n  \
-         baseline 12-bit smallest-three: {bb:.3} bytes/joint, max {bmax:.3e} m, p99 {bp99:.3e} m, encode {benc:.0} ns/character",
+         {times}\n  \
+         baseline 12-bit smallest-three: {bb:.3} bytes/joint, max {bmax:.3e} m, p99 {bp99:.3e} m{benc}",
         file = r["file"].as_str().unwrap_or(""),
         hz = r["hz"],
         profile = r["profile"].as_str().unwrap_or(""),
@@ -410,12 +419,22 @@ fn bench_text(r: &Value) -> String {
         root = e["root_max"].as_f64().unwrap_or(0.0),
         bound = e["bound"].as_f64().unwrap_or(0.0),
         refined = r["refined_joint_frames"],
-        enc = r["encode_ns_per_character"].as_f64().unwrap_or(0.0),
-        batch = r["encode_batch16_ns_per_character"].as_f64().unwrap_or(0.0),
-        dec = r["decode_ns_per_character"].as_f64().unwrap_or(0.0),
+        times = match (
+            r["encode_ns_per_character"].as_f64(),
+            r["encode_batch16_ns_per_character"].as_f64(),
+            r["decode_ns_per_character"].as_f64(),
+        ) {
+            (Some(enc), Some(batch), Some(dec)) => format!(
+                "encode {enc:.0} ns/character ({batch:.0} in batches of 16), decode {dec:.0} ns/character"
+            ),
+            _ => "not timed (--no-timing)".to_string(),
+        },
         bb = base["bytes_per_joint"].as_f64().unwrap_or(0.0),
         bmax = base["error_m"]["max"].as_f64().unwrap_or(0.0),
         bp99 = base["error_m"]["p99"].as_f64().unwrap_or(0.0),
-        benc = base["encode_ns_per_character"].as_f64().unwrap_or(0.0),
+        benc = base["encode_ns_per_character"]
+            .as_f64()
+            .map(|t| format!(", encode {t:.0} ns/character"))
+            .unwrap_or_default(),
     )
 }
