@@ -15,6 +15,11 @@ fn dir() -> PathBuf {
     common::root().join("tests/vectors")
 }
 
+fn read_json(path: &std::path::Path) -> Value {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
 fn bless() -> bool {
     std::env::var_os("RIGSTREAM_BLESS").is_some()
 }
@@ -71,8 +76,7 @@ fn committed_vectors_decode_to_their_expected_values_and_encoding_is_stable() {
 fn earlier_versions_streams_still_decode_to_their_expected_values() {
     for version in [1u8, 2] {
         let d = dir().join(format!("v{version}"));
-        let manifest: Value =
-            serde_json::from_slice(&std::fs::read(d.join("vectors.json")).unwrap()).unwrap();
+        let manifest = read_json(&d.join("vectors.json"));
         let entries = manifest["vectors"].as_array().unwrap();
         assert!(entries.len() >= 8);
         for e in entries {
@@ -99,8 +103,7 @@ fn earlier_versions_streams_still_decode_to_their_expected_values() {
 fn earlier_versions_malformed_corpora_give_the_listed_error() {
     for version in [1, 2] {
         let d = dir().join(format!("v{version}/malformed"));
-        let list: Value =
-            serde_json::from_slice(&std::fs::read(d.join("malformed.json")).unwrap()).unwrap();
+        let list = read_json(&d.join("malformed.json"));
         let cases = list["cases"].as_array().unwrap();
         assert!(cases.len() >= 20);
         for c in cases {
