@@ -664,14 +664,16 @@ class Decoder:
             end = first + count
             if not s.active[g] and not src.changed():
                 for c in range(first, end):
-                    x = _predict(s.x[c], s.v[c], _rice_k(s.a[c], s.n[c]), damped)
+                    k = _rice_k(s.a[c], s.n[c]) if damped else 0
+                    x = _predict(s.x[c], s.v[c], k, damped)
                     s.v[c] = _wrap(x - s.x[c])
                     s.x[c] = x
                 continue
             moved = False
             c = first
             if rot is not None:
-                u = src.rotation_start(_rice_k(s.a[c], s.n[c]))
+                k = _rice_k(s.a[c], s.n[c])
+                u = src.rotation_start(k)
                 if u is None:
                     idx = src.raw(2)
                     same = idx == s.idx[rot]
@@ -684,7 +686,6 @@ class Decoder:
                 else:
                     m = self.layout.nodes[rot].rot_unit
                     while True:
-                        k = _rice_k(s.a[c], s.n[c])
                         self._update(s, c, u)
                         moved |= u != 0
                         x = _wrap(_predict(s.x[c], s.v[c], k, damped) + _wrap(_unzigzag(u) * m))
@@ -693,7 +694,8 @@ class Decoder:
                         c += 1
                         if c == first + 3:
                             break
-                        u = src.residual(_rice_k(s.a[c], s.n[c]), 0, c)
+                        k = _rice_k(s.a[c], s.n[c])
+                        u = src.residual(k, 0, c)
                 c = first + 3
             while c < end:
                 k = _rice_k(s.a[c], s.n[c])
