@@ -70,8 +70,9 @@ pub struct Encoder {
     pub(crate) map: ChannelMap,
     groups: Vec<(u32, u8, Option<u16>)>,
     pub(crate) state: State,
-    /// Every channel's prediction for the next frame (version 3, [`predict`]), kept by
-    /// [`write_delta`] and the keyframe path of [`Encoder::emit`].
+    /// Every channel's prediction for the next frame (version 3,
+    /// [`crate::state::predict`]), kept by [`write_delta`] and the keyframe path of
+    /// [`Encoder::emit`].
     pub(crate) pred: Vec<i32>,
     tick: Option<u64>,
     pub(crate) scratch: Scratch,

@@ -44,7 +44,7 @@ pub const REINDEX: u32 = u32::MAX;
 
 /// Frame format version (the high nibble of a frame's first byte): 2 range-codes deltas
 /// and adds kinds 3 and 4; 3 damps the predicted velocity by the channel's Rice parameter
-/// ([`predict`]). Decoders still read versions 1 (Rice-coded deltas) and 2.
+/// (`docs/wire-format.md` §5). Decoders still read versions 1 (Rice-coded deltas) and 2.
 pub const FRAME_VERSION: u8 = 3;
 
 /// Version 3's velocity weights in eighths, by Rice parameter `k` (0, 1, 2, 3, 4, 5 and
