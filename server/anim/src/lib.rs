@@ -9,27 +9,36 @@
 //! borrows its inputs, writes into slices the caller owns and returns [`AnimError`] instead of
 //! panicking on bad input.
 //!
+//! The fast paths (poses as planes, batches of characters, the AVX2 and AVX-512 copies) give
+//! the same bits as the per-joint jobs (tested), so digests do not depend on the CPU.
+//!
 //! # Layout
-//! - [`transform`]: the local TRS transform.
-//! - [`skeleton`]: joint tree, rest pose, skins, morph slots.
-//! - [`clip`]: tracks and clips (dense mocap clips also keep a frame-major copy of their
-//!   keys, `dense_keys`, that samples a vector of tracks per loop).
-//! - [`sampling`]: clip sampling with key cursors; loop modes and playheads.
-//! - [`blending`]: weighted blending with subtree masks.
-//! - [`additive`]: additive layers.
-//! - [`local_to_model`]: forward kinematics.
-//! - [`palette`]: skinning matrices and dual quaternions.
-//! - [`pose_soa`]: poses as planes, and sampling, blending and FK a vector of joints at a
-//!   time (the fast path for many characters; same bits as the per-joint jobs).
-//! - [`model_soa`]: FK from planes and skinning palettes as `Mat4`s (the fast path's last
-//!   two stages).
-//! - [`sample_blend`]: sampling and blending several clips in one pass over the planes
-//!   (the fast path's first stage).
-//! - [`pose_batch`]: the same three stages for a batch of characters that share a skeleton
-//!   and clips, one character per vector lane (the crowd path; same bits per character).
-//! - [`mesh`]: mesh primitives, influences, morph targets.
-//! - [`morph`]: applying morph targets.
-//! - [`skinning`]: CPU skinning reference.
+//! - `transform.rs`: the local TRS [`Transform`].
+//! - `skeleton.rs`: the joint tree, rest pose, skins and morph slots ([`Skeleton`]).
+//! - `clip.rs`: keyframed tracks and immutable clips ([`Track`], [`Clip`]).
+//! - `dense_keys.rs`: the frame-major copy of the keys of clips whose joint tracks share one
+//!   linear key grid, 8 joints per lane chunk, only the chunks a clip animates.
+//! - `sampling.rs`: clip sampling with key cursors; loop modes and playheads.
+//! - `blending.rs`: weighted blending with subtree masks.
+//! - `additive.rs`: additive layers.
+//! - `local_to_model.rs`: forward kinematics, one pass over the parents-first joints.
+//! - `palette.rs`: skinning matrices and dual quaternions.
+//! - `pose_soa.rs`: poses as planes ([`PoseSoa`]) and sampling and blending a vector of
+//!   joints at a time (same bits as the per-joint jobs).
+//! - `sample_blend.rs`: several clips sampled and blended in one pass over 8-joint chunks
+//!   ([`sample_blend_soa`]; the rest pose exactly where no clip animates a chunk).
+//! - `model_soa.rs`: FK from planes and skinning palettes as `Mat4`s
+//!   ([`local_to_model_soa`], [`skinning_palette_mat4`]).
+//! - `columns.rs`: affine products four lanes wide (`wide`), for FK and palettes.
+//! - `isa.rs`: the plane loops compiled twice, the AVX2 copy run where the CPU has it.
+//! - `pose_batch.rs`: sampling, blending, FK and palettes for 16 characters of one skeleton
+//!   and clip set, one character per vector lane (AVX-512, AVX2 and portable copies; every
+//!   lane equals the one-character path bit for bit). Called by a benchmark and tests; the
+//!   simulation does not use it yet.
+//! - `mesh.rs`: mesh primitives, influences, morph targets.
+//! - `morph.rs`: applying morph targets.
+//! - `skinning.rs`: the CPU skinning reference (rigid, linear blend, dual quaternion).
+//! - `error.rs`: [`AnimError`], the crate's one error type.
 
 pub mod additive;
 pub mod blending;

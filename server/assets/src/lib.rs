@@ -3,10 +3,13 @@
 //! and the problem for anything malformed.
 //!
 //! # Layout
-//! - [`asset`]: the imported [`Asset`] and the [`Limits`].
-//! - [`gltf_import`]: glTF import with guarded buffer resolution.
-//! - [`bvh`]: BVH import.
-//! - [`evaluate`]: a whole asset posed, morphed and skinned at one time.
+//! - `asset.rs`: the imported [`Asset`] and the caps on what a file may hold ([`Limits`]).
+//! - `gltf_import.rs`: glTF import: buffers resolved here, every accessor range-checked,
+//!   the whole import under a `catch_unwind` guard.
+//! - `bvh.rs`: BVH import (any rotation order; End Sites as `<parent>_EndSite` leaf joints).
+//! - `evaluate.rs`: a whole asset posed, morphed and skinned at one time (the reference
+//!   `rigstream asset pose` prints).
+//! - `error.rs`: [`AssetError`], the crate's one error type.
 
 pub mod asset;
 pub mod bvh;

@@ -1,4 +1,6 @@
-//! `rigstream`: the command-line entry point. Each subcommand is a thin call into its crate.
+//! `rigstream`: the command-line entry point. Each subcommand parses its arguments, calls
+//! into the crate that does the work and prints the result; `serve` hands over to
+//! `rigstream-service`.
 //!
 //! ```text
 //! cargo run -p rigstream-cli -- asset inspect assets/Fox.glb --json
@@ -7,6 +9,13 @@
 //! cargo run -p rigstream-cli -- serve --http 127.0.0.1:8080 --grpc 127.0.0.1:50051
 //! cargo run -p rigstream-cli -- codec bench tests/assets/bvh/cmu_02_01_walk.bvh --unit-scale 0.0564 --hz 60 --profile exact
 //! ```
+//!
+//! # Layout
+//! - `asset_cmd.rs`: `asset inspect` and `asset pose` (JSON formats in `docs/cli-json.md`).
+//! - `codec_cmd.rs`: `codec encode`, `codec decode` and `codec bench`.
+//! - `scenario_cmd.rs`: `scenario run`, `scenario hash` and `scenario validate`.
+//! - `bench_cmd.rs`: `bench crowd`, `bench ragdoll` and `bench render`.
+//! - `render_cmd.rs`: `render`: a scenario or an asset to PNG or JPEG frames.
 
 mod asset_cmd;
 mod bench_cmd;

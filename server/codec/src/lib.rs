@@ -18,6 +18,31 @@
 //!
 //! The format, operation by operation, is in `docs/wire-format.md`; the Python
 //! (`clients/python`) and TypeScript (`clients/web`) decoders follow it to the bit.
+//! No I/O.
+//!
+//! # Layout
+//! - `bytes.rs`: little-endian byte reading with typed truncation errors, LEB128 varints.
+//! - `bits.rs`: bit I/O, zigzag, the adaptive Rice states that scale every channel, and
+//!   version 1's Rice codes.
+//! - `range.rs`: the binary range coder and the static probability tables of the
+//!   range-coded (version 2 and 3) deltas.
+//! - `quant.rs`: quantisation and the bit-exact dequantisation formulas of one value.
+//! - `layout.rs`: the channels and per-joint precision chosen from the error bound
+//!   ([`Layout`]).
+//! - `state.rs`: the chain state and the coding of keyframes and deltas, frame format
+//!   versions 1, 2 and 3 (written: [`FRAME_VERSION`]).
+//! - `encoder.rs`: the [`Encoder`] of one chain: error compensation, error diffusion down the
+//!   chain, DPCM on the 24-bit fine grid, a per-frame bound check and refinement.
+//! - `decoder.rs`: the [`Decoder`] of one chain.
+//! - `encoder_batch.rs`: 16 chains of one layout quantised together on AVX-512 lanes
+//!   ([`EncoderBatch`], [`encode_batch`]); lanes it cannot take go to their own encoder.
+//! - `chains.rs`: shared chains per profile, rate and joint subset, and shared keyframes for
+//!   joiners ([`CharacterChains`], [`encode_chains`]).
+//! - `clip_stream.rs`: a clip sampled at a fixed rate through an encoder.
+//! - `stream_file.rs`: the `.rgst` stream file ([`StreamFile`]).
+//! - `metric.rs`: the virtual-vertex error metric ([`ErrorStats`]).
+//! - `baseline.rs`: 12-bit smallest-three packing, the comparison point of the figures.
+//! - `error.rs`: [`CodecError`], the crate's one error type.
 
 pub mod baseline;
 pub mod bits;

@@ -1,4 +1,4 @@
-//! rigstream's ragdolls (thesis 2.5): a character as rigid bodies linked by limited joints,
+//! rigstream's ragdolls: a character as rigid bodies linked by limited joints,
 //! simulated with rapier3d and written back into the skeleton's pose, so skinning, the codec
 //! and clients need nothing special.
 //!
@@ -12,6 +12,18 @@
 //!
 //! The world is deterministic (rapier's `enhanced-determinism`) and its whole state
 //! serialises with serde, so a scene snapshot restores it bit for bit. No I/O.
+//!
+//! # Layout
+//! - `profile.rs`: the humanoid profile: roles from structure and joint names, default
+//!   limits, segment mass fractions, per-asset [`Overrides`].
+//! - `ragdoll_def.rs`: the builder ([`RagdollDef`]): bodies from skin vertices or bone
+//!   lengths, small bones merged, hinges and limits fitted to the clips.
+//! - `ragdoll_world.rs`: one scene's rapier world ([`RagdollWorld`]): scene colliders,
+//!   kinematic and simulated bodies, motors, impulses, impact events, joint projection,
+//!   write-back, serde snapshot.
+//! - `bench.rs`: the ragdoll grid of `rigstream bench ragdoll` and the plain-rapier baseline
+//!   it runs beside.
+//! - `error.rs`: [`PhysicsError`], the crate's one error type.
 
 pub mod bench;
 mod error;

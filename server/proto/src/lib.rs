@@ -1,7 +1,8 @@
 //! rigstream's wire contract: the messages and services of `proto/rigstream/v1`, generated
 //! at build time (see `build.rs`; no system `protoc`), with serde impls in the canonical
 //! proto3 JSON mapping. Documented field by field in
-//! `docs/wire-format.md`.
+//! `docs/wire-format.md`; `proto/README.md` says how the Python and TypeScript clients
+//! generate theirs.
 
 /// Package `rigstream.v1`.
 #[allow(missing_docs, clippy::all, clippy::pedantic)]

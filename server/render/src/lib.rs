@@ -6,6 +6,23 @@
 //! Data flows in one way: the caller evaluates poses (the simulation or
 //! `rigstream_assets::evaluate`) and passes scene-space joint matrices and morph weights per
 //! character in a [`Frame`]; palettes are made here and skinning runs on the GPU.
+//!
+//! # Layout
+//! - `shaders.rs`: the WGSL stages of `shaders/` with `shaders/lib/skinning.wgsl` prepended,
+//!   each validated with naga.
+//! - `gpu.rs`: adapter and device with no window: Vulkan (a real GPU or lavapipe), then GL;
+//!   `RIGSTREAM_GPU_BACKEND` picks one ([`Gpu`]).
+//! - `gpu_asset.rs`: meshes, morph deltas, materials and base-colour textures uploaded once
+//!   per asset.
+//! - `renderer.rs`: the [`Renderer`]: [`Frame`]s of many characters, instanced per
+//!   primitive, LBS or DQS in the vertex stage, lit, toon or flat shading, outlines, 4× MSAA,
+//!   readback.
+//! - `compute.rs`: compute skinning and morphing with readback ([`ComputeSkinner`]), checked
+//!   against the CPU reference.
+//! - `camera.rs`: the pinhole [`Camera`].
+//! - `pose.rs`: an asset or a simulation pose as an [`Instance`].
+//! - `image_out.rs`: the read-back [`Image`], PNG and JPEG encoding, image diffs.
+//! - `error.rs`: [`RenderError`], the crate's one error type.
 
 mod camera;
 mod compute;

@@ -4,6 +4,24 @@
 //! ([`ragdoll`], on `rigstream-physics`). Events carry the
 //! exact tick and sub-tick time. No I/O and no networking: scenario files load in
 //! `rigstream-scenario`, the service puts the world behind gRPC/WebSocket.
+//!
+//! # Layout
+//! - `world.rs`: the [`World`]: a fixed tick as an ordered list of stages, rayon-parallel
+//!   with output independent of the thread count, SHA-256 tick digests, `save_state` /
+//!   `restore_state`.
+//! - `controller.rs`: the layered [`Controller`]: fades, queues, markers, events, morph
+//!   ramps, root motion.
+//! - `character_asset.rs`: what characters of one kind share ([`CharacterAsset`]).
+//! - `blend_space.rs`: 1D and 2D blend spaces with synchronised phase.
+//! - `easing.rs`: Penner's easing equations, linear and smoothstep ([`Easing`]).
+//! - `ramp.rs`: a value moving along an easing curve over a duration ([`Ramp`]).
+//! - `event.rs`: controller events with their tick and sub-tick time ([`Event`]).
+//! - `ik.rs`: two-bone IK by the law of cosines with a pole and bend limits, and look-at
+//!   with a largest angle.
+//! - `root_motion.rs`: a clip's root trajectory on the ground plane, extracted once.
+//! - `ragdoll.rs`: ragdoll commands and the Physics stage on `rigstream-physics`.
+//! - `crowd.rs`: the benchmark crowd of `rigstream bench crowd` and the criterion bench.
+//! - `error.rs`: [`SimError`], the crate's one error type.
 
 pub mod blend_space;
 pub mod character_asset;
