@@ -1,6 +1,6 @@
 // Morph targets as a compute stage: every target's deltas live in one storage buffer, looked
-// up by vertex index (the thesis's SV_VertexID lookup); only the targets with a non-zero
-// weight are listed, so any number of targets costs only the active ones.
+// up by vertex index (one invocation per vertex, `global_invocation_id.x`); only the targets
+// with a non-zero weight are listed, so any number of targets costs only the active ones.
 
 struct Params {
     vertex_count: u32,

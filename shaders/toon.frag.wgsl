@@ -1,6 +1,5 @@
-// The thesis's illustrative shading (Team Fortress 2 style, Mitchell et al. 2007): half-Lambert
-// diffuse looked up in a warp ramp, a view-dependent rim light masked to up-facing surfaces,
-// on the glTF base colour. Outlines come from skinned.vert.wgsl's `vs_outline` with
+// Team Fortress 2-style illustrative shading: half-Lambert diffuse looked up in a warp ramp,
+// a view-dependent rim light masked to up-facing surfaces, on the glTF base colour. Outlines come from skinned.vert.wgsl's `vs_outline` with
 // `fs_outline` here.
 
 @group(0) @binding(0) var<uniform> camera: Camera;

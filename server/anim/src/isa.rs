@@ -8,9 +8,9 @@
 //! `a * b + c` into a fused multiply-add; Rust never does), so the results are the same bits
 //! on every CPU.
 //!
-//! 16-lane chunks with an AVX-512 copy were measured and not kept: the 65-joint character
-//! tick gained about 15 %, but the Fox crowd's blend spaces (24 joints, so 32 lanes instead
-//! of 24) lost 12–16 % (docs/benchmarks.md). The batched jobs (`pose_batch`, characters in
+//! Chunks stay 8 lanes wide with no AVX-512 copy: 16-lane chunks make the 65-joint character
+//! tick about 15 % faster but the Fox crowd's blend spaces (24 joints, so 32 lanes instead
+//! of 24) 12–16 % slower (docs/benchmarks.md). The batched jobs (`pose_batch`, characters in
 //! the lanes) do have an AVX-512 copy, dispatched there with the level [`Isa::Avx512`].
 
 use std::sync::atomic::{AtomicU8, Ordering};

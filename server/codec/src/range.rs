@@ -1,5 +1,5 @@
-//! The binary range coder of version-2 delta frames, and the binarisation of residuals
-//! with its static probability tables.
+//! The binary range coder of the range-coded delta frames (versions 2 and 3), and the
+//! binarisation of residuals with its static probability tables.
 //!
 //! The coder is LZMA's (a 32-bit range, 11-bit probabilities of a 0, bytes most significant
 //! first, carries propagated by the encoder), with two changes that save bytes on frames of
@@ -396,8 +396,8 @@ mod tests {
         assert!(cuts_refused * 100 >= cuts * 95, "{cuts_refused} of {cuts}");
     }
 
-    /// LZMA's encoder as version 2 first shipped it (a cached byte and a count of pending
-    /// 0xFF bytes), the reference the writer's bytes must equal.
+    /// LZMA's range encoder in its usual form (a cached byte and a count of pending 0xFF
+    /// bytes), the reference the writer's bytes must equal.
     struct Lzma {
         out: Vec<u8>,
         low: u64,

@@ -779,9 +779,8 @@ impl RagdollWorld {
         Some((p1 - p2).length())
     }
 
-    /// Writes simulated bodies back into the local pose (thesis 2.5.4): the root body's
-    /// position and orientation, every other simulated body's orientation (bone lengths stay
-    /// as animated). Joints a body carries without leading it keep their animated values.
+    /// Writes simulated bodies back into the local pose: the root body's position and
+    /// orientation, every other simulated body's orientation (bone lengths stay as animated). Joints a body carries without leading it keep their animated values.
     pub fn write_back(
         &self,
         r: &Ragdoll,

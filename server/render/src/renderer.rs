@@ -27,8 +27,8 @@ pub enum Shading {
     /// glTF base colour (factor × texture), Lambert + ambient.
     #[default]
     Lit,
-    /// The thesis's illustrative shading: half-Lambert through a warp ramp, rim light, and
-    /// outlines when [`Frame::outline`] is set.
+    /// Team Fortress 2-style illustrative shading: half-Lambert through a warp ramp, rim
+    /// light, and outlines when [`Frame::outline`] is set.
     Toon,
     /// One flat unlit colour ([`Frame::flat_color`]): silhouettes.
     Flat,

@@ -1,7 +1,7 @@
-//! The animation controller (the thesis's AnimationController, done fully): layers with
-//! weights and masks, each playing clips or blend spaces with fades; play, crossfade, queue
-//! (at a clip's end or a marker), stop, speed, seek, loop modes, weight ramps; events with
-//! sub-tick times; morph weights set or ramped by command; root motion extraction.
+//! The animation controller: layers with weights and masks, each playing clips or blend
+//! spaces with fades; play, crossfade, queue (at a clip's end or a marker), stop, speed,
+//! seek, loop modes, weight ramps; events with sub-tick times; morph weights set or ramped by
+//! command; root motion extraction.
 
 use std::collections::{HashMap, VecDeque};
 use std::hash::{BuildHasherDefault, Hasher};

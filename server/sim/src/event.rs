@@ -1,5 +1,6 @@
-//! Controller events (the thesis's callbacks), each with the exact tick and the fraction of
-//! the tick at which it happened.
+//! Controller events, collected per tick as values instead of invoked as callbacks
+//! ([`crate::World::events`]), each with the exact tick and the fraction of the tick at which
+//! it happened.
 
 /// What happened.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]

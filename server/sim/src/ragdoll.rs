@@ -1,4 +1,4 @@
-//! Ragdolls in the world (thesis 2.5): commands that switch a character between animation,
+//! Ragdolls in the world: commands that switch a character between animation,
 //! full, partial and powered ragdoll and back, and the Physics stage that drives the bodies
 //! from the pose, steps the scene's rapier world and writes simulated bodies back into the
 //! pose. Serial and in character order, so a scene's digest is the same with any thread
