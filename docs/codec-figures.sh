@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Prints the codec figures of docs/benchmarks.md and docs/wire-format.md: `rigstream codec
+# Prints the codec figures of docs/benchmarks.md ("Pose stream codec"): `rigstream codec
 # bench` on every BVH in tests/assets at 30 and 60 Hz, both error-bounded profiles, as a
-# markdown table (unit scales from tests/assets/manifest.toml).
+# markdown table per take and one of the means (unit scales from tests/assets/manifest.toml).
 #
 #   ./docs/codec-figures.sh              # builds the release CLI first
 #   ./docs/codec-figures.sh --no-timing  # sizes and errors only (seconds, for tuning)
