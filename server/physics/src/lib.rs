@@ -18,6 +18,12 @@
 //!   limits, segment mass fractions, per-asset [`Overrides`].
 //! - `ragdoll_def.rs`: the builder ([`RagdollDef`]): bodies from skin vertices or bone
 //!   lengths, small bones merged, hinges and limits fitted to the clips.
+//! - `ragdoll_def/roles.rs`: the roles stage: which joints lead a body and what part of the
+//!   body each is, from the joint tree's structure and names.
+//! - `ragdoll_def/shapes.rs`: the shapes stage: a capsule per body, fitted to its skin
+//!   vertices or laid along its bone.
+//! - `ragdoll_def/limit_fit.rs`: the limit-fit stage: hinge axes and ball-joint limits
+//!   fitted to what the clips do, at least the profile's range.
 //! - `ragdoll_world.rs`: one scene's rapier world ([`RagdollWorld`]): scene colliders,
 //!   kinematic and simulated bodies, motors, impulses, impact events, joint projection,
 //!   write-back, serde snapshot.
