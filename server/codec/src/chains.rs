@@ -97,6 +97,8 @@ pub struct Chain {
     pub frames_encoded: u64,
     /// Keyframes serialised for joiners so far.
     pub keyframes_encoded: u64,
+    /// Subscribers holding the chain ([`CharacterChains::retain`] / [`CharacterChains::release`]).
+    users: usize,
 }
 
 impl Chain {
@@ -233,6 +235,7 @@ impl CharacterChains {
                 keyframe: None,
                 frames_encoded: 0,
                 keyframes_encoded: 0,
+                users: 0,
             };
             self.chains.insert(key.clone(), chain);
         }
@@ -244,9 +247,30 @@ impl CharacterChains {
         self.chains.get_mut(key)
     }
 
-    /// Drops a chain nobody uses any more.
-    pub fn release(&mut self, key: &ChainKey) {
-        self.chains.remove(key);
+    /// The chain for `key`, created if needed, with one more user: each subscriber that
+    /// streams a character on `key` holds it once, and [`CharacterChains::release`] gives
+    /// it back.
+    ///
+    /// # Errors
+    /// As [`CharacterChains::chain`]; a chain that cannot be built gains no user.
+    pub fn retain(&mut self, key: &ChainKey) -> Result<&mut Chain, CodecError> {
+        let chain = self.chain(key)?;
+        chain.users += 1;
+        Ok(chain)
+    }
+
+    /// Gives back one user of `key`'s chain; the chain is dropped with its last user.
+    /// Returns whether it was dropped (a key nobody retained is ignored).
+    pub fn release(&mut self, key: &ChainKey) -> bool {
+        let Some(chain) = self.chains.get_mut(key) else {
+            return false;
+        };
+        chain.users = chain.users.saturating_sub(1);
+        if chain.users == 0 {
+            self.chains.remove(key);
+            return true;
+        }
+        false
     }
 
     /// The chains in use.

@@ -266,3 +266,35 @@ fn chains_of_many_characters_encode_in_batches_and_a_bad_pose_fails_alone() {
     assert_eq!(characters[3].get_mut(&key).unwrap().frames_encoded, 39);
     assert_eq!(characters[0].get_mut(&key).unwrap().frames_encoded, 40);
 }
+
+#[test]
+fn a_chain_lives_while_a_subscriber_retains_it() {
+    let (a, poses) = walk();
+    let mut chains = CharacterChains::new(source(&a));
+    let key = ChainKey {
+        profile: Profile::Preview,
+        rate_divisor: 1,
+        joints: None,
+    };
+    chains.retain(&key).unwrap();
+    chains.retain(&key).unwrap();
+    chains.encode_tick(0, &pose_ref(&poses[0].0)).unwrap();
+    assert!(!chains.release(&key), "one user is left");
+    assert_eq!(chains.len(), 1);
+    assert!(
+        chains.get_mut(&key).unwrap().latest().is_some(),
+        "the remaining user keeps the chain's state"
+    );
+    assert!(chains.release(&key), "the last user drops it");
+    assert!(chains.is_empty());
+    assert!(!chains.release(&key), "a key nobody holds is ignored");
+    let bad = ChainKey {
+        rate_divisor: 0,
+        ..key
+    };
+    assert!(chains.retain(&bad).is_err());
+    assert!(
+        chains.is_empty(),
+        "a chain that cannot be built gains no user"
+    );
+}

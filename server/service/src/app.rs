@@ -290,27 +290,7 @@ impl App {
         req: pb::CreateSceneRequest,
     ) -> Result<pb::Scene> {
         self.gate(p, Scope::Control)?;
-        if req.scenario.len() > 1 << 20 {
-            return Err(ServiceError::TooLarge(
-                "a scenario is at most 1 MiB of TOML".into(),
-            ));
-        }
-        if req.name.len() > 256 {
-            return Err(ServiceError::InvalidArgument(
-                "name is at most 256 bytes".into(),
-            ));
-        }
-        if req.tick_rate_hz > 1000 {
-            return Err(ServiceError::InvalidArgument(format!(
-                "tick_rate_hz must be 1..=1000 (0: 60), got {}",
-                req.tick_rate_hz
-            )));
-        }
-        if req.idempotency_key.len() > 128 {
-            return Err(ServiceError::InvalidArgument(
-                "idempotency_key is at most 128 bytes".into(),
-            ));
-        }
+        check_create_scene(&req)?;
         let key = (!req.idempotency_key.is_empty()).then(|| req.idempotency_key.clone());
         if self.tenant_scenes(&p.tenant_id).len() >= self.config.limits.scenes_per_tenant {
             return Err(ServiceError::QuotaExceeded(format!(
@@ -793,4 +773,30 @@ fn bvh_scale(_dir: &std::path::Path, name: &str) -> f32 {
     } else {
         0.01
     }
+}
+
+/// The size and range checks of a CreateScene request.
+fn check_create_scene(req: &pb::CreateSceneRequest) -> Result<()> {
+    if req.scenario.len() > 1 << 20 {
+        return Err(ServiceError::TooLarge(
+            "a scenario is at most 1 MiB of TOML".into(),
+        ));
+    }
+    if req.name.len() > 256 {
+        return Err(ServiceError::InvalidArgument(
+            "name is at most 256 bytes".into(),
+        ));
+    }
+    if req.tick_rate_hz > 1000 {
+        return Err(ServiceError::InvalidArgument(format!(
+            "tick_rate_hz must be 1..=1000 (0: 60), got {}",
+            req.tick_rate_hz
+        )));
+    }
+    if req.idempotency_key.len() > 128 {
+        return Err(ServiceError::InvalidArgument(
+            "idempotency_key is at most 128 bytes".into(),
+        ));
+    }
+    Ok(())
 }

@@ -149,105 +149,26 @@ pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
             c.layer, asset.name
         )));
     }
-    let layer = c.layer as u8;
     let op = c
         .op
         .as_ref()
         .ok_or_else(|| bad("command has no op: set one of play, crossfade, queue, stop, speed, seek_s, layer_weight, morph_weight, ik_target, world, play_space, set_param"))?;
-    let layer_op = |op| Ok(Command::Layer { layer, op });
     match op {
-        Op::Play(p) => layer_op(LayerOp::Play {
-            clip: clip(asset, &p.clip)?,
-            fade: duration("play.fade_in_s", p.fade_in_s)?,
-            easing: easing(p.easing)?,
-            mode: loop_mode(p.loop_mode)?,
+        Op::MorphWeight(m) => Ok(Command::Morph {
+            index: morph_target(asset, &m.target)?,
+            target: Some((
+                finite("morph_weight.weight", m.weight)?,
+                duration("morph_weight.ramp_s", m.ramp_s)?,
+                easing(m.easing)?,
+            )),
         }),
-        Op::Crossfade(p) => layer_op(LayerOp::Play {
-            clip: clip(asset, &p.clip)?,
-            fade: duration("crossfade.duration_s", p.duration_s)?,
-            easing: easing(p.easing)?,
-            mode: loop_mode(p.loop_mode)?,
-        }),
-        Op::Queue(q) => {
-            let at_marker = if q.at_marker.is_empty() {
-                None
-            } else {
-                Some(asset.find_marker(&q.at_marker).ok_or_else(|| {
-                    bad(format!(
-                        "asset `{}` has no marker `{}`; markers are {:?}",
-                        asset.name, q.at_marker, asset.marker_names
-                    ))
-                })? as u16)
-            };
-            layer_op(LayerOp::Queue(Queued {
-                clip: clip(asset, &q.clip)?,
-                fade: duration("queue.fade_s", q.fade_s)?,
-                easing: easing(q.easing)?,
-                mode: LoopMode::Loop,
-                at_marker,
-            }))
-        }
-        Op::Stop(s) => layer_op(LayerOp::Stop {
-            fade: duration("stop.fade_out_s", s.fade_out_s)?,
-            easing: easing(s.easing)?,
-        }),
-        Op::Speed(s) => {
-            let s = finite("speed", *s)?;
-            if s.abs() > 100.0 {
-                return Err(bad(format!("speed must be within ±100, got {s}")));
-            }
-            layer_op(LayerOp::Speed(s))
-        }
-        Op::SeekS(t) => layer_op(LayerOp::Seek(duration("seek_s", *t)?)),
-        Op::LayerWeight(w) => layer_op(LayerOp::Weight {
-            weight: finite("layer_weight.weight", w.weight)?.clamp(0.0, 1.0),
-            duration: duration("layer_weight.ramp_s", w.ramp_s)?,
-            easing: easing(w.easing)?,
-        }),
-        Op::MorphWeight(m) => {
-            let index = asset
-                .morph_names
-                .iter()
-                .position(|n| *n == m.target)
-                .or_else(|| {
-                    m.target
-                        .parse::<usize>()
-                        .ok()
-                        .filter(|&i| i < asset.skeleton.morph_weight_count())
-                })
-                .ok_or_else(|| {
-                    bad(format!(
-                        "asset `{}` has no morph target `{}`; targets are {:?} (or their index)",
-                        asset.name, m.target, asset.morph_names
-                    ))
-                })?;
-            Ok(Command::Morph {
-                index: index as u16,
-                target: Some((
-                    finite("morph_weight.weight", m.weight)?,
-                    duration("morph_weight.ramp_s", m.ramp_s)?,
-                    easing(m.easing)?,
-                )),
-            })
-        }
         Op::IkTarget(t) => {
-            let chain = asset
-                .ik
-                .iter()
-                .position(|c| c.name() == t.stage)
-                .ok_or_else(|| {
-                    let names: Vec<&str> = asset.ik.iter().map(|c| c.name()).collect();
-                    bad(format!(
-                        "asset `{}` has no IK stage `{}`; stages are {names:?}",
-                        asset.name, t.stage
-                    ))
-                })?;
             let target = t
                 .target
                 .as_ref()
                 .ok_or_else(|| bad("ik_target.target is required"))?;
             Ok(Command::Ik {
-                chain: chain as u16,
+                chain: ik_stage(asset, &t.stage)?,
                 target: from_vec3("ik_target.target", target)?,
                 pole: None,
                 weight: finite("ik_target.weight", t.weight)?.clamp(0.0, 1.0),
@@ -255,33 +176,137 @@ pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
             })
         }
         Op::World(w) => Ok(Command::Place(from_transform(w)?)),
-        Op::PlaySpace(p) => {
-            let space = asset
-                .blend_spaces
-                .iter()
-                .position(|b| b.name == p.space)
-                .ok_or_else(|| {
-                    let names: Vec<&str> =
-                        asset.blend_spaces.iter().map(|b| b.name.as_str()).collect();
-                    bad(format!(
-                        "asset `{}` has no blend space `{}`; blend spaces are {names:?}",
-                        asset.name, p.space
-                    ))
-                })?;
-            layer_op(LayerOp::PlaySpace {
-                space: space as u16,
-                fade: duration("play_space.fade_in_s", p.fade_in_s)?,
-                easing: easing(p.easing)?,
-                param: [finite("play_space.x", p.x)?, finite("play_space.y", p.y)?],
-            })
+        Op::Ragdoll(r) => Ok(Command::Ragdoll(ragdoll(asset, r)?)),
+        op => Ok(Command::Layer {
+            layer: c.layer as u8,
+            op: layer_op(asset, op)?,
+        }),
+    }
+}
+
+/// A wire command that acts on one controller layer.
+fn layer_op(asset: &CharacterAsset, op: &pb::command::Op) -> Result<LayerOp> {
+    use pb::command::Op;
+    Ok(match op {
+        Op::Play(p) => LayerOp::Play {
+            clip: clip(asset, &p.clip)?,
+            fade: duration("play.fade_in_s", p.fade_in_s)?,
+            easing: easing(p.easing)?,
+            mode: loop_mode(p.loop_mode)?,
+        },
+        Op::Crossfade(p) => LayerOp::Play {
+            clip: clip(asset, &p.clip)?,
+            fade: duration("crossfade.duration_s", p.duration_s)?,
+            easing: easing(p.easing)?,
+            mode: loop_mode(p.loop_mode)?,
+        },
+        Op::Queue(q) => LayerOp::Queue(Queued {
+            clip: clip(asset, &q.clip)?,
+            fade: duration("queue.fade_s", q.fade_s)?,
+            easing: easing(q.easing)?,
+            mode: LoopMode::Loop,
+            at_marker: if q.at_marker.is_empty() {
+                None
+            } else {
+                Some(marker(asset, &q.at_marker)?)
+            },
+        }),
+        Op::Stop(s) => LayerOp::Stop {
+            fade: duration("stop.fade_out_s", s.fade_out_s)?,
+            easing: easing(s.easing)?,
+        },
+        Op::Speed(s) => {
+            let s = finite("speed", *s)?;
+            if s.abs() > 100.0 {
+                return Err(bad(format!("speed must be within ±100, got {s}")));
+            }
+            LayerOp::Speed(s)
         }
-        Op::SetParam(p) => layer_op(LayerOp::SetParam {
+        Op::SeekS(t) => LayerOp::Seek(duration("seek_s", *t)?),
+        Op::LayerWeight(w) => LayerOp::Weight {
+            weight: finite("layer_weight.weight", w.weight)?.clamp(0.0, 1.0),
+            duration: duration("layer_weight.ramp_s", w.ramp_s)?,
+            easing: easing(w.easing)?,
+        },
+        Op::PlaySpace(p) => LayerOp::PlaySpace {
+            space: blend_space(asset, &p.space)?,
+            fade: duration("play_space.fade_in_s", p.fade_in_s)?,
+            easing: easing(p.easing)?,
+            param: [finite("play_space.x", p.x)?, finite("play_space.y", p.y)?],
+        },
+        Op::SetParam(p) => LayerOp::SetParam {
             param: [finite("set_param.x", p.x)?, finite("set_param.y", p.y)?],
             duration: duration("set_param.duration_s", p.duration_s)?,
             easing: easing(p.easing)?,
-        }),
-        Op::Ragdoll(r) => Ok(Command::Ragdoll(ragdoll(asset, r)?)),
-    }
+        },
+        Op::MorphWeight(_) | Op::IkTarget(_) | Op::World(_) | Op::Ragdoll(_) => {
+            return Err(bad("this op does not act on a layer"));
+        }
+    })
+}
+
+/// A marker of the asset by name.
+fn marker(asset: &CharacterAsset, name: &str) -> Result<u16> {
+    let m = asset.find_marker(name).ok_or_else(|| {
+        bad(format!(
+            "asset `{}` has no marker `{name}`; markers are {:?}",
+            asset.name, asset.marker_names
+        ))
+    })?;
+    Ok(m as u16)
+}
+
+/// A morph target of the asset by name or index.
+fn morph_target(asset: &CharacterAsset, target: &str) -> Result<u16> {
+    let index = asset
+        .morph_names
+        .iter()
+        .position(|n| n == target)
+        .or_else(|| {
+            target
+                .parse::<usize>()
+                .ok()
+                .filter(|&i| i < asset.skeleton.morph_weight_count())
+        })
+        .ok_or_else(|| {
+            bad(format!(
+                "asset `{}` has no morph target `{target}`; targets are {:?} (or their index)",
+                asset.name, asset.morph_names
+            ))
+        })?;
+    Ok(index as u16)
+}
+
+/// An IK stage of the asset by name.
+fn ik_stage(asset: &CharacterAsset, stage: &str) -> Result<u16> {
+    let chain = asset
+        .ik
+        .iter()
+        .position(|c| c.name() == stage)
+        .ok_or_else(|| {
+            let names: Vec<&str> = asset.ik.iter().map(|c| c.name()).collect();
+            bad(format!(
+                "asset `{}` has no IK stage `{stage}`; stages are {names:?}",
+                asset.name
+            ))
+        })?;
+    Ok(chain as u16)
+}
+
+/// A blend space of the asset by name.
+fn blend_space(asset: &CharacterAsset, space: &str) -> Result<u16> {
+    let i = asset
+        .blend_spaces
+        .iter()
+        .position(|b| b.name == space)
+        .ok_or_else(|| {
+            let names: Vec<&str> = asset.blend_spaces.iter().map(|b| b.name.as_str()).collect();
+            bad(format!(
+                "asset `{}` has no blend space `{space}`; blend spaces are {names:?}",
+                asset.name
+            ))
+        })?;
+    Ok(i as u16)
 }
 
 /// A wire ragdoll command against the character's asset.

@@ -1,5 +1,5 @@
 //! The service crate's one error type, and how it maps to gRPC statuses, HTTP statuses and
-//! the JSON error shape (docs/service.md, "Errors").
+//! the JSON error shape (docs/service.md, "Errors"), and to WebSocket close codes.
 
 use thiserror::Error;
 
@@ -89,6 +89,22 @@ impl ServiceError {
             ServiceError::Internal(_) | ServiceError::Config(_) => Code::Internal,
         };
         tonic::Status::new(code, self.to_string())
+    }
+
+    /// The WebSocket close code (also a gRPC stream's `Close.code`) of a refused
+    /// subscription.
+    pub fn close_code(&self) -> u32 {
+        use crate::scene::close_code as cc;
+        match self {
+            ServiceError::QuotaExceeded(_) => cc::QUOTA,
+            ServiceError::NotFound(_) => cc::SCENE_GONE,
+            ServiceError::PermissionDenied(_) | ServiceError::Unauthenticated(_) => {
+                cc::UNAUTHORIZED
+            }
+            ServiceError::Unavailable(_) => cc::GOING_AWAY,
+            ServiceError::Internal(_) => cc::INTERNAL,
+            _ => cc::BAD_REQUEST,
+        }
     }
 
     /// The JSON error body: `{"error": {"code": 404, "status": "NOT_FOUND", "message": …}}`.

@@ -2,21 +2,15 @@
 //! mapping, WebSocket streaming, health, readiness and metrics. Errors are one JSON shape,
 //! `{"error": {"code", "status", "message"}}`.
 
-use std::num::NonZeroU32;
 use std::sync::Arc;
-use std::time::Duration;
 
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{delete, get, post};
-use futures_util::SinkExt;
-use governor::{Quota, RateLimiter};
-use prost::Message as _;
 use rigstream_proto::v1 as pb;
 use serde::Deserialize;
 use serde::de::DeserializeOwned;
@@ -25,12 +19,12 @@ use tower_http::decompression::RequestDecompressionLayer;
 use crate::app::App;
 use crate::auth::Principal;
 use crate::error::ServiceError;
-use crate::scene::close_code;
 
-type AppState = Arc<App>;
+/// The routers' state.
+pub(crate) type AppState = Arc<App>;
 
 /// An error response in the one JSON shape.
-struct ApiError(ServiceError);
+pub(crate) struct ApiError(ServiceError);
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
@@ -46,7 +40,8 @@ impl From<ServiceError> for ApiError {
     }
 }
 
-type ApiResult = Result<Response, ApiError>;
+/// A route's answer.
+pub(crate) type ApiResult = Result<Response, ApiError>;
 
 fn json<T: serde::Serialize>(app: &App, v: &T) -> ApiResult {
     app.metrics.count_call("OK");
@@ -55,7 +50,8 @@ fn json<T: serde::Serialize>(app: &App, v: &T) -> ApiResult {
     Ok(axum::Json(value).into_response())
 }
 
-fn principal(app: &App, headers: &HeaderMap) -> Result<Principal, ApiError> {
+/// The bearer token's principal.
+pub(crate) fn principal(app: &App, headers: &HeaderMap) -> Result<Principal, ApiError> {
     let h = headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok());
@@ -64,7 +60,8 @@ fn principal(app: &App, headers: &HeaderMap) -> Result<Principal, ApiError> {
     Ok(p)
 }
 
-fn counted(app: &App, e: ServiceError) -> ApiError {
+/// Counts a refused call by its status.
+pub(crate) fn counted(app: &App, e: ServiceError) -> ApiError {
     app.metrics.count_call(e.status_name());
     ApiError(e)
 }
@@ -118,10 +115,16 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/scenes/{id}/commands", post(commands))
         .route("/v1/scenes/{id}/scenario", post(run_scenario))
         .route("/v1/scenes/{id}/tickets", post(create_ticket))
-        .route("/v1/scenes/{id}/stream", get(stream))
-        .route("/v1/scenes/{id}/frame.png", get(frame_png))
-        .route("/v1/scenes/{id}/frame.jpg", get(frame_jpg))
-        .route("/v1/scenes/{id}/frames", get(frame_stream))
+        .route("/v1/scenes/{id}/stream", get(crate::ws::stream))
+        .route(
+            "/v1/scenes/{id}/frame.png",
+            frame_route(pb::ImageFormat::Png),
+        )
+        .route(
+            "/v1/scenes/{id}/frame.jpg",
+            frame_route(pb::ImageFormat::Jpeg),
+        )
+        .route("/v1/scenes/{id}/frames", get(crate::ws::frame_stream))
         .route("/v1/assets", get(list_assets))
         .route("/v1/assets/{hash}", get(asset_bytes))
         .route("/v1/assets/{hash}/info", get(asset_info))
@@ -420,314 +423,18 @@ async fn create_token(
     done(&app, app.create_token(&p, req))
 }
 
-#[derive(Debug, Deserialize)]
-struct StreamQuery {
-    ticket: Option<String>,
-}
-
-async fn stream(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(id): Path<String>,
-    q: Result<Query<StreamQuery>, axum::extract::rejection::QueryRejection>,
-    ws: UpgradeResult,
-) -> ApiResult {
-    let (ws, Query(q)) = ws_request(&app, ws, q)?;
-    let p = ws_principal(&app, &h, &id, q.ticket.as_deref())?;
-    let l = &app.config.limits;
-    let ws = ws
-        .max_message_size(l.max_ws_message_bytes)
-        .max_frame_size(l.max_ws_message_bytes)
-        .read_buffer_size(4096)
-        .write_buffer_size(64 << 10);
-    let app2 = app.clone();
-    Ok(ws.on_upgrade(move |socket| serve_socket(app2, p, id, socket)))
-}
-
-type UpgradeResult =
-    Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
-
-/// A WebSocket request's upgrade and query, or the error naming which is wrong.
-fn ws_request<Q>(
-    app: &App,
-    ws: UpgradeResult,
-    q: Result<Query<Q>, axum::extract::rejection::QueryRejection>,
-) -> Result<(WebSocketUpgrade, Query<Q>), ApiError> {
-    let ws = ws.map_err(|e| {
-        counted(
-            app,
-            ServiceError::InvalidArgument(format!("this URL takes a WebSocket upgrade: {e}")),
-        )
-    })?;
-    let q = q.map_err(|e| counted(app, ServiceError::InvalidArgument(format!("query: {e}"))))?;
-    Ok((ws, q))
-}
-
-/// Who opens a WebSocket on scene `id`: an allowed Origin (browsers), then a single-use
-/// ticket or a bearer token, with view scope on an existing scene.
-fn ws_principal(
-    app: &App,
-    h: &HeaderMap,
-    id: &str,
-    ticket: Option<&str>,
-) -> Result<Principal, ApiError> {
-    if let Some(origin) = h.get(header::ORIGIN) {
-        let origin = origin.to_str().unwrap_or("");
-        if !app.config.origin_allowed(origin) {
-            return Err(counted(
-                app,
-                ServiceError::PermissionDenied(format!(
-                    "Origin `{origin}` is not allowed; add it to allowed_origins"
-                )),
-            ));
-        }
-    }
-    let p = match ticket {
-        Some(t) => {
-            let p = app.auth.redeem_ticket(t, id).map_err(|e| counted(app, e))?;
-            app.auth.check_rate(&p).map_err(|e| counted(app, e))?;
-            p
-        }
-        None => principal(app, h)?,
-    };
-    p.require(crate::auth::Scope::View)
-        .map_err(|e| counted(app, e))?;
-    app.scene(&p, id).map_err(|e| counted(app, e))?;
-    Ok(p)
-}
-
-async fn close(socket: &mut WebSocket, code: u32, reason: &str) {
-    let mut reason = reason.to_owned();
-    while reason.len() > 120 {
-        reason.pop();
-    }
-    let _ = socket
-        .send(Message::Close(Some(CloseFrame {
-            code: code as u16,
-            reason: reason.into(),
-        })))
-        .await;
-}
-
-fn client_message(m: &Message) -> Result<Option<pb::ClientMessage>, (u32, String)> {
-    match m {
-        Message::Binary(b) => pb::ClientMessage::decode(b.as_ref())
-            .map(Some)
-            .map_err(|e| (close_code::PROTOCOL, format!("not a ClientMessage: {e}"))),
-        Message::Text(_) => Err((
-            close_code::PROTOCOL,
-            "send binary protobuf ClientMessage frames, not text".into(),
-        )),
-        _ => Ok(None),
-    }
-}
-
-fn read_error(e: &axum::Error) -> (u32, String) {
-    let s = e.to_string();
-    if s.contains("too long") || s.contains("too big") || s.contains("limit") {
-        (
-            close_code::TOO_BIG,
-            format!("message over the size limit: {s}"),
-        )
-    } else {
-        (close_code::PROTOCOL, s)
-    }
-}
-
-async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket: WebSocket) {
-    // The first message must be `subscribe`.
-    let first = tokio::time::timeout(Duration::from_secs(10), socket.recv()).await;
-    let req = match first {
-        Err(_) => {
-            return close(
-                &mut socket,
-                close_code::PROTOCOL,
-                "no subscribe message within 10 s",
-            )
-            .await;
-        }
-        Ok(None) => return,
-        Ok(Some(Err(e))) => {
-            let (c, r) = read_error(&e);
-            return close(&mut socket, c, &r).await;
-        }
-        Ok(Some(Ok(m))) => match client_message(&m) {
-            Ok(Some(pb::ClientMessage {
-                message: Some(pb::client_message::Message::Subscribe(s)),
-            })) => s,
-            Ok(_) => {
-                return close(
-                    &mut socket,
-                    close_code::PROTOCOL,
-                    "the first message must be `subscribe`",
-                )
-                .await;
-            }
-            Err((c, r)) => return close(&mut socket, c, &r).await,
-        },
-    };
-    if !req.scene_id.is_empty() && req.scene_id != scene_id {
-        return close(
-            &mut socket,
-            close_code::BAD_REQUEST,
-            "subscribe.scene_id differs from the URL's scene",
-        )
-        .await;
-    }
-    let req = pb::SubscribeRequest {
-        scene_id: scene_id.clone(),
-        ..req
-    };
-    let (mut sub, _slot) = match app.subscribe(&p, req, "ws").await {
-        Ok(s) => s,
-        Err(e) => {
-            let code = match e {
-                ServiceError::QuotaExceeded(_) => close_code::QUOTA,
-                ServiceError::NotFound(_) => close_code::SCENE_GONE,
-                ServiceError::PermissionDenied(_) | ServiceError::Unauthenticated(_) => {
-                    close_code::UNAUTHORIZED
-                }
-                ServiceError::Unavailable(_) => close_code::GOING_AWAY,
-                _ => close_code::BAD_REQUEST,
-            };
-            return close(&mut socket, code, &e.to_string()).await;
-        }
-    };
-    let bytes = app.metrics.bytes_of("ws");
-    let per_s = NonZeroU32::new(app.config.limits.ws_messages_per_s).unwrap_or(NonZeroU32::MIN);
-    let burst = NonZeroU32::new(per_s.get().saturating_mul(2)).unwrap_or(per_s);
-    let write_timeout = Duration::from_secs_f32(app.config.limits.max_behind_s);
-    let ack = pb::ServerMessage {
-        message: Some(pb::server_message::Message::Ack(sub.ack.clone())),
-    };
-    if socket
-        .send(Message::Binary(ack.encode_to_vec().into()))
-        .await
-        .is_err()
-    {
-        return;
-    }
-    // The reader runs on its own task: polling a fresh `recv` between every write would
-    // re-arm (and zero) the read buffer once per frame.
-    let (mut sink, mut stream) = futures_util::StreamExt::split(socket);
-    let (ended_tx, mut ended) = tokio::sync::oneshot::channel::<Option<(u32, String)>>();
-    let control = sub.control.clone();
-    let app_r = app.clone();
-    let reader = tokio::spawn(async move {
-        let limiter = RateLimiter::direct(Quota::per_second(per_s).allow_burst(burst));
-        let verdict = loop {
-            let m = match futures_util::StreamExt::next(&mut stream).await {
-                None => break None,
-                Some(Err(e)) => break Some(read_error(&e)),
-                Some(Ok(m)) => m,
-            };
-            if matches!(m, Message::Close(_)) {
-                break None;
-            }
-            if limiter.check().is_err() {
-                app_r.metrics.count_close("rate_limited");
-                break Some((
-                    close_code::POLICY,
-                    "too many messages per second".to_owned(),
-                ));
-            }
-            match client_message(&m) {
-                Ok(Some(pb::ClientMessage {
-                    message: Some(pb::client_message::Message::Resync(_)),
-                })) => control
-                    .resync
-                    .store(true, std::sync::atomic::Ordering::Relaxed),
-                Ok(Some(_)) => {
-                    break Some((
-                        close_code::PROTOCOL,
-                        "already subscribed; only `resync` may follow".to_owned(),
-                    ));
-                }
-                Ok(None) => {}
-                Err(e) => break Some(e),
-            }
-        };
-        let _ = ended_tx.send(verdict);
-    });
-    let close_frame = |code: u32, reason: &str| {
-        let mut reason = reason.to_owned();
-        while reason.len() > 120 {
-            reason.pop();
-        }
-        Message::Close(Some(CloseFrame {
-            code: code as u16,
-            reason: reason.into(),
-        }))
-    };
-    loop {
-        tokio::select! {
-            batch = sub.rx.recv() => {
-                let Some(batch) = batch else { break };
-                let send = async {
-                    for m in &batch {
-                        let b = m.encode_to_vec();
-                        bytes.inc_by(b.len() as u64);
-                        sink.feed(Message::Binary(b.into())).await?;
-                    }
-                    sink.flush().await
-                };
-                match tokio::time::timeout(write_timeout, send).await {
-                    Ok(Ok(())) => {}
-                    Ok(Err(_)) => {
-                        reader.abort();
-                        return;
-                    }
-                    Err(_) => {
-                        app.metrics.count_close("write_timeout");
-                        reader.abort();
-                        return;
-                    }
-                }
-            }
-            verdict = &mut ended => {
-                if let Ok(Some((code, reason))) = verdict {
-                    let _ = sink.send(close_frame(code, &reason)).await;
-                }
-                return;
-            }
-        }
-    }
-    reader.abort();
-    match sub.control.close_reason() {
-        Some(c) => {
-            let m = pb::ServerMessage {
-                message: Some(pb::server_message::Message::Close(c.clone())),
-            };
-            let _ = sink.send(Message::Binary(m.encode_to_vec().into())).await;
-            let _ = sink.send(close_frame(c.code, &c.reason)).await;
-        }
-        None => {
-            let _ = sink
-                .send(close_frame(close_code::INTERNAL, "the stream ended"))
-                .await;
-        }
-    }
-}
-
-type FrameQueryResult =
+/// A frame route's query, or why it does not parse.
+pub(crate) type FrameQueryResult =
     Result<Query<crate::render::FrameQuery>, axum::extract::rejection::QueryRejection>;
 
-async fn frame_png(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(id): Path<String>,
-    q: FrameQueryResult,
-) -> ApiResult {
-    frame(app, h, id, q, pb::ImageFormat::Png).await
-}
-
-async fn frame_jpg(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(id): Path<String>,
-    q: FrameQueryResult,
-) -> ApiResult {
-    frame(app, h, id, q, pb::ImageFormat::Jpeg).await
+/// `GET /v1/scenes/{id}/frame.{png,jpg}`: one server-rendered frame in `format`.
+fn frame_route(format: pb::ImageFormat) -> axum::routing::MethodRouter<AppState> {
+    get(
+        move |State(app): State<AppState>,
+              h: HeaderMap,
+              Path(id): Path<String>,
+              q: FrameQueryResult| frame(app, h, id, q, format),
+    )
 }
 
 async fn frame(
@@ -763,117 +470,4 @@ async fn frame(
         r.image,
     )
         .into_response())
-}
-
-/// A stream of rendered frames (each binary message one `RenderResponse`): rendered at the
-/// asked rate; while the client has not taken the last frame, frames are skipped (counted in
-/// `skipped`), and a client behind for longer than `max_behind_s` is closed with 4001.
-async fn frame_stream(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(id): Path<String>,
-    q: FrameQueryResult,
-    ws: UpgradeResult,
-) -> ApiResult {
-    let (ws, Query(q)) = ws_request(&app, ws, q)?;
-    let p = ws_principal(&app, &h, &id, q.ticket.as_deref())?;
-    let format = match q.format.as_deref() {
-        None | Some("jpeg") | Some("jpg") => pb::ImageFormat::Jpeg,
-        Some("png") => pb::ImageFormat::Png,
-        Some(o) => {
-            return Err(counted(
-                &app,
-                ServiceError::InvalidArgument(format!("format `{o}`: use jpeg or png")),
-            ));
-        }
-    };
-    let fps = q.fps.unwrap_or(10.0);
-    if !(fps.is_finite() && (0.1..=30.0).contains(&fps)) {
-        return Err(counted(
-            &app,
-            ServiceError::InvalidArgument(format!("fps {fps}: 0.1..=30")),
-        ));
-    }
-    let mut req = q.to_request(&id, format).map_err(|e| counted(&app, e))?;
-    req.tick = 0;
-    crate::render::RenderJob::from_request(&req).map_err(|e| counted(&app, e))?;
-    let slot = app.subscriber_slot(&p).map_err(|e| counted(&app, e))?;
-    let ws = ws.write_buffer_size(0).max_write_buffer_size(32 << 20);
-    let app2 = app.clone();
-    Ok(ws.on_upgrade(move |socket| serve_frames(app2, p, req, fps, socket, slot)))
-}
-
-async fn serve_frames(
-    app: Arc<App>,
-    p: Principal,
-    req: pb::RenderRequest,
-    fps: f32,
-    mut socket: WebSocket,
-    _slot: crate::app::SubscriberSlot,
-) {
-    let period = Duration::from_secs_f32(1.0 / fps);
-    let mut ticker = tokio::time::interval(period);
-    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let max_behind = Duration::from_secs_f32(app.config.limits.max_behind_s.max(0.1));
-    let bytes = app.metrics.bytes_of("ws");
-    let mut skipped = 0u64;
-    let mut last_tick = None;
-    loop {
-        tokio::select! {
-            _ = ticker.tick() => {}
-            m = socket.recv() => match m {
-                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
-                Some(Ok(_)) => continue,
-            },
-        }
-        if app.shutting_down.load(std::sync::atomic::Ordering::Relaxed) {
-            return close(
-                &mut socket,
-                close_code::GOING_AWAY,
-                "the server is shutting down",
-            )
-            .await;
-        }
-        let mut r = match app.render_frame(&p, req.clone()).await {
-            Ok(r) => r,
-            Err(ServiceError::Unavailable(m)) if m.contains("already waiting") => {
-                skipped += 1;
-                continue;
-            }
-            Err(e) => {
-                let code = match e {
-                    ServiceError::NotFound(_) => close_code::SCENE_GONE,
-                    ServiceError::Unavailable(_) => close_code::INTERNAL,
-                    _ => close_code::BAD_REQUEST,
-                };
-                return close(&mut socket, code, &e.to_string()).await;
-            }
-        };
-        if last_tick == Some(r.tick) {
-            // A paused scene: the same picture again is not news.
-            continue;
-        }
-        last_tick = Some(r.tick);
-        r.skipped = skipped;
-        let msg = r.encode_to_vec();
-        let n = msg.len() as u64;
-        // The send waits for the socket; frames that fall due meanwhile are skipped.
-        let started = tokio::time::Instant::now();
-        match tokio::time::timeout(max_behind, socket.send(Message::Binary(msg.into()))).await {
-            Ok(Ok(())) => {
-                bytes.inc_by(n);
-            }
-            Ok(Err(_)) => return,
-            Err(_) => {
-                return close(
-                    &mut socket,
-                    close_code::FELL_BEHIND,
-                    "the client stayed behind the frame stream",
-                )
-                .await;
-            }
-        }
-        let waited = started.elapsed();
-        skipped += (waited.as_secs_f32() / period.as_secs_f32()) as u64;
-    }
 }

@@ -2,9 +2,43 @@
 //! WebSocket streaming (axum); tenants and bearer tokens, a SQLite journal that makes every
 //! acknowledged command survive a crash, limits, and Prometheus metrics.
 //!
-//! Data flows one way: the store and asset library feed scenes (`scene.rs`, one thread per
+//! Data flows one way: the store and asset library feed scenes (`scene/`, one thread per
 //! scene running the simulation and the codec), whose frames fan out to subscribers of both
-//! transports (`grpc.rs`, `http.rs`). `app.rs` holds what both transports share.
+//! transports (`grpc.rs`, `http.rs`, `ws.rs`). `app.rs` holds what both transports share.
+//!
+//! # Layout
+//! - `config.rs`: the configuration file, `RIGSTREAM_*` variables and flags; exit 64.
+//! - `store.rs`: SQLite (WAL): tenants, hashed tokens, scenes, scenario revisions, assets,
+//!   the journal with group commit, state snapshots and tick digests.
+//! - `library.rs`: uploads validated and stored by hash, imported once.
+//! - `scene/mod.rs`: one scene as a module by job; its files follow.
+//! - `scene/handle.rs`: the `SceneHandle` the service holds, live `SceneInfo`, subscriptions
+//!   and their `SubControl`, the close codes.
+//! - `scene/ops.rs`: the journaled operations and their journal encoding.
+//! - `scene/sim.rs`: the deterministic part of a scene: world, assets, saved state.
+//! - `scene/execute.rs`: `Sim::execute`, one function per operation (live and in replay).
+//! - `scene/assets.rs`: a scene's assets by `AssetId`: library import, codec chain source,
+//!   saved-state name.
+//! - `scene/actor.rs`: the scene thread: build (snapshot, journal replay), the real-time
+//!   loop, acceptance and journaling of operations.
+//! - `scene/subscriber.rs`: a subscriber's checked options, transport side and per-tick state.
+//! - `scene/membership.rs`: which characters a subscriber streams; the chains they hold.
+//! - `scene/fan_out.rs`: each tick's publication: events, membership, one encode per due
+//!   chain, frames through bounded queues with backpressure and resync.
+//! - `scene/tests.rs`: membership and fan-out on a real store and asset.
+//! - `app.rs`: what both transports share: auth, tenancy, quotas, acknowledgement after
+//!   commit.
+//! - `auth.rs`: tokens, single-use tickets, rate limits.
+//! - `error.rs`: the crate's error and its gRPC, HTTP and WebSocket close-code mappings.
+//! - `grpc.rs`: tonic services, health and reflection.
+//! - `http.rs`: the axum JSON API, health, metrics and frame routes.
+//! - `ws.rs`: the WebSocket pose stream: subscribe, reader task, writer loop, close.
+//! - `metrics.rs`: Prometheus metrics.
+//! - `render.rs`: server-rendered frames on one GPU thread (assets uploaded once by hash,
+//!   a bounded queue, 503 without a GPU).
+//! - `convert.rs`: wire ↔ simulation types.
+//! - `server.rs`: listeners, signals, graceful shutdown.
+//! - `tls.rs`: TLS for both listeners.
 
 pub mod app;
 pub mod auth;
@@ -20,6 +54,7 @@ pub mod scene;
 pub mod server;
 pub mod store;
 pub mod tls;
+pub mod ws;
 
 pub use app::App;
 pub use config::{Config, Limits, ServeArgs};

@@ -57,49 +57,8 @@ impl RenderJob {
                 ))),
             }
         };
-        let camera = match &r.camera {
-            None => None,
-            Some(c) => {
-                let v = |v: &Option<pb::Vec3>, what: &str| {
-                    v.as_ref().map(|v| Vec3::new(v.x, v.y, v.z)).ok_or_else(|| {
-                        ServiceError::InvalidArgument(format!("camera.{what} is missing"))
-                    })
-                };
-                let cam = Camera {
-                    position: v(&c.position, "position")?,
-                    target: v(&c.target, "target")?,
-                    fov_y_deg: if c.fov_y_deg == 0.0 {
-                        45.0
-                    } else {
-                        c.fov_y_deg
-                    },
-                };
-                cam.validate()
-                    .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
-                Some(cam)
-            }
-        };
-        let shading = match pb::Shading::try_from(r.shading) {
-            Ok(pb::Shading::Unspecified | pb::Shading::Lit) => Shading::Lit,
-            Ok(pb::Shading::Toon) => Shading::Toon,
-            Ok(pb::Shading::Flat) => Shading::Flat,
-            Err(_) => {
-                return Err(ServiceError::InvalidArgument(format!(
-                    "shading {} is not a Shading",
-                    r.shading
-                )));
-            }
-        };
-        let skinning = match pb::Skinning::try_from(r.skinning) {
-            Ok(pb::Skinning::Unspecified | pb::Skinning::Linear) => Skinning::Linear,
-            Ok(pb::Skinning::DualQuaternion) => Skinning::DualQuaternion,
-            Err(_) => {
-                return Err(ServiceError::InvalidArgument(format!(
-                    "skinning {} is not a Skinning",
-                    r.skinning
-                )));
-            }
-        };
+        let camera = r.camera.as_ref().map(request_camera).transpose()?;
+        let (shading, skinning) = request_styles(r)?;
         let format = match pb::ImageFormat::try_from(r.format) {
             Ok(pb::ImageFormat::Unspecified) => pb::ImageFormat::Png,
             Ok(f) => f,
@@ -137,6 +96,53 @@ impl RenderJob {
             skipped: 0,
         })
     }
+}
+
+/// A request's camera, checked (fov 0: 45°).
+fn request_camera(c: &pb::Camera) -> Result<Camera> {
+    let v = |v: &Option<pb::Vec3>, what: &str| {
+        v.as_ref()
+            .map(|v| Vec3::new(v.x, v.y, v.z))
+            .ok_or_else(|| ServiceError::InvalidArgument(format!("camera.{what} is missing")))
+    };
+    let cam = Camera {
+        position: v(&c.position, "position")?,
+        target: v(&c.target, "target")?,
+        fov_y_deg: if c.fov_y_deg == 0.0 {
+            45.0
+        } else {
+            c.fov_y_deg
+        },
+    };
+    cam.validate()
+        .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+    Ok(cam)
+}
+
+/// A request's shading and skinning enums (unspecified: lit, linear).
+fn request_styles(r: &pb::RenderRequest) -> Result<(Shading, Skinning)> {
+    let shading = match pb::Shading::try_from(r.shading) {
+        Ok(pb::Shading::Unspecified | pb::Shading::Lit) => Shading::Lit,
+        Ok(pb::Shading::Toon) => Shading::Toon,
+        Ok(pb::Shading::Flat) => Shading::Flat,
+        Err(_) => {
+            return Err(ServiceError::InvalidArgument(format!(
+                "shading {} is not a Shading",
+                r.shading
+            )));
+        }
+    };
+    let skinning = match pb::Skinning::try_from(r.skinning) {
+        Ok(pb::Skinning::Unspecified | pb::Skinning::Linear) => Skinning::Linear,
+        Ok(pb::Skinning::DualQuaternion) => Skinning::DualQuaternion,
+        Err(_) => {
+            return Err(ServiceError::InvalidArgument(format!(
+                "skinning {} is not a Skinning",
+                r.skinning
+            )));
+        }
+    };
+    Ok((shading, skinning))
 }
 
 struct Job {
@@ -245,11 +251,19 @@ fn worker(rx: std::sync::mpsc::Receiver<Job>) {
     }
 }
 
-fn draw(g: &mut Gpus, j: &Job) -> Result<pb::RenderResponse> {
-    let bad = |e: rigstream_render::RenderError| match e {
+/// A renderer error as the service reports it: a bad request names the field, anything
+/// else is internal.
+fn render_error(e: rigstream_render::RenderError) -> ServiceError {
+    match e {
         rigstream_render::RenderError::BadRequest(m) => ServiceError::InvalidArgument(m),
         other => ServiceError::Internal(format!("render: {other}")),
-    };
+    }
+}
+
+/// The job's characters as instances, their assets uploaded on first use (the renderer
+/// starts over when the uploads would pass `MAX_UPLOADED`).
+fn instances(g: &mut Gpus, j: &Job) -> Result<Vec<Instance>> {
+    let bad = render_error;
     if g.uploaded.len() + j.assets.len() > MAX_UPLOADED {
         let gpu = g.renderer.gpu().clone();
         g.renderer = Renderer::new(gpu).map_err(bad)?;
@@ -291,6 +305,12 @@ fn draw(g: &mut Gpus, j: &Job) -> Result<pb::RenderResponse> {
             .map_err(bad)?,
         );
     }
+    Ok(instances)
+}
+
+fn draw(g: &mut Gpus, j: &Job) -> Result<pb::RenderResponse> {
+    let bad = render_error;
+    let instances = instances(g, j)?;
     for id in &j.job.characters {
         if !j.state.characters.iter().any(|c| c.character_id == *id) {
             return Err(ServiceError::NotFound(format!(

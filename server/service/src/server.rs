@@ -1,6 +1,7 @@
 //! Starting and stopping the service: listeners, the gRPC and HTTP servers, signals, and the
 //! graceful shutdown (stop accepting, close streams with a reason, flush the journal).
 
+use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
@@ -41,24 +42,56 @@ async fn bind(what: &str, addr: SocketAddr) -> Result<TcpListener> {
 /// # Errors
 /// [`ServiceError::Config`] for addresses that cannot be bound; store errors.
 pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>)) -> Result<()> {
+    // Bind first, so a taken port fails before the store is opened.
     let http_l = bind("http", config.http).await?;
     let grpc_l = bind("grpc", config.grpc).await?;
     let metrics_l = match config.metrics {
         Some(a) => Some(bind("metrics", a).await?),
         None => None,
     };
+    let local = |l: &TcpListener| {
+        l.local_addr()
+            .map_err(|e| ServiceError::Internal(e.to_string()))
+    };
     let addrs = Addresses {
-        http: http_l
-            .local_addr()
-            .map_err(|e| ServiceError::Internal(e.to_string()))?,
-        grpc: grpc_l
-            .local_addr()
-            .map_err(|e| ServiceError::Internal(e.to_string()))?,
+        http: local(&http_l)?,
+        grpc: local(&grpc_l)?,
         metrics: metrics_l.as_ref().and_then(|l| l.local_addr().ok()),
     };
     let (app, admin) = App::open(config).await?;
     let (stop_tx, stop_rx) = watch::channel(false);
+    let grpc = grpc_server(&app, grpc_l, stop_rx.clone()).await?;
+    let grpc_task = tokio::spawn(grpc);
+    let http_task = http_server(&app, http_l, stop_rx.clone())?;
+    let metrics_task = metrics_l.map(|l| {
+        let s = axum::serve(l, crate::http::metrics_router(app.clone()))
+            .with_graceful_shutdown(wait(stop_rx.clone()));
+        tokio::spawn(async move { s.await })
+    });
+    ready(&addrs, admin.as_deref());
 
+    shutdown_signal().await;
+    tracing::info!("shutting down: closing streams, flushing the journal");
+    app.shutdown().await;
+    let _ = stop_tx.send(true);
+    let _ = tokio::time::timeout(Duration::from_secs(10), async {
+        let _ = grpc_task.await;
+        let _ = http_task.await;
+        if let Some(t) = metrics_task {
+            let _ = t.await;
+        }
+    })
+    .await;
+    Ok(())
+}
+
+/// The gRPC server on `listener` (health, reflection, the three services with their message
+/// limits, TLS when configured), ready to run until `stop`.
+async fn grpc_server(
+    app: &Arc<App>,
+    listener: TcpListener,
+    stop: watch::Receiver<bool>,
+) -> Result<impl Future<Output = std::result::Result<(), tonic::transport::Error>> + use<>> {
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<ControlServiceServer<Grpc>>()
@@ -84,7 +117,7 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
             ))
             .map_err(|e| ServiceError::Config(format!("gRPC TLS: {e}")))?;
     }
-    let grpc = builder
+    Ok(builder
         .add_service(health_service)
         .add_service(reflection)
         .add_service(
@@ -100,42 +133,29 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
                 .max_encoding_message_size(64 << 20),
         )
         .serve_with_incoming_shutdown(
-            tokio_stream::wrappers::TcpListenerStream::new(grpc_l),
-            wait(stop_rx.clone()),
-        );
+            tokio_stream::wrappers::TcpListenerStream::new(listener),
+            wait(stop),
+        ))
+}
+
+/// The HTTP server on `listener` (TLS when configured), running until `stop`.
+fn http_server(
+    app: &Arc<App>,
+    listener: TcpListener,
+    stop: watch::Receiver<bool>,
+) -> Result<tokio::task::JoinHandle<std::io::Result<()>>> {
     let router = crate::http::router(app.clone());
-    let http_task = match &app.config.tls {
+    Ok(match &app.config.tls {
         Some(tls) => {
-            let l = crate::tls::TlsListener::new(http_l, tls)?;
-            let s = axum::serve(l, router).with_graceful_shutdown(wait(stop_rx.clone()));
+            let l = crate::tls::TlsListener::new(listener, tls)?;
+            let s = axum::serve(l, router).with_graceful_shutdown(wait(stop));
             tokio::spawn(async move { s.await })
         }
         None => {
-            let s = axum::serve(http_l, router).with_graceful_shutdown(wait(stop_rx.clone()));
+            let s = axum::serve(listener, router).with_graceful_shutdown(wait(stop));
             tokio::spawn(async move { s.await })
         }
-    };
-    let grpc_task = tokio::spawn(grpc);
-    let metrics_task = metrics_l.map(|l| {
-        let s = axum::serve(l, crate::http::metrics_router(app.clone()))
-            .with_graceful_shutdown(wait(stop_rx.clone()));
-        tokio::spawn(async move { s.await })
-    });
-    ready(&addrs, admin.as_deref());
-
-    shutdown_signal().await;
-    tracing::info!("shutting down: closing streams, flushing the journal");
-    app.shutdown().await;
-    let _ = stop_tx.send(true);
-    let _ = tokio::time::timeout(Duration::from_secs(10), async {
-        let _ = grpc_task.await;
-        let _ = http_task.await;
-        if let Some(t) = metrics_task {
-            let _ = t.await;
-        }
     })
-    .await;
-    Ok(())
 }
 
 async fn wait(mut rx: watch::Receiver<bool>) {
@@ -197,49 +217,7 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
     let data_dir = config.data_dir.clone();
     let tls = config.tls.is_some();
     let r = runtime.block_on(serve(config, move |a, admin| {
-        use std::io::Write;
-        let line = serde_json::json!({
-            "event": "listening",
-            "http": a.http.to_string(),
-            "grpc": a.grpc.to_string(),
-            "metrics": a.metrics.map(|m| m.to_string()),
-            "admin_token": admin,
-        });
-        let mut out = std::io::stdout().lock();
-        let _ = writeln!(out, "{line}");
-        let scheme = if tls { "https" } else { "http" };
-        let _ = writeln!(
-            out,
-            "rigstream: HTTP + WebSocket  {scheme}://{}/  (JSON API under /v1/)",
-            a.http
-        );
-        let _ = writeln!(
-            out,
-            "rigstream: gRPC              {}  (reflection and health on)",
-            a.grpc
-        );
-        let _ = writeln!(
-            out,
-            "rigstream: metrics           {scheme}://{}/metrics",
-            a.metrics.unwrap_or(a.http)
-        );
-        match admin {
-            Some(t) => {
-                let _ = writeln!(
-                    out,
-                    "rigstream: first start: admin token (shown once, also in {}): {t}",
-                    data_dir.join("admin-token").display()
-                );
-            }
-            None => {
-                let _ = writeln!(
-                    out,
-                    "rigstream: admin token of the first start: {}",
-                    data_dir.join("admin-token").display()
-                );
-            }
-        }
-        let _ = out.flush();
+        print_listening(a, admin, tls, &data_dir);
     }));
     match r {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -252,6 +230,53 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
             std::process::ExitCode::from(70)
         }
     }
+}
+
+/// Where the service listens: one JSON line on stdout, then a human summary.
+fn print_listening(a: &Addresses, admin: Option<&str>, tls: bool, data_dir: &std::path::Path) {
+    use std::io::Write;
+    let line = serde_json::json!({
+        "event": "listening",
+        "http": a.http.to_string(),
+        "grpc": a.grpc.to_string(),
+        "metrics": a.metrics.map(|m| m.to_string()),
+        "admin_token": admin,
+    });
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{line}");
+    let scheme = if tls { "https" } else { "http" };
+    let _ = writeln!(
+        out,
+        "rigstream: HTTP + WebSocket  {scheme}://{}/  (JSON API under /v1/)",
+        a.http
+    );
+    let _ = writeln!(
+        out,
+        "rigstream: gRPC              {}  (reflection and health on)",
+        a.grpc
+    );
+    let _ = writeln!(
+        out,
+        "rigstream: metrics           {scheme}://{}/metrics",
+        a.metrics.unwrap_or(a.http)
+    );
+    match admin {
+        Some(t) => {
+            let _ = writeln!(
+                out,
+                "rigstream: first start: admin token (shown once, also in {}): {t}",
+                data_dir.join("admin-token").display()
+            );
+        }
+        None => {
+            let _ = writeln!(
+                out,
+                "rigstream: admin token of the first start: {}",
+                data_dir.join("admin-token").display()
+            );
+        }
+    }
+    let _ = out.flush();
 }
 
 /// Keeps `Arc<App>` nameable for tests that embed the service.

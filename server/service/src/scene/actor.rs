@@ -1,0 +1,456 @@
+//! The scene thread: [`start`] builds the scene (state snapshot, then journal replay) and
+//! runs [`Actor::run`], which ticks on a real-time fixed period and handles messages from
+//! the scene's [`SceneHandle`] between ticks.
+
+use std::collections::HashMap;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+use rigstream_proto::v1 as pb;
+use tokio::sync::oneshot;
+
+use super::handle::{Accepted, Msg, SceneHandle, SceneInfo, SubControl, Subscription};
+use super::membership::{self, ChainTable};
+use super::ops::Op;
+use super::sim::Sim;
+use super::subscriber::{Sub, SubOptions, SubState};
+use crate::config::Limits;
+use crate::error::{Result, ServiceError};
+use crate::library::AssetLibrary;
+use crate::metrics::Metrics;
+use crate::store::{JournalRow, Snapshot, Store};
+
+/// Everything a scene thread starts from.
+pub struct SceneSpec {
+    /// Id.
+    pub id: String,
+    /// Owner.
+    pub tenant_id: String,
+    /// Name.
+    pub name: String,
+    /// First scenario revision.
+    pub scenario: String,
+    /// Tick rate (overrides the scenario's when not 0).
+    pub tick_rate_hz: u32,
+}
+
+/// The scene thread's state.
+pub(super) struct Actor {
+    pub id: String,
+    pub sim: Sim,
+    pub store: Arc<Store>,
+    pub metrics: Arc<Metrics>,
+    pub info: Arc<SceneInfo>,
+    /// The last journal sequence number.
+    pub seq: u64,
+    /// Responses by idempotency key.
+    pub idem: HashMap<String, Vec<u8>>,
+    pub subs: Vec<Sub>,
+    pub chains: ChainTable,
+    pub pending_state: Vec<(u64, oneshot::Sender<Result<pb::SceneState>>)>,
+    pub limits: Limits,
+}
+
+/// Builds a scene (replaying its journal) and starts its thread. Blocking: call it off the
+/// async threads.
+///
+/// # Errors
+/// [`ServiceError::InvalidArgument`] for a scenario that does not load.
+pub fn start(
+    spec: SceneSpec,
+    journal: Vec<JournalRow>,
+    store: Arc<Store>,
+    library: Arc<AssetLibrary>,
+    metrics: Arc<Metrics>,
+    limits: Limits,
+) -> Result<Arc<SceneHandle>> {
+    let actor = Actor::build(&spec, &journal, store, library, metrics, limits)?;
+    let (tx, rx) = mpsc::channel();
+    let handle = Arc::new(SceneHandle {
+        id: spec.id.clone(),
+        tenant_id: spec.tenant_id.clone(),
+        name: spec.name.clone(),
+        info: actor.info.clone(),
+        tx: Mutex::new(tx),
+    });
+    actor.publish_info();
+    actor.metrics.scenes.inc();
+    std::thread::Builder::new()
+        .name(format!("scene-{}", spec.id))
+        .spawn(move || actor.run(rx))
+        .map_err(|e| ServiceError::Internal(format!("scene thread: {e}")))?;
+    Ok(handle)
+}
+
+impl Actor {
+    /// The scene as its store left it: the latest usable state snapshot (or the first
+    /// scenario revision), the journal rows after it replayed, and the replay checked
+    /// against the latest tick digest.
+    pub(super) fn build(
+        spec: &SceneSpec,
+        journal: &[JournalRow],
+        store: Arc<Store>,
+        library: Arc<AssetLibrary>,
+        metrics: Arc<Metrics>,
+        limits: Limits,
+    ) -> Result<Actor> {
+        let (mut sim, from_seq) = restore_or_load(spec, &store, library, &metrics, &limits)?;
+        let (seq, idem) = replay_journal(&spec.id, &mut sim, journal, from_seq)?;
+        check_replay(&spec.id, &mut sim, &store, &metrics, seq)?;
+        Ok(Actor {
+            id: spec.id.clone(),
+            sim,
+            store,
+            metrics,
+            info: Arc::new(SceneInfo::default()),
+            seq,
+            idem,
+            subs: Vec::new(),
+            chains: ChainTable::default(),
+            pending_state: Vec::new(),
+            limits,
+        })
+    }
+
+    /// Publishes the live numbers the handle reads.
+    pub(super) fn publish_info(&self) {
+        let w = &self.sim.runner.scenario.world;
+        self.info.tick.store(w.tick(), Ordering::Relaxed);
+        self.info.paused.store(self.sim.paused, Ordering::Relaxed);
+        self.info.tick_rate_hz.store(w.tick_hz(), Ordering::Relaxed);
+        let n = w.characters().len() as u32;
+        let old = self.info.characters.swap(n, Ordering::Relaxed);
+        self.metrics
+            .characters
+            .inc_by(i64::from(n) - i64::from(old));
+    }
+
+    fn save_state(&self) {
+        match self.sim.save() {
+            Ok(bytes) => self
+                .store
+                .state_snapshot(&self.id, self.seq, self.sim.tick(), bytes),
+            Err(e) => tracing::error!(scene = %self.id, "{e}"),
+        }
+    }
+
+    fn snapshot(&self) {
+        self.store.snapshot(Snapshot {
+            scene_id: self.id.clone(),
+            seq: self.seq,
+            tick: self.sim.tick(),
+            digest: self.sim.runner.digest_hex(),
+        });
+    }
+
+    /// The thread's loop: a message or the next tick, whichever comes first.
+    fn run(mut self, rx: mpsc::Receiver<Msg>) {
+        let mut next = Instant::now();
+        loop {
+            let period =
+                Duration::from_secs_f64(1.0 / f64::from(self.sim.runner.scenario.world.tick_hz()));
+            let wait = if self.sim.paused {
+                Duration::from_millis(50)
+            } else {
+                next.saturating_duration_since(Instant::now())
+            };
+            match rx.recv_timeout(wait) {
+                Ok(Msg::Shutdown(close, reply)) => {
+                    self.stop(&close);
+                    let _ = reply.send(());
+                    return;
+                }
+                Ok(m) => {
+                    let was_paused = self.sim.paused;
+                    self.handle(m);
+                    if was_paused && !self.sim.paused {
+                        next = Instant::now();
+                    }
+                    continue;
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => return,
+            }
+            if self.sim.paused {
+                if self.subs.iter().any(|s| s.state.behind_since.is_some()) {
+                    let now = self.sim.tick();
+                    self.fan_out(now, true);
+                }
+                continue;
+            }
+            if Instant::now() < next {
+                continue;
+            }
+            self.tick_live();
+            next += period;
+            let late = Instant::now().saturating_duration_since(next);
+            if late > period {
+                self.metrics.tick_overruns.inc();
+                next = Instant::now();
+            }
+        }
+    }
+
+    /// Closes every subscriber with `close`, writes the final snapshots.
+    fn stop(&mut self, close: &pb::Close) {
+        self.close_all(close);
+        self.snapshot();
+        self.save_state();
+        self.metrics.scenes.dec();
+        self.metrics
+            .characters
+            .dec_by(i64::from(self.info.characters.load(Ordering::Relaxed)));
+    }
+
+    /// One tick of the world and its publication, timed.
+    pub(super) fn tick_live(&mut self) {
+        let t0 = Instant::now();
+        self.sim.step();
+        self.after_tick();
+        self.metrics
+            .tick_seconds
+            .observe(t0.elapsed().as_secs_f64());
+    }
+
+    /// What follows a tick: publication, snapshots, live numbers, waiting state requests.
+    pub(super) fn after_tick(&mut self) {
+        let tick = self.sim.tick();
+        self.publish(tick);
+        if tick.is_multiple_of(self.limits.snapshot_every_ticks) {
+            self.snapshot();
+        }
+        if tick.is_multiple_of(self.limits.state_snapshot_every_ticks) {
+            self.save_state();
+        }
+        self.publish_info();
+        let mut i = 0;
+        while i < self.pending_state.len() {
+            if self.pending_state[i].0 <= tick {
+                let (_, reply) = self.pending_state.swap_remove(i);
+                let _ = reply.send(Ok(self.sim.state(&self.id)));
+            } else {
+                i += 1;
+            }
+        }
+    }
+
+    fn handle(&mut self, m: Msg) {
+        match m {
+            Msg::Op(op, reply) => {
+                let r = self.accept(op);
+                let _ = reply.send(r);
+            }
+            Msg::State(tick, reply) => self.state_at(tick, reply),
+            Msg::Subscribe(req, transport, reply) => {
+                let r = self.add_subscriber(&req, &transport);
+                let joined = r.is_ok();
+                let _ = reply.send(r);
+                if joined && self.sim.paused {
+                    self.join_paused();
+                }
+            }
+            Msg::Shutdown(..) => {}
+        }
+    }
+
+    /// Answers a state request now, refuses it, or keeps it until its tick.
+    fn state_at(&mut self, tick: u64, reply: oneshot::Sender<Result<pb::SceneState>>) {
+        let now = self.sim.tick();
+        if tick == 0 || tick == now {
+            let _ = reply.send(Ok(self.sim.state(&self.id)));
+        } else if tick < now {
+            let _ = reply.send(Err(ServiceError::FailedPrecondition(format!(
+                "tick {tick} is past (the scene is at {now}); only the current state is kept: seek to it"
+            ))));
+        } else if self.sim.paused {
+            let _ = reply.send(Err(ServiceError::FailedPrecondition(format!(
+                "the scene is paused at tick {now}; step it to reach {tick}"
+            ))));
+        } else {
+            self.pending_state.retain(|(_, r)| !r.is_closed());
+            self.pending_state.push((tick, reply));
+        }
+    }
+
+    /// Applies an operation and journals it (an idempotency key seen before answers as it
+    /// did then, unapplied).
+    fn accept(&mut self, op: Op) -> Result<Accepted> {
+        let key = op.idempotency_key().to_owned();
+        if !key.is_empty() {
+            if key.len() > 128 {
+                return Err(ServiceError::InvalidArgument(
+                    "idempotency_key is at most 128 bytes".into(),
+                ));
+            }
+            if let Some(r) = self.idem.get(&key) {
+                return Ok(Accepted {
+                    response: r.clone(),
+                    commit: None,
+                });
+            }
+        }
+        let after = self.sim.tick();
+        let epoch = self.sim.epoch;
+        let outcome = self.sim.execute(&op)?;
+        if let Op::Scenario(req) = &op
+            && let Err(e) = self.store.add_scenario_revision(&self.id, &req.scenario)
+        {
+            tracing::error!("scenario revision not stored: {e}");
+        }
+        self.seq += 1;
+        let response = outcome.response_bytes(self.seq);
+        let commit = self.store.append_journal(JournalRow {
+            scene_id: self.id.clone(),
+            seq: self.seq,
+            after_tick: after,
+            kind: op.kind().to_owned(),
+            body: op.encode(),
+            idempotency_key: (!key.is_empty()).then(|| key.clone()),
+            response: response.clone(),
+        })?;
+        if !key.is_empty() {
+            self.idem.insert(key, response.clone());
+        }
+        for _ in 0..outcome.advance {
+            self.tick_live();
+        }
+        if self.sim.epoch != epoch {
+            self.chains.clear();
+            self.after_tick();
+        }
+        if matches!(op, Op::Control(_)) {
+            self.snapshot();
+        }
+        self.publish_info();
+        Ok(Accepted {
+            response,
+            commit: Some(commit),
+        })
+    }
+
+    /// Adds a subscriber; its members join on its first due tick.
+    pub(super) fn add_subscriber(
+        &mut self,
+        req: &pb::SubscribeRequest,
+        transport: &str,
+    ) -> Result<Subscription> {
+        let options = SubOptions::from_request(req)?;
+        let (tx, rx) = tokio::sync::mpsc::channel(self.limits.subscriber_queue);
+        let control = Arc::new(SubControl::default());
+        let gauge = self.metrics.subscribers_of(transport);
+        gauge.inc();
+        let ack = pb::SubscribeAck {
+            scene_id: self.id.clone(),
+            tick_rate_hz: self.sim.runner.scenario.world.tick_hz(),
+            rate_divisor: options.rate,
+            profile: options.wire_profile() as i32,
+        };
+        self.subs.push(Sub {
+            options,
+            tx,
+            control: control.clone(),
+            gauge,
+            state: SubState {
+                epoch: self.sim.epoch,
+                ..SubState::default()
+            },
+        });
+        Ok(Subscription { ack, rx, control })
+    }
+
+    fn close_all(&mut self, close: &pb::Close) {
+        for s in self.subs.drain(..) {
+            s.control.set_close(close.code, &close.reason);
+            membership::release_all(s, &mut self.chains);
+        }
+        self.chains.clear();
+    }
+}
+
+/// The scene's simulation from its latest usable state snapshot, or from its first scenario
+/// revision; with the journal sequence number the snapshot covers (0: none).
+fn restore_or_load(
+    spec: &SceneSpec,
+    store: &Store,
+    library: Arc<AssetLibrary>,
+    metrics: &Metrics,
+    limits: &Limits,
+) -> Result<(Sim, u64)> {
+    let saved = store.last_state_snapshot(&spec.id)?;
+    let restored = saved.and_then(|(seq, tick, bytes)| {
+        match Sim::restore(library.clone(), &spec.tenant_id, &bytes, limits.clone()) {
+            Ok(sim) => Some((sim, seq)),
+            Err(e) => {
+                tracing::error!(scene = %spec.id, tick, "state snapshot not usable, replaying from the start: {e}");
+                None
+            }
+        }
+    });
+    if let Some(restored) = restored {
+        metrics.state_restores.inc();
+        return Ok(restored);
+    }
+    let mut sim = Sim::new(library, &spec.tenant_id, &spec.scenario, limits.clone())?;
+    if spec.tick_rate_hz != 0 {
+        sim.runner
+            .scenario
+            .world
+            .set_tick_hz(spec.tick_rate_hz)
+            .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+    }
+    Ok((sim, 0))
+}
+
+/// Replays the journal rows after `from_seq` (every row's response is remembered by its
+/// idempotency key); returns the last sequence number and those responses.
+fn replay_journal(
+    scene: &str,
+    sim: &mut Sim,
+    journal: &[JournalRow],
+    from_seq: u64,
+) -> Result<(u64, HashMap<String, Vec<u8>>)> {
+    let mut idem = HashMap::new();
+    let mut seq = 0;
+    for row in journal {
+        if let Some(k) = &row.idempotency_key {
+            idem.insert(k.clone(), row.response.clone());
+        }
+        seq = row.seq;
+        if row.seq <= from_seq {
+            continue;
+        }
+        sim.advance_to(row.after_tick);
+        let op = Op::decode(&row.kind, &row.body)?;
+        match sim.execute(&op) {
+            Ok(o) => {
+                for _ in 0..o.advance {
+                    sim.step();
+                }
+            }
+            Err(e) => {
+                tracing::error!(scene = %scene, seq = row.seq, "journal row refused on replay: {e}")
+            }
+        }
+    }
+    Ok((seq, idem))
+}
+
+/// Runs to the latest tick digest the store holds and compares (a mismatch is counted and
+/// logged: the replay computed other ticks than the live scene did).
+fn check_replay(
+    scene: &str,
+    sim: &mut Sim,
+    store: &Store,
+    metrics: &Metrics,
+    seq: u64,
+) -> Result<()> {
+    if let Some(snap) = store.last_snapshot(scene, seq)? {
+        sim.advance_to(snap.tick);
+        if sim.tick() == snap.tick && sim.runner.digest_hex() != snap.digest {
+            metrics.replay_mismatches.inc();
+            tracing::error!(scene = %scene, tick = snap.tick, "replay digest differs from the snapshot");
+        }
+    }
+    Ok(())
+}

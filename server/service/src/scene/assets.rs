@@ -1,0 +1,191 @@
+//! The assets a scene's characters play, each known by an [`AssetId`]: what characters of one
+//! kind need on the wire (their library import and [`ChainSource`]) and what a saved state
+//! calls them.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use rigstream_codec::{ChainSource, Channels, channels_from_clip};
+use rigstream_scenario::{Runner, Scenario};
+use rigstream_sim::{CharacterAsset, IkChain};
+
+use crate::error::{Result, ServiceError};
+use crate::library::{AssetLibrary, Imported};
+
+/// A scene's name for one of its character assets, given when the asset is registered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub(super) struct AssetId(u32);
+
+/// What characters of one kind need on the wire.
+#[derive(Debug)]
+pub(super) struct AssetEntry {
+    /// The library's import (hash, wire skeleton description).
+    pub imported: Arc<Imported>,
+    /// What the codec's chains are built from.
+    pub source: ChainSource,
+}
+
+/// One registered asset.
+#[derive(Debug)]
+struct Record {
+    /// The wire side, when the asset came from the library.
+    entry: Option<Arc<AssetEntry>>,
+    /// What a saved state calls it: `scenario:<name>` or `hash:<sha256>`.
+    save_key: String,
+}
+
+/// Every asset of a scene by [`AssetId`], and by upload hash.
+///
+/// Characters hold their asset as an `Arc<CharacterAsset>` and the simulation gives assets
+/// no id of their own, so [`AssetTable::id_of`] finds a character's id by the `Arc`'s
+/// address, in this one index. The table holds a clone of every `Arc` it registered, so no
+/// registered address is freed and reused while the table lives.
+#[derive(Debug, Default)]
+pub(super) struct AssetTable {
+    records: HashMap<AssetId, Record>,
+    by_address: HashMap<usize, AssetId>,
+    held: Vec<Arc<CharacterAsset>>,
+    by_hash: HashMap<String, AssetId>,
+}
+
+/// The identity [`AssetTable`] looks characters' assets up by.
+fn address(asset: &Arc<CharacterAsset>) -> usize {
+    Arc::as_ptr(asset) as usize
+}
+
+impl AssetTable {
+    /// Registers `asset` (again: the same id) and returns its id.
+    fn register(
+        &mut self,
+        asset: &Arc<CharacterAsset>,
+        entry: Option<Arc<AssetEntry>>,
+        save_key: String,
+    ) -> AssetId {
+        if let Some(&id) = self.by_address.get(&address(asset)) {
+            return id;
+        }
+        let id = AssetId(self.held.len() as u32);
+        self.by_address.insert(address(asset), id);
+        self.held.push(asset.clone());
+        self.records.insert(id, Record { entry, save_key });
+        id
+    }
+
+    /// The id of a character's asset.
+    pub fn id_of(&self, asset: &Arc<CharacterAsset>) -> Option<AssetId> {
+        self.by_address.get(&address(asset)).copied()
+    }
+
+    /// The wire side of a character's asset (none for an asset not from the library).
+    pub fn entry(&self, asset: &Arc<CharacterAsset>) -> Option<&Arc<AssetEntry>> {
+        self.id_of(asset)
+            .and_then(|id| self.records.get(&id))
+            .and_then(|r| r.entry.as_ref())
+    }
+
+    /// What a saved state calls a character's asset (empty: unknown).
+    pub fn save_key(&self, asset: &Arc<CharacterAsset>) -> String {
+        self.id_of(asset)
+            .and_then(|id| self.records.get(&id))
+            .map(|r| r.save_key.clone())
+            .unwrap_or_default()
+    }
+
+    /// The asset uploaded with `hash`, if the scene uses it.
+    pub fn by_hash(&self, hash: &str) -> Option<&Arc<CharacterAsset>> {
+        self.by_hash.get(hash).map(|id| &self.held[id.0 as usize])
+    }
+
+    /// Every asset uploaded by hash, with its hash.
+    pub fn hashed(&self) -> impl Iterator<Item = (&str, &Arc<CharacterAsset>)> {
+        self.by_hash
+            .iter()
+            .map(|(h, id)| (h.as_str(), &self.held[id.0 as usize]))
+    }
+
+    /// Registers an asset the scene imported from the library by hash (a spawn).
+    pub fn add_uploaded(
+        &mut self,
+        hash: &str,
+        asset: &Arc<CharacterAsset>,
+        imported: Arc<Imported>,
+    ) {
+        let entry = Arc::new(AssetEntry {
+            imported,
+            source: chain_source(asset),
+        });
+        let id = self.register(asset, Some(entry), format!("hash:{hash}"));
+        self.by_hash.insert(hash.to_owned(), id);
+    }
+}
+
+/// The codec's view of an asset: the channels its clips and IK chains animate.
+fn chain_source(a: &CharacterAsset) -> ChainSource {
+    let n = a.skeleton.joint_count();
+    let mut channels = vec![Channels::NONE; n];
+    for clip in &a.clips {
+        for (c, k) in channels
+            .iter_mut()
+            .zip(channels_from_clip(&a.skeleton, clip))
+        {
+            c.rotation |= k.rotation;
+            c.translation |= k.translation;
+            c.scale |= k.scale;
+        }
+    }
+    for chain in &a.ik {
+        let joints: Vec<u16> = match chain {
+            IkChain::TwoBone { root, mid, .. } => vec![*root, *mid],
+            IkChain::LookAt { joint, .. } => vec![*joint],
+        };
+        for j in joints {
+            channels[j as usize].rotation = true;
+        }
+    }
+    ChainSource {
+        parents: a.skeleton.parents().to_vec(),
+        rest: a.skeleton.rest_pose().to_vec(),
+        channels,
+        world: Channels::ALL,
+        morph_defaults: a.skeleton.default_morph_weights(),
+        physics: false,
+    }
+}
+
+/// The file name errors in a scene's scenario are reported against.
+const SCENE_PATH: &str = "scene.toml";
+
+/// Loads a scenario whose asset files resolve in the tenant's library, and registers its
+/// assets (`scenario:<name>`; those from the library also by hash).
+pub(super) fn load_scenario(
+    library: &AssetLibrary,
+    tenant: &str,
+    text: &str,
+) -> Result<(Runner, AssetTable)> {
+    let resolved = std::cell::RefCell::new(HashMap::<String, Arc<Imported>>::new());
+    let resolve = |file: &str, _unit_scale: f32| {
+        let imported = library.resolve(tenant, file)?;
+        let asset = (*imported.asset).clone();
+        resolved.borrow_mut().insert(file.to_owned(), imported);
+        Ok(asset)
+    };
+    let scenario = Scenario::from_str_with(text, Path::new(SCENE_PATH), 0, &resolve)
+        .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
+    let resolved = resolved.into_inner();
+    let mut table = AssetTable::default();
+    for (name, ca) in &scenario.assets {
+        let imported = scenario.asset_files.get(name).and_then(|f| resolved.get(f));
+        let entry = imported.map(|imported| {
+            Arc::new(AssetEntry {
+                imported: imported.clone(),
+                source: chain_source(ca),
+            })
+        });
+        let id = table.register(ca, entry, format!("scenario:{name}"));
+        if let Some(imported) = imported {
+            table.by_hash.entry(imported.row.hash.clone()).or_insert(id);
+        }
+    }
+    Ok((Runner::new(scenario), table))
+}

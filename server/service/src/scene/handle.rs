@@ -1,0 +1,208 @@
+//! What the rest of the service holds of a scene: the [`SceneHandle`] that sends its thread
+//! messages, the live [`SceneInfo`], and a subscription's queue and [`SubControl`]; the close
+//! codes a stream ends with.
+
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::Duration;
+
+use rigstream_proto::v1 as pb;
+use tokio::sync::oneshot;
+
+use super::ops::Op;
+use crate::error::{Result, ServiceError};
+
+/// WebSocket close codes (also the `Close.code` of gRPC streams).
+/// [`ServiceError::close_code`] maps a refused request to one of them.
+pub mod close_code {
+    /// The server is shutting down.
+    pub const GOING_AWAY: u32 = 1001;
+    /// A client message broke the protocol (not protobuf, not `subscribe` first).
+    pub const PROTOCOL: u32 = 1002;
+    /// Rate limit or policy (e.g. Origin) violation.
+    pub const POLICY: u32 = 1008;
+    /// A client message over the size limit.
+    pub const TOO_BIG: u32 = 1009;
+    /// A server error.
+    pub const INTERNAL: u32 = 1011;
+    /// The subscriber stayed behind too long.
+    pub const FELL_BEHIND: u32 = 4001;
+    /// Not authorised for the scene.
+    pub const UNAUTHORIZED: u32 = 4003;
+    /// The scene does not exist or was deleted.
+    pub const SCENE_GONE: u32 = 4004;
+    /// The subscribe request is invalid.
+    pub const BAD_REQUEST: u32 = 4400;
+    /// A quota is used up.
+    pub const QUOTA: u32 = 4429;
+}
+
+/// What an accepted operation answers: the response (an encoded `Ack` or
+/// `SpawnCharacterResponse`) and, unless it repeats an idempotency key, its journal commit.
+#[derive(Debug)]
+pub struct Accepted {
+    /// Encoded response.
+    pub response: Vec<u8>,
+    /// Resolves when the journal row is committed.
+    pub commit: Option<oneshot::Receiver<Result<()>>>,
+}
+
+/// Live numbers of a scene, readable without asking its thread.
+#[derive(Debug, Default)]
+pub struct SceneInfo {
+    /// Current tick.
+    pub tick: AtomicU64,
+    /// Paused.
+    pub paused: AtomicBool,
+    /// Tick rate.
+    pub tick_rate_hz: AtomicU32,
+    /// Characters.
+    pub characters: AtomicU32,
+}
+
+/// Shared between a subscription's transport and its scene.
+#[derive(Debug, Default)]
+pub struct SubControl {
+    /// The client asked for keyframes.
+    pub resync: AtomicBool,
+    /// Why the server ended the subscription (read once the queue ends).
+    pub close: Mutex<Option<pb::Close>>,
+}
+
+impl SubControl {
+    /// The close reason, if the server closed the subscription.
+    pub fn close_reason(&self) -> Option<pb::Close> {
+        self.close
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
+    }
+
+    /// Records why the server ends the subscription (the transport sends it on).
+    pub(super) fn set_close(&self, code: u32, reason: &str) {
+        *self
+            .close
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(pb::Close {
+            code,
+            reason: reason.to_owned(),
+        });
+    }
+}
+
+/// A tick's messages for one subscriber (characters added, then the frame).
+pub type Batch = Vec<pb::ServerMessage>;
+
+/// An open subscription.
+#[derive(Debug)]
+pub struct Subscription {
+    /// The acknowledgement to send first.
+    pub ack: pb::SubscribeAck,
+    /// The subscriber's bounded queue.
+    pub rx: tokio::sync::mpsc::Receiver<Batch>,
+    /// Resync requests and the close reason.
+    pub control: Arc<SubControl>,
+}
+
+/// What the scene thread is asked to do.
+pub(super) enum Msg {
+    /// Apply an operation.
+    Op(Op, oneshot::Sender<Result<Accepted>>),
+    /// The state at a tick (0: now).
+    State(u64, oneshot::Sender<Result<pb::SceneState>>),
+    /// Open a subscription (the transport's name labels its metrics).
+    Subscribe(
+        Box<pb::SubscribeRequest>,
+        String,
+        oneshot::Sender<Result<Subscription>>,
+    ),
+    /// Close every subscriber, write a final snapshot, stop.
+    Shutdown(pb::Close, oneshot::Sender<()>),
+}
+
+/// A running scene, as the service holds it.
+#[derive(Debug)]
+pub struct SceneHandle {
+    /// Id.
+    pub id: String,
+    /// Owner.
+    pub tenant_id: String,
+    /// Name.
+    pub name: String,
+    /// Live numbers.
+    pub info: Arc<SceneInfo>,
+    pub(super) tx: Mutex<mpsc::Sender<Msg>>,
+}
+
+impl SceneHandle {
+    fn send(&self, m: Msg) -> Result<()> {
+        self.tx
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .send(m)
+            .map_err(|_| ServiceError::NotFound(format!("scene {} has stopped", self.id)))
+    }
+
+    async fn ask<T>(&self, make: impl FnOnce(oneshot::Sender<Result<T>>) -> Msg) -> Result<T> {
+        let (tx, rx) = oneshot::channel();
+        self.send(make(tx))?;
+        rx.await
+            .map_err(|_| ServiceError::NotFound(format!("scene {} has stopped", self.id)))?
+    }
+
+    /// Applies an operation; the answer comes once it is applied (commit pending).
+    ///
+    /// # Errors
+    /// What the scene refuses.
+    pub async fn op(&self, op: Op) -> Result<Accepted> {
+        self.ask(|tx| Msg::Op(op, tx)).await
+    }
+
+    /// The state at `tick` (0: now).
+    ///
+    /// # Errors
+    /// [`ServiceError::FailedPrecondition`] for a past tick or a paused scene short of it.
+    pub async fn state(&self, tick: u64) -> Result<pb::SceneState> {
+        match tokio::time::timeout(Duration::from_secs(5), self.ask(|tx| Msg::State(tick, tx)))
+            .await
+        {
+            Ok(r) => r,
+            Err(_) => Err(ServiceError::Unavailable(format!(
+                "tick {tick} was not reached within 5 s"
+            ))),
+        }
+    }
+
+    /// Opens a subscription (`transport` labels its metrics).
+    ///
+    /// # Errors
+    /// [`ServiceError::InvalidArgument`] for a bad request.
+    pub async fn subscribe(
+        &self,
+        req: pb::SubscribeRequest,
+        transport: &str,
+    ) -> Result<Subscription> {
+        let t = transport.to_owned();
+        self.ask(|tx| Msg::Subscribe(Box::new(req), t, tx)).await
+    }
+
+    /// Stops the scene: subscribers get `close`, a final snapshot is written.
+    pub async fn shutdown(&self, close: pb::Close) {
+        let (tx, rx) = oneshot::channel();
+        if self.send(Msg::Shutdown(close, tx)).is_ok() {
+            let _ = rx.await;
+        }
+    }
+
+    /// The wire description.
+    pub fn to_proto(&self) -> pb::Scene {
+        pb::Scene {
+            id: self.id.clone(),
+            name: self.name.clone(),
+            tick_rate_hz: self.info.tick_rate_hz.load(Ordering::Relaxed),
+            tick: self.info.tick.load(Ordering::Relaxed),
+            paused: self.info.paused.load(Ordering::Relaxed),
+            character_count: self.info.characters.load(Ordering::Relaxed),
+        }
+    }
+}

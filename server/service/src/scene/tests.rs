@@ -1,0 +1,258 @@
+//! Membership and fan-out on a real scene: a SQLite store in a temporary directory, the
+//! bundled Fox uploaded to its library, and the actor driven tick by tick on the test's
+//! thread (no scene thread, no sockets).
+
+use std::sync::Arc;
+
+use rigstream_codec::{Decoder, Layout};
+use rigstream_proto::v1 as pb;
+
+use super::actor::{Actor, SceneSpec};
+use crate::config::Limits;
+use crate::library::AssetLibrary;
+use crate::metrics::Metrics;
+use crate::store::Store;
+
+/// Three Foxes on a line at x = 0, 10 and 20 m.
+const SCENE: &str = r#"
+seed = 1
+tick_rate = 60
+[[asset]]
+name = "fox"
+file = "Fox.glb"
+[[character]]
+name = "a"
+asset = "fox"
+clip = "Walk"
+position = [0.0, 0.0, 0.0]
+[[character]]
+name = "b"
+asset = "fox"
+clip = "Run"
+position = [10.0, 0.0, 0.0]
+[[character]]
+name = "c"
+asset = "fox"
+clip = "Survey"
+position = [20.0, 0.0, 0.0]
+"#;
+
+fn actor(limits: Limits) -> (Actor, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!(
+        "rigstream-scene-test-{}-{}",
+        std::process::id(),
+        rand_suffix()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let store = Arc::new(Store::open(&dir).unwrap());
+    store.create_tenant("t", "t").unwrap();
+    let library = Arc::new(AssetLibrary::new(store.clone()));
+    let fox = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/Fox.glb")).unwrap();
+    library
+        .upload("t", "Fox.glb", &fox, 0.0, usize::MAX, u64::MAX)
+        .unwrap();
+    let spec = SceneSpec {
+        id: "s".into(),
+        tenant_id: "t".into(),
+        name: "s".into(),
+        scenario: SCENE.into(),
+        tick_rate_hz: 0,
+    };
+    let metrics = Arc::new(Metrics::default());
+    let a = Actor::build(&spec, &[], store, library, metrics, limits).unwrap();
+    (a, dir)
+}
+
+fn rand_suffix() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    N.fetch_add(1, Ordering::Relaxed)
+}
+
+fn tick(a: &mut Actor) {
+    a.sim.step();
+    a.after_tick();
+}
+
+/// Every batch the subscriber has queued.
+fn drain(s: &mut super::Subscription) -> Vec<pb::ServerMessage> {
+    let mut out = Vec::new();
+    while let Ok(b) = s.rx.try_recv() {
+        out.extend(b);
+    }
+    out
+}
+
+fn frames(ms: &[pb::ServerMessage]) -> Vec<&pb::Frame> {
+    ms.iter()
+        .filter_map(|m| match &m.message {
+            Some(pb::server_message::Message::Frame(f)) => Some(f),
+            _ => None,
+        })
+        .collect()
+}
+
+fn added(ms: &[pb::ServerMessage]) -> Vec<&pb::CharacterAdded> {
+    ms.iter()
+        .filter_map(|m| match &m.message {
+            Some(pb::server_message::Message::CharacterAdded(c)) => Some(c),
+            _ => None,
+        })
+        .collect()
+}
+
+fn ids(f: &pb::Frame) -> Vec<u64> {
+    f.characters.iter().map(|c| c.character_id).collect()
+}
+
+#[test]
+fn members_follow_the_sphere_and_leave_with_a_removal() {
+    let (mut a, _dir) = actor(Limits::default());
+    let mut near = a
+        .add_subscriber(
+            &pb::SubscribeRequest {
+                interest: Some(pb::Sphere {
+                    center: Some(pb::Vec3 {
+                        x: 9.0,
+                        y: 0.0,
+                        z: 0.0,
+                    }),
+                    radius: 5.0,
+                }),
+                ..Default::default()
+            },
+            "test",
+        )
+        .unwrap();
+    tick(&mut a);
+    let first = drain(&mut near);
+    let b = a.sim.runner.scenario.world.characters()[1].id;
+    assert_eq!(
+        added(&first)
+            .iter()
+            .map(|c| c.character_id)
+            .collect::<Vec<_>>(),
+        vec![u64::from(b)]
+    );
+    assert_eq!(ids(frames(&first)[0]), vec![u64::from(b)]);
+    assert_eq!(a.chains.len(), 1, "only the watched character has chains");
+
+    // `b` walks out of the sphere: it is listed as removed and its chain dropped.
+    let now = a.sim.tick();
+    let mut away = a.sim.runner.scenario.world.characters()[1].world;
+    away.translation.x = 100.0;
+    a.sim
+        .runner
+        .scenario
+        .world
+        .schedule(now + 1, b, rigstream_sim::Command::Place(away))
+        .unwrap();
+    tick(&mut a);
+    let second = drain(&mut near);
+    let f = frames(&second)[0];
+    assert!(f.characters.is_empty());
+    assert_eq!(f.removed_characters, vec![u64::from(b)]);
+    assert_eq!(a.chains.len(), 0, "the last member's chain is released");
+}
+
+#[test]
+fn subscribers_on_one_key_share_one_encode_and_get_equal_payloads() {
+    let (mut a, _dir) = actor(Limits::default());
+    let req = pb::SubscribeRequest::default();
+    let mut s1 = a.add_subscriber(&req, "test").unwrap();
+    let mut s2 = a.add_subscriber(&req, "test").unwrap();
+    let exact = pb::SubscribeRequest {
+        profile: pb::Profile::Exact as i32,
+        ..Default::default()
+    };
+    let mut s3 = a.add_subscriber(&exact, "test").unwrap();
+    for _ in 0..3 {
+        tick(&mut a);
+    }
+    let (m1, m2, m3) = (drain(&mut s1), drain(&mut s2), drain(&mut s3));
+    assert_eq!(frames(&m1).len(), 3);
+    for (f1, f2) in frames(&m1).iter().zip(frames(&m2)) {
+        assert_eq!(ids(f1), ids(f2));
+        for (c1, c2) in f1.characters.iter().zip(&f2.characters) {
+            assert_eq!(c1.payload, c2.payload, "one chain, the same bytes");
+        }
+    }
+    let last1 = frames(&m1)[2];
+    let last3 = frames(&m3)[2];
+    assert_ne!(
+        last1.characters[0].payload, last3.characters[0].payload,
+        "another profile is another chain"
+    );
+    // Two chains (preview, exact) per character, each encoded once per tick.
+    for id in ids(last1) {
+        let chains = a.chains.get_mut(id as u32).unwrap();
+        assert_eq!(chains.len(), 2);
+        for chain in chains.due(3) {
+            assert_eq!(chain.frames_encoded, 3, "one encode per tick per chain");
+        }
+    }
+}
+
+#[test]
+fn a_full_queue_skips_frames_then_resyncs_with_keyframes_that_decode() {
+    let limits = Limits {
+        subscriber_queue: 2,
+        ..Limits::default()
+    };
+    let (mut a, _dir) = actor(limits);
+    let mut s = a
+        .add_subscriber(&pb::SubscribeRequest::default(), "test")
+        .unwrap();
+    for _ in 0..5 {
+        tick(&mut a);
+    }
+    // Two batches fit; the three ticks after them were skipped.
+    let early = drain(&mut s);
+    assert_eq!(frames(&early).len(), 2);
+    tick(&mut a);
+    let late = drain(&mut s);
+    let f = frames(&late)[0];
+    assert_eq!(f.skipped_ticks, 3, "the frame says how many it skipped");
+    assert_eq!(f.tick, 6);
+    // The resync frame carries keyframes: a fresh decoder reads them without history.
+    let layouts: Vec<Layout> = added(&early)
+        .iter()
+        .map(|c| {
+            let bytes = &c.skeleton.as_ref().unwrap().codec_layout;
+            Layout::read(&mut rigstream_codec::bytes::ByteReader::new(bytes)).unwrap()
+        })
+        .collect();
+    for (c, layout) in f.characters.iter().zip(layouts) {
+        let mut d = Decoder::new(Arc::new(layout));
+        d.decode(f.tick, &c.payload)
+            .expect("a resync frame decodes from nothing");
+    }
+    assert_eq!(a.metrics.resyncs.get(), 1);
+    assert_eq!(a.metrics.frames_dropped.get(), 3);
+}
+
+#[test]
+fn joiners_past_the_frame_byte_budget_wait_and_hold_no_chain() {
+    // A budget of 0 bytes: the first joiner always fits, the rest wait (the frame's
+    // members already spend the budget, so here they wait for good).
+    let limits = Limits {
+        max_frame_bytes: 0,
+        ..Limits::default()
+    };
+    let (mut a, _dir) = actor(limits);
+    let mut s = a
+        .add_subscriber(&pb::SubscribeRequest::default(), "test")
+        .unwrap();
+    for t in 1..=3u64 {
+        tick(&mut a);
+        let ms = drain(&mut s);
+        let f = frames(&ms)[0];
+        assert_eq!(ids(f).len(), 1, "tick {t}: one character in the frame");
+        assert_eq!(added(&ms).len(), usize::from(t == 1), "tick {t}");
+        assert_eq!(
+            a.chains.len(),
+            1,
+            "tick {t}: deferred joiners release their chain"
+        );
+    }
+}
