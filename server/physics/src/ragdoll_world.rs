@@ -11,7 +11,7 @@ use rigstream_anim::{NO_PARENT, Skeleton, Transform};
 use crate::PhysicsError;
 use crate::error::{finite, non_negative};
 use crate::profile::JointLimits;
-use crate::ragdoll_def::RagdollDef;
+use crate::ragdoll_def::{BodyDef, RagdollDef};
 
 /// World-wide physics settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -335,7 +335,7 @@ impl RagdollWorld {
         } else {
             1.0
         };
-        let mut bodies = Vec::with_capacity(def.bodies.len());
+        // The anchor a powered root is pulled toward, at the root body's pose.
         let root_pose = pose_of(&joints[def.bodies[0].lead as usize]);
         let anchor = self.world.bodies.insert(
             RigidBodyBuilder::kinematic_position_based()
@@ -343,108 +343,14 @@ impl RagdollWorld {
                 .user_data(character as u128)
                 .build(),
         );
-        for (i, b) in def.bodies.iter().enumerate() {
-            let pose = pose_of(&joints[b.lead as usize]);
-            let handle = self.world.bodies.insert(
-                RigidBodyBuilder::kinematic_position_based()
-                    .pose(pose)
-                    .linear_damping(0.05)
-                    .angular_damping(0.5)
-                    .user_data(character as u128)
-                    .build(),
-            );
-            let parent = b.parent.unwrap_or(u16::MAX);
-            let grand = b
-                .parent
-                .and_then(|p| def.bodies[p as usize].parent)
-                .unwrap_or(u16::MAX);
-            let r = b.radius * s;
-            let h = b.half_height * s;
-            let volume = std::f32::consts::PI * r * r * 2.0 * h
-                + 4.0 / 3.0 * std::f32::consts::PI * r.powi(3);
-            let collider = ColliderBuilder::capsule_y(h, r)
-                .position(Pose::from_parts(b.shape_offset * s, b.shape_rotation))
-                .density(b.mass / volume.max(1e-12))
-                .friction(self.config.friction)
-                .user_data(pack(character, i as u16, parent, grand))
-                .active_hooks(ActiveHooks::FILTER_CONTACT_PAIRS)
-                .active_events(ActiveEvents::CONTACT_FORCE_EVENTS)
-                .contact_force_event_threshold(self.config.impact_threshold)
-                .build();
-            self.world
-                .colliders
-                .insert_with_parent(collider, handle, &mut self.world.bodies);
-            // A settling ragdoll rocks on its contacts at a few cm/s for a long time; let
-            // it fall asleep from there (rapier's default is 5 cm/s).
-            if let Some(body) = self.world.bodies.get_mut(handle) {
-                body.activation_mut().normalized_linear_threshold = SLEEP_SPEED;
-            }
-            bodies.push(handle);
-        }
-        let mut limit_joints = vec![None; def.bodies.len()];
-        for (i, b) in def.bodies.iter().enumerate() {
-            let Some(p) = b.parent else { continue };
-            let (mut f1, f2) = joint_frames(def, i);
-            let parent = pose_of(&joints[def.bodies[p as usize].lead as usize]);
-            f1.translation =
-                parent.inverse_transform_point(pose_of(&joints[b.lead as usize]).translation);
-            let mut builder = match b.limits {
-                JointLimits::Free => continue,
-                JointLimits::Fixed => GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES),
-                JointLimits::Revolute { limits_deg } => {
-                    GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
-                        .limits(JointAxis::AngX, deg2(limits_deg))
-                }
-                JointLimits::Spherical {
-                    twist_deg,
-                    swing_deg,
-                } => GenericJointBuilder::new(JointAxesMask::LOCKED_SPHERICAL_AXES)
-                    // A swing cone (rapier's coupled limit on the angle between the two
-                    // bone axes) and a twist range. The twist row pushes about the parent's
-                    // axis, which lets a far-swung bone spin past its twist limit under load:
-                    // the projection pass puts it back.
-                    .coupled_axes(JointAxesMask::ANG_Y | JointAxesMask::ANG_Z)
-                    .limits(JointAxis::AngX, deg2(twist_deg))
-                    .limits(JointAxis::AngY, [0.0, swing_deg.to_radians()])
-                    .limits(JointAxis::AngZ, [0.0, swing_deg.to_radians()]),
-            }
-            .local_frame1(f1)
-            .local_frame2(f2)
-            .contacts_enabled(false);
-            // Joint friction: a velocity motor toward rest on every free angle, so a limp
-            // body settles instead of rocking on its contacts.
-            for axis in [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ] {
-                let free = match b.limits {
-                    JointLimits::Revolute { .. } => axis == JointAxis::AngX,
-                    JointLimits::Spherical { .. } => true,
-                    _ => false,
-                };
-                if free {
-                    builder = builder.motor_velocity(axis, 0.0, JOINT_FRICTION);
-                }
-            }
-            if let Some([freq, ratio]) = def.soft_limits {
-                builder = builder.softness(SpringCoefficients::new(freq, ratio));
-            }
-            let h = self.world.impulse_joints.insert(
-                bodies[p as usize],
-                bodies[i],
-                builder.build(),
-                true,
-            );
-            limit_joints[i] = Some(h);
-            // Soft limits are meant to give: no projection for them.
-            if def.soft_limits.is_none() {
-                self.projected.push(Projected {
-                    joint: h,
-                    parent: bodies[p as usize],
-                    child: bodies[i],
-                    frame_parent: b.frame_parent,
-                    frame_child: b.frame_child,
-                    limits: b.limits,
-                });
-            }
-        }
+        // One kinematic body with its capsule per ragdoll body.
+        let bodies: Vec<RigidBodyHandle> = (0..def.bodies.len())
+            .map(|i| self.insert_body(character, def, i, joints, s))
+            .collect();
+        // The limited joint of every body to its parent.
+        let limit_joints = (0..def.bodies.len())
+            .map(|i| self.insert_limit_joint(def, i, &bodies, joints))
+            .collect();
         Ragdoll {
             character,
             anchor,
@@ -455,6 +361,93 @@ impl RagdollWorld {
             powered: None,
             scale: s,
         }
+    }
+
+    /// Body `i` of `def`, kinematic at its lead joint's pose, with its capsule collider (at
+    /// scale `s`, density giving the body's mass; the user data names its character, parent
+    /// and grandparent so the contact filter can skip jointed neighbours).
+    fn insert_body(
+        &mut self,
+        character: u32,
+        def: &RagdollDef,
+        i: usize,
+        joints: &[Affine3A],
+        s: f32,
+    ) -> RigidBodyHandle {
+        let b = &def.bodies[i];
+        let pose = pose_of(&joints[b.lead as usize]);
+        let handle = self.world.bodies.insert(
+            RigidBodyBuilder::kinematic_position_based()
+                .pose(pose)
+                .linear_damping(0.05)
+                .angular_damping(0.5)
+                .user_data(character as u128)
+                .build(),
+        );
+        let parent = b.parent.unwrap_or(u16::MAX);
+        let grand = b
+            .parent
+            .and_then(|p| def.bodies[p as usize].parent)
+            .unwrap_or(u16::MAX);
+        let r = b.radius * s;
+        let h = b.half_height * s;
+        let volume =
+            std::f32::consts::PI * r * r * 2.0 * h + 4.0 / 3.0 * std::f32::consts::PI * r.powi(3);
+        let collider = ColliderBuilder::capsule_y(h, r)
+            .position(Pose::from_parts(b.shape_offset * s, b.shape_rotation))
+            .density(b.mass / volume.max(1e-12))
+            .friction(self.config.friction)
+            .user_data(pack(character, i as u16, parent, grand))
+            .active_hooks(ActiveHooks::FILTER_CONTACT_PAIRS)
+            .active_events(ActiveEvents::CONTACT_FORCE_EVENTS)
+            .contact_force_event_threshold(self.config.impact_threshold)
+            .build();
+        self.world
+            .colliders
+            .insert_with_parent(collider, handle, &mut self.world.bodies);
+        // A settling ragdoll rocks on its contacts at a few cm/s for a long time; let it fall
+        // asleep from there (rapier's default is 5 cm/s).
+        if let Some(body) = self.world.bodies.get_mut(handle) {
+            body.activation_mut().normalized_linear_threshold = SLEEP_SPEED;
+        }
+        handle
+    }
+
+    /// The limited joint between body `i` and its parent (none for the root or a free
+    /// joint), anchored where the lead joint sits in the parent's frame at `joints`; hard
+    /// limits are also put on the projection pass's list.
+    fn insert_limit_joint(
+        &mut self,
+        def: &RagdollDef,
+        i: usize,
+        bodies: &[RigidBodyHandle],
+        joints: &[Affine3A],
+    ) -> Option<ImpulseJointHandle> {
+        let b = &def.bodies[i];
+        let p = b.parent?;
+        let (mut f1, f2) = joint_frames(def, i);
+        let parent = pose_of(&joints[def.bodies[p as usize].lead as usize]);
+        f1.translation =
+            parent.inverse_transform_point(pose_of(&joints[b.lead as usize]).translation);
+        let builder = limit_joint_builder(b, def.soft_limits)?
+            .local_frame1(f1)
+            .local_frame2(f2);
+        let h =
+            self.world
+                .impulse_joints
+                .insert(bodies[p as usize], bodies[i], builder.build(), true);
+        // Soft limits are meant to give: no projection for them.
+        if def.soft_limits.is_none() {
+            self.projected.push(Projected {
+                joint: h,
+                parent: bodies[p as usize],
+                child: bodies[i],
+                frame_parent: b.frame_parent,
+                frame_child: b.frame_child,
+                limits: b.limits,
+            });
+        }
+        Some(h)
     }
 
     /// Removes a ragdoll's bodies, colliders and joints.
@@ -916,4 +909,47 @@ fn joint_frames(def: &RagdollDef, i: usize) -> (Pose, Pose) {
         Pose::from_parts(Vec3::ZERO, b.frame_parent),
         Pose::from_parts(Vec3::ZERO, b.frame_child),
     )
+}
+
+/// The joint of body `b` to its parent without its frames: locked axes and limits by its
+/// kind, joint friction on every free angle, softness for soft limits (None for a free
+/// joint).
+fn limit_joint_builder(b: &BodyDef, soft_limits: Option<[f32; 2]>) -> Option<GenericJointBuilder> {
+    let mut builder = match b.limits {
+        JointLimits::Free => return None,
+        JointLimits::Fixed => GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES),
+        JointLimits::Revolute { limits_deg } => {
+            GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                .limits(JointAxis::AngX, deg2(limits_deg))
+        }
+        JointLimits::Spherical {
+            twist_deg,
+            swing_deg,
+        } => GenericJointBuilder::new(JointAxesMask::LOCKED_SPHERICAL_AXES)
+            // A swing cone (rapier's coupled limit on the angle between the two bone axes)
+            // and a twist range. The twist row pushes about the parent's axis, which lets a
+            // far-swung bone spin past its twist limit under load: the projection pass puts
+            // it back.
+            .coupled_axes(JointAxesMask::ANG_Y | JointAxesMask::ANG_Z)
+            .limits(JointAxis::AngX, deg2(twist_deg))
+            .limits(JointAxis::AngY, [0.0, swing_deg.to_radians()])
+            .limits(JointAxis::AngZ, [0.0, swing_deg.to_radians()]),
+    }
+    .contacts_enabled(false);
+    // Joint friction: a velocity motor toward rest on every free angle, so a limp body
+    // settles instead of rocking on its contacts.
+    for axis in [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ] {
+        let free = match b.limits {
+            JointLimits::Revolute { .. } => axis == JointAxis::AngX,
+            JointLimits::Spherical { .. } => true,
+            _ => false,
+        };
+        if free {
+            builder = builder.motor_velocity(axis, 0.0, JOINT_FRICTION);
+        }
+    }
+    if let Some([freq, ratio]) = soft_limits {
+        builder = builder.softness(SpringCoefficients::new(freq, ratio));
+    }
+    Some(builder)
 }
