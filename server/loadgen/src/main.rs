@@ -27,7 +27,7 @@ use hdrhistogram::Histogram;
 use prost::Message;
 use rigstream_proto::v1 as pb;
 use serde::Serialize;
-use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt};
+use tokio::io::AsyncBufReadExt;
 
 /// Load-test a rigstream server.
 #[derive(Debug, Parser, Clone)]
@@ -97,52 +97,10 @@ fn now_ns() -> i64 {
         .map_or(0, |d| d.as_nanos() as i64)
 }
 
-/// A tiny HTTP/1.1 client for the JSON API and /metrics (one request per connection).
-async fn http(
-    addr: &str,
-    method: &str,
-    path: &str,
-    token: Option<&str>,
-    body: &str,
-) -> Result<(u16, String), BoxError> {
-    let mut s = tokio::net::TcpStream::connect(addr).await?;
-    let mut req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n",
-        body.len()
-    );
-    if let Some(t) = token {
-        req.push_str(&format!("Authorization: Bearer {t}\r\n"));
-    }
-    req.push_str("\r\n");
-    req.push_str(body);
-    s.write_all(req.as_bytes()).await?;
-    let mut resp = Vec::new();
-    s.read_to_end(&mut resp).await?;
-    let text = String::from_utf8_lossy(&resp).into_owned();
-    let (head, body) = text.split_once("\r\n\r\n").ok_or("no HTTP head")?;
-    let status = head.split_whitespace().nth(1).ok_or("no status")?.parse()?;
-    let body = if head
-        .to_ascii_lowercase()
-        .contains("transfer-encoding: chunked")
-    {
-        dechunk(body)
-    } else {
-        body.to_owned()
-    };
-    Ok((status, body))
-}
-
-fn dechunk(mut b: &str) -> String {
-    let mut out = String::new();
-    while let Some((size, rest)) = b.split_once("\r\n") {
-        let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
-        if n == 0 || rest.len() < n {
-            break;
-        }
-        out.push_str(&rest[..n]);
-        b = rest.get(n + 2..).unwrap_or("");
-    }
-    out
+/// The HTTP client of the JSON API and /metrics: plain HTTP/1.1 straight to the server (no
+/// proxy from the environment; the server is on loopback).
+fn http_client() -> Result<reqwest::Client, BoxError> {
+    Ok(reqwest::Client::builder().no_proxy().build()?)
 }
 
 /// Cumulative histogram buckets of a Prometheus histogram, and its count.
@@ -215,6 +173,7 @@ fn cpu_seconds(pid: u32) -> Option<f64> {
 }
 
 struct Target {
+    client: reqwest::Client,
     http: String,
     grpc: String,
     token: String,
@@ -274,6 +233,7 @@ async fn start_server(bin: &PathBuf, args: &Args) -> Result<Target, BoxError> {
         .trim()
         .to_owned();
     Ok(Target {
+        client: http_client()?,
         http: v["http"].as_str().ok_or("no http")?.to_owned(),
         grpc: v["grpc"].as_str().ok_or("no grpc")?.to_owned(),
         token,
@@ -592,7 +552,8 @@ struct RunSummary {
 }
 
 async fn metrics(t: &Target) -> Result<String, BoxError> {
-    Ok(http(&t.http, "GET", "/metrics", None, "").await?.1)
+    let url = format!("http://{}/metrics", t.http);
+    Ok(t.client.get(url).send().await?.text().await?)
 }
 
 async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummary, BoxError> {
@@ -600,8 +561,16 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
         Some(p) => std::fs::read_to_string(p)?,
         None => crowd(characters),
     };
-    let body = serde_json::json!({ "name": "loadgen", "scenario": scenario }).to_string();
-    let (st, v) = http(&t.http, "POST", "/v1/scenes", Some(&t.token), &body).await?;
+    let body = serde_json::json!({ "name": "loadgen", "scenario": scenario });
+    let resp = t
+        .client
+        .post(format!("http://{}/v1/scenes", t.http))
+        .bearer_auth(&t.token)
+        .json(&body)
+        .send()
+        .await?;
+    let st = resp.status().as_u16();
+    let v = resp.text().await?;
     if st != 200 {
         return Err(format!("create scene: {st} {v}").into());
     }
@@ -715,14 +684,12 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
     let secs = (w3 - w2).as_secs_f64();
     let lat = all.latency_us.as_ref().ok_or("no histogram")?;
     let ms = |us: u64| us as f64 / 1000.0;
-    let _ = http(
-        &t.http,
-        "DELETE",
-        &format!("/v1/scenes/{scene}"),
-        Some(&t.token),
-        "",
-    )
-    .await;
+    let _ = t
+        .client
+        .delete(format!("http://{}/v1/scenes/{scene}", t.http))
+        .bearer_auth(&t.token)
+        .send()
+        .await;
     Ok(RunSummary {
         characters: n,
         subscribers: args.subscribers,
@@ -763,15 +730,14 @@ async fn one_run(t: &Target, args: &Args, characters: usize) -> Result<RunSummar
 }
 
 async fn scene_characters(t: &Target, scene: &str) -> Result<usize, BoxError> {
-    let (_, v) = http(
-        &t.http,
-        "GET",
-        &format!("/v1/scenes/{scene}"),
-        Some(&t.token),
-        "",
-    )
-    .await?;
-    let v: serde_json::Value = serde_json::from_str(&v)?;
+    let v: serde_json::Value = t
+        .client
+        .get(format!("http://{}/v1/scenes/{scene}", t.http))
+        .bearer_auth(&t.token)
+        .send()
+        .await?
+        .json()
+        .await?;
     Ok(v["characterCount"].as_u64().unwrap_or(0) as usize)
 }
 
@@ -881,6 +847,7 @@ async fn run(args: Args) -> Result<(), BoxError> {
     let target = match &args.serve {
         Some(bin) => start_server(bin, &args).await?,
         None => Target {
+            client: http_client()?,
             http: args
                 .http
                 .clone()
