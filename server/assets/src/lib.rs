@@ -5,7 +5,21 @@
 //! # Layout
 //! - `asset.rs`: the imported [`Asset`] and the caps on what a file may hold ([`Limits`]).
 //! - `gltf_import.rs`: glTF import: buffers resolved here, every accessor range-checked,
-//!   the whole import under a `catch_unwind` guard.
+//!   the whole import under a `catch_unwind` guard; `Importer::run` lists its stages.
+//! - `gltf_import/parse.rs`: stage 1, the GLB container and the JSON, checked where the
+//!   `gltf` crate would index or unwrap unchecked.
+//! - `gltf_import/buffers.rs`: stage 2, buffers from the GLB chunk, `data:` URIs or files
+//!   strictly inside the asset folder.
+//! - `gltf_import/accessor.rs`: every accessor's count, byte range and sparse indices, and
+//!   the element types each reader expects.
+//! - `gltf_import/skeleton.rs`: stages 3 to 5, the node forest, the skeleton with its morph
+//!   slots, and the skins.
+//! - `gltf_import/primitive.rs`: stage 6, mesh primitives placed on nodes (attributes,
+//!   indices, morph targets, 4 or 8 influences).
+//! - `gltf_import/clip.rs`: stage 7, animations as clips, one track per channel, markers
+//!   from `extras`.
+//! - `gltf_import/material.rs`: stage 8, base colours and the images base-colour textures
+//!   sample.
 //! - `bvh.rs`: BVH import (any rotation order; End Sites as `<parent>_EndSite` leaf joints).
 //! - `evaluate.rs`: a whole asset posed, morphed and skinned at one time (the reference
 //!   `rigstream asset pose` prints).
