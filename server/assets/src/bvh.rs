@@ -7,8 +7,10 @@
 //! become leaf joints named `<parent>_EndSite`. Lengths are multiplied by `unit_scale`
 //! (metres per file unit).
 
-use rigstream_anim::glam::{DQuat, DVec3, Quat};
-use rigstream_anim::{Clip, Interpolation, MAX_JOINTS, NO_PARENT, Skeleton, Track, Transform};
+use rigstream_anim::glam::{DQuat, DVec3, Quat, Vec3};
+use rigstream_anim::{
+    AnimError, Clip, Interpolation, MAX_JOINTS, NO_PARENT, Skeleton, Track, Transform,
+};
 
 use crate::{Asset, AssetError, AssetFormat, Limits};
 
@@ -107,6 +109,32 @@ pub fn import_bvh(
     unit_scale: f32,
     limits: &Limits,
 ) -> Result<Asset, AssetError> {
+    // Stage 1: the file's size, the unit scale, and the bytes as text.
+    let text = checked_text(name, bytes, unit_scale, limits)?;
+    let mut tok = Tokens::new(name, text);
+    // Stage 2: the HIERARCHY block, every ROOT in turn.
+    let joints = parse_hierarchy(&mut tok)?;
+    // Stage 3: the MOTION block, every channel value of every frame.
+    let motion = parse_motion(&mut tok, &joints, limits)?;
+    // Stage 4: the skeleton and its one clip.
+    build(name, &joints, &motion, unit_scale as f64)
+}
+
+/// The MOTION block: how many frames, how far apart, and every channel value, frame-major
+/// in the order the HIERARCHY lists the channels.
+struct Motion {
+    frames: usize,
+    frame_time: f64,
+    values: Vec<f64>,
+}
+
+/// `bytes` as text, once its size and `unit_scale` are acceptable.
+fn checked_text<'a>(
+    name: &str,
+    bytes: &'a [u8],
+    unit_scale: f32,
+    limits: &Limits,
+) -> Result<&'a str, AssetError> {
     if bytes.len() as u64 > limits.max_file_bytes {
         return Err(AssetError::TooLarge {
             file: name.into(),
@@ -121,7 +149,7 @@ pub fn import_bvh(
             detail: format!("unit scale must be a positive number, got {unit_scale}"),
         });
     }
-    let text = std::str::from_utf8(bytes).map_err(|e| AssetError::Bvh {
+    std::str::from_utf8(bytes).map_err(|e| AssetError::Bvh {
         file: name.into(),
         line: bytes[..e.valid_up_to()]
             .iter()
@@ -129,16 +157,29 @@ pub fn import_bvh(
             .count()
             + 1,
         detail: "file is not UTF-8 text".into(),
-    })?;
-    let mut tok = Tokens::new(name, text);
+    })
+}
+
+/// Every joint of every ROOT, parents first.
+fn parse_hierarchy(tok: &mut Tokens<'_>) -> Result<Vec<Joint>, AssetError> {
     tok.expect("HIERARCHY")?;
     let mut joints: Vec<Joint> = Vec::new();
     tok.expect("ROOT")?;
-    parse_joint(&mut tok, &mut joints, NO_PARENT, false, 0)?;
+    parse_joint(tok, &mut joints, NO_PARENT, false, 0)?;
     while tok.peek().is_some_and(|t| t.eq_ignore_ascii_case("ROOT")) {
         tok.next("ROOT")?;
-        parse_joint(&mut tok, &mut joints, NO_PARENT, false, 0)?;
+        parse_joint(tok, &mut joints, NO_PARENT, false, 0)?;
     }
+    Ok(joints)
+}
+
+/// The MOTION block: a whole frame count under the key cap, a frame time in (0, 60] seconds,
+/// exactly `frames × channels` values (capped before they are read), then the end of file.
+fn parse_motion(
+    tok: &mut Tokens<'_>,
+    joints: &[Joint],
+    limits: &Limits,
+) -> Result<Motion, AssetError> {
     tok.expect("MOTION")?;
     tok.expect("Frames:")?;
     let frames = tok.number("frame count")?;
@@ -147,7 +188,7 @@ pub fn import_bvh(
     }
     if frames > limits.max_keys as f64 {
         return Err(AssetError::TooLarge {
-            file: name.into(),
+            file: tok.file.into(),
             what: "frame count",
             limit: limits.max_keys,
             got: frames as u64,
@@ -166,15 +207,15 @@ pub fn import_bvh(
     let total = frames as u64 * channel_count as u64;
     if total * 8 > limits.max_decoded_bytes {
         return Err(AssetError::TooLarge {
-            file: name.into(),
+            file: tok.file.into(),
             what: "motion values",
             limit: limits.max_decoded_bytes / 8,
             got: total,
         });
     }
-    let mut motion = Vec::with_capacity(total as usize);
+    let mut values = Vec::with_capacity(total as usize);
     for _ in 0..total {
-        motion.push(tok.number("a motion channel value")?);
+        values.push(tok.number("a motion channel value")?);
     }
     if let Some(extra) = tok.peek() {
         tok.next("")?;
@@ -183,16 +224,14 @@ pub fn import_bvh(
             clip_str(extra)
         )));
     }
-    build(
-        name,
-        &joints,
+    Ok(Motion {
         frames,
         frame_time,
-        &motion,
-        unit_scale as f64,
-    )
+        values,
+    })
 }
 
+/// One JOINT (or End Site, or ROOT) and, recursively, its children, pushed parents first.
 fn parse_joint(
     tok: &mut Tokens<'_>,
     joints: &mut Vec<Joint>,
@@ -246,28 +285,7 @@ fn parse_joint(
                 if !joints[index as usize].channels.is_empty() {
                     return Err(tok.err("a joint has two CHANNELS lines"));
                 }
-                let n = tok.number("channel count")?;
-                if !(0.0..=6.0).contains(&n) || n.fract() != 0.0 {
-                    return Err(tok.err(format!("channel count must be 0 to 6, got {n}")));
-                }
-                let mut channels = Vec::with_capacity(n as usize);
-                for _ in 0..n as usize {
-                    let c = tok.next("channel name")?;
-                    let ch = match c.to_ascii_lowercase().as_str() {
-                        "xposition" => Channel::Pos(0),
-                        "yposition" => Channel::Pos(1),
-                        "zposition" => Channel::Pos(2),
-                        "xrotation" => Channel::Rot(0),
-                        "yrotation" => Channel::Rot(1),
-                        "zrotation" => Channel::Rot(2),
-                        _ => return Err(tok.err(format!("unknown channel `{}`", clip_str(c)))),
-                    };
-                    if channels.contains(&ch) {
-                        return Err(tok.err(format!("channel `{c}` listed twice")));
-                    }
-                    channels.push(ch);
-                }
-                joints[index as usize].channels = channels;
+                joints[index as usize].channels = parse_channels(tok)?;
             }
             _ if t.eq_ignore_ascii_case("JOINT") && !end_site => {
                 parse_joint(tok, joints, index, false, depth + 1)?;
@@ -285,114 +303,46 @@ fn parse_joint(
     }
 }
 
-fn build(
-    name: &str,
-    joints: &[Joint],
-    frames: usize,
-    frame_time: f64,
-    motion: &[f64],
-    scale: f64,
-) -> Result<Asset, AssetError> {
+/// A CHANNELS line after its keyword: a count of 0 to 6, then that many distinct channel
+/// names.
+fn parse_channels(tok: &mut Tokens<'_>) -> Result<Vec<Channel>, AssetError> {
+    let n = tok.number("channel count")?;
+    if !(0.0..=6.0).contains(&n) || n.fract() != 0.0 {
+        return Err(tok.err(format!("channel count must be 0 to 6, got {n}")));
+    }
+    let mut channels = Vec::with_capacity(n as usize);
+    for _ in 0..n as usize {
+        let c = tok.next("channel name")?;
+        let ch = match c.to_ascii_lowercase().as_str() {
+            "xposition" => Channel::Pos(0),
+            "yposition" => Channel::Pos(1),
+            "zposition" => Channel::Pos(2),
+            "xrotation" => Channel::Rot(0),
+            "yrotation" => Channel::Rot(1),
+            "zrotation" => Channel::Rot(2),
+            _ => return Err(tok.err(format!("unknown channel `{}`", clip_str(c)))),
+        };
+        if channels.contains(&ch) {
+            return Err(tok.err(format!("channel `{c}` listed twice")));
+        }
+        channels.push(ch);
+    }
+    Ok(channels)
+}
+
+/// The asset: the skeleton at its OFFSETs, and one clip named after the file's stem.
+fn build(name: &str, joints: &[Joint], motion: &Motion, scale: f64) -> Result<Asset, AssetError> {
     let anim = |source| AssetError::Anim {
         file: name.into(),
         source,
     };
-    let rest: Vec<Transform> = joints
-        .iter()
-        .map(|j| Transform {
-            translation: (j.offset * scale).as_vec3(),
-            ..Transform::IDENTITY
-        })
-        .collect();
-    let skeleton = Skeleton::new(
-        joints.iter().map(|j| j.name.clone()).collect(),
-        joints.iter().map(|j| j.parent).collect(),
-        rest,
-    )
-    .map_err(anim)?;
-    let stride: usize = joints.iter().map(|j| j.channels.len()).sum();
-    let times: Vec<f32> = (0..frames)
-        .map(|f| (f as f64 * frame_time) as f32)
-        .collect();
-    let mut translations = Vec::new();
-    let mut rotations = Vec::new();
-    let mut base = 0;
-    for (index, j) in joints.iter().enumerate() {
-        let has_pos = j.channels.iter().any(|c| matches!(c, Channel::Pos(_)));
-        let has_rot = j.channels.iter().any(|c| matches!(c, Channel::Rot(_)));
-        if frames > 0 && has_pos {
-            let values = (0..frames)
-                .map(|f| {
-                    let mut p = j.offset;
-                    for (k, c) in j.channels.iter().enumerate() {
-                        if let Channel::Pos(axis) = c {
-                            p[*axis] = motion[f * stride + base + k];
-                        }
-                    }
-                    (p * scale).as_vec3()
-                })
-                .collect();
-            let label = format!("translation of {}", j.name);
-            translations.push(
-                Track::new(
-                    index as u16,
-                    Interpolation::Linear,
-                    times.clone(),
-                    values,
-                    1,
-                    &label,
-                )
-                .map_err(anim)?,
-            );
-        }
-        if frames > 0 && has_rot {
-            let values = (0..frames)
-                .map(|f| {
-                    let mut q = DQuat::IDENTITY;
-                    for (k, c) in j.channels.iter().enumerate() {
-                        if let Channel::Rot(axis) = c {
-                            let a = motion[f * stride + base + k].to_radians();
-                            q *= match axis {
-                                0 => DQuat::from_rotation_x(a),
-                                1 => DQuat::from_rotation_y(a),
-                                _ => DQuat::from_rotation_z(a),
-                            };
-                        }
-                    }
-                    let q = q.normalize();
-                    Quat::from_xyzw(q.x as f32, q.y as f32, q.z as f32, q.w as f32)
-                })
-                .collect();
-            let label = format!("rotation of {}", j.name);
-            rotations.push(
-                Track::new(
-                    index as u16,
-                    Interpolation::Linear,
-                    times.clone(),
-                    values,
-                    1,
-                    &label,
-                )
-                .map_err(anim)?,
-            );
-        }
-        base += j.channels.len();
-    }
+    let skeleton = rest_skeleton(joints, scale).map_err(anim)?;
     let stem = std::path::Path::new(name)
         .file_stem()
         .and_then(|s| s.to_str())
         .unwrap_or(name)
         .to_string();
-    let clip = Clip::new(
-        stem,
-        translations,
-        rotations,
-        vec![],
-        vec![],
-        skeleton.joint_count(),
-        0,
-    )
-    .map_err(anim)?;
+    let clip = clip(stem, joints, motion, scale, skeleton.joint_count()).map_err(anim)?;
     Ok(Asset {
         name: name.to_string(),
         format: AssetFormat::Bvh,
@@ -407,6 +357,114 @@ fn build(
         materials: Vec::new(),
         images: Vec::new(),
     })
+}
+
+/// The skeleton whose rest pose puts each joint at its OFFSET (no rotation).
+fn rest_skeleton(joints: &[Joint], scale: f64) -> Result<Skeleton, AnimError> {
+    let rest: Vec<Transform> = joints
+        .iter()
+        .map(|j| Transform {
+            translation: (j.offset * scale).as_vec3(),
+            ..Transform::IDENTITY
+        })
+        .collect();
+    Skeleton::new(
+        joints.iter().map(|j| j.name.clone()).collect(),
+        joints.iter().map(|j| j.parent).collect(),
+        rest,
+    )
+}
+
+/// The clip: a linear translation track for every joint with position channels and a
+/// rotation track for every joint with rotation channels, one key per frame.
+fn clip(
+    stem: String,
+    joints: &[Joint],
+    motion: &Motion,
+    scale: f64,
+    joint_count: usize,
+) -> Result<Clip, AnimError> {
+    let stride: usize = joints.iter().map(|j| j.channels.len()).sum();
+    let times: Vec<f32> = (0..motion.frames)
+        .map(|f| (f as f64 * motion.frame_time) as f32)
+        .collect();
+    let mut translations = Vec::new();
+    let mut rotations = Vec::new();
+    let mut base = 0;
+    for (index, j) in joints.iter().enumerate() {
+        // Frame f's values of this joint's channels.
+        let frame = |f: usize| &motion.values[f * stride + base..][..j.channels.len()];
+        let has_pos = j.channels.iter().any(|c| matches!(c, Channel::Pos(_)));
+        let has_rot = j.channels.iter().any(|c| matches!(c, Channel::Rot(_)));
+        if motion.frames > 0 && has_pos {
+            let values = (0..motion.frames)
+                .map(|f| position(j, frame(f), scale))
+                .collect();
+            let label = format!("translation of {}", j.name);
+            let track = Track::new(
+                index as u16,
+                Interpolation::Linear,
+                times.clone(),
+                values,
+                1,
+                &label,
+            )?;
+            translations.push(track);
+        }
+        if motion.frames > 0 && has_rot {
+            let values = (0..motion.frames).map(|f| rotation(j, frame(f))).collect();
+            let label = format!("rotation of {}", j.name);
+            let track = Track::new(
+                index as u16,
+                Interpolation::Linear,
+                times.clone(),
+                values,
+                1,
+                &label,
+            )?;
+            rotations.push(track);
+        }
+        base += j.channels.len();
+    }
+    Clip::new(
+        stem,
+        translations,
+        rotations,
+        vec![],
+        vec![],
+        joint_count,
+        0,
+    )
+}
+
+/// A joint's translation in one frame: its OFFSET with the axes its position channels name
+/// replaced by their values.
+fn position(j: &Joint, values: &[f64], scale: f64) -> Vec3 {
+    let mut p = j.offset;
+    for (c, v) in j.channels.iter().zip(values) {
+        if let Channel::Pos(axis) = c {
+            p[*axis] = *v;
+        }
+    }
+    (p * scale).as_vec3()
+}
+
+/// A joint's rotation in one frame: its rotation channels (degrees) composed intrinsically
+/// in the order listed, in f64, normalised, then rounded to f32.
+fn rotation(j: &Joint, values: &[f64]) -> Quat {
+    let mut q = DQuat::IDENTITY;
+    for (c, v) in j.channels.iter().zip(values) {
+        if let Channel::Rot(axis) = c {
+            let a = v.to_radians();
+            q *= match axis {
+                0 => DQuat::from_rotation_x(a),
+                1 => DQuat::from_rotation_y(a),
+                _ => DQuat::from_rotation_z(a),
+            };
+        }
+    }
+    let q = q.normalize();
+    Quat::from_xyzw(q.x as f32, q.y as f32, q.z as f32, q.w as f32)
 }
 
 #[cfg(test)]
