@@ -14,7 +14,8 @@ use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use criterion::{Criterion, Throughput};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, Criterion, Throughput};
 use rigstream_anim::glam::{Affine3A, Mat4, Quat, Vec3};
 use rigstream_anim::{
     BATCH, BatchLayer, BatchScratch, BlendLayer, Clip, ClipLayer, DualQuat, Interpolation,
@@ -368,122 +369,154 @@ fn ticks_per_second(rig: &Rig) -> (f64, f64, f64) {
 fn main() {
     let rigs = [("cmu31", rig(0)), ("cmu65", rig(34))];
     let mut c = Criterion::default().configure_from_args();
-    {
-        let mut g = c.benchmark_group("character_tick");
-        g.throughput(Throughput::Elements(1));
-        for (name, rig) in &rigs {
-            let mut ch = Character::new(rig, true);
-            g.bench_function(format!("{name}_3clips_blend_fk_palette"), |b| {
-                b.iter(|| ch.tick(rig))
-            });
-            let mut st = Character::new(rig, false);
-            g.bench_function(
-                format!("{name}_3clips_blend_fk_palette_plane_stages"),
-                |b| b.iter(|| st.tick(rig)),
-            );
-            let mut pj = PerJointCharacter::new(rig);
-            g.bench_function(format!("{name}_3clips_blend_fk_palette_per_joint"), |b| {
-                b.iter(|| pj.tick(rig))
-            });
-            // Criterion times one batch; its throughput is per character.
-            g.throughput(Throughput::Elements(BATCH as u64));
-            let mut crowd = Crowd::new(rig);
-            g.bench_function(
-                format!("{name}_3clips_blend_fk_palette_batch{BATCH}"),
-                |b| b.iter(|| crowd.tick(rig)),
-            );
-            g.throughput(Throughput::Elements(1));
-        }
-        g.finish();
-    }
+    // Whole character ticks on each rig: the fast path, its plane stages, the per-joint
+    // jobs, and batches.
+    bench_ticks(&mut c, &rigs);
     // The fast path's stages alone, on the 65-joint rig.
     {
         let rig = &rigs[1].1;
         let mut g = c.benchmark_group("character_stage_cmu65");
         g.throughput(Throughput::Elements(1));
-        let mut ch = Character::new(rig, true);
-        ch.tick(rig);
-        g.bench_function("sample_blend", |b| {
-            b.iter(|| {
-                ch.time += DT;
-                ch.sample_blend(rig, ch.time);
-                black_box(&ch.blended);
-            })
-        });
-        let mut st = Character::new(rig, false);
-        st.tick(rig);
-        g.bench_function("sample_clip_soa_x3", |b| {
-            b.iter(|| {
-                st.time += DT;
-                st.sample_each(rig, st.time);
-                black_box(&st.poses);
-            })
-        });
-        g.bench_function("blend_soa", |b| {
-            b.iter(|| {
-                st.blend_each(rig);
-                black_box(&st.blended);
-            })
-        });
-        // The same instant every time: the keys stay in the first-level cache.
-        let t0 = ch.time;
-        g.bench_function("sample_blend_same_time", |b| {
-            b.iter(|| {
-                ch.sample_blend(rig, t0);
-                black_box(&ch.blended);
-            })
-        });
-        g.bench_function("local_to_model", |b| {
-            b.iter(|| {
-                local_to_model_soa(
-                    &rig.skeleton,
-                    black_box(&ch.blended),
-                    &Affine3A::IDENTITY,
-                    &mut ch.model,
-                )
-                .unwrap();
-                black_box(&ch.model);
-            })
-        });
-        g.bench_function("palette", |b| {
-            b.iter(|| {
-                skinning_palette_mat4(&rig.skin, black_box(&ch.model), &mut ch.palette).unwrap();
-                black_box(&ch.palette);
-            })
-        });
+        bench_stages(&mut g, rig);
         // The batched stages, per batch of `BATCH` characters (throughput per character).
         g.throughput(Throughput::Elements(BATCH as u64));
-        let mut crowd = Crowd::new(rig);
-        crowd.tick(rig);
-        g.bench_function(format!("sample_blend_batch{BATCH}"), |b| {
-            b.iter(|| {
-                crowd.time += DT;
-                crowd.sample_blend(rig, crowd.time);
-                black_box(&crowd.pose);
-            })
-        });
-        g.bench_function(format!("local_to_model_batch{BATCH}"), |b| {
-            b.iter(|| {
-                local_to_model_batch(
-                    &rig.skeleton,
-                    black_box(&crowd.pose),
-                    &Affine3A::IDENTITY,
-                    &mut crowd.model,
-                )
-                .unwrap();
-                black_box(&crowd.model);
-            })
-        });
-        g.bench_function(format!("palette_batch{BATCH}"), |b| {
-            b.iter(|| {
-                skinning_palette_batch(&rig.skin, black_box(&crowd.model), &mut crowd.palette)
-                    .unwrap();
-                black_box(&crowd.palette);
-            })
-        });
+        bench_batch_stages(&mut g, rig);
         g.finish();
     }
     // Skinning on the CesiumMan mesh (3,273 vertices, 4 weights), posed mid-walk.
+    bench_skinning(&mut c);
+    c.final_summary();
+    // `cargo test --all-targets` runs this binary without `--bench` (criterion's test mode):
+    // stop here rather than time unoptimised code.
+    // `--profile-time` (criterion's profiling mode) skips the summary too, so a profiler sees
+    // only the benchmarks asked for.
+    if !std::env::args().any(|a| a == "--bench") || std::env::args().any(|a| a == "--profile-time")
+    {
+        return;
+    }
+    // Side by side: the same workload through three.js in Node.
+    compare_with_threejs(&rigs);
+}
+
+/// One character tick on each rig, four ways: the fast path, its plane stages one by one,
+/// the per-joint jobs, and a batch of [`BATCH`].
+fn bench_ticks(c: &mut Criterion, rigs: &[(&str, Rig)]) {
+    let mut g = c.benchmark_group("character_tick");
+    g.throughput(Throughput::Elements(1));
+    for (name, rig) in rigs {
+        let mut ch = Character::new(rig, true);
+        g.bench_function(format!("{name}_3clips_blend_fk_palette"), |b| {
+            b.iter(|| ch.tick(rig))
+        });
+        let mut st = Character::new(rig, false);
+        g.bench_function(
+            format!("{name}_3clips_blend_fk_palette_plane_stages"),
+            |b| b.iter(|| st.tick(rig)),
+        );
+        let mut pj = PerJointCharacter::new(rig);
+        g.bench_function(format!("{name}_3clips_blend_fk_palette_per_joint"), |b| {
+            b.iter(|| pj.tick(rig))
+        });
+        // Criterion times one batch; its throughput is per character.
+        g.throughput(Throughput::Elements(BATCH as u64));
+        let mut crowd = Crowd::new(rig);
+        g.bench_function(
+            format!("{name}_3clips_blend_fk_palette_batch{BATCH}"),
+            |b| b.iter(|| crowd.tick(rig)),
+        );
+        g.throughput(Throughput::Elements(1));
+    }
+    g.finish();
+}
+
+/// The one-character stages: sampling and blending (fused, separate, at a fixed time), FK,
+/// the palette.
+fn bench_stages(g: &mut BenchmarkGroup<'_, WallTime>, rig: &Rig) {
+    let mut ch = Character::new(rig, true);
+    ch.tick(rig);
+    g.bench_function("sample_blend", |b| {
+        b.iter(|| {
+            ch.time += DT;
+            ch.sample_blend(rig, ch.time);
+            black_box(&ch.blended);
+        })
+    });
+    let mut st = Character::new(rig, false);
+    st.tick(rig);
+    g.bench_function("sample_clip_soa_x3", |b| {
+        b.iter(|| {
+            st.time += DT;
+            st.sample_each(rig, st.time);
+            black_box(&st.poses);
+        })
+    });
+    g.bench_function("blend_soa", |b| {
+        b.iter(|| {
+            st.blend_each(rig);
+            black_box(&st.blended);
+        })
+    });
+    // The same instant every time: the keys stay in the first-level cache.
+    let t0 = ch.time;
+    g.bench_function("sample_blend_same_time", |b| {
+        b.iter(|| {
+            ch.sample_blend(rig, t0);
+            black_box(&ch.blended);
+        })
+    });
+    g.bench_function("local_to_model", |b| {
+        b.iter(|| {
+            local_to_model_soa(
+                &rig.skeleton,
+                black_box(&ch.blended),
+                &Affine3A::IDENTITY,
+                &mut ch.model,
+            )
+            .unwrap();
+            black_box(&ch.model);
+        })
+    });
+    g.bench_function("palette", |b| {
+        b.iter(|| {
+            skinning_palette_mat4(&rig.skin, black_box(&ch.model), &mut ch.palette).unwrap();
+            black_box(&ch.palette);
+        })
+    });
+}
+
+/// The batched stages, one batch of [`BATCH`] characters per iteration.
+fn bench_batch_stages(g: &mut BenchmarkGroup<'_, WallTime>, rig: &Rig) {
+    let mut crowd = Crowd::new(rig);
+    crowd.tick(rig);
+    g.bench_function(format!("sample_blend_batch{BATCH}"), |b| {
+        b.iter(|| {
+            crowd.time += DT;
+            crowd.sample_blend(rig, crowd.time);
+            black_box(&crowd.pose);
+        })
+    });
+    g.bench_function(format!("local_to_model_batch{BATCH}"), |b| {
+        b.iter(|| {
+            local_to_model_batch(
+                &rig.skeleton,
+                black_box(&crowd.pose),
+                &Affine3A::IDENTITY,
+                &mut crowd.model,
+            )
+            .unwrap();
+            black_box(&crowd.model);
+        })
+    });
+    g.bench_function(format!("palette_batch{BATCH}"), |b| {
+        b.iter(|| {
+            skinning_palette_batch(&rig.skin, black_box(&crowd.model), &mut crowd.palette).unwrap();
+            black_box(&crowd.palette);
+        })
+    });
+}
+
+/// LBS and DQS per vertex on CesiumMan's mesh, posed at 1 s into its walk.
+fn bench_skinning(c: &mut Criterion) {
     let cesium = import_file(
         &repo().join("tests/assets/gltf/CesiumMan.glb"),
         1.0,
@@ -517,20 +550,15 @@ fn main() {
         });
         g.finish();
     }
-    c.final_summary();
-    // `cargo test --all-targets` runs this binary without `--bench` (criterion's test mode):
-    // stop here rather than time unoptimised code.
-    // `--profile-time` (criterion's profiling mode) skips the summary too, so a profiler sees
-    // only the benchmarks asked for.
-    if !std::env::args().any(|a| a == "--bench") || std::env::args().any(|a| a == "--profile-time")
-    {
-        return;
-    }
-    // Side by side: the same workload through three.js in Node.
+}
+
+/// Ticks per second of each rig, batched, one at a time and per joint, beside three.js's
+/// AnimationMixer on the same workload (`tests/threejs/bench.mjs`, when node is there).
+fn compare_with_threejs(rigs: &[(&str, Rig)]) {
     println!(
         "\nrigstream vs three.js AnimationMixer (3 clips, weights 0.5/0.3/0.2, FK, palette), one core:"
     );
-    for (name, rig) in &rigs {
+    for (name, rig) in rigs {
         let (batched, ours, per_joint) = ticks_per_second(rig);
         let script = repo().join("tests/threejs/bench.mjs");
         let out = std::process::Command::new("node")
