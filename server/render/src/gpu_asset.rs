@@ -4,7 +4,7 @@
 
 use rigstream_anim::glam::{Vec2, Vec3};
 use rigstream_anim::{MeshPrimitive, Skin};
-use rigstream_assets::Asset;
+use rigstream_assets::{Asset, MeshInstance};
 use wgpu::util::DeviceExt;
 
 use crate::RenderError;
@@ -179,178 +179,21 @@ fn computed_normals(p: &MeshPrimitive) -> Vec<Vec3> {
 }
 
 impl GpuAsset {
+    /// Uploads `asset`: textures, then materials (which bind them), then meshes.
     pub(crate) fn upload(s: &Shared<'_>, asset: &Asset) -> Result<Self, RenderError> {
-        let vtx = wgpu::BufferUsages::VERTEX;
-        let storage = wgpu::BufferUsages::STORAGE;
-        // Textures.
-        let mut textures = Vec::with_capacity(asset.images.len());
-        for (i, img) in asset.images.iter().enumerate() {
-            let decoded =
-                image::load_from_memory(&img.bytes).map_err(|e| RenderError::Texture {
-                    asset: asset.name.clone(),
-                    image: i,
-                    message: e.to_string(),
-                })?;
-            let rgba = decoded.to_rgba8();
-            if rgba.width() > s.max_texture || rgba.height() > s.max_texture {
-                return Err(RenderError::Texture {
-                    asset: asset.name.clone(),
-                    image: i,
-                    message: format!(
-                        "{}×{} is larger than the GPU's {} limit",
-                        rgba.width(),
-                        rgba.height(),
-                        s.max_texture
-                    ),
-                });
-            }
-            textures.push(texture_rgba(
-                s.device,
-                s.queue,
-                &format!("{} image {i}", asset.name),
-                rgba.width(),
-                rgba.height(),
-                rgba.as_raw(),
-            ));
-        }
+        // Textures: every base-colour image decoded to RGBA8.
+        let textures = upload_textures(s, asset)?;
         // Materials, plus the glTF default material last.
-        let mut mats: Vec<rigstream_assets::Material> = asset.materials.clone();
-        mats.push(rigstream_assets::Material::default());
-        let materials = mats
-            .iter()
-            .map(|m| {
-                let uniform = buffer(
-                    s.device,
-                    "material",
-                    &material_bytes(m.base_color, [0.0; 4], [0.0; 4]),
-                    wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-                );
-                let tex = m
-                    .base_color_texture
-                    .and_then(|t| textures.get(t))
-                    .unwrap_or(s.white);
-                let bind_group = material_bind_group(s, &uniform, tex);
-                GpuMaterial {
-                    base_color: m.base_color,
-                    double_sided: m.double_sided,
-                    uniform,
-                    bind_group,
-                }
-            })
-            .collect::<Vec<_>>();
+        let materials = upload_materials(s, asset, &textures);
         let default_material = materials.len() - 1;
-        // Meshes.
-        let mut meshes = Vec::with_capacity(asset.meshes.len());
-        let mut radius: f32 = 0.0;
-        for m in &asset.meshes {
-            let p = &m.primitive;
-            let n = p.vertex_count();
-            if n == 0 {
-                continue;
-            }
-            let mesh_radius = p.positions.iter().map(|v| v.length()).fold(0.0, f32::max);
-            radius = radius.max(mesh_radius);
-            let normals = p.normals.clone().unwrap_or_else(|| computed_normals(p));
-            let uvs = p.uvs.clone().unwrap_or_else(|| vec![Vec2::ZERO; n]);
-            let (mut j0, mut w0, mut j1, mut w1) = (
-                vec![0u32; n * 4],
-                vec![0f32; n * 4],
-                vec![0u32; n * 4],
-                vec![0f32; n * 4],
-            );
-            let mut influences = 4;
-            match &p.influences {
-                Some(inf) => {
-                    let k = inf.per_vertex();
-                    if k > 4 {
-                        influences = 8;
-                    }
-                    for v in 0..n {
-                        for slot in 0..k {
-                            let (j, w) = (
-                                inf.joints()[v * k + slot] as u32,
-                                inf.weights()[v * k + slot],
-                            );
-                            if slot < 4 {
-                                j0[v * 4 + slot] = j;
-                                w0[v * 4 + slot] = w;
-                            } else {
-                                j1[v * 4 + slot - 4] = j;
-                                w1[v * 4 + slot - 4] = w;
-                            }
-                        }
-                    }
-                }
-                None => (0..n).for_each(|v| w0[v * 4] = 1.0),
-            }
-            let vertex_buffers = [
-                buffer(
-                    s.device,
-                    "positions",
-                    &f32_bytes(p.positions.iter().flat_map(|v| v.to_array())),
-                    vtx,
-                ),
-                buffer(
-                    s.device,
-                    "normals",
-                    &f32_bytes(normals.iter().flat_map(|v| v.to_array())),
-                    vtx,
-                ),
-                buffer(
-                    s.device,
-                    "uvs",
-                    &f32_bytes(uvs.iter().flat_map(|v| v.to_array())),
-                    vtx,
-                ),
-                buffer(s.device, "joints0", &u32_bytes(j0), vtx),
-                buffer(s.device, "weights0", &f32_bytes(w0), vtx),
-                buffer(s.device, "joints1", &u32_bytes(j1), vtx),
-                buffer(s.device, "weights1", &f32_bytes(w1), vtx),
-            ];
-            let index = p.indices.as_ref().map(|idx| {
-                (
-                    buffer(
-                        s.device,
-                        "indices",
-                        &u32_bytes(idx.iter().copied()),
-                        wgpu::BufferUsages::INDEX,
-                    ),
-                    idx.len() as u32,
-                )
-            });
-            let morph = (!p.morph_targets.is_empty()).then(|| {
-                let mut pd = Vec::with_capacity(p.morph_targets.len() * n * 16);
-                let mut nd = Vec::with_capacity(p.morph_targets.len() * n * 16);
-                for t in &p.morph_targets {
-                    for v in 0..n {
-                        let d = t.positions.as_ref().map_or(Vec3::ZERO, |d| d[v]);
-                        pd.extend(f32_bytes([d.x, d.y, d.z, 0.0]));
-                        let d = t.normals.as_ref().map_or(Vec3::ZERO, |d| d[v]);
-                        nd.extend(f32_bytes([d.x, d.y, d.z, 0.0]));
-                    }
-                }
-                (
-                    buffer(s.device, "position deltas", &pd, storage),
-                    buffer(s.device, "normal deltas", &nd, storage),
-                    p.morph_targets.len() as u32,
-                )
-            });
-            meshes.push(GpuMesh {
-                vertex_buffers,
-                index,
-                vertex_count: n as u32,
-                morph,
-                material: m
-                    .material
-                    .filter(|&k| k < default_material)
-                    .unwrap_or(default_material),
-                skin: m.skin,
-                joint: m.joint,
-                morph_slot: m.morph_slot,
-                influences,
-                radius: mesh_radius,
-            });
-        }
+        // Meshes: every primitive with vertices.
+        let meshes: Vec<GpuMesh> = asset
+            .meshes
+            .iter()
+            .filter(|m| m.primitive.vertex_count() > 0)
+            .map(|m| upload_mesh(s, m, default_material))
+            .collect();
+        let radius = meshes.iter().map(|m| m.radius).fold(0.0, f32::max);
         let morph_slots = asset
             .skeleton
             .morph_slots()
@@ -367,4 +210,213 @@ impl GpuAsset {
             radius,
         })
     }
+}
+
+/// One texture per image, refused when it does not decode or is larger than the GPU allows.
+fn upload_textures(s: &Shared<'_>, asset: &Asset) -> Result<Vec<wgpu::TextureView>, RenderError> {
+    let mut textures = Vec::with_capacity(asset.images.len());
+    for (i, img) in asset.images.iter().enumerate() {
+        let decoded = image::load_from_memory(&img.bytes).map_err(|e| RenderError::Texture {
+            asset: asset.name.clone(),
+            image: i,
+            message: e.to_string(),
+        })?;
+        let rgba = decoded.to_rgba8();
+        if rgba.width() > s.max_texture || rgba.height() > s.max_texture {
+            return Err(RenderError::Texture {
+                asset: asset.name.clone(),
+                image: i,
+                message: format!(
+                    "{}×{} is larger than the GPU's {} limit",
+                    rgba.width(),
+                    rgba.height(),
+                    s.max_texture
+                ),
+            });
+        }
+        textures.push(texture_rgba(
+            s.device,
+            s.queue,
+            &format!("{} image {i}", asset.name),
+            rgba.width(),
+            rgba.height(),
+            rgba.as_raw(),
+        ));
+    }
+    Ok(textures)
+}
+
+/// Every material's uniform (light and rim are written per frame) and bind group, its
+/// base-colour texture or white; the glTF default material last.
+fn upload_materials(
+    s: &Shared<'_>,
+    asset: &Asset,
+    textures: &[wgpu::TextureView],
+) -> Vec<GpuMaterial> {
+    let mut mats: Vec<rigstream_assets::Material> = asset.materials.clone();
+    mats.push(rigstream_assets::Material::default());
+    mats.iter()
+        .map(|m| {
+            let uniform = buffer(
+                s.device,
+                "material",
+                &material_bytes(m.base_color, [0.0; 4], [0.0; 4]),
+                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            );
+            let tex = m
+                .base_color_texture
+                .and_then(|t| textures.get(t))
+                .unwrap_or(s.white);
+            let bind_group = material_bind_group(s, &uniform, tex);
+            GpuMaterial {
+                base_color: m.base_color,
+                double_sided: m.double_sided,
+                uniform,
+                bind_group,
+            }
+        })
+        .collect()
+}
+
+/// One primitive's buffers (normals computed where it has none, uvs zero), its material
+/// (the default for a missing or out-of-range index) and its bind-space radius.
+fn upload_mesh(s: &Shared<'_>, m: &MeshInstance, default_material: usize) -> GpuMesh {
+    let vtx = wgpu::BufferUsages::VERTEX;
+    let p = &m.primitive;
+    let n = p.vertex_count();
+    let normals = p.normals.clone().unwrap_or_else(|| computed_normals(p));
+    let uvs = p.uvs.clone().unwrap_or_else(|| vec![Vec2::ZERO; n]);
+    let slots = InfluenceSlots::new(p);
+    let vertex_buffers = [
+        buffer(
+            s.device,
+            "positions",
+            &f32_bytes(p.positions.iter().flat_map(|v| v.to_array())),
+            vtx,
+        ),
+        buffer(
+            s.device,
+            "normals",
+            &f32_bytes(normals.iter().flat_map(|v| v.to_array())),
+            vtx,
+        ),
+        buffer(
+            s.device,
+            "uvs",
+            &f32_bytes(uvs.iter().flat_map(|v| v.to_array())),
+            vtx,
+        ),
+        buffer(s.device, "joints0", &u32_bytes(slots.joints0), vtx),
+        buffer(s.device, "weights0", &f32_bytes(slots.weights0), vtx),
+        buffer(s.device, "joints1", &u32_bytes(slots.joints1), vtx),
+        buffer(s.device, "weights1", &f32_bytes(slots.weights1), vtx),
+    ];
+    let index = p.indices.as_ref().map(|idx| {
+        (
+            buffer(
+                s.device,
+                "indices",
+                &u32_bytes(idx.iter().copied()),
+                wgpu::BufferUsages::INDEX,
+            ),
+            idx.len() as u32,
+        )
+    });
+    GpuMesh {
+        vertex_buffers,
+        index,
+        vertex_count: n as u32,
+        morph: morph_deltas(s.device, p),
+        material: m
+            .material
+            .filter(|&k| k < default_material)
+            .unwrap_or(default_material),
+        skin: m.skin,
+        joint: m.joint,
+        morph_slot: m.morph_slot,
+        influences: slots.influences,
+        radius: p.positions.iter().map(|v| v.length()).fold(0.0, f32::max),
+    }
+}
+
+/// A primitive's influences widened to two sets of 4 slots per vertex (unused slots joint 0
+/// with weight 0; an unskinned vertex weighs 1 on slot 0).
+struct InfluenceSlots {
+    joints0: Vec<u32>,
+    weights0: Vec<f32>,
+    joints1: Vec<u32>,
+    weights1: Vec<f32>,
+    /// 4, or 8 when the primitive has more than 4 influences per vertex.
+    influences: u32,
+}
+
+impl InfluenceSlots {
+    fn new(p: &MeshPrimitive) -> Self {
+        let n = p.vertex_count();
+        let (mut j0, mut w0, mut j1, mut w1) = (
+            vec![0u32; n * 4],
+            vec![0f32; n * 4],
+            vec![0u32; n * 4],
+            vec![0f32; n * 4],
+        );
+        let mut influences = 4;
+        match &p.influences {
+            Some(inf) => {
+                let k = inf.per_vertex();
+                if k > 4 {
+                    influences = 8;
+                }
+                for v in 0..n {
+                    for slot in 0..k {
+                        let (j, w) = (
+                            inf.joints()[v * k + slot] as u32,
+                            inf.weights()[v * k + slot],
+                        );
+                        if slot < 4 {
+                            j0[v * 4 + slot] = j;
+                            w0[v * 4 + slot] = w;
+                        } else {
+                            j1[v * 4 + slot - 4] = j;
+                            w1[v * 4 + slot - 4] = w;
+                        }
+                    }
+                }
+            }
+            None => (0..n).for_each(|v| w0[v * 4] = 1.0),
+        }
+        Self {
+            joints0: j0,
+            weights0: w0,
+            joints1: j1,
+            weights1: w1,
+            influences,
+        }
+    }
+}
+
+/// Every morph target's position and normal deltas, target-major, one vec4 per vertex (zero
+/// where a target has none), and the target count; `None` without morph targets.
+fn morph_deltas(
+    device: &wgpu::Device,
+    p: &MeshPrimitive,
+) -> Option<(wgpu::Buffer, wgpu::Buffer, u32)> {
+    let storage = wgpu::BufferUsages::STORAGE;
+    let n = p.vertex_count();
+    (!p.morph_targets.is_empty()).then(|| {
+        let mut pd = Vec::with_capacity(p.morph_targets.len() * n * 16);
+        let mut nd = Vec::with_capacity(p.morph_targets.len() * n * 16);
+        for t in &p.morph_targets {
+            for v in 0..n {
+                let d = t.positions.as_ref().map_or(Vec3::ZERO, |d| d[v]);
+                pd.extend(f32_bytes([d.x, d.y, d.z, 0.0]));
+                let d = t.normals.as_ref().map_or(Vec3::ZERO, |d| d[v]);
+                nd.extend(f32_bytes([d.x, d.y, d.z, 0.0]));
+            }
+        }
+        (
+            buffer(device, "position deltas", &pd, storage),
+            buffer(device, "normal deltas", &nd, storage),
+            p.morph_targets.len() as u32,
+        )
+    })
 }

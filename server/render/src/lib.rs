@@ -17,6 +17,12 @@
 //! - `renderer.rs`: the [`Renderer`]: [`Frame`]s of many characters, instanced per
 //!   primitive, LBS or DQS in the vertex stage, lit, toon or flat shading, outlines, 4× MSAA,
 //!   readback.
+//! - `renderer/pipelines.rs`: what is built once: bind group layouts, the shaded and outline
+//!   pipelines of each sample count, the white and warp-ramp textures, the sampler.
+//! - `renderer/draw_groups.rs`: per frame, one instanced draw per asset primitive: palettes
+//!   (LBS matrices or DQS), active morph targets, the draw uniform and its bind group.
+//! - `renderer/draw.rs`: one frame's stages: camera and materials, targets, the pass (shaded,
+//!   then outlines), readback.
 //! - `compute.rs`: compute skinning and morphing with readback ([`ComputeSkinner`]), checked
 //!   against the CPU reference.
 //! - `camera.rs`: the pinhole [`Camera`].
