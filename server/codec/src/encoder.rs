@@ -346,174 +346,306 @@ impl Encoder {
     /// Quantises `pose` into the scratch buffers from node `from` on (the nodes before it,
     /// and the morph and physics weights unless `from` is 0, keep the last pass's values),
     /// compensating each joint for the decoded error of its parent; rotations marked in
-    /// `refine` are sent exactly.
-    #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
+    /// `refine` are sent exactly. The stages per node, in the order
+    /// [`crate::encoder_batch`] runs them on its lanes: load, translation and scale,
+    /// rotation (with its error diffusion); the bound check and refinement follow over the
+    /// whole frame ([`Encoder::encode`]); then the weights.
     fn quantise(&mut self, pose: &PoseRef<'_>, from: usize) -> Result<(), CodecError> {
-        let layout = &*self.layout;
-        let raw = layout.profile == Profile::Raw;
-        let sc = &mut self.scratch;
+        let mut q = Quantiser {
+            layout: &self.layout,
+            map: &self.map,
+            pose,
+            fresh: self.tick.is_none(),
+            last_idx: &self.state.idx,
+            pred: &self.pred,
+            kids: &self.kids,
+            kid_nodes: &self.kid_nodes,
+            diffusion: self.diffusion,
+            sc: &mut self.scratch,
+        };
+        let layout = q.layout;
         for (k, node) in layout.nodes.iter().enumerate().skip(from) {
-            let local = if k == 0 {
-                &pose.world
-            } else {
-                &pose.local[k - 1]
-            };
-            if raw {
-                raw_node(
-                    k,
-                    node,
-                    local,
-                    &mut sc.raw_new[self.map.raw_first[k] as usize..],
-                )?;
+            if layout.profile == Profile::Raw {
+                q.raw_node(k, node)?;
                 continue;
             }
-            let (pr_o, pp_o, ps_o, pr_d, pp_d, ps_d) = if node.parent == rigstream_anim::NO_PARENT {
-                (
-                    Quat::IDENTITY,
-                    Vec3::ZERO,
-                    Vec3::ONE,
-                    Quat::IDENTITY,
-                    Vec3::ZERO,
-                    Vec3::ONE,
-                )
-            } else {
-                let p = node.parent as usize;
-                (
-                    sc.orig_rot[p],
-                    sc.orig_pos[p],
-                    sc.orig_scale[p],
-                    sc.dec_rot[p],
-                    sc.dec_pos[p],
-                    sc.dec_scale[p],
-                )
-            };
-            if !local.is_finite() {
-                return Err(unrepresentable(k, "transform", "not finite"));
-            }
-            let rotation = if (local.rotation.length_squared() - 1.0).abs() > 1e-5 {
-                local.rotation.normalize()
-            } else {
-                local.rotation
-            };
-            sc.orig_rot[k] = pr_o * rotation;
-            sc.orig_pos[k] = pp_o + pr_o * (ps_o * local.translation);
-            sc.orig_scale[k] = ps_o * local.scale;
-            let first = self.map.node_first[k] as usize;
-            let mut c = first + if node.channels.rotation { 3 } else { 0 };
+            // Load: the parent's transforms and this node's original model-space transform.
+            let parent = q.load(k, node)?;
             // Translation and scale first: they do not depend on this node's rotation, and
             // the rotation's rounding is chosen knowing where the node ended up.
-            let dec_t = if node.channels.translation {
-                let target = (pr_d.conjugate() * (sc.orig_pos[k] - pp_d)) / ps_d;
-                let mut d = [0f32; 3];
-                for a in 0..3 {
-                    let (o, s) = (node.default.translation[a], node.trans_step);
-                    let i = quantise_linear(target[a], o, s).ok_or_else(|| {
-                        unrepresentable(k, "translation", "beyond ±2^30 grid steps")
-                    })?;
-                    sc.x_new[c] = i;
-                    d[a] = dequantise_linear(i, o, s);
-                    c += 1;
-                }
-                Vec3::from_array(d)
-            } else {
-                if local.translation != node.default.translation {
-                    check_default_vec(
-                        k,
-                        "translation",
-                        local.translation,
-                        node.default.translation,
-                    )?;
-                }
-                node.default.translation
-            };
-            sc.dec_pos[k] = pp_d + pr_d * (ps_d * dec_t);
-            let dec_s = if node.channels.scale {
-                let target = sc.orig_scale[k] / ps_d;
-                let mut d = [0f32; 3];
-                for a in 0..3 {
-                    let (o, s) = (node.default.scale[a], node.scale_step);
-                    let i = quantise_linear(target[a], o, s)
-                        .ok_or_else(|| unrepresentable(k, "scale", "beyond ±2^30 grid steps"))?;
-                    sc.x_new[c] = i;
-                    d[a] = dequantise_linear(i, o, s);
-                    c += 1;
-                }
-                Vec3::from_array(d)
-            } else {
-                if local.scale != node.default.scale {
-                    check_default_vec(k, "scale", local.scale, node.default.scale)?;
-                }
-                node.default.scale
-            };
-            sc.dec_scale[k] = ps_d * dec_s;
-            let c = first;
-            let dec_local_rot = if node.channels.rotation {
-                let target = pr_d.conjugate() * sc.orig_rot[k];
-                let fresh = self.tick.is_none();
-                let prev_idx = (!fresh).then(|| self.state.idx[k]);
-                let (idx, sign) = rotation_index(target, prev_idx);
-                let g = grid_position(target, idx, sign, FINE_BITS);
-                let max = (1i32 << FINE_BITS) - 1;
-                let mut escape = fresh || sc.refine[k] || prev_idx != Some(idx);
-                let unit = node.rot_unit as i32;
-                let mut pred = [0i32; 3];
-                let mut frac = [0f32; 3];
-                if !escape {
-                    // DPCM on the fine grid: the residual against the prediction, rounded to
-                    // the joint's unit.
-                    let inv_m = 1.0 / unit as f32;
-                    for a in 0..3 {
-                        pred[a] = self.pred[c + a];
-                        let d = (g[a] - pred[a] as f32) * inv_m;
-                        let r = (d + 0.5f32.copysign(d)) as i32;
-                        let x = pred[a].wrapping_add(r.wrapping_mul(unit));
-                        if !(0..=max).contains(&x) || d.abs() > (1 << 24) as f32 {
-                            escape = true;
-                            break;
-                        }
-                        frac[a] = d;
-                        sc.rot_res[c + a] = r;
-                        sc.x_new[c + a] = x;
-                    }
-                }
-                if escape {
-                    for a in 0..3 {
-                        sc.x_new[c + a] = ((g[a] + 0.5) as i32).clamp(0, max);
-                    }
-                } else {
-                    let (from, to) = self.kids[k];
-                    if to > from && self.diffusion {
-                        let kids = &self.kid_nodes[from as usize..to as usize];
-                        let rounding = Rounding {
-                            k,
-                            c,
-                            parent: pr_d,
-                            pred,
-                            frac,
-                            idx,
-                            unit,
-                        };
-                        choose_rounding(sc, pose, kids, &rounding);
-                    }
-                }
-                sc.escape[k] = escape;
-                sc.idx_new[k] = idx;
-                let ints = [sc.x_new[c], sc.x_new[c + 1], sc.x_new[c + 2]];
-                dequantise_rotation(idx, ints, FINE_BITS)
-            } else {
-                sc.escape[k] = false;
-                if local.rotation != node.default.rotation
-                    && !near_rotation(local.rotation, node.default.rotation)
-                {
-                    check_default_rotation(k, local.rotation, node.default.rotation)?;
-                }
-                node.default.rotation
-            };
-            sc.dec_rot[k] = pr_d * dec_local_rot;
+            q.translation_and_scale(k, node, &parent)?;
+            // Rotation: smallest-three on the fine grid, DPCM against the prediction, its
+            // rounding chosen by error diffusion down to the children.
+            q.rotation(k, node, &parent)?;
         }
         if from > 0 {
             return Ok(());
         }
+        // Weights: morph and physics weights on their linear grids.
+        q.weights()
+    }
+}
+
+/// What the stages of [`Encoder::quantise`] share: the chain's layout, its last frame and
+/// predictions, the pose, and the scratch the frame is quantised into.
+struct Quantiser<'a, 'p> {
+    layout: &'a Layout,
+    map: &'a ChannelMap,
+    pose: &'a PoseRef<'p>,
+    /// The chain is fresh (the frame is a keyframe): every rotation is sent exactly.
+    fresh: bool,
+    /// Each node's dropped rotation component in the last frame.
+    last_idx: &'a [u8],
+    pred: &'a [i32],
+    kids: &'a [(u32, u32)],
+    kid_nodes: &'a [u16],
+    diffusion: bool,
+    sc: &'a mut Scratch,
+}
+
+/// A model-space rotation, position and scale, composed apart as the format codes them.
+#[derive(Debug, Clone, Copy)]
+struct Model {
+    rot: Quat,
+    pos: Vec3,
+    scale: Vec3,
+}
+
+impl Model {
+    const IDENTITY: Self = Self {
+        rot: Quat::IDENTITY,
+        pos: Vec3::ZERO,
+        scale: Vec3::ONE,
+    };
+}
+
+/// A node's parent as [`Quantiser::load`] found it: its original and decoded model-space
+/// transforms (the identity for node 0).
+#[derive(Debug, Clone, Copy)]
+struct Parent {
+    orig: Model,
+    dec: Model,
+}
+
+/// A coded translation or scale of one node, or the default an uncoded one must keep, for
+/// [`quantise_vec3`].
+struct LinearChannel {
+    what: &'static str,
+    coded: bool,
+    local: Vec3,
+    default: Vec3,
+    step: f32,
+}
+
+impl<'a> Quantiser<'a, '_> {
+    /// Node `k`'s local transform in the pose (node 0 is the world transform).
+    fn local(&self, k: usize) -> &'a Transform {
+        if k == 0 {
+            &self.pose.world
+        } else {
+            &self.pose.local[k - 1]
+        }
+    }
+
+    /// The raw profile: node `k`'s coded channels as f32.
+    fn raw_node(&mut self, k: usize, node: &NodeLayout) -> Result<(), CodecError> {
+        let local = self.local(k);
+        raw_node(
+            k,
+            node,
+            local,
+            &mut self.sc.raw_new[self.map.raw_first[k] as usize..],
+        )
+    }
+
+    /// Load: node `k`'s parent transforms, and its own original model-space transform (the
+    /// local rotation normalised) into the scratch.
+    fn load(&mut self, k: usize, node: &NodeLayout) -> Result<Parent, CodecError> {
+        let local = self.local(k);
+        let parent = self.parent(node);
+        let sc = &mut *self.sc;
+        let Model {
+            rot: pr_o,
+            pos: pp_o,
+            scale: ps_o,
+        } = parent.orig;
+        if !local.is_finite() {
+            return Err(unrepresentable(k, "transform", "not finite"));
+        }
+        let rotation = if (local.rotation.length_squared() - 1.0).abs() > 1e-5 {
+            local.rotation.normalize()
+        } else {
+            local.rotation
+        };
+        sc.orig_rot[k] = pr_o * rotation;
+        sc.orig_pos[k] = pp_o + pr_o * (ps_o * local.translation);
+        sc.orig_scale[k] = ps_o * local.scale;
+        Ok(parent)
+    }
+
+    /// The parent's original and decoded transforms (the identity for node 0).
+    fn parent(&self, node: &NodeLayout) -> Parent {
+        let sc = &*self.sc;
+        if node.parent == rigstream_anim::NO_PARENT {
+            Parent {
+                orig: Model::IDENTITY,
+                dec: Model::IDENTITY,
+            }
+        } else {
+            let p = node.parent as usize;
+            Parent {
+                orig: Model {
+                    rot: sc.orig_rot[p],
+                    pos: sc.orig_pos[p],
+                    scale: sc.orig_scale[p],
+                },
+                dec: Model {
+                    rot: sc.dec_rot[p],
+                    pos: sc.dec_pos[p],
+                    scale: sc.dec_scale[p],
+                },
+            }
+        }
+    }
+
+    /// Translation and scale: each coded one quantised against the decoded parent (error
+    /// compensation), each uncoded one checked to be at its default; the node's decoded
+    /// position and scale into the scratch.
+    fn translation_and_scale(
+        &mut self,
+        k: usize,
+        node: &NodeLayout,
+        parent: &Parent,
+    ) -> Result<(), CodecError> {
+        let local = self.local(k);
+        let sc = &mut *self.sc;
+        let Model {
+            rot: pr_d,
+            pos: pp_d,
+            scale: ps_d,
+        } = parent.dec;
+        let first = self.map.node_first[k] as usize;
+        let mut c = first + if node.channels.rotation { 3 } else { 0 };
+        let translation = LinearChannel {
+            what: "translation",
+            coded: node.channels.translation,
+            local: local.translation,
+            default: node.default.translation,
+            step: node.trans_step,
+        };
+        let orig_pos = sc.orig_pos[k];
+        let dec_t = quantise_vec3(
+            k,
+            &translation,
+            || (pr_d.conjugate() * (orig_pos - pp_d)) / ps_d,
+            &mut sc.x_new,
+            &mut c,
+        )?;
+        sc.dec_pos[k] = pp_d + pr_d * (ps_d * dec_t);
+        let scale = LinearChannel {
+            what: "scale",
+            coded: node.channels.scale,
+            local: local.scale,
+            default: node.default.scale,
+            step: node.scale_step,
+        };
+        let orig_scale = sc.orig_scale[k];
+        let dec_s = quantise_vec3(k, &scale, || orig_scale / ps_d, &mut sc.x_new, &mut c)?;
+        sc.dec_scale[k] = ps_d * dec_s;
+        Ok(())
+    }
+
+    /// Rotation: a coded one quantised ([`Quantiser::coded_rotation`]), an uncoded one
+    /// checked to be at its default; the node's decoded rotation into the scratch.
+    fn rotation(&mut self, k: usize, node: &NodeLayout, parent: &Parent) -> Result<(), CodecError> {
+        let pr_d = parent.dec.rot;
+        let dec_local_rot = if node.channels.rotation {
+            self.coded_rotation(k, node, pr_d)
+        } else {
+            let local = self.local(k);
+            self.sc.escape[k] = false;
+            if local.rotation != node.default.rotation
+                && !near_rotation(local.rotation, node.default.rotation)
+            {
+                check_default_rotation(k, local.rotation, node.default.rotation)?;
+            }
+            node.default.rotation
+        };
+        self.sc.dec_rot[k] = pr_d * dec_local_rot;
+        Ok(())
+    }
+
+    /// A coded rotation against the decoded parent `pr_d`: the smallest-three index (kept
+    /// from the last frame where it can be), then either DPCM on the fine grid (the residual
+    /// against the prediction in the joint's units, its rounding chosen by
+    /// [`choose_rounding`]) or an escape (the grid position itself: a fresh chain, a
+    /// refined joint, a new index or a residual off the grid). Returns the decoded local
+    /// rotation.
+    #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
+    fn coded_rotation(&mut self, k: usize, node: &NodeLayout, pr_d: Quat) -> Quat {
+        let sc = &mut *self.sc;
+        let c = self.map.node_first[k] as usize;
+        let target = pr_d.conjugate() * sc.orig_rot[k];
+        let fresh = self.fresh;
+        let prev_idx = (!fresh).then(|| self.last_idx[k]);
+        let (idx, sign) = rotation_index(target, prev_idx);
+        let g = grid_position(target, idx, sign, FINE_BITS);
+        let max = (1i32 << FINE_BITS) - 1;
+        let mut escape = fresh || sc.refine[k] || prev_idx != Some(idx);
+        let unit = node.rot_unit as i32;
+        let mut pred = [0i32; 3];
+        let mut frac = [0f32; 3];
+        if !escape {
+            // DPCM on the fine grid: the residual against the prediction, rounded to the
+            // joint's unit.
+            let inv_m = 1.0 / unit as f32;
+            for a in 0..3 {
+                pred[a] = self.pred[c + a];
+                let d = (g[a] - pred[a] as f32) * inv_m;
+                let r = (d + 0.5f32.copysign(d)) as i32;
+                let x = pred[a].wrapping_add(r.wrapping_mul(unit));
+                if !(0..=max).contains(&x) || d.abs() > (1 << 24) as f32 {
+                    escape = true;
+                    break;
+                }
+                frac[a] = d;
+                sc.rot_res[c + a] = r;
+                sc.x_new[c + a] = x;
+            }
+        }
+        if escape {
+            for a in 0..3 {
+                sc.x_new[c + a] = ((g[a] + 0.5) as i32).clamp(0, max);
+            }
+        } else {
+            let (from, to) = self.kids[k];
+            if to > from && self.diffusion {
+                let kids = &self.kid_nodes[from as usize..to as usize];
+                let rounding = Rounding {
+                    k,
+                    c,
+                    parent: pr_d,
+                    pred,
+                    frac,
+                    idx,
+                    unit,
+                };
+                choose_rounding(sc, self.pose, kids, &rounding);
+            }
+        }
+        sc.escape[k] = escape;
+        sc.idx_new[k] = idx;
+        let ints = [sc.x_new[c], sc.x_new[c + 1], sc.x_new[c + 2]];
+        dequantise_rotation(idx, ints, FINE_BITS)
+    }
+
+    /// Weights: the morph weights and the physics weight (where coded), each on its linear
+    /// grid (f32 for the raw profile).
+    fn weights(&mut self) -> Result<(), CodecError> {
+        let layout = self.layout;
+        let pose = self.pose;
+        let raw = layout.profile == Profile::Raw;
+        let sc = &mut *self.sc;
         let weights = pose
             .morph
             .iter()
@@ -551,6 +683,38 @@ impl Encoder {
     }
 }
 
+/// The translation or scale `ch` of node `k`: coded, `target()` (the value against the
+/// decoded parent) on the grid of `ch.step` from the default, its three indices written to
+/// `x` from `*c` on (which moves past them); uncoded, checked to be at the default. Returns
+/// the decoded value.
+#[inline]
+fn quantise_vec3(
+    k: usize,
+    ch: &LinearChannel,
+    target: impl FnOnce() -> Vec3,
+    x: &mut [i32],
+    c: &mut usize,
+) -> Result<Vec3, CodecError> {
+    if ch.coded {
+        let target = target();
+        let mut d = [0f32; 3];
+        for a in 0..3 {
+            let (o, s) = (ch.default[a], ch.step);
+            let i = quantise_linear(target[a], o, s)
+                .ok_or_else(|| unrepresentable(k, ch.what, "beyond ±2^30 grid steps"))?;
+            x[*c] = i;
+            d[a] = dequantise_linear(i, o, s);
+            *c += 1;
+        }
+        Ok(Vec3::from_array(d))
+    } else {
+        if ch.local != ch.default {
+            check_default_vec(k, ch.what, ch.local, ch.default)?;
+        }
+        Ok(ch.default)
+    }
+}
+
 /// Where a rotation's residual was rounded, for [`choose_rounding`].
 struct Rounding {
     k: usize,
@@ -571,20 +735,57 @@ pub(crate) const MAX_WEIGHED_KIDS: usize = 8;
 /// positions carry the error of every rotation above them (the format has no translation to
 /// re-anchor them), so turning this joint a fraction of a step the right way cancels part
 /// of what its ancestors left, instead of adding to it. The nearest rounding wins ties.
+///
+/// The stages, as the batched encoder's copy runs them on its lanes: the floor point, the
+/// turns (orientation errors) of the eight roundings, their costs, the best.
 fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Rounding) {
     let k = r.k;
     let (orig_r, orig_p, orig_s) = (sc.orig_rot[k], sc.orig_pos[k], sc.orig_scale[k]);
     let dp = sc.dec_pos[k] - orig_p;
     let own_p = dp.dot(dp).sqrt();
+    let (bones, count) = child_bones(orig_r, orig_s, pose, kids);
+    let bones = &bones[..count];
+    let c = r.c;
+    let Some((floor, q0)) = floor_point(r) else {
+        return; // at the edge of the grid: keep the nearest rounding
+    };
+    let turns = rounding_turns(r, orig_r, q0);
+    let cost = rounding_costs(own_p, dp, &turns, bones);
+    // The four corner points are on the grid, so every combination is.
+    let nearest: usize = (0..3)
+        .map(|a| usize::from(sc.rot_res[c + a] != floor[a]) << a)
+        .sum();
+    let best = best_rounding(&cost, nearest);
+    for (a, f) in floor.iter().enumerate() {
+        let res = f + ((best as i32 >> a) & 1);
+        sc.rot_res[c + a] = res;
+        sc.x_new[c + a] = r.pred[a].wrapping_add(res.wrapping_mul(r.unit));
+    }
+}
+
+/// The children's bones in model space (the first [`MAX_WEIGHED_KIDS`] children, their
+/// count second): a small turn ε of this node's orientation moves child i by ε × bone_i on
+/// top of the displacement this node already has.
+#[inline]
+fn child_bones(
+    orig_r: Quat,
+    orig_s: Vec3,
+    pose: &PoseRef<'_>,
+    kids: &[u16],
+) -> ([Vec3; MAX_WEIGHED_KIDS], usize) {
     let kids = &kids[..kids.len().min(MAX_WEIGHED_KIDS)];
-    // The children's bones in model space: a small turn ε of this node's orientation moves
-    // child i by ε × bone_i on top of the displacement `dp` this node already has.
     let mut bones = [Vec3::ZERO; MAX_WEIGHED_KIDS];
     for (b, &ch) in bones.iter_mut().zip(kids) {
         *b = orig_r * (orig_s * pose.local[ch as usize - 1].translation);
     }
-    let bones = &bones[..kids.len()];
-    let c = r.c;
+    (bones, kids.len())
+}
+
+/// The floor point: every residual rounded down, as residuals and as the decoded rotation
+/// there. `None` (keep the nearest rounding) when that point or one a unit up from it on any
+/// component is off the grid, or when its dropped component is too small to divide by.
+#[inline]
+fn floor_point(r: &Rounding) -> Option<([i32; 3], [f32; 4])> {
     // `floor` without a library call: truncate, then step down for negative fractions.
     // (`from_fn` rather than `map`: the array `map` was left out of line here.)
     let floor: [i32; 3] = std::array::from_fn(|a| {
@@ -598,23 +799,28 @@ fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Round
         ((0..=max).contains(&x[0]) && (0..=max).contains(&x[1]) && (0..=max).contains(&x[2]))
             .then_some(x)
     };
-    // The orientation error of a rounding as a rotation vector (model space):
-    // 2·vec(parent ⊗ q ⊗ orig⁻¹), linear in q. With every residual rounded down it is
-    // exact; rounding residual a up adds one unit of component a (and the matching change
-    // of the reconstructed one, ∂w/∂c = −c/w): one unit is a tiny turn, so the other
-    // combinations follow by superposition to within f32 rounding.
-    let points: [i32; 3] = match grid(floor) {
-        Some(x) => x,
-        None => return, // at the edge of the grid: keep the nearest rounding
-    };
+    let points: [i32; 3] = grid(floor)?;
     if (0..3).any(|a| grid(std::array::from_fn(|b| floor[b] + i32::from(a == b))).is_none()) {
-        return;
+        return None;
     }
     let q0 = dequantise_rotation(r.idx, points, FINE_BITS).to_array();
     let idx = r.idx as usize;
     if q0[idx] < 1e-3 {
-        return;
+        return None;
     }
+    Some((floor, q0))
+}
+
+/// The turns: the orientation error of each rounding as a rotation vector (model space),
+/// bit a of the index meaning residual a rounded up.
+///
+/// The error is 2·vec(parent ⊗ q ⊗ orig⁻¹), linear in q. At the floor point `q0` it is
+/// exact; rounding residual a up adds one unit of component a (and the matching change of
+/// the reconstructed one, ∂w/∂c = −c/w): one unit is a tiny turn, so the other combinations
+/// follow by superposition to within f32 rounding.
+#[inline]
+fn rounding_turns(r: &Rounding, orig_r: Quat, q0: [f32; 4]) -> [Vec3; 8] {
+    let idx = r.idx as usize;
     let oc = orig_r.conjugate();
     // parent ⊗ (unit basis quaternion i) is parent's components permuted with signs.
     let [px, py, pz, pw] = r.parent.to_array();
@@ -643,8 +849,7 @@ fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Round
         let i = kept[a];
         (cols[i] - cols[idx] * (q0[i] / q0[idx])).truncate() * (sign * dc)
     });
-    // Every combination (bit a of `mask`: residual a rounded up), built by doubling, with
-    // no branches: the orientation error, then each child's squared position error.
+    // Every combination built by doubling, with no branches.
     let mut turns = [e0; 8];
     for (a, step) in steps.iter().enumerate() {
         let b = 1 << a;
@@ -652,32 +857,37 @@ fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Round
             turns[m + b] = turns[m] + *step;
         }
     }
-    // Squared worst errors (the square is monotone, so the order is the same).
+    turns
+}
+
+/// The costs: each rounding's squared worst error, at the node's own virtual vertices
+/// (`own_p` away already, plus the turn) and at each child (`dp` plus the turn of its
+/// bone). The square is monotone, so the order is that of the errors.
+#[inline]
+fn rounding_costs(own_p: f32, dp: Vec3, turns: &[Vec3; 8], bones: &[Vec3]) -> [f32; 8] {
     let mut cost: [f32; 8] = std::array::from_fn(|m| {
         let own = own_p + crate::layout::VIRTUAL_VERTEX_M * turns[m].dot(turns[m]).sqrt();
         own * own
     });
     for b in bones {
-        for (w, e) in cost.iter_mut().zip(&turns) {
+        for (w, e) in cost.iter_mut().zip(turns) {
             let d = dp + e.cross(*b);
             *w = w.max(d.dot(d));
         }
     }
-    // The four corner points are on the grid, so every combination is.
-    let nearest: usize = (0..3)
-        .map(|a| usize::from(sc.rot_res[c + a] != floor[a]) << a)
-        .sum();
+    cost
+}
+
+/// The best: the rounding of the smallest cost, `nearest` on ties.
+#[inline]
+fn best_rounding(cost: &[f32; 8], nearest: usize) -> usize {
     let mut best = nearest;
     for (m, &e) in cost.iter().enumerate() {
         if e < cost[best] {
             best = m;
         }
     }
-    for (a, f) in floor.iter().enumerate() {
-        let res = f + ((best as i32 >> a) & 1);
-        sc.rot_res[c + a] = res;
-        sc.x_new[c + a] = r.pred[a].wrapping_add(res.wrapping_mul(r.unit));
-    }
+    best
 }
 
 fn raw_node(k: usize, node: &NodeLayout, t: &Transform, out: &mut [f32]) -> Result<(), CodecError> {

@@ -202,7 +202,7 @@ mod avx512 {
 
     use super::{BATCH, Planes};
     use crate::encoder::{Encoder, PoseRef};
-    use crate::layout::{HALF_RANGE, Layout, VIRTUAL_VERTEX_M};
+    use crate::layout::{HALF_RANGE, Layout, NodeLayout, VIRTUAL_VERTEX_M};
     use crate::quant::{FINE_BITS, quantise_linear};
     use rigstream_anim::NO_PARENT;
 
@@ -217,9 +217,9 @@ mod avx512 {
     }
 
     // SAFETY (every `unsafe` block in this module): the intrinsics need AVX-512F. Values of
-    // `F` and `I` are only made inside `quantise_avx512`, which runs only with a `Token`
-    // (the CPU has AVX-512F); their loads and stores go through references to whole
-    // 16-element arrays.
+    // `F` and `I` are only made inside `quantise_avx512` and its stages (every one
+    // `#[target_feature(enable = "avx512f")]`), which run only with a `Token` (the CPU has
+    // AVX-512F); their loads and stores go through references to whole 16-element arrays.
 
     /// 16 f32 lanes.
     #[derive(Clone, Copy)]
@@ -534,8 +534,80 @@ mod avx512 {
         unsafe { quantise_avx512(token, layout, lanes, planes, poses, ready) }
     }
 
+    /// Which lane's pose each lane computes on: lanes that are not ready (a pose that does
+    /// not fit, or past the last encoder) compute on a ready lane's pose, whose arrays have
+    /// the layout's lengths.
+    #[derive(Clone, Copy)]
+    struct Src {
+        ready: [bool; BATCH],
+        first_ready: usize,
+    }
+
+    impl Src {
+        #[inline(always)]
+        fn of(self, l: usize) -> usize {
+            if self.ready[l] { l } else { self.first_ready }
+        }
+    }
+
+    /// What the stages of [`quantise_avx512`] share: the lanes, their poses and the planes
+    /// of the nodes done so far, the lanes still on the vector path, and the frame's
+    /// constants.
+    struct Batch<'a, 'e, 'p> {
+        layout: &'a Layout,
+        lanes: &'a mut [&'e mut Encoder],
+        planes: &'a mut [Planes],
+        poses: &'a [PoseRef<'p>],
+        src: Src,
+        n: usize,
+        /// Lanes still on the vector path.
+        ok: M,
+        limit: F,
+        max: i32,
+        inv_step: F,
+        h: F,
+        zero: F,
+        one: F,
+        diffusion: bool,
+        buf: [[f32; BATCH]; 10],
+        ibuf: [[i32; BATCH]; 7],
+    }
+
+    /// A model-space rotation, position and scale per lane.
+    #[derive(Clone, Copy)]
+    struct Model {
+        rot: Q,
+        pos: V3,
+        scale: V3,
+    }
+
+    /// A node's parent: its original and decoded model-space transforms (the identity for
+    /// node 0).
+    #[derive(Clone, Copy)]
+    struct Parent {
+        orig: Model,
+        dec: Model,
+    }
+
+    /// One node per lane as [`Batch::load`] found it.
+    #[derive(Clone, Copy)]
+    struct Loaded {
+        /// The local translation, rotation (as given) and scale.
+        lt: V3,
+        lr: Q,
+        ls: V3,
+        /// `|lr|²`.
+        len2: F,
+        parent: Parent,
+        /// The node's original model-space transform.
+        orig: Model,
+    }
+
+    /// The stages per node, in the order [`Encoder`]'s `quantise` runs them: load,
+    /// translation and scale, rotation (with its error diffusion); then the bound check
+    /// and the first refinement (the scalar encoder checks after the whole frame); then the
+    /// weights.
     #[target_feature(enable = "avx512f")]
-    #[allow(clippy::needless_range_loop)] // lanes and components index parallel arrays
     fn quantise_avx512(
         _token: Token,
         layout: &Layout,
@@ -544,34 +616,116 @@ mod avx512 {
         poses: &[PoseRef<'_>],
         ready: [bool; BATCH],
     ) -> [bool; BATCH] {
-        // Lanes that are not ready (a pose that does not fit, or past the last encoder)
-        // compute on a ready lane's pose, whose arrays have the layout's lengths.
         let n = lanes.len();
         assert!((1..=BATCH).contains(&n) && poses.len() == n);
         let Some(first_ready) = ready.iter().position(|&r| r) else {
             return [false; BATCH];
         };
-        let src = |l: usize| if ready[l] { l } else { first_ready };
         let mut ok: M = 0;
         for (l, &r) in ready.iter().enumerate() {
             ok |= u16::from(r) << l;
         }
-        let limit = F::splat(layout.bound_m * crate::encoder::CHECK_FRACTION);
-        let max = (1i32 << FINE_BITS) - 1;
-        let inv_step = F::splat(Layout::inv_rot_step(FINE_BITS));
-        let h = F::splat(HALF_RANGE);
-        let zero = F::splat(0.0);
-        let one = F::splat(1.0);
         let diffusion = lanes[0].diffusion;
-        let mut buf = [[0f32; BATCH]; 10];
-        let mut ibuf = [[0i32; BATCH]; 7];
+        let mut b = Batch {
+            layout,
+            lanes,
+            planes,
+            poses,
+            src: Src { ready, first_ready },
+            n,
+            ok,
+            limit: F::splat(layout.bound_m * crate::encoder::CHECK_FRACTION),
+            max: (1i32 << FINE_BITS) - 1,
+            inv_step: F::splat(Layout::inv_rot_step(FINE_BITS)),
+            h: F::splat(HALF_RANGE),
+            zero: F::splat(0.0),
+            one: F::splat(1.0),
+            diffusion,
+            buf: [[0f32; BATCH]; 10],
+            ibuf: [[0i32; BATCH]; 7],
+        };
         for (k, node) in layout.nodes.iter().enumerate() {
+            // Load: the local transform per lane, the parent's planes, the node's original
+            // model-space transform.
+            let loaded = b.load(k, node);
+            // Translation and scale, against the decoded parent (error compensation).
+            let (dec_pos, dec_scale) = b.translation_and_scale(k, node, &loaded);
+            // Rotation (with its error diffusion), then the bound check and the first
+            // refinement: a lane whose bound breaks at this node is re-quantised with this
+            // rotation sent exactly (the escape), as the scalar encoder's first refinement
+            // does; if that is not enough, its own encoder refines the frame.
+            let mut force: M = 0;
+            let dec_rot = loop {
+                let dec_rot = b.rotation(k, node, &loaded, dec_pos, force);
+                let broken = b.exceeds_bound(&loaded, dec_pos, dec_rot);
+                if broken != 0 && force == 0 && node.channels.rotation {
+                    force = broken;
+                    continue;
+                }
+                b.refine(force, broken);
+                break dec_rot;
+            };
+            b.store(k, &loaded, dec_rot, dec_pos, dec_scale);
+            if b.ok == 0 {
+                return [false; BATCH];
+            }
+        }
+        // Weights: morph and physics weights, lane by lane.
+        b.weights()
+    }
+
+    impl Batch<'_, '_, '_> {
+        /// Load: node `k`'s local transform per lane (lanes not finite leave the vector
+        /// path: their own encoder returns the error), its parent's planes, and its original
+        /// model-space transform (the local rotation normalised).
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn load(&mut self, k: usize, node: &NodeLayout) -> Loaded {
+            let one = self.one;
+            let (lt, lr, ls) = self.local(k);
+            let parent = self.parent(node);
+            let Model {
+                rot: pr_o,
+                pos: pp_o,
+                scale: ps_o,
+            } = parent.orig;
+            let len2 = lr[0] * lr[0] + lr[1] * lr[1] + lr[2] * lr[2] + lr[3] * lr[3];
+            let off_unit = (len2 - one).abs().gt(F::splat(1e-5));
+            let inv_len = one.div(len2.sqrt());
+            let mut rot: Q = lr;
+            for c in &mut rot {
+                *c = F::select(off_unit, *c * inv_len, *c);
+            }
+            let orig_rot = qmul(pr_o, rot);
+            let orig_pos = add3(pp_o, qrot(pr_o, mul3(ps_o, lt)));
+            let orig_scale = mul3(ps_o, ls);
+            Loaded {
+                lt,
+                lr,
+                ls,
+                len2,
+                parent,
+                orig: Model {
+                    rot: orig_rot,
+                    pos: orig_pos,
+                    scale: orig_scale,
+                },
+            }
+        }
+
+        /// Node `k`'s local translation, rotation and scale per lane; lanes where one is
+        /// not finite leave the vector path (their own encoder returns the error).
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn local(&mut self, k: usize) -> (V3, Q, V3) {
+            let (poses, src) = (self.poses, self.src);
+            let buf = &mut self.buf;
             // This node's local transform per lane.
             for l in 0..BATCH {
                 let t = if k == 0 {
-                    &poses[src(l)].world
+                    &poses[src.of(l)].world
                 } else {
-                    &poses[src(l)].local[k - 1]
+                    &poses[src.of(l)].local[k - 1]
                 };
                 let v = [
                     t.translation.x,
@@ -600,41 +754,70 @@ mod avx512 {
             // Not finite: the lane's own encoder returns the error.
             let inf = F::splat(f32::INFINITY);
             for v in lt.iter().chain(&lr).chain(&ls) {
-                ok &= v.abs().lt(inf);
+                self.ok &= v.abs().lt(inf);
             }
-            let (pr_o, pp_o, ps_o, pr_d, pp_d, ps_d): (Q, V3, V3, Q, V3, V3) =
-                if node.parent == NO_PARENT {
-                    (
-                        [zero, zero, zero, one],
-                        [zero; 3],
-                        [one; 3],
-                        [zero, zero, zero, one],
-                        [zero; 3],
-                        [one; 3],
-                    )
-                } else {
-                    let p = &planes[node.parent as usize];
-                    (
-                        ld4(p, 0),
-                        ld3(p, 4),
-                        ld3(p, 7),
-                        ld4(p, 10),
-                        ld3(p, 14),
-                        ld3(p, 17),
-                    )
-                };
-            let len2 = lr[0] * lr[0] + lr[1] * lr[1] + lr[2] * lr[2] + lr[3] * lr[3];
-            let off_unit = (len2 - one).abs().gt(F::splat(1e-5));
-            let inv_len = one.div(len2.sqrt());
-            let mut rot: Q = lr;
-            for c in &mut rot {
-                *c = F::select(off_unit, *c * inv_len, *c);
+            (lt, lr, ls)
+        }
+
+        /// The parent's original and decoded transforms from its planes (the identity for
+        /// node 0).
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn parent(&self, node: &NodeLayout) -> Parent {
+            let (zero, one) = (self.zero, self.one);
+            if node.parent == NO_PARENT {
+                Parent {
+                    orig: Model {
+                        rot: [zero, zero, zero, one],
+                        pos: [zero; 3],
+                        scale: [one; 3],
+                    },
+                    dec: Model {
+                        rot: [zero, zero, zero, one],
+                        pos: [zero; 3],
+                        scale: [one; 3],
+                    },
+                }
+            } else {
+                let p = &self.planes[node.parent as usize];
+                Parent {
+                    orig: Model {
+                        rot: ld4(p, 0),
+                        pos: ld3(p, 4),
+                        scale: ld3(p, 7),
+                    },
+                    dec: Model {
+                        rot: ld4(p, 10),
+                        pos: ld3(p, 14),
+                        scale: ld3(p, 17),
+                    },
+                }
             }
-            let orig_rot = qmul(pr_o, rot);
-            let orig_pos = add3(pp_o, qrot(pr_o, mul3(ps_o, lt)));
-            let orig_scale = mul3(ps_o, ls);
+        }
+
+        /// Translation and scale: a coded translation quantised against the decoded parent
+        /// (into the lanes' scratch), an uncoded one and the scale (the vector path takes no
+        /// coded scale) checked to be at their defaults. Returns the decoded position and
+        /// scale.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        #[allow(clippy::needless_range_loop)] // lanes and components index parallel arrays
+        fn translation_and_scale(
+            &mut self,
+            k: usize,
+            node: &NodeLayout,
+            loaded: &Loaded,
+        ) -> (V3, V3) {
+            let (zero, n) = (self.zero, self.n);
+            let Loaded { lt, ls, .. } = *loaded;
+            let Model {
+                rot: pr_d,
+                pos: pp_d,
+                scale: ps_d,
+            } = loaded.parent.dec;
+            let orig_pos = loaded.orig.pos;
             let d = &node.default;
-            let first = lanes[0].map.node_first[k] as usize;
+            let first = self.lanes[0].map.node_first[k] as usize;
             let mut c = first + if node.channels.rotation { 3 } else { 0 };
             let dec_t: V3 = if node.channels.translation {
                 let target = qrot(conj(pr_d), sub3(orig_pos, pp_d));
@@ -643,188 +826,314 @@ mod avx512 {
                 for a in 0..3 {
                     let o = F::splat(d.translation[a]);
                     let x = (target[a].div(ps_d[a]) - o).div(step);
-                    ok &= x.abs().le(F::splat(crate::quant::MAX_LINEAR_INDEX as f32));
+                    self.ok &= x.abs().le(F::splat(crate::quant::MAX_LINEAR_INDEX as f32));
                     let i = x.round();
-                    i.store(&mut ibuf[a]);
+                    i.store(&mut self.ibuf[a]);
                     out[a] = o + i.to_f() * step;
                     for l in 0..n {
-                        lanes[l].scratch.x_new[c] = ibuf[a][l];
+                        self.lanes[l].scratch.x_new[c] = self.ibuf[a][l];
                     }
                     c += 1;
                 }
                 out
             } else {
-                ok &= near_default(lt, d.translation.to_array());
+                self.ok &= near_default(lt, d.translation.to_array());
                 splat3(d.translation.to_array())
             };
             let dec_pos = add3(pp_d, qrot(pr_d, mul3(ps_d, dec_t)));
-            ok &= near_default(ls, d.scale.to_array());
+            self.ok &= near_default(ls, d.scale.to_array());
             let dec_scale = mul3(ps_d, splat3(d.scale.to_array()));
-            // A lane whose bound breaks at this node is re-quantised with this rotation
-            // sent exactly (the escape), as the scalar encoder's first refinement does;
-            // if that is not enough, its own encoder refines the frame.
-            let mut force: M = 0;
-            let dec_rot = loop {
-                let local_rot: Q = if node.channels.rotation {
-                    let c = first;
-                    let target = qmul(conj(pr_d), orig_rot);
-                    for l in 0..BATCH {
-                        ibuf[0][l] = i32::from(lanes[src(l)].state.idx[k]);
-                        for a in 0..3 {
-                            ibuf[1 + a][l] = lanes[src(l)].pred[c + a];
-                        }
-                    }
-                    let prev = I::load(&ibuf[0]);
-                    let pred: [I; 3] = [I::load(&ibuf[1]), I::load(&ibuf[2]), I::load(&ibuf[3])];
-                    // The dropped component: the largest, kept from the last frame while it is
-                    // at least 0.5 and the others fit the grid.
-                    let mag = [
-                        target[0].abs(),
-                        target[1].abs(),
-                        target[2].abs(),
-                        target[3].abs(),
-                    ];
-                    let mut idx = I::splat(0);
-                    let mut best = mag[0];
-                    for i in 1..4 {
-                        let m = mag[i].gt(best);
-                        idx = I::select(m, I::splat(i as i32), idx);
-                        best = F::select(m, mag[i], best);
-                    }
-                    let mut fits: M = 0xFFFF;
-                    for i in 0..4 {
-                        fits &= prev.eq(I::splat(i as i32)) | mag[i].le(h);
-                    }
-                    let keep = pick(mag, prev).ge(F::splat(0.5)) & fits;
-                    let idx = I::select(keep, prev, idx);
-                    let sign = F::select(pick(target, idx).lt(zero), F::splat(-1.0), one);
-                    let kept_i = kept(idx);
-                    let mut g = [zero; 3];
-                    for a in 0..3 {
-                        g[a] = (pick(target, kept_i[a]) * sign + h) * inv_step;
-                    }
-                    let unit = node.rot_unit as i32;
-                    let unit_v = I::splat(unit);
-                    let inv_m = F::splat(1.0 / unit as f32);
-                    let mut escape = idx.ne(prev) | force;
-                    let mut frac = [zero; 3];
-                    let mut res = [I::splat(0); 3];
-                    let mut x = [I::splat(0); 3];
-                    for a in 0..3 {
-                        let dd = (g[a] - pred[a].to_f()) * inv_m;
-                        let r = dd.round();
-                        let xa = pred[a].add(r.mul(unit_v));
-                        escape |= xa.lt(I::splat(0))
-                            | xa.gt(I::splat(max))
-                            | dd.abs().gt(F::splat((1 << 24) as f32));
-                        frac[a] = dd;
-                        res[a] = r;
-                        x[a] = xa;
-                    }
-                    let (from, to) = lanes[0].kids[k];
-                    if to > from && diffusion {
-                        let kids = &lanes[0].kid_nodes[from as usize..to as usize];
-                        let kids = &kids[..kids.len().min(crate::encoder::MAX_WEIGHED_KIDS)];
-                        let mut bones = [[zero; 3]; crate::encoder::MAX_WEIGHED_KIDS];
-                        for (b, &ch) in bones.iter_mut().zip(kids) {
-                            for l in 0..BATCH {
-                                let t = poses[src(l)].local[ch as usize - 1].translation;
-                                buf[0][l] = t.x;
-                                buf[1][l] = t.y;
-                                buf[2][l] = t.z;
-                            }
-                            let t: V3 = [F::load(&buf[0]), F::load(&buf[1]), F::load(&buf[2])];
-                            *b = qrot(orig_rot, mul3(orig_scale, t));
-                        }
-                        diffuse(
-                            &bones[..kids.len()],
-                            sub3(dec_pos, orig_pos),
-                            orig_rot,
-                            pr_d,
-                            Rounding {
-                                pred,
-                                frac,
-                                idx,
-                                unit,
-                                max,
-                                live: !escape,
-                            },
-                            &mut res,
-                            &mut x,
-                        );
-                    }
-                    // Escapes: the target itself on the grid.
-                    for a in 0..3 {
-                        let exact = (g[a] + F::splat(0.5)).trunc().clamp(0, max);
-                        x[a] = I::select(escape, exact, x[a]);
-                    }
-                    idx.store(&mut ibuf[0]);
-                    for a in 0..3 {
-                        x[a].store(&mut ibuf[1 + a]);
-                        res[a].store(&mut ibuf[4 + a]);
-                    }
-                    for l in 0..n {
-                        let sc = &mut lanes[l].scratch;
-                        sc.escape[k] = escape >> l & 1 == 1;
-                        sc.idx_new[k] = ibuf[0][l] as u8;
-                        for a in 0..3 {
-                            sc.x_new[c + a] = ibuf[1 + a][l];
-                            sc.rot_res[c + a] = ibuf[4 + a][l];
-                        }
-                    }
-                    dequantise(idx, x)
-                } else {
-                    for l in 0..n {
-                        lanes[l].scratch.escape[k] = false;
-                    }
-                    let dr = d.rotation.to_array();
-                    // Sign aligned, every component within half the tolerance (as the
-                    // scalar encoder's quick check).
-                    let dot = lr[0] * F::splat(dr[0])
-                        + lr[1] * F::splat(dr[1])
-                        + lr[2] * F::splat(dr[2])
-                        + lr[3] * F::splat(dr[3]);
-                    let flip = F::select(dot.lt(zero), F::splat(-1.0), one);
-                    let tol = F::splat(crate::encoder::UNCODED_TOLERANCE * 0.5);
-                    for a in 0..4 {
-                        ok &= (lr[a] - F::splat(dr[a]) * flip).abs().le(tol);
-                    }
-                    ok &= (len2 - one).abs().le(F::splat(1e-6));
-                    [
-                        F::splat(dr[0]),
-                        F::splat(dr[1]),
-                        F::splat(dr[2]),
-                        F::splat(dr[3]),
-                    ]
-                };
-                let dec_rot = qmul(pr_d, local_rot);
-                // The bound, as the scalar encoder checks it: |Δp| + 2·3 cm·|Δq|.
-                let dp = sub3(dec_pos, orig_pos);
-                let dp = dot3(dp, dp).sqrt();
-                let dot = dec_rot[0] * orig_rot[0]
-                    + dec_rot[1] * orig_rot[1]
-                    + dec_rot[2] * orig_rot[2]
-                    + dec_rot[3] * orig_rot[3];
-                let flip = F::select(dot.lt(zero), F::splat(-1.0), one);
-                let mut dq2 = zero;
-                for a in 0..4 {
-                    let e = dec_rot[a] - orig_rot[a] * flip;
-                    dq2 = dq2 + e * e;
-                }
-                let broken = (dp + F::splat(2.0 * VIRTUAL_VERTEX_M) * dq2.sqrt()).gt(limit) & ok;
-                if broken != 0 && force == 0 && node.channels.rotation {
-                    force = broken;
-                    continue;
-                }
-                ok &= !broken;
-                for l in 0..n {
-                    if force >> l & ok >> l & 1 == 1 {
-                        lanes[l].refinements += 1;
-                    }
-                }
-                break dec_rot;
+            (dec_pos, dec_scale)
+        }
+
+        /// Rotation: a coded one quantised ([`Batch::coded_rotation`], the lanes in `force`
+        /// sent exactly), an uncoded one checked to be at its default. Returns the decoded
+        /// model-space rotation.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn rotation(
+            &mut self,
+            k: usize,
+            node: &NodeLayout,
+            loaded: &Loaded,
+            dec_pos: V3,
+            force: M,
+        ) -> Q {
+            let local_rot: Q = if node.channels.rotation {
+                self.coded_rotation(k, node, loaded, dec_pos, force)
+            } else {
+                self.uncoded_rotation(k, node, loaded)
             };
-            let p = &mut planes[k];
+            qmul(loaded.parent.dec.rot, local_rot)
+        }
+
+        /// A coded rotation against the decoded parent: the smallest-three index and grid
+        /// position ([`Batch::grid_position`]), then DPCM on the fine grid (the residual
+        /// against the prediction in the joint's units, its rounding chosen by
+        /// [`Batch::diffuse`]) or an escape (the grid position itself: a new index, a lane
+        /// in `force`, a residual off the grid); into the lanes' scratch. Returns the
+        /// decoded local rotation.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        #[allow(clippy::needless_range_loop)] // lanes and components index parallel arrays
+        fn coded_rotation(
+            &mut self,
+            k: usize,
+            node: &NodeLayout,
+            loaded: &Loaded,
+            dec_pos: V3,
+            force: M,
+        ) -> Q {
+            let (src, zero, n, max) = (self.src, self.zero, self.n, self.max);
+            let pr_d = loaded.parent.dec.rot;
+            let orig_rot = loaded.orig.rot;
+            let first = self.lanes[0].map.node_first[k] as usize;
+            let c = first;
+            let target = qmul(conj(pr_d), orig_rot);
+            let (lanes, ibuf) = (&mut *self.lanes, &mut self.ibuf);
+            for l in 0..BATCH {
+                ibuf[0][l] = i32::from(lanes[src.of(l)].state.idx[k]);
+                for a in 0..3 {
+                    ibuf[1 + a][l] = lanes[src.of(l)].pred[c + a];
+                }
+            }
+            let prev = I::load(&ibuf[0]);
+            let pred: [I; 3] = [I::load(&ibuf[1]), I::load(&ibuf[2]), I::load(&ibuf[3])];
+            let (idx, g) = self.grid_position(target, prev);
+            let unit = node.rot_unit as i32;
+            let unit_v = I::splat(unit);
+            let inv_m = F::splat(1.0 / unit as f32);
+            let mut escape = idx.ne(prev) | force;
+            let mut frac = [zero; 3];
+            let mut res = [I::splat(0); 3];
+            let mut x = [I::splat(0); 3];
+            for a in 0..3 {
+                let dd = (g[a] - pred[a].to_f()) * inv_m;
+                let r = dd.round();
+                let xa = pred[a].add(r.mul(unit_v));
+                escape |= xa.lt(I::splat(0))
+                    | xa.gt(I::splat(max))
+                    | dd.abs().gt(F::splat((1 << 24) as f32));
+                frac[a] = dd;
+                res[a] = r;
+                x[a] = xa;
+            }
+            let rounding = Rounding {
+                pred,
+                frac,
+                idx,
+                unit,
+                max,
+                live: !escape,
+            };
+            self.diffuse(k, loaded, dec_pos, rounding, &mut res, &mut x);
+            // Escapes: the target itself on the grid.
+            for a in 0..3 {
+                let exact = (g[a] + F::splat(0.5)).trunc().clamp(0, max);
+                x[a] = I::select(escape, exact, x[a]);
+            }
+            let (lanes, ibuf) = (&mut *self.lanes, &mut self.ibuf);
+            idx.store(&mut ibuf[0]);
+            for a in 0..3 {
+                x[a].store(&mut ibuf[1 + a]);
+                res[a].store(&mut ibuf[4 + a]);
+            }
+            for l in 0..n {
+                let sc = &mut lanes[l].scratch;
+                sc.escape[k] = escape >> l & 1 == 1;
+                sc.idx_new[k] = ibuf[0][l] as u8;
+                for a in 0..3 {
+                    sc.x_new[c + a] = ibuf[1 + a][l];
+                    sc.rot_res[c + a] = ibuf[4 + a][l];
+                }
+            }
+            dequantise(idx, x)
+        }
+
+        /// The smallest-three index of `target` per lane and its three kept components'
+        /// positions on the fine grid. The dropped component is the largest, kept from the
+        /// last frame (`prev`) while it is at least 0.5 and the others fit the grid.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        #[allow(clippy::needless_range_loop)] // components index parallel arrays
+        fn grid_position(&self, target: Q, prev: I) -> (I, [F; 3]) {
+            let (h, inv_step, zero, one) = (self.h, self.inv_step, self.zero, self.one);
+            // The dropped component: the largest, kept from the last frame while it is
+            // at least 0.5 and the others fit the grid.
+            let mag = [
+                target[0].abs(),
+                target[1].abs(),
+                target[2].abs(),
+                target[3].abs(),
+            ];
+            let mut idx = I::splat(0);
+            let mut best = mag[0];
+            for i in 1..4 {
+                let m = mag[i].gt(best);
+                idx = I::select(m, I::splat(i as i32), idx);
+                best = F::select(m, mag[i], best);
+            }
+            let mut fits: M = 0xFFFF;
+            for i in 0..4 {
+                fits &= prev.eq(I::splat(i as i32)) | mag[i].le(h);
+            }
+            let keep = pick(mag, prev).ge(F::splat(0.5)) & fits;
+            let idx = I::select(keep, prev, idx);
+            let sign = F::select(pick(target, idx).lt(zero), F::splat(-1.0), one);
+            let kept_i = kept(idx);
+            let mut g = [zero; 3];
+            for a in 0..3 {
+                g[a] = (pick(target, kept_i[a]) * sign + h) * inv_step;
+            }
+            (idx, g)
+        }
+
+        /// Error diffusion of node `k`'s rotation where it has children and diffusion is
+        /// on: their bones ([`Batch::child_bones`]), then [`choose_rounding`] on the live
+        /// lanes of `r`.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn diffuse(
+            &mut self,
+            k: usize,
+            loaded: &Loaded,
+            dec_pos: V3,
+            r: Rounding,
+            res: &mut [I; 3],
+            x: &mut [I; 3],
+        ) {
+            let (from, to) = self.lanes[0].kids[k];
+            if to > from && self.diffusion {
+                let Model {
+                    rot: orig_rot,
+                    pos: orig_pos,
+                    scale: orig_scale,
+                } = loaded.orig;
+                let (bones, count) = self.child_bones(from, to, orig_rot, orig_scale);
+                choose_rounding(
+                    &bones[..count],
+                    sub3(dec_pos, orig_pos),
+                    orig_rot,
+                    loaded.parent.dec.rot,
+                    r,
+                    res,
+                    x,
+                );
+            }
+        }
+
+        /// The bones in model space of the children `from..to` of `kid_nodes` (the first
+        /// [`crate::encoder::MAX_WEIGHED_KIDS`], their count second), per lane.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn child_bones(
+            &mut self,
+            from: u32,
+            to: u32,
+            orig_rot: Q,
+            orig_scale: V3,
+        ) -> ([V3; crate::encoder::MAX_WEIGHED_KIDS], usize) {
+            let (poses, src, zero) = (self.poses, self.src, self.zero);
+            let buf = &mut self.buf;
+            let kids = &self.lanes[0].kid_nodes[from as usize..to as usize];
+            let kids = &kids[..kids.len().min(crate::encoder::MAX_WEIGHED_KIDS)];
+            let mut bones = [[zero; 3]; crate::encoder::MAX_WEIGHED_KIDS];
+            for (b, &ch) in bones.iter_mut().zip(kids) {
+                for l in 0..BATCH {
+                    let t = poses[src.of(l)].local[ch as usize - 1].translation;
+                    buf[0][l] = t.x;
+                    buf[1][l] = t.y;
+                    buf[2][l] = t.z;
+                }
+                let t: V3 = [F::load(&buf[0]), F::load(&buf[1]), F::load(&buf[2])];
+                *b = qrot(orig_rot, mul3(orig_scale, t));
+            }
+            (bones, kids.len())
+        }
+
+        /// An uncoded rotation: each lane's local rotation checked to be the default
+        /// (lanes that are not leave the vector path), which it returns.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn uncoded_rotation(&mut self, k: usize, node: &NodeLayout, loaded: &Loaded) -> Q {
+            let (zero, one, n) = (self.zero, self.one, self.n);
+            let Loaded { lr, len2, .. } = *loaded;
+            let d = &node.default;
+            for l in 0..n {
+                self.lanes[l].scratch.escape[k] = false;
+            }
+            let dr = d.rotation.to_array();
+            // Sign aligned, every component within half the tolerance (as the
+            // scalar encoder's quick check).
+            let dot = lr[0] * F::splat(dr[0])
+                + lr[1] * F::splat(dr[1])
+                + lr[2] * F::splat(dr[2])
+                + lr[3] * F::splat(dr[3]);
+            let flip = F::select(dot.lt(zero), F::splat(-1.0), one);
+            let tol = F::splat(crate::encoder::UNCODED_TOLERANCE * 0.5);
+            for a in 0..4 {
+                self.ok &= (lr[a] - F::splat(dr[a]) * flip).abs().le(tol);
+            }
+            self.ok &= (len2 - one).abs().le(F::splat(1e-6));
+            [
+                F::splat(dr[0]),
+                F::splat(dr[1]),
+                F::splat(dr[2]),
+                F::splat(dr[3]),
+            ]
+        }
+
+        /// The bound check, as the scalar encoder's: the lanes still on the vector path
+        /// whose `|Δp| + 2·3 cm·|Δq|` passes the checked bound.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn exceeds_bound(&self, loaded: &Loaded, dec_pos: V3, dec_rot: Q) -> M {
+            let (zero, one, limit, ok) = (self.zero, self.one, self.limit, self.ok);
+            let Model {
+                rot: orig_rot,
+                pos: orig_pos,
+                ..
+            } = loaded.orig;
+            // The bound, as the scalar encoder checks it: |Δp| + 2·3 cm·|Δq|.
+            let dp = sub3(dec_pos, orig_pos);
+            let dp = dot3(dp, dp).sqrt();
+            let dot = dec_rot[0] * orig_rot[0]
+                + dec_rot[1] * orig_rot[1]
+                + dec_rot[2] * orig_rot[2]
+                + dec_rot[3] * orig_rot[3];
+            let flip = F::select(dot.lt(zero), F::splat(-1.0), one);
+            let mut dq2 = zero;
+            for a in 0..4 {
+                let e = dec_rot[a] - orig_rot[a] * flip;
+                dq2 = dq2 + e * e;
+            }
+            (dp + F::splat(2.0 * VIRTUAL_VERTEX_M) * dq2.sqrt()).gt(limit) & ok
+        }
+
+        /// The first refinement settled: lanes still `broken` leave the vector path, and
+        /// each lane that stays after its rotation was sent exactly (`force`) counts a
+        /// refinement.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn refine(&mut self, force: M, broken: M) {
+            self.ok &= !broken;
+            for l in 0..self.n {
+                if force >> l & self.ok >> l & 1 == 1 {
+                    self.lanes[l].refinements += 1;
+                }
+            }
+        }
+
+        /// Node `k`'s original and decoded transforms into its planes, for its children.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn store(&mut self, k: usize, loaded: &Loaded, dec_rot: Q, dec_pos: V3, dec_scale: V3) {
+            let Model {
+                rot: orig_rot,
+                pos: orig_pos,
+                scale: orig_scale,
+            } = loaded.orig;
+            let p = &mut self.planes[k];
             for a in 0..4 {
                 orig_rot[a].store(&mut p[a]);
                 dec_rot[a].store(&mut p[10 + a]);
@@ -835,39 +1144,44 @@ mod avx512 {
                 dec_pos[a].store(&mut p[14 + a]);
                 dec_scale[a].store(&mut p[17 + a]);
             }
-            if ok == 0 {
-                return [false; BATCH];
-            }
         }
-        // Morph and physics weights, lane by lane.
-        let first = lanes[0].map.morph_first as usize;
-        let mut done = [false; BATCH];
-        for l in 0..n {
-            if ok >> l & 1 == 0 {
-                continue;
-            }
-            let pose = &poses[l];
-            let weights = pose
-                .morph
-                .iter()
-                .zip(&layout.morph_defaults)
-                .map(|(w, d)| (*w, *d, layout.morph_step))
-                .chain(
-                    layout
-                        .physics
-                        .then_some((pose.physics, 0.0, layout.physics_step)),
-                );
-            let sc = &mut lanes[l].scratch;
-            let mut fine = true;
-            for (i, (w, d, step)) in weights.enumerate() {
-                match quantise_linear(w, d, step) {
-                    Some(x) if w.is_finite() => sc.x_new[first + i] = x,
-                    _ => fine = false,
+
+        /// Weights: each lane still on the vector path gets its morph and physics weights
+        /// on their linear grids; returns the lanes done (those whose weights all fit).
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn weights(&mut self) -> [bool; BATCH] {
+            let (layout, poses, ok) = (self.layout, self.poses, self.ok);
+            let lanes = &mut *self.lanes;
+            let first = lanes[0].map.morph_first as usize;
+            let mut done = [false; BATCH];
+            for l in 0..self.n {
+                if ok >> l & 1 == 0 {
+                    continue;
                 }
+                let pose = &poses[l];
+                let weights = pose
+                    .morph
+                    .iter()
+                    .zip(&layout.morph_defaults)
+                    .map(|(w, d)| (*w, *d, layout.morph_step))
+                    .chain(
+                        layout
+                            .physics
+                            .then_some((pose.physics, 0.0, layout.physics_step)),
+                    );
+                let sc = &mut lanes[l].scratch;
+                let mut fine = true;
+                for (i, (w, d, step)) in weights.enumerate() {
+                    match quantise_linear(w, d, step) {
+                        Some(x) if w.is_finite() => sc.x_new[first + i] = x,
+                        _ => fine = false,
+                    }
+                }
+                done[l] = fine;
             }
-            done[l] = fine;
+            done
         }
-        done
     }
 
     /// Whether each lane's `v` is the layout's `default` for an uncoded channel, within the
@@ -883,7 +1197,7 @@ mod avx512 {
         m
     }
 
-    /// Where a rotation's residuals were rounded, for [`diffuse`].
+    /// Where a rotation's residuals were rounded, for [`choose_rounding`].
     struct Rounding {
         pred: [I; 3],
         frac: [F; 3],
@@ -897,10 +1211,12 @@ mod avx512 {
     /// The scalar encoder's error diffusion (`choose_rounding`) for 16 lanes: of the eight
     /// roundings of the three residuals, the one leaving the smallest worst error at the
     /// node's virtual vertices and its children's positions; the nearest wins ties. Lanes
-    /// at a grid edge or with a tiny dropped component keep the nearest rounding.
+    /// at a grid edge or with a tiny dropped component keep the nearest rounding. The
+    /// stages are the scalar one's: the floor point, the turns of the eight roundings,
+    /// their costs, the best.
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // components index parallel arrays
-    fn diffuse(
+    fn choose_rounding(
         bones: &[V3],
         dp: V3,
         orig_r: Q,
@@ -910,6 +1226,46 @@ mod avx512 {
         x: &mut [I; 3],
     ) {
         let unit = I::splat(r.unit);
+        let FloorPoint {
+            floor,
+            q0,
+            q_idx,
+            live,
+        } = floor_point(&r, unit);
+        if live == 0 {
+            return;
+        }
+        let turns = rounding_turns(&r, orig_r, parent, q0, q_idx);
+        let cost = rounding_costs(dp, &turns, bones);
+        let mut nearest = I::splat(0);
+        for a in 0..3 {
+            let up = res[a].ne(floor[a]);
+            nearest = nearest.add(I::select(up, I::splat(1 << a), I::splat(0)));
+        }
+        let best = best_rounding(&cost, nearest);
+        for a in 0..3 {
+            let bit = best.shr(I::splat(a as i32)).and(I::splat(1));
+            let ra = floor[a].add(bit);
+            res[a] = I::select(live, ra, res[a]);
+            x[a] = I::select(live, r.pred[a].add(ra.mul(unit)), x[a]);
+        }
+    }
+
+    /// The floor point of [`floor_point`]: every residual rounded down, the decoded
+    /// rotation there and its dropped component, and the lanes still to diffuse.
+    struct FloorPoint {
+        floor: [I; 3],
+        q0: Q,
+        q_idx: F,
+        live: M,
+    }
+
+    /// The floor point per lane; lanes where that point or one a unit up from it on any
+    /// component is off the grid, or whose dropped component is too small to divide by,
+    /// leave `live`.
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // components index parallel arrays
+    fn floor_point(r: &Rounding, unit: I) -> FloorPoint {
         let mut floor = [I::splat(0); 3];
         for a in 0..3 {
             let t = r.frac[a].trunc();
@@ -930,9 +1286,20 @@ mod avx512 {
         let q0 = dequantise(r.idx, points);
         let q_idx = pick(q0, r.idx);
         live &= !q_idx.lt(F::splat(1e-3));
-        if live == 0 {
-            return;
+        FloorPoint {
+            floor,
+            q0,
+            q_idx,
+            live,
         }
+    }
+
+    /// The turns: each rounding's orientation error as a rotation vector (bit a of the
+    /// index: residual a rounded up), exact at the floor point `q0` and by superposition of
+    /// one unit per component elsewhere, as the scalar encoder's `rounding_turns`.
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // components index parallel arrays
+    fn rounding_turns(r: &Rounding, orig_r: Q, parent: Q, q0: Q, q_idx: F) -> [V3; 8] {
         let oc = conj(orig_r);
         let [px, py, pz, pw] = parent;
         let basis = [
@@ -972,6 +1339,14 @@ mod avx512 {
                 turns[m + b] = add3(turns[m], *step);
             }
         }
+        turns
+    }
+
+    /// The costs: each rounding's squared worst error at the node's own virtual vertices
+    /// and at each child (`dp` plus the turn of its bone).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // roundings index parallel arrays
+    fn rounding_costs(dp: V3, turns: &[V3; 8], bones: &[V3]) -> [F; 8] {
         let own_p = dot3(dp, dp).sqrt();
         let vv = F::splat(VIRTUAL_VERTEX_M);
         let mut cost = [F::splat(0.0); 8];
@@ -980,16 +1355,17 @@ mod avx512 {
             cost[m] = own * own;
         }
         for b in bones {
-            for (w, e) in cost.iter_mut().zip(&turns) {
+            for (w, e) in cost.iter_mut().zip(turns) {
                 let d = add3(dp, cross(*e, *b));
                 *w = w.max(dot3(d, d));
             }
         }
-        let mut nearest = I::splat(0);
-        for a in 0..3 {
-            let up = res[a].ne(floor[a]);
-            nearest = nearest.add(I::select(up, I::splat(1 << a), I::splat(0)));
-        }
+        cost
+    }
+
+    /// The best: per lane the rounding of the smallest cost, `nearest` on ties.
+    #[inline(always)]
+    fn best_rounding(cost: &[F; 8], nearest: I) -> I {
         let mut best_cost = cost[0];
         for (m, &c) in cost.iter().enumerate().skip(1) {
             best_cost = F::select(nearest.eq(I::splat(m as i32)), c, best_cost);
@@ -1000,11 +1376,6 @@ mod avx512 {
             best = I::select(better, I::splat(m as i32), best);
             best_cost = F::select(better, c, best_cost);
         }
-        for a in 0..3 {
-            let bit = best.shr(I::splat(a as i32)).and(I::splat(1));
-            let ra = floor[a].add(bit);
-            res[a] = I::select(live, ra, res[a]);
-            x[a] = I::select(live, r.pred[a].add(ra.mul(unit)), x[a]);
-        }
+        best
     }
 }
