@@ -105,64 +105,14 @@ impl Decoder {
         let raw = self.layout.profile == Profile::Raw;
         let v2 = version >= 2;
         match (kind, raw) {
-            (wire::RAW, true) => {
-                let body = br.take(br.remaining(), "raw frame")?;
-                if body.len() != 4 * self.map.raw_len {
-                    return Err(CodecError::Malformed(format!(
-                        "raw frame has {} bytes; the layout needs {}",
-                        body.len(),
-                        4 * self.map.raw_len
-                    )));
-                }
-                for (i, b) in body.chunks_exact(4).enumerate() {
-                    let v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-                    if !v.is_finite() {
-                        return Err(CodecError::Malformed(format!(
-                            "raw value {i} is not finite"
-                        )));
-                    }
-                    self.next.raw[i] = v;
-                }
-                self.commit(tick, FrameKind::Raw)
-            }
+            (wire::RAW, true) => self.decode_raw(tick, &mut br),
             (wire::KEYFRAME, false) | (wire::FRESH_KEYFRAME, false)
                 if kind == wire::KEYFRAME || v2 =>
             {
-                let fresh = kind == wire::FRESH_KEYFRAME;
-                let mut r = BitReader::new(&frame[br.position()..]);
-                read_keyframe(&self.layout, &self.map, &mut self.next, fresh, &mut r)?;
-                r.finish()?;
-                self.check_rotation_range(&self.next)?;
-                self.commit(tick, FrameKind::Keyframe)
+                self.decode_keyframe(tick, kind, &frame[br.position()..])
             }
             (wire::DELTA, false) | (wire::DELTA_NEXT, false) if kind == wire::DELTA || v2 => {
-                let gap = if kind == wire::DELTA {
-                    br.varint("delta base")?
-                } else {
-                    1
-                };
-                let base = tick.checked_sub(gap).filter(|_| gap >= 1);
-                if base.is_none() || base != self.tick {
-                    return Err(CodecError::OutOfSequence {
-                        tick,
-                        base: base.unwrap_or(0),
-                        held: self.tick,
-                    });
-                }
-                self.next.clone_from(&self.state);
-                let payload = &frame[br.position()..];
-                if v2 {
-                    let mut r = RangeReader::new(payload);
-                    let damped = version >= 3;
-                    read_delta(&self.layout, &self.groups, &mut self.next, &mut r, damped)?;
-                    r.finish()?;
-                } else {
-                    let mut r = BitReader::new(payload);
-                    read_delta(&self.layout, &self.groups, &mut self.next, &mut r, false)?;
-                    r.finish()?;
-                }
-                self.check_rotation_range(&self.next)?;
-                self.commit(tick, FrameKind::Delta)
+                self.decode_delta(tick, kind, version, frame, &mut br)
             }
             _ if kind <= 2 || (v2 && kind <= wire::FRESH_KEYFRAME) => {
                 Err(CodecError::Malformed(format!(
@@ -174,6 +124,84 @@ impl Decoder {
                 "unknown frame kind {kind} (frame version {version})"
             ))),
         }
+    }
+
+    /// A raw frame: every coded value as a finite f32.
+    fn decode_raw(&mut self, tick: u64, br: &mut ByteReader<'_>) -> Result<FrameKind, CodecError> {
+        let body = br.take(br.remaining(), "raw frame")?;
+        if body.len() != 4 * self.map.raw_len {
+            return Err(CodecError::Malformed(format!(
+                "raw frame has {} bytes; the layout needs {}",
+                body.len(),
+                4 * self.map.raw_len
+            )));
+        }
+        for (i, b) in body.chunks_exact(4).enumerate() {
+            let v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            if !v.is_finite() {
+                return Err(CodecError::Malformed(format!(
+                    "raw value {i} is not finite"
+                )));
+            }
+            self.next.raw[i] = v;
+        }
+        self.commit(tick, FrameKind::Raw)
+    }
+
+    /// A keyframe (`kind` says whether it starts a fresh chain) from its bit payload.
+    fn decode_keyframe(
+        &mut self,
+        tick: u64,
+        kind: u8,
+        payload: &[u8],
+    ) -> Result<FrameKind, CodecError> {
+        let fresh = kind == wire::FRESH_KEYFRAME;
+        let mut r = BitReader::new(payload);
+        read_keyframe(&self.layout, &self.map, &mut self.next, fresh, &mut r)?;
+        r.finish()?;
+        self.check_rotation_range(&self.next)?;
+        self.commit(tick, FrameKind::Keyframe)
+    }
+
+    /// A delta on the held frame: its base tick (a varint gap, or the tick before for
+    /// `DELTA_NEXT`), then the residuals, range-coded from version 2 on (damped prediction
+    /// from version 3), bit-coded in version 1.
+    fn decode_delta(
+        &mut self,
+        tick: u64,
+        kind: u8,
+        version: u8,
+        frame: &[u8],
+        br: &mut ByteReader<'_>,
+    ) -> Result<FrameKind, CodecError> {
+        let v2 = version >= 2;
+        let gap = if kind == wire::DELTA {
+            br.varint("delta base")?
+        } else {
+            1
+        };
+        let base = tick.checked_sub(gap).filter(|_| gap >= 1);
+        if base.is_none() || base != self.tick {
+            return Err(CodecError::OutOfSequence {
+                tick,
+                base: base.unwrap_or(0),
+                held: self.tick,
+            });
+        }
+        self.next.clone_from(&self.state);
+        let payload = &frame[br.position()..];
+        if v2 {
+            let mut r = RangeReader::new(payload);
+            let damped = version >= 3;
+            read_delta(&self.layout, &self.groups, &mut self.next, &mut r, damped)?;
+            r.finish()?;
+        } else {
+            let mut r = BitReader::new(payload);
+            read_delta(&self.layout, &self.groups, &mut self.next, &mut r, false)?;
+            r.finish()?;
+        }
+        self.check_rotation_range(&self.next)?;
+        self.commit(tick, FrameKind::Delta)
     }
 
     /// Makes the state just read the held one.
@@ -222,74 +250,107 @@ impl Decoder {
             ));
         }
         let raw = layout.profile == Profile::Raw;
-        let s = &self.state;
-        for (k, node) in layout.nodes.iter().enumerate() {
-            let mut t = node.default;
-            if raw {
-                let mut o = self.map.raw_first[k] as usize;
-                let v = &s.raw;
-                if node.channels.rotation {
-                    t.rotation = Quat::from_xyzw(v[o], v[o + 1], v[o + 2], v[o + 3]);
-                    o += 4;
-                }
-                if node.channels.translation {
-                    t.translation = Vec3::new(v[o], v[o + 1], v[o + 2]);
-                    o += 3;
-                }
-                if node.channels.scale {
-                    t.scale = Vec3::new(v[o], v[o + 1], v[o + 2]);
-                }
+        for k in 0..layout.nodes.len() {
+            let t = if raw {
+                self.raw_transform(k)
             } else {
-                let mut c = self.map.node_first[k] as usize;
-                if node.channels.rotation {
-                    let ints = [s.x[c], s.x[c + 1], s.x[c + 2]];
-                    t.rotation = dequantise_rotation(s.idx[k], ints, FINE_BITS);
-                    c += 3;
-                }
-                if node.channels.translation {
-                    let d = node.default.translation;
-                    t.translation = Vec3::new(
-                        dequantise_linear(s.x[c], d.x, node.trans_step),
-                        dequantise_linear(s.x[c + 1], d.y, node.trans_step),
-                        dequantise_linear(s.x[c + 2], d.z, node.trans_step),
-                    );
-                    c += 3;
-                }
-                if node.channels.scale {
-                    let d = node.default.scale;
-                    t.scale = Vec3::new(
-                        dequantise_linear(s.x[c], d.x, node.scale_step),
-                        dequantise_linear(s.x[c + 1], d.y, node.scale_step),
-                        dequantise_linear(s.x[c + 2], d.z, node.scale_step),
-                    );
-                }
-            }
+                self.quantised_transform(k)
+            };
             if k == 0 {
                 out.world = t;
             } else {
                 out.local[k - 1] = t;
             }
         }
-        let m = layout.morph_defaults.len();
         if raw {
-            let first = self.map.raw_morph_first as usize;
-            out.morph.copy_from_slice(&s.raw[first..first + m]);
-            out.physics = if layout.physics {
-                s.raw[first + m]
-            } else {
-                0.0
-            };
+            self.raw_weights(out);
         } else {
-            let first = self.map.morph_first as usize;
-            for (i, w) in out.morph.iter_mut().enumerate() {
-                *w = dequantise_linear(s.x[first + i], layout.morph_defaults[i], layout.morph_step);
-            }
-            out.physics = if layout.physics {
-                dequantise_linear(s.x[first + m], 0.0, layout.physics_step)
-            } else {
-                0.0
-            };
+            self.quantised_weights(out);
         }
         Ok(())
+    }
+
+    /// Node `k`'s transform in a raw stream: its coded channels as sent, the others at
+    /// their defaults.
+    fn raw_transform(&self, k: usize) -> Transform {
+        let node = &self.layout.nodes[k];
+        let mut t = node.default;
+        let mut o = self.map.raw_first[k] as usize;
+        let v = &self.state.raw;
+        if node.channels.rotation {
+            t.rotation = Quat::from_xyzw(v[o], v[o + 1], v[o + 2], v[o + 3]);
+            o += 4;
+        }
+        if node.channels.translation {
+            t.translation = Vec3::new(v[o], v[o + 1], v[o + 2]);
+            o += 3;
+        }
+        if node.channels.scale {
+            t.scale = Vec3::new(v[o], v[o + 1], v[o + 2]);
+        }
+        t
+    }
+
+    /// Node `k`'s transform dequantised: the rotation from its smallest-three grid
+    /// position, translation and scale from their linear grids, uncoded channels at their
+    /// defaults.
+    fn quantised_transform(&self, k: usize) -> Transform {
+        let node = &self.layout.nodes[k];
+        let s = &self.state;
+        let mut t = node.default;
+        let mut c = self.map.node_first[k] as usize;
+        if node.channels.rotation {
+            let ints = [s.x[c], s.x[c + 1], s.x[c + 2]];
+            t.rotation = dequantise_rotation(s.idx[k], ints, FINE_BITS);
+            c += 3;
+        }
+        if node.channels.translation {
+            let d = node.default.translation;
+            t.translation = Vec3::new(
+                dequantise_linear(s.x[c], d.x, node.trans_step),
+                dequantise_linear(s.x[c + 1], d.y, node.trans_step),
+                dequantise_linear(s.x[c + 2], d.z, node.trans_step),
+            );
+            c += 3;
+        }
+        if node.channels.scale {
+            let d = node.default.scale;
+            t.scale = Vec3::new(
+                dequantise_linear(s.x[c], d.x, node.scale_step),
+                dequantise_linear(s.x[c + 1], d.y, node.scale_step),
+                dequantise_linear(s.x[c + 2], d.z, node.scale_step),
+            );
+        }
+        t
+    }
+
+    /// The morph and physics weights of a raw stream, as sent.
+    fn raw_weights(&self, out: &mut DecodedPose) {
+        let layout = &*self.layout;
+        let s = &self.state;
+        let m = layout.morph_defaults.len();
+        let first = self.map.raw_morph_first as usize;
+        out.morph.copy_from_slice(&s.raw[first..first + m]);
+        out.physics = if layout.physics {
+            s.raw[first + m]
+        } else {
+            0.0
+        };
+    }
+
+    /// The morph and physics weights dequantised from their linear grids.
+    fn quantised_weights(&self, out: &mut DecodedPose) {
+        let layout = &*self.layout;
+        let s = &self.state;
+        let m = layout.morph_defaults.len();
+        let first = self.map.morph_first as usize;
+        for (i, w) in out.morph.iter_mut().enumerate() {
+            *w = dequantise_linear(s.x[first + i], layout.morph_defaults[i], layout.morph_step);
+        }
+        out.physics = if layout.physics {
+            dequantise_linear(s.x[first + m], 0.0, layout.physics_step)
+        } else {
+            0.0
+        };
     }
 }
