@@ -525,133 +525,168 @@ impl Layout {
         let raw = profile == Profile::Raw;
         let mut nodes = Vec::with_capacity(count);
         for i in 0..count {
-            let parent = r.u16("node parent")?;
-            let ok = if i == 0 {
-                parent == NO_PARENT
-            } else {
-                (parent as usize) < i
-            };
-            if !ok {
-                return Err(CodecError::Malformed(format!(
-                    "node {i} has parent {parent}: node 0 must be the root and parents must come first"
-                )));
-            }
-            let flags = r.u8("node channels")?;
-            if flags > 7 {
-                return Err(CodecError::Malformed(format!(
-                    "node {i}: channel flags {flags}"
-                )));
-            }
-            let channels = Channels::from_bits(flags);
-            let mut f = [0f32; 10];
-            for v in &mut f {
-                *v = r.f32("node default")?;
-            }
-            if f.iter().any(|v| !v.is_finite()) {
-                return Err(CodecError::Malformed(format!(
-                    "node {i}: non-finite default"
-                )));
-            }
-            let rotation = Quat::from_xyzw(f[3], f[4], f[5], f[6]);
-            if (rotation.length() - 1.0).abs() > 1e-3 {
-                return Err(CodecError::Malformed(format!(
-                    "node {i}: default rotation is not a unit quaternion"
-                )));
-            }
-            let default = Transform {
-                translation: Vec3::new(f[0], f[1], f[2]),
-                rotation,
-                scale: Vec3::new(f[7], f[8], f[9]),
-            };
-            // Version 1: a power of two as `rot_bits` (4..=24, or 0).
-            let rot_unit = if version == 1 {
-                match r.u8("rotation bits")? {
-                    0 => 0,
-                    b if (ROT_BITS_RANGE.0..=ROT_BITS_RANGE.1).contains(&b) => {
-                        1u32 << (crate::quant::FINE_BITS - b)
-                    }
-                    _ => u32::MAX,
-                }
-            } else {
-                r.u32("rotation unit")?
-            };
-            let trans_step = r.f32("translation step")?;
-            let scale_step = r.f32("scale step")?;
-            let bits_ok = if channels.rotation && !raw {
-                (1..=MAX_ROT_UNIT).contains(&rot_unit)
-            } else {
-                rot_unit == 0
-            };
-            let step_ok = |on: bool, s: f32| {
-                if on && !raw {
-                    s.is_finite() && s > 0.0
-                } else {
-                    s == 0.0
-                }
-            };
-            if !bits_ok
-                || !step_ok(channels.translation, trans_step)
-                || !step_ok(channels.scale, scale_step)
-            {
-                return Err(CodecError::Malformed(format!(
-                    "node {i}: precision fields do not match its channels and profile"
-                )));
-            }
-            nodes.push(NodeLayout {
-                parent,
-                channels,
-                default,
-                rot_unit,
-                trans_step,
-                scale_step,
-            });
+            nodes.push(read_node(r, i, version, raw)?);
         }
-        let morph_count = r.u16("morph count")? as usize;
-        if morph_count > MAX_MORPH_WEIGHTS {
-            return Err(CodecError::LimitExceeded {
-                what: "morph weight count",
-                got: morph_count as u64,
-                max: MAX_MORPH_WEIGHTS as u64,
-            });
-        }
-        let morph_step = r.f32("morph step")?;
-        let mut morph_defaults = Vec::with_capacity(morph_count);
-        for _ in 0..morph_count {
-            let w = r.f32("morph default")?;
-            if !w.is_finite() {
-                return Err(CodecError::Malformed("non-finite morph default".into()));
-            }
-            morph_defaults.push(w);
-        }
-        let physics = match r.u8("physics flag")? {
-            0 => false,
-            1 => true,
-            b => return Err(CodecError::Malformed(format!("physics flag {b}"))),
-        };
-        let physics_step = r.f32("physics step")?;
-        let steps_ok = if raw {
-            morph_step == 0.0 && physics_step == 0.0
-        } else {
-            morph_step.is_finite()
-                && morph_step > 0.0
-                && physics_step.is_finite()
-                && physics_step > 0.0
-        };
-        if !steps_ok {
-            return Err(CodecError::Malformed(
-                "morph or physics step does not fit the profile".into(),
-            ));
-        }
+        let weights = read_weights(r, raw)?;
         Ok(Layout {
             profile,
             bound_m,
             nodes,
-            morph_defaults,
-            morph_step,
-            physics,
-            physics_step,
+            morph_defaults: weights.morph_defaults,
+            morph_step: weights.morph_step,
+            physics: weights.physics,
+            physics_step: weights.physics_step,
         })
     }
+}
+
+/// Node `i` of a layout of format `version`: its parent (before it, none for node 0), its
+/// channels, its default transform and its precision, checked against the channels and
+/// the profile (`raw`).
+fn read_node(
+    r: &mut ByteReader<'_>,
+    i: usize,
+    version: u8,
+    raw: bool,
+) -> Result<NodeLayout, CodecError> {
+    let parent = r.u16("node parent")?;
+    let ok = if i == 0 {
+        parent == NO_PARENT
+    } else {
+        (parent as usize) < i
+    };
+    if !ok {
+        return Err(CodecError::Malformed(format!(
+            "node {i} has parent {parent}: node 0 must be the root and parents must come first"
+        )));
+    }
+    let flags = r.u8("node channels")?;
+    if flags > 7 {
+        return Err(CodecError::Malformed(format!(
+            "node {i}: channel flags {flags}"
+        )));
+    }
+    let channels = Channels::from_bits(flags);
+    let default = read_default(r, i)?;
+    // Version 1: a power of two as `rot_bits` (4..=24, or 0).
+    let rot_unit = if version == 1 {
+        match r.u8("rotation bits")? {
+            0 => 0,
+            b if (ROT_BITS_RANGE.0..=ROT_BITS_RANGE.1).contains(&b) => {
+                1u32 << (crate::quant::FINE_BITS - b)
+            }
+            _ => u32::MAX,
+        }
+    } else {
+        r.u32("rotation unit")?
+    };
+    let trans_step = r.f32("translation step")?;
+    let scale_step = r.f32("scale step")?;
+    let bits_ok = if channels.rotation && !raw {
+        (1..=MAX_ROT_UNIT).contains(&rot_unit)
+    } else {
+        rot_unit == 0
+    };
+    let step_ok = |on: bool, s: f32| {
+        if on && !raw {
+            s.is_finite() && s > 0.0
+        } else {
+            s == 0.0
+        }
+    };
+    if !bits_ok
+        || !step_ok(channels.translation, trans_step)
+        || !step_ok(channels.scale, scale_step)
+    {
+        return Err(CodecError::Malformed(format!(
+            "node {i}: precision fields do not match its channels and profile"
+        )));
+    }
+    Ok(NodeLayout {
+        parent,
+        channels,
+        default,
+        rot_unit,
+        trans_step,
+        scale_step,
+    })
+}
+
+/// Node `i`'s default transform: translation, rotation (a unit quaternion to within 1e-3)
+/// and scale, all finite.
+fn read_default(r: &mut ByteReader<'_>, i: usize) -> Result<Transform, CodecError> {
+    let mut f = [0f32; 10];
+    for v in &mut f {
+        *v = r.f32("node default")?;
+    }
+    if f.iter().any(|v| !v.is_finite()) {
+        return Err(CodecError::Malformed(format!(
+            "node {i}: non-finite default"
+        )));
+    }
+    let rotation = Quat::from_xyzw(f[3], f[4], f[5], f[6]);
+    if (rotation.length() - 1.0).abs() > 1e-3 {
+        return Err(CodecError::Malformed(format!(
+            "node {i}: default rotation is not a unit quaternion"
+        )));
+    }
+    Ok(Transform {
+        translation: Vec3::new(f[0], f[1], f[2]),
+        rotation,
+        scale: Vec3::new(f[7], f[8], f[9]),
+    })
+}
+
+/// The weights section of a layout, as [`read_weights`] reads it.
+struct Weights {
+    morph_defaults: Vec<f32>,
+    morph_step: f32,
+    physics: bool,
+    physics_step: f32,
+}
+
+/// The weights section: the morph weights' count, step and defaults, the physics flag and
+/// step, the steps checked against the profile (`raw`: zero).
+fn read_weights(r: &mut ByteReader<'_>, raw: bool) -> Result<Weights, CodecError> {
+    let morph_count = r.u16("morph count")? as usize;
+    if morph_count > MAX_MORPH_WEIGHTS {
+        return Err(CodecError::LimitExceeded {
+            what: "morph weight count",
+            got: morph_count as u64,
+            max: MAX_MORPH_WEIGHTS as u64,
+        });
+    }
+    let morph_step = r.f32("morph step")?;
+    let mut morph_defaults = Vec::with_capacity(morph_count);
+    for _ in 0..morph_count {
+        let w = r.f32("morph default")?;
+        if !w.is_finite() {
+            return Err(CodecError::Malformed("non-finite morph default".into()));
+        }
+        morph_defaults.push(w);
+    }
+    let physics = match r.u8("physics flag")? {
+        0 => false,
+        1 => true,
+        b => return Err(CodecError::Malformed(format!("physics flag {b}"))),
+    };
+    let physics_step = r.f32("physics step")?;
+    let steps_ok = if raw {
+        morph_step == 0.0 && physics_step == 0.0
+    } else {
+        morph_step.is_finite() && morph_step > 0.0 && physics_step.is_finite() && physics_step > 0.0
+    };
+    if !steps_ok {
+        return Err(CodecError::Malformed(
+            "morph or physics step does not fit the profile".into(),
+        ));
+    }
+    Ok(Weights {
+        morph_defaults,
+        morph_step,
+        physics,
+        physics_step,
+    })
 }
 
 #[cfg(test)]

@@ -78,97 +78,10 @@ impl StreamFile {
     /// [`CodecError::Truncated`], [`CodecError::LimitExceeded`], [`CodecError::Malformed`].
     pub fn read(bytes: &[u8]) -> Result<StreamFile, CodecError> {
         let mut r = ByteReader::new(bytes);
-        if r.take(4, "magic").map_err(|_| CodecError::BadMagic)? != MAGIC {
-            return Err(CodecError::BadMagic);
-        }
-        let version = r.u8("file version")?;
-        if version == 0 || version > FILE_VERSION {
-            return Err(CodecError::UnsupportedVersion {
-                what: "stream file",
-                got: version,
-                supported: FILE_VERSION,
-            });
-        }
-        let hz = r.f32("hz")?;
-        if !(hz.is_finite() && hz > 0.0 && hz <= 10_000.0) {
-            return Err(CodecError::Malformed(format!(
-                "sample rate {hz} Hz is not in (0, 10000]"
-            )));
-        }
-        let mut lists = [Vec::new(), Vec::new()];
-        for (li, list) in lists.iter_mut().enumerate() {
-            let what = if li == 0 {
-                "joint names"
-            } else {
-                "morph names"
-            };
-            let count = r.u16(what)? as usize;
-            for _ in 0..count {
-                let len = r.u16("name length")? as usize;
-                if len > MAX_NAME_BYTES {
-                    return Err(CodecError::LimitExceeded {
-                        what: "name length",
-                        got: len as u64,
-                        max: MAX_NAME_BYTES as u64,
-                    });
-                }
-                let b = r.take(len, "name")?;
-                let s = std::str::from_utf8(b)
-                    .map_err(|_| CodecError::Malformed(format!("{what}: name is not UTF-8")))?;
-                list.push(s.to_owned());
-            }
-        }
-        let [joint_names, morph_names] = lists;
-        let layout_len = r.u32("layout length")? as usize;
-        let layout_bytes = r.take(layout_len, "layout")?;
-        let mut lr = ByteReader::new(layout_bytes);
-        let layout = Layout::read(&mut lr)?;
-        if lr.remaining() != 0 {
-            return Err(CodecError::Malformed(format!(
-                "{} bytes after the layout",
-                lr.remaining()
-            )));
-        }
-        if joint_names.len() != layout.joint_count()
-            || morph_names.len() != layout.morph_defaults.len()
-        {
-            return Err(CodecError::Malformed(format!(
-                "{} joint and {} morph names for a layout of {} joints and {} morph weights",
-                joint_names.len(),
-                morph_names.len(),
-                layout.joint_count(),
-                layout.morph_defaults.len()
-            )));
-        }
-        let count = r.u32("frame count")? as usize;
-        if count > MAX_STREAM_FRAMES {
-            return Err(CodecError::LimitExceeded {
-                what: "frame count",
-                got: count as u64,
-                max: MAX_STREAM_FRAMES as u64,
-            });
-        }
-        let mut frames = Vec::with_capacity(count.min(r.remaining() / 5 + 1));
-        let mut last: Option<u64> = None;
-        for _ in 0..count {
-            let tick = r.varint("frame tick")?;
-            if last.is_some_and(|l| tick <= l) {
-                return Err(CodecError::Malformed(format!(
-                    "frame ticks must increase: {tick} after {}",
-                    last.unwrap_or(0)
-                )));
-            }
-            last = Some(tick);
-            let len = r.u32("frame length")? as usize;
-            if len > MAX_FRAME_BYTES {
-                return Err(CodecError::LimitExceeded {
-                    what: "frame size in bytes",
-                    got: len as u64,
-                    max: MAX_FRAME_BYTES as u64,
-                });
-            }
-            frames.push((tick, r.take(len, "frame")?.to_vec()));
-        }
+        let hz = read_header(&mut r)?;
+        let [joint_names, morph_names] = read_names(&mut r)?;
+        let layout = read_layout(&mut r, &joint_names, &morph_names)?;
+        let frames = read_frames(&mut r)?;
         if r.remaining() != 0 {
             return Err(CodecError::Malformed(format!(
                 "{} bytes after the last frame",
@@ -200,4 +113,117 @@ impl StreamFile {
         }
         Ok(out)
     }
+}
+
+/// The header: the magic bytes, the file version and the sample rate, which it returns.
+fn read_header(r: &mut ByteReader<'_>) -> Result<f32, CodecError> {
+    if r.take(4, "magic").map_err(|_| CodecError::BadMagic)? != MAGIC {
+        return Err(CodecError::BadMagic);
+    }
+    let version = r.u8("file version")?;
+    if version == 0 || version > FILE_VERSION {
+        return Err(CodecError::UnsupportedVersion {
+            what: "stream file",
+            got: version,
+            supported: FILE_VERSION,
+        });
+    }
+    let hz = r.f32("hz")?;
+    if !(hz.is_finite() && hz > 0.0 && hz <= 10_000.0) {
+        return Err(CodecError::Malformed(format!(
+            "sample rate {hz} Hz is not in (0, 10000]"
+        )));
+    }
+    Ok(hz)
+}
+
+/// The joint names, then the morph names: each list a count and length-prefixed UTF-8.
+fn read_names(r: &mut ByteReader<'_>) -> Result<[Vec<String>; 2], CodecError> {
+    let mut lists = [Vec::new(), Vec::new()];
+    for (li, list) in lists.iter_mut().enumerate() {
+        let what = if li == 0 {
+            "joint names"
+        } else {
+            "morph names"
+        };
+        let count = r.u16(what)? as usize;
+        for _ in 0..count {
+            let len = r.u16("name length")? as usize;
+            if len > MAX_NAME_BYTES {
+                return Err(CodecError::LimitExceeded {
+                    what: "name length",
+                    got: len as u64,
+                    max: MAX_NAME_BYTES as u64,
+                });
+            }
+            let b = r.take(len, "name")?;
+            let s = std::str::from_utf8(b)
+                .map_err(|_| CodecError::Malformed(format!("{what}: name is not UTF-8")))?;
+            list.push(s.to_owned());
+        }
+    }
+    Ok(lists)
+}
+
+/// The layout, length-prefixed, with one name per joint and per morph weight.
+fn read_layout(
+    r: &mut ByteReader<'_>,
+    joint_names: &[String],
+    morph_names: &[String],
+) -> Result<Layout, CodecError> {
+    let layout_len = r.u32("layout length")? as usize;
+    let layout_bytes = r.take(layout_len, "layout")?;
+    let mut lr = ByteReader::new(layout_bytes);
+    let layout = Layout::read(&mut lr)?;
+    if lr.remaining() != 0 {
+        return Err(CodecError::Malformed(format!(
+            "{} bytes after the layout",
+            lr.remaining()
+        )));
+    }
+    if joint_names.len() != layout.joint_count() || morph_names.len() != layout.morph_defaults.len()
+    {
+        return Err(CodecError::Malformed(format!(
+            "{} joint and {} morph names for a layout of {} joints and {} morph weights",
+            joint_names.len(),
+            morph_names.len(),
+            layout.joint_count(),
+            layout.morph_defaults.len()
+        )));
+    }
+    Ok(layout)
+}
+
+/// The frames: a count, then each frame's tick (increasing) and length-prefixed bytes.
+fn read_frames(r: &mut ByteReader<'_>) -> Result<Vec<(u64, Vec<u8>)>, CodecError> {
+    let count = r.u32("frame count")? as usize;
+    if count > MAX_STREAM_FRAMES {
+        return Err(CodecError::LimitExceeded {
+            what: "frame count",
+            got: count as u64,
+            max: MAX_STREAM_FRAMES as u64,
+        });
+    }
+    let mut frames = Vec::with_capacity(count.min(r.remaining() / 5 + 1));
+    let mut last: Option<u64> = None;
+    for _ in 0..count {
+        let tick = r.varint("frame tick")?;
+        if last.is_some_and(|l| tick <= l) {
+            return Err(CodecError::Malformed(format!(
+                "frame ticks must increase: {tick} after {}",
+                last.unwrap_or(0)
+            )));
+        }
+        last = Some(tick);
+        let len = r.u32("frame length")? as usize;
+        if len > MAX_FRAME_BYTES {
+            return Err(CodecError::LimitExceeded {
+                what: "frame size in bytes",
+                got: len as u64,
+                max: MAX_FRAME_BYTES as u64,
+            });
+        }
+        frames.push((tick, r.take(len, "frame")?.to_vec()));
+    }
+    Ok(frames)
 }
