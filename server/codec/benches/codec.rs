@@ -17,8 +17,8 @@ use rigstream_assets::{Asset, Limits, import_file};
 use rigstream_codec::baseline::pack_plain_into;
 use rigstream_codec::encoder_batch::BATCH;
 use rigstream_codec::{
-    DecodedPose, Decoder, Encoder, EncoderBatch, Layout, PoseRef, Profile, channels_from_clip,
-    encode_poses, sample_at_rate,
+    DecodedPose, Decoder, Encoder, EncoderBatch, Layout, PoseRef, Profile, StreamFile,
+    channels_from_clip, encode_poses, sample_at_rate,
 };
 
 /// The 65-joint character: the CMU walk (31 animated joints) with 34 helper joints
@@ -93,67 +93,11 @@ fn bench(c: &mut Criterion) {
             // With error diffusion (the default) and with nearest rounding, same run.
             for (suffix, diffusion) in [("", true), ("_nearest", false)] {
                 let name = format!("encode/{}{suffix}/{tag}", profile.name());
-                c.bench_function(&name, |b| {
-                    let mut enc = Encoder::new(layout.clone());
-                    enc.set_error_diffusion(diffusion);
-                    let mut buf = Vec::with_capacity(4096);
-                    let mut tick = 0u64;
-                    b.iter(|| {
-                        let (local, morph) = &poses[tick as usize % poses.len()];
-                        buf.clear();
-                        enc.encode(
-                            tick,
-                            &PoseRef {
-                                world: Transform::IDENTITY,
-                                local,
-                                morph,
-                                physics: 0.0,
-                            },
-                            &mut buf,
-                        )
-                        .unwrap();
-                        tick += 1;
-                    });
-                });
+                bench_encode(c, &name, &layout, &poses, diffusion);
             }
-            // Sixteen characters on the same take at different phases, one per lane.
-            c.bench_function(&format!("encode_batch16/{}/{tag}", profile.name()), |b| {
-                let mut batch = EncoderBatch::new(layout.clone());
-                let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::with_capacity(4096));
-                let mut tick = 0u64;
-                b.iter(|| {
-                    let refs: [PoseRef<'_>; BATCH] = std::array::from_fn(|l| {
-                        let (local, morph) = &poses[(tick as usize + l * 37) % poses.len()];
-                        PoseRef {
-                            world: Transform::IDENTITY,
-                            local,
-                            morph,
-                            physics: 0.0,
-                        }
-                    });
-                    for o in &mut outs {
-                        o.clear();
-                    }
-                    for r in batch.encode(tick, &refs, &mut outs) {
-                        r.unwrap();
-                    }
-                    tick += 1;
-                });
-            });
-            c.bench_function(&format!("decode/{}/{tag}", profile.name()), |b| {
-                let mut dec = Decoder::new(layout.clone());
-                let mut pose = DecodedPose::new(&layout);
-                let mut i = 0usize;
-                b.iter(|| {
-                    if i == stream.frames.len() {
-                        i = 0;
-                    }
-                    let (tick, f) = &stream.frames[i];
-                    dec.decode(*tick, f).unwrap();
-                    dec.pose(&mut pose).unwrap();
-                    i += 1;
-                });
-            });
+            let name = format!("encode_batch16/{}/{tag}", profile.name());
+            bench_encode_batch16(c, &name, &layout, &poses);
+            bench_decode(c, &format!("decode/{}/{tag}", profile.name()), &stream);
         }
         let layout = encode_poses(
             skeleton,
@@ -165,22 +109,113 @@ fn bench(c: &mut Criterion) {
         )
         .unwrap()
         .layout;
-        c.bench_function(&format!("baseline_12bit/{tag}"), |b| {
-            let mut buf = Vec::with_capacity(4096);
-            let mut decoded = poses[0].0.clone();
-            let mut i = 0usize;
-            b.iter(|| {
-                buf.clear();
-                pack_plain_into(&layout, &poses[i % poses.len()].0, &mut buf, &mut decoded);
-                std::hint::black_box((&buf, &decoded));
-                i += 1;
-            });
-        });
+        bench_baseline(c, &format!("baseline_12bit/{tag}"), &layout, &poses);
     }
 }
 
-/// The range coder alone: 4096 decisions drawn with the probabilities of the residual
-/// tables, then 4096 bypass bits, so the figures give nanoseconds per sequential decision.
+/// One character's poses, frame by frame, on one encoder.
+fn bench_encode(
+    c: &mut Criterion,
+    name: &str,
+    layout: &Arc<Layout>,
+    poses: &[(Vec<Transform>, Vec<f32>)],
+    diffusion: bool,
+) {
+    c.bench_function(name, |b| {
+        let mut enc = Encoder::new(layout.clone());
+        enc.set_error_diffusion(diffusion);
+        let mut buf = Vec::with_capacity(4096);
+        let mut tick = 0u64;
+        b.iter(|| {
+            let (local, morph) = &poses[tick as usize % poses.len()];
+            buf.clear();
+            enc.encode(
+                tick,
+                &PoseRef {
+                    world: Transform::IDENTITY,
+                    local,
+                    morph,
+                    physics: 0.0,
+                },
+                &mut buf,
+            )
+            .unwrap();
+            tick += 1;
+        });
+    });
+}
+
+/// Sixteen characters on the same take at different phases, one per lane.
+fn bench_encode_batch16(
+    c: &mut Criterion,
+    name: &str,
+    layout: &Arc<Layout>,
+    poses: &[(Vec<Transform>, Vec<f32>)],
+) {
+    c.bench_function(name, |b| {
+        let mut batch = EncoderBatch::new(layout.clone());
+        let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::with_capacity(4096));
+        let mut tick = 0u64;
+        b.iter(|| {
+            let refs: [PoseRef<'_>; BATCH] = std::array::from_fn(|l| {
+                let (local, morph) = &poses[(tick as usize + l * 37) % poses.len()];
+                PoseRef {
+                    world: Transform::IDENTITY,
+                    local,
+                    morph,
+                    physics: 0.0,
+                }
+            });
+            for o in &mut outs {
+                o.clear();
+            }
+            for r in batch.encode(tick, &refs, &mut outs) {
+                r.unwrap();
+            }
+            tick += 1;
+        });
+    });
+}
+
+/// The stream's frames in order, each decoded and dequantised.
+fn bench_decode(c: &mut Criterion, name: &str, stream: &StreamFile) {
+    let layout = &stream.layout;
+    c.bench_function(name, |b| {
+        let mut dec = Decoder::new(layout.clone());
+        let mut pose = DecodedPose::new(layout);
+        let mut i = 0usize;
+        b.iter(|| {
+            if i == stream.frames.len() {
+                i = 0;
+            }
+            let (tick, f) = &stream.frames[i];
+            dec.decode(*tick, f).unwrap();
+            dec.pose(&mut pose).unwrap();
+            i += 1;
+        });
+    });
+}
+
+/// Plain 12-bit smallest-three packing of the same poses.
+fn bench_baseline(
+    c: &mut Criterion,
+    name: &str,
+    layout: &Layout,
+    poses: &[(Vec<Transform>, Vec<f32>)],
+) {
+    c.bench_function(name, |b| {
+        let mut buf = Vec::with_capacity(4096);
+        let mut decoded = poses[0].0.clone();
+        let mut i = 0usize;
+        b.iter(|| {
+            buf.clear();
+            pack_plain_into(layout, &poses[i % poses.len()].0, &mut buf, &mut decoded);
+            std::hint::black_box((&buf, &decoded));
+            i += 1;
+        });
+    });
+}
+
 fn coder(c: &mut Criterion) {
     use rigstream_codec::range::{P_STOP, P_ZERO, RangeWriter};
     let mut seed = 0x2545_F491_4F6C_DD1Du64;

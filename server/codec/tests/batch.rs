@@ -2,6 +2,8 @@
 //! phases, each lane's stream decoded by the ordinary decoder and measured against the
 //! original poses; the bytes against 16 scalar encoders on the same poses.
 
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
+
 mod common;
 
 use rigstream_anim::Transform;

@@ -4,6 +4,8 @@
 //! `RIGSTREAM_BLESS=1 cargo test -p rigstream-codec --test vectors` rewrites them after a
 //! deliberate format change (bump the version byte: committed streams must keep decoding).
 
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
+
 mod common;
 
 use std::path::PathBuf;

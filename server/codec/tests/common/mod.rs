@@ -2,6 +2,7 @@
 //! stream vectors built from them.
 
 #![allow(dead_code)]
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
