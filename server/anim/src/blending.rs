@@ -100,61 +100,80 @@ pub fn blend_poses(
     weights_scratch: &mut [f32],
     out: &mut [Transform],
 ) -> Result<(), AnimError> {
-    let n = rest.len();
-    check("blend output", n, out.len())?;
-    check("blend weight scratch", n, weights_scratch.len())?;
+    validate(layers, rest.len(), weights_scratch.len(), out.len())?;
+    clear(out, weights_scratch);
+    for layer in layers {
+        accumulate_layer(layer, weights_scratch, out);
+    }
+    finish(rest, weights_scratch, out);
+    Ok(())
+}
+
+/// A blend weight as [`blend_poses`] takes it: not finite or negative counts as 0 (the
+/// plane and batched blends share the rule).
+#[inline]
+pub(crate) fn usable_weight(weight: f32) -> f32 {
+    if weight.is_finite() {
+        weight.max(0.0)
+    } else {
+        0.0
+    }
+}
+
+/// Every pose, mask, the scratch and `out` hold one entry per joint of the rest pose.
+fn validate(
+    layers: &[BlendLayer<'_>],
+    n: usize,
+    scratch_len: usize,
+    out_len: usize,
+) -> Result<(), AnimError> {
+    check("blend output", n, out_len)?;
+    check("blend weight scratch", n, scratch_len)?;
     for layer in layers {
         check("blend layer pose", n, layer.pose.len())?;
         if let Some(m) = layer.mask {
             check("blend layer mask", n, m.weights.len())?;
         }
     }
-    // Stage 1: clear accumulators.
-    for o in out.iter_mut() {
-        *o = Transform {
-            translation: Vec3::ZERO,
-            rotation: Quat::from_xyzw(0.0, 0.0, 0.0, 0.0),
-            scale: Vec3::ZERO,
-        };
+    Ok(())
+}
+
+/// Zero sums and zero weights, before any layer is added.
+fn clear(out: &mut [Transform], weights: &mut [f32]) {
+    out.fill(Transform {
+        translation: Vec3::ZERO,
+        rotation: Quat::from_xyzw(0.0, 0.0, 0.0, 0.0),
+        scale: Vec3::ZERO,
+    });
+    weights.fill(0.0);
+}
+
+/// One layer into the sums: each joint at the layer's weight times its mask weight, joints
+/// the mask leaves at 0 untouched.
+fn accumulate_layer(layer: &BlendLayer<'_>, weights: &mut [f32], out: &mut [Transform]) {
+    let w = usable_weight(layer.weight);
+    if w == 0.0 {
+        return;
     }
-    weights_scratch.fill(0.0);
-    // Stage 2: accumulate every layer.
-    for layer in layers {
-        let w = if layer.weight.is_finite() {
-            layer.weight.max(0.0)
-        } else {
-            0.0
-        };
-        if w == 0.0 {
-            continue;
-        }
-        match layer.mask {
-            None => {
-                for ((o, acc), p) in out
-                    .iter_mut()
-                    .zip(weights_scratch.iter_mut())
-                    .zip(layer.pose)
-                {
-                    accumulate(o, acc, p, w);
-                }
-            }
-            Some(mask) => {
-                for (((o, acc), p), m) in out
-                    .iter_mut()
-                    .zip(weights_scratch.iter_mut())
-                    .zip(layer.pose)
-                    .zip(&mask.weights)
-                {
-                    let jw = w * m;
-                    if jw > 0.0 {
-                        accumulate(o, acc, p, jw);
-                    }
-                }
-            }
+    let mask = layer.mask.map(JointMask::weights);
+    for (j, ((o, acc), p)) in out
+        .iter_mut()
+        .zip(weights.iter_mut())
+        .zip(layer.pose)
+        .enumerate()
+    {
+        // Without a mask every joint takes `w` (positive, so always added).
+        let jw = mask.map_or(w, |m| w * m[j]);
+        if jw > 0.0 {
+            accumulate(o, acc, p, jw);
         }
     }
-    // Stage 3: fill in rest pose where weight is short, then normalise.
-    for ((o, &acc), r) in out.iter_mut().zip(weights_scratch.iter()).zip(rest) {
+}
+
+/// The rest pose fills in where a joint's weight is short of [`BLEND_THRESHOLD`]; then the
+/// sums are divided by the weight and rotations normalised.
+fn finish(rest: &[Transform], weights: &[f32], out: &mut [Transform]) {
+    for ((o, &acc), r) in out.iter_mut().zip(weights).zip(rest) {
         let mut total = acc;
         if total < BLEND_THRESHOLD {
             accumulate(o, &mut total, r, BLEND_THRESHOLD - acc);
@@ -164,7 +183,6 @@ pub fn blend_poses(
         o.scale *= inv;
         o.rotation = normalize_quat(o.rotation);
     }
-    Ok(())
 }
 
 #[inline]

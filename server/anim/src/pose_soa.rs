@@ -13,7 +13,7 @@
 
 use glam::{Quat, Vec3};
 
-use crate::blending::BLEND_THRESHOLD;
+use crate::blending::{BLEND_THRESHOLD, usable_weight};
 use crate::dense_keys::{LANES, normalize_lanes};
 use crate::error::check;
 use crate::isa::isa_dispatch;
@@ -254,7 +254,7 @@ isa_dispatch! {
     /// One layer of [`blend_planes`]: `out += pose · weight` (rotations in the accumulated
     /// hemisphere), `acc += weight`; nothing for a weight that is not positive and finite.
     pub(crate) fn accumulate_planes(out: &mut [f32], acc: &mut [f32], pose: &[f32], w: usize, weight: f32) {
-        let wt = if weight.is_finite() { weight.max(0.0) } else { 0.0 };
+        let wt = usable_weight(weight);
         if wt == 0.0 {
             return;
         }

@@ -3,6 +3,7 @@
 
 use glam::{Affine3A, Mat3A, Quat, Vec3, Vec3A};
 
+use crate::error::check;
 use crate::{AnimError, DualQuat, Influences};
 
 /// Which skinning method to use.
@@ -34,19 +35,13 @@ pub fn skin_linear(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    validate(
-        influences,
-        palette.len(),
+    let buffers = Buffers {
         positions_in,
         normals_in,
         positions_out,
         normals_out,
-    )?;
-    let k = influences.per_vertex();
-    let with_normals = !normals_in.is_empty();
-    for v in 0..positions_in.len() {
-        let js = &influences.joints()[v * k..v * k + k];
-        let ws = &influences.weights()[v * k..v * k + k];
+    };
+    skin_vertices(influences, palette.len(), buffers, |js, ws| {
         let mut m = Affine3A::ZERO;
         for (j, &w) in js.iter().zip(ws) {
             if w != 0.0 {
@@ -55,12 +50,8 @@ pub fn skin_linear(
                 m.translation += p.translation * w;
             }
         }
-        positions_out[v] = m.transform_point3(positions_in[v]);
-        if with_normals {
-            normals_out[v] = transform_normal(&m.matrix3, normals_in[v]);
-        }
-    }
-    Ok(())
+        m
+    })
 }
 
 /// Skins with one joint per vertex: the influence with the largest weight.
@@ -75,25 +66,16 @@ pub fn skin_rigid(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    validate(
-        influences,
-        palette.len(),
+    let buffers = Buffers {
         positions_in,
         normals_in,
         positions_out,
         normals_out,
-    )?;
-    let k = influences.per_vertex();
-    for v in 0..positions_in.len() {
-        let ws = &influences.weights()[v * k..v * k + k];
-        let best = (0..k).fold(0, |b, i| if ws[i] > ws[b] { i } else { b });
-        let m = &palette[influences.joints()[v * k + best] as usize];
-        positions_out[v] = m.transform_point3(positions_in[v]);
-        if !normals_in.is_empty() {
-            normals_out[v] = transform_normal(&m.matrix3, normals_in[v]);
-        }
-    }
-    Ok(())
+    };
+    skin_vertices(influences, palette.len(), buffers, |js, ws| {
+        let best = (0..ws.len()).fold(0, |b, i| if ws[i] > ws[b] { i } else { b });
+        palette[js[best] as usize]
+    })
 }
 
 /// Skins with dual quaternions: weights blend the palette's dual quaternions (each flipped
@@ -109,18 +91,13 @@ pub fn skin_dual_quat(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    validate(
-        influences,
-        palette.len(),
+    let buffers = Buffers {
         positions_in,
         normals_in,
         positions_out,
         normals_out,
-    )?;
-    let k = influences.per_vertex();
-    for v in 0..positions_in.len() {
-        let js = &influences.joints()[v * k..v * k + k];
-        let ws = &influences.weights()[v * k..v * k + k];
+    };
+    skin_vertices(influences, palette.len(), buffers, |js, ws| {
         let pivot = palette[js[0] as usize].real;
         let mut real = Quat::from_xyzw(0.0, 0.0, 0.0, 0.0);
         let mut dual = real;
@@ -133,13 +110,75 @@ pub fn skin_dual_quat(
             }
         }
         let len = real.length();
-        let blended = DualQuat {
+        DualQuat {
             real: real / len,
             dual: dual / len,
-        };
-        positions_out[v] = blended.transform_point(positions_in[v]);
-        if !normals_in.is_empty() {
-            normals_out[v] = (blended.real * normals_in[v]).normalize_or_zero();
+        }
+    })
+}
+
+/// The vertex buffers of one skinning call: bind-pose positions and normals in, skinned ones
+/// out (the normals may be empty).
+struct Buffers<'a> {
+    positions_in: &'a [Vec3],
+    normals_in: &'a [Vec3],
+    positions_out: &'a mut [Vec3],
+    normals_out: &'a mut [Vec3],
+}
+
+/// What a vertex's influences blend into: something that moves its position and its normal.
+trait VertexTransform {
+    /// The skinned position.
+    fn point(&self, p: Vec3) -> Vec3;
+    /// The skinned normal, unit length (zero where it degenerates).
+    fn normal(&self, n: Vec3) -> Vec3;
+}
+
+impl VertexTransform for Affine3A {
+    #[inline]
+    fn point(&self, p: Vec3) -> Vec3 {
+        self.transform_point3(p)
+    }
+
+    #[inline]
+    fn normal(&self, n: Vec3) -> Vec3 {
+        transform_normal(&self.matrix3, n)
+    }
+}
+
+impl VertexTransform for DualQuat {
+    #[inline]
+    fn point(&self, p: Vec3) -> Vec3 {
+        self.transform_point(p)
+    }
+
+    #[inline]
+    fn normal(&self, n: Vec3) -> Vec3 {
+        (self.real * n).normalize_or_zero()
+    }
+}
+
+/// The loop every skinning method shares: checks the buffers against the influences and a
+/// palette of `palette_len` entries, then per vertex `blend`s its joints and weights (one
+/// `per_vertex` slice of each) into a transform and applies it to the position and, when
+/// normals are given, the normal.
+#[inline]
+fn skin_vertices<T: VertexTransform>(
+    influences: &Influences,
+    palette_len: usize,
+    b: Buffers<'_>,
+    blend: impl Fn(&[u16], &[f32]) -> T,
+) -> Result<(), AnimError> {
+    validate(influences, palette_len, &b)?;
+    let k = influences.per_vertex();
+    let with_normals = !b.normals_in.is_empty();
+    for v in 0..b.positions_in.len() {
+        let js = &influences.joints()[v * k..v * k + k];
+        let ws = &influences.weights()[v * k..v * k + k];
+        let m = blend(js, ws);
+        b.positions_out[v] = m.point(b.positions_in[v]);
+        if with_normals {
+            b.normals_out[v] = m.normal(b.normals_in[v]);
         }
     }
     Ok(())
@@ -156,31 +195,15 @@ fn transform_normal(m: &Mat3A, n: Vec3) -> Vec3 {
     Vec3::from(r).normalize_or_zero()
 }
 
-fn validate(
-    influences: &Influences,
-    palette_len: usize,
-    positions_in: &[Vec3],
-    normals_in: &[Vec3],
-    positions_out: &[Vec3],
-    normals_out: &[Vec3],
-) -> Result<(), AnimError> {
+/// One position (and normal, when given) per vertex in and out, and every influence's joint
+/// inside the palette.
+fn validate(influences: &Influences, palette_len: usize, b: &Buffers<'_>) -> Result<(), AnimError> {
     let n = influences.vertex_count();
-    let mut checks = vec![
-        ("input positions", n, positions_in.len()),
-        ("output positions", n, positions_out.len()),
-    ];
-    if !normals_in.is_empty() {
-        checks.push(("input normals", n, normals_in.len()));
-        checks.push(("output normals", n, normals_out.len()));
-    }
-    for (what, expected, got) in checks {
-        if expected != got {
-            return Err(AnimError::LengthMismatch {
-                what,
-                expected,
-                got,
-            });
-        }
+    check("input positions", n, b.positions_in.len())?;
+    check("output positions", n, b.positions_out.len())?;
+    if !b.normals_in.is_empty() {
+        check("input normals", n, b.normals_in.len())?;
+        check("output normals", n, b.normals_out.len())?;
     }
     if let Some(&j) = influences
         .joints()
