@@ -120,122 +120,33 @@ impl DenseKeys {
         scales: &[Track<Vec3>],
         joints: usize,
     ) -> Option<Self> {
-        let first = translations
-            .first()
-            .map(Track::times)
-            .or(rotations.first().map(Track::times))
-            .or(scales.first().map(Track::times))?;
-        let times = first;
-        let fits = |i: Interpolation, t: &[f32]| i == Interpolation::Linear && t == times;
-        let all = translations
-            .iter()
-            .all(|t| fits(t.interpolation(), t.times()))
-            && rotations.iter().all(|t| fits(t.interpolation(), t.times()))
-            && scales.iter().all(|t| fits(t.interpolation(), t.times()));
-        if !all {
+        let keys = shared_grid(translations, rotations, scales)?.len();
+        let width = joints.div_ceil(LANES).max(1) * LANES;
+        let layout = Layout::new(translations, rotations, scales, width);
+        let quat_stride = if rotations.is_empty() { 0 } else { 4 * width };
+        if keys.checked_mul(layout.stride + quat_stride)? > MAX_DENSE_FLOATS {
             return None;
         }
-        let width = joints.div_ceil(LANES).max(1) * LANES;
-        let mut stride = 0;
-        let mut group = |targets: Vec<u16>, planes: usize| {
-            (!targets.is_empty()).then(|| {
-                let mut g = Group::new(targets.into_iter(), width);
-                g.offset = stride;
-                stride += planes * g.stored * LANES;
-                g
-            })
-        };
-        let translation = group(translations.iter().map(Track::target).collect(), 3);
-        let slerp = rotations.iter().any(|t| !t.slerp.is_empty());
-        let mut rotation = group(
-            rotations.iter().map(Track::target).collect(),
-            if slerp { 6 } else { 4 },
-        );
-        if let Some(g) = &mut rotation {
-            g.slerp = slerp;
-        }
-        let scale = group(scales.iter().map(Track::target).collect(), 3);
+        let data = layout.frame_major(translations, rotations, scales, keys);
+        let quats = joint_major_quats(rotations, keys, quat_stride);
+        let groups = [&layout.translation, &layout.rotation, &layout.scale];
+        let joint_at = joint_starts(groups, width);
+        let plane_step = groups.map(|g| g.as_ref().map_or(0, |g| g.stored * LANES));
         let mut slerp_joints = vec![false; width];
         for t in rotations.iter().filter(|t| !t.slerp.is_empty()) {
             slerp_joints[t.target() as usize] = true;
         }
-        let keys = times.len();
-        let quat_stride = if rotations.is_empty() { 0 } else { 4 * width };
-        if keys.checked_mul(stride + quat_stride)? > MAX_DENSE_FLOATS {
-            return None;
-        }
-        let mut quats = vec![0.0f32; keys * quat_stride];
-        for q in quats.chunks_exact_mut(4) {
-            q[3] = 1.0;
-        }
-        for t in rotations {
-            let j = t.target() as usize;
-            for (k, q) in t.values().iter().enumerate().take(keys) {
-                let at = k * quat_stride + 4 * j;
-                quats[at..at + 4].copy_from_slice(&q.to_array());
-            }
-        }
-        let mut data = vec![0.0f32; keys * stride];
-        for k in 0..keys {
-            let key = &mut data[k * stride..(k + 1) * stride];
-            // Identity in every stored lane first, so unanimated lanes stay finite.
-            if let Some(g) = &rotation {
-                key[g.at(3, 0)..g.at(4, 0)].fill(1.0);
-            }
-            if let Some(g) = &scale {
-                key[g.at(0, 0)..g.at(3, 0)].fill(1.0);
-            }
-            let mut put = |g: &Option<Group>, j: u16, vals: &[f32]| {
-                if let Some(g) = g {
-                    let (c, l) = (j as usize / LANES, j as usize % LANES);
-                    let i = g.slot[c].expect("an animated joint's chunk is stored") as usize;
-                    for (p, v) in vals.iter().enumerate() {
-                        key[g.at(p, i) + l] = *v;
-                    }
-                }
-            };
-            for t in translations {
-                put(&translation, t.target(), &t.values()[k].to_array());
-            }
-            for t in rotations {
-                let q = t.values()[k].to_array();
-                let [theta, inv_sin] = t.slerp.get(k).copied().unwrap_or([0.0, 0.0]);
-                let n = if slerp { 6 } else { 4 };
-                put(
-                    &rotation,
-                    t.target(),
-                    &[q[0], q[1], q[2], q[3], theta, inv_sin][..n],
-                );
-            }
-            for t in scales {
-                put(&scale, t.target(), &t.values()[k].to_array());
-            }
-        }
-        let groups = [&translation, &rotation, &scale];
-        let joint_at = (0..width)
-            .map(|j| {
-                groups.map(|g| {
-                    g.as_ref()
-                        .filter(|g| g.animated[j])
-                        .and_then(|g| {
-                            g.slot[j / LANES].map(|i| (g.at(0, i as usize) + j % LANES) as u32)
-                        })
-                        .unwrap_or(u32::MAX)
-                })
-            })
-            .collect();
-        let plane_step = groups.map(|g| g.as_ref().map_or(0, |g| g.stored * LANES));
         Some(Self {
             width,
-            translation,
-            rotation,
-            scale,
-            stride,
-            data: data.into_boxed_slice(),
+            translation: layout.translation,
+            rotation: layout.rotation,
+            scale: layout.scale,
+            stride: layout.stride,
+            data,
             slerp_joints: slerp_joints.into_boxed_slice(),
             joint_at,
             plane_step,
-            quats: quats.into_boxed_slice(),
+            quats,
         })
     }
 
@@ -374,6 +285,154 @@ impl DenseKeys {
             self.scale.is_some(),
         ]
     }
+}
+
+/// The key times every track shares, when every track is linear on the same grid.
+fn shared_grid<'a>(
+    translations: &'a [Track<Vec3>],
+    rotations: &'a [Track<Quat>],
+    scales: &'a [Track<Vec3>],
+) -> Option<&'a [f32]> {
+    let times = translations
+        .first()
+        .map(Track::times)
+        .or(rotations.first().map(Track::times))
+        .or(scales.first().map(Track::times))?;
+    let fits = |i: Interpolation, t: &[f32]| i == Interpolation::Linear && t == times;
+    let all = translations
+        .iter()
+        .all(|t| fits(t.interpolation(), t.times()))
+        && rotations.iter().all(|t| fits(t.interpolation(), t.times()))
+        && scales.iter().all(|t| fits(t.interpolation(), t.times()));
+    all.then_some(times)
+}
+
+/// Where each group's planes sit in a key, and the floats per key.
+struct Layout {
+    translation: Option<Group>,
+    rotation: Option<Group>,
+    scale: Option<Group>,
+    stride: usize,
+}
+
+impl Layout {
+    /// Groups for the tracks present, one after another in a key: translation (3 planes),
+    /// rotation (4, or 6 with the slerp angle planes), scale (3).
+    fn new(
+        translations: &[Track<Vec3>],
+        rotations: &[Track<Quat>],
+        scales: &[Track<Vec3>],
+        width: usize,
+    ) -> Self {
+        let mut stride = 0;
+        let mut group = |targets: Vec<u16>, planes: usize| {
+            (!targets.is_empty()).then(|| {
+                let mut g = Group::new(targets.into_iter(), width);
+                g.offset = stride;
+                stride += planes * g.stored * LANES;
+                g
+            })
+        };
+        let translation = group(translations.iter().map(Track::target).collect(), 3);
+        let slerp = rotations.iter().any(|t| !t.slerp.is_empty());
+        let mut rotation = group(
+            rotations.iter().map(Track::target).collect(),
+            if slerp { 6 } else { 4 },
+        );
+        if let Some(g) = &mut rotation {
+            g.slerp = slerp;
+        }
+        let scale = group(scales.iter().map(Track::target).collect(), 3);
+        Self {
+            translation,
+            rotation,
+            scale,
+            stride,
+        }
+    }
+
+    /// Every track's `keys` keys written frame-major, identity in the lanes not animated.
+    fn frame_major(
+        &self,
+        translations: &[Track<Vec3>],
+        rotations: &[Track<Quat>],
+        scales: &[Track<Vec3>],
+        keys: usize,
+    ) -> Box<[f32]> {
+        let stride = self.stride;
+        let slerp = self.rotation.as_ref().is_some_and(|g| g.slerp);
+        let mut data = vec![0.0f32; keys * stride];
+        for k in 0..keys {
+            let key = &mut data[k * stride..(k + 1) * stride];
+            // Identity in every stored lane first, so unanimated lanes stay finite.
+            if let Some(g) = &self.rotation {
+                key[g.at(3, 0)..g.at(4, 0)].fill(1.0);
+            }
+            if let Some(g) = &self.scale {
+                key[g.at(0, 0)..g.at(3, 0)].fill(1.0);
+            }
+            let mut put = |g: &Option<Group>, j: u16, vals: &[f32]| {
+                if let Some(g) = g {
+                    let (c, l) = (j as usize / LANES, j as usize % LANES);
+                    let i = g.slot[c].expect("an animated joint's chunk is stored") as usize;
+                    for (p, v) in vals.iter().enumerate() {
+                        key[g.at(p, i) + l] = *v;
+                    }
+                }
+            };
+            for t in translations {
+                put(&self.translation, t.target(), &t.values()[k].to_array());
+            }
+            for t in rotations {
+                let q = t.values()[k].to_array();
+                let [theta, inv_sin] = t.slerp.get(k).copied().unwrap_or([0.0, 0.0]);
+                let n = if slerp { 6 } else { 4 };
+                put(
+                    &self.rotation,
+                    t.target(),
+                    &[q[0], q[1], q[2], q[3], theta, inv_sin][..n],
+                );
+            }
+            for t in scales {
+                put(&self.scale, t.target(), &t.values()[k].to_array());
+            }
+        }
+        data.into_boxed_slice()
+    }
+}
+
+/// The rotation keys joint-major (`DenseKeys::quats`): `quat_stride` floats per key, identity
+/// where a joint has no track.
+fn joint_major_quats(rotations: &[Track<Quat>], keys: usize, quat_stride: usize) -> Box<[f32]> {
+    let mut quats = vec![0.0f32; keys * quat_stride];
+    for q in quats.chunks_exact_mut(4) {
+        q[3] = 1.0;
+    }
+    for t in rotations {
+        let j = t.target() as usize;
+        for (k, q) in t.values().iter().enumerate().take(keys) {
+            let at = k * quat_stride + 4 * j;
+            quats[at..at + 4].copy_from_slice(&q.to_array());
+        }
+    }
+    quats.into_boxed_slice()
+}
+
+/// Per joint and group, where its first plane starts in a key (`u32::MAX` where the group
+/// does not animate it; `DenseKeys::joint_at`).
+fn joint_starts(groups: [&Option<Group>; 3], width: usize) -> Box<[[u32; 3]]> {
+    (0..width)
+        .map(|j| {
+            groups.map(|g| {
+                g.as_ref()
+                    .filter(|g| g.animated[j])
+                    .and_then(|g| {
+                        g.slot[j / LANES].map(|i| (g.at(0, i as usize) + j % LANES) as u32)
+                    })
+                    .unwrap_or(u32::MAX)
+            })
+        })
+        .collect()
 }
 
 isa_dispatch! {

@@ -30,7 +30,7 @@
 
 use glam::{Affine3A, Mat4, Quat, Vec3, Vec4};
 
-use crate::blending::BLEND_THRESHOLD;
+use crate::blending::{BLEND_THRESHOLD, usable_weight};
 use crate::clip::slerp_weights;
 use crate::dense_keys::DenseKeys;
 use crate::error::check;
@@ -255,7 +255,7 @@ pub fn sample_blend_batch(
         p.keys = Some(keys);
         let mut rows = [0usize; BATCH];
         for l in 0..BATCH {
-            let weight = usable(layer.weight[l]);
+            let weight = usable_weight(layer.weight[l]);
             if weight == 0.0 {
                 continue;
             }
@@ -334,15 +334,6 @@ fn sample_each(
         }
     }
     Ok(())
-}
-
-/// A blend weight as [`crate::blend_soa`] takes it: not finite or negative counts as 0.
-fn usable(weight: f32) -> f32 {
-    if weight.is_finite() {
-        weight.max(0.0)
-    } else {
-        0.0
-    }
 }
 
 /// Each lane's key `k` and `k + 1` in a clip's dense keys, as float offsets (`k + 1` is `k`
@@ -736,109 +727,227 @@ fn sample_planes<S: Simd>(
     n: usize,
     out: &mut [Lanes],
 ) {
-    use crate::dense_keys::LANES;
-    let zero = v.splat(0.0);
-    let none = v.mask(&[false; BATCH]);
-    // Per lane: the weight taken before each layer and in all (the same for every joint).
-    let mut a = zero;
-    let mut before = [zero; MAX_BATCH_LAYERS];
-    let mut masks = [(none, zero, zero, none); MAX_BATCH_LAYERS];
-    for (i, l) in layers.iter().enumerate() {
-        let (inc, wt, s) = (v.mask(&l.included), v.load(&l.weight), v.load(&l.s));
-        masks[i] = (inc, wt, s, v.eq(s, zero));
-        before[i] = a;
-        a = v.select(inc, v.add(a, wt), a);
+    let weights = LaneWeights::new(v, layers);
+    let live = live_chunks(v, layers, &weights, n);
+    let pass = Pass {
+        v,
+        layers,
+        weights,
+        live,
+        rest,
+        w,
+        n,
+    };
+    pass.blend_rotations(out);
+    pass.blend_vectors(out);
+}
+
+/// Chunks of `dense_keys::LANES` joints in the largest skeleton.
+const MAX_CHUNKS: usize = crate::MAX_JOINTS / crate::dense_keys::LANES;
+
+/// One layer's lanes: whether each takes the layer, its weight, its fraction, and whether
+/// the fraction is 0.
+type LayerLanes<S> = (
+    <S as Simd>::M,
+    <S as Simd>::V,
+    <S as Simd>::V,
+    <S as Simd>::M,
+);
+
+/// Per lane, what every joint of the batched pass shares.
+struct LaneWeights<S: Simd> {
+    /// Per layer: whether the lane takes it, its weight, its fraction and whether that is 0
+    /// (the lane sits on a key).
+    layer: [LayerLanes<S>; MAX_BATCH_LAYERS],
+    /// Per layer: the weight taken before it.
+    before: [S::V; MAX_BATCH_LAYERS],
+    /// The weight taken in all.
+    total: S::V,
+    /// Where the total is short of [`BLEND_THRESHOLD`] (the rest pose fills in, as
+    /// `finish_lanes`).
+    short: S::M,
+    /// Whether any lane is short.
+    any_short: bool,
+    /// The rest pose's weight where short.
+    rest: S::V,
+    /// `1 / (total + rest)` where short, else `1 / total`.
+    inv: S::V,
+}
+
+impl<S: Simd> LaneWeights<S> {
+    #[inline(always)]
+    fn new(v: S, layers: &[Prepared]) -> Self {
+        let zero = v.splat(0.0);
+        let none = v.mask(&[false; BATCH]);
+        let mut a = zero;
+        let mut before = [zero; MAX_BATCH_LAYERS];
+        let mut layer = [(none, zero, zero, none); MAX_BATCH_LAYERS];
+        for (i, l) in layers.iter().enumerate() {
+            let (inc, wt, s) = (v.mask(&l.included), v.load(&l.weight), v.load(&l.s));
+            layer[i] = (inc, wt, s, v.eq(s, zero));
+            before[i] = a;
+            a = v.select(inc, v.add(a, wt), a);
+        }
+        let threshold = v.splat(BLEND_THRESHOLD);
+        let short = v.lt(a, threshold);
+        let wl = v.sub(threshold, a);
+        Self {
+            layer,
+            before,
+            total: a,
+            short,
+            any_short: v.any(short),
+            rest: wl,
+            inv: v.div(v.splat(1.0), v.select(short, v.add(a, wl), a)),
+        }
     }
-    // Rest fills in where the weight is short (as `finish_lanes`).
-    let threshold = v.splat(BLEND_THRESHOLD);
-    let short = v.lt(a, threshold);
-    let any_short = v.any(short);
-    let wl = v.sub(threshold, a);
-    let inv = v.div(v.splat(1.0), v.select(short, v.add(a, wl), a));
-    // A lane's group is blended when a layer it takes stores the group for the chunk
-    // (`live` in the single pass); otherwise it is the rest pose exactly.
-    const MAX_CHUNKS: usize = crate::MAX_JOINTS / LANES;
-    let mut live = [[none; MAX_CHUNKS]; 3];
+}
+
+/// Per group and chunk, the lanes whose group is blended: a layer the lane takes stores the
+/// group for the chunk (`live` in the single pass); elsewhere it is the rest pose exactly.
+#[inline(always)]
+fn live_chunks<S: Simd>(
+    v: S,
+    layers: &[Prepared],
+    weights: &LaneWeights<S>,
+    n: usize,
+) -> [[S::M; MAX_CHUNKS]; 3] {
+    use crate::dense_keys::LANES;
+    let mut live = [[v.mask(&[false; BATCH]); MAX_CHUNKS]; 3];
     for c in 0..n.div_ceil(LANES) {
         for g in 0..3 {
             for (i, layer) in layers.iter().enumerate() {
                 if layer.keys.is_some_and(|k| k.stores(g, c)) {
-                    live[g][c] = v.or(live[g][c], masks[i].0);
+                    live[g][c] = v.or(live[g][c], weights.layer[i].0);
                 }
             }
         }
     }
-    // Rotations, `JB` joints at a time and layer by layer within them: the joints' chains
-    // (gathers, nlerp, square root, division, accumulation) do not depend on each other, so
-    // the CPU overlaps them. A last, partial block repeats its last joint and stores it once.
-    const JB: usize = 4;
-    for j0 in (0..n).step_by(JB) {
-        let joint = |b: usize| (j0 + b).min(n - 1);
-        let mut r = [[zero; 4]; JB];
-        let mut lv = [none; JB];
-        for b in 0..JB {
-            for p in 0..4 {
-                r[b][p] = v.splat(rest[(QX + p) * w + joint(b)]);
-            }
-            lv[b] = live[1][joint(b) / LANES];
-        }
-        let mut o = [[zero; 4]; JB];
-        if lv.iter().any(|&m| v.any(m)) {
-            for (i, layer) in layers.iter().enumerate() {
-                let Some(keys) = layer.keys else { continue };
-                let (inc, wt, s, at_key) = masks[i];
-                for b in 0..JB {
-                    let q =
-                        sample_rotation(v, keys, &layer.rows, s, at_key, joint(b)).unwrap_or(r[b]);
-                    add_rotation(v, &mut o[b], &q, before[i], wt, inc);
-                }
-            }
-        }
-        for b in 0..JB.min(n - j0) {
-            let j = j0 + b;
-            let dst = &mut out[j * PLANES + QX..j * PLANES + QX + 4];
-            if !v.any(lv[b]) {
+    live
+}
+
+/// What the stages of [`sample_planes`] share: the layers, their lane weights, the live
+/// chunks, the rest pose's planes (`w` floats each) and the joint count.
+struct Pass<'a, 'k, S: Simd> {
+    v: S,
+    layers: &'a [Prepared<'k>],
+    weights: LaneWeights<S>,
+    live: [[S::M; MAX_CHUNKS]; 3],
+    rest: &'a [f32],
+    w: usize,
+    n: usize,
+}
+
+impl<S: Simd> Pass<'_, '_, S> {
+    /// Rotations, `JB` joints at a time and layer by layer within them: the joints' chains
+    /// (gathers, nlerp, square root, division, accumulation) do not depend on each other, so
+    /// the CPU overlaps them. A last, partial block repeats its last joint and stores it
+    /// once.
+    #[inline(always)]
+    fn blend_rotations(&self, out: &mut [Lanes]) {
+        use crate::dense_keys::LANES;
+        const JB: usize = 4;
+        let Self {
+            v,
+            layers,
+            ref weights,
+            ref live,
+            rest,
+            w,
+            n,
+        } = *self;
+        let zero = v.splat(0.0);
+        let none = v.mask(&[false; BATCH]);
+        for j0 in (0..n).step_by(JB) {
+            let joint = |b: usize| (j0 + b).min(n - 1);
+            let mut r = [[zero; 4]; JB];
+            let mut lv = [none; JB];
+            for b in 0..JB {
                 for p in 0..4 {
-                    v.store(r[b][p], &mut dst[p]);
+                    r[b][p] = v.splat(rest[(QX + p) * w + joint(b)]);
                 }
-                continue;
+                lv[b] = live[1][joint(b) / LANES];
             }
-            if any_short {
-                add_rotation(v, &mut o[b], &r[b], a, wl, short);
+            let mut o = [[zero; 4]; JB];
+            if lv.iter().any(|&m| v.any(m)) {
+                for (i, layer) in layers.iter().enumerate() {
+                    let Some(keys) = layer.keys else { continue };
+                    let (inc, wt, s, at_key) = weights.layer[i];
+                    for b in 0..JB {
+                        let q = sample_rotation(v, keys, &layer.rows, s, at_key, joint(b))
+                            .unwrap_or(r[b]);
+                        add_rotation(v, &mut o[b], &q, weights.before[i], wt, inc);
+                    }
+                }
             }
-            normalize(v, &mut o[b]);
-            for p in 0..4 {
-                v.store(v.select(lv[b], o[b][p], r[b][p]), &mut dst[p]);
+            for b in 0..JB.min(n - j0) {
+                let j = j0 + b;
+                let dst = &mut out[j * PLANES + QX..j * PLANES + QX + 4];
+                if !v.any(lv[b]) {
+                    for p in 0..4 {
+                        v.store(r[b][p], &mut dst[p]);
+                    }
+                    continue;
+                }
+                if weights.any_short {
+                    add_rotation(
+                        v,
+                        &mut o[b],
+                        &r[b],
+                        weights.total,
+                        weights.rest,
+                        weights.short,
+                    );
+                }
+                normalize(v, &mut o[b]);
+                for p in 0..4 {
+                    v.store(v.select(lv[b], o[b][p], r[b][p]), &mut dst[p]);
+                }
             }
         }
     }
-    // Translations and scales, joint by joint (a mocap clip animates few of them).
-    for j in 0..n {
-        for (group, first) in [(0, TX), (2, SX)] {
-            let mut r = [zero; 4];
-            for p in 0..3 {
-                r[p] = v.splat(rest[(first + p) * w + j]);
-            }
-            let live = live[group][j / LANES];
-            let dst = &mut out[j * PLANES + first..j * PLANES + first + 3];
-            if !v.any(live) {
+
+    /// Translations and scales, joint by joint (a mocap clip animates few of them).
+    #[inline(always)]
+    fn blend_vectors(&self, out: &mut [Lanes]) {
+        use crate::dense_keys::LANES;
+        let Self {
+            v,
+            layers,
+            ref weights,
+            ref live,
+            rest,
+            w,
+            n,
+        } = *self;
+        let zero = v.splat(0.0);
+        for j in 0..n {
+            for (group, first) in [(0, TX), (2, SX)] {
+                let mut r = [zero; 4];
                 for p in 0..3 {
-                    v.store(r[p], &mut dst[p]);
+                    r[p] = v.splat(rest[(first + p) * w + j]);
                 }
-                continue;
-            }
-            let mut o = [zero; 4];
-            for (i, layer) in layers.iter().enumerate() {
-                let Some(keys) = layer.keys else { continue };
-                let (inc, wt, s, at_key) = masks[i];
-                let x = sample_vector(v, keys, group, &layer.rows, s, at_key, j).unwrap_or(r);
-                add_vector(v, &mut o, &x, wt, inc);
-            }
-            if any_short {
-                add_vector(v, &mut o, &r, wl, short);
-            }
-            for p in 0..3 {
-                v.store(v.select(live, v.mul(o[p], inv), r[p]), &mut dst[p]);
+                let live = live[group][j / LANES];
+                let dst = &mut out[j * PLANES + first..j * PLANES + first + 3];
+                if !v.any(live) {
+                    for p in 0..3 {
+                        v.store(r[p], &mut dst[p]);
+                    }
+                    continue;
+                }
+                let mut o = [zero; 4];
+                for (i, layer) in layers.iter().enumerate() {
+                    let Some(keys) = layer.keys else { continue };
+                    let (inc, wt, s, at_key) = weights.layer[i];
+                    let x = sample_vector(v, keys, group, &layer.rows, s, at_key, j).unwrap_or(r);
+                    add_vector(v, &mut o, &x, wt, inc);
+                }
+                if weights.any_short {
+                    add_vector(v, &mut o, &r, weights.rest, weights.short);
+                }
+                for p in 0..3 {
+                    v.store(v.select(live, v.mul(o[p], weights.inv), r[p]), &mut dst[p]);
+                }
             }
         }
     }
@@ -1195,6 +1304,8 @@ fn avx2() -> bool {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
+
     use super::*;
     use crate::isa::{Isa, set_max_isa};
     use crate::pose_soa::tests::{Lcg, clip, clip_with, skeleton};

@@ -12,7 +12,7 @@
 // Lane loops index several parallel arrays by lane on purpose: that is what vectorises.
 #![allow(clippy::needless_range_loop)]
 
-use crate::blending::BLEND_THRESHOLD;
+use crate::blending::{BLEND_THRESHOLD, usable_weight};
 use crate::dense_keys::{DenseKeys, LANES, normalize_lanes};
 use crate::error::check;
 use crate::isa::isa_dispatch;
@@ -76,19 +76,52 @@ pub fn sample_blend_soa(
     scratch: &mut SampleBlendScratch,
     out: &mut PoseSoa,
 ) -> Result<(), AnimError> {
+    validate(skeleton, layers, cursors, rest, out)?;
+    let w = out.width();
+    match fuse(layers, cursors, w) {
+        // One pass over the chunks, every clip's keys in registers.
+        Some((fused, count)) => {
+            sample_blend_planes(&fused[..count], rest.data(), w, out.data_mut());
+            Ok(())
+        }
+        // Pose per clip: sample each into the scratch and accumulate.
+        None => sample_each(skeleton, layers, cursors, rest, scratch, out),
+    }
+}
+
+/// The skeleton's joint count in `rest` and `out`, one cursor per layer, and each cursor fit
+/// for its clip.
+fn validate(
+    skeleton: &Skeleton,
+    layers: &[ClipLayer],
+    cursors: &[SamplingCursor],
+    rest: &PoseSoa,
+    out: &PoseSoa,
+) -> Result<(), AnimError> {
     let n = skeleton.joint_count();
     check("rest pose planes", n, rest.joint_count())?;
     check("output pose planes", n, out.joint_count())?;
     check("sampling cursors", layers.len(), cursors.len())?;
-    for (layer, cursor) in layers.iter().zip(cursors.iter()) {
+    for (layer, cursor) in layers.iter().zip(cursors) {
         validate_tracks(layer.clip, skeleton, cursor)?;
     }
-    let w = out.width();
+    Ok(())
+}
+
+/// The layers the single pass takes (those of positive weight) with their key interval and
+/// fraction, and how many there are; `None` when one of them has no dense keys of width
+/// `w`, keys off the shared grid at its time, or there are more than [`MAX_FUSED_LAYERS`].
+/// Every layer's cursor moves to its time either way.
+fn fuse<'a>(
+    layers: &[ClipLayer<'a>],
+    cursors: &mut [SamplingCursor],
+    w: usize,
+) -> Option<([Fused<'a>; MAX_FUSED_LAYERS], usize)> {
     let mut fused = [Fused::EMPTY; MAX_FUSED_LAYERS];
     let mut count = 0;
     let mut single_pass = true;
     for (layer, cursor) in layers.iter().zip(cursors.iter_mut()) {
-        let weight = usable(layer.weight);
+        let weight = usable_weight(layer.weight);
         if weight == 0.0 {
             continue;
         }
@@ -115,20 +148,31 @@ pub fn sample_blend_soa(
             _ => single_pass = false,
         }
     }
-    if single_pass {
-        sample_blend_planes(&fused[..count], rest.data(), w, out.data_mut());
-        return Ok(());
-    }
-    // Pose per clip: sample each into the scratch and accumulate.
+    single_pass.then_some((fused, count))
+}
+
+/// The path for clips the single pass does not take: each clip sampled into the scratch
+/// pose and accumulated, the weights finished as [`crate::blend_soa`] does, then the rest
+/// pose exactly in the chunks no clip animates.
+fn sample_each(
+    skeleton: &Skeleton,
+    layers: &[ClipLayer],
+    cursors: &mut [SamplingCursor],
+    rest: &PoseSoa,
+    scratch: &mut SampleBlendScratch,
+    out: &mut PoseSoa,
+) -> Result<(), AnimError> {
+    let n = skeleton.joint_count();
     if scratch.pose.joint_count() != n {
         *scratch = SampleBlendScratch::new(n);
     }
+    let w = out.width();
     let mut animated = [[false; MAX_CHUNKS]; 3];
     let data = out.data_mut();
     data.fill(0.0);
     scratch.weights.fill(0.0);
     for (layer, cursor) in layers.iter().zip(cursors.iter_mut()) {
-        if usable(layer.weight) == 0.0 {
+        if usable_weight(layer.weight) == 0.0 {
             continue;
         }
         mark_animated(layer.clip, w, &mut animated);
@@ -149,23 +193,25 @@ pub fn sample_blend_soa(
         );
     }
     finish_planes(data, &mut scratch.weights, rest.data(), w);
+    rest_where_unanimated(&animated, rest.data(), w, data);
+    Ok(())
+}
+
+/// `rest`'s planes in the translations, rotations or scales of every chunk `animated` does
+/// not mark.
+fn rest_where_unanimated(
+    animated: &[[bool; MAX_CHUNKS]; 3],
+    rest: &[f32],
+    w: usize,
+    data: &mut [f32],
+) {
     for (g, (first, planes)) in [(TX, 3), (QX, 4), (SX, 3)].into_iter().enumerate() {
         for c in (0..w / LANES).filter(|&c| !animated[g][c]) {
             for p in first..first + planes {
                 let i = p * w + c * LANES;
-                data[i..i + LANES].copy_from_slice(&rest.data()[i..i + LANES]);
+                data[i..i + LANES].copy_from_slice(&rest[i..i + LANES]);
             }
         }
-    }
-    Ok(())
-}
-
-/// A blend weight as [`crate::blend_soa`] takes it: not finite or negative counts as 0.
-fn usable(weight: f32) -> f32 {
-    if weight.is_finite() {
-        weight.max(0.0)
-    } else {
-        0.0
     }
 }
 
