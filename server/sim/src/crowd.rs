@@ -40,47 +40,7 @@ pub fn crowd_worlds(
     head: u16,
     a: CrowdSpec,
 ) -> Result<(World, World), SimError> {
-    let (walk, run, survey) = (a.walk, a.run, a.survey);
-    let head_name = sk.names()[neck].clone();
-    let look_joint = head;
-    let mask = Arc::new(
-        JointMask::from_subtrees(sk, &[head_name.as_str()])
-            .map_err(|e| SimError::Definition(e.to_string()))?,
-    );
-    let layered_asset = {
-        let mut c = CharacterAsset::new(
-            "layered".into(),
-            sk.clone(),
-            clips.to_vec(),
-            vec![
-                LayerDef {
-                    name: "base".into(),
-                    ..Default::default()
-                },
-                LayerDef {
-                    name: "head".into(),
-                    mask: Some(mask),
-                    ..Default::default()
-                },
-            ],
-            None,
-        )?;
-        c.blend_spaces.push(
-            BlendSpace {
-                name: "gait".into(),
-                dims: 1,
-                points: vec![(walk, [1.0, 0.0]), (run, [3.0, 0.0])],
-            }
-            .sorted(),
-        );
-        c.ik.push(IkChain::LookAt {
-            name: "look".into(),
-            joint: look_joint,
-            forward: Vec3::Y,
-            max_angle: 0.8,
-        });
-        Arc::new(c)
-    };
+    let layered_asset = Arc::new(layered_asset(sk, clips, neck, head, a)?);
     let plain_asset = Arc::new(CharacterAsset::new(
         "plain".into(),
         sk.clone(),
@@ -88,16 +48,74 @@ pub fn crowd_worlds(
         vec![LayerDef::default()],
         None,
     )?);
-    let place = |i: u32| Transform {
+    let plain = plain_world(&plain_asset, a)?;
+    let layered = layered_world(&layered_asset, a)?;
+    Ok((plain, layered))
+}
+
+/// The layered crowd's asset: a base layer with the gait blend space (`walk` to `run`), a
+/// head layer masked to the subtree of `neck`, and look-at IK on `head`.
+fn layered_asset(
+    sk: &Skeleton,
+    clips: &[Clip],
+    neck: usize,
+    head: u16,
+    a: CrowdSpec,
+) -> Result<CharacterAsset, SimError> {
+    let head_name = sk.names()[neck].clone();
+    let mask = Arc::new(
+        JointMask::from_subtrees(sk, &[head_name.as_str()])
+            .map_err(|e| SimError::Definition(e.to_string()))?,
+    );
+    let mut c = CharacterAsset::new(
+        "layered".into(),
+        sk.clone(),
+        clips.to_vec(),
+        vec![
+            LayerDef {
+                name: "base".into(),
+                ..Default::default()
+            },
+            LayerDef {
+                name: "head".into(),
+                mask: Some(mask),
+                ..Default::default()
+            },
+        ],
+        None,
+    )?;
+    c.blend_spaces.push(
+        BlendSpace {
+            name: "gait".into(),
+            dims: 1,
+            points: vec![(a.walk, [1.0, 0.0]), (a.run, [3.0, 0.0])],
+        }
+        .sorted(),
+    );
+    c.ik.push(IkChain::LookAt {
+        name: "look".into(),
+        joint: head,
+        forward: Vec3::Y,
+        max_angle: 0.8,
+    });
+    Ok(c)
+}
+
+/// Where character `i` stands: rows of 100, 2 m apart, each turned a little more.
+fn place(i: u32) -> Transform {
+    Transform {
         translation: Vec3::new((i % 100) as f32 * 2.0, 0.0, (i / 100) as f32 * 2.0),
         rotation: Quat::from_rotation_y(i as f32 * 0.37),
         scale: Vec3::ONE,
-    };
-    // Same characters, single clip, no layers.
+    }
+}
+
+/// Same characters, single clip, no layers: `walk` looping, each a little further in.
+fn plain_world(asset: &Arc<CharacterAsset>, a: CrowdSpec) -> Result<World, SimError> {
     let mut plain = World::new(60, a.threads)?;
     for i in 0..a.count {
-        let id = plain.spawn(plain_asset.clone(), place(i));
-        plain.apply(id, Command::play_looping(walk))?;
+        let id = plain.spawn(asset.clone(), place(i));
+        plain.apply(id, Command::play_looping(a.walk))?;
         plain.apply(
             id,
             Command::Layer {
@@ -106,56 +124,56 @@ pub fn crowd_worlds(
             },
         )?;
     }
+    Ok(plain)
+}
+
+/// Every character on the gait blend space with its parameter ramping across over
+/// `a.seconds`, the `survey` overlay at 0.7 on the head layer, and every tenth looking at a
+/// point beside it.
+fn layered_world(asset: &Arc<CharacterAsset>, a: CrowdSpec) -> Result<World, SimError> {
     let mut layered = World::new(60, a.threads)?;
     for i in 0..a.count {
-        let id = layered.spawn(layered_asset.clone(), place(i));
+        let id = layered.spawn(asset.clone(), place(i));
         let p = 1.0 + 2.0 * ((i * 7919) % 100) as f32 / 100.0;
-        layered.apply(
-            id,
-            Command::Layer {
-                layer: 0,
-                op: LayerOp::PlaySpace {
+        let ops = [
+            (
+                0,
+                LayerOp::PlaySpace {
                     space: 0,
                     fade: 0.0,
                     easing: Easing::Linear,
                     param: [p, 0.0],
                 },
-            },
-        )?;
-        layered.apply(
-            id,
-            Command::Layer {
-                layer: 0,
-                op: LayerOp::SetParam {
+            ),
+            (
+                0,
+                LayerOp::SetParam {
                     param: [4.0 - p, 0.0],
                     duration: a.seconds,
                     easing: Easing::SineInOut,
                 },
-            },
-        )?;
-        layered.apply(
-            id,
-            Command::Layer {
-                layer: 1,
-                op: LayerOp::Play {
-                    clip: survey,
+            ),
+            (
+                1,
+                LayerOp::Play {
+                    clip: a.survey,
                     fade: 0.0,
                     easing: Easing::Linear,
                     mode: LoopMode::Loop,
                 },
-            },
-        )?;
-        layered.apply(
-            id,
-            Command::Layer {
-                layer: 1,
-                op: LayerOp::Weight {
+            ),
+            (
+                1,
+                LayerOp::Weight {
                     weight: 0.7,
                     duration: 0.0,
                     easing: Easing::Linear,
                 },
-            },
-        )?;
+            ),
+        ];
+        for (layer, op) in ops {
+            layered.apply(id, Command::Layer { layer, op })?;
+        }
         if i % 10 == 0 {
             let t = place(i).translation + Vec3::new(1.0, 1.0, 3.0);
             layered.apply(
@@ -170,5 +188,5 @@ pub fn crowd_worlds(
             )?;
         }
     }
-    Ok((plain, layered))
+    Ok(layered)
 }

@@ -121,9 +121,13 @@ pub fn solve_with(
         return;
     }
     global_rotations(skeleton, world, local, grot);
-    fn pos(model: &[Affine3A], j: u16) -> Vec3 {
-        Vec3::from(model[j as usize].translation)
-    }
+    let mut pose = Posed {
+        skeleton,
+        world,
+        local,
+        model,
+        grot,
+    };
     match chain {
         IkChain::TwoBone {
             root,
@@ -131,89 +135,123 @@ pub fn solve_with(
             tip,
             bend_limits,
             ..
-        } => {
-            let (a, b, c, t) = (
-                pos(model, *root),
-                pos(model, *mid),
-                pos(model, *tip),
-                goal.target,
-            );
-            let (lab, lcb) = ((b - a).length(), (c - b).length());
-            if lab < 1e-6 || lcb < 1e-6 {
-                return;
-            }
-            let eps = 1e-4 * (lab + lcb);
-            let lat = (t - a)
-                .length()
-                .clamp((lab - lcb).abs() + eps, lab + lcb - eps);
-            let ac_ab_0 = safe_acos((c - a).normalize().dot((b - a).normalize()));
-            let ba_bc_0 = safe_acos((a - b).normalize().dot((c - b).normalize()));
-            let ac_ab_1 = safe_acos((lcb * lcb - lab * lab - lat * lat) / (-2.0 * lab * lat));
-            let mut ba_bc_1 = safe_acos((lat * lat - lab * lab - lcb * lcb) / (-2.0 * lab * lcb));
-            ba_bc_1 = ba_bc_1.clamp(bend_limits.0, bend_limits.1);
-            // The bend plane: through the pole if given, else the animated one.
-            let bend = match goal.pole {
-                Some(p) => p - a,
-                None => b - a,
-            };
-            let axis0 = (c - a).cross(bend).normalize_or_zero();
-            let axis0 = if axis0 == Vec3::ZERO {
-                (c - a).any_orthonormal_vector()
-            } else {
-                axis0
-            };
-            let (ga, gb) = (grot[*root as usize], grot[*mid as usize]);
-            let r0 = Quat::from_axis_angle(ga.inverse() * axis0, ac_ab_1 - ac_ab_0);
-            let r1 = Quat::from_axis_angle(gb.inverse() * axis0, ba_bc_1 - ba_bc_0);
-            let (ra, rb) = (
-                local[*root as usize].rotation * r0,
-                local[*mid as usize].rotation * r1,
-            );
-            let (oa, ob) = (
-                local[*root as usize].rotation,
-                local[*mid as usize].rotation,
-            );
-            local[*root as usize].rotation = ra;
-            local[*mid as usize].rotation = rb;
-            // Second step: swing the bent chain so its tip points at the target.
-            let _ = local_to_model(skeleton, local, &world.to_affine(), model);
-            global_rotations(skeleton, world, local, grot);
-            let c1 = pos(model, *tip);
-            let ga1 = grot[*root as usize];
-            let swing = Quat::from_rotation_arc((c1 - a).normalize(), (t - a).normalize());
-            let ra2 = (ga1.inverse() * swing * ga1).normalize();
-            local[*root as usize].rotation = (ra * ra2).normalize();
-            local[*root as usize].rotation = nlerp(oa, local[*root as usize].rotation, w);
-            local[*mid as usize].rotation = nlerp(ob, local[*mid as usize].rotation, w);
-        }
+        } => pose.two_bone([*root, *mid, *tip], *bend_limits, goal, w),
         IkChain::LookAt {
             joint,
             forward,
             max_angle,
             ..
-        } => {
-            let j = *joint as usize;
-            let p = pos(model, *joint);
-            let g = grot[j];
-            let cur = (g * *forward).normalize_or_zero();
-            let want = (goal.target - p).normalize_or_zero();
-            if cur == Vec3::ZERO || want == Vec3::ZERO {
-                return;
-            }
-            let mut turn = Quat::from_rotation_arc(cur, want);
-            let (axis, angle) = turn.to_axis_angle();
-            if angle > *max_angle {
-                turn = Quat::from_axis_angle(axis, *max_angle);
-            }
-            let parent = skeleton.parents()[j];
-            let pg = if parent == NO_PARENT {
-                world.rotation
-            } else {
-                grot[parent as usize]
-            };
-            let new_local = (pg.inverse() * turn * g).normalize();
-            local[j].rotation = nlerp(local[j].rotation, new_local, w);
+        } => pose.look_at(*joint, *forward, *max_angle, goal.target, w),
+    }
+}
+
+/// A local pose with its model matrices and global rotations, as the solvers read and move
+/// it (the world transform places the skeleton's roots).
+struct Posed<'a> {
+    skeleton: &'a Skeleton,
+    world: &'a Transform,
+    local: &'a mut [Transform],
+    model: &'a mut Vec<Affine3A>,
+    grot: &'a mut Vec<Quat>,
+}
+
+impl Posed<'_> {
+    /// Joint `j`'s model-space position.
+    #[inline]
+    fn pos(&self, j: u16) -> Vec3 {
+        Vec3::from(self.model[j as usize].translation)
+    }
+
+    /// Model matrices and global rotations of the current local pose.
+    fn refresh(&mut self) {
+        let _ = local_to_model(
+            self.skeleton,
+            self.local,
+            &self.world.to_affine(),
+            self.model,
+        );
+        global_rotations(self.skeleton, self.world, self.local, self.grot);
+    }
+
+    /// Two-bone IK by the law of cosines: the root and middle joints turn about the bend
+    /// plane's normal so the chain's reach is the target's distance (the middle joint's
+    /// interior angle within `bend_limits`), then the root swings the tip onto the target;
+    /// both blended from the animated rotations by `w`.
+    fn two_bone(
+        &mut self,
+        [root, mid, tip]: [u16; 3],
+        bend_limits: (f32, f32),
+        goal: &IkGoal,
+        w: f32,
+    ) {
+        let (a, b, c, t) = (self.pos(root), self.pos(mid), self.pos(tip), goal.target);
+        let (lab, lcb) = ((b - a).length(), (c - b).length());
+        if lab < 1e-6 || lcb < 1e-6 {
+            return;
         }
+        let eps = 1e-4 * (lab + lcb);
+        let lat = (t - a)
+            .length()
+            .clamp((lab - lcb).abs() + eps, lab + lcb - eps);
+        let ac_ab_0 = safe_acos((c - a).normalize().dot((b - a).normalize()));
+        let ba_bc_0 = safe_acos((a - b).normalize().dot((c - b).normalize()));
+        let ac_ab_1 = safe_acos((lcb * lcb - lab * lab - lat * lat) / (-2.0 * lab * lat));
+        let mut ba_bc_1 = safe_acos((lat * lat - lab * lab - lcb * lcb) / (-2.0 * lab * lcb));
+        ba_bc_1 = ba_bc_1.clamp(bend_limits.0, bend_limits.1);
+        // The bend plane: through the pole if given, else the animated one.
+        let bend = match goal.pole {
+            Some(p) => p - a,
+            None => b - a,
+        };
+        let axis0 = (c - a).cross(bend).normalize_or_zero();
+        let axis0 = if axis0 == Vec3::ZERO {
+            (c - a).any_orthonormal_vector()
+        } else {
+            axis0
+        };
+        let (root, mid) = (root as usize, mid as usize);
+        let (ga, gb) = (self.grot[root], self.grot[mid]);
+        let r0 = Quat::from_axis_angle(ga.inverse() * axis0, ac_ab_1 - ac_ab_0);
+        let r1 = Quat::from_axis_angle(gb.inverse() * axis0, ba_bc_1 - ba_bc_0);
+        let (oa, ob) = (self.local[root].rotation, self.local[mid].rotation);
+        let (ra, rb) = (oa * r0, ob * r1);
+        self.local[root].rotation = ra;
+        self.local[mid].rotation = rb;
+        // Second step: swing the bent chain so its tip points at the target.
+        self.refresh();
+        let c1 = self.pos(tip);
+        let ga1 = self.grot[root];
+        let swing = Quat::from_rotation_arc((c1 - a).normalize(), (t - a).normalize());
+        let ra2 = (ga1.inverse() * swing * ga1).normalize();
+        self.local[root].rotation = (ra * ra2).normalize();
+        self.local[root].rotation = nlerp(oa, self.local[root].rotation, w);
+        self.local[mid].rotation = nlerp(ob, self.local[mid].rotation, w);
+    }
+
+    /// Look-at: `joint` turns (at most `max_angle`) so its local `forward` axis points at
+    /// `target`, blended from the animated rotation by `w`.
+    fn look_at(&mut self, joint: u16, forward: Vec3, max_angle: f32, target: Vec3, w: f32) {
+        let j = joint as usize;
+        let p = self.pos(joint);
+        let g = self.grot[j];
+        let cur = (g * forward).normalize_or_zero();
+        let want = (target - p).normalize_or_zero();
+        if cur == Vec3::ZERO || want == Vec3::ZERO {
+            return;
+        }
+        let mut turn = Quat::from_rotation_arc(cur, want);
+        let (axis, angle) = turn.to_axis_angle();
+        if angle > max_angle {
+            turn = Quat::from_axis_angle(axis, max_angle);
+        }
+        let parent = self.skeleton.parents()[j];
+        let pg = if parent == NO_PARENT {
+            self.world.rotation
+        } else {
+            self.grot[parent as usize]
+        };
+        let new_local = (pg.inverse() * turn * g).normalize();
+        self.local[j].rotation = nlerp(self.local[j].rotation, new_local, w);
     }
 }
 

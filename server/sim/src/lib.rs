@@ -9,8 +9,12 @@
 //! - `world.rs`: the [`World`]: a fixed tick as an ordered list of stages, rayon-parallel
 //!   with output independent of the thread count, SHA-256 tick digests, `save_state` /
 //!   `restore_state`.
-//! - `controller.rs`: the layered [`Controller`]: fades, queues, markers, events, morph
-//!   ramps, root motion.
+//! - `controller.rs`: the layered [`Controller`]: its state and the layer operations
+//!   (play, crossfade, queue, stop, speed, seek, weight and morph ramps).
+//! - `controller/advance.rs`: [`Controller::advance`], one step of playheads, blend-space
+//!   phases and ramps with the events they cross and the base layer's root motion.
+//! - `controller/evaluate.rs`: [`Controller::evaluate`], the pose: entries sampled, blended
+//!   by their fades, layers combined by weight and mask or added.
 //! - `character_asset.rs`: what characters of one kind share ([`CharacterAsset`]).
 //! - `blend_space.rs`: 1D and 2D blend spaces with synchronised phase.
 //! - `easing.rs`: Penner's easing equations, linear and smoothstep ([`Easing`]).

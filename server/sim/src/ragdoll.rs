@@ -6,7 +6,7 @@
 
 use rigstream_anim::glam::{Affine3A, Vec3};
 use rigstream_anim::{LoopMode, Transform, local_to_model};
-use rigstream_physics::{PhysicsConfig, RagdollWorld, SceneCollider};
+use rigstream_physics::{PhysicsConfig, RagdollDef, RagdollWorld, SceneCollider};
 
 use crate::SimError;
 use crate::controller::LayerOp;
@@ -116,49 +116,8 @@ impl World {
             .clone()
             .ok_or_else(|| SimError::NoRagdoll(self.characters[i].asset.name.clone()))?;
         // Validate before touching anything.
-        match cmd {
-            RagdollCommand::Partial { joint } | RagdollCommand::Impulse { joint, .. } => {
-                def.body_for(&self.characters[i].asset.skeleton, joint as usize)?;
-            }
-            RagdollCommand::Power { stiffness, damping } => {
-                crate::error::non_negative("motor stiffness", stiffness)?;
-                crate::error::non_negative("motor damping", damping)?;
-            }
-            RagdollCommand::BlendBack {
-                duration,
-                face_up_clip,
-                face_down_clip,
-            } => {
-                crate::error::non_negative("blend-back duration", duration)?;
-                let count = self.characters[i].asset.clips.len();
-                for clip in [face_up_clip, face_down_clip] {
-                    if clip as usize >= count {
-                        return Err(SimError::UnknownClip {
-                            clip: clip as usize,
-                            count,
-                        });
-                    }
-                }
-            }
-            _ => {}
-        }
-        if let RagdollCommand::Impulse { impulse, .. } = cmd {
-            for v in impulse.to_array() {
-                crate::error::finite("impulse", v)?;
-            }
-        }
-        if self.characters[i].ragdoll.is_none() {
-            let attached = self
-                .characters
-                .iter()
-                .filter(|c| c.ragdoll.is_some())
-                .count();
-            if attached >= MAX_RAGDOLLS {
-                return Err(SimError::Definition(format!(
-                    "a world holds at most {MAX_RAGDOLLS} ragdolls (physics cost grows with each); despawn one first"
-                )));
-            }
-        }
+        validate(&self.characters[i], &def, cmd)?;
+        self.check_capacity(i)?;
         self.physics_mut();
         let physics = self.physics.as_mut().expect("created above");
         let c = &mut self.characters[i];
@@ -166,94 +125,24 @@ impl World {
             let joints = world_joints(c, &c.pose);
             c.ragdoll = Some(physics.add_ragdoll(c.id, &def, &joints, c.world.scale.max_element()));
         }
-        let r = c.ragdoll.as_mut().expect("attached above");
-        let n = def.bodies.len();
-        match cmd {
-            RagdollCommand::Animate => {
-                physics.set_powered(r, &def, None)?;
-                physics.set_simulated(r, &vec![false; n]);
-                c.physics = PhysicsMode::Animated;
-                c.physics_weight = 0.0;
-                c.blend_from.clear();
-            }
-            RagdollCommand::Ragdoll => {
-                physics.set_powered(r, &def, None)?;
-                physics.set_simulated(r, &vec![true; n]);
-                c.physics = PhysicsMode::Ragdoll;
-            }
-            RagdollCommand::Partial { joint } => {
-                let b = def.body_for(&c.asset.skeleton, joint as usize)?;
-                physics.set_powered(r, &def, None)?;
-                physics.set_simulated(r, &def.subtree(b));
-                c.physics = PhysicsMode::Partial { joint };
-            }
-            RagdollCommand::Power { stiffness, damping } => {
-                physics.set_simulated(r, &vec![true; n]);
-                physics.set_powered(r, &def, Some([stiffness, damping]))?;
-                c.physics = PhysicsMode::Powered { stiffness, damping };
-            }
-            RagdollCommand::Unpower => {
-                if r.powered().is_some() {
-                    physics.set_powered(r, &def, None)?;
-                    c.physics = PhysicsMode::Ragdoll;
-                }
-            }
-            RagdollCommand::Impulse { joint, impulse } => {
-                let b = def.body_for(&c.asset.skeleton, joint as usize)?;
-                physics.impulse(r, &def, b, impulse)?;
-            }
-            RagdollCommand::BlendBack {
-                duration,
-                face_up_clip,
-                face_down_clip,
-            } => {
-                if !r.any_simulated() {
-                    return Ok(());
-                }
-                let clip = if physics.facing_up(r, &def) {
-                    face_up_clip
-                } else {
-                    face_down_clip
-                };
-                // Move the character to where the body lies (same yaw and height): the
-                // clip's pelvis then starts above the ragdoll's.
-                let pelvis = def.bodies[0].lead as usize;
-                let mut start = vec![Affine3A::IDENTITY; c.pose.len()];
-                let _ = local_to_model(
-                    &c.asset.skeleton,
-                    &c.asset.references[clip as usize],
-                    &Affine3A::IDENTITY,
-                    &mut start,
-                );
-                if let Some((p, _)) = physics.body_pose(r, 0) {
-                    let offset =
-                        c.world.rotation * (Vec3::from(start[pelvis].translation) * c.world.scale);
-                    c.world.translation.x = p.x - offset.x;
-                    c.world.translation.z = p.z - offset.z;
-                }
-                let mut from = c.pose.clone();
-                physics.write_back(r, &def, &c.asset.skeleton, &c.world, &mut from);
-                c.blend_from = from;
-                physics.set_powered(r, &def, None)?;
-                physics.set_simulated(r, &vec![false; n]);
-                c.controller.apply(
-                    &c.asset,
-                    0,
-                    LayerOp::Play {
-                        clip,
-                        fade: 0.0,
-                        easing: Easing::Linear,
-                        mode: LoopMode::Once,
-                    },
-                    tick,
-                    c.id,
-                    events,
-                )?;
-                c.physics = PhysicsMode::BlendBack {
-                    elapsed: 0.0,
-                    duration,
-                };
-            }
+        run_command(physics, c, &def, cmd, tick, events)
+    }
+
+    /// [`SimError::Definition`] when character `i` has no ragdoll yet and the world already
+    /// holds [`MAX_RAGDOLLS`].
+    fn check_capacity(&self, i: usize) -> Result<(), SimError> {
+        if self.characters[i].ragdoll.is_some() {
+            return Ok(());
+        }
+        let attached = self
+            .characters
+            .iter()
+            .filter(|c| c.ragdoll.is_some())
+            .count();
+        if attached >= MAX_RAGDOLLS {
+            return Err(SimError::Definition(format!(
+                "a world holds at most {MAX_RAGDOLLS} ragdolls (physics cost grows with each); despawn one first"
+            )));
         }
         Ok(())
     }
@@ -333,6 +222,162 @@ impl World {
             write_back(c, physics);
         }
     }
+}
+
+/// The command's joints, clips and values fit the character and its ragdoll.
+fn validate(c: &Character, def: &RagdollDef, cmd: RagdollCommand) -> Result<(), SimError> {
+    match cmd {
+        RagdollCommand::Partial { joint } => {
+            def.body_for(&c.asset.skeleton, joint as usize)?;
+        }
+        RagdollCommand::Impulse { joint, impulse } => {
+            def.body_for(&c.asset.skeleton, joint as usize)?;
+            for v in impulse.to_array() {
+                crate::error::finite("impulse", v)?;
+            }
+        }
+        RagdollCommand::Power { stiffness, damping } => {
+            crate::error::non_negative("motor stiffness", stiffness)?;
+            crate::error::non_negative("motor damping", damping)?;
+        }
+        RagdollCommand::BlendBack {
+            duration,
+            face_up_clip,
+            face_down_clip,
+        } => {
+            crate::error::non_negative("blend-back duration", duration)?;
+            let count = c.asset.clips.len();
+            for clip in [face_up_clip, face_down_clip] {
+                if clip as usize >= count {
+                    return Err(SimError::UnknownClip {
+                        clip: clip as usize,
+                        count,
+                    });
+                }
+            }
+        }
+        RagdollCommand::Animate | RagdollCommand::Ragdoll | RagdollCommand::Unpower => {}
+    }
+    Ok(())
+}
+
+/// A validated command on a character whose ragdoll is attached: which bodies simulate,
+/// the motors, an impulse, or the start of a blend back.
+fn run_command(
+    physics: &mut RagdollWorld,
+    c: &mut Character,
+    def: &RagdollDef,
+    cmd: RagdollCommand,
+    tick: u64,
+    events: &mut Vec<Event>,
+) -> Result<(), SimError> {
+    let r = c.ragdoll.as_mut().expect("attached above");
+    let n = def.bodies.len();
+    match cmd {
+        RagdollCommand::Animate => {
+            physics.set_powered(r, def, None)?;
+            physics.set_simulated(r, &vec![false; n]);
+            c.physics = PhysicsMode::Animated;
+            c.physics_weight = 0.0;
+            c.blend_from.clear();
+        }
+        RagdollCommand::Ragdoll => {
+            physics.set_powered(r, def, None)?;
+            physics.set_simulated(r, &vec![true; n]);
+            c.physics = PhysicsMode::Ragdoll;
+        }
+        RagdollCommand::Partial { joint } => {
+            let b = def.body_for(&c.asset.skeleton, joint as usize)?;
+            physics.set_powered(r, def, None)?;
+            physics.set_simulated(r, &def.subtree(b));
+            c.physics = PhysicsMode::Partial { joint };
+        }
+        RagdollCommand::Power { stiffness, damping } => {
+            physics.set_simulated(r, &vec![true; n]);
+            physics.set_powered(r, def, Some([stiffness, damping]))?;
+            c.physics = PhysicsMode::Powered { stiffness, damping };
+        }
+        RagdollCommand::Unpower => {
+            if r.powered().is_some() {
+                physics.set_powered(r, def, None)?;
+                c.physics = PhysicsMode::Ragdoll;
+            }
+        }
+        RagdollCommand::Impulse { joint, impulse } => {
+            let b = def.body_for(&c.asset.skeleton, joint as usize)?;
+            physics.impulse(r, def, b, impulse)?;
+        }
+        RagdollCommand::BlendBack {
+            duration,
+            face_up_clip,
+            face_down_clip,
+        } => {
+            let clips = [face_up_clip, face_down_clip];
+            begin_blend_back(physics, c, def, duration, clips, tick, events)?;
+        }
+    }
+    Ok(())
+}
+
+/// The start of a blend back (when any body simulates): the character moved under its
+/// pelvis body, the physical pose kept to blend from, every body kinematic again, and the
+/// get-up clip (`clips[0]` face up, `clips[1]` face down) started on the base layer.
+fn begin_blend_back(
+    physics: &mut RagdollWorld,
+    c: &mut Character,
+    def: &RagdollDef,
+    duration: f32,
+    [face_up_clip, face_down_clip]: [u16; 2],
+    tick: u64,
+    events: &mut Vec<Event>,
+) -> Result<(), SimError> {
+    let r = c.ragdoll.as_mut().expect("attached above");
+    if !r.any_simulated() {
+        return Ok(());
+    }
+    let clip = if physics.facing_up(r, def) {
+        face_up_clip
+    } else {
+        face_down_clip
+    };
+    // Move the character to where the body lies (same yaw and height): the clip's pelvis
+    // then starts above the ragdoll's.
+    let pelvis = def.bodies[0].lead as usize;
+    let mut start = vec![Affine3A::IDENTITY; c.pose.len()];
+    let _ = local_to_model(
+        &c.asset.skeleton,
+        &c.asset.references[clip as usize],
+        &Affine3A::IDENTITY,
+        &mut start,
+    );
+    if let Some((p, _)) = physics.body_pose(r, 0) {
+        let offset = c.world.rotation * (Vec3::from(start[pelvis].translation) * c.world.scale);
+        c.world.translation.x = p.x - offset.x;
+        c.world.translation.z = p.z - offset.z;
+    }
+    let mut from = c.pose.clone();
+    physics.write_back(r, def, &c.asset.skeleton, &c.world, &mut from);
+    c.blend_from = from;
+    physics.set_powered(r, def, None)?;
+    physics.set_simulated(r, &vec![false; def.bodies.len()]);
+    c.controller.apply(
+        &c.asset,
+        0,
+        LayerOp::Play {
+            clip,
+            fade: 0.0,
+            easing: Easing::Linear,
+            mode: LoopMode::Once,
+        },
+        tick,
+        c.id,
+        events,
+    )?;
+    c.physics = PhysicsMode::BlendBack {
+        elapsed: 0.0,
+        duration,
+    };
+    Ok(())
 }
 
 /// During a blend back: the pose between the physical one and the animation, and the physics

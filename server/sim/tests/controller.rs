@@ -2,6 +2,8 @@
 //! weights and thread-count determinism, on small synthetic rigs whose clips encode their
 //! own playback time (so a pose says exactly where playback is).
 
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
+
 use std::sync::Arc;
 
 use rigstream_anim::glam::{Quat, Vec3};
