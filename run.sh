@@ -21,7 +21,6 @@ else
 fi
 target_dir=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
 bin="$target_dir/release/rigstream"
+# `serve` prints its real addresses, the viewer link and where the admin token is.
 echo "rigstream: starting the service (Ctrl-C stops it gracefully)"
-echo "  viewer: http://127.0.0.1:8080/viewer/#token=\$(cat \${RIGSTREAM_DATA_DIR:-data}/admin-token)"
-echo "  try: curl -H \"Authorization: Bearer \$(cat \${RIGSTREAM_DATA_DIR:-data}/admin-token)\" http://127.0.0.1:8080/v1/scenes"
 exec "$bin" serve --assets-dir assets "$@"

@@ -14,9 +14,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = PathBuf::from(std::env::var("OUT_DIR")?);
     let descriptor = prost::Message::encode_to_vec(&fds);
     std::fs::write(out.join("rigstream_descriptor.bin"), &descriptor)?;
-    // serde impls in the canonical proto3 JSON mapping (the JSON control API).
+    // serde impls in the canonical proto3 JSON mapping (the JSON control API), except that
+    // fields at their default value are written too (`"characterId": 0`, `"paused": false`):
+    // clients need not know proto3's defaults to read a response.
     pbjson_build::Builder::new()
         .register_descriptors(&descriptor)?
+        .emit_fields()
         .build(&[".rigstream"])?;
     tonic_prost_build::configure()
         // Frame payloads are shared by every subscriber of a chain: `Bytes`, not copies.

@@ -837,6 +837,35 @@ fn reflection_health_and_metrics_are_open() {
                 "{want} missing from {names:?}"
             );
         }
+        // Reflection v1alpha answers too (older clients speak only it).
+        {
+            use tonic_reflection::pb::v1alpha::server_reflection_client::ServerReflectionClient;
+            use tonic_reflection::pb::v1alpha::{
+                ServerReflectionRequest, server_reflection_request::MessageRequest,
+                server_reflection_response::MessageResponse,
+            };
+            let mut r = ServerReflectionClient::new(s.channel().await);
+            let req = ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::ListServices(String::new())),
+            };
+            let mut resp = r
+                .server_reflection_info(futures_util::stream::iter(vec![req]))
+                .await
+                .unwrap()
+                .into_inner();
+            let m = resp.next().await.unwrap().unwrap();
+            let Some(MessageResponse::ListServicesResponse(l)) = m.message_response else {
+                panic!("{m:?}")
+            };
+            assert!(
+                l.service
+                    .iter()
+                    .any(|s| s.name == "rigstream.v1.ControlService"),
+                "v1alpha lists the services: {:?}",
+                l.service
+            );
+        }
         let mut h = tonic_health::pb::health_client::HealthClient::new(s.channel().await);
         let st = h
             .check(tonic_health::pb::HealthCheckRequest {
@@ -984,8 +1013,8 @@ fn tls_serves_https_and_grpc_with_the_configured_certificate() {
         let text = String::from_utf8_lossy(&resp);
         assert!(text.starts_with("HTTP/1.1 200"), "{text}");
         assert!(
-            text.ends_with("{}"),
-            "no scenes yet (proto3 JSON omits empty lists): {text}"
+            text.ends_with(r#"{"scenes":[]}"#),
+            "no scenes yet (responses write empty lists too): {text}"
         );
         // Plain HTTP on the TLS port gets no HTTP answer.
         let mut plain = tokio::net::TcpStream::connect(&s.http).await.unwrap();
@@ -1242,4 +1271,34 @@ fn a_subscriber_to_a_paused_scene_gets_the_current_tick_at_once() {
         }
         assert_eq!(d.last_tick, Some(tick + 1));
     });
+}
+
+#[test]
+fn serve_prints_the_viewer_link_and_json_writes_default_fields() {
+    let data = data_dir("first-hour");
+    let s = Server::start(&data, &[]);
+    let scene = scene_of(&s);
+    let state = s.get_ok(&format!("/v1/scenes/{scene}/state"), &s.admin);
+    let first = &state["characters"][0];
+    assert_eq!(
+        first["characterId"], "0",
+        "character 0's id is written, not left out as proto3's default: {first}"
+    );
+    let listed = s.get_ok("/v1/scenes", &s.admin);
+    assert_eq!(
+        listed["scenes"][0]["paused"], false,
+        "a false bool is written too"
+    );
+    // The human summary names the viewer at the real address, with the first start's token.
+    let want = format!("http://{}/viewer/#token={}", s.http, s.admin);
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while !s.stdout.lock().unwrap().contains(&want) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no viewer link {want} in {:?}",
+            s.stdout.lock().unwrap()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    s.stop();
 }

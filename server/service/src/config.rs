@@ -8,6 +8,11 @@ use serde::Deserialize;
 
 use crate::error::{Result, ServiceError};
 
+/// The log filter variable (a `tracing` `EnvFilter` directive; default `info`).
+pub const ENV_LOG: &str = "RIGSTREAM_LOG";
+/// The log format variable: `json` for one JSON object per line (default: plain text).
+pub const ENV_LOG_FORMAT: &str = "RIGSTREAM_LOG_FORMAT";
+
 /// `rigstream serve` flags. Each also reads the `RIGSTREAM_*` variable named.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ServeArgs {

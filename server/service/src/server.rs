@@ -107,6 +107,13 @@ async fn grpc_server(
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| ServiceError::Internal(format!("reflection: {e}")))?;
+    // v1alpha too: grpcurl and most clients speak v1, older ones (grpcio-reflection, some
+    // IDE plugins) only v1alpha.
+    let reflection_v1alpha = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(rigstream_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1alpha()
+        .map_err(|e| ServiceError::Internal(format!("reflection: {e}")))?;
     let g = Grpc::new(app.clone());
     let l = &app.config.limits;
     let mut builder = tonic::transport::Server::builder();
@@ -120,6 +127,7 @@ async fn grpc_server(
     Ok(builder
         .add_service(health_service)
         .add_service(reflection)
+        .add_service(reflection_v1alpha)
         .add_service(
             ControlServiceServer::new(g.clone())
                 .max_decoding_message_size(l.max_upload_bytes + (64 << 10)),
@@ -190,13 +198,7 @@ async fn shutdown_signal() {
 /// `rigstream serve`: loads the configuration (exit 64 when invalid), runs the service, and
 /// prints where it listens (one JSON line on stdout first, then a human summary).
 pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("RIGSTREAM_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .try_init();
+    init_logging();
     let config = match Config::load(args) {
         Ok(c) => c,
         Err(e) => {
@@ -232,6 +234,26 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
     }
 }
 
+/// Logs on stderr: filtered by `RIGSTREAM_LOG` (an `EnvFilter` directive such as `info` or
+/// `rigstream_service=debug,info`; default `info`), one JSON object per line when
+/// `RIGSTREAM_LOG_FORMAT=json`, and ANSI colours only when stderr is a terminal.
+fn init_logging() {
+    use std::io::IsTerminal;
+    let filter = tracing_subscriber::EnvFilter::try_from_env(crate::config::ENV_LOG)
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let json = std::env::var(crate::config::ENV_LOG_FORMAT).is_ok_and(|v| v == "json");
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = if json {
+        builder.json().try_init()
+    } else {
+        builder
+            .with_ansi(std::io::stderr().is_terminal())
+            .try_init()
+    };
+}
+
 /// Where the service listens: one JSON line on stdout, then a human summary.
 fn print_listening(a: &Addresses, admin: Option<&str>, tls: bool, data_dir: &std::path::Path) {
     use std::io::Write;
@@ -260,19 +282,35 @@ fn print_listening(a: &Addresses, admin: Option<&str>, tls: bool, data_dir: &std
         "rigstream: metrics           {scheme}://{}/metrics",
         a.metrics.unwrap_or(a.http)
     );
+    let token_file = data_dir.join("admin-token");
+    // A wildcard listen address is reachable on loopback; the viewer link names that.
+    let host = if a.http.ip().is_unspecified() {
+        std::net::SocketAddr::new(std::net::Ipv4Addr::LOCALHOST.into(), a.http.port())
+    } else {
+        a.http
+    };
     match admin {
         Some(t) => {
             let _ = writeln!(
                 out,
                 "rigstream: first start: admin token (shown once, also in {}): {t}",
-                data_dir.join("admin-token").display()
+                token_file.display()
+            );
+            let _ = writeln!(
+                out,
+                "rigstream: viewer            {scheme}://{host}/viewer/#token={t}"
             );
         }
         None => {
             let _ = writeln!(
                 out,
                 "rigstream: admin token of the first start: {}",
-                data_dir.join("admin-token").display()
+                token_file.display()
+            );
+            let _ = writeln!(
+                out,
+                "rigstream: viewer            {scheme}://{host}/viewer/#token=$(cat {})",
+                token_file.display()
             );
         }
     }

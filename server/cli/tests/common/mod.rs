@@ -36,6 +36,8 @@ pub struct Server {
     pub grpc: String,
     pub admin: String,
     pub data: PathBuf,
+    /// What the server printed after its JSON listening line.
+    pub stdout: std::sync::Arc<std::sync::Mutex<String>>,
 }
 
 impl Server {
@@ -65,10 +67,16 @@ impl Server {
         out.read_line(&mut line).unwrap();
         let v: Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"));
         assert_eq!(v["event"], "listening");
-        // Keep draining stdout so the server never blocks on it.
+        // Keep draining stdout so the server never blocks on it; the lines after the JSON
+        // one (the human summary) stay readable.
+        let stdout = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let kept = stdout.clone();
         std::thread::spawn(move || {
-            let mut sink = String::new();
-            let _ = out.read_to_string(&mut sink);
+            let mut line = String::new();
+            while out.read_line(&mut line).is_ok_and(|n| n > 0) {
+                kept.lock().unwrap().push_str(&line);
+                line.clear();
+            }
         });
         let admin = std::fs::read_to_string(data.join("admin-token"))
             .unwrap()
@@ -80,6 +88,7 @@ impl Server {
             grpc: v["grpc"].as_str().unwrap().to_owned(),
             admin,
             data: data.to_owned(),
+            stdout,
         }
     }
 
