@@ -583,6 +583,45 @@ fn bad_requests_get_the_right_status_and_a_clear_message() {
         ),
     );
     check(st, &v, 400, "INVALID_ARGUMENT", "no clip `Fly`");
+    // Finite but absurd values are refused at acceptance, naming the field, instead of
+    // dropping the character out of every stream at its tick.
+    for (command, field) in [
+        (
+            json!({ "characterId": "0", "world": { "translation": { "x": 3e38, "y": 0.0, "z": 0.0 } } }),
+            "world.translation",
+        ),
+        (
+            json!({ "characterId": "0", "world": { "scale": { "x": 1e38, "y": 1.0, "z": 1.0 } } }),
+            "world.scale",
+        ),
+        (
+            json!({ "characterId": "0", "world": { "rotation": { "x": 1e38, "y": 1e38, "z": 0.0, "w": 0.0 } } }),
+            "world.rotation",
+        ),
+    ] {
+        let (st, v) = s.http(
+            "POST",
+            &format!("/v1/scenes/{scene}/commands"),
+            Some(&t),
+            Some(json!({ "commands": [command] }).to_string().as_bytes()),
+        );
+        check(st, &v, 400, "INVALID_ARGUMENT", field);
+    }
+    let cube = s.create_scene(
+        &t,
+        "[[asset]]\nname = \"cube\"\nfile = \"AnimatedMorphCube.glb\"\n[[character]]\nname = \"cube\"\nasset = \"cube\"\n",
+    );
+    let (st, v) = s.http(
+        "POST",
+        &format!("/v1/scenes/{cube}/commands"),
+        Some(&t),
+        Some(
+            json!({ "commands": [{ "characterId": "0", "morphWeight": { "target": "0", "weight": 1e38 } }] })
+                .to_string()
+                .as_bytes(),
+        ),
+    );
+    check(st, &v, 400, "INVALID_ARGUMENT", "morph_weight.weight");
     let (st, v) = s.http(
         "POST",
         &format!("/v1/scenes/{scene}/control"),
@@ -1096,6 +1135,35 @@ fn per_tenant_quotas_refuse_with_429() {
         Some(json!({ "assetHash": hash }).to_string().as_bytes()),
     );
     assert_eq!(st, 429, "a fourth character: {v}");
+    // Replacing a scene's content counts against the quota too, and a refused scenario
+    // leaves the scene as it was.
+    let (st, v) = s.http(
+        "POST",
+        &format!("/v1/scenes/{scene}/scenario"),
+        Some(&t),
+        Some(json!({ "scenario": crowd(25) }).to_string().as_bytes()),
+    );
+    assert_eq!(st, 429, "a scenario of 25 characters on a quota of 3: {v}");
+    assert!(
+        v["error"]["message"].as_str().unwrap().contains("quota"),
+        "{v}"
+    );
+    assert_eq!(
+        s.state(&t, &scene)["characters"].as_array().unwrap().len(),
+        3,
+        "the scene keeps its characters"
+    );
+    let swap = s.http(
+        "POST",
+        &format!("/v1/scenes/{scene}/scenario"),
+        Some(&t),
+        Some(json!({ "scenario": crowd(3) }).to_string().as_bytes()),
+    );
+    assert_eq!(
+        swap.0, 200,
+        "3 characters for the scene's 3 fit: {}",
+        swap.1
+    );
     let bvh = std::fs::read(common::root().join("assets/cmu_02_01_walk.bvh")).unwrap();
     let (st, v) = s.http_with(
         "POST",
