@@ -386,15 +386,14 @@ impl<'a> Builder<'a> {
     /// joint → body map; a joint that leads no body joins its parent's. The root body is
     /// free.
     fn make_bodies(&mut self) {
-        let parents = self.skeleton.parents();
-        for j in 0..self.skeleton.joint_count() {
+        for (j, &parent) in self.skeleton.parents().iter().enumerate() {
             if !self.skeleton.is_in_subtree(j, self.pelvis) {
                 continue;
             }
             let parent_body = if j == self.pelvis {
                 None
             } else {
-                self.body_of_joint[parents[j] as usize]
+                self.body_of_joint[parent as usize]
             };
             if let Some((role, side)) = self.lead[j] {
                 let b = self.bodies.len() as u16;
