@@ -1,11 +1,12 @@
 //! Ragdolls of real rigs in a rapier world: falls, limits, contacts, hits, partial and
 //! powered ragdolls.
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
 
 mod common;
 
-use rigstream_anim::glam::Vec3;
-use rigstream_anim::{SamplingCursor, Transform, sample_clip};
-use rigstream_physics::{JointLimits, PhysicsConfig, RagdollWorld, SceneCollider};
+use rigstream_anim::glam::{Quat, Vec3};
+use rigstream_anim::{Clip, SamplingCursor, Track, Transform, sample_clip};
+use rigstream_physics::{JointLimits, PhysicsConfig, RagdollDef, RagdollWorld, SceneCollider};
 
 /// At 3 s every body is slower than this (m/s) and the whole ragdoll has less than
 /// [`REST_ENERGY_J`] of motion left; from there to 5 s nothing moves more than 1 cm.
@@ -25,116 +26,172 @@ const REST_TOLERANCE_DEG: f32 = 6.0;
 fn a_dropped_ragdoll_comes_to_rest_within_3_s_within_its_limits_and_stays() {
     let mut failures = Vec::new();
     for (file, scale) in common::RIGS {
-        // The Fox is modelled in centimetres.
-        let s = if file.contains("Fox") { 0.01 } else { 1.0 };
         let (asset, def) = common::rig(file, scale);
-        let sk = &asset.skeleton;
-        let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
-        world
-            .add_collider(SceneCollider::Ground { y: 0.0 })
-            .unwrap();
-        let neutral = asset.neutral_pose();
-        let mut place = common::lifted(sk, &neutral, &def, 0.0);
-        place.translation = place.translation * s + Vec3::Y;
-        place.scale = Vec3::splat(s);
-        let joints = common::world_joints(sk, &neutral, &place);
-        let mut r = world.add_ragdoll(0, &def, &joints, s);
-        world.set_simulated(&mut r, &vec![true; def.bodies.len()]);
-        let g = 9.81;
-        let n = def.bodies.len();
-        let energy = |w: &RagdollWorld| -> f32 {
-            (0..n)
-                .map(|b| {
-                    let m = w.body_mass(&r, b).unwrap();
-                    let (p, _) = w.body_pose(&r, b).unwrap();
-                    let (v, _) = w.body_velocity(&r, b).unwrap();
-                    m * g * p.y + 0.5 * m * v.length_squared()
-                })
-                .sum()
-        };
-        let e0 = energy(&world);
-        let mut worst_limit = 0.0f32;
-        let mut samples: Vec<f32> = Vec::new();
-        let mut settled = 0.0f32;
-        let mut at_3s = Vec::new();
-        for step in 1..=300 {
-            world.step();
-            for b in 0..n {
-                let (p, q) = world.body_pose(&r, b).unwrap();
-                assert!(p.is_finite() && q.is_finite(), "{file}: NaN at step {step}");
-                // Landing, the projection can turn a limb into the ground for a few steps
-                // before the contacts push it out; at rest everything is above it.
-                assert!(p.y > -0.25, "{file}: body {b} fell through the ground");
-                if step > 180 {
-                    assert!(
-                        p.y > -0.03,
-                        "{file}: body {b} rests in the ground ({})",
-                        p.y
-                    );
-                }
-                if let Some(a) = world.joint_angles(&r, &def, b) {
-                    let e = excess(def.bodies[b].limits, a);
-                    worst_limit = worst_limit.max(e);
-                    samples.push(e);
-                    if step > 180 {
-                        settled = settled.max(e);
-                    }
-                }
-                if let Some(p) = def.bodies[b].parent {
-                    assert!(
-                        !world.touching(&r, b, p as usize),
-                        "{file}: jointed bodies {b} and {p} collided"
-                    );
-                }
-            }
-            // Kinetic + potential energy never grows (the fall only loses it).
-            let e = energy(&world);
-            assert!(
-                e <= e0 + 0.01 * e0.abs() + 0.5,
-                "{file}: energy {e} > start {e0}"
-            );
-            if step == 180 {
-                at_3s = (0..n).map(|b| world.body_pose(&r, b).unwrap().0).collect();
-                let mut kinetic = 0.0;
-                for b in 0..n {
-                    let (v, _) = world.body_velocity(&r, b).unwrap();
-                    kinetic += 0.5 * world.body_mass(&r, b).unwrap() * v.length_squared();
-                    if v.length() >= REST_SPEED {
-                        failures.push(format!("{file}: body {b} still moving at 3 s: {v}"));
-                    }
-                }
-                if kinetic >= REST_ENERGY_J {
-                    failures.push(format!("{file}: {kinetic} J of motion left at 3 s"));
-                }
-            }
-        }
-        // Still there two seconds later: no jitter, no creep.
-        let drift = (0..n)
-            .map(|b| (world.body_pose(&r, b).unwrap().0 - at_3s[b]).length())
-            .fold(0.0f32, f32::max);
-        samples.sort_by(f32::total_cmp);
-        let p99 = samples[(samples.len() - 1) * 99 / 100];
-        if drift >= 0.01 {
-            failures.push(format!("{file}: moved {drift} m after coming to rest"));
-        }
-        if p99 > REST_TOLERANCE_DEG {
-            failures.push(format!("{file}: 1 % of joint samples went over {REST_TOLERANCE_DEG}° past their limits ({p99}°)"));
-        }
-        if settled > REST_TOLERANCE_DEG {
-            failures.push(format!(
-                "{file}: a resting joint is {settled}° past its limit"
-            ));
-        }
-        if worst_limit > LIMIT_TOLERANCE_DEG {
-            failures.push(format!(
-                "{file}: a joint went {worst_limit}° past its limit"
-            ));
-        }
-        eprintln!(
-            "{file}: rest drift {drift:.5} m, limit excess p99 {p99:.2}° worst {worst_limit:.2}° at rest {settled:.2}°"
-        );
+        let drop = drop_on_ground(file, &asset, &def);
+        eprintln!("{file}: {drop}");
+        failures.extend(drop.failures(file));
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// What a ragdoll dropped 1 m onto the ground did.
+struct Fall {
+    /// How far any body moved from 3 s to 5 s, m.
+    drift: f32,
+    /// The 99th percentile of every (joint, step)'s excess past its limits, degrees.
+    p99: f32,
+    /// The largest excess of any joint at any step, degrees.
+    worst: f32,
+    /// The largest excess of any joint after 3 s, degrees.
+    settled: f32,
+    /// What broke the rules that hold at every step, or left motion at 3 s.
+    broken: Vec<String>,
+}
+
+impl Fall {
+    /// Every rule the drop broke, each prefixed with `label`.
+    fn failures(&self, label: &str) -> Vec<String> {
+        let mut out: Vec<String> = self
+            .broken
+            .iter()
+            .map(|b| format!("{label}: {b}"))
+            .collect();
+        if self.drift >= 0.01 {
+            out.push(format!(
+                "{label}: moved {} m after coming to rest",
+                self.drift
+            ));
+        }
+        if self.p99 > REST_TOLERANCE_DEG {
+            out.push(format!(
+                "{label}: 1 % of joint samples went over {REST_TOLERANCE_DEG}° past their limits ({}°)",
+                self.p99
+            ));
+        }
+        if self.settled > REST_TOLERANCE_DEG {
+            out.push(format!(
+                "{label}: a resting joint is {}° past its limit",
+                self.settled
+            ));
+        }
+        if self.worst > LIMIT_TOLERANCE_DEG {
+            out.push(format!(
+                "{label}: a joint went {}° past its limit",
+                self.worst
+            ));
+        }
+        out
+    }
+}
+
+impl std::fmt::Display for Fall {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "rest drift {:.5} m, limit excess p99 {:.2}° worst {:.2}° at rest {:.2}°",
+            self.drift, self.p99, self.worst, self.settled
+        )
+    }
+}
+
+/// Drops the fully simulated ragdoll of `asset` from 1 m above the ground (its neutral pose)
+/// and runs 5 s at 60 Hz.
+fn drop_on_ground(file: &str, asset: &rigstream_assets::Asset, def: &RagdollDef) -> Fall {
+    // The Fox is modelled in centimetres.
+    let s = if file.contains("Fox") { 0.01 } else { 1.0 };
+    let sk = &asset.skeleton;
+    let mut world = RagdollWorld::new(PhysicsConfig::default(), 60);
+    world
+        .add_collider(SceneCollider::Ground { y: 0.0 })
+        .unwrap();
+    let neutral = asset.neutral_pose();
+    let mut place = common::lifted(sk, &neutral, def, 0.0);
+    place.translation = place.translation * s + Vec3::Y;
+    place.scale = Vec3::splat(s);
+    let joints = common::world_joints(sk, &neutral, &place);
+    let mut r = world.add_ragdoll(0, def, &joints, s);
+    world.set_simulated(&mut r, &vec![true; def.bodies.len()]);
+    let g = 9.81;
+    let n = def.bodies.len();
+    let energy = |w: &RagdollWorld| -> f32 {
+        (0..n)
+            .map(|b| {
+                let m = w.body_mass(&r, b).unwrap();
+                let (p, _) = w.body_pose(&r, b).unwrap();
+                let (v, _) = w.body_velocity(&r, b).unwrap();
+                m * g * p.y + 0.5 * m * v.length_squared()
+            })
+            .sum()
+    };
+    let e0 = energy(&world);
+    let mut worst = 0.0f32;
+    let mut samples: Vec<f32> = Vec::new();
+    let mut settled = 0.0f32;
+    let mut at_3s = Vec::new();
+    let mut broken = Vec::new();
+    for step in 1..=300 {
+        world.step();
+        for b in 0..n {
+            let (p, q) = world.body_pose(&r, b).unwrap();
+            assert!(p.is_finite() && q.is_finite(), "{file}: NaN at step {step}");
+            // Landing, the projection can turn a limb into the ground for a few steps before
+            // the contacts push it out; at rest everything is above it.
+            assert!(p.y > -0.25, "{file}: body {b} fell through the ground");
+            if step > 180 {
+                assert!(
+                    p.y > -0.03,
+                    "{file}: body {b} rests in the ground ({})",
+                    p.y
+                );
+            }
+            if let Some(a) = world.joint_angles(&r, def, b) {
+                let e = excess(def.bodies[b].limits, a);
+                worst = worst.max(e);
+                samples.push(e);
+                if step > 180 {
+                    settled = settled.max(e);
+                }
+            }
+            if let Some(p) = def.bodies[b].parent {
+                assert!(
+                    !world.touching(&r, b, p as usize),
+                    "{file}: jointed bodies {b} and {p} collided"
+                );
+            }
+        }
+        // Kinetic + potential energy never grows (the fall only loses it).
+        let e = energy(&world);
+        assert!(
+            e <= e0 + 0.01 * e0.abs() + 0.5,
+            "{file}: energy {e} > start {e0}"
+        );
+        if step == 180 {
+            at_3s = (0..n).map(|b| world.body_pose(&r, b).unwrap().0).collect();
+            let mut kinetic = 0.0;
+            for b in 0..n {
+                let (v, _) = world.body_velocity(&r, b).unwrap();
+                kinetic += 0.5 * world.body_mass(&r, b).unwrap() * v.length_squared();
+                if v.length() >= REST_SPEED {
+                    broken.push(format!("body {b} still moving at 3 s: {v}"));
+                }
+            }
+            if kinetic >= REST_ENERGY_J {
+                broken.push(format!("{kinetic} J of motion left at 3 s"));
+            }
+        }
+    }
+    // Still there two seconds later: no jitter, no creep.
+    let drift = (0..n)
+        .map(|b| (world.body_pose(&r, b).unwrap().0 - at_3s[b]).length())
+        .fold(0.0f32, f32::max);
+    samples.sort_by(f32::total_cmp);
+    Fall {
+        drift,
+        p99: samples[(samples.len() - 1) * 99 / 100],
+        worst,
+        settled,
+        broken,
+    }
 }
 
 /// Degrees past the limits (0 inside).
@@ -358,4 +415,168 @@ fn soft_limits_give_where_hard_limits_hold() {
         soft > hard + 5.0,
         "a soft limit should give more (soft {soft}°, hard {hard}°)"
     );
+}
+
+/// How far a fitted limit may move when every clip key moves by up to 1e-7, degrees.
+const FIT_LIMIT_MOVE_DEG: f32 = 0.01;
+
+/// How far a fitted joint frame may turn when every clip key moves by up to 1e-7, degrees.
+const FIT_FRAME_MOVE_DEG: f32 = 0.01;
+
+/// A 1e-7 change in every clip key (five seeds) moves no fitted limit and no joint frame by
+/// more than [`FIT_LIMIT_MOVE_DEG`] and [`FIT_FRAME_MOVE_DEG`]: the fit is a continuous
+/// function of the clips (measured: at most 0.0003° over 20 seeds). The drop itself is not
+/// checked here: a fall onto the ground is chaotic, so any change in the ragdoll or its start
+/// pose, however small, lands it differently.
+#[test]
+fn a_1e_7_change_in_every_clip_key_barely_moves_the_fitted_limits_and_frames() {
+    let mut failures = Vec::new();
+    for (file, scale) in common::RIGS {
+        let (asset, def) = common::rig(file, scale);
+        for seed in 1..=5u64 {
+            let mut moved = asset.clone();
+            moved.clips = perturbed_clips(&asset, seed, 1e-7);
+            let fitted = common::build(&moved, &rigstream_physics::Overrides::default());
+            let (limits, frames) = fit_change(&def, &fitted);
+            if limits > FIT_LIMIT_MOVE_DEG || frames > FIT_FRAME_MOVE_DEG {
+                failures.push(format!(
+                    "{file} (seed {seed}): the fit moved, limits by {limits}°, frames by {frames}°"
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// The angle of the rotation from `p` to `q`, degrees: from the sine of the half angle,
+/// which keeps small angles exact (the cosine of `Quat::angle_between` rounds anything under
+/// 0.04° to 0 or 0.04°).
+fn turn_deg(p: Quat, q: Quat) -> f32 {
+    let d = p.inverse() * q;
+    (2.0 * Vec3::new(d.x, d.y, d.z).length().min(1.0).asin()).to_degrees()
+}
+
+/// SplitMix64: a seeded stream of well-mixed 64-bit values.
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [-1, 1).
+    fn signed_unit(&mut self) -> f32 {
+        (self.next() >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+    }
+}
+
+/// The asset's clips with every key value (translations, rotations, scales) moved by a
+/// uniform random amount up to `amount` (relative to the value where it is over 1).
+fn perturbed_clips(asset: &rigstream_assets::Asset, seed: u64, amount: f32) -> Vec<Clip> {
+    let mut rng = SplitMix64(seed);
+    let mut nudge = |v: f32| v + amount * rng.signed_unit() * v.abs().max(1.0);
+    asset
+        .clips
+        .iter()
+        .map(|clip| {
+            let mut vec3 = |tracks: &[Track<Vec3>]| -> Vec<Track<Vec3>> {
+                tracks
+                    .iter()
+                    .map(|t| {
+                        let values = t
+                            .values()
+                            .iter()
+                            .map(|v| Vec3::new(nudge(v.x), nudge(v.y), nudge(v.z)))
+                            .collect();
+                        Track::new(
+                            t.target(),
+                            t.interpolation(),
+                            t.times().to_vec(),
+                            values,
+                            t.width(),
+                            "perturbed",
+                        )
+                        .unwrap()
+                    })
+                    .collect()
+            };
+            let translations = vec3(clip.translations());
+            let scales = vec3(clip.scales());
+            let rotations = clip
+                .rotations()
+                .iter()
+                .map(|t| {
+                    let values = t
+                        .values()
+                        .iter()
+                        .map(|q| Quat::from_xyzw(nudge(q.x), nudge(q.y), nudge(q.z), nudge(q.w)))
+                        .collect();
+                    Track::new(
+                        t.target(),
+                        t.interpolation(),
+                        t.times().to_vec(),
+                        values,
+                        t.width(),
+                        "perturbed",
+                    )
+                    .unwrap()
+                })
+                .collect();
+            let mut out = Clip::new(
+                clip.name.clone(),
+                translations,
+                rotations,
+                scales,
+                clip.morph_weights().to_vec(),
+                asset.skeleton.joint_count(),
+                asset.skeleton.morph_slots().len(),
+            )
+            .unwrap();
+            out.markers.clone_from(&clip.markers);
+            out
+        })
+        .collect()
+}
+
+/// How far the fitted limits (degrees) and joint frames (degrees of rotation) of `b` are
+/// from those of `a`, the largest over all bodies.
+fn fit_change(a: &RagdollDef, b: &RagdollDef) -> (f32, f32) {
+    assert_eq!(a.bodies.len(), b.bodies.len(), "the bodies changed");
+    let mut limits = 0.0f32;
+    let mut frames = 0.0f32;
+    for (x, y) in a.bodies.iter().zip(&b.bodies) {
+        let range = match (x.limits, y.limits) {
+            (JointLimits::Revolute { limits_deg: p }, JointLimits::Revolute { limits_deg: q }) => {
+                (p[0] - q[0]).abs().max((p[1] - q[1]).abs())
+            }
+            (
+                JointLimits::Spherical {
+                    twist_deg: p,
+                    swing_deg: s,
+                },
+                JointLimits::Spherical {
+                    twist_deg: q,
+                    swing_deg: t,
+                },
+            ) => (p[0] - q[0])
+                .abs()
+                .max((p[1] - q[1]).abs())
+                .max((s - t).abs()),
+            (p, q) if p == q => 0.0,
+            _ => f32::INFINITY,
+        };
+        limits = limits.max(range);
+        for (p, q) in [
+            (x.frame_parent, y.frame_parent),
+            (x.frame_child, y.frame_child),
+            (x.joint_frame, y.joint_frame),
+        ] {
+            frames = frames.max(turn_deg(p, q));
+        }
+    }
+    (limits, frames)
 }

@@ -21,13 +21,18 @@ pub fn rig(file: &str, unit_scale: f32) -> (Asset, RagdollDef) {
 /// An asset and its ragdoll with overrides.
 pub fn rig_with(file: &str, unit_scale: f32, overrides: &Overrides) -> (Asset, RagdollDef) {
     let asset = import_file(&assets().join(file), unit_scale, &Limits::default()).unwrap();
+    let def = build(&asset, overrides);
+    (asset, def)
+}
+
+/// The ragdoll of an asset, its limits fitted to the asset's clips.
+pub fn build(asset: &Asset, overrides: &Overrides) -> RagdollDef {
     let input = RigInput {
         candidates: asset.body_candidates(),
         points: asset.rest_vertices(),
-        motion: motion(&asset),
+        motion: motion(asset),
     };
-    let def = RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, overrides).unwrap();
-    (asset, def)
+    RagdollDef::build(&asset.skeleton, &asset.neutral_pose(), &input, overrides).unwrap()
 }
 
 /// Poses sampled over the asset's clips.
