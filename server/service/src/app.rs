@@ -321,29 +321,18 @@ impl App {
             tick_rate_hz: req.tick_rate_hz,
             scenario,
         };
-        let app = self.clone();
-        let tenant = p.tenant_id.clone();
+        // Validate before storing: a scenario that does not load is refused.
+        let n = self
+            .probe_scenario(&p.tenant_id, row.scenario.clone())
+            .await?;
         let quota = self.config.limits.characters_per_tenant;
+        if self.character_count(&p.tenant_id) + n > quota {
+            return Err(ServiceError::QuotaExceeded(format!(
+                "{n} more characters would pass the tenant's quota of {quota}"
+            )));
+        }
+        let app = self.clone();
         let id = blocking(move || {
-            // Validate before storing: a scenario that does not load is refused.
-            let probe = rigstream_scenario::Scenario::from_str_with(
-                &row.scenario,
-                std::path::Path::new("scene.toml"),
-                1,
-                &|file: &str, _| {
-                    app.library
-                        .resolve(&tenant, file)
-                        .map(|i| (*i.asset).clone())
-                },
-            )
-            .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
-            let n = probe.world.characters().len();
-            if app.character_count(&tenant) + n > quota {
-                return Err(ServiceError::QuotaExceeded(format!(
-                    "{n} more characters would pass the tenant's quota of {quota}"
-                )));
-            }
-            drop(probe);
             if let Some(existing) = app.store.insert_scene(&row, key.as_deref())? {
                 return Ok(existing);
             }
@@ -495,12 +484,58 @@ impl App {
     /// # Errors
     /// Scope, not found, scenario errors.
     pub async fn run_scenario(
-        &self,
+        self: &Arc<Self>,
         p: &Principal,
         req: pb::RunScenarioRequest,
     ) -> Result<pb::Ack> {
         let id = req.scene_id.clone();
+        self.gate(p, Scope::Control)?;
+        let scene = self.scene(p, &id)?;
+        if req.scenario.len() > 1 << 20 {
+            return Err(ServiceError::TooLarge(
+                "a scenario is at most 1 MiB of TOML".into(),
+            ));
+        }
+        // The new content replaces the scene's characters: the quota counts the tenant's
+        // other characters plus the scenario's.
+        let n = self
+            .probe_scenario(&p.tenant_id, req.scenario.clone())
+            .await?;
+        let quota = self.config.limits.characters_per_tenant;
+        let now = scene
+            .info
+            .characters
+            .load(std::sync::atomic::Ordering::Relaxed) as usize;
+        let others = self.character_count(&p.tenant_id).saturating_sub(now);
+        if others + n > quota {
+            return Err(ServiceError::QuotaExceeded(format!(
+                "the scenario's {n} characters and the tenant's {others} in other scenes pass \
+                 its quota of {quota}"
+            )));
+        }
         Self::decode_ack(&self.op(p, &id, Op::Scenario(req)).await?)
+    }
+
+    /// Loads a scenario as a scene would (its asset files resolved in the tenant's library)
+    /// and returns its character count. Blocking work, run off the async threads.
+    async fn probe_scenario(self: &Arc<Self>, tenant: &str, text: String) -> Result<usize> {
+        let app = self.clone();
+        let tenant = tenant.to_owned();
+        blocking(move || {
+            let probe = rigstream_scenario::Scenario::from_str_with(
+                &text,
+                std::path::Path::new("scene.toml"),
+                1,
+                &|file: &str, _| {
+                    app.library
+                        .resolve(&tenant, file)
+                        .map(|i| (*i.asset).clone())
+                },
+            )
+            .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
+            Ok(probe.world.characters().len())
+        })
+        .await
     }
 
     /// UploadAsset.

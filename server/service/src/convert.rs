@@ -68,11 +68,11 @@ pub fn from_transform(t: &pb::Transform) -> Result<Transform> {
     let translation = t
         .translation
         .as_ref()
-        .map_or(Ok(Vec3::ZERO), |v| from_vec3("world.translation", v))?;
+        .map_or(Ok(Vec3::ZERO), |v| position("world.translation", v))?;
     let scale = t
         .scale
         .as_ref()
-        .map_or(Ok(Vec3::ONE), |v| from_vec3("world.scale", v))?;
+        .map_or(Ok(Vec3::ONE), |v| scale("world.scale", v))?;
     let rotation = match &t.rotation {
         None => Quat::IDENTITY,
         Some(q) => {
@@ -82,8 +82,13 @@ pub fn from_transform(t: &pb::Transform) -> Result<Transform> {
                 finite("world.rotation", q.z)?,
                 finite("world.rotation", q.w)?,
             );
-            if q.length_squared() < 1e-12 {
-                return Err(bad("world.rotation must not be all zeros"));
+            // Components whose squares overflow f32 cannot be normalised.
+            let l = q.length_squared();
+            if !(l.is_finite() && l >= 1e-12) {
+                return Err(bad(format!(
+                    "world.rotation must be a normalisable quaternion (not all zeros, each \
+                     component within ±1e18), got {q}"
+                )));
             }
             q.normalize()
         }
@@ -93,6 +98,49 @@ pub fn from_transform(t: &pb::Transform) -> Result<Transform> {
         rotation,
         scale,
     })
+}
+
+/// How far from the origin a position a client sends may lie, in metres (the codec's
+/// world grid covers several times this at every profile's step).
+pub const MAX_POSITION_M: f32 = 10_000.0;
+/// The range of each scale component a client sends, in magnitude.
+pub const SCALE_RANGE: (f32, f32) = (1e-3, 1e3);
+/// The largest magnitude of a morph weight a client sends (glTF weights are usually 0..=1;
+/// over- and negative shoots are allowed).
+pub const MAX_MORPH_WEIGHT: f32 = 10.0;
+
+/// A position within ±[`MAX_POSITION_M`] per axis.
+fn position(what: &str, v: &pb::Vec3) -> Result<Vec3> {
+    let p = from_vec3(what, v)?;
+    if p.abs().max_element() > MAX_POSITION_M {
+        return Err(bad(format!(
+            "{what} must lie within ±{MAX_POSITION_M} m on each axis, got {p}"
+        )));
+    }
+    Ok(p)
+}
+
+/// A scale whose components' magnitudes lie in [`SCALE_RANGE`].
+fn scale(what: &str, v: &pb::Vec3) -> Result<Vec3> {
+    let s = from_vec3(what, v)?;
+    let (lo, hi) = SCALE_RANGE;
+    if s.abs().min_element() < lo || s.abs().max_element() > hi {
+        return Err(bad(format!(
+            "{what} components must be {lo}..={hi} in magnitude, got {s}"
+        )));
+    }
+    Ok(s)
+}
+
+/// A morph weight within ±[`MAX_MORPH_WEIGHT`].
+fn morph_weight(what: &str, w: f32) -> Result<f32> {
+    let w = finite(what, w)?;
+    if w.abs() > MAX_MORPH_WEIGHT {
+        return Err(bad(format!(
+            "{what} must be within ±{MAX_MORPH_WEIGHT}, got {w}"
+        )));
+    }
+    Ok(w)
 }
 
 /// The easing curve of a wire enum value (unset: linear).
@@ -157,7 +205,7 @@ pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
         Op::MorphWeight(m) => Ok(Command::Morph {
             index: morph_target(asset, &m.target)?,
             target: Some((
-                finite("morph_weight.weight", m.weight)?,
+                morph_weight("morph_weight.weight", m.weight)?,
                 duration("morph_weight.ramp_s", m.ramp_s)?,
                 easing(m.easing)?,
             )),
@@ -169,7 +217,7 @@ pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
                 .ok_or_else(|| bad("ik_target.target is required"))?;
             Ok(Command::Ik {
                 chain: ik_stage(asset, &t.stage)?,
-                target: from_vec3("ik_target.target", target)?,
+                target: position("ik_target.target", target)?,
                 pole: None,
                 weight: finite("ik_target.weight", t.weight)?.clamp(0.0, 1.0),
                 duration: 0.0,
