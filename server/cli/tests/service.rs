@@ -632,6 +632,15 @@ fn bad_requests_get_the_right_status_and_a_clear_message() {
     let big = json!({ "name": "x".repeat(70_000) }).to_string();
     let (st, v) = s.http("POST", "/v1/scenes", Some(&t), Some(big.as_bytes()));
     check(st, &v, 413, "OUT_OF_RANGE", "limit");
+    // An encoding the server cannot read: 415 in the one JSON error shape.
+    let (st, v) = s.http_with(
+        "POST",
+        "/v1/scenes",
+        Some(&t),
+        Some(b"{}"),
+        &[("Content-Encoding", "br")],
+    );
+    check(st, &v, 415, "INVALID_ARGUMENT", "Content-Encoding");
     // A gzip bomb: 64 KiB of limit, ~40 KiB compressed that inflates to 40 MiB.
     let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
     std::io::Write::write_all(&mut gz, &vec![b' '; 40 << 20]).unwrap();
