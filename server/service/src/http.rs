@@ -140,6 +140,8 @@ pub fn router(app: Arc<App>) -> Router {
         // Outside the body limits: the limits count decompressed bytes, so a small gzip
         // that expands past them is refused (413) without being inflated into memory.
         .layer(RequestDecompressionLayer::new())
+        // The decompression layer refuses an encoding it lacks with an empty 415.
+        .layer(axum::middleware::map_response(unsupported_encoding_as_json))
         .route("/healthz", get(|| async { "ok\n" }))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
@@ -151,6 +153,26 @@ pub fn router(app: Arc<App>) -> Router {
         .nest_service("/viewer/", viewer(&app))
         .fallback(not_found)
         .with_state(app)
+}
+
+/// An empty 415 (a `Content-Encoding` other than gzip or identity) in the one JSON error
+/// shape, saying what to send.
+async fn unsupported_encoding_as_json(r: Response) -> Response {
+    let empty = r
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .is_none_or(|l| l == "0");
+    if r.status() != StatusCode::UNSUPPORTED_MEDIA_TYPE || !empty {
+        return r;
+    }
+    let body = serde_json::json!({
+        "error": {
+            "code": 415,
+            "status": "INVALID_ARGUMENT",
+            "message": "unsupported Content-Encoding: send the body gzip-encoded or uncompressed",
+        }
+    });
+    (StatusCode::UNSUPPORTED_MEDIA_TYPE, axum::Json(body)).into_response()
 }
 
 /// The metrics-only router (for a separate metrics address).
