@@ -29,20 +29,24 @@ impl Actor {
         }
         self.buffer_events();
         // Membership first: chains are made before this tick's encode.
-        let world = &self.sim.runner.scenario.world;
-        for sub in &mut self.subs {
-            if tick.is_multiple_of(u64::from(sub.options.rate)) {
-                membership::update(
-                    sub,
-                    world,
-                    self.sim.epoch,
-                    &self.sim.assets,
-                    &mut self.chains,
-                );
+        for si in 0..self.subs.len() {
+            if tick.is_multiple_of(u64::from(self.subs[si].options.rate)) {
+                self.update_members(si);
             }
         }
         self.encode_due_chains(tick);
         self.fan_out(tick, false);
+    }
+
+    /// Brings subscriber `si`'s members up to date with its filter ([`membership::update`]).
+    fn update_members(&mut self, si: usize) {
+        membership::update(
+            &mut self.subs[si],
+            &self.sim.runner.scenario.world,
+            self.sim.epoch,
+            &self.sim.assets,
+            &mut self.chains,
+        );
     }
 
     /// Forgets subscribers whose transport went away.
@@ -122,18 +126,13 @@ impl Actor {
     /// A subscriber that joins a paused scene gets the current tick's keyframes at once
     /// (no tick would send it anything until the scene runs again).
     pub(super) fn join_paused(&mut self) {
-        let Some(sub) = self.subs.last_mut() else {
+        let Some(si) = self.subs.len().checked_sub(1) else {
             return;
         };
         let tick = self.sim.tick();
+        self.update_members(si);
         let world = &self.sim.runner.scenario.world;
-        membership::update(
-            sub,
-            world,
-            self.sim.epoch,
-            &self.sim.assets,
-            &mut self.chains,
-        );
+        let sub = &mut self.subs[si];
         for id in sub.state.members.keys() {
             let (Some(c), Some(chains)) = (world.character(*id), self.chains.get_mut(*id)) else {
                 continue;
