@@ -1,0 +1,129 @@
+//! The command line: the flags, their checks, and the values a run derives from them.
+
+use std::path::PathBuf;
+
+use clap::Parser;
+use rigstream_proto::v1 as pb;
+
+use crate::BoxError;
+
+/// Load-test a rigstream server.
+#[derive(Debug, Parser, Clone)]
+#[command(name = "rigstream-loadgen", version, about)]
+pub struct Args {
+    /// Start this `rigstream` binary (`serve`, ports 0, a temporary data dir) and test it.
+    #[arg(long)]
+    pub serve: Option<PathBuf>,
+    /// HTTP address of a running server (with --grpc and --token instead of --serve).
+    #[arg(long)]
+    pub http: Option<String>,
+    /// gRPC address of a running server.
+    #[arg(long)]
+    pub grpc: Option<String>,
+    /// A control-scope token of a running server.
+    #[arg(long)]
+    pub token: Option<String>,
+    /// The running server's process id (for its CPU use).
+    #[arg(long)]
+    pub server_pid: Option<u32>,
+    /// Characters in the scene (a seeded Fox crowd).
+    #[arg(long, default_value_t = 1000)]
+    pub characters: usize,
+    /// Run once per character count (comma separated) instead of --characters.
+    #[arg(long, value_delimiter = ',')]
+    pub sweep: Vec<usize>,
+    /// A scenario file to load instead of the crowd (asset names as the server stores them).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Subscribers.
+    #[arg(long, default_value_t = 100)]
+    pub subscribers: usize,
+    /// Characters per subscriber (its interest set; 0: all).
+    #[arg(long, default_value_t = 100)]
+    pub interest: usize,
+    /// `ws` or `grpc`.
+    #[arg(long, default_value = "ws")]
+    pub transport: String,
+    /// Rate divisor (1, 2, 3, 4, 6).
+    #[arg(long, default_value_t = 1)]
+    pub rate: u32,
+    /// `preview`, `exact` or `raw`.
+    #[arg(long, default_value = "preview")]
+    pub profile: String,
+    /// Seconds of the measured phase (and of the idle baseline before it).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Seconds to let the scene (and then the subscribers) settle before measuring.
+    #[arg(long, default_value_t = 2.0)]
+    pub warmup: f64,
+    /// Fraction of subscribers fully decoded (at least one).
+    #[arg(long, default_value_t = 0.05)]
+    pub decode_fraction: f64,
+    /// Write the summary here (JSON).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write a plot here (SVG): latency over time, or the sweep's curves.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+/// How subscribers reach the server.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transport {
+    /// `ws://<http>/v1/scenes/<id>/stream`, binary `ServerMessage`s.
+    Ws,
+    /// `StreamService.Subscribe` over the gRPC listener.
+    Grpc,
+}
+
+impl Args {
+    /// The transport, and the measured phase bounded: a load run always ends by itself.
+    pub fn check(&self) -> Result<Transport, BoxError> {
+        let transport = match self.transport.as_str() {
+            "ws" => Transport::Ws,
+            "grpc" => Transport::Grpc,
+            _ => return Err("--transport must be ws or grpc".into()),
+        };
+        if !(self.seconds > 0.0 && self.seconds <= 3600.0) {
+            return Err("--seconds must be in (0, 3600]: load runs are bounded".into());
+        }
+        Ok(transport)
+    }
+
+    /// The scene sizes to run: the sweep's, or `--characters` alone.
+    pub fn sizes(&self) -> Vec<usize> {
+        if self.sweep.is_empty() {
+            vec![self.characters]
+        } else {
+            self.sweep.clone()
+        }
+    }
+
+    /// The largest scene of this invocation (at least one character), for the server's quota.
+    pub fn max_characters(&self) -> usize {
+        self.sweep
+            .iter()
+            .copied()
+            .max()
+            .unwrap_or(self.characters)
+            .max(1)
+    }
+
+    /// The stream profile subscribers ask for (an unknown name asks for `preview`).
+    pub fn profile(&self) -> i32 {
+        let profile = match self.profile.as_str() {
+            "exact" => pb::Profile::Exact,
+            "raw" => pb::Profile::Raw,
+            _ => pb::Profile::Preview,
+        };
+        profile as i32
+    }
+
+    /// Every how many subscribers one is fully decoded: the rounded inverse of
+    /// `--decode-fraction`, so subscriber 0 always is.
+    pub fn decode_every(&self) -> usize {
+        (1.0 / self.decode_fraction.clamp(1e-6, 1.0))
+            .round()
+            .max(1.0) as usize
+    }
+}

@@ -1,0 +1,128 @@
+//! The SVG plot (plotters): one run's latency p99 per second against its tick p99, or a
+//! sweep's p99 curves by scene size against the 60 Hz budget.
+
+use std::ops::Range;
+use std::path::Path;
+
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+
+use crate::BoxError;
+use crate::report::RunSummary;
+
+/// A chart of f64 on both axes drawn into the SVG.
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A sweep's series: legend, colour, the value of a run.
+type Series<'a> = (&'a str, RGBColor, fn(&RunSummary) -> f64);
+
+/// Writes the plot of these runs: over time for one run, by scene size for a sweep.
+pub fn plot(path: &Path, runs: &[RunSummary]) -> Result<(), BoxError> {
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    if let [r] = runs {
+        plot_run(&root, r)?;
+    } else {
+        plot_sweep(&root, runs)?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// One run: latency p99 of each second, and the tick p99 as a level line.
+fn plot_run(root: &DrawingArea<SVGBackend<'_>, Shift>, r: &RunSummary) -> Result<(), BoxError> {
+    let ys = &r.latency_p99_per_second_ms;
+    let top = ys.iter().copied().fold(1.0f64, f64::max) * 1.2;
+    let xmax = ys.len().max(1) as f64;
+    let caption = format!(
+        "rigstream-loadgen: {} characters, {} {} subscribers — latency p99 per second",
+        r.characters, r.subscribers, r.transport
+    );
+    let mut chart = chart(root, &caption, 0f64..xmax, top, "second")?;
+    chart
+        .draw_series(LineSeries::new(
+            ys.iter().enumerate().map(|(i, y)| (i as f64, *y)),
+            &BLUE,
+        ))?
+        .label("latency p99")
+        .legend(legend_line(BLUE));
+    chart
+        .draw_series(LineSeries::new(
+            [(0.0, r.tick_p99_ms), (xmax, r.tick_p99_ms)],
+            &RED,
+        ))?
+        .label("tick p99")
+        .legend(legend_line(RED));
+    chart.configure_series_labels().border_style(BLACK).draw()?;
+    Ok(())
+}
+
+/// A sweep: tick, idle tick and latency p99 by characters (lines through points), and the
+/// 16.7 ms budget of a 60 Hz tick.
+fn plot_sweep(
+    root: &DrawingArea<SVGBackend<'_>, Shift>,
+    runs: &[RunSummary],
+) -> Result<(), BoxError> {
+    let xmax = runs.iter().map(|r| r.characters).max().unwrap_or(1) as f64 * 1.05;
+    let top = runs
+        .iter()
+        .flat_map(|r| [r.tick_p99_ms, r.latency_p99_ms, r.idle_tick_p99_ms])
+        .fold(1.0f64, f64::max)
+        * 1.2;
+    let caption = format!(
+        "rigstream-loadgen: {} {} subscribers, p99 by scene size",
+        runs[0].subscribers, runs[0].transport
+    );
+    let mut chart = chart(root, &caption, 0f64..xmax, top, "characters")?;
+    let series: [Series; 3] = [
+        ("tick p99", RED, |r| r.tick_p99_ms),
+        ("idle tick p99", GREEN, |r| r.idle_tick_p99_ms),
+        ("latency p99", BLUE, |r| r.latency_p99_ms),
+    ];
+    for (name, color, f) in series {
+        chart
+            .draw_series(LineSeries::new(
+                runs.iter().map(|r| (r.characters as f64, f(r))),
+                color,
+            ))?
+            .label(name)
+            .legend(legend_line(color));
+        chart.draw_series(
+            runs.iter()
+                .map(|r| Circle::new((r.characters as f64, f(r)), 3, color.filled())),
+        )?;
+    }
+    let budget = BLACK.mix(0.4);
+    chart
+        .draw_series(LineSeries::new([(0.0, 16.7), (xmax, 16.7)], budget))?
+        .label("16.7 ms (60 Hz)")
+        .legend(legend_line(budget));
+    chart.configure_series_labels().border_style(BLACK).draw()?;
+    Ok(())
+}
+
+/// The chart both plots draw on: caption, margins, axes from 0 to `top` ms, the mesh.
+fn chart<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    caption: &str,
+    x: Range<f64>,
+    top: f64,
+    x_desc: &str,
+) -> Result<Chart<'a, 'b>, BoxError> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", 18))
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x, 0f64..top)?;
+    chart.configure_mesh().x_desc(x_desc).y_desc("ms").draw()?;
+    Ok(chart)
+}
+
+/// A legend entry: a 20-pixel line in the series' style.
+fn legend_line<S: Into<ShapeStyle> + Copy>(
+    style: S,
+) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style)
+}

@@ -1,0 +1,211 @@
+//! One run: a scene of N characters, its idle baseline, M subscribers warmed up and then
+//! measured, and the scene deleted again.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use rigstream_proto::v1 as pb;
+use tokio::task::JoinHandle;
+
+use crate::BoxError;
+use crate::cli::{Args, Transport};
+use crate::metrics_scrape::{Scrape, Window};
+use crate::report::RunSummary;
+use crate::subscriber::{Shared, SubStats, subscriber};
+use crate::target::Target;
+
+/// Subscribers are opened in groups of this many, a short pause between groups.
+const CONNECT_BURST: usize = 50;
+
+/// Runs one scene of `characters` (or the scenario file) through the idle baseline and the
+/// measured phase.
+pub async fn one_run(
+    t: &Target,
+    args: &Args,
+    transport: Transport,
+    characters: usize,
+) -> Result<RunSummary, BoxError> {
+    // The scene, and the characters the server made of it.
+    let scene = create_scene(t, args, characters).await?;
+    let n = t.scene_characters(&scene).await?;
+    // The idle baseline: the same scene with no subscribers.
+    let idle = idle_baseline(t, args).await?;
+    // The subscribers, given the warm-up to connect and settle.
+    let subs = Subscribers::spawn(t, args, transport, &scene, n).await;
+    tokio::time::sleep(Duration::from_secs_f64(args.warmup)).await;
+    // The measured phase, then every subscriber stopped and its counters merged.
+    let (measured, measure_start) = subs.measure(t, args.seconds).await?;
+    let all = subs.join().await?;
+    // Teardown: the scene goes, whatever the summary says.
+    t.delete_scene(&scene).await;
+    Ok(summarise(args, n, &idle, &measured, &all, measure_start))
+}
+
+/// Creates the scene: the scenario file, or a seeded Fox crowd of `characters`.
+async fn create_scene(t: &Target, args: &Args, characters: usize) -> Result<String, BoxError> {
+    let scenario = match &args.scenario {
+        Some(p) => std::fs::read_to_string(p)?,
+        None => crowd(characters),
+    };
+    t.create_scene(&scenario).await
+}
+
+/// A crowd of `n` foxes walking in a square that grows with the square root of `n`.
+fn crowd(n: usize) -> String {
+    let side = ((n as f64).sqrt() * 2.0).max(4.0);
+    format!(
+        "seed = 1\ntick_rate = 60\n[[asset]]\nname = \"fox\"\nfile = \"Fox.glb\"\n[[crowd]]\nname = \"fox\"\nasset = \"fox\"\ncount = {n}\nclips = [\"Survey\", \"Walk\", \"Run\"]\narea = [{side}, {side}]\nspeed = [0.8, 1.2]\n"
+    )
+}
+
+/// After the warm-up, half the measured time with no subscribers.
+async fn idle_baseline(t: &Target, args: &Args) -> Result<Window, BoxError> {
+    tokio::time::sleep(Duration::from_secs_f64(args.warmup)).await;
+    let before = Scrape::take(t).await?;
+    tokio::time::sleep(Duration::from_secs_f64(args.seconds / 2.0)).await;
+    let after = Scrape::take(t).await?;
+    Ok(Window { before, after })
+}
+
+/// The running subscribers of one run.
+struct Subscribers {
+    shared: Arc<Shared>,
+    tasks: Vec<JoinHandle<SubStats>>,
+}
+
+impl Subscribers {
+    /// Opens `--subscribers` subscribers, every `decode_every`-th one decoding in full.
+    async fn spawn(
+        t: &Target,
+        args: &Args,
+        transport: Transport,
+        scene: &str,
+        characters: usize,
+    ) -> Self {
+        let shared = Arc::new(Shared {
+            http: t.http.clone(),
+            grpc: t.grpc.clone(),
+            token: t.token.clone(),
+            transport,
+            measuring: AtomicBool::new(false),
+            stop: AtomicBool::new(false),
+            start: Instant::now(),
+        });
+        let (profile, every) = (args.profile(), args.decode_every());
+        let mut tasks = Vec::new();
+        for i in 0..args.subscribers {
+            let req = pb::SubscribeRequest {
+                scene_id: scene.to_owned(),
+                character_ids: interest_set(i, args.interest, characters),
+                rate_divisor: args.rate,
+                profile,
+                ..Default::default()
+            };
+            tasks.push(tokio::spawn(subscriber(
+                shared.clone(),
+                req,
+                i % every == 0,
+            )));
+            if i % CONNECT_BURST == CONNECT_BURST - 1 {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        }
+        Self { shared, tasks }
+    }
+
+    /// Counts frames for `seconds`; the window and the second of the run's clock it began.
+    async fn measure(&self, t: &Target, seconds: f64) -> Result<(Window, u64), BoxError> {
+        let before = Scrape::take(t).await?;
+        self.shared.measuring.store(true, Ordering::Relaxed);
+        let measure_start = self.shared.start.elapsed().as_secs();
+        tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+        self.shared.measuring.store(false, Ordering::Relaxed);
+        let after = Scrape::take(t).await?;
+        Ok((Window { before, after }, measure_start))
+    }
+
+    /// Stops every subscriber and merges their counters.
+    async fn join(self) -> Result<SubStats, BoxError> {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        let mut all = SubStats::default();
+        for task in self.tasks {
+            all.merge(task.await?);
+        }
+        Ok(all)
+    }
+}
+
+/// Subscriber `i`'s interest set: `interest` consecutive character ids from `i * interest`
+/// (wrapping), or all characters (empty) when it covers the scene.
+fn interest_set(i: usize, interest: usize, characters: usize) -> Vec<u64> {
+    if interest == 0 || interest >= characters {
+        Vec::new()
+    } else {
+        (0..interest)
+            .map(|k| ((i * interest + k) % characters) as u64)
+            .collect()
+    }
+}
+
+/// The summary of the run's phases and its subscribers' counters.
+fn summarise(
+    args: &Args,
+    characters: usize,
+    idle: &Window,
+    measured: &Window,
+    all: &SubStats,
+    measure_start: u64,
+) -> RunSummary {
+    let secs = measured.seconds();
+    let lat = &all.latency_us;
+    let ms = |us: u64| us as f64 / 1000.0;
+    RunSummary {
+        characters,
+        subscribers: args.subscribers,
+        interest: args.interest,
+        transport: args.transport.clone(),
+        profile: args.profile.clone(),
+        rate_divisor: args.rate,
+        seconds: secs,
+        decoded_subscribers: args.subscribers.div_ceil(args.decode_every()),
+        idle_tick_p50_ms: idle.tick_ms(0.5),
+        idle_tick_p99_ms: idle.tick_ms(0.99),
+        idle_server_cpu_cores: idle.server_cpu_cores(),
+        tick_p50_ms: measured.tick_ms(0.5),
+        tick_p99_ms: measured.tick_ms(0.99),
+        latency_p50_ms: ms(lat.value_at_quantile(0.5)),
+        latency_p99_ms: ms(lat.value_at_quantile(0.99)),
+        latency_max_ms: ms(lat.max()),
+        frames_per_s: all.frames as f64 / secs,
+        bytes_per_s: all.bytes as f64 / secs,
+        expected_frames_per_s: args.subscribers as f64 * 60.0 / f64::from(args.rate.max(1)),
+        skipped_ticks: all.skipped,
+        resyncs: all.resyncs,
+        server_frames_dropped: measured.counter_delta("rigstream_frames_dropped_total"),
+        server_resyncs: measured.counter_delta("rigstream_resyncs_total"),
+        errors: all.errors,
+        first_error: all.first_error.clone(),
+        decoded_frames: all.decoded_frames,
+        server_cpu_cores: measured.server_cpu_cores(),
+        loadgen_cpu_cores: measured.own_cpu_cores(),
+        latency_p99_per_second_ms: all
+            .per_second
+            .range(measure_start..)
+            .map(|(_, h)| ms(h.value_at_quantile(0.99)))
+            .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interest_sets_wrap_around_the_scene_and_cover_it_when_as_large() {
+        assert_eq!(interest_set(0, 3, 10), vec![0, 1, 2]);
+        assert_eq!(interest_set(3, 3, 10), vec![9, 0, 1]);
+        assert!(interest_set(1, 10, 10).is_empty());
+        assert!(interest_set(1, 0, 10).is_empty());
+    }
+}

@@ -1,0 +1,208 @@
+//! The server under test: started here (`--serve`) or named by its addresses, always on
+//! loopback, and the calls of its JSON API a run makes.
+
+use std::path::{Path, PathBuf};
+
+use tokio::io::AsyncBufReadExt;
+
+use crate::BoxError;
+use crate::cli::Args;
+
+/// A server to load: its addresses, a control token, and its process when there is one.
+pub struct Target {
+    /// Plain HTTP/1.1 to the server; connections are pooled between calls.
+    client: reqwest::Client,
+    /// The HTTP listener, `host:port` (JSON API, WebSocket, /metrics).
+    pub http: String,
+    /// The gRPC listener, `host:port`.
+    pub grpc: String,
+    /// A control-scope bearer token.
+    pub token: String,
+    /// The server's process id, for its CPU use (`/proc/<pid>/stat`).
+    pub pid: Option<u32>,
+    /// The server started here; dropping it kills the process.
+    _child: Option<tokio::process::Child>,
+    /// The started server's temporary data dir.
+    _data: Option<PathBuf>,
+}
+
+impl Target {
+    /// The server of `--serve` (started here) or of `--http`/`--grpc`/`--token`, refused
+    /// unless both listeners are on loopback.
+    pub async fn from_args(args: &Args) -> Result<Self, BoxError> {
+        let target = match &args.serve {
+            Some(bin) => Self::start(bin, args).await?,
+            None => Self::running(args)?,
+        };
+        target.check_loopback()?;
+        Ok(target)
+    }
+
+    /// A running server, named by its flags.
+    fn running(args: &Args) -> Result<Self, BoxError> {
+        Ok(Self {
+            client: http_client()?,
+            http: args
+                .http
+                .clone()
+                .ok_or("give --serve BIN or --http/--grpc/--token")?,
+            grpc: args.grpc.clone().ok_or("--grpc is required with --http")?,
+            token: args
+                .token
+                .clone()
+                .ok_or("--token is required with --http")?,
+            pid: args.server_pid,
+            _child: None,
+            _data: None,
+        })
+    }
+
+    /// Starts `bin serve` on ports 0 with a temporary data dir whose quotas fit this
+    /// invocation, and reads the bound addresses from the first line it prints.
+    async fn start(bin: &Path, args: &Args) -> Result<Self, BoxError> {
+        let data = data_dir(args)?;
+        let assets = std::env::current_dir()?.join("assets");
+        let mut child = tokio::process::Command::new(bin)
+            .arg("serve")
+            .args([
+                "--http",
+                "127.0.0.1:0",
+                "--grpc",
+                "127.0.0.1:0",
+                "--no-demo",
+            ])
+            .arg("--data-dir")
+            .arg(&data)
+            .arg("--assets-dir")
+            .arg(&assets)
+            .arg("--config")
+            .arg(data.join("loadgen.toml"))
+            .env("RIGSTREAM_LOG", "warn")
+            .stdout(std::process::Stdio::piped())
+            .kill_on_drop(true)
+            .spawn()?;
+        let first = first_line(&mut child).await?;
+        let v: serde_json::Value = serde_json::from_str(&first)?;
+        let token = std::fs::read_to_string(data.join("admin-token"))?
+            .trim()
+            .to_owned();
+        Ok(Self {
+            client: http_client()?,
+            http: v["http"].as_str().ok_or("no http")?.to_owned(),
+            grpc: v["grpc"].as_str().ok_or("no grpc")?.to_owned(),
+            token,
+            pid: child.id(),
+            _child: Some(child),
+            _data: Some(data),
+        })
+    }
+
+    /// Both listeners must be loopback `host:port`: the tool loads no one else's server.
+    fn check_loopback(&self) -> Result<(), BoxError> {
+        for (a, what) in [(&self.http, "http"), (&self.grpc, "grpc")] {
+            let ip: std::net::SocketAddr = a
+                .parse()
+                .map_err(|_| format!("--{what} {a} is not host:port"))?;
+            if !ip.ip().is_loopback() {
+                return Err(
+                    format!("--{what} {a}: rigstream-loadgen only loads loopback servers").into(),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// `http://<http listener><path>`.
+    fn url(&self, path: &str) -> String {
+        format!("http://{}{path}", self.http)
+    }
+
+    /// `POST /v1/scenes` with this scenario text; the new scene's id.
+    pub async fn create_scene(&self, scenario: &str) -> Result<String, BoxError> {
+        let body = serde_json::json!({ "name": "loadgen", "scenario": scenario });
+        let resp = self
+            .client
+            .post(self.url("/v1/scenes"))
+            .bearer_auth(&self.token)
+            .json(&body)
+            .send()
+            .await?;
+        let status = resp.status().as_u16();
+        let text = resp.text().await?;
+        if status != 200 {
+            return Err(format!("create scene: {status} {text}").into());
+        }
+        let scene: serde_json::Value = serde_json::from_str(&text)?;
+        Ok(scene["id"].as_str().ok_or("no scene id")?.to_owned())
+    }
+
+    /// `GET /v1/scenes/<id>`: how many characters the scene has (0 when it does not say).
+    pub async fn scene_characters(&self, scene: &str) -> Result<usize, BoxError> {
+        let v: serde_json::Value = self
+            .client
+            .get(self.url(&format!("/v1/scenes/{scene}")))
+            .bearer_auth(&self.token)
+            .send()
+            .await?
+            .json()
+            .await?;
+        Ok(v["characterCount"].as_u64().unwrap_or(0) as usize)
+    }
+
+    /// `DELETE /v1/scenes/<id>`, best effort: a failed teardown does not fail the run.
+    pub async fn delete_scene(&self, scene: &str) {
+        let _ = self
+            .client
+            .delete(self.url(&format!("/v1/scenes/{scene}")))
+            .bearer_auth(&self.token)
+            .send()
+            .await;
+    }
+
+    /// `GET /metrics`: the server's Prometheus text.
+    pub async fn metrics(&self) -> Result<String, BoxError> {
+        Ok(self
+            .client
+            .get(self.url("/metrics"))
+            .send()
+            .await?
+            .text()
+            .await?)
+    }
+}
+
+/// The HTTP client of the JSON API and /metrics: plain HTTP/1.1 straight to the server (no
+/// proxy from the environment; the server is on loopback).
+fn http_client() -> Result<reqwest::Client, BoxError> {
+    Ok(reqwest::Client::builder().no_proxy().build()?)
+}
+
+/// A fresh temporary data dir holding `loadgen.toml`: quotas above the largest scene and
+/// the subscriber count of this invocation, and a control rate a sweep never meets.
+fn data_dir(args: &Args) -> Result<PathBuf, BoxError> {
+    let data = std::env::temp_dir().join(format!("rigstream-loadgen-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    std::fs::create_dir_all(&data)?;
+    std::fs::write(
+        data.join("loadgen.toml"),
+        format!(
+            "[limits]\ncharacters_per_tenant = {}\nsubscribers_per_tenant = {}\ncontrol_per_s = 10000\n",
+            args.max_characters() + 1000,
+            args.subscribers + 100
+        ),
+    )?;
+    Ok(data)
+}
+
+/// The server's first stdout line (its addresses as JSON); the rest is read and dropped so
+/// the pipe never fills.
+async fn first_line(child: &mut tokio::process::Child) -> Result<String, BoxError> {
+    let stdout = child.stdout.take().ok_or("no stdout")?;
+    let mut lines = tokio::io::BufReader::new(stdout).lines();
+    let first = lines
+        .next_line()
+        .await?
+        .ok_or("the server printed nothing")?;
+    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+    Ok(first)
+}
