@@ -3,6 +3,8 @@
 //! file so a bad one is reported with its line and column.
 
 use serde::Deserialize;
+use serde::de::value::{MapAccessDeserializer, StrDeserializer};
+use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, Visitor};
 use toml::Spanned;
 
 /// A scenario file.
@@ -294,89 +296,154 @@ fn default_speed() -> [f32; 2] {
     [1.0, 1.0]
 }
 
-/// A timeline entry: an action (the fields of [`Action`]) at a time (seconds) or a tick.
+/// A timeline entry: an [`Action`] at a time (seconds) or a tick.
 ///
-/// The fields repeat [`Action`]'s instead of `#[serde(flatten)]`ing it: flattening buffers
-/// the values and loses the spans, and the spans are what give errors their line and column.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// In the file the entry is one table: `at` or `tick` beside the action's keys. Reading it
+/// takes `at` and `tick` out of the table as they come and hands every other key straight
+/// to [`Action`]'s derived reader, so every value keeps its span (`#[serde(flatten)]` would
+/// buffer the values and lose them) and an unknown key is refused at its position with
+/// every key of an entry listed.
+#[derive(Debug)]
 pub struct TimelineEntry {
     /// Seconds from the start.
     pub at: Option<Spanned<f32>>,
     /// Or a tick number (1 is the first computed tick).
     pub tick: Option<Spanned<u64>>,
-    /// The command: `play`, `crossfade`, `queue`, `stop`, `speed`, `seek`, `weight`,
-    /// `play_space`, `param`, `morph`, `ik`, `place`.
-    #[serde(rename = "do")]
-    pub op: Spanned<String>,
-    /// Target character or crowd (handlers: default the event's character).
-    pub character: Option<Spanned<String>>,
-    /// Layer name (default the base layer).
-    pub layer: Option<Spanned<String>>,
-    /// Clip name.
-    pub clip: Option<Spanned<String>>,
-    /// Blend space name.
-    pub space: Option<Spanned<String>>,
-    /// Fade or ramp duration, seconds.
-    #[serde(default)]
-    pub duration: f32,
-    /// Easing name.
-    pub easing: Option<Spanned<String>>,
-    /// `loop` (default), `once`, `ping_pong`.
-    pub mode: Option<Spanned<String>>,
-    /// Queue: start at this marker of the current clip.
-    pub at_marker: Option<Spanned<String>>,
-    /// Speed, seek time, layer weight, morph weight, IK weight.
-    pub value: Option<f32>,
-    /// Blend space parameter.
-    pub param: Option<Vec<f32>>,
-    /// Morph target name or index.
-    pub target: Option<Spanned<String>>,
-    /// IK chain name.
-    pub chain: Option<Spanned<String>>,
-    /// IK target / place position.
-    pub position: Option<[f32; 3]>,
-    /// IK pole position.
-    pub pole: Option<[f32; 3]>,
-    /// Place heading, degrees.
-    pub yaw_deg: Option<f32>,
-    /// Ragdoll: the joint hit or made limp.
-    pub joint: Option<Spanned<String>>,
-    /// Ragdoll: impulse in N·s.
-    pub impulse: Option<[f32; 3]>,
-    /// Ragdoll: motor stiffness.
-    pub stiffness: Option<f32>,
-    /// Ragdoll: motor damping.
-    pub damping: Option<f32>,
-    /// Blend back: the clip when lying face down (`clip` is the face-up one).
-    pub clip_down: Option<Spanned<String>>,
+    /// The command.
+    pub action: Action,
 }
 
-impl TimelineEntry {
-    /// The entry's action.
-    pub fn action(&self) -> Action {
-        Action {
-            op: self.op.clone(),
-            character: self.character.clone(),
-            layer: self.layer.clone(),
-            clip: self.clip.clone(),
-            space: self.space.clone(),
-            duration: self.duration,
-            easing: self.easing.clone(),
-            mode: self.mode.clone(),
-            at_marker: self.at_marker.clone(),
-            value: self.value,
-            param: self.param.clone(),
-            target: self.target.clone(),
-            chain: self.chain.clone(),
-            position: self.position,
-            pole: self.pole,
-            yaw_deg: self.yaw_deg,
-            joint: self.joint.clone(),
-            impulse: self.impulse,
-            stiffness: self.stiffness,
-            damping: self.damping,
-            clip_down: self.clip_down.clone(),
+/// Every key of a timeline entry: its own, then [`Action`]'s (an unknown key's error lists
+/// them; a test checks the list against [`Action`]).
+const TIMELINE_KEYS: &[&str] = &[
+    "at",
+    "tick",
+    "do",
+    "character",
+    "layer",
+    "clip",
+    "space",
+    "duration",
+    "easing",
+    "mode",
+    "at_marker",
+    "value",
+    "param",
+    "target",
+    "chain",
+    "position",
+    "pole",
+    "yaw_deg",
+    "joint",
+    "impulse",
+    "stiffness",
+    "damping",
+    "clip_down",
+];
+
+impl<'de> Deserialize<'de> for TimelineEntry {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_struct("TimelineEntry", TIMELINE_KEYS, EntryVisitor)
+    }
+}
+
+/// Reads a timeline entry's table: the timing keys aside, the rest as an [`Action`].
+struct EntryVisitor;
+
+impl<'de> Visitor<'de> for EntryVisitor {
+    type Value = TimelineEntry;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("struct TimelineEntry")
+    }
+
+    fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<TimelineEntry, A::Error> {
+        let mut keys = TimingKeys {
+            map,
+            at: None,
+            tick: None,
+        };
+        let action = Action::deserialize(MapAccessDeserializer::new(&mut keys))?;
+        Ok(TimelineEntry {
+            at: keys.at,
+            tick: keys.tick,
+            action,
+        })
+    }
+}
+
+/// A timeline entry's table as [`Action`] sees it: `at` and `tick` are read into their
+/// slots as the keys go by, and never reach the action.
+struct TimingKeys<A> {
+    map: A,
+    at: Option<Spanned<f32>>,
+    tick: Option<Spanned<u64>>,
+}
+
+impl<'de, A: MapAccess<'de>> MapAccess<'de> for TimingKeys<A> {
+    type Error = A::Error;
+
+    fn next_key_seed<K: DeserializeSeed<'de>>(
+        &mut self,
+        mut seed: K,
+    ) -> Result<Option<K::Value>, A::Error> {
+        loop {
+            match self.map.next_key_seed(KeySplit(seed))? {
+                None => return Ok(None),
+                Some(Key::Action(key)) => return Ok(Some(key)),
+                Some(Key::At(back)) => {
+                    self.at = Some(self.map.next_value()?);
+                    seed = back;
+                }
+                Some(Key::Tick(back)) => {
+                    self.tick = Some(self.map.next_value()?);
+                    seed = back;
+                }
+            }
+        }
+    }
+
+    fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, A::Error> {
+        self.map.next_value_seed(seed)
+    }
+}
+
+/// One key of a timeline entry: a timing key (with the action's key reader handed back for
+/// the next key) or one of the action's keys, as the action's reader read it.
+enum Key<K, V> {
+    At(K),
+    Tick(K),
+    Action(V),
+}
+
+/// Reads one key of a timeline entry: `at` and `tick` are kept aside, any other goes to the
+/// action's key reader `K`; a key neither knows is refused with every entry key listed.
+struct KeySplit<K>(K);
+
+impl<'de, K: DeserializeSeed<'de>> DeserializeSeed<'de> for KeySplit<K> {
+    type Value = Key<K, K::Value>;
+
+    fn deserialize<D: Deserializer<'de>>(self, deserializer: D) -> Result<Self::Value, D::Error> {
+        deserializer.deserialize_identifier(self)
+    }
+}
+
+impl<'de, K: DeserializeSeed<'de>> Visitor<'de> for KeySplit<K> {
+    type Value = Key<K, K::Value>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("field identifier")
+    }
+
+    fn visit_str<E: de::Error>(self, key: &str) -> Result<Self::Value, E> {
+        match key {
+            "at" => Ok(Key::At(self.0)),
+            "tick" => Ok(Key::Tick(self.0)),
+            _ => self
+                .0
+                .deserialize(StrDeserializer::<E>::new(key))
+                .map(Key::Action)
+                .map_err(|_| E::unknown_field(key, TIMELINE_KEYS)),
         }
     }
 }
@@ -466,4 +533,102 @@ pub struct CameraKey {
 
 fn default_fov() -> f32 {
     45.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The message `text` is refused with, and the text its span covers.
+    fn refusal(text: &str) -> (String, String) {
+        let e = toml::from_str::<ScenarioFile>(text).expect_err(text);
+        let at = e.span().map_or_else(String::new, |s| text[s].to_owned());
+        (e.message().to_owned(), at)
+    }
+
+    /// serde's list of expected keys: `a`, `b`, `c`.
+    fn listed(keys: &[&str]) -> String {
+        let quoted: Vec<String> = keys.iter().map(|k| format!("`{k}`")).collect();
+        quoted.join(", ")
+    }
+
+    const ENTRY: &str = "[[timeline]]\nat = 1.5\ncharacter = \"a\"\ndo = \"stop\"\n";
+
+    #[test]
+    fn a_timeline_entry_keeps_the_spans_of_its_timing_and_its_action() {
+        let file: ScenarioFile = toml::from_str(ENTRY).unwrap();
+        let entry = &file.timeline[0];
+        let at = entry.at.as_ref().unwrap();
+        assert_eq!((*at.get_ref(), &ENTRY[at.span()]), (1.5, "1.5"));
+        assert!(entry.tick.is_none());
+        let op = &entry.action.op;
+        assert_eq!(
+            (op.get_ref().as_str(), &ENTRY[op.span()]),
+            ("stop", "\"stop\"")
+        );
+        let who = entry.action.character.as_ref().unwrap();
+        assert_eq!(&ENTRY[who.span()], "\"a\"");
+    }
+
+    #[test]
+    fn an_unknown_timeline_key_is_refused_at_the_key_with_every_entry_key_listed() {
+        let (message, at) = refusal(&format!("{ENTRY}sped = 2.0\n"));
+        assert_eq!(at, "sped");
+        assert_eq!(
+            message,
+            format!(
+                "unknown field `sped`, expected one of {}",
+                listed(TIMELINE_KEYS)
+            )
+        );
+    }
+
+    #[test]
+    fn the_entry_keys_are_the_timing_keys_then_every_action_key() {
+        let e = toml::from_str::<Action>("nope = 1\n").unwrap_err();
+        let action_keys = e.message().split("expected one of ").nth(1).unwrap();
+        assert_eq!(TIMELINE_KEYS[..2], ["at", "tick"]);
+        assert_eq!(action_keys, listed(&TIMELINE_KEYS[2..]));
+    }
+
+    #[test]
+    fn a_bad_timeline_value_is_refused_at_the_value() {
+        let cases = [
+            (
+                "at = \"soon\"\ndo = \"stop\"\n",
+                "invalid type: string \"soon\", expected f32",
+                "\"soon\"",
+            ),
+            (
+                "tick = -1\ndo = \"stop\"\n",
+                "invalid value: integer `-1`, expected u64",
+                "-1",
+            ),
+            (
+                "at = 1.0\ndo = \"speed\"\nvalue = \"fast\"\n",
+                "invalid type: string \"fast\", expected f32",
+                "\"fast\"",
+            ),
+            (
+                "at = 1.0\ncharacter = \"a\"\n",
+                "missing field `do`",
+                "[[timeline]]",
+            ),
+        ];
+        for (entry, message, at) in cases {
+            let refused = refusal(&format!("[[timeline]]\n{entry}"));
+            assert_eq!(refused, (message.to_owned(), at.to_owned()), "{entry}");
+        }
+    }
+
+    #[test]
+    fn a_handler_action_has_no_timing_keys() {
+        let text = "[[on]]\nevent = \"clip_ended\"\nthen = [{ do = \"stop\", at = 1.0 }]\n";
+        let (message, at) = refusal(text);
+        assert_eq!(at, "at");
+        assert!(
+            message.starts_with("unknown field `at`, expected one of `do`,"),
+            "{message}"
+        );
+    }
 }
