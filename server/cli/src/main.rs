@@ -13,12 +13,14 @@
 //! # Layout
 //! - `asset_cmd.rs`: `asset inspect` and `asset pose` (JSON formats in `docs/cli-json.md`).
 //! - `codec_cmd.rs`: `codec encode`, `codec decode` and `codec bench`.
+//! - `codec_bench.rs`: the measurements of `codec bench` (sizes, error, times, baseline).
 //! - `scenario_cmd.rs`: `scenario run`, `scenario hash` and `scenario validate`.
 //! - `bench_cmd.rs`: `bench crowd`, `bench ragdoll` and `bench render`.
 //! - `render_cmd.rs`: `render`: a scenario or an asset to PNG or JPEG frames.
 
 mod asset_cmd;
 mod bench_cmd;
+mod codec_bench;
 mod codec_cmd;
 mod render_cmd;
 mod scenario_cmd;
