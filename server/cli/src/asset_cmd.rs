@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Subcommand, ValueEnum};
 use rigstream_anim::glam::Affine3A;
-use rigstream_anim::{NO_PARENT, SkinningMethod};
+use rigstream_anim::{MeshPrimitive, NO_PARENT, SkinningMethod};
 use rigstream_assets::{Asset, AssetFormat, Limits, evaluate, import_file};
 use serde_json::{Value, json};
 
@@ -127,9 +127,24 @@ fn parent_source(asset: &Asset, joint: usize) -> i64 {
     }
 }
 
+/// The `rigstream.inspect/1` document: joints, skins, meshes and clips.
 fn inspect_json(asset: &Asset) -> Value {
+    json!({
+        "format": "rigstream.inspect/1",
+        "file": asset.name,
+        "kind": kind(asset),
+        "unit_scale": asset.unit_scale,
+        "joints": joints_json(asset),
+        "skins": skins_json(asset),
+        "meshes": meshes_json(asset),
+        "clips": clips_json(asset),
+    })
+}
+
+/// Every joint: its source node, name, parent node and whether it is a BVH End Site.
+fn joints_json(asset: &Asset) -> Vec<Value> {
     let sk = &asset.skeleton;
-    let joints: Vec<Value> = (0..sk.joint_count())
+    (0..sk.joint_count())
         .map(|j| {
             json!({
                 "node": asset.source_index[j],
@@ -138,8 +153,13 @@ fn inspect_json(asset: &Asset) -> Value {
                 "end_site": asset.end_site[j],
             })
         })
-        .collect();
-    let skins: Vec<Value> = asset
+        .collect()
+}
+
+/// Every skin and the nodes of its joints.
+fn skins_json(asset: &Asset) -> Vec<Value> {
+    let sk = &asset.skeleton;
+    asset
         .skins
         .iter()
         .map(|s| {
@@ -151,28 +171,16 @@ fn inspect_json(asset: &Asset) -> Value {
                 })).collect::<Vec<_>>(),
             })
         })
-        .collect();
-    let meshes: Vec<Value> = asset
+        .collect()
+}
+
+/// Every mesh primitive: sizes, glTF attributes, influences, skin and morph targets.
+fn meshes_json(asset: &Asset) -> Vec<Value> {
+    asset
         .meshes
         .iter()
         .map(|m| {
             let p = &m.primitive;
-            let mut attrs = vec!["POSITION"];
-            if p.normals.is_some() {
-                attrs.push("NORMAL");
-            }
-            if p.tangents.is_some() {
-                attrs.push("TANGENT");
-            }
-            if p.uvs.is_some() {
-                attrs.push("TEXCOORD_0");
-            }
-            if let Some(inf) = &p.influences {
-                attrs.extend(["JOINTS_0", "WEIGHTS_0"]);
-                if inf.per_vertex() == 8 {
-                    attrs.extend(["JOINTS_1", "WEIGHTS_1"]);
-                }
-            }
             let names = m
                 .morph_slot
                 .and_then(|s| asset.morph_target_names.get(s).cloned())
@@ -184,14 +192,39 @@ fn inspect_json(asset: &Asset) -> Value {
                 "primitive": m.primitive_index,
                 "vertices": p.vertex_count(),
                 "triangles": p.indices.as_ref().map_or(p.vertex_count() / 3, |i| i.len() / 3),
-                "attributes": attrs,
+                "attributes": attributes(p),
                 "influences_per_vertex": p.influences.as_ref().map(|i| i.per_vertex()),
                 "skin": m.skin,
                 "morph_targets": names,
             })
         })
-        .collect();
-    let clips: Vec<Value> = asset
+        .collect()
+}
+
+/// The glTF attributes a primitive carries.
+fn attributes(p: &MeshPrimitive) -> Vec<&'static str> {
+    let mut attrs = vec!["POSITION"];
+    if p.normals.is_some() {
+        attrs.push("NORMAL");
+    }
+    if p.tangents.is_some() {
+        attrs.push("TANGENT");
+    }
+    if p.uvs.is_some() {
+        attrs.push("TEXCOORD_0");
+    }
+    if let Some(inf) = &p.influences {
+        attrs.extend(["JOINTS_0", "WEIGHTS_0"]);
+        if inf.per_vertex() == 8 {
+            attrs.extend(["JOINTS_1", "WEIGHTS_1"]);
+        }
+    }
+    attrs
+}
+
+/// Every clip: duration and channel counts.
+fn clips_json(asset: &Asset) -> Vec<Value> {
+    asset
         .clips
         .iter()
         .map(|c| {
@@ -206,17 +239,7 @@ fn inspect_json(asset: &Asset) -> Value {
                 },
             })
         })
-        .collect();
-    json!({
-        "format": "rigstream.inspect/1",
-        "file": asset.name,
-        "kind": kind(asset),
-        "unit_scale": asset.unit_scale,
-        "joints": joints,
-        "skins": skins,
-        "meshes": meshes,
-        "clips": clips,
-    })
+        .collect()
 }
 
 fn matrix(m: &Affine3A) -> Vec<f32> {

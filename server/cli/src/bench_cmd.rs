@@ -4,10 +4,17 @@
 //! single clip and no layers, in the same run.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
 use clap::{Args, Subcommand};
-use rigstream_assets::{Limits, import_file};
+use rigstream_anim::glam::{Affine3A, Vec3};
+use rigstream_anim::{Influences, MeshPrimitive, Skin};
+use rigstream_assets::{Asset, Limits, import_file};
+use rigstream_render::{
+    AssetHandle, Backend, Camera, ComputeSkinner, Frame, Gpu, Instance, Renderer, Skinning,
+    pose_instance,
+};
 use rigstream_sim::World;
 use rigstream_sim::crowd::{CrowdSpec, crowd_worlds};
 use serde_json::json;
@@ -50,48 +57,94 @@ pub struct RenderBenchArgs {
     json: bool,
 }
 
+/// One timed render case.
+struct RenderCase {
+    /// What it draws.
+    name: &'static str,
+    /// Characters in the frame.
+    characters: usize,
+    /// Mean frames per second.
+    fps: f64,
+    /// Median frame time, milliseconds.
+    p50_ms: f64,
+}
+
+/// Compute skinning against the CPU reference.
+struct SkinningFigures {
+    /// Vertices skinned per dispatch.
+    vertices: usize,
+    /// Joint influences per vertex.
+    influences: usize,
+    /// GPU vertices per second.
+    gpu_vps: f64,
+    /// CPU (one thread) vertices per second.
+    cpu_vps: f64,
+}
+
 fn render_bench(a: RenderBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
-    use rigstream_anim::glam::{Affine3A, Vec3};
-    use rigstream_render::{
-        Backend, Camera, ComputeSkinner, Frame, Gpu, Renderer, Skinning, pose_instance,
-    };
-    use std::sync::Arc;
-    use std::time::Instant;
     let asset = import_file(&a.asset, 1.0, &Limits::default())?;
     let gpu = Arc::new(Gpu::new(Backend::from_env()?)?);
     let adapter = gpu.describe();
     let mut r = Renderer::new(gpu.clone())?;
     let h = r.upload(&asset)?;
+    // Frames: one character and a crowd, each with and without MSAA.
+    let crowd = crowd_instances(&asset, h, a.crowd)?;
+    let cases = time_render_cases(&mut r, &crowd, &a)?;
+    // Compute skinning: the character's skinned primitive repeated to `vertices`.
+    let skinning = time_compute_skinning(gpu, &asset, &crowd[0], a.vertices)?;
+    if a.json {
+        print_render_json(&a, &adapter, &cases, &skinning);
+    } else {
+        print_render_text(&a, &adapter, &cases, &skinning);
+    }
+    Ok(())
+}
+
+/// `count` characters on a square grid, each at its own time of the first clip.
+fn crowd_instances(
+    asset: &Asset,
+    h: AssetHandle,
+    count: usize,
+) -> Result<Vec<Instance>, Box<dyn std::error::Error>> {
     let clip = (!asset.clips.is_empty()).then_some(0);
-    let side = (a.crowd as f32).sqrt().ceil() as usize;
-    let crowd: Vec<_> = (0..a.crowd)
+    let side = (count as f32).sqrt().ceil() as usize;
+    let crowd = (0..count)
         .map(|i| {
             let place = Affine3A::from_translation(Vec3::new(
                 (i % side) as f32 - side as f32 / 2.0,
                 0.0,
                 -((i / side) as f32),
             ));
-            pose_instance(&asset, h, clip, i as f32 * 0.03, place)
+            pose_instance(asset, h, clip, i as f32 * 0.03, place)
         })
         .collect::<Result<_, _>>()?;
+    Ok(crowd)
+}
+
+/// Times `frames` renders of each case after a warm-up render (pipeline compilation).
+fn time_render_cases(
+    r: &mut Renderer,
+    crowd: &[Instance],
+    a: &RenderBenchArgs,
+) -> Result<Vec<RenderCase>, Box<dyn std::error::Error>> {
     let one = &crowd[..1];
     let (c1, r1) = r.bounds(one).ok_or("the character has no joints")?;
-    let (cn, rn) = r.bounds(&crowd).ok_or("the character has no joints")?;
-    let mut results = Vec::new();
+    let (cn, rn) = r.bounds(crowd).ok_or("the character has no joints")?;
+    let mut cases = Vec::new();
     for (name, instances, camera, msaa) in [
         ("one character", one, Camera::framing(c1, r1), true),
-        ("crowd", &crowd[..], Camera::framing(cn, rn), true),
+        ("crowd", crowd, Camera::framing(cn, rn), true),
         (
             "one character, no MSAA",
             one,
             Camera::framing(c1, r1),
             false,
         ),
-        ("crowd, no MSAA", &crowd[..], Camera::framing(cn, rn), false),
+        ("crowd, no MSAA", crowd, Camera::framing(cn, rn), false),
     ] {
         let mut frame = Frame::new(a.size, a.size, camera, instances);
         frame.msaa = msaa;
-        r.render(&frame)?; // warm-up: pipeline compilation
+        r.render(&frame)?;
         let mut times = Vec::with_capacity(a.frames);
         for _ in 0..a.frames {
             let t = Instant::now();
@@ -101,9 +154,22 @@ fn render_bench(a: RenderBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         times.sort_by(f64::total_cmp);
         let mean = times.iter().sum::<f64>() / times.len() as f64;
         let p50 = times[times.len() / 2];
-        results.push((name, instances.len(), 1.0 / mean, p50 * 1e3));
+        cases.push(RenderCase {
+            name,
+            characters: instances.len(),
+            fps: 1.0 / mean,
+            p50_ms: p50 * 1e3,
+        });
     }
-    // Compute skinning: the character's skinned primitive repeated to `vertices`.
+    Ok(cases)
+}
+
+/// The asset's first skinned primitive repeated until it has at least `vertices`
+/// vertices (positions, normals and influences only), and its skin.
+fn repeated_primitive(
+    asset: &Asset,
+    vertices: usize,
+) -> Result<(MeshPrimitive, &Skin), Box<dyn std::error::Error>> {
     let m = asset
         .meshes
         .iter()
@@ -111,8 +177,7 @@ fn render_bench(a: RenderBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         .ok_or("the asset has no skinned mesh")?;
     let inf = m.primitive.influences.as_ref().ok_or("no influences")?;
     let base = m.primitive.vertex_count();
-    let reps = a.vertices.div_ceil(base).max(1);
-    let k = inf.per_vertex();
+    let reps = vertices.div_ceil(base).max(1);
     let mut prim = m.primitive.clone();
     prim.positions = (0..reps)
         .flat_map(|_| m.primitive.positions.clone())
@@ -127,61 +192,95 @@ fn render_bench(a: RenderBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     prim.indices = None;
     prim.morph_targets.clear();
     let skin = &asset.skins[m.skin.unwrap_or(0)];
-    prim.influences = Some(rigstream_anim::Influences::new(
-        k,
+    prim.influences = Some(Influences::new(
+        inf.per_vertex(),
         (0..reps).flat_map(|_| inf.joints().to_vec()).collect(),
         (0..reps).flat_map(|_| inf.weights().to_vec()).collect(),
         base * reps,
         skin.joints.len(),
     )?);
+    Ok((prim, skin))
+}
+
+/// Vertices per second of 20 linear-blend dispatches on the GPU (after one warm-up) and of
+/// 20 runs of the CPU reference on one thread, with the pose of `pose`.
+fn time_compute_skinning(
+    gpu: Arc<Gpu>,
+    asset: &Asset,
+    pose: &Instance,
+    vertices: usize,
+) -> Result<SkinningFigures, Box<dyn std::error::Error>> {
+    let (prim, skin) = repeated_primitive(asset, vertices)?;
+    let influences = prim.influences.as_ref().ok_or("no influences")?;
     let n = prim.vertex_count();
-    let pose = &crowd[0];
     let mut pal = vec![Affine3A::IDENTITY; skin.joints.len()];
     rigstream_anim::skinning_palette(skin, &pose.joints, &mut pal)?;
     let skinner = ComputeSkinner::new(gpu)?;
     let job = skinner.prepare(&prim, None)?;
     skinner.dispatch(&job, Skinning::Linear, &pal, &[])?;
-    let reps_t = 20;
+    let reps = 20;
     let t = Instant::now();
-    for _ in 0..reps_t {
+    for _ in 0..reps {
         skinner.dispatch(&job, Skinning::Linear, &pal, &[])?;
     }
-    let gpu_vps = (n * reps_t) as f64 / t.elapsed().as_secs_f64();
+    let gpu_vps = (n * reps) as f64 / t.elapsed().as_secs_f64();
     let normals = prim.normals.clone().unwrap_or_default();
     let (mut p, mut nn) = (vec![Vec3::ZERO; n], vec![Vec3::ZERO; normals.len()]);
-    let influences = prim.influences.as_ref().ok_or("no influences")?;
     let t = Instant::now();
-    for _ in 0..reps_t {
+    for _ in 0..reps {
         rigstream_anim::skin_linear(influences, &pal, &prim.positions, &normals, &mut p, &mut nn)?;
     }
-    let cpu_vps = (n * reps_t) as f64 / t.elapsed().as_secs_f64();
-    if a.json {
-        for (name, count, fps, p50) in &results {
-            println!(
-                "{}",
-                serde_json::json!({"format": "rigstream.bench-render/1", "case": name, "characters": count, "size": a.size, "frames_per_s": fps, "frame_p50_ms": p50, "adapter": adapter})
-            );
-        }
+    let cpu_vps = (n * reps) as f64 / t.elapsed().as_secs_f64();
+    Ok(SkinningFigures {
+        vertices: n,
+        influences: influences.per_vertex(),
+        gpu_vps,
+        cpu_vps,
+    })
+}
+
+/// The render bench as JSON lines (`rigstream.bench-render/1`), one per case.
+fn print_render_json(
+    a: &RenderBenchArgs,
+    adapter: &str,
+    cases: &[RenderCase],
+    s: &SkinningFigures,
+) {
+    for c in cases {
         println!(
             "{}",
-            serde_json::json!({"format": "rigstream.bench-render/1", "case": "compute skinning", "vertices": n, "influences": k, "gpu_vertices_per_s": gpu_vps, "cpu_vertices_per_s": cpu_vps, "ratio": gpu_vps / cpu_vps, "adapter": adapter})
-        );
-    } else {
-        println!("adapter: {adapter}");
-        for (name, count, fps, p50) in &results {
-            println!(
-                "{name:>14}: {count:>4} characters, {0}×{0}: {fps:7.1} frames/s (p50 {p50:.2} ms)",
-                a.size
-            );
-        }
-        println!(
-            "compute LBS, {n} vertices × {k} influences: GPU {:.1} M vertices/s, CPU reference (1 thread) {:.1} M vertices/s, ratio {:.2}",
-            gpu_vps / 1e6,
-            cpu_vps / 1e6,
-            gpu_vps / cpu_vps
+            json!({"format": "rigstream.bench-render/1", "case": c.name, "characters": c.characters, "size": a.size, "frames_per_s": c.fps, "frame_p50_ms": c.p50_ms, "adapter": adapter})
         );
     }
-    Ok(())
+    println!(
+        "{}",
+        json!({"format": "rigstream.bench-render/1", "case": "compute skinning", "vertices": s.vertices, "influences": s.influences, "gpu_vertices_per_s": s.gpu_vps, "cpu_vertices_per_s": s.cpu_vps, "ratio": s.gpu_vps / s.cpu_vps, "adapter": adapter})
+    );
+}
+
+/// The render bench as text, one line per case.
+fn print_render_text(
+    a: &RenderBenchArgs,
+    adapter: &str,
+    cases: &[RenderCase],
+    s: &SkinningFigures,
+) {
+    println!("adapter: {adapter}");
+    for c in cases {
+        let (name, count, fps, p50) = (c.name, c.characters, c.fps, c.p50_ms);
+        println!(
+            "{name:>14}: {count:>4} characters, {0}×{0}: {fps:7.1} frames/s (p50 {p50:.2} ms)",
+            a.size
+        );
+    }
+    println!(
+        "compute LBS, {} vertices × {} influences: GPU {:.1} M vertices/s, CPU reference (1 thread) {:.1} M vertices/s, ratio {:.2}",
+        s.vertices,
+        s.influences,
+        s.gpu_vps / 1e6,
+        s.cpu_vps / 1e6,
+        s.gpu_vps / s.cpu_vps
+    );
 }
 
 /// Arguments of `bench ragdoll`.
@@ -317,11 +416,14 @@ fn measure(world: &mut World, ticks: u64) -> Stats {
 
 /// Runs a bench subcommand.
 pub fn run(cmd: BenchCommand) -> Result<(), Box<dyn std::error::Error>> {
-    let a = match cmd {
-        BenchCommand::Crowd(a) => a,
-        BenchCommand::Ragdoll(a) => return ragdoll_bench(a),
-        BenchCommand::Render(a) => return render_bench(a),
-    };
+    match cmd {
+        BenchCommand::Crowd(a) => crowd_bench(a),
+        BenchCommand::Ragdoll(a) => ragdoll_bench(a),
+        BenchCommand::Render(a) => render_bench(a),
+    }
+}
+
+fn crowd_bench(a: CrowdArgs) -> Result<(), Box<dyn std::error::Error>> {
     let imported = import_file(&a.asset, 1.0, &Limits::default())?;
     let clip = |name: &str| {
         imported
@@ -356,36 +458,46 @@ pub fn run(cmd: BenchCommand) -> Result<(), Box<dyn std::error::Error>> {
     }
     let base = measure(&mut plain, ticks);
     let full = measure(&mut layered, ticks);
+    print_crowd(&a, ticks, &full, &base)
+}
+
+/// The crowd bench's figures: JSON, or a line per configuration and their ratio.
+fn print_crowd(
+    a: &CrowdArgs,
+    ticks: u64,
+    full: &Stats,
+    base: &Stats,
+) -> Result<(), Box<dyn std::error::Error>> {
     let budget_ms = 1000.0 / 60.0;
     if a.json {
         let s = |x: &Stats| json!({"tick_p50_ms": x.p50_ms, "tick_p99_ms": x.p99_ms, "character_ticks_per_s": x.char_ticks_per_s, "live_bytes_per_character": x.live_bytes});
         emit(&serde_json::to_string(&json!({
             "format": "rigstream.bench-crowd/1", "count": a.count, "ticks": ticks, "threads": a.threads,
-            "layered": s(&full), "single_clip": s(&base), "ratio": base.char_ticks_per_s / full.char_ticks_per_s,
+            "layered": s(full), "single_clip": s(base), "ratio": base.char_ticks_per_s / full.char_ticks_per_s,
         }))?);
-    } else {
-        for (name, x) in [
-            ("layered (blend space + masked overlay, IK on 1/10)", &full),
-            ("single clip, no layers", &base),
-        ] {
-            emit(&format!(
-                "{name}: {} characters × {ticks} ticks: tick p50 {:.2} ms, p99 {:.2} ms ({}), {:.0} character-ticks/s, live state {} B/character",
-                a.count,
-                x.p50_ms,
-                x.p99_ms,
-                if x.p99_ms <= budget_ms {
-                    "within 16.7 ms"
-                } else {
-                    "over 16.7 ms"
-                },
-                x.char_ticks_per_s,
-                x.live_bytes
-            ));
-        }
+        return Ok(());
+    }
+    for (name, x) in [
+        ("layered (blend space + masked overlay, IK on 1/10)", full),
+        ("single clip, no layers", base),
+    ] {
         emit(&format!(
-            "single clip / layered: {:.2}×",
-            base.char_ticks_per_s / full.char_ticks_per_s
+            "{name}: {} characters × {ticks} ticks: tick p50 {:.2} ms, p99 {:.2} ms ({}), {:.0} character-ticks/s, live state {} B/character",
+            a.count,
+            x.p50_ms,
+            x.p99_ms,
+            if x.p99_ms <= budget_ms {
+                "within 16.7 ms"
+            } else {
+                "over 16.7 ms"
+            },
+            x.char_ticks_per_s,
+            x.live_bytes
         ));
     }
+    emit(&format!(
+        "single clip / layered: {:.2}×",
+        base.char_ticks_per_s / full.char_ticks_per_s
+    ));
     Ok(())
 }

@@ -1,7 +1,8 @@
 //! `rigstream scenario run|hash|validate`: headless scenario replay.
 
-use std::io::{IsTerminal, Write};
-use std::path::PathBuf;
+use std::fs::File;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::{Args, Subcommand};
@@ -93,76 +94,88 @@ pub fn run(cmd: ScenarioCommand) -> Result<(), Box<dyn std::error::Error>> {
             }
             emit(&format!("{}  {} ticks", r.digest_hex(), n));
         }
-        ScenarioCommand::Run(a) => {
-            let s = Scenario::load_with_threads(&a.file, a.length.threads)?;
-            let n = ticks(&a.length, &s);
-            let chars = s.names.len();
-            let mut r = Runner::new(s);
-            let mut rec = match &a.record {
-                Some(p) => {
-                    let f =
-                        std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?;
-                    let mut w = std::io::BufWriter::new(f);
-                    r.record_header(&mut w)?;
-                    Some(w)
-                }
-                None => None,
-            };
-            let bar = std::io::stderr().is_terminal();
-            let mut times = Vec::with_capacity(n as usize);
-            let start = Instant::now();
-            for i in 0..n {
-                let t = Instant::now();
-                r.step();
-                times.push(t.elapsed().as_secs_f64());
-                if let Some(w) = rec.as_mut() {
-                    r.record_tick(w)?;
-                }
-                if bar && (i % 16 == 0 || i + 1 == n) {
-                    let done = (i + 1) as f64 / n.max(1) as f64;
-                    let filled = (done * 30.0) as usize;
-                    eprint!(
-                        "\r[{}{}] {:>5.1}% tick {}/{}",
-                        "#".repeat(filled),
-                        " ".repeat(30 - filled),
-                        done * 100.0,
-                        i + 1,
-                        n
-                    );
-                }
-            }
-            if bar {
-                eprintln!();
-            }
-            if let Some(mut w) = rec {
-                w.flush()?;
-            }
-            let wall = start.elapsed().as_secs_f64();
-            times.sort_by(f64::total_cmp);
-            let pct = |p: f64| {
-                times
-                    .get(((times.len().max(1) - 1) as f64 * p).round() as usize)
-                    .copied()
-                    .unwrap_or(0.0)
-                    * 1e3
-            };
-            emit(&format!(
-                "{}: {} ticks of {} characters in {:.2} s ({:.0} ticks/s, {:.0} character-ticks/s); tick p50 {:.3} ms, p99 {:.3} ms; {} events; digest {}",
-                a.file.display(),
-                n,
-                chars,
-                wall,
-                n as f64 / wall.max(1e-9),
-                (n as f64 * chars as f64) / wall.max(1e-9),
-                pct(0.5),
-                pct(0.99),
-                r.event_count,
-                r.digest_hex()
-            ));
-            for refused in &r.refused {
-                eprintln!("warning: refused: {refused}");
-            }
-        }
+        ScenarioCommand::Run(a) => run_scenario(&a)?,
     }
     Ok(())
+}
+
+/// `scenario run`: the ticks computed (recorded when asked, a progress bar on a terminal),
+/// then the summary and any refused commands.
+fn run_scenario(a: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let s = Scenario::load_with_threads(&a.file, a.length.threads)?;
+    let n = ticks(&a.length, &s);
+    let chars = s.names.len();
+    let mut r = Runner::new(s);
+    let mut rec = match &a.record {
+        Some(p) => Some(open_recording(&r, p)?),
+        None => None,
+    };
+    let bar = std::io::stderr().is_terminal();
+    let mut times = Vec::with_capacity(n as usize);
+    let start = Instant::now();
+    for i in 0..n {
+        let t = Instant::now();
+        r.step();
+        times.push(t.elapsed().as_secs_f64());
+        if let Some(w) = rec.as_mut() {
+            r.record_tick(w)?;
+        }
+        if bar && (i % 16 == 0 || i + 1 == n) {
+            progress(i + 1, n);
+        }
+    }
+    if bar {
+        eprintln!();
+    }
+    if let Some(mut w) = rec {
+        w.flush()?;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    times.sort_by(f64::total_cmp);
+    let pct = |p: f64| {
+        times
+            .get(((times.len().max(1) - 1) as f64 * p).round() as usize)
+            .copied()
+            .unwrap_or(0.0)
+            * 1e3
+    };
+    emit(&format!(
+        "{}: {} ticks of {} characters in {:.2} s ({:.0} ticks/s, {:.0} character-ticks/s); tick p50 {:.3} ms, p99 {:.3} ms; {} events; digest {}",
+        a.file.display(),
+        n,
+        chars,
+        wall,
+        n as f64 / wall.max(1e-9),
+        (n as f64 * chars as f64) / wall.max(1e-9),
+        pct(0.5),
+        pct(0.99),
+        r.event_count,
+        r.digest_hex()
+    ));
+    for refused in &r.refused {
+        eprintln!("warning: refused: {refused}");
+    }
+    Ok(())
+}
+
+/// Creates the recording file and writes its header.
+fn open_recording(r: &Runner, path: &Path) -> Result<BufWriter<File>, Box<dyn std::error::Error>> {
+    let f = File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut w = BufWriter::new(f);
+    r.record_header(&mut w)?;
+    Ok(w)
+}
+
+/// Redraws the progress bar on stderr: `done` of `n` ticks.
+fn progress(done: u64, n: u64) {
+    let part = done as f64 / n.max(1) as f64;
+    let filled = (part * 30.0) as usize;
+    eprint!(
+        "\r[{}{}] {:>5.1}% tick {}/{}",
+        "#".repeat(filled),
+        " ".repeat(30 - filled),
+        part * 100.0,
+        done,
+        n
+    );
 }
