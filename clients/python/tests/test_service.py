@@ -4,8 +4,11 @@ with its own data directory and the bundled assets)."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import inspect
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -17,10 +20,12 @@ import pytest
 
 import rigstream
 from rigstream.gltf import skinned_primitives
+from rigstream.gpu import INSTALL_HINT, require_wgpu
 from rigstream.poses import model_matrices, transform_row
 from rigstream.v1 import control_pb2
 
 ROOT = Path(__file__).resolve().parents[3]
+EXAMPLES = ROOT / "clients/python/examples"
 
 SCENARIO = """
 tick_rate = 60
@@ -100,12 +105,12 @@ def _paused_scene(client: rigstream.Client) -> str:
     return scene
 
 
-def _compare_with_state(frame: rigstream.Frame, state: control_pb2.SceneState) -> None:
+def _compare_with_state(frame: rigstream.Frame, state: rigstream.SceneState) -> None:
     assert frame.tick == state.tick
     assert len(frame.characters) == len(state.characters)
     for c in state.characters:
         pose = frame.characters[c.character_id]
-        want = np.array([transform_row(t) for t in c.local], dtype=np.float32)
+        want = c.local
         assert pose.local.shape == want.shape
         # The exact profile keeps every virtual vertex within 0.1 mm: rotations within a few
         # 1e-3, translations within 1e-3 of their size.
@@ -114,10 +119,10 @@ def _compare_with_state(frame: rigstream.Frame, state: control_pb2.SceneState) -
         assert np.abs(q * sign - w).max() < 5e-3
         scale = np.maximum(1.0, np.abs(want[:, 0:3]).max(axis=1, keepdims=True))
         assert (np.abs(pose.local[:, 0:3] - want[:, 0:3]) / scale).max() < 1e-3
-        assert np.abs(pose.world[0:3] - transform_row(c.world)[0:3]).max() < 1e-3
+        assert np.abs(pose.world[0:3] - c.world[0:3]).max() < 1e-3
         # Model matrices are the same FK of the server's own local poses.
         mine = pose.model.astype(np.float64)
-        theirs = model_matrices(pose.skeleton.parents, want, transform_row(c.world))
+        theirs = model_matrices(pose.skeleton.parents, want, c.world)
         assert np.abs(mine - theirs).max() < 1e-2
 
 
@@ -191,29 +196,210 @@ def test_control_calls_and_errors_carry_the_servers_message(client):
     client.delete_scene(scene)
 
 
-def test_async_client_streams_over_both_transports(server):
-    async def run(transport: str) -> list[int]:
-        c = rigstream.AsyncClient(server["grpc"], server["token"], http=server["http"])
-        scene = (await c.create_scene("async", SCENARIO)).id
-        await c.pause(scene)
-        ticks: list[int] = []
+def test_control_calls_return_typed_results(client):
+    created = client.create_scene("py-typed", SCENARIO)
+    assert isinstance(created, rigstream.Scene)
+    assert isinstance(created.proto, control_pb2.Scene)
+    assert created.name == "py-typed" and created.tick_rate_hz == 60
+    assert created.character_count == 2
+    paused = client.pause(created.id)
+    assert isinstance(paused, rigstream.Ack) and paused.journal_seq > 0
+    scene = client.get_scene(created.id)
+    assert scene.id == created.id and scene.paused and scene.tick == paused.tick
+    assert client.find_scene("py-typed").id == created.id
+    stepped = client.step(scene.id, 3)
+    assert stepped.tick == scene.tick + 3 and stepped.journal_seq > paused.journal_seq
 
-        async def consume() -> None:
-            async for f in c.subscribe(scene, transport=transport):
-                ticks.append(f.tick)
-                if len(ticks) == 4:
-                    return
+    state = client.state(scene.id)
+    assert isinstance(state, rigstream.SceneState)
+    assert state.tick == stepped.tick and len(state.digest) > 0
+    assert [c.character_id for c in state.characters] == [0, 1]
+    man = state.character(1)
+    assert man.local.dtype == np.float32 and man.local.shape[1] == 10
+    assert man.world.shape == (10,) and man.world[0] == pytest.approx(2.0)
+    # The arrays are poses.py's rows of the protobuf message kept as `.proto`.
+    want = np.array([transform_row(t) for t in man.proto.local], dtype=np.float32)
+    assert np.array_equal(man.local, want)
+    with pytest.raises(KeyError, match="no character 7"):
+        state.character(7)
 
-        task = asyncio.create_task(consume())
-        await asyncio.sleep(0.3)
-        await c.step(scene, 4)
-        await asyncio.wait_for(task, 20)
-        await c.close()
-        return ticks
+    info = client.get_asset(man.asset_hash)
+    assert isinstance(info, rigstream.AssetInfo) and info.name == "CesiumMan.glb"
+    assert info.skeleton is not None and len(info.skeleton.names) == man.local.shape[0]
+    assert info.hash in [a.hash for a in client.list_assets()]
+    tenant = client.create_tenant("typed-co")
+    assert isinstance(tenant, rigstream.Tenant) and tenant.name == "typed-co"
+    token = client.create_token(tenant.id, "control")
+    assert "control" in token.scopes and token.tenant_id == tenant.id
+    assert token.secret and token.secret not in repr(token)
+    ticket = client.create_ticket(scene.id)
+    assert ticket.ticket and ticket.expires_unix_ns > 0
+    client.delete_scene(scene.id)
+
+
+def test_find_scene_lists_the_scenes_when_the_name_is_missing(client):
+    scene = client.create_scene("py-listed").id
+    with pytest.raises(rigstream.NotFoundError, match="no scene named 'nope'") as e:
+        client.find_scene("nope")
+    assert f"'py-listed' ({scene})" in e.value.message
+    client.delete_scene(scene)
+
+
+def test_commands_as_dicts_in_the_json_apis_shape_and_in_snake_case(client):
+    camel = {"characterId": 0, "play": {"clip": "Run", "fadeInS": 0.25, "easing": "EASING_SINE_IN"}}
+    snake = {"character_id": 0, "play": {"clip": "Run", "fade_in_s": 0.25, "easing": 15}}
+    assert rigstream.command(camel) == rigstream.command(snake)
+    assert rigstream.command(camel).play.easing == control_pb2.EASING_SINE_IN
+    # 64-bit ids may be JSON strings, as the JSON API writes them.
+    assert rigstream.command({"characterId": "1", "speed": 2}).character_id == 1
+
+    scene = _paused_scene(client)
+    first = client.send_commands(scene, camel)
+    second = client.send_commands(
+        scene,
+        [
+            snake,
+            {"characterId": 1, "layerWeight": {"weight": 0.5, "rampS": 0.1}},
+            control_pb2.Command(character_id=1, speed=1.5),
+        ],
+    )
+    assert second.journal_seq > first.journal_seq
+    # The dict reached the server field by field: it checks the clip's name.
+    with pytest.raises(rigstream.InvalidArgumentError, match="no clip `Moonwalk`"):
+        client.send_commands(scene, {"characterId": 0, "crossfade": {"clip": "Moonwalk"}})
+    client.delete_scene(scene)
+
+
+def test_a_bad_command_key_names_the_key_and_the_valid_ones(client):
+    with pytest.raises(ValueError, match="unknown key 'charId' for a Command") as e:
+        rigstream.command({"charId": 0, "speed": 1.0})
+    assert "characterId (character_id)" in str(e.value)
+    assert "layerWeight (layer_weight)" in str(e.value)
+    with pytest.raises(ValueError, match=r"commands\[1\]\.play: unknown key 'clipName'") as e:
+        client.send_commands("sc_unused", [{"speed": 1.0}, {"play": {"clipName": "Walk"}}])
+    assert "fadeInS (fade_in_s)" in str(e.value)
+    with pytest.raises(ValueError, match="Invalid enum value EASING_WOBBLE"):
+        rigstream.command({"play": {"clip": "Walk", "easing": "EASING_WOBBLE"}})
+    with pytest.raises(ValueError, match="multiple"):
+        rigstream.command({"speed": 1.0, "seekS": 0.5})
+    with pytest.raises(TypeError, match=r"a dict or a rigstream\.v1\.Command"):
+        rigstream.command("play Walk")
+
+
+def test_collect_stacks_frames_with_nan_for_absent_characters(client):
+    scene = _paused_scene(client)
+    fox_hash = client.state(scene).characters[0].asset_hash
+    with client.subscribe(scene, profile="exact") as sub:
+        start = client.step(scene, 2).tick - 2
+        new_id = client.spawn(scene, fox_hash, clip="Walk", position=(-2.0, 0.0, 0.0))
+        client.step(scene, 2)
+        client.despawn(scene, 0)
+        end = client.step(scene, 2).tick
+        arrays = rigstream.collect(sub, end - start + 1)
+        state = client.state(scene)
+        assert arrays.ticks.shape == (7,) and arrays.ticks.dtype == np.int64
+        assert list(arrays.ticks) == list(range(start, end + 1))
+        assert np.all(np.diff(arrays.sim_time_s) > 0)
+        assert arrays.character_ids == [0, 1, new_id]
+        for cid in arrays.character_ids:
+            joints = len(arrays.skeletons[cid].names)
+            assert arrays.local[cid].shape == (7, joints, 10)
+            assert arrays.world[cid].shape == (7, 10)
+            present = arrays.present[cid]
+            assert np.isnan(arrays.local[cid][~present]).all()
+            assert not np.isnan(arrays.local[cid][present]).any()
+            assert not np.isnan(arrays.world[cid][present]).any()
+        assert arrays.present[1].all()
+        # The spawned fox is absent before its tick, the despawned one after its tick.
+        spawned, removed = arrays.present[new_id], arrays.present[0]
+        assert not spawned[0] and spawned[-1] and np.all(np.diff(spawned.astype(int)) >= 0)
+        assert removed[0] and not removed[-1] and np.all(np.diff(removed.astype(int)) <= 0)
+        # The last frame is the server's state (rotations up to the quaternion's sign).
+        q, w = arrays.local[1][-1, :, 3:7], state.character(1).local[:, 3:7]
+        assert np.abs(q * np.sign(np.sum(q * w, axis=1, keepdims=True)) - w).max() < 5e-3
+        # The same subscription goes on where the last collect stopped.
+        client.step(scene, 1)
+        assert list(rigstream.collect(sub, 1).ticks) == [end + 1]
+    client.delete_scene(scene)
+
+
+def test_async_client_has_the_sync_clients_calls():
+    def calls(cls: type) -> dict[str, inspect.Signature]:
+        return {
+            name: inspect.signature(f)
+            for name, f in vars(cls).items()
+            if callable(f) and not name.startswith("_") and name != "subscribe"
+        }
+
+    sync, async_ = calls(rigstream.Client), calls(rigstream.AsyncClient)
+    assert set(sync) == set(async_)
+    for name, sig in sync.items():
+        assert list(sig.parameters) == list(async_[name].parameters), name
+        assert sig.return_annotation == async_[name].return_annotation, name
+
+
+def test_async_client_streams_and_collects_over_both_transports(server):
+    async def run(transport: str) -> rigstream.FrameArrays:
+        async with rigstream.AsyncClient(server["grpc"], server["token"], http=server["http"]) as c:
+            scene = await c.create_scene("async", SCENARIO)
+            assert isinstance(scene, rigstream.Scene)
+            assert (await c.find_scene("async")).name == "async"
+            await c.pause(scene.id)
+            ack = await c.send_commands(scene.id, {"characterId": 0, "speed": 2.0})
+            assert isinstance(ack, rigstream.Ack) and ack.journal_seq > 0
+            frames = c.subscribe(scene.id, transport=transport)
+            async with contextlib.aclosing(frames):
+                task = asyncio.create_task(rigstream.collect_async(frames, 4))
+                await asyncio.sleep(0.3)
+                await c.step(scene.id, 4)
+                arrays = await asyncio.wait_for(task, 20)
+            state = await c.state(scene.id)
+            assert isinstance(state, rigstream.SceneState)
+            assert state.tick >= arrays.ticks[-1]
+            await c.delete_scene(scene.id)
+            return arrays
 
     for transport in ("grpc", "ws"):
-        ticks = asyncio.run(run(transport))
-        assert ticks == list(range(ticks[0], ticks[0] + 4))
+        arrays = asyncio.run(run(transport))
+        assert list(arrays.ticks) == list(range(arrays.ticks[0], arrays.ticks[0] + 4))
+        assert arrays.local[0].shape[:1] == (4,) and arrays.present[0].all()
+
+
+def _example(name: str, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(EXAMPLES / name), *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_examples_take_a_scene_by_name_and_list_the_scenes_when_it_is_missing(server, tmp_path):
+    with rigstream.Client(server["grpc"], server["token"]) as c:
+        scene = c.create_scene("py-example", SCENARIO).id
+    out = _example("stream_poses.py", server["grpc"], server["token"], "--scene", "nope")
+    assert out.returncode == 1
+    assert "no scene named 'nope'" in out.stderr and f"'py-example' ({scene})" in out.stderr
+    out = _example(
+        "stream_poses.py", server["grpc"], server["token"], "--scene", "py-example", "--frames", "2"
+    )
+    assert out.returncode == 0, out.stderr
+    assert f"scene {scene} (py-example)" in out.stdout and out.stdout.count("latency") == 2
+    npz = tmp_path / "poses.npz"
+    args = ("--scene", "py-example", "--frames", "3", "--out", str(npz))
+    out = _example("collect_npz.py", server["grpc"], server["token"], *args)
+    assert out.returncode == 0, out.stderr
+    with np.load(npz) as saved:
+        assert saved["ticks"].shape == (3,) and saved["local_1"].shape[0] == 3
+        assert saved["present_0"].all()
+
+
+def test_a_missing_wgpu_says_how_to_install_the_gpu_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "wgpu", None)
+    with pytest.raises(ImportError, match=re.escape(INSTALL_HINT)):
+        require_wgpu()
+    assert "pip install 'rigstream[gpu]'" in INSTALL_HINT
+    assert "pip install './clients/python[gpu]'" in INSTALL_HINT
 
 
 def test_cpu_and_wgpu_skinning_agree(client):

@@ -1,41 +1,69 @@
 """rigstream: the Python client of the rigstream character-animation service.
 
-- :class:`Client` / :class:`AsyncClient`: control calls over gRPC and pose subscriptions over
-  gRPC or WebSocket, decoded into numpy arrays (:class:`Frame`, :class:`CharacterPose`).
+- :class:`Client` / :class:`AsyncClient` (``client.py``): control calls over gRPC and pose
+  subscriptions over gRPC or WebSocket, decoded into numpy arrays (:class:`Frame`,
+  :class:`CharacterPose`).
+- ``calls.py``: each control call's request and how its answer is read, shared by both clients.
+- ``results.py``: what control calls return (:class:`Scene`, :class:`Ack`,
+  :class:`SceneState` ...), each keeping its protobuf message as ``.proto``.
+- ``commands.py``: controller commands from dicts in the JSON API's shape (:func:`command`).
+- ``frame_arrays.py``: :func:`collect` / :func:`collect_async`, a subscription's frames as
+  frames-by-joints arrays (:class:`FrameArrays`).
+- ``errors.py``: :class:`RigstreamError` and a subclass per kind of server status.
 - :mod:`rigstream.codec`: the pose-stream decoder (bit-exact with the Rust one).
-- :func:`skin_cpu` and :class:`rigstream.gpu.GpuSkinner` (wgpu): linear-blend skinning.
+- ``poses.py``: transform rows, forward kinematics, palettes and :func:`skin_cpu`;
+  :class:`rigstream.gpu.GpuSkinner` (wgpu, the ``[gpu]`` extra): skinning on the GPU.
+- ``gltf.py``: the skinned primitives of a GLB, for skinning.
 """
 
 from rigstream.client import (
     AsyncClient,
     Client,
     Event,
-    FailedPreconditionError,
     Frame,
     FrameDecoder,
+    Subscription,
+    subscribe_request,
+)
+from rigstream.codec import CodecError, Decoder, Layout, Stream, decode_stream, read_stream
+from rigstream.commands import command
+from rigstream.errors import (
+    FailedPreconditionError,
     InvalidArgumentError,
     NotFoundError,
     PermissionDeniedError,
     ResourceExhaustedError,
     RigstreamError,
     StreamClosedError,
-    Subscription,
     UnauthenticatedError,
     UnavailableError,
-    subscribe_request,
 )
-from rigstream.codec import CodecError, Decoder, Layout, Stream, decode_stream, read_stream
+from rigstream.frame_arrays import FrameArrays, collect, collect_async
 from rigstream.poses import CharacterPose, Skeleton, model_matrices, skin_cpu, trs_matrices
+from rigstream.results import (
+    Ack,
+    AssetInfo,
+    CharacterState,
+    Scene,
+    SceneState,
+    Tenant,
+    Ticket,
+    Token,
+)
 
 __all__ = [
+    "Ack",
+    "AssetInfo",
     "AsyncClient",
     "CharacterPose",
+    "CharacterState",
     "Client",
     "CodecError",
     "Decoder",
     "Event",
     "FailedPreconditionError",
     "Frame",
+    "FrameArrays",
     "FrameDecoder",
     "InvalidArgumentError",
     "Layout",
@@ -43,12 +71,20 @@ __all__ = [
     "PermissionDeniedError",
     "ResourceExhaustedError",
     "RigstreamError",
+    "Scene",
+    "SceneState",
     "Skeleton",
     "Stream",
     "StreamClosedError",
     "Subscription",
+    "Tenant",
+    "Ticket",
+    "Token",
     "UnauthenticatedError",
     "UnavailableError",
+    "collect",
+    "collect_async",
+    "command",
     "decode_stream",
     "model_matrices",
     "read_stream",

@@ -1,26 +1,67 @@
 """The rigstream client: control calls over gRPC, pose subscriptions over gRPC or WebSocket
 that yield decoded numpy poses, with reconnection and resync. Sync (:class:`Client`) and
-asyncio (:class:`AsyncClient`) flavours share the decoding (:class:`FrameDecoder`).
+asyncio (:class:`AsyncClient`) flavours share the decoding (:class:`FrameDecoder`) and the
+control calls (``calls.py``), so they take the same arguments and return the same
+dataclasses (``results.py``).
 
-Errors the server returns are raised as :class:`RigstreamError` subclasses carrying the
-server's status name and message.
+Errors the server returns are raised as :class:`RigstreamError` subclasses (``errors.py``)
+carrying the server's status name and message.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import time
 import urllib.error
 import urllib.request
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Iterable, Iterator
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import grpc
 import numpy as np
 
+from rigstream import calls
+from rigstream.calls import Call
 from rigstream.codec import Decoder, current_pose, read_layout
+from rigstream.commands import CommandLike
+from rigstream.errors import (
+    FailedPreconditionError,
+    InvalidArgumentError,
+    NotFoundError,
+    PermissionDeniedError,
+    ResourceExhaustedError,
+    RigstreamError,
+    StreamClosedError,
+    UnauthenticatedError,
+    UnavailableError,
+    from_rpc_error,
+)
 from rigstream.poses import CharacterPose, Skeleton
-from rigstream.v1 import control_pb2, control_pb2_grpc, stream_pb2, stream_pb2_grpc, types_pb2
+from rigstream.results import Ack, AssetInfo, Scene, SceneState, Tenant, Ticket, Token
+from rigstream.v1 import control_pb2_grpc, stream_pb2, stream_pb2_grpc, types_pb2
+
+__all__ = [
+    "AsyncClient",
+    "Client",
+    "Event",
+    "FailedPreconditionError",
+    "Frame",
+    "FrameDecoder",
+    "InvalidArgumentError",
+    "NotFoundError",
+    "PermissionDeniedError",
+    "ResourceExhaustedError",
+    "RigstreamError",
+    "StreamClosedError",
+    "Subscription",
+    "UnauthenticatedError",
+    "UnavailableError",
+    "subscribe_request",
+]
+
+T = TypeVar("T")
 
 _PROFILES = {
     "exact": types_pb2.PROFILE_EXACT,
@@ -28,69 +69,6 @@ _PROFILES = {
     "raw": types_pb2.PROFILE_RAW,
 }
 MAX_MESSAGE_BYTES = 64 << 20
-
-
-class RigstreamError(Exception):
-    """An error the server returned: ``status`` is the gRPC code name, ``message`` its text."""
-
-    def __init__(self, status: str, message: str) -> None:
-        super().__init__(f"{status}: {message}")
-        self.status = status
-        self.message = message
-
-
-class InvalidArgumentError(RigstreamError):
-    """The request was malformed or named something that does not exist in it."""
-
-
-class UnauthenticatedError(RigstreamError):
-    """No or a bad token."""
-
-
-class PermissionDeniedError(RigstreamError):
-    """The token lacks the scope, or the object belongs to another tenant."""
-
-
-class NotFoundError(RigstreamError):
-    """The scene, character or asset does not exist for this tenant."""
-
-
-class FailedPreconditionError(RigstreamError):
-    """The request conflicts with the scene's state (e.g. stepping a running scene)."""
-
-
-class ResourceExhaustedError(RigstreamError):
-    """A rate limit or quota."""
-
-
-class UnavailableError(RigstreamError):
-    """The server is shutting down or unreachable."""
-
-
-class StreamClosedError(RigstreamError):
-    """The server ended a subscription (``code`` is the close code of docs/service.md)."""
-
-    def __init__(self, code: int, reason: str) -> None:
-        super().__init__("CLOSED", f"{code} {reason}")
-        self.code = code
-
-
-_BY_CODE: dict[grpc.StatusCode, type[RigstreamError]] = {
-    grpc.StatusCode.INVALID_ARGUMENT: InvalidArgumentError,
-    grpc.StatusCode.OUT_OF_RANGE: InvalidArgumentError,
-    grpc.StatusCode.UNAUTHENTICATED: UnauthenticatedError,
-    grpc.StatusCode.PERMISSION_DENIED: PermissionDeniedError,
-    grpc.StatusCode.NOT_FOUND: NotFoundError,
-    grpc.StatusCode.FAILED_PRECONDITION: FailedPreconditionError,
-    grpc.StatusCode.RESOURCE_EXHAUSTED: ResourceExhaustedError,
-    grpc.StatusCode.UNAVAILABLE: UnavailableError,
-}
-
-
-def _error(e: grpc.RpcError) -> RigstreamError:
-    code = e.code()
-    cls = _BY_CODE.get(code, RigstreamError)
-    return cls(code.name, e.details() or "")
 
 
 @dataclass
@@ -233,8 +211,9 @@ _FINAL_CLOSES = {4003, 4004, 4400, 4429, 1002, 1008, 1009}
 
 
 class Subscription:
-    """A pose subscription (sync): iterate it for :class:`Frame` objects; reconnects (with a
-    keyframe resync) when the connection drops, up to ``max_reconnects`` times in a row."""
+    """A pose subscription (sync): iterate it for :class:`Frame` objects, or pass it to
+    :func:`rigstream.collect`; reconnects (with a keyframe resync) when the connection drops,
+    up to ``max_reconnects`` times in a row. A ``with`` block closes it."""
 
     def __init__(
         self,
@@ -253,6 +232,7 @@ class Subscription:
         self._conn: object = None
         self._closed = False
         self._messages = self._connect()
+        self._frames: Iterator[Frame] | None = None
 
     def _connect(self) -> Iterator[stream_pb2.ServerMessage]:
         """Opens a connection and waits for the server's acknowledgement, so frames of ticks
@@ -264,7 +244,7 @@ class Subscription:
                 if self.decoder.ack is not None:
                     return messages
         except grpc.RpcError as e:
-            raise _error(e) from None
+            raise from_rpc_error(e) from None
         raise UnavailableError("UNAVAILABLE", "the stream ended before its acknowledgement")
 
     def _open(self) -> Iterator[stream_pb2.ServerMessage]:
@@ -323,7 +303,21 @@ class Subscription:
         self._closed = True
         self.drop_connection()
 
+    def __enter__(self) -> Subscription:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def __iter__(self) -> Iterator[Frame]:
+        """The subscription's frames: one iterator for the subscription's life, so a loop
+        that breaks and a later one (or :func:`rigstream.collect` twice) continue where the
+        last stopped."""
+        if self._frames is None:
+            self._frames = self._read_frames()
+        return self._frames
+
+    def _read_frames(self) -> Iterator[Frame]:
         failures = 0
         while not self._closed:
             try:
@@ -339,7 +333,7 @@ class Subscription:
             except grpc.RpcError as e:
                 if self._closed:
                     return
-                err = _error(e)
+                err = from_rpc_error(e)
                 if (
                     e.code()
                     not in (
@@ -367,17 +361,46 @@ class Subscription:
             time.sleep(min(2.0, 0.05 * 2**failures))
 
 
+def _channel_options() -> list[tuple[str, int]]:
+    return [
+        ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+        ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+    ]
+
+
+def _download(http: str | None, token: str, asset_hash: str) -> bytes:
+    """``GET /v1/assets/{hash}`` (blocking)."""
+    if http is None:
+        raise ValueError("pass http='host:port' to download assets")
+    req = urllib.request.Request(
+        f"http://{http}/v1/assets/{asset_hash}",
+        headers={"Authorization": f"Bearer {token}"},
+    )
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return r.read()
+    except urllib.error.HTTPError as e:
+        raise RigstreamError(str(e.code), e.read().decode("utf-8", "replace")) from None
+
+
+def _ws_url(http: str | None, scene_id: str) -> str:
+    if http is None:
+        raise ValueError("pass http='host:port' to use WebSocket streams")
+    return f"ws://{http}/v1/scenes/{scene_id}/stream"
+
+
 class Client:
-    """A synchronous client. ``target`` is the gRPC address (``host:port``), ``http`` the
-    HTTP address (for WebSocket streams and asset downloads)."""
+    """A synchronous client. ``target`` is the gRPC address (``host:port``), ``token`` a
+    bearer token (``data/admin-token`` of a local server), ``http`` the HTTP address (for
+    WebSocket streams and asset downloads).
+
+    Control calls return the dataclasses of :mod:`rigstream.results` (each with the
+    protobuf message as ``.proto``); :meth:`call` gives the raw answer of any method.
+    """
 
     def __init__(self, target: str, token: str, http: str | None = None) -> None:
         self.target, self.token, self.http = target, token, http
-        opts = [
-            ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
-            ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
-        ]
-        self._channel = grpc.insecure_channel(target, options=opts)
+        self._channel = grpc.insecure_channel(target, options=_channel_options())
         self._control = control_pb2_grpc.ControlServiceStub(self._channel)
         self._stream = stream_pb2_grpc.StreamServiceStub(self._channel)
         self._metadata = (("authorization", f"Bearer {token}"),)
@@ -394,70 +417,62 @@ class Client:
 
     def ws_url(self, scene_id: str) -> str:
         """The WebSocket URL of a scene's stream."""
-        if self.http is None:
-            raise ValueError("pass http='host:port' to use WebSocket streams")
-        return f"ws://{self.http}/v1/scenes/{scene_id}/stream"
+        return _ws_url(self.http, scene_id)
 
-    def _call(self, name: str, req: object) -> object:
+    def call(self, name: str, req: object) -> Any:
+        """Any ControlService method by name, answered with the raw protobuf message, e.g.
+        ``c.call("ListScenes", control_pb2.ListScenesRequest())``."""
         try:
             return getattr(self._control, name)(req, metadata=self._metadata)
         except grpc.RpcError as e:
-            raise _error(e) from None
+            raise from_rpc_error(e) from None
+
+    def _run(self, c: Call[T]) -> T:
+        return c.result(self.call(c.method, c.request))
 
     # Scenes.
     def create_scene(
         self, name: str = "", scenario: str = "", tick_rate_hz: int = 0, idempotency_key: str = ""
-    ) -> control_pb2.Scene:
+    ) -> Scene:
         """Creates a scene from scenario text (docs/scenarios.md; empty: an empty scene)."""
-        return self._call(
-            "CreateScene",
-            control_pb2.CreateSceneRequest(
-                name=name,
-                scenario=scenario,
-                tick_rate_hz=tick_rate_hz,
-                idempotency_key=idempotency_key,
-            ),
-        )
+        return self._run(calls.create_scene(name, scenario, tick_rate_hz, idempotency_key))
 
-    def list_scenes(self) -> list[control_pb2.Scene]:
+    def list_scenes(self) -> list[Scene]:
         """The tenant's scenes."""
-        return list(self._call("ListScenes", control_pb2.ListScenesRequest()).scenes)
+        return self._run(calls.list_scenes())
 
-    def get_scene(self, scene_id: str) -> control_pb2.Scene:
+    def find_scene(self, name: str) -> Scene:
+        """The first of the tenant's scenes called ``name`` (``"demo"``: the one
+        ``rigstream serve`` creates); :class:`NotFoundError` listing the scenes if none is."""
+        return self._run(calls.find_scene(name))
+
+    def get_scene(self, scene_id: str) -> Scene:
         """One scene."""
-        return self._call("GetScene", control_pb2.SceneRef(scene_id=scene_id))
+        return self._run(calls.get_scene(scene_id))
 
-    def delete_scene(self, scene_id: str) -> control_pb2.Ack:
+    def delete_scene(self, scene_id: str) -> Ack:
         """Deletes a scene (its streams close with 4004)."""
-        return self._call("DeleteScene", control_pb2.SceneRef(scene_id=scene_id))
+        return self._run(calls.delete_scene(scene_id))
 
-    def pause(self, scene_id: str, paused: bool = True) -> control_pb2.Ack:
+    def pause(self, scene_id: str, paused: bool = True) -> Ack:
         """Pauses (or resumes) a scene."""
-        return self._call(
-            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, pause=paused)
-        )
+        return self._run(calls.control_scene(scene_id, pause=paused))
 
-    def step(self, scene_id: str, ticks: int = 1) -> control_pb2.Ack:
-        """Advances a paused scene."""
-        return self._call(
-            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, step=ticks)
-        )
+    def step(self, scene_id: str, ticks: int = 1) -> Ack:
+        """Advances a paused scene; the ack's ``tick`` is the last tick stepped to."""
+        return self._run(calls.control_scene(scene_id, step=ticks))
 
-    def seek(self, scene_id: str, tick: int) -> control_pb2.Ack:
+    def seek(self, scene_id: str, tick: int) -> Ack:
         """Moves a scene to a tick (recomputing it)."""
-        return self._call(
-            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, seek_tick=tick)
-        )
+        return self._run(calls.control_scene(scene_id, seek_tick=tick))
 
-    def set_tick_rate(self, scene_id: str, hz: int) -> control_pb2.Ack:
+    def set_tick_rate(self, scene_id: str, hz: int) -> Ack:
         """Changes a scene's tick rate."""
-        return self._call(
-            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, tick_rate_hz=hz)
-        )
+        return self._run(calls.control_scene(scene_id, tick_rate_hz=hz))
 
-    def state(self, scene_id: str, tick: int = 0) -> control_pb2.SceneState:
+    def state(self, scene_id: str, tick: int = 0) -> SceneState:
         """A scene's state (digest and every character's pose) at ``tick`` (0: now)."""
-        return self._call("GetSceneState", control_pb2.SceneRef(scene_id=scene_id, tick=tick))
+        return self._run(calls.state(scene_id, tick))
 
     # Characters and commands.
     def spawn(
@@ -468,92 +483,60 @@ class Client:
         position: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> int:
         """Spawns a character; returns its id."""
-        req = control_pb2.SpawnCharacterRequest(scene_id=scene_id, asset_hash=asset_hash, clip=clip)
-        req.world.translation.x, req.world.translation.y, req.world.translation.z = position
-        return self._call("SpawnCharacter", req).character_id
+        return self._run(calls.spawn(scene_id, asset_hash, clip, position))
 
-    def despawn(self, scene_id: str, character_id: int) -> control_pb2.Ack:
+    def despawn(self, scene_id: str, character_id: int) -> Ack:
         """Removes a character."""
-        return self._call(
-            "DespawnCharacter",
-            control_pb2.DespawnCharacterRequest(scene_id=scene_id, character_id=character_id),
-        )
+        return self._run(calls.despawn(scene_id, character_id))
 
     def send_commands(
         self,
         scene_id: str,
-        commands: list[control_pb2.Command],
+        commands: CommandLike | Iterable[CommandLike],
         at_tick: int = 0,
         idempotency_key: str = "",
-    ) -> control_pb2.Ack:
-        """Sends controller commands (applied at ``at_tick``, 0: the next tick)."""
-        return self._call(
-            "SendCommands",
-            control_pb2.CommandRequest(
-                scene_id=scene_id,
-                commands=commands,
-                at_tick=at_tick,
-                idempotency_key=idempotency_key,
-            ),
-        )
+    ) -> Ack:
+        """Sends controller commands, applied at ``at_tick`` (0: the next tick).
 
-    def run_scenario(self, scene_id: str, scenario: str) -> control_pb2.Ack:
+        A command is a ``rigstream.v1.Command`` or a dict in the JSON API's shape
+        (``{"characterId": 0, "play": {"clip": "Walk"}}``; snake_case keys work too; see
+        :mod:`rigstream.commands`); pass one or a list.
+        """
+        return self._run(calls.send_commands(scene_id, commands, at_tick, idempotency_key))
+
+    def run_scenario(self, scene_id: str, scenario: str) -> Ack:
         """Replaces a scene's content with a scenario (its clock restarts)."""
-        return self._call(
-            "RunScenario", control_pb2.RunScenarioRequest(scene_id=scene_id, scenario=scenario)
-        )
+        return self._run(calls.run_scenario(scene_id, scenario))
 
     # Assets.
-    def upload_asset(
-        self, name: str, data: bytes, unit_scale: float = 0.0
-    ) -> control_pb2.AssetInfo:
+    def upload_asset(self, name: str, data: bytes, unit_scale: float = 0.0) -> AssetInfo:
         """Uploads a glTF/GLB/BVH file (validated, stored by content hash)."""
-        return self._call(
-            "UploadAsset",
-            control_pb2.UploadAssetRequest(name=name, data=data, unit_scale=unit_scale),
-        )
+        return self._run(calls.upload_asset(name, data, unit_scale))
 
-    def get_asset(self, asset_hash: str) -> control_pb2.AssetInfo:
+    def get_asset(self, asset_hash: str) -> AssetInfo:
         """What the server knows of an asset."""
-        return self._call("GetAsset", control_pb2.AssetRef(hash=asset_hash))
+        return self._run(calls.get_asset(asset_hash))
 
-    def list_assets(self) -> list[control_pb2.AssetInfo]:
+    def list_assets(self) -> list[AssetInfo]:
         """Every asset the tenant may use."""
-        return list(self._call("ListAssets", control_pb2.ListAssetsRequest()).assets)
+        return self._run(calls.list_assets())
 
     def download_asset(self, asset_hash: str) -> bytes:
         """An asset's bytes (HTTP ``GET /v1/assets/{hash}``)."""
-        if self.http is None:
-            raise ValueError("pass http='host:port' to download assets")
-        req = urllib.request.Request(
-            f"http://{self.http}/v1/assets/{asset_hash}",
-            headers={"Authorization": f"Bearer {self.token}"},
-        )
-        try:
-            with urllib.request.urlopen(req, timeout=30) as r:
-                return r.read()
-        except urllib.error.HTTPError as e:
-            raise RigstreamError(str(e.code), e.read().decode("utf-8", "replace")) from None
+        return _download(self.http, self.token, asset_hash)
 
     # Tenants.
-    def create_tenant(self, name: str) -> control_pb2.Tenant:
+    def create_tenant(self, name: str) -> Tenant:
         """Creates a tenant (operator admins)."""
-        return self._call("CreateTenant", control_pb2.CreateTenantRequest(name=name))
+        return self._run(calls.create_tenant(name))
 
-    def create_token(self, tenant_id: str, scope: str = "view") -> control_pb2.Token:
+    def create_token(self, tenant_id: str, scope: str = "view") -> Token:
         """Creates a token; ``scope`` is view, control or admin. The secret is shown once."""
-        s = {
-            "view": control_pb2.SCOPE_VIEW,
-            "control": control_pb2.SCOPE_CONTROL,
-            "admin": control_pb2.SCOPE_ADMIN,
-        }[scope]
-        return self._call(
-            "CreateToken", control_pb2.CreateTokenRequest(tenant_id=tenant_id, scopes=[s])
-        )
+        return self._run(calls.create_token(tenant_id, scope))
 
-    def create_ticket(self, scene_id: str) -> control_pb2.Ticket:
+    def create_ticket(self, scene_id: str) -> Ticket:
         """A single-use WebSocket ticket for a browser."""
-        return self._call("CreateTicket", control_pb2.CreateTicketRequest(scene_id=scene_id))
+        return self._run(calls.create_ticket(scene_id))
 
     # Streaming.
     def subscribe(
@@ -565,22 +548,19 @@ class Client:
         max_reconnects: int = 5,
         **options: object,
     ) -> Subscription:
-        """Subscribes to a scene's poses; options as :func:`subscribe_request`."""
+        """Subscribes to a scene's poses; options as :func:`subscribe_request`. Returns once
+        the server has acknowledged, so no frame of a later tick is missed."""
         req = subscribe_request(scene_id, **options)  # type: ignore[arg-type]
         return Subscription(self, req, transport, reconnect, max_reconnects)
 
 
 class AsyncClient:
-    """The asyncio client: the same control calls as :class:`Client` (awaitable) and
-    :meth:`subscribe` as an async iterator of :class:`Frame` objects."""
+    """The asyncio client: the same control calls as :class:`Client`, awaitable and with the
+    same results, and :meth:`subscribe` as an async iterator of :class:`Frame` objects."""
 
     def __init__(self, target: str, token: str, http: str | None = None) -> None:
         self.target, self.token, self.http = target, token, http
-        opts = [
-            ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
-            ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
-        ]
-        self._channel = grpc.aio.insecure_channel(target, options=opts)
+        self._channel = grpc.aio.insecure_channel(target, options=_channel_options())
         self._control = control_pb2_grpc.ControlServiceStub(self._channel)
         self._stream = stream_pb2_grpc.StreamServiceStub(self._channel)
         self._metadata = (("authorization", f"Bearer {token}"),)
@@ -589,43 +569,137 @@ class AsyncClient:
         """Closes the channel."""
         await self._channel.close()
 
-    async def call(self, name: str, req: object) -> object:
-        """Any ControlService method by name, e.g. ``await c.call("ListScenes", req)``."""
+    async def __aenter__(self) -> AsyncClient:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    def ws_url(self, scene_id: str) -> str:
+        """The WebSocket URL of a scene's stream."""
+        return _ws_url(self.http, scene_id)
+
+    async def call(self, name: str, req: object) -> Any:
+        """Any ControlService method by name, answered with the raw protobuf message, e.g.
+        ``await c.call("ListScenes", control_pb2.ListScenesRequest())``."""
         try:
             return await getattr(self._control, name)(req, metadata=self._metadata)
         except grpc.aio.AioRpcError as e:
-            raise _error(e) from None
+            raise from_rpc_error(e) from None
 
-    async def create_scene(self, name: str = "", scenario: str = "") -> control_pb2.Scene:
-        """Creates a scene."""
-        return await self.call(
-            "CreateScene", control_pb2.CreateSceneRequest(name=name, scenario=scenario)
-        )
+    async def _run(self, c: Call[T]) -> T:
+        return c.result(await self.call(c.method, c.request))
 
-    async def list_scenes(self) -> list[control_pb2.Scene]:
+    # Scenes.
+    async def create_scene(
+        self, name: str = "", scenario: str = "", tick_rate_hz: int = 0, idempotency_key: str = ""
+    ) -> Scene:
+        """Creates a scene from scenario text (docs/scenarios.md; empty: an empty scene)."""
+        return await self._run(calls.create_scene(name, scenario, tick_rate_hz, idempotency_key))
+
+    async def list_scenes(self) -> list[Scene]:
         """The tenant's scenes."""
-        return list((await self.call("ListScenes", control_pb2.ListScenesRequest())).scenes)
+        return await self._run(calls.list_scenes())
 
-    async def state(self, scene_id: str, tick: int = 0) -> control_pb2.SceneState:
-        """A scene's state."""
-        return await self.call("GetSceneState", control_pb2.SceneRef(scene_id=scene_id, tick=tick))
+    async def find_scene(self, name: str) -> Scene:
+        """The first of the tenant's scenes called ``name`` (``"demo"``: the one
+        ``rigstream serve`` creates); :class:`NotFoundError` listing the scenes if none is."""
+        return await self._run(calls.find_scene(name))
 
-    async def pause(self, scene_id: str, paused: bool = True) -> control_pb2.Ack:
+    async def get_scene(self, scene_id: str) -> Scene:
+        """One scene."""
+        return await self._run(calls.get_scene(scene_id))
+
+    async def delete_scene(self, scene_id: str) -> Ack:
+        """Deletes a scene (its streams close with 4004)."""
+        return await self._run(calls.delete_scene(scene_id))
+
+    async def pause(self, scene_id: str, paused: bool = True) -> Ack:
         """Pauses (or resumes) a scene."""
-        return await self.call(
-            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, pause=paused)
-        )
+        return await self._run(calls.control_scene(scene_id, pause=paused))
 
-    async def step(self, scene_id: str, ticks: int = 1) -> control_pb2.Ack:
-        """Advances a paused scene."""
-        return await self.call(
-            "ControlScene", control_pb2.SceneControlRequest(scene_id=scene_id, step=ticks)
-        )
+    async def step(self, scene_id: str, ticks: int = 1) -> Ack:
+        """Advances a paused scene; the ack's ``tick`` is the last tick stepped to."""
+        return await self._run(calls.control_scene(scene_id, step=ticks))
 
+    async def seek(self, scene_id: str, tick: int) -> Ack:
+        """Moves a scene to a tick (recomputing it)."""
+        return await self._run(calls.control_scene(scene_id, seek_tick=tick))
+
+    async def set_tick_rate(self, scene_id: str, hz: int) -> Ack:
+        """Changes a scene's tick rate."""
+        return await self._run(calls.control_scene(scene_id, tick_rate_hz=hz))
+
+    async def state(self, scene_id: str, tick: int = 0) -> SceneState:
+        """A scene's state (digest and every character's pose) at ``tick`` (0: now)."""
+        return await self._run(calls.state(scene_id, tick))
+
+    # Characters and commands.
+    async def spawn(
+        self,
+        scene_id: str,
+        asset_hash: str,
+        clip: str = "",
+        position: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> int:
+        """Spawns a character; returns its id."""
+        return await self._run(calls.spawn(scene_id, asset_hash, clip, position))
+
+    async def despawn(self, scene_id: str, character_id: int) -> Ack:
+        """Removes a character."""
+        return await self._run(calls.despawn(scene_id, character_id))
+
+    async def send_commands(
+        self,
+        scene_id: str,
+        commands: CommandLike | Iterable[CommandLike],
+        at_tick: int = 0,
+        idempotency_key: str = "",
+    ) -> Ack:
+        """Sends controller commands, applied at ``at_tick`` (0: the next tick); commands as
+        :meth:`Client.send_commands` (messages or dicts, one or a list)."""
+        return await self._run(calls.send_commands(scene_id, commands, at_tick, idempotency_key))
+
+    async def run_scenario(self, scene_id: str, scenario: str) -> Ack:
+        """Replaces a scene's content with a scenario (its clock restarts)."""
+        return await self._run(calls.run_scenario(scene_id, scenario))
+
+    # Assets.
+    async def upload_asset(self, name: str, data: bytes, unit_scale: float = 0.0) -> AssetInfo:
+        """Uploads a glTF/GLB/BVH file (validated, stored by content hash)."""
+        return await self._run(calls.upload_asset(name, data, unit_scale))
+
+    async def get_asset(self, asset_hash: str) -> AssetInfo:
+        """What the server knows of an asset."""
+        return await self._run(calls.get_asset(asset_hash))
+
+    async def list_assets(self) -> list[AssetInfo]:
+        """Every asset the tenant may use."""
+        return await self._run(calls.list_assets())
+
+    async def download_asset(self, asset_hash: str) -> bytes:
+        """An asset's bytes (HTTP ``GET /v1/assets/{hash}``, in a worker thread)."""
+        return await asyncio.to_thread(_download, self.http, self.token, asset_hash)
+
+    # Tenants.
+    async def create_tenant(self, name: str) -> Tenant:
+        """Creates a tenant (operator admins)."""
+        return await self._run(calls.create_tenant(name))
+
+    async def create_token(self, tenant_id: str, scope: str = "view") -> Token:
+        """Creates a token; ``scope`` is view, control or admin. The secret is shown once."""
+        return await self._run(calls.create_token(tenant_id, scope))
+
+    async def create_ticket(self, scene_id: str) -> Ticket:
+        """A single-use WebSocket ticket for a browser."""
+        return await self._run(calls.create_ticket(scene_id))
+
+    # Streaming.
     async def subscribe(
         self, scene_id: str, *, transport: str = "grpc", **options: object
     ) -> AsyncIterator[Frame]:
-        """Streams frames (one connection; reconnecting is the sync client's job)."""
+        """Streams frames, options as :func:`subscribe_request` (one connection; reconnecting
+        is the sync client's job)."""
         req = subscribe_request(scene_id, **options)  # type: ignore[arg-type]
         dec = FrameDecoder()
         if transport == "grpc":
@@ -636,15 +710,12 @@ class AsyncClient:
                     if f is not None:
                         yield f
             except grpc.aio.AioRpcError as e:
-                raise _error(e) from None
+                raise from_rpc_error(e) from None
             return
         from websockets.asyncio.client import connect
 
-        if self.http is None:
-            raise ValueError("pass http='host:port' to use WebSocket streams")
-        url = f"ws://{self.http}/v1/scenes/{scene_id}/stream"
         async with connect(
-            url,
+            self.ws_url(scene_id),
             additional_headers={"Authorization": f"Bearer {self.token}"},
             max_size=MAX_MESSAGE_BYTES,
         ) as ws:

@@ -1,9 +1,28 @@
 """GPU linear-blend skinning with wgpu (wgpu-py): a compute shader over the mesh's vertices
-with the palette of one frame. Runs on any adapter wgpu finds (lavapipe on a CPU machine)."""
+with the palette of one frame. Runs on any adapter wgpu finds (lavapipe on a CPU machine).
+wgpu comes with the package's ``gpu`` extra: ``pip install 'rigstream[gpu]'``."""
 
 from __future__ import annotations
 
+from types import ModuleType
+
 import numpy as np
+
+#: How to get wgpu, for the error when it is missing.
+INSTALL_HINT = (
+    "GPU skinning needs wgpu, the package's `gpu` extra: pip install 'rigstream[gpu]' "
+    "(from a checkout: pip install './clients/python[gpu]')"
+)
+
+
+def require_wgpu() -> ModuleType:
+    """The ``wgpu`` module; ``ImportError`` saying how to install it when it is missing."""
+    try:
+        import wgpu
+    except ImportError as e:
+        raise ImportError(f"{INSTALL_HINT} ({e})", name="wgpu") from None
+    return wgpu
+
 
 SHADER = """
 @group(0) @binding(0) var<storage, read> positions: array<vec4<f32>>;
@@ -30,8 +49,7 @@ class GpuSkinner:
     """Skins one mesh (4 influences per vertex) on the GPU, palette by palette."""
 
     def __init__(self, positions: np.ndarray, joints: np.ndarray, weights: np.ndarray) -> None:
-        import wgpu
-
+        wgpu = require_wgpu()
         self._wgpu = wgpu
         adapter = wgpu.gpu.request_adapter_sync(power_preference="high-performance")
         if adapter is None:
