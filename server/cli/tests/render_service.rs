@@ -1,6 +1,7 @@
 //! Server-rendered frames over real sockets: `GET /v1/scenes/{id}/frame.png`, the gRPC
 //! RenderService, the WebSocket frame stream, bad requests, and a server with no GPU at all
 //! that still starts and answers 503 naming why.
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
 
 mod common;
 

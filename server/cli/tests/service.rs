@@ -1,5 +1,6 @@
 //! The service end to end: a real `rigstream serve` process on 127.0.0.1:0, real sockets,
 //! real assets (the bundled ones in `assets/`).
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
 
 mod common;
 
