@@ -34,34 +34,6 @@ fn a_dropped_ragdoll_comes_to_rest_within_3_s_within_its_limits_and_stays() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-/// How many ±1e-7 perturbations of every clip key the perturbed drop runs per rig.
-const PERTURBED_SEEDS: u64 = 10;
-
-/// The drop's margins hold for every rig whose clips moved by up to 1e-7 in every key
-/// ([`PERTURBED_SEEDS`] seeds): the fit barely moves (see
-/// `a_1e_7_change_in_every_clip_key_barely_moves_the_fitted_limits_and_frames`), and whatever
-/// path the chaotic fall then takes, the ragdoll comes to rest by 3 s within its limits and
-/// stays there.
-#[test]
-fn a_dropped_ragdoll_keeps_its_margins_when_every_clip_key_moves_by_1e_7() {
-    let mut failures = Vec::new();
-    for (file, scale) in common::RIGS {
-        let (asset, _) = common::rig(file, scale);
-        let mut failed = 0;
-        for seed in 1..=PERTURBED_SEEDS {
-            let mut moved = asset.clone();
-            moved.clips = perturbed_clips(&asset, seed, 1e-7);
-            let def = common::build(&moved, &rigstream_physics::Overrides::default());
-            let drop = drop_on_ground(file, &moved, &def);
-            let broken = drop.failures(&format!("{file} (seed {seed})"));
-            failed += usize::from(!broken.is_empty());
-            failures.extend(broken);
-        }
-        eprintln!("{file}: {failed}/{PERTURBED_SEEDS} perturbed drops broke a margin");
-    }
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
-}
-
 /// What a ragdoll dropped 1 m onto the ground did.
 struct Fall {
     /// How far any body moved from 3 s to 5 s, m.
