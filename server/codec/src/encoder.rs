@@ -439,6 +439,7 @@ struct LinearChannel {
 
 impl<'a> Quantiser<'a, '_> {
     /// Node `k`'s local transform in the pose (node 0 is the world transform).
+    #[inline(always)]
     fn local(&self, k: usize) -> &'a Transform {
         if k == 0 {
             &self.pose.world
@@ -448,6 +449,7 @@ impl<'a> Quantiser<'a, '_> {
     }
 
     /// The raw profile: node `k`'s coded channels as f32.
+    #[inline(always)]
     fn raw_node(&mut self, k: usize, node: &NodeLayout) -> Result<(), CodecError> {
         let local = self.local(k);
         raw_node(
@@ -460,6 +462,7 @@ impl<'a> Quantiser<'a, '_> {
 
     /// Load: node `k`'s parent transforms, and its own original model-space transform (the
     /// local rotation normalised) into the scratch.
+    #[inline(always)]
     fn load(&mut self, k: usize, node: &NodeLayout) -> Result<Parent, CodecError> {
         let local = self.local(k);
         let parent = self.parent(node);
@@ -484,6 +487,7 @@ impl<'a> Quantiser<'a, '_> {
     }
 
     /// The parent's original and decoded transforms (the identity for node 0).
+    #[inline(always)]
     fn parent(&self, node: &NodeLayout) -> Parent {
         let sc = &*self.sc;
         if node.parent == rigstream_anim::NO_PARENT {
@@ -511,6 +515,7 @@ impl<'a> Quantiser<'a, '_> {
     /// Translation and scale: each coded one quantised against the decoded parent (error
     /// compensation), each uncoded one checked to be at its default; the node's decoded
     /// position and scale into the scratch.
+    #[inline(always)]
     fn translation_and_scale(
         &mut self,
         k: usize,
@@ -557,6 +562,7 @@ impl<'a> Quantiser<'a, '_> {
 
     /// Rotation: a coded one quantised ([`Quantiser::coded_rotation`]), an uncoded one
     /// checked to be at its default; the node's decoded rotation into the scratch.
+    #[inline(always)]
     fn rotation(&mut self, k: usize, node: &NodeLayout, parent: &Parent) -> Result<(), CodecError> {
         let pr_d = parent.dec.rot;
         let dec_local_rot = if node.channels.rotation {
@@ -582,6 +588,7 @@ impl<'a> Quantiser<'a, '_> {
     /// refined joint, a new index or a residual off the grid). Returns the decoded local
     /// rotation.
     #[allow(clippy::needless_range_loop)] // parallel per-channel arrays
+    #[inline(always)]
     fn coded_rotation(&mut self, k: usize, node: &NodeLayout, pr_d: Quat) -> Quat {
         let sc = &mut *self.sc;
         let c = self.map.node_first[k] as usize;
@@ -641,6 +648,7 @@ impl<'a> Quantiser<'a, '_> {
 
     /// Weights: the morph weights and the physics weight (where coded), each on its linear
     /// grid (f32 for the raw profile).
+    #[inline(always)]
     fn weights(&mut self) -> Result<(), CodecError> {
         let layout = self.layout;
         let pose = self.pose;
@@ -687,7 +695,7 @@ impl<'a> Quantiser<'a, '_> {
 /// decoded parent) on the grid of `ch.step` from the default, its three indices written to
 /// `x` from `*c` on (which moves past them); uncoded, checked to be at the default. Returns
 /// the decoded value.
-#[inline]
+#[inline(always)]
 fn quantise_vec3(
     k: usize,
     ch: &LinearChannel,
@@ -738,6 +746,7 @@ pub(crate) const MAX_WEIGHED_KIDS: usize = 8;
 ///
 /// The stages, as the batched encoder's copy runs them on its lanes: the floor point, the
 /// turns (orientation errors) of the eight roundings, their costs, the best.
+#[inline(always)]
 fn choose_rounding(sc: &mut Scratch, pose: &PoseRef<'_>, kids: &[u16], r: &Rounding) {
     let k = r.k;
     let (orig_r, orig_p, orig_s) = (sc.orig_rot[k], sc.orig_pos[k], sc.orig_scale[k]);
