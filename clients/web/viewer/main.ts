@@ -1,25 +1,22 @@
 /**
  * The rigstream viewer: subscribes to a scene's pose stream over WebSocket (ticket auth),
- * loads each character's glTF from the server and drives three.js SkinnedMesh bone matrices
- * and morphTargetInfluences from the decoded frames, so the browser's GPU skins and morphs.
- * Or shows the server-rendered frame stream instead. A client-side buffer of received
- * frames gives pause, scrub, loop and speed; frames are interpolated when drawing faster
- * than the stream.
+ * loads each asset's glTF from the server once and gives every character its own copy
+ * (`AssetLibrary`), and drives three.js SkinnedMesh bone matrices and morphTargetInfluences
+ * from the decoded frames, so the browser's GPU skins and morphs (`CharacterView`). Or shows
+ * the server-rendered frame stream instead. A memory-bounded buffer of received frames
+ * (`FrameBuffer`) gives pause, scrub, loop and speed (`Playback`); frames are interpolated
+ * when drawing faster than the stream.
  */
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
-import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 
-import {
-  type CharacterPose,
-  ControlClient,
-  type PoseFrame,
-  PoseStream,
-  type Skeleton,
-  decodeRenderResponse,
-  modelMatrices,
-  skinPalette,
-} from "../src/index.js";
+import { ControlClient, type PoseFrame, PoseStream, type Skeleton, decodeRenderResponse } from "../src/index.js";
+import { AssetLibrary } from "./asset_library.js";
+import { CharacterView, type Shading, shadingOf } from "./character_view.js";
+import { FrameBuffer, type Shown } from "./frame_buffer.js";
+import { DEFAULT_DIRECTION, fitClipPlanes, frameBox } from "./framing.js";
+import { Playback } from "./playback.js";
+import { rateDivisorFor } from "./stream_rate.js";
 
 const $ = <T extends HTMLElement>(id: string): T => document.getElementById(id) as T;
 const params = new URLSearchParams(location.hash.slice(1));
@@ -28,20 +25,47 @@ const showError = (e: unknown): void => {
   errorBox.textContent = e instanceof Error ? e.message : String(e);
 };
 
-// ---- settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat)
+// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false).
 const tokenInput = $<HTMLInputElement>("token");
 tokenInput.value = params.get("token") ?? localStorage.getItem("rigstream-token") ?? "";
 const base = location.origin;
 const fixedSize = params.get("size")?.split("x").map(Number);
+const cameraParam = params.get("camera");
+let shading: Shading = shadingOf(params.get("shading"));
+
+const ui = {
+  interp: $<HTMLInputElement>("interp"),
+  loop: $<HTMLInputElement>("loop"),
+  loopA: $<HTMLInputElement>("loop-a"),
+  loopB: $<HTMLInputElement>("loop-b"),
+  scrub: $<HTMLInputElement>("scrub"),
+  play: $("play"),
+  character: $<HTMLSelectElement>("character"),
+  mode: $<HTMLSelectElement>("mode"),
+  stats: $("stats"),
+  t0: $("t0"),
+  t1: $("t1"),
+  serverFrame: $<HTMLImageElement>("server-frame"),
+};
 
 // ---- three.js
 const view = $("view");
-const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+/** Whether WebGL runs in software (SwiftShader, llvmpipe): there 4× multisampling costs more than it shows. */
+function softwareGl(): boolean {
+  const gl = document.createElement("canvas").getContext("webgl2");
+  const info = gl?.getExtension("WEBGL_debug_renderer_info");
+  const name = gl && info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : "";
+  gl?.getExtension("WEBGL_lose_context")?.loseContext();
+  return /swiftshader|llvmpipe|softpipe|software/i.test(name);
+}
+// Multisampling unless WebGL is software, or as the URL's `msaa=true|false` says.
+const msaa = params.has("msaa") ? params.get("msaa") !== "false" : !softwareGl();
+const renderer = new THREE.WebGLRenderer({ antialias: msaa, preserveDrawingBuffer: true });
 renderer.setPixelRatio(fixedSize ? 1 : window.devicePixelRatio);
 view.appendChild(renderer.domElement);
 const scene = new THREE.Scene();
 const litBackground = new THREE.Color(0x2e333d);
-scene.background = litBackground;
+const flatBackground = new THREE.Color(0x000000);
 scene.add(new THREE.HemisphereLight(0xffffff, 0x444455, 1.2));
 const sun = new THREE.DirectionalLight(0xffffff, 1.6);
 sun.position.set(3, 6, 4);
@@ -50,8 +74,8 @@ const camera = new THREE.PerspectiveCamera(45, 1, 0.05, 1000);
 camera.position.set(0, 2, 8);
 const controls = new OrbitControls(camera, renderer.domElement);
 controls.target.set(0, 1, 0);
+/** Whether the camera was placed (URL, scenario or framing); until then the first full frame is framed. */
 let framed = false;
-const cameraParam = params.get("camera");
 if (cameraParam) {
   const [p, t, f] = cameraParam.split(":");
   const v = (s: string | undefined) => (s ?? "0,0,0").split(",").map(Number);
@@ -69,246 +93,148 @@ function resize(): void {
   renderer.setSize(w ?? 512, h ?? 512, !fixedSize);
   camera.aspect = (w ?? 1) / (h ?? 1);
   camera.updateProjectionMatrix();
-  const img = $<HTMLImageElement>("server-frame");
-  img.style.width = `${w}px`;
-  img.style.height = `${h}px`;
+  ui.serverFrame.style.width = `${w}px`;
+  ui.serverFrame.style.height = `${h}px`;
 }
 window.addEventListener("resize", resize);
 resize();
 
-// ---- characters
-const flatMaterial = new THREE.MeshBasicMaterial({ color: 0xffffff });
-let shading = params.get("shading") === "flat" ? "flat" : "lit";
-
-/** One character's meshes, detached from the glTF hierarchy and driven from its pose. */
-class CharacterView {
-  readonly group = new THREE.Group();
-  private skinned: Array<{ mesh: THREE.SkinnedMesh; skin: number }> = [];
-  private rigid: Array<{ mesh: THREE.Mesh; joint: number }> = [];
-  private morphs: Array<{ mesh: THREE.Mesh; offset: number; count: number }> = [];
-  private materials = new Map<THREE.Mesh, THREE.Material | THREE.Material[]>();
-  private palette = new Float32Array(0);
-  lastPose: CharacterPose | null = null;
-
-  constructor(
-    readonly id: number,
-    readonly skeleton: Skeleton,
-    gltf: { scene: THREE.Object3D; parser: { associations: Map<THREE.Object3D, { nodes?: number }>; json: { nodes?: Array<{ skin?: number }> } } },
-  ) {
-    const jointOfNode = new Map<number, number>();
-    skeleton.sourceIndex.forEach((node, j) => jointOfNode.set(node, j));
-    const nodeOf = (o: THREE.Object3D | null): number | undefined => {
-      for (let x = o; x; x = x.parent) {
-        const a = gltf.parser.associations.get(x);
-        if (a?.nodes !== undefined) return a.nodes;
-      }
-      return undefined;
-    };
-    const meshes: THREE.Mesh[] = [];
-    gltf.scene.updateMatrixWorld(true);
-    gltf.scene.traverse((o) => {
-      if ((o as THREE.Mesh).isMesh) meshes.push(o as THREE.Mesh);
-    });
-    for (const mesh of meshes) {
-      const node = nodeOf(mesh);
-      const joint = node === undefined ? undefined : jointOfNode.get(node);
-      if (joint === undefined) continue;
-      this.group.add(mesh);
-      mesh.matrixAutoUpdate = false;
-      mesh.matrix.identity();
-      mesh.frustumCulled = false;
-      this.materials.set(mesh, mesh.material);
-      const sm = mesh as THREE.SkinnedMesh;
-      const skinIndex = node === undefined ? undefined : gltf.parser.json.nodes?.[node]?.skin;
-      if (sm.isSkinnedMesh && skinIndex !== undefined && skeleton.skins[skinIndex]) {
-        sm.bindMode = THREE.DetachedBindMode;
-        sm.bindMatrix.identity();
-        sm.bindMatrixInverse.identity();
-        // The palette comes from the stream: three.js must not recompute it.
-        sm.skeleton.update = () => {};
-        this.skinned.push({ mesh: sm, skin: skinIndex });
-      } else {
-        this.rigid.push({ mesh, joint });
-      }
-      const set = skeleton.morphSets.find((s) => s.joint === joint);
-      if (set && mesh.morphTargetInfluences) this.morphs.push({ mesh, offset: set.offset, count: mesh.morphTargetInfluences.length });
-    }
-    this.setShading(shading);
-  }
-
-  setShading(s: string): void {
-    for (const [mesh, m] of this.materials) mesh.material = s === "flat" ? flatMaterial : m;
-  }
-
-  /** Poses the meshes: bone palettes, rigid node matrices, morph weights. */
-  apply(p: CharacterPose): void {
-    this.lastPose = p;
-    const model = modelMatrices(this.skeleton.parents, p.local, p.world);
-    for (const { mesh, skin } of this.skinned) {
-      const s = this.skeleton.skins[skin];
-      if (!s) continue;
-      if (this.palette.length < s.joints.length * 16) this.palette = new Float32Array(s.joints.length * 16);
-      skinPalette(model, s.joints, s.inverseBind, this.palette);
-      mesh.skeleton.boneMatrices?.set(this.palette.subarray(0, s.joints.length * 16));
-      if (mesh.skeleton.boneTexture) mesh.skeleton.boneTexture.needsUpdate = true;
-    }
-    for (const { mesh, joint } of this.rigid) {
-      mesh.matrix.fromArray(Array.from(model.subarray(joint * 16, joint * 16 + 16)));
-    }
-    for (const { mesh, offset, count } of this.morphs) {
-      const inf = mesh.morphTargetInfluences;
-      if (!inf) continue;
-      for (let i = 0; i < count; i++) inf[i] = p.morph[offset + i] ?? 0;
-    }
-  }
-
-  morphInfluences(): number[] {
-    return this.morphs.flatMap(({ mesh }) => [...(mesh.morphTargetInfluences ?? [])]);
-  }
-}
-
 // ---- state
 let client: ControlClient | null = null;
+let assets: AssetLibrary | null = null;
 let sceneId = "";
+/** Bumped per opened scene, so an asset that arrives after a scene change is dropped. */
+let sceneGeneration = 0;
 let stream: PoseStream | null = null;
 let frameSocket: WebSocket | null = null;
 const views = new Map<number, CharacterView>();
-const loading = new Map<number, Promise<void>>();
-const assetCache = new Map<string, Promise<ArrayBuffer>>();
-const loader = new GLTFLoader();
-/** Received frames, each with every character's latest pose. */
-const buffer: Array<{ t: number; tick: number; poses: Map<number, CharacterPose> }> = [];
-const MAX_BUFFER = 1800;
+/** Characters whose asset is loading (or failed to: not retried every frame). */
+const loading = new Set<number>();
+const buffer = new FrameBuffer();
+const playback = new Playback(buffer);
 let latest: PoseFrame | null = null;
 let tickRate = 60;
-let live = true;
-let playing = true;
-let playhead = 0;
-let speed = 1;
+/** The stream carries every `rateDivisor`-th tick (`rateDivisorFor` the scene's characters). */
+let rateDivisor = 1;
 let displayedTick = 0;
 let latencyMs = 0;
+/** The character list needs rebuilding (done once per drawn frame, not per character loaded). */
+let listDirty = false;
+/** A character picked before its first pose arrived: focused when it has one. */
+let pendingFocus: number | null = null;
+/** When the scene was opened, and how long until every character the stream named was in the scene. */
+let openedAt = performance.now();
+let loadMs: number | null = null;
 
 function character(id: number, skeleton: Skeleton): void {
-  if (views.has(id) || loading.has(id) || !client) return;
-  const c = client;
-  const p = (async () => {
-    let bytes = assetCache.get(skeleton.assetHash);
-    if (!bytes) {
-      bytes = c.assetBytes(skeleton.assetHash);
-      assetCache.set(skeleton.assetHash, bytes);
-    }
-    const gltf = await loader.parseAsync((await bytes).slice(0), "");
-    const v = new CharacterView(id, skeleton, gltf as unknown as ConstructorParameters<typeof CharacterView>[2]);
-    views.set(id, v);
-    scene.add(v.group);
-    refreshCharacterList();
-  })().catch(showError);
-  loading.set(id, p);
+  if (views.has(id) || loading.has(id) || !assets) return;
+  const generation = sceneGeneration;
+  loading.add(id);
+  assets
+    .template(skeleton.assetHash)
+    .then((template) => {
+      if (generation !== sceneGeneration || !loading.has(id)) return;
+      loading.delete(id);
+      const v = new CharacterView(id, skeleton, template, shading);
+      views.set(id, v);
+      scene.add(v.group);
+      listDirty = true;
+    })
+    .catch(showError);
+}
+
+function removeCharacter(id: number): void {
+  views.get(id)?.dispose();
+  views.delete(id);
+  loading.delete(id);
+  listDirty = true;
 }
 
 function onFrame(f: PoseFrame): void {
   latest = f;
   latencyMs = f.receivedMs - f.serverTimeUnixNs / 1e6;
-  const prev = buffer[buffer.length - 1]?.poses ?? new Map<number, CharacterPose>();
-  const poses = new Map(prev);
-  for (const r of f.removed) {
-    poses.delete(r);
-    const v = views.get(r);
-    if (v) scene.remove(v.group);
-    views.delete(r);
-    loading.delete(r);
-  }
-  for (const [id, p] of f.characters) {
-    poses.set(id, p);
-    character(id, p.skeleton);
-  }
-  if (buffer.length > 0 && f.simTimeS < (buffer[buffer.length - 1]?.t ?? 0)) buffer.length = 0; // a seek back
-  buffer.push({ t: f.simTimeS, tick: f.tick, poses });
-  if (buffer.length > MAX_BUFFER) buffer.shift();
+  for (const r of f.removed) removeCharacter(r);
+  for (const [id, p] of f.characters) character(id, p.skeleton);
+  buffer.push(f);
 }
 
-const lerp = (a: Float32Array, b: Float32Array, s: number): Float32Array => {
-  const out = new Float32Array(a.length);
-  for (let i = 0; i < a.length; i++) out[i] = (a[i] ?? 0) + ((b[i] ?? 0) - (a[i] ?? 0)) * s;
-  return out;
+// ---- the loop: advance the playhead, pose, draw, report
+const timings = { frames: [] as number[], work: [] as number[] };
+const TIMING_WINDOW = 120;
+const record = (xs: number[], x: number): void => {
+  xs.push(x);
+  if (xs.length > TIMING_WINDOW) xs.shift();
 };
-
-/** Transform rows blended: lerp t and s, nlerp r (shortest path). */
-function blendRows(a: Float32Array, b: Float32Array, s: number): Float32Array {
-  const out = lerp(a, b, s);
-  for (let o = 0; o + 10 <= a.length; o += 10) {
-    const dot = (a[o + 3] ?? 0) * (b[o + 3] ?? 0) + (a[o + 4] ?? 0) * (b[o + 4] ?? 0) + (a[o + 5] ?? 0) * (b[o + 5] ?? 0) + (a[o + 6] ?? 0) * (b[o + 6] ?? 0);
-    const sign = dot < 0 ? -1 : 1;
-    let n = 0;
-    for (let k = 3; k < 7; k++) {
-      out[o + k] = (a[o + k] ?? 0) * (1 - s) + sign * (b[o + k] ?? 0) * s;
-      n += (out[o + k] ?? 0) ** 2;
-    }
-    n = Math.sqrt(n) || 1;
-    for (let k = 3; k < 7; k++) out[o + k] = (out[o + k] ?? 0) / n;
-  }
-  return out;
-}
-
-function poseAt(t: number): { tick: number; poses: Map<number, CharacterPose> } | null {
-  if (buffer.length === 0) return null;
-  let i = buffer.length - 1;
-  while (i > 0 && (buffer[i]?.t ?? 0) > t) i--;
-  const a = buffer[i];
-  const b = buffer[i + 1];
-  if (!a) return null;
-  if (!b || !$<HTMLInputElement>("interp").checked || b.t <= a.t) return a;
-  const s = Math.min(Math.max((t - a.t) / (b.t - a.t), 0), 1);
-  const poses = new Map<number, CharacterPose>();
-  for (const [id, pa] of a.poses) {
-    const pb = b.poses.get(id);
-    if (!pb) {
-      poses.set(id, pa);
-      continue;
-    }
-    poses.set(id, { ...pa, world: blendRows(pa.world, pb.world, s), local: blendRows(pa.local, pb.local, s), morph: lerp(pa.morph, pb.morph, s) });
-  }
-  return { tick: s < 0.5 ? a.tick : b.tick, poses };
-}
-
-// ---- the loop
+const median = (xs: number[]): number | null => {
+  if (xs.length === 0) return null;
+  const s = [...xs].sort((a, b) => a - b);
+  return s[s.length >> 1] ?? null;
+};
 let fps = 0;
+/** Frames drawn since the page opened. */
+let drawn = 0;
 let frames = 0;
 let lastFpsAt = performance.now();
 let lastBytes = 0;
 let bandwidth = 0;
 let last = performance.now();
+
 function loop(now: number): void {
   const dt = (now - last) / 1000;
+  record(timings.frames, now - last);
   last = now;
-  const first = buffer[0]?.t ?? 0;
-  const newest = buffer[buffer.length - 1]?.t ?? 0;
-  const delay = $<HTMLInputElement>("interp").checked ? 1 / tickRate : 0;
-  if (live) {
-    // One tick behind the newest frame, so there is a next frame to interpolate towards;
-    // when none comes (a paused scene), catch up to the newest.
-    const stale = latest !== null && Date.now() - latest.receivedMs > 3000 * Math.max(delay, 1 / 60);
-    playhead = stale ? newest : Math.max(first, newest - delay);
-  } else if (playing) {
-    playhead += dt * speed;
-    const loopOn = $<HTMLInputElement>("loop").checked;
-    const a = Number($<HTMLInputElement>("loop-a").value);
-    const b = Number($<HTMLInputElement>("loop-b").value);
-    if (loopOn && b > a && (playhead > b || playhead < a)) playhead = a;
-    if (playhead >= newest) playhead = newest;
-  }
-  const shown = poseAt(playhead);
-  if (shown) {
-    displayedTick = shown.tick;
-    for (const [id, p] of shown.poses) views.get(id)?.apply(p);
-    if (!framed && views.size > 0 && views.size === shown.poses.size) frameAll(shown.poses);
-  }
-  const scrub = $<HTMLInputElement>("scrub");
-  if (document.activeElement !== scrub) scrub.value = String(newest > first ? Math.round(((playhead - first) / (newest - first)) * 1000) : 1000);
-  $("t0").textContent = first.toFixed(1);
-  $("t1").textContent = newest.toFixed(1);
+  const shown = advance(dt);
+  if (shown) show(shown);
+  updateTimeline();
+  if (listDirty) refreshCharacterList();
+  noteLoaded(now);
   controls.update();
   renderer.render(scene, camera);
+  record(timings.work, performance.now() - now);
+  drawn++;
+  updateStats(now);
+  requestAnimationFrame(loop);
+}
+
+function advance(dt: number): Shown | null {
+  const delayS = ui.interp.checked ? rateDivisor / tickRate : 0;
+  // When no frame comes for a while (a paused scene), live shows the newest as it is.
+  const stale = latest !== null && Date.now() - latest.receivedMs > 3000 * Math.max(delayS, 1 / 60);
+  return playback.step(dt, { interpolate: ui.interp.checked, delayS, stale });
+}
+
+/** What was last posed, so a held frame (paused, or a paused scene) is not posed again every frame. */
+let posed: { shown: Shown | null; views: number } = { shown: null, views: 0 };
+
+function show(shown: Shown): void {
+  displayedTick = shown.tick;
+  if (posed.shown !== shown || posed.views !== views.size) {
+    for (const [id, p] of shown.poses) views.get(id)?.apply(p);
+    posed = { shown, views: views.size };
+  }
+  if (!framed && views.size > 0 && views.size === shown.poses.size) frameAll();
+  if (pendingFocus !== null && views.get(pendingFocus)?.lastPose) focusCharacter(pendingFocus);
+}
+
+function updateTimeline(): void {
+  const first = buffer.first?.t ?? 0;
+  const newest = buffer.newest?.t ?? 0;
+  if (document.activeElement !== ui.scrub) ui.scrub.value = String(Math.round(playback.fraction() * 1000));
+  ui.t0.textContent = first.toFixed(1);
+  ui.t1.textContent = newest.toFixed(1);
+  const offsets = playback.loopOffsets();
+  ui.loopA.disabled = ui.loopB.disabled = offsets === null;
+  if (offsets && document.activeElement !== ui.loopA) ui.loopA.value = offsets.start.toFixed(1);
+  if (offsets && document.activeElement !== ui.loopB) ui.loopB.value = offsets.end.toFixed(1);
+  ui.play.textContent = playback.mode === "paused" ? "play" : "pause";
+}
+
+function noteLoaded(now: number): void {
+  const named = stream?.decoder.characterIds().length ?? 0;
+  if (loadMs === null && named > 0 && views.size >= named) loadMs = now - openedAt;
+}
+
+function updateStats(now: number): void {
   frames++;
   if (now - lastFpsAt >= 1000) {
     const bytes = (stream?.status.bytes ?? 0) + frameBytes;
@@ -318,30 +244,32 @@ function loop(now: number): void {
     frames = 0;
     lastFpsAt = now;
   }
-  $("stats").textContent =
+  ui.stats.textContent =
     `fps        ${fps.toFixed(0)}\n` +
     `tick       ${displayedTick} (received ${latest?.tick ?? "-"})\n` +
+    `characters ${views.size} shown, ${loading.size} loading\n` +
     `bandwidth  ${(bandwidth / 1024).toFixed(1)} KiB/s\n` +
     `latency    ${latencyMs.toFixed(1)} ms\n` +
-    `buffer     ${buffer.length} frames\n` +
-    `stream     ${stream?.status.state ?? "-"}, ${stream?.status.reconnects ?? 0} reconnects`;
-  requestAnimationFrame(loop);
+    `buffer     ${buffer.length} frames, ${buffer.durationS.toFixed(1)} s, ${(buffer.bytes / 2 ** 20).toFixed(0)} MiB\n` +
+    `stream     ${stream?.status.state ?? "-"}, ${stream?.status.reconnects ?? 0} reconnects, ${(tickRate / rateDivisor).toFixed(0)} Hz`;
 }
 
-function frameAll(poses: Map<number, CharacterPose>): void {
+/** Frames every shown character from the default direction. */
+function frameAll(): void {
   const box = new THREE.Box3();
-  for (const [id, p] of poses) {
-    const v = views.get(id);
-    if (!v) continue;
-    const m = modelMatrices(p.skeleton.parents, p.local, p.world);
-    for (let j = 0; j < p.skeleton.parents.length; j++) box.expandByPoint(new THREE.Vector3(m[j * 16 + 12], m[j * 16 + 13], m[j * 16 + 14]));
-  }
-  if (box.isEmpty()) return;
-  const c = box.getCenter(new THREE.Vector3());
-  const r = Math.max(box.getSize(new THREE.Vector3()).length() * 0.7, 0.5);
-  controls.target.copy(c);
-  camera.position.copy(c).add(new THREE.Vector3(0.45, 0.3, 1).normalize().multiplyScalar(r / Math.sin((camera.fov * Math.PI) / 360)));
+  for (const v of views.values()) box.union(v.bounds());
+  if (frameBox(camera, controls.target, box, { direction: DEFAULT_DIRECTION, margin: 1.4, minRadius: 0.5 })) framed = true;
+}
+
+/** Points the orbit camera at the character and backs off until its bounding box fills the view. */
+function focusCharacter(id: number): void {
+  const v = views.get(id);
+  pendingFocus = v?.lastPose ? null : id;
+  if (!v?.lastPose) return;
+  if (!frameBox(camera, controls.target, v.bounds(), { margin: 1.3, minRadius: 0.3 })) return;
   framed = true;
+  controls.update();
+  if (frameSocket) void openFrameStream().catch(showError);
 }
 
 // ---- server-rendered frames
@@ -365,8 +293,7 @@ async function openFrameStream(): Promise<void> {
     frameBytes += bytes.length;
     const r = decodeRenderResponse(bytes);
     const url = URL.createObjectURL(new Blob([new Uint8Array(r.image)], { type: r.format === "IMAGE_FORMAT_PNG" ? "image/png" : "image/jpeg" }));
-    const img = $<HTMLImageElement>("server-frame");
-    img.src = url;
+    ui.serverFrame.src = url;
     if (lastUrl) URL.revokeObjectURL(lastUrl);
     lastUrl = url;
     displayedTick = r.tick;
@@ -390,8 +317,10 @@ async function connect(): Promise<void> {
     return;
   }
   localStorage.setItem("rigstream-token", token);
-  client = new ControlClient(base, token);
-  const scenes = await client.listScenes();
+  const c = new ControlClient(base, token);
+  client = c;
+  assets = new AssetLibrary((hash) => c.assetBytes(hash));
+  const scenes = await c.listScenes();
   const select = $<HTMLSelectElement>("scene");
   select.innerHTML = "";
   for (const s of scenes) select.add(new Option(`${s.name} (${s.characterCount})`, s.id));
@@ -403,15 +332,22 @@ async function connect(): Promise<void> {
 async function openScene(id: string): Promise<void> {
   stream?.stop();
   closeFrameStream();
-  for (const v of views.values()) scene.remove(v.group);
+  for (const v of views.values()) v.dispose();
   views.clear();
   loading.clear();
-  buffer.length = 0;
+  buffer.clear();
+  playback.goLive();
+  ui.loop.checked = false;
+  sceneGeneration++;
+  openedAt = performance.now();
+  loadMs = null;
+  listDirty = true;
   sceneId = id;
   if (!client || !id) return;
   const c = client;
   const info = await c.getScene(id);
   tickRate = info.tickRateHz || 60;
+  rateDivisor = rateDivisorFor(info.characterCount, tickRate);
   // The scenario's camera, unless the URL names one.
   if (!cameraParam) {
     const cam = (await c.state(id)).scenarioCamera;
@@ -419,33 +355,42 @@ async function openScene(id: string): Promise<void> {
       camera.position.set(cam.position.x ?? 0, cam.position.y ?? 0, cam.position.z ?? 0);
       controls.target.set(cam.target.x ?? 0, cam.target.y ?? 0, cam.target.z ?? 0);
       camera.fov = cam.fovYDeg || 45;
-      camera.updateProjectionMatrix();
+      fitClipPlanes(camera, camera.position.distanceTo(controls.target));
       controls.update();
       framed = true;
     }
   }
   stream = new PoseStream({
     url: async () => `${base.replace(/^http/, "ws")}/v1/scenes/${id}/stream?ticket=${await c.ticket(id)}`,
-    request: { sceneId: id, profile: "PROFILE_EXACT", events: true },
+    request: { sceneId: id, profile: "PROFILE_EXACT", events: true, rateDivisor },
     onFrame,
     onError: showError,
   });
   stream.start();
-  if ($<HTMLSelectElement>("mode").value === "server") await openFrameStream();
+  if (ui.mode.value === "server") await openFrameStream();
 }
 
 function refreshCharacterList(): void {
-  const select = $<HTMLSelectElement>("character");
+  listDirty = false;
+  const select = ui.character;
   const current = select.value;
   select.innerHTML = "";
   for (const id of [...views.keys()].sort((a, b) => a - b)) select.add(new Option(`character ${id}`, String(id)));
   if (current) select.value = current;
 }
 
+/** Picks the character the keyboard drives, and focuses the camera on it. */
+function selectCharacter(id: number): void {
+  if (listDirty) refreshCharacterList();
+  ui.character.value = String(id);
+  focusCharacter(id);
+}
+
 // ---- keyboard drive: the selected character's `gait` blend space and heading
 const drive = new Map<number, { x: number; started: boolean }>();
+const driveAcks: Array<{ key: string; id: number; ack: unknown }> = [];
 async function driveKey(key: string): Promise<void> {
-  const id = Number($<HTMLSelectElement>("character").value);
+  const id = Number(ui.character.value);
   if (!client || !sceneId || !Number.isFinite(id) || !views.has(id)) return;
   const d = drive.get(id) ?? { x: 0, started: false };
   drive.set(id, d);
@@ -470,24 +415,19 @@ async function driveKey(key: string): Promise<void> {
   const ack = await client.commands(sceneId, commands).catch(showError);
   if (ack) driveAcks.push({ key, id, ack });
 }
-const driveAcks: Array<{ key: string; id: number; ack: unknown }> = [];
 window.addEventListener("keydown", (e) => {
   if (e.target instanceof HTMLInputElement && e.target.type !== "checkbox") return;
   void driveKey(e.key.toLowerCase());
 });
 
 // ---- controls
-$("play").onclick = () => {
-  if (live) {
-    live = false;
-    playing = false;
-  } else playing = !playing;
-  $("play").textContent = playing && !live ? "pause" : "play";
+ui.play.onclick = () => {
+  if (playback.mode === "paused") playback.play();
+  else playback.pause();
 };
 $("live").onclick = () => {
-  live = true;
-  playing = true;
-  $("play").textContent = "pause";
+  playback.goLive();
+  ui.loop.checked = false;
 };
 $("server-pause").onclick = async () => {
   if (!client || !sceneId) return;
@@ -497,30 +437,28 @@ $("server-pause").onclick = async () => {
 };
 $("server-step").onclick = () => void client?.step(sceneId, 1).catch(showError);
 $<HTMLSelectElement>("speed").onchange = (e) => {
-  speed = Number((e.target as HTMLSelectElement).value);
+  playback.speed = Number((e.target as HTMLSelectElement).value);
 };
-$<HTMLInputElement>("scrub").oninput = (e) => {
-  live = false;
-  playing = false;
-  $("play").textContent = "play";
-  const first = buffer[0]?.t ?? 0;
-  const newest = buffer[buffer.length - 1]?.t ?? 0;
-  playhead = first + ((newest - first) * Number((e.target as HTMLInputElement).value)) / 1000;
+ui.scrub.oninput = () => playback.scrub(Number(ui.scrub.value) / 1000);
+ui.loop.onchange = () => playback.setLoop(ui.loop.checked);
+ui.loopA.onchange = ui.loopB.onchange = () => {
+  if (playback.looping) playback.setLoopOffsets({ start: Number(ui.loopA.value), end: Number(ui.loopB.value) });
 };
-$<HTMLSelectElement>("mode").onchange = async (e) => {
-  const server = (e.target as HTMLSelectElement).value === "server";
+ui.character.onchange = () => focusCharacter(Number(ui.character.value));
+ui.mode.onchange = async () => {
+  const server = ui.mode.value === "server";
   renderer.domElement.style.visibility = server ? "hidden" : "visible";
-  $<HTMLImageElement>("server-frame").style.display = server ? "block" : "none";
+  ui.serverFrame.style.display = server ? "block" : "none";
   if (server) await openFrameStream().catch(showError);
   else closeFrameStream();
 };
 $<HTMLSelectElement>("shading").value = shading;
 function applyShading(): void {
-  scene.background = shading === "flat" ? new THREE.Color(0x000000) : litBackground;
+  scene.background = shading === "flat" ? flatBackground : litBackground;
   for (const v of views.values()) v.setShading(shading);
 }
 $<HTMLSelectElement>("shading").onchange = (e) => {
-  shading = (e.target as HTMLSelectElement).value;
+  shading = shadingOf((e.target as HTMLSelectElement).value);
   applyShading();
   if (frameSocket) void openFrameStream();
 };
@@ -532,7 +470,7 @@ $<HTMLSelectElement>("scene").onchange = (e) => void openScene((e.target as HTML
 tokenInput.onchange = () => void connect().catch(showError);
 applyShading();
 
-// ---- hooks for tests and the console
+// ---- read-only hooks for tests and the console (and a few actions a user could click)
 declare global {
   interface Window {
     rigstreamViewer: unknown;
@@ -543,11 +481,32 @@ window.rigstreamViewer = {
   characters: () => [...views.keys()],
   /** The tick on screen, the newest received, frames buffered. */
   ticks: () => ({ displayed: displayedTick, received: latest?.tick ?? -1, buffered: buffer.length }),
+  /**
+   * Load and draw figures: characters the stream named, those in the three.js scene, glTF
+   * parses, ms from opening the scene until all were in it, the median ms between drawn
+   * frames (of the last 120) and of the work in one, frames drawn, and the buffer's extent.
+   */
+  stats: () => ({
+    named: stream?.decoder.characterIds().length ?? 0,
+    inScene: [...views.values()].filter((v) => v.group.parent === scene).length,
+    parses: assets?.parses ?? 0,
+    loadMs,
+    frameMs: median(timings.frames),
+    workMs: median(timings.work),
+    drawn,
+    buffer: { frames: buffer.length, seconds: buffer.durationS, bytes: buffer.bytes },
+    playback: playback.mode,
+    rateDivisor,
+    msaa,
+  }),
+  /** The last 120 intervals between drawn frames, ms, oldest first. */
+  frameTimes: () => [...timings.frames],
+  /** The orbit camera: position and target. */
+  camera: () => ({ position: camera.position.toArray(), target: controls.target.toArray() }),
   morphInfluences: (id: number) => views.get(id)?.morphInfluences() ?? [],
   morphNames: (id: number) => views.get(id)?.skeleton.morphSets.flatMap((s) => s.names) ?? [],
-  selectCharacter: (id: number) => {
-    $<HTMLSelectElement>("character").value = String(id);
-  },
+  /** As picking it in the character list: the keyboard drives it and the camera focuses on it. */
+  selectCharacter,
   error: () => errorBox.textContent ?? "",
   /** Keyboard-drive commands the server acknowledged. */
   driveAcks: () => driveAcks,

@@ -1,9 +1,11 @@
 // End to end: the real `rigstream serve` with its demo scene, the built viewer it serves at
 // /viewer/, and Debian's chromium (headless, WebGL2 in SwiftShader) driven by playwright-core.
-// Checks the characters move, a morph changes the mesh, a dropped connection resyncs, the
-// server-rendered stream shows in the page, and — for a paused scene at one tick, one camera,
-// flat unlit shading — the browser's silhouette matches the server-rendered one (IoU ≥ 0.97).
-// Screenshots go to target/e2e-artifacts/.
+// Checks the characters move, a morph changes the mesh, a dropped connection resyncs, picking
+// a character focuses the camera on it, the server-rendered stream shows in the page (lit and
+// toon), for a paused scene at one tick, one camera, flat unlit shading the browser's
+// silhouette matches the server-rendered one (IoU ≥ 0.97), and a crowd of 200 Foxes of one
+// asset loads with one glTF parse and draws (its load and frame times are printed).
+// Screenshots and figures go to target/e2e-artifacts/.
 import { type ChildProcess, spawn } from "node:child_process";
 import { mkdirSync, mkdtempSync, writeFileSync } from "node:fs";
 import { tmpdir } from "node:os";
@@ -70,6 +72,18 @@ afterAll(async () => {
 
 type Viewer = {
   characters(): number[];
+  stats(): {
+    named: number;
+    inScene: number;
+    parses: number;
+    loadMs: number | null;
+    frameMs: number | null;
+    workMs: number | null;
+    drawn: number;
+    buffer: { frames: number; seconds: number; bytes: number };
+  };
+  camera(): { position: number[]; target: number[] };
+  frameTimes(): number[];
   ticks(): { displayed: number; received: number; buffered: number };
   morphInfluences(id: number): number[];
   morphNames(id: number): string[];
@@ -81,11 +95,12 @@ type Viewer = {
 };
 declare const window: { rigstreamViewer: Viewer };
 
-async function open(hash: Record<string, string>): Promise<Page> {
+/** Opens the viewer (on the demo scene unless `hash` names one) and waits until `count` characters are in its three.js scene. */
+async function open(hash: Record<string, string>, count = 5, timeout = 60_000): Promise<Page> {
   const page = await browser.newPage();
   page.on("pageerror", (e) => console.error("page error:", e.message));
   await page.goto(`${http}/viewer/#${new URLSearchParams({ token, scene: sceneId, ...hash })}`);
-  await page.waitForFunction(() => window.rigstreamViewer?.characters().length === 5, null, { timeout: 60_000 });
+  await page.waitForFunction((n) => window.rigstreamViewer?.stats().inScene === n, count, { timeout, polling: 100 });
   return page;
 }
 
@@ -147,9 +162,30 @@ test("the characters move, a dropped connection resyncs, and the server-rendered
   }, before, { timeout: 30_000 });
   // Keyboard drive: W speeds the second Fox up through its `gait` blend space, A turns it;
   // the server acknowledges each command.
-  const state = (await api("GET", `/v1/scenes/${sceneId}/state`)) as { characters: Array<{ characterId: string; world: { rotation: { y?: number } } }> };
+  type State = { characters: Array<{ characterId: string; world: { translation: { x?: number; z?: number }; rotation: { y?: number } } }> };
+  const state = (await api("GET", `/v1/scenes/${sceneId}/state`)) as State;
+  // Picking a character focuses it: the orbit target moves onto it and the camera backs off
+  // until its bounding box fits, CesiumMan (about 1.5 high) from close by, the Fox (about 155
+  // long in its own units) from far.
+  const focus = async (k: number) => {
+    const id = Number(state.characters[k]!.characterId);
+    await page.evaluate((i) => window.rigstreamViewer.selectCharacter(i), id);
+    const at = state.characters[k]!.world.translation;
+    const view = await page.evaluate(() => window.rigstreamViewer.camera());
+    const [tx = 0, , tz = 0] = view.target;
+    const off = Math.hypot(tx - (at.x ?? 0), tz - (at.z ?? 0));
+    const distance = Math.hypot(...view.position.map((p, i) => p - (view.target[i] ?? 0)));
+    console.log(`focused on character ${id} at (${at.x}, ${at.z}): target ${view.target.map((x) => x.toFixed(2))}, distance ${distance.toFixed(2)}`);
+    return { off, distance };
+  };
+  const man = await focus(2);
+  expect(man.off, "the orbit target is on CesiumMan").toBeLessThan(0.5);
+  expect(man.distance, "the camera frames CesiumMan").toBeGreaterThan(1);
+  expect(man.distance).toBeLessThan(8);
+  const fox = await focus(1);
+  expect(fox.off, "the orbit target is on the Fox's body").toBeLessThan(80);
+  expect(fox.distance, "a larger box, framed from further").toBeGreaterThan(man.distance * 10);
   const player = Number(state.characters[1]!.characterId);
-  await page.evaluate((id) => window.rigstreamViewer.selectCharacter(id), player);
   await page.keyboard.press("w");
   await page.keyboard.press("w");
   await page.keyboard.press("a");
@@ -165,6 +201,15 @@ test("the characters move, a dropped connection resyncs, and the server-rendered
     return img !== null && img.naturalWidth === 480 && img.complete;
   }, null, { timeout: 60_000 });
   writeFileSync(join(artifacts, "viewer_server_mode.png"), await page.screenshot());
+  expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
+  // Toon shading: the frame stream reopens with `shading=toon` and its frames keep coming.
+  const litSrc = await page.evaluate(() => (document.getElementById("server-frame") as HTMLImageElement).src);
+  await page.selectOption("#shading", "toon");
+  await page.waitForFunction((before) => {
+    const img = document.getElementById("server-frame") as HTMLImageElement;
+    return img.src !== before && img.complete && img.naturalWidth === 480;
+  }, litSrc, { timeout: 60_000 });
+  writeFileSync(join(artifacts, "viewer_server_toon.png"), await page.screenshot());
   expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
   await page.close();
 });
@@ -236,4 +281,55 @@ test("a paused tick's silhouette in the browser matches the server's render (IoU
   expect(walkers.iou).toBeGreaterThanOrEqual(0.97);
   await api("POST", `/v1/scenes/${sceneId}/control`, { pause: false });
   await page.close();
+});
+
+test("200 Foxes of one asset load with one glTF parse, and frames render", async () => {
+  const count = 200;
+  const scenario = [
+    "seed = 7",
+    "tick_rate = 60",
+    "[[asset]]",
+    'name = "fox"',
+    'file = "Fox.glb"',
+    "[[crowd]]",
+    'name = "fox"',
+    'asset = "fox"',
+    `count = ${count}`,
+    'clips = ["Survey", "Walk", "Run"]',
+    "area = [2500.0, 2500.0]",
+    "[[camera]]",
+    "t = 0.0",
+    "position = [0.0, 1400.0, 2600.0]",
+    "target = [0.0, 0.0, 0.0]",
+  ].join("\n");
+  // The Fox is about 155 units nose to tail in its own units: the crowd spreads over 2,500 × 2,500
+  // of them, seen whole from above.
+  const crowd = (await api("POST", "/v1/scenes", { name: "fox-crowd-e2e", scenario })) as { id: string };
+  const started = performance.now();
+  const page = await open({ scene: crowd.id, size: "800x500" }, count, 120_000);
+  const loadMs = performance.now() - started;
+  const loaded = await page.evaluate(() => window.rigstreamViewer.stats());
+  const t0 = await page.evaluate(() => window.rigstreamViewer.ticks().displayed);
+  // Draw for a while; the viewer keeps the last 120 frame intervals.
+  await page.waitForTimeout(4000);
+  const drawn = await page.evaluate(() => window.rigstreamViewer.stats());
+  const t1 = await page.evaluate(() => window.rigstreamViewer.ticks().displayed);
+  // The median interval between frames drawn since the crowd was in (the hook keeps 120).
+  const since = await page.evaluate((n) => window.rigstreamViewer.frameTimes().slice(-n), drawn.drawn - loaded.drawn);
+  const frameMs = [...since].sort((a, b) => a - b)[since.length >> 1] ?? NaN;
+  writeFileSync(join(artifacts, "viewer_crowd_200.png"), await page.locator("#view canvas").screenshot({ timeout: 120_000 }));
+  const figures = { count, loadMs: Math.round(loadMs), viewerLoadMs: loaded.loadMs, parses: loaded.parses, frameMs, workMs: drawn.workMs, framesIn4s: drawn.drawn - loaded.drawn, buffer: drawn.buffer };
+  console.log(
+    `${count} Foxes: in the scene ${(loadMs / 1000).toFixed(2)} s after opening the page (viewer: ${((loaded.loadMs ?? NaN) / 1000).toFixed(2)} s after opening the scene; goal < 10 s), ` +
+      `${loaded.parses} glTF parse(s), median frame ${frameMs.toFixed(1)} ms (work ${drawn.workMs?.toFixed(1)} ms; goal < 100 ms), ${figures.framesIn4s} frames in 4 s`,
+  );
+  writeFileSync(join(artifacts, "viewer_crowd_200.json"), JSON.stringify(figures, null, 1));
+  expect(loaded.named).toBe(count);
+  expect(loaded.parses, "one glTF parse for one asset").toBe(1);
+  expect(loadMs, "load time (goal 10 s; bound generous for a noisy 2-core VM)").toBeLessThan(30_000);
+  expect(figures.framesIn4s, "frames render").toBeGreaterThanOrEqual(4);
+  expect(t1, "the crowd moves on screen").toBeGreaterThan(t0);
+  expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
+  await page.close();
+  await api("DELETE", `/v1/scenes/${crowd.id}`);
 });

@@ -1,0 +1,156 @@
+/**
+ * One character on screen: a copy of its asset's meshes, detached from the glTF hierarchy
+ * and driven from the decoded pose. Skinned meshes use `DetachedBindMode` with an identity
+ * bind matrix and take `model[joint] · inverseBind` from the stream as their bone matrices
+ * (three.js's own `skeleton.update` is switched off), rigid meshes take their joint's model
+ * matrix, and morph weights go to `morphTargetInfluences`.
+ */
+import * as THREE from "three";
+
+import { type CharacterPose, type Skeleton, modelMatrices, skinPalette } from "../src/index.js";
+import type { AssetTemplate } from "./asset_library.js";
+
+/** The shadings the viewer draws, as the server's frame stream names them (`shading=`). */
+export const SHADINGS = ["lit", "toon", "flat"] as const;
+/** One of `SHADINGS`. */
+export type Shading = (typeof SHADINGS)[number];
+
+/** `s` when it names a shading, else `lit`. */
+export function shadingOf(s: string | null | undefined): Shading {
+  return (SHADINGS as readonly string[]).includes(s ?? "") ? (s as Shading) : "lit";
+}
+
+/** Flat: white and unlit, the silhouette the server's `flat` draws on black. */
+const flatMaterial = new THREE.MeshBasicMaterial({ color: 0xffffff });
+/** Toon copies of asset materials, made once per material and shared by every character. */
+const toonMaterials = new WeakMap<THREE.Material, THREE.MeshToonMaterial>();
+
+/** A two-tone (cel) copy of `m`: its colour, texture and alpha kept. */
+function toonOf(m: THREE.Material): THREE.MeshToonMaterial {
+  let t = toonMaterials.get(m);
+  if (!t) {
+    const src = m as THREE.MeshStandardMaterial;
+    t = new THREE.MeshToonMaterial({
+      color: src.color ?? new THREE.Color(0xffffff),
+      map: src.map ?? null,
+      transparent: m.transparent,
+      opacity: m.opacity,
+      alphaTest: m.alphaTest,
+      side: m.side,
+    });
+    toonMaterials.set(m, t);
+  }
+  return t;
+}
+
+function materialFor(m: THREE.Material | THREE.Material[], s: Shading): THREE.Material | THREE.Material[] {
+  if (s === "flat") return flatMaterial;
+  if (s === "toon") return Array.isArray(m) ? m.map(toonOf) : toonOf(m);
+  return m;
+}
+
+/** One character's meshes, driven from its pose. */
+export class CharacterView {
+  /** Everything the character draws; added to the scene by the caller. */
+  readonly group = new THREE.Group();
+  private skinned: Array<{ mesh: THREE.SkinnedMesh; skin: number }> = [];
+  private rigid: Array<{ mesh: THREE.Mesh; joint: number }> = [];
+  private morphs: Array<{ mesh: THREE.Mesh; offset: number; count: number }> = [];
+  private materials = new Map<THREE.Mesh, THREE.Material | THREE.Material[]>();
+  private palette = new Float32Array(0);
+  private readonly matrix = new THREE.Matrix4();
+  /** The pose last applied. */
+  lastPose: CharacterPose | null = null;
+
+  constructor(
+    readonly id: number,
+    readonly skeleton: Skeleton,
+    template: AssetTemplate,
+    shading: Shading,
+  ) {
+    const jointOfNode = new Map<number, number>();
+    skeleton.sourceIndex.forEach((node, j) => jointOfNode.set(node, j));
+    const meshes = template.instantiate();
+    template.meshes.forEach(({ node, skin }, k) => {
+      const mesh = meshes[k];
+      const joint = node === undefined ? undefined : jointOfNode.get(node);
+      if (!mesh || joint === undefined) return;
+      this.group.add(mesh);
+      mesh.matrixAutoUpdate = false;
+      mesh.matrix.identity();
+      mesh.frustumCulled = false;
+      this.materials.set(mesh, mesh.material);
+      const sm = mesh as THREE.SkinnedMesh;
+      if (sm.isSkinnedMesh && skin !== undefined && skeleton.skins[skin]) {
+        sm.bindMode = THREE.DetachedBindMode;
+        sm.bindMatrix.identity();
+        sm.bindMatrixInverse.identity();
+        // The palette comes from the stream: three.js must not recompute it.
+        sm.skeleton.update = () => {};
+        this.skinned.push({ mesh: sm, skin });
+      } else {
+        this.rigid.push({ mesh, joint });
+      }
+      const set = skeleton.morphSets.find((s) => s.joint === joint);
+      if (set && mesh.morphTargetInfluences) this.morphs.push({ mesh, offset: set.offset, count: mesh.morphTargetInfluences.length });
+    });
+    this.setShading(shading);
+  }
+
+  /** Swaps every mesh to the shading's materials (the asset's own for `lit`). */
+  setShading(s: Shading): void {
+    for (const [mesh, m] of this.materials) mesh.material = materialFor(m, s);
+  }
+
+  /** Poses the meshes: bone palettes, rigid node matrices, morph weights. */
+  apply(p: CharacterPose): void {
+    this.lastPose = p;
+    const model = modelMatrices(this.skeleton.parents, p.local, p.world);
+    for (const { mesh, skin } of this.skinned) {
+      const s = this.skeleton.skins[skin];
+      if (!s) continue;
+      if (this.palette.length < s.joints.length * 16) this.palette = new Float32Array(s.joints.length * 16);
+      skinPalette(model, s.joints, s.inverseBind, this.palette);
+      mesh.skeleton.boneMatrices?.set(this.palette.subarray(0, s.joints.length * 16));
+      if (mesh.skeleton.boneTexture) mesh.skeleton.boneTexture.needsUpdate = true;
+    }
+    for (const { mesh, joint } of this.rigid) {
+      mesh.matrix.fromArray(model, joint * 16);
+    }
+    for (const { mesh, offset, count } of this.morphs) {
+      const inf = mesh.morphTargetInfluences;
+      if (!inf) continue;
+      for (let i = 0; i < count; i++) inf[i] = p.morph[offset + i] ?? 0;
+    }
+  }
+
+  /**
+   * The box the character fills in the last applied pose: its joints, and its rigid meshes'
+   * geometry boxes placed by their joints (empty before the first pose).
+   */
+  bounds(out = new THREE.Box3()): THREE.Box3 {
+    out.makeEmpty();
+    const p = this.lastPose;
+    if (!p) return out;
+    const model = modelMatrices(this.skeleton.parents, p.local, p.world);
+    const v = new THREE.Vector3();
+    for (let j = 0; j < this.skeleton.parents.length; j++) out.expandByPoint(v.set(model[j * 16 + 12] ?? 0, model[j * 16 + 13] ?? 0, model[j * 16 + 14] ?? 0));
+    for (const { mesh, joint } of this.rigid) {
+      const g = mesh.geometry;
+      if (!g.boundingBox) g.computeBoundingBox();
+      if (g.boundingBox) out.union(g.boundingBox.clone().applyMatrix4(this.matrix.fromArray(model, joint * 16)));
+    }
+    return out;
+  }
+
+  /** The morph weights on the meshes now, mesh by mesh. */
+  morphInfluences(): number[] {
+    return this.morphs.flatMap(({ mesh }) => [...(mesh.morphTargetInfluences ?? [])]);
+  }
+
+  /** Frees what is the character's own (bone textures); geometry and materials belong to the asset. */
+  dispose(): void {
+    for (const { mesh } of this.skinned) mesh.skeleton.dispose();
+    this.group.removeFromParent();
+  }
+}
