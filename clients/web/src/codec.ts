@@ -158,9 +158,8 @@ class BitReader {
 }
 
 function riceK(a: number, n: number): number {
-  // The least k with n · 2^k ≥ a; doubling is exact in a double, as the power is.
   let k = 0;
-  for (let m = n; k < MAX_RICE_K && m < a; m *= 2) k++;
+  while (k < MAX_RICE_K && n * 2 ** k < a) k++;
   return k;
 }
 
@@ -390,16 +389,16 @@ interface State {
   raw: Float32Array;
 }
 
-/** Copies `s` into `into` (a state of the same decoder, so of the same sizes) and returns it. */
-function copyState(s: State, into: State): State {
-  into.x.set(s.x);
-  into.v.set(s.v);
-  into.a.set(s.a);
-  into.n.set(s.n);
-  into.idx.set(s.idx);
-  into.active.set(s.active);
-  into.raw.set(s.raw);
-  return into;
+function cloneState(s: State): State {
+  return {
+    x: s.x.slice(),
+    v: s.v.slice(),
+    a: s.a.slice(),
+    n: s.n.slice(),
+    idx: s.idx.slice(),
+    active: s.active.slice(),
+    raw: s.raw.slice(),
+  };
 }
 
 /** A decoded pose. */
@@ -416,8 +415,6 @@ export interface Pose {
 export class Decoder {
   tick: number | null = null;
   private state: State;
-  /** The state before the last delta, reused as the next delta's working copy (no allocation per frame). */
-  private spare: State | null = null;
   private readonly nodeFirst: number[] = [];
   private readonly rawFirst: number[] = [];
   private readonly morphFirst: number;
@@ -508,7 +505,7 @@ export class Decoder {
       if (base === null || base !== this.tick) {
         throw new CodecError("out_of_sequence", `delta for tick ${tick} is based on tick ${base}, decoder holds ${this.tick}`);
       }
-      const next = copyState(this.state, this.spare ?? this.fresh());
+      const next = cloneState(this.state);
       if (v2) {
         const r = new RangeReader(frame.subarray(br.pos));
         this.readDelta(next, rangeSource(r), version >= 3);
@@ -519,7 +516,6 @@ export class Decoder {
         r.finish();
       }
       this.checkRange(next);
-      this.spare = this.state;
       this.state = next;
       this.tick = tick;
       return "delta";
