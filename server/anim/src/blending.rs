@@ -220,21 +220,19 @@ mod tests {
         let rest = vec![Transform::IDENTITY; 3];
         let mut out = rest.clone();
         let mut scratch = vec![0.0; 3];
-        let layers = [
-            BlendLayer {
-                pose: &a,
-                weight: 1.0,
-                mask: None,
-            },
-            BlendLayer {
-                pose: &b,
-                weight: 1.0,
-                mask: None,
-            },
-        ];
+        let layers = equal_layers(&a, &b);
         blend_poses(&layers, &rest, &mut scratch, &mut out).unwrap();
         assert!((out[0].translation.x - 1.0).abs() < 1e-6);
         assert!(out[0].rotation.angle_between(Quat::from_rotation_y(0.5)) < 1e-5);
+    }
+
+    /// Two unmasked layers of weight 1.
+    fn equal_layers<'a>(a: &'a [Transform], b: &'a [Transform]) -> [BlendLayer<'a>; 2] {
+        [a, b].map(|pose| BlendLayer {
+            pose,
+            weight: 1.0,
+            mask: None,
+        })
     }
 
     #[test]
@@ -246,18 +244,7 @@ mod tests {
         }
         let rest = vec![Transform::IDENTITY; 3];
         let (mut out, mut scratch) = (rest.clone(), vec![0.0; 3]);
-        let layers = [
-            BlendLayer {
-                pose: &a,
-                weight: 1.0,
-                mask: None,
-            },
-            BlendLayer {
-                pose: &b,
-                weight: 1.0,
-                mask: None,
-            },
-        ];
+        let layers = equal_layers(&a, &b);
         blend_poses(&layers, &rest, &mut scratch, &mut out).unwrap();
         assert!(out[1].rotation.angle_between(Quat::from_rotation_y(0.3)) < 1e-5);
     }

@@ -35,12 +35,7 @@ pub fn skin_linear(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    let buffers = Buffers {
-        positions_in,
-        normals_in,
-        positions_out,
-        normals_out,
-    };
+    let buffers = Buffers::new(positions_in, normals_in, positions_out, normals_out);
     skin_vertices(influences, palette.len(), buffers, |js, ws| {
         let mut m = Affine3A::ZERO;
         for (j, &w) in js.iter().zip(ws) {
@@ -66,12 +61,7 @@ pub fn skin_rigid(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    let buffers = Buffers {
-        positions_in,
-        normals_in,
-        positions_out,
-        normals_out,
-    };
+    let buffers = Buffers::new(positions_in, normals_in, positions_out, normals_out);
     skin_vertices(influences, palette.len(), buffers, |js, ws| {
         let best = (0..ws.len()).fold(0, |b, i| if ws[i] > ws[b] { i } else { b });
         palette[js[best] as usize]
@@ -91,12 +81,7 @@ pub fn skin_dual_quat(
     positions_out: &mut [Vec3],
     normals_out: &mut [Vec3],
 ) -> Result<(), AnimError> {
-    let buffers = Buffers {
-        positions_in,
-        normals_in,
-        positions_out,
-        normals_out,
-    };
+    let buffers = Buffers::new(positions_in, normals_in, positions_out, normals_out);
     skin_vertices(influences, palette.len(), buffers, |js, ws| {
         let pivot = palette[js[0] as usize].real;
         let mut real = Quat::from_xyzw(0.0, 0.0, 0.0, 0.0);
@@ -124,6 +109,22 @@ struct Buffers<'a> {
     normals_in: &'a [Vec3],
     positions_out: &'a mut [Vec3],
     normals_out: &'a mut [Vec3],
+}
+
+impl<'a> Buffers<'a> {
+    fn new(
+        positions_in: &'a [Vec3],
+        normals_in: &'a [Vec3],
+        positions_out: &'a mut [Vec3],
+        normals_out: &'a mut [Vec3],
+    ) -> Self {
+        Self {
+            positions_in,
+            normals_in,
+            positions_out,
+            normals_out,
+        }
+    }
 }
 
 /// What a vertex's influences blend into: something that moves its position and its normal.

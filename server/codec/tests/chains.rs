@@ -26,6 +26,15 @@ fn source(a: &rigstream_assets::Asset) -> ChainSource {
     }
 }
 
+/// The chain of every joint on `profile` at every `rate_divisor`-th tick.
+fn key(profile: Profile, rate_divisor: u32) -> ChainKey {
+    ChainKey {
+        profile,
+        rate_divisor,
+        joints: None,
+    }
+}
+
 fn pose_ref<'a>(local: &'a [Transform]) -> PoseRef<'a> {
     PoseRef {
         world: Transform::IDENTITY,
@@ -39,11 +48,7 @@ fn pose_ref<'a>(local: &'a [Transform]) -> PoseRef<'a> {
 fn many_subscribers_share_one_encode_and_the_same_bytes() {
     let (a, poses) = walk();
     let mut chains = CharacterChains::new(source(&a));
-    let key = ChainKey {
-        profile: Profile::Preview,
-        rate_divisor: 1,
-        joints: None,
-    };
+    let key = key(Profile::Preview, 1);
     let layout = chains.chain(&key).unwrap().layout.clone();
     let mut subscribers: Vec<Decoder> = (0..100).map(|_| Decoder::new(layout.clone())).collect();
     for (tick, (local, _)) in poses.iter().enumerate().take(60) {
@@ -69,11 +74,7 @@ fn many_subscribers_share_one_encode_and_the_same_bytes() {
 fn rate_divisors_encode_every_nth_tick_and_decode() {
     let (a, poses) = walk();
     let mut chains = CharacterChains::new(source(&a));
-    let key = ChainKey {
-        profile: Profile::Exact,
-        rate_divisor: 3,
-        joints: None,
-    };
+    let key = key(Profile::Exact, 3);
     let layout = chains.chain(&key).unwrap().layout.clone();
     let mut dec = Decoder::new(layout.clone());
     let mut last = None;
@@ -147,11 +148,7 @@ fn joint_subsets_close_over_ancestors_and_stay_within_the_bound() {
 fn joiners_start_from_one_shared_keyframe_per_tick() {
     let (a, poses) = walk();
     let mut chains = CharacterChains::new(source(&a));
-    let key = ChainKey {
-        profile: Profile::Exact,
-        rate_divisor: 1,
-        joints: None,
-    };
+    let key = key(Profile::Exact, 1);
     let layout = chains.chain(&key).unwrap().layout.clone();
     assert!(
         chains.chain(&key).unwrap().join().is_err(),
@@ -197,11 +194,7 @@ fn joiners_start_from_one_shared_keyframe_per_tick() {
 #[test]
 fn chains_of_many_characters_encode_in_batches_and_a_bad_pose_fails_alone() {
     let (a, poses) = walk();
-    let key = ChainKey {
-        profile: Profile::Exact,
-        rate_divisor: 1,
-        joints: None,
-    };
+    let key = key(Profile::Exact, 1);
     // 20 characters of one rig, each at its own phase; character 3 gets a short pose once.
     let mut characters: Vec<CharacterChains> =
         (0..20).map(|_| CharacterChains::new(source(&a))).collect();
@@ -271,11 +264,7 @@ fn chains_of_many_characters_encode_in_batches_and_a_bad_pose_fails_alone() {
 fn a_chain_lives_while_a_subscriber_retains_it() {
     let (a, poses) = walk();
     let mut chains = CharacterChains::new(source(&a));
-    let key = ChainKey {
-        profile: Profile::Preview,
-        rate_divisor: 1,
-        joints: None,
-    };
+    let key = key(Profile::Preview, 1);
     chains.retain(&key).unwrap();
     chains.retain(&key).unwrap();
     chains.encode_tick(0, &pose_ref(&poses[0].0)).unwrap();

@@ -17,24 +17,12 @@ use crate::store::Store;
 const SCENE: &str = r#"
 seed = 1
 tick_rate = 60
-[[asset]]
-name = "fox"
-file = "Fox.glb"
-[[character]]
-name = "a"
-asset = "fox"
-clip = "Walk"
-position = [0.0, 0.0, 0.0]
-[[character]]
-name = "b"
-asset = "fox"
-clip = "Run"
-position = [10.0, 0.0, 0.0]
-[[character]]
-name = "c"
-asset = "fox"
-clip = "Survey"
-position = [20.0, 0.0, 0.0]
+asset = [{ name = "fox", file = "Fox.glb" }]
+character = [
+    { name = "a", asset = "fox", clip = "Walk", position = [0.0, 0.0, 0.0] },
+    { name = "b", asset = "fox", clip = "Run", position = [10.0, 0.0, 0.0] },
+    { name = "c", asset = "fox", clip = "Survey", position = [20.0, 0.0, 0.0] },
+]
 "#;
 
 fn actor(limits: Limits) -> (Actor, std::path::PathBuf) {
