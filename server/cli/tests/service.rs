@@ -630,6 +630,34 @@ fn bad_requests_get_the_right_status_and_a_clear_message() {
         Some(json!({ "step": 3 }).to_string().as_bytes()),
     );
     check(st, &v, 409, "FAILED_PRECONDITION", "paused");
+    // A step whose work (ticks × characters) passes the per-call limit is refused at once,
+    // naming the limit, instead of holding the scene for minutes.
+    let herd = s.create_scene(&t, &crowd(100));
+    s.post_ok(
+        &format!("/v1/scenes/{herd}/control"),
+        &t,
+        json!({ "pause": true }),
+    );
+    let paused_at = s.state(&t, &herd)["tick"].clone();
+    let (st, v) = s.http(
+        "POST",
+        &format!("/v1/scenes/{herd}/control"),
+        Some(&t),
+        Some(json!({ "step": 100000 }).to_string().as_bytes()),
+    );
+    check(st, &v, 400, "INVALID_ARGUMENT", "character-ticks");
+    let (st, v) = s.http(
+        "POST",
+        &format!("/v1/scenes/{herd}/control"),
+        Some(&t),
+        Some(json!({ "seekTick": "100000" }).to_string().as_bytes()),
+    );
+    check(st, &v, 400, "INVALID_ARGUMENT", "character-ticks");
+    assert_eq!(
+        s.state(&t, &herd)["tick"],
+        paused_at,
+        "a refused step or seek computes nothing"
+    );
     let big = json!({ "name": "x".repeat(70_000) }).to_string();
     let (st, v) = s.http("POST", "/v1/scenes", Some(&t), Some(big.as_bytes()));
     check(st, &v, 413, "OUT_OF_RANGE", "limit");
