@@ -86,6 +86,9 @@ pub struct Limits {
     pub commands_per_request: usize,
     /// Ticks one seek or step may compute.
     pub max_jump_ticks: u64,
+    /// Character-ticks (ticks × characters) one seek or step may compute, so that no call
+    /// holds its scene for long; a seek back counts every tick it replays.
+    pub max_character_ticks_per_call: u64,
     /// Snapshot (tick and digest checkpoint) every this many ticks.
     pub snapshot_every_ticks: u64,
     /// Save the scene's whole state every this many ticks (a restart replays only the
@@ -111,6 +114,7 @@ impl Default for Limits {
             ticket_ttl_s: 60,
             commands_per_request: 10_000,
             max_jump_ticks: 1_000_000,
+            max_character_ticks_per_call: 500_000,
             snapshot_every_ticks: 60,
             state_snapshot_every_ticks: 600,
         }
@@ -248,6 +252,10 @@ impl Config {
             ("limits.max_ws_message_bytes", l.max_ws_message_bytes as u64),
             ("limits.max_frame_bytes", l.max_frame_bytes as u64),
             ("limits.subscriber_queue", l.subscriber_queue as u64),
+            (
+                "limits.max_character_ticks_per_call",
+                l.max_character_ticks_per_call,
+            ),
             ("limits.control_per_s", u64::from(l.control_per_s)),
             ("limits.ws_messages_per_s", u64::from(l.ws_messages_per_s)),
             ("limits.ticket_ttl_s", u64::from(l.ticket_ttl_s)),

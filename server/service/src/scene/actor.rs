@@ -290,6 +290,7 @@ impl Actor {
                 });
             }
         }
+        self.sim.check_work(&op)?;
         let after = self.sim.tick();
         let epoch = self.sim.epoch;
         let outcome = self.sim.execute(&op)?;

@@ -214,6 +214,37 @@ impl Sim {
         Ok(t)
     }
 
+    /// Refuses a new step or seek whose work (ticks × characters; a seek back replays from
+    /// tick 0) passes `Limits::max_character_ticks_per_call`. Checked when a call is
+    /// accepted, not in [`Sim::execute`], so that replaying a journal or a seek's history
+    /// never refuses what was once acknowledged.
+    pub fn check_work(&self, op: &Op) -> Result<()> {
+        use pb::scene_control_request::Action;
+        let now = self.tick();
+        let (what, ticks) = match op {
+            Op::Control(pb::SceneControlRequest {
+                action: Some(Action::Step(n)),
+                ..
+            }) => ("step", u64::from(*n)),
+            Op::Control(pb::SceneControlRequest {
+                action: Some(Action::SeekTick(t)),
+                ..
+            }) => ("seek_tick", if *t < now { *t } else { *t - now }),
+            _ => return Ok(()),
+        };
+        let characters = self.runner.scenario.world.characters().len().max(1) as u64;
+        let work = ticks.saturating_mul(characters);
+        let limit = self.limits.max_character_ticks_per_call;
+        if work > limit {
+            return Err(ServiceError::InvalidArgument(format!(
+                "{what} would compute {work} character-ticks ({ticks} ticks × {characters} \
+                 characters); one call computes at most {limit}: go in parts of at most {} ticks",
+                (limit / characters).max(1)
+            )));
+        }
+        Ok(())
+    }
+
     /// Replaces the scene's content with a scenario (the clock restarts).
     fn run_scenario(&mut self, req: &pb::RunScenarioRequest) -> Result<()> {
         if req.scenario.len() > 1 << 20 {
