@@ -221,25 +221,34 @@ impl Sim {
     pub fn check_work(&self, op: &Op) -> Result<()> {
         use pb::scene_control_request::Action;
         let now = self.tick();
-        let (what, ticks) = match op {
+        let (what, ticks, back) = match op {
             Op::Control(pb::SceneControlRequest {
                 action: Some(Action::Step(n)),
                 ..
-            }) => ("step", u64::from(*n)),
+            }) => ("step", u64::from(*n), false),
             Op::Control(pb::SceneControlRequest {
                 action: Some(Action::SeekTick(t)),
                 ..
-            }) => ("seek_tick", if *t < now { *t } else { *t - now }),
+            }) if *t < now => ("seek_tick", *t, true),
+            Op::Control(pb::SceneControlRequest {
+                action: Some(Action::SeekTick(t)),
+                ..
+            }) => ("seek_tick", *t - now, false),
             _ => return Ok(()),
         };
         let characters = self.runner.scenario.world.characters().len().max(1) as u64;
         let work = ticks.saturating_mul(characters);
         let limit = self.limits.max_character_ticks_per_call;
         if work > limit {
+            let fit = (limit / characters).max(1);
+            let how = if back {
+                format!("a seek back replays from tick 0, so seek to a tick of at most {fit}")
+            } else {
+                format!("go in parts of at most {fit} ticks")
+            };
             return Err(ServiceError::InvalidArgument(format!(
                 "{what} would compute {work} character-ticks ({ticks} ticks × {characters} \
-                 characters); one call computes at most {limit}: go in parts of at most {} ticks",
-                (limit / characters).max(1)
+                 characters); one call computes at most {limit}: {how}"
             )));
         }
         Ok(())
