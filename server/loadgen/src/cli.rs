@@ -4,12 +4,19 @@ use std::path::PathBuf;
 
 use clap::Parser;
 use rigstream_proto::v1 as pb;
+use serde::Serialize;
 
 use crate::BoxError;
+use crate::threshold::{self, Threshold};
+
+/// The exit statuses, as `--help` ends.
+const EXIT_STATUS: &str = "Exit status: 0 every run completed and every --threshold held; \
+1 a run failed; 64 bad flags or a bad --threshold (nothing was run); 70 no runtime started; \
+99 every run completed and a --threshold failed (the check table says which, in which run).";
 
 /// Load-test a rigstream server.
-#[derive(Debug, Parser, Clone)]
-#[command(name = "rigstream-loadgen", version, about)]
+#[derive(Debug, Parser, Clone, Serialize)]
+#[command(name = "rigstream-loadgen", version, about, after_help = EXIT_STATUS)]
 pub struct Args {
     /// Start this `rigstream` binary (`serve`, ports 0, a temporary data dir) and test it.
     #[arg(long)]
@@ -22,6 +29,7 @@ pub struct Args {
     pub grpc: Option<String>,
     /// A control-scope token of a running server.
     #[arg(long)]
+    #[serde(serialize_with = "redacted")]
     pub token: Option<String>,
     /// The running server's process id (for its CPU use).
     #[arg(long)]
@@ -65,6 +73,18 @@ pub struct Args {
     /// Write a plot here (SVG): latency over time, or the sweep's curves.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// A pass/fail check on every run's summary, `METRIC OP NUMBER` (see --help).
+    #[arg(long, value_name = "EXPR", value_parser = Threshold::parse, long_help = threshold::HELP)]
+    pub threshold: Vec<Threshold>,
+}
+
+/// A secret flag in the JSON: `"redacted"` when given, null when not, so a file that CI keeps
+/// says a token was used without holding it.
+fn redacted<S: serde::Serializer>(value: &Option<String>, s: S) -> Result<S::Ok, S::Error> {
+    match value {
+        Some(_) => s.serialize_str("redacted"),
+        None => s.serialize_none(),
+    }
 }
 
 /// How subscribers reach the server.

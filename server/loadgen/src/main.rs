@@ -15,8 +15,12 @@
 //!     --subscribers 100 --seconds 8 --out sweep.json --plot sweep.svg
 //! ```
 //!
-//! Exit status: 0 when every run completed, 64 for bad flags, 70 when no runtime starts,
-//! 1 when a run failed.
+//! `--threshold 'tick_p99_ms<16.7'` (repeatable) makes it a CI gate: after the runs it prints
+//! a check table, one row per threshold and run, and fails when any check failed.
+//!
+//! Exit status: 0 when every run completed and every threshold held, 64 for bad flags or a
+//! bad threshold (before anything runs), 70 when no runtime starts, 1 when a run failed, 99
+//! when every run completed and a threshold failed.
 //!
 //! # Layout
 //!
@@ -27,7 +31,8 @@
 //! - `subscriber.rs`: one subscriber's connection, frame checks and counters
 //! - `frame_scan.rs`: the few fields of a frame read without decoding it
 //! - `metrics_scrape.rs`: the server's /metrics (tick histogram, counters) and CPU time
-//! - `report.rs`: the run summary, as JSON and as a printed table line
+//! - `report.rs`: the run summary as a printed table line, and the invocation's JSON file
+//! - `threshold.rs`: `--threshold` expressions, the metrics they name, the check table
 //! - `plot.rs`: the SVG of one run or of a sweep (plotters)
 
 mod cli;
@@ -39,10 +44,14 @@ mod run;
 mod subscriber;
 mod sweep;
 mod target;
+mod threshold;
 
 use std::process::ExitCode;
 
 use clap::Parser;
+
+/// The exit status when every run completed and a `--threshold` failed.
+const THRESHOLD_FAILED: u8 = 99;
 
 /// Any failure of a run, reported as its message.
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
@@ -70,7 +79,8 @@ fn main() -> ExitCode {
         }
     };
     match rt.block_on(sweep::sweep(args)) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(sweep::Verdict::Passed) => ExitCode::SUCCESS,
+        Ok(sweep::Verdict::ThresholdFailed) => ExitCode::from(THRESHOLD_FAILED),
         Err(e) => {
             eprintln!("rigstream-loadgen: {}", with_causes(&*e));
             ExitCode::from(1)

@@ -33,7 +33,7 @@ pub fn plot(path: &Path, runs: &[RunSummary]) -> Result<(), BoxError> {
 /// One run: latency p99 of each second, and the tick p99 as a level line.
 fn plot_run(root: &DrawingArea<SVGBackend<'_>, Shift>, r: &RunSummary) -> Result<(), BoxError> {
     let ys = &r.latency_p99_per_second_ms;
-    let top = ys.iter().copied().fold(1.0f64, f64::max) * 1.2;
+    let top = run_axis_top(r);
     let xmax = ys.len().max(1) as f64;
     let caption = format!(
         "rigstream-loadgen: {} characters, {} {} subscribers — latency p99 per second",
@@ -65,11 +65,7 @@ fn plot_sweep(
     runs: &[RunSummary],
 ) -> Result<(), BoxError> {
     let xmax = runs.iter().map(|r| r.characters).max().unwrap_or(1) as f64 * 1.05;
-    let top = runs
-        .iter()
-        .flat_map(|r| [r.tick_p99_ms, r.latency_p99_ms, r.idle_tick_p99_ms])
-        .fold(1.0f64, f64::max)
-        * 1.2;
+    let top = sweep_axis_top(runs);
     let caption = format!(
         "rigstream-loadgen: {} {} subscribers, p99 by scene size",
         runs[0].subscribers, runs[0].transport
@@ -95,11 +91,46 @@ fn plot_sweep(
     }
     let budget = BLACK.mix(0.4);
     chart
-        .draw_series(LineSeries::new([(0.0, 16.7), (xmax, 16.7)], budget))?
+        .draw_series(LineSeries::new(
+            [(0.0, BUDGET_MS), (xmax, BUDGET_MS)],
+            budget,
+        ))?
         .label("16.7 ms (60 Hz)")
         .legend(legend_line(budget));
     chart.configure_series_labels().border_style(BLACK).draw()?;
     Ok(())
+}
+
+/// The tick budget at 60 Hz, drawn on the sweep's plot.
+const BUDGET_MS: f64 = 16.7;
+
+/// The top of one run's ms axis: every second's latency p99 and the tick p99 line fit.
+fn run_axis_top(r: &RunSummary) -> f64 {
+    axis_top(
+        r.latency_p99_per_second_ms
+            .iter()
+            .copied()
+            .chain([r.tick_p99_ms]),
+    )
+}
+
+/// The top of a sweep's ms axis: every point of the three curves and the budget line fit.
+fn sweep_axis_top(runs: &[RunSummary]) -> f64 {
+    axis_top(
+        runs.iter()
+            .flat_map(|r| [r.tick_p99_ms, r.latency_p99_ms, r.idle_tick_p99_ms])
+            .chain([BUDGET_MS]),
+    )
+}
+
+/// The top of a ms axis that shows every value drawn on it: the largest finite value with a
+/// fifth above it for headroom (and the legend), at least 1.2 ms.
+fn axis_top(values: impl IntoIterator<Item = f64>) -> f64 {
+    values
+        .into_iter()
+        .filter(|v| v.is_finite())
+        .fold(1.0f64, f64::max)
+        * 1.2
 }
 
 /// The chart both plots draw on: caption, margins, axes from 0 to `top` ms, the mesh.
@@ -125,4 +156,50 @@ fn legend_line<S: Into<ShapeStyle> + Copy>(
     style: S,
 ) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
     move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::tests::summary;
+
+    #[test]
+    fn a_runs_axis_holds_a_tick_line_above_every_latency() {
+        let mut r = summary();
+        r.latency_p99_per_second_ms = vec![20.0, 24.0, 23.5];
+        r.tick_p99_ms = 98.2;
+        assert!(run_axis_top(&r) >= 98.2 * 1.1, "{}", run_axis_top(&r));
+        r.tick_p99_ms = 3.0;
+        assert!(run_axis_top(&r) >= 24.0 * 1.1);
+    }
+
+    #[test]
+    fn a_sweeps_axis_holds_every_curve_and_the_budget_line() {
+        let mut small = summary();
+        (
+            small.tick_p99_ms,
+            small.latency_p99_ms,
+            small.idle_tick_p99_ms,
+        ) = (1.0, 2.0, 0.5);
+        assert!(sweep_axis_top(&[small.clone()]) >= BUDGET_MS * 1.1);
+        let mut large = small.clone();
+        large.idle_tick_p99_ms = 240.0;
+        assert!(sweep_axis_top(&[small, large]) >= 240.0 * 1.1);
+    }
+
+    #[test]
+    fn an_axis_ignores_values_it_cannot_draw() {
+        assert_eq!(axis_top([f64::NAN, f64::INFINITY, 2.0]), 2.4);
+        assert_eq!(axis_top([]), 1.2);
+    }
+
+    #[test]
+    fn the_plot_of_one_run_is_an_svg_with_its_series() {
+        let path =
+            std::env::temp_dir().join(format!("rigstream-loadgen-plot-{}.svg", std::process::id()));
+        plot(&path, &[summary()]).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert!(svg.starts_with("<svg") && svg.contains("tick p99") && svg.contains("latency p99"));
+    }
 }

@@ -1,11 +1,18 @@
-//! What a run reports: its summary, written as JSON (`{"runs": [...]}`) and printed as one
-//! line of the table.
+//! What a run reports: its summary, printed as one line of the table, and the JSON file of
+//! an invocation (format tag, versions, start time, configuration, threshold outcomes, runs).
 
 use std::path::Path;
+use std::time::{SystemTime, UNIX_EPOCH};
 
 use serde::Serialize;
 
 use crate::BoxError;
+use crate::cli::Args;
+use crate::threshold::Outcome;
+
+/// The JSON file's format tag: a new number when a field changes meaning or goes away (new
+/// fields do not change it). `/1` was the untagged `{"runs": [...]}`.
+pub const FORMAT: &str = "rigstream.loadgen/2";
 
 /// The summary of one run. Fields are written in this order; tools read them by name.
 #[derive(Debug, Serialize, Clone)]
@@ -48,6 +55,9 @@ pub struct RunSummary {
     pub bytes_per_s: f64,
     /// Frames per second if every subscriber got every frame at 60 Hz and the rate divisor.
     pub expected_frames_per_s: f64,
+    /// `frames_per_s / expected_frames_per_s`: the share of expected frames that arrived
+    /// (1 when none were expected).
+    pub frames_ratio: f64,
     /// Ticks the server told subscribers it skipped.
     pub skipped_ticks: u64,
     /// Frames that skipped ticks.
@@ -70,13 +80,55 @@ pub struct RunSummary {
     pub latency_p99_per_second_ms: Vec<f64>,
 }
 
-/// Writes `{"runs": [...]}`, pretty-printed.
-pub fn write_json(path: &Path, runs: &[RunSummary]) -> Result<(), BoxError> {
-    std::fs::write(
-        path,
-        serde_json::to_string_pretty(&serde_json::json!({ "runs": runs }))?,
-    )?;
+/// The JSON file of one invocation. Fields are written in this order; tools read them by
+/// name.
+#[derive(Debug, Serialize)]
+pub struct Document<'a> {
+    /// [`FORMAT`].
+    pub format: &'static str,
+    /// This tool's version.
+    pub loadgen_version: &'static str,
+    /// The server's version, when it tells one (`--serve BIN`: `BIN --version`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub server_version: Option<&'a str>,
+    /// When the invocation started, UTC, RFC 3339.
+    pub started_at: &'a str,
+    /// Every flag's value (the token redacted).
+    pub config: &'a Args,
+    /// Whether every threshold held in every run (true without thresholds).
+    pub passed: bool,
+    /// Each `--threshold` and its check in each run.
+    pub thresholds: &'a [Outcome],
+    /// The runs' summaries, in run order.
+    pub runs: &'a [RunSummary],
+}
+
+/// Writes the document, pretty-printed.
+pub fn write_json(path: &Path, doc: &Document<'_>) -> Result<(), BoxError> {
+    std::fs::write(path, serde_json::to_string_pretty(doc)?)?;
     Ok(())
+}
+
+/// `t` as RFC 3339 UTC to the second, e.g. `2026-12-14T09:05:00Z` (the civil date from the
+/// day count since 1970 by the proleptic Gregorian 400-year era arithmetic).
+pub fn rfc3339_utc(t: SystemTime) -> String {
+    let secs = t.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Days since 0000-03-01, so that a leap day ends its year.
+    let z = days + 719_468;
+    let (era, doe) = (z / 146_097, z % 146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = era * 400 + yoe + u64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
 }
 
 /// Prints the run's line of the table, and its first error under it.
@@ -117,10 +169,13 @@ fn table_line(r: &RunSummary) -> String {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
+    use std::time::Duration;
+
     use super::*;
 
-    fn summary() -> RunSummary {
+    /// A run's summary with every field set, for the tests of this crate.
+    pub(crate) fn summary() -> RunSummary {
         RunSummary {
             characters: 1000,
             subscribers: 100,
@@ -141,6 +196,7 @@ mod tests {
             frames_per_s: 5999.5,
             bytes_per_s: 1.25e6,
             expected_frames_per_s: 6000.0,
+            frames_ratio: 5999.5 / 6000.0,
             skipped_ticks: 3,
             resyncs: 1,
             server_frames_dropped: 0.0,
@@ -188,6 +244,7 @@ mod tests {
             "frames_per_s",
             "bytes_per_s",
             "expected_frames_per_s",
+            "frames_ratio",
             "skipped_ticks",
             "resyncs",
             "server_frames_dropped",
@@ -200,6 +257,19 @@ mod tests {
             "latency_p99_per_second_ms",
         ];
         assert!(keys.windows(2).all(|w| at(w[0]) < at(w[1])), "{text}");
-        assert!(at(keys[28]) < text.len(), "{text}");
+        assert!(at(keys[29]) < text.len(), "{text}");
+    }
+
+    #[test]
+    fn timestamps_are_rfc3339_utc_across_leap_days_and_eras() {
+        let at = |secs: u64| rfc3339_utc(UNIX_EPOCH + Duration::from_secs(secs));
+        assert_eq!(at(0), "1970-01-01T00:00:00Z");
+        assert_eq!(at(951_782_400), "2000-02-29T00:00:00Z");
+        assert_eq!(at(951_868_799), "2000-02-29T23:59:59Z");
+        assert_eq!(at(1_709_251_199), "2024-02-29T23:59:59Z");
+        assert_eq!(at(1_709_251_200), "2024-03-01T00:00:00Z");
+        assert_eq!(at(1_797_465_600), "2026-12-17T00:00:00Z");
+        assert_eq!(at(4_107_542_400), "2100-03-01T00:00:00Z");
+        assert_eq!(at(253_402_300_799), "9999-12-31T23:59:59Z");
     }
 }

@@ -160,6 +160,8 @@ fn summarise(
     let secs = measured.seconds();
     let lat = &all.latency_us;
     let ms = |us: u64| us as f64 / 1000.0;
+    let expected = args.subscribers as f64 * 60.0 / f64::from(args.rate.max(1));
+    let frames_per_s = all.frames as f64 / secs;
     RunSummary {
         characters,
         subscribers: args.subscribers,
@@ -177,9 +179,14 @@ fn summarise(
         latency_p50_ms: ms(lat.value_at_quantile(0.5)),
         latency_p99_ms: ms(lat.value_at_quantile(0.99)),
         latency_max_ms: ms(lat.max()),
-        frames_per_s: all.frames as f64 / secs,
+        frames_per_s,
         bytes_per_s: all.bytes as f64 / secs,
-        expected_frames_per_s: args.subscribers as f64 * 60.0 / f64::from(args.rate.max(1)),
+        expected_frames_per_s: expected,
+        frames_ratio: if expected > 0.0 {
+            frames_per_s / expected
+        } else {
+            1.0
+        },
         skipped_ticks: all.skipped,
         resyncs: all.resyncs,
         server_frames_dropped: measured.counter_delta("rigstream_frames_dropped_total"),

@@ -20,6 +20,9 @@ pub struct Target {
     pub token: String,
     /// The server's process id, for its CPU use (`/proc/<pid>/stat`).
     pub pid: Option<u32>,
+    /// The server's version when it tells one: a `version` in its listening line, else
+    /// `BIN --version` of the binary started here; unknown for a running server.
+    pub version: Option<String>,
     /// The server started here; dropping it kills the process.
     _child: Option<tokio::process::Child>,
     /// The started server's temporary data dir.
@@ -52,6 +55,7 @@ impl Target {
                 .clone()
                 .ok_or("--token is required with --http")?,
             pid: args.server_pid,
+            version: None,
             _child: None,
             _data: None,
         })
@@ -86,12 +90,17 @@ impl Target {
         let token = std::fs::read_to_string(data.join("admin-token"))?
             .trim()
             .to_owned();
+        let version = match v["version"].as_str() {
+            Some(version) => Some(version.to_owned()),
+            None => binary_version(bin).await,
+        };
         Ok(Self {
             client: http_client()?,
             http: v["http"].as_str().ok_or("no http")?.to_owned(),
             grpc: v["grpc"].as_str().ok_or("no grpc")?.to_owned(),
             token,
             pid: child.id(),
+            version,
             _child: Some(child),
             _data: Some(data),
         })
@@ -192,6 +201,20 @@ fn data_dir(args: &Args) -> Result<PathBuf, BoxError> {
         ),
     )?;
     Ok(data)
+}
+
+/// The version `bin --version` prints (`rigstream 0.1.0` → `0.1.0`); `None` when it prints
+/// none.
+async fn binary_version(bin: &Path) -> Option<String> {
+    let out = tokio::process::Command::new(bin)
+        .arg("--version")
+        .output()
+        .await
+        .ok()?;
+    let text = String::from_utf8(out.stdout).ok()?;
+    let version = text.split_whitespace().last()?;
+    (out.status.success() && version.starts_with(|c: char| c.is_ascii_digit()))
+        .then(|| version.to_owned())
 }
 
 /// The server's first stdout line (its addresses as JSON); the rest is read and dropped so
