@@ -1,5 +1,7 @@
 //! A short, bounded load run on loopback: `rigstream-loadgen --serve <rigstream>` against a
-//! real server process, writing its JSON and SVG.
+//! real server process, writing its JSON and SVG, and its thresholds passing and failing.
+
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
