@@ -569,6 +569,20 @@ fn bad_requests_get_the_right_status_and_a_clear_message() {
         ),
     );
     check(st, &v, 400, "INVALID_ARGUMENT", "scene.toml:1:");
+    // A number that is not finite is refused where it is written, at creation, instead of
+    // breaking the scene's streams and its snapshot later.
+    let (st, v) = s.http(
+        "POST",
+        "/v1/scenes",
+        Some(&t),
+        Some(
+            json!({ "scenario": "[[asset]]\nname = \"fox\"\nfile = \"Fox.glb\"\n[[character]]\nname = \"a\"\nasset = \"fox\"\nposition = [nan, 0.0, 0.0]\n" })
+                .to_string()
+                .as_bytes(),
+        ),
+    );
+    check(st, &v, 400, "INVALID_ARGUMENT", "scene.toml:7:");
+    check(st, &v, 400, "INVALID_ARGUMENT", "finite");
     let (st, v) = s.http("GET", "/v1/scenes/sc_nope", Some(&t), None);
     check(st, &v, 404, "NOT_FOUND", "sc_nope");
     let (st, v) = s.http("GET", "/v2/whatever", Some(&t), None);
