@@ -18,7 +18,7 @@ pub struct ScenarioFile {
     #[serde(default = "default_rate")]
     pub tick_rate: u32,
     /// How long `scenario run` runs by default, seconds.
-    #[serde(default = "default_duration")]
+    #[serde(default = "default_duration", deserialize_with = "finite")]
     pub duration_s: f32,
     /// Assets.
     #[serde(default, rename = "asset")]
@@ -51,8 +51,10 @@ pub struct ScenarioFile {
 #[serde(deny_unknown_fields)]
 pub struct PhysicsSpec {
     /// Gravity, m/s² (default [0, -9.81, 0]).
+    #[serde(default, deserialize_with = "finite")]
     pub gravity: Option<[f32; 3]>,
     /// Contact force in newtons over which a ragdoll body raises an `impact` event.
+    #[serde(default, deserialize_with = "finite")]
     pub impact_threshold_n: Option<f32>,
     /// Whether different characters' ragdolls collide (default true).
     pub ragdoll_vs_ragdoll: Option<bool>,
@@ -66,18 +68,72 @@ pub struct ColliderSpec {
     /// `ground`, `box` or `sphere`.
     pub kind: Spanned<String>,
     /// Ground height.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "finite")]
     pub y: f32,
     /// Box or sphere centre.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "finite")]
     pub center: [f32; 3],
     /// Box half extents.
+    #[serde(default, deserialize_with = "finite")]
     pub half_extents: Option<[f32; 3]>,
     /// Box heading, degrees.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "finite")]
     pub yaw_deg: f32,
     /// Sphere radius.
+    #[serde(default, deserialize_with = "finite")]
     pub radius: Option<f32>,
+}
+
+/// Values whose every number must be finite (nan, inf and numbers beyond f32's range, which
+/// TOML's 1e39 becomes, are refused where they are written).
+trait Finite {
+    fn all_finite(&self) -> bool;
+}
+
+impl Finite for f32 {
+    fn all_finite(&self) -> bool {
+        self.is_finite()
+    }
+}
+
+impl<const N: usize> Finite for [f32; N] {
+    fn all_finite(&self) -> bool {
+        self.iter().all(|v| v.is_finite())
+    }
+}
+
+impl Finite for Vec<f32> {
+    fn all_finite(&self) -> bool {
+        self.iter().all(|v| v.is_finite())
+    }
+}
+
+impl<T: Finite> Finite for Option<T> {
+    fn all_finite(&self) -> bool {
+        self.as_ref().is_none_or(Finite::all_finite)
+    }
+}
+
+impl<T: Finite> Finite for Spanned<T> {
+    fn all_finite(&self) -> bool {
+        self.get_ref().all_finite()
+    }
+}
+
+/// Reads a number (or numbers) that must be finite (`deserialize_with`).
+fn finite<'de, D, T>(d: D) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de> + Finite,
+{
+    let v = T::deserialize(d)?;
+    if v.all_finite() {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(
+            "must be a finite number: not nan or inf, and within ±3.4e38",
+        ))
+    }
 }
 
 fn default_rate() -> u32 {
@@ -98,7 +154,7 @@ pub struct AssetDef {
     /// The file, relative to the scenario.
     pub file: Spanned<String>,
     /// Metres per file unit (BVH).
-    #[serde(default = "one")]
+    #[serde(default = "one", deserialize_with = "finite")]
     pub unit_scale: f32,
     /// Ragdoll overrides (mass, merged/split bones, joint limits, radii, soft limits).
     #[serde(default)]
@@ -160,10 +216,10 @@ pub struct JointOffset {
     /// Joint name.
     pub joint: Spanned<String>,
     /// Degrees about x, then y, then z.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "finite")]
     pub rotate_deg: [f32; 3],
     /// Metres.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "finite")]
     pub translate: [f32; 3],
 }
 
@@ -193,6 +249,7 @@ pub struct MarkerSpec {
     /// Marker name.
     pub name: String,
     /// Time in the clip, seconds.
+    #[serde(deserialize_with = "finite")]
     pub time: Spanned<f32>,
 }
 
@@ -213,6 +270,7 @@ pub struct BlendPoint {
     /// Clip name.
     pub clip: Spanned<String>,
     /// Position.
+    #[serde(deserialize_with = "finite")]
     pub at: Spanned<Vec<f32>>,
 }
 
@@ -231,12 +289,15 @@ pub struct IkSpec {
     /// Two-bone tip.
     pub tip: Option<Spanned<String>>,
     /// Interior angle range at the middle joint, degrees (default 5..180).
+    #[serde(default, deserialize_with = "finite")]
     pub bend_deg: Option<[f32; 2]>,
     /// Look-at joint.
     pub joint: Option<Spanned<String>>,
     /// Look-at local forward axis (default +Z).
+    #[serde(default, deserialize_with = "finite")]
     pub forward: Option<[f32; 3]>,
     /// Look-at largest turn, degrees (default 70).
+    #[serde(default, deserialize_with = "finite")]
     pub max_angle_deg: Option<f32>,
 }
 
@@ -249,10 +310,10 @@ pub struct CharacterDef {
     /// Asset name.
     pub asset: Spanned<String>,
     /// Position, metres.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "finite")]
     pub position: [f32; 3],
     /// Heading, degrees about +Y.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "finite")]
     pub yaw_deg: f32,
     /// Clip to start looping on the base layer.
     pub clip: Option<Spanned<String>>,
@@ -274,13 +335,13 @@ pub struct CrowdDef {
     /// Clips to choose from (uniformly).
     pub clips: Vec<Spanned<String>>,
     /// Extent (x, z) of the area they stand in, centred on the origin, metres.
-    #[serde(default = "default_area")]
+    #[serde(default = "default_area", deserialize_with = "finite")]
     pub area: [f32; 2],
     /// Start each at a random phase of its clip.
     #[serde(default = "yes")]
     pub random_phase: bool,
     /// Playback speed range.
-    #[serde(default = "default_speed")]
+    #[serde(default = "default_speed", deserialize_with = "finite")]
     pub speed: [f32; 2],
 }
 
@@ -482,7 +543,7 @@ pub struct Action {
     /// Blend space name.
     pub space: Option<Spanned<String>>,
     /// Fade or ramp duration, seconds.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "finite")]
     pub duration: f32,
     /// Easing name.
     pub easing: Option<Spanned<String>>,
@@ -491,26 +552,34 @@ pub struct Action {
     /// Queue: start at this marker of the current clip.
     pub at_marker: Option<Spanned<String>>,
     /// Speed, seek time, layer weight, morph weight, IK weight.
+    #[serde(default, deserialize_with = "finite")]
     pub value: Option<f32>,
     /// Blend space parameter.
+    #[serde(default, deserialize_with = "finite")]
     pub param: Option<Vec<f32>>,
     /// Morph target name or index.
     pub target: Option<Spanned<String>>,
     /// IK chain name.
     pub chain: Option<Spanned<String>>,
     /// IK target / place position.
+    #[serde(default, deserialize_with = "finite")]
     pub position: Option<[f32; 3]>,
     /// IK pole position.
+    #[serde(default, deserialize_with = "finite")]
     pub pole: Option<[f32; 3]>,
     /// Place heading, degrees.
+    #[serde(default, deserialize_with = "finite")]
     pub yaw_deg: Option<f32>,
     /// Ragdoll: the joint hit or made limp.
     pub joint: Option<Spanned<String>>,
     /// Ragdoll: impulse in N·s.
+    #[serde(default, deserialize_with = "finite")]
     pub impulse: Option<[f32; 3]>,
     /// Ragdoll: motor stiffness.
+    #[serde(default, deserialize_with = "finite")]
     pub stiffness: Option<f32>,
     /// Ragdoll: motor damping.
+    #[serde(default, deserialize_with = "finite")]
     pub damping: Option<f32>,
     /// Blend back: the clip when lying face down (`clip` is the face-up one).
     pub clip_down: Option<Spanned<String>>,
@@ -521,13 +590,16 @@ pub struct Action {
 #[serde(deny_unknown_fields)]
 pub struct CameraKey {
     /// Seconds.
+    #[serde(deserialize_with = "finite")]
     pub t: Spanned<f32>,
     /// Eye position.
+    #[serde(deserialize_with = "finite")]
     pub position: [f32; 3],
     /// Look-at point.
+    #[serde(deserialize_with = "finite")]
     pub target: [f32; 3],
     /// Vertical field of view, degrees.
-    #[serde(default = "default_fov")]
+    #[serde(default = "default_fov", deserialize_with = "finite")]
     pub fov_deg: f32,
 }
 
@@ -618,6 +690,36 @@ mod tests {
         for (entry, message, at) in cases {
             let refused = refusal(&format!("[[timeline]]\n{entry}"));
             assert_eq!(refused, (message.to_owned(), at.to_owned()), "{entry}");
+        }
+    }
+
+    #[test]
+    fn a_number_that_is_not_finite_is_refused_where_it_is_written() {
+        let finite = "must be a finite number: not nan or inf, and within ±3.4e38";
+        let cases = [
+            (
+                "[[character]]\nname = \"a\"\nasset = \"x\"\nposition = [nan, 0.0, 0.0]\n",
+                "[nan, 0.0, 0.0]",
+            ),
+            (
+                "[[character]]\nname = \"a\"\nasset = \"x\"\nyaw_deg = inf\n",
+                "inf",
+            ),
+            (
+                "[[crowd]]\nname = \"c\"\nasset = \"x\"\ncount = 3\narea = [1e39, 1.0]\n",
+                "[1e39, 1.0]",
+            ),
+            (
+                "[[timeline]]\nat = 1.0\ndo = \"speed\"\nvalue = nan\n",
+                "nan",
+            ),
+            (
+                "[[timeline]]\nat = 1.0\ndo = \"place\"\nposition = [0.0, -inf, 0.0]\n",
+                "[0.0, -inf, 0.0]",
+            ),
+        ];
+        for (text, at) in cases {
+            assert_eq!(refusal(text), (finite.to_owned(), at.to_owned()), "{text}");
         }
     }
 
