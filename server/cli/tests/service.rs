@@ -1422,3 +1422,43 @@ fn serve_prints_the_viewer_link_and_json_writes_default_fields() {
     }
     s.stop();
 }
+
+#[test]
+fn the_example_scenarios_load_through_the_json_api_unchanged() {
+    let data = data_dir("examples");
+    let s = Server::start(&data, &["--no-demo"]);
+    let dir = common::root().join("examples/scenarios");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 4, "{files:?}");
+    for f in files {
+        let text = std::fs::read_to_string(&f).unwrap();
+        let (st, v) = s.http(
+            "POST",
+            "/v1/scenes",
+            Some(&s.admin),
+            Some(json!({ "scenario": text }).to_string().as_bytes()),
+        );
+        if text.contains("ragdoll_file") {
+            // Override files next to a scenario are read from disk only; the refusal says
+            // how to inline them.
+            assert_eq!(st, 400, "{}: {v}", f.display());
+            let m = v["error"]["message"].as_str().unwrap();
+            assert!(m.contains("inline it"), "{}: {m}", f.display());
+            continue;
+        }
+        assert_eq!(st, 200, "{} loads on the server: {v}", f.display());
+        let id = v["id"].as_str().unwrap();
+        let state = s.state(&s.admin, id);
+        assert!(
+            !state["characters"].as_array().unwrap().is_empty(),
+            "{}: {state}",
+            f.display()
+        );
+    }
+    s.stop();
+}
