@@ -134,24 +134,34 @@ impl AssetLibrary {
         self.import_row(self.row(tenant, hash)?)
     }
 
-    /// Resolves a scenario's `file` (a hash, or a name: the tenant's first asset of that
-    /// name, else the first public one — so later uploads under the same name never change
-    /// what an existing scene replays).
+    /// Resolves a scenario's `file`: a hash, or a name (a path counts by its file name) that
+    /// means the tenant's first asset of that name, else the first public one — so later
+    /// uploads under the same name never change what an existing scene replays.
     ///
     /// # Errors
     /// A message for the scenario error.
     pub fn resolve(&self, tenant: &str, file: &str) -> std::result::Result<Arc<Imported>, String> {
         let rows = self.store.assets_for(tenant).map_err(|e| e.to_string())?;
-        let row = if is_hash(file) {
-            rows.into_iter().find(|r| r.hash == file)
+        // A path as a scenario on disk writes it (`../../assets/Fox.glb`) names the stored
+        // asset by its file name, so the same file drives the CLI and a live scene.
+        let name = file.rsplit(['/', '\\']).next().unwrap_or(file);
+        let row = if is_hash(name) {
+            rows.into_iter().find(|r| r.hash == name)
         } else {
-            let named: Vec<AssetRow> = rows.into_iter().filter(|r| r.name == file).collect();
+            let named: Vec<AssetRow> = rows.into_iter().filter(|r| r.name == name).collect();
             let own = named.iter().rev().find(|r| r.tenant_id == tenant);
             own.or_else(|| named.iter().rev().find(|r| r.tenant_id == PUBLIC_TENANT))
                 .cloned()
         };
         let row = row.ok_or_else(|| {
-            format!("no asset `{file}` in the store; upload it (POST /v1/assets) or use a hash")
+            let from = if name == file {
+                String::new()
+            } else {
+                format!(" (the file name of `{file}`)")
+            };
+            format!(
+                "no asset `{name}`{from} in the store; upload it (POST /v1/assets) or use a hash"
+            )
         })?;
         self.import_row(row).map_err(|e| e.to_string())
     }
