@@ -395,16 +395,16 @@ impl App {
     async fn op(&self, p: &Principal, scene_id: &str, op: Op) -> Result<Vec<u8>> {
         self.gate(p, Scope::Control)?;
         let s = self.scene(p, scene_id)?;
-        if let Op::Spawn(_) = &op {
-            let q = self.config.limits.characters_per_tenant;
-            if self.character_count(&p.tenant_id) >= q {
-                return Err(ServiceError::QuotaExceeded(format!(
-                    "the tenant has {q} characters, its quota"
-                )));
-            }
-        }
+        // The scene's share of the tenant's character quota: what its other scenes leave.
+        let here = s.info.characters.load(std::sync::atomic::Ordering::Relaxed) as usize;
+        let others = self.character_count(&p.tenant_id).saturating_sub(here);
+        let max_characters = self
+            .config
+            .limits
+            .characters_per_tenant
+            .saturating_sub(others);
         let t0 = Instant::now();
-        let accepted = s.op(op).await?;
+        let accepted = s.op(op, max_characters).await?;
         if let Some(commit) = accepted.commit {
             commit
                 .await
@@ -489,30 +489,6 @@ impl App {
         req: pb::RunScenarioRequest,
     ) -> Result<pb::Ack> {
         let id = req.scene_id.clone();
-        self.gate(p, Scope::Control)?;
-        let scene = self.scene(p, &id)?;
-        if req.scenario.len() > 1 << 20 {
-            return Err(ServiceError::TooLarge(
-                "a scenario is at most 1 MiB of TOML".into(),
-            ));
-        }
-        // The new content replaces the scene's characters: the quota counts the tenant's
-        // other characters plus the scenario's.
-        let n = self
-            .probe_scenario(&p.tenant_id, req.scenario.clone())
-            .await?;
-        let quota = self.config.limits.characters_per_tenant;
-        let now = scene
-            .info
-            .characters
-            .load(std::sync::atomic::Ordering::Relaxed) as usize;
-        let others = self.character_count(&p.tenant_id).saturating_sub(now);
-        if others + n > quota {
-            return Err(ServiceError::QuotaExceeded(format!(
-                "the scenario's {n} characters and the tenant's {others} in other scenes pass \
-                 its quota of {quota}"
-            )));
-        }
         Self::decode_ack(&self.op(p, &id, Op::Scenario(req)).await?)
     }
 

@@ -68,11 +68,11 @@ pub fn from_transform(t: &pb::Transform) -> Result<Transform> {
     let translation = t
         .translation
         .as_ref()
-        .map_or(Ok(Vec3::ZERO), |v| position("world.translation", v))?;
+        .map_or(Ok(Vec3::ZERO), |v| from_vec3("world.translation", v))?;
     let scale = t
         .scale
         .as_ref()
-        .map_or(Ok(Vec3::ONE), |v| scale("world.scale", v))?;
+        .map_or(Ok(Vec3::ONE), |v| from_vec3("world.scale", v))?;
     let rotation = match &t.rotation {
         None => Quat::IDENTITY,
         Some(q) => {
@@ -82,13 +82,8 @@ pub fn from_transform(t: &pb::Transform) -> Result<Transform> {
                 finite("world.rotation", q.z)?,
                 finite("world.rotation", q.w)?,
             );
-            // Components whose squares overflow f32 cannot be normalised.
-            let l = q.length_squared();
-            if !(l.is_finite() && l >= 1e-12) {
-                return Err(bad(format!(
-                    "world.rotation must be a normalisable quaternion (not all zeros, each \
-                     component within ±1e18), got {q}"
-                )));
+            if q.length_squared() < 1e-12 {
+                return Err(bad("world.rotation must not be all zeros"));
             }
             q.normalize()
         }
@@ -108,6 +103,49 @@ pub const SCALE_RANGE: (f32, f32) = (1e-3, 1e3);
 /// The largest magnitude of a morph weight a client sends (glTF weights are usually 0..=1;
 /// over- and negative shoots are allowed).
 pub const MAX_MORPH_WEIGHT: f32 = 10.0;
+
+/// The ranges a new transform must keep (checked when a call is accepted, not when the
+/// journal replays: rows accepted before a range existed still replay as they ran).
+///
+/// # Errors
+/// [`ServiceError::InvalidArgument`] naming the field.
+pub fn check_transform_ranges(t: &pb::Transform) -> Result<()> {
+    if let Some(v) = &t.translation {
+        position("world.translation", v)?;
+    }
+    if let Some(v) = &t.scale {
+        scale("world.scale", v)?;
+    }
+    if let Some(q) = &t.rotation {
+        let l = Quat::from_xyzw(q.x, q.y, q.z, q.w).length_squared();
+        // Components whose squares overflow f32 cannot be normalised.
+        if !l.is_finite() {
+            return Err(bad(format!(
+                "world.rotation must be a normalisable quaternion (each component within \
+                 ±1e18), got ({}, {}, {}, {})",
+                q.x, q.y, q.z, q.w
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The ranges a new command's values must keep (see [`check_transform_ranges`]).
+///
+/// # Errors
+/// [`ServiceError::InvalidArgument`] naming the field.
+pub fn check_command_ranges(c: &pb::Command) -> Result<()> {
+    use pb::command::Op;
+    match &c.op {
+        Some(Op::World(w)) => check_transform_ranges(w),
+        Some(Op::MorphWeight(m)) => morph_weight("morph_weight.weight", m.weight).map(|_| ()),
+        Some(Op::IkTarget(t)) => t
+            .target
+            .as_ref()
+            .map_or(Ok(()), |v| position("ik_target.target", v).map(|_| ())),
+        _ => Ok(()),
+    }
+}
 
 /// A position within ±[`MAX_POSITION_M`] per axis.
 fn position(what: &str, v: &pb::Vec3) -> Result<Vec3> {
@@ -205,7 +243,7 @@ pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
         Op::MorphWeight(m) => Ok(Command::Morph {
             index: morph_target(asset, &m.target)?,
             target: Some((
-                morph_weight("morph_weight.weight", m.weight)?,
+                finite("morph_weight.weight", m.weight)?,
                 duration("morph_weight.ramp_s", m.ramp_s)?,
                 easing(m.easing)?,
             )),
@@ -217,7 +255,7 @@ pub fn command(asset: &CharacterAsset, c: &pb::Command) -> Result<Command> {
                 .ok_or_else(|| bad("ik_target.target is required"))?;
             Ok(Command::Ik {
                 chain: ik_stage(asset, &t.stage)?,
-                target: position("ik_target.target", target)?,
+                target: from_vec3("ik_target.target", target)?,
                 pole: None,
                 weight: finite("ik_target.weight", t.weight)?.clamp(0.0, 1.0),
                 duration: 0.0,

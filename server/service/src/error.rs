@@ -102,7 +102,6 @@ impl ServiceError {
                 cc::UNAUTHORIZED
             }
             ServiceError::Unavailable(_) => cc::GOING_AWAY,
-            ServiceError::Internal(_) => cc::INTERNAL,
             _ => cc::BAD_REQUEST,
         }
     }

@@ -60,9 +60,10 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
     };
     let (app, admin) = App::open(config).await?;
     let (stop_tx, stop_rx) = watch::channel(false);
+    // Both servers are built before either serves, so a bad TLS setup fails the start.
     let grpc = grpc_server(&app, grpc_l, stop_rx.clone()).await?;
-    let grpc_task = tokio::spawn(grpc);
     let http_task = http_server(&app, http_l, stop_rx.clone())?;
+    let grpc_task = tokio::spawn(grpc);
     let metrics_task = metrics_l.map(|l| {
         let s = axum::serve(l, crate::http::metrics_router(app.clone()))
             .with_graceful_shutdown(wait(stop_rx.clone()));

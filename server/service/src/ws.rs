@@ -419,8 +419,9 @@ async fn serve_frames(
                 // A renderer that is unavailable (no GPU) is a server error here, not a
                 // shutdown.
                 let code = match &e {
+                    ServiceError::NotFound(_) => close_code::SCENE_GONE,
                     ServiceError::Unavailable(_) => close_code::INTERNAL,
-                    e => e.close_code(),
+                    _ => close_code::BAD_REQUEST,
                 };
                 return close(&mut socket, code, &e.to_string()).await;
             }

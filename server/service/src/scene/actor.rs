@@ -237,8 +237,8 @@ impl Actor {
 
     fn handle(&mut self, m: Msg) {
         match m {
-            Msg::Op(op, reply) => {
-                let r = self.accept(op);
+            Msg::Op(op, max_characters, reply) => {
+                let r = self.accept(op, max_characters);
                 let _ = reply.send(r);
             }
             Msg::State(tick, reply) => self.state_at(tick, reply),
@@ -273,9 +273,9 @@ impl Actor {
         }
     }
 
-    /// Applies an operation and journals it (an idempotency key seen before answers as it
-    /// did then, unapplied).
-    fn accept(&mut self, op: Op) -> Result<Accepted> {
+    /// Checks a new operation ([`Sim::check_acceptance`]), applies it and journals it (an
+    /// idempotency key seen before answers as it did then, unapplied and unchecked).
+    fn accept(&mut self, op: Op, max_characters: usize) -> Result<Accepted> {
         let key = op.idempotency_key().to_owned();
         if !key.is_empty() {
             if key.len() > 128 {
@@ -290,7 +290,7 @@ impl Actor {
                 });
             }
         }
-        self.sim.check_work(&op)?;
+        self.sim.check_acceptance(&op, max_characters)?;
         let after = self.sim.tick();
         let epoch = self.sim.epoch;
         let outcome = self.sim.execute(&op)?;

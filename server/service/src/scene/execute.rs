@@ -214,11 +214,59 @@ impl Sim {
         Ok(t)
     }
 
-    /// Refuses a new step or seek whose work (ticks × characters; a seek back replays from
-    /// tick 0) passes `Limits::max_character_ticks_per_call`. Checked when a call is
-    /// accepted, not in [`Sim::execute`], so that replaying a journal or a seek's history
-    /// never refuses what was once acknowledged.
-    pub fn check_work(&self, op: &Op) -> Result<()> {
+    /// What a new call must pass before [`Sim::execute`] runs it: the value ranges of its
+    /// commands and spawn, the character allowance of the tenant's quota, and the work of a
+    /// step or seek (ticks × characters; a seek back replays from tick 0) against
+    /// `Limits::max_character_ticks_per_call`. Checked when a call is accepted, not in
+    /// [`Sim::execute`], so that replaying a journal or a seek's history never refuses what
+    /// was once acknowledged.
+    pub fn check_acceptance(&self, op: &Op, max_characters: usize) -> Result<()> {
+        match op {
+            Op::Commands(req) => {
+                for (i, c) in req.commands.iter().enumerate() {
+                    convert::check_command_ranges(c).map_err(|e| {
+                        ServiceError::InvalidArgument(format!("commands[{i}]: {e}"))
+                    })?;
+                }
+                Ok(())
+            }
+            Op::Spawn(req) => {
+                if let Some(w) = &req.world {
+                    convert::check_transform_ranges(w)?;
+                }
+                let count = self.runner.scenario.world.characters().len();
+                if count + 1 > max_characters {
+                    return Err(ServiceError::QuotaExceeded(format!(
+                        "the tenant's characters are at its quota ({count} in this scene)"
+                    )));
+                }
+                Ok(())
+            }
+            Op::Scenario(req) => self.check_scenario_quota(req, max_characters),
+            Op::Control(_) => self.check_work(op),
+            Op::Despawn(_) => Ok(()),
+        }
+    }
+
+    /// A scenario that would replace this scene's characters with more than
+    /// `max_characters` is refused (loaded once to count them).
+    fn check_scenario_quota(&self, req: &pb::RunScenarioRequest, max: usize) -> Result<()> {
+        if req.scenario.len() > 1 << 20 {
+            return Ok(()); // execute refuses it as too large
+        }
+        let (runner, _) =
+            super::assets::load_scenario(&self.library, &self.tenant_id, &req.scenario)?;
+        let n = runner.scenario.world.characters().len();
+        if n > max {
+            return Err(ServiceError::QuotaExceeded(format!(
+                "the scenario's {n} characters pass the tenant's quota: this scene may hold {max}"
+            )));
+        }
+        Ok(())
+    }
+
+    /// The work check of a step or seek (see [`Sim::check_acceptance`]).
+    fn check_work(&self, op: &Op) -> Result<()> {
         use pb::scene_control_request::Action;
         let now = self.tick();
         let (what, ticks, back) = match op {

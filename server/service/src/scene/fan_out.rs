@@ -203,7 +203,8 @@ impl Actor {
 fn fell_behind(s: &mut Sub, tick: u64, max_behind: u64, max_behind_s: f32) -> bool {
     s.state.skipped += 1;
     let since = *s.state.behind_since.get_or_insert(tick);
-    if tick - since <= max_behind {
+    // A seek back can leave `since` past the tick: that subscriber is not behind yet.
+    if tick.saturating_sub(since) <= max_behind {
         return false;
     }
     s.control.set_close(

@@ -106,8 +106,9 @@ pub struct Subscription {
 
 /// What the scene thread is asked to do.
 pub(super) enum Msg {
-    /// Apply an operation.
-    Op(Op, oneshot::Sender<Result<Accepted>>),
+    /// Apply an operation; the scene may hold at most this many characters after it (the
+    /// tenant's quota less its other scenes' characters).
+    Op(Op, usize, oneshot::Sender<Result<Accepted>>),
     /// The state at a tick (0: now).
     State(u64, oneshot::Sender<Result<pb::SceneState>>),
     /// Open a subscription (the transport's name labels its metrics).
@@ -150,12 +151,14 @@ impl SceneHandle {
             .map_err(|_| ServiceError::NotFound(format!("scene {} has stopped", self.id)))?
     }
 
-    /// Applies an operation; the answer comes once it is applied (commit pending).
+    /// Applies an operation; the answer comes once it is applied (commit pending). The
+    /// scene may hold at most `max_characters` after it (spawns and scenarios past that are
+    /// refused, after the idempotency key is looked up).
     ///
     /// # Errors
     /// What the scene refuses.
-    pub async fn op(&self, op: Op) -> Result<Accepted> {
-        self.ask(|tx| Msg::Op(op, tx)).await
+    pub async fn op(&self, op: Op, max_characters: usize) -> Result<Accepted> {
+        self.ask(|tx| Msg::Op(op, max_characters, tx)).await
     }
 
     /// The state at `tick` (0: now).
