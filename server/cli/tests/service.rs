@@ -1462,3 +1462,79 @@ fn the_example_scenarios_load_through_the_json_api_unchanged() {
     }
     s.stop();
 }
+
+#[test]
+fn serve_and_bench_find_their_bundled_assets_from_any_directory() {
+    let elsewhere = data_dir("elsewhere");
+    let bin = env!("CARGO_BIN_EXE_rigstream");
+    let out = std::process::Command::new(bin)
+        .args([
+            "bench",
+            "crowd",
+            "--count",
+            "4",
+            "--seconds",
+            "0.05",
+            "--json",
+        ])
+        .current_dir(&elsewhere)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "bench crowd outside the repository: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A path that exists nowhere is named in the error with every place tried.
+    let out = std::process::Command::new(bin)
+        .args([
+            "bench",
+            "crowd",
+            "--asset",
+            "nowhere/Fox.glb",
+            "--count",
+            "4",
+        ])
+        .current_dir(&elsewhere)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("nowhere/Fox.glb") && err.contains("tried"),
+        "{err}"
+    );
+    // `serve` without --assets-dir stores the bundled assets and makes the demo scene.
+    let mut child = std::process::Command::new(bin)
+        .args(["serve", "--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"])
+        .arg("--data-dir")
+        .arg(elsewhere.join("data"))
+        .current_dir(&elsewhere)
+        .env("RIGSTREAM_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+    let token = v["admin_token"].as_str().unwrap().to_owned();
+    let http = v["http"].as_str().unwrap();
+    let mut s = std::net::TcpStream::connect(http).unwrap();
+    std::io::Write::write_all(
+        &mut s,
+        format!("GET /v1/scenes HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n").as_bytes(),
+    )
+    .unwrap();
+    let mut resp = String::new();
+    std::io::Read::read_to_string(&mut s, &mut resp).unwrap();
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(
+        resp.contains("\"name\":\"demo\""),
+        "the demo scene from the bundled assets: {resp}"
+    );
+}
