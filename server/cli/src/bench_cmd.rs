@@ -82,7 +82,7 @@ struct SkinningFigures {
 }
 
 fn render_bench(a: RenderBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let asset = import_file(&a.asset, 1.0, &Limits::default())?;
+    let asset = import_file(&bundled_path(&a.asset)?, 1.0, &Limits::default())?;
     let gpu = Arc::new(Gpu::new(Backend::from_env()?)?);
     let adapter = gpu.describe();
     let mut r = Renderer::new(gpu.clone())?;
@@ -305,7 +305,7 @@ pub struct RagdollArgs {
 
 fn ragdoll_bench(a: RagdollArgs) -> Result<(), Box<dyn std::error::Error>> {
     use rigstream_sim::rigstream_physics::{Overrides, RagdollDef, RigInput, bench};
-    let imported = import_file(&a.asset, a.unit_scale, &Limits::default())?;
+    let imported = import_file(&bundled_path(&a.asset)?, a.unit_scale, &Limits::default())?;
     let input = RigInput {
         candidates: imported.body_candidates(),
         points: imported.rest_vertices(),
@@ -424,7 +424,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn crowd_bench(a: CrowdArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let imported = import_file(&a.asset, 1.0, &Limits::default())?;
+    let imported = import_file(&bundled_path(&a.asset)?, 1.0, &Limits::default())?;
     let clip = |name: &str| {
         imported
             .find_clip(name)
@@ -500,4 +500,14 @@ fn print_crowd(
         base.char_ticks_per_s / full.char_ticks_per_s
     ));
     Ok(())
+}
+
+/// `path` as given when it exists, else the bundled file of that name wherever the binary
+/// finds it ([`rigstream_service::config::bundled`]), so the defaults work from any
+/// directory; the error names every path tried.
+fn bundled_path(path: &std::path::Path) -> Result<PathBuf, String> {
+    if path.exists() {
+        return Ok(path.to_path_buf());
+    }
+    rigstream_service::config::bundled(path)
 }

@@ -65,9 +65,15 @@ impl Target {
     /// invocation, and reads the bound addresses from the first line it prints.
     async fn start(bin: &Path, args: &Args) -> Result<Self, BoxError> {
         let data = data_dir(args)?;
+        let mut cmd = tokio::process::Command::new(bin);
+        cmd.arg("serve");
+        // The working directory's `assets/` when it has one; otherwise `serve` finds its
+        // bundled assets itself.
         let assets = std::env::current_dir()?.join("assets");
-        let mut child = tokio::process::Command::new(bin)
-            .arg("serve")
+        if assets.is_dir() {
+            cmd.arg("--assets-dir").arg(&assets);
+        }
+        let mut child = cmd
             .args([
                 "--http",
                 "127.0.0.1:0",
@@ -77,14 +83,13 @@ impl Target {
             ])
             .arg("--data-dir")
             .arg(&data)
-            .arg("--assets-dir")
-            .arg(&assets)
             .arg("--config")
             .arg(data.join("loadgen.toml"))
             .env("RIGSTREAM_LOG", "warn")
             .stdout(std::process::Stdio::piped())
             .kill_on_drop(true)
-            .spawn()?;
+            .spawn()
+            .map_err(|e| format!("cannot start the server `{}`: {e}", bin.display()))?;
         let first = first_line(&mut child).await?;
         let v: serde_json::Value = serde_json::from_str(&first)?;
         let token = std::fs::read_to_string(data.join("admin-token"))?

@@ -13,6 +13,37 @@ pub const ENV_LOG: &str = "RIGSTREAM_LOG";
 /// The log format variable: `json` for one JSON object per line (default: plain text).
 pub const ENV_LOG_FORMAT: &str = "RIGSTREAM_LOG_FORMAT";
 
+/// Finds a bundled file or folder named `rel` (such as `assets` or `assets/Fox.glb`) without
+/// depending on the working directory: `rel` itself when it exists (relative to the working
+/// directory), else beside an installed binary (`<bin>/../share/rigstream/<rel>`), else in
+/// the source tree the binary was built from.
+///
+/// # Errors
+/// A message naming every path tried.
+pub fn bundled(rel: &std::path::Path) -> std::result::Result<PathBuf, String> {
+    let mut tried = vec![rel.to_path_buf()];
+    if let Some(bin_dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(PathBuf::from))
+    {
+        tried.push(bin_dir.join("../share/rigstream").join(rel));
+    }
+    tried.push(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../..")
+            .join(rel),
+    );
+    if let Some(found) = tried.iter().find(|p| p.exists()) {
+        return Ok(found.clone());
+    }
+    let names: Vec<String> = tried.iter().map(|p| p.display().to_string()).collect();
+    Err(format!(
+        "cannot find the bundled `{}`; tried {}",
+        rel.display(),
+        names.join(", ")
+    ))
+}
+
 /// `rigstream serve` flags. Each also reads the `RIGSTREAM_*` variable named.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ServeArgs {
@@ -205,12 +236,17 @@ impl Config {
                 .assets_dir
                 .clone()
                 .or(file.assets_dir)
-                .unwrap_or_else(|| PathBuf::from("assets")),
+                .unwrap_or_else(|| {
+                    bundled(Path::new("assets")).unwrap_or_else(|_| "assets".into())
+                }),
             viewer_dir: args
                 .viewer_dir
                 .clone()
                 .or(file.viewer_dir)
-                .unwrap_or_else(|| PathBuf::from("clients/web/dist/www")),
+                .unwrap_or_else(|| {
+                    let www = Path::new("clients/web/dist/www");
+                    bundled(www).unwrap_or_else(|_| www.into())
+                }),
             demo: !args.no_demo && file.demo.unwrap_or(true),
             allowed_origins: args
                 .allowed_origins
