@@ -15,7 +15,8 @@ use crate::asset_cmd::emit;
 pub enum ScenarioCommand {
     /// Run a scenario headless as fast as possible and print a summary.
     Run(RunArgs),
-    /// Print the digest of every character's pose and every event at every tick.
+    /// Print the run's digest (a chain over every character's pose and every event of every
+    /// tick) after the last tick; with `--every N`, also the digest so far every N ticks.
     Hash(HashArgs),
     /// Check a scenario file: syntax, names, order.
     Validate(ValidateArgs),
@@ -54,6 +55,9 @@ pub struct HashArgs {
     file: PathBuf,
     #[command(flatten)]
     length: Length,
+    /// Also print `TICK DIGEST` every N ticks (to find where two runs part).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    every: Option<u64>,
 }
 
 /// Arguments of `scenario validate`.
@@ -89,8 +93,11 @@ pub fn run(cmd: ScenarioCommand) -> Result<(), Box<dyn std::error::Error>> {
             let s = Scenario::load_with_threads(&a.file, a.length.threads)?;
             let n = ticks(&a.length, &s);
             let mut r = Runner::new(s);
-            for _ in 0..n {
+            for t in 1..=n {
                 r.step();
+                if a.every.is_some_and(|every| t % every == 0) {
+                    emit(&format!("{t} {}", r.digest_hex()));
+                }
             }
             emit(&format!("{}  {} ticks", r.digest_hex(), n));
         }
