@@ -90,8 +90,9 @@ pub fn run(cmd: CodecCommand) -> Result<(), Box<dyn std::error::Error>> {
     match cmd {
         CodecCommand::Encode(a) => {
             let (_, stream) = encode_source(&a.source)?;
-            std::fs::write(&a.out, stream.write())
-                .map_err(|e| format!("{}: {e}", a.out.display()))?;
+            let bytes = stream.write();
+            std::fs::write(&a.out, &bytes).map_err(|e| format!("{}: {e}", a.out.display()))?;
+            emit(&encode_summary(&a.out, &stream, bytes.len()));
         }
         CodecCommand::Decode(a) => decode(&a)?,
         CodecCommand::Bench(a) => {
@@ -104,6 +105,20 @@ pub fn run(cmd: CodecCommand) -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     Ok(())
+}
+
+/// The one line `codec encode` prints: what it wrote and how large the frames are.
+fn encode_summary(out: &std::path::Path, stream: &StreamFile, file_bytes: usize) -> String {
+    let frame_bytes: usize = stream.frames.iter().map(|(_, f)| f.len()).sum();
+    let joint_frames = (stream.frames.len() * stream.joint_names.len()).max(1);
+    format!(
+        "wrote {}: {} frames of {} joints at {} Hz, {file_bytes} bytes ({:.3} frame bytes per joint-frame)",
+        out.display(),
+        stream.frames.len(),
+        stream.joint_names.len(),
+        stream.hz,
+        frame_bytes as f64 / joint_frames as f64
+    )
 }
 
 /// `codec decode`: a stream file read (within the size limit), decoded, printed as JSON or

@@ -57,6 +57,14 @@ fn encode_then_decode_gives_every_frame_of_the_take() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // One line says what was written.
+    let said = String::from_utf8_lossy(&out.stdout);
+    let bytes = std::fs::metadata(&stream).unwrap().len();
+    assert!(
+        said.starts_with(&format!("wrote {s}: ")) && said.contains(&format!("{bytes} bytes")),
+        "{said}"
+    );
+    assert_eq!(said.lines().count(), 1, "{said}");
     let decoded = json_of(&rigstream(&["codec", "decode", s, "--json"]));
     assert_eq!(decoded["format"], "rigstream.stream/1");
     assert_eq!(decoded["hz"], 30.0);
