@@ -892,23 +892,19 @@ fn bad_requests_get_the_right_status_and_a_clear_message() {
     });
 }
 
-#[test]
-fn reflection_health_and_metrics_are_open() {
-    let data = data_dir("discover");
-    let mut s = Server::start(&data, &[]);
-    let rt = runtime();
-    rt.block_on(async {
-        use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
-        use tonic_reflection::pb::v1::{
+/// The service names a reflection client of version `$v` (`v1`, `v1alpha`) lists.
+macro_rules! list_services {
+    ($v:ident, $channel:expr) => {{
+        use tonic_reflection::pb::$v::server_reflection_client::ServerReflectionClient;
+        use tonic_reflection::pb::$v::{
             ServerReflectionRequest, server_reflection_request::MessageRequest,
             server_reflection_response::MessageResponse,
         };
-        let mut r = ServerReflectionClient::new(s.channel().await);
         let req = ServerReflectionRequest {
             host: String::new(),
             message_request: Some(MessageRequest::ListServices(String::new())),
         };
-        let mut resp = r
+        let mut resp = ServerReflectionClient::new($channel)
             .server_reflection_info(futures_util::stream::iter(vec![req]))
             .await
             .unwrap()
@@ -917,7 +913,20 @@ fn reflection_health_and_metrics_are_open() {
         let Some(MessageResponse::ListServicesResponse(l)) = m.message_response else {
             panic!("{m:?}")
         };
-        let names: Vec<String> = l.service.into_iter().map(|s| s.name).collect();
+        l.service
+            .into_iter()
+            .map(|s| s.name)
+            .collect::<Vec<String>>()
+    }};
+}
+
+#[test]
+fn reflection_health_and_metrics_are_open() {
+    let data = data_dir("discover");
+    let mut s = Server::start(&data, &[]);
+    let rt = runtime();
+    rt.block_on(async {
+        let names = list_services!(v1, s.channel().await);
         for want in [
             "rigstream.v1.ControlService",
             "rigstream.v1.StreamService",
@@ -929,34 +938,11 @@ fn reflection_health_and_metrics_are_open() {
             );
         }
         // Reflection v1alpha answers too (older clients speak only it).
-        {
-            use tonic_reflection::pb::v1alpha::server_reflection_client::ServerReflectionClient;
-            use tonic_reflection::pb::v1alpha::{
-                ServerReflectionRequest, server_reflection_request::MessageRequest,
-                server_reflection_response::MessageResponse,
-            };
-            let mut r = ServerReflectionClient::new(s.channel().await);
-            let req = ServerReflectionRequest {
-                host: String::new(),
-                message_request: Some(MessageRequest::ListServices(String::new())),
-            };
-            let mut resp = r
-                .server_reflection_info(futures_util::stream::iter(vec![req]))
-                .await
-                .unwrap()
-                .into_inner();
-            let m = resp.next().await.unwrap().unwrap();
-            let Some(MessageResponse::ListServicesResponse(l)) = m.message_response else {
-                panic!("{m:?}")
-            };
-            assert!(
-                l.service
-                    .iter()
-                    .any(|s| s.name == "rigstream.v1.ControlService"),
-                "v1alpha lists the services: {:?}",
-                l.service
-            );
-        }
+        let alpha = list_services!(v1alpha, s.channel().await);
+        assert!(
+            alpha.iter().any(|n| n == "rigstream.v1.ControlService"),
+            "v1alpha lists the services: {alpha:?}"
+        );
         let mut h = tonic_health::pb::health_client::HealthClient::new(s.channel().await);
         let st = h
             .check(tonic_health::pb::HealthCheckRequest {
