@@ -247,6 +247,11 @@ impl CharacterChains {
         self.chains.get_mut(key)
     }
 
+    /// The chain for `key`, if one exists, to read.
+    pub fn get(&self, key: &ChainKey) -> Option<&Chain> {
+        self.chains.get(key)
+    }
+
     /// The chain for `key`, created if needed, with one more user: each subscriber that
     /// streams a character on `key` holds it once, and [`CharacterChains::release`] gives
     /// it back.
