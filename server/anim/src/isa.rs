@@ -16,16 +16,17 @@
 use std::sync::atomic::{AtomicU8, Ordering};
 
 /// The widest instruction set the dispatched functions may use: [`Isa::Avx512`] (whatever
-/// the CPU has) unless a test lowers it to check the narrower copies against the same
-/// reference. Every copy computes the same bits, so lowering it changes speed only.
+/// the CPU has) unless [`set_max_isa`] lowers it (tests checking the narrower copies
+/// against the same reference, benchmarks timing them). Every copy computes the same bits,
+/// so lowering it changes speed only.
 static MAX_ISA: AtomicU8 = AtomicU8::new(Isa::Avx512 as u8);
 
-/// The instruction-set levels [`isa_dispatch!`] compiles for.
+/// The instruction-set levels the crate's vector loops are compiled for (`isa_dispatch!`
+/// and the batched jobs' copies).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 #[repr(u8)]
-pub(crate) enum Isa {
+pub enum Isa {
     /// The baseline build (SSE2 on x86-64).
-    #[cfg_attr(not(test), allow(dead_code))]
     Portable = 0,
     /// AVX2.
     Avx2 = 1,
@@ -45,10 +46,22 @@ pub(crate) fn allowed(isa: Isa) -> bool {
     MAX_ISA.load(Ordering::Relaxed) >= isa as u8
 }
 
-/// Caps the instruction set the dispatched functions use (tests only: it is process-wide).
-#[cfg(test)]
-pub(crate) fn set_max_isa(isa: Isa) {
+/// Caps the instruction set every vector loop of the crate uses, process-wide, from the
+/// next call on: [`Isa::Portable`] runs the baseline copies, [`Isa::Avx2`] at most the AVX2
+/// ones, [`Isa::Avx512`] (the default) whatever the CPU has. Results are the same bits at
+/// every level (tested), so this only changes speed: benchmarks use it to time the copies a
+/// CPU without AVX-512 would run, and tests to check each copy.
+pub fn set_max_isa(isa: Isa) {
     MAX_ISA.store(isa as u8, Ordering::Relaxed);
+}
+
+/// The cap [`set_max_isa`] last set ([`Isa::Avx512`] unless lowered).
+pub fn max_isa() -> Isa {
+    match MAX_ISA.load(Ordering::Relaxed) {
+        0 => Isa::Portable,
+        1 => Isa::Avx2,
+        _ => Isa::Avx512,
+    }
 }
 
 /// Defines `fn $name(args) -> R { body }` twice (portable, AVX2) and calls the AVX2 one when

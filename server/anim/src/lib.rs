@@ -30,11 +30,14 @@
 //! - `model_soa.rs`: FK from planes and skinning palettes as `Mat4`s
 //!   ([`local_to_model_soa`], [`skinning_palette_mat4`]).
 //! - `columns.rs`: affine products four lanes wide (`wide`), for FK and palettes.
-//! - `isa.rs`: the plane loops compiled twice, the AVX2 copy run where the CPU has it.
+//! - `isa.rs`: the plane loops compiled twice, the AVX2 copy run where the CPU has it;
+//!   [`set_max_isa`] caps the level for every copy.
 //! - `pose_batch.rs`: sampling, blending, FK and palettes for 16 characters of one skeleton
 //!   and clip set, one character per vector lane (AVX-512, AVX2 and portable copies; every
-//!   lane equals the one-character path bit for bit). Called by a benchmark and tests; the
-//!   simulation does not use it yet.
+//!   lane equals the one-character path bit for bit).
+//! - `pose_batch/sampling.rs`: one clip sampled for 16 characters with no blending
+//!   ([`sample_clip_batch`], lane for lane [`sample_clip`]); the simulation's Evaluate stage
+//!   runs its single-clip characters through it.
 //! - `mesh.rs`: mesh primitives, influences, morph targets.
 //! - `morph.rs`: applying morph targets.
 //! - `skinning.rs`: the CPU skinning reference (rigid, linear blend, dual quaternion).
@@ -65,6 +68,7 @@ pub use blending::{BLEND_THRESHOLD, BlendLayer, JointMask, MaskError, blend_pose
 pub use clip::{Clip, Interpolation, NLERP_MAX_ERROR_RAD, Track};
 pub use error::AnimError;
 pub use glam;
+pub use isa::{Isa, max_isa, set_max_isa};
 pub use local_to_model::local_to_model;
 pub use mesh::{Influences, MAX_INFLUENCES, MeshPrimitive, MorphTarget};
 pub use model_soa::{local_to_model_soa, skinning_palette_mat4};
@@ -72,7 +76,7 @@ pub use morph::apply_morph_targets;
 pub use palette::{DualQuat, dual_quat_palette, rows_3x4, skinning_palette};
 pub use pose_batch::{
     BATCH, BatchLayer, BatchScratch, MAX_BATCH_LAYERS, MatrixBatch, PoseBatch,
-    local_to_model_batch, sample_blend_batch, skinning_palette_batch,
+    local_to_model_batch, sample_blend_batch, sample_clip_batch, skinning_palette_batch,
 };
 pub use pose_soa::{PoseSoa, blend_soa, lerp_soa, sample_clip_soa};
 pub use sample_blend::{ClipLayer, SampleBlendScratch, sample_blend_soa};

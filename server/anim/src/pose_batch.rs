@@ -20,6 +20,10 @@
 //! order, no fused multiply-add; tested), so a character gives the same pose whether it is
 //! simulated alone or in a batch.
 //!
+//! [`sample_clip_batch`] (`pose_batch/sampling.rs`) samples one clip with no blending, lane
+//! for lane what [`crate::sample_clip`] writes: the simulation's Evaluate stage batches its
+//! characters that play a single clip on their base layer through it.
+//!
 //! Layout: a [`PoseBatch`] holds, per joint, the ten planes of its transform (translation x,
 //! y, z, rotation x, y, z, w, scale x, y, z), each [`BATCH`] floats (one per character). A
 //! [`MatrixBatch`] holds, per matrix, the twelve planes of a 3×4 affine matrix in column
@@ -27,6 +31,10 @@
 
 // Lane loops index several parallel arrays by lane on purpose: that is what vectorises.
 #![allow(clippy::needless_range_loop)]
+
+mod sampling;
+
+pub use sampling::sample_clip_batch;
 
 use glam::{Affine3A, Mat4, Quat, Vec3, Vec4};
 
