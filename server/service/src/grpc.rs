@@ -1,19 +1,18 @@
 //! The gRPC adapter: ControlService, StreamService and RenderService over [`App`], plus the standard health
-//! and reflection services.
+//! and reflection services. StreamService is served by [`crate::grpc_stream::StreamServer`], which
+//! writes the scene's encoded messages as they are.
 
-use std::pin::Pin;
 use std::sync::Arc;
 
-use futures_util::Stream;
 use rigstream_proto::v1 as pb;
 use rigstream_proto::v1::control_service_server::ControlService;
 use rigstream_proto::v1::render_service_server::RenderService;
-use rigstream_proto::v1::stream_service_server::StreamService;
 use tonic::{Request, Response, Status};
 
 use crate::app::App;
 use crate::auth::Principal;
 use crate::error::ServiceError;
+use crate::grpc_stream::{Encoded, EncodedStream};
 
 /// Both rigstream services.
 #[derive(Debug, Clone)]
@@ -180,8 +179,6 @@ impl ControlService for Grpc {
     }
 }
 
-type MessageStream = Pin<Box<dyn Stream<Item = Result<pb::ServerMessage, Status>> + Send>>;
-
 /// The gRPC status that ends a stream the server closed.
 fn close_status(c: &pb::Close) -> Status {
     use crate::scene::close_code as cc;
@@ -194,14 +191,13 @@ fn close_status(c: &pb::Close) -> Status {
     Status::new(code, c.reason.clone())
 }
 
-#[tonic::async_trait]
-impl StreamService for Grpc {
-    type SubscribeStream = MessageStream;
-
-    async fn subscribe(
+impl Grpc {
+    /// StreamService's `Subscribe`: the acknowledgement, then every batch the scene queues
+    /// (already encoded), then the close reason, if the server ended the stream.
+    pub(crate) async fn subscribe(
         &self,
         r: Request<pb::SubscribeRequest>,
-    ) -> Result<Response<Self::SubscribeStream>, Status> {
+    ) -> Result<Response<EncodedStream>, Status> {
         let p = self.principal(&r)?;
         let (mut sub, slot) = self
             .app
@@ -214,23 +210,22 @@ impl StreamService for Grpc {
             let ack = pb::ServerMessage {
                 message: Some(pb::server_message::Message::Ack(sub.ack.clone())),
             };
-            if tx.send(Ok(ack)).await.is_err() {
+            if tx.send(Ok(Encoded::from(&ack))).await.is_err() {
                 return;
             }
             while let Some(batch) = sub.rx.recv().await {
                 for m in batch {
-                    bytes.inc_by(prost::Message::encoded_len(&m) as u64);
-                    if tx.send(Ok(m)).await.is_err() {
+                    bytes.inc_by(m.len() as u64);
+                    if tx.send(Ok(Encoded(m))).await.is_err() {
                         return;
                     }
                 }
             }
             if let Some(c) = sub.control.close_reason() {
-                let _ = tx
-                    .send(Ok(pb::ServerMessage {
-                        message: Some(pb::server_message::Message::Close(c.clone())),
-                    }))
-                    .await;
+                let close = pb::ServerMessage {
+                    message: Some(pb::server_message::Message::Close(c.clone())),
+                };
+                let _ = tx.send(Ok(Encoded::from(&close))).await;
                 let _ = tx.send(Err(close_status(&c))).await;
             }
         });
@@ -251,9 +246,9 @@ impl RenderService for Grpc {
 
 /// A stream fed by a task through a one-slot channel, so the task waits for the client (the
 /// subscriber's own bounded queue is where backpressure is decided).
-fn async_stream<F, Fut>(f: F) -> MessageStream
+fn async_stream<F, Fut>(f: F) -> EncodedStream
 where
-    F: FnOnce(tokio::sync::mpsc::Sender<Result<pb::ServerMessage, Status>>) -> Fut,
+    F: FnOnce(tokio::sync::mpsc::Sender<Result<Encoded, Status>>) -> Fut,
     Fut: std::future::Future<Output = ()> + Send + 'static,
 {
     let (tx, rx) = tokio::sync::mpsc::channel(1);

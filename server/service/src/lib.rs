@@ -31,6 +31,8 @@
 //! - `auth.rs`: tokens, single-use tickets, rate limits.
 //! - `error.rs`: the crate's error and its gRPC, HTTP and WebSocket close-code mappings.
 //! - `grpc.rs`: tonic services, health and reflection.
+//! - `grpc_stream.rs`: StreamService served by hand, writing the scene's encoded messages as
+//!   they are.
 //! - `http.rs`: the axum JSON API, health, metrics and frame routes.
 //! - `ws.rs`: the WebSocket pose stream: subscribe, reader task, writer loop, close.
 //! - `metrics.rs`: Prometheus metrics.
@@ -46,6 +48,7 @@ pub mod config;
 pub mod convert;
 pub mod error;
 pub mod grpc;
+pub mod grpc_stream;
 pub mod http;
 pub mod library;
 pub mod metrics;

@@ -47,6 +47,9 @@ pub struct Metrics {
     pub bytes_sent: Family<TransportLabel, Counter>,
     /// Frames queued to subscribers.
     pub frames_sent: Counter,
+    /// Frames built: one per distinct frame of a tick (subscribers with equal members share
+    /// one), so `frames_sent / frames_built` is the sharing.
+    pub frames_built: Counter,
     /// Frames a slow subscriber skipped.
     pub frames_dropped: Counter,
     /// Keyframe resyncs sent (after skipping or on request).
@@ -74,6 +77,7 @@ impl Default for Metrics {
             subscribers: Family::default(),
             bytes_sent: Family::default(),
             frames_sent: Counter::default(),
+            frames_built: Counter::default(),
             frames_dropped: Counter::default(),
             resyncs: Counter::default(),
             closed: Family::default(),
@@ -83,64 +87,29 @@ impl Default for Metrics {
             state_restores: Counter::default(),
             registry: Registry::default(),
         };
-        registry.register(
-            "tick_duration_seconds",
-            "Seconds per scene tick (simulate, encode, fan out)",
-            m.tick_seconds.clone(),
-        );
-        registry.register(
-            "tick_overruns",
-            "Ticks that started a whole period late",
-            m.tick_overruns.clone(),
-        );
-        registry.register("scenes", "Live scenes", m.scenes.clone());
-        registry.register(
-            "characters",
-            "Characters over all scenes",
-            m.characters.clone(),
-        );
-        registry.register("subscribers", "Open subscriptions", m.subscribers.clone());
-        registry.register(
-            "bytes_sent",
-            "Bytes written to subscribers",
-            m.bytes_sent.clone(),
-        );
-        registry.register(
-            "frames_sent",
-            "Frames queued to subscribers",
-            m.frames_sent.clone(),
-        );
-        registry.register(
-            "frames_dropped",
-            "Frames slow subscribers skipped",
-            m.frames_dropped.clone(),
-        );
-        registry.register("resyncs", "Keyframe resyncs sent", m.resyncs.clone());
-        registry.register(
-            "subscribers_closed",
-            "Subscriptions closed by the server, by reason",
-            m.closed.clone(),
-        );
-        registry.register(
-            "control_calls",
-            "Control calls by result",
-            m.control_calls.clone(),
-        );
-        registry.register(
-            "journal_commit_seconds",
-            "Seconds from accepting a command to its journal commit",
-            m.journal_commit_seconds.clone(),
-        );
-        registry.register(
-            "replay_mismatches",
-            "Restarts whose replayed digest differed from the snapshot",
-            m.replay_mismatches.clone(),
-        );
-        registry.register(
-            "state_snapshot_restores",
-            "Scenes restored from a state snapshot at start",
-            m.state_restores.clone(),
-        );
+        // (name, help, metric): one line per metric.
+        macro_rules! register {
+            ($($name:literal, $help:literal, $field:ident;)*) => {
+                $(registry.register($name, $help, m.$field.clone());)*
+            };
+        }
+        register! {
+            "tick_duration_seconds", "Seconds per scene tick (simulate, encode, fan out)", tick_seconds;
+            "tick_overruns", "Ticks that started a whole period late", tick_overruns;
+            "scenes", "Live scenes", scenes;
+            "characters", "Characters over all scenes", characters;
+            "subscribers", "Open subscriptions", subscribers;
+            "bytes_sent", "Bytes written to subscribers", bytes_sent;
+            "frames_sent", "Frames queued to subscribers", frames_sent;
+            "frames_built", "Distinct frames built (subscribers with equal members share one)", frames_built;
+            "frames_dropped", "Frames slow subscribers skipped", frames_dropped;
+            "resyncs", "Keyframe resyncs sent", resyncs;
+            "subscribers_closed", "Subscriptions closed by the server, by reason", closed;
+            "control_calls", "Control calls by result", control_calls;
+            "journal_commit_seconds", "Seconds from accepting a command to its journal commit", journal_commit_seconds;
+            "replay_mismatches", "Restarts whose replayed digest differed from the snapshot", replay_mismatches;
+            "state_snapshot_restores", "Scenes restored from a state snapshot at start", state_restores;
+        }
         Metrics { registry, ..m }
     }
 }

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use rigstream_proto::v1::control_service_server::ControlServiceServer;
 use rigstream_proto::v1::render_service_server::RenderServiceServer;
-use rigstream_proto::v1::stream_service_server::StreamServiceServer;
+use crate::grpc_stream::StreamServer;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 
@@ -98,7 +98,7 @@ async fn grpc_server(
         .set_serving::<ControlServiceServer<Grpc>>()
         .await;
     health_reporter
-        .set_serving::<StreamServiceServer<Grpc>>()
+        .set_serving::<StreamServer>()
         .await;
     health_reporter
         .set_serving::<RenderServiceServer<Grpc>>()
@@ -133,9 +133,7 @@ async fn grpc_server(
             ControlServiceServer::new(g.clone())
                 .max_decoding_message_size(l.max_upload_bytes + (64 << 10)),
         )
-        .add_service(
-            StreamServiceServer::new(g.clone()).max_decoding_message_size(l.max_request_bytes),
-        )
+        .add_service(StreamServer::new(g.clone(), l.max_request_bytes))
         .add_service(
             RenderServiceServer::new(g)
                 .max_decoding_message_size(l.max_request_bytes)

@@ -289,10 +289,9 @@ async fn write_frames(
             batch = sub.rx.recv() => {
                 let Some(batch) = batch else { return Ending::Server };
                 let send = async {
-                    for m in &batch {
-                        let b = m.encode_to_vec();
-                        bytes.inc_by(b.len() as u64);
-                        sink.feed(Message::Binary(b.into())).await?;
+                    for m in batch {
+                        bytes.inc_by(m.len() as u64);
+                        sink.feed(Message::Binary(m)).await?;
                     }
                     sink.flush().await
                 };

@@ -337,6 +337,7 @@ impl Actor {
         transport: &str,
     ) -> Result<Subscription> {
         let options = SubOptions::from_request(req)?;
+        options.check_joints(self.sim.assets.held())?;
         let (tx, rx) = tokio::sync::mpsc::channel(self.limits.subscriber_queue);
         let control = Arc::new(SubControl::default());
         let gauge = self.metrics.subscribers_of(transport);

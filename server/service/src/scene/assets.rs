@@ -72,6 +72,11 @@ impl AssetTable {
         id
     }
 
+    /// Every asset the scene holds.
+    pub fn held(&self) -> impl Iterator<Item = &Arc<CharacterAsset>> {
+        self.held.iter()
+    }
+
     /// The id of a character's asset.
     pub fn id_of(&self, asset: &Arc<CharacterAsset>) -> Option<AssetId> {
         self.by_address.get(&address(asset)).copied()

@@ -2,6 +2,7 @@
 //! one encode per due chain (equal layouts batched on vector lanes), and the fan-out of each
 //! subscriber's frame through its bounded queue.
 
+use std::collections::HashMap;
 use std::sync::atomic::Ordering;
 
 use prost::Message;
@@ -14,7 +15,7 @@ use super::actor::Actor;
 use super::assets::AssetTable;
 use super::handle::{Batch, close_code};
 use super::membership::{self, ChainTable};
-use super::subscriber::{Filter, Sub};
+use super::subscriber::{Filter, Sub, SubState};
 use crate::convert;
 
 /// Events a subscriber keeps for its next frame, at most.
@@ -148,54 +149,160 @@ impl Actor {
     /// Sends each due subscriber its frame for `tick`. With `catch_up`, only subscribers
     /// that fell behind get one: a resync at their chain's latest tick (used while paused,
     /// when no further tick would resync them).
+    ///
+    /// Stages: [`Actor::plan_deliveries`] (backpressure, resyncs, and a frame of its own for
+    /// every subscriber whose members changed), [`share_groups`] (steady subscribers with
+    /// equal members and events share one frame), [`FrameBuilder::build_steady`] once per
+    /// group in parallel, then [`Actor::deliver`].
     pub(super) fn fan_out(&mut self, now: u64, catch_up: bool) {
         let world = &self.sim.runner.scenario.world;
-        let hz = world.tick_hz();
-        let max_behind = (f64::from(self.limits.max_behind_s) * f64::from(hz)) as u64;
         let frames = FrameBuilder {
             scene_id: &self.id,
-            hz,
+            hz: world.tick_hz(),
             world,
             assets: &self.sim.assets,
             max_frame_bytes: self.limits.max_frame_bytes,
+            time_ns: now_unix_ns(),
         };
-        let mut closed = Vec::new();
-        let mut to_release = Vec::new();
-        for (si, s) in self.subs.iter_mut().enumerate() {
-            let rate = u64::from(s.options.rate);
-            let tick = if catch_up { now - now % rate } else { now };
-            if !tick.is_multiple_of(rate) || (catch_up && s.state.behind_since.is_none()) {
-                continue;
-            }
-            if s.tx.capacity() == 0 {
-                if !catch_up {
-                    self.metrics.frames_dropped.inc();
-                    if fell_behind(s, tick, max_behind, self.limits.max_behind_s) {
-                        closed.push(si);
-                    }
-                }
-                continue;
-            }
-            let resync = s.state.behind_since.take().is_some()
-                || s.control.resync.swap(false, Ordering::Relaxed);
-            if resync {
-                self.metrics.resyncs.inc();
-            }
-            let (batch, deferred) = frames.build(s, &mut self.chains, tick, resync);
-            to_release.extend(deferred);
+        let mut plan = plan_deliveries(
+            &mut self.subs,
+            &mut self.chains,
+            &frames,
+            &self.metrics,
+            self.limits.max_behind_s,
+            now,
+            catch_up,
+        );
+        let (group_of, leaders) = share_groups(&self.subs, &plan.steady);
+        let chains = &self.chains;
+        let subs = &self.subs;
+        let built: Vec<prost::bytes::Bytes> = leaders
+            .par_iter()
+            .map(|&leader| frames.build_steady(&subs[leader].state, chains, now))
+            .collect();
+        self.metrics
+            .frames_built
+            .inc_by((plan.own.len() + built.len()) as u64);
+        for (&si, &g) in plan.steady.iter().zip(&group_of) {
+            plan.own.push((si, vec![built[g].clone()]));
+        }
+        self.deliver(plan);
+    }
+
+    /// Queues each planned batch (a subscriber whose queue filled meanwhile misses it),
+    /// then releases the members that did not fit and closes the subscribers that fell
+    /// behind.
+    fn deliver(&mut self, plan: Plan) {
+        for (si, batch) in plan.own {
+            let s = &mut self.subs[si];
+            // Steady frames carried the buffered events.
+            s.state.event_buf.clear();
             if s.tx.try_send(batch).is_ok() {
                 self.metrics.frames_sent.inc();
             }
         }
-        for (id, key) in to_release {
+        for (id, key) in plan.to_release {
             self.chains.release(id, &key);
         }
-        for si in closed.into_iter().rev() {
+        for si in plan.closed.into_iter().rev() {
             let s = self.subs.swap_remove(si);
             self.metrics.count_close("fell_behind");
             membership::release_all(s, &mut self.chains);
         }
     }
+}
+
+/// What [`plan_deliveries`] decided for one tick's fan-out.
+struct Plan {
+    /// Subscribers with their batch built (in subscriber order, then the steady ones).
+    own: Vec<(usize, Batch)>,
+    /// Due subscribers in steady state, whose frame is shared ([`SubState::is_steady`]).
+    steady: Vec<usize>,
+    /// Members that did not fit their frame, to release.
+    to_release: Vec<(u32, ChainKey)>,
+    /// Subscribers that stayed behind too long, ascending.
+    closed: Vec<usize>,
+}
+
+/// Decides each subscriber's part of tick `now`: nothing (not due, or its queue is full,
+/// counted by [`fell_behind`]), its own batch built now (members changed, skipped ticks, a
+/// resync), or a place among the steady subscribers.
+fn plan_deliveries(
+    subs: &mut [Sub],
+    chains: &mut ChainTable,
+    frames: &FrameBuilder<'_>,
+    metrics: &crate::metrics::Metrics,
+    max_behind_s: f32,
+    now: u64,
+    catch_up: bool,
+) -> Plan {
+    let max_behind = (f64::from(max_behind_s) * f64::from(frames.hz)) as u64;
+    let mut plan = Plan {
+        own: Vec::new(),
+        steady: Vec::new(),
+        to_release: Vec::new(),
+        closed: Vec::new(),
+    };
+    for (si, s) in subs.iter_mut().enumerate() {
+        let rate = u64::from(s.options.rate);
+        let tick = if catch_up { now - now % rate } else { now };
+        if !tick.is_multiple_of(rate) || (catch_up && s.state.behind_since.is_none()) {
+            continue;
+        }
+        if s.tx.capacity() == 0 {
+            if !catch_up {
+                metrics.frames_dropped.inc();
+                if fell_behind(s, tick, max_behind, max_behind_s) {
+                    plan.closed.push(si);
+                }
+            }
+            continue;
+        }
+        let resync = s.state.behind_since.take().is_some()
+            || s.control.resync.swap(false, Ordering::Relaxed);
+        if resync {
+            metrics.resyncs.inc();
+        }
+        if !catch_up && s.state.is_steady(resync) {
+            plan.steady.push(si);
+            continue;
+        }
+        let (messages, deferred) = frames.build(s, chains, tick, resync);
+        plan.to_release.extend(deferred);
+        plan.own.push((si, messages.iter().map(encode).collect()));
+    }
+    plan
+}
+
+/// Groups the steady subscribers `steady` by equal members and buffered events: each one's
+/// group, and each group's first subscriber (whose state its frame is built from).
+/// Candidates are found by [`SubState::members_hash`], then compared.
+fn share_groups(subs: &[Sub], steady: &[usize]) -> (Vec<usize>, Vec<usize>) {
+    let mut by_hash: HashMap<u64, Vec<usize>> = HashMap::new();
+    let mut leaders: Vec<usize> = Vec::new();
+    let group_of = steady
+        .iter()
+        .map(|&si| {
+            let st = &subs[si].state;
+            let candidates = by_hash.entry(st.members_hash).or_default();
+            let same = |&&g: &&usize| {
+                let lead = &subs[leaders[g]].state;
+                lead.members == st.members && lead.event_buf == st.event_buf
+            };
+            if let Some(&g) = candidates.iter().find(same) {
+                return g;
+            }
+            leaders.push(si);
+            candidates.push(leaders.len() - 1);
+            leaders.len() - 1
+        })
+        .collect();
+    (group_of, leaders)
+}
+
+/// A server message as the transports send it.
+fn encode(m: &pb::ServerMessage) -> prost::bytes::Bytes {
+    m.encode_to_vec().into()
 }
 
 /// Counts a frame `s` missed because its queue is full; true once it has stayed behind
@@ -224,6 +331,8 @@ struct FrameBuilder<'a> {
     assets: &'a AssetTable,
     /// Past this many bytes in one frame, characters joining wait for a later frame.
     max_frame_bytes: usize,
+    /// The server time every frame of this fan-out carries.
+    time_ns: i64,
 }
 
 impl FrameBuilder<'_> {
@@ -237,19 +346,13 @@ impl FrameBuilder<'_> {
         chains: &mut ChainTable,
         tick: u64,
         resync: bool,
-    ) -> (Batch, Vec<(u32, ChainKey)>) {
+    ) -> (Vec<pb::ServerMessage>, Vec<(u32, ChainKey)>) {
         let st = &mut s.state;
-        let mut out: Batch = Vec::new();
-        let mut frame = pb::Frame {
-            scene_id: self.scene_id.to_owned(),
-            tick,
-            sim_time_s: tick as f64 / f64::from(self.hz),
-            server_time_unix_ns: now_unix_ns(),
-            characters: Vec::with_capacity(st.members.len()),
-            events: std::mem::take(&mut st.event_buf),
-            removed_characters: std::mem::take(&mut st.removed),
-            skipped_ticks: std::mem::take(&mut st.skipped),
-        };
+        let mut out = Vec::new();
+        let mut frame = self.frame(tick, st.members.len());
+        frame.events = std::mem::take(&mut st.event_buf);
+        frame.removed_characters = std::mem::take(&mut st.removed);
+        frame.skipped_ticks = std::mem::take(&mut st.skipped);
         let mut bytes = 0usize;
         let mut deferred = Vec::new();
         for (&id, key) in &st.members {
@@ -290,12 +393,48 @@ impl FrameBuilder<'_> {
         st.fresh.clear();
         let released = deferred
             .into_iter()
-            .filter_map(|id| st.members.remove(&id).map(|key| (id, key)))
+            .filter_map(|id| st.remove_member(id).map(|key| (id, key)))
             .collect();
         out.push(pb::ServerMessage {
             message: Some(pb::server_message::Message::Frame(frame)),
         });
         (out, released)
+    }
+
+    /// An empty frame of `tick` with room for `members` characters.
+    fn frame(&self, tick: u64, members: usize) -> pb::Frame {
+        pb::Frame {
+            scene_id: self.scene_id.to_owned(),
+            tick,
+            sim_time_s: tick as f64 / f64::from(self.hz),
+            server_time_unix_ns: self.time_ns,
+            characters: Vec::with_capacity(members),
+            events: Vec::new(),
+            removed_characters: Vec::new(),
+            skipped_ticks: 0,
+        }
+    }
+
+    /// The frame of a steady subscriber ([`SubState::is_steady`]) with state `st`: every
+    /// member's delta of `tick` and the buffered events, encoded. It reads `st` and the
+    /// chains only, so subscribers with equal members and events get it from one build.
+    fn build_steady(&self, st: &SubState, chains: &ChainTable, tick: u64) -> prost::bytes::Bytes {
+        let mut frame = self.frame(tick, st.members.len());
+        frame.events.clone_from(&st.event_buf);
+        for (&id, key) in &st.members {
+            let latest = chains.get(id).and_then(|c| c.get(key)?.latest());
+            if let Some((t, payload)) = latest
+                && t == tick
+            {
+                frame.characters.push(pb::CharacterFrame {
+                    character_id: u64::from(id),
+                    payload,
+                });
+            }
+        }
+        encode(&pb::ServerMessage {
+            message: Some(pb::server_message::Message::Frame(frame)),
+        })
     }
 
     /// The `CharacterAdded` of a member joining on `chain`: its skeleton with the chain's

@@ -90,8 +90,10 @@ impl SubControl {
     }
 }
 
-/// A tick's messages for one subscriber (characters added, then the frame).
-pub type Batch = Vec<pb::ServerMessage>;
+/// A tick's messages for one subscriber (characters added, then the frame), each an encoded
+/// `ServerMessage`. Subscribers with equal members share one frame's bytes: the transports
+/// write them as they are.
+pub type Batch = Vec<prost::bytes::Bytes>;
 
 /// An open subscription.
 #[derive(Debug)]

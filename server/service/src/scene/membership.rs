@@ -24,6 +24,11 @@ impl ChainTable {
         self.chains.get_mut(&id)
     }
 
+    /// Character `id`'s chains, to read (frames built in parallel).
+    pub fn get(&self, id: u32) -> Option<&CharacterChains> {
+        self.chains.get(&id)
+    }
+
     /// Every watched character's chains.
     pub fn iter_mut(&mut self) -> impl Iterator<Item = (&u32, &mut CharacterChains)> {
         self.chains.iter_mut()
@@ -88,7 +93,7 @@ pub(super) fn update(
         st.epoch = epoch;
         st.removed
             .extend(st.members.keys().map(|&id| u64::from(id)));
-        st.members.clear();
+        st.clear_members();
         st.fresh.clear();
     }
     let desired = desired(&sub.options.filter, world);
@@ -103,7 +108,7 @@ pub(super) fn update(
         .copied()
         .collect();
     for id in gone {
-        if let Some(key) = st.members.remove(&id) {
+        if let Some(key) = st.remove_member(id) {
             chains.release(id, &key);
         }
         st.fresh.remove(&id);
@@ -127,7 +132,7 @@ pub(super) fn update(
         if character.retain(&key).is_err() {
             continue;
         }
-        st.members.insert(id, key);
+        st.add_member(id, key);
         st.fresh.insert(id);
     }
 }

@@ -92,6 +92,28 @@ impl SubOptions {
         }
     }
 
+    /// Checks the joint list against the scene's assets: a list of which no name is a
+    /// joint of any of them is refused (it would stream nothing a client asked for).
+    ///
+    /// # Errors
+    /// [`ServiceError::InvalidArgument`] naming the first names asked for.
+    pub fn check_joints<'a>(
+        &self,
+        mut assets: impl Iterator<Item = &'a Arc<CharacterAsset>>,
+    ) -> Result<()> {
+        let Some(names) = &self.joints else {
+            return Ok(());
+        };
+        if assets.any(|a| names.iter().any(|n| a.skeleton.find(n).is_some())) {
+            return Ok(());
+        }
+        let shown: Vec<&str> = names.iter().take(5).map(String::as_str).collect();
+        Err(ServiceError::InvalidArgument(format!(
+            "joints {shown:?}{}: no character asset of this scene has a joint of those names",
+            if names.len() > 5 { " …" } else { "" }
+        )))
+    }
+
     /// The chain a character of `asset` is streamed on: the profile, rate and the joints
     /// of the request that the skeleton has (sorted; none when no name matches).
     pub fn chain_key(&self, asset: &CharacterAsset) -> ChainKey {
@@ -140,8 +162,14 @@ impl Filter {
 /// What changes tick by tick for one subscriber.
 #[derive(Debug, Default)]
 pub(super) struct SubState {
-    /// The characters it streams, with their chain.
+    /// The characters it streams, with their chain (changed only through
+    /// [`SubState::add_member`], [`SubState::remove_member`] and [`SubState::clear_members`],
+    /// which keep `members_hash`).
     pub members: BTreeMap<u32, ChainKey>,
+    /// An order-free hash of `members` (the wrapping sum of each member's hash): subscribers
+    /// whose members are equal have equal hashes, which is how the fan-out finds the
+    /// subscribers that can share one built frame before comparing their members.
+    pub members_hash: u64,
     /// Members that joined since its last frame (they get `CharacterAdded` and a keyframe).
     pub fresh: BTreeSet<u32>,
     /// Members that left since its last frame.
@@ -154,6 +182,44 @@ pub(super) struct SubState {
     pub skipped: u64,
     /// The world epoch its members belong to.
     pub epoch: u64,
+}
+
+impl SubState {
+    /// Adds member `id` streamed on `key`.
+    pub fn add_member(&mut self, id: u32, key: ChainKey) {
+        self.members_hash = self.members_hash.wrapping_add(member_hash(id, &key));
+        if let Some(old) = self.members.insert(id, key) {
+            self.members_hash = self.members_hash.wrapping_sub(member_hash(id, &old));
+        }
+    }
+
+    /// Removes member `id`, returning its chain key.
+    pub fn remove_member(&mut self, id: u32) -> Option<ChainKey> {
+        let key = self.members.remove(&id)?;
+        self.members_hash = self.members_hash.wrapping_sub(member_hash(id, &key));
+        Some(key)
+    }
+
+    /// Removes every member.
+    pub fn clear_members(&mut self) {
+        self.members.clear();
+        self.members_hash = 0;
+    }
+
+    /// Whether this tick's frame depends only on the members and the buffered events: no
+    /// member joined or left since the last frame, no tick was skipped and no resync is due.
+    /// Such frames are equal for subscribers with equal members and events.
+    pub fn is_steady(&self, resync: bool) -> bool {
+        !resync && self.fresh.is_empty() && self.removed.is_empty() && self.skipped == 0
+    }
+}
+
+/// One member's share of [`SubState::members_hash`].
+fn member_hash(id: u32, key: &ChainKey) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::hash::DefaultHasher::new();
+    (id, key).hash(&mut h);
+    h.finish()
 }
 
 /// A subscriber: its options, transport side and state.

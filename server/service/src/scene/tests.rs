@@ -66,7 +66,10 @@ fn tick(a: &mut Actor) {
 fn drain(s: &mut super::Subscription) -> Vec<pb::ServerMessage> {
     let mut out = Vec::new();
     while let Ok(b) = s.rx.try_recv() {
-        out.extend(b);
+        out.extend(
+            b.iter()
+                .map(|m| prost::Message::decode(m.as_ref()).expect("a ServerMessage")),
+        );
     }
     out
 }
@@ -243,4 +246,83 @@ fn joiners_past_the_frame_byte_budget_wait_and_hold_no_chain() {
             "tick {t}: deferred joiners release their chain"
         );
     }
+}
+
+/// Every batch the subscriber has queued, as the transports get them.
+fn drain_raw(s: &mut super::Subscription) -> Vec<prost::bytes::Bytes> {
+    let mut out = Vec::new();
+    while let Ok(b) = s.rx.try_recv() {
+        out.extend(b);
+    }
+    out
+}
+
+#[test]
+fn equal_subscribers_share_one_built_frame_and_others_get_their_own() {
+    let (mut a, _dir) = actor(Limits::default());
+    let all = pb::SubscribeRequest {
+        events: true,
+        ..Default::default()
+    };
+    let (mut s1, mut s2) = (
+        a.add_subscriber(&all, "test").unwrap(),
+        a.add_subscriber(&all, "test").unwrap(),
+    );
+    let two = pb::SubscribeRequest {
+        character_ids: vec![0, 1],
+        events: true,
+        ..Default::default()
+    };
+    let mut s3 = a.add_subscriber(&two, "test").unwrap();
+    let exact = pb::SubscribeRequest {
+        profile: pb::Profile::Exact as i32,
+        events: true,
+        ..Default::default()
+    };
+    let mut s4 = a.add_subscriber(&exact, "test").unwrap();
+    // The first tick: every subscriber's members are fresh, so each gets its own frame.
+    tick(&mut a);
+    assert_eq!(a.metrics.frames_built.get(), 4);
+    for s in [&mut s1, &mut s2, &mut s3, &mut s4] {
+        drain_raw(s);
+    }
+    for t in 2..=40u64 {
+        let before = a.metrics.frames_built.get();
+        tick(&mut a);
+        // s1 and s2 share one build; s3 (other members) and s4 (other profile) have theirs.
+        assert_eq!(a.metrics.frames_built.get() - before, 3, "tick {t}");
+        let (r1, r2, r3, r4) = (
+            drain_raw(&mut s1),
+            drain_raw(&mut s2),
+            drain_raw(&mut s3),
+            drain_raw(&mut s4),
+        );
+        assert_eq!((r1.len(), r2.len(), r3.len(), r4.len()), (1, 1, 1, 1));
+        assert_eq!(r1[0], r2[0], "tick {t}: equal subscribers, equal bytes");
+        assert_eq!(r1[0].as_ptr(), r2[0].as_ptr(), "tick {t}: one buffer");
+        assert_ne!(r1[0], r3[0]);
+        assert_ne!(r1[0], r4[0]);
+        let f: pb::ServerMessage = prost::Message::decode(r1[0].as_ref()).unwrap();
+        let f = frames(std::slice::from_ref(&f))[0].clone();
+        assert_eq!((f.tick, ids(&f)), (t, vec![0, 1, 2]));
+    }
+    assert_eq!(a.metrics.frames_sent.get(), 4 * 40);
+}
+
+#[test]
+fn a_joint_list_that_names_no_joint_is_refused() {
+    let (mut a, _dir) = actor(Limits::default());
+    let bad = pb::SubscribeRequest {
+        joints: vec!["no_such_joint".into(), "nor_this".into()],
+        ..Default::default()
+    };
+    let e = a.add_subscriber(&bad, "test").unwrap_err().to_string();
+    assert!(e.contains("no_such_joint"), "{e}");
+    assert!(a.subs.is_empty(), "nothing was added");
+    let head = pb::SubscribeRequest {
+        joints: vec!["b_Head_05".into(), "no_such_joint".into()],
+        ..Default::default()
+    };
+    a.add_subscriber(&head, "test")
+        .expect("one name that is a joint is enough");
 }
