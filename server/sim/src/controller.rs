@@ -4,7 +4,7 @@
 //! command; root motion extraction.
 //!
 //! This file holds the state and the layer operations; the step is in `advance.rs`, the
-//! pose in `evaluate.rs`.
+//! pose in `evaluate.rs`, which shapes of pose the Evaluate stage batches in `shape.rs`.
 
 use std::collections::{HashMap, VecDeque};
 use std::hash::{BuildHasherDefault, Hasher};
@@ -21,6 +21,7 @@ use crate::ramp::Ramp;
 
 mod advance;
 mod evaluate;
+mod shape;
 
 /// A clip waiting on a layer for the current clip to end (or reach a marker).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -15,6 +15,11 @@
 //!   phases and ramps with the events they cross and the base layer's root motion.
 //! - `controller/evaluate.rs`: [`Controller::evaluate`], the pose: entries sampled, blended
 //!   by their fades, layers combined by weight and mask or added.
+//! - `controller/shape.rs`: [`Controller::single_clip`], the shape of pose the Evaluate stage
+//!   batches.
+//! - `batch_evaluate.rs`: the Evaluate stage: characters of one asset playing one clip
+//!   sampled 16 to a batch (`rigstream_anim::sample_clip_batch`), the rest one at a time,
+//!   regrouped every tick; [`World::batched_lanes`] counts the lanes.
 //! - `character_asset.rs`: what characters of one kind share ([`CharacterAsset`]).
 //! - `blend_space.rs`: 1D and 2D blend spaces with synchronised phase.
 //! - `easing.rs`: Penner's easing equations, linear and smoothstep ([`Easing`]).
@@ -27,6 +32,7 @@
 //! - `crowd.rs`: the benchmark crowd of `rigstream bench crowd` and the criterion bench.
 //! - `error.rs`: [`SimError`], the crate's one error type.
 
+mod batch_evaluate;
 pub mod blend_space;
 pub mod character_asset;
 pub mod controller;

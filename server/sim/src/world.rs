@@ -12,8 +12,9 @@ use rigstream_anim::glam::Vec3;
 use sha2::{Digest, Sha256};
 
 use crate::SimError;
+use crate::batch_evaluate::BatchEvaluate;
 use crate::character_asset::CharacterAsset;
-use crate::controller::{Controller, EvalScratch, LayerOp};
+use crate::controller::{Controller, LayerOp};
 use crate::easing::Easing;
 use crate::error::finite;
 use crate::event::Event;
@@ -208,10 +209,6 @@ pub enum Stage {
     Physics,
 }
 
-thread_local! {
-    static EVAL_SCRATCH: std::cell::RefCell<EvalScratch> = std::cell::RefCell::new(EvalScratch::default());
-}
-
 /// The default stage list.
 pub const STAGES: [Stage; 5] = [
     Stage::ApplyCommands,
@@ -239,6 +236,8 @@ pub struct World {
     pub(crate) physics: Option<rigstream_physics::RagdollWorld>,
     /// Settings the physics world is created with.
     pub(crate) physics_config: rigstream_physics::PhysicsConfig,
+    /// The batched Evaluate stage's groups and buffers.
+    pub(crate) batch: BatchEvaluate,
 }
 
 impl std::fmt::Debug for World {
@@ -279,6 +278,7 @@ impl World {
             rejected: Vec::new(),
             physics: None,
             physics_config: Default::default(),
+            batch: BatchEvaluate::default(),
         })
     }
 
@@ -495,22 +495,12 @@ impl World {
         }
     }
 
-    /// The Evaluate stage: every character's pose and morph weights from its controller.
+    /// The Evaluate stage: every character's pose and morph weights from its controller,
+    /// characters of one asset playing one clip in batches (`batch_evaluate.rs`), the rest
+    /// one at a time.
     fn stage_evaluate(&mut self) {
-        self.pool.install(|| {
-            self.characters.par_iter_mut().for_each(|c| {
-                // Per-thread buffers that live across ticks (rayon would otherwise
-                // make new ones for every split of the work).
-                EVAL_SCRATCH.with(|s| {
-                    let s = &mut *s.borrow_mut();
-                    let (mut pose, mut morph) =
-                        (std::mem::take(&mut c.pose), std::mem::take(&mut c.morph));
-                    let _ = c.controller.evaluate(&c.asset, s, &mut pose, &mut morph);
-                    c.pose = pose;
-                    c.morph = morph;
-                });
-            });
-        });
+        let (pool, characters, batch) = (&self.pool, &mut self.characters, &mut self.batch);
+        pool.install(|| batch.evaluate(characters));
     }
 
     /// The IK stage: post-process poses toward their goals.
