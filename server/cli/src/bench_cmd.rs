@@ -1,7 +1,8 @@
 //! `rigstream bench ragdoll`: steps of N active ragdolls beside a plain rapier world of the
 //! same ragdolls. `rigstream bench crowd`: ticks of many characters with a two-layer blend (a base blend
 //! space and a masked overlay) and IK on a tenth of them, beside the same characters with a
-//! single clip and no layers, in the same run.
+//! single clip and no layers, in the same run, each with the batched Evaluate stage and one
+//! character at a time (`--no-batch`: one at a time only; `--max-isa`: cap the vector copies).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -9,7 +10,7 @@ use std::time::Instant;
 
 use clap::{Args, Subcommand};
 use rigstream_anim::glam::{Affine3A, Vec3};
-use rigstream_anim::{Influences, MeshPrimitive, Skin};
+use rigstream_anim::{Influences, Isa, MeshPrimitive, Skin, max_isa, set_max_isa};
 use rigstream_assets::{Asset, Limits, import_file};
 use rigstream_render::{
     AssetHandle, Backend, Camera, ComputeSkinner, Frame, Gpu, Instance, Renderer, Skinning,
@@ -379,6 +380,23 @@ pub struct CrowdArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Evaluate every character one at a time only (skip the batched runs).
+    #[arg(long)]
+    no_batch: bool,
+    /// Cap the vector instruction set (`portable`, `avx2`, `avx512`: whatever the CPU has);
+    /// the figures of the copies a CPU without AVX-512 runs. Results are the same bits.
+    #[arg(long, value_parser = parse_isa)]
+    max_isa: Option<Isa>,
+}
+
+/// `--max-isa`'s value.
+fn parse_isa(s: &str) -> Result<Isa, String> {
+    match s {
+        "portable" => Ok(Isa::Portable),
+        "avx2" => Ok(Isa::Avx2),
+        "avx512" => Ok(Isa::Avx512),
+        _ => Err(format!("`{s}`: expected portable, avx2 or avx512")),
+    }
 }
 
 struct Stats {
@@ -386,15 +404,19 @@ struct Stats {
     p99_ms: f64,
     char_ticks_per_s: f64,
     live_bytes: usize,
+    /// Characters evaluated in a batch, averaged over the ticks.
+    batched_lanes: f64,
 }
 
 fn measure(world: &mut World, ticks: u64) -> Stats {
     let mut times = Vec::with_capacity(ticks as usize);
+    let mut lanes = 0usize;
     let start = Instant::now();
     for _ in 0..ticks {
         let t = Instant::now();
         world.step();
         times.push(t.elapsed().as_secs_f64());
+        lanes += world.batched_lanes();
     }
     let wall = start.elapsed().as_secs_f64();
     times.sort_by(f64::total_cmp);
@@ -411,6 +433,7 @@ fn measure(world: &mut World, ticks: u64) -> Stats {
         p99_ms: pct(0.99),
         char_ticks_per_s: n as f64 * ticks as f64 / wall,
         live_bytes: live,
+        batched_lanes: lanes as f64 / ticks as f64,
     }
 }
 
@@ -449,56 +472,110 @@ fn crowd_bench(a: CrowdArgs) -> Result<(), Box<dyn std::error::Error>> {
         run,
         survey,
     };
-    let (mut plain, mut layered) = crowd_worlds(sk, &imported.clips, neck, head, spec)?;
-    let ticks = (a.seconds.max(0.0) * 60.0).round().max(1.0) as u64;
-    // Warm up both (first ticks allocate per-thread scratch), then measure.
-    for _ in 0..5 {
-        plain.step();
-        layered.step();
+    if let Some(isa) = a.max_isa {
+        set_max_isa(isa);
     }
-    let base = measure(&mut plain, ticks);
-    let full = measure(&mut layered, ticks);
-    print_crowd(&a, ticks, &full, &base)
+    let ticks = (a.seconds.max(0.0) * 60.0).round().max(1.0) as u64;
+    // One at a time, then (unless --no-batch) the same worlds batched, in the same run.
+    let mut runs = Vec::new();
+    for batched in [false, true] {
+        if batched && a.no_batch {
+            continue;
+        }
+        let (mut plain, mut layered) = crowd_worlds(sk, &imported.clips, neck, head, spec)?;
+        plain.set_batched_evaluate(batched);
+        layered.set_batched_evaluate(batched);
+        // Warm up both (first ticks allocate per-thread scratch), then measure.
+        for _ in 0..5 {
+            plain.step();
+            layered.step();
+        }
+        let base = measure(&mut plain, ticks);
+        let full = measure(&mut layered, ticks);
+        runs.push(CrowdRun {
+            batched,
+            full,
+            base,
+        });
+    }
+    print_crowd(&a, ticks, &runs)
 }
 
-/// The crowd bench's figures: JSON, or a line per configuration and their ratio.
+/// One configuration of the crowd bench: both worlds, batched or one at a time.
+struct CrowdRun {
+    batched: bool,
+    full: Stats,
+    base: Stats,
+}
+
+/// The crowd bench's figures: JSON, or a line per configuration and their ratios (single
+/// clip / layered, and batched / one at a time where both ran).
 fn print_crowd(
     a: &CrowdArgs,
     ticks: u64,
-    full: &Stats,
-    base: &Stats,
+    runs: &[CrowdRun],
 ) -> Result<(), Box<dyn std::error::Error>> {
     let budget_ms = 1000.0 / 60.0;
+    let find = |batched: bool| runs.iter().find(|r| r.batched == batched);
+    // Batched ÷ one at a time, in character-ticks per second (above 1: batching gains).
+    let speedup = |f: fn(&CrowdRun) -> &Stats| {
+        find(true)
+            .zip(find(false))
+            .map(|(b, o)| f(b).char_ticks_per_s / f(o).char_ticks_per_s)
+    };
+    let (layered_gain, single_gain) = (speedup(|r| &r.full), speedup(|r| &r.base));
     if a.json {
-        let s = |x: &Stats| json!({"tick_p50_ms": x.p50_ms, "tick_p99_ms": x.p99_ms, "character_ticks_per_s": x.char_ticks_per_s, "live_bytes_per_character": x.live_bytes});
+        let s = |x: &Stats| json!({"tick_p50_ms": x.p50_ms, "tick_p99_ms": x.p99_ms, "character_ticks_per_s": x.char_ticks_per_s, "live_bytes_per_character": x.live_bytes, "batched_lanes_per_tick": x.batched_lanes});
+        let run = |r: &CrowdRun| json!({"batched": r.batched, "layered": s(&r.full), "single_clip": s(&r.base), "ratio": r.base.char_ticks_per_s / r.full.char_ticks_per_s});
+        let last = runs.last().ok_or("no run")?;
         emit(&serde_json::to_string(&json!({
             "format": "rigstream.bench-crowd/1", "count": a.count, "ticks": ticks, "threads": a.threads,
-            "layered": s(full), "single_clip": s(base), "ratio": base.char_ticks_per_s / full.char_ticks_per_s,
+            "max_isa": format!("{:?}", max_isa()),
+            "layered": s(&last.full), "single_clip": s(&last.base), "ratio": last.base.char_ticks_per_s / last.full.char_ticks_per_s,
+            "runs": runs.iter().map(run).collect::<Vec<_>>(),
+            "batched_over_one_at_a_time": {"layered": layered_gain, "single_clip": single_gain},
         }))?);
         return Ok(());
     }
-    for (name, x) in [
-        ("layered (blend space + masked overlay, IK on 1/10)", full),
-        ("single clip, no layers", base),
-    ] {
+    emit(&format!("vector copies up to {:?}", max_isa()));
+    for r in runs {
+        let how = if r.batched {
+            "batched"
+        } else {
+            "one at a time"
+        };
+        for (name, x) in [
+            (
+                "layered (blend space + masked overlay, IK on 1/10)",
+                &r.full,
+            ),
+            ("single clip, no layers", &r.base),
+        ] {
+            emit(&format!(
+                "{name}, {how}: {} characters × {ticks} ticks: tick p50 {:.2} ms, p99 {:.2} ms ({}), {:.0} character-ticks/s, {:.0} batched lanes/tick, live state {} B/character",
+                a.count,
+                x.p50_ms,
+                x.p99_ms,
+                if x.p99_ms <= budget_ms {
+                    "within 16.7 ms"
+                } else {
+                    "over 16.7 ms"
+                },
+                x.char_ticks_per_s,
+                x.batched_lanes,
+                x.live_bytes
+            ));
+        }
         emit(&format!(
-            "{name}: {} characters × {ticks} ticks: tick p50 {:.2} ms, p99 {:.2} ms ({}), {:.0} character-ticks/s, live state {} B/character",
-            a.count,
-            x.p50_ms,
-            x.p99_ms,
-            if x.p99_ms <= budget_ms {
-                "within 16.7 ms"
-            } else {
-                "over 16.7 ms"
-            },
-            x.char_ticks_per_s,
-            x.live_bytes
+            "single clip / layered, {how}: {:.2}×",
+            r.base.char_ticks_per_s / r.full.char_ticks_per_s
         ));
     }
-    emit(&format!(
-        "single clip / layered: {:.2}×",
-        base.char_ticks_per_s / full.char_ticks_per_s
-    ));
+    if let (Some(l), Some(s)) = (layered_gain, single_gain) {
+        emit(&format!(
+            "batched / one at a time (character-ticks/s): layered {l:.2}×, single clip {s:.2}×"
+        ));
+    }
     Ok(())
 }
 
