@@ -35,7 +35,10 @@ const RICE_SAMPLE_CAP = 1 << 20;
 const RICE_WINDOW = 8;
 const REINDEX = 0xffffffff;
 const NO_PARENT = 0xffff;
-const PROFILES = ["raw", "exact", "preview"] as const;
+const PROFILES = ["raw", "exact", "preview", "crowd"] as const;
+/** Version 3's Rice-coded delta kinds, which only crowd streams carry: with a gap varint (5) and based on the tick before (6). */
+const RICE_DELTA = 5;
+const RICE_DELTA_NEXT = 6;
 /** A coding profile. */
 export type Profile = (typeof PROFILES)[number];
 
@@ -499,20 +502,22 @@ export class Decoder {
       this.tick = tick;
       return "keyframe";
     }
-    if ((kind === 1 || (v2 && kind === 3)) && !this.raw) {
-      const gap = kind === 1 ? br.varint("delta base") : 1;
+    const crowd = this.layout.profile === "crowd";
+    const rice = version >= 3 && (kind === RICE_DELTA || kind === RICE_DELTA_NEXT) && crowd;
+    if (((kind === 1 || (v2 && kind === 3)) && !this.raw && !crowd) || rice) {
+      const gap = kind === 1 || kind === RICE_DELTA ? br.varint("delta base") : 1;
       const base = gap >= 1 && gap <= tick ? tick - gap : null;
       if (base === null || base !== this.tick) {
         throw new CodecError("out_of_sequence", `delta for tick ${tick} is based on tick ${base}, decoder holds ${this.tick}`);
       }
       const next = cloneState(this.state);
-      if (v2) {
+      if (v2 && !rice) {
         const r = new RangeReader(frame.subarray(br.pos));
         this.readDelta(next, rangeSource(r), version >= 3);
         r.finish();
       } else {
         const r = new BitReader(frame.subarray(br.pos));
-        this.readDelta(next, riceSource(r), false);
+        this.readDelta(next, riceSource(r), rice);
         r.finish();
       }
       this.checkRange(next);
@@ -520,7 +525,7 @@ export class Decoder {
       this.tick = tick;
       return "delta";
     }
-    if (kind <= 2 || (v2 && kind <= 4)) throw new CodecError("malformed", `frame kind ${kind} does not belong to a ${this.layout.profile} stream`);
+    if (kind <= 2 || (v2 && kind <= 4) || (version >= 3 && kind <= RICE_DELTA_NEXT)) throw new CodecError("malformed", `frame kind ${kind} does not belong to a ${this.layout.profile} stream`);
     throw new CodecError("malformed", `unknown frame kind ${kind}`);
   }
 

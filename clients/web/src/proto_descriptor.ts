@@ -63,7 +63,8 @@ export const descriptor = {
         "PROFILE_UNSPECIFIED": 0,
         "PROFILE_EXACT": 1,
         "PROFILE_PREVIEW": 2,
-        "PROFILE_RAW": 3
+        "PROFILE_RAW": 3,
+        "PROFILE_CROWD": 4
        }
       },
       "Joint": {

@@ -103,6 +103,7 @@ impl Decoder {
             });
         }
         let raw = self.layout.profile == Profile::Raw;
+        let crowd = self.layout.profile == Profile::Crowd;
         let v2 = version >= 2;
         match (kind, raw) {
             (wire::RAW, true) => self.decode_raw(tick, &mut br),
@@ -111,10 +112,18 @@ impl Decoder {
             {
                 self.decode_keyframe(tick, kind, &frame[br.position()..])
             }
-            (wire::DELTA, false) | (wire::DELTA_NEXT, false) if kind == wire::DELTA || v2 => {
+            (wire::DELTA, false) | (wire::DELTA_NEXT, false)
+                if !crowd && (kind == wire::DELTA || v2) =>
+            {
                 self.decode_delta(tick, kind, version, frame, &mut br)
             }
-            _ if kind <= 2 || (v2 && kind <= wire::FRESH_KEYFRAME) => {
+            (wire::RICE_DELTA, false) | (wire::RICE_DELTA_NEXT, false) if crowd && version >= 3 => {
+                self.decode_delta(tick, kind, version, frame, &mut br)
+            }
+            _ if kind <= 2
+                || (v2 && kind <= wire::FRESH_KEYFRAME)
+                || (version >= 3 && kind <= wire::RICE_DELTA_NEXT) =>
+            {
                 Err(CodecError::Malformed(format!(
                     "frame kind {kind} does not belong to a {} stream",
                     self.layout.profile.name()
@@ -164,8 +173,9 @@ impl Decoder {
     }
 
     /// A delta on the held frame: its base tick (a varint gap, or the tick before for
-    /// `DELTA_NEXT`), then the residuals, range-coded from version 2 on (damped prediction
-    /// from version 3), bit-coded in version 1.
+    /// `DELTA_NEXT` and `RICE_DELTA_NEXT`), then the residuals, range-coded from version 2
+    /// on (damped prediction from version 3), Rice-coded in version 1 and in version 3's
+    /// `RICE_DELTA` kinds (with the damped prediction).
     fn decode_delta(
         &mut self,
         tick: u64,
@@ -175,7 +185,7 @@ impl Decoder {
         br: &mut ByteReader<'_>,
     ) -> Result<FrameKind, CodecError> {
         let v2 = version >= 2;
-        let gap = if kind == wire::DELTA {
+        let gap = if kind == wire::DELTA || kind == wire::RICE_DELTA {
             br.varint("delta base")?
         } else {
             1
@@ -190,14 +200,15 @@ impl Decoder {
         }
         self.next.clone_from(&self.state);
         let payload = &frame[br.position()..];
-        if v2 {
+        let rice = kind == wire::RICE_DELTA || kind == wire::RICE_DELTA_NEXT;
+        if v2 && !rice {
             let mut r = RangeReader::new(payload);
             let damped = version >= 3;
             read_delta(&self.layout, &self.groups, &mut self.next, &mut r, damped)?;
             r.finish()?;
         } else {
             let mut r = BitReader::new(payload);
-            read_delta(&self.layout, &self.groups, &mut self.next, &mut r, false)?;
+            read_delta(&self.layout, &self.groups, &mut self.next, &mut r, rice)?;
             r.finish()?;
         }
         self.check_rotation_range(&self.next)?;

@@ -129,7 +129,7 @@ impl Encoder {
             refinements: 0,
             kids,
             kid_nodes,
-            diffusion: true,
+            diffusion: layout.profile != Profile::Crowd,
             groups: groups(&layout, &map),
             state: State::new(&layout, &map),
             pred: vec![0; map.scalars],
@@ -140,7 +140,7 @@ impl Encoder {
         }
     }
 
-    /// Turns error diffusion (on by default) on or off: off, every residual is rounded to
+    /// Turns error diffusion (on by default, off for the crowd profile) on or off: off, every residual is rounded to
     /// the nearest unit, which skips the rounding search but leaves larger errors, so the
     /// encoder refines more often at the profile's precision: the stream grows and less
     /// time is saved than the search costs (`docs/wire-format.md` §3, `docs/benchmarks.md`).
@@ -242,10 +242,17 @@ impl Encoder {
                 FrameKind::Keyframe
             }
             Some(last) => {
-                if tick - last == 1 {
-                    out.push(FRAME_VERSION << 4 | wire::DELTA_NEXT);
+                // The crowd profile writes Rice-coded deltas, the others range-coded ones.
+                let crowd = layout.profile == Profile::Crowd;
+                let (next, gapped) = if crowd {
+                    (wire::RICE_DELTA_NEXT, wire::RICE_DELTA)
                 } else {
-                    out.push(FRAME_VERSION << 4 | wire::DELTA);
+                    (wire::DELTA_NEXT, wire::DELTA)
+                };
+                if tick - last == 1 {
+                    out.push(FRAME_VERSION << 4 | next);
+                } else {
+                    out.push(FRAME_VERSION << 4 | gapped);
                     put_varint(out, tick - last);
                 }
                 let q = Quantised {
@@ -254,7 +261,12 @@ impl Encoder {
                     idx_new: &self.scratch.idx_new,
                     escape: &self.scratch.escape,
                 };
-                write_delta(&self.groups, &mut self.state, &q, &mut self.pred, out);
+                let write = if crowd {
+                    crate::crowd::write_rice_delta
+                } else {
+                    write_delta
+                };
+                write(&self.groups, &mut self.state, &q, &mut self.pred, out);
                 FrameKind::Delta
             }
         };

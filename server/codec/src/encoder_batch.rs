@@ -36,7 +36,7 @@ pub struct EncoderBatch {
 
 /// One node's original and decoded model-space transforms, a plane of 16 lanes per
 /// component: rotation xyzw, position xyz, scale xyz; original then decoded.
-type Planes = [[f32; BATCH]; 20];
+pub(crate) type Planes = [[f32; BATCH]; 20];
 
 impl EncoderBatch {
     /// Sixteen fresh chains on `layout`; the first frame of each will be a keyframe.
@@ -169,8 +169,21 @@ fn encode_lanes(
             fits && e.tick().is_some_and(|last| tick > last) && e.check_pose(&poses[l]).is_ok();
     }
     let mut done = [false; BATCH];
+    if layout.profile == Profile::Crowd {
+        // The crowd profile: lanes of plain arrays, on every CPU.
+        let fits = crate::crowd_batch::fits(&layout);
+        if fits && ready.iter().any(|&r| r) {
+            if scratch.planes.len() < layout.nodes.len() {
+                scratch
+                    .planes
+                    .resize(layout.nodes.len(), [[0.0; BATCH]; 20]);
+            }
+            done = crate::crowd_batch::quantise(&layout, lanes, &mut scratch.planes, poses, ready);
+        }
+    }
     #[cfg(target_arch = "x86_64")]
-    if ready.iter().any(|&r| r)
+    if layout.profile != Profile::Crowd
+        && ready.iter().any(|&r| r)
         && let Some(token) = avx512::Token::detect()
     {
         if scratch.planes.len() < layout.nodes.len() {

@@ -37,6 +37,14 @@ pub const ANGLE_PER_STEP: f32 = 2.0;
 /// joint at 60 Hz, exact / preview; 0.4: 1.927 / 1.214; 0.5: 1.921 / 1.213; 0.7: 1.922 /
 /// 1.219; 1.0: 1.941 / 1.233).
 pub const TRANSLATION_SHARE: f32 = 0.5;
+/// The crowd profile's [`Profile::margin`]: without error diffusion the encoder refines
+/// more joints at a given precision, and each refinement (an escape, 122 bits, and a lost
+/// velocity) costs more than a finer step. Over the 15 test BVH takes at 60 Hz (bytes per
+/// real joint-frame, refined joint-frames): 0.8: 1.242, 0 %; 0.9: 1.206, 0.01 %; 1.0:
+/// 1.177, 0.02 %; 1.05: 1.169, 0.06 %; 1.1: 1.166, 0.14 %; 1.2: 1.182, 0.41 %; 1.4: 1.425,
+/// 2.2 %; 1.6: 2.110, 6.4 %. 1.05 keeps refinements (which the batched path hands to the
+/// lane's own encoder when one joint's escape cannot hold the bound) rare.
+pub const CROWD_MARGIN: f32 = 1.05;
 
 /// `√2 / (2^b − 1)` in f32 for b in 1..=24 (index 0 and 25.. unused).
 const ROT_STEPS: [f32; 32] = {
@@ -68,18 +76,26 @@ pub enum Profile {
     Exact = 1,
     /// Virtual-vertex error ≤ 1 mm.
     Preview = 2,
+    /// Virtual-vertex error ≤ 1 mm, cheap to encode: no error diffusion and Rice-coded
+    /// deltas (frame kinds 5 and 6, [`crate::crowd`]), for crowds of many characters.
+    Crowd = 3,
 }
 
 impl Profile {
     /// Every profile.
-    pub const ALL: [Profile; 3] = [Profile::Raw, Profile::Exact, Profile::Preview];
+    pub const ALL: [Profile; 4] = [
+        Profile::Raw,
+        Profile::Exact,
+        Profile::Preview,
+        Profile::Crowd,
+    ];
 
     /// The profile's error bound in metres (0 for raw).
     pub fn bound_m(self) -> f32 {
         match self {
             Profile::Raw => 0.0,
             Profile::Exact => 1e-4,
-            Profile::Preview => 1e-3,
+            Profile::Preview | Profile::Crowd => 1e-3,
         }
     }
 
@@ -92,6 +108,7 @@ impl Profile {
             Profile::Raw => 1.0,
             Profile::Exact => 2.0,
             Profile::Preview => 2.0,
+            Profile::Crowd => CROWD_MARGIN,
         }
     }
 
@@ -100,16 +117,17 @@ impl Profile {
         match self {
             Profile::Raw => 0.0,
             Profile::Exact => 1.0 / 65536.0,
-            Profile::Preview => 1.0 / 4096.0,
+            Profile::Preview | Profile::Crowd => 1.0 / 4096.0,
         }
     }
 
-    /// The profile's name: `raw`, `exact`, `preview`.
+    /// The profile's name: `raw`, `exact`, `preview`, `crowd`.
     pub fn name(self) -> &'static str {
         match self {
             Profile::Raw => "raw",
             Profile::Exact => "exact",
             Profile::Preview => "preview",
+            Profile::Crowd => "crowd",
         }
     }
 

@@ -38,6 +38,9 @@
 //!   ([`EncoderBatch`], [`encode_batch`]); lanes it cannot take go to their own encoder.
 //! - `chains.rs`: shared chains per profile, rate and joint subset, and shared keyframes for
 //!   joiners ([`CharacterChains`], [`encode_chains`]).
+//! - `crowd.rs`: the crowd profile's Rice-coded deltas (frame kinds 5 and 6).
+//! - `crowd_batch.rs`: the crowd profile's quantisation on sixteen lanes of plain arrays
+//!   (auto-vectorised; AVX2 where the CPU has it), the bound checked per joint.
 //! - `clip_stream.rs`: a clip sampled at a fixed rate through an encoder.
 //! - `stream_file.rs`: the `.rgst` stream file ([`StreamFile`]).
 //! - `metric.rs`: the virtual-vertex error metric ([`ErrorStats`]).
@@ -49,6 +52,8 @@ pub mod bits;
 pub mod bytes;
 pub mod chains;
 pub mod clip_stream;
+mod crowd;
+pub mod crowd_batch;
 pub mod decoder;
 pub mod encoder;
 pub mod encoder_batch;

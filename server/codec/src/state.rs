@@ -78,6 +78,11 @@ pub(crate) mod wire {
     /// Version 2: the state of a fresh chain (every `v` 0, every Rice state and `active`
     /// flag initial), so only the dropped components and grid indices are sent.
     pub const FRESH_KEYFRAME: u8 = 4;
+    /// Version 3: a delta with its gap (varint) before a Rice-coded payload (version 1's
+    /// codes, version 3's damped prediction); what the crowd profile writes.
+    pub const RICE_DELTA: u8 = 5;
+    /// Version 3: a [`RICE_DELTA`] based on the tick just before it (gap 1, not sent).
+    pub const RICE_DELTA_NEXT: u8 = 6;
 }
 
 /// The kind of `frame` (by its first byte), or `None` when it is empty or of an unknown
@@ -89,9 +94,9 @@ pub fn frame_kind(frame: &[u8]) -> Option<FrameKind> {
         (1..=FRAME_VERSION, wire::KEYFRAME) | (2..=FRAME_VERSION, wire::FRESH_KEYFRAME) => {
             Some(FrameKind::Keyframe)
         }
-        (1..=FRAME_VERSION, wire::DELTA) | (2..=FRAME_VERSION, wire::DELTA_NEXT) => {
-            Some(FrameKind::Delta)
-        }
+        (1..=FRAME_VERSION, wire::DELTA)
+        | (2..=FRAME_VERSION, wire::DELTA_NEXT)
+        | (3..=FRAME_VERSION, wire::RICE_DELTA | wire::RICE_DELTA_NEXT) => Some(FrameKind::Delta),
         (1..=FRAME_VERSION, wire::RAW) => Some(FrameKind::Raw),
         _ => None,
     }

@@ -209,6 +209,12 @@ fn malformed() -> Vec<(&'static str, Vec<u8>, &'static str)> {
     extra.push(0);
     let cut = good[f3..f3 + f3len - 1].to_vec();
     let (_, r0, _) = offsets(&raw).frames[0];
+    let crowd = get("cmu_02_01_walk_crowd_60");
+    let oc = offsets(&crowd);
+    let (_, c3, c3len) = oc.frames[3];
+    let crowd_cut = crowd[c3..c3 + c3len - 1].to_vec();
+    let mut crowd_extra = crowd[c3..c3 + c3len].to_vec();
+    crowd_extra.push(0);
     vec![
         ("empty.rgst", vec![], "bad_magic"),
         ("bad_magic.rgst", set(&good, 0, b"RGSX"), "bad_magic"),
@@ -321,6 +327,41 @@ fn malformed() -> Vec<(&'static str, Vec<u8>, &'static str)> {
         (
             "raw_nan.rgst",
             set(&raw, r0 + 1, &f32::NAN.to_le_bytes()),
+            "malformed",
+        ),
+        (
+            "crowd_delta_cut_short.rgst",
+            replace_payload(&crowd, 3, &crowd_cut),
+            "truncated",
+        ),
+        (
+            "crowd_delta_trailing_byte.rgst",
+            replace_payload(&crowd, 3, &crowd_extra),
+            "malformed",
+        ),
+        (
+            "crowd_missing_delta.rgst",
+            drop_frame(&crowd, 5),
+            "out_of_sequence",
+        ),
+        (
+            "range_delta_in_crowd_stream.rgst",
+            set(&crowd, c3, &[0x33]),
+            "malformed",
+        ),
+        (
+            "rice_delta_in_exact_stream.rgst",
+            set(&good, f3, &[0x36]),
+            "malformed",
+        ),
+        (
+            "rice_delta_in_version_2.rgst",
+            set(&crowd, c3, &[0x26]),
+            "malformed",
+        ),
+        (
+            "unknown_frame_kind_crowd.rgst",
+            set(&crowd, c3, &[0x37]),
             "malformed",
         ),
     ]

@@ -2,7 +2,8 @@
 service streams), bit-exact with the Rust decoder in ``server/codec``.
 
 The format is specified in ``docs/wire-format.md``. Bit parsing is sequential (Rice codes
-in version-1 frames, a range coder in version-2 and -3 deltas), so it runs in Python; the
+in version-1 frames and in the crowd profile's version-3 deltas, a range coder in the other
+version-2 and -3 deltas), so it runs in Python; the
 dequantisation of every frame and joint at once is vectorised with numpy in float32, with
 the same operations in the same order as the Rust decoder, so decoded values agree to the
 bit.
@@ -50,7 +51,10 @@ RICE_SAMPLE_CAP = 1 << 20
 RICE_WINDOW = 8
 REINDEX = 0xFFFF_FFFF
 NO_PARENT = 0xFFFF
-PROFILES = {0: "raw", 1: "exact", 2: "preview"}
+PROFILES = {0: "raw", 1: "exact", 2: "preview", 3: "crowd"}
+# Version 3's Rice-coded delta kinds, which only crowd streams carry: with a gap varint (5)
+# and based on the tick before (6).
+RICE_DELTA, RICE_DELTA_NEXT = 5, 6
 
 _F32 = np.float32
 HALF_RANGE = _F32(0.70710677)  # 1/sqrt(2) rounded to f32
@@ -597,8 +601,10 @@ class Decoder:
             self._check_range(nxt)
             self.state, self.tick = nxt, tick
             return "keyframe"
-        if (kind == 1 or (v2 and kind == 3)) and not self.raw:
-            gap = br.varint("delta base") if kind == 1 else 1
+        crowd = self.layout.profile == "crowd"
+        rice = version >= 3 and kind in (RICE_DELTA, RICE_DELTA_NEXT) and crowd
+        if ((kind == 1 or (v2 and kind == 3)) and not self.raw and not crowd) or rice:
+            gap = br.varint("delta base") if kind in (1, RICE_DELTA) else 1
             base = tick - gap if gap >= 1 and gap <= tick else None
             if base is None or base != self.tick:
                 raise CodecError(
@@ -606,18 +612,18 @@ class Decoder:
                     f"delta for tick {tick} is based on tick {base}, decoder holds {self.tick}",
                 )
             nxt = self.state.copy()
-            if v2:
+            if v2 and not rice:
                 rr = _RangeReader(frame[br.pos :])
                 self._read_delta(nxt, _RangeSource(rr), damped=version >= 3)
                 rr.finish()
             else:
                 r = _BitReader(frame[br.pos :])
-                self._read_delta(nxt, _RiceSource(r), damped=False)
+                self._read_delta(nxt, _RiceSource(r), damped=rice)
                 r.finish()
             self._check_range(nxt)
             self.state, self.tick = nxt, tick
             return "delta"
-        if kind <= 2 or (v2 and kind <= 4):
+        if kind <= 2 or (v2 and kind <= 4) or (version >= 3 and kind <= RICE_DELTA_NEXT):
             raise CodecError(
                 "malformed", f"frame kind {kind} does not belong to a {self.layout.profile} stream"
             )

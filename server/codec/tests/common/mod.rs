@@ -214,6 +214,14 @@ pub fn vectors() -> Vec<(String, StreamFile)> {
             "synthetic_raw_30".into(),
             synthetic_stream(Profile::Raw, 10),
         ),
+        (
+            "cmu_02_01_walk_crowd_60".into(),
+            clip_stream(&cmu, 0, 60.0, Profile::Crowd, 90).1,
+        ),
+        (
+            "synthetic_crowd_30".into(),
+            synthetic_stream(Profile::Crowd, 60),
+        ),
     ]
 }
 

@@ -62,6 +62,7 @@ impl SubOptions {
             Ok(pb::Profile::Unspecified | pb::Profile::Preview) => Profile::Preview,
             Ok(pb::Profile::Exact) => Profile::Exact,
             Ok(pb::Profile::Raw) => Profile::Raw,
+            Ok(pb::Profile::Crowd) => Profile::Crowd,
             Err(_) => {
                 return Err(ServiceError::InvalidArgument(format!(
                     "profile {} is not a Profile value",
@@ -89,6 +90,7 @@ impl SubOptions {
             Profile::Exact => pb::Profile::Exact,
             Profile::Preview => pb::Profile::Preview,
             Profile::Raw => pb::Profile::Raw,
+            Profile::Crowd => pb::Profile::Crowd,
         }
     }
 

@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x18rigstream/v1/types.proto\x12\x0crigstream.v1\"\'\n\x04Vec3\x12\t\n\x01x\x18\x01 \x01(\x02\x12\t\n\x01y\x18\x02 \x01(\x02\x12\t\n\x01z\x18\x03 \x01(\x02\"2\n\x04Quat\x12\t\n\x01x\x18\x01 \x01(\x02\x12\t\n\x01y\x18\x02 \x01(\x02\x12\t\n\x01z\x18\x03 \x01(\x02\x12\t\n\x01w\x18\x04 \x01(\x02\"}\n\tTransform\x12\'\n\x0btranslation\x18\x01 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12$\n\x08rotation\x18\x02 \x01(\x0b\x32\x12.rigstream.v1.Quat\x12!\n\x05scale\x18\x03 \x01(\x0b\x32\x12.rigstream.v1.Vec3*[\n\x07Profile\x12\x17\n\x13PROFILE_UNSPECIFIED\x10\x00\x12\x11\n\rPROFILE_EXACT\x10\x01\x12\x13\n\x0fPROFILE_PREVIEW\x10\x02\x12\x0f\n\x0bPROFILE_RAW\x10\x03\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x18rigstream/v1/types.proto\x12\x0crigstream.v1\"\'\n\x04Vec3\x12\t\n\x01x\x18\x01 \x01(\x02\x12\t\n\x01y\x18\x02 \x01(\x02\x12\t\n\x01z\x18\x03 \x01(\x02\"2\n\x04Quat\x12\t\n\x01x\x18\x01 \x01(\x02\x12\t\n\x01y\x18\x02 \x01(\x02\x12\t\n\x01z\x18\x03 \x01(\x02\x12\t\n\x01w\x18\x04 \x01(\x02\"}\n\tTransform\x12\'\n\x0btranslation\x18\x01 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12$\n\x08rotation\x18\x02 \x01(\x0b\x32\x12.rigstream.v1.Quat\x12!\n\x05scale\x18\x03 \x01(\x0b\x32\x12.rigstream.v1.Vec3*n\n\x07Profile\x12\x17\n\x13PROFILE_UNSPECIFIED\x10\x00\x12\x11\n\rPROFILE_EXACT\x10\x01\x12\x13\n\x0fPROFILE_PREVIEW\x10\x02\x12\x0f\n\x0bPROFILE_RAW\x10\x03\x12\x11\n\rPROFILE_CROWD\x10\x04\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -32,7 +32,7 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'rigstream.v1.types_pb2', _g
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_PROFILE']._serialized_start=262
-  _globals['_PROFILE']._serialized_end=353
+  _globals['_PROFILE']._serialized_end=372
   _globals['_VEC3']._serialized_start=42
   _globals['_VEC3']._serialized_end=81
   _globals['_QUAT']._serialized_start=83

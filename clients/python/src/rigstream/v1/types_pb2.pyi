@@ -12,10 +12,12 @@ class Profile(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     PROFILE_EXACT: _ClassVar[Profile]
     PROFILE_PREVIEW: _ClassVar[Profile]
     PROFILE_RAW: _ClassVar[Profile]
+    PROFILE_CROWD: _ClassVar[Profile]
 PROFILE_UNSPECIFIED: Profile
 PROFILE_EXACT: Profile
 PROFILE_PREVIEW: Profile
 PROFILE_RAW: Profile
+PROFILE_CROWD: Profile
 
 class Vec3(_message.Message):
     __slots__ = ("x", "y", "z")

@@ -1,0 +1,660 @@
+//! The crowd profile's quantisation of up to sixteen chains on one layout at once, one
+//! character per lane of plain `[f32; 16]` arrays: every stage is a loop over the lanes
+//! with no branch on a lane's values (selects instead), which the compiler turns into
+//! vector code — 256-bit AVX2 where the CPU has it (the same source compiled a second time
+//! with the feature on, chosen at run time), SSE2 otherwise. Both copies do the same f32
+//! operations in the same order (no fused multiply-add), so they write the same bits.
+//!
+//! Per node, in the order the scalar [`Encoder`] runs them: load the lanes' local
+//! transforms (checked to be finite and, where uncoded, at the default), the original
+//! model-space transform; the translation quantised against the decoded parent (error
+//! compensation); the rotation as smallest-three on the fine grid against the decoded
+//! parent, its residual against the prediction rounded to the nearest unit of the joint
+//! (no error diffusion: the crowd profile's margin is chosen for that); then the bound
+//! check of the node's virtual vertices (`|Δp| + 2·3 cm·|Δq|` ≤ 0.95 of the bound). A
+//! joint that passes the bound is sent exactly (an escape) on the spot, so its children are
+//! quantised against the refined parent; a lane whose joint still passes it (the error
+//! comes from above), or whose pose the lanes cannot take, is left to its own encoder,
+//! which refines further or returns the error. What the lanes quantise is written to each
+//! lane's [`Encoder`] and coded by it ([`Encoder::emit`]), so each lane's stream is an
+//! ordinary crowd chain.
+
+#![allow(
+    clippy::needless_range_loop,
+    reason = "lane loops index parallel per-lane arrays: the shape that vectorises"
+)]
+
+use crate::encoder::{CHECK_FRACTION, Encoder, PoseRef};
+use crate::encoder_batch::{BATCH, Planes};
+use crate::layout::{HALF_RANGE, Layout, NodeLayout, VIRTUAL_VERTEX_M};
+use crate::quant::{FINE_BITS, quantise_linear};
+use rigstream_anim::glam::{Quat, Vec3};
+use rigstream_anim::{NO_PARENT, Transform};
+
+/// Lanes per batch.
+const L: usize = BATCH;
+/// One f32 per lane.
+type F = [f32; L];
+/// The largest fine-grid index.
+const GRID_MAX: i32 = (1 << FINE_BITS) - 1;
+
+/// A quaternion per lane.
+#[derive(Clone, Copy)]
+struct Q {
+    x: F,
+    y: F,
+    z: F,
+    w: F,
+}
+
+/// A vector per lane.
+#[derive(Clone, Copy)]
+struct V {
+    x: F,
+    y: F,
+    z: F,
+}
+
+impl Q {
+    fn splat(q: Quat) -> Q {
+        Q {
+            x: [q.x; L],
+            y: [q.y; L],
+            z: [q.z; L],
+            w: [q.w; L],
+        }
+    }
+
+    /// The Hamilton product `a ⊗ b` (glam's order of operations), `a` conjugated when
+    /// `conj_a`.
+    #[inline(always)]
+    fn mul(a: &Q, b: &Q, conj_a: bool) -> Q {
+        let s = if conj_a { -1.0 } else { 1.0 };
+        let mut o = Q::splat(Quat::IDENTITY);
+        for l in 0..L {
+            let (ax, ay, az, aw) = (a.x[l] * s, a.y[l] * s, a.z[l] * s, a.w[l]);
+            let (bx, by, bz, bw) = (b.x[l], b.y[l], b.z[l], b.w[l]);
+            o.x[l] = aw * bx + ax * bw + ay * bz - az * by;
+            o.y[l] = aw * by - ax * bz + ay * bw + az * bx;
+            o.z[l] = aw * bz + ax * by - ay * bx + az * bw;
+            o.w[l] = aw * bw - ax * bx - ay * by - az * bz;
+        }
+        o
+    }
+
+    /// `q` (conjugated when `conj`) applied to `v`: `v + w·t + u × t` with `t = 2 u × v`.
+    #[inline(always)]
+    fn rotate(q: &Q, v: &V, conj: bool) -> V {
+        let s = if conj { -1.0 } else { 1.0 };
+        let mut o = V::splat(Vec3::ZERO);
+        for l in 0..L {
+            let (ux, uy, uz, w) = (q.x[l] * s, q.y[l] * s, q.z[l] * s, q.w[l]);
+            let (vx, vy, vz) = (v.x[l], v.y[l], v.z[l]);
+            let tx = 2.0 * (uy * vz - uz * vy);
+            let ty = 2.0 * (uz * vx - ux * vz);
+            let tz = 2.0 * (ux * vy - uy * vx);
+            o.x[l] = vx + w * tx + (uy * tz - uz * ty);
+            o.y[l] = vy + w * ty + (uz * tx - ux * tz);
+            o.z[l] = vz + w * tz + (ux * ty - uy * tx);
+        }
+        o
+    }
+
+    fn load(p: &Planes, at: usize) -> Q {
+        Q {
+            x: p[at],
+            y: p[at + 1],
+            z: p[at + 2],
+            w: p[at + 3],
+        }
+    }
+
+    fn store(&self, p: &mut Planes, at: usize) {
+        p[at] = self.x;
+        p[at + 1] = self.y;
+        p[at + 2] = self.z;
+        p[at + 3] = self.w;
+    }
+}
+
+impl V {
+    fn splat(v: Vec3) -> V {
+        V {
+            x: [v.x; L],
+            y: [v.y; L],
+            z: [v.z; L],
+        }
+    }
+
+    #[inline(always)]
+    fn add(a: &V, b: &V) -> V {
+        let mut o = *a;
+        for l in 0..L {
+            o.x[l] += b.x[l];
+            o.y[l] += b.y[l];
+            o.z[l] += b.z[l];
+        }
+        o
+    }
+
+    #[inline(always)]
+    fn sub(a: &V, b: &V) -> V {
+        let mut o = *a;
+        for l in 0..L {
+            o.x[l] -= b.x[l];
+            o.y[l] -= b.y[l];
+            o.z[l] -= b.z[l];
+        }
+        o
+    }
+
+    fn load(p: &Planes, at: usize) -> V {
+        V {
+            x: p[at],
+            y: p[at + 1],
+            z: p[at + 2],
+        }
+    }
+
+    fn store(&self, p: &mut Planes, at: usize) {
+        p[at] = self.x;
+        p[at + 1] = self.y;
+        p[at + 2] = self.z;
+    }
+}
+
+/// Where a node's transforms live in its [`Planes`]: original rotation and position, then
+/// decoded (the scale planes are unused: the lanes take layouts without scales).
+const ORIG_ROT: usize = 0;
+const ORIG_POS: usize = 4;
+const DEC_ROT: usize = 10;
+const DEC_POS: usize = 14;
+
+/// What one lane reads of its chain and writes for it.
+struct Lane<'a> {
+    pred: &'a [i32],
+    last_idx: &'a [u8],
+    x_new: &'a mut [i32],
+    rot_res: &'a mut [i32],
+    idx_new: &'a mut [u8],
+    escape: &'a mut [bool],
+}
+
+/// What the stages share: the layout, the lanes' poses and chains, which lanes are still
+/// on the vector path, and the per-node planes.
+struct Lanes<'a, 'p> {
+    layout: &'a Layout,
+    node_first: &'a [u32],
+    poses: &'a [PoseRef<'p>],
+    lanes: Vec<Lane<'a>>,
+    ok: [bool; L],
+    planes: &'a mut [Planes],
+    limit: f32,
+    /// Joints refined (sent exactly) per lane.
+    refined: [u64; L],
+}
+
+/// Whether the lanes can take `layout` at all: quantised, and no node scaled (positions
+/// are composed without scales).
+pub(crate) fn fits(layout: &Layout) -> bool {
+    layout.profile == crate::layout::Profile::Crowd
+        && layout
+            .nodes
+            .iter()
+            .all(|n| !n.channels.scale && n.default.scale == Vec3::ONE)
+}
+
+/// Quantises `poses[l]` on `encoders[l]` for the lanes marked `ready` (a delta of a pose of
+/// the layout's sizes) into each encoder's scratch; returns the lanes done, whose encoder
+/// only has to [`Encoder::emit`] the frame (the others must encode it themselves).
+pub(crate) fn quantise(
+    layout: &Layout,
+    encoders: &mut [&mut Encoder],
+    planes: &mut [Planes],
+    poses: &[PoseRef<'_>],
+    ready: [bool; L],
+) -> [bool; L] {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only feature `quantise_avx2` is compiled with.
+        #[allow(unsafe_code)]
+        return unsafe { quantise_avx2(layout, encoders, planes, poses, ready) };
+    }
+    quantise_portable(layout, encoders, planes, poses, ready)
+}
+
+/// [`quantise`] compiled for the CPU's baseline features.
+pub(crate) fn quantise_portable(
+    layout: &Layout,
+    encoders: &mut [&mut Encoder],
+    planes: &mut [Planes],
+    poses: &[PoseRef<'_>],
+    ready: [bool; L],
+) -> [bool; L] {
+    run(layout, encoders, planes, poses, ready)
+}
+
+/// [`quantise`] compiled with AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn quantise_avx2(
+    layout: &Layout,
+    encoders: &mut [&mut Encoder],
+    planes: &mut [Planes],
+    poses: &[PoseRef<'_>],
+    ready: [bool; L],
+) -> [bool; L] {
+    run(layout, encoders, planes, poses, ready)
+}
+
+/// The stages over every node, then the weights.
+#[inline(always)]
+fn run(
+    layout: &Layout,
+    encoders: &mut [&mut Encoder],
+    planes: &mut [Planes],
+    poses: &[PoseRef<'_>],
+    ready: [bool; L],
+) -> [bool; L] {
+    let mut node_first: &[u32] = &[];
+    let mut lanes = Vec::with_capacity(L);
+    for e in encoders.iter_mut() {
+        let (lane, first) = e.crowd_lane();
+        lanes.push(lane);
+        node_first = first;
+    }
+    let mut s = Lanes {
+        layout,
+        node_first,
+        poses,
+        lanes,
+        ok: ready,
+        planes,
+        limit: layout.bound_m * CHECK_FRACTION,
+        refined: [0; L],
+    };
+    for (k, node) in layout.nodes.iter().enumerate() {
+        // Load: the lanes' local transforms and the node's original model-space transform.
+        let (local_rot, local_pos) = s.load(k, node);
+        let (parent_rot, parent_pos) = s.parent(node, DEC_ROT, DEC_POS);
+        let (orig_parent_rot, orig_parent_pos) = s.parent(node, ORIG_ROT, ORIG_POS);
+        let orig_rot = Q::mul(&orig_parent_rot, &local_rot, false);
+        let orig_pos = V::add(
+            &orig_parent_pos,
+            &Q::rotate(&orig_parent_rot, &local_pos, false),
+        );
+        // Translation: quantised against the decoded parent.
+        let dec_pos = s.translation(k, node, &parent_rot, &parent_pos, &orig_pos);
+        // Rotation: smallest-three on the fine grid against the decoded parent, DPCM to the
+        // nearest unit, refined on the spot where the bound check fails.
+        let dec_rot = s.rotation(k, node, &parent_rot, &orig_rot, &orig_pos, &dec_pos);
+        let p = &mut s.planes[k];
+        orig_rot.store(p, ORIG_ROT);
+        orig_pos.store(p, ORIG_POS);
+        dec_rot.store(p, DEC_ROT);
+        dec_pos.store(p, DEC_POS);
+    }
+    // Weights: morph and physics weights on their linear grids, lane by lane.
+    s.weights();
+    let Lanes { ok, refined, .. } = s;
+    for (e, r) in encoders.iter_mut().zip(refined) {
+        e.refinements += r;
+    }
+    ok
+}
+
+impl Lanes<'_, '_> {
+    /// Node `k`'s local rotation (normalised where it is off unit length) and translation
+    /// per lane; lanes whose transform is not finite or whose uncoded channels are off their
+    /// defaults leave the vector path.
+    #[inline(always)]
+    fn load(&mut self, k: usize, node: &NodeLayout) -> (Q, V) {
+        let mut rot = Q::splat(node.default.rotation);
+        let mut pos = V::splat(node.default.translation);
+        for l in 0..self.lanes.len() {
+            if !self.ok[l] {
+                continue;
+            }
+            let p = &self.poses[l];
+            let t: &Transform = if k == 0 { &p.world } else { &p.local[k - 1] };
+            let d = &node.default;
+            let fine = t.is_finite()
+                && t.scale == Vec3::ONE
+                && (node.channels.rotation || t.rotation == d.rotation)
+                && (node.channels.translation || t.translation == d.translation);
+            if !fine {
+                self.ok[l] = false;
+                continue;
+            }
+            let q = if (t.rotation.length_squared() - 1.0).abs() > 1e-5 {
+                t.rotation.normalize()
+            } else {
+                t.rotation
+            };
+            (rot.x[l], rot.y[l], rot.z[l], rot.w[l]) = (q.x, q.y, q.z, q.w);
+            (pos.x[l], pos.y[l], pos.z[l]) = (t.translation.x, t.translation.y, t.translation.z);
+        }
+        (rot, pos)
+    }
+
+    /// The parent's rotation and position planes at `rot` and `pos` (the identity for node 0).
+    #[inline(always)]
+    fn parent(&self, node: &NodeLayout, rot: usize, pos: usize) -> (Q, V) {
+        if node.parent == NO_PARENT {
+            (Q::splat(Quat::IDENTITY), V::splat(Vec3::ZERO))
+        } else {
+            let p = &self.planes[node.parent as usize];
+            (Q::load(p, rot), V::load(p, pos))
+        }
+    }
+
+    /// Translation: a coded one on its grid against the decoded parent (lanes beyond
+    /// ±2^30 steps leave the vector path), an uncoded one at its default. Returns the
+    /// node's decoded position.
+    #[inline(always)]
+    fn translation(&mut self, k: usize, node: &NodeLayout, pr: &Q, pp: &V, orig_pos: &V) -> V {
+        let t = if node.channels.translation {
+            let target = Q::rotate(pr, &V::sub(orig_pos, pp), true);
+            let c = self.node_first[k] as usize + if node.channels.rotation { 3 } else { 0 };
+            let (o, step) = (node.default.translation, node.trans_step);
+            let mut dec = V::splat(o);
+            for (a, (tv, dv, ov)) in [
+                (&target.x, &mut dec.x, o.x),
+                (&target.y, &mut dec.y, o.y),
+                (&target.z, &mut dec.z, o.z),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                for l in 0..self.lanes.len() {
+                    match quantise_linear(tv[l], ov, step) {
+                        Some(i) if self.ok[l] => {
+                            self.lanes[l].x_new[c + a] = i;
+                            dv[l] = ov + i as f32 * step;
+                        }
+                        _ => self.ok[l] = false,
+                    }
+                }
+            }
+            dec
+        } else {
+            V::splat(node.default.translation)
+        };
+        V::add(pp, &Q::rotate(pr, &t, false))
+    }
+}
+
+impl Lanes<'_, '_> {
+    /// Rotation: a coded one as smallest-three against the decoded parent, its residuals
+    /// rounded to the nearest unit, escaped (sent exactly) where its dropped component
+    /// changed, its residual leaves the grid or the bound check fails; an uncoded one at its
+    /// default. Lanes that still fail the bound leave the vector path. Returns the node's
+    /// decoded model-space rotation.
+    #[inline(always)]
+    fn rotation(
+        &mut self,
+        k: usize,
+        node: &NodeLayout,
+        pr: &Q,
+        orig_rot: &Q,
+        orig_pos: &V,
+        dec_pos: &V,
+    ) -> Q {
+        let n = self.lanes.len();
+        if !node.channels.rotation {
+            let dec_rot = Q::mul(pr, &Q::splat(node.default.rotation), false);
+            let viol = self.violations(&dec_rot, orig_rot, orig_pos, dec_pos);
+            for l in 0..n {
+                self.lanes[l].escape[k] = false;
+                self.ok[l] &= !viol[l];
+            }
+            return dec_rot;
+        }
+        let c = self.node_first[k] as usize;
+        let target = Q::mul(pr, orig_rot, true);
+        let mut prev = [0u32; L];
+        let mut pred = [[0i32; L]; 3];
+        for (l, lane) in self.lanes.iter().enumerate() {
+            prev[l] = u32::from(lane.last_idx[k]);
+            for (a, p) in pred.iter_mut().enumerate() {
+                p[l] = lane.pred[c + a];
+            }
+        }
+        let (idx, g) = grid(&target, &prev);
+        let mut q = Quantised::dpcm(&g, &pred, node.rot_unit as i32);
+        for l in 0..L {
+            q.escape[l] |= idx[l] != prev[l];
+        }
+        q.apply_exact(&g, q.escape);
+        let mut dec_rot = Q::mul(pr, &dequantise(&idx, &q.x), false);
+        let mut viol = self.violations(&dec_rot, orig_rot, orig_pos, dec_pos);
+        let mut refine = [false; L];
+        for l in 0..L {
+            refine[l] = viol[l] && !q.escape[l] && self.ok[l];
+        }
+        if refine.iter().any(|&r| r) {
+            q.apply_exact(&g, refine);
+            dec_rot = Q::mul(pr, &dequantise(&idx, &q.x), false);
+            viol = self.violations(&dec_rot, orig_rot, orig_pos, dec_pos);
+        }
+        for (l, lane) in self.lanes.iter_mut().enumerate() {
+            self.ok[l] &= !viol[l];
+            self.refined[l] += u64::from(refine[l]);
+            for a in 0..3 {
+                lane.x_new[c + a] = q.x[a][l];
+                lane.rot_res[c + a] = q.res[a][l];
+            }
+            lane.idx_new[k] = idx[l] as u8;
+            lane.escape[k] = q.escape[l];
+        }
+        dec_rot
+    }
+
+    /// The bound check of a node per lane: `|Δp| + 2·3 cm·|Δq|` over the limit, `Δq` the
+    /// four-component difference of the sign-aligned rotations.
+    #[inline(always)]
+    fn violations(&self, dec_rot: &Q, orig_rot: &Q, orig_pos: &V, dec_pos: &V) -> [bool; L] {
+        let mut out = [false; L];
+        for l in 0..L {
+            let (dx, dy, dz) = (
+                dec_pos.x[l] - orig_pos.x[l],
+                dec_pos.y[l] - orig_pos.y[l],
+                dec_pos.z[l] - orig_pos.z[l],
+            );
+            let dp = (dx * dx + dy * dy + dz * dz).sqrt();
+            let (a, b) = (dec_rot, orig_rot);
+            let dot = a.x[l] * b.x[l] + a.y[l] * b.y[l] + a.z[l] * b.z[l] + a.w[l] * b.w[l];
+            let s = if dot < 0.0 { -1.0 } else { 1.0 };
+            let (qx, qy, qz, qw) = (
+                a.x[l] - s * b.x[l],
+                a.y[l] - s * b.y[l],
+                a.z[l] - s * b.z[l],
+                a.w[l] - s * b.w[l],
+            );
+            let dq = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
+            out[l] = dp + 2.0 * VIRTUAL_VERTEX_M * dq > self.limit;
+        }
+        out
+    }
+
+    /// Weights: each lane's morph and physics weights on their linear grids; a lane with a
+    /// weight that is not finite or off the grid leaves the vector path.
+    fn weights(&mut self) {
+        let layout = self.layout;
+        let first = self.node_first.last().map_or(0, |&f| {
+            let last = layout.nodes.last().expect("a layout has node 0");
+            f as usize + last.channels.scalar_count()
+        });
+        for (l, lane) in self.lanes.iter_mut().enumerate() {
+            if !self.ok[l] {
+                continue;
+            }
+            let pose = &self.poses[l];
+            let weights = pose
+                .morph
+                .iter()
+                .zip(&layout.morph_defaults)
+                .map(|(w, d)| (*w, *d, layout.morph_step))
+                .chain(
+                    layout
+                        .physics
+                        .then_some((pose.physics, 0.0, layout.physics_step)),
+                );
+            for (i, (w, d, step)) in weights.enumerate() {
+                match quantise_linear(w, d, step) {
+                    Some(x) if w.is_finite() => lane.x_new[first + i] = x,
+                    _ => self.ok[l] = false,
+                }
+            }
+        }
+    }
+}
+
+/// One rotation's three components per lane: grid indices, residuals in units, escapes.
+struct Quantised {
+    x: [[i32; L]; 3],
+    res: [[i32; L]; 3],
+    escape: [bool; L],
+}
+
+impl Quantised {
+    /// DPCM on the fine grid: each component's residual against its prediction rounded to
+    /// the nearest `unit` (half away from zero); a lane escapes where the result leaves the
+    /// grid.
+    #[inline(always)]
+    fn dpcm(g: &[F; 3], pred: &[[i32; L]; 3], unit: i32) -> Quantised {
+        let inv_m = 1.0 / unit as f32;
+        let mut q = Quantised {
+            x: [[0; L]; 3],
+            res: [[0; L]; 3],
+            escape: [false; L],
+        };
+        for a in 0..3 {
+            for l in 0..L {
+                let d = (g[a][l] - pred[a][l] as f32) * inv_m;
+                let r = (d + 0.5f32.copysign(d)) as i32;
+                let x = pred[a][l].wrapping_add(r.wrapping_mul(unit));
+                let off = !(0..=GRID_MAX).contains(&x) || d.abs() > (1 << 24) as f32;
+                q.escape[l] |= off;
+                q.res[a][l] = r;
+                q.x[a][l] = x;
+            }
+        }
+        q
+    }
+
+    /// Sends the lanes in `mask` exactly: the grid position rounded (residuals 0, escape).
+    #[inline(always)]
+    fn apply_exact(&mut self, g: &[F; 3], mask: [bool; L]) {
+        for a in 0..3 {
+            for l in 0..L {
+                let exact = ((g[a][l] + 0.5) as i32).clamp(0, GRID_MAX);
+                if mask[l] {
+                    self.x[a][l] = exact;
+                    self.res[a][l] = 0;
+                }
+            }
+        }
+        for l in 0..L {
+            self.escape[l] |= mask[l];
+        }
+    }
+}
+
+/// Smallest-three per lane ([`crate::quant::rotation_index`] with the last frame's dropped
+/// component `prev`, then [`crate::quant::grid_position`] on the fine grid): the dropped
+/// component and the kept ones as unrounded fine-grid positions.
+#[inline(always)]
+fn grid(q: &Q, prev: &[u32; L]) -> ([u32; L], [F; 3]) {
+    let inv_step = Layout::inv_rot_step(FINE_BITS);
+    let mut idx = [0u32; L];
+    let mut g = [[0f32; L]; 3];
+    for l in 0..L {
+        let c = [q.x[l], q.y[l], q.z[l], q.w[l]];
+        let m = c.map(f32::abs);
+        let mut best = 0u32;
+        let mut bm = m[0];
+        for (i, &v) in m.iter().enumerate().skip(1) {
+            let more = v > bm;
+            best = if more { i as u32 } else { best };
+            bm = if more { v } else { bm };
+        }
+        let p = prev[l];
+        let mp = pick(&m, p);
+        let fits = (p == 0 || m[0] <= HALF_RANGE)
+            && (p == 1 || m[1] <= HALF_RANGE)
+            && (p == 2 || m[2] <= HALF_RANGE)
+            && (p == 3 || m[3] <= HALF_RANGE);
+        let i = if mp >= 0.5 && fits { p } else { best };
+        idx[l] = i;
+        let sign = if pick(&c, i) < 0.0 { -1.0 } else { 1.0 };
+        let kept = [
+            if i == 0 { c[1] } else { c[0] },
+            if i <= 1 { c[2] } else { c[1] },
+            if i <= 2 { c[3] } else { c[2] },
+        ];
+        for a in 0..3 {
+            g[a][l] = (kept[a] * sign + HALF_RANGE) * inv_step;
+        }
+    }
+    (idx, g)
+}
+
+/// `c[i]` as selects (no indexed load, so the lane loop vectorises).
+#[inline(always)]
+fn pick(c: &[f32; 4], i: u32) -> f32 {
+    let lo = if i == 0 { c[0] } else { c[1] };
+    let hi = if i == 2 { c[2] } else { c[3] };
+    if i <= 1 { lo } else { hi }
+}
+
+/// The decoded local rotation per lane: [`crate::quant::dequantise_rotation`] on the fine
+/// grid, the same f32 operations in the same order as every decoder.
+#[inline(always)]
+fn dequantise(idx: &[u32; L], x: &[[i32; L]; 3]) -> Q {
+    let step = Layout::rot_step(FINE_BITS);
+    let mut q = Q::splat(Quat::IDENTITY);
+    for l in 0..L {
+        let c0 = x[0][l] as f32 * step - HALF_RANGE;
+        let c1 = x[1][l] as f32 * step - HALF_RANGE;
+        let c2 = x[2][l] as f32 * step - HALF_RANGE;
+        let w = (1.0 - ((c0 * c0 + c1 * c1) + c2 * c2)).max(0.0).sqrt();
+        let i = idx[l];
+        q.x[l] = if i == 0 { w } else { c0 };
+        q.y[l] = if i == 0 {
+            c0
+        } else if i == 1 {
+            w
+        } else {
+            c1
+        };
+        q.z[l] = if i <= 1 {
+            c1
+        } else if i == 2 {
+            w
+        } else {
+            c2
+        };
+        q.w[l] = if i == 3 { w } else { c2 };
+    }
+    q
+}
+
+impl Encoder {
+    /// The parts of this chain the lanes read (predictions, last dropped components) and
+    /// write (the frame's quantisation), and its channel map's node offsets.
+    fn crowd_lane(&mut self) -> (Lane<'_>, &[u32]) {
+        let sc = &mut self.scratch;
+        (
+            Lane {
+                pred: &self.pred,
+                last_idx: &self.state.idx,
+                x_new: &mut sc.x_new,
+                rot_res: &mut sc.rot_res,
+                idx_new: &mut sc.idx_new,
+                escape: &mut sc.escape,
+            },
+            &self.map.node_first,
+        )
+    }
+}
