@@ -11,15 +11,19 @@ use rigstream_codec::baseline::{pack_plain, pack_plain_into};
 use rigstream_codec::encoder_batch::BATCH;
 use rigstream_codec::{
     DecodedPose, Decoder, Encoder, EncoderBatch, ErrorStats, ErrorSummary, FrameKind, Layout,
-    PoseRef, SampledPoses, StreamFile,
+    PoseRef, Profile, SampledPoses, StreamFile,
 };
 use serde_json::{Value, json};
 
 use crate::codec_cmd::{Source, encode_source_with};
 
-/// Measures `src`'s profile on its clip; with `timing` off the four times are `null`.
-pub(crate) fn bench(src: &Source, timing: bool) -> Result<Value, Box<dyn std::error::Error>> {
-    let (poses, stream, real_joints) = encode_source_with(src)?;
+/// Measures `profile` on `src`'s clip; with `timing` off the times are `null`.
+pub(crate) fn bench(
+    src: &Source,
+    profile: Profile,
+    timing: bool,
+) -> Result<Value, Box<dyn std::error::Error>> {
+    let (poses, stream, real_joints) = encode_source_with(src, profile)?;
     let b = CodecBench {
         layout: stream.layout.clone(),
         parents: layout_parents(&stream.layout),
@@ -43,8 +47,14 @@ pub(crate) fn bench(src: &Source, timing: bool) -> Result<Value, Box<dyn std::er
         decode_ns: b.decode_ns(),
         // The plain 12-bit smallest-three baseline, same poses, same run.
         baseline: b.baseline(),
+        // The Python and TypeScript decoders on the stream written to a file.
+        clients: if timing {
+            client_decode_ns(&stream)
+        } else {
+            ClientTimes::default()
+        },
     };
-    Ok(figures.report(src, &b.layout))
+    Ok(figures.report(src, profile, &b.layout))
 }
 
 /// What every measurement reads: the sampled poses and their stream.
@@ -105,6 +115,17 @@ struct Figures {
     decode_ns: Option<f64>,
     /// The baseline's figures.
     baseline: Baseline,
+    /// The client decoders' times.
+    clients: ClientTimes,
+}
+
+/// Decoding time per frame of the whole stream file in the Python and TypeScript clients
+/// (`None` where that decoder could not be run; `note` says why).
+#[derive(Default)]
+struct ClientTimes {
+    python_ns: Option<f64>,
+    typescript_ns: Option<f64>,
+    note: Option<String>,
 }
 
 impl CodecBench<'_> {
@@ -246,15 +267,26 @@ impl CodecBench<'_> {
 
 impl Figures {
     /// The `rigstream.codec-bench/1` report.
-    fn report(&self, src: &Source, layout: &Layout) -> Value {
+    fn report(&self, src: &Source, profile: Profile, layout: &Layout) -> Value {
         let (frames, s) = (self.frames, &self.sizes);
         let joints = self.real_joints.max(1) as f64;
         let per_joint = |bytes: usize, count: usize| bytes as f64 / (joints * count.max(1) as f64);
+        let per_jf = |ns: Option<f64>| ns.map(|t| t / joints);
         let (err, base) = (&self.error, &self.baseline);
         json!({
             "format": "rigstream.codec-bench/1",
             "file": src.file.display().to_string(),
-            "profile": src.profile.name(),
+            "profile": profile.name(),
+            "joints_note": "joints exclude BVH End Sites (leaves the importer adds)",
+            "ns_per_joint_frame": {
+                "encode": per_jf(self.encode_ns),
+                "encode_batched": per_jf(self.batch_ns),
+                "decode_rust": per_jf(self.decode_ns),
+                "decode_python": per_jf(self.clients.python_ns),
+                "decode_typescript": per_jf(self.clients.typescript_ns),
+                "baseline_encode": per_jf(base.encode_ns),
+            },
+            "client_decoders_note": self.clients.note,
             "hz": src.hz,
             "joints": self.real_joints,
             "nodes": layout.joint_count(),
@@ -319,4 +351,135 @@ fn layout_parents(layout: &Layout) -> Vec<u16> {
             }
         })
         .collect()
+}
+
+/// The Python decoder's timing loop: best time of `decode_stream` over the file, in ns.
+const PYTHON_TIMER: &str = "import sys, time\n\
+from rigstream.codec import decode_stream\n\
+data = open(sys.argv[1], 'rb').read()\n\
+best, start, runs = float('inf'), time.perf_counter(), 0\n\
+while runs < 3 or time.perf_counter() - start < 1.0:\n\
+    t = time.perf_counter(); decode_stream(data); best = min(best, time.perf_counter() - t); runs += 1\n\
+print(best * 1e9)\n";
+
+/// The TypeScript decoder's timing loop (on `codec.ts` compiled next to it): best time of
+/// `decodeStream` over the file, in ns.
+const NODE_TIMER: &str = "import { readFileSync } from 'node:fs';\n\
+import { decodeStream } from './codec.js';\n\
+const data = new Uint8Array(readFileSync(process.argv[2]));\n\
+let best = Infinity, runs = 0; const start = performance.now();\n\
+while (runs < 3 || performance.now() - start < 1000) {\n\
+  const t = performance.now(); const r = decodeStream(data);\n\
+  if (!r.ok) throw new Error(r.error.message);\n\
+  best = Math.min(best, performance.now() - t); runs++;\n\
+}\n\
+console.log(best * 1e6);\n";
+
+/// The repository checkout the client decoders are run from: the working directory when it
+/// has `clients/`, else the source tree this binary was built from.
+fn checkout() -> Option<std::path::PathBuf> {
+    let here = std::env::current_dir().ok()?;
+    if here.join("clients").is_dir() {
+        return Some(here);
+    }
+    let built = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    built.join("clients").is_dir().then_some(built)
+}
+
+/// Times the Python (`.venv/bin/python`) and TypeScript (`node`, with `codec.ts` compiled by
+/// the checkout's `tsc`) decoders on `stream` written to a temporary file, per frame.
+fn client_decode_ns(stream: &StreamFile) -> ClientTimes {
+    let mut t = ClientTimes::default();
+    let Some(root) = checkout() else {
+        t.note = Some("no checkout with clients/ found: client decoders not timed".into());
+        return t;
+    };
+    let dir = std::env::temp_dir().join(format!("rigstream-codec-bench-{}", std::process::id()));
+    if std::fs::create_dir_all(&dir).is_err() {
+        t.note = Some(format!("cannot create {}", dir.display()));
+        return t;
+    }
+    let file = dir.join("stream.rgst");
+    let frames = stream.frames.len().max(1) as f64;
+    let mut missing = Vec::new();
+    if std::fs::write(&file, stream.write()).is_ok() {
+        t.python_ns = python_ns(&root, &file, &mut missing).map(|ns| ns / frames);
+        t.typescript_ns = typescript_ns(&root, &dir, &file, &mut missing).map(|ns| ns / frames);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    if !missing.is_empty() {
+        t.note = Some(format!("not timed: {}", missing.join("; ")));
+    }
+    t
+}
+
+/// Runs `cmd` and parses the number it prints; on failure adds `what` to `missing`.
+fn timed(mut cmd: std::process::Command, what: &str, missing: &mut Vec<String>) -> Option<f64> {
+    let out = cmd.output();
+    let value = out.ok().filter(|o| o.status.success()).and_then(|o| {
+        String::from_utf8_lossy(&o.stdout)
+            .trim()
+            .parse::<f64>()
+            .ok()
+    });
+    if value.is_none() {
+        missing.push(format!("{what} failed"));
+    }
+    value
+}
+
+fn python_ns(
+    root: &std::path::Path,
+    file: &std::path::Path,
+    missing: &mut Vec<String>,
+) -> Option<f64> {
+    let python = root.join(".venv/bin/python");
+    if !python.exists() {
+        missing.push(format!("Python: {} not present", python.display()));
+        return None;
+    }
+    let mut cmd = std::process::Command::new(python);
+    cmd.env("PYTHONPATH", root.join("clients/python/src"))
+        .args(["-c", PYTHON_TIMER])
+        .arg(file);
+    timed(cmd, "the Python decoder", missing)
+}
+
+fn typescript_ns(
+    root: &std::path::Path,
+    dir: &std::path::Path,
+    file: &std::path::Path,
+    missing: &mut Vec<String>,
+) -> Option<f64> {
+    let web = root.join("clients/web");
+    let tsc = web.join("node_modules/.bin/tsc");
+    if !tsc.exists() {
+        missing.push(format!(
+            "TypeScript: {} not present (npm ci)",
+            tsc.display()
+        ));
+        return None;
+    }
+    let compiled = std::process::Command::new(tsc)
+        .args([
+            "--ignoreConfig",
+            "--module",
+            "es2022",
+            "--target",
+            "es2022",
+            "--skipLibCheck",
+        ])
+        .arg("--outDir")
+        .arg(dir)
+        .arg(web.join("src/codec.ts"))
+        .status()
+        .is_ok_and(|s| s.success());
+    let runner = dir.join("time.mjs");
+    if !compiled || std::fs::write(&runner, NODE_TIMER).is_err() {
+        missing.push("TypeScript: codec.ts did not compile".into());
+        return None;
+    }
+    let mut cmd = std::process::Command::new("node");
+    cmd.arg(runner).arg(file);
+    timed(cmd, "the TypeScript decoder (node)", missing)
 }

@@ -42,9 +42,18 @@ pub struct Source {
     /// Sample rate in Hz.
     #[arg(long)]
     pub(crate) hz: f32,
-    /// `exact` (≤ 0.1 mm), `preview` (≤ 1 mm) or `raw` (f32).
+    /// `exact` (≤ 0.1 mm), `preview` (≤ 1 mm), `crowd` (≤ 1 mm, cheap to encode) or `raw`
+    /// (f32). Required by `encode`; `bench` without it measures exact, preview and crowd.
     #[arg(long, value_parser = parse_profile)]
-    pub(crate) profile: Profile,
+    pub(crate) profile: Option<Profile>,
+}
+
+impl Source {
+    /// The profile `encode` and `decode` need.
+    fn profile(&self) -> Result<Profile, Box<dyn std::error::Error>> {
+        self.profile
+            .ok_or_else(|| "--profile is required: exact, preview, crowd or raw".into())
+    }
 }
 
 /// Arguments of `codec encode`.
@@ -82,25 +91,43 @@ pub struct BenchArgs {
 }
 
 fn parse_profile(s: &str) -> Result<Profile, String> {
-    Profile::from_name(s).ok_or_else(|| format!("unknown profile `{s}`: use exact, preview or raw"))
+    Profile::from_name(s)
+        .ok_or_else(|| format!("unknown profile `{s}`: use exact, preview, crowd or raw"))
 }
 
 /// Runs a codec subcommand.
 pub fn run(cmd: CodecCommand) -> Result<(), Box<dyn std::error::Error>> {
     match cmd {
         CodecCommand::Encode(a) => {
-            let (_, stream) = encode_source(&a.source)?;
+            let (_, stream) = encode_source(&a.source, a.source.profile()?)?;
             let bytes = stream.write();
             std::fs::write(&a.out, &bytes).map_err(|e| format!("{}: {e}", a.out.display()))?;
             emit(&encode_summary(&a.out, &stream, bytes.len()));
         }
         CodecCommand::Decode(a) => decode(&a)?,
         CodecCommand::Bench(a) => {
-            let report = bench(&a.source, !a.no_timing)?;
+            // One profile: its report; none: exact, preview and crowd in one run (the
+            // baseline measured beside each).
+            let profiles = match a.source.profile {
+                Some(p) => vec![p],
+                None => vec![Profile::Exact, Profile::Preview, Profile::Crowd],
+            };
+            let mut reports = Vec::new();
+            for p in &profiles {
+                reports.push(bench(&a.source, *p, !a.no_timing)?);
+            }
             if a.json {
-                emit(&serde_json::to_string(&report)?);
+                let out = match reports.as_slice() {
+                    [one] => one.clone(),
+                    _ => json!({"format": "rigstream.codec-bench-set/1", "reports": reports}),
+                };
+                emit(&serde_json::to_string(&out)?);
             } else {
-                emit(&bench_text(&report));
+                let text: Vec<String> = reports.iter().map(bench_text).collect();
+                emit(&format!(
+                    "{}\n  (joints exclude BVH End Sites, the leaves the importer adds)",
+                    text.join("\n")
+                ));
             }
         }
     }
@@ -183,14 +210,18 @@ fn morph_names(asset: &Asset) -> Vec<String> {
     }
 }
 
-fn encode_source(src: &Source) -> Result<(SampledPoses, StreamFile), Box<dyn std::error::Error>> {
-    encode_source_with(src).map(|(p, s, _)| (p, s))
+fn encode_source(
+    src: &Source,
+    profile: Profile,
+) -> Result<(SampledPoses, StreamFile), Box<dyn std::error::Error>> {
+    encode_source_with(src, profile).map(|(p, s, _)| (p, s))
 }
 
 /// Also returns the number of real joints (BVH End Sites are not joints: they carry no
 /// channel and exist only to give the last bone a length).
 pub(crate) fn encode_source_with(
     src: &Source,
+    profile: Profile,
 ) -> Result<(SampledPoses, StreamFile, usize), Box<dyn std::error::Error>> {
     let (asset, clip) = load(src)?;
     let real_joints = asset.end_site.iter().filter(|e| !**e).count();
@@ -202,7 +233,7 @@ pub(crate) fn encode_source_with(
         &channels,
         &poses,
         src.hz,
-        src.profile,
+        profile,
         morph_names(&asset),
     )?;
     Ok((poses, stream, real_joints))
@@ -262,22 +293,37 @@ fn bench_text(r: &Value) -> String {
         root = e["root_max"].as_f64().unwrap_or(0.0),
         bound = e["bound"].as_f64().unwrap_or(0.0),
         refined = r["refined_joint_frames"],
-        times = match (
-            r["encode_ns_per_character"].as_f64(),
-            r["encode_batch16_ns_per_character"].as_f64(),
-            r["decode_ns_per_character"].as_f64(),
-        ) {
-            (Some(enc), Some(batch), Some(dec)) => format!(
-                "encode {enc:.0} ns/character ({batch:.0} in batches of 16), decode {dec:.0} ns/character"
-            ),
-            _ => "not timed (--no-timing)".to_string(),
-        },
+        times = per_joint_times(r),
         bb = base["bytes_per_joint"].as_f64().unwrap_or(0.0),
         bmax = base["error_m"]["max"].as_f64().unwrap_or(0.0),
         bp99 = base["error_m"]["p99"].as_f64().unwrap_or(0.0),
         benc = base["encode_ns_per_character"]
             .as_f64()
             .map(|t| format!(", encode {t:.0} ns/character"))
+            .unwrap_or_default(),
+    )
+}
+
+/// The times line of `bench_text`: per joint-frame, encode one at a time and batched, decode
+/// in the three languages, the batched encode against the 12-bit packing of the same run.
+fn per_joint_times(r: &Value) -> String {
+    let t = &r["ns_per_joint_frame"];
+    let f = |v: &Value| v.as_f64().map_or("—".to_string(), |x| format!("{x:.1}"));
+    if t["encode"].is_null() {
+        return "not timed (--no-timing)".to_string();
+    }
+    format!(
+        "ns/joint-frame: encode {} one at a time, {} batched (16 lanes; {:.2}× the 12-bit packing's {}); decode Rust {}, Python {}, TypeScript {}{}",
+        f(&t["encode"]),
+        f(&t["encode_batched"]),
+        t["encode_batched"].as_f64().unwrap_or(0.0) / t["baseline_encode"].as_f64().unwrap_or(1.0),
+        f(&t["baseline_encode"]),
+        f(&t["decode_rust"]),
+        f(&t["decode_python"]),
+        f(&t["decode_typescript"]),
+        r["client_decoders_note"]
+            .as_str()
+            .map(|n| format!(" ({n})"))
             .unwrap_or_default(),
     )
 }
