@@ -318,7 +318,10 @@ impl Lanes<'_, '_> {
             let p = &self.poses[l];
             let t: &Transform = if k == 0 { &p.world } else { &p.local[k - 1] };
             let d = &node.default;
-            let fine = t.is_finite()
+            // glam's checks, which inline (the Transform's own is a call into another crate).
+            let fine = t.translation.is_finite()
+                && t.rotation.is_finite()
+                && t.scale.is_finite()
                 && t.scale == Vec3::ONE
                 && (node.channels.rotation || t.rotation == d.rotation)
                 && (node.channels.translation || t.translation == d.translation);
@@ -572,13 +575,11 @@ fn grid(q: &Q, prev: &[u32; L]) -> ([u32; L], [F; 3]) {
     for l in 0..L {
         let c = [q.x[l], q.y[l], q.z[l], q.w[l]];
         let m = c.map(f32::abs);
-        let mut best = 0u32;
-        let mut bm = m[0];
-        for (i, &v) in m.iter().enumerate().skip(1) {
-            let more = v > bm;
-            best = if more { i as u32 } else { best };
-            bm = if more { v } else { bm };
-        }
+        // The first largest magnitude, as selects (strictly greater keeps the earlier one).
+        let (mut best, mut bm) = (0u32, m[0]);
+        (best, bm) = if m[1] > bm { (1, m[1]) } else { (best, bm) };
+        (best, bm) = if m[2] > bm { (2, m[2]) } else { (best, bm) };
+        best = if m[3] > bm { 3 } else { best };
         let p = prev[l];
         let mp = pick(&m, p);
         let fits = (p == 0 || m[0] <= HALF_RANGE)
@@ -656,5 +657,108 @@ impl Encoder {
             },
             &self.map.node_first,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::layout::{Channels, LayoutSpec, Profile};
+    use std::sync::Arc;
+
+    /// A four-joint chain on the crowd profile, and lane `l`'s pose at time `t`.
+    fn rig() -> (Arc<Layout>, impl Fn(usize, f32) -> Vec<Transform>) {
+        let parents = [NO_PARENT, 0, 1, 2];
+        let rest: Vec<Transform> = (0..4)
+            .map(|j| Transform {
+                translation: Vec3::new(0.0, if j == 0 { 1.0 } else { 0.3 }, 0.0),
+                ..Transform::IDENTITY
+            })
+            .collect();
+        let mut channels = [Channels {
+            rotation: true,
+            ..Channels::NONE
+        }; 4];
+        channels[0].translation = true;
+        let spec = LayoutSpec {
+            parents: &parents,
+            rest: &rest,
+            channels: &channels,
+            world: Channels::NONE,
+            morph_defaults: &[],
+            physics: false,
+        };
+        let layout = Arc::new(Layout::build(&spec, Profile::Crowd).unwrap());
+        let pose = move |l: usize, t: f32| -> Vec<Transform> {
+            (0..4)
+                .map(|j| Transform {
+                    translation: if j == 0 {
+                        Vec3::new(0.1 * t, 1.0, 0.02 * l as f32)
+                    } else {
+                        rest[j].translation
+                    },
+                    rotation: Quat::from_euler(
+                        rigstream_anim::glam::EulerRot::XYZ,
+                        0.3 * (t + l as f32).sin(),
+                        1.7 * t + 0.2 * j as f32,
+                        0.1 * l as f32,
+                    ),
+                    scale: Vec3::ONE,
+                })
+                .collect()
+        };
+        (layout, pose)
+    }
+
+    #[test]
+    fn the_avx2_and_portable_copies_quantise_to_the_same_bits() {
+        let (layout, pose) = rig();
+        let mut encoders: Vec<Encoder> = (0..L).map(|_| Encoder::new(layout.clone())).collect();
+        let mut planes = vec![[[0.0; L]; 20]; layout.nodes.len()];
+        let mut vector = 0;
+        for frame in 0..40 {
+            let t = frame as f32 / 60.0;
+            let locals: Vec<Vec<Transform>> = (0..L).map(|l| pose(l, t)).collect();
+            let poses: Vec<PoseRef<'_>> = locals
+                .iter()
+                .map(|local| PoseRef {
+                    world: Transform::IDENTITY,
+                    local,
+                    morph: &[],
+                    physics: 0.0,
+                })
+                .collect();
+            if frame == 0 {
+                for (e, p) in encoders.iter_mut().zip(&poses) {
+                    e.encode(0, p, &mut Vec::new()).unwrap();
+                }
+                continue;
+            }
+            let mut a = encoders.clone();
+            let mut b = encoders.clone();
+            let mut ra: Vec<&mut Encoder> = a.iter_mut().collect();
+            let mut rb: Vec<&mut Encoder> = b.iter_mut().collect();
+            let done_a = quantise(&layout, &mut ra, &mut planes, &poses, [true; L]);
+            let done_b = quantise_portable(&layout, &mut rb, &mut planes, &poses, [true; L]);
+            assert_eq!(done_a, done_b, "frame {frame}");
+            vector += done_a.iter().filter(|&&d| d).count();
+            for (ea, eb) in a.iter().zip(&b) {
+                assert_eq!(ea.scratch.x_new, eb.scratch.x_new, "frame {frame}");
+                assert_eq!(ea.scratch.idx_new, eb.scratch.idx_new, "frame {frame}");
+                assert_eq!(ea.scratch.escape, eb.scratch.escape, "frame {frame}");
+            }
+            for (l, (e, ea)) in encoders.iter_mut().zip(a.iter_mut()).enumerate() {
+                if done_a[l] {
+                    ea.emit(frame, &mut Vec::new());
+                } else {
+                    ea.encode(frame, &poses[l], &mut Vec::new()).unwrap();
+                }
+                *e = ea.clone();
+            }
+        }
+        assert!(
+            vector >= 39 * L * 9 / 10,
+            "{vector} lane-frames on the vector path"
+        );
     }
 }
