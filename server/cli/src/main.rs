@@ -15,6 +15,7 @@
 //! - `codec_cmd.rs`: `codec encode`, `codec decode` and `codec bench`.
 //! - `codec_bench.rs`: the measurements of `codec bench` (sizes, error, times, baseline).
 //! - `scenario_cmd.rs`: `scenario run`, `scenario hash` and `scenario validate`.
+//! - `scenario_diff.rs`: `scenario diff`, the first tick and character where two runs part.
 //! - `bench_cmd.rs`: `bench crowd`, `bench ragdoll` and `bench render`.
 //! - `render_cmd.rs`: `render`: a scenario or an asset to PNG or JPEG frames.
 
@@ -24,6 +25,7 @@ mod codec_bench;
 mod codec_cmd;
 mod render_cmd;
 mod scenario_cmd;
+mod scenario_diff;
 
 use clap::{Parser, Subcommand};
 

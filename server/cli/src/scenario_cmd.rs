@@ -1,4 +1,4 @@
-//! `rigstream scenario run|hash|validate`: headless scenario replay.
+//! `rigstream scenario run|hash|diff|validate`: headless scenario replay.
 
 use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
@@ -15,9 +15,13 @@ use crate::asset_cmd::emit;
 pub enum ScenarioCommand {
     /// Run a scenario headless as fast as possible and print a summary.
     Run(RunArgs),
-    /// Print the run's digest (a chain over every character's pose and every event of every
-    /// tick) after the last tick; with `--every N`, also the digest so far every N ticks.
+    /// Print the run's tick digest (a chain over every character's state and every event of
+    /// every tick) after the last tick, then the pose digest of that tick; with `--every N`,
+    /// also the tick digest so far every N ticks.
     Hash(HashArgs),
+    /// Step two runs side by side and name the first tick and character where they part
+    /// (exit status 1), or say they agree.
+    Diff(crate::scenario_diff::DiffArgs),
     /// Check a scenario file: syntax, names, order.
     Validate(ValidateArgs),
 }
@@ -100,7 +104,9 @@ pub fn run(cmd: ScenarioCommand) -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             emit(&format!("{}  {} ticks", r.digest_hex(), n));
+            emit(&format!("{}  poses at tick {}", r.pose_digest_hex(), n));
         }
+        ScenarioCommand::Diff(a) => crate::scenario_diff::run(&a)?,
         ScenarioCommand::Run(a) => run_scenario(&a)?,
     }
     Ok(())

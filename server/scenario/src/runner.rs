@@ -96,9 +96,15 @@ impl Runner {
         Ok(())
     }
 
-    /// The digest so far (hex).
+    /// The digest so far (hex): the chain of tick digests (`rigstream_sim::digest`).
     pub fn digest_hex(&self) -> String {
-        self.digest.iter().map(|b| format!("{b:02x}")).collect()
+        hex(&self.digest)
+    }
+
+    /// The checkpoint digest of the poses of the current tick (hex,
+    /// `rigstream_sim::World::pose_digest`).
+    pub fn pose_digest_hex(&self) -> String {
+        hex(&self.scenario.world.pose_digest())
     }
 
     /// Computes one tick.
@@ -213,4 +219,8 @@ fn io(path: &std::path::Path, e: std::io::Error) -> ScenarioError {
         file: path.display().to_string(),
         message: e.to_string(),
     }
+}
+
+fn hex(bytes: &[u8; 32]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

@@ -15,57 +15,68 @@ fn example(name: &str) -> PathBuf {
         .join(name)
 }
 
-fn digest(file: &str, ticks: u64, threads: usize) -> String {
+/// The tick-digest chain after `ticks` ticks and the pose digest of the last tick.
+fn digest(file: &str, ticks: u64, threads: usize) -> (String, String) {
     let s = Scenario::load_with_threads(&example(file), threads).unwrap();
     let mut r = Runner::new(s);
     for _ in 0..ticks {
         r.step();
     }
     assert!(r.refused.is_empty(), "{:?}", r.refused);
-    r.digest_hex()
+    (r.digest_hex(), r.pose_digest_hex())
 }
 
-/// (file, ticks, golden digest). The digests changed once when rapier's
-/// `enhanced-determinism` arrived with the ragdolls: it turns on glam's `libm` and
-/// `scalar-math` for the whole workspace (Cargo feature unification), which makes every
-/// float result platform-independent and moved the low bits of the walk and the crowd.
-/// They changed again when clip sampling chose nlerp or slerp per key interval instead of
-/// per track (the same error bound, fewer slerps) and the blend-space lerp stopped
-/// normalising twice; the morph cube (no rotations) kept its digest.
-const GOLDEN: [(&str, u64, &str); 4] = [
+/// (file, ticks, golden tick-digest chain, golden pose digest of the last tick). The chain
+/// changed once when rapier's `enhanced-determinism` arrived with the ragdolls (it turns on
+/// glam's `libm` and `scalar-math` for the whole workspace, which makes every float result
+/// platform-independent and moved the low bits of the walk and the crowd), again when clip
+/// sampling chose nlerp or slerp per key interval and the blend-space lerp stopped
+/// normalising twice, and once more when the tick digest stopped hashing every pose every
+/// tick and hashed each character's state words instead (`rigstream_sim::digest`: hashing
+/// 10,000 characters' poses each tick cost more than the tick budget allows on CPUs without
+/// SHA instructions). Since then the poses are pinned by the pose digest of the last tick
+/// (`World::pose_digest`); its values were taken in the commit that changed the chain, whose
+/// pose evaluation had just passed the chain that hashed every pose (with the batched
+/// Evaluate stage on).
+const GOLDEN: [(&str, u64, &str, &str); 4] = [
     (
         "walk_run_jab.toml",
         480,
-        "11598823a658fb4559c7a91450d5c322b7daf7f1f23bb95ed2468a4d124fe47f",
+        "b01f176fac5f98fed2dc8351a587cf897fa6737b70899da921f56a0d2e53b415",
+        "ebbf41decdb1843d338bcf9242f2f4463482bfc01d8e999f73a3cc22f3606cb5",
     ),
     (
         "fox_crowd.toml",
         120,
-        "a0f764ad5ebd2f7ff32a44f73e1309220bca128ef049dc1d51ea74ca928a854a",
+        "38a19b2c778f83dbcf8ace01e2288e43345aa4492292d14a3c8519c7900bf28e",
+        "960aea839841b48d10b5113dcafe06e954e2871aee21d460adf50723145c5c98",
     ),
     (
         "morph_cube.toml",
         300,
-        "bf5d304ac4034d82a465570ce889dd44614f145573a20d2a7d10c5a7f035060e",
+        "3cf2cc9bd6fd0fbabb8164280df6449f58791ce82b3fdb791d8f74caa65699ee",
+        "910322384ca7f75fd84a44be9337eb9419f78ea33e052d2e5a0d5a64124a755d",
     ),
     // Saved at tick 270 by the restore test below: mid-ragdoll, so the physics state
     // (rapier's, serialised) must restore bit for bit.
     (
         "ragdoll_hit.toml",
         540,
-        "94ba6893e730ebdadc38497df71e215ef1f49558434f1b5fe28fd31f53253562",
+        "09a2b5f4d491d43e3ac556d56779b58134d0578b4d8c418b9819c5156cb1d23e",
+        "f512f9fb27b8a7128dca323e3a2484f942856cd491b83e266a99dcc33af96643",
     ),
 ];
 
 #[test]
 fn example_scenarios_match_their_golden_digests_on_one_and_two_threads() {
-    for (file, ticks, golden) in GOLDEN {
+    for (file, ticks, chain, pose) in GOLDEN {
         let one = digest(file, ticks, 1);
         let two = digest(file, ticks, 2);
         assert_eq!(one, two, "{file}: thread count changed the output");
         assert_eq!(one, digest(file, ticks, 1), "{file}: two runs differ");
         assert_eq!(
-            one, golden,
+            (one.0.as_str(), one.1.as_str()),
+            (chain, pose),
             "{file}: digest changed (see this file's header)"
         );
     }
@@ -208,7 +219,7 @@ fn the_authored_limp_adds_its_offset_to_the_walk() {
 /// each example (crossfades, additive layers, handlers, blend spaces, IK, morph ramps).
 #[test]
 fn a_saved_runner_restored_into_a_fresh_load_continues_bit_for_bit() {
-    for (file, ticks, _) in GOLDEN {
+    for (file, ticks, ..) in GOLDEN {
         let load = || Scenario::load_with_threads(&example(file), 2).unwrap();
         let mut a = Runner::new(load());
         for _ in 0..ticks / 2 {
@@ -235,12 +246,17 @@ fn a_saved_runner_restored_into_a_fresh_load_continues_bit_for_bit() {
         })
         .unwrap();
         assert_eq!(b.digest_hex(), a.digest_hex(), "{file}");
+        assert_eq!(
+            b.pose_digest_hex(),
+            a.pose_digest_hex(),
+            "{file}: re-derived poses"
+        );
         for t in 0..ticks / 2 {
             a.step();
             b.step();
             assert_eq!(
-                b.digest_hex(),
-                a.digest_hex(),
+                (b.digest_hex(), b.pose_digest_hex()),
+                (a.digest_hex(), a.pose_digest_hex()),
                 "{file}: tick {t} after the restore"
             );
         }

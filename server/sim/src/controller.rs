@@ -22,6 +22,7 @@ use crate::ramp::Ramp;
 mod advance;
 mod evaluate;
 mod shape;
+mod state_words;
 
 /// A clip waiting on a layer for the current clip to end (or reach a marker).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -37,6 +37,7 @@ pub mod blend_space;
 pub mod character_asset;
 pub mod controller;
 pub mod crowd;
+pub mod digest;
 pub mod easing;
 mod error;
 pub mod event;

@@ -9,7 +9,6 @@ use std::sync::Arc;
 use rayon::prelude::*;
 use rigstream_anim::Transform;
 use rigstream_anim::glam::Vec3;
-use sha2::{Digest, Sha256};
 
 use crate::SimError;
 use crate::batch_evaluate::BatchEvaluate;
@@ -226,7 +225,7 @@ pub struct World {
     next_id: u32,
     scheduled: BTreeMap<u64, Vec<(u32, Command)>>,
     stages: Vec<Stage>,
-    pool: rayon::ThreadPool,
+    pub(crate) pool: rayon::ThreadPool,
     /// Events of the last tick, in character order.
     pub(crate) events: Vec<Event>,
     /// Commands refused at the last tick (a scheduled command can turn invalid, e.g. its
@@ -612,48 +611,6 @@ impl World {
         self.stage_ik();
         self.rederive_physics_poses();
         Ok(())
-    }
-
-    /// A digest of every character's world transform, local pose and morph weights (exact
-    /// bits) and every event of the current tick, chained onto `prev`: the replay check.
-    pub fn digest_tick(&self, prev: &[u8; 32]) -> [u8; 32] {
-        let mut h = Sha256::new();
-        h.update(prev);
-        h.update(self.tick.to_le_bytes());
-        for c in &self.characters {
-            h.update(c.id.to_le_bytes());
-            let mut put = |t: &Transform| {
-                for v in t
-                    .translation
-                    .to_array()
-                    .into_iter()
-                    .chain(t.rotation.to_array())
-                    .chain(t.scale.to_array())
-                {
-                    h.update(v.to_bits().to_le_bytes());
-                }
-            };
-            put(&c.world);
-            for t in &c.pose {
-                put(t);
-            }
-            for w in &c.morph {
-                h.update(w.to_bits().to_le_bytes());
-            }
-            // Only when non-zero, so worlds without ragdolls keep their digests.
-            if c.physics_weight != 0.0 {
-                h.update(c.physics_weight.to_bits().to_le_bytes());
-            }
-        }
-        for e in &self.events {
-            h.update(e.tick.to_le_bytes());
-            h.update(e.sub_tick.to_bits().to_le_bytes());
-            h.update(e.character.to_le_bytes());
-            h.update([e.layer, e.kind as u8]);
-            h.update(e.clip.to_le_bytes());
-            h.update(e.marker.to_le_bytes());
-        }
-        h.finalize().into()
     }
 }
 

@@ -140,7 +140,7 @@ impl Actor {
             scene_id: self.id.clone(),
             seq: self.seq,
             tick: self.sim.tick(),
-            digest: self.sim.runner.digest_hex(),
+            digest: checkpoint_digest(&self.sim),
         });
     }
 
@@ -449,10 +449,30 @@ fn check_replay(
 ) -> Result<()> {
     if let Some(snap) = store.last_snapshot(scene, seq)? {
         sim.advance_to(snap.tick);
-        if sim.tick() == snap.tick && sim.runner.digest_hex() != snap.digest {
+        if sim.tick() != snap.tick {
+            return Ok(());
+        }
+        if !snap.digest.starts_with(CHECKPOINT_VERSION) {
+            // Written before the digest covered state words (`rigstream_sim::digest`): its
+            // value cannot be recomputed, so it is not compared.
+            tracing::info!(scene = %scene, tick = snap.tick, "checkpoint from an older digest definition: not compared");
+        } else if checkpoint_digest(sim) != snap.digest {
             metrics.replay_mismatches.inc();
             tracing::error!(scene = %scene, tick = snap.tick, "replay digest differs from the snapshot");
         }
     }
     Ok(())
+}
+
+/// The prefix of checkpoint digests written by [`checkpoint_digest`].
+const CHECKPOINT_VERSION: &str = "2:";
+
+/// A checkpoint's digest: the tick-digest chain and the pose digest of the current tick
+/// (`2:CHAIN:POSES`, hex), so a replay is checked against the poses too.
+fn checkpoint_digest(sim: &Sim) -> String {
+    format!(
+        "{CHECKPOINT_VERSION}{}:{}",
+        sim.runner.digest_hex(),
+        sim.runner.pose_digest_hex()
+    )
 }
