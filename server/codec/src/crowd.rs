@@ -11,22 +11,73 @@
 //! payload with version 1's delta reader and version 3's prediction
 //! (`docs/wire-format.md` §5b).
 
-use crate::bits::{BitWriter, RICE_ESCAPE, zigzag};
+use crate::bits::{RICE_ESCAPE, zigzag};
 use crate::quant::FINE_BITS;
 use crate::state::{Quantised, REINDEX, State, predict};
 
-/// Appends the Rice code of `u` with parameter `k` to `w`: [`BitWriter::rice`], with the
-/// quotient's ones, its closing zero and the low bits joined into one write when they fit
-/// in 32 bits (the same bits, one buffer update).
-#[inline(always)]
-fn rice(w: &mut BitWriter<'_>, u: u32, k: u32) {
-    let q = u >> k;
-    if q < RICE_ESCAPE && q + 1 + k <= 32 {
-        let low = u64::from(u) & ((1u64 << k) - 1);
-        let code = ((1u64 << q) - 1) | (low << (q + 1));
-        w.write(code as u32, q + 1 + k);
-    } else {
-        w.rice(u, k);
+/// A bit writer without a branch per write: the payload's bytes are reserved up front (a
+/// bound on the frame), every write stores the whole 64-bit accumulator at the current byte
+/// and moves on by the bytes it completed. The same bits as [`crate::bits::BitWriter`] (least
+/// significant first, the last byte zero padded).
+struct FastBits<'a> {
+    buf: &'a mut Vec<u8>,
+    /// Where the payload starts in `buf`.
+    start: usize,
+    /// The byte the accumulator's bit 0 belongs to.
+    pos: usize,
+    acc: u64,
+    /// Valid bits in `acc` (< 8 between writes).
+    filled: u32,
+}
+
+impl<'a> FastBits<'a> {
+    /// A writer appending at most `max_bytes` to `buf`.
+    fn new(buf: &'a mut Vec<u8>, max_bytes: usize) -> Self {
+        let start = buf.len();
+        buf.resize(start + max_bytes + 8, 0);
+        Self {
+            buf,
+            start,
+            pos: start,
+            acc: 0,
+            filled: 0,
+        }
+    }
+
+    /// Writes the low `n` bits of `v` (`n` ≤ 32, `v < 2^n`).
+    #[inline(always)]
+    fn put(&mut self, v: u64, n: u32) {
+        self.acc |= v << self.filled;
+        self.filled += n;
+        self.buf[self.pos..self.pos + 8].copy_from_slice(&self.acc.to_le_bytes());
+        let bytes = self.filled >> 3;
+        self.pos += bytes as usize;
+        self.acc = self.acc.checked_shr(8 * bytes).unwrap_or(0);
+        self.filled &= 7;
+    }
+
+    /// The Rice code of `u` with parameter `k` ([`crate::bits::BitWriter::rice`]'s bits): the quotient's
+    /// ones, its closing zero and the low bits in one write when they fit in 32 bits.
+    #[inline(always)]
+    fn rice(&mut self, u: u32, k: u32) {
+        let q = u >> k;
+        if q < RICE_ESCAPE && q + 1 + k <= 32 {
+            let low = u64::from(u) & ((1u64 << k) - 1);
+            self.put(((1u64 << q) - 1) | (low << (q + 1)), q + 1 + k);
+        } else if q < RICE_ESCAPE {
+            self.put((1u64 << q) - 1, q + 1);
+            self.put(u64::from(u) & ((1u64 << k) - 1), k);
+        } else {
+            self.put((1u64 << RICE_ESCAPE) - 1, RICE_ESCAPE);
+            self.put(u64::from(u), 32);
+        }
+    }
+
+    /// Ends the payload: the partial byte kept (zero padded), the reserve given back.
+    fn finish(self) {
+        let end = self.pos + usize::from(self.filled > 0);
+        debug_assert!(end >= self.start);
+        self.buf.truncate(end);
     }
 }
 
@@ -50,7 +101,10 @@ pub(crate) fn write_rice_delta(
         idx_new,
         escape,
     } = *q;
-    let mut w = BitWriter::new(out);
+    // At most: a changed bit per group, 48 bits per Rice code (an escaped value), 122 per
+    // escaped rotation.
+    let max_bits = groups.len() * 123 + x_new.len() * 48;
+    let mut w = FastBits::new(out, max_bits.div_ceil(8));
     for (g, &(first, count, rot)) in groups.iter().enumerate() {
         let first = first as usize;
         let end = first + count as usize;
@@ -65,7 +119,7 @@ pub(crate) fn write_rice_delta(
         }
         let moved = esc || off != 0;
         if !s.active[g] {
-            w.bit(moved);
+            w.put(u64::from(moved), 1);
             if !moved {
                 for c in first..end {
                     s.v[c] = x_new[c].wrapping_sub(s.x[c]);
@@ -80,10 +134,10 @@ pub(crate) fn write_rice_delta(
             let node = node as usize;
             if esc {
                 w.rice(REINDEX, s.rice[first].k());
-                w.write(u32::from(idx_new[node]), 2);
+                w.put(u64::from(idx_new[node]), 2);
                 let same = idx_new[node] == s.idx[node];
                 for c in first..first + 3 {
-                    w.write(x_new[c] as u32, u32::from(FINE_BITS));
+                    w.put(u64::from(x_new[c] as u32), u32::from(FINE_BITS));
                     s.v[c] = if same {
                         x_new[c].wrapping_sub(s.x[c])
                     } else {
@@ -96,7 +150,7 @@ pub(crate) fn write_rice_delta(
             } else {
                 for c in first..first + 3 {
                     let u = zigzag(rot_res[c]);
-                    rice(&mut w, u, s.rice[c].k());
+                    w.rice(u, s.rice[c].k());
                     s.rice[c].update(u);
                     s.v[c] = x_new[c].wrapping_sub(s.x[c]);
                     s.x[c] = x_new[c];
@@ -106,7 +160,7 @@ pub(crate) fn write_rice_delta(
         }
         for c in lin_first..end {
             let u = zigzag(x_new[c].wrapping_sub(pred[c]));
-            rice(&mut w, u, s.rice[c].k());
+            w.rice(u, s.rice[c].k());
             s.rice[c].update(u);
             s.v[c] = x_new[c].wrapping_sub(s.x[c]);
             s.x[c] = x_new[c];
@@ -119,10 +173,10 @@ pub(crate) fn write_rice_delta(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bits::BitReader;
+    use crate::bits::{BitReader, BitWriter};
 
     #[test]
-    fn joined_rice_codes_are_the_bits_of_the_plain_ones() {
+    fn fast_bits_are_the_bits_of_the_bit_writer() {
         let cases = [
             (0u32, 0u32),
             (1, 0),
@@ -130,19 +184,26 @@ mod tests {
             (300, 4),
             (65_535, 12),
             (1 << 23, 24),
+            (u32::MAX, 3),
+            (40, 0),
+            (7, 1),
         ];
-        let (mut joined, mut plain) = (Vec::new(), Vec::new());
-        let (mut a, mut b) = (BitWriter::new(&mut joined), BitWriter::new(&mut plain));
+        let (mut fast, mut plain) = (vec![0xaa], vec![0xaa]);
+        let mut a = FastBits::new(&mut fast, 64);
+        let mut b = BitWriter::new(&mut plain);
         for &(u, k) in &cases {
-            rice(&mut a, u, k);
+            a.rice(u, k);
             b.rice(u, k);
+            a.put(u64::from(u & 3), 2);
+            b.write(u & 3, 2);
         }
         a.finish();
         b.finish();
-        assert_eq!(joined, plain);
-        let mut r = BitReader::new(&joined);
+        assert_eq!(fast, plain);
+        let mut r = BitReader::new(&fast[1..]);
         for &(u, k) in &cases {
             assert_eq!(r.rice(k).unwrap(), u);
+            assert_eq!(r.read(2).unwrap(), u & 3);
         }
     }
 }

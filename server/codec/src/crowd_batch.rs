@@ -25,14 +25,18 @@
 )]
 
 use crate::encoder::{CHECK_FRACTION, Encoder, PoseRef};
-use crate::encoder_batch::{BATCH, Planes};
+use crate::encoder_batch::BATCH;
 use crate::layout::{HALF_RANGE, Layout, NodeLayout, VIRTUAL_VERTEX_M};
 use crate::quant::{FINE_BITS, quantise_linear};
 use rigstream_anim::glam::{Quat, Vec3};
 use rigstream_anim::{NO_PARENT, Transform};
 
-/// Lanes per batch.
-const L: usize = BATCH;
+/// Lanes per pass: one 256-bit register of f32. A batch of [`BATCH`] runs in two passes,
+/// which keeps a pass's planes and chain states within the first-level cache.
+const L: usize = 8;
+/// One node's original and decoded model-space rotation (xyzw) and position (xyz), a
+/// plane of lanes per component.
+pub(crate) type Planes = [[f32; L]; 14];
 /// One f32 per lane.
 type F = [f32; L];
 /// The largest fine-grid index.
@@ -164,11 +168,11 @@ impl V {
 }
 
 /// Where a node's transforms live in its [`Planes`]: original rotation and position, then
-/// decoded (the scale planes are unused: the lanes take layouts without scales).
+/// decoded.
 const ORIG_ROT: usize = 0;
 const ORIG_POS: usize = 4;
-const DEC_ROT: usize = 10;
-const DEC_POS: usize = 14;
+const DEC_ROT: usize = 7;
+const DEC_POS: usize = 11;
 
 /// What one lane reads of its chain and writes for it.
 struct Lane<'a> {
@@ -210,17 +214,45 @@ pub(crate) fn fits(layout: &Layout) -> bool {
 pub(crate) fn quantise(
     layout: &Layout,
     encoders: &mut [&mut Encoder],
-    planes: &mut [Planes],
+    planes: &mut Vec<Planes>,
     poses: &[PoseRef<'_>],
-    ready: [bool; L],
-) -> [bool; L] {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, the only feature `quantise_avx2` is compiled with.
-        #[allow(unsafe_code)]
-        return unsafe { quantise_avx2(layout, encoders, planes, poses, ready) };
+    ready: [bool; BATCH],
+) -> [bool; BATCH] {
+    if planes.len() < layout.nodes.len() {
+        planes.resize(layout.nodes.len(), [[0.0; L]; 14]);
     }
-    quantise_portable(layout, encoders, planes, poses, ready)
+    let avx2 = {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::arch::is_x86_feature_detected!("avx2")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    };
+    let mut done = [false; BATCH];
+    for (pass, (encoders, poses)) in encoders.chunks_mut(L).zip(poses.chunks(L)).enumerate() {
+        let mut r = [false; L];
+        r[..encoders.len()].copy_from_slice(&ready[pass * L..pass * L + encoders.len()]);
+        if !r.iter().any(|&x| x) {
+            continue;
+        }
+        let d = if avx2 {
+            // SAFETY: the CPU has AVX2, the only feature `quantise_avx2` is compiled with.
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            unsafe {
+                quantise_avx2(layout, encoders, planes, poses, r)
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            quantise_portable(layout, encoders, planes, poses, r)
+        } else {
+            quantise_portable(layout, encoders, planes, poses, r)
+        };
+        done[pass * L..pass * L + L].copy_from_slice(&d);
+    }
+    done
 }
 
 /// [`quantise`] compiled for the CPU's baseline features.
@@ -304,38 +336,34 @@ fn run(
 }
 
 impl Lanes<'_, '_> {
-    /// Node `k`'s local rotation (normalised where it is off unit length) and translation
-    /// per lane; lanes whose transform is not finite or whose uncoded channels are off their
-    /// defaults leave the vector path.
+    /// Node `k`'s local rotation (normalised where it is off unit length, across the lanes)
+    /// and translation per lane; lanes whose scale or uncoded channels are off their
+    /// defaults leave the vector path. Values that are not finite are not checked here: they
+    /// reach the bound check as NaN, which fails it, or a translation off its grid.
     #[inline(always)]
     fn load(&mut self, k: usize, node: &NodeLayout) -> (Q, V) {
         let mut rot = Q::splat(node.default.rotation);
         let mut pos = V::splat(node.default.translation);
-        for l in 0..self.lanes.len() {
-            if !self.ok[l] {
-                continue;
-            }
-            let p = &self.poses[l];
+        let d = &node.default;
+        let (coded_rot, coded_pos) = (node.channels.rotation, node.channels.translation);
+        for (l, p) in self.poses.iter().enumerate() {
             let t: &Transform = if k == 0 { &p.world } else { &p.local[k - 1] };
-            let d = &node.default;
-            // glam's checks, which inline (the Transform's own is a call into another crate).
-            let fine = t.translation.is_finite()
-                && t.rotation.is_finite()
-                && t.scale.is_finite()
-                && t.scale == Vec3::ONE
-                && (node.channels.rotation || t.rotation == d.rotation)
-                && (node.channels.translation || t.translation == d.translation);
-            if !fine {
-                self.ok[l] = false;
-                continue;
-            }
-            let q = if (t.rotation.length_squared() - 1.0).abs() > 1e-5 {
-                t.rotation.normalize()
-            } else {
-                t.rotation
-            };
+            let (q, v) = (t.rotation, t.translation);
             (rot.x[l], rot.y[l], rot.z[l], rot.w[l]) = (q.x, q.y, q.z, q.w);
-            (pos.x[l], pos.y[l], pos.z[l]) = (t.translation.x, t.translation.y, t.translation.z);
+            (pos.x[l], pos.y[l], pos.z[l]) = (v.x, v.y, v.z);
+            self.ok[l] &= t.scale == Vec3::ONE
+                && (coded_rot || q == d.rotation)
+                && (coded_pos || v == d.translation);
+        }
+        for l in 0..L {
+            let q = (rot.x[l], rot.y[l], rot.z[l], rot.w[l]);
+            let len2 = q.0 * q.0 + q.1 * q.1 + q.2 * q.2 + q.3 * q.3;
+            let s = if (len2 - 1.0).abs() > 1e-5 {
+                1.0 / len2.sqrt()
+            } else {
+                1.0
+            };
+            (rot.x[l], rot.y[l], rot.z[l], rot.w[l]) = (q.0 * s, q.1 * s, q.2 * s, q.3 * s);
         }
         (rot, pos)
     }
@@ -453,8 +481,8 @@ impl Lanes<'_, '_> {
         dec_rot
     }
 
-    /// The bound check of a node per lane: `|Δp| + 2·3 cm·|Δq|` over the limit, `Δq` the
-    /// four-component difference of the sign-aligned rotations.
+    /// The bound check of a node per lane: `|Δp| + 2·3 cm·|Δq|` over the limit (or NaN),
+    /// `Δq` the four-component difference of the sign-aligned rotations.
     #[inline(always)]
     fn violations(&self, dec_rot: &Q, orig_rot: &Q, orig_pos: &V, dec_pos: &V) -> [bool; L] {
         let mut out = [false; L];
@@ -475,7 +503,9 @@ impl Lanes<'_, '_> {
                 a.w[l] - s * b.w[l],
             );
             let dq = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
-            out[l] = dp + 2.0 * VIRTUAL_VERTEX_M * dq > self.limit;
+            // Written so that NaN (a pose that is not finite) fails the check.
+            let e = dp + 2.0 * VIRTUAL_VERTEX_M * dq;
+            out[l] = e > self.limit || e.is_nan();
         }
         out
     }
@@ -714,7 +744,7 @@ mod tests {
     fn the_avx2_and_portable_copies_quantise_to_the_same_bits() {
         let (layout, pose) = rig();
         let mut encoders: Vec<Encoder> = (0..L).map(|_| Encoder::new(layout.clone())).collect();
-        let mut planes = vec![[[0.0; L]; 20]; layout.nodes.len()];
+        let mut planes: Vec<Planes> = vec![[[0.0; L]; 14]; layout.nodes.len()];
         let mut vector = 0;
         for frame in 0..40 {
             let t = frame as f32 / 60.0;
@@ -738,8 +768,9 @@ mod tests {
             let mut b = encoders.clone();
             let mut ra: Vec<&mut Encoder> = a.iter_mut().collect();
             let mut rb: Vec<&mut Encoder> = b.iter_mut().collect();
-            let done_a = quantise(&layout, &mut ra, &mut planes, &poses, [true; L]);
+            let done_a = quantise(&layout, &mut ra, &mut planes, &poses, [true; BATCH]);
             let done_b = quantise_portable(&layout, &mut rb, &mut planes, &poses, [true; L]);
+            let done_a: [bool; L] = std::array::from_fn(|l| done_a[l]);
             assert_eq!(done_a, done_b, "frame {frame}");
             vector += done_a.iter().filter(|&&d| d).count();
             for (ea, eb) in a.iter().zip(&b) {

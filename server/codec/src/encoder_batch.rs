@@ -36,7 +36,7 @@ pub struct EncoderBatch {
 
 /// One node's original and decoded model-space transforms, a plane of 16 lanes per
 /// component: rotation xyzw, position xyz, scale xyz; original then decoded.
-pub(crate) type Planes = [[f32; BATCH]; 20];
+type Planes = [[f32; BATCH]; 20];
 
 impl EncoderBatch {
     /// Sixteen fresh chains on `layout`; the first frame of each will be a keyframe.
@@ -107,6 +107,8 @@ impl EncoderBatch {
 #[derive(Debug, Clone, Default)]
 pub struct BatchScratch {
     planes: Vec<Planes>,
+    /// The crowd profile's per-node lane planes ([`crate::crowd_batch`]).
+    crowd: Vec<crate::crowd_batch::Planes>,
 }
 
 /// Encodes `poses[i]` at `tick` on `encoders[i]` for every `i`, appending each frame to
@@ -173,12 +175,7 @@ fn encode_lanes(
         // The crowd profile: lanes of plain arrays, on every CPU.
         let fits = crate::crowd_batch::fits(&layout);
         if fits && ready.iter().any(|&r| r) {
-            if scratch.planes.len() < layout.nodes.len() {
-                scratch
-                    .planes
-                    .resize(layout.nodes.len(), [[0.0; BATCH]; 20]);
-            }
-            done = crate::crowd_batch::quantise(&layout, lanes, &mut scratch.planes, poses, ready);
+            done = crate::crowd_batch::quantise(&layout, lanes, &mut scratch.crowd, poses, ready);
         }
     }
     #[cfg(target_arch = "x86_64")]

@@ -306,3 +306,37 @@ fn bad_crowd_frames_are_typed_errors_and_leave_the_decoder_as_it_was() {
         );
     }
 }
+
+/// A lane whose pose is not finite, or moves a channel the layout does not code, gets the
+/// encoder's error on the batched path; the other lanes encode and its chain is unchanged.
+#[test]
+fn a_bad_pose_in_one_crowd_lane_is_that_lanes_error() {
+    let t = take("bvh/cmu_02_01_walk.bvh", 0.0564, 60.0, Profile::Crowd);
+    let mut batch = EncoderBatch::new(t.layout.clone());
+    let mut nan = t.poses[1].0.clone();
+    nan[3].rotation.x = f32::NAN;
+    let mut moved = t.poses[1].0.clone();
+    let uncoded = (0..moved.len())
+        .find(|&j| !t.layout.nodes[j + 1].channels.translation)
+        .unwrap();
+    moved[uncoded].translation.x += 0.5;
+    for tick in 0..2u64 {
+        let refs: [PoseRef<'_>; BATCH] = std::array::from_fn(|l| match (tick, l) {
+            (1, 2) => pose(&nan),
+            (1, 9) => pose(&moved),
+            _ => pose(&t.poses[tick as usize].0),
+        });
+        let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::new());
+        let results = batch.encode(tick, &refs, &mut outs);
+        for (l, r) in results.iter().enumerate() {
+            match (tick, l) {
+                (1, 2) => assert_eq!(r.as_ref().unwrap_err().code(), "unrepresentable"),
+                (1, 9) => assert_eq!(r.as_ref().unwrap_err().code(), "pose_mismatch"),
+                _ => assert!(r.is_ok(), "lane {l}: {r:?}"),
+            }
+        }
+    }
+    assert_eq!(batch.lane(2).tick(), Some(0));
+    assert_eq!(batch.lane(9).tick(), Some(0));
+    assert_eq!(batch.lane(0).tick(), Some(1));
+}
