@@ -149,25 +149,37 @@ pub(crate) fn write_rice_delta(
                 s.idx[node] = idx_new[node];
             } else {
                 for c in first..first + 3 {
-                    let u = zigzag(rot_res[c]);
-                    w.rice(u, s.rice[c].k());
-                    s.rice[c].update(u);
-                    s.v[c] = x_new[c].wrapping_sub(s.x[c]);
-                    s.x[c] = x_new[c];
-                    pred[c] = predict(s.x[c], s.v[c], s.rice[c].k(), true);
+                    code(&mut w, s, pred, c, x_new[c], zigzag(rot_res[c]));
                 }
             }
         }
         for c in lin_first..end {
-            let u = zigzag(x_new[c].wrapping_sub(pred[c]));
-            w.rice(u, s.rice[c].k());
-            s.rice[c].update(u);
-            s.v[c] = x_new[c].wrapping_sub(s.x[c]);
-            s.x[c] = x_new[c];
-            pred[c] = predict(s.x[c], s.v[c], s.rice[c].k(), true);
+            code(
+                &mut w,
+                s,
+                pred,
+                c,
+                x_new[c],
+                zigzag(x_new[c].wrapping_sub(pred[c])),
+            );
         }
     }
     w.finish();
+}
+
+/// Codes channel `c`'s residual `u` (zigzag) and takes the channel to `x`: its Rice code
+/// with the parameter before the update, the update, the last change, the next
+/// prediction. (The Rice state is kept in a local between the two parameters it gives.)
+#[inline(always)]
+fn code(w: &mut FastBits<'_>, s: &mut State, pred: &mut [i32], c: usize, x: i32, u: u32) {
+    let mut r = s.rice[c];
+    w.rice(u, r.k());
+    r.update(u);
+    s.rice[c] = r;
+    let v = x.wrapping_sub(s.x[c]);
+    s.v[c] = v;
+    s.x[c] = x;
+    pred[c] = predict(x, v, r.k(), true);
 }
 
 #[cfg(test)]
