@@ -49,13 +49,20 @@ pub struct Args {
     /// Characters per subscriber (its interest set; 0: all).
     #[arg(long, default_value_t = 100)]
     pub interest: usize,
+    /// How interest sets are drawn: `consecutive` (subscriber i watches ids i·K … i·K+K−1,
+    /// wrapping: with K·subscribers a multiple of the crowd, only n/K distinct sets),
+    /// `random` (K ids drawn per subscriber, seeded: sets overlap but rarely repeat) or
+    /// `sphere` (a sphere around a seeded point of the crowd's square holding K characters on
+    /// average, as a camera's view would; members change as characters walk).
+    #[arg(long, value_enum, default_value_t = InterestKind::Consecutive)]
+    pub interest_kind: InterestKind,
     /// `ws` or `grpc`.
     #[arg(long, default_value = "ws")]
     pub transport: String,
     /// Rate divisor (1, 2, 3, 4, 6).
     #[arg(long, default_value_t = 1)]
     pub rate: u32,
-    /// `preview`, `exact` or `raw`.
+    /// `preview`, `exact`, `crowd` or `raw`.
     #[arg(long, default_value = "preview")]
     pub profile: String,
     /// Seconds of the measured phase (and of the idle baseline before it).
@@ -85,6 +92,18 @@ fn redacted<S: serde::Serializer>(value: &Option<String>, s: S) -> Result<S::Ok,
         Some(_) => s.serialize_str("redacted"),
         None => s.serialize_none(),
     }
+}
+
+/// How interest sets are drawn (`--interest-kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InterestKind {
+    /// Consecutive ids from subscriber i · K, wrapping.
+    Consecutive,
+    /// K ids drawn per subscriber from a seeded generator.
+    Random,
+    /// A sphere holding K characters on average.
+    Sphere,
 }
 
 /// How subscribers reach the server.
@@ -134,6 +153,7 @@ impl Args {
         let profile = match self.profile.as_str() {
             "exact" => pb::Profile::Exact,
             "raw" => pb::Profile::Raw,
+            "crowd" => pb::Profile::Crowd,
             _ => pb::Profile::Preview,
         };
         profile as i32

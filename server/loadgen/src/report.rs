@@ -66,6 +66,11 @@ pub struct RunSummary {
     pub server_frames_dropped: f64,
     /// Resyncs the server counted.
     pub server_resyncs: f64,
+    /// Distinct frames the server built per second (subscribers with equal interest share
+    /// one: `server_frames_sent_per_s / server_frames_built_per_s` is the sharing).
+    pub server_frames_built_per_s: f64,
+    /// Frames the server queued to subscribers per second.
+    pub server_frames_sent_per_s: f64,
     /// Subscribers that failed.
     pub errors: u64,
     /// The first failure's message.
@@ -201,6 +206,8 @@ pub(crate) mod tests {
             resyncs: 1,
             server_frames_dropped: 0.0,
             server_resyncs: 1.0,
+            server_frames_built_per_s: 60.0,
+            server_frames_sent_per_s: 6000.0,
             errors: 0,
             first_error: None,
             decoded_frames: 120,
@@ -249,6 +256,8 @@ pub(crate) mod tests {
             "resyncs",
             "server_frames_dropped",
             "server_resyncs",
+            "server_frames_built_per_s",
+            "server_frames_sent_per_s",
             "errors",
             "first_error",
             "decoded_frames",

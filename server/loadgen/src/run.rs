@@ -9,7 +9,7 @@ use rigstream_proto::v1 as pb;
 use tokio::task::JoinHandle;
 
 use crate::BoxError;
-use crate::cli::{Args, Transport};
+use crate::cli::{Args, InterestKind, Transport};
 use crate::metrics_scrape::{Scrape, Window};
 use crate::report::RunSummary;
 use crate::subscriber::{Shared, SubStats, subscriber};
@@ -97,10 +97,9 @@ impl Subscribers {
         for i in 0..args.subscribers {
             let req = pb::SubscribeRequest {
                 scene_id: scene.to_owned(),
-                character_ids: interest_set(i, args.interest, characters),
                 rate_divisor: args.rate,
                 profile,
-                ..Default::default()
+                ..interest(args.interest_kind, i, args.interest, characters)
             };
             tasks.push(tokio::spawn(subscriber(
                 shared.clone(),
@@ -133,6 +132,56 @@ impl Subscribers {
             all.merge(task.await?);
         }
         Ok(all)
+    }
+}
+
+/// Subscriber `i`'s interest of about `k` of `characters` characters, drawn as `kind` says
+/// (the request's `character_ids` or `interest` fields).
+fn interest(kind: InterestKind, i: usize, k: usize, characters: usize) -> pb::SubscribeRequest {
+    match kind {
+        InterestKind::Consecutive => pb::SubscribeRequest {
+            character_ids: interest_set(i, k, characters),
+            ..Default::default()
+        },
+        InterestKind::Random => pb::SubscribeRequest {
+            character_ids: random_set(i, k, characters),
+            ..Default::default()
+        },
+        InterestKind::Sphere => pb::SubscribeRequest {
+            interest: Some(sphere(i, k, characters)),
+            ..Default::default()
+        },
+    }
+}
+
+/// `k` distinct ids of `characters`, drawn from a generator seeded with `i` (sorted; all when
+/// `k` covers the crowd).
+fn random_set(i: usize, k: usize, characters: usize) -> Vec<u64> {
+    use rand::SeedableRng;
+    if k == 0 || k >= characters {
+        return Vec::new();
+    }
+    let mut rng = rand::rngs::StdRng::seed_from_u64(i as u64);
+    let mut ids: Vec<u64> = rand::seq::index::sample(&mut rng, characters, k)
+        .into_iter()
+        .map(|x| x as u64)
+        .collect();
+    ids.sort_unstable();
+    ids
+}
+
+/// A sphere holding `k` of the [`crowd`]'s characters on average: the crowd spreads `n`
+/// characters over a square of side 2√n (a quarter per m²), so πr²/4 = k; its centre is a
+/// point of the square drawn from a generator seeded with `i`.
+fn sphere(i: usize, k: usize, characters: usize) -> pb::Sphere {
+    use rand::{RngExt, SeedableRng};
+    let side = ((characters as f64).sqrt() * 2.0).max(4.0) as f32;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(i as u64);
+    let mut coordinate = || (rng.random::<f32>() - 0.5) * side;
+    let (x, z) = (coordinate(), coordinate());
+    pb::Sphere {
+        center: Some(pb::Vec3 { x, y: 0.0, z }),
+        radius: (4.0 * k.max(1) as f32 / std::f32::consts::PI).sqrt(),
     }
 }
 
@@ -191,6 +240,8 @@ fn summarise(
         resyncs: all.resyncs,
         server_frames_dropped: measured.counter_delta("rigstream_frames_dropped_total"),
         server_resyncs: measured.counter_delta("rigstream_resyncs_total"),
+        server_frames_built_per_s: measured.counter_delta("rigstream_frames_built_total") / secs,
+        server_frames_sent_per_s: measured.counter_delta("rigstream_frames_sent_total") / secs,
         errors: all.errors,
         first_error: all.first_error.clone(),
         decoded_frames: all.decoded_frames,
@@ -207,6 +258,34 @@ fn summarise(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn random_sets_are_seeded_distinct_and_overlap_and_spheres_hold_k_on_average() {
+        let a = random_set(1, 100, 10_000);
+        assert_eq!(a, random_set(1, 100, 10_000), "seeded");
+        assert_eq!(a.len(), 100);
+        assert!(a.windows(2).all(|w| w[0] < w[1]), "sorted and distinct");
+        assert!(a.iter().all(|&id| id < 10_000));
+        let sets: Vec<Vec<u64>> = (0..1000).map(|i| random_set(i, 100, 10_000)).collect();
+        let distinct: std::collections::BTreeSet<&Vec<u64>> = sets.iter().collect();
+        assert_eq!(distinct.len(), 1000, "random sets do not repeat");
+        let overlap = sets[0].iter().filter(|id| sets[1].contains(id)).count();
+        assert!(overlap < 20, "about one id in common: {overlap}");
+        let s = sphere(3, 100, 10_000);
+        // πr²/4 = 100 characters at the crowd's density.
+        let area = std::f32::consts::PI * s.radius * s.radius / 4.0;
+        assert!((area - 100.0).abs() < 0.01, "{area}");
+        let c = s.center.unwrap();
+        assert!(
+            c.x.abs() <= 100.0 && c.z.abs() <= 100.0,
+            "inside the 200 m square"
+        );
+        assert!(
+            interest(InterestKind::Sphere, 0, 100, 10_000)
+                .interest
+                .is_some()
+        );
+    }
 
     #[test]
     fn interest_sets_wrap_around_the_scene_and_cover_it_when_as_large() {

@@ -12,7 +12,7 @@ use crate::report::RunSummary;
 type Metric = (&'static str, fn(&RunSummary) -> Option<f64>);
 
 /// Every metric a threshold may name, in the summary's order.
-const METRICS: [Metric; 22] = [
+const METRICS: [Metric; 24] = [
     ("seconds", |r| Some(r.seconds)),
     ("decoded_subscribers", |r| {
         Some(r.decoded_subscribers as f64)
@@ -33,6 +33,12 @@ const METRICS: [Metric; 22] = [
     ("resyncs", |r| Some(r.resyncs as f64)),
     ("server_frames_dropped", |r| Some(r.server_frames_dropped)),
     ("server_resyncs", |r| Some(r.server_resyncs)),
+    ("server_frames_built_per_s", |r| {
+        Some(r.server_frames_built_per_s)
+    }),
+    ("server_frames_sent_per_s", |r| {
+        Some(r.server_frames_sent_per_s)
+    }),
     ("errors", |r| Some(r.errors as f64)),
     ("decoded_frames", |r| Some(r.decoded_frames as f64)),
     ("server_cpu_cores", |r| r.server_cpu_cores),
@@ -47,7 +53,8 @@ check makes the exit status 99. A metric the run could not measure (a CPU withou
 server's pid) fails. METRIC is one of: seconds, decoded_subscribers, idle_tick_p50_ms, \
 idle_tick_p99_ms, idle_server_cpu_cores, tick_p50_ms, tick_p99_ms, latency_p50_ms, \
 latency_p99_ms, latency_max_ms, frames_per_s, bytes_per_s, expected_frames_per_s, \
-frames_ratio, skipped_ticks, resyncs, server_frames_dropped, server_resyncs, errors, \
+frames_ratio, skipped_ticks, resyncs, server_frames_dropped, server_resyncs, \
+server_frames_built_per_s, server_frames_sent_per_s, errors, \
 decoded_frames, server_cpu_cores, loadgen_cpu_cores.";
 
 /// A comparison of a threshold.
