@@ -382,6 +382,34 @@ fn detect_uniform(times: &[f32]) -> Option<Uniform> {
     })
 }
 
+/// Heap bytes of a clip's keys, per copy ([`Clip::memory`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ClipMemory {
+    /// The keyframed tracks: times, values and slerp tables.
+    pub tracks: usize,
+    /// The frame-major dense keys (0 for a clip without one shared linear key grid).
+    pub dense: usize,
+    /// The joint-major rotation copy the batched samplers gather from, once built (0 for a
+    /// clip without dense rotation keys).
+    pub joint_major: usize,
+    /// Whether that copy is built: on the first batched use, so a clip no batch plays never
+    /// holds it.
+    pub joint_major_built: bool,
+}
+
+impl ClipMemory {
+    /// Bytes held now: the tracks, the dense keys and the joint-major copy if built.
+    pub fn resident(&self) -> usize {
+        self.tracks
+            + self.dense
+            + if self.joint_major_built {
+                self.joint_major
+            } else {
+                0
+            }
+    }
+}
+
 /// A named animation: tracks for joints and morph slots of one skeleton.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Clip {
@@ -501,6 +529,31 @@ impl Clip {
     #[inline]
     pub fn duration(&self) -> f32 {
         self.duration
+    }
+
+    /// Heap bytes the clip holds, by copy of its keys ([`ClipMemory`]).
+    pub fn memory(&self) -> ClipMemory {
+        fn bytes<T>(tracks: &[Track<T>]) -> usize {
+            tracks
+                .iter()
+                .map(|t| {
+                    t.times.len() * size_of::<f32>()
+                        + t.values.len() * size_of::<T>()
+                        + t.slerp.len() * size_of::<[f32; 2]>()
+                })
+                .sum()
+        }
+        let (dense, joint_major, joint_major_built) =
+            self.dense.as_ref().map_or((0, 0, false), DenseKeys::bytes);
+        ClipMemory {
+            tracks: bytes(&self.translations)
+                + bytes(&self.rotations)
+                + bytes(&self.scales)
+                + bytes(&self.morph_weights),
+            dense,
+            joint_major,
+            joint_major_built,
+        }
     }
 
     /// Translation tracks.

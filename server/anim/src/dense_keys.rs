@@ -17,6 +17,8 @@
 // Lane loops index several parallel arrays by lane on purpose: that is what vectorises.
 #![allow(clippy::needless_range_loop)]
 
+use std::sync::OnceLock;
+
 use glam::{Quat, Vec3};
 
 use crate::Transform;
@@ -85,7 +87,7 @@ impl Group {
 }
 
 /// A clip's joint keys laid out frame-major (see the module docs).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub(crate) struct DenseKeys {
     /// Padded lane count (joints rounded up to [`LANES`]).
     width: usize,
@@ -105,8 +107,30 @@ pub(crate) struct DenseKeys {
     /// The rotation keys once more, joint-major within a key: `x y z w` of every joint (of
     /// the padded width, identity where not animated), key after key; empty without rotation
     /// tracks. The batched sampler reads a character's quaternion with one 64-bit gather per
-    /// pair of components (`pose_batch`).
-    quats: Box<[f32]>,
+    /// pair of components (`pose_batch`). As large as the rotation planes, so it is built
+    /// from them on the first batched use ([`DenseKeys::quats`]): clips no batch plays never
+    /// pay for it. The same floats either way, so results do not depend on when.
+    quats: OnceLock<Box<[f32]>>,
+}
+
+/// Equal keys: the joint-major copy is derived from the planes, so whether it was built yet
+/// does not matter.
+impl PartialEq for DenseKeys {
+    fn eq(&self, o: &Self) -> bool {
+        (
+            self.width,
+            self.stride,
+            &self.data,
+            &self.slerp_joints,
+            &self.joint_at,
+        ) == (o.width, o.stride, &o.data, &o.slerp_joints, &o.joint_at)
+            && (
+                &self.translation,
+                &self.rotation,
+                &self.scale,
+                self.plane_step,
+            ) == (&o.translation, &o.rotation, &o.scale, o.plane_step)
+    }
 }
 
 impl DenseKeys {
@@ -128,7 +152,6 @@ impl DenseKeys {
             return None;
         }
         let data = layout.frame_major(translations, rotations, scales, keys);
-        let quats = joint_major_quats(rotations, keys, quat_stride);
         let groups = [&layout.translation, &layout.rotation, &layout.scale];
         let joint_at = joint_starts(groups, width);
         let plane_step = groups.map(|g| g.as_ref().map_or(0, |g| g.stored * LANES));
@@ -146,7 +169,7 @@ impl DenseKeys {
             slerp_joints: slerp_joints.into_boxed_slice(),
             joint_at,
             plane_step,
-            quats,
+            quats: OnceLock::new(),
         })
     }
 
@@ -252,10 +275,49 @@ impl DenseKeys {
     }
 
     /// The joint-major rotation keys (see the field): `4 · width` floats per key, joint `j`'s
-    /// quaternion at `4 · j` in a key.
-    #[inline(always)]
+    /// quaternion at `4 · j` in a key; built from the rotation planes on the first call.
+    #[inline]
     pub(crate) fn quats(&self) -> &[f32] {
-        &self.quats
+        self.quats.get_or_init(|| self.joint_major_quats())
+    }
+
+    /// The rotation planes copied joint-major (see [`DenseKeys::quats`]): per key, every
+    /// joint's `x y z w`, identity where the clip does not animate its rotation.
+    fn joint_major_quats(&self) -> Box<[f32]> {
+        if self.rotation.is_none() {
+            return Box::new([]);
+        }
+        let quat_stride = 4 * self.width;
+        let keys = self.data.len() / self.stride;
+        let mut quats = vec![0.0f32; keys * quat_stride];
+        for q in quats.chunks_exact_mut(4) {
+            q[3] = 1.0;
+        }
+        for j in 0..self.width {
+            let Some((start, step)) = self.joint_planes(1, j) else {
+                continue;
+            };
+            for k in 0..keys {
+                let (key, at) = (k * self.stride + start, k * quat_stride + 4 * j);
+                for p in 0..4 {
+                    quats[at + p] = self.data[key + p * step];
+                }
+            }
+        }
+        quats.into_boxed_slice()
+    }
+
+    /// Bytes of the frame-major keys, bytes of the joint-major rotation copy once built, and
+    /// whether it is built (a batched sampler read it).
+    pub(crate) fn bytes(&self) -> (usize, usize, bool) {
+        let f = std::mem::size_of::<f32>();
+        let keys = self.data.len() / self.stride.max(1);
+        let quats = if self.rotation.is_some() {
+            keys * 4 * self.width
+        } else {
+            0
+        };
+        (self.data.len() * f, quats * f, self.quats.get().is_some())
     }
 
     /// Floats per key.
@@ -399,23 +461,6 @@ impl Layout {
         }
         data.into_boxed_slice()
     }
-}
-
-/// The rotation keys joint-major (`DenseKeys::quats`): `quat_stride` floats per key, identity
-/// where a joint has no track.
-fn joint_major_quats(rotations: &[Track<Quat>], keys: usize, quat_stride: usize) -> Box<[f32]> {
-    let mut quats = vec![0.0f32; keys * quat_stride];
-    for q in quats.chunks_exact_mut(4) {
-        q[3] = 1.0;
-    }
-    for t in rotations {
-        let j = t.target() as usize;
-        for (k, q) in t.values().iter().enumerate().take(keys) {
-            let at = k * quat_stride + 4 * j;
-            quats[at..at + 4].copy_from_slice(&q.to_array());
-        }
-    }
-    quats.into_boxed_slice()
 }
 
 /// Per joint and group, where its first plane starts in a key (`u32::MAX` where the group

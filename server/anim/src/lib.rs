@@ -17,7 +17,8 @@
 //! - `skeleton.rs`: the joint tree, rest pose, skins and morph slots ([`Skeleton`]).
 //! - `clip.rs`: keyframed tracks and immutable clips ([`Track`], [`Clip`]).
 //! - `dense_keys.rs`: the frame-major copy of the keys of clips whose joint tracks share one
-//!   linear key grid, 8 joints per lane chunk, only the chunks a clip animates.
+//!   linear key grid, 8 joints per lane chunk, only the chunks a clip animates; the
+//!   joint-major rotation copy of the batched jobs, built on their first use.
 //! - `sampling.rs`: clip sampling with key cursors; loop modes and playheads.
 //! - `blending.rs`: weighted blending with subtree masks.
 //! - `additive.rs`: additive layers.
@@ -65,7 +66,7 @@ pub mod transform;
 
 pub use additive::{apply_additive, make_additive};
 pub use blending::{BLEND_THRESHOLD, BlendLayer, JointMask, MaskError, blend_poses};
-pub use clip::{Clip, Interpolation, NLERP_MAX_ERROR_RAD, Track};
+pub use clip::{Clip, ClipMemory, Interpolation, NLERP_MAX_ERROR_RAD, Track};
 pub use error::AnimError;
 pub use glam;
 pub use isa::{Isa, max_isa, set_max_isa};
@@ -75,7 +76,7 @@ pub use model_soa::{local_to_model_soa, skinning_palette_mat4};
 pub use morph::apply_morph_targets;
 pub use palette::{DualQuat, dual_quat_palette, rows_3x4, skinning_palette};
 pub use pose_batch::{
-    BATCH, BatchLayer, BatchScratch, MAX_BATCH_LAYERS, MatrixBatch, PoseBatch,
+    BATCH, BatchLayer, BatchScratch, MAX_BATCH_LAYERS, MatrixBatch, PoseBatch, batch_is_vectorised,
     local_to_model_batch, sample_blend_batch, sample_clip_batch, skinning_palette_batch,
 };
 pub use pose_soa::{PoseSoa, blend_soa, lerp_soa, sample_clip_soa};

@@ -10,8 +10,10 @@
 //! shuffles), and sampling reads each character's keys with gathers (AVX-512 where the CPU
 //! has it: a batch is one 512-bit register per plane; rotations come from a joint-major copy
 //! of the keys, two components per 64-bit gather element). CPUs without AVX-512 run the same
-//! lane loops on arrays (an AVX2 copy and a portable one): correct, but no faster than one
-//! character at a time.
+//! lane loops on arrays (an AVX2 copy and a portable one): correct, but slower than one
+//! character at a time (each lane's keys are read one load at a time; the Fox crowd's
+//! single-clip tick takes about twice as long), so callers batch where
+//! [`batch_is_vectorised`] holds.
 //!
 //! Every lane computes exactly what the one-character jobs compute for that character:
 //! [`sample_blend_batch`] what [`crate::sample_blend_soa`] writes, [`local_to_model_batch`]
@@ -1302,6 +1304,21 @@ fn palette_avx512(v: Avx512, skin: &Skin, model: &[Lanes], out: &mut [Lanes]) {
 #[target_feature(enable = "avx2")]
 fn palette_avx2(skin: &Skin, model: &[Lanes], out: &mut [Lanes]) {
     palette_planes(Portable, skin, model, out);
+}
+
+/// Whether the batched jobs run their AVX-512 copy here (the CPU has AVX-512F and
+/// [`crate::set_max_isa`] allows it): only then are they faster than one character at a
+/// time, since the AVX2 and portable copies read each lane's keys one load at a time
+/// (docs/benchmarks.md). The results are the same bits either way.
+pub fn batch_is_vectorised() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        Avx512::detect().is_some()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Whether the AVX2 copies may run (the CPU has AVX2 and no test lowered the level).

@@ -273,6 +273,48 @@ mod tests {
     }
 
     #[test]
+    fn the_joint_major_copy_is_built_on_the_first_batched_use_only() {
+        let mut rng = Lcg(7);
+        let n = 20;
+        let sk = skeleton(n, &mut rng);
+        let rest = PoseSoa::from_pose(sk.rest_pose());
+        let c = clip(n, 40, true, &mut rng);
+        let m = c.memory();
+        assert!(m.tracks > 0 && m.dense > 0 && m.joint_major > 0, "{m:?}");
+        assert!(!m.joint_major_built);
+        assert_eq!(m.resident(), m.tracks + m.dense);
+        let mut pose = vec![Transform::IDENTITY; n];
+        sample_clip(
+            &c,
+            &sk,
+            0.3,
+            &mut SamplingCursor::new(&c),
+            &mut pose,
+            &mut [],
+        )
+        .unwrap();
+        assert!(!c.memory().joint_major_built, "one character at a time");
+        let mut cursors = vec![SamplingCursor::new(&c); BATCH];
+        let mut out = PoseBatch::new(n);
+        let mut scratch = BatchScratch::default();
+        sample_clip_batch(
+            &sk,
+            &c,
+            &[0.3; BATCH],
+            &mut cursors,
+            &rest,
+            &mut scratch,
+            &mut out,
+        )
+        .unwrap();
+        let built = c.memory();
+        assert!(built.joint_major_built);
+        assert_eq!(built.joint_major, m.joint_major);
+        assert_eq!(built.resident(), m.tracks + m.dense + m.joint_major);
+        assert_eq!(c, c.clone(), "equality ignores whether the copy is built");
+    }
+
+    #[test]
     fn bad_sizes_are_errors_and_leave_the_output() {
         let mut rng = Lcg(5);
         let sk = skeleton(12, &mut rng);
