@@ -10,6 +10,11 @@
 //! bit, then the same `hold_in_place` of the root), so digests do not depend on which path a
 //! character took, nor on the instruction-set copy the batched sampler ran.
 //!
+//! By default the stage batches only where the batched sampler runs its AVX-512 copy
+//! ([`rigstream_anim::batch_is_vectorised`]): the AVX2 and portable copies are slower than
+//! one character at a time (docs/benchmarks.md). [`World::set_batched_evaluate`] forces
+//! either path.
+//!
 //! [`Controller::single_clip`]: crate::Controller::single_clip
 //! [`Controller::evaluate`]: crate::Controller::evaluate
 
@@ -53,9 +58,10 @@ struct Batch {
 
 /// The batched Evaluate stage's state: this tick's batches and their poses (buffers reused
 /// across ticks), each character's lane, and whether batching is on.
-#[derive(Debug)]
+#[derive(Debug, Default)]
 pub(crate) struct BatchEvaluate {
-    enabled: bool,
+    /// Batch or not; `None`: where the AVX-512 copy runs.
+    enabled: Option<bool>,
     batches: Vec<Batch>,
     poses: Vec<PoseBatch>,
     /// Per character index: its (batch, lane) this tick.
@@ -63,19 +69,8 @@ pub(crate) struct BatchEvaluate {
     /// Open batch per (asset address, clip) while grouping.
     open: HashMap<(usize, u16), usize>,
     lanes: usize,
-}
-
-impl Default for BatchEvaluate {
-    fn default() -> Self {
-        Self {
-            enabled: true,
-            batches: Vec::new(),
-            poses: Vec::new(),
-            lane_of: Vec::new(),
-            open: HashMap::new(),
-            lanes: 0,
-        }
-    }
+    /// Per character index, whether this tick skips it (`crate::demand`; empty: none).
+    pub(crate) skip: Vec<bool>,
 }
 
 /// What a character evaluates this tick when it may batch: its clip and clip time. Ragdoll
@@ -100,10 +95,16 @@ impl BatchEvaluate {
         self.lane_of.clear();
         self.lane_of.resize(characters.len(), None);
         self.lanes = 0;
-        if !self.enabled {
+        if !self
+            .enabled
+            .unwrap_or_else(rigstream_anim::batch_is_vectorised)
+        {
             return;
         }
         for (i, c) in characters.iter().enumerate() {
+            if self.skip.get(i).copied().unwrap_or(false) {
+                continue;
+            }
             let Some((clip, time)) = batchable(c) else {
                 continue;
             };
@@ -200,11 +201,15 @@ impl BatchEvaluate {
         // Stage 2: every batch sampled.
         self.sample(characters);
         // Stage 3: each character's pose, from its lane or evaluated alone.
-        let (batches, poses) = (&self.batches, &self.poses);
+        let (batches, poses, skip) = (&self.batches, &self.poses, &self.skip);
         characters
             .par_iter_mut()
             .zip(self.lane_of.par_iter())
-            .for_each(|(c, lane)| {
+            .enumerate()
+            .for_each(|(i, (c, lane))| {
+                if skip.get(i).copied().unwrap_or(false) {
+                    return;
+                }
                 let done = lane.is_some_and(|(b, l)| {
                     let b = b as usize;
                     batches[b].ok && write_lane(c, &batches[b], &poses[b], l as usize)
@@ -234,9 +239,11 @@ impl World {
             .is_some_and(|(b, _)| self.batch.batches[b as usize].ok)
     }
 
-    /// Turns the batched Evaluate path on (the default) or off (every character evaluated
-    /// alone). Results are the same bits either way; only speed changes.
+    /// Forces the batched Evaluate path on or off (every character evaluated alone). Without
+    /// this call the world batches where the batched sampler has its AVX-512 copy to run
+    /// ([`rigstream_anim::batch_is_vectorised`], checked every tick). Results are the same
+    /// bits either way; only speed changes.
     pub fn set_batched_evaluate(&mut self, on: bool) {
-        self.batch.enabled = on;
+        self.batch.enabled = Some(on);
     }
 }
