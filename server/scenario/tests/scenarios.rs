@@ -262,3 +262,37 @@ fn a_saved_runner_restored_into_a_fresh_load_continues_bit_for_bit() {
         }
     }
 }
+
+/// Watching changes nothing: each example run with every pose evaluated and with none asked
+/// for (only what a rule reads: ragdolls, IK goals; commands evaluate their character's pose
+/// first) gives the same tick digests and events every tick, and, once the skipped poses are
+/// evaluated on demand, the same poses; the second run evaluates fewer characters.
+#[test]
+fn skipping_unwatched_poses_changes_no_digest_event_or_pose() {
+    for (file, ticks, ..) in GOLDEN {
+        let mut all = Runner::new(Scenario::load_with_threads(&example(file), 2).unwrap());
+        let mut none = Runner::new(Scenario::load_with_threads(&example(file), 1).unwrap());
+        none.scenario
+            .world
+            .set_pose_demand(rigstream_sim::PoseDemand::only(Vec::new()));
+        let (mut evaluated_all, mut evaluated_none) = (0, 0);
+        for t in 1..=ticks {
+            all.step();
+            none.step();
+            assert_eq!(none.digest_hex(), all.digest_hex(), "{file}: tick {t}");
+            assert_eq!(
+                none.scenario.world.events(),
+                all.scenario.world.events(),
+                "{file}: tick {t}"
+            );
+            evaluated_all += all.scenario.world.evaluated_characters();
+            evaluated_none += none.scenario.world.evaluated_characters();
+        }
+        assert!(
+            evaluated_none < evaluated_all,
+            "{file}: {evaluated_none} evaluations skipping, {evaluated_all} without"
+        );
+        none.scenario.world.ensure_all_poses();
+        assert_eq!(none.pose_digest_hex(), all.pose_digest_hex(), "{file}");
+    }
+}

@@ -50,6 +50,9 @@ pub struct Metrics {
     /// Frames built: one per distinct frame of a tick (subscribers with equal members share
     /// one), so `frames_sent / frames_built` is the sharing.
     pub frames_built: Counter,
+    /// Character poses evaluated, over every tick (a character no subscriber watches and no
+    /// rule reads is skipped).
+    pub evaluated_characters: Counter,
     /// Frames a slow subscriber skipped.
     pub frames_dropped: Counter,
     /// Keyframe resyncs sent (after skipping or on request).
@@ -78,6 +81,7 @@ impl Default for Metrics {
             bytes_sent: Family::default(),
             frames_sent: Counter::default(),
             frames_built: Counter::default(),
+            evaluated_characters: Counter::default(),
             frames_dropped: Counter::default(),
             resyncs: Counter::default(),
             closed: Family::default(),
@@ -103,6 +107,7 @@ impl Default for Metrics {
             "frames_sent", "Frames queued to subscribers", frames_sent;
             "frames_built", "Distinct frames built (subscribers with equal members share one)", frames_built;
             "frames_dropped", "Frames slow subscribers skipped", frames_dropped;
+            "evaluated_characters", "Character poses evaluated (unwatched ones no rule reads are skipped)", evaluated_characters;
             "resyncs", "Keyframe resyncs sent", resyncs;
             "subscribers_closed", "Subscriptions closed by the server, by reason", closed;
             "control_calls", "Control calls by result", control_calls;

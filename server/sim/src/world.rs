@@ -17,7 +17,7 @@ use crate::controller::{Controller, LayerOp};
 use crate::easing::Easing;
 use crate::error::finite;
 use crate::event::Event;
-use crate::ik::{IkChain, IkGoal, IkScratch, solve_with};
+use crate::ik::{IkChain, IkGoal, IkScratch};
 use crate::ramp::Ramp;
 
 /// What drives a character's pose.
@@ -81,6 +81,9 @@ pub struct Character {
     pub ragdoll: Option<rigstream_physics::Ragdoll>,
     /// The physical pose a blend back starts from.
     pub blend_from: Vec<Transform>,
+    /// The tick whose pose `pose` and `morph` hold (a character the Evaluate stage skipped
+    /// keeps an older one: `crate::demand`).
+    pub pose_tick: u64,
 }
 
 impl Character {
@@ -237,6 +240,10 @@ pub struct World {
     pub(crate) physics_config: rigstream_physics::PhysicsConfig,
     /// The batched Evaluate stage's groups and buffers.
     pub(crate) batch: BatchEvaluate,
+    /// Which characters the Evaluate stage computes (`crate::demand`).
+    pub(crate) demand: crate::demand::PoseDemand,
+    /// Characters whose pose was computed at the last tick.
+    pub(crate) evaluated: usize,
 }
 
 impl std::fmt::Debug for World {
@@ -278,6 +285,8 @@ impl World {
             physics: None,
             physics_config: Default::default(),
             batch: BatchEvaluate::default(),
+            demand: crate::demand::PoseDemand::All,
+            evaluated: 0,
         })
     }
 
@@ -357,6 +366,8 @@ impl World {
             ik: goals,
             ragdoll: None,
             blend_from: Vec::new(),
+            // Its rest pose is what the tick so far holds for it.
+            pose_tick: self.tick,
             world,
             asset,
         });
@@ -411,6 +422,8 @@ impl World {
     /// Whatever the controller refuses.
     pub fn apply(&mut self, character: u32, command: Command) -> Result<(), SimError> {
         let i = self.index(character)?;
+        // A command may read the pose (a morph ramp starts from the current weight).
+        self.ensure_poses(&[character]);
         let tick = self.tick + 1;
         let mut events = Vec::new();
         if let Command::Ragdoll(rc) = command {
@@ -433,6 +446,8 @@ impl World {
             match self.stages[i] {
                 Stage::ApplyCommands => {
                     let due = self.scheduled.remove(&tick).unwrap_or_default();
+                    let ids: Vec<u32> = due.iter().map(|(id, _)| *id).collect();
+                    self.ensure_poses_before_commands(&ids);
                     for (id, cmd) in due {
                         let r = self.index(id).and_then(|i| match cmd {
                             Command::Ragdoll(rc) => {
@@ -498,24 +513,22 @@ impl World {
     /// characters of one asset playing one clip in batches (`batch_evaluate.rs`), the rest
     /// one at a time.
     fn stage_evaluate(&mut self) {
+        let skipped = self.skipped_by_demand();
+        self.batch.skip.clone_from(&skipped);
         let (pool, characters, batch) = (&self.pool, &mut self.characters, &mut self.batch);
         pool.install(|| batch.evaluate(characters));
+        self.stamp_evaluated(&skipped);
     }
 
-    /// The IK stage: post-process poses toward their goals.
+    /// The IK stage: post-process poses toward their goals (characters the Evaluate stage
+    /// skipped have no goal with weight: `crate::demand`).
     fn stage_ik(&mut self) {
+        let tick = self.tick;
         self.pool.install(|| {
             self.characters
                 .par_iter_mut()
-                .for_each_init(IkScratch::default, |s, c| {
-                    for (chain, (goal, ramp)) in c.asset.ik.iter().zip(&c.ik) {
-                        let g = IkGoal {
-                            weight: ramp.value() * goal.weight,
-                            ..*goal
-                        };
-                        solve_with(chain, &g, &c.asset.skeleton, &c.world, &mut c.pose, s);
-                    }
-                });
+                .filter(|c| c.pose_tick == tick)
+                .for_each_init(IkScratch::default, |s, c| crate::demand::solve_ik(c, s));
         });
     }
 
@@ -589,6 +602,8 @@ impl World {
                 ik: c.ik,
                 ragdoll: c.ragdoll,
                 blend_from: c.blend_from,
+                // Re-derived below, with the restored tick.
+                pose_tick: u64::MAX,
                 asset,
             });
         }

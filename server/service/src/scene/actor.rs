@@ -48,6 +48,9 @@ pub(super) struct Actor {
     pub idem: HashMap<String, Vec<u8>>,
     pub subs: Vec<Sub>,
     pub chains: ChainTable,
+    /// The [`ChainTable`] version the world's pose demand was set from (none: not yet, so
+    /// the world evaluates every character).
+    pub demand_version: Option<u64>,
     pub pending_state: Vec<(u64, oneshot::Sender<Result<pb::SceneState>>)>,
     pub limits: Limits,
 }
@@ -108,6 +111,7 @@ impl Actor {
             idem,
             subs: Vec::new(),
             chains: ChainTable::default(),
+            demand_version: None,
             pending_state: Vec::new(),
             limits,
         })
@@ -135,12 +139,13 @@ impl Actor {
         }
     }
 
-    fn snapshot(&self) {
+    fn snapshot(&mut self) {
+        let digest = checkpoint_digest(&mut self.sim);
         self.store.snapshot(Snapshot {
             scene_id: self.id.clone(),
             seq: self.seq,
             tick: self.sim.tick(),
-            digest: checkpoint_digest(&self.sim),
+            digest,
         });
     }
 
@@ -469,7 +474,9 @@ const CHECKPOINT_VERSION: &str = "2:";
 
 /// A checkpoint's digest: the tick-digest chain and the pose digest of the current tick
 /// (`2:CHAIN:POSES`, hex), so a replay is checked against the poses too.
-fn checkpoint_digest(sim: &Sim) -> String {
+fn checkpoint_digest(sim: &mut Sim) -> String {
+    // Every pose of the tick, those no subscriber watched evaluated now.
+    sim.runner.scenario.world.ensure_all_poses();
     format!(
         "{CHECKPOINT_VERSION}{}:{}",
         sim.runner.digest_hex(),

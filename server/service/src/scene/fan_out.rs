@@ -25,18 +25,45 @@ impl Actor {
     /// Publishes tick `tick` to every subscriber.
     pub(super) fn publish(&mut self, tick: u64) {
         self.drop_closed_subscribers();
-        if self.subs.is_empty() {
+        if !self.subs.is_empty() {
+            self.buffer_events();
+            // Membership first: chains are made before this tick's encode.
+            for si in 0..self.subs.len() {
+                if tick.is_multiple_of(u64::from(self.subs[si].options.rate)) {
+                    self.update_members(si);
+                }
+            }
+            self.ensure_watched_poses();
+            self.encode_due_chains(tick);
+            self.fan_out(tick, false);
+        }
+        self.update_demand();
+        let world = &self.sim.runner.scenario.world;
+        self.metrics
+            .evaluated_characters
+            .inc_by(world.evaluated_characters() as u64);
+    }
+
+    /// Characters that joined a subscription since the world's pose demand was set were
+    /// skipped by this tick's Evaluate stage: their poses are evaluated now.
+    fn ensure_watched_poses(&mut self) {
+        if Some(self.chains.version()) == self.demand_version {
             return;
         }
-        self.buffer_events();
-        // Membership first: chains are made before this tick's encode.
-        for si in 0..self.subs.len() {
-            if tick.is_multiple_of(u64::from(self.subs[si].options.rate)) {
-                self.update_members(si);
-            }
+        let (ids, _) = self.chains.watched();
+        self.sim.runner.scenario.world.ensure_poses(&ids);
+    }
+
+    /// The next ticks evaluate the watched characters (and those a rule of the world reads):
+    /// `rigstream_sim::demand`.
+    fn update_demand(&mut self) {
+        if Some(self.chains.version()) == self.demand_version {
+            return;
         }
-        self.encode_due_chains(tick);
-        self.fan_out(tick, false);
+        let (ids, version) = self.chains.watched();
+        let world = &mut self.sim.runner.scenario.world;
+        world.set_pose_demand(rigstream_sim::PoseDemand::only(ids));
+        self.demand_version = Some(version);
     }
 
     /// Brings subscriber `si`'s members up to date with its filter ([`membership::update`]).
@@ -132,6 +159,7 @@ impl Actor {
         };
         let tick = self.sim.tick();
         self.update_members(si);
+        self.ensure_watched_poses();
         let world = &self.sim.runner.scenario.world;
         let sub = &mut self.subs[si];
         for id in sub.state.members.keys() {

@@ -16,6 +16,9 @@ use super::subscriber::{Filter, Sub};
 #[derive(Debug, Default)]
 pub(super) struct ChainTable {
     chains: HashMap<u32, CharacterChains>,
+    /// Bumped whenever a character gains its first chain or loses its last: the watched set
+    /// changed ([`ChainTable::watched`]).
+    version: u64,
 }
 
 impl ChainTable {
@@ -41,6 +44,7 @@ impl ChainTable {
             c.release(key);
             if c.is_empty() {
                 self.chains.remove(&id);
+                self.version += 1;
             }
         }
     }
@@ -48,6 +52,18 @@ impl ChainTable {
     /// Drops every chain (the world was rebuilt: every subscriber starts over).
     pub fn clear(&mut self) {
         self.chains.clear();
+        self.version += 1;
+    }
+
+    /// The characters some subscriber watches (those with a chain), and the table's version
+    /// (it changes when that set does).
+    pub fn watched(&self) -> (Vec<u32>, u64) {
+        (self.chains.keys().copied().collect(), self.version)
+    }
+
+    /// The table's version (see [`ChainTable::watched`]).
+    pub fn version(&self) -> u64 {
+        self.version
     }
 
     /// The number of characters with chains.
@@ -125,10 +141,10 @@ pub(super) fn update(
             continue;
         };
         let key = sub.options.chain_key(&c.asset);
-        let character = chains
-            .chains
-            .entry(id)
-            .or_insert_with(|| CharacterChains::new(entry.source.clone()));
+        let character = chains.chains.entry(id).or_insert_with(|| {
+            chains.version += 1;
+            CharacterChains::new(entry.source.clone())
+        });
         if character.retain(&key).is_err() {
             continue;
         }

@@ -194,7 +194,9 @@ impl Sim {
     }
 
     /// The state `GET /state` and `GetState` answer.
-    pub fn state(&self, scene_id: &str) -> pb::SceneState {
+    pub fn state(&mut self, scene_id: &str) -> pb::SceneState {
+        // Every pose of the tick, those no subscriber watched evaluated now.
+        self.runner.scenario.world.ensure_all_poses();
         let world = &self.runner.scenario.world;
         let t = world.tick() as f32 / world.tick_hz() as f32;
         let v = |p: [f32; 3]| pb::Vec3 {

@@ -326,3 +326,86 @@ fn a_joint_list_that_names_no_joint_is_refused() {
     a.add_subscriber(&head, "test")
         .expect("one name that is a joint is enough");
 }
+
+#[test]
+fn watching_changes_nothing_and_a_skipped_character_joins_with_its_true_pose() {
+    let (mut alone, _d1) = actor(Limits::default());
+    let (mut watched, _d2) = actor(Limits::default());
+    let ids = |v: Vec<u64>| pb::SubscribeRequest {
+        character_ids: v,
+        events: true,
+        ..Default::default()
+    };
+    let _subs = [
+        watched
+            .add_subscriber(&pb::SubscribeRequest::default(), "test")
+            .unwrap(),
+        watched.add_subscriber(&ids(vec![1]), "test").unwrap(),
+        watched.add_subscriber(&ids(vec![2]), "test").unwrap(),
+    ];
+    for t in 1..=90u64 {
+        tick(&mut alone);
+        tick(&mut watched);
+        let (a, w) = (&alone.sim.runner, &watched.sim.runner);
+        assert_eq!(a.digest_hex(), w.digest_hex(), "tick {t}");
+        assert_eq!(
+            a.scenario.world.events(),
+            w.scenario.world.events(),
+            "tick {t}"
+        );
+    }
+    let (ea, ew) = (
+        alone.metrics.evaluated_characters.get(),
+        watched.metrics.evaluated_characters.get(),
+    );
+    assert_eq!(ew, 3 * 90, "every watched character every tick");
+    assert!(ea < ew / 10, "the unwatched scene evaluated {ea} poses");
+    // Character 2, never evaluated in `alone` since its first tick, is watched from now on.
+    let mut late = alone.add_subscriber(&ids(vec![2]), "test").unwrap();
+    tick(&mut alone);
+    tick(&mut watched);
+    let c = |a: &Actor| {
+        a.sim
+            .runner
+            .scenario
+            .world
+            .character(2)
+            .unwrap()
+            .pose
+            .clone()
+    };
+    let (mine, truth) = (c(&alone), c(&watched));
+    let bits = |p: &[rigstream_anim::Transform]| {
+        p.iter()
+            .flat_map(|t| {
+                t.rotation
+                    .to_array()
+                    .into_iter()
+                    .chain(t.translation.to_array())
+            })
+            .map(f32::to_bits)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        bits(&mine),
+        bits(&truth),
+        "the pose an always-evaluated run has"
+    );
+    let ms = drain(&mut late);
+    let layout = {
+        let bytes = &added(&ms)[0].skeleton.as_ref().unwrap().codec_layout;
+        Layout::read(&mut rigstream_codec::bytes::ByteReader::new(bytes)).unwrap()
+    };
+    let f = frames(&ms)[0];
+    let mut d = Decoder::new(Arc::new(layout));
+    d.decode(f.tick, &f.characters[0].payload).unwrap();
+    let mut p = rigstream_codec::DecodedPose::new(d.layout());
+    d.pose(&mut p).unwrap();
+    for (j, (got, want)) in p.local.iter().zip(&truth).enumerate() {
+        let angle = got.rotation.angle_between(want.rotation);
+        assert!(
+            angle < 0.01,
+            "joint {j}: decoded {angle} rad from the true pose"
+        );
+    }
+}
