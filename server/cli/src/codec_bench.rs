@@ -354,13 +354,17 @@ fn layout_parents(layout: &Layout) -> Vec<u16> {
 }
 
 /// The Python decoder's timing loop: best time of `decode_stream` over the file, in ns.
-const PYTHON_TIMER: &str = "import sys, time\n\
-from rigstream.codec import decode_stream\n\
-data = open(sys.argv[1], 'rb').read()\n\
-best, start, runs = float('inf'), time.perf_counter(), 0\n\
-while runs < 3 or time.perf_counter() - start < 1.0:\n\
-    t = time.perf_counter(); decode_stream(data); best = min(best, time.perf_counter() - t); runs += 1\n\
-print(best * 1e9)\n";
+const PYTHON_TIMER: &str = concat!(
+    "import sys, time\n",
+    "from rigstream.codec import decode_stream\n",
+    "data = open(sys.argv[1], 'rb').read()\n",
+    "best, start, runs = float('inf'), time.perf_counter(), 0\n",
+    "while runs < 3 or time.perf_counter() - start < 1.0:\n",
+    "    t = time.perf_counter()\n",
+    "    decode_stream(data)\n",
+    "    best, runs = min(best, time.perf_counter() - t), runs + 1\n",
+    "print(best * 1e9)\n",
+);
 
 /// The TypeScript decoder's timing loop (on `codec.ts` compiled next to it): best time of
 /// `decodeStream` over the file, in ns.
