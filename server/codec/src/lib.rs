@@ -12,7 +12,10 @@
 //!   prediction, range-coded residuals with static probabilities scaled per channel by an
 //!   adaptive Rice state; [`range`]). Any tick's state can be re-sent as a keyframe.
 //! - [`EncoderBatch`]: sixteen chains of one layout (a crowd of one rig) quantised together
-//!   on AVX-512 lanes; each lane is an [`Encoder`] and writes an ordinary chain.
+//!   on AVX-512 lanes (the crowd profile: on lanes of plain arrays, AVX2 or SSE2); each
+//!   lane is an [`Encoder`] and writes an ordinary chain.
+//! - [`Profile::Crowd`]: the 1 mm bound with nearest rounding and Rice-coded deltas, cheap
+//!   to encode for many characters per tick.
 //! - [`StreamFile`]: a chain on disk (`.rgst`), for tools and the test vectors.
 //! - [`ErrorStats`]: the virtual-vertex error metric.
 //!
