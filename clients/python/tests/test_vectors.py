@@ -83,3 +83,17 @@ def test_byte_flips_never_raise_anything_but_codec_errors() -> None:
         flipped[i] ^= 1 << int(rng.integers(0, 8))
         with contextlib.suppress(CodecError):
             decode_stream(bytes(flipped))
+
+
+def test_crowd_vectors_carry_rice_deltas_of_both_kinds() -> None:
+    """The crowd vectors exercise kinds 5 (gap varint) and 6 (next tick) and decode."""
+    from rigstream.codec import read_stream
+
+    kinds = set()
+    for name in ("cmu_02_01_walk_crowd_60", "synthetic_crowd_30"):
+        data = (VECTORS / f"{name}.rgst").read_bytes()
+        _, _, _, layout, frames = read_stream(data)
+        assert layout.profile == "crowd"
+        kinds |= {f[0] for _, f in frames[1:]}
+        assert decode_stream(data).profile == "crowd"
+    assert kinds == {0x35, 0x36}

@@ -100,3 +100,33 @@ test("byte flips never throw", () => {
     decodeStream(flipped);
   }
 });
+
+test("crowd vectors carry Rice deltas of both kinds (5: gap varint, 6: next tick) and decode", () => {
+  const heads = new Set<number>();
+  for (const name of ["cmu_02_01_walk_crowd_60", "synthetic_crowd_30"]) {
+    const data = bytes(join(vectors, `${name}.rgst`));
+    const r = decodeStream(data);
+    assert.ok(r.ok, r.ok ? "" : r.error.message);
+    assert.equal(r.value.profile, "crowd");
+    // Frame records: after the names and the layout, { varint tick, u32 len, frame }.
+    const view = new DataView(data.buffer, data.byteOffset, data.byteLength);
+    let p = 9;
+    for (let list = 0; list < 2; list++) {
+      const n = view.getUint16(p, true);
+      p += 2;
+      for (let i = 0; i < n; i++) p += 2 + view.getUint16(p, true);
+    }
+    p += 4 + view.getUint32(p, true);
+    const count = view.getUint32(p, true);
+    p += 4;
+    for (let i = 0; i < count; i++) {
+      while ((data[p] ?? 0) & 0x80) p++;
+      p++;
+      const len = view.getUint32(p, true);
+      p += 4;
+      if (i > 0) heads.add(data[p] ?? 0);
+      p += len;
+    }
+  }
+  assert.deepEqual([...heads].sort(), [0x35, 0x36]);
+});
