@@ -974,8 +974,29 @@ fn reflection_health_and_metrics_are_open() {
             "rigstream_frames_dropped_total",
             "rigstream_resyncs_total",
             "rigstream_frames_sent_total",
+            "rigstream_frames_built_total",
+            "rigstream_evaluated_characters_total",
+            "process_cpu_seconds_total",
+            "process_resident_memory_bytes",
+            "process_open_fds",
         ] {
             assert!(text.contains(name), "{name} missing from /metrics");
+        }
+        // The demo scene's own series: its tick histogram, characters and subscriber.
+        let demo = scene_of(&s);
+        for series in [
+            "rigstream_scene_tick_duration_seconds_count",
+            "rigstream_scene_characters",
+            "rigstream_scene_subscribers",
+        ] {
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(series) && l.contains(&format!("scene=\"{demo}\"")))
+                .unwrap_or_else(|| panic!("{series} of scene {demo} missing from /metrics"));
+            assert!(line.contains("tenant=\""), "{line}");
+            if series == "rigstream_scene_characters" {
+                assert!(line.ends_with(" 5"), "{line}");
+            }
         }
         let (st, _) = tokio::task::block_in_place(|| s.http("GET", "/healthz", None, None));
         assert_eq!(st, 200);
@@ -997,6 +1018,11 @@ fn reflection_health_and_metrics_are_open() {
             }
         };
         assert_eq!(close.map(|c| c.0), Some(4004));
+        let (_, v) = tokio::task::block_in_place(|| s.http("GET", "/metrics", None, None));
+        assert!(
+            !v.as_str().unwrap().contains(&format!("scene=\"{doomed}\"")),
+            "a deleted scene's series are removed"
+        );
         // SIGTERM: streams close with 1001 and a reason.
         std::process::Command::new("kill")
             .arg("-TERM")

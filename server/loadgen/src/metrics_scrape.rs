@@ -7,8 +7,12 @@ use std::time::Instant;
 use crate::BoxError;
 use crate::target::Target;
 
-/// The server's tick duration histogram (seconds).
+/// The server's tick duration histogram over every scene (seconds): what a server without
+/// per-scene series, or a scene past their cap, is measured by.
 const TICK_HISTOGRAM: &str = "rigstream_tick_duration_seconds";
+
+/// One scene's tick duration histogram, labelled `scene` and `tenant`.
+const SCENE_TICK_HISTOGRAM: &str = "rigstream_scene_tick_duration_seconds";
 
 /// One reading: the server's metrics and both processes' CPU time at one instant.
 pub struct Scrape {
@@ -38,12 +42,14 @@ impl Scrape {
     }
 }
 
-/// A phase between two readings.
+/// A phase between two readings of one scene's run.
 pub struct Window {
     /// The reading at the start.
     pub before: Scrape,
     /// The reading at the end.
     pub after: Scrape,
+    /// The scene under test (its own tick histogram, so other scenes do not dilute it).
+    pub scene: String,
 }
 
 impl Window {
@@ -53,9 +59,15 @@ impl Window {
     }
 
     /// The q-quantile of the ticks in this phase, in milliseconds.
+    /// The scene's own histogram where the server has it, else the server-wide one.
     pub fn tick_ms(&self, q: f64) -> f64 {
-        let before = histogram(&self.before.metrics, TICK_HISTOGRAM);
-        let after = histogram(&self.after.metrics, TICK_HISTOGRAM);
+        let label = format!("scene=\"{}\"", self.scene);
+        let mine = |m: &str| histogram(m, SCENE_TICK_HISTOGRAM, Some(&label));
+        let (mut before, mut after) = (mine(&self.before.metrics), mine(&self.after.metrics));
+        if after.is_empty() {
+            before = histogram(&self.before.metrics, TICK_HISTOGRAM, None);
+            after = histogram(&self.after.metrics, TICK_HISTOGRAM, None);
+        }
         quantile(&before, &after, q) * 1e3
     }
 
@@ -81,11 +93,13 @@ impl Window {
     }
 }
 
-/// Cumulative histogram buckets of a Prometheus histogram: `(le, count)`.
-fn histogram(metrics: &str, name: &str) -> Vec<(f64, f64)> {
+/// Cumulative histogram buckets of a Prometheus histogram: `(le, count)`, of the series
+/// whose labels hold `label` (`key="value"`) when one is given.
+fn histogram(metrics: &str, name: &str, label: Option<&str>) -> Vec<(f64, f64)> {
     metrics
         .lines()
         .filter(|l| l.starts_with(&format!("{name}_bucket{{")))
+        .filter(|l| label.is_none_or(|want| l.contains(want)))
         .filter_map(|l| {
             let le = l.split("le=\"").nth(1)?.split('"').next()?;
             let le = if le == "+Inf" {
@@ -173,9 +187,43 @@ mod tests {
             rigstream_resyncs_total{scene=\"b\"} 4\n\
             rigstream_resyncs_total_other 100\n";
         assert_eq!(
-            histogram(text, TICK_HISTOGRAM),
+            histogram(text, TICK_HISTOGRAM, None),
             vec![(0.001, 3.0), (f64::INFINITY, 5.0)]
         );
         assert_eq!(counter(text, "rigstream_resyncs_total"), 6.0);
+    }
+
+    #[test]
+    fn the_tick_quantile_reads_the_scene_s_own_series_and_falls_back_to_the_server_s() {
+        let reading = |text: &str| Scrape {
+            metrics: text.to_owned(),
+            server_cpu: None,
+            at: Instant::now(),
+            own_cpu: None,
+        };
+        let text = |mine: u32, other: u32| {
+            format!(
+                "rigstream_tick_duration_seconds_bucket{{le=\"0.001\"}} {}\n\
+                 rigstream_tick_duration_seconds_bucket{{le=\"+Inf\"}} {}\n\
+                 rigstream_scene_tick_duration_seconds_bucket{{scene=\"a\",tenant=\"t\",le=\"0.001\"}} 0\n\
+                 rigstream_scene_tick_duration_seconds_bucket{{scene=\"a\",tenant=\"t\",le=\"0.01\"}} {mine}\n\
+                 rigstream_scene_tick_duration_seconds_bucket{{scene=\"a\",tenant=\"t\",le=\"+Inf\"}} {mine}\n\
+                 rigstream_scene_tick_duration_seconds_bucket{{scene=\"b\",tenant=\"t\",le=\"0.001\"}} {other}\n\
+                 rigstream_scene_tick_duration_seconds_bucket{{scene=\"b\",tenant=\"t\",le=\"+Inf\"}} {other}\n",
+                mine + other,
+                mine + other
+            )
+        };
+        let w = |scene: &str| Window {
+            before: reading(&text(0, 0)),
+            after: reading(&text(10, 1000)),
+            scene: scene.into(),
+        };
+        // Scene a's ticks all fell in (1, 10] ms, though scene b's thousand fast ticks
+        // dominate the server-wide histogram.
+        let p50 = w("a").tick_ms(0.5);
+        assert!(p50 > 1.0 && p50 <= 10.0, "{p50}");
+        // A scene without series of its own (past the cap): the server-wide histogram.
+        assert!(w("z").tick_ms(0.5) <= 1.0);
     }
 }

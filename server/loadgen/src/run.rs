@@ -30,12 +30,12 @@ pub async fn one_run(
     let scene = create_scene(t, args, characters).await?;
     let n = t.scene_characters(&scene).await?;
     // The idle baseline: the same scene with no subscribers.
-    let idle = idle_baseline(t, args).await?;
+    let idle = idle_baseline(t, args, &scene).await?;
     // The subscribers, given the warm-up to connect and settle.
     let subs = Subscribers::spawn(t, args, transport, &scene, n).await;
     tokio::time::sleep(Duration::from_secs_f64(args.warmup)).await;
     // The measured phase, then every subscriber stopped and its counters merged.
-    let (measured, measure_start) = subs.measure(t, args.seconds).await?;
+    let (measured, measure_start) = subs.measure(t, args.seconds, &scene).await?;
     let all = subs.join().await?;
     // Teardown: the scene goes, whatever the summary says.
     t.delete_scene(&scene).await;
@@ -60,12 +60,16 @@ fn crowd(n: usize) -> String {
 }
 
 /// After the warm-up, half the measured time with no subscribers.
-async fn idle_baseline(t: &Target, args: &Args) -> Result<Window, BoxError> {
+async fn idle_baseline(t: &Target, args: &Args, scene: &str) -> Result<Window, BoxError> {
     tokio::time::sleep(Duration::from_secs_f64(args.warmup)).await;
     let before = Scrape::take(t).await?;
     tokio::time::sleep(Duration::from_secs_f64(args.seconds / 2.0)).await;
     let after = Scrape::take(t).await?;
-    Ok(Window { before, after })
+    Ok(Window {
+        before,
+        after,
+        scene: scene.to_owned(),
+    })
 }
 
 /// The running subscribers of one run.
@@ -114,14 +118,27 @@ impl Subscribers {
     }
 
     /// Counts frames for `seconds`; the window and the second of the run's clock it began.
-    async fn measure(&self, t: &Target, seconds: f64) -> Result<(Window, u64), BoxError> {
+    async fn measure(
+        &self,
+        t: &Target,
+        seconds: f64,
+        scene: &str,
+    ) -> Result<(Window, u64), BoxError> {
         let before = Scrape::take(t).await?;
         self.shared.measuring.store(true, Ordering::Relaxed);
         let measure_start = self.shared.start.elapsed().as_secs();
         tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
         self.shared.measuring.store(false, Ordering::Relaxed);
         let after = Scrape::take(t).await?;
-        Ok((Window { before, after }, measure_start))
+        let scene = scene.to_owned();
+        Ok((
+            Window {
+                before,
+                after,
+                scene,
+            },
+            measure_start,
+        ))
     }
 
     /// Stops every subscriber and merges their counters.

@@ -729,6 +729,20 @@ impl App {
         p: &Principal,
         req: pb::RenderRequest,
     ) -> Result<pb::RenderResponse> {
+        let t0 = std::time::Instant::now();
+        let r = self.render_frame_unmetered(p, req).await;
+        let status = r.as_ref().map_or_else(|e| e.status_name(), |_| "OK");
+        self.metrics
+            .count_render(status, t0.elapsed().as_secs_f64());
+        r
+    }
+
+    /// [`App::render_frame`] without the metrics.
+    async fn render_frame_unmetered(
+        &self,
+        p: &Principal,
+        req: pb::RenderRequest,
+    ) -> Result<pb::RenderResponse> {
         self.check_open()?;
         p.require(Scope::View)?;
         let mut job = crate::render::RenderJob::from_request(&req)?;

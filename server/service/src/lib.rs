@@ -31,6 +31,7 @@
 //! - `auth.rs`: tokens, single-use tickets, rate limits.
 //! - `error.rs`: the crate's error and its gRPC, HTTP and WebSocket close-code mappings.
 //! - `grpc.rs`: tonic services, health and reflection.
+//! - `process_metrics.rs`: the process's own metrics (`process_*`) from `/proc/self`.
 //! - `grpc_stream.rs`: StreamService served by hand, writing the scene's encoded messages as
 //!   they are.
 //! - `http.rs`: the axum JSON API, health, metrics and frame routes.
@@ -52,6 +53,7 @@ pub mod grpc_stream;
 pub mod http;
 pub mod library;
 pub mod metrics;
+pub mod process_metrics;
 pub mod render;
 pub mod scene;
 pub mod server;

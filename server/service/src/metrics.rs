@@ -1,5 +1,11 @@
 //! Prometheus metrics (`GET /metrics`): tick duration, scenes, characters, subscribers,
-//! bytes and frames sent, frames dropped, resyncs, closes, control calls, journal commits.
+//! bytes and frames sent, frames dropped, resyncs, closes, control calls, journal commits,
+//! renders; per scene (labelled `scene` and `tenant`) the tick duration, characters and
+//! subscribers; and the process's own (`process_*`, [`crate::process_metrics`]).
+//!
+//! Per-scene series are bounded: at most [`MAX_SCENE_SERIES`] scenes have their own labels
+//! at once (the first to start); the others share `scene="_other", tenant="_other"`. A
+//! scene's series are removed when it stops, which frees its place.
 
 use prometheus_client::encoding::EncodeLabelSet;
 use prometheus_client::metrics::counter::Counter;
@@ -20,6 +26,36 @@ pub struct TransportLabel {
 pub struct ReasonLabel {
     /// Why.
     pub reason: String,
+}
+
+/// The most scenes with series of their own at once (see the module docs).
+pub const MAX_SCENE_SERIES: usize = 64;
+
+/// A scene's labels.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct SceneLabel {
+    /// The scene id (or `_other` past [`MAX_SCENE_SERIES`]).
+    pub scene: String,
+    /// Its tenant (or `_other`).
+    pub tenant: String,
+}
+
+/// A histogram of tick seconds (the buckets of every tick histogram).
+fn tick_histogram() -> Histogram {
+    Histogram::new(exponential_buckets(0.000_05, 1.25, 44))
+}
+
+/// A scene's own series, as its actor holds them.
+#[derive(Debug, Clone)]
+pub struct SceneMetrics {
+    /// Its labels.
+    pub label: SceneLabel,
+    /// Seconds per tick of this scene.
+    pub tick_seconds: Histogram,
+    /// Its characters.
+    pub characters: Gauge,
+    /// Its open subscriptions.
+    pub subscribers: Gauge,
 }
 
 /// A status label.
@@ -63,6 +99,18 @@ pub struct Metrics {
     pub control_calls: Family<StatusLabel, Counter>,
     /// Seconds from accepting a command to its journal commit.
     pub journal_commit_seconds: Histogram,
+    /// Seconds per tick, per scene.
+    pub scene_tick_seconds: Family<SceneLabel, Histogram, fn() -> Histogram>,
+    /// Characters, per scene.
+    pub scene_characters: Family<SceneLabel, Gauge>,
+    /// Open subscriptions, per scene.
+    pub scene_subscribers: Family<SceneLabel, Gauge>,
+    /// Scenes that have series of their own now.
+    labelled: std::sync::Mutex<std::collections::HashSet<String>>,
+    /// Server-rendered frames, by result status.
+    pub renders: Family<StatusLabel, Counter>,
+    /// Seconds per server-rendered frame (scene state, upload, draw, encode).
+    pub render_seconds: Histogram,
     /// Restarts whose replayed digest differed from the snapshot (should stay 0).
     pub replay_mismatches: Counter,
     /// Scenes restored from a state snapshot at start (instead of replayed from the start).
@@ -71,9 +119,10 @@ pub struct Metrics {
 
 impl Default for Metrics {
     fn default() -> Self {
-        let mut registry = Registry::with_prefix("rigstream");
+        let mut root = Registry::default();
+        root.register_collector(Box::new(crate::process_metrics::ProcessCollector));
         let m = Metrics {
-            tick_seconds: Histogram::new(exponential_buckets(0.000_05, 1.25, 44)),
+            tick_seconds: tick_histogram(),
             tick_overruns: Counter::default(),
             scenes: Gauge::default(),
             characters: Gauge::default(),
@@ -87,10 +136,17 @@ impl Default for Metrics {
             closed: Family::default(),
             control_calls: Family::default(),
             journal_commit_seconds: Histogram::new(exponential_buckets(0.000_1, 2.0, 14)),
+            scene_tick_seconds: Family::new_with_constructor(tick_histogram),
+            scene_characters: Family::default(),
+            scene_subscribers: Family::default(),
+            labelled: Default::default(),
+            renders: Family::default(),
+            render_seconds: Histogram::new(exponential_buckets(0.001, 2.0, 14)),
             replay_mismatches: Counter::default(),
             state_restores: Counter::default(),
             registry: Registry::default(),
         };
+        let registry = root.sub_registry_with_prefix("rigstream");
         // (name, help, metric): one line per metric.
         macro_rules! register {
             ($($name:literal, $help:literal, $field:ident;)*) => {
@@ -114,8 +170,16 @@ impl Default for Metrics {
             "journal_commit_seconds", "Seconds from accepting a command to its journal commit", journal_commit_seconds;
             "replay_mismatches", "Restarts whose replayed digest differed from the snapshot", replay_mismatches;
             "state_snapshot_restores", "Scenes restored from a state snapshot at start", state_restores;
+            "scene_tick_duration_seconds", "Seconds per tick of one scene", scene_tick_seconds;
+            "scene_characters", "Characters of one scene", scene_characters;
+            "scene_subscribers", "Open subscriptions of one scene", scene_subscribers;
+            "renders", "Server-rendered frames by result", renders;
+            "render_duration_seconds", "Seconds per server-rendered frame", render_seconds;
         }
-        Metrics { registry, ..m }
+        Metrics {
+            registry: root,
+            ..m
+        }
     }
 }
 
@@ -156,6 +220,60 @@ impl Metrics {
             .inc();
     }
 
+    /// The series of scene `scene` of tenant `tenant` (shared `_other` ones past
+    /// [`MAX_SCENE_SERIES`] scenes).
+    pub fn scene(&self, scene: &str, tenant: &str) -> SceneMetrics {
+        let mut labelled = self
+            .labelled
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let own = labelled.contains(scene) || labelled.len() < MAX_SCENE_SERIES;
+        let label = if own {
+            labelled.insert(scene.to_owned());
+            SceneLabel {
+                scene: scene.into(),
+                tenant: tenant.into(),
+            }
+        } else {
+            SceneLabel {
+                scene: "_other".into(),
+                tenant: "_other".into(),
+            }
+        };
+        SceneMetrics {
+            tick_seconds: self.scene_tick_seconds.get_or_create(&label).clone(),
+            characters: self.scene_characters.get_or_create(&label).clone(),
+            subscribers: self.scene_subscribers.get_or_create(&label).clone(),
+            label,
+        }
+    }
+
+    /// Removes a stopped scene's series and frees its place (shared `_other` series stay).
+    pub fn forget_scene(&self, m: &SceneMetrics) {
+        if m.label.scene == "_other" {
+            m.characters.set(0);
+            m.subscribers.set(0);
+            return;
+        }
+        self.scene_tick_seconds.remove(&m.label);
+        self.scene_characters.remove(&m.label);
+        self.scene_subscribers.remove(&m.label);
+        self.labelled
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .remove(&m.label.scene);
+    }
+
+    /// Counts a server-rendered frame by its result and times it.
+    pub fn count_render(&self, status: &str, seconds: f64) {
+        self.renders
+            .get_or_create(&StatusLabel {
+                status: status.into(),
+            })
+            .inc();
+        self.render_seconds.observe(seconds);
+    }
+
     /// Counts a control call's result.
     pub fn count_call(&self, status: &str) {
         self.control_calls
@@ -163,5 +281,42 @@ impl Metrics {
                 status: status.into(),
             })
             .inc();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scene_series_are_capped_then_shared_and_freed_when_a_scene_stops() {
+        let m = Metrics::default();
+        let scenes: Vec<SceneMetrics> = (0..MAX_SCENE_SERIES)
+            .map(|i| m.scene(&format!("s{i}"), "t"))
+            .collect();
+        assert!(scenes.iter().all(|s| s.label.scene != "_other"));
+        let extra = m.scene("late", "t");
+        assert_eq!(extra.label.scene, "_other", "past the cap");
+        extra.tick_seconds.observe(0.01);
+        m.forget_scene(&scenes[0]);
+        assert_eq!(m.scene("later", "t2").label.scene, "later", "a freed place");
+        let text = m.render();
+        assert!(!text.contains("scene=\"s0\""), "a stopped scene's series are gone");
+        assert!(text.contains("scene=\"later\",tenant=\"t2\""), "{text}");
+        assert!(text.contains(
+            "rigstream_scene_tick_duration_seconds_count{scene=\"_other\",tenant=\"_other\"} 1"
+        ));
+    }
+
+    #[test]
+    fn renders_are_counted_by_status_and_timed() {
+        let m = Metrics::default();
+        m.count_render("OK", 0.05);
+        m.count_render("UNAVAILABLE", 0.001);
+        let text = m.render();
+        assert!(text.contains("rigstream_renders_total{status=\"OK\"} 1"), "{text}");
+        assert!(text.contains("rigstream_renders_total{status=\"UNAVAILABLE\"} 1"));
+        assert!(text.contains("rigstream_render_duration_seconds_count 2"));
+        assert!(text.contains("process_cpu_seconds_total"), "unprefixed process metrics");
     }
 }

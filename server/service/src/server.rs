@@ -6,9 +6,9 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::grpc_stream::StreamServer;
 use rigstream_proto::v1::control_service_server::ControlServiceServer;
 use rigstream_proto::v1::render_service_server::RenderServiceServer;
-use crate::grpc_stream::StreamServer;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 
@@ -97,9 +97,7 @@ async fn grpc_server(
     health_reporter
         .set_serving::<ControlServiceServer<Grpc>>()
         .await;
-    health_reporter
-        .set_serving::<StreamServer>()
-        .await;
+    health_reporter.set_serving::<StreamServer>().await;
     health_reporter
         .set_serving::<RenderServiceServer<Grpc>>()
         .await;

@@ -51,6 +51,8 @@ pub(super) struct Actor {
     /// The [`ChainTable`] version the world's pose demand was set from (none: not yet, so
     /// the world evaluates every character).
     pub demand_version: Option<u64>,
+    /// The scene's own metric series.
+    pub scene_metrics: crate::metrics::SceneMetrics,
     pub pending_state: Vec<(u64, oneshot::Sender<Result<pb::SceneState>>)>,
     pub limits: Limits,
 }
@@ -101,6 +103,7 @@ impl Actor {
         let (mut sim, from_seq) = restore_or_load(spec, &store, library, &metrics, &limits)?;
         let (seq, idem) = replay_journal(&spec.id, &mut sim, journal, from_seq)?;
         check_replay(&spec.id, &mut sim, &store, &metrics, seq)?;
+        let scene_metrics = metrics.scene(&spec.id, &spec.tenant_id);
         Ok(Actor {
             id: spec.id.clone(),
             sim,
@@ -112,6 +115,7 @@ impl Actor {
             subs: Vec::new(),
             chains: ChainTable::default(),
             demand_version: None,
+            scene_metrics,
             pending_state: Vec::new(),
             limits,
         })
@@ -124,6 +128,8 @@ impl Actor {
         self.info.paused.store(self.sim.paused, Ordering::Relaxed);
         self.info.tick_rate_hz.store(w.tick_hz(), Ordering::Relaxed);
         let n = w.characters().len() as u32;
+        self.scene_metrics.characters.set(i64::from(n));
+        self.scene_metrics.subscribers.set(self.subs.len() as i64);
         let old = self.info.characters.swap(n, Ordering::Relaxed);
         self.metrics
             .characters
@@ -206,6 +212,7 @@ impl Actor {
         self.metrics
             .characters
             .dec_by(i64::from(self.info.characters.load(Ordering::Relaxed)));
+        self.metrics.forget_scene(&self.scene_metrics);
     }
 
     /// One tick of the world and its publication, timed.
@@ -213,9 +220,9 @@ impl Actor {
         let t0 = Instant::now();
         self.sim.step();
         self.after_tick();
-        self.metrics
-            .tick_seconds
-            .observe(t0.elapsed().as_secs_f64());
+        let seconds = t0.elapsed().as_secs_f64();
+        self.metrics.tick_seconds.observe(seconds);
+        self.scene_metrics.tick_seconds.observe(seconds);
     }
 
     /// What follows a tick: publication, snapshots, live numbers, waiting state requests.
