@@ -87,7 +87,8 @@ pub struct Asset {
     pub meshes: Vec<MeshInstance>,
     /// Clips.
     pub clips: Vec<Clip>,
-    /// BVH: metres per file unit that was applied at import (1 for glTF).
+    /// Metres per file unit applied at import: a BVH's `unit_scale`, times the scale of an
+    /// [`crate::ImportTransform`] (1 for a glTF as the file has it).
     pub unit_scale: f32,
     /// Morph target names per morph slot (from `mesh.extras.targetNames`).
     pub morph_target_names: Vec<Vec<String>>,

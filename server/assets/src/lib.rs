@@ -21,6 +21,8 @@
 //! - `gltf_import/material.rs`: stage 8, base colours and the images base-colour textures
 //!   sample.
 //! - `bvh.rs`: BVH import (any rotation order; End Sites as `<parent>_EndSite` leaf joints).
+//! - `import_transform.rs`: [`ImportTransform`], a uniform scale and an up-axis change
+//!   applied to a whole asset (skeleton, skins, meshes and clips together).
 //! - `evaluate.rs`: a whole asset posed, morphed and skinned at one time (the reference
 //!   `rigstream asset pose` prints).
 //! - `error.rs`: [`AssetError`], the crate's one error type.
@@ -30,6 +32,7 @@ pub mod bvh;
 mod error;
 pub mod evaluate;
 pub mod gltf_import;
+pub mod import_transform;
 
 use std::path::Path;
 
@@ -38,6 +41,7 @@ pub use bvh::import_bvh;
 pub use error::AssetError;
 pub use evaluate::{DeformedMesh, EvaluatedPose, evaluate};
 pub use gltf_import::{BufferSource, import_gltf};
+pub use import_transform::{ImportTransform, UpAxis};
 
 /// Imports a file by extension (`.glb`, `.gltf`, `.bvh`). External glTF buffers are read
 /// only from the file's own folder. `unit_scale` (metres per file unit) applies to BVH.

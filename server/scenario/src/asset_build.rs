@@ -1,5 +1,6 @@
 //! Building a scenario's `[[asset]]` into a [`CharacterAsset`]: the main file and the
-//! clips of the same rig from other files, authored offsets as one-key clips, layers, root
+//! clips of the same rig from other files (each scaled and turned upright as the asset's
+//! `scale` and `up_axis` say, so skeleton, meshes and clips agree), authored offsets as one-key clips, layers, root
 //! motion, the ragdoll, markers, blend spaces and IK chains, in that order (the first
 //! problem in that order is the one reported).
 
@@ -7,7 +8,7 @@ use std::sync::Arc;
 
 use rigstream_anim::glam::{EulerRot, Quat, Vec3};
 use rigstream_anim::{Clip, Interpolation, JointMask, Skeleton, Track};
-use rigstream_assets::Asset;
+use rigstream_assets::{Asset, ImportTransform, UpAxis};
 use rigstream_sim::rigstream_physics::{Overrides, RagdollDef, RigInput};
 use rigstream_sim::{BlendSpace, CharacterAsset, IkChain, LayerDef, LayerKind};
 use toml::Spanned;
@@ -18,7 +19,8 @@ use crate::resolve::{Ctx, clip_of, joint_of};
 
 /// Builds one asset definition.
 pub(crate) fn build_asset(ctx: &Ctx<'_>, def: &AssetDef) -> Result<CharacterAsset, ScenarioError> {
-    let imported = import(ctx, &def.file, def.unit_scale)?;
+    let placement = import_transform(ctx, def)?;
+    let imported = import(ctx, &def.file, def.unit_scale, placement)?;
     let sk = &imported.skeleton;
     let owner = def.name.get_ref();
     // Clips: the file's own, more from files of the same rig, then the authored offsets.
@@ -68,9 +70,45 @@ pub(crate) fn build_asset(ctx: &Ctx<'_>, def: &AssetDef) -> Result<CharacterAsse
     Ok(asset)
 }
 
-/// Imports a file the scenario names, the error at the file's name.
-fn import(ctx: &Ctx<'_>, file: &Spanned<String>, unit_scale: f32) -> Result<Asset, ScenarioError> {
-    (ctx.resolve)(file.get_ref(), unit_scale).map_err(|e| ctx.err(file.span(), e))
+/// The asset's `scale` and `up_axis`, checked where they are written.
+fn import_transform(ctx: &Ctx<'_>, def: &AssetDef) -> Result<ImportTransform, ScenarioError> {
+    let scale = match &def.scale {
+        None => 1.0,
+        Some(s) if s.get_ref().is_finite() && *s.get_ref() > 0.0 => *s.get_ref(),
+        Some(s) => {
+            return Err(ctx.err(
+                s.span(),
+                format!(
+                    "scale must be a finite number > 0 (metres per file unit), got {}",
+                    s.get_ref()
+                ),
+            ));
+        }
+    };
+    let up_axis = match &def.up_axis {
+        None => UpAxis::Y,
+        Some(a) => UpAxis::from_name(a.get_ref()).ok_or_else(|| {
+            ctx.err(
+                a.span(),
+                format!("unknown up_axis `{}`; use y or z", a.get_ref()),
+            )
+        })?,
+    };
+    Ok(ImportTransform { scale, up_axis })
+}
+
+/// Imports a file the scenario names and applies the asset's scale and up axis, the error
+/// at the file's name.
+fn import(
+    ctx: &Ctx<'_>,
+    file: &Spanned<String>,
+    unit_scale: f32,
+    placement: ImportTransform,
+) -> Result<Asset, ScenarioError> {
+    let asset = (ctx.resolve)(file.get_ref(), unit_scale).map_err(|e| ctx.err(file.span(), e))?;
+    placement
+        .apply(asset)
+        .map_err(|e| ctx.err(file.span(), e.to_string()))
 }
 
 /// The first clip of each of `clips`' files, renamed; each file must have the main file's
@@ -82,7 +120,12 @@ fn extra_clips(
 ) -> Result<Vec<Clip>, ScenarioError> {
     let mut clips = Vec::with_capacity(def.clips.len());
     for extra in &def.clips {
-        let other = import(ctx, &extra.file, def.unit_scale)?;
+        let other = import(
+            ctx,
+            &extra.file,
+            def.unit_scale,
+            import_transform(ctx, def)?,
+        )?;
         if other.skeleton.names() != imported.skeleton.names() {
             return Err(ctx.err(
                 extra.file.span(),

@@ -156,6 +156,13 @@ pub struct AssetDef {
     /// Metres per file unit (BVH).
     #[serde(default = "one", deserialize_with = "finite")]
     pub unit_scale: f32,
+    /// Metres per file unit for any format, applied after import to the skeleton, skins,
+    /// meshes and clips alike (a glTF in centimetres: 0.01; on a BVH it multiplies
+    /// `unit_scale`). Must be finite and > 0; 1 when unset.
+    pub scale: Option<Spanned<f32>>,
+    /// The file's up axis, `y` (glTF's, the default) or `z`; a `z`-up file is turned so +Z
+    /// becomes +Y.
+    pub up_axis: Option<Spanned<String>>,
     /// Ragdoll overrides (mass, merged/split bones, joint limits, radii, soft limits).
     #[serde(default)]
     pub ragdoll: Option<rigstream_sim::rigstream_physics::Overrides>,

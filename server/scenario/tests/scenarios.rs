@@ -37,7 +37,9 @@ fn digest(file: &str, ticks: u64, threads: usize) -> (String, String) {
 /// SHA instructions). Since then the poses are pinned by the pose digest of the last tick
 /// (`World::pose_digest`); its values were taken in the commit that changed the chain, whose
 /// pose evaluation had just passed the chain that hashed every pose (with the batched
-/// Evaluate stage on).
+/// Evaluate stage on). `fox_crowd.toml`'s pose digest changed once more when its Fox got
+/// `scale = 0.01` (a 0.75 m fox instead of a 75 m one): every translation is scaled, so the
+/// poses differ while the chain, which hashes clip and blend state, stays the same.
 const GOLDEN: [(&str, u64, &str, &str); 4] = [
     (
         "walk_run_jab.toml",
@@ -49,7 +51,7 @@ const GOLDEN: [(&str, u64, &str, &str); 4] = [
         "fox_crowd.toml",
         120,
         "38a19b2c778f83dbcf8ace01e2288e43345aa4492292d14a3c8519c7900bf28e",
-        "960aea839841b48d10b5113dcafe06e954e2871aee21d460adf50723145c5c98",
+        "e445a6763c6507e49a0ece00078b60f6aedfcfa924e14a6e2c54f7169bf6ee06",
     ),
     (
         "morph_cube.toml",
