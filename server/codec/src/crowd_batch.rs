@@ -1,19 +1,21 @@
-//! The crowd profile's quantisation of up to sixteen chains on one layout at once, one
-//! character per lane of plain `[f32; 16]` arrays: every stage is a loop over the lanes
+//! The crowd profile's quantisation of up to sixteen chains on one layout at once, in
+//! passes of eight, one character per lane of plain `[f32; 8]` arrays: every stage is a
+//! loop over the lanes
 //! with no branch on a lane's values (selects instead), which the compiler turns into
 //! vector code — 256-bit AVX2 where the CPU has it (the same source compiled a second time
 //! with the feature on, chosen at run time), SSE2 otherwise. Both copies do the same f32
 //! operations in the same order (no fused multiply-add), so they write the same bits.
 //!
 //! Per node, in the order the scalar [`Encoder`] runs them: load the lanes' local
-//! transforms (checked to be finite and, where uncoded, at the default), the original
+//! transforms (checked to be, where uncoded, at the default; a value that is not finite
+//! fails the bound check below as NaN, or leaves a translation's grid), the original
 //! model-space transform; the translation quantised against the decoded parent (error
 //! compensation); the rotation as smallest-three on the fine grid against the decoded
 //! parent, its residual against the prediction rounded to the nearest unit of the joint
 //! (no error diffusion: the crowd profile's margin is chosen for that); then the bound
 //! check of the node's virtual vertices (`|Δp| + 2·3 cm·|Δq|` ≤ 0.95 of the bound). A
-//! joint that passes the bound is sent exactly (an escape) on the spot, so its children are
-//! quantised against the refined parent; a lane whose joint still passes it (the error
+//! joint over the bound is sent exactly (an escape) on the spot, so its children are
+//! quantised against the refined parent; a lane whose joint is still over it (the error
 //! comes from above), or whose pose the lanes cannot take, is left to its own encoder,
 //! which refines further or returns the error. What the lanes quantise is written to each
 //! lane's [`Encoder`] and coded by it ([`Encoder::emit`]), so each lane's stream is an
