@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Subcommand, ValueEnum};
 use rigstream_anim::glam::Affine3A;
-use rigstream_anim::{MeshPrimitive, NO_PARENT, SkinningMethod};
+use rigstream_anim::{Clip, ClipMemory, MeshPrimitive, NO_PARENT, SkinningMethod};
 use rigstream_assets::{Asset, AssetFormat, Limits, evaluate, import_file};
 use serde_json::{Value, json};
 
@@ -138,6 +138,21 @@ fn inspect_json(asset: &Asset) -> Value {
         "skins": skins_json(asset),
         "meshes": meshes_json(asset),
         "clips": clips_json(asset),
+        "clip_memory": clip_memory_json(asset),
+    })
+}
+
+/// The asset's clip memory, summed over its clips (see `clips_json`'s `memory`): what a
+/// server holds for the asset before any batch plays a clip, and at most once batches do.
+fn clip_memory_json(asset: &Asset) -> Value {
+    let m: Vec<ClipMemory> = asset.clips.iter().map(Clip::memory).collect();
+    let sum = |f: fn(&ClipMemory) -> usize| m.iter().map(f).sum::<usize>();
+    json!({
+        "tracks": sum(|c| c.tracks),
+        "dense": sum(|c| c.dense),
+        "joint_major": sum(|c| c.joint_major),
+        "resident": sum(ClipMemory::resident),
+        "with_every_clip_batched": sum(|c| c.tracks + c.dense + c.joint_major),
     })
 }
 
@@ -237,9 +252,21 @@ fn clips_json(asset: &Asset) -> Vec<Value> {
                     "scale": c.scales().len(),
                     "weights": c.morph_weights().len(),
                 },
+                "memory": memory_json(&c.memory()),
             })
         })
         .collect()
+}
+
+/// One clip's key bytes: tracks, dense keys and the joint-major copy batches build.
+fn memory_json(m: &ClipMemory) -> Value {
+    json!({
+        "tracks": m.tracks,
+        "dense": m.dense,
+        "joint_major": m.joint_major,
+        "joint_major_built": m.joint_major_built,
+        "resident": m.resident(),
+    })
 }
 
 fn matrix(m: &Affine3A) -> Vec<f32> {

@@ -10,7 +10,9 @@ use std::time::Instant;
 
 use clap::{Args, Subcommand};
 use rigstream_anim::glam::{Affine3A, Vec3};
-use rigstream_anim::{Influences, Isa, MeshPrimitive, Skin, max_isa, set_max_isa};
+use rigstream_anim::{
+    Influences, Isa, MeshPrimitive, Skin, batch_is_vectorised, max_isa, set_max_isa,
+};
 use rigstream_assets::{Asset, Limits, import_file};
 use rigstream_render::{
     AssetHandle, Backend, Camera, ComputeSkinner, Frame, Gpu, Instance, Renderer, Skinning,
@@ -530,14 +532,22 @@ fn print_crowd(
         let last = runs.last().ok_or("no run")?;
         emit(&serde_json::to_string(&json!({
             "format": "rigstream.bench-crowd/1", "count": a.count, "ticks": ticks, "threads": a.threads,
-            "max_isa": format!("{:?}", max_isa()),
+            "max_isa": format!("{:?}", max_isa()), "batched_by_default": batch_is_vectorised(),
             "layered": s(&last.full), "single_clip": s(&last.base), "ratio": last.base.char_ticks_per_s / last.full.char_ticks_per_s,
             "runs": runs.iter().map(run).collect::<Vec<_>>(),
             "batched_over_one_at_a_time": {"layered": layered_gain, "single_clip": single_gain},
         }))?);
         return Ok(());
     }
-    emit(&format!("vector copies up to {:?}", max_isa()));
+    emit(&format!(
+        "vector copies up to {:?}; by default the world batches {}",
+        max_isa(),
+        if batch_is_vectorised() {
+            "(the AVX-512 copy runs)"
+        } else {
+            "nothing (no AVX-512 copy to run here; the batched runs below force it)"
+        }
+    ));
     for r in runs {
         let how = if r.batched {
             "batched"
