@@ -23,6 +23,7 @@ mod asset_cmd;
 mod bench_cmd;
 mod codec_bench;
 mod codec_cmd;
+mod progress;
 mod render_cmd;
 mod scenario_cmd;
 mod scenario_diff;
@@ -58,6 +59,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    private_runtime_dir();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) if e.use_stderr() => {
@@ -85,5 +87,35 @@ fn main() -> std::process::ExitCode {
             // 65 = EX_DATAERR: the input file was wrong.
             std::process::ExitCode::from(65)
         }
+    }
+}
+
+/// Points `XDG_RUNTIME_DIR` at a private directory when it is unset or unusable (not an
+/// absolute path to a directory only its owner may enter): the Vulkan loader's window-system
+/// probes print `error: XDG_RUNTIME_DIR is invalid or not set` on every GPU start otherwise,
+/// which headless renders do not need. The directory is `rigstream-runtime-UID` in the
+/// system's temporary directory, made 0700.
+fn private_runtime_dir() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let usable = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(std::path::PathBuf::from)
+        .filter(|p| p.is_absolute())
+        .and_then(|p| std::fs::metadata(p).ok())
+        .is_some_and(|m| m.is_dir() && m.mode() & 0o077 == 0);
+    if usable {
+        return;
+    }
+    let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+    let dir = std::env::temp_dir().join(format!("rigstream-runtime-{uid}"));
+    if std::fs::create_dir_all(&dir).is_err()
+        || std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).is_err()
+    {
+        return;
+    }
+    // SAFETY: called first thing in `main`, before any thread starts, so nothing reads the
+    // environment concurrently.
+    #[allow(unsafe_code)]
+    unsafe {
+        std::env::set_var("XDG_RUNTIME_DIR", &dir);
     }
 }

@@ -1,7 +1,7 @@
 //! `rigstream scenario run|hash|diff|validate`: headless scenario replay.
 
 use std::fs::File;
-use std::io::{BufWriter, IsTerminal, Write};
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -123,7 +123,7 @@ fn run_scenario(a: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
         Some(p) => Some(open_recording(&r, p)?),
         None => None,
     };
-    let bar = std::io::stderr().is_terminal();
+    let bar = crate::progress::bar(n, "ticks");
     let mut times = Vec::with_capacity(n as usize);
     let start = Instant::now();
     for i in 0..n {
@@ -133,13 +133,11 @@ fn run_scenario(a: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
         if let Some(w) = rec.as_mut() {
             r.record_tick(w)?;
         }
-        if bar && (i % 16 == 0 || i + 1 == n) {
-            progress(i + 1, n);
+        if i % 16 == 15 {
+            bar.inc(16);
         }
     }
-    if bar {
-        eprintln!();
-    }
+    bar.finish_and_clear();
     if let Some(mut w) = rec {
         w.flush()?;
     }
@@ -177,18 +175,4 @@ fn open_recording(r: &Runner, path: &Path) -> Result<BufWriter<File>, Box<dyn st
     let mut w = BufWriter::new(f);
     r.record_header(&mut w)?;
     Ok(w)
-}
-
-/// Redraws the progress bar on stderr: `done` of `n` ticks.
-fn progress(done: u64, n: u64) {
-    let part = done as f64 / n.max(1) as f64;
-    let filled = (part * 30.0) as usize;
-    eprint!(
-        "\r[{}{}] {:>5.1}% tick {}/{}",
-        "#".repeat(filled),
-        " ".repeat(30 - filled),
-        part * 100.0,
-        done,
-        n
-    );
 }
