@@ -1455,14 +1455,8 @@ fn the_example_scenarios_load_through_the_json_api_unchanged() {
             Some(&s.admin),
             Some(json!({ "scenario": text }).to_string().as_bytes()),
         );
-        if text.contains("ragdoll_file") {
-            // Override files next to a scenario are read from disk only; the refusal says
-            // how to inline them.
-            assert_eq!(st, 400, "{}: {v}", f.display());
-            let m = v["error"]["message"].as_str().unwrap();
-            assert!(m.contains("inline it"), "{}: {m}", f.display());
-            continue;
-        }
+        // Asset files resolve by file name in the store, ragdoll override files by file
+        // name among the bundled ones: every example loads as it is.
         assert_eq!(st, 200, "{} loads on the server: {v}", f.display());
         let id = v["id"].as_str().unwrap();
         let state = s.state(&s.admin, id);
@@ -1472,6 +1466,19 @@ fn the_example_scenarios_load_through_the_json_api_unchanged() {
             f.display()
         );
     }
+    // A ragdoll file the server does not bundle is refused, saying how to inline it.
+    let text = std::fs::read_to_string(dir.join("ragdoll_hit.toml"))
+        .unwrap()
+        .replace("../ragdolls/accad.toml", "../ragdolls/mine.toml");
+    let (st, v) = s.http(
+        "POST",
+        "/v1/scenes",
+        Some(&s.admin),
+        Some(json!({ "scenario": text }).to_string().as_bytes()),
+    );
+    assert_eq!(st, 400, "{v}");
+    let m = v["error"]["message"].as_str().unwrap();
+    assert!(m.contains("mine.toml") && m.contains("inline them"), "{m}");
     s.stop();
 }
 

@@ -28,4 +28,4 @@ mod world_build;
 
 pub use error::ScenarioError;
 pub use runner::{Runner, RunnerState};
-pub use scenario::{DEFAULT_MOTOR_STIFFNESS, MAX_CHARACTERS, Scenario};
+pub use scenario::{DEFAULT_MOTOR_STIFFNESS, MAX_CHARACTERS, MAX_RAGDOLL_FILE_BYTES, Scenario};

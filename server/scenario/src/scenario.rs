@@ -26,7 +26,7 @@ pub const MAX_CHARACTERS: u32 = 100_000;
 pub const MAX_SCENARIO_BYTES: usize = 4 << 20;
 
 /// The largest ragdoll overrides file read.
-const MAX_RAGDOLL_FILE_BYTES: u64 = 64 * 1024;
+pub const MAX_RAGDOLL_FILE_BYTES: u64 = 64 * 1024;
 
 /// A resolved event handler.
 #[derive(Debug, Clone)]
@@ -152,6 +152,22 @@ impl Scenario {
         resolve: &dyn Fn(&str, f32) -> Result<Asset, String>,
     ) -> Result<Scenario, ScenarioError> {
         Self::parse(text, path, threads, resolve, None)
+    }
+
+    /// [`Scenario::from_str_with`] that also reads the text files a scenario names
+    /// (`ragdoll_file`) through `read_text(file)` (the service finds them among its bundled
+    /// ones); each is at most [`MAX_RAGDOLL_FILE_BYTES`].
+    ///
+    /// # Errors
+    /// As [`Scenario::load`]; `read_text`'s message is reported at the file's position.
+    pub fn from_str_with_files(
+        text: &str,
+        path: &Path,
+        threads: usize,
+        resolve: &dyn Fn(&str, f32) -> Result<Asset, String>,
+        read_text: &(dyn Fn(&str) -> Result<String, String> + 'static),
+    ) -> Result<Scenario, ScenarioError> {
+        Self::parse(text, path, threads, resolve, Some(read_text))
     }
 
     /// Parses and builds a scenario, one stage per part of the file, in the order the

@@ -498,7 +498,7 @@ impl App {
         let app = self.clone();
         let tenant = tenant.to_owned();
         blocking(move || {
-            let probe = rigstream_scenario::Scenario::from_str_with(
+            let probe = rigstream_scenario::Scenario::from_str_with_files(
                 &text,
                 std::path::Path::new("scene.toml"),
                 1,
@@ -507,6 +507,7 @@ impl App {
                         .resolve(&tenant, file)
                         .map(|i| (*i.asset).clone())
                 },
+                &crate::scene::bundled_ragdoll_file,
             )
             .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
             Ok(probe.world.characters().len())

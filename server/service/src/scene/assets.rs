@@ -175,8 +175,14 @@ pub(super) fn load_scenario(
         resolved.borrow_mut().insert(file.to_owned(), imported);
         Ok(asset)
     };
-    let scenario = Scenario::from_str_with(text, Path::new(SCENE_PATH), 0, &resolve)
-        .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
+    let scenario = Scenario::from_str_with_files(
+        text,
+        Path::new(SCENE_PATH),
+        0,
+        &resolve,
+        &bundled_ragdoll_file,
+    )
+    .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
     let resolved = resolved.into_inner();
     let mut table = AssetTable::default();
     for (name, ca) in &scenario.assets {
@@ -193,4 +199,34 @@ pub(super) fn load_scenario(
         }
     }
     Ok((Runner::new(scenario), table))
+}
+
+/// Where the bundled ragdoll overrides live (beside the bundled assets).
+const BUNDLED_RAGDOLLS: &str = "examples/ragdolls";
+
+/// A scenario's `ragdoll_file` on the server: found by file name among the bundled ragdoll
+/// overrides (`examples/ragdolls`), as asset files are found by name in the store, so an
+/// example scenario loads on the server as it does from disk. Anything else should be
+/// inlined as `ragdoll = { … }`.
+pub(crate) fn bundled_ragdoll_file(file: &str) -> std::result::Result<String, String> {
+    let name = file.rsplit(['/', '\\']).next().unwrap_or(file);
+    let missing = || {
+        format!(
+            "no bundled ragdoll overrides `{name}` (the server reads only those of \
+             {BUNDLED_RAGDOLLS}); inline them as `ragdoll = {{ … }}`"
+        )
+    };
+    if name.is_empty() || name.starts_with('.') || !name.ends_with(".toml") {
+        return Err(missing());
+    }
+    let dir = crate::config::bundled(Path::new(BUNDLED_RAGDOLLS)).map_err(|_| missing())?;
+    let path = dir.join(name);
+    let len = std::fs::metadata(&path).map_err(|_| missing())?.len();
+    if len > rigstream_scenario::MAX_RAGDOLL_FILE_BYTES {
+        return Err(format!(
+            "{name}: {len} bytes; a ragdoll file may have at most {}",
+            rigstream_scenario::MAX_RAGDOLL_FILE_BYTES
+        ));
+    }
+    std::fs::read_to_string(&path).map_err(|e| format!("{name}: {e}"))
 }

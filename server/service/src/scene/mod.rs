@@ -25,3 +25,4 @@ mod tests;
 pub use actor::{SceneSpec, start};
 pub use handle::{Accepted, Batch, SceneHandle, SceneInfo, SubControl, Subscription, close_code};
 pub use ops::Op;
+pub(crate) use assets::bundled_ragdoll_file;
