@@ -617,6 +617,10 @@ export const descriptor = {
          "type": "float",
          "id": 6,
          "protoName": "physics_weight"
+        },
+        "name": {
+         "type": "string",
+         "id": 7
         }
        }
       },

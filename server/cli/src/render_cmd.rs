@@ -8,8 +8,8 @@ use std::sync::Arc;
 use rigstream_anim::glam::{Affine3A, Vec3};
 use rigstream_assets::{Limits, import_file};
 use rigstream_render::{
-    AssetHandle, Backend, Camera, Encoding, Frame, Gpu, Instance, Renderer, Shading, Skinning,
-    instance_from_pose, pose_instance,
+    AssetHandle, Backend, Camera, Encoding, Frame, Gpu, Ground, Instance, Renderer, Shading,
+    Skinning, instance_from_pose, pose_instance,
 };
 use rigstream_scenario::{Runner, Scenario};
 
@@ -54,6 +54,10 @@ pub struct RenderArgs {
     /// JPEG quality 1..=100 for .jpg output.
     #[arg(long, default_value_t = 90)]
     pub quality: u8,
+    /// No ground under a scenario's characters (by default a checkerboard at y = 0, its
+    /// cells sized to the scene).
+    #[arg(long)]
+    pub no_ground: bool,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -191,12 +195,19 @@ fn load(
             if file.to_ascii_lowercase().ends_with(".bvh") {
                 continue; // mocap has no mesh to draw
             }
-            let h = match uploaded.get(file) {
+            // The meshes scaled and turned as the scenario's poses are.
+            let placement = scenario
+                .asset_transforms
+                .get(name)
+                .copied()
+                .unwrap_or_default();
+            let key = format!("{file}@{placement:?}");
+            let h = match uploaded.get(&key) {
                 Some(h) => *h,
                 None => {
                     let a = import_file(&base.join(file), 1.0, &Limits::default())?;
-                    let h = renderer.upload(&a)?;
-                    uploaded.insert(file.clone(), h);
+                    let h = renderer.upload(&placement.apply(a)?)?;
+                    uploaded.insert(key, h);
                     h
                 }
             };
@@ -258,16 +269,27 @@ pub fn run(a: RenderArgs) -> Result<(), Box<dyn std::error::Error>> {
             .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg"))
     };
     let mut framing: Option<Camera> = None;
+    let mut ground: Option<AssetHandle> = None;
+    let with_ground = !a.no_ground && matches!(source, Source::Scenario { .. });
     for f in 0..a.frames {
         let t = a.time + f as f32 / a.fps;
-        let instances = source.instances(t)?;
+        let mut instances = source.instances(t)?;
+        let (centre, radius) = renderer.bounds(&instances).unwrap_or((Vec3::ZERO, 1.0));
         let camera = match fixed_camera.or_else(|| source.camera_at(t)) {
             Some(c) => c,
-            None => *framing.get_or_insert_with(|| {
-                let (c, r) = renderer.bounds(&instances).unwrap_or((Vec3::ZERO, 1.0));
-                Camera::framing(c, r)
-            }),
+            None => *framing.get_or_insert_with(|| Camera::framing(centre, radius)),
         };
+        let characters = instances.len();
+        if with_ground {
+            let h = match ground {
+                Some(h) => h,
+                None => {
+                    let extent = Vec3::new(centre.x, 0.0, centre.z).length() + radius;
+                    *ground.insert(renderer.upload(&Ground::covering(extent).asset())?)
+                }
+            };
+            instances.push(Ground::instance(h, 0.0));
+        }
         let mut frame = Frame::new(width, height, camera, &instances);
         frame.shading = shading;
         frame.skinning = skinning;
@@ -293,11 +315,7 @@ pub fn run(a: RenderArgs) -> Result<(), Box<dyn std::error::Error>> {
                 path.display()
             );
         } else {
-            eprintln!(
-                "t={t:.3}s {} characters → {}",
-                instances.len(),
-                path.display()
-            );
+            eprintln!("t={t:.3}s {} characters → {}", characters, path.display());
         }
     }
     Ok(())

@@ -26,6 +26,7 @@
 //! - `compute.rs`: compute skinning and morphing with readback ([`ComputeSkinner`]), checked
 //!   against the CPU reference.
 //! - `camera.rs`: the pinhole [`Camera`].
+//! - `ground.rs`: the [`Ground`], a checkerboard floor built as an asset.
 //! - `pose.rs`: an asset or a simulation pose as an [`Instance`].
 //! - `image_out.rs`: the read-back [`Image`], PNG and JPEG encoding, image diffs.
 //! - `error.rs`: [`RenderError`], the crate's one error type.
@@ -35,6 +36,7 @@ mod compute;
 mod error;
 mod gpu;
 mod gpu_asset;
+mod ground;
 mod image_out;
 mod pose;
 mod renderer;
@@ -44,6 +46,7 @@ pub use camera::Camera;
 pub use compute::{ComputeSkinner, SkinJob, SkinOutput};
 pub use error::RenderError;
 pub use gpu::{Backend, Gpu};
+pub use ground::Ground;
 pub use image_out::{Encoding, Image, ImageDiff, diff};
 pub use pose::{instance_from_pose, pose_instance};
 pub use renderer::{

@@ -71,7 +71,10 @@ pub(crate) fn build_asset(ctx: &Ctx<'_>, def: &AssetDef) -> Result<CharacterAsse
 }
 
 /// The asset's `scale` and `up_axis`, checked where they are written.
-fn import_transform(ctx: &Ctx<'_>, def: &AssetDef) -> Result<ImportTransform, ScenarioError> {
+pub(crate) fn import_transform(
+    ctx: &Ctx<'_>,
+    def: &AssetDef,
+) -> Result<ImportTransform, ScenarioError> {
     let scale = match &def.scale {
         None => 1.0,
         Some(s) if s.get_ref().is_finite() && *s.get_ref() > 0.0 => *s.get_ref(),

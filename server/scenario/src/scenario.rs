@@ -6,11 +6,11 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use rigstream_assets::{Asset, Limits, import_file};
+use rigstream_assets::{Asset, ImportTransform, Limits, import_file};
 use rigstream_sim::{CharacterAsset, Command, EventKind, World};
 
 use crate::ScenarioError;
-use crate::asset_build::build_asset;
+use crate::asset_build::{build_asset, import_transform};
 use crate::format::{Action, AssetDef, CameraKey, ScenarioFile};
 use crate::resolve::{Ctx, ReadText, Resolve, line_col, resolve_action};
 use crate::schedule::check_camera;
@@ -51,6 +51,10 @@ pub struct Scenario {
     pub assets: BTreeMap<String, Arc<CharacterAsset>>,
     /// Each asset's main file, as written in the scenario.
     pub asset_files: BTreeMap<String, String>,
+    /// Each asset's `scale` and `up_axis`, applied to its files at import: whoever draws
+    /// the file's meshes for this scenario's poses applies the same
+    /// ([`ImportTransform::apply`]).
+    pub asset_transforms: BTreeMap<String, ImportTransform>,
     /// Character names, by id.
     pub names: Vec<String>,
     /// Commands by tick.
@@ -190,7 +194,7 @@ impl Scenario {
         // Top level: the tick rate and the default run length.
         check_top_level(&ctx, &file)?;
         // [[asset]]: every asset imported and built once.
-        let (assets, asset_files) = build_assets(&ctx, &file.assets)?;
+        let (assets, asset_files, asset_transforms) = build_assets(&ctx, &file.assets)?;
         let world = World::new(file.tick_rate, threads)
             .map_err(|e| ctx.key_err("tick_rate", e.to_string()))?;
         let mut scene = SceneBuild {
@@ -215,6 +219,7 @@ impl Scenario {
             world: scene.world,
             assets: scene.assets,
             asset_files,
+            asset_transforms,
             names: scene.names,
             timeline,
             handlers,
@@ -311,6 +316,7 @@ fn check_top_level(ctx: &Ctx<'_>, file: &ScenarioFile) -> Result<(), ScenarioErr
 fn build_assets(ctx: &Ctx<'_>, defs: &[AssetDef]) -> Result<AssetsByName, ScenarioError> {
     let mut assets = BTreeMap::new();
     let mut asset_files = BTreeMap::new();
+    let mut transforms = BTreeMap::new();
     for def in defs {
         if assets.contains_key(def.name.get_ref()) {
             return Err(ctx.err(
@@ -320,13 +326,15 @@ fn build_assets(ctx: &Ctx<'_>, defs: &[AssetDef]) -> Result<AssetsByName, Scenar
         }
         let a = build_asset(ctx, def)?;
         asset_files.insert(def.name.get_ref().clone(), def.file.get_ref().clone());
+        transforms.insert(def.name.get_ref().clone(), import_transform(ctx, def)?);
         assets.insert(def.name.get_ref().clone(), Arc::new(a));
     }
-    Ok((assets, asset_files))
+    Ok((assets, asset_files, transforms))
 }
 
-/// Assets by name, and their main files by name.
+/// Assets by name, their main files and their import transforms by name.
 type AssetsByName = (
     BTreeMap<String, Arc<CharacterAsset>>,
     BTreeMap<String, String>,
+    BTreeMap<String, ImportTransform>,
 );

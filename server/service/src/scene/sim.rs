@@ -231,6 +231,13 @@ impl Sim {
                     local: c.pose.iter().map(convert::transform).collect(),
                     physics_weight: c.physics_weight,
                     morph_weights: c.morph.clone(),
+                    name: self
+                        .runner
+                        .scenario
+                        .names
+                        .get(c.id as usize)
+                        .cloned()
+                        .unwrap_or_default(),
                 })
                 .collect(),
         }

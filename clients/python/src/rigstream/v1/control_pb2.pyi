@@ -188,20 +188,22 @@ class SceneState(_message.Message):
     def __init__(self, scene_id: _Optional[str] = ..., tick: _Optional[int] = ..., digest: _Optional[str] = ..., characters: _Optional[_Iterable[_Union[CharacterState, _Mapping]]] = ..., scenario_camera: _Optional[_Union[_render_pb2.Camera, _Mapping]] = ...) -> None: ...
 
 class CharacterState(_message.Message):
-    __slots__ = ("character_id", "asset_hash", "world", "local", "morph_weights", "physics_weight")
+    __slots__ = ("character_id", "asset_hash", "world", "local", "morph_weights", "physics_weight", "name")
     CHARACTER_ID_FIELD_NUMBER: _ClassVar[int]
     ASSET_HASH_FIELD_NUMBER: _ClassVar[int]
     WORLD_FIELD_NUMBER: _ClassVar[int]
     LOCAL_FIELD_NUMBER: _ClassVar[int]
     MORPH_WEIGHTS_FIELD_NUMBER: _ClassVar[int]
     PHYSICS_WEIGHT_FIELD_NUMBER: _ClassVar[int]
+    NAME_FIELD_NUMBER: _ClassVar[int]
     character_id: int
     asset_hash: str
     world: _types_pb2.Transform
     local: _containers.RepeatedCompositeFieldContainer[_types_pb2.Transform]
     morph_weights: _containers.RepeatedScalarFieldContainer[float]
     physics_weight: float
-    def __init__(self, character_id: _Optional[int] = ..., asset_hash: _Optional[str] = ..., world: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ..., local: _Optional[_Iterable[_Union[_types_pb2.Transform, _Mapping]]] = ..., morph_weights: _Optional[_Iterable[float]] = ..., physics_weight: _Optional[float] = ...) -> None: ...
+    name: str
+    def __init__(self, character_id: _Optional[int] = ..., asset_hash: _Optional[str] = ..., world: _Optional[_Union[_types_pb2.Transform, _Mapping]] = ..., local: _Optional[_Iterable[_Union[_types_pb2.Transform, _Mapping]]] = ..., morph_weights: _Optional[_Iterable[float]] = ..., physics_weight: _Optional[float] = ..., name: _Optional[str] = ...) -> None: ...
 
 class SpawnCharacterRequest(_message.Message):
     __slots__ = ("scene_id", "asset_hash", "world", "clip", "idempotency_key")
