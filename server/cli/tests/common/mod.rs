@@ -48,6 +48,16 @@ impl Server {
 
     /// [`Server::start`] with extra environment variables.
     pub fn start_with_env(data: &Path, extra: &[&str], env: &[(&str, &str)]) -> Server {
+        Self::spawn(data, extra, env, Stdio::inherit())
+    }
+
+    /// [`Server::start_with_env`] with the server's stderr (its log) written to `log`.
+    pub fn start_logged(data: &Path, extra: &[&str], env: &[(&str, &str)], log: &Path) -> Server {
+        let f = std::fs::File::create(log).unwrap();
+        Self::spawn(data, extra, env, Stdio::from(f))
+    }
+
+    fn spawn(data: &Path, extra: &[&str], env: &[(&str, &str)], stderr: Stdio) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_rigstream"))
             .envs(env.iter().copied())
             .arg("serve")
@@ -59,7 +69,7 @@ impl Server {
             .args(extra)
             .env("RIGSTREAM_LOG", "warn")
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()
             .expect("start rigstream serve");
         let mut out = BufReader::new(child.stdout.take().unwrap());
