@@ -134,6 +134,7 @@ fn time_render_cases(
     let (c1, r1) = r.bounds(one).ok_or("the character has no joints")?;
     let (cn, rn) = r.bounds(crowd).ok_or("the character has no joints")?;
     let mut cases = Vec::new();
+    let bar = crate::progress::bar(4 * a.frames as u64, "frames");
     for (name, instances, camera, msaa) in [
         ("one character", one, Camera::framing(c1, r1), true),
         ("crowd", crowd, Camera::framing(cn, rn), true),
@@ -153,6 +154,7 @@ fn time_render_cases(
             let t = Instant::now();
             r.render(&frame)?;
             times.push(t.elapsed().as_secs_f64());
+            bar.inc(1);
         }
         times.sort_by(f64::total_cmp);
         let mean = times.iter().sum::<f64>() / times.len() as f64;
@@ -164,6 +166,7 @@ fn time_render_cases(
             p50_ms: p50 * 1e3,
         });
     }
+    bar.finish_and_clear();
     Ok(cases)
 }
 
@@ -410,7 +413,7 @@ struct Stats {
     batched_lanes: f64,
 }
 
-fn measure(world: &mut World, ticks: u64) -> Stats {
+fn measure(world: &mut World, ticks: u64, bar: &indicatif::ProgressBar) -> Stats {
     let mut times = Vec::with_capacity(ticks as usize);
     let mut lanes = 0usize;
     let start = Instant::now();
@@ -419,6 +422,7 @@ fn measure(world: &mut World, ticks: u64) -> Stats {
         world.step();
         times.push(t.elapsed().as_secs_f64());
         lanes += world.batched_lanes();
+        bar.inc(1);
     }
     let wall = start.elapsed().as_secs_f64();
     times.sort_by(f64::total_cmp);
@@ -479,6 +483,8 @@ fn crowd_bench(a: CrowdArgs) -> Result<(), Box<dyn std::error::Error>> {
     }
     let ticks = (a.seconds.max(0.0) * 60.0).round().max(1.0) as u64;
     // One at a time, then (unless --no-batch) the same worlds batched, in the same run.
+    let configurations = if a.no_batch { 1 } else { 2 };
+    let bar = crate::progress::bar(2 * ticks * configurations, "ticks");
     let mut runs = Vec::new();
     for batched in [false, true] {
         if batched && a.no_batch {
@@ -492,14 +498,15 @@ fn crowd_bench(a: CrowdArgs) -> Result<(), Box<dyn std::error::Error>> {
             plain.step();
             layered.step();
         }
-        let base = measure(&mut plain, ticks);
-        let full = measure(&mut layered, ticks);
+        let base = measure(&mut plain, ticks, &bar);
+        let full = measure(&mut layered, ticks, &bar);
         runs.push(CrowdRun {
             batched,
             full,
             base,
         });
     }
+    bar.finish_and_clear();
     print_crowd(&a, ticks, &runs)
 }
 

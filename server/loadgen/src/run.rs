@@ -26,6 +26,7 @@ pub async fn one_run(
     transport: Transport,
     characters: usize,
 ) -> Result<RunSummary, BoxError> {
+    let _bar = PhaseBar::start(args);
     // The scene, and the characters the server made of it.
     let scene = create_scene(t, args, characters).await?;
     let n = t.scene_characters(&scene).await?;
@@ -40,6 +41,45 @@ pub async fn one_run(
     // Teardown: the scene goes, whatever the summary says.
     t.delete_scene(&scene).await;
     Ok(summarise(args, n, &idle, &measured, &all, measure_start))
+}
+
+/// A progress bar over a run's timed phases (warm-up, idle baseline, warm-up, measured),
+/// advanced by a task every 250 ms; drawn on a terminal only (`indicatif` draws nothing
+/// otherwise).
+struct PhaseBar {
+    bar: indicatif::ProgressBar,
+    ticker: JoinHandle<()>,
+}
+
+impl PhaseBar {
+    fn start(args: &Args) -> Self {
+        let total = 2.0 * args.warmup + 1.5 * args.seconds;
+        let bar = indicatif::ProgressBar::with_draw_target(
+            Some((total * 10.0).ceil() as u64),
+            indicatif::ProgressDrawTarget::stderr(),
+        );
+        if let Ok(style) =
+            indicatif::ProgressStyle::with_template("run [{bar:30}] {percent}% ({eta} left)")
+        {
+            bar.set_style(style.progress_chars("#>-"));
+        }
+        let (at, shown) = (Instant::now(), bar.clone());
+        let ticker = tokio::spawn(async move {
+            loop {
+                shown.set_position((at.elapsed().as_secs_f64() * 10.0) as u64);
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+        });
+        Self { bar, ticker }
+    }
+}
+
+impl Drop for PhaseBar {
+    /// Stops the ticking and clears the bar (also when the run fails part way).
+    fn drop(&mut self) {
+        self.ticker.abort();
+        self.bar.finish_and_clear();
+    }
 }
 
 /// Creates the scene: the scenario file, or a seeded Fox crowd of `characters`.
