@@ -14,10 +14,12 @@
 //! - `asset_cmd.rs`: `asset inspect` and `asset pose` (JSON formats in `docs/cli-json.md`).
 //! - `codec_cmd.rs`: `codec encode`, `codec decode` and `codec bench`.
 //! - `codec_bench.rs`: the measurements of `codec bench` (sizes, error, times, baseline).
-//! - `scenario_cmd.rs`: `scenario run`, `scenario hash` and `scenario validate`.
+//! - `scenario_cmd.rs`: `scenario run`, `scenario hash`, `scenario diff` and
+//!   `scenario validate`.
 //! - `scenario_diff.rs`: `scenario diff`, the first tick and character where two runs part.
 //! - `bench_cmd.rs`: `bench crowd`, `bench ragdoll` and `bench render`.
 //! - `render_cmd.rs`: `render`: a scenario or an asset to PNG or JPEG frames.
+//! - `progress.rs`: progress bars of long commands (on a terminal only).
 
 mod asset_cmd;
 mod bench_cmd;

@@ -7,8 +7,11 @@
 //!
 //! # Layout
 //! - `world.rs`: the [`World`]: a fixed tick as an ordered list of stages, rayon-parallel
-//!   with output independent of the thread count, SHA-256 tick digests, `save_state` /
-//!   `restore_state`.
+//!   with output independent of the thread count, `save_state` / `restore_state`.
+//! - `digest.rs`: the tick digest (each character's state words, XXH3-64, chained through
+//!   SHA-256) and the checkpoint pose digest: what each covers.
+//! - `demand.rs`: only what someone needs is evaluated ([`PoseDemand`]; poses of skipped
+//!   characters evaluated on demand).
 //! - `controller.rs`: the layered [`Controller`]: its state and the layer operations
 //!   (play, crossfade, queue, stop, speed, seek, weight and morph ramps).
 //! - `controller/advance.rs`: [`Controller::advance`], one step of playheads, blend-space
@@ -17,6 +20,7 @@
 //!   by their fades, layers combined by weight and mask or added.
 //! - `controller/shape.rs`: [`Controller::single_clip`], the shape of pose the Evaluate stage
 //!   batches.
+//! - `controller/state_words.rs`: the controller's state as the words of the tick digest.
 //! - `batch_evaluate.rs`: the Evaluate stage: characters of one asset playing one clip
 //!   sampled 16 to a batch (`rigstream_anim::sample_clip_batch`), the rest one at a time,
 //!   regrouped every tick; [`World::batched_lanes`] counts the lanes.
