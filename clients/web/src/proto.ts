@@ -90,7 +90,7 @@ export interface SubscribeRequest {
   sceneId?: string;
   characterIds?: number[];
   rateDivisor?: number;
-  profile?: "PROFILE_EXACT" | "PROFILE_PREVIEW" | "PROFILE_RAW";
+  profile?: "PROFILE_EXACT" | "PROFILE_PREVIEW" | "PROFILE_RAW" | "PROFILE_CROWD";
   joints?: string[];
   events?: boolean;
 }

@@ -67,6 +67,7 @@ _PROFILES = {
     "exact": types_pb2.PROFILE_EXACT,
     "preview": types_pb2.PROFILE_PREVIEW,
     "raw": types_pb2.PROFILE_RAW,
+    "crowd": types_pb2.PROFILE_CROWD,
 }
 MAX_MESSAGE_BYTES = 64 << 20
 
