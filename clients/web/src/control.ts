@@ -57,6 +57,8 @@ export class ControlClient {
   /** The scene's state now (characters' poses, digest, the scenario camera if any). */
   state(id: string): Promise<{
     tick: string;
+    /** Every character: its id (a decimal string, as proto3 JSON writes 64-bit ints) and its scenario name ("" when spawned through the API). */
+    characters?: Array<{ characterId?: string; name?: string }>;
     scenarioCamera?: { position?: { x?: number; y?: number; z?: number }; target?: { x?: number; y?: number; z?: number }; fovYDeg?: number };
   }> {
     return this.call("GET", `/v1/scenes/${id}/state`);

@@ -3,7 +3,7 @@
  * (every joint, uncoded ones at rest), and `PoseStream` keeps a WebSocket subscription
  * alive: ticket auth, reconnect with backoff, and a resync from keyframes after a drop.
  */
-import { Decoder, parseLayout } from "./codec.js";
+import { Decoder, type Layout, parseLayout } from "./codec.js";
 import {
   type ServerMessage,
   type SkeletonDescription,
@@ -28,6 +28,12 @@ export interface Skeleton {
   /** Per morph set: its node's joint, first flat weight index, target names. */
   morphSets: Array<{ joint: number; offset: number; names: string[] }>;
   morphCount: number;
+  /**
+   * 10 per joint: the rest pose the stream codes against (its layout's defaults), which is
+   * the scene's asset after any scenario `scale` or `up_axis`; `rest` where the stream
+   * codes no joint. Joints the stream leaves out are shown at this rest.
+   */
+  streamRest: Float32Array;
 }
 
 /** One character's pose at a tick. */
@@ -82,7 +88,18 @@ export function skeletonOf(d: SkeletonDescription): Skeleton {
     skins: d.skins.map((s) => ({ joints: Int32Array.from(s.joints), inverseBind: Float32Array.from(s.inverseBindMatrices) })),
     morphSets,
     morphCount: offset,
+    streamRest: rest,
   };
+}
+
+/** `skeleton` with `streamRest` read from its layout's node defaults (node 0 is the world; node i + 1 is joint `coded[i]`, or joint i). */
+function withStreamRest(skeleton: Skeleton, layout: Layout, coded: Int32Array | null): Skeleton {
+  const streamRest = skeleton.rest.slice();
+  layout.nodes.slice(1).forEach((n, i) => {
+    const j = coded ? (coded[i] ?? -1) : i;
+    if (j >= 0 && j < skeleton.names.length) streamRest.set(n.default, j * 10);
+  });
+  return { ...skeleton, streamRest };
 }
 
 /** Applies server messages; keeps one decoder per character. */
@@ -110,10 +127,11 @@ export class FrameDecoder {
       const a = m.characterAdded;
       const layout = parseLayout(a.skeleton.codecLayout);
       if (!layout.ok) throw layout.error;
+      const coded = a.codedJoints.length > 0 ? Int32Array.from(a.codedJoints) : null;
       this.chars.set(a.characterId, {
-        skeleton: skeletonOf(a.skeleton),
+        skeleton: withStreamRest(skeletonOf(a.skeleton), layout.value, coded),
         decoder: new Decoder(layout.value),
-        coded: a.codedJoints.length > 0 ? Int32Array.from(a.codedJoints) : null,
+        coded,
       });
       return null;
     }
@@ -129,7 +147,7 @@ export class FrameDecoder {
       if (d.value === "keyframe") keyframes++;
       const p = ch.decoder.pose();
       if (!p.ok) throw p.error;
-      const local = ch.skeleton.rest.slice();
+      const local = ch.skeleton.streamRest.slice();
       const coded = ch.coded;
       const count = p.value.local.length / 10;
       for (let i = 0; i < count; i++) {

@@ -2,6 +2,8 @@
  * The viewer's glTF assets, parsed once per asset (by content hash) and copied per
  * character with three.js `SkeletonUtils.clone`: each copy has its own nodes and skeletons
  * (bone matrices, bone texture) and shares the asset's geometry, materials and textures.
+ * The file's node translations are kept so a character can tell the scale its scenario
+ * gave the asset (`fileScale`).
  */
 import type * as THREE from "three";
 import { type GLTF, GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
@@ -17,6 +19,8 @@ export interface TemplateMesh {
 export class AssetTemplate {
   /** The meshes in the scene's traversal order, which every copy shares. */
   readonly meshes: TemplateMesh[] = [];
+  /** Each glTF node's translation as the file has it (from `translation` or `matrix`). */
+  readonly nodeTranslations: Array<[number, number, number]> = [];
 
   constructor(
     readonly hash: string,
@@ -30,7 +34,11 @@ export class AssetTemplate {
       }
       return undefined;
     };
-    const nodes = gltf.parser.json?.nodes as Array<{ skin?: number }> | undefined;
+    const nodes = gltf.parser.json?.nodes as Array<{ skin?: number; translation?: number[]; matrix?: number[] }> | undefined;
+    for (const n of nodes ?? []) {
+      const t = n.translation ?? (n.matrix ? n.matrix.slice(12, 15) : [0, 0, 0]);
+      this.nodeTranslations.push([t[0] ?? 0, t[1] ?? 0, t[2] ?? 0]);
+    }
     root.updateMatrixWorld(true);
     root.traverse((o) => {
       if (!(o as THREE.Mesh).isMesh) return;
@@ -77,4 +85,26 @@ export class AssetLibrary {
     const gltf = await this.loader.parseAsync(bytes, "");
     return new AssetTemplate(hash, gltf.scene, gltf);
   }
+}
+
+/**
+ * The scale a scenario applied to an asset at import (`scale` in `[[asset]]`): the median
+ * ratio of the stream's rest translations to the file's, over joints whose file translation
+ * is not zero; 1 when they agree to 1e-4. Only lengths are compared, so an `up_axis` turn
+ * of the roots does not change it.
+ */
+export function fileScale(streamRest: ArrayLike<number>, sourceIndex: ArrayLike<number>, nodeTranslations: ReadonlyArray<readonly [number, number, number]>): number {
+  const ratios: number[] = [];
+  for (let j = 0; j < sourceIndex.length; j++) {
+    const t = nodeTranslations[sourceIndex[j] ?? -1];
+    if (!t) continue;
+    const file = Math.hypot(t[0], t[1], t[2]);
+    if (file < 1e-6) continue;
+    const o = j * 10;
+    ratios.push(Math.hypot(streamRest[o] ?? 0, streamRest[o + 1] ?? 0, streamRest[o + 2] ?? 0) / file);
+  }
+  if (ratios.length === 0) return 1;
+  ratios.sort((a, b) => a - b);
+  const s = ratios[ratios.length >> 1] ?? 1;
+  return Math.abs(s - 1) < 1e-4 || !(s > 0) ? 1 : s;
 }

@@ -8,7 +8,7 @@
 import * as THREE from "three";
 
 import { type CharacterPose, type Skeleton, modelMatrices, skinPalette } from "../src/index.js";
-import type { AssetTemplate } from "./asset_library.js";
+import { type AssetTemplate, fileScale } from "./asset_library.js";
 
 /** The shadings the viewer draws, as the server's frame stream names them (`shading=`). */
 export const SHADINGS = ["lit", "toon", "flat"] as const;
@@ -53,7 +53,7 @@ function materialFor(m: THREE.Material | THREE.Material[], s: Shading): THREE.Ma
 export class CharacterView {
   /** Everything the character draws; added to the scene by the caller. */
   readonly group = new THREE.Group();
-  private skinned: Array<{ mesh: THREE.SkinnedMesh; skin: number }> = [];
+  private skinned: Array<{ mesh: THREE.SkinnedMesh; skin: number; inverseBind: Float32Array }> = [];
   private rigid: Array<{ mesh: THREE.Mesh; joint: number }> = [];
   private morphs: Array<{ mesh: THREE.Mesh; offset: number; count: number }> = [];
   private materials = new Map<THREE.Mesh, THREE.Material | THREE.Material[]>();
@@ -61,6 +61,13 @@ export class CharacterView {
   private readonly matrix = new THREE.Matrix4();
   /** The pose last applied. */
   lastPose: CharacterPose | null = null;
+  /**
+   * Metres per file unit the scene's asset was imported at (its scenario `scale`): the
+   * stream's joints are scaled, the glTF's vertices are not, so meshes are scaled by it
+   * before the joints move them (1: as the file has it).
+   */
+  readonly scale: number;
+  private readonly scaleMatrix = new THREE.Matrix4();
 
   constructor(
     readonly id: number,
@@ -71,6 +78,8 @@ export class CharacterView {
     const jointOfNode = new Map<number, number>();
     skeleton.sourceIndex.forEach((node, j) => jointOfNode.set(node, j));
     const meshes = template.instantiate();
+    this.scale = fileScale(skeleton.streamRest, skeleton.sourceIndex, template.nodeTranslations);
+    this.scaleMatrix.makeScale(this.scale, this.scale, this.scale);
     template.meshes.forEach(({ node, skin }, k) => {
       const mesh = meshes[k];
       const joint = node === undefined ? undefined : jointOfNode.get(node);
@@ -87,7 +96,7 @@ export class CharacterView {
         sm.bindMatrixInverse.identity();
         // The palette comes from the stream: three.js must not recompute it.
         sm.skeleton.update = () => {};
-        this.skinned.push({ mesh: sm, skin });
+        this.skinned.push({ mesh: sm, skin, inverseBind: this.inverseBind(sm, skeleton.skins[skin].inverseBind) });
       } else {
         this.rigid.push({ mesh, joint });
       }
@@ -95,6 +104,18 @@ export class CharacterView {
       if (set && mesh.morphTargetInfluences) this.morphs.push({ mesh, offset: set.offset, count: mesh.morphTargetInfluences.length });
     });
     this.setShading(shading);
+  }
+
+  /**
+   * The inverse binds a skinned mesh's palette uses: the stream's, or at a scale other than
+   * 1 the file's own (three.js `boneInverses`) with the scale applied after them, `S · B⁻¹`,
+   * so `model · S · B⁻¹` takes the file's vertices to where the scaled skeleton has them.
+   */
+  private inverseBind(mesh: THREE.SkinnedMesh, fromStream: Float32Array): Float32Array {
+    if (this.scale === 1 || mesh.skeleton.boneInverses.length * 16 !== fromStream.length) return fromStream;
+    const out = new Float32Array(fromStream.length);
+    mesh.skeleton.boneInverses.forEach((b, k) => out.set(b.clone().premultiply(this.scaleMatrix).elements, k * 16));
+    return out;
   }
 
   /** Swaps every mesh to the shading's materials (the asset's own for `lit`). */
@@ -106,16 +127,17 @@ export class CharacterView {
   apply(p: CharacterPose): void {
     this.lastPose = p;
     const model = modelMatrices(this.skeleton.parents, p.local, p.world);
-    for (const { mesh, skin } of this.skinned) {
+    for (const { mesh, skin, inverseBind } of this.skinned) {
       const s = this.skeleton.skins[skin];
       if (!s) continue;
       if (this.palette.length < s.joints.length * 16) this.palette = new Float32Array(s.joints.length * 16);
-      skinPalette(model, s.joints, s.inverseBind, this.palette);
+      skinPalette(model, s.joints, inverseBind, this.palette);
       mesh.skeleton.boneMatrices?.set(this.palette.subarray(0, s.joints.length * 16));
       if (mesh.skeleton.boneTexture) mesh.skeleton.boneTexture.needsUpdate = true;
     }
     for (const { mesh, joint } of this.rigid) {
       mesh.matrix.fromArray(model, joint * 16);
+      if (this.scale !== 1) mesh.matrix.multiply(this.scaleMatrix);
     }
     for (const { mesh, offset, count } of this.morphs) {
       const inf = mesh.morphTargetInfluences;
@@ -138,7 +160,7 @@ export class CharacterView {
     for (const { mesh, joint } of this.rigid) {
       const g = mesh.geometry;
       if (!g.boundingBox) g.computeBoundingBox();
-      if (g.boundingBox) out.union(g.boundingBox.clone().applyMatrix4(this.matrix.fromArray(model, joint * 16)));
+      if (g.boundingBox) out.union(g.boundingBox.clone().applyMatrix4(this.matrix.fromArray(model, joint * 16).multiply(this.scaleMatrix)));
     }
     return out;
   }

@@ -70,6 +70,29 @@ scene.add(new THREE.HemisphereLight(0xffffff, 0x444455, 1.2));
 const sun = new THREE.DirectionalLight(0xffffff, 1.6);
 sun.position.set(3, 6, 4);
 scene.add(sun);
+/** The ground: a 1 m grid at y = 0, resized to the scene when it is framed; hidden in `flat` shading, whose silhouettes the server's match. */
+let grid = groundGrid(20, 1);
+scene.add(grid);
+function groundGrid(size: number, cell: number): THREE.GridHelper {
+  const g = new THREE.GridHelper(size, Math.max(2, Math.round(size / cell)), 0x8a93a6, 0x4a505c);
+  g.name = "ground";
+  return g;
+}
+/** A grid that reaches past `box` on every side, its cells about a tenth of the scene (1, 2 or 5 × a power of ten). */
+function fitGrid(box: THREE.Box3): void {
+  const extent = Math.max(Math.abs(box.min.x), Math.abs(box.max.x), Math.abs(box.min.z), Math.abs(box.max.z), 1);
+  const rough = extent / 10;
+  const decade = 10 ** Math.floor(Math.log10(rough));
+  const cell = [1, 2, 5, 10].map((m) => m * decade).find((c) => c >= rough) ?? decade * 10;
+  const size = Math.ceil((4 * extent) / cell) * cell;
+  const visible = grid.visible;
+  scene.remove(grid);
+  grid.geometry.dispose();
+  (grid.material as THREE.Material).dispose();
+  grid = groundGrid(size, cell);
+  grid.visible = visible;
+  scene.add(grid);
+}
 const camera = new THREE.PerspectiveCamera(45, 1, 0.05, 1000);
 camera.position.set(0, 2, 8);
 const controls = new OrbitControls(camera, renderer.domElement);
@@ -120,6 +143,8 @@ let displayedTick = 0;
 let latencyMs = 0;
 /** The character list needs rebuilding (done once per drawn frame, not per character loaded). */
 let listDirty = false;
+/** Scenario names by character id (from the scene's state when it opens). */
+const names = new Map<number, string>();
 /** A character picked before its first pose arrived: focused when it has one. */
 let pendingFocus: number | null = null;
 /** When the scene was opened, and how long until every character the stream named was in the scene. */
@@ -185,16 +210,24 @@ function loop(now: number): void {
   last = now;
   const shown = advance(dt);
   if (shown) show(shown);
-  updateTimeline();
+  // The timeline and the stats panel are text the page lays out again on each change:
+  // updated at most every 100 ms, not on every frame (a crowd's frames in software GL are
+  // slow enough without it).
+  const panels = now - lastPanelsAt >= 100;
+  if (panels) {
+    updateTimeline();
+    lastPanelsAt = now;
+  }
   if (listDirty) refreshCharacterList();
   noteLoaded(now);
   controls.update();
   renderer.render(scene, camera);
   record(timings.work, performance.now() - now);
   drawn++;
-  updateStats(now);
+  updateStats(now, panels);
   requestAnimationFrame(loop);
 }
+let lastPanelsAt = -Infinity;
 
 function advance(dt: number): Shown | null {
   const delayS = ui.interp.checked ? rateDivisor / tickRate : 0;
@@ -234,7 +267,7 @@ function noteLoaded(now: number): void {
   if (loadMs === null && named > 0 && views.size >= named) loadMs = now - openedAt;
 }
 
-function updateStats(now: number): void {
+function updateStats(now: number, write: boolean): void {
   frames++;
   if (now - lastFpsAt >= 1000) {
     const bytes = (stream?.status.bytes ?? 0) + frameBytes;
@@ -244,6 +277,7 @@ function updateStats(now: number): void {
     frames = 0;
     lastFpsAt = now;
   }
+  if (!write) return;
   ui.stats.textContent =
     `fps        ${fps.toFixed(0)}\n` +
     `tick       ${displayedTick} (received ${latest?.tick ?? "-"})\n` +
@@ -258,6 +292,7 @@ function updateStats(now: number): void {
 function frameAll(): void {
   const box = new THREE.Box3();
   for (const v of views.values()) box.union(v.bounds());
+  fitGrid(box);
   if (frameBox(camera, controls.target, box, { direction: DEFAULT_DIRECTION, margin: 1.4, minRadius: 0.5 })) framed = true;
 }
 
@@ -349,8 +384,11 @@ async function openScene(id: string): Promise<void> {
   tickRate = info.tickRateHz || 60;
   rateDivisor = rateDivisorFor(info.characterCount, tickRate);
   // The scenario's camera, unless the URL names one.
+  const state = await c.state(id);
+  names.clear();
+  for (const ch of state.characters ?? []) if (ch.name) names.set(Number(ch.characterId ?? 0), ch.name);
   if (!cameraParam) {
-    const cam = (await c.state(id)).scenarioCamera;
+    const cam = state.scenarioCamera;
     if (cam?.position && cam.target) {
       camera.position.set(cam.position.x ?? 0, cam.position.y ?? 0, cam.position.z ?? 0);
       controls.target.set(cam.target.x ?? 0, cam.target.y ?? 0, cam.target.z ?? 0);
@@ -375,7 +413,7 @@ function refreshCharacterList(): void {
   const select = ui.character;
   const current = select.value;
   select.innerHTML = "";
-  for (const id of [...views.keys()].sort((a, b) => a - b)) select.add(new Option(`character ${id}`, String(id)));
+  for (const id of [...views.keys()].sort((a, b) => a - b)) select.add(new Option(names.get(id) ?? `character ${id}`, String(id)));
   if (current) select.value = current;
 }
 
@@ -455,6 +493,7 @@ ui.mode.onchange = async () => {
 $<HTMLSelectElement>("shading").value = shading;
 function applyShading(): void {
   scene.background = shading === "flat" ? flatBackground : litBackground;
+  grid.visible = shading !== "flat";
   for (const v of views.values()) v.setShading(shading);
 }
 $<HTMLSelectElement>("shading").onchange = (e) => {
@@ -479,6 +518,12 @@ declare global {
 window.rigstreamViewer = {
   /** Characters with loaded meshes. */
   characters: () => [...views.keys()],
+  /** The character list's labels, in list order (scenario names, `character N` for the unnamed). */
+  labels: () => [...ui.character.options].map((o) => o.text),
+  /** The ground grid: shown, and its side in scene units. */
+  ground: () => ({ visible: grid.visible, size: new THREE.Box3().setFromObject(grid).getSize(new THREE.Vector3()).x }),
+  /** Metres per file unit each character's asset was imported at (its scenario `scale`). */
+  scales: () => Object.fromEntries([...views].map(([id, v]) => [id, v.scale])),
   /** The tick on screen, the newest received, frames buffered. */
   ticks: () => ({ displayed: displayedTick, received: latest?.tick ?? -1, buffered: buffer.length }),
   /**

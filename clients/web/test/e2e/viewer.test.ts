@@ -72,6 +72,9 @@ afterAll(async () => {
 
 type Viewer = {
   characters(): number[];
+  labels(): string[];
+  ground(): { visible: boolean; size: number };
+  scales(): Record<string, number>;
   stats(): {
     named: number;
     inScene: number;
@@ -133,6 +136,13 @@ const CAMERA = "1.5,2.2,7.5:0,1.0,-1:50";
 test("the characters move, a dropped connection resyncs, and the server-rendered stream shows", async () => {
   const page = await open({ size: "480x320", camera: CAMERA });
   const t0 = await page.evaluate(() => window.rigstreamViewer.ticks().displayed);
+  // The list names the scenario's characters, the ground grid shows, and the Fox's asset
+  // came in at its scenario scale (0.01).
+  const labels = await page.evaluate(() => window.rigstreamViewer.labels());
+  expect(labels).toEqual(["fox", "fox_player", "cesium_man", "figure", "cube"]);
+  expect((await page.evaluate(() => window.rigstreamViewer.ground())).visible).toBe(true);
+  const scales = Object.values(await page.evaluate(() => window.rigstreamViewer.scales()));
+  expect(scales.filter((x) => Math.abs(x - 0.01) < 1e-5).length, "both Foxes at scale 0.01").toBe(2);
   const a = await pixels(page, await canvasShot(page, "viewer_moving_a"));
   await page.waitForFunction((t) => window.rigstreamViewer.ticks().displayed > t + 40, t0, { timeout: 30_000 });
   const b = await pixels(page, await canvasShot(page, "viewer_moving_b"));
@@ -183,8 +193,9 @@ test("the characters move, a dropped connection resyncs, and the server-rendered
   expect(man.distance, "the camera frames CesiumMan").toBeGreaterThan(1);
   expect(man.distance).toBeLessThan(8);
   const fox = await focus(1);
-  expect(fox.off, "the orbit target is on the Fox's body").toBeLessThan(80);
-  expect(fox.distance, "a larger box, framed from further").toBeGreaterThan(man.distance * 10);
+  expect(fox.off, "the orbit target is on the Fox's body").toBeLessThan(0.8);
+  expect(fox.distance, "the fox-sized Fox (scale 0.01) framed from close by").toBeGreaterThan(0.5);
+  expect(fox.distance).toBeLessThan(man.distance * 1.5);
   const player = Number(state.characters[1]!.characterId);
   await page.keyboard.press("w");
   await page.keyboard.press("w");
@@ -291,19 +302,20 @@ test("200 Foxes of one asset load with one glTF parse, and frames render", async
     "[[asset]]",
     'name = "fox"',
     'file = "Fox.glb"',
+    "scale = 0.01",
     "[[crowd]]",
     'name = "fox"',
     'asset = "fox"',
     `count = ${count}`,
     'clips = ["Survey", "Walk", "Run"]',
-    "area = [2500.0, 2500.0]",
+    "area = [25.0, 25.0]",
     "[[camera]]",
     "t = 0.0",
-    "position = [0.0, 1400.0, 2600.0]",
+    "position = [0.0, 14.0, 26.0]",
     "target = [0.0, 0.0, 0.0]",
   ].join("\n");
-  // The Fox is about 155 units nose to tail in its own units: the crowd spreads over 2,500 × 2,500
-  // of them, seen whole from above.
+  // The Fox at scale 0.01 is about 1.5 m nose to tail: the crowd spreads over 25 × 25 m,
+  // seen whole from above.
   const crowd = (await api("POST", "/v1/scenes", { name: "fox-crowd-e2e", scenario })) as { id: string };
   const started = performance.now();
   const page = await open({ scene: crowd.id, size: "800x500" }, count, 120_000);
@@ -332,4 +344,15 @@ test("200 Foxes of one asset load with one glTF parse, and frames render", async
   expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
   await page.close();
   await api("DELETE", `/v1/scenes/${crowd.id}`);
+});
+
+// The README's screenshot of the viewer: `RIGSTREAM_DOCS_IMAGES=1 npm run test:e2e` writes
+// docs/images/viewer.png (the demo from its scenario camera, lit, the ground grid on).
+test.runIf(process.env.RIGSTREAM_DOCS_IMAGES === "1")("the README's viewer screenshot", async () => {
+  const page = await open({ size: "800x500" });
+  await page.waitForTimeout(1500);
+  const png = await page.locator("#view canvas").screenshot();
+  mkdirSync(join(repo, "docs", "images"), { recursive: true });
+  writeFileSync(join(repo, "docs", "images", "viewer.png"), png);
+  await page.close();
 });
