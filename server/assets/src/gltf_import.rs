@@ -44,9 +44,7 @@ pub fn import_gltf(
     buffers: BufferSource<'_>,
     limits: &Limits,
 ) -> Result<Asset, AssetError> {
-    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        Importer::new(name, limits).run(bytes, buffers)
-    }));
+    let result = quiet_panics(name, || Importer::new(name, limits).run(bytes, buffers));
     match result {
         Ok(r) => r,
         Err(p) => Err(AssetError::ParserPanic {
@@ -58,6 +56,42 @@ pub fn import_gltf(
                 .unwrap_or_else(|| "unknown".into()),
         }),
     }
+}
+
+std::thread_local! {
+    /// The file this thread is importing under [`quiet_panics`], if any.
+    static CAUGHT_IMPORT: std::cell::RefCell<Option<String>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` under `catch_unwind`, with a panic inside it reported by the process's panic
+/// hook as one line naming the file (it becomes [`AssetError::ParserPanic`], so a
+/// backtrace per hostile request would only flood the log). The hook is installed once and
+/// hands every other panic to the hook that was there before.
+fn quiet_panics<T>(name: &str, f: impl FnOnce() -> T) -> std::thread::Result<T> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            let caught = CAUGHT_IMPORT.with(|c| c.borrow().clone());
+            match caught {
+                Some(file) => {
+                    let at = info
+                        .location()
+                        .map(|l| format!(" at {}:{}", l.file(), l.line()))
+                        .unwrap_or_default();
+                    eprintln!(
+                        "rigstream-assets: the glTF parser panicked on {file}{at} (caught; the \
+                         import fails with a parser-panic error)"
+                    );
+                }
+                None => previous(info),
+            }
+        }));
+    });
+    CAUGHT_IMPORT.with(|c| *c.borrow_mut() = Some(name.to_owned()));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    CAUGHT_IMPORT.with(|c| *c.borrow_mut() = None);
+    r
 }
 
 /// One import: the file's name for errors, the caps, and the bytes decoded so far (counted

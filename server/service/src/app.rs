@@ -36,6 +36,8 @@ pub struct App {
     pub shutting_down: std::sync::atomic::AtomicBool,
     /// The GPU renderer's thread.
     pub render: crate::render::RenderWorker,
+    /// The uploads' bytes-in-flight budget (both transports).
+    pub uploads: crate::admission::UploadBudget,
 }
 
 /// Releases a tenant's subscriber slot when the subscription ends.
@@ -103,6 +105,7 @@ impl App {
             subscribers: Mutex::new(HashMap::new()),
             shutting_down: false.into(),
             render: crate::render::RenderWorker::start(),
+            uploads: crate::admission::UploadBudget::new(config.limits.upload_bytes_in_flight),
             config,
         });
         let mut admin = None;

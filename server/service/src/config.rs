@@ -125,6 +125,31 @@ pub struct Limits {
     /// Save the scene's whole state every this many ticks (a restart replays only the
     /// journal after it).
     pub state_snapshot_every_ticks: u64,
+    /// Seconds an HTTP client has to send a request's headers, and how long an idle
+    /// keep-alive connection waits for the next request (slowloris, idle sockets).
+    pub header_read_timeout_s: u32,
+    /// Seconds a request body may go without a byte (HTTP), and that a whole gRPC request
+    /// message may take to arrive (slow bodies holding upload budget).
+    pub body_read_timeout_s: u32,
+    /// Seconds between the HTTP/2 pings the gRPC server sends on every connection.
+    pub grpc_keepalive_interval_s: u32,
+    /// Seconds a gRPC ping may go unanswered before its connection is closed (dead peers,
+    /// clients that stop after the preface).
+    pub grpc_keepalive_timeout_s: u32,
+    /// Seconds a gRPC connection may go without a byte from its client (answered pings
+    /// count) before it is closed; more than the keepalive interval and timeout together.
+    pub grpc_idle_timeout_s: u32,
+    /// Open connections from one IP address, HTTP and gRPC together; more are refused
+    /// (503 on HTTP, closed on gRPC). Above `subscribers_per_tenant`, since load tests and
+    /// proxies bring many clients from one address.
+    pub max_connections_per_address: usize,
+    /// Open connections in total, HTTP and gRPC together; lowered at start to the
+    /// open-file limit less 64 descriptors kept for the store, assets and `/healthz`.
+    pub max_connections: usize,
+    /// Upload bytes being received and imported at once, over every tenant and both
+    /// transports; an upload past it gets 503 with `Retry-After` (UNAVAILABLE on gRPC).
+    /// At least `max_upload_bytes`.
+    pub upload_bytes_in_flight: u64,
 }
 
 impl Default for Limits {
@@ -148,6 +173,14 @@ impl Default for Limits {
             max_character_ticks_per_call: 500_000,
             snapshot_every_ticks: 60,
             state_snapshot_every_ticks: 600,
+            header_read_timeout_s: 10,
+            body_read_timeout_s: 30,
+            grpc_keepalive_interval_s: 20,
+            grpc_keepalive_timeout_s: 10,
+            grpc_idle_timeout_s: 60,
+            max_connections_per_address: 4096,
+            max_connections: 16_384,
+            upload_bytes_in_flight: 256 << 20,
         }
     }
 }
@@ -273,36 +306,7 @@ impl Config {
 
     fn validate(&self) -> Result<()> {
         let l = &self.limits;
-        let positive = [
-            ("limits.scenes_per_tenant", l.scenes_per_tenant as u64),
-            (
-                "limits.characters_per_tenant",
-                l.characters_per_tenant as u64,
-            ),
-            (
-                "limits.subscribers_per_tenant",
-                l.subscribers_per_tenant as u64,
-            ),
-            ("limits.max_upload_bytes", l.max_upload_bytes as u64),
-            ("limits.max_request_bytes", l.max_request_bytes as u64),
-            ("limits.max_ws_message_bytes", l.max_ws_message_bytes as u64),
-            ("limits.max_frame_bytes", l.max_frame_bytes as u64),
-            ("limits.subscriber_queue", l.subscriber_queue as u64),
-            (
-                "limits.max_character_ticks_per_call",
-                l.max_character_ticks_per_call,
-            ),
-            ("limits.control_per_s", u64::from(l.control_per_s)),
-            ("limits.ws_messages_per_s", u64::from(l.ws_messages_per_s)),
-            ("limits.ticket_ttl_s", u64::from(l.ticket_ttl_s)),
-            ("limits.commands_per_request", l.commands_per_request as u64),
-            ("limits.snapshot_every_ticks", l.snapshot_every_ticks),
-            (
-                "limits.state_snapshot_every_ticks",
-                l.state_snapshot_every_ticks,
-            ),
-        ];
-        for (k, v) in positive {
+        for (k, v) in must_be_positive(l) {
             if v == 0 {
                 return Err(ServiceError::Config(format!("{k} must be at least 1")));
             }
@@ -310,6 +314,20 @@ impl Config {
         if !(l.max_behind_s.is_finite() && l.max_behind_s > 0.0) {
             return Err(ServiceError::Config(
                 "limits.max_behind_s must be a number > 0".into(),
+            ));
+        }
+        if l.grpc_idle_timeout_s <= l.grpc_keepalive_interval_s + l.grpc_keepalive_timeout_s {
+            return Err(ServiceError::Config(
+                "limits.grpc_idle_timeout_s must be more than grpc_keepalive_interval_s + \
+                 grpc_keepalive_timeout_s (a healthy idle client answers a ping in between)"
+                    .into(),
+            ));
+        }
+        if l.upload_bytes_in_flight < l.max_upload_bytes as u64 {
+            return Err(ServiceError::Config(
+                "limits.upload_bytes_in_flight must be at least limits.max_upload_bytes \
+                 (else no full-size upload is ever admitted)"
+                    .into(),
             ));
         }
         if l.subscriber_queue > 1024 {
@@ -344,6 +362,60 @@ impl Config {
                     && origin[a.len() + 1..].bytes().all(|b| b.is_ascii_digit()))
         })
     }
+}
+
+/// The limits that must be at least 1, by key.
+fn must_be_positive(l: &Limits) -> Vec<(&'static str, u64)> {
+    vec![
+        ("limits.scenes_per_tenant", l.scenes_per_tenant as u64),
+        (
+            "limits.characters_per_tenant",
+            l.characters_per_tenant as u64,
+        ),
+        (
+            "limits.subscribers_per_tenant",
+            l.subscribers_per_tenant as u64,
+        ),
+        ("limits.max_upload_bytes", l.max_upload_bytes as u64),
+        ("limits.max_request_bytes", l.max_request_bytes as u64),
+        ("limits.max_ws_message_bytes", l.max_ws_message_bytes as u64),
+        ("limits.max_frame_bytes", l.max_frame_bytes as u64),
+        ("limits.subscriber_queue", l.subscriber_queue as u64),
+        (
+            "limits.max_character_ticks_per_call",
+            l.max_character_ticks_per_call,
+        ),
+        ("limits.control_per_s", u64::from(l.control_per_s)),
+        ("limits.ws_messages_per_s", u64::from(l.ws_messages_per_s)),
+        ("limits.ticket_ttl_s", u64::from(l.ticket_ttl_s)),
+        ("limits.commands_per_request", l.commands_per_request as u64),
+        ("limits.snapshot_every_ticks", l.snapshot_every_ticks),
+        (
+            "limits.state_snapshot_every_ticks",
+            l.state_snapshot_every_ticks,
+        ),
+        (
+            "limits.header_read_timeout_s",
+            u64::from(l.header_read_timeout_s),
+        ),
+        (
+            "limits.body_read_timeout_s",
+            u64::from(l.body_read_timeout_s),
+        ),
+        (
+            "limits.grpc_keepalive_interval_s",
+            u64::from(l.grpc_keepalive_interval_s),
+        ),
+        (
+            "limits.grpc_keepalive_timeout_s",
+            u64::from(l.grpc_keepalive_timeout_s),
+        ),
+        (
+            "limits.max_connections_per_address",
+            l.max_connections_per_address as u64,
+        ),
+        ("limits.max_connections", l.max_connections as u64),
+    ]
 }
 
 fn read_file(path: &Path) -> Result<FileConfig> {

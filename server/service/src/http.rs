@@ -133,7 +133,12 @@ pub fn router(app: Arc<App>) -> Router {
         .layer(DefaultBodyLimit::max(limits.max_request_bytes));
     let upload = Router::new()
         .route("/v1/assets", post(upload))
-        .layer(DefaultBodyLimit::max(limits.max_upload_bytes));
+        .layer(DefaultBodyLimit::max(limits.max_upload_bytes))
+        // Before the body is read: the token, then a place in the uploads' budget.
+        .route_layer(axum::middleware::from_fn_with_state(
+            app.clone(),
+            admit_upload,
+        ));
     Router::new()
         .merge(control)
         .merge(upload)
@@ -142,6 +147,10 @@ pub fn router(app: Arc<App>) -> Router {
         .layer(RequestDecompressionLayer::new())
         // The decompression layer refuses an encoding it lacks with an empty 415.
         .layer(axum::middleware::map_response(unsupported_encoding_as_json))
+        // A body that stops sending is cut (its handler answers 400).
+        .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(
+            std::time::Duration::from_secs(u64::from(limits.body_read_timeout_s)),
+        ))
         .route("/healthz", get(|| async { "ok\n" }))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
@@ -153,6 +162,45 @@ pub fn router(app: Arc<App>) -> Router {
         .nest_service("/viewer/", viewer(&app))
         .fallback(not_found)
         .with_state(app)
+}
+
+/// An upload's admission, before its body is read: the bearer token (401 without reading
+/// the body), the declared size (413 past `max_upload_bytes`), then a place in the uploads'
+/// bytes-in-flight budget (503 with `Retry-After` while it is taken), held until the upload
+/// is answered. A body without a length, or compressed, counts as `max_upload_bytes`.
+async fn admit_upload(
+    State(app): State<AppState>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let h = req.headers();
+    let token = h.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+    if let Err(e) = app.auth.verify_header(token) {
+        return counted(&app, e).into_response();
+    }
+    let max = app.config.limits.max_upload_bytes as u64;
+    let declared = if h.contains_key(header::CONTENT_ENCODING) {
+        None
+    } else {
+        h.get(header::CONTENT_LENGTH)
+            .and_then(|v| v.to_str().ok()?.parse::<u64>().ok())
+    };
+    if declared.is_some_and(|n| n > max) {
+        let e = ServiceError::TooLarge(format!("the upload is over the {max}-byte limit"));
+        return counted(&app, e).into_response();
+    }
+    let permit = match app.uploads.try_admit(declared.unwrap_or(max)) {
+        Ok(p) => p,
+        Err(e) => {
+            let mut r = counted(&app, e).into_response();
+            r.headers_mut()
+                .insert(header::RETRY_AFTER, header::HeaderValue::from_static("1"));
+            return r;
+        }
+    };
+    let r = next.run(req).await;
+    drop(permit);
+    r
 }
 
 /// An empty 415 (a `Content-Encoding` other than gzip or identity) in the one JSON error

@@ -29,8 +29,12 @@
 //! - `app.rs`: what both transports share: auth, tenancy, quotas, acknowledgement after
 //!   commit.
 //! - `auth.rs`: tokens, single-use tickets, rate limits.
+//! - `admission.rs`: the uploads' bytes-in-flight budget; free memory given back after.
+//! - `connections.rs`: connection caps per address and in total, the gRPC idle timeout.
 //! - `error.rs`: the crate's error and its gRPC, HTTP and WebSocket close-code mappings.
 //! - `grpc.rs`: tonic services, health and reflection.
+//! - `grpc_gate.rs`: before tonic decodes: the token, one message within its limit and
+//!   timeout, upload admission, decode errors as INVALID_ARGUMENT.
 //! - `process_metrics.rs`: the process's own metrics (`process_*`) from `/proc/self`.
 //! - `grpc_stream.rs`: StreamService served by hand, writing the scene's encoded messages as
 //!   they are.
@@ -40,15 +44,19 @@
 //! - `render.rs`: server-rendered frames on one GPU thread (assets uploaded once by hash,
 //!   a bounded queue, 503 without a GPU).
 //! - `convert.rs`: wire ↔ simulation types.
-//! - `server.rs`: listeners, signals, graceful shutdown.
+//! - `server.rs`: listeners, HTTP/1.1 connections with their timeouts, the gRPC server's
+//!   keepalive, signals, graceful shutdown.
 //! - `tls.rs`: TLS for both listeners.
 
+pub mod admission;
 pub mod app;
 pub mod auth;
 pub mod config;
+pub mod connections;
 pub mod convert;
 pub mod error;
 pub mod grpc;
+pub mod grpc_gate;
 pub mod grpc_stream;
 pub mod http;
 pub mod library;

@@ -9,11 +9,12 @@ use std::time::Duration;
 use crate::grpc_stream::StreamServer;
 use rigstream_proto::v1::control_service_server::ControlServiceServer;
 use rigstream_proto::v1::render_service_server::RenderServiceServer;
-use tokio::net::TcpListener;
+use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::watch;
 
 use crate::app::App;
 use crate::config::Config;
+use crate::connections::{ConnectionLimiter, GuardedStream};
 use crate::error::{Result, ServiceError};
 use crate::grpc::Grpc;
 
@@ -60,9 +61,11 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
     };
     let (app, admin) = App::open(config).await?;
     let (stop_tx, stop_rx) = watch::channel(false);
+    // One count of connections for both listeners: they share the process's descriptors.
+    let limiter = ConnectionLimiter::new(&app.config.limits);
     // Both servers are built before either serves, so a bad TLS setup fails the start.
-    let grpc = grpc_server(&app, grpc_l, stop_rx.clone()).await?;
-    let http_task = http_server(&app, http_l, stop_rx.clone())?;
+    let grpc = grpc_server(&app, grpc_l, &limiter, stop_rx.clone()).await?;
+    let http_task = http_server(&app, http_l, &limiter, stop_rx.clone());
     let grpc_task = tokio::spawn(grpc);
     let metrics_task = metrics_l.map(|l| {
         let s = axum::serve(l, crate::http::metrics_router(app.clone()))
@@ -81,6 +84,10 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
         if let Some(t) = metrics_task {
             let _ = t.await;
         }
+        // HTTP connections finish their response (each was told to shut down).
+        while limiter.open() > 0 {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
     })
     .await;
     Ok(())
@@ -91,6 +98,7 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
 async fn grpc_server(
     app: &Arc<App>,
     listener: TcpListener,
+    limiter: &Arc<ConnectionLimiter>,
     stop: watch::Receiver<bool>,
 ) -> Result<impl Future<Output = std::result::Result<(), tonic::transport::Error>> + use<>> {
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
@@ -115,7 +123,10 @@ async fn grpc_server(
         .map_err(|e| ServiceError::Internal(format!("reflection: {e}")))?;
     let g = Grpc::new(app.clone());
     let l = &app.config.limits;
-    let mut builder = tonic::transport::Server::builder();
+    let secs = |s: u32| Duration::from_secs(u64::from(s));
+    let mut builder = tonic::transport::Server::builder()
+        .http2_keepalive_interval(Some(secs(l.grpc_keepalive_interval_s)))
+        .http2_keepalive_timeout(Some(secs(l.grpc_keepalive_timeout_s)));
     if let Some(tls) = &app.config.tls {
         builder = builder
             .tls_config(tonic::transport::ServerTlsConfig::new().identity(
@@ -123,7 +134,9 @@ async fn grpc_server(
             ))
             .map_err(|e| ServiceError::Config(format!("gRPC TLS: {e}")))?;
     }
+    let incoming = grpc_incoming(listener, limiter.clone(), secs(l.grpc_idle_timeout_s));
     Ok(builder
+        .layer(crate::grpc_gate::GrpcGateLayer::new(app.clone()))
         .add_service(health_service)
         .add_service(reflection)
         .add_service(reflection_v1alpha)
@@ -137,30 +150,135 @@ async fn grpc_server(
                 .max_decoding_message_size(l.max_request_bytes)
                 .max_encoding_message_size(64 << 20),
         )
-        .serve_with_incoming_shutdown(
-            tokio_stream::wrappers::TcpListenerStream::new(listener),
-            wait(stop),
-        ))
+        .serve_with_incoming_shutdown(incoming, wait(stop)))
 }
 
-/// The HTTP server on `listener` (TLS when configured), running until `stop`.
+/// The gRPC listener's admitted connections, each with its idle timeout; a connection past
+/// a cap is closed at once (a gRPC client reads that as UNAVAILABLE and may retry).
+fn grpc_incoming(
+    listener: TcpListener,
+    limiter: Arc<ConnectionLimiter>,
+    idle: Duration,
+) -> impl futures_util::Stream<Item = std::io::Result<GuardedStream<TcpStream>>> {
+    futures_util::stream::unfold((listener, limiter), move |(l, limiter)| async move {
+        loop {
+            match l.accept().await {
+                Ok((tcp, peer)) => match limiter.admit(peer.ip()) {
+                    Ok(permit) => {
+                        let io = GuardedStream::new(tcp, permit, Some(idle));
+                        return Some((Ok(io), (l, limiter)));
+                    }
+                    Err(why) => {
+                        tracing::debug!(%peer, "gRPC connection refused: {}", why.message())
+                    }
+                },
+                Err(e) => {
+                    // Out of descriptors, most likely: wait for some to close.
+                    tracing::warn!("gRPC accept: {e}");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+            }
+        }
+    })
+}
+
+/// The HTTP server on `listener` (TLS when configured), accepting until `stop`: each
+/// connection admitted under the caps (a refused one gets a 503) and served on its own task.
 fn http_server(
     app: &Arc<App>,
     listener: TcpListener,
+    limiter: &Arc<ConnectionLimiter>,
     stop: watch::Receiver<bool>,
-) -> Result<tokio::task::JoinHandle<std::io::Result<()>>> {
-    let router = crate::http::router(app.clone());
-    Ok(match &app.config.tls {
-        Some(tls) => {
-            let l = crate::tls::TlsListener::new(listener, tls)?;
-            let s = axum::serve(l, router).with_graceful_shutdown(wait(stop));
-            tokio::spawn(async move { s.await })
-        }
-        None => {
-            let s = axum::serve(listener, router).with_graceful_shutdown(wait(stop));
-            tokio::spawn(async move { s.await })
+) -> tokio::task::JoinHandle<()> {
+    let conn = HttpConnections {
+        router: crate::http::router(app.clone()),
+        tls: app.config.tls.as_ref().map(crate::tls::TlsFiles::acceptor),
+        header_timeout: Duration::from_secs(u64::from(app.config.limits.header_read_timeout_s)),
+        stop: stop.clone(),
+    };
+    let limiter = limiter.clone();
+    tokio::spawn(async move {
+        let mut stopping = std::pin::pin!(wait(stop));
+        loop {
+            let accepted = tokio::select! {
+                r = listener.accept() => r,
+                () = &mut stopping => return,
+            };
+            let (tcp, peer) = match accepted {
+                Ok(c) => c,
+                Err(e) => {
+                    // Out of descriptors, most likely: wait for some to close.
+                    tracing::warn!("HTTP accept: {e}");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            };
+            match limiter.admit(peer.ip()) {
+                Ok(permit) => {
+                    let conn = conn.clone();
+                    tokio::spawn(
+                        async move { conn.serve(GuardedStream::new(tcp, permit, None)).await },
+                    );
+                }
+                // Plain HTTP hears why; a TLS client would read the 503 as a bad handshake.
+                Err(why) if conn.tls.is_none() => {
+                    tokio::spawn(crate::connections::refuse_http(tcp, why));
+                }
+                Err(_) => {}
+            }
         }
     })
+}
+
+/// What serving one HTTP connection needs.
+#[derive(Clone)]
+struct HttpConnections {
+    router: axum::Router,
+    tls: Option<tokio_rustls::TlsAcceptor>,
+    header_timeout: Duration,
+    stop: watch::Receiver<bool>,
+}
+
+impl HttpConnections {
+    /// The TLS handshake (within the header-read timeout), then HTTP/1.1 with upgrades.
+    async fn serve(self, io: GuardedStream<TcpStream>) {
+        match self.tls.clone() {
+            None => self.http1(io).await,
+            Some(acceptor) => {
+                if let Ok(Ok(tls)) =
+                    tokio::time::timeout(self.header_timeout, acceptor.accept(io)).await
+                {
+                    self.http1(tls).await;
+                }
+            }
+        }
+    }
+
+    /// HTTP/1.1 with the header-read timeout (hyper also applies it to an idle keep-alive
+    /// connection waiting for its next request), WebSocket upgrades, and a graceful close
+    /// on `stop`.
+    async fn http1<I>(self, io: I)
+    where
+        I: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+    {
+        let service = hyper_util::service::TowerToHyperService::new(self.router);
+        let mut builder = hyper::server::conn::http1::Builder::new();
+        builder
+            .timer(hyper_util::rt::TokioTimer::new())
+            .header_read_timeout(self.header_timeout);
+        let conn = builder
+            .serve_connection(hyper_util::rt::TokioIo::new(io), service)
+            .with_upgrades();
+        let mut conn = std::pin::pin!(conn);
+        let mut stopping = std::pin::pin!(wait(self.stop));
+        tokio::select! {
+            _ = conn.as_mut() => {}
+            () = &mut stopping => {
+                conn.as_mut().graceful_shutdown();
+                let _ = conn.as_mut().await;
+            }
+        }
+    }
 }
 
 async fn wait(mut rx: watch::Receiver<bool>) {

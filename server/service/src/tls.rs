@@ -1,18 +1,13 @@
-//! Optional TLS (rustls with ring): the HTTP listener wrapped so that axum serves TLS
-//! streams, handshakes done off the accept loop with a timeout. gRPC uses tonic's own rustls
-//! support with the same certificate and key.
+//! Optional TLS (rustls with ring): the acceptor each HTTP connection's task handshakes
+//! with (`server.rs`, within the header-read timeout, off the accept loop). gRPC uses
+//! tonic's own rustls support with the same certificate and key.
 
-use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
-use std::time::Duration;
 
-use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::mpsc;
 use tokio_rustls::rustls;
 use tokio_rustls::rustls::pki_types::pem::PemObject;
 use tokio_rustls::rustls::pki_types::{CertificateDer, PrivateKeyDer};
-use tokio_rustls::server::TlsStream;
 
 use crate::error::{Result, ServiceError};
 
@@ -72,65 +67,9 @@ impl TlsFiles {
             config: Arc::new(config),
         })
     }
-}
 
-/// A TLS listener for axum.
-#[derive(Debug)]
-pub struct TlsListener {
-    rx: mpsc::Receiver<(TlsStream<TcpStream>, SocketAddr)>,
-    addr: SocketAddr,
-}
-
-impl TlsListener {
-    /// Accepts on `listener`, handshaking each connection on its own task (10 s limit).
-    ///
-    /// # Errors
-    /// When the listener has no local address.
-    pub fn new(listener: TcpListener, files: &TlsFiles) -> Result<TlsListener> {
-        let addr = listener
-            .local_addr()
-            .map_err(|e| ServiceError::Internal(e.to_string()))?;
-        let acceptor = tokio_rustls::TlsAcceptor::from(files.config.clone());
-        let (tx, rx) = mpsc::channel(64);
-        tokio::spawn(async move {
-            loop {
-                let (tcp, peer) = match listener.accept().await {
-                    Ok(c) => c,
-                    Err(_) => {
-                        tokio::time::sleep(Duration::from_millis(50)).await;
-                        continue;
-                    }
-                };
-                if tx.is_closed() {
-                    return;
-                }
-                let (acceptor, tx) = (acceptor.clone(), tx.clone());
-                tokio::spawn(async move {
-                    if let Ok(Ok(tls)) =
-                        tokio::time::timeout(Duration::from_secs(10), acceptor.accept(tcp)).await
-                    {
-                        let _ = tx.send((tls, peer)).await;
-                    }
-                });
-            }
-        });
-        Ok(TlsListener { rx, addr })
-    }
-}
-
-impl axum::serve::Listener for TlsListener {
-    type Io = TlsStream<TcpStream>;
-    type Addr = SocketAddr;
-
-    async fn accept(&mut self) -> (Self::Io, Self::Addr) {
-        match self.rx.recv().await {
-            Some(c) => c,
-            // The accept task only ends when this listener is dropped.
-            None => std::future::pending().await,
-        }
-    }
-
-    fn local_addr(&self) -> std::io::Result<Self::Addr> {
-        Ok(self.addr)
+    /// The HTTP listener's acceptor.
+    pub fn acceptor(&self) -> tokio_rustls::TlsAcceptor {
+        tokio_rustls::TlsAcceptor::from(self.config.clone())
     }
 }
