@@ -430,3 +430,138 @@ fn grpc_decode_errors_are_invalid_argument_and_a_caught_parser_panic_logs_one_li
         new.join("\n")
     );
 }
+
+/// Runs `rigstream serve` on `data` expecting it to refuse to start; (exit code, stderr).
+fn serve_refuses(data: &Path, extra: &[&str]) -> (Option<i32>, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rigstream"))
+        .arg("serve")
+        .args([
+            "--http",
+            "127.0.0.1:0",
+            "--grpc",
+            "127.0.0.1:0",
+            "--no-demo",
+        ])
+        .arg("--data-dir")
+        .arg(data)
+        .arg("--assets-dir")
+        .arg(common::root().join("assets"))
+        .args(extra)
+        .env("RIGSTREAM_LOG", "warn")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        !stdout.contains("listening"),
+        "the server started on a damaged store: {stdout}"
+    );
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A data directory initialised by one start with a scene in it, stopped cleanly; returns
+/// the admin token.
+fn initialised(name: &str) -> (std::path::PathBuf, String) {
+    let data = data_dir(name);
+    let s = Server::start(&data, &["--no-demo"]);
+    let scene = s.create_scene(&s.admin, "tick_rate = 60\n");
+    s.pause(&s.admin, &scene, true);
+    let admin = s.admin.clone();
+    assert_eq!(s.stop(), Some(0));
+    (data, admin)
+}
+
+#[test]
+fn an_empty_or_missing_database_in_an_initialised_data_dir_is_refused_and_the_token_kept() {
+    let (data, admin) = initialised("hard-empty-db");
+    let db = data.join("rigstream.db");
+    std::fs::write(&db, b"").unwrap();
+    let (code, err) = serve_refuses(&data, &[]);
+    assert_ne!(code, Some(0));
+    assert!(
+        err.contains("rigstream.db") && err.contains("empty"),
+        "{err}"
+    );
+    std::fs::remove_file(&db).unwrap();
+    let (_, err) = serve_refuses(&data, &[]);
+    assert!(
+        err.contains("rigstream.db") && err.contains("missing"),
+        "{err}"
+    );
+    let token = std::fs::read_to_string(data.join("admin-token")).unwrap();
+    assert_eq!(token.trim(), admin, "the admin token file was overwritten");
+}
+
+/// Overwrites `page` (4096-byte pages, from 0) of the database with garbage.
+fn corrupt_page(db: &Path, page: u64) {
+    use std::io::{Seek, SeekFrom};
+    let mut f = std::fs::OpenOptions::new().write(true).open(db).unwrap();
+    f.seek(SeekFrom::Start(page * 4096)).unwrap();
+    f.write_all(&[0xa5; 4096]).unwrap();
+}
+
+#[test]
+fn corrupted_pages_mid_file_or_at_the_tail_fail_the_start_check() {
+    let (data, _) = initialised("hard-corrupt-mid");
+    let db = data.join("rigstream.db");
+    let pages = std::fs::metadata(&db).unwrap().len() / 4096;
+    assert!(pages >= 4, "{pages} pages");
+    corrupt_page(&db, pages / 2);
+    let (code, err) = serve_refuses(&data, &[]);
+    assert_ne!(code, Some(0));
+    assert!(err.contains("damaged"), "{err}");
+
+    let (data, _) = initialised("hard-corrupt-tail");
+    let db = data.join("rigstream.db");
+    let pages = std::fs::metadata(&db).unwrap().len() / 4096;
+    corrupt_page(&db, pages - 1);
+    let (_, err) = serve_refuses(&data, &["--integrity-check"]);
+    assert!(
+        err.contains("damaged") && err.contains("integrity_check"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_read_only_database_is_not_ready_and_refuses_writes_with_a_clear_error() {
+    use std::os::unix::fs::PermissionsExt;
+    let (data, admin) = initialised("hard-read-only");
+    let db = data.join("rigstream.db");
+    std::fs::set_permissions(&db, std::fs::Permissions::from_mode(0o444)).unwrap();
+    let s = Server::start(&data, &["--no-demo"]);
+    let (st, v) = s.http("GET", "/readyz", None, None);
+    assert_eq!(st, 503, "{v}");
+    assert!(v.as_str().unwrap().contains("read-only"), "{v}");
+    let scenes = s.get_ok("/v1/scenes", &admin);
+    assert_eq!(
+        scenes["scenes"].as_array().unwrap().len(),
+        1,
+        "reads still work"
+    );
+    let (st, v) = s.http(
+        "POST",
+        "/v1/scenes",
+        Some(&admin),
+        Some(br#"{"name": "x", "scenario": "tick_rate = 60\n"}"#),
+    );
+    assert_eq!(st, 503, "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("read-only"),
+        "{v}"
+    );
+    let id = scenes["scenes"][0]["id"].as_str().unwrap();
+    let (st, v) = s.http(
+        "POST",
+        &format!("/v1/scenes/{id}/control"),
+        Some(&admin),
+        Some(br#"{"step": 1}"#),
+    );
+    assert_eq!(st, 503, "{v}");
+    drop(s);
+    std::fs::set_permissions(&db, std::fs::Permissions::from_mode(0o644)).unwrap();
+}
