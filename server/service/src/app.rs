@@ -750,7 +750,8 @@ impl App {
         self.check_open()?;
         p.require(Scope::View)?;
         let mut job = crate::render::RenderJob::from_request(&req)?;
-        let state = self.scene(p, &req.scene_id)?.state(req.tick).await?;
+        let scene = self.scene(p, &req.scene_id)?;
+        let state = scene.state(req.tick).await?;
         if req.camera.is_none()
             && let Some(c) = &state.scenario_camera
         {
@@ -760,13 +761,22 @@ impl App {
             };
             job = crate::render::RenderJob::from_request(&with_camera)?;
         }
+        // The scene's assets as it draws them (scaled as its scenario says), else the
+        // library's import of the file.
+        let drawn = scene
+            .info
+            .drawn
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone();
         let mut assets = HashMap::new();
         for c in &state.characters {
             if !assets.contains_key(&c.asset_hash) && !c.asset_hash.is_empty() {
-                assets.insert(
-                    c.asset_hash.clone(),
-                    self.library.get(&p.tenant_id, &c.asset_hash)?,
-                );
+                let imported = match drawn.get(&c.asset_hash) {
+                    Some(i) => i.clone(),
+                    None => self.library.get(&p.tenant_id, &c.asset_hash)?,
+                };
+                assets.insert(c.asset_hash.clone(), imported);
             }
         }
         self.render.render(job, state, assets).await

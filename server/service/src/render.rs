@@ -218,7 +218,9 @@ impl RenderWorker {
 
 struct Gpus {
     renderer: Renderer,
-    uploaded: HashMap<String, AssetHandle>,
+    /// Uploads by the asset they were made from (its address, the asset held with the
+    /// handle so the address stays its own): one file drawn at two scales is two assets.
+    uploaded: HashMap<usize, (Arc<rigstream_assets::Asset>, AssetHandle)>,
 }
 
 fn worker(rx: std::sync::mpsc::Receiver<Job>) {
@@ -280,11 +282,12 @@ fn instances(g: &mut Gpus, j: &Job) -> Result<Vec<Instance>> {
         if imported.asset.meshes.is_empty() {
             continue;
         }
-        let handle = match g.uploaded.get(&c.asset_hash) {
-            Some(h) => *h,
+        let key = Arc::as_ptr(&imported.asset) as usize;
+        let handle = match g.uploaded.get(&key) {
+            Some((_, h)) => *h,
             None => {
                 let h = g.renderer.upload(&imported.asset).map_err(bad)?;
-                g.uploaded.insert(c.asset_hash.clone(), h);
+                g.uploaded.insert(key, (imported.asset.clone(), h));
                 h
             }
         };

@@ -127,6 +127,20 @@ impl Actor {
         self.info.tick.store(w.tick(), Ordering::Relaxed);
         self.info.paused.store(self.sim.paused, Ordering::Relaxed);
         self.info.tick_rate_hz.store(w.tick_hz(), Ordering::Relaxed);
+        let drawn = super::assets::drawn_assets(&self.sim.assets);
+        let mut shared = self
+            .info
+            .drawn
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if shared.len() != drawn.len()
+            || drawn
+                .iter()
+                .any(|(h, a)| !shared.get(h).is_some_and(|b| Arc::ptr_eq(a, b)))
+        {
+            *shared = drawn;
+        }
+        drop(shared);
         let n = w.characters().len() as u32;
         self.scene_metrics.characters.set(i64::from(n));
         self.scene_metrics.subscribers.set(self.subs.len() as i64);

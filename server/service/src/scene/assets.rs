@@ -187,6 +187,12 @@ pub(super) fn load_scenario(
     let mut table = AssetTable::default();
     for (name, ca) in &scenario.assets {
         let imported = scenario.asset_files.get(name).and_then(|f| resolved.get(f));
+        let transform = scenario.asset_transforms.get(name).copied();
+        let imported = match imported {
+            Some(i) => Some(as_drawn(i, transform)?),
+            None => None,
+        };
+        let imported = imported.as_ref();
         let entry = imported.map(|imported| {
             Arc::new(AssetEntry {
                 imported: imported.clone(),
@@ -199,6 +205,37 @@ pub(super) fn load_scenario(
         }
     }
     Ok((Runner::new(scenario), table))
+}
+
+/// The library's import of a file as the scenario uses it: with the asset's `scale` and
+/// `up_axis` applied (`rigstream_assets::ImportTransform`), so the skeleton description
+/// subscribers get and the meshes the server draws match the poses the simulation computes.
+/// The content hash stays the file's.
+fn as_drawn(
+    imported: &Arc<Imported>,
+    transform: Option<rigstream_assets::ImportTransform>,
+) -> Result<Arc<Imported>> {
+    let Some(t) = transform.filter(|t| !t.is_identity()) else {
+        return Ok(imported.clone());
+    };
+    let asset = t
+        .apply((*imported.asset).clone())
+        .map_err(|e| ServiceError::InvalidArgument(format!("scenario asset transform: {e}")))?;
+    Ok(Arc::new(Imported {
+        row: imported.row.clone(),
+        description: crate::convert::skeleton_description(&imported.row.hash, &asset),
+        asset: Arc::new(asset),
+    }))
+}
+
+/// The scene's imports by content hash, as drawn (see [`as_drawn`]): what the server's
+/// renders of this scene upload.
+pub(crate) fn drawn_assets(table: &AssetTable) -> HashMap<String, Arc<Imported>> {
+    table
+        .held()
+        .filter_map(|a| table.entry(a))
+        .map(|e| (e.imported.row.hash.clone(), e.imported.clone()))
+        .collect()
 }
 
 /// Where the bundled ragdoll overrides live (beside the bundled assets).

@@ -58,6 +58,9 @@ pub struct SceneInfo {
     pub tick_rate_hz: AtomicU32,
     /// Characters.
     pub characters: AtomicU32,
+    /// The scene's assets by content hash, as it draws them (its `scale` and `up_axis`
+    /// applied): what a server render of the scene uploads.
+    pub drawn: std::sync::Mutex<std::collections::HashMap<String, Arc<crate::library::Imported>>>,
 }
 
 /// Shared between a subscription's transport and its scene.

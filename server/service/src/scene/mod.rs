@@ -23,6 +23,6 @@ mod subscriber;
 mod tests;
 
 pub use actor::{SceneSpec, start};
+pub(crate) use assets::bundled_ragdoll_file;
 pub use handle::{Accepted, Batch, SceneHandle, SceneInfo, SubControl, Subscription, close_code};
 pub use ops::Op;
-pub(crate) use assets::bundled_ragdoll_file;
