@@ -1,7 +1,9 @@
 //! The per-tick digest of 10,000 layered Foxes (the crowd of `rigstream bench crowd`):
 //! `World::digest_tick` (state words, `rigstream_sim::digest`) beside the checkpoint pose
 //! digest and, as the baseline in the same run, SHA-256 over every pose's bits (what the tick
-//! digest hashed before). The budget: ≤ 5 % of a 60 Hz tick (0.83 ms). Build with
+//! digest hashed before). The budget: ≤ 5 % of a 60 Hz tick (0.83 ms). `state_hashes_alone`
+//! is the part no SHA instruction speeds up (the XXH3 of every character's state words);
+//! the rest is SHA-256 over 120 KB of records. Build with
 //! `RUSTFLAGS='--cfg sha2_backend="soft"'` (and its own target dir) for a CPU without SHA
 //! instructions.
 //!
@@ -67,6 +69,9 @@ fn bench(c: &mut Criterion) {
     let prev = [0u8; 32];
     c.bench_function("digest/10000/tick_state_words", |b| {
         b.iter(|| layered.digest_tick(&prev))
+    });
+    c.bench_function("digest/10000/state_hashes_alone", |b| {
+        b.iter(|| layered.character_hashes())
     });
     c.bench_function("digest/10000/checkpoint_poses", |b| {
         b.iter(|| layered.pose_digest())
