@@ -34,7 +34,8 @@ fn digest(file: &str, ticks: u64, threads: usize) -> (String, String) {
 /// normalising twice, and once more when the tick digest stopped hashing every pose every
 /// tick and hashed each character's state words instead (`rigstream_sim::digest`: hashing
 /// 10,000 characters' poses each tick cost more than the tick budget allows on CPUs without
-/// SHA instructions). Since then the poses are pinned by the pose digest of the last tick
+/// SHA instructions; in the same change an arrived ramp came to count by its value alone, a
+/// quarter fewer words, to bring the digest of 10,000 layered Foxes near 5 % of a tick). Since then the poses are pinned by the pose digest of the last tick
 /// (`World::pose_digest`); its values were taken in the commit that changed the chain, whose
 /// pose evaluation had just passed the chain that hashed every pose (with the batched
 /// Evaluate stage on). `fox_crowd.toml`'s pose digest changed once more when its Fox got
@@ -44,19 +45,19 @@ const GOLDEN: [(&str, u64, &str, &str); 4] = [
     (
         "walk_run_jab.toml",
         480,
-        "b01f176fac5f98fed2dc8351a587cf897fa6737b70899da921f56a0d2e53b415",
+        "2c1d22f9d0850146f8deef5d24dd1383e047a26c83bf5f78ca31bca46d41b4ff",
         "ebbf41decdb1843d338bcf9242f2f4463482bfc01d8e999f73a3cc22f3606cb5",
     ),
     (
         "fox_crowd.toml",
         120,
-        "38a19b2c778f83dbcf8ace01e2288e43345aa4492292d14a3c8519c7900bf28e",
+        "da296cc764b46d89323ee915bd8634dfa8a333cb0e5c2a2b501be01a5ef569a1",
         "e445a6763c6507e49a0ece00078b60f6aedfcfa924e14a6e2c54f7169bf6ee06",
     ),
     (
         "morph_cube.toml",
         300,
-        "3cf2cc9bd6fd0fbabb8164280df6449f58791ce82b3fdb791d8f74caa65699ee",
+        "079eab46cfd79aa14b13a1b2c9849ab4490af4ef766d291ef8a1acb0f7c5d00d",
         "910322384ca7f75fd84a44be9337eb9419f78ea33e052d2e5a0d5a64124a755d",
     ),
     // Saved at tick 270 by the restore test below: mid-ragdoll, so the physics state
@@ -64,7 +65,7 @@ const GOLDEN: [(&str, u64, &str, &str); 4] = [
     (
         "ragdoll_hit.toml",
         540,
-        "09a2b5f4d491d43e3ac556d56779b58134d0578b4d8c418b9819c5156cb1d23e",
+        "db00b27f1de9552f0c214b2a203b2c92bb9f0e8d7bafc7b43c250b4dc21c71a0",
         "f512f9fb27b8a7128dca323e3a2484f942856cd491b83e266a99dcc33af96643",
     ),
 ];

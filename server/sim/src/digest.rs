@@ -46,8 +46,15 @@ impl StateWords {
         self.u32(n as u32);
     }
 
-    /// Appends a ramp: from, to, elapsed, duration and curve.
+    /// Appends a ramp: an arrived one as `0, to` (its value, all that its future depends
+    /// on), a moving one as `1, from, to, elapsed, duration, curve`.
     pub fn ramp(&mut self, r: &crate::ramp::Ramp) {
+        if r.done() {
+            self.u32(0);
+            self.f32(r.to);
+            return;
+        }
+        self.u32(1);
         for v in [r.from, r.to, r.elapsed, r.duration] {
             self.f32(v);
         }
@@ -216,7 +223,10 @@ mod tests {
         w.f32(-0.0);
         w.ramp(&crate::ramp::Ramp::constant(1.0));
         assert_eq!(&w.0[..8], &[1, 0, 0, 0, 0, 0, 0, 0x80]);
-        assert_eq!(w.0.len(), 8 + 5 * 4);
-        assert_eq!(&w.0[8..12], &1.0f32.to_bits().to_le_bytes());
+        assert_eq!(w.0.len(), 8 + 2 * 4, "an arrived ramp is its value");
+        assert_eq!(&w.0[12..16], &1.0f32.to_bits().to_le_bytes());
+        let moving = crate::ramp::Ramp::constant(0.0).retarget(1.0, 0.5, crate::Easing::Linear);
+        w.ramp(&moving);
+        assert_eq!(w.0.len(), 16 + 6 * 4, "a moving ramp is all of it");
     }
 }
