@@ -433,7 +433,8 @@ fn grpc_decode_errors_are_invalid_argument_and_a_caught_parser_panic_logs_one_li
 
 /// Runs `rigstream serve` on `data` expecting it to refuse to start; (exit code, stderr).
 fn serve_refuses(data: &Path, extra: &[&str]) -> (Option<i32>, String) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rigstream"))
+    let log = data.join("refused.log");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_rigstream"))
         .arg("serve")
         .args([
             "--http",
@@ -448,17 +449,23 @@ fn serve_refuses(data: &Path, extra: &[&str]) -> (Option<i32>, String) {
         .arg(common::root().join("assets"))
         .args(extra)
         .env("RIGSTREAM_LOG", "warn")
-        .output()
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        !stdout.contains("listening"),
-        "the server started on a damaged store: {stdout}"
-    );
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let t = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the server started on a damaged store");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    (status.code(), std::fs::read_to_string(&log).unwrap())
 }
 
 /// A data directory initialised by one start with a scene in it, stopped cleanly; returns

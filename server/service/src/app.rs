@@ -86,8 +86,17 @@ impl App {
     pub async fn open(config: Config) -> Result<(Arc<App>, Option<String>)> {
         let c = config.clone();
         let (store, first) = blocking(move || {
-            let store = Arc::new(Store::open(&c.data_dir)?);
+            let store = Arc::new(Store::open_checked(&c.data_dir, c.integrity_check)?);
             let first = store.is_empty()?;
+            let token = c.data_dir.join("admin-token");
+            if first && token.exists() {
+                return Err(ServiceError::StoreUnavailable(format!(
+                    "the database holds no tenants but {} exists: the store was lost or \
+                     replaced; restore it from a backup (a first start here would issue a \
+                     new admin token)",
+                    token.display()
+                )));
+            }
             Ok((store, first))
         })
         .await?;
@@ -114,7 +123,7 @@ impl App {
             let (_, secret) = app
                 .auth
                 .create_token(&app.store, OPERATOR_TENANT, Scope::Admin)?;
-            crate::store::write_private(
+            crate::store::write_new_private(
                 &app.config.data_dir.join("admin-token"),
                 &format!("{secret}\n"),
             )?;
@@ -397,6 +406,9 @@ impl App {
 
     async fn op(&self, p: &Principal, scene_id: &str, op: Op) -> Result<Vec<u8>> {
         self.gate(p, Scope::Control)?;
+        // Refused before the scene applies it: an operation it cannot journal would be
+        // seen by viewers and lost at the next restart.
+        self.store.check_writable()?;
         let s = self.scene(p, scene_id)?;
         // The scene's share of the tenant's character quota: what its other scenes leave.
         let here = s.info.characters.load(std::sync::atomic::Ordering::Relaxed) as usize;

@@ -81,6 +81,10 @@ pub struct ServeArgs {
     /// Allowed WebSocket `Origin`s, comma separated (`*` allows any).
     #[arg(long, env = "RIGSTREAM_ALLOWED_ORIGINS", value_delimiter = ',')]
     pub allowed_origins: Option<Vec<String>>,
+    /// Check the whole database at start (`PRAGMA integrity_check`, every index against its
+    /// table) instead of the quick check of every page.
+    #[arg(long, env = "RIGSTREAM_INTEGRITY_CHECK")]
+    pub integrity_check: bool,
 }
 
 /// Limits on everything a client controls. Every field can be set in the file's `[limits]`.
@@ -223,6 +227,8 @@ pub struct Config {
     pub allowed_origins: Vec<String>,
     /// TLS, when configured.
     pub tls: Option<crate::tls::TlsFiles>,
+    /// How the database is checked at start.
+    pub integrity_check: crate::store::IntegrityCheck,
     /// Limits.
     pub limits: Limits,
 }
@@ -297,6 +303,11 @@ impl Config {
                         "tls_cert and tls_key go together: give both or neither".into(),
                     ));
                 }
+            },
+            integrity_check: if args.integrity_check {
+                crate::store::IntegrityCheck::Full
+            } else {
+                crate::store::IntegrityCheck::Quick
             },
             limits: file.limits,
         };

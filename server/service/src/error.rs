@@ -33,6 +33,11 @@ pub enum ServiceError {
     /// The server is shutting down or the scene is being rebuilt: retry later.
     #[error("unavailable: {0}")]
     Unavailable(String),
+    /// The store cannot take writes (its database is read-only, or a commit failed), or
+    /// cannot be opened (missing, empty or damaged): nothing was stored. To fix: the
+    /// operator makes the data directory writable or restores the database from a backup.
+    #[error("store unavailable: {0}")]
+    StoreUnavailable(String),
     /// The store failed (disk full, database locked): nothing was acknowledged.
     #[error("internal: {0}")]
     Internal(String),
@@ -52,7 +57,7 @@ impl ServiceError {
             ServiceError::TooLarge(_) => "OUT_OF_RANGE",
             ServiceError::RateLimited(_) | ServiceError::QuotaExceeded(_) => "RESOURCE_EXHAUSTED",
             ServiceError::FailedPrecondition(_) => "FAILED_PRECONDITION",
-            ServiceError::Unavailable(_) => "UNAVAILABLE",
+            ServiceError::Unavailable(_) | ServiceError::StoreUnavailable(_) => "UNAVAILABLE",
             ServiceError::Internal(_) | ServiceError::Config(_) => "INTERNAL",
         }
     }
@@ -67,7 +72,7 @@ impl ServiceError {
             ServiceError::FailedPrecondition(_) => 409,
             ServiceError::TooLarge(_) => 413,
             ServiceError::RateLimited(_) | ServiceError::QuotaExceeded(_) => 429,
-            ServiceError::Unavailable(_) => 503,
+            ServiceError::Unavailable(_) | ServiceError::StoreUnavailable(_) => 503,
             ServiceError::Internal(_) | ServiceError::Config(_) => 500,
         }
     }
@@ -85,7 +90,7 @@ impl ServiceError {
                 Code::ResourceExhausted
             }
             ServiceError::FailedPrecondition(_) => Code::FailedPrecondition,
-            ServiceError::Unavailable(_) => Code::Unavailable,
+            ServiceError::Unavailable(_) | ServiceError::StoreUnavailable(_) => Code::Unavailable,
             ServiceError::Internal(_) | ServiceError::Config(_) => Code::Internal,
         };
         tonic::Status::new(code, self.to_string())

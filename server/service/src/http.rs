@@ -239,6 +239,8 @@ async fn not_found() -> ApiError {
 async fn readyz(State(app): State<AppState>) -> Response {
     if app.shutting_down.load(std::sync::atomic::Ordering::Relaxed) {
         (StatusCode::SERVICE_UNAVAILABLE, "shutting down\n").into_response()
+    } else if let Some(why) = app.store.unwritable() {
+        (StatusCode::SERVICE_UNAVAILABLE, format!("store: {why}\n")).into_response()
     } else {
         "ready\n".into_response()
     }

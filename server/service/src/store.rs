@@ -5,8 +5,8 @@
 //! waiting into one transaction (group commit); a command is acknowledged after its commit.
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
 
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
@@ -74,15 +74,84 @@ pub fn random_bytes(n: usize) -> Result<Vec<u8>> {
     Ok(b)
 }
 
-fn open_connection(path: &Path) -> Result<Connection> {
-    let c = Connection::open(path).map_err(|e| {
-        ServiceError::Internal(format!("cannot open database {}: {e}", path.display()))
-    })?;
+fn open_connection(path: &Path, read_only: bool) -> Result<Connection> {
+    let c = if read_only {
+        Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+    } else {
+        Connection::open(path)
+    }
+    .map_err(|e| damaged(path, &e.to_string()))?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
-    c.pragma_update(None, "journal_mode", "WAL")?;
-    c.pragma_update(None, "synchronous", "FULL")?;
+    if !read_only {
+        c.pragma_update(None, "journal_mode", "WAL")
+            .map_err(|e| damaged(path, &e.to_string()))?;
+        c.pragma_update(None, "synchronous", "FULL")?;
+    }
     c.pragma_update(None, "foreign_keys", "ON")?;
     Ok(c)
+}
+
+/// The refusal to start on a database that cannot be read as one.
+fn damaged(path: &Path, what: &str) -> ServiceError {
+    ServiceError::StoreUnavailable(format!(
+        "{} is damaged ({what}); restore it from a backup: the server does not start on a \
+         damaged store",
+        path.display()
+    ))
+}
+
+/// How thoroughly the database is checked when the store opens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IntegrityCheck {
+    /// `PRAGMA quick_check`: every page's structure, in about a second per GB.
+    Quick,
+    /// `PRAGMA integrity_check`: also every index against its table.
+    Full,
+}
+
+/// Refuses a data directory that was initialised (it holds the admin token or stored
+/// assets) whose database is missing or empty: starting there would be a first start that
+/// issues a new admin token over a lost store.
+fn refuse_lost_database(data_dir: &Path, db: &Path) -> Result<()> {
+    let initialised = data_dir.join("admin-token").exists()
+        || std::fs::read_dir(data_dir.join("assets")).is_ok_and(|mut d| d.next().is_some());
+    if !initialised {
+        return Ok(());
+    }
+    let state = match std::fs::metadata(db) {
+        Err(_) => "missing",
+        Ok(m) if m.len() == 0 => "empty",
+        Ok(_) => return Ok(()),
+    };
+    Err(ServiceError::StoreUnavailable(format!(
+        "{} is {state}, but {} was initialised (it holds the admin token or stored assets): \
+         restore the database from a backup, or move the directory aside to start afresh; \
+         the server does not start over a lost store",
+        db.display(),
+        data_dir.display()
+    )))
+}
+
+/// Runs the check; anything but one `ok` row is damage.
+fn check_integrity(c: &Connection, path: &Path, check: IntegrityCheck) -> Result<()> {
+    let pragma = match check {
+        IntegrityCheck::Quick => "quick_check",
+        IntegrityCheck::Full => "integrity_check",
+    };
+    let rows: rusqlite::Result<Vec<String>> = c
+        .prepare(&format!("PRAGMA {pragma}"))
+        .and_then(|mut st| st.query_map([], |r| r.get(0))?.collect());
+    match rows {
+        Ok(r) if r.len() == 1 && r[0] == "ok" => Ok(()),
+        Ok(r) => {
+            let first: Vec<&str> = r.iter().take(5).map(String::as_str).collect();
+            Err(damaged(
+                path,
+                &format!("PRAGMA {pragma}: {}", first.join("; ")),
+            ))
+        }
+        Err(e) => Err(damaged(path, &format!("PRAGMA {pragma}: {e}"))),
+    }
 }
 
 /// A stored token.
@@ -175,6 +244,10 @@ pub struct Store {
     db: Mutex<Connection>,
     writer: Mutex<mpsc::Sender<WriterMsg>>,
     assets_dir: PathBuf,
+    /// Why the database takes no writes at all (opened read-only), if so.
+    read_only: Option<String>,
+    /// The last journal commit's failure, until a commit succeeds again.
+    failing: Arc<Mutex<Option<String>>>,
 }
 
 impl std::fmt::Debug for Store {
@@ -186,32 +259,86 @@ impl std::fmt::Debug for Store {
 }
 
 impl Store {
-    /// Opens (creating) the database under `data_dir`.
+    /// Opens (creating) the database under `data_dir`, with the quick check.
     ///
     /// # Errors
-    /// [`ServiceError::Internal`] when the directory or database cannot be opened.
+    /// As [`Store::open_checked`].
     pub fn open(data_dir: &Path) -> Result<Store> {
+        Self::open_checked(data_dir, IntegrityCheck::Quick)
+    }
+
+    /// Opens (creating) the database under `data_dir`: refused when the directory was
+    /// initialised but the database is missing or empty, or when `check` finds damage. A
+    /// database whose file permits no writes opens read-only: reads are served, writes are
+    /// refused ([`Store::unwritable`]).
+    ///
+    /// # Errors
+    /// [`ServiceError::Internal`] when the directory cannot be made;
+    /// [`ServiceError::StoreUnavailable`] for a lost or damaged database.
+    pub fn open_checked(data_dir: &Path, check: IntegrityCheck) -> Result<Store> {
         let assets_dir = data_dir.join("assets");
+        let path = data_dir.join("rigstream.db");
+        refuse_lost_database(data_dir, &path)?;
         std::fs::create_dir_all(&assets_dir).map_err(|e| {
             ServiceError::Internal(format!(
                 "cannot create data directory {}: {e}",
                 assets_dir.display()
             ))
         })?;
-        let path = data_dir.join("rigstream.db");
-        let db = open_connection(&path)?;
-        db.execute_batch(SCHEMA)?;
-        let wconn = open_connection(&path)?;
+        // The permission bits say what the operator wants, also to a process (root) that
+        // the file system would let write.
+        let marked_read_only =
+            std::fs::metadata(&path).is_ok_and(|m| m.len() > 0 && m.permissions().readonly());
+        let db = open_connection(&path, marked_read_only)?;
+        if path.metadata().is_ok_and(|m| m.len() > 0) {
+            check_integrity(&db, &path, check)?;
+        }
+        let read_only = (marked_read_only || db.is_readonly("main")?)
+            .then(|| format!("{} is read-only", path.display()));
+        if let Some(why) = &read_only {
+            tracing::error!("{why}: serving reads, refusing every write");
+        } else {
+            db.execute_batch(SCHEMA)?;
+        }
+        let wconn = open_connection(&path, read_only.is_some())?;
+        let failing = Arc::new(Mutex::new(None));
         let (tx, rx) = mpsc::channel();
+        let f = failing.clone();
         std::thread::Builder::new()
             .name("rigstream-journal".into())
-            .spawn(move || writer_loop(wconn, rx))
+            .spawn(move || writer_loop(wconn, rx, &f))
             .map_err(|e| ServiceError::Internal(format!("journal thread: {e}")))?;
         Ok(Store {
             db: Mutex::new(db),
             writer: Mutex::new(tx),
             assets_dir,
+            read_only,
+            failing,
         })
+    }
+
+    /// Why the store cannot take writes now (read-only, or its last commit failed), if so.
+    pub fn unwritable(&self) -> Option<String> {
+        self.read_only.clone().or_else(|| {
+            self.failing
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .clone()
+        })
+    }
+
+    /// Refuses a write to a read-only store before anything is applied.
+    ///
+    /// # Errors
+    /// [`ServiceError::StoreUnavailable`].
+    pub fn check_writable(&self) -> Result<()> {
+        match &self.read_only {
+            Some(why) => Err(ServiceError::StoreUnavailable(format!(
+                "{why}: nothing was changed; the operator must make the data directory \
+                 writable and restart"
+            ))),
+            None => Ok(()),
+        }
     }
 
     fn db(&self) -> std::sync::MutexGuard<'_, Connection> {
@@ -236,6 +363,7 @@ impl Store {
     /// # Errors
     /// Store errors.
     pub fn create_tenant(&self, id: &str, name: &str) -> Result<()> {
+        self.check_writable()?;
         self.db().execute(
             "INSERT INTO tenants(id, name, created_unix) VALUES (?1, ?2, ?3)",
             params![id, name, now_unix()],
@@ -260,6 +388,7 @@ impl Store {
     /// # Errors
     /// Store errors.
     pub fn insert_token(&self, t: &TokenRow) -> Result<()> {
+        self.check_writable()?;
         self.db().execute(
             "INSERT INTO tokens(id, tenant_id, secret_sha256, scope, created_unix) VALUES (?1, ?2, ?3, ?4, ?5)",
             params![t.id, t.tenant_id, t.secret_sha256, t.scope, now_unix()],
@@ -295,6 +424,7 @@ impl Store {
         s: &SceneRow,
         idempotency_key: Option<&str>,
     ) -> Result<Option<String>> {
+        self.check_writable()?;
         let mut db = self.db();
         let tx = db.transaction()?;
         if let Some(k) = idempotency_key {
@@ -326,6 +456,7 @@ impl Store {
     /// # Errors
     /// Store errors.
     pub fn delete_scene(&self, id: &str) -> Result<()> {
+        self.check_writable()?;
         self.db()
             .execute("UPDATE scenes SET deleted = 1 WHERE id = ?1", [id])?;
         Ok(())
@@ -359,6 +490,7 @@ impl Store {
     /// # Errors
     /// Store errors.
     pub fn add_scenario_revision(&self, scene: &str, text: &str) -> Result<()> {
+        self.check_writable()?;
         self.db().execute(
             "INSERT INTO scenario_revisions(scene_id, revision, text, created_unix)
              SELECT ?1, COALESCE(MAX(revision), 0) + 1, ?2, ?3 FROM scenario_revisions WHERE scene_id = ?1",
@@ -377,6 +509,7 @@ impl Store {
     /// # Errors
     /// Store errors.
     pub fn put_asset(&self, row: &AssetRow, bytes: &[u8]) -> Result<()> {
+        self.check_writable()?;
         let path = self.asset_path(&row.hash);
         if !path.exists() {
             let tmp = path.with_extension("partial");
@@ -487,6 +620,7 @@ impl Store {
     /// # Errors
     /// [`ServiceError::Unavailable`] when the writer has stopped.
     pub fn append_journal(&self, row: JournalRow) -> Result<oneshot::Receiver<Result<()>>> {
+        self.check_writable()?;
         let (tx, rx) = oneshot::channel();
         self.send(WriterMsg::Journal(row, tx))?;
         Ok(rx)
@@ -527,7 +661,11 @@ impl Store {
     }
 }
 
-fn writer_loop(mut conn: Connection, rx: mpsc::Receiver<WriterMsg>) {
+fn writer_loop(
+    mut conn: Connection,
+    rx: mpsc::Receiver<WriterMsg>,
+    failing: &Mutex<Option<String>>,
+) {
     while let Ok(first) = rx.recv() {
         let mut batch = vec![first];
         while let Ok(m) = rx.try_recv() {
@@ -568,15 +706,22 @@ fn writer_loop(mut conn: Connection, rx: mpsc::Receiver<WriterMsg>) {
             }
             tx.commit()
         })();
+        // A flush is the shutdown's: the WAL is folded into the database then, so at rest
+        // the data is one file (which the next start checks page by page).
+        if result.is_ok() && batch.iter().any(|m| matches!(m, WriterMsg::Flush(_))) {
+            let folded = conn.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
+            if let Err(e) = folded {
+                tracing::warn!("WAL checkpoint at shutdown: {e}");
+            }
+        }
         for m in batch {
             match m {
                 WriterMsg::Journal(_, reply) => {
-                    let _ = reply.send(
-                        result
-                            .as_ref()
-                            .map(|_| ())
-                            .map_err(|e| ServiceError::Internal(format!("journal commit: {e}"))),
-                    );
+                    let _ = reply.send(result.as_ref().map(|_| ()).map_err(|e| {
+                        ServiceError::StoreUnavailable(format!(
+                            "the store failed to commit ({e}); nothing was stored"
+                        ))
+                    }));
                 }
                 WriterMsg::Flush(reply) => {
                     let _ = reply.send(());
@@ -584,8 +729,15 @@ fn writer_loop(mut conn: Connection, rx: mpsc::Receiver<WriterMsg>) {
                 WriterMsg::Snapshot(..) | WriterMsg::State(..) => {}
             }
         }
-        if let Err(e) = result {
-            tracing::error!("journal commit failed: {e}");
+        let mut f = failing
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        match result {
+            Ok(()) => *f = None,
+            Err(e) => {
+                tracing::error!("journal commit failed: {e}");
+                *f = Some(format!("the last journal commit failed: {e}"));
+            }
         }
     }
 }
@@ -595,9 +747,26 @@ fn writer_loop(mut conn: Connection, rx: mpsc::Receiver<WriterMsg>) {
 /// # Errors
 /// [`ServiceError::Internal`].
 pub fn write_private(path: &Path, text: &str) -> Result<()> {
+    write_private_with(path, text, false)
+}
+
+/// [`write_private`] for a file that must not exist yet (the admin token, never
+/// overwritten).
+///
+/// # Errors
+/// [`ServiceError::Internal`], also when the file exists.
+pub fn write_new_private(path: &Path, text: &str) -> Result<()> {
+    write_private_with(path, text, true)
+}
+
+fn write_private_with(path: &Path, text: &str, new: bool) -> Result<()> {
     use std::io::Write;
     let mut o = std::fs::OpenOptions::new();
-    o.write(true).create(true).truncate(true);
+    if new {
+        o.write(true).create_new(true);
+    } else {
+        o.write(true).create(true).truncate(true);
+    }
     #[cfg(unix)]
     std::os::unix::fs::OpenOptionsExt::mode(&mut o, 0o600);
     o.open(path)
