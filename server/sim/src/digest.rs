@@ -23,15 +23,31 @@ use sha2::{Digest, Sha256};
 
 use crate::world::{Character, PhysicsMode, World};
 
-/// A character's state as little-endian words, hashed by [`Character::state_hash`].
+/// A character's state as 32-bit words, hashed by [`Character::state_hash`] as their
+/// little-endian bytes.
 #[derive(Debug, Default)]
-pub struct StateWords(Vec<u8>);
+pub struct StateWords(Vec<u32>);
 
 impl StateWords {
     /// Appends one word.
     #[inline]
     pub fn u32(&mut self, v: u32) {
-        self.0.extend_from_slice(&v.to_le_bytes());
+        self.0.push(v);
+    }
+
+    /// The XXH3-64 of the words' little-endian bytes.
+    fn hash(&mut self) -> u64 {
+        #[cfg(target_endian = "big")]
+        for w in &mut self.0 {
+            *w = w.to_le();
+        }
+        twox_hash::XxHash3_64::oneshot(bytemuck::cast_slice(&self.0))
+    }
+
+    /// The words' little-endian bytes (tests).
+    #[cfg(test)]
+    fn bytes(&self) -> Vec<u8> {
+        self.0.iter().flat_map(|w| w.to_le_bytes()).collect()
     }
 
     /// Appends a float's bits.
@@ -86,7 +102,7 @@ impl Character {
             let w = &mut *w.borrow_mut();
             w.0.clear();
             self.write_state(w);
-            twox_hash::XxHash3_64::oneshot(&w.0)
+            w.hash()
         })
     }
 
@@ -207,7 +223,7 @@ impl Character {
             for v in &self.morph {
                 w.f32(*v);
             }
-            twox_hash::XxHash3_64::oneshot(&w.0)
+            w.hash()
         })
     }
 }
@@ -222,11 +238,17 @@ mod tests {
         w.u32(1);
         w.f32(-0.0);
         w.ramp(&crate::ramp::Ramp::constant(1.0));
-        assert_eq!(&w.0[..8], &[1, 0, 0, 0, 0, 0, 0, 0x80]);
-        assert_eq!(w.0.len(), 8 + 2 * 4, "an arrived ramp is its value");
-        assert_eq!(&w.0[12..16], &1.0f32.to_bits().to_le_bytes());
+        assert_eq!(&w.bytes()[..8], &[1, 0, 0, 0, 0, 0, 0, 0x80]);
+        assert_eq!(w.bytes().len(), 8 + 2 * 4, "an arrived ramp is its value");
+        assert_eq!(&w.bytes()[12..16], &1.0f32.to_bits().to_le_bytes());
         let moving = crate::ramp::Ramp::constant(0.0).retarget(1.0, 0.5, crate::Easing::Linear);
         w.ramp(&moving);
-        assert_eq!(w.0.len(), 16 + 6 * 4, "a moving ramp is all of it");
+        assert_eq!(w.bytes().len(), 16 + 6 * 4, "a moving ramp is all of it");
+        let bytes = w.bytes();
+        assert_eq!(
+            w.hash(),
+            twox_hash::XxHash3_64::oneshot(&bytes),
+            "the bytes hashed"
+        );
     }
 }
