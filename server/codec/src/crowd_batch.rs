@@ -10,7 +10,11 @@
 //! transforms (checked to be, where uncoded, at the default; a value that is not finite
 //! fails the bound check below as NaN, or leaves a translation's grid), the original
 //! model-space transform; the translation quantised against the decoded parent (error
-//! compensation); the rotation as smallest-three on the fine grid against the decoded
+//! compensation); where the node or an ancestor is scaled, the model scales, composed
+//! apart as the scalar encoder composes them (a child's position is its parent's plus the
+//! parent's rotation of the parent's model scale times its translation; a model scale is
+//! the parent's times the local one, a coded one quantised against the decoded parent's);
+//! the rotation as smallest-three on the fine grid against the decoded
 //! parent, its residual against the prediction rounded to the nearest unit of the joint
 //! (no error diffusion: the crowd profile's margin is chosen for that); then the bound
 //! check of the node's virtual vertices (`|Δp| + 2·3 cm·|Δq|` ≤ 0.95 of the bound). A
@@ -36,9 +40,25 @@ use rigstream_anim::{NO_PARENT, Transform};
 /// Lanes per pass: one 256-bit register of f32. A batch of [`BATCH`] runs in two passes,
 /// which keeps a pass's planes and chain states within the first-level cache.
 const L: usize = 8;
-/// One node's original and decoded model-space rotation (xyzw) and position (xyz), a
-/// plane of lanes per component.
-pub(crate) type Planes = [[f32; L]; 14];
+/// One node's original and decoded model-space rotation (xyzw), position (xyz) and scale
+/// (xyz), a plane of lanes per component.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Planes {
+    /// The components, at [`ORIG_ROT`], [`ORIG_POS`], [`ORIG_SCALE`], [`DEC_ROT`],
+    /// [`DEC_POS`] and [`DEC_SCALE`].
+    p: [[f32; L]; 20],
+    /// Whether the node's model scale may be off one (its own scale coded or off one, or an
+    /// ancestor's): only then do its scale planes hold values, and only then do its
+    /// children compose their positions with them.
+    scaled: bool,
+}
+
+impl Planes {
+    const ZERO: Planes = Planes {
+        p: [[0.0; L]; 20],
+        scaled: false,
+    };
+}
 /// One f32 per lane.
 type F = [f32; L];
 /// The largest fine-grid index.
@@ -108,18 +128,18 @@ impl Q {
 
     fn load(p: &Planes, at: usize) -> Q {
         Q {
-            x: p[at],
-            y: p[at + 1],
-            z: p[at + 2],
-            w: p[at + 3],
+            x: p.p[at],
+            y: p.p[at + 1],
+            z: p.p[at + 2],
+            w: p.p[at + 3],
         }
     }
 
     fn store(&self, p: &mut Planes, at: usize) {
-        p[at] = self.x;
-        p[at + 1] = self.y;
-        p[at + 2] = self.z;
-        p[at + 3] = self.w;
+        p.p[at] = self.x;
+        p.p[at + 1] = self.y;
+        p.p[at + 2] = self.z;
+        p.p[at + 3] = self.w;
     }
 }
 
@@ -154,27 +174,53 @@ impl V {
         o
     }
 
+    /// The component-wise product `a · b`.
+    #[inline(always)]
+    fn mul(a: &V, b: &V) -> V {
+        let mut o = *a;
+        for l in 0..L {
+            o.x[l] *= b.x[l];
+            o.y[l] *= b.y[l];
+            o.z[l] *= b.z[l];
+        }
+        o
+    }
+
+    /// The component-wise quotient `a / b`.
+    #[inline(always)]
+    fn div(a: &V, b: &V) -> V {
+        let mut o = *a;
+        for l in 0..L {
+            o.x[l] /= b.x[l];
+            o.y[l] /= b.y[l];
+            o.z[l] /= b.z[l];
+        }
+        o
+    }
+
     fn load(p: &Planes, at: usize) -> V {
         V {
-            x: p[at],
-            y: p[at + 1],
-            z: p[at + 2],
+            x: p.p[at],
+            y: p.p[at + 1],
+            z: p.p[at + 2],
         }
     }
 
     fn store(&self, p: &mut Planes, at: usize) {
-        p[at] = self.x;
-        p[at + 1] = self.y;
-        p[at + 2] = self.z;
+        p.p[at] = self.x;
+        p.p[at + 1] = self.y;
+        p.p[at + 2] = self.z;
     }
 }
 
 /// Where a node's transforms live in its [`Planes`]: original rotation and position, then
-/// decoded.
+/// decoded, then the original and decoded scales (only where the node is scaled).
 const ORIG_ROT: usize = 0;
 const ORIG_POS: usize = 4;
 const DEC_ROT: usize = 7;
 const DEC_POS: usize = 11;
+const ORIG_SCALE: usize = 14;
+const DEC_SCALE: usize = 17;
 
 /// What one lane reads of its chain and writes for it.
 struct Lane<'a> {
@@ -200,14 +246,9 @@ struct Lanes<'a, 'p> {
     refined: [u64; L],
 }
 
-/// Whether the lanes can take `layout` at all: quantised, and no node scaled (positions
-/// are composed without scales).
+/// Whether the lanes can take `layout` at all: a crowd layout (with or without scales).
 pub(crate) fn fits(layout: &Layout) -> bool {
     layout.profile == crate::layout::Profile::Crowd
-        && layout
-            .nodes
-            .iter()
-            .all(|n| !n.channels.scale && n.default.scale == Vec3::ONE)
 }
 
 /// Quantises `poses[l]` on `encoders[l]` for the lanes marked `ready` (a delta of a pose of
@@ -221,7 +262,7 @@ pub(crate) fn quantise(
     ready: [bool; BATCH],
 ) -> [bool; BATCH] {
     if planes.len() < layout.nodes.len() {
-        planes.resize(layout.nodes.len(), [[0.0; L]; 14]);
+        planes.resize(layout.nodes.len(), Planes::ZERO);
     }
     let avx2 = {
         #[cfg(target_arch = "x86_64")]
@@ -308,17 +349,36 @@ fn run(
         refined: [0; L],
     };
     for (k, node) in layout.nodes.iter().enumerate() {
-        // Load: the lanes' local transforms and the node's original model-space transform.
-        let (local_rot, local_pos) = s.load(k, node);
+        // Load: the lanes' local transforms and the node's original model-space transform
+        // (the local translation scaled by the parent's model scale where it has one).
+        let (local_rot, local_pos, local_scale) = s.load(k, node);
         let (parent_rot, parent_pos) = s.parent(node, DEC_ROT, DEC_POS);
         let (orig_parent_rot, orig_parent_pos) = s.parent(node, ORIG_ROT, ORIG_POS);
+        let parent_scale = s.parent_scale(node);
         let orig_rot = Q::mul(&orig_parent_rot, &local_rot, false);
+        let local_pos = match &parent_scale {
+            Some((orig_parent_scale, _)) => V::mul(orig_parent_scale, &local_pos),
+            None => local_pos,
+        };
         let orig_pos = V::add(
             &orig_parent_pos,
             &Q::rotate(&orig_parent_rot, &local_pos, false),
         );
         // Translation: quantised against the decoded parent.
-        let dec_pos = s.translation(k, node, &parent_rot, &parent_pos, &orig_pos);
+        let parent_dec = (
+            &parent_rot,
+            &parent_pos,
+            parent_scale.as_ref().map(|s| &s.1),
+        );
+        let dec_pos = s.translation(k, node, parent_dec, &orig_pos);
+        // Scale: where the node is scaled, the model scales, a coded one quantised against
+        // the decoded parent's.
+        let scaled = node.channels.scale || node.default.scale != Vec3::ONE;
+        if scaled || parent_scale.is_some() {
+            let (orig_scale, dec_scale) = s.scale(k, node, parent_scale.as_ref(), &local_scale);
+            orig_scale.store(&mut s.planes[k], ORIG_SCALE);
+            dec_scale.store(&mut s.planes[k], DEC_SCALE);
+        }
         // Rotation: smallest-three on the fine grid against the decoded parent, DPCM to the
         // nearest unit, refined on the spot where the bound check fails.
         let dec_rot = s.rotation(k, node, &parent_rot, &orig_rot, &orig_pos, &dec_pos);
@@ -327,6 +387,7 @@ fn run(
         orig_pos.store(p, ORIG_POS);
         dec_rot.store(p, DEC_ROT);
         dec_pos.store(p, DEC_POS);
+        p.scaled = scaled || parent_scale.is_some();
     }
     // Weights: morph and physics weights on their linear grids, lane by lane.
     s.weights();
@@ -338,22 +399,28 @@ fn run(
 }
 
 impl Lanes<'_, '_> {
-    /// Node `k`'s local rotation (normalised where it is off unit length, across the lanes)
-    /// and translation per lane; lanes whose scale or uncoded channels are off their
-    /// defaults leave the vector path. Values that are not finite are not checked here: they
-    /// reach the bound check as NaN, which fails it, or a translation off its grid.
+    /// Node `k`'s local rotation (normalised where it is off unit length, across the lanes),
+    /// translation and scale (the default where uncoded) per lane; lanes whose uncoded
+    /// channels are off their defaults leave the vector path. Values that are not finite are
+    /// not checked here: they reach the bound check as NaN, which fails it, or a translation
+    /// or scale off its grid.
     #[inline(always)]
-    fn load(&mut self, k: usize, node: &NodeLayout) -> (Q, V) {
+    fn load(&mut self, k: usize, node: &NodeLayout) -> (Q, V, V) {
         let mut rot = Q::splat(node.default.rotation);
         let mut pos = V::splat(node.default.translation);
+        let mut scale = V::splat(node.default.scale);
         let d = &node.default;
         let (coded_rot, coded_pos) = (node.channels.rotation, node.channels.translation);
+        let coded_scale = node.channels.scale;
         for (l, p) in self.poses.iter().enumerate() {
             let t: &Transform = if k == 0 { &p.world } else { &p.local[k - 1] };
             let (q, v) = (t.rotation, t.translation);
             (rot.x[l], rot.y[l], rot.z[l], rot.w[l]) = (q.x, q.y, q.z, q.w);
             (pos.x[l], pos.y[l], pos.z[l]) = (v.x, v.y, v.z);
-            self.ok[l] &= t.scale == Vec3::ONE
+            if coded_scale {
+                (scale.x[l], scale.y[l], scale.z[l]) = (t.scale.x, t.scale.y, t.scale.z);
+            }
+            self.ok[l] &= (coded_scale || t.scale == d.scale)
                 && (coded_rot || q == d.rotation)
                 && (coded_pos || v == d.translation);
         }
@@ -367,7 +434,7 @@ impl Lanes<'_, '_> {
             };
             (rot.x[l], rot.y[l], rot.z[l], rot.w[l]) = (q.0 * s, q.1 * s, q.2 * s, q.3 * s);
         }
-        (rot, pos)
+        (rot, pos, scale)
     }
 
     /// The parent's rotation and position planes at `rot` and `pos` (the identity for node 0).
@@ -381,39 +448,103 @@ impl Lanes<'_, '_> {
         }
     }
 
-    /// Translation: a coded one on its grid against the decoded parent (lanes beyond
-    /// ±2^30 steps leave the vector path), an uncoded one at its default. Returns the
-    /// node's decoded position.
+    /// The parent's original and decoded model scales where it is scaled (`None` for node 0
+    /// and under unscaled parents, whose scale is one).
     #[inline(always)]
-    fn translation(&mut self, k: usize, node: &NodeLayout, pr: &Q, pp: &V, orig_pos: &V) -> V {
-        let t = if node.channels.translation {
-            let target = Q::rotate(pr, &V::sub(orig_pos, pp), true);
-            let c = self.node_first[k] as usize + if node.channels.rotation { 3 } else { 0 };
-            let (o, step) = (node.default.translation, node.trans_step);
-            let mut dec = V::splat(o);
-            for (a, (tv, dv, ov)) in [
-                (&target.x, &mut dec.x, o.x),
-                (&target.y, &mut dec.y, o.y),
-                (&target.z, &mut dec.z, o.z),
-            ]
-            .into_iter()
-            .enumerate()
-            {
-                for l in 0..self.lanes.len() {
-                    match quantise_linear(tv[l], ov, step) {
-                        Some(i) if self.ok[l] => {
-                            self.lanes[l].x_new[c + a] = i;
-                            dv[l] = ov + i as f32 * step;
-                        }
-                        _ => self.ok[l] = false,
+    fn parent_scale(&self, node: &NodeLayout) -> Option<(V, V)> {
+        if node.parent == NO_PARENT {
+            return None;
+        }
+        let p = &self.planes[node.parent as usize];
+        p.scaled
+            .then(|| (V::load(p, ORIG_SCALE), V::load(p, DEC_SCALE)))
+    }
+
+    /// The lanes' `target` on the grid of `step` from `origin`, its indices written from
+    /// channel `c` on (lanes beyond ±2^30 steps leave the vector path). Returns the decoded
+    /// values.
+    #[inline(always)]
+    fn quantise_vec3(&mut self, target: &V, origin: Vec3, step: f32, c: usize) -> V {
+        let o = origin;
+        let mut dec = V::splat(o);
+        for (a, (tv, dv, ov)) in [
+            (&target.x, &mut dec.x, o.x),
+            (&target.y, &mut dec.y, o.y),
+            (&target.z, &mut dec.z, o.z),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for l in 0..self.lanes.len() {
+                match quantise_linear(tv[l], ov, step) {
+                    Some(i) if self.ok[l] => {
+                        self.lanes[l].x_new[c + a] = i;
+                        dv[l] = ov + i as f32 * step;
                     }
+                    _ => self.ok[l] = false,
                 }
             }
-            dec
+        }
+        dec
+    }
+
+    /// Translation: a coded one on its grid against the decoded parent `(rotation,
+    /// position, scale)` (the scale `None` where it is one), an uncoded one at its default.
+    /// Returns the node's decoded position, the translation scaled by the decoded parent's
+    /// scale.
+    #[inline(always)]
+    fn translation(
+        &mut self,
+        k: usize,
+        node: &NodeLayout,
+        (pr, pp, ps): (&Q, &V, Option<&V>),
+        orig_pos: &V,
+    ) -> V {
+        let t = if node.channels.translation {
+            let target = Q::rotate(pr, &V::sub(orig_pos, pp), true);
+            let target = match ps {
+                Some(ps) => V::div(&target, ps),
+                None => target,
+            };
+            let c = self.node_first[k] as usize + if node.channels.rotation { 3 } else { 0 };
+            self.quantise_vec3(&target, node.default.translation, node.trans_step, c)
         } else {
             V::splat(node.default.translation)
         };
+        let t = match ps {
+            Some(ps) => V::mul(ps, &t),
+            None => t,
+        };
         V::add(pp, &Q::rotate(pr, &t, false))
+    }
+
+    /// Scale: the original model scale (the parent's times the local one) and the decoded
+    /// one (the decoded parent's times the local one: a coded one on its grid against the
+    /// decoded parent's, an uncoded one at its default), the parents' `(original, decoded)`
+    /// `None` where they are one.
+    #[inline(always)]
+    fn scale(&mut self, k: usize, node: &NodeLayout, parent: Option<&(V, V)>, local: &V) -> (V, V) {
+        let orig = match parent {
+            Some((ps_o, _)) => V::mul(ps_o, local),
+            None => *local,
+        };
+        let dec = if node.channels.scale {
+            let target = match parent {
+                Some((_, ps_d)) => V::div(&orig, ps_d),
+                None => orig,
+            };
+            let c = self.node_first[k] as usize
+                + 3 * (usize::from(node.channels.rotation)
+                    + usize::from(node.channels.translation));
+            self.quantise_vec3(&target, node.default.scale, node.scale_step, c)
+        } else {
+            V::splat(node.default.scale)
+        };
+        let dec = match parent {
+            Some((_, ps_d)) => V::mul(ps_d, &dec),
+            None => dec,
+        };
+        (orig, dec)
     }
 }
 
@@ -698,12 +829,21 @@ mod tests {
     use crate::layout::{Channels, LayoutSpec, Profile};
     use std::sync::Arc;
 
-    /// A four-joint chain on the crowd profile, and lane `l`'s pose at time `t`.
-    fn rig() -> (Arc<Layout>, impl Fn(usize, f32) -> Vec<Transform>) {
+    /// A four-joint chain on the crowd profile, and lane `l`'s pose at time `t`; `scaled`:
+    /// joint 1's scale animated and joint 3's at 0.5 (uncoded).
+    fn rig(scaled: bool) -> (Arc<Layout>, impl Fn(usize, f32) -> Vec<Transform>) {
         let parents = [NO_PARENT, 0, 1, 2];
+        let rest_scale = move |j: usize| {
+            if scaled && j == 3 {
+                Vec3::splat(0.5)
+            } else {
+                Vec3::ONE
+            }
+        };
         let rest: Vec<Transform> = (0..4)
             .map(|j| Transform {
                 translation: Vec3::new(0.0, if j == 0 { 1.0 } else { 0.3 }, 0.0),
+                scale: rest_scale(j),
                 ..Transform::IDENTITY
             })
             .collect();
@@ -712,6 +852,7 @@ mod tests {
             ..Channels::NONE
         }; 4];
         channels[0].translation = true;
+        channels[1].scale = scaled;
         let spec = LayoutSpec {
             parents: &parents,
             rest: &rest,
@@ -735,7 +876,11 @@ mod tests {
                         1.7 * t + 0.2 * j as f32,
                         0.1 * l as f32,
                     ),
-                    scale: Vec3::ONE,
+                    scale: if scaled && j == 1 {
+                        Vec3::new(1.0 + 0.2 * t.sin(), 0.9, 1.1 + 0.01 * l as f32)
+                    } else {
+                        rest_scale(j)
+                    },
                 })
                 .collect()
         };
@@ -744,9 +889,15 @@ mod tests {
 
     #[test]
     fn the_avx2_and_portable_copies_quantise_to_the_same_bits() {
-        let (layout, pose) = rig();
+        for scaled in [false, true] {
+            same_bits_on_both_copies(scaled);
+        }
+    }
+
+    fn same_bits_on_both_copies(scaled: bool) {
+        let (layout, pose) = rig(scaled);
         let mut encoders: Vec<Encoder> = (0..L).map(|_| Encoder::new(layout.clone())).collect();
-        let mut planes: Vec<Planes> = vec![[[0.0; L]; 14]; layout.nodes.len()];
+        let mut planes: Vec<Planes> = vec![Planes::ZERO; layout.nodes.len()];
         let mut vector = 0;
         for frame in 0..40 {
             let t = frame as f32 / 60.0;
@@ -773,7 +924,7 @@ mod tests {
             let done_a = quantise(&layout, &mut ra, &mut planes, &poses, [true; BATCH]);
             let done_b = quantise_portable(&layout, &mut rb, &mut planes, &poses, [true; L]);
             let done_a: [bool; L] = std::array::from_fn(|l| done_a[l]);
-            assert_eq!(done_a, done_b, "frame {frame}");
+            assert_eq!(done_a, done_b, "frame {frame}, scaled {scaled}");
             vector += done_a.iter().filter(|&&d| d).count();
             for (ea, eb) in a.iter().zip(&b) {
                 assert_eq!(ea.scratch.x_new, eb.scratch.x_new, "frame {frame}");
@@ -791,7 +942,7 @@ mod tests {
         }
         assert!(
             vector >= 39 * L * 9 / 10,
-            "{vector} lane-frames on the vector path"
+            "scaled {scaled}: {vector} lane-frames on the vector path"
         );
     }
 }

@@ -162,7 +162,12 @@ fn encode_lanes(
 ) -> usize {
     let n = lanes.len();
     let layout = lanes[0].layout().clone();
-    let fits = layout.profile != Profile::Raw && !layout.nodes.iter().any(|n| n.channels.scale);
+    // The crowd lanes compose scales; the other profiles' lanes take no scale channel.
+    let fits = match layout.profile {
+        Profile::Crowd => crate::crowd_batch::fits(&layout),
+        Profile::Raw => false,
+        _ => !layout.nodes.iter().any(|n| n.channels.scale),
+    };
     // Lanes the vector path may take: a delta after an earlier tick, of a pose that fits
     // the layout.
     let mut ready = [false; BATCH];
@@ -173,8 +178,7 @@ fn encode_lanes(
     let mut done = [false; BATCH];
     if layout.profile == Profile::Crowd {
         // The crowd profile: lanes of plain arrays, on every CPU.
-        let fits = crate::crowd_batch::fits(&layout);
-        if fits && ready.iter().any(|&r| r) {
+        if ready.iter().any(|&r| r) {
             done = crate::crowd_batch::quantise(&layout, lanes, &mut scratch.crowd, poses, ready);
         }
     }

@@ -1,6 +1,7 @@
 //! The crowd profile on real takes: the error bound holds one chain at a time and on the
-//! batched path, the stream stays within its byte goal, joiners and resyncs start from a
-//! shared keyframe, and truncated or corrupt crowd frames are typed errors.
+//! batched path (on a layout that codes a scale too), the stream stays within its byte
+//! goal, joiners and resyncs start from a shared keyframe, and truncated or corrupt crowd
+//! frames are typed errors.
 
 #![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
 
@@ -9,6 +10,7 @@ mod common;
 use std::sync::Arc;
 
 use rigstream_anim::Transform;
+use rigstream_anim::glam::{Quat, Vec3};
 use rigstream_codec::encoder_batch::BATCH;
 use rigstream_codec::{
     BatchScratch, Chain, ChainKey, ChainSource, Channels, CharacterChains, DecodedPose, Decoder,
@@ -26,8 +28,20 @@ struct Take {
 }
 
 fn take(file: &str, scale: f32, hz: f32, profile: Profile) -> Take {
+    take_clip(file, scale, 0, Channels::NONE, hz, profile)
+}
+
+/// [`take`] of clip `clip`, the world transform's channels `world`.
+fn take_clip(
+    file: &str,
+    scale: f32,
+    clip: usize,
+    world: Channels,
+    hz: f32,
+    profile: Profile,
+) -> Take {
     let asset = common::asset(file, scale);
-    let clip = &asset.clips[0];
+    let clip = &asset.clips[clip];
     let poses = rigstream_codec::sample_at_rate(&asset.skeleton, clip, hz).unwrap();
     let channels = rigstream_codec::channels_from_clip(&asset.skeleton, clip);
     let layout = Layout::build(
@@ -35,7 +49,7 @@ fn take(file: &str, scale: f32, hz: f32, profile: Profile) -> Take {
             parents: asset.skeleton.parents(),
             rest: asset.skeleton.rest_pose(),
             channels: &channels,
-            world: Channels::NONE,
+            world,
             morph_defaults: &[],
             physics: false,
         },
@@ -51,8 +65,12 @@ fn take(file: &str, scale: f32, hz: f32, profile: Profile) -> Take {
 }
 
 fn pose(local: &[Transform]) -> PoseRef<'_> {
+    placed(Transform::IDENTITY, local)
+}
+
+fn placed(world: Transform, local: &[Transform]) -> PoseRef<'_> {
     PoseRef {
-        world: Transform::IDENTITY,
+        world,
         local,
         morph: &[],
         physics: 0.0,
@@ -62,6 +80,16 @@ fn pose(local: &[Transform]) -> PoseRef<'_> {
 /// Decodes `frames` and returns the worst virtual-vertex error against the take's poses
 /// `offset..`.
 fn max_error(t: &Take, offset: usize, frames: &[(u64, Vec<u8>)]) -> f32 {
+    max_error_placed(t, offset, |_| Transform::IDENTITY, frames)
+}
+
+/// [`max_error`] of poses placed at `world(frame)`.
+fn max_error_placed(
+    t: &Take,
+    offset: usize,
+    world: impl Fn(usize) -> Transform,
+    frames: &[(u64, Vec<u8>)],
+) -> f32 {
     let mut dec = Decoder::new(t.layout.clone());
     let mut out = DecodedPose::new(&t.layout);
     let mut stats = ErrorStats::new();
@@ -70,7 +98,7 @@ fn max_error(t: &Take, offset: usize, frames: &[(u64, Vec<u8>)]) -> f32 {
         dec.pose(&mut out).unwrap();
         stats.add(
             &t.parents,
-            (&Transform::IDENTITY, &out.world),
+            (&world(i), &out.world),
             (&t.poses[offset + i].0, &out.local),
         );
     }
@@ -159,6 +187,130 @@ fn batched_crowd_lanes_keep_the_bound_and_the_size_of_one_chain() {
                 "{file} lane {l}: {batched} bytes batched, {single} one at a time"
             );
         }
+    }
+}
+
+/// The Fox's Survey clip on the service's layout (the world transform's rotation,
+/// translation and scale coded), at the service's size (0.01).
+fn fox_in_world() -> Take {
+    let asset = common::asset("gltf/Fox.glb", 0.01);
+    let survey = asset
+        .clips
+        .iter()
+        .position(|c| c.name == "Survey")
+        .expect("the Fox has a Survey clip");
+    let t = take_clip(
+        "gltf/Fox.glb",
+        0.01,
+        survey,
+        Channels::ALL,
+        60.0,
+        Profile::Crowd,
+    );
+    assert!(
+        t.layout.nodes[0].channels.scale,
+        "the world's scale is coded"
+    );
+    t
+}
+
+/// Lane `l`'s world transform at frame `i`: walking along x and turning, at scale one (as
+/// the service places characters; the scale is coded all the same).
+fn world_of(l: usize, i: usize) -> Transform {
+    let t = i as f32 / 60.0;
+    Transform {
+        translation: Vec3::new(0.5 * t + l as f32, 0.0, -(l as f32)),
+        rotation: Quat::from_rotation_y(0.4 * t + 0.3 * l as f32),
+        scale: Vec3::ONE,
+    }
+}
+
+/// Sixteen Foxes at sixteen phases on a layout that codes a scale (the world's): the lanes
+/// take it, every lane's stream decodes with the ordinary decoder
+/// within the 1 mm bound on every frame, and is within 2 % of the one-at-a-time encoder's
+/// size.
+#[test]
+fn batched_crowd_lanes_take_a_scaled_layout_and_keep_the_bound_and_the_size() {
+    let t = fox_in_world();
+    let frames = t.poses.len();
+    let offset = |l: usize| l * frames / 64;
+    let span = frames - offset(BATCH - 1);
+    let mut batch = EncoderBatch::new(t.layout.clone());
+    let mut streams: Vec<Vec<(u64, Vec<u8>)>> = vec![Vec::new(); BATCH];
+    for tick in 0..span {
+        let refs: [PoseRef<'_>; BATCH] =
+            std::array::from_fn(|l| placed(world_of(l, tick), &t.poses[offset(l) + tick].0));
+        let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::new());
+        for r in batch.encode(tick as u64, &refs, &mut outs) {
+            r.unwrap();
+        }
+        for (s, o) in streams.iter_mut().zip(outs) {
+            s.push((tick as u64, o));
+        }
+    }
+    assert!(
+        batch.vector_frames() as usize >= (span - 1) * BATCH * 9 / 10,
+        "{} of {} lane-frames on the vector path",
+        batch.vector_frames(),
+        (span - 1) * BATCH
+    );
+    let (mut all_batched, mut all_single, mut worst) = (0usize, 0usize, 0f32);
+    for (l, s) in streams.iter().enumerate() {
+        let max = max_error_placed(&t, offset(l), |i| world_of(l, i), s);
+        assert!(max <= 1e-3, "lane {l}: max error {max} m");
+        worst = worst.max(max);
+        let mut one = Encoder::new(t.layout.clone());
+        let mut single = 0usize;
+        for tick in 0..span {
+            let mut out = Vec::new();
+            let p = placed(world_of(l, tick), &t.poses[offset(l) + tick].0);
+            one.encode(tick as u64, &p, &mut out).unwrap();
+            single += out.len();
+        }
+        let batched: usize = s.iter().map(|(_, f)| f.len()).sum();
+        assert!(
+            (batched as f64) < 1.02 * single as f64,
+            "lane {l}: {batched} bytes batched, {single} one at a time"
+        );
+        all_batched += batched;
+        all_single += single;
+    }
+    println!(
+        "Fox Survey, the world's scale coded: {} of {} lane-frames on the lanes, {all_batched} bytes \
+         batched, {all_single} one at a time, max {:.3} mm",
+        batch.vector_frames(),
+        (span - 1) * BATCH,
+        worst * 1e3
+    );
+}
+
+/// `encode_batch` on sixteen crowd chains of a layout that codes a scale (the service's
+/// layout of the Fox) takes every delta on the lanes: it returns sixteen for each tick after
+/// the keyframe.
+#[test]
+fn encode_batch_takes_a_scaled_crowd_layout_on_the_lanes() {
+    let t = fox_in_world();
+    let mut encoders: Vec<Encoder> = (0..BATCH).map(|_| Encoder::new(t.layout.clone())).collect();
+    let mut scratch = BatchScratch::default();
+    for tick in 0..8usize {
+        let poses: Vec<PoseRef<'_>> = (0..BATCH)
+            .map(|l| placed(world_of(l, tick), &t.poses[tick + 5 * l].0))
+            .collect();
+        let mut refs: Vec<&mut Encoder> = encoders.iter_mut().collect();
+        let mut outs = vec![Vec::new(); BATCH];
+        let mut results = Vec::new();
+        let vector = rigstream_codec::encode_batch(
+            &mut refs,
+            &mut scratch,
+            tick as u64,
+            &poses,
+            &mut outs,
+            &mut results,
+        );
+        for r in results {
+            r.unwrap();
+        }
+        assert_eq!(vector, if tick == 0 { 0 } else { BATCH }, "tick {tick}");
     }
 }
 
