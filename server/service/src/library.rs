@@ -150,8 +150,14 @@ impl AssetLibrary {
         } else {
             let named: Vec<AssetRow> = rows.into_iter().filter(|r| r.name == name).collect();
             let own = named.iter().rev().find(|r| r.tenant_id == tenant);
-            own.or_else(|| named.iter().rev().find(|r| r.tenant_id == PUBLIC_TENANT))
-                .cloned()
+            let public = named.iter().rev().find(|r| r.tenant_id == PUBLIC_TENANT);
+            if let (Some(o), Some(p)) = (own, public)
+                && o.hash != p.hash
+            {
+                // The CLI reading the repository's bundled file would get other bytes.
+                tracing::warn!(tenant = %tenant, file = %file, own = %o.hash, bundled = %p.hash, "a scenario file name resolves to the tenant's upload, not the bundled asset of that name");
+            }
+            own.or(public).cloned()
         };
         let row = row.ok_or_else(|| {
             let from = if name == file {

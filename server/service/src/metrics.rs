@@ -301,7 +301,10 @@ mod tests {
         m.forget_scene(&scenes[0]);
         assert_eq!(m.scene("later", "t2").label.scene, "later", "a freed place");
         let text = m.render();
-        assert!(!text.contains("scene=\"s0\""), "a stopped scene's series are gone");
+        assert!(
+            !text.contains("scene=\"s0\""),
+            "a stopped scene's series are gone"
+        );
         assert!(text.contains("scene=\"later\",tenant=\"t2\""), "{text}");
         assert!(text.contains(
             "rigstream_scene_tick_duration_seconds_count{scene=\"_other\",tenant=\"_other\"} 1"
@@ -314,9 +317,15 @@ mod tests {
         m.count_render("OK", 0.05);
         m.count_render("UNAVAILABLE", 0.001);
         let text = m.render();
-        assert!(text.contains("rigstream_renders_total{status=\"OK\"} 1"), "{text}");
+        assert!(
+            text.contains("rigstream_renders_total{status=\"OK\"} 1"),
+            "{text}"
+        );
         assert!(text.contains("rigstream_renders_total{status=\"UNAVAILABLE\"} 1"));
         assert!(text.contains("rigstream_render_duration_seconds_count 2"));
-        assert!(text.contains("process_cpu_seconds_total"), "unprefixed process metrics");
+        assert!(
+            text.contains("process_cpu_seconds_total"),
+            "unprefixed process metrics"
+        );
     }
 }

@@ -29,6 +29,9 @@ CREATE UNIQUE INDEX IF NOT EXISTS scenes_idem ON scenes(tenant_id, idempotency_k
 CREATE TABLE IF NOT EXISTS scenario_revisions(
   scene_id TEXT NOT NULL REFERENCES scenes(id), revision INTEGER NOT NULL, text TEXT NOT NULL,
   created_unix INTEGER NOT NULL, PRIMARY KEY(scene_id, revision));
+CREATE TABLE IF NOT EXISTS revision_assets(
+  scene_id TEXT NOT NULL, revision INTEGER NOT NULL, file TEXT NOT NULL, hash TEXT NOT NULL,
+  PRIMARY KEY(scene_id, revision, file));
 CREATE TABLE IF NOT EXISTS assets(
   tenant_id TEXT NOT NULL, hash TEXT NOT NULL, name TEXT NOT NULL, format TEXT NOT NULL,
   size_bytes INTEGER NOT NULL, unit_scale REAL NOT NULL, created_unix INTEGER NOT NULL,
@@ -497,6 +500,39 @@ impl Store {
             params![scene, text, now_unix()],
         )?;
         Ok(())
+    }
+
+    /// Records, for a scene's latest scenario revision, the content hash each file name of
+    /// it resolved to (kept once: a revision's first resolution is its record).
+    ///
+    /// # Errors
+    /// Store errors, [`ServiceError::StoreUnavailable`] when read-only.
+    pub fn record_revision_assets(&self, scene: &str, files: &[(String, String)]) -> Result<()> {
+        self.check_writable()?;
+        let db = self.db();
+        for (file, hash) in files {
+            db.execute(
+                "INSERT OR IGNORE INTO revision_assets(scene_id, revision, file, hash)
+                 SELECT ?1, MAX(revision), ?2, ?3 FROM scenario_revisions WHERE scene_id = ?1",
+                params![scene, file, hash],
+            )?;
+        }
+        Ok(())
+    }
+
+    /// What [`Store::record_revision_assets`] recorded for the scene's latest revision:
+    /// `(file, hash)`, by file.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn revision_assets(&self, scene: &str) -> Result<Vec<(String, String)>> {
+        let db = self.db();
+        let mut q = db.prepare(
+            "SELECT file, hash FROM revision_assets WHERE scene_id = ?1 AND revision =
+             (SELECT MAX(revision) FROM scenario_revisions WHERE scene_id = ?1) ORDER BY file",
+        )?;
+        let rows = q.query_map(params![scene], |r| Ok((r.get(0)?, r.get(1)?)))?;
+        Ok(rows.collect::<std::result::Result<_, _>>()?)
     }
 
     /// The file holding an asset's bytes.

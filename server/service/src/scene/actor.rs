@@ -22,6 +22,7 @@ use crate::metrics::Metrics;
 use crate::store::{JournalRow, Snapshot, Store};
 
 /// Everything a scene thread starts from.
+#[derive(Debug, Clone)]
 pub struct SceneSpec {
     /// Id.
     pub id: String,
@@ -103,6 +104,7 @@ impl Actor {
         let (mut sim, from_seq) = restore_or_load(spec, &store, library, &metrics, &limits)?;
         let (seq, idem) = replay_journal(&spec.id, &mut sim, journal, from_seq)?;
         check_replay(&spec.id, &mut sim, &store, &metrics, seq)?;
+        let _ = check_revision_assets(&spec.id, &sim, &store);
         let scene_metrics = metrics.scene(&spec.id, &spec.tenant_id);
         Ok(Actor {
             id: spec.id.clone(),
@@ -320,10 +322,13 @@ impl Actor {
         let after = self.sim.tick();
         let epoch = self.sim.epoch;
         let outcome = self.sim.execute(&op)?;
-        if let Op::Scenario(req) = &op
-            && let Err(e) = self.store.add_scenario_revision(&self.id, &req.scenario)
-        {
-            tracing::error!("scenario revision not stored: {e}");
+        if let Op::Scenario(req) = &op {
+            match self.store.add_scenario_revision(&self.id, &req.scenario) {
+                Ok(()) => {
+                    let _ = check_revision_assets(&self.id, &self.sim, &self.store);
+                }
+                Err(e) => tracing::error!("scenario revision not stored: {e}"),
+            }
         }
         self.seq += 1;
         let response = outcome.response_bytes(self.seq);
@@ -503,4 +508,41 @@ fn checkpoint_digest(sim: &mut Sim) -> String {
         sim.runner.digest_hex(),
         sim.runner.pose_digest_hex()
     )
+}
+
+/// Compares the content hashes the scene's scenario files resolve to now with those its
+/// latest revision recorded: a file name that now resolves to other bytes (an upload under
+/// the same name shadowing the bundled file, a store restored from elsewhere) is warned about,
+/// since the scene no longer replays what it was created with. A revision with no record yet
+/// gets one. Returns the files that now resolve otherwise.
+pub(super) fn check_revision_assets(scene: &str, sim: &Sim, store: &Store) -> Vec<String> {
+    let now: Vec<(String, String)> = sim
+        .assets
+        .files
+        .iter()
+        .map(|(f, h)| (f.clone(), h.clone()))
+        .collect();
+    let recorded = match store.revision_assets(scene) {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!(scene = %scene, "revision assets unreadable: {e}");
+            return Vec::new();
+        }
+    };
+    if recorded.is_empty() {
+        if let Err(e) = store.record_revision_assets(scene, &now) {
+            tracing::warn!(scene = %scene, "revision assets not recorded: {e}");
+        }
+        return Vec::new();
+    }
+    let mut changed = Vec::new();
+    for (file, was) in &recorded {
+        if let Some(is) = sim.assets.files.get(file)
+            && is != was
+        {
+            tracing::warn!(scene = %scene, file = %file, recorded = %was, now = %is, "a scenario file now resolves to other bytes than its revision recorded");
+            changed.push(file.clone());
+        }
+    }
+    changed
 }

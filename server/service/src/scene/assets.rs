@@ -47,6 +47,9 @@ pub(super) struct AssetTable {
     by_address: HashMap<usize, AssetId>,
     held: Vec<Arc<CharacterAsset>>,
     by_hash: HashMap<String, AssetId>,
+    /// The scenario's file names (as it writes them) with the content hash each resolved
+    /// to, by file: what its revision is recorded with.
+    pub files: std::collections::BTreeMap<String, String>,
 }
 
 /// The identity [`AssetTable`] looks characters' assets up by.
@@ -184,7 +187,13 @@ pub(super) fn load_scenario(
     )
     .map_err(|e| ServiceError::InvalidArgument(format!("scenario {e}")))?;
     let resolved = resolved.into_inner();
-    let mut table = AssetTable::default();
+    let mut table = AssetTable {
+        files: resolved
+            .iter()
+            .map(|(f, i)| (f.clone(), i.row.hash.clone()))
+            .collect(),
+        ..AssetTable::default()
+    };
     for (name, ca) in &scenario.assets {
         let imported = scenario.asset_files.get(name).and_then(|f| resolved.get(f));
         let transform = scenario.asset_transforms.get(name).copied();

@@ -409,3 +409,81 @@ fn watching_changes_nothing_and_a_skipped_character_joins_with_its_true_pose() {
         );
     }
 }
+
+#[test]
+fn a_revision_records_what_its_files_resolved_to_and_a_shadowing_upload_is_found() {
+    use crate::store::{PUBLIC_TENANT, SceneRow};
+    let dir = std::env::temp_dir().join(format!(
+        "rigstream-revision-test-{}-{}",
+        std::process::id(),
+        rand_suffix()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let store = Arc::new(Store::open(&dir).unwrap());
+    store.create_tenant("t", "t").unwrap();
+    let library = Arc::new(AssetLibrary::new(store.clone()));
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/");
+    let fox = std::fs::read(format!("{root}Fox.glb")).unwrap();
+    let bundled = library
+        .upload(PUBLIC_TENANT, "Fox.glb", &fox, 0.0, usize::MAX, u64::MAX)
+        .unwrap();
+    let row = SceneRow {
+        id: "s".into(),
+        tenant_id: "t".into(),
+        name: "s".into(),
+        tick_rate_hz: 60,
+        scenario: SCENE.into(),
+    };
+    store.insert_scene(&row, None).unwrap();
+    let spec = SceneSpec {
+        id: "s".into(),
+        tenant_id: "t".into(),
+        name: "s".into(),
+        scenario: SCENE.into(),
+        tick_rate_hz: 0,
+    };
+    let build = || {
+        let metrics = Arc::new(Metrics::default());
+        Actor::build(
+            &spec,
+            &[],
+            store.clone(),
+            library.clone(),
+            metrics,
+            Limits::default(),
+        )
+        .unwrap()
+    };
+    let first = build();
+    let recorded = store.revision_assets("s").unwrap();
+    assert_eq!(
+        recorded,
+        vec![("Fox.glb".to_owned(), bundled.row.hash.clone())]
+    );
+    assert!(super::actor::check_revision_assets("s", &first.sim, &store).is_empty());
+    // The tenant uploads other bytes under the bundled file's name: the scenario now resolves
+    // to them, which the check names.
+    let man = std::fs::read(format!("{root}CesiumMan.glb")).unwrap();
+    library
+        .upload("t", "Fox.glb", &man, 0.0, usize::MAX, u64::MAX)
+        .unwrap();
+    let man_scene = "seed = 1\ntick_rate = 60\nasset = [{ name = \"fox\", file = \"Fox.glb\" }]\ncharacter = [{ name = \"a\", asset = \"fox\", clip = \"0\" }]\n";
+    let spec2 = SceneSpec {
+        scenario: man_scene.into(),
+        ..spec.clone()
+    };
+    let metrics = Arc::new(Metrics::default());
+    let second = Actor::build(
+        &spec2,
+        &[],
+        store.clone(),
+        library.clone(),
+        metrics,
+        Limits::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        super::actor::check_revision_assets("s", &second.sim, &store),
+        vec!["Fox.glb".to_owned()]
+    );
+}
