@@ -51,6 +51,18 @@ step "tsc --noEmit (TypeScript)"
 step "cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
 
+step "cargo deny (licences, bans, sources: deny.toml; advisories cannot be fetched here)"
+if ! cargo deny --version >/dev/null 2>&1; then
+  cargo install --locked cargo-deny --version 0.20.2
+fi
+cargo deny check --hide-inclusion-graph licenses bans sources
+
+step "licences of the Python and npm packages (allowed: deny.toml's list)"
+.venv/bin/python tests/license_check.py
+
+step "SBOM (deploy/sbom.cdx.json current with Cargo.lock)"
+.venv/bin/python tests/sbom.py --check
+
 step "cargo test"
 cargo test --workspace --all-targets
 cargo test --workspace --doc --quiet
