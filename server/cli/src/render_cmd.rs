@@ -271,6 +271,8 @@ pub fn run(a: RenderArgs) -> Result<(), Box<dyn std::error::Error>> {
     let mut framing: Option<Camera> = None;
     let mut ground: Option<AssetHandle> = None;
     let with_ground = !a.no_ground && matches!(source, Source::Scenario { .. });
+    // A sequence shows a bar with the time left on a terminal, a line per frame elsewhere.
+    let bar = crate::progress::bar(if a.frames > 1 { u64::from(a.frames) } else { 0 }, "frames");
     for f in 0..a.frames {
         let t = a.time + f as f32 / a.fps;
         let mut instances = source.instances(t)?;
@@ -307,16 +309,30 @@ pub fn run(a: RenderArgs) -> Result<(), Box<dyn std::error::Error>> {
             Encoding::Png
         };
         std::fs::write(&path, img.encode(enc)?).map_err(|e| format!("{}: {e}", path.display()))?;
-        if a.frames > 1 {
-            eprintln!(
-                "frame {}/{} t={t:.3}s → {}",
-                f + 1,
-                a.frames,
-                path.display()
-            );
-        } else {
-            eprintln!("t={t:.3}s {} characters → {}", characters, path.display());
-        }
+        report_frame(&bar, a.frames, f, t, characters, &path);
+    }
+    if a.frames > 1 && !bar.is_hidden() {
+        bar.finish_and_clear();
+        eprintln!("{} frames → {}", a.frames, a.out.display());
     }
     Ok(())
+}
+
+/// Frame `f` of `frames` written to `path`: a line for a single frame or off a terminal, a
+/// step of the bar on one.
+fn report_frame(
+    bar: &indicatif::ProgressBar,
+    frames: u32,
+    f: u32,
+    t: f32,
+    characters: usize,
+    path: &std::path::Path,
+) {
+    if frames == 1 {
+        eprintln!("t={t:.3}s {characters} characters → {}", path.display());
+    } else if bar.is_hidden() {
+        eprintln!("frame {}/{frames} t={t:.3}s → {}", f + 1, path.display());
+    } else {
+        bar.inc(1);
+    }
 }
