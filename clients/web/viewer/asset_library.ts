@@ -3,10 +3,13 @@
  * character with three.js `SkeletonUtils.clone`: each copy has its own nodes and skeletons
  * (bone matrices, bone texture) and shares the asset's geometry, materials and textures.
  * The file's node translations are kept so a character can tell the scale its scenario
- * gave the asset (`fileScale`).
+ * gave the asset (`fileScale`). Unindexed geometry without morph targets is indexed once
+ * per asset (three.js `mergeVertices`), so each shared vertex is skinned once: the Fox's
+ * 1,728 vertices are 434.
  */
 import type * as THREE from "three";
 import { type GLTF, GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { mergeVertices } from "three/addons/utils/BufferGeometryUtils.js";
 import { clone as cloneSkinned } from "three/addons/utils/SkeletonUtils.js";
 
 /** One mesh of an asset: the glTF node it belongs to and, when skinned, that node's skin. */
@@ -42,6 +45,7 @@ export class AssetTemplate {
     root.updateMatrixWorld(true);
     root.traverse((o) => {
       if (!(o as THREE.Mesh).isMesh) return;
+      indexOnce(o as THREE.Mesh);
       const node = nodeOf(o);
       const skin = (o as THREE.SkinnedMesh).isSkinnedMesh && node !== undefined ? nodes?.[node]?.skin : undefined;
       this.meshes.push({ node, skin });
@@ -57,6 +61,18 @@ export class AssetTemplate {
     });
     return out;
   }
+}
+
+/**
+ * Indexes `mesh`'s geometry when the file left it unindexed, merging equal vertices (every
+ * attribute equal). Geometry with morph targets is left as it is: `mergeVertices` compares
+ * the base attributes only, and would merge vertices whose targets differ.
+ */
+function indexOnce(mesh: THREE.Mesh): void {
+  const g = mesh.geometry;
+  if (g.index || Object.keys(g.morphAttributes).length > 0) return;
+  const indexed = mergeVertices(g);
+  if (indexed.getAttribute("position").count < g.getAttribute("position").count) mesh.geometry = indexed;
 }
 
 /** Assets by content hash: fetched and parsed once, whatever the number of characters using them. */

@@ -3,17 +3,26 @@
  * and driven from the decoded pose. Skinned meshes use `DetachedBindMode` with an identity
  * bind matrix and take `model[joint] · inverseBind` from the stream as their bone matrices
  * (three.js's own `skeleton.update` is switched off), rigid meshes take their joint's model
- * matrix, and morph weights go to `morphTargetInfluences`.
+ * matrix, and morph weights go to `morphTargetInfluences`. With `cpu` skinning a skinned
+ * mesh is drawn as the plain mesh of a `CpuSkin` instead, posed from the same palette.
  */
 import * as THREE from "three";
 
 import { type CharacterPose, type Skeleton, modelMatrices, skinPalette } from "../src/index.js";
 import { type AssetTemplate, fileScale } from "./asset_library.js";
+import { CpuSkin } from "./cpu_skin.js";
 
 /** The shadings the viewer draws, as the server's frame stream names them (`shading=`). */
 export const SHADINGS = ["lit", "toon", "flat"] as const;
 /** One of `SHADINGS`. */
 export type Shading = (typeof SHADINGS)[number];
+
+/**
+ * Where skinned meshes are skinned: `gpu`, three.js's skinning shader with a bone texture
+ * per character, or `cpu`, `CpuSkin` writing each character's positions (for software WebGL,
+ * whose vertex stage is the slow part of a crowd's frame).
+ */
+export type Skinning = "gpu" | "cpu";
 
 /** `s` when it names a shading, else `lit`. */
 export function shadingOf(s: string | null | undefined): Shading {
@@ -53,9 +62,10 @@ function materialFor(m: THREE.Material | THREE.Material[], s: Shading): THREE.Ma
 export class CharacterView {
   /** Everything the character draws; added to the scene by the caller. */
   readonly group = new THREE.Group();
-  private skinned: Array<{ mesh: THREE.SkinnedMesh; skin: number; inverseBind: Float32Array }> = [];
+  private skinned: Array<{ mesh: THREE.SkinnedMesh; skin: number; inverseBind: Float32Array; cpu: CpuSkin | null }> = [];
   private rigid: Array<{ mesh: THREE.Mesh; joint: number }> = [];
-  private morphs: Array<{ mesh: THREE.Mesh; offset: number; count: number }> = [];
+  /** Morph weights' targets: a mesh's `morphTargetInfluences`, or its `CpuSkin`'s. */
+  private morphs: Array<{ influences: number[]; offset: number; count: number }> = [];
   private materials = new Map<THREE.Mesh, THREE.Material | THREE.Material[]>();
   private palette = new Float32Array(0);
   private readonly matrix = new THREE.Matrix4();
@@ -74,6 +84,7 @@ export class CharacterView {
     readonly skeleton: Skeleton,
     template: AssetTemplate,
     shading: Shading,
+    skinning: Skinning = "gpu",
   ) {
     const jointOfNode = new Map<number, number>();
     skeleton.sourceIndex.forEach((node, j) => jointOfNode.set(node, j));
@@ -84,24 +95,28 @@ export class CharacterView {
       const mesh = meshes[k];
       const joint = node === undefined ? undefined : jointOfNode.get(node);
       if (!mesh || joint === undefined) return;
-      this.group.add(mesh);
-      mesh.matrixAutoUpdate = false;
-      mesh.matrix.identity();
-      mesh.frustumCulled = false;
-      this.materials.set(mesh, mesh.material);
       const sm = mesh as THREE.SkinnedMesh;
-      if (sm.isSkinnedMesh && skin !== undefined && skeleton.skins[skin]) {
+      const skinned = sm.isSkinnedMesh && skin !== undefined && skeleton.skins[skin] !== undefined;
+      const cpu = skinned && skinning === "cpu" ? new CpuSkin(sm) : null;
+      const drawn = cpu?.mesh ?? mesh;
+      this.group.add(drawn);
+      drawn.matrixAutoUpdate = false;
+      drawn.matrix.identity();
+      drawn.frustumCulled = false;
+      this.materials.set(drawn, drawn.material);
+      if (skinned && skin !== undefined) {
         sm.bindMode = THREE.DetachedBindMode;
         sm.bindMatrix.identity();
         sm.bindMatrixInverse.identity();
         // The palette comes from the stream: three.js must not recompute it.
         sm.skeleton.update = () => {};
-        this.skinned.push({ mesh: sm, skin, inverseBind: this.inverseBind(sm, skeleton.skins[skin].inverseBind) });
+        this.skinned.push({ mesh: sm, skin, inverseBind: this.inverseBind(sm, skeleton.skins[skin]?.inverseBind ?? new Float32Array(0)), cpu });
       } else {
         this.rigid.push({ mesh, joint });
       }
       const set = skeleton.morphSets.find((s) => s.joint === joint);
-      if (set && mesh.morphTargetInfluences) this.morphs.push({ mesh, offset: set.offset, count: mesh.morphTargetInfluences.length });
+      const influences = cpu?.influences ?? mesh.morphTargetInfluences;
+      if (set && influences && influences.length > 0) this.morphs.push({ influences, offset: set.offset, count: influences.length });
     });
     this.setShading(shading);
   }
@@ -126,23 +141,26 @@ export class CharacterView {
   /** Poses the meshes: bone palettes, rigid node matrices, morph weights. */
   apply(p: CharacterPose): void {
     this.lastPose = p;
+    // Morph weights first: a `CpuSkin` morphs before it skins.
+    for (const { influences, offset, count } of this.morphs) {
+      for (let i = 0; i < count; i++) influences[i] = p.morph[offset + i] ?? 0;
+    }
     const model = modelMatrices(this.skeleton.parents, p.local, p.world);
-    for (const { mesh, skin, inverseBind } of this.skinned) {
+    for (const { mesh, skin, inverseBind, cpu } of this.skinned) {
       const s = this.skeleton.skins[skin];
       if (!s) continue;
       if (this.palette.length < s.joints.length * 16) this.palette = new Float32Array(s.joints.length * 16);
       skinPalette(model, s.joints, inverseBind, this.palette);
+      if (cpu) {
+        cpu.update(this.palette);
+        continue;
+      }
       mesh.skeleton.boneMatrices?.set(this.palette.subarray(0, s.joints.length * 16));
       if (mesh.skeleton.boneTexture) mesh.skeleton.boneTexture.needsUpdate = true;
     }
     for (const { mesh, joint } of this.rigid) {
       mesh.matrix.fromArray(model, joint * 16);
       if (this.scale !== 1) mesh.matrix.multiply(this.scaleMatrix);
-    }
-    for (const { mesh, offset, count } of this.morphs) {
-      const inf = mesh.morphTargetInfluences;
-      if (!inf) continue;
-      for (let i = 0; i < count; i++) inf[i] = p.morph[offset + i] ?? 0;
     }
   }
 
@@ -167,12 +185,15 @@ export class CharacterView {
 
   /** The morph weights on the meshes now, mesh by mesh. */
   morphInfluences(): number[] {
-    return this.morphs.flatMap(({ mesh }) => [...(mesh.morphTargetInfluences ?? [])]);
+    return this.morphs.flatMap(({ influences }) => [...influences]);
   }
 
   /** Frees what is the character's own (bone textures); geometry and materials belong to the asset. */
   dispose(): void {
-    for (const { mesh } of this.skinned) mesh.skeleton.dispose();
+    for (const { mesh, cpu } of this.skinned) {
+      mesh.skeleton.dispose();
+      cpu?.dispose();
+    }
     this.group.removeFromParent();
   }
 }

@@ -12,7 +12,7 @@ import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 
 import { ControlClient, type PoseFrame, PoseStream, type Skeleton, decodeRenderResponse } from "../src/index.js";
 import { AssetLibrary } from "./asset_library.js";
-import { CharacterView, type Shading, shadingOf } from "./character_view.js";
+import { CharacterView, type Shading, type Skinning, shadingOf } from "./character_view.js";
 import { FrameBuffer, type Shown } from "./frame_buffer.js";
 import { DEFAULT_DIRECTION, fitClipPlanes, frameBox } from "./framing.js";
 import { Playback } from "./playback.js";
@@ -25,7 +25,7 @@ const showError = (e: unknown): void => {
   errorBox.textContent = e instanceof Error ? e.message : String(e);
 };
 
-// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false).
+// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu).
 const tokenInput = $<HTMLInputElement>("token");
 tokenInput.value = params.get("token") ?? localStorage.getItem("rigstream-token") ?? "";
 const base = location.origin;
@@ -58,8 +58,13 @@ function softwareGl(): boolean {
   gl?.getExtension("WEBGL_lose_context")?.loseContext();
   return /swiftshader|llvmpipe|softpipe|software/i.test(name);
 }
+const software = softwareGl();
 // Multisampling unless WebGL is software, or as the URL's `msaa=true|false` says.
-const msaa = params.has("msaa") ? params.get("msaa") !== "false" : !softwareGl();
+const msaa = params.has("msaa") ? params.get("msaa") !== "false" : !software;
+// Skinning in JavaScript where WebGL is software (its vertex stage is most of a crowd's
+// frame there), in the shader elsewhere, or as the URL's `skinning=cpu|gpu` says.
+const skinningParam = params.get("skinning");
+const skinning: Skinning = skinningParam === "cpu" || skinningParam === "gpu" ? skinningParam : software ? "cpu" : "gpu";
 const renderer = new THREE.WebGLRenderer({ antialias: msaa, preserveDrawingBuffer: true });
 renderer.setPixelRatio(fixedSize ? 1 : window.devicePixelRatio);
 view.appendChild(renderer.domElement);
@@ -160,7 +165,7 @@ function character(id: number, skeleton: Skeleton): void {
     .then((template) => {
       if (generation !== sceneGeneration || !loading.has(id)) return;
       loading.delete(id);
-      const v = new CharacterView(id, skeleton, template, shading);
+      const v = new CharacterView(id, skeleton, template, shading, skinning);
       views.set(id, v);
       scene.add(v.group);
       listDirty = true;
@@ -543,6 +548,7 @@ window.rigstreamViewer = {
     playback: playback.mode,
     rateDivisor,
     msaa,
+    skinning,
   }),
   /** The last 120 intervals between drawn frames, ms, oldest first. */
   frameTimes: () => [...timings.frames],

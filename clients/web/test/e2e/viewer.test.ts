@@ -84,6 +84,7 @@ type Viewer = {
     workMs: number | null;
     drawn: number;
     buffer: { frames: number; seconds: number; bytes: number };
+    skinning: "cpu" | "gpu";
   };
   camera(): { position: number[]; target: number[] };
   frameTimes(): number[];
@@ -248,17 +249,19 @@ test("a morph weight changes the morph cube's mesh", async () => {
   await page.close();
 });
 
-test("a paused tick's silhouette in the browser matches the server's render (IoU ≥ 0.97)", async () => {
+// Both skinning paths: JavaScript (the default in this software GL) and three.js's shader.
+test.each(["cpu", "gpu"] as const)("a paused tick's silhouette in the browser (%s skinning) matches the server's render (IoU ≥ 0.97)", async (skinning) => {
   const [w, h] = [800, 600];
   // Paused first: the subscription gets the paused tick's keyframes at once.
   await api("POST", `/v1/scenes/${sceneId}/control`, { pause: true });
   const camera = "0,0.9,3.6:0,0.85,0:50";
-  const page = await open({ size: `${w}x${h}`, camera, shading: "flat" });
+  const page = await open({ size: `${w}x${h}`, camera, shading: "flat", skinning });
+  expect((await page.evaluate(() => window.rigstreamViewer.stats())).skinning).toBe(skinning);
   const scene = (await api("GET", `/v1/scenes/${sceneId}`)) as { tick: string };
   const tick = Number(scene.tick);
   await page.waitForFunction((t) => window.rigstreamViewer.ticks().displayed === t, tick, { timeout: 30_000 });
   await page.waitForTimeout(500);
-  const browserPng = await canvasShot(page, "silhouette_browser");
+  const browserPng = await canvasShot(page, `silhouette_browser_${skinning}`);
   const r = await fetch(`${http}/v1/scenes/${sceneId}/frame.png?${new URLSearchParams({ shading: "flat", width: String(w), height: String(h), camera, tick: String(tick) })}`, {
     headers: { authorization: `Bearer ${token}` },
   });
@@ -285,8 +288,8 @@ test("a paused tick's silhouette in the browser matches the server's render (IoU
   };
   const all = iouOf(() => true);
   const walkers = iouOf((x) => x < w * 0.2 || x > w * 0.76);
-  console.log(`silhouette IoU ${all.iou.toFixed(4)} over ${all.union} pixels; walkers only ${walkers.iou.toFixed(4)} over ${walkers.union}`);
-  writeFileSync(join(artifacts, "silhouette_iou.json"), JSON.stringify({ tick, all, walkers }, null, 1));
+  console.log(`${skinning} skinning: silhouette IoU ${all.iou.toFixed(4)} over ${all.union} pixels; walkers only ${walkers.iou.toFixed(4)} over ${walkers.union}`);
+  writeFileSync(join(artifacts, `silhouette_iou_${skinning}.json`), JSON.stringify({ tick, skinning, all, walkers }, null, 1));
   expect(walkers.union, "the walkers must cover part of their strips").toBeGreaterThan(3000);
   expect(all.iou).toBeGreaterThanOrEqual(0.97);
   expect(walkers.iou).toBeGreaterThanOrEqual(0.97);
@@ -317,34 +320,56 @@ test("200 Foxes of one asset load with one glTF parse, and frames render", async
   // The Fox at scale 0.01 is about 1.5 m nose to tail: the crowd spreads over 25 × 25 m,
   // seen whole from above.
   const crowd = (await api("POST", "/v1/scenes", { name: "fox-crowd-e2e", scenario })) as { id: string };
+  // The default skinning (JavaScript, in this software GL), then the shader's in the same run.
   const started = performance.now();
   const page = await open({ scene: crowd.id, size: "800x500" }, count, 120_000);
   const loadMs = performance.now() - started;
   const loaded = await page.evaluate(() => window.rigstreamViewer.stats());
   const t0 = await page.evaluate(() => window.rigstreamViewer.ticks().displayed);
-  // Draw for a while; the viewer keeps the last 120 frame intervals.
-  await page.waitForTimeout(4000);
-  const drawn = await page.evaluate(() => window.rigstreamViewer.stats());
+  const drawn = await drawFor(page, loaded.drawn);
   const t1 = await page.evaluate(() => window.rigstreamViewer.ticks().displayed);
-  // The median interval between frames drawn since the crowd was in (the hook keeps 120).
-  const since = await page.evaluate((n) => window.rigstreamViewer.frameTimes().slice(-n), drawn.drawn - loaded.drawn);
-  const frameMs = [...since].sort((a, b) => a - b)[since.length >> 1] ?? NaN;
   writeFileSync(join(artifacts, "viewer_crowd_200.png"), await page.locator("#view canvas").screenshot({ timeout: 120_000 }));
-  const figures = { count, loadMs: Math.round(loadMs), viewerLoadMs: loaded.loadMs, parses: loaded.parses, frameMs, workMs: drawn.workMs, framesIn4s: drawn.drawn - loaded.drawn, buffer: drawn.buffer };
+  expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
+  await page.close();
+  const gpuPage = await open({ scene: crowd.id, size: "800x500", skinning: "gpu" }, count, 120_000);
+  const gpu = await drawFor(gpuPage, (await gpuPage.evaluate(() => window.rigstreamViewer.stats())).drawn);
+  await gpuPage.close();
+  await api("DELETE", `/v1/scenes/${crowd.id}`);
+  const figures = {
+    count,
+    loadMs: Math.round(loadMs),
+    viewerLoadMs: loaded.loadMs,
+    parses: loaded.parses,
+    skinning: loaded.skinning,
+    frameMs: drawn.frameMs,
+    workMs: drawn.stats.workMs,
+    framesIn4s: drawn.frames,
+    buffer: drawn.stats.buffer,
+    gpuSkinning: { frameMs: gpu.frameMs, workMs: gpu.stats.workMs, framesIn4s: gpu.frames },
+  };
   console.log(
     `${count} Foxes: in the scene ${(loadMs / 1000).toFixed(2)} s after opening the page (viewer: ${((loaded.loadMs ?? NaN) / 1000).toFixed(2)} s after opening the scene; goal < 10 s), ` +
-      `${loaded.parses} glTF parse(s), median frame ${frameMs.toFixed(1)} ms (work ${drawn.workMs?.toFixed(1)} ms; goal < 100 ms), ${figures.framesIn4s} frames in 4 s`,
+      `${loaded.parses} glTF parse(s), ${loaded.skinning} skinning: median frame ${drawn.frameMs.toFixed(1)} ms (work ${drawn.stats.workMs?.toFixed(1)} ms; goal < 100 ms), ${drawn.frames} frames in 4 s; ` +
+      `gpu skinning in the same run: median frame ${gpu.frameMs.toFixed(1)} ms (${(gpu.frameMs / drawn.frameMs).toFixed(2)}× the default), ${gpu.frames} frames in 4 s`,
   );
   writeFileSync(join(artifacts, "viewer_crowd_200.json"), JSON.stringify(figures, null, 1));
   expect(loaded.named).toBe(count);
   expect(loaded.parses, "one glTF parse for one asset").toBe(1);
+  expect(loaded.skinning, "software GL skins in JavaScript by default").toBe("cpu");
   expect(loadMs, "load time (goal 10 s; bound generous for a noisy 2-core VM)").toBeLessThan(30_000);
-  expect(figures.framesIn4s, "frames render").toBeGreaterThanOrEqual(4);
+  expect(drawn.frames, "frames render").toBeGreaterThanOrEqual(4);
+  expect(gpu.frames, "frames render with gpu skinning too").toBeGreaterThanOrEqual(4);
   expect(t1, "the crowd moves on screen").toBeGreaterThan(t0);
-  expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
-  await page.close();
-  await api("DELETE", `/v1/scenes/${crowd.id}`);
 });
+
+/** Lets `page` draw for 4 s; the median interval between the frames drawn since `since` (the viewer keeps the last 120). */
+async function drawFor(page: Page, since: number): Promise<{ frameMs: number; frames: number; stats: ReturnType<Viewer["stats"]> }> {
+  await page.waitForTimeout(4000);
+  const stats = await page.evaluate(() => window.rigstreamViewer.stats());
+  const intervals = await page.evaluate((n) => window.rigstreamViewer.frameTimes().slice(-n), stats.drawn - since);
+  const frameMs = [...intervals].sort((a, b) => a - b)[intervals.length >> 1] ?? NaN;
+  return { frameMs, frames: stats.drawn - since, stats };
+}
 
 // The README's screenshot of the viewer: `RIGSTREAM_DOCS_IMAGES=1 npm run test:e2e` writes
 // docs/images/viewer.png (the demo from its scenario camera, lit, the ground grid on).
