@@ -26,7 +26,7 @@ chmod 700 "$XDG_RUNTIME_DIR"
 
 step "python environment (.venv)"
 if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
-if ! .venv/bin/python -c 'import numpy, pytest, bvh, grpc, grpc_tools, websockets, wgpu, rigstream.client' 2>/dev/null || [ ! -x .venv/bin/ruff ]; then
+if ! .venv/bin/python -c 'import numpy, pytest, bvh, hypothesis, grpc, grpc_tools, websockets, wgpu, rigstream.client' 2>/dev/null || [ ! -x .venv/bin/ruff ]; then
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
 fi
 

@@ -52,6 +52,7 @@ LICENSE_NAMES = {
     "bsd 3-clause license": "BSD-3-Clause",
     "apache software license": "Apache-2.0",
     "apache license 2.0": "Apache-2.0",
+    "apache 2.0": "Apache-2.0",
     "isc license": "ISC",
 }
 
