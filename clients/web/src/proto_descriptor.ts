@@ -454,7 +454,23 @@ export const descriptor = {
          "type": "uint32",
          "id": 6,
          "protoName": "character_count"
+        },
+        "status": {
+         "type": "SceneStatus",
+         "id": 7
+        },
+        "damageReason": {
+         "type": "string",
+         "id": 8,
+         "protoName": "damage_reason"
         }
+       }
+      },
+      "SceneStatus": {
+       "values": {
+        "SCENE_STATUS_UNSPECIFIED": 0,
+        "SCENE_STATUS_RUNNING": 1,
+        "SCENE_STATUS_DAMAGED": 2
        }
       },
       "CreateSceneRequest": {

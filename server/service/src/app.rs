@@ -31,6 +31,9 @@ pub struct App {
     /// Metrics.
     pub metrics: Arc<Metrics>,
     scenes: RwLock<HashMap<String, Arc<SceneHandle>>>,
+    /// Stored scenes that could not be restored at start, by id: listed with their reason,
+    /// refused otherwise, until deleted.
+    damaged: RwLock<HashMap<String, DamagedScene>>,
     subscribers: Mutex<HashMap<String, usize>>,
     /// Set once shutdown starts (readiness turns false, new work is refused).
     pub shutting_down: std::sync::atomic::AtomicBool,
@@ -38,6 +41,42 @@ pub struct App {
     pub render: crate::render::RenderWorker,
     /// The uploads' bytes-in-flight budget (both transports).
     pub uploads: crate::admission::UploadBudget,
+}
+
+/// A stored scene whose state could not be restored at start (a state snapshot row that
+/// cannot be read, a journal row that no longer decodes or applies, a scenario asset gone
+/// from the store).
+#[derive(Debug, Clone)]
+struct DamagedScene {
+    row: SceneRow,
+    reason: String,
+}
+
+impl DamagedScene {
+    /// The wire description: no tick, no characters, the reason.
+    fn to_proto(&self) -> pb::Scene {
+        pb::Scene {
+            id: self.row.id.clone(),
+            name: self.row.name.clone(),
+            tick_rate_hz: self.row.tick_rate_hz,
+            tick: 0,
+            paused: true,
+            character_count: 0,
+            status: pb::SceneStatus::Damaged as i32,
+            damage_reason: self.reason.clone(),
+        }
+    }
+
+    /// What a call on the scene answers.
+    fn refusal(&self) -> ServiceError {
+        let id = &self.row.id;
+        ServiceError::FailedPrecondition(format!(
+            "scene `{id}` is damaged: {}; delete it (DELETE /v1/scenes/{id}, DeleteScene), \
+             or restore what it needs (its asset, the database from a backup) and restart \
+             the server",
+            self.reason
+        ))
+    }
 }
 
 /// Releases a tenant's subscriber slot when the subscription ends.
@@ -111,6 +150,7 @@ impl App {
             auth,
             metrics: Arc::new(Metrics::default()),
             scenes: RwLock::new(HashMap::new()),
+            damaged: RwLock::new(HashMap::new()),
             subscribers: Mutex::new(HashMap::new()),
             shutting_down: false.into(),
             render: crate::render::RenderWorker::start(),
@@ -134,10 +174,9 @@ impl App {
         let rows = app.store.live_scenes()?;
         for row in rows {
             let a = app.clone();
-            let id = row.id.clone();
-            match blocking(move || a.start_scene(row)).await {
-                Ok(()) => {}
-                Err(e) => tracing::error!(scene = %id, "scene not restored: {e}"),
+            let kept = row.clone();
+            if let Err(e) = blocking(move || a.start_scene(row)).await {
+                app.mark_damaged(kept, &e);
             }
         }
         if first && app.config.demo {
@@ -234,6 +273,45 @@ impl App {
         Ok(())
     }
 
+    /// Lists a scene that could not be restored as damaged (and counts it).
+    fn mark_damaged(&self, row: SceneRow, e: &ServiceError) {
+        tracing::error!(scene = %row.id, tenant = %row.tenant_id, "scene damaged, not restored: {e}");
+        let reason = e.detail().to_owned();
+        let id = row.id.clone();
+        let old = self
+            .damaged
+            .write()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .insert(id, DamagedScene { row, reason });
+        if old.is_none() {
+            self.metrics.scenes_damaged.inc();
+        }
+    }
+
+    /// The tenant's damaged scene `id`, if it is one.
+    fn damaged_scene(&self, p: &Principal, id: &str) -> Option<DamagedScene> {
+        self.damaged
+            .read()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .get(id)
+            .filter(|d| d.row.tenant_id == p.tenant_id)
+            .cloned()
+    }
+
+    /// The tenant's damaged scenes, by id.
+    fn tenant_damaged(&self, tenant: &str) -> Vec<DamagedScene> {
+        let mut v: Vec<_> = self
+            .damaged
+            .read()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .values()
+            .filter(|d| d.row.tenant_id == tenant)
+            .cloned()
+            .collect();
+        v.sort_by(|a, b| a.row.id.cmp(&b.row.id));
+        v
+    }
+
     fn check_open(&self) -> Result<()> {
         if self
             .shutting_down
@@ -257,19 +335,24 @@ impl App {
     /// The tenant's scene (another tenant's scene is reported as not found).
     ///
     /// # Errors
-    /// [`ServiceError::NotFound`].
+    /// [`ServiceError::NotFound`]; [`ServiceError::FailedPrecondition`] for a damaged scene.
     pub fn scene(&self, p: &Principal, id: &str) -> Result<Arc<SceneHandle>> {
-        self.scenes
+        let live = self
+            .scenes
             .read()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
             .get(id)
             .filter(|s| s.tenant_id == p.tenant_id)
-            .cloned()
-            .ok_or_else(|| {
-                ServiceError::NotFound(format!(
-                    "no scene `{id}` for this tenant; GET /v1/scenes lists them"
-                ))
-            })
+            .cloned();
+        if let Some(s) = live {
+            return Ok(s);
+        }
+        if let Some(d) = self.damaged_scene(p, id) {
+            return Err(d.refusal());
+        }
+        Err(ServiceError::NotFound(format!(
+            "no scene `{id}` for this tenant; GET /v1/scenes lists them"
+        )))
     }
 
     fn tenant_scenes(&self, tenant: &str) -> Vec<Arc<SceneHandle>> {
@@ -304,7 +387,9 @@ impl App {
         self.gate(p, Scope::Control)?;
         check_create_scene(&req)?;
         let key = (!req.idempotency_key.is_empty()).then(|| req.idempotency_key.clone());
-        if self.tenant_scenes(&p.tenant_id).len() >= self.config.limits.scenes_per_tenant {
+        let stored =
+            self.tenant_scenes(&p.tenant_id).len() + self.tenant_damaged(&p.tenant_id).len();
+        if stored >= self.config.limits.scenes_per_tenant {
             return Err(ServiceError::QuotaExceeded(format!(
                 "the tenant has {} scenes, its quota; delete one first",
                 self.config.limits.scenes_per_tenant
@@ -356,36 +441,59 @@ impl App {
         Ok(self.scene(p, &id)?.to_proto())
     }
 
-    /// ListScenes.
+    /// ListScenes: the running scenes and the damaged ones, by id.
     ///
     /// # Errors
     /// Scope.
     pub fn list_scenes(&self, p: &Principal) -> Result<pb::ListScenesResponse> {
         p.require(Scope::View)?;
-        Ok(pb::ListScenesResponse {
-            scenes: self
-                .tenant_scenes(&p.tenant_id)
-                .iter()
-                .map(|s| s.to_proto())
-                .collect(),
-        })
+        let mut scenes: Vec<pb::Scene> = self
+            .tenant_scenes(&p.tenant_id)
+            .iter()
+            .map(|s| s.to_proto())
+            .chain(
+                self.tenant_damaged(&p.tenant_id)
+                    .iter()
+                    .map(DamagedScene::to_proto),
+            )
+            .collect();
+        scenes.sort_by(|a, b| a.id.cmp(&b.id));
+        Ok(pb::ListScenesResponse { scenes })
     }
 
-    /// GetScene.
+    /// GetScene (a damaged scene is described with its reason).
     ///
     /// # Errors
     /// Scope, not found.
     pub fn get_scene(&self, p: &Principal, id: &str) -> Result<pb::Scene> {
         p.require(Scope::View)?;
+        if let Some(d) = self.damaged_scene(p, id) {
+            return Ok(d.to_proto());
+        }
         Ok(self.scene(p, id)?.to_proto())
     }
 
-    /// DeleteScene.
+    /// DeleteScene (a damaged scene too: its rows are marked deleted, as a live one's).
     ///
     /// # Errors
     /// Scope, not found.
     pub async fn delete_scene(&self, p: &Principal, id: &str) -> Result<pb::Ack> {
         self.gate(p, Scope::Control)?;
+        if self.damaged_scene(p, id).is_some() {
+            self.store.delete_scene(id)?;
+            let removed = self
+                .damaged
+                .write()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .remove(id);
+            if removed.is_some() {
+                self.metrics.scenes_damaged.dec();
+            }
+            return Ok(pb::Ack {
+                tick: 0,
+                journal_seq: 0,
+            });
+        }
         let s = self.scene(p, id)?;
         self.store.delete_scene(id)?;
         self.scenes

@@ -47,6 +47,25 @@ pub enum ServiceError {
 }
 
 impl ServiceError {
+    /// The message alone, without the variant's prefix (what a damaged scene's reason
+    /// quotes).
+    pub fn detail(&self) -> &str {
+        match self {
+            ServiceError::InvalidArgument(m)
+            | ServiceError::Unauthenticated(m)
+            | ServiceError::PermissionDenied(m)
+            | ServiceError::NotFound(m)
+            | ServiceError::TooLarge(m)
+            | ServiceError::RateLimited(m)
+            | ServiceError::QuotaExceeded(m)
+            | ServiceError::FailedPrecondition(m)
+            | ServiceError::Unavailable(m)
+            | ServiceError::StoreUnavailable(m)
+            | ServiceError::Internal(m)
+            | ServiceError::Config(m) => m,
+        }
+    }
+
     /// The canonical gRPC status code name (also the JSON error's `status`).
     pub fn status_name(&self) -> &'static str {
         match self {

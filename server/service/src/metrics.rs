@@ -115,6 +115,9 @@ pub struct Metrics {
     pub replay_mismatches: Counter,
     /// Scenes restored from a state snapshot at start (instead of replayed from the start).
     pub state_restores: Counter,
+    /// Scenes whose stored state could not be restored at start (listed damaged until
+    /// deleted).
+    pub scenes_damaged: Gauge,
 }
 
 impl Default for Metrics {
@@ -144,6 +147,7 @@ impl Default for Metrics {
             render_seconds: Histogram::new(exponential_buckets(0.001, 2.0, 14)),
             replay_mismatches: Counter::default(),
             state_restores: Counter::default(),
+            scenes_damaged: Gauge::default(),
             registry: Registry::default(),
         };
         let registry = root.sub_registry_with_prefix("rigstream");
@@ -170,6 +174,7 @@ impl Default for Metrics {
             "journal_commit_seconds", "Seconds from accepting a command to its journal commit", journal_commit_seconds;
             "replay_mismatches", "Restarts whose replayed digest differed from the snapshot", replay_mismatches;
             "state_snapshot_restores", "Scenes restored from a state snapshot at start", state_restores;
+            "scenes_damaged", "Scenes whose stored state could not be restored (listed damaged)", scenes_damaged;
             "scene_tick_duration_seconds", "Seconds per tick of one scene", scene_tick_seconds;
             "scene_characters", "Characters of one scene", scene_characters;
             "scene_subscribers", "Open subscriptions of one scene", scene_subscribers;

@@ -102,7 +102,7 @@ impl Actor {
         limits: Limits,
     ) -> Result<Actor> {
         let (mut sim, from_seq) = restore_or_load(spec, &store, library, &metrics, &limits)?;
-        let (seq, idem) = replay_journal(&spec.id, &mut sim, journal, from_seq)?;
+        let (seq, idem) = replay_journal(&mut sim, journal, from_seq)?;
         check_replay(&spec.id, &mut sim, &store, &metrics, seq)?;
         let _ = check_revision_assets(&spec.id, &sim, &store);
         let scene_metrics = metrics.scene(&spec.id, &spec.tenant_id);
@@ -410,7 +410,12 @@ fn restore_or_load(
     metrics: &Metrics,
     limits: &Limits,
 ) -> Result<(Sim, u64)> {
-    let saved = store.last_state_snapshot(&spec.id)?;
+    let saved = store.last_state_snapshot(&spec.id).map_err(|e| {
+        damaged(format!(
+            "its latest state snapshot row cannot be read ({})",
+            e.detail()
+        ))
+    })?;
     let restored = saved.and_then(|(seq, tick, bytes)| {
         match Sim::restore(library.clone(), &spec.tenant_id, &bytes, limits.clone()) {
             Ok(sim) => Some((sim, seq)),
@@ -424,7 +429,8 @@ fn restore_or_load(
         metrics.state_restores.inc();
         return Ok(restored);
     }
-    let mut sim = Sim::new(library, &spec.tenant_id, &spec.scenario, limits.clone())?;
+    let mut sim = Sim::new(library, &spec.tenant_id, &spec.scenario, limits.clone())
+        .map_err(|e| damaged(format!("its scenario no longer loads: {}", e.detail())))?;
     if spec.tick_rate_hz != 0 {
         sim.runner
             .scenario
@@ -435,10 +441,16 @@ fn restore_or_load(
     Ok((sim, 0))
 }
 
+/// A stored state that cannot be restored: the scene is listed damaged with this reason.
+fn damaged(reason: String) -> ServiceError {
+    ServiceError::FailedPrecondition(reason)
+}
+
 /// Replays the journal rows after `from_seq` (every row's response is remembered by its
-/// idempotency key); returns the last sequence number and those responses.
+/// idempotency key); returns the last sequence number and those responses. A row that no
+/// longer decodes or applies (an asset gone from the store) is an error: the scene would
+/// not be the one its clients were answered for.
 fn replay_journal(
-    scene: &str,
     sim: &mut Sim,
     journal: &[JournalRow],
     from_seq: u64,
@@ -454,16 +466,24 @@ fn replay_journal(
             continue;
         }
         sim.advance_to(row.after_tick);
-        let op = Op::decode(&row.kind, &row.body)?;
-        match sim.execute(&op) {
-            Ok(o) => {
-                for _ in 0..o.advance {
-                    sim.step();
-                }
-            }
-            Err(e) => {
-                tracing::error!(scene = %scene, seq = row.seq, "journal row refused on replay: {e}")
-            }
+        let op = Op::decode(&row.kind, &row.body).map_err(|e| {
+            damaged(format!(
+                "journal row {} ({}) cannot be decoded ({})",
+                row.seq,
+                row.kind,
+                e.detail()
+            ))
+        })?;
+        let o = sim.execute(&op).map_err(|e| {
+            damaged(format!(
+                "journal row {} ({}) no longer applies: {}",
+                row.seq,
+                row.kind,
+                e.detail()
+            ))
+        })?;
+        for _ in 0..o.advance {
+            sim.step();
         }
     }
     Ok((seq, idem))

@@ -211,6 +211,8 @@ impl SceneHandle {
             tick: self.info.tick.load(Ordering::Relaxed),
             paused: self.info.paused.load(Ordering::Relaxed),
             character_count: self.info.characters.load(Ordering::Relaxed),
+            status: pb::SceneStatus::Running as i32,
+            damage_reason: String::new(),
         }
     }
 }

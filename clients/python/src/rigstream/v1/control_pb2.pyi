@@ -10,6 +10,12 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 
 DESCRIPTOR: _descriptor.FileDescriptor
 
+class SceneStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    SCENE_STATUS_UNSPECIFIED: _ClassVar[SceneStatus]
+    SCENE_STATUS_RUNNING: _ClassVar[SceneStatus]
+    SCENE_STATUS_DAMAGED: _ClassVar[SceneStatus]
+
 class Easing(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     EASING_UNSPECIFIED: _ClassVar[Easing]
@@ -60,6 +66,9 @@ class Scope(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     SCOPE_VIEW: _ClassVar[Scope]
     SCOPE_CONTROL: _ClassVar[Scope]
     SCOPE_ADMIN: _ClassVar[Scope]
+SCENE_STATUS_UNSPECIFIED: SceneStatus
+SCENE_STATUS_RUNNING: SceneStatus
+SCENE_STATUS_DAMAGED: SceneStatus
 EASING_UNSPECIFIED: Easing
 EASING_LINEAR: Easing
 EASING_SMOOTHSTEP: Easing
@@ -104,20 +113,24 @@ SCOPE_CONTROL: Scope
 SCOPE_ADMIN: Scope
 
 class Scene(_message.Message):
-    __slots__ = ("id", "name", "tick_rate_hz", "tick", "paused", "character_count")
+    __slots__ = ("id", "name", "tick_rate_hz", "tick", "paused", "character_count", "status", "damage_reason")
     ID_FIELD_NUMBER: _ClassVar[int]
     NAME_FIELD_NUMBER: _ClassVar[int]
     TICK_RATE_HZ_FIELD_NUMBER: _ClassVar[int]
     TICK_FIELD_NUMBER: _ClassVar[int]
     PAUSED_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_COUNT_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    DAMAGE_REASON_FIELD_NUMBER: _ClassVar[int]
     id: str
     name: str
     tick_rate_hz: int
     tick: int
     paused: bool
     character_count: int
-    def __init__(self, id: _Optional[str] = ..., name: _Optional[str] = ..., tick_rate_hz: _Optional[int] = ..., tick: _Optional[int] = ..., paused: _Optional[bool] = ..., character_count: _Optional[int] = ...) -> None: ...
+    status: SceneStatus
+    damage_reason: str
+    def __init__(self, id: _Optional[str] = ..., name: _Optional[str] = ..., tick_rate_hz: _Optional[int] = ..., tick: _Optional[int] = ..., paused: _Optional[bool] = ..., character_count: _Optional[int] = ..., status: _Optional[_Union[SceneStatus, str]] = ..., damage_reason: _Optional[str] = ...) -> None: ...
 
 class CreateSceneRequest(_message.Message):
     __slots__ = ("name", "tick_rate_hz", "scenario", "idempotency_key")
