@@ -148,6 +148,18 @@ impl From<ServiceError> for tonic::Status {
     }
 }
 
+impl From<rigstream_api::ApiError> for ServiceError {
+    /// A request the api crate refuses: its message as it is, an oversized message as
+    /// [`ServiceError::TooLarge`] and everything else as [`ServiceError::InvalidArgument`].
+    fn from(e: rigstream_api::ApiError) -> Self {
+        match e {
+            rigstream_api::ApiError::TooLarge { .. } => ServiceError::TooLarge(e.to_string()),
+            rigstream_api::ApiError::InvalidField(m) => ServiceError::InvalidArgument(m),
+            e => ServiceError::InvalidArgument(e.to_string()),
+        }
+    }
+}
+
 impl From<rusqlite::Error> for ServiceError {
     fn from(e: rusqlite::Error) -> Self {
         ServiceError::Internal(format!("store: {e}"))

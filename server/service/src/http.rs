@@ -69,7 +69,6 @@ pub(crate) fn counted(app: &App, e: ServiceError) -> ApiError {
 fn body<T: DeserializeOwned + Default>(
     app: &App,
     b: Result<Bytes, BytesRejection>,
-    what: &str,
 ) -> Result<T, ApiError> {
     let b = b.map_err(|r| {
         let e = if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
@@ -82,17 +81,7 @@ fn body<T: DeserializeOwned + Default>(
         };
         counted(app, e)
     })?;
-    if b.is_empty() {
-        return Ok(T::default());
-    }
-    serde_json::from_slice(&b).map_err(|e| {
-        counted(
-            app,
-            ServiceError::InvalidArgument(format!(
-                "the body is not a valid {what} (proto3 JSON): {e}"
-            )),
-        )
-    })
+    rigstream_api::parse_json_body(&b).map_err(|e| counted(app, e.into()))
 }
 
 fn done<T: serde::Serialize>(app: &App, r: Result<T, ServiceError>) -> ApiResult {
@@ -289,7 +278,7 @@ async fn create_scene(
     b: Result<Bytes, BytesRejection>,
 ) -> ApiResult {
     let p = principal(&app, &h)?;
-    let req: pb::CreateSceneRequest = body(&app, b, "CreateSceneRequest")?;
+    let req: pb::CreateSceneRequest = body(&app, b)?;
     done(&app, app.create_scene(&p, req).await)
 }
 
@@ -323,7 +312,7 @@ macro_rules! scene_body_handler {
             b: Result<Bytes, BytesRejection>,
         ) -> ApiResult {
             let p = principal(&app, &h)?;
-            let mut req: pb::$ty = body(&app, b, stringify!($ty))?;
+            let mut req: pb::$ty = body(&app, b)?;
             req.scene_id = id;
             done(&app, app.$method(&p, req).await)
         }
@@ -479,7 +468,7 @@ async fn create_tenant(
     b: Result<Bytes, BytesRejection>,
 ) -> ApiResult {
     let p = principal(&app, &h)?;
-    let req: pb::CreateTenantRequest = body(&app, b, "CreateTenantRequest")?;
+    let req: pb::CreateTenantRequest = body(&app, b)?;
     done(&app, app.create_tenant(&p, req))
 }
 
@@ -490,7 +479,7 @@ async fn create_token(
     b: Result<Bytes, BytesRejection>,
 ) -> ApiResult {
     let p = principal(&app, &h)?;
-    let mut req: pb::CreateTokenRequest = body(&app, b, "CreateTokenRequest")?;
+    let mut req: pb::CreateTokenRequest = body(&app, b)?;
     req.tenant_id = id;
     done(&app, app.create_token(&p, req))
 }

@@ -43,7 +43,7 @@
 //! - `metrics.rs`: Prometheus metrics.
 //! - `render.rs`: server-rendered frames on one GPU thread (assets uploaded once by hash,
 //!   a bounded queue, 503 without a GPU).
-//! - `convert.rs`: wire ↔ simulation types.
+//! - `convert.rs`: wire ↔ simulation types (`rigstream-api`'s, refusals as `ServiceError`).
 //! - `server.rs`: listeners, HTTP/1.1 connections with their timeouts, the gRPC server's
 //!   keepalive, signals, graceful shutdown.
 //! - `tls.rs`: TLS for both listeners.

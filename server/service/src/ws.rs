@@ -108,11 +108,17 @@ async fn close(socket: &mut WebSocket, code: u32, reason: &str) {
     let _ = socket.send(close_frame(code, reason)).await;
 }
 
-fn client_message(m: &Message) -> Result<Option<pb::ClientMessage>, (u32, String)> {
+fn client_message(
+    m: &Message,
+    max_bytes: usize,
+) -> Result<Option<pb::ClientMessage>, (u32, String)> {
     match m {
-        Message::Binary(b) => pb::ClientMessage::decode(b.as_ref())
+        Message::Binary(b) => rigstream_api::decode_client_message(b.as_ref(), max_bytes)
             .map(Some)
-            .map_err(|e| (close_code::PROTOCOL, format!("not a ClientMessage: {e}"))),
+            .map_err(|e| match e {
+                rigstream_api::ApiError::TooLarge { .. } => (close_code::TOO_BIG, e.to_string()),
+                e => (close_code::PROTOCOL, e.to_string()),
+            }),
         Message::Text(_) => Err((
             close_code::PROTOCOL,
             "send binary protobuf ClientMessage frames, not text".into(),
@@ -136,7 +142,8 @@ fn read_error(e: &axum::Error) -> (u32, String) {
 /// A pose stream, in stages: the `subscribe` message, the subscription, its ack, then the
 /// reader task and the writer loop until one ends, and the close.
 async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket: WebSocket) {
-    let req = match read_subscribe(&mut socket, &scene_id).await {
+    let max_bytes = app.config.limits.max_ws_message_bytes;
+    let req = match read_subscribe(&mut socket, &scene_id, max_bytes).await {
         Ok(Some(req)) => req,
         Ok(None) => return,
         Err((code, reason)) => return close(&mut socket, code, &reason).await,
@@ -183,6 +190,7 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
 async fn read_subscribe(
     socket: &mut WebSocket,
     scene_id: &str,
+    max_bytes: usize,
 ) -> Result<Option<pb::SubscribeRequest>, Verdict> {
     let first = tokio::time::timeout(Duration::from_secs(10), socket.recv()).await;
     let req = match first {
@@ -194,7 +202,7 @@ async fn read_subscribe(
         }
         Ok(None) => return Ok(None),
         Ok(Some(Err(e))) => return Err(read_error(&e)),
-        Ok(Some(Ok(m))) => match client_message(&m)? {
+        Ok(Some(Ok(m))) => match client_message(&m, max_bytes)? {
             Some(pb::ClientMessage {
                 message: Some(pb::client_message::Message::Subscribe(s)),
             }) => s,
@@ -245,7 +253,7 @@ async fn read_client(
                 "too many messages per second".to_owned(),
             ));
         }
-        match client_message(&m) {
+        match client_message(&m, app.config.limits.max_ws_message_bytes) {
             Ok(Some(pb::ClientMessage {
                 message: Some(pb::client_message::Message::Resync(_)),
             })) => control
