@@ -137,3 +137,124 @@ fn a_scene_whose_stored_state_cannot_be_read_is_listed_damaged_refused_and_delet
     assert_eq!(v["scenes"].as_array().unwrap().len(), 1, "{v}");
     assert_eq!(s.metric("rigstream_scenes_damaged"), 0.0);
 }
+
+/// A Fox with layers, a blend space and a look-at stage, a morphing cube and a walker with a
+/// ragdoll on the ground: every command kind has a character to act on.
+const EVERY_KIND: &str = r#"
+tick_rate = 60
+[[collider]]
+kind = "ground"
+[[asset]]
+name = "fox"
+file = "Fox.glb"
+scale = 0.01
+layers = [{ name = "base" }, { name = "head", mask = ["b_Neck_04"] }]
+blend_spaces = [{ name = "gait", points = [{ clip = "Walk", at = [1.0] }, { clip = "Run", at = [3.0] }] }]
+ik = [{ name = "look", kind = "look_at", joint = "b_Head_05", forward = [0.0, 1.0, 0.0], max_angle_deg = 45.0 }]
+[[asset]]
+name = "cube"
+file = "AnimatedMorphCube.glb"
+[[asset]]
+name = "accad"
+file = "accad_male2_B3_walk.bvh"
+unit_scale = 0.01
+[[character]]
+name = "fox"
+asset = "fox"
+clip = "Survey"
+[[character]]
+name = "cube"
+asset = "cube"
+clip = "Square"
+position = [3.0, 0.0, 0.0]
+[[character]]
+name = "hero"
+asset = "accad"
+clip = "accad_male2_B3_walk"
+position = [-3.0, 0.0, 0.0]
+"#;
+
+#[test]
+fn a_scene_through_every_command_kind_restarts_from_its_state_snapshot_not_from_tick_0() {
+    let data = data_dir("every-kind");
+    let s = Server::start(&data, &["--no-demo"]);
+    let t = s.admin.clone();
+    let id = s.create_scene(&t, "tick_rate = 60\n");
+    let at = |p: &str| format!("/v1/scenes/{id}/{p}");
+    s.post_ok(&at("scenario"), &t, json!({ "scenario": EVERY_KIND }));
+    s.pause(&t, &id, true);
+    let commands = |list: Value| {
+        s.post_ok(&at("commands"), &t, json!({ "commands": list }));
+    };
+    commands(json!([
+        { "characterId": "0", "play": { "clip": "Walk", "fadeInS": 0.2, "easing": "EASING_SMOOTHSTEP", "loopMode": "LOOP_MODE_PING_PONG" } },
+        { "characterId": "0", "layer": 1, "layerWeight": { "weight": 0.5, "rampS": 0.3 } },
+        { "characterId": "0", "ikTarget": { "stage": "look", "target": { "x": 1.0, "y": 0.5, "z": 2.0 }, "weight": 0.8 } },
+        { "characterId": "1", "morphWeight": { "target": "0", "weight": 0.7, "rampS": 0.2 } },
+        { "characterId": "2", "ragdoll": { "action": "ACTION_POWER", "stiffness": 40.0, "damping": 4.0 } },
+    ]));
+    s.step(&t, &id, 20);
+    commands(json!([
+        { "characterId": "0", "crossfade": { "clip": "Run", "durationS": 0.4, "loopMode": "LOOP_MODE_LOOP" } },
+        { "characterId": "0", "queue": { "clip": "Walk", "fadeS": 0.3 } },
+        { "characterId": "0", "speed": 1.25 },
+        { "characterId": "0", "seekS": 0.1 },
+        { "characterId": "0", "world": { "translation": { "x": 0.5, "y": 0.0, "z": -1.0 }, "rotation": { "x": 0.0, "y": 0.38268343, "z": 0.0, "w": 0.9238795 }, "scale": { "x": 1.0, "y": 1.0, "z": 1.0 } } },
+        { "characterId": "2", "ragdoll": { "action": "ACTION_UNPOWER" } },
+        { "characterId": "2", "ragdoll": { "action": "ACTION_PARTIAL", "joint": "Spine1" } },
+    ]));
+    s.step(&t, &id, 20);
+    let fox_hash = s.state(&t, &id)["characters"][0]["assetHash"].clone();
+    let spawned = s.post_ok(
+        &at("characters"),
+        &t,
+        json!({ "assetHash": fox_hash, "clip": "Walk", "world": { "translation": { "x": 0.0, "y": 0.0, "z": 4.0 } } }),
+    )["characterId"]
+        .clone();
+    commands(json!([
+        { "characterId": "0", "playSpace": { "space": "gait", "fadeInS": 0.1, "x": 1.5 } },
+        { "characterId": "0", "setParam": { "x": 2.5, "durationS": 0.3, "easing": "EASING_QUAD_IN_OUT" } },
+        { "characterId": "0", "layer": 1, "stop": { "fadeOutS": 0.2 } },
+        { "characterId": "2", "ragdoll": { "action": "ACTION_RAGDOLL" } },
+        { "characterId": "2", "ragdoll": { "action": "ACTION_IMPULSE", "joint": "Spine1", "impulse": { "x": 0.0, "y": 0.0, "z": -30.0 } } },
+    ]));
+    s.step(&t, &id, 30);
+    commands(json!([
+        { "characterId": "2", "ragdoll": { "action": "ACTION_BLEND_BACK", "clip": "accad_male2_B3_walk", "durationS": 0.4 } },
+    ]));
+    let (st, v) = s.http(
+        "DELETE",
+        &format!("/v1/scenes/{id}/characters/{}", spawned.as_str().unwrap()),
+        Some(&t),
+        None,
+    );
+    assert_eq!(st, 200, "{v}");
+    s.post_ok(&at("control"), &t, json!({ "seekTick": "120" }));
+    s.post_ok(&at("control"), &t, json!({ "seekTick": "90" }));
+    s.post_ok(&at("control"), &t, json!({ "tickRateHz": 30 }));
+    s.step(&t, &id, 15);
+    commands(json!([{ "characterId": "2", "ragdoll": { "action": "ACTION_ANIMATE" } }]));
+    s.step(&t, &id, 5);
+    let before = s.state(&t, &id);
+    assert_eq!(s.stop(), Some(0));
+
+    let s = Server::start(&data, &["--no-demo"]);
+    let (_, text) = s.http("GET", "/metrics", None, None);
+    assert!(
+        text.as_str()
+            .unwrap()
+            .contains("rigstream_replayed_ticks_total"),
+        "the restart counts the ticks it replayed"
+    );
+    assert_eq!(s.metric("rigstream_state_snapshot_restores_total"), 1.0);
+    assert_eq!(
+        s.metric("rigstream_replayed_ticks_total"),
+        0.0,
+        "restored from the state snapshot written at the stop, nothing replayed"
+    );
+    assert_eq!(s.metric("rigstream_replay_mismatches_total"), 0.0);
+    let after = s.state(&t, &id);
+    assert_eq!(after["tick"], before["tick"]);
+    assert_eq!(after["digest"], before["digest"]);
+    assert_eq!(after["characters"], before["characters"]);
+}
