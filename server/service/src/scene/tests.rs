@@ -487,3 +487,73 @@ fn a_revision_records_what_its_files_resolved_to_and_a_shadowing_upload_is_found
         vec!["Fox.glb".to_owned()]
     );
 }
+
+/// Decodes every character frame of `ms` with decoders made from its `CharacterAdded`
+/// layouts (kept in `decoders` across calls); the ticks of the frames.
+fn decode_all(
+    ms: &[pb::ServerMessage],
+    decoders: &mut std::collections::HashMap<u64, Decoder>,
+) -> Vec<u64> {
+    let mut ticks = Vec::new();
+    for m in ms {
+        match &m.message {
+            Some(pb::server_message::Message::CharacterAdded(c)) => {
+                let bytes = &c.skeleton.as_ref().unwrap().codec_layout;
+                let layout =
+                    Layout::read(&mut rigstream_codec::bytes::ByteReader::new(bytes)).unwrap();
+                decoders.insert(c.character_id, Decoder::new(Arc::new(layout)));
+            }
+            Some(pb::server_message::Message::Frame(f)) => {
+                for c in &f.characters {
+                    let d = decoders
+                        .get_mut(&c.character_id)
+                        .expect("added before its frame");
+                    d.decode(f.tick, &c.payload).unwrap_or_else(|e| {
+                        panic!("character {} at tick {}: {e}", c.character_id, f.tick)
+                    });
+                }
+                ticks.push(f.tick);
+            }
+            _ => {}
+        }
+    }
+    ticks
+}
+
+#[test]
+fn joiners_of_a_scene_paused_off_their_rate_grid_decode_on_when_it_steps() {
+    let (mut a, _dir) = actor(Limits::default());
+    let third = pb::SubscribeRequest {
+        rate_divisor: 3,
+        ..Default::default()
+    };
+    // An early every-third-tick subscriber: its chains encode ticks 3, 6, 9 …
+    let mut early = a.add_subscriber(&third, "test").unwrap();
+    for _ in 0..4 {
+        tick(&mut a);
+    }
+    a.sim.paused = true;
+    // Paused at tick 4: a joiner on the early one's chains gets their tick-3 keyframes, a
+    // joiner on new chains (another profile) keyframes of tick 4, which no grid tick has.
+    let mut shared = a.add_subscriber(&third, "test").unwrap();
+    a.join_paused();
+    let exact = pb::SubscribeRequest {
+        rate_divisor: 3,
+        profile: pb::Profile::Exact as i32,
+        ..Default::default()
+    };
+    let mut own = a.add_subscriber(&exact, "test").unwrap();
+    a.join_paused();
+    a.sim.paused = false;
+    for _ in 0..8 {
+        tick(&mut a);
+    }
+    let (mut d_early, mut d_shared, mut d_own) = Default::default();
+    assert_eq!(decode_all(&drain(&mut early), &mut d_early), [3, 6, 9, 12]);
+    assert_eq!(
+        decode_all(&drain(&mut shared), &mut d_shared),
+        [3, 6, 9, 12]
+    );
+    assert_eq!(decode_all(&drain(&mut own), &mut d_own), [4, 6, 9, 12]);
+    assert_eq!(d_own.len(), 3, "every character joined the new chains");
+}
