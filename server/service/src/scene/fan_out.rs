@@ -273,14 +273,14 @@ fn plan_deliveries(
     };
     for (si, s) in subs.iter_mut().enumerate() {
         let rate = u64::from(s.options.rate);
-        let tick = if catch_up { now - now % rate } else { now };
-        if !tick.is_multiple_of(rate) || (catch_up && s.state.behind_since.is_none()) {
+        if (!catch_up && !now.is_multiple_of(rate)) || (catch_up && s.state.behind_since.is_none())
+        {
             continue;
         }
         if s.tx.capacity() == 0 {
             if !catch_up {
                 metrics.frames_dropped.inc();
-                if fell_behind(s, tick, max_behind, max_behind_s) {
+                if fell_behind(s, now, max_behind, max_behind_s) {
                     plan.closed.push(si);
                 }
             }
@@ -295,11 +295,34 @@ fn plan_deliveries(
             plan.steady.push(si);
             continue;
         }
-        let (messages, deferred) = frames.build(s, chains, tick, resync);
-        plan.to_release.extend(deferred);
-        plan.own.push((si, messages.iter().map(encode).collect()));
+        // A catch-up sends each member's keyframe at its chain's latest tick: the paused
+        // tick for chains first encoded while paused, an earlier tick of the rate's grid for
+        // chains other subscribers share. One frame per such tick, oldest first.
+        let ticks = if catch_up {
+            chain_ticks(&s.state, chains)
+        } else {
+            vec![now]
+        };
+        let mut batch = Vec::new();
+        for tick in ticks {
+            let (messages, deferred) = frames.build(s, chains, tick, resync);
+            plan.to_release.extend(deferred);
+            batch.extend(messages.iter().map(encode));
+        }
+        plan.own.push((si, batch));
     }
     plan
+}
+
+/// The distinct latest ticks of the chains `st`'s members stream on, ascending (none when
+/// no member's chain has encoded yet).
+fn chain_ticks(st: &SubState, chains: &ChainTable) -> Vec<u64> {
+    let ticks: std::collections::BTreeSet<u64> = st
+        .members
+        .iter()
+        .filter_map(|(&id, key)| Some(chains.get(id)?.get(key)?.latest()?.0))
+        .collect();
+    ticks.into_iter().collect()
 }
 
 /// Groups the steady subscribers `steady` by equal members and buffered events: each one's
@@ -383,10 +406,16 @@ impl FrameBuilder<'_> {
         frame.skipped_ticks = std::mem::take(&mut st.skipped);
         let mut bytes = 0usize;
         let mut deferred = Vec::new();
+        let mut sent_fresh = Vec::new();
         for (&id, key) in &st.members {
             let Some(chain) = chains.get_mut(id).and_then(|c| c.get_mut(key)) else {
                 continue;
             };
+            // A keyframe continues from its chain's latest tick: a chain at another tick
+            // (not encoded this tick, or a catch-up's other tick) waits for its own frame.
+            if chain.latest().is_none_or(|(t, _)| t != tick) {
+                continue;
+            }
             let fresh = st.fresh.contains(&id);
             let payload = if fresh || resync {
                 if fresh {
@@ -401,6 +430,7 @@ impl FrameBuilder<'_> {
                     out.push(pb::ServerMessage {
                         message: Some(pb::server_message::Message::CharacterAdded(added)),
                     });
+                    sent_fresh.push(id);
                 }
                 match chain.join() {
                     Ok((_, k)) => k,
@@ -418,7 +448,9 @@ impl FrameBuilder<'_> {
                 payload,
             });
         }
-        st.fresh.clear();
+        for id in &sent_fresh {
+            st.fresh.remove(id);
+        }
         let released = deferred
             .into_iter()
             .filter_map(|id| st.remove_member(id).map(|key| (id, key)))
