@@ -16,6 +16,7 @@
 //!   and their `SubControl`, the close codes.
 //! - `scene/ops.rs`: the journaled operations and their journal encoding.
 //! - `scene/sim.rs`: the deterministic part of a scene: world, assets, saved state.
+//! - `scene/finite.rs`: the state snapshot's check that every float is finite (JSON holds no NaN).
 //! - `scene/execute.rs`: `Sim::execute`, one function per operation (live and in replay).
 //! - `scene/assets.rs`: a scene's assets by `AssetId`: library import, codec chain source,
 //!   saved-state name.

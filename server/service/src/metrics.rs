@@ -118,6 +118,9 @@ pub struct Metrics {
     /// Scenes whose stored state could not be restored at start (listed damaged until
     /// deleted).
     pub scenes_damaged: Gauge,
+    /// Ticks computed at start to bring scenes to their stored tick (journal replay after
+    /// the state snapshot, or from tick 0 without one).
+    pub replayed_ticks: Counter,
 }
 
 impl Default for Metrics {
@@ -148,6 +151,7 @@ impl Default for Metrics {
             replay_mismatches: Counter::default(),
             state_restores: Counter::default(),
             scenes_damaged: Gauge::default(),
+            replayed_ticks: Counter::default(),
             registry: Registry::default(),
         };
         let registry = root.sub_registry_with_prefix("rigstream");
@@ -175,6 +179,7 @@ impl Default for Metrics {
             "replay_mismatches", "Restarts whose replayed digest differed from the snapshot", replay_mismatches;
             "state_snapshot_restores", "Scenes restored from a state snapshot at start", state_restores;
             "scenes_damaged", "Scenes whose stored state could not be restored (listed damaged)", scenes_damaged;
+            "replayed_ticks", "Ticks computed at start to bring scenes to their stored tick", replayed_ticks;
             "scene_tick_duration_seconds", "Seconds per tick of one scene", scene_tick_seconds;
             "scene_characters", "Characters of one scene", scene_characters;
             "scene_subscribers", "Open subscriptions of one scene", scene_subscribers;

@@ -105,6 +105,8 @@ impl Actor {
         let (seq, idem) = replay_journal(&mut sim, journal, from_seq)?;
         check_replay(&spec.id, &mut sim, &store, &metrics, seq)?;
         let _ = check_revision_assets(&spec.id, &sim, &store);
+        metrics.replayed_ticks.inc_by(sim.steps);
+        tracing::info!(scene = %spec.id, tick = sim.tick(), from_state_snapshot = from_seq > 0, replayed_ticks = sim.steps, "scene restored");
         let scene_metrics = metrics.scene(&spec.id, &spec.tenant_id);
         Ok(Actor {
             id: spec.id.clone(),

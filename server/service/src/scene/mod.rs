@@ -9,11 +9,13 @@
 //! (`actor.rs`) an [`Op`] (`ops.rs`); the actor executes it on its `Sim` (`sim.rs`,
 //! `execute.rs`, assets in `assets.rs`), ticks, and publishes each tick (`fan_out.rs`) to
 //! its subscribers (`subscriber.rs`), whose members hold codec chains (`membership.rs`).
+//! The state snapshot refuses non-finite floats before it is written (`finite.rs`).
 
 mod actor;
 mod assets;
 mod execute;
 mod fan_out;
+mod finite;
 mod handle;
 mod membership;
 mod ops;

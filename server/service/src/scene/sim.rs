@@ -29,6 +29,9 @@ pub(super) struct Sim {
     /// Bumped whenever the world is rebuilt or jumps: subscribers resync.
     pub epoch: u64,
     pub limits: Limits,
+    /// Ticks this `Sim` has computed since it was built or restored (a restart's replay
+    /// cost, `rigstream_replayed_ticks_total`).
+    pub steps: u64,
 }
 
 /// A scene's saved state (the `state_snapshots` rows).
@@ -59,6 +62,7 @@ impl Sim {
             paused: false,
             epoch: 0,
             limits,
+            steps: 0,
         })
     }
 
@@ -70,6 +74,7 @@ impl Sim {
     /// Runs one tick.
     pub fn step(&mut self) {
         self.runner.step();
+        self.steps += 1;
         // Commands that turned invalid by their tick (a despawned character, an impulse on a
         // bone that still follows the animation): logged, not kept (the list would grow for
         // as long as the scene runs).
@@ -122,7 +127,8 @@ impl Sim {
         Ok(ca)
     }
 
-    /// The scene's saved state (JSON): scenario, pause, seek history and the runner.
+    /// The scene's saved state (JSON): scenario, pause, seek history and the runner; refused
+    /// when a float in it is not finite (`finite.rs`: JSON could not read it back).
     pub fn save(&self) -> Result<Vec<u8>> {
         let assets = &self.assets;
         let snap = SavedScene {
@@ -135,6 +141,7 @@ impl Sim {
                 .collect(),
             runner: self.runner.save(|a| assets.save_key(a)),
         };
+        super::finite::check_finite(&snap).map_err(|e| ServiceError::Internal(e.to_string()))?;
         serde_json::to_vec(&snap)
             .map_err(|e| ServiceError::Internal(format!("state snapshot: {e}")))
     }
