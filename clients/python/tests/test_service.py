@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import inspect
+import itertools
 import json
 import os
 import re
@@ -438,3 +439,50 @@ def test_committed_stubs_match_the_proto_files(tmp_path):
         if f.name == "__init__.py":
             continue
         assert f.read_bytes() == (pkg / f.name).read_bytes(), f"{f.name}: run generate.sh"
+
+
+def test_a_third_rate_stream_interpolated_to_60_hz_tracks_the_full_rate_stream(client):
+    """The walking CesiumMan streamed every third tick, filled in by ``at_display_rate``,
+    against the full-rate stream of the same ticks: the blended ticks land on the full
+    stream's ticks, and blending is closer to them than holding the last frame."""
+    scene = _paused_scene(client)
+    with (
+        client.subscribe(scene, profile="exact") as full,
+        client.subscribe(scene, profile="exact", rate_divisor=3) as third,
+    ):
+        client.step(scene, 30)
+        every = {}
+        for f in full:
+            every[f.tick] = f
+            if len(every) == 31:
+                break
+        last = max(every)
+        received = []
+        for f in third:
+            received.append(f)
+            if f.tick > last - 3:
+                break
+    client.delete_scene(scene)
+    assert len(received) >= 8
+    assert all(b.tick - a.tick == 3 for a, b in itertools.pairwise(received[1:]))
+
+    def positions(pose: rigstream.CharacterPose) -> np.ndarray:
+        return pose.model.astype(np.float64)[:, :3, 3]
+
+    blended, held = [], []
+    shown = [d for d in rigstream.at_display_rate(received) if d.tick >= received[1].tick]
+    assert [d.tick for d in shown] == list(range(received[1].tick, received[-1].tick + 1))
+    for d in shown:
+        if not d.interpolated:
+            continue
+        truth = positions(every[int(d.tick)].characters[1])
+        blended.append(np.linalg.norm(positions(d.characters[1]) - truth, axis=1).max())
+        hold = max((f for f in received if f.tick <= d.tick), key=lambda f: f.tick)
+        held.append(np.linalg.norm(positions(hold.characters[1]) - truth, axis=1).max())
+    assert len(blended) >= 10
+    mm = 1000 * np.array([max(blended), np.mean(blended), np.mean(held)])
+    print(f"rate 3 → 60 Hz: blended max {mm[0]:.2f}, mean {mm[1]:.2f}; held mean {mm[2]:.2f} mm")
+    # CesiumMan walks about 1 m/s: holding a frame for up to 2 ticks misses by centimetres;
+    # blending keeps within a few millimetres of the full-rate poses.
+    assert max(blended) < 0.02, max(blended)
+    assert np.mean(blended) < 0.5 * np.mean(held), (np.mean(blended), np.mean(held))

@@ -9,6 +9,8 @@
 - ``commands.py``: controller commands from dicts in the JSON API's shape (:func:`command`).
 - ``frame_arrays.py``: :func:`collect` / :func:`collect_async`, a subscription's frames as
   frames-by-joints arrays (:class:`FrameArrays`).
+- ``interpolate.py``: :func:`at_display_rate`, 60 Hz poses from a stream below it (received
+  frames blended as the browser viewer blends them).
 - ``errors.py``: :class:`RigstreamError` and a subclass per kind of server status.
 - :mod:`rigstream.codec`: the pose-stream decoder (bit-exact with the Rust one).
 - ``poses.py``: transform rows, forward kinematics, palettes and :func:`skin_cpu`;
@@ -39,6 +41,7 @@ from rigstream.errors import (
     UnavailableError,
 )
 from rigstream.frame_arrays import FrameArrays, collect, collect_async
+from rigstream.interpolate import DisplayFrame, at_display_rate, blend_pose, blend_rows
 from rigstream.poses import CharacterPose, Skeleton, model_matrices, skin_cpu, trs_matrices
 from rigstream.results import (
     Ack,
@@ -60,6 +63,7 @@ __all__ = [
     "Client",
     "CodecError",
     "Decoder",
+    "DisplayFrame",
     "Event",
     "FailedPreconditionError",
     "Frame",
@@ -82,6 +86,9 @@ __all__ = [
     "Token",
     "UnauthenticatedError",
     "UnavailableError",
+    "at_display_rate",
+    "blend_pose",
+    "blend_rows",
     "collect",
     "collect_async",
     "command",

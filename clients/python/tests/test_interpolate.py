@@ -1,0 +1,73 @@
+"""Display-rate interpolation: synthetic frames with known motion, then a real server's
+stream at rate divisor 3 against its full-rate stream of the same paused-and-stepped scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rigstream
+from rigstream.poses import CharacterPose, Skeleton
+
+
+def _skeleton(joints: int) -> Skeleton:
+    rest = np.zeros((joints, 10), np.float32)
+    rest[:, 6] = 1
+    rest[:, 7:10] = 1
+    return Skeleton("h", [f"j{i}" for i in range(joints)], np.full(joints, -1), rest, [], [])
+
+
+def _frame(tick: int, poses: dict[int, CharacterPose], **kw) -> rigstream.Frame:
+    return rigstream.Frame("s", tick, tick / 60, 0, 0, poses, **kw)
+
+
+def _pose(cid: int, tick: float, skel: Skeleton) -> CharacterPose:
+    """A joint turning about y at 0.05 rad a tick and moving 1 cm a tick along x."""
+    local = skel.rest.copy()
+    a = 0.05 * tick
+    local[0, 3:7] = [0, np.sin(a / 2), 0, np.cos(a / 2)]
+    local[0, 0] = 0.01 * tick
+    world = skel.rest[0].copy()
+    return CharacterPose(cid, skel, world, local, np.array([tick / 100], np.float32))
+
+
+def test_ticks_between_frames_are_blended_and_received_ticks_are_as_received():
+    skel = _skeleton(1)
+    frames = [_frame(t, {7: _pose(7, t, skel)}) for t in (0, 3, 6, 9)]
+    shown = list(rigstream.at_display_rate(frames))
+    assert [d.tick for d in shown] == list(range(10))
+    assert [d.interpolated for d in shown] == [t % 3 != 0 for t in range(9)] + [False]
+    for d in shown:
+        want = _pose(7, d.tick, skel)
+        got = d.characters[7]
+        # Translation and morph are linear in time: exact. Rotation: nlerp against slerp of
+        # a 0.15 rad step, well under 1e-3.
+        assert np.abs(got.local[0, 0:3] - want.local[0, 0:3]).max() < 1e-6
+        assert abs(float(got.morph[0] - want.morph[0])) < 1e-6
+        assert abs(float(np.linalg.norm(got.local[0, 3:7])) - 1) < 1e-6
+        assert np.abs(got.local[0, 3:7] - want.local[0, 3:7]).max() < 1e-3
+
+
+def test_no_blend_across_a_resync_and_absent_characters_hold_their_pose():
+    skel = _skeleton(1)
+    frames = [
+        _frame(0, {1: _pose(1, 0, skel), 2: _pose(2, 0, skel)}),
+        _frame(2, {1: _pose(1, 2, skel)}),
+        _frame(4, {1: _pose(1, 40, skel)}, resynced=True),
+    ]
+    shown = list(rigstream.at_display_rate(frames))
+    assert [d.tick for d in shown] == [0, 1, 2, 3, 4]
+    # Character 2 left at tick 2: held as at tick 0 until then, gone after.
+    assert np.array_equal(shown[1].characters[2].local, frames[0].characters[2].local)
+    assert 2 not in shown[2].characters
+    # Tick 3 is not blended towards the resynced frame.
+    assert not shown[3].interpolated
+    assert np.array_equal(shown[3].characters[1].local, frames[1].characters[1].local)
+
+
+def test_display_rate_below_the_stream_and_bad_rates():
+    skel = _skeleton(1)
+    frames = [_frame(t, {0: _pose(0, t, skel)}) for t in range(0, 7)]
+    assert [d.tick for d in rigstream.at_display_rate(frames, display_hz=30)] == [0, 2, 4, 6]
+    with pytest.raises(ValueError, match="display_hz"):
+        list(rigstream.at_display_rate(frames, display_hz=0))
