@@ -6,6 +6,7 @@
 mod common;
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use common::{Server, data_dir};
 use serde_json::{Value, json};
@@ -257,4 +258,76 @@ fn a_scene_through_every_command_kind_restarts_from_its_state_snapshot_not_from_
     assert_eq!(after["tick"], before["tick"]);
     assert_eq!(after["digest"], before["digest"]);
     assert_eq!(after["characters"], before["characters"]);
+}
+
+/// A hundred Foxes, walking and running.
+const CROWD: &str = "tick_rate = 60\n[[asset]]\nname = \"fox\"\nfile = \"Fox.glb\"\nscale = 0.01\n\n[[crowd]]\nname = \"fox\"\nasset = \"fox\"\ncount = 100\nclips = [\"Walk\", \"Run\"]\narea = [30.0, 30.0]\n";
+
+#[test]
+fn a_long_step_runs_in_slices_and_the_scene_answers_reads_meanwhile() {
+    let data = data_dir("sliced-step");
+    // A cap above the default, so that a step of unwatched Foxes (whose poses are not
+    // evaluated) lasts seconds in any build.
+    let config = data.join("limits.toml");
+    std::fs::write(
+        &config,
+        "[limits]\nmax_jump_ticks = 1000000\nmax_character_ticks_per_call = 100000000\n",
+    )
+    .unwrap();
+    let s = Server::start(&data, &["--no-demo", "--config", config.to_str().unwrap()]);
+    let t = s.admin.clone();
+    let sliced = s.create_scene(&t, CROWD);
+    let pieces = s.create_scene(&t, CROWD);
+    for id in [&sliced, &pieces] {
+        s.pause(&t, id, true);
+    }
+    // Size the long step to about 4 s of this build's ticks.
+    let t0 = Instant::now();
+    s.step(&t, &sliced, 20);
+    let per_tick = t0.elapsed().as_secs_f64() / 20.0;
+    s.step(&t, &pieces, 20);
+    let n = ((4.0 / per_tick) as u32).clamp(100, 1_000_000);
+    let (step_s, reads) = std::thread::scope(|scope| {
+        let long = scope.spawn(|| {
+            let t0 = Instant::now();
+            s.step(&t, &sliced, n);
+            t0.elapsed()
+        });
+        let mut reads = Vec::new();
+        std::thread::sleep(Duration::from_millis(200));
+        while !long.is_finished() {
+            let t0 = Instant::now();
+            let (st, v) = s.http("GET", &format!("/v1/scenes/{sliced}/state"), Some(&t), None);
+            reads.push((st, t0.elapsed(), v["tick"].clone()));
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        (long.join().unwrap(), reads)
+    });
+    eprintln!(
+        "step {n} ticks of 100 Foxes: {step_s:?} ({:.1} ms a tick before); {} reads meanwhile",
+        per_tick * 1e3,
+        reads.len()
+    );
+    assert!(
+        reads.len() >= 3,
+        "reads answered while the step ran: {reads:?}"
+    );
+    for (st, took, tick) in &reads {
+        assert_eq!(*st, 200, "GET /state during the step: {tick}");
+        assert!(
+            *took < Duration::from_secs(1),
+            "GET /state took {took:?} during the step"
+        );
+    }
+    // The sliced step computed what steps of 20 ticks compute.
+    let mut left = n;
+    while left > 0 {
+        let k = left.min(20);
+        s.step(&t, &pieces, k);
+        left -= k;
+    }
+    let a = s.state(&t, &sliced);
+    let b = s.state(&t, &pieces);
+    assert_eq!(a["tick"], b["tick"]);
+    assert_eq!(a["digest"], b["digest"]);
 }
