@@ -80,6 +80,44 @@ pub struct Args {
     /// Write a plot here (SVG): latency over time, or the sweep's curves.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// A soak instead of a run: the scene for --seconds with churn (subscribers leaving and
+    /// joining, characters spawned and despawned, commands, uploads), the server's RSS, fds,
+    /// threads and database sampled, their slopes over the last third checked.
+    #[arg(long)]
+    pub soak: bool,
+    /// Soak: seconds between churn rounds.
+    #[arg(long, default_value_t = 10.0)]
+    pub churn_every: f64,
+    /// Soak: the share of subscribers replaced each churn round.
+    #[arg(long, default_value_t = 0.1)]
+    pub subscriber_churn: f64,
+    /// Soak: the share of characters despawned and as many spawned each busy churn round.
+    #[arg(long, default_value_t = 0.02)]
+    pub character_churn: f64,
+    /// Soak: the share of churn rounds that are quiet (nothing journaled or uploaded), in
+    /// which the database's growth with ticks and subscribers alone is measured.
+    #[arg(long, default_value_t = 0.25)]
+    pub quiet_share: f64,
+    /// Soak: controller commands per second in busy rounds (one command a call).
+    #[arg(long, default_value_t = 10.0)]
+    pub commands_per_s: f64,
+    /// Soak: seconds between uploads in busy rounds (a new small BVH, and every other time
+    /// `assets/Fox.glb` again).
+    #[arg(long, default_value_t = 30.0)]
+    pub upload_every: f64,
+    /// Soak: seconds between samples of the server's RSS, fds, threads and database.
+    #[arg(long, default_value_t = 5.0)]
+    pub sample_every: f64,
+    /// Soak: the slopes are fitted over the last this many seconds (default a third of
+    /// --seconds).
+    #[arg(long)]
+    pub slope_last: Option<f64>,
+    /// Soak: the seed of the churn schedule.
+    #[arg(long, default_value_t = 26)]
+    pub seed: u64,
+    /// Soak: the running server's data dir (its `rigstream.db`); --serve knows its own.
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
     /// A pass/fail check on every run's summary, `METRIC OP NUMBER` (see --help).
     #[arg(long, value_name = "EXPR", value_parser = Threshold::parse, long_help = threshold::HELP)]
     pub threshold: Vec<Threshold>,
@@ -126,7 +164,49 @@ impl Args {
         if !(self.seconds > 0.0 && self.seconds <= 3600.0) {
             return Err("--seconds must be in (0, 3600]: load runs are bounded".into());
         }
+        if self.soak {
+            self.check_soak()?;
+        }
         Ok(transport)
+    }
+
+    /// The soak's flags: positive periods, shares in [0, 1], a slope window inside the run.
+    fn check_soak(&self) -> Result<(), BoxError> {
+        let positive = [
+            (self.churn_every, "--churn-every"),
+            (self.upload_every, "--upload-every"),
+            (self.sample_every, "--sample-every"),
+        ];
+        for (v, flag) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{flag} must be a positive number of seconds").into());
+            }
+        }
+        for (v, flag) in [
+            (self.subscriber_churn, "--subscriber-churn"),
+            (self.character_churn, "--character-churn"),
+            (self.quiet_share, "--quiet-share"),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{flag} must be a share in [0, 1]").into());
+            }
+        }
+        if !(self.commands_per_s.is_finite() && self.commands_per_s >= 0.0) {
+            return Err("--commands-per-s must be 0 or more".into());
+        }
+        let window = self.slope_window();
+        if !(window >= 2.0 * self.sample_every && window <= self.seconds) {
+            return Err("--slope-last must hold at least two samples and fit in --seconds".into());
+        }
+        if !self.sweep.is_empty() || self.scenario.is_some() {
+            return Err("--soak runs one crowd: leave out --sweep and --scenario".into());
+        }
+        Ok(())
+    }
+
+    /// Seconds at the end of a soak its slopes are fitted over.
+    pub fn slope_window(&self) -> f64 {
+        self.slope_last.unwrap_or(self.seconds / 3.0)
     }
 
     /// The scene sizes to run: the sweep's, or `--characters` alone.

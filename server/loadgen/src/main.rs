@@ -15,6 +15,15 @@
 //!     --subscribers 100 --seconds 8 --out sweep.json --plot sweep.svg
 //! ```
 //!
+//! `--soak` runs one crowd for `--seconds` with churn (subscribers, characters, commands,
+//! uploads) and samples the server's RSS, fds, threads and database; its thresholds name the
+//! slopes (`rss_slope_mb_per_min<2`):
+//!
+//! ```text
+//! rigstream-loadgen --serve target/release/rigstream --soak --seconds 1800 \
+//!     --threshold 'rss_slope_mb_per_min<2' --out soak.json --plot soak.svg
+//! ```
+//!
 //! `--threshold 'tick_p99_ms<16.7'` (repeatable) makes it a CI gate: after the runs it prints
 //! a check table, one row per threshold and run, and fails when any check failed.
 //!
@@ -28,6 +37,8 @@
 //! - `sweep.rs`: one invocation: a run per scene size, then the JSON and the plot
 //! - `target.rs`: the server under test (started or named, loopback only) and its JSON API
 //! - `run.rs`: one run: scene setup, idle baseline, subscribers, measured phase, teardown
+//! - `soak.rs`: `--soak`: churn on a seeded schedule, samples, slopes and the database's growth
+//! - `db_size.rs`: the SQLite database's bytes on disk and in use, read from its files
 //! - `subscriber.rs`: one subscriber's connection, frame checks and counters
 //! - `frame_scan.rs`: the few fields of a frame read without decoding it
 //! - `metrics_scrape.rs`: the server's /metrics (tick histogram, counters) and CPU time
@@ -36,11 +47,13 @@
 //! - `plot.rs`: the SVG of one run or of a sweep (plotters)
 
 mod cli;
+mod db_size;
 mod frame_scan;
 mod metrics_scrape;
 mod plot;
 mod report;
 mod run;
+mod soak;
 mod subscriber;
 mod sweep;
 mod target;
@@ -78,7 +91,14 @@ fn main() -> ExitCode {
             return ExitCode::from(70);
         }
     };
-    match rt.block_on(sweep::sweep(args)) {
+    let invocation = async {
+        if args.soak {
+            soak::soak(args).await
+        } else {
+            sweep::sweep(args).await
+        }
+    };
+    match rt.block_on(invocation) {
         Ok(sweep::Verdict::Passed) => ExitCode::SUCCESS,
         Ok(sweep::Verdict::ThresholdFailed) => ExitCode::from(THRESHOLD_FAILED),
         Err(e) => {

@@ -42,6 +42,13 @@ impl Scrape {
     }
 }
 
+impl Scrape {
+    /// A counter or gauge of this reading, summed over its label sets (0 when absent).
+    pub fn value(&self, name: &str) -> f64 {
+        counter(&self.metrics, name)
+    }
+}
+
 /// A phase between two readings of one scene's run.
 pub struct Window {
     /// The reading at the start.

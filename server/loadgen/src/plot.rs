@@ -1,5 +1,6 @@
-//! The SVG plot (plotters): one run's latency p99 per second against its tick p99, or a
-//! sweep's p99 curves by scene size against the 60 Hz budget.
+//! The SVG plot (plotters): one run's latency p99 per second against its tick p99, a
+//! sweep's p99 curves by scene size against the 60 Hz budget, or a soak's panels (RSS, fds,
+//! threads, database over minutes, each with its fitted line).
 
 use std::ops::Range;
 use std::path::Path;
@@ -27,6 +28,52 @@ pub fn plot(path: &Path, runs: &[RunSummary]) -> Result<(), BoxError> {
         plot_sweep(&root, runs)?;
     }
     root.present()?;
+    Ok(())
+}
+
+/// One panel of a soak's plot: a series over minutes and its fitted line.
+pub struct Panel {
+    /// The panel's caption.
+    pub title: String,
+    /// The y axis' unit.
+    pub unit: String,
+    /// `(minute, value)` of every sample.
+    pub points: Vec<(f64, f64)>,
+    /// The least-squares line over the slope window: its two ends.
+    pub fit: Option<((f64, f64), (f64, f64))>,
+}
+
+/// Writes the soak's panels two by two under one caption.
+pub fn plot_panels(path: &Path, caption: &str, panels: &[Panel]) -> Result<(), BoxError> {
+    let root = SVGBackend::new(path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(caption, ("sans-serif", 20))?;
+    for (area, p) in root.split_evenly((2, 2)).iter().zip(panels) {
+        draw_panel(area, p)?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// One panel: the samples as a line from 0, the fit in red over its window.
+fn draw_panel(area: &DrawingArea<SVGBackend<'_>, Shift>, p: &Panel) -> Result<(), BoxError> {
+    let xmax = p.points.iter().map(|q| q.0).fold(1.0 / 60.0, f64::max);
+    let top = axis_top(p.points.iter().map(|q| q.1));
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 14))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0f64..xmax, 0f64..top)?;
+    chart
+        .configure_mesh()
+        .x_desc("minute")
+        .y_desc(p.unit.as_str())
+        .draw()?;
+    chart.draw_series(LineSeries::new(p.points.iter().copied(), &BLUE))?;
+    if let Some((a, b)) = p.fit {
+        chart.draw_series(LineSeries::new([a, b], RED.stroke_width(2)))?;
+    }
     Ok(())
 }
 
@@ -191,6 +238,22 @@ mod tests {
     fn an_axis_ignores_values_it_cannot_draw() {
         assert_eq!(axis_top([f64::NAN, f64::INFINITY, 2.0]), 2.4);
         assert_eq!(axis_top([]), 1.2);
+    }
+
+    #[test]
+    fn a_soaks_panels_are_one_svg_with_their_titles() {
+        let path =
+            std::env::temp_dir().join(format!("rigstream-loadgen-soak-{}.svg", std::process::id()));
+        let panel = |title: &str| Panel {
+            title: title.into(),
+            unit: "MB".into(),
+            points: vec![(0.0, 10.0), (1.0, 12.0), (2.0, 12.5)],
+            fit: Some(((1.0, 12.0), (2.0, 12.5))),
+        };
+        plot_panels(&path, "soak", &[panel("RSS"), panel("open fds")]).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert!(svg.starts_with("<svg") && svg.contains("RSS") && svg.contains("open fds"));
     }
 
     #[test]

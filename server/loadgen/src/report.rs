@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use crate::BoxError;
 use crate::cli::Args;
+use crate::soak::SoakSummary;
 use crate::threshold::Outcome;
 
 /// The JSON file's format tag: a new number when a field changes meaning or goes away (new
@@ -106,6 +107,38 @@ pub struct Document<'a> {
     pub thresholds: &'a [Outcome],
     /// The runs' summaries, in run order.
     pub runs: &'a [RunSummary],
+}
+
+/// The soak's JSON file's format tag (`--soak`), a new number when a field changes meaning.
+pub const SOAK_FORMAT: &str = "rigstream.loadgen.soak/1";
+
+/// The JSON file of a soak (`--soak`). Fields are written in this order; tools read them by
+/// name.
+#[derive(Debug, Serialize)]
+pub struct SoakDocument<'a> {
+    /// [`SOAK_FORMAT`].
+    pub format: &'static str,
+    /// This tool's version.
+    pub loadgen_version: &'static str,
+    /// The server's version, when it tells one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub server_version: Option<&'a str>,
+    /// When the soak started, UTC, RFC 3339.
+    pub started_at: &'a str,
+    /// Every flag's value (the token redacted).
+    pub config: &'a Args,
+    /// Whether every threshold held.
+    pub passed: bool,
+    /// Each `--threshold` and its check.
+    pub thresholds: &'a [Outcome],
+    /// The soak's figures and samples.
+    pub soak: &'a SoakSummary,
+}
+
+/// Writes a soak's document, pretty-printed.
+pub fn write_soak_json(path: &Path, doc: &SoakDocument<'_>) -> Result<(), BoxError> {
+    std::fs::write(path, serde_json::to_string_pretty(doc)?)?;
+    Ok(())
 }
 
 /// Writes the document, pretty-printed.

@@ -92,7 +92,7 @@ async fn create_scene(t: &Target, args: &Args, characters: usize) -> Result<Stri
 }
 
 /// A crowd of `n` foxes walking in a square that grows with the square root of `n`.
-fn crowd(n: usize) -> String {
+pub fn crowd(n: usize) -> String {
     let side = ((n as f64).sqrt() * 2.0).max(4.0);
     format!(
         "seed = 1\ntick_rate = 60\n[[asset]]\nname = \"fox\"\nfile = \"Fox.glb\"\n[[crowd]]\nname = \"fox\"\nasset = \"fox\"\ncount = {n}\nclips = [\"Survey\", \"Walk\", \"Run\"]\narea = [{side}, {side}]\nspeed = [0.8, 1.2]\n"
@@ -255,7 +255,7 @@ fn interest_set(i: usize, interest: usize, characters: usize) -> Vec<u64> {
 }
 
 /// The summary of the run's phases and its subscribers' counters.
-fn summarise(
+pub fn summarise(
     args: &Args,
     characters: usize,
     idle: &Window,

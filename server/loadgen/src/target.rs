@@ -25,8 +25,9 @@ pub struct Target {
     pub version: Option<String>,
     /// The server started here; dropping it kills the process.
     _child: Option<tokio::process::Child>,
-    /// The started server's temporary data dir.
-    _data: Option<PathBuf>,
+    /// The server's data dir: the temporary one of a server started here, else `--data-dir`
+    /// (the soak reads the database's size there).
+    pub data_dir: Option<PathBuf>,
 }
 
 impl Target {
@@ -57,7 +58,7 @@ impl Target {
             pid: args.server_pid,
             version: None,
             _child: None,
-            _data: None,
+            data_dir: args.data_dir.clone(),
         })
     }
 
@@ -107,7 +108,7 @@ impl Target {
             pid: child.id(),
             version,
             _child: Some(child),
-            _data: Some(data),
+            data_dir: Some(data),
         })
     }
 
@@ -173,6 +174,61 @@ impl Target {
             .await;
     }
 
+    /// `POST <path>` with a JSON body and the token: the status and the answer's JSON (null
+    /// when it is not JSON).
+    pub async fn post_json(
+        &self,
+        path: &str,
+        body: &serde_json::Value,
+    ) -> Result<(u16, serde_json::Value), BoxError> {
+        let resp = self
+            .client
+            .post(self.url(path))
+            .bearer_auth(&self.token)
+            .json(body)
+            .send()
+            .await?;
+        answer(resp).await
+    }
+
+    /// `DELETE <path>` with the token: the status and the answer's JSON.
+    pub async fn delete_json(&self, path: &str) -> Result<(u16, serde_json::Value), BoxError> {
+        let resp = self
+            .client
+            .delete(self.url(path))
+            .bearer_auth(&self.token)
+            .send()
+            .await?;
+        answer(resp).await
+    }
+
+    /// `GET <path>` with the token: the status and the answer's JSON.
+    pub async fn get_json(&self, path: &str) -> Result<(u16, serde_json::Value), BoxError> {
+        let resp = self
+            .client
+            .get(self.url(path))
+            .bearer_auth(&self.token)
+            .send()
+            .await?;
+        answer(resp).await
+    }
+
+    /// `POST /v1/assets?name=<name>` with the file's bytes: the status and the `AssetInfo`.
+    pub async fn upload(
+        &self,
+        name: &str,
+        bytes: Vec<u8>,
+    ) -> Result<(u16, serde_json::Value), BoxError> {
+        let resp = self
+            .client
+            .post(self.url(&format!("/v1/assets?name={name}")))
+            .bearer_auth(&self.token)
+            .body(bytes)
+            .send()
+            .await?;
+        answer(resp).await
+    }
+
     /// `GET /metrics`: the server's Prometheus text.
     pub async fn metrics(&self) -> Result<String, BoxError> {
         Ok(self
@@ -183,6 +239,13 @@ impl Target {
             .text()
             .await?)
     }
+}
+
+/// A JSON API answer: its status and body as JSON (null when the body is not JSON).
+async fn answer(resp: reqwest::Response) -> Result<(u16, serde_json::Value), BoxError> {
+    let status = resp.status().as_u16();
+    let text = resp.text().await?;
+    Ok((status, serde_json::from_str(&text).unwrap_or_default()))
 }
 
 /// The HTTP client of the JSON API and /metrics: plain HTTP/1.1 straight to the server (no

@@ -6,6 +6,7 @@ use std::fmt;
 use serde::Serialize;
 
 use crate::report::RunSummary;
+use crate::soak::SoakSummary;
 
 /// A metric a threshold may name: its name and its value in a run's summary (`None` when the
 /// run could not measure it, e.g. the server's CPU without its pid).
@@ -45,17 +46,56 @@ const METRICS: [Metric; 24] = [
     ("loadgen_cpu_cores", |r| r.loadgen_cpu_cores),
 ];
 
+/// A metric only a soak has: its name and its value in the soak's summary.
+type SoakMetric = (&'static str, fn(&SoakSummary) -> Option<f64>);
+
+/// Every metric only a soak (`--soak`) has, in the summary's order. A soak also answers every
+/// metric of [`METRICS`], over the whole soak.
+const SOAK_METRICS: [SoakMetric; 11] = [
+    ("rss_slope_mb_per_min", |s| Some(s.rss_slope_mb_per_min)),
+    ("fds_slope_per_min", |s| Some(s.fds_slope_per_min)),
+    ("threads_slope_per_min", |s| Some(s.threads_slope_per_min)),
+    ("db_growth_bytes", |s| Some(s.db_growth_bytes as f64)),
+    ("db_bytes_per_command", |s| s.db_bytes_per_command),
+    ("db_bytes_per_uploaded_mb", |s| s.db_bytes_per_uploaded_mb),
+    ("db_bytes_per_1k_ticks", |s| s.db_bytes_per_1k_ticks),
+    ("db_quiet_bytes_per_1k_ticks", |s| {
+        s.db_quiet_bytes_per_1k_ticks
+    }),
+    ("store_bytes_per_new_upload_byte", |s| {
+        s.store_bytes_per_new_upload_byte
+    }),
+    ("server_subscribers_after", |s| {
+        Some(s.server_subscribers_after)
+    }),
+    ("api_errors", |s| Some(s.api_errors as f64)),
+];
+
+/// Where a threshold's metric is read.
+#[derive(Debug, Clone, Copy)]
+enum Source {
+    /// A run's summary (and a soak's, over the whole soak).
+    Run(fn(&RunSummary) -> Option<f64>),
+    /// A soak's summary only.
+    Soak(fn(&SoakSummary) -> Option<f64>),
+}
+
 /// The `--threshold` help: the form and every metric of [`METRICS`] (a test keeps the two
 /// lists equal).
 pub const HELP: &str = "A pass/fail check on every run's summary: `METRIC OP NUMBER`, OP one of \
 <, <=, >, >=, == (e.g. 'tick_p99_ms<16.7', 'frames_ratio>0.99'); repeatable. Any failed \
 check makes the exit status 99. A metric the run could not measure (a CPU without the \
-server's pid) fails. METRIC is one of: seconds, decoded_subscribers, idle_tick_p50_ms, \
+server's pid) fails. The metrics from rss_slope_mb_per_min on are a soak's (--soak); a soak \
+answers the others over its whole length. METRIC is one of: seconds, decoded_subscribers, idle_tick_p50_ms, \
 idle_tick_p99_ms, idle_server_cpu_cores, tick_p50_ms, tick_p99_ms, latency_p50_ms, \
 latency_p99_ms, latency_max_ms, frames_per_s, bytes_per_s, expected_frames_per_s, \
 frames_ratio, skipped_ticks, resyncs, server_frames_dropped, server_resyncs, \
 server_frames_built_per_s, server_frames_sent_per_s, errors, \
-decoded_frames, server_cpu_cores, loadgen_cpu_cores.";
+decoded_frames, server_cpu_cores, loadgen_cpu_cores, rss_slope_mb_per_min, \
+fds_slope_per_min, threads_slope_per_min, db_growth_bytes, db_bytes_per_command, \
+db_bytes_per_uploaded_mb, db_bytes_per_1k_ticks, db_quiet_bytes_per_1k_ticks, \
+store_bytes_per_new_upload_byte, \
+server_subscribers_after, api_errors.";
 
 /// A comparison of a threshold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -107,8 +147,8 @@ impl Op {
 pub struct Threshold {
     /// The metric's name, one of [`METRICS`].
     pub metric: &'static str,
-    /// Its value in a run's summary.
-    value: fn(&RunSummary) -> Option<f64>,
+    /// Where its value is read.
+    value: Source,
     /// The comparison.
     pub op: Op,
     /// The number it is compared with.
@@ -136,9 +176,18 @@ impl Threshold {
             .ok()
             .filter(|b: &f64| b.is_finite())
             .ok_or_else(|| bad(format!("`{number}` is not a finite number")))?;
-        let (metric, value) = METRICS
+        let run = METRICS
             .into_iter()
             .find(|(m, _)| *m == name)
+            .map(|(m, f)| (m, Source::Run(f)));
+        let soak = || {
+            SOAK_METRICS
+                .into_iter()
+                .find(|(m, _)| *m == name)
+                .map(|(m, f)| (m, Source::Soak(f)))
+        };
+        let (metric, value) = run
+            .or_else(soak)
             .ok_or_else(|| bad(format!("unknown metric `{name}`; accepted: {}", names())))?;
         Ok(Self {
             metric,
@@ -152,7 +201,26 @@ impl Threshold {
     /// The metric's value in `run`, and whether the threshold holds (an unmeasured metric
     /// fails: a gate does not pass on a value it could not see).
     pub fn check(&self, run: &RunSummary) -> (Option<f64>, bool) {
-        let measured = (self.value)(run).filter(|v| !v.is_nan());
+        let measured = match self.value {
+            Source::Run(f) => f(run),
+            Source::Soak(_) => None,
+        };
+        self.judge(measured)
+    }
+
+    /// The metric's value in a soak, and whether the threshold holds (a run's metric is read
+    /// from the soak's whole-length summary).
+    pub fn check_soak(&self, soak: &SoakSummary) -> (Option<f64>, bool) {
+        let measured = match self.value {
+            Source::Run(f) => f(&soak.run),
+            Source::Soak(f) => f(soak),
+        };
+        self.judge(measured)
+    }
+
+    /// A measured value (NaN: unmeasured) against the bound.
+    fn judge(&self, measured: Option<f64>) -> (Option<f64>, bool) {
+        let measured = measured.filter(|v| !v.is_nan());
         (
             measured,
             measured.is_some_and(|m| self.op.holds(m, self.bound)),
@@ -172,9 +240,11 @@ impl Serialize for Threshold {
     }
 }
 
-/// The accepted metric names, comma separated.
+/// The accepted metric names, comma separated: a run's, then a soak's.
 fn names() -> String {
-    METRICS.map(|(m, _)| m).join(", ")
+    let run = METRICS.map(|(m, _)| m);
+    let soak = SOAK_METRICS.map(|(m, _)| m);
+    [run.as_slice(), soak.as_slice()].concat().join(", ")
 }
 
 /// One threshold checked against every run, as the JSON holds it.
@@ -205,6 +275,29 @@ pub struct RunCheck {
     pub measured: Option<f64>,
     /// Whether the threshold held.
     pub pass: bool,
+}
+
+/// Every threshold against a soak (one row each, as run 1), in threshold order.
+pub fn check_soak(thresholds: &[Threshold], soak: &SoakSummary) -> Vec<Outcome> {
+    thresholds
+        .iter()
+        .map(|t| {
+            let (measured, pass) = t.check_soak(soak);
+            Outcome {
+                threshold: t.text.clone(),
+                metric: t.metric,
+                op: t.op.text(),
+                bound: t.bound,
+                pass,
+                runs: vec![RunCheck {
+                    run: 0,
+                    characters: soak.characters,
+                    measured,
+                    pass,
+                }],
+            }
+        })
+        .collect()
 }
 
 /// Every threshold against every run, in threshold order.
