@@ -1,12 +1,6 @@
-//! Fuzzes the stream decoder: any bytes must parse and decode to a value or a
-//! `CodecError`, never a panic, a hang or an unbounded allocation.
+//! The `decode_stream` fuzz target: [`rigstream_fuzz::decode_stream`] on every input.
+//!
+//!     cargo +nightly fuzz run --features libfuzzer decode_stream fuzz/corpus/decode_stream
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
-use rigstream_codec::StreamFile;
-
-fuzz_target!(|data: &[u8]| {
-    if let Ok(stream) = StreamFile::read(data) {
-        let _ = stream.decode_all();
-    }
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| rigstream_fuzz::decode_stream(data));
