@@ -39,6 +39,7 @@
 //! - `run.rs`: one run: scene setup, idle baseline, subscribers, measured phase, teardown
 //! - `soak.rs`: `--soak`: churn on a seeded schedule, samples, slopes and the database's growth
 //! - `db_size.rs`: the SQLite database's bytes on disk and in use, read from its files
+//! - `fit.rs`: least squares: a series' slope, a linear fit of three regressors
 //! - `subscriber.rs`: one subscriber's connection, frame checks and counters
 //! - `frame_scan.rs`: the few fields of a frame read without decoding it
 //! - `metrics_scrape.rs`: the server's /metrics (tick histogram, counters) and CPU time
@@ -48,6 +49,7 @@
 
 mod cli;
 mod db_size;
+mod fit;
 mod frame_scan;
 mod metrics_scrape;
 mod plot;
