@@ -279,7 +279,13 @@ fn a_long_step_runs_in_slices_and_the_scene_answers_reads_meanwhile() {
     let sliced = s.create_scene(&t, CROWD);
     let pieces = s.create_scene(&t, CROWD);
     for id in [&sliced, &pieces] {
+        // Paused wherever the clock was, then both back to tick 0.
         s.pause(&t, id, true);
+        s.post_ok(
+            &format!("/v1/scenes/{id}/control"),
+            &t,
+            json!({ "seekTick": "0" }),
+        );
     }
     // Size the long step to about 4 s of this build's ticks.
     let t0 = Instant::now();
