@@ -2,7 +2,7 @@
 //! runs [`Actor::run`], which ticks on a real-time fixed period and handles messages from
 //! the scene's [`SceneHandle`] between ticks.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
@@ -56,6 +56,31 @@ pub(super) struct Actor {
     pub scene_metrics: crate::metrics::SceneMetrics,
     pub pending_state: Vec<(u64, oneshot::Sender<Result<pb::SceneState>>)>,
     pub limits: Limits,
+    /// The step or seek being run in slices, if any.
+    pub advancing: Option<Advancing>,
+    /// Messages that came while advancing and wait for its end (everything but reads),
+    /// handled in order then. Empty whenever nothing is advancing.
+    pub queued: VecDeque<Msg>,
+}
+
+/// How long one slice of a step or seek runs before the scene thread serves reads.
+const SLICE: Duration = Duration::from_millis(50);
+
+/// An accepted step or seek whose ticks are run in slices of [`SLICE`]; its caller is
+/// answered when the last tick is done.
+pub(super) struct Advancing {
+    /// Ticks left to run.
+    left: u64,
+    /// The tick it ends on.
+    target: u64,
+    /// A step publishes every tick it runs (subscribers see it play); a seek jumps, and its
+    /// subscribers resync at the end.
+    publish: bool,
+    /// The epoch before the operation (a seek changes it: chains are dropped at the end).
+    epoch: u64,
+    /// The answer, sent at the end.
+    accepted: Accepted,
+    reply: oneshot::Sender<Result<Accepted>>,
 }
 
 /// Builds a scene (replaying its journal) and starts its thread. Blocking: call it off the
@@ -122,6 +147,8 @@ impl Actor {
             scene_metrics,
             pending_state: Vec::new(),
             limits,
+            advancing: None,
+            queued: VecDeque::new(),
         })
     }
 
@@ -173,10 +200,24 @@ impl Actor {
         });
     }
 
-    /// The thread's loop: a message or the next tick, whichever comes first.
+    /// The thread's loop: a message or the next tick, whichever comes first; while a step
+    /// or seek runs, a slice of it, then the reads that came meanwhile.
     fn run(mut self, rx: mpsc::Receiver<Msg>) {
         let mut next = Instant::now();
         loop {
+            if self.advancing.is_some() {
+                self.advance_slice();
+                while let Ok(m) = rx.try_recv() {
+                    self.while_advancing(m);
+                }
+                if self.advancing.is_none() {
+                    next = Instant::now();
+                    if self.drain_queued() {
+                        return;
+                    }
+                }
+                continue;
+            }
             let period =
                 Duration::from_secs_f64(1.0 / f64::from(self.sim.runner.scenario.world.tick_hz()));
             let wait = if self.sim.paused {
@@ -185,14 +226,11 @@ impl Actor {
                 next.saturating_duration_since(Instant::now())
             };
             match rx.recv_timeout(wait) {
-                Ok(Msg::Shutdown(close, reply)) => {
-                    self.stop(&close);
-                    let _ = reply.send(());
-                    return;
-                }
                 Ok(m) => {
                     let was_paused = self.sim.paused;
-                    self.handle(m);
+                    if self.dispatch(m) {
+                        return;
+                    }
                     if was_paused && !self.sim.paused {
                         next = Instant::now();
                     }
@@ -218,6 +256,73 @@ impl Actor {
                 self.metrics.tick_overruns.inc();
                 next = Instant::now();
             }
+        }
+    }
+
+    /// Handles a message; true when it stopped the scene.
+    fn dispatch(&mut self, m: Msg) -> bool {
+        if let Msg::Shutdown(close, reply) = m {
+            self.stop(&close);
+            let _ = reply.send(());
+            return true;
+        }
+        self.handle(m);
+        false
+    }
+
+    /// A message that came while a step or seek runs: state requests are answered now (a
+    /// step's subscriptions open now too), everything else waits for its end.
+    fn while_advancing(&mut self, m: Msg) {
+        let publishing = self.advancing.as_ref().is_some_and(|a| a.publish);
+        match m {
+            Msg::State(tick, reply) => self.state_at(tick, reply),
+            Msg::Subscribe(..) if publishing => self.handle(m),
+            other => self.queued.push_back(other),
+        }
+    }
+
+    /// Handles the messages that waited for a step or seek, in order, until one starts
+    /// another; true when one stopped the scene.
+    fn drain_queued(&mut self) -> bool {
+        while self.advancing.is_none() {
+            let Some(m) = self.queued.pop_front() else {
+                break;
+            };
+            if self.dispatch(m) {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Runs the current step or seek for one [`SLICE`] (at least a tick); at its last tick,
+    /// finishes the operation and answers its caller.
+    fn advance_slice(&mut self) {
+        let t0 = Instant::now();
+        loop {
+            let publish = match &self.advancing {
+                Some(a) if a.left > 0 => a.publish,
+                _ => break,
+            };
+            if publish {
+                self.tick_live();
+            } else {
+                self.sim.step();
+            }
+            if let Some(a) = self.advancing.as_mut() {
+                a.left -= 1;
+            }
+            if t0.elapsed() >= SLICE {
+                break;
+            }
+        }
+        if self.advancing.as_ref().is_some_and(|a| a.left == 0)
+            && let Some(a) = self.advancing.take()
+        {
+            self.finish_op(a.epoch, true);
+            let _ = a.reply.send(Ok(a.accepted));
+        } else {
+            self.publish_info();
         }
     }
 
@@ -267,10 +372,24 @@ impl Actor {
 
     fn handle(&mut self, m: Msg) {
         match m {
-            Msg::Op(op, max_characters, reply) => {
-                let r = self.accept(op, max_characters);
-                let _ = reply.send(r);
-            }
+            Msg::Op(op, max_characters, reply) => match self.accept(op, max_characters) {
+                Ok((accepted, None)) => {
+                    let _ = reply.send(Ok(accepted));
+                }
+                Ok((accepted, Some((left, publish, epoch)))) => {
+                    self.advancing = Some(Advancing {
+                        left,
+                        target: self.sim.tick() + left,
+                        publish,
+                        epoch,
+                        accepted,
+                        reply,
+                    });
+                }
+                Err(e) => {
+                    let _ = reply.send(Err(e));
+                }
+            },
             Msg::State(tick, reply) => self.state_at(tick, reply),
             Msg::Subscribe(req, transport, reply) => {
                 let r = self.add_subscriber(&req, &transport);
@@ -293,7 +412,12 @@ impl Actor {
             let _ = reply.send(Err(ServiceError::FailedPrecondition(format!(
                 "tick {tick} is past (the scene is at {now}); only the current state is kept: seek to it"
             ))));
-        } else if self.sim.paused {
+        } else if self.sim.paused
+            && !self
+                .advancing
+                .as_ref()
+                .is_some_and(|a| a.publish && tick <= a.target)
+        {
             let _ = reply.send(Err(ServiceError::FailedPrecondition(format!(
                 "the scene is paused at tick {now}; step it to reach {tick}"
             ))));
@@ -304,8 +428,14 @@ impl Actor {
     }
 
     /// Checks a new operation ([`Sim::check_acceptance`]), applies it and journals it (an
-    /// idempotency key seen before answers as it did then, unapplied and unchecked).
-    fn accept(&mut self, op: Op, max_characters: usize) -> Result<Accepted> {
+    /// idempotency key seen before answers as it did then, unapplied and unchecked). A
+    /// step or seek comes back with the ticks it has to run, whether they publish, and the
+    /// epoch before it: the actor runs them in slices and answers at the end.
+    fn accept(
+        &mut self,
+        op: Op,
+        max_characters: usize,
+    ) -> Result<(Accepted, Option<(u64, bool, u64)>)> {
         let key = op.idempotency_key().to_owned();
         if !key.is_empty() {
             if key.len() > 128 {
@@ -314,10 +444,11 @@ impl Actor {
                 ));
             }
             if let Some(r) = self.idem.get(&key) {
-                return Ok(Accepted {
+                let accepted = Accepted {
                     response: r.clone(),
                     commit: None,
-                });
+                };
+                return Ok((accepted, None));
             }
         }
         self.sim.check_acceptance(&op, max_characters)?;
@@ -346,21 +477,30 @@ impl Actor {
         if !key.is_empty() {
             self.idem.insert(key, response.clone());
         }
-        for _ in 0..outcome.advance {
-            self.tick_live();
+        let accepted = Accepted {
+            response,
+            commit: Some(commit),
+        };
+        if outcome.advance > 0 {
+            // A step publishes each tick; a seek (which changed the epoch) jumps.
+            let publish = self.sim.epoch == epoch;
+            return Ok((accepted, Some((outcome.advance, publish, epoch))));
         }
+        self.finish_op(epoch, matches!(op, Op::Control(_)));
+        Ok((accepted, None))
+    }
+
+    /// What follows an operation once its ticks are run: a new epoch drops the chains and
+    /// publishes the tick (subscribers resync), a control call writes a checkpoint.
+    fn finish_op(&mut self, epoch: u64, control: bool) {
         if self.sim.epoch != epoch {
             self.chains.clear();
             self.after_tick();
         }
-        if matches!(op, Op::Control(_)) {
+        if control {
             self.snapshot();
         }
         self.publish_info();
-        Ok(Accepted {
-            response,
-            commit: Some(commit),
-        })
     }
 
     /// Adds a subscriber; its members join on its first due tick.

@@ -165,7 +165,8 @@ impl Sim {
                 Ok(true)
             }
             Action::SeekTick(t) => {
-                out.tick = self.seek(t)?;
+                out.advance = self.seek(t)?;
+                out.tick = t;
                 Ok(false)
             }
             Action::TickRateHz(hz) => {
@@ -179,8 +180,8 @@ impl Sim {
         }
     }
 
-    /// Jumps to tick `t`: forward by running ticks, back by rebuilding the world and replaying
-    /// the history before `t`. Returns `t`.
+    /// Jumps to tick `t`: back by rebuilding the world and replaying the history before
+    /// `t`; returns the ticks left to run to `t` (the caller runs them, in slices when live).
     fn seek(&mut self, t: u64) -> Result<u64> {
         let now = self.tick();
         if t.abs_diff(now) > self.limits.max_jump_ticks {
@@ -209,9 +210,8 @@ impl Sim {
             self.paused = paused;
             self.history = keep;
         }
-        self.advance_to(t);
         self.epoch += 1;
-        Ok(t)
+        Ok(t.saturating_sub(self.tick()))
     }
 
     /// What a new call must pass before [`Sim::execute`] runs it: the value ranges of its

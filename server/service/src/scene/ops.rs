@@ -80,7 +80,7 @@ pub(super) struct Outcome {
     pub tick: u64,
     /// Spawned character.
     pub character: Option<u32>,
-    /// Ticks to step now (step).
+    /// Ticks to run now: a step's, or what a seek has left to reach its tick.
     pub advance: u64,
 }
 
