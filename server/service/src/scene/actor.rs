@@ -66,6 +66,14 @@ pub(super) struct Actor {
 /// How long one slice of a step or seek runs before the scene thread serves reads.
 const SLICE: Duration = Duration::from_millis(50);
 
+/// What an accepted step or seek leaves to run: its ticks, whether they publish (a step's
+/// do, a seek's jump), and the epoch before it.
+pub(super) struct TicksToRun {
+    ticks: u64,
+    publish: bool,
+    epoch: u64,
+}
+
 /// An accepted step or seek whose ticks are run in slices of [`SLICE`]; its caller is
 /// answered when the last tick is done.
 pub(super) struct Advancing {
@@ -376,12 +384,12 @@ impl Actor {
                 Ok((accepted, None)) => {
                     let _ = reply.send(Ok(accepted));
                 }
-                Ok((accepted, Some((left, publish, epoch)))) => {
+                Ok((accepted, Some(run))) => {
                     self.advancing = Some(Advancing {
-                        left,
-                        target: self.sim.tick() + left,
-                        publish,
-                        epoch,
+                        left: run.ticks,
+                        target: self.sim.tick() + run.ticks,
+                        publish: run.publish,
+                        epoch: run.epoch,
                         accepted,
                         reply,
                     });
@@ -429,13 +437,9 @@ impl Actor {
 
     /// Checks a new operation ([`Sim::check_acceptance`]), applies it and journals it (an
     /// idempotency key seen before answers as it did then, unapplied and unchecked). A
-    /// step or seek comes back with the ticks it has to run, whether they publish, and the
-    /// epoch before it: the actor runs them in slices and answers at the end.
-    fn accept(
-        &mut self,
-        op: Op,
-        max_characters: usize,
-    ) -> Result<(Accepted, Option<(u64, bool, u64)>)> {
+    /// step or seek comes back with the [`TicksToRun`]: the actor runs them in slices and
+    /// answers at the end.
+    fn accept(&mut self, op: Op, max_characters: usize) -> Result<(Accepted, Option<TicksToRun>)> {
         let key = op.idempotency_key().to_owned();
         if !key.is_empty() {
             if key.len() > 128 {
@@ -484,7 +488,12 @@ impl Actor {
         if outcome.advance > 0 {
             // A step publishes each tick; a seek (which changed the epoch) jumps.
             let publish = self.sim.epoch == epoch;
-            return Ok((accepted, Some((outcome.advance, publish, epoch))));
+            let run = TicksToRun {
+                ticks: outcome.advance,
+                publish,
+                epoch,
+            };
+            return Ok((accepted, Some(run)));
         }
         self.finish_op(epoch, matches!(op, Op::Control(_)));
         Ok((accepted, None))
