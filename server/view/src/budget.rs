@@ -1,0 +1,581 @@
+//! The byte budget of one viewer: the [`Allocator`] that fits the tiers a refresh wants into
+//! the bytes the viewer may still spend, and the [`ByteAccountant`] that counts what was sent
+//! in 1 s windows and corrects the estimates the allocator works from.
+//!
+//! Everything sent counts: a chain's frames at its tier's rate (steady bytes per second), the
+//! keyframe of a chain newly sent to the viewer (a character that changes tier joins another
+//! chain), `CharacterAdded` for a character the viewer did not receive, and an asset's
+//! skeleton the first time the viewer receives a character of it.
+//!
+//! The allocator holds two limits per refresh period `P` (the tier refresh, 6 ticks) and
+//! window `W` (1 s), with `B` the budget in bytes per second:
+//!
+//! - **sustained:** `steady · W + one-offs ≤ B · W − one-offs sent in the last W − P`: the
+//!   steady rate and every one-off of the last second fit one second's budget (a one-off is
+//!   paid for by a second of lower steady rate, so a keyframe weighs about as much as a
+//!   second of a coarse chain);
+//! - **window:** `steady · P + one-offs ≤ (1 + WINDOW_SLACK) · B · W − bytes sent in the
+//!   last W − P`: the window that ends with this period stays within [`WINDOW_SLACK`] of
+//!   the budget while the steady rate is still coming down (a viewer that turns round).
+//!
+//! It starts every character at the tier its significance wants. While the sustained limit
+//! is broken it moves the least significant character one tier coarser, down to off; a
+//! character that has already dropped `k` tiers counts [`PASS_WEIGHT`]`^k` times its
+//! significance for its next drop, so far characters drop a tier first and the nearest keep
+//! their detail longest, without the farthest simply vanishing. Ties go to the lower id.
+//! Characters outside the frustum (near it, or streaming through their grace) have
+//! significance 0, so they go first, and straight to off. The queue is a binary heap:
+//! O(n log n) for n characters, each stepping at most [`TIER_COUNT`] times. Then, while the
+//! window limit is
+//! broken, one-offs that can wait do, least significant first: a character the viewer does
+//! not receive yet stays off until a later refresh, a promoted one stays in its tier. So a
+//! viewer that turns round gets the characters it now faces most significant first, as many
+//! as the window leaves room for at each refresh.
+//!
+//! A budget change resets the look-back: from the viewer's first refresh after it (at most
+//! `P` later), 1 s windows are within the new budget when the estimates are exact.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use crate::ViewError;
+use crate::tier::{TIER_COUNT, Tier, Tracked};
+
+/// How far over the budget the window limit lets one 1 s window run while the steady rate
+/// comes down (the goal: at most 1.25 × the budget in any window).
+pub const WINDOW_SLACK: f64 = 0.2;
+
+/// What one asset's characters cost a viewer, as the service measures it from chain sizes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AssetCosts {
+    /// Bytes per second of one character's chain in each tier (frames at the tier's rate).
+    pub rate_bytes_per_s: [f32; TIER_COUNT],
+    /// Bytes of a keyframe of each tier's chain (sent when the viewer joins that chain).
+    pub keyframe_bytes: [u32; TIER_COUNT],
+    /// Bytes of `CharacterAdded` (sent when the viewer starts receiving the character).
+    pub added_bytes: u32,
+    /// Bytes of the asset's skeleton description (sent once per viewer).
+    pub skeleton_bytes: u32,
+}
+
+/// The bytes a viewer may spend in the coming refresh period ([`ByteAccountant::room`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Room {
+    /// `B · W` less the one-offs sent in the last `W − P` (the sustained limit's right side).
+    pub window_bytes: f64,
+    /// `(1 + WINDOW_SLACK) · B · W` less everything sent in the last `W − P` (the window
+    /// limit's right side).
+    pub period_bytes: f64,
+    /// The refresh period in seconds.
+    pub period_s: f64,
+    /// The window in seconds.
+    pub window_s: f64,
+}
+
+/// What an allocation plans for the coming period (estimates, correction applied).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Plan {
+    /// The steady bytes per second of every character's assigned tier.
+    pub steady_bytes_per_s: f64,
+    /// The one-off bytes to send now: keyframes, `CharacterAdded`, skeletons.
+    pub one_off_bytes: f64,
+    /// Characters per assigned tier.
+    pub per_tier: [u32; TIER_COUNT],
+    /// Characters whose tier changes (off to on, on to off, or between tiers).
+    pub changes: u32,
+    /// Tier steps the budget took off what significance wanted.
+    pub demotions: u32,
+}
+
+/// The allocator's reusable scratch (one per viewer or per thread).
+#[derive(Debug, Clone, Default)]
+pub struct Allocator {
+    /// The demotion queue: `(key bits, id, index)`, smallest first ([`step_key`]).
+    queue: BinaryHeap<Reverse<(u32, u32, u32)>>,
+    /// Characters whose one-off can wait: `(significance bits, id, index)`.
+    deferrable: Vec<(u32, u32, u32)>,
+    /// Per asset: characters assigned a tier that sends.
+    asset_on: Vec<u32>,
+}
+
+/// The running estimate while tiers are moved.
+struct Tally<'a> {
+    costs: &'a [AssetCosts],
+    skeleton_sent: &'a [bool],
+    correction: f64,
+    steady: f64,
+    one_off: f64,
+}
+
+impl Tally<'_> {
+    fn steady(&self, c: &Tracked, tier: Tier) -> f64 {
+        match self.costs[usize::from(c.asset)]
+            .rate_bytes_per_s
+            .get(tier.index())
+        {
+            Some(&r) => f64::from(r) * self.correction,
+            None => 0.0,
+        }
+    }
+
+    fn one_off(&self, c: &Tracked, tier: Tier) -> f64 {
+        if tier.is_off() || tier == c.sent {
+            return 0.0;
+        }
+        let a = &self.costs[usize::from(c.asset)];
+        let added = if c.sent.is_off() { a.added_bytes } else { 0 };
+        f64::from(a.keyframe_bytes[tier.index()] + added) * self.correction
+    }
+
+    fn skeleton(&self, asset: u16) -> f64 {
+        if self
+            .skeleton_sent
+            .get(usize::from(asset))
+            .copied()
+            .unwrap_or(false)
+        {
+            0.0
+        } else {
+            f64::from(self.costs[usize::from(asset)].skeleton_bytes) * self.correction
+        }
+    }
+
+    /// The sustained limit.
+    fn sustained(&self, room: &Room) -> bool {
+        self.steady * room.window_s + self.one_off <= room.window_bytes
+    }
+
+    /// The window limit.
+    fn window(&self, room: &Room) -> bool {
+        self.steady * room.period_s + self.one_off <= room.period_bytes
+    }
+}
+
+impl Allocator {
+    /// An empty scratch.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sets each character's `assigned` tier (never finer than `wanted`) so the plan fits
+    /// `room`. `costs` is indexed by asset, `skeleton_sent` says which assets' skeletons the
+    /// viewer holds, and every estimate is multiplied by `correction`
+    /// ([`ByteAccountant::correction`]). O(n log n) in the characters given.
+    ///
+    /// # Errors
+    /// [`ViewError::UnknownAsset`] when a character names an asset `costs` lacks.
+    pub fn allocate(
+        &mut self,
+        tracked: &mut [Tracked],
+        costs: &[AssetCosts],
+        skeleton_sent: &[bool],
+        room: Room,
+        correction: f32,
+    ) -> Result<Plan, ViewError> {
+        let mut tally = Tally {
+            costs,
+            skeleton_sent,
+            correction: f64::from(correction),
+            steady: 0.0,
+            one_off: 0.0,
+        };
+        // Stage 1: every character at the tier it wants, and what that costs.
+        self.start(tracked, &mut tally)?;
+        // Stage 2: one tier coarser at a time, least significant for its tier first, until
+        // the sustained limit holds.
+        let mut demotions = self.demote(tracked, &mut tally, &room);
+        // Stage 3: one-offs deferred, least significant first, until the window limit holds.
+        demotions += self.defer(tracked, &mut tally, &room);
+        // Stage 4: what the plan holds.
+        let mut plan = Plan {
+            steady_bytes_per_s: tally.steady,
+            one_off_bytes: tally.one_off,
+            demotions,
+            ..Plan::default()
+        };
+        for c in tracked.iter() {
+            if let Some(n) = plan.per_tier.get_mut(c.assigned.index()) {
+                *n += 1;
+            }
+            plan.changes += u32::from(c.assigned != c.sent);
+        }
+        Ok(plan)
+    }
+
+    /// Stage 1: `assigned = wanted` for every character, the tally of that, and each
+    /// character's first step in the queue.
+    fn start(&mut self, tracked: &mut [Tracked], tally: &mut Tally<'_>) -> Result<(), ViewError> {
+        self.asset_on.clear();
+        self.asset_on.resize(tally.costs.len(), 0);
+        self.queue.clear();
+        for (i, c) in tracked.iter_mut().enumerate() {
+            if usize::from(c.asset) >= tally.costs.len() {
+                return Err(ViewError::UnknownAsset {
+                    id: c.id,
+                    asset: c.asset,
+                    assets: tally.costs.len(),
+                });
+            }
+            c.assigned = c.wanted;
+            if c.assigned.is_off() {
+                continue;
+            }
+            tally.steady += tally.steady(c, c.assigned);
+            tally.one_off += tally.one_off(c, c.assigned);
+            let on = &mut self.asset_on[usize::from(c.asset)];
+            if *on == 0 {
+                tally.one_off += tally.skeleton(c.asset);
+            }
+            *on += 1;
+            self.queue.push(Reverse(step_key(c, i as u32)));
+        }
+        Ok(())
+    }
+
+    /// Stage 2: one tier coarser at a time, the queue's first character each time, until
+    /// the tally holds the sustained limit; returns the steps taken.
+    fn demote(&mut self, tracked: &mut [Tracked], tally: &mut Tally<'_>, room: &Room) -> u32 {
+        let mut steps = 0;
+        while !tally.sustained(room) {
+            let Some(Reverse((_, _, i))) = self.queue.pop() else {
+                break;
+            };
+            let c = &mut tracked[i as usize];
+            // Off-screen characters (near the frustum, or in their grace) go straight to
+            // off: a coarser chain would cost a keyframe for something not shown.
+            let to = if c.significance > 0.0 {
+                c.assigned.coarser()
+            } else {
+                Tier::OFF
+            };
+            self.assign(c, to, tally);
+            steps += 1;
+            if !to.is_off() {
+                self.queue.push(Reverse(step_key(c, i)));
+            }
+        }
+        steps
+    }
+
+    /// Stage 3: while the window limit is broken, the least significant character with a
+    /// one-off that can wait waits: one the viewer does not receive yet stays off, one
+    /// promoted stays at the tier it has. Returns the characters deferred.
+    fn defer(&mut self, tracked: &mut [Tracked], tally: &mut Tally<'_>, room: &Room) -> u32 {
+        if tally.window(room) {
+            return 0;
+        }
+        self.deferrable.clear();
+        for (i, c) in tracked.iter().enumerate() {
+            let promoted = !c.assigned.is_off() && c.assigned < c.sent;
+            if !c.assigned.is_off() && (c.sent.is_off() || promoted) {
+                self.deferrable
+                    .push((c.significance.max(0.0).to_bits(), c.id, i as u32));
+            }
+        }
+        self.deferrable.sort_unstable();
+        let mut steps = 0;
+        for k in 0..self.deferrable.len() {
+            if tally.window(room) {
+                break;
+            }
+            let c = &mut tracked[self.deferrable[k].2 as usize];
+            let to = c.sent;
+            self.assign(c, to, tally);
+            steps += 1;
+        }
+        steps
+    }
+
+    /// Moves `c` to tier `to`, keeping the tally and the per-asset counts.
+    fn assign(&mut self, c: &mut Tracked, to: Tier, tally: &mut Tally<'_>) {
+        let from = c.assigned;
+        tally.steady += tally.steady(c, to) - tally.steady(c, from);
+        tally.one_off += tally.one_off(c, to) - tally.one_off(c, from);
+        c.assigned = to;
+        if to.is_off() && !from.is_off() {
+            let on = &mut self.asset_on[usize::from(c.asset)];
+            *on -= 1;
+            if *on == 0 {
+                tally.one_off -= tally.skeleton(c.asset);
+            }
+        }
+    }
+}
+
+/// How much more significant each tier a character has already dropped makes it for its
+/// next drop: the least significant characters drop a tier first, and a character drops a
+/// second tier only before ones more than this many times as significant drop their first.
+pub const PASS_WEIGHT: f32 = 2.0;
+
+/// A character's place in the demotion queue: its significance times [`PASS_WEIGHT`] to the
+/// tiers it has already dropped, as bits that sort as the number does (it is never
+/// negative), then its id.
+fn step_key(c: &Tracked, i: u32) -> (u32, u32, u32) {
+    let pass = c.assigned.index().saturating_sub(c.wanted.index()) as i32;
+    let key = c.significance.max(0.0) * PASS_WEIGHT.powi(pass);
+    (key.to_bits(), c.id, i)
+}
+
+/// One completed 1 s window of a viewer's bytes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowReport {
+    /// Bytes sent in the window.
+    pub sent_bytes: u64,
+    /// Bytes the allocator's plans estimated for it.
+    pub estimated_bytes: f64,
+    /// The correction after this window.
+    pub correction: f32,
+}
+
+/// Counts what one viewer was sent, tick by tick: the look-back the [`Allocator`]'s limits
+/// need, 1 s windows for metrics, and the correction of the estimates.
+///
+/// The correction is a simple feedback on the estimate error: after each window it moves
+/// halfway towards `sent / estimated` (multiplicatively, within 0.25..=4), and the allocator
+/// multiplies every estimate by it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ByteAccountant {
+    /// `(all bytes, one-off bytes)` of the last window's ticks, by tick modulo the window.
+    ring: Vec<(u32, u32)>,
+    /// Ticks recorded.
+    ticks: u64,
+    /// Ticks recorded since the budget last changed.
+    since_change: u64,
+    /// The open window: bytes sent, bytes estimated.
+    window_sent: u64,
+    window_estimated: f64,
+    correction: f32,
+}
+
+impl ByteAccountant {
+    /// An accountant for a stream of `ticks_per_s` ticks a second (the window is 1 s).
+    pub fn new(ticks_per_s: u32) -> Self {
+        Self {
+            ring: vec![(0, 0); ticks_per_s.max(1) as usize],
+            ticks: 0,
+            since_change: 0,
+            window_sent: 0,
+            window_estimated: 0.0,
+            correction: 1.0,
+        }
+    }
+
+    /// Ticks per window.
+    pub fn window_ticks(&self) -> u32 {
+        self.ring.len() as u32
+    }
+
+    /// The factor the allocator multiplies its estimates by.
+    pub fn correction(&self) -> f32 {
+        self.correction
+    }
+
+    /// Forgets the look-back (the budget changed: bytes sent under the old one do not count
+    /// against the new one).
+    pub fn budget_changed(&mut self) {
+        self.since_change = 0;
+    }
+
+    /// Records one tick: `sent_bytes` in all, of which `one_off_bytes` were keyframes,
+    /// `CharacterAdded` and skeletons, against `estimated_bytes` the plan expected. Returns
+    /// the window's report when the tick closes a 1 s window.
+    pub fn record(
+        &mut self,
+        sent_bytes: u32,
+        one_off_bytes: u32,
+        estimated_bytes: f64,
+    ) -> Option<WindowReport> {
+        let w = self.ring.len() as u64;
+        self.ring[(self.ticks % w) as usize] = (sent_bytes, one_off_bytes.min(sent_bytes));
+        self.ticks += 1;
+        self.since_change += 1;
+        self.window_sent += u64::from(sent_bytes);
+        self.window_estimated += estimated_bytes;
+        if !self.ticks.is_multiple_of(w) {
+            return None;
+        }
+        if self.window_estimated > 0.0 && self.window_sent > 0 {
+            let ratio = self.window_sent as f64 / self.window_estimated;
+            let step = (1.0 + 0.5 * (ratio - 1.0)) as f32;
+            self.correction = (self.correction * step).clamp(0.25, 4.0);
+        }
+        let report = WindowReport {
+            sent_bytes: self.window_sent,
+            estimated_bytes: self.window_estimated,
+            correction: self.correction,
+        };
+        (self.window_sent, self.window_estimated) = (0, 0.0);
+        Some(report)
+    }
+
+    /// The room for the next refresh period of `period_ticks` ticks under a budget of
+    /// `budget_bytes_per_s`.
+    pub fn room(&self, budget_bytes_per_s: u32, period_ticks: u32) -> Room {
+        let w = self.ring.len() as u64;
+        let back = (w.saturating_sub(u64::from(period_ticks)))
+            .min(self.since_change)
+            .min(self.ticks);
+        let (mut all, mut one_off) = (0u64, 0u64);
+        for k in 1..=back {
+            let (a, o) = self.ring[((self.ticks - k) % w) as usize];
+            all += u64::from(a);
+            one_off += u64::from(o);
+        }
+        let b = f64::from(budget_bytes_per_s);
+        Room {
+            window_bytes: b - one_off as f64,
+            period_bytes: b * (1.0 + WINDOW_SLACK) - all as f64,
+            period_s: f64::from(period_ticks) / w as f64,
+            window_s: 1.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn costs() -> Vec<AssetCosts> {
+        vec![AssetCosts {
+            rate_bytes_per_s: [2400.0, 600.0, 200.0, 60.0],
+            keyframe_bytes: [120, 80, 50, 30],
+            added_bytes: 40,
+            skeleton_bytes: 3000,
+        }]
+    }
+
+    fn crowd(n: u32) -> Vec<Tracked> {
+        (0..n)
+            .map(|id| {
+                let significance = 40.0 / (1.0 + id as f32 * 0.05);
+                let wanted = crate::TierTable::standard().tier_for(significance);
+                Tracked {
+                    id,
+                    asset: 0,
+                    significance,
+                    wanted,
+                    sent: wanted,
+                    assigned: wanted,
+                }
+            })
+            .collect()
+    }
+
+    fn room(b: f64) -> Room {
+        Room {
+            window_bytes: b,
+            period_bytes: b,
+            period_s: 0.1,
+            window_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn the_least_significant_drop_a_tier_first() {
+        let mut t = crowd(400);
+        let mut a = Allocator::new();
+        let plan = a
+            .allocate(&mut t, &costs(), &[true], room(1.0e9), 1.0)
+            .unwrap();
+        assert_eq!(plan.demotions, 0);
+        let full = plan.steady_bytes_per_s;
+        let plan = a
+            .allocate(&mut t, &costs(), &[true], room(full * 0.7), 1.0)
+            .unwrap();
+        assert!(plan.steady_bytes_per_s <= full * 0.7);
+        assert!(plan.steady_bytes_per_s >= full * 0.7 * 0.8);
+        // Monotone: a more significant character never gets a coarser tier than a less
+        // significant one that wanted the same.
+        for w in t.windows(2) {
+            if w[0].wanted == w[1].wanted {
+                assert!(w[0].assigned <= w[1].assigned, "{:?}", w);
+            }
+        }
+        assert!(t.iter().all(|c| c.assigned >= c.wanted));
+    }
+
+    #[test]
+    fn ties_are_broken_by_id_and_the_result_is_deterministic() {
+        let mut t: Vec<Tracked> = crowd(50)
+            .into_iter()
+            .map(|mut c| {
+                c.significance = 3.0;
+                c.wanted = Tier::new(2).unwrap();
+                c.sent = c.wanted;
+                c
+            })
+            .collect();
+        t.reverse();
+        let mut a = Allocator::new();
+        a.allocate(&mut t, &costs(), &[true], room(200.0 * 50.0 * 0.5), 1.0)
+            .unwrap();
+        let first = t.clone();
+        a.allocate(&mut t, &costs(), &[true], room(200.0 * 50.0 * 0.5), 1.0)
+            .unwrap();
+        assert_eq!(first, t);
+        // The lower ids went coarser.
+        let coarse: Vec<u32> = t
+            .iter()
+            .filter(|c| c.assigned > c.wanted)
+            .map(|c| c.id)
+            .collect();
+        let fine: Vec<u32> = t
+            .iter()
+            .filter(|c| c.assigned == c.wanted)
+            .map(|c| c.id)
+            .collect();
+        assert!(
+            coarse.iter().max() < fine.iter().min(),
+            "{coarse:?} / {fine:?}"
+        );
+    }
+
+    #[test]
+    fn one_off_costs_count_and_a_skeleton_once_per_asset() {
+        let mut t = crowd(3);
+        for c in &mut t {
+            c.sent = Tier::OFF;
+        }
+        let mut a = Allocator::new();
+        let plan = a
+            .allocate(&mut t, &costs(), &[false], room(1.0e9), 1.0)
+            .unwrap();
+        let kf: u32 = t
+            .iter()
+            .map(|c| costs()[0].keyframe_bytes[c.wanted.index()] + 40)
+            .sum();
+        assert_eq!(plan.one_off_bytes, f64::from(kf + 3000));
+        assert_eq!(plan.changes, 3);
+        let plan = a
+            .allocate(&mut t, &costs(), &[true], room(1.0e9), 2.0)
+            .unwrap();
+        assert_eq!(plan.one_off_bytes, f64::from(kf) * 2.0);
+        assert!(matches!(
+            a.allocate(&mut t, &[], &[], room(1.0), 1.0),
+            Err(ViewError::UnknownAsset {
+                id: 0,
+                asset: 0,
+                assets: 0
+            })
+        ));
+    }
+
+    #[test]
+    fn the_accountant_reports_windows_and_corrects_its_estimates() {
+        let mut acc = ByteAccountant::new(60);
+        let mut report = None;
+        for _ in 0..60 {
+            report = acc.record(200, 0, 100.0);
+        }
+        let r = report.unwrap();
+        assert_eq!(r.sent_bytes, 12_000);
+        assert!((acc.correction() - 1.5).abs() < 1e-6);
+        // The look-back: the last 54 ticks, one-offs apart.
+        acc.record(1000, 800, 0.0);
+        let room = acc.room(50_000, 6);
+        assert_eq!(room.period_bytes, 60_000.0 - (53.0 * 200.0 + 1000.0));
+        assert_eq!(room.window_bytes, 50_000.0 - 800.0);
+        acc.budget_changed();
+        assert_eq!(acc.room(50_000, 6).period_bytes, 60_000.0);
+    }
+}
