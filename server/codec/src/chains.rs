@@ -45,7 +45,29 @@ pub struct ChainSource {
     pub physics: bool,
 }
 
+/// A hash of `layout`'s bytes ([`Chain::layout_hash`]).
+fn layout_hash(layout: &Layout) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut bytes = Vec::new();
+    layout.write(&mut bytes);
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    bytes.hash(&mut h);
+    h.finish()
+}
+
 impl ChainSource {
+    /// The layout inputs this source describes.
+    fn spec(&self) -> LayoutSpec<'_> {
+        LayoutSpec {
+            parents: &self.parents,
+            rest: &self.rest,
+            channels: &self.channels,
+            world: self.world,
+            morph_defaults: &self.morph_defaults,
+            physics: self.physics,
+        }
+    }
+
     /// The smallest ancestor-closed set containing `joints`, sorted (what a chain needs so
     /// that local transforms keep their meaning).
     ///
@@ -86,6 +108,8 @@ pub struct Chain {
     pub layout: Arc<Layout>,
     /// Skeleton joint of each layout joint.
     pub joint_map: Vec<u16>,
+    /// What the layout is built from (the chain's joints only).
+    source: ChainSource,
     encoder: Encoder,
     /// A hash of the layout's bytes: chains with equal layouts (characters of one rig on
     /// one key) have equal hashes, which is how [`encode_chains`] callers group them.
@@ -113,8 +137,39 @@ impl Chain {
         self.layout_hash
     }
 
-    /// Copies the chain's joints of `pose` into its scratch.
+    /// Before the chain's first frame, when the world's scale is coded and `pose` places the
+    /// character at another scale than the layout's: rebuilds the layout for that scale
+    /// ([`Layout::build_for_world_scale`]), so the precision is chosen in metres of world
+    /// space. Subscribers get the layout after the first frame (with the keyframe they
+    /// start from), so none holds the old one. Later frames keep the layout: it holds the
+    /// bound at any smaller scale; a scale grown past it leaves the bound to the encoder's
+    /// refinements.
+    fn fit_world_scale(&mut self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+        let scale = pose.world.scale;
+        if self.encoder.tick().is_some()
+            || !self.source.world.scale
+            || scale == self.layout.nodes[0].default.scale
+            || !scale.is_finite()
+            || scale.cmpeq(rigstream_anim::glam::Vec3::ZERO).any()
+        {
+            // A scale the layout cannot be built for is the encoder's to refuse.
+            return Ok(());
+        }
+        let layout = Arc::new(Layout::build_for_world_scale(
+            &self.source.spec(),
+            self.key.profile,
+            scale,
+        )?);
+        self.layout_hash = layout_hash(&layout);
+        self.encoder = Encoder::new(layout.clone());
+        self.layout = layout;
+        Ok(())
+    }
+
+    /// Copies the chain's joints of `pose` into its scratch (and fits the layout to the
+    /// pose's world scale before the first frame, [`Chain::fit_world_scale`]).
     fn take_subset(&mut self, pose: &PoseRef<'_>) -> Result<(), CodecError> {
+        self.fit_world_scale(pose)?;
         for (o, &j) in self.scratch.iter_mut().zip(&self.joint_map) {
             *o = pose
                 .local
@@ -205,30 +260,21 @@ impl CharacterChains {
             let rest: Vec<Transform> = joint_map.iter().map(|&j| s.rest[j as usize]).collect();
             let channels: Vec<Channels> =
                 joint_map.iter().map(|&j| s.channels[j as usize]).collect();
-            let layout = Arc::new(Layout::build(
-                &LayoutSpec {
-                    parents: &parents,
-                    rest: &rest,
-                    channels: &channels,
-                    world: s.world,
-                    morph_defaults: &s.morph_defaults,
-                    physics: s.physics,
-                },
-                key.profile,
-            )?);
-            let layout_hash = {
-                use std::hash::{Hash, Hasher};
-                let mut bytes = Vec::new();
-                layout.write(&mut bytes);
-                let mut h = std::collections::hash_map::DefaultHasher::new();
-                bytes.hash(&mut h);
-                h.finish()
+            let source = ChainSource {
+                parents,
+                rest: rest.clone(),
+                channels,
+                world: s.world,
+                morph_defaults: s.morph_defaults.clone(),
+                physics: s.physics,
             };
+            let layout = Arc::new(Layout::build(&source.spec(), key.profile)?);
             let chain = Chain {
                 key: key.clone(),
                 encoder: Encoder::new(layout.clone()),
-                layout_hash,
+                layout_hash: layout_hash(&layout),
                 layout,
+                source,
                 scratch: rest,
                 joint_map,
                 latest: None,

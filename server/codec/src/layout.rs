@@ -271,6 +271,30 @@ impl Layout {
         Self::build_with_margin(spec, profile, profile.margin())
     }
 
+    /// [`Layout::build`] for a character placed at world scale `world_scale`: the world
+    /// node's default scale (the origin of a coded world scale) is `world_scale`, so the
+    /// precision model measures bones, reaches and translation steps in metres of world
+    /// space as a viewer sees them. A world scale `s` multiplies every error below the
+    /// world node by `s`, so a layout built at scale 1 holds its bound at scales up to 1
+    /// and needs this one above (a chain builds it at its first frame's world scale,
+    /// [`crate::CharacterChains`]).
+    ///
+    /// # Errors
+    /// As [`Layout::build`]; [`CodecError::PoseMismatch`] for a world scale that is not
+    /// finite or has a component of 0.
+    pub fn build_for_world_scale(
+        spec: &LayoutSpec<'_>,
+        profile: Profile,
+        world_scale: Vec3,
+    ) -> Result<Layout, CodecError> {
+        if !world_scale.is_finite() || world_scale.cmpeq(Vec3::ZERO).any() {
+            return Err(CodecError::PoseMismatch(format!(
+                "world scale {world_scale} must be finite and non-zero"
+            )));
+        }
+        Self::build_inner(spec, profile, profile.margin(), world_scale)
+    }
+
     /// [`Layout::build`] with the worst-case precision model scaled by `margin` (1 = the
     /// strict worst case; larger is coarser).
     ///
@@ -280,6 +304,15 @@ impl Layout {
         spec: &LayoutSpec<'_>,
         profile: Profile,
         margin: f32,
+    ) -> Result<Layout, CodecError> {
+        Self::build_inner(spec, profile, margin, Vec3::ONE)
+    }
+
+    fn build_inner(
+        spec: &LayoutSpec<'_>,
+        profile: Profile,
+        margin: f32,
+        world_scale: Vec3,
     ) -> Result<Layout, CodecError> {
         let n = spec.parents.len();
         if spec.rest.len() != n || spec.channels.len() != n {
@@ -308,7 +341,10 @@ impl Layout {
         nodes.push(NodeLayout {
             parent: NO_PARENT,
             channels: spec.world,
-            default: Transform::IDENTITY,
+            default: Transform {
+                scale: world_scale,
+                ..Transform::IDENTITY
+            },
             rot_unit: 0,
             trans_step: 0.0,
             scale_step: 0.0,
@@ -429,6 +465,7 @@ impl Layout {
                 };
             reach[p] = reach[p].max(carried);
         }
+        let extent = rest_extent(&model);
         for j in 0..count {
             let share = bound / (most[j].max(1) as f32).sqrt();
             let node = &mut self.nodes[j];
@@ -449,7 +486,11 @@ impl Layout {
             }
             if node.channels.scale {
                 let own = node.default.scale.abs().min_element().max(1e-6);
-                node.scale_step = 2.0 * delta / 3f32.sqrt() * own;
+                node.scale_step = if j == 0 {
+                    own * world_scale_step(self.bound_m, extent)
+                } else {
+                    2.0 * delta / 3f32.sqrt() * own
+                };
             }
         }
     }
@@ -556,6 +597,33 @@ impl Layout {
             physics_step: weights.physics_step,
         })
     }
+}
+
+/// The character's rest extent: the farthest virtual vertex from the world node, in world
+/// metres (`model`: each node's rest transform in model space, the world node's first).
+/// The world's scale multiplies every offset below the world node, and neither error
+/// compensation (a coded translation re-positions a joint, not the bones below it) nor a
+/// refinement (which re-sends rotations) takes its error back, so its step needs the whole
+/// extent, not a reach.
+fn rest_extent(model: &[rigstream_anim::glam::Affine3A]) -> f32 {
+    let origin = Vec3::from(model[0].translation);
+    model[1..]
+        .iter()
+        .map(|m| (Vec3::from(m.translation) - origin).length())
+        .fold(0f32, f32::max)
+        + VIRTUAL_VERTEX_M
+}
+
+/// The relative step of a coded world scale: its rounding (half a step, times the scale)
+/// moves a vertex by that fraction of the vertex's distance from the world node, so the
+/// step is a sixteenth of the bound over the character's rest `extent` (metres in world
+/// space), which leaves room for poses that reach several times farther than the rest pose
+/// (root motion). No refinement can repair a scale, so the bound is taken without the
+/// profile's margin. The step is at least 2^-20, which keeps scales up to 1024 times the
+/// default within the ±2^30 steps of a linear grid. A constant scale costs nothing per
+/// delta (its residual is 0) however fine the step.
+fn world_scale_step(bound: f32, extent: f32) -> f32 {
+    (bound / (16.0 * extent.max(VIRTUAL_VERTEX_M))).max(1.0 / (1u32 << 20) as f32)
 }
 
 /// Node `i` of a layout of format `version`: its parent (before it, none for node 0), its
