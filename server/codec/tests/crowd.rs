@@ -492,3 +492,40 @@ fn a_bad_pose_in_one_crowd_lane_is_that_lanes_error() {
     assert_eq!(batch.lane(9).tick(), Some(0));
     assert_eq!(batch.lane(0).tick(), Some(1));
 }
+
+/// Sixteen CesiumMen on the crowd lanes: the glTF's uncoded channels sit within f32
+/// rounding of their rest values (not exactly on them), which the one-chain encoder accepts
+/// as the default; the lanes accept them too (at least 80 % of the lane-frames after the
+/// keyframe go through the lanes, counted as the scale-on-lanes test counts them), and every
+/// lane writes the bytes a one-chain encoder writes for the same poses.
+#[test]
+fn regression_the_crowd_lanes_take_near_default_channels_and_write_one_chains_bytes() {
+    let t = take("gltf/CesiumMan.glb", 1.0, 60.0, Profile::Crowd);
+    let frames = t.poses.len();
+    let offset = |l: usize| l * frames / 64;
+    let span = frames - offset(BATCH - 1);
+    let mut batch = EncoderBatch::new(t.layout.clone());
+    let mut singles: Vec<Encoder> = (0..BATCH).map(|_| Encoder::new(t.layout.clone())).collect();
+    for tick in 0..span {
+        let refs: [PoseRef<'_>; BATCH] =
+            std::array::from_fn(|l| pose(&t.poses[offset(l) + tick].0));
+        let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::new());
+        for r in batch.encode(tick as u64, &refs, &mut outs) {
+            r.unwrap();
+        }
+        for (l, (one, batched)) in singles.iter_mut().zip(&outs).enumerate() {
+            let mut out = Vec::new();
+            one.encode(tick as u64, &refs[l], &mut out).unwrap();
+            assert_eq!(
+                &out, batched,
+                "lane {l}, tick {tick}: lanes and one chain differ"
+            );
+        }
+    }
+    let all = (span as u64 - 1) * BATCH as u64;
+    assert!(
+        batch.vector_frames() * 10 >= all * 8,
+        "{} of {all} lane-frames on the lanes",
+        batch.vector_frames()
+    );
+}
