@@ -203,6 +203,67 @@ export const descriptor = {
         "events": {
          "type": "bool",
          "id": 7
+        },
+        "view": {
+         "type": "View",
+         "id": 10
+        }
+       }
+      },
+      "ViewCamera": {
+       "fields": {
+        "position": {
+         "type": "Vec3",
+         "id": 1
+        },
+        "orientation": {
+         "type": "Quat",
+         "id": 2
+        },
+        "vfovRad": {
+         "type": "float",
+         "id": 3,
+         "protoName": "vfov_rad"
+        },
+        "viewportHeightPx": {
+         "type": "uint32",
+         "id": 4,
+         "protoName": "viewport_height_px"
+        },
+        "viewportWidthPx": {
+         "type": "uint32",
+         "id": 5,
+         "protoName": "viewport_width_px"
+        }
+       }
+      },
+      "View": {
+       "fields": {
+        "camera": {
+         "type": "ViewCamera",
+         "id": 1
+        },
+        "budgetBytesPerS": {
+         "type": "uint32",
+         "id": 2,
+         "protoName": "budget_bytes_per_s"
+        }
+       }
+      },
+      "ViewRejected": {
+       "fields": {
+        "field": {
+         "type": "string",
+         "id": 1
+        },
+        "reason": {
+         "type": "string",
+         "id": 2
+        },
+        "retryAfterMs": {
+         "type": "uint32",
+         "id": 3,
+         "protoName": "retry_after_ms"
         }
        }
       },
@@ -371,7 +432,8 @@ export const descriptor = {
           "ack",
           "characterAdded",
           "frame",
-          "close"
+          "close",
+          "viewRejected"
          ]
         }
        },
@@ -392,6 +454,11 @@ export const descriptor = {
         "close": {
          "type": "Close",
          "id": 4
+        },
+        "viewRejected": {
+         "type": "ViewRejected",
+         "id": 5,
+         "protoName": "view_rejected"
         }
        }
       },
@@ -400,7 +467,8 @@ export const descriptor = {
         "message": {
          "oneof": [
           "subscribe",
-          "resync"
+          "resync",
+          "view"
          ]
         }
        },
@@ -412,6 +480,35 @@ export const descriptor = {
         "resync": {
          "type": "Resync",
          "id": 2
+        },
+        "view": {
+         "type": "View",
+         "id": 3
+        }
+       }
+      },
+      "WatchRequest": {
+       "oneofs": {
+        "message": {
+         "oneof": [
+          "subscribe",
+          "view",
+          "resync"
+         ]
+        }
+       },
+       "fields": {
+        "subscribe": {
+         "type": "SubscribeRequest",
+         "id": 1
+        },
+        "view": {
+         "type": "View",
+         "id": 2
+        },
+        "resync": {
+         "type": "Resync",
+         "id": 3
         }
        }
       },
@@ -422,6 +519,12 @@ export const descriptor = {
        "methods": {
         "Subscribe": {
          "requestType": "SubscribeRequest",
+         "responseType": "ServerMessage",
+         "responseStream": true
+        },
+        "Watch": {
+         "requestType": "WatchRequest",
+         "requestStream": true,
          "responseType": "ServerMessage",
          "responseStream": true
         }

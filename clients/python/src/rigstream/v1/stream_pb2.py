@@ -26,37 +26,45 @@ from rigstream.v1 import skeleton_pb2 as rigstream_dot_v1_dot_skeleton__pb2
 from rigstream.v1 import types_pb2 as rigstream_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19rigstream/v1/stream.proto\x12\x0crigstream.v1\x1a\x1brigstream/v1/skeleton.proto\x1a\x18rigstream/v1/types.proto\"<\n\x06Sphere\x12\"\n\x06\x63\x65nter\x18\x01 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12\x0e\n\x06radius\x18\x02 \x01(\x02\"\xc1\x01\n\x10SubscribeRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x15\n\rcharacter_ids\x18\x02 \x03(\x04\x12&\n\x08interest\x18\x03 \x01(\x0b\x32\x14.rigstream.v1.Sphere\x12\x14\n\x0crate_divisor\x18\x04 \x01(\r\x12&\n\x07profile\x18\x05 \x01(\x0e\x32\x15.rigstream.v1.Profile\x12\x0e\n\x06joints\x18\x06 \x03(\t\x12\x0e\n\x06\x65vents\x18\x07 \x01(\x08\"\x91\x01\n\x05\x45vent\x12\x0c\n\x04tick\x18\x01 \x01(\x04\x12\x10\n\x08sub_tick\x18\x02 \x01(\x02\x12\x14\n\x0c\x63haracter_id\x18\x03 \x01(\x04\x12\r\n\x05layer\x18\x04 \x01(\r\x12%\n\x04kind\x18\x05 \x01(\x0e\x32\x17.rigstream.v1.EventKind\x12\x0c\n\x04\x63lip\x18\x06 \x01(\t\x12\x0e\n\x06marker\x18\x07 \x01(\t\"7\n\x0e\x43haracterFrame\x12\x14\n\x0c\x63haracter_id\x18\x01 \x01(\x04\x12\x0f\n\x07payload\x18\x02 \x01(\x0c\"q\n\x0e\x43haracterAdded\x12\x14\n\x0c\x63haracter_id\x18\x01 \x01(\x04\x12\x33\n\x08skeleton\x18\x02 \x01(\x0b\x32!.rigstream.v1.SkeletonDescription\x12\x14\n\x0c\x63oded_joints\x18\x03 \x03(\r\"\xe2\x01\n\x05\x46rame\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x0c\n\x04tick\x18\x02 \x01(\x04\x12\x12\n\nsim_time_s\x18\x03 \x01(\x01\x12\x1b\n\x13server_time_unix_ns\x18\x04 \x01(\x03\x12\x30\n\ncharacters\x18\x05 \x03(\x0b\x32\x1c.rigstream.v1.CharacterFrame\x12#\n\x06\x65vents\x18\x06 \x03(\x0b\x32\x13.rigstream.v1.Event\x12\x1a\n\x12removed_characters\x18\x07 \x03(\x04\x12\x15\n\rskipped_ticks\x18\x08 \x01(\x04\"t\n\x0cSubscribeAck\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x14\n\x0ctick_rate_hz\x18\x02 \x01(\r\x12\x14\n\x0crate_divisor\x18\x03 \x01(\r\x12&\n\x07profile\x18\x04 \x01(\x0e\x32\x15.rigstream.v1.Profile\"%\n\x05\x43lose\x12\x0c\n\x04\x63ode\x18\x01 \x01(\r\x12\x0e\n\x06reason\x18\x02 \x01(\t\"\xca\x01\n\rServerMessage\x12)\n\x03\x61\x63k\x18\x01 \x01(\x0b\x32\x1a.rigstream.v1.SubscribeAckH\x00\x12\x37\n\x0f\x63haracter_added\x18\x02 \x01(\x0b\x32\x1c.rigstream.v1.CharacterAddedH\x00\x12$\n\x05\x66rame\x18\x03 \x01(\x0b\x32\x13.rigstream.v1.FrameH\x00\x12$\n\x05\x63lose\x18\x04 \x01(\x0b\x32\x13.rigstream.v1.CloseH\x00\x42\t\n\x07message\"w\n\rClientMessage\x12\x33\n\tsubscribe\x18\x01 \x01(\x0b\x32\x1e.rigstream.v1.SubscribeRequestH\x00\x12&\n\x06resync\x18\x02 \x01(\x0b\x32\x14.rigstream.v1.ResyncH\x00\x42\t\n\x07message\"\x08\n\x06Resync*\x85\x02\n\tEventKind\x12\x1a\n\x16\x45VENT_KIND_UNSPECIFIED\x10\x00\x12\x1b\n\x17\x45VENT_KIND_CLIP_STARTED\x10\x01\x12\x19\n\x15\x45VENT_KIND_CLIP_ENDED\x10\x02\x12\x1a\n\x16\x45VENT_KIND_CLIP_LOOPED\x10\x03\x12\x15\n\x11\x45VENT_KIND_MARKER\x10\x04\x12\x1c\n\x18\x45VENT_KIND_FADE_FINISHED\x10\x05\x12\x1f\n\x1b\x45VENT_KIND_BLEND_TRANSITION\x10\x06\x12\x15\n\x11\x45VENT_KIND_IMPACT\x10\x07\x12\x1b\n\x17\x45VENT_KIND_BLENDED_BACK\x10\x08\x32[\n\rStreamService\x12J\n\tSubscribe\x12\x1e.rigstream.v1.SubscribeRequest\x1a\x1b.rigstream.v1.ServerMessage0\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19rigstream/v1/stream.proto\x12\x0crigstream.v1\x1a\x1brigstream/v1/skeleton.proto\x1a\x18rigstream/v1/types.proto\"<\n\x06Sphere\x12\"\n\x06\x63\x65nter\x18\x01 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12\x0e\n\x06radius\x18\x02 \x01(\x02\"\xe3\x01\n\x10SubscribeRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x15\n\rcharacter_ids\x18\x02 \x03(\x04\x12&\n\x08interest\x18\x03 \x01(\x0b\x32\x14.rigstream.v1.Sphere\x12\x14\n\x0crate_divisor\x18\x04 \x01(\r\x12&\n\x07profile\x18\x05 \x01(\x0e\x32\x15.rigstream.v1.Profile\x12\x0e\n\x06joints\x18\x06 \x03(\t\x12\x0e\n\x06\x65vents\x18\x07 \x01(\x08\x12 \n\x04view\x18\n \x01(\x0b\x32\x12.rigstream.v1.View\"\xa4\x01\n\nViewCamera\x12$\n\x08position\x18\x01 \x01(\x0b\x32\x12.rigstream.v1.Vec3\x12\'\n\x0borientation\x18\x02 \x01(\x0b\x32\x12.rigstream.v1.Quat\x12\x10\n\x08vfov_rad\x18\x03 \x01(\x02\x12\x1a\n\x12viewport_height_px\x18\x04 \x01(\r\x12\x19\n\x11viewport_width_px\x18\x05 \x01(\r\"L\n\x04View\x12(\n\x06\x63\x61mera\x18\x01 \x01(\x0b\x32\x18.rigstream.v1.ViewCamera\x12\x1a\n\x12\x62udget_bytes_per_s\x18\x02 \x01(\r\"E\n\x0cViewRejected\x12\r\n\x05\x66ield\x18\x01 \x01(\t\x12\x0e\n\x06reason\x18\x02 \x01(\t\x12\x16\n\x0eretry_after_ms\x18\x03 \x01(\r\"\x91\x01\n\x05\x45vent\x12\x0c\n\x04tick\x18\x01 \x01(\x04\x12\x10\n\x08sub_tick\x18\x02 \x01(\x02\x12\x14\n\x0c\x63haracter_id\x18\x03 \x01(\x04\x12\r\n\x05layer\x18\x04 \x01(\r\x12%\n\x04kind\x18\x05 \x01(\x0e\x32\x17.rigstream.v1.EventKind\x12\x0c\n\x04\x63lip\x18\x06 \x01(\t\x12\x0e\n\x06marker\x18\x07 \x01(\t\"7\n\x0e\x43haracterFrame\x12\x14\n\x0c\x63haracter_id\x18\x01 \x01(\x04\x12\x0f\n\x07payload\x18\x02 \x01(\x0c\"q\n\x0e\x43haracterAdded\x12\x14\n\x0c\x63haracter_id\x18\x01 \x01(\x04\x12\x33\n\x08skeleton\x18\x02 \x01(\x0b\x32!.rigstream.v1.SkeletonDescription\x12\x14\n\x0c\x63oded_joints\x18\x03 \x03(\r\"\xe2\x01\n\x05\x46rame\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x0c\n\x04tick\x18\x02 \x01(\x04\x12\x12\n\nsim_time_s\x18\x03 \x01(\x01\x12\x1b\n\x13server_time_unix_ns\x18\x04 \x01(\x03\x12\x30\n\ncharacters\x18\x05 \x03(\x0b\x32\x1c.rigstream.v1.CharacterFrame\x12#\n\x06\x65vents\x18\x06 \x03(\x0b\x32\x13.rigstream.v1.Event\x12\x1a\n\x12removed_characters\x18\x07 \x03(\x04\x12\x15\n\rskipped_ticks\x18\x08 \x01(\x04\"t\n\x0cSubscribeAck\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x14\n\x0ctick_rate_hz\x18\x02 \x01(\r\x12\x14\n\x0crate_divisor\x18\x03 \x01(\r\x12&\n\x07profile\x18\x04 \x01(\x0e\x32\x15.rigstream.v1.Profile\"%\n\x05\x43lose\x12\x0c\n\x04\x63ode\x18\x01 \x01(\r\x12\x0e\n\x06reason\x18\x02 \x01(\t\"\xff\x01\n\rServerMessage\x12)\n\x03\x61\x63k\x18\x01 \x01(\x0b\x32\x1a.rigstream.v1.SubscribeAckH\x00\x12\x37\n\x0f\x63haracter_added\x18\x02 \x01(\x0b\x32\x1c.rigstream.v1.CharacterAddedH\x00\x12$\n\x05\x66rame\x18\x03 \x01(\x0b\x32\x13.rigstream.v1.FrameH\x00\x12$\n\x05\x63lose\x18\x04 \x01(\x0b\x32\x13.rigstream.v1.CloseH\x00\x12\x33\n\rview_rejected\x18\x05 \x01(\x0b\x32\x1a.rigstream.v1.ViewRejectedH\x00\x42\t\n\x07message\"\x9b\x01\n\rClientMessage\x12\x33\n\tsubscribe\x18\x01 \x01(\x0b\x32\x1e.rigstream.v1.SubscribeRequestH\x00\x12&\n\x06resync\x18\x02 \x01(\x0b\x32\x14.rigstream.v1.ResyncH\x00\x12\"\n\x04view\x18\x03 \x01(\x0b\x32\x12.rigstream.v1.ViewH\x00\x42\t\n\x07message\"\x9a\x01\n\x0cWatchRequest\x12\x33\n\tsubscribe\x18\x01 \x01(\x0b\x32\x1e.rigstream.v1.SubscribeRequestH\x00\x12\"\n\x04view\x18\x02 \x01(\x0b\x32\x12.rigstream.v1.ViewH\x00\x12&\n\x06resync\x18\x03 \x01(\x0b\x32\x14.rigstream.v1.ResyncH\x00\x42\t\n\x07message\"\x08\n\x06Resync*\x85\x02\n\tEventKind\x12\x1a\n\x16\x45VENT_KIND_UNSPECIFIED\x10\x00\x12\x1b\n\x17\x45VENT_KIND_CLIP_STARTED\x10\x01\x12\x19\n\x15\x45VENT_KIND_CLIP_ENDED\x10\x02\x12\x1a\n\x16\x45VENT_KIND_CLIP_LOOPED\x10\x03\x12\x15\n\x11\x45VENT_KIND_MARKER\x10\x04\x12\x1c\n\x18\x45VENT_KIND_FADE_FINISHED\x10\x05\x12\x1f\n\x1b\x45VENT_KIND_BLEND_TRANSITION\x10\x06\x12\x15\n\x11\x45VENT_KIND_IMPACT\x10\x07\x12\x1b\n\x17\x45VENT_KIND_BLENDED_BACK\x10\x08\x32\xa1\x01\n\rStreamService\x12J\n\tSubscribe\x12\x1e.rigstream.v1.SubscribeRequest\x1a\x1b.rigstream.v1.ServerMessage0\x01\x12\x44\n\x05Watch\x12\x1a.rigstream.v1.WatchRequest\x1a\x1b.rigstream.v1.ServerMessage(\x01\x30\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'rigstream.v1.stream_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_EVENTKIND']._serialized_start=1399
-  _globals['_EVENTKIND']._serialized_end=1660
+  _globals['_EVENTKIND']._serialized_start=1996
+  _globals['_EVENTKIND']._serialized_end=2257
   _globals['_SPHERE']._serialized_start=98
   _globals['_SPHERE']._serialized_end=158
   _globals['_SUBSCRIBEREQUEST']._serialized_start=161
-  _globals['_SUBSCRIBEREQUEST']._serialized_end=354
-  _globals['_EVENT']._serialized_start=357
-  _globals['_EVENT']._serialized_end=502
-  _globals['_CHARACTERFRAME']._serialized_start=504
-  _globals['_CHARACTERFRAME']._serialized_end=559
-  _globals['_CHARACTERADDED']._serialized_start=561
-  _globals['_CHARACTERADDED']._serialized_end=674
-  _globals['_FRAME']._serialized_start=677
-  _globals['_FRAME']._serialized_end=903
-  _globals['_SUBSCRIBEACK']._serialized_start=905
-  _globals['_SUBSCRIBEACK']._serialized_end=1021
-  _globals['_CLOSE']._serialized_start=1023
-  _globals['_CLOSE']._serialized_end=1060
-  _globals['_SERVERMESSAGE']._serialized_start=1063
-  _globals['_SERVERMESSAGE']._serialized_end=1265
-  _globals['_CLIENTMESSAGE']._serialized_start=1267
-  _globals['_CLIENTMESSAGE']._serialized_end=1386
-  _globals['_RESYNC']._serialized_start=1388
-  _globals['_RESYNC']._serialized_end=1396
-  _globals['_STREAMSERVICE']._serialized_start=1662
-  _globals['_STREAMSERVICE']._serialized_end=1753
+  _globals['_SUBSCRIBEREQUEST']._serialized_end=388
+  _globals['_VIEWCAMERA']._serialized_start=391
+  _globals['_VIEWCAMERA']._serialized_end=555
+  _globals['_VIEW']._serialized_start=557
+  _globals['_VIEW']._serialized_end=633
+  _globals['_VIEWREJECTED']._serialized_start=635
+  _globals['_VIEWREJECTED']._serialized_end=704
+  _globals['_EVENT']._serialized_start=707
+  _globals['_EVENT']._serialized_end=852
+  _globals['_CHARACTERFRAME']._serialized_start=854
+  _globals['_CHARACTERFRAME']._serialized_end=909
+  _globals['_CHARACTERADDED']._serialized_start=911
+  _globals['_CHARACTERADDED']._serialized_end=1024
+  _globals['_FRAME']._serialized_start=1027
+  _globals['_FRAME']._serialized_end=1253
+  _globals['_SUBSCRIBEACK']._serialized_start=1255
+  _globals['_SUBSCRIBEACK']._serialized_end=1371
+  _globals['_CLOSE']._serialized_start=1373
+  _globals['_CLOSE']._serialized_end=1410
+  _globals['_SERVERMESSAGE']._serialized_start=1413
+  _globals['_SERVERMESSAGE']._serialized_end=1668
+  _globals['_CLIENTMESSAGE']._serialized_start=1671
+  _globals['_CLIENTMESSAGE']._serialized_end=1826
+  _globals['_WATCHREQUEST']._serialized_start=1829
+  _globals['_WATCHREQUEST']._serialized_end=1983
+  _globals['_RESYNC']._serialized_start=1985
+  _globals['_RESYNC']._serialized_end=1993
+  _globals['_STREAMSERVICE']._serialized_start=2260
+  _globals['_STREAMSERVICE']._serialized_end=2421
 # @@protoc_insertion_point(module_scope)

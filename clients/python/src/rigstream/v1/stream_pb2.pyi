@@ -39,7 +39,7 @@ class Sphere(_message.Message):
     def __init__(self, center: _Optional[_Union[_types_pb2.Vec3, _Mapping]] = ..., radius: _Optional[float] = ...) -> None: ...
 
 class SubscribeRequest(_message.Message):
-    __slots__ = ("scene_id", "character_ids", "interest", "rate_divisor", "profile", "joints", "events")
+    __slots__ = ("scene_id", "character_ids", "interest", "rate_divisor", "profile", "joints", "events", "view")
     SCENE_ID_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_IDS_FIELD_NUMBER: _ClassVar[int]
     INTEREST_FIELD_NUMBER: _ClassVar[int]
@@ -47,6 +47,7 @@ class SubscribeRequest(_message.Message):
     PROFILE_FIELD_NUMBER: _ClassVar[int]
     JOINTS_FIELD_NUMBER: _ClassVar[int]
     EVENTS_FIELD_NUMBER: _ClassVar[int]
+    VIEW_FIELD_NUMBER: _ClassVar[int]
     scene_id: str
     character_ids: _containers.RepeatedScalarFieldContainer[int]
     interest: Sphere
@@ -54,7 +55,40 @@ class SubscribeRequest(_message.Message):
     profile: _types_pb2.Profile
     joints: _containers.RepeatedScalarFieldContainer[str]
     events: bool
-    def __init__(self, scene_id: _Optional[str] = ..., character_ids: _Optional[_Iterable[int]] = ..., interest: _Optional[_Union[Sphere, _Mapping]] = ..., rate_divisor: _Optional[int] = ..., profile: _Optional[_Union[_types_pb2.Profile, str]] = ..., joints: _Optional[_Iterable[str]] = ..., events: _Optional[bool] = ...) -> None: ...
+    view: View
+    def __init__(self, scene_id: _Optional[str] = ..., character_ids: _Optional[_Iterable[int]] = ..., interest: _Optional[_Union[Sphere, _Mapping]] = ..., rate_divisor: _Optional[int] = ..., profile: _Optional[_Union[_types_pb2.Profile, str]] = ..., joints: _Optional[_Iterable[str]] = ..., events: _Optional[bool] = ..., view: _Optional[_Union[View, _Mapping]] = ...) -> None: ...
+
+class ViewCamera(_message.Message):
+    __slots__ = ("position", "orientation", "vfov_rad", "viewport_height_px", "viewport_width_px")
+    POSITION_FIELD_NUMBER: _ClassVar[int]
+    ORIENTATION_FIELD_NUMBER: _ClassVar[int]
+    VFOV_RAD_FIELD_NUMBER: _ClassVar[int]
+    VIEWPORT_HEIGHT_PX_FIELD_NUMBER: _ClassVar[int]
+    VIEWPORT_WIDTH_PX_FIELD_NUMBER: _ClassVar[int]
+    position: _types_pb2.Vec3
+    orientation: _types_pb2.Quat
+    vfov_rad: float
+    viewport_height_px: int
+    viewport_width_px: int
+    def __init__(self, position: _Optional[_Union[_types_pb2.Vec3, _Mapping]] = ..., orientation: _Optional[_Union[_types_pb2.Quat, _Mapping]] = ..., vfov_rad: _Optional[float] = ..., viewport_height_px: _Optional[int] = ..., viewport_width_px: _Optional[int] = ...) -> None: ...
+
+class View(_message.Message):
+    __slots__ = ("camera", "budget_bytes_per_s")
+    CAMERA_FIELD_NUMBER: _ClassVar[int]
+    BUDGET_BYTES_PER_S_FIELD_NUMBER: _ClassVar[int]
+    camera: ViewCamera
+    budget_bytes_per_s: int
+    def __init__(self, camera: _Optional[_Union[ViewCamera, _Mapping]] = ..., budget_bytes_per_s: _Optional[int] = ...) -> None: ...
+
+class ViewRejected(_message.Message):
+    __slots__ = ("field", "reason", "retry_after_ms")
+    FIELD_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    RETRY_AFTER_MS_FIELD_NUMBER: _ClassVar[int]
+    field: str
+    reason: str
+    retry_after_ms: int
+    def __init__(self, field: _Optional[str] = ..., reason: _Optional[str] = ..., retry_after_ms: _Optional[int] = ...) -> None: ...
 
 class Event(_message.Message):
     __slots__ = ("tick", "sub_tick", "character_id", "layer", "kind", "clip", "marker")
@@ -133,24 +167,38 @@ class Close(_message.Message):
     def __init__(self, code: _Optional[int] = ..., reason: _Optional[str] = ...) -> None: ...
 
 class ServerMessage(_message.Message):
-    __slots__ = ("ack", "character_added", "frame", "close")
+    __slots__ = ("ack", "character_added", "frame", "close", "view_rejected")
     ACK_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_ADDED_FIELD_NUMBER: _ClassVar[int]
     FRAME_FIELD_NUMBER: _ClassVar[int]
     CLOSE_FIELD_NUMBER: _ClassVar[int]
+    VIEW_REJECTED_FIELD_NUMBER: _ClassVar[int]
     ack: SubscribeAck
     character_added: CharacterAdded
     frame: Frame
     close: Close
-    def __init__(self, ack: _Optional[_Union[SubscribeAck, _Mapping]] = ..., character_added: _Optional[_Union[CharacterAdded, _Mapping]] = ..., frame: _Optional[_Union[Frame, _Mapping]] = ..., close: _Optional[_Union[Close, _Mapping]] = ...) -> None: ...
+    view_rejected: ViewRejected
+    def __init__(self, ack: _Optional[_Union[SubscribeAck, _Mapping]] = ..., character_added: _Optional[_Union[CharacterAdded, _Mapping]] = ..., frame: _Optional[_Union[Frame, _Mapping]] = ..., close: _Optional[_Union[Close, _Mapping]] = ..., view_rejected: _Optional[_Union[ViewRejected, _Mapping]] = ...) -> None: ...
 
 class ClientMessage(_message.Message):
-    __slots__ = ("subscribe", "resync")
+    __slots__ = ("subscribe", "resync", "view")
     SUBSCRIBE_FIELD_NUMBER: _ClassVar[int]
     RESYNC_FIELD_NUMBER: _ClassVar[int]
+    VIEW_FIELD_NUMBER: _ClassVar[int]
     subscribe: SubscribeRequest
     resync: Resync
-    def __init__(self, subscribe: _Optional[_Union[SubscribeRequest, _Mapping]] = ..., resync: _Optional[_Union[Resync, _Mapping]] = ...) -> None: ...
+    view: View
+    def __init__(self, subscribe: _Optional[_Union[SubscribeRequest, _Mapping]] = ..., resync: _Optional[_Union[Resync, _Mapping]] = ..., view: _Optional[_Union[View, _Mapping]] = ...) -> None: ...
+
+class WatchRequest(_message.Message):
+    __slots__ = ("subscribe", "view", "resync")
+    SUBSCRIBE_FIELD_NUMBER: _ClassVar[int]
+    VIEW_FIELD_NUMBER: _ClassVar[int]
+    RESYNC_FIELD_NUMBER: _ClassVar[int]
+    subscribe: SubscribeRequest
+    view: View
+    resync: Resync
+    def __init__(self, subscribe: _Optional[_Union[SubscribeRequest, _Mapping]] = ..., view: _Optional[_Union[View, _Mapping]] = ..., resync: _Optional[_Union[Resync, _Mapping]] = ...) -> None: ...
 
 class Resync(_message.Message):
     __slots__ = ()

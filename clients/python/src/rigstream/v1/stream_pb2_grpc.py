@@ -40,6 +40,11 @@ class StreamServiceStub:
                 request_serializer=rigstream_dot_v1_dot_stream__pb2.SubscribeRequest.SerializeToString,
                 response_deserializer=rigstream_dot_v1_dot_stream__pb2.ServerMessage.FromString,
                 _registered_method=True)
+        self.Watch = channel.stream_stream(
+                '/rigstream.v1.StreamService/Watch',
+                request_serializer=rigstream_dot_v1_dot_stream__pb2.WatchRequest.SerializeToString,
+                response_deserializer=rigstream_dot_v1_dot_stream__pb2.ServerMessage.FromString,
+                _registered_method=True)
 
 
 class StreamServiceServicer:
@@ -53,12 +58,25 @@ class StreamServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def Watch(self, request_iterator, context):
+        """The same stream, with views and resyncs sent along it (a view reaches the server that
+        runs the stream).
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_StreamServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
             'Subscribe': grpc.unary_stream_rpc_method_handler(
                     servicer.Subscribe,
                     request_deserializer=rigstream_dot_v1_dot_stream__pb2.SubscribeRequest.FromString,
+                    response_serializer=rigstream_dot_v1_dot_stream__pb2.ServerMessage.SerializeToString,
+            ),
+            'Watch': grpc.stream_stream_rpc_method_handler(
+                    servicer.Watch,
+                    request_deserializer=rigstream_dot_v1_dot_stream__pb2.WatchRequest.FromString,
                     response_serializer=rigstream_dot_v1_dot_stream__pb2.ServerMessage.SerializeToString,
             ),
     }
@@ -89,6 +107,33 @@ class StreamService:
             target,
             '/rigstream.v1.StreamService/Subscribe',
             rigstream_dot_v1_dot_stream__pb2.SubscribeRequest.SerializeToString,
+            rigstream_dot_v1_dot_stream__pb2.ServerMessage.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def Watch(request_iterator,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.stream_stream(
+            request_iterator,
+            target,
+            '/rigstream.v1.StreamService/Watch',
+            rigstream_dot_v1_dot_stream__pb2.WatchRequest.SerializeToString,
             rigstream_dot_v1_dot_stream__pb2.ServerMessage.FromString,
             options,
             channel_credentials,
