@@ -172,6 +172,9 @@ impl Args {
 
     /// The soak's flags: positive periods, shares in [0, 1], a slope window inside the run.
     fn check_soak(&self) -> Result<(), BoxError> {
+        if !self.sweep.is_empty() || self.scenario.is_some() {
+            return Err("--soak runs one crowd: leave out --sweep and --scenario".into());
+        }
         let positive = [
             (self.churn_every, "--churn-every"),
             (self.upload_every, "--upload-every"),
@@ -197,9 +200,6 @@ impl Args {
         let window = self.slope_window();
         if !(window >= 2.0 * self.sample_every && window <= self.seconds) {
             return Err("--slope-last must hold at least two samples and fit in --seconds".into());
-        }
-        if !self.sweep.is_empty() || self.scenario.is_some() {
-            return Err("--soak runs one crowd: leave out --sweep and --scenario".into());
         }
         Ok(())
     }

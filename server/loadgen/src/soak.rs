@@ -152,7 +152,7 @@ pub struct SoakSummary {
     pub busy_rounds: u64,
     /// Subscribers opened over the soak (the first M included).
     pub subscribers_joined: u64,
-    /// Subscribers closed by churn.
+    /// Subscribers closed: by churn, and the rest at the end.
     pub subscribers_left: u64,
     /// Characters spawned.
     pub spawned: u64,

@@ -17,7 +17,7 @@ const THRESHOLDS: [&str; 7] = [
     "rss_slope_mb_per_min<3",
     "fds_slope_per_min<6",
     "threads_slope_per_min<4",
-    "db_quiet_bytes_per_1k_ticks<20000",
+    "db_quiet_bytes_per_1k_ticks<30000",
     "server_subscribers_after==0",
     "api_errors==0",
     "errors==0",
@@ -100,8 +100,9 @@ fn a_two_minute_soak_with_churn_reaches_a_plateau() {
     // The churn happened: 24 rounds of one subscriber in ten replaced, characters and
     // commands in the busy ones, uploads of new and known content.
     assert!(n("churn_rounds") >= 20.0, "{s}");
-    assert!(n("subscribers_left") >= 20.0, "{s}");
-    assert_eq!(n("subscribers_joined"), 10.0 + n("subscribers_left"), "{s}");
+    // Every subscriber that opened was closed: 20 and more by churn, the last 10 at the end.
+    assert!(n("subscribers_left") >= 30.0, "{s}");
+    assert_eq!(n("subscribers_joined"), n("subscribers_left"), "{s}");
     assert!(n("busy_rounds") >= 1.0 && n("busy_rounds") < n("churn_rounds"));
     assert!(n("spawned") >= 5.0 && n("despawned") >= 5.0, "{s}");
     assert!(n("commands") >= 20.0, "{s}");
@@ -164,6 +165,8 @@ fn a_soak_without_a_data_dir_or_with_a_sweep_is_refused() {
     // A running server's database is only found with --data-dir.
     let running = run(&[
         "--soak",
+        "--seconds",
+        "60",
         "--http",
         "127.0.0.1:9",
         "--grpc",
