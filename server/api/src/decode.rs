@@ -68,6 +68,22 @@ mod tests {
     }
 
     #[test]
+    fn view_messages_decode_for_the_stream_to_check() {
+        let m = pb::ClientMessage {
+            message: Some(pb::client_message::Message::View(pb::View {
+                camera: Some(pb::ViewCamera {
+                    vfov_rad: 1.0,
+                    viewport_height_px: 720,
+                    ..Default::default()
+                }),
+                budget_bytes_per_s: 100_000,
+            })),
+        };
+        let bytes = m.encode_to_vec();
+        assert_eq!(decode_client_message(&bytes, bytes.len()).unwrap(), m);
+    }
+
+    #[test]
     fn json_bodies_name_their_type_and_empty_is_the_default() {
         let r: pb::CreateSceneRequest = parse_json_body(b"").unwrap();
         assert_eq!(r, pb::CreateSceneRequest::default());

@@ -2,8 +2,8 @@
 //! that does not pull in the server (its transports, GPU and SQLite), so the fuzz targets
 //! and other tools run the very checks the server runs: wire commands and transforms
 //! resolved into the simulation's against a character's asset, the value ranges a new call
-//! must keep, WebSocket client messages decoded within their size limit, and proto3 JSON
-//! bodies parsed. Every refusal is an [`ApiError`] that names the field and how to fix it.
+//! must keep, subscribers' views, WebSocket client messages decoded within their size
+//! limit, and proto3 JSON bodies parsed. Every refusal is an [`ApiError`] that names the field and how to fix it.
 //!
 //! # Layout
 //! - `error.rs`: [`ApiError`], the crate's one error type.
@@ -16,6 +16,8 @@
 //! - `describe.rs`: what the server tells clients about an asset and its events: the
 //!   skeleton description and event kinds.
 //! - `decode.rs`: WebSocket client messages and proto3 JSON bodies from bytes.
+//! - `view.rs`: a subscriber's view (camera and byte budget) from the wire, checked, and
+//!   its refusal as `ViewRejected`.
 
 mod command;
 mod decode;
@@ -24,6 +26,7 @@ mod error;
 mod ragdoll;
 mod ranges;
 mod transform;
+mod view;
 
 pub use command::{clip, command, easing, loop_mode};
 pub use decode::{decode_client_message, parse_json_body};
@@ -33,6 +36,7 @@ pub use ranges::{
     MAX_MORPH_WEIGHT, MAX_POSITION_M, SCALE_RANGE, check_command_ranges, check_transform_ranges,
 };
 pub use transform::{from_transform, transform, vec3};
+pub use view::{check_view, view, view_error_field, view_rejected};
 
 /// A shorter name inside the crate.
 pub type Result<T, E = ApiError> = std::result::Result<T, E>;
