@@ -245,6 +245,14 @@ impl ViewUpdates {
         view.camera.orientation = view.camera.orientation.normalize();
         Ok(self.current.insert(view))
     }
+
+    /// Puts `view` in force without the rate limit, its orientation normalised (for a view
+    /// already admitted and validated where it arrived: [`crate::Viewer::set_view`]).
+    pub(crate) fn set(&mut self, view: View) {
+        let mut view = view;
+        view.camera.orientation = view.camera.orientation.normalize();
+        self.current = Some(view);
+    }
 }
 
 #[cfg(test)]

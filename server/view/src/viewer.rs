@@ -64,6 +64,22 @@ impl Viewer {
         Ok(())
     }
 
+    /// Puts in force a view that a [`ViewUpdates`] where it arrived already rate-limited
+    /// (the service admits views on the transport's task, as they come, and hands the
+    /// accepted ones to the scene); a new budget resets the accountant's look-back.
+    ///
+    /// # Errors
+    /// Any error of [`View::validate`]; the view in force stays.
+    pub fn set_view(&mut self, view: View) -> Result<(), ViewError> {
+        view.validate()?;
+        let before = self.updates.current().map(|v| v.budget_bytes_per_s);
+        self.updates.set(view);
+        if before != Some(view.budget_bytes_per_s) {
+            self.accountant.budget_changed();
+        }
+        Ok(())
+    }
+
     /// The view in force.
     pub fn view(&self) -> Option<&View> {
         self.updates.current()
