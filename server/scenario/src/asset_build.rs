@@ -14,7 +14,7 @@ use rigstream_sim::{BlendSpace, CharacterAsset, IkChain, LayerDef, LayerKind};
 use toml::Spanned;
 
 use crate::ScenarioError;
-use crate::format::{AssetDef, BlendSpaceSpec, IkSpec, LayerSpec, OffsetSpec};
+use crate::format::{AssetDef, BlendSpaceSpec, IkSpec, LayerSpec, MAX_SCALE, OffsetSpec};
 use crate::resolve::{Ctx, clip_of, joint_of};
 
 /// Builds one asset definition.
@@ -77,12 +77,13 @@ pub(crate) fn import_transform(
 ) -> Result<ImportTransform, ScenarioError> {
     let scale = match &def.scale {
         None => 1.0,
-        Some(s) if s.get_ref().is_finite() && *s.get_ref() > 0.0 => *s.get_ref(),
+        Some(s) if (f32::MIN_POSITIVE..=MAX_SCALE).contains(s.get_ref()) => *s.get_ref(),
         Some(s) => {
             return Err(ctx.err(
                 s.span(),
                 format!(
-                    "scale must be a finite number > 0 (metres per file unit), got {}",
+                    "scale must be a finite number > 0 and at most {MAX_SCALE} (metres per \
+                     file unit), got {}",
                     s.get_ref()
                 ),
             ));

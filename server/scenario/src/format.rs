@@ -18,7 +18,7 @@ pub struct ScenarioFile {
     #[serde(default = "default_rate")]
     pub tick_rate: u32,
     /// How long `scenario run` runs by default, seconds.
-    #[serde(default = "default_duration", deserialize_with = "finite")]
+    #[serde(default = "default_duration", deserialize_with = "duration_s")]
     pub duration_s: f32,
     /// Assets.
     #[serde(default, rename = "asset")]
@@ -51,10 +51,10 @@ pub struct ScenarioFile {
 #[serde(deny_unknown_fields)]
 pub struct PhysicsSpec {
     /// Gravity, m/s² (default [0, -9.81, 0]).
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "gravity")]
     pub gravity: Option<[f32; 3]>,
     /// Contact force in newtons over which a ragdoll body raises an `impact` event.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "impact_threshold_n")]
     pub impact_threshold_n: Option<f32>,
     /// Whether different characters' ragdolls collide (default true).
     pub ragdoll_vs_ragdoll: Option<bool>,
@@ -68,72 +68,230 @@ pub struct ColliderSpec {
     /// `ground`, `box` or `sphere`.
     pub kind: Spanned<String>,
     /// Ground height.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "ground_y")]
     pub y: f32,
     /// Box or sphere centre.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "center")]
     pub center: [f32; 3],
     /// Box half extents.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "half_extents")]
     pub half_extents: Option<[f32; 3]>,
     /// Box heading, degrees.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "yaw_deg")]
     pub yaw_deg: f32,
     /// Sphere radius.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "radius")]
     pub radius: Option<f32>,
 }
 
-/// Values whose every number must be finite (nan, inf and numbers beyond f32's range, which
-/// TOML's 1e39 becomes, are refused where they are written).
-trait Finite {
-    fn all_finite(&self) -> bool;
+/// Values made of numbers (one, an array, a list, optional or with a span): read strictly
+/// (an array takes a list of exactly its length: serde's array reader alone would take the
+/// first three of a longer list) and seen as their numbers for the range checks.
+trait Numbers: Sized {
+    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error>;
+    fn numbers(&self) -> Vec<f32>;
 }
 
-impl Finite for f32 {
-    fn all_finite(&self) -> bool {
-        self.is_finite()
+impl Numbers for f32 {
+    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        f32::deserialize(d)
+    }
+    fn numbers(&self) -> Vec<f32> {
+        vec![*self]
     }
 }
 
-impl<const N: usize> Finite for [f32; N] {
-    fn all_finite(&self) -> bool {
-        self.iter().all(|v| v.is_finite())
+impl<const N: usize> Numbers for [f32; N] {
+    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = Vec::<f32>::deserialize(d)?;
+        <[f32; N]>::try_from(v.as_slice()).map_err(|_| {
+            de::Error::custom(format!(
+                "must be a list of exactly {N} numbers, got {}",
+                v.len()
+            ))
+        })
+    }
+    fn numbers(&self) -> Vec<f32> {
+        self.to_vec()
     }
 }
 
-impl Finite for Vec<f32> {
-    fn all_finite(&self) -> bool {
-        self.iter().all(|v| v.is_finite())
+impl Numbers for Vec<f32> {
+    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Vec::<f32>::deserialize(d)
+    }
+    fn numbers(&self) -> Vec<f32> {
+        self.clone()
     }
 }
 
-impl<T: Finite> Finite for Option<T> {
-    fn all_finite(&self) -> bool {
-        self.as_ref().is_none_or(Finite::all_finite)
+/// A [`Numbers`] value read strictly wherever serde reads it (inside an `Option`).
+struct Strict<T>(T);
+
+impl<'de, T: Numbers> Deserialize<'de> for Strict<T> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        T::read(d).map(Strict)
     }
 }
 
-impl<T: Finite> Finite for Spanned<T> {
-    fn all_finite(&self) -> bool {
-        self.get_ref().all_finite()
+impl<T: Numbers> Numbers for Option<T> {
+    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Ok(Option::<Strict<T>>::deserialize(d)?.map(|s| s.0))
+    }
+    fn numbers(&self) -> Vec<f32> {
+        self.as_ref().map_or_else(Vec::new, Numbers::numbers)
     }
 }
 
-/// Reads a number (or numbers) that must be finite (`deserialize_with`).
-fn finite<'de, D, T>(d: D) -> Result<T, D::Error>
-where
-    D: serde::Deserializer<'de>,
-    T: Deserialize<'de> + Finite,
-{
-    let v = T::deserialize(d)?;
-    if v.all_finite() {
-        Ok(v)
-    } else {
-        Err(serde::de::Error::custom(
-            "must be a finite number: not nan or inf, and within ±3.4e38",
-        ))
+impl<T: Numbers + for<'a> Deserialize<'a>> Numbers for Spanned<T> {
+    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Spanned::<T>::deserialize(d)
     }
+    fn numbers(&self) -> Vec<f32> {
+        self.get_ref().numbers()
+    }
+}
+
+/// The range every number of one key must lie in (`docs/scenarios.md`, "Ranges"). Every
+/// number must be finite too: nan, inf and numbers beyond f32's range (which TOML's 1e39
+/// becomes) are refused where they are written.
+struct Range {
+    /// The key, as the file spells it.
+    key: &'static str,
+    /// The least value.
+    lo: f32,
+    /// The greatest value.
+    hi: f32,
+    /// `lo` itself is refused (scales, radii, areas: more than 0).
+    above_lo: bool,
+    /// What the numbers are (`metres`, `seconds`).
+    unit: &'static str,
+}
+
+impl Range {
+    /// The numbers when every one is in range; else the message that names the key.
+    fn check(&self, numbers: &[f32]) -> Result<(), String> {
+        let ok = |v: f32| {
+            v.is_finite() && v <= self.hi && (v > self.lo || (!self.above_lo && v == self.lo))
+        };
+        if numbers.iter().all(|&v| ok(v)) {
+            return Ok(());
+        }
+        let bad = numbers
+            .iter()
+            .find(|&&v| !ok(v))
+            .copied()
+            .unwrap_or(f32::NAN);
+        let range = if self.hi == f32::MAX && self.lo == -f32::MAX {
+            "a finite number: not nan or inf, and within ±3.4e38".to_owned()
+        } else if self.lo == -self.hi {
+            format!("finite and within ±{}", self.hi)
+        } else if self.above_lo {
+            format!("finite, more than {} and at most {}", self.lo, self.hi)
+        } else {
+            format!("finite and within {}..={}", self.lo, self.hi)
+        };
+        let unit = if self.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", self.unit)
+        };
+        Err(format!("`{}` must be {range}{unit}, got {bad}", self.key))
+    }
+}
+
+/// The farthest a position may lie from the origin on each axis, metres (the commands'
+/// range: `rigstream_api::MAX_POSITION_M`).
+pub const MAX_POSITION_M: f32 = 10_000.0;
+/// The greatest scale (`scale`, `unit_scale`); every scale is more than 0.
+pub const MAX_SCALE: f32 = 1_000.0;
+/// The longest fade, ramp or seek, seconds (the commands' range).
+pub const MAX_FADE_S: f32 = 3_600.0;
+/// The fastest playback speed, either way (the commands' range).
+pub const MAX_SPEED: f32 = 100.0;
+/// The largest morph weight, either way (the commands' range).
+pub const MAX_MORPH_WEIGHT: f32 = 10.0;
+
+/// One `deserialize_with` reader per range: the value is read, then every number of it
+/// checked, and a refusal names the key at the value's line and column.
+macro_rules! ranges {
+    ($($(#[$doc:meta])* $name:ident: $key:literal, $lo:expr, $hi:expr, $above:expr, $unit:literal;)*) => {$(
+        $(#[$doc])*
+        fn $name<'de, D, T>(d: D) -> Result<T, D::Error>
+        where
+            D: serde::Deserializer<'de>,
+            T: Numbers,
+        {
+            let v = T::read(d)?;
+            let range = Range { key: $key, lo: $lo, hi: $hi, above_lo: $above, unit: $unit };
+            range.check(&v.numbers()).map_err(de::Error::custom)?;
+            Ok(v)
+        }
+    )*};
+}
+
+const ANY: f32 = f32::MAX;
+const P: f32 = MAX_POSITION_M;
+
+ranges! {
+    /// `position` (characters, `place`, IK targets, cameras).
+    position: "position", -P, P, false, "metres";
+    /// A collider's or camera's other points.
+    center: "center", -P, P, false, "metres";
+    /// A camera's look-at point.
+    target: "target", -P, P, false, "metres";
+    /// An IK pole.
+    pole: "pole", -P, P, false, "metres";
+    /// The ground's height.
+    ground_y: "y", -P, P, false, "metres";
+    /// A box's half extents.
+    half_extents: "half_extents", 0.0, P, true, "metres";
+    /// A sphere's radius.
+    radius: "radius", 0.0, P, true, "metres";
+    /// A joint offset's translation.
+    translate: "translate", -P, P, false, "metres";
+    /// Headings: any finite number of degrees.
+    yaw_deg: "yaw_deg", -ANY, ANY, false, "degrees";
+    /// A joint offset's rotation: any finite number of degrees.
+    rotate_deg: "rotate_deg", -ANY, ANY, false, "degrees";
+    /// `unit_scale`.
+    unit_scale: "unit_scale", 0.0, MAX_SCALE, true, "metres per file unit";
+    /// A fade or ramp.
+    duration: "duration", 0.0, MAX_FADE_S, false, "seconds";
+    /// How long `scenario run` runs.
+    duration_s: "duration_s", 0.0, 86_400.0, false, "seconds";
+    /// A marker's time in its clip.
+    marker_time: "time", 0.0, MAX_FADE_S, false, "seconds";
+    /// A camera key's time.
+    camera_t: "t", 0.0, 86_400.0, false, "seconds";
+    /// A crowd's extent (x, z).
+    area: "area", 0.0, 2.0 * P, true, "metres";
+    /// A crowd's speed range.
+    crowd_speed: "speed", -MAX_SPEED, MAX_SPEED, false, "";
+    /// A blend space point or parameter.
+    param: "param", -1e6, 1e6, false, "";
+    /// A blend point's position.
+    at: "at", -1e6, 1e6, false, "";
+    /// A timeline value (its command's range is checked when it is resolved).
+    value: "value", -ANY, ANY, false, "";
+    /// An impulse.
+    impulse: "impulse", -1e6, 1e6, false, "newton-seconds";
+    /// Motor stiffness.
+    stiffness: "stiffness", 0.0, 1e6, false, "";
+    /// Motor damping.
+    damping: "damping", 0.0, 1e6, false, "";
+    /// Gravity.
+    gravity: "gravity", -1e3, 1e3, false, "m/s²";
+    /// The impact event's threshold.
+    impact_threshold_n: "impact_threshold_n", 0.0, 1e9, false, "newtons";
+    /// A two-bone chain's bend range.
+    bend_deg: "bend_deg", 0.0, 180.0, false, "degrees";
+    /// A look-at forward axis.
+    forward: "forward", -1e3, 1e3, false, "";
+    /// A look-at's largest turn.
+    max_angle_deg: "max_angle_deg", 0.0, 180.0, false, "degrees";
+    /// A camera's vertical field of view.
+    fov_deg: "fov_deg", 0.0, 179.0, true, "degrees";
 }
 
 fn default_rate() -> u32 {
@@ -154,7 +312,7 @@ pub struct AssetDef {
     /// The file, relative to the scenario.
     pub file: Spanned<String>,
     /// Metres per file unit (BVH).
-    #[serde(default = "one", deserialize_with = "finite")]
+    #[serde(default = "one", deserialize_with = "unit_scale")]
     pub unit_scale: f32,
     /// Metres per file unit for any format, applied after import to the skeleton, skins,
     /// meshes and clips alike (a glTF in centimetres: 0.01; on a BVH it multiplies
@@ -223,10 +381,10 @@ pub struct JointOffset {
     /// Joint name.
     pub joint: Spanned<String>,
     /// Degrees about x, then y, then z.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "rotate_deg")]
     pub rotate_deg: [f32; 3],
     /// Metres.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "translate")]
     pub translate: [f32; 3],
 }
 
@@ -256,7 +414,7 @@ pub struct MarkerSpec {
     /// Marker name.
     pub name: String,
     /// Time in the clip, seconds.
-    #[serde(deserialize_with = "finite")]
+    #[serde(deserialize_with = "marker_time")]
     pub time: Spanned<f32>,
 }
 
@@ -277,7 +435,7 @@ pub struct BlendPoint {
     /// Clip name.
     pub clip: Spanned<String>,
     /// Position.
-    #[serde(deserialize_with = "finite")]
+    #[serde(deserialize_with = "at")]
     pub at: Spanned<Vec<f32>>,
 }
 
@@ -296,15 +454,15 @@ pub struct IkSpec {
     /// Two-bone tip.
     pub tip: Option<Spanned<String>>,
     /// Interior angle range at the middle joint, degrees (default 5..180).
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "bend_deg")]
     pub bend_deg: Option<[f32; 2]>,
     /// Look-at joint.
     pub joint: Option<Spanned<String>>,
     /// Look-at local forward axis (default +Z).
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "forward")]
     pub forward: Option<[f32; 3]>,
     /// Look-at largest turn, degrees (default 70).
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "max_angle_deg")]
     pub max_angle_deg: Option<f32>,
 }
 
@@ -317,10 +475,10 @@ pub struct CharacterDef {
     /// Asset name.
     pub asset: Spanned<String>,
     /// Position, metres.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "position")]
     pub position: [f32; 3],
     /// Heading, degrees about +Y.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "yaw_deg")]
     pub yaw_deg: f32,
     /// Clip to start looping on the base layer.
     pub clip: Option<Spanned<String>>,
@@ -342,13 +500,13 @@ pub struct CrowdDef {
     /// Clips to choose from (uniformly).
     pub clips: Vec<Spanned<String>>,
     /// Extent (x, z) of the area they stand in, centred on the origin, metres.
-    #[serde(default = "default_area", deserialize_with = "finite")]
+    #[serde(default = "default_area", deserialize_with = "area")]
     pub area: [f32; 2],
     /// Start each at a random phase of its clip.
     #[serde(default = "yes")]
     pub random_phase: bool,
     /// Playback speed range.
-    #[serde(default = "default_speed", deserialize_with = "finite")]
+    #[serde(default = "default_speed", deserialize_with = "crowd_speed")]
     pub speed: [f32; 2],
 }
 
@@ -550,7 +708,7 @@ pub struct Action {
     /// Blend space name.
     pub space: Option<Spanned<String>>,
     /// Fade or ramp duration, seconds.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "duration")]
     pub duration: f32,
     /// Easing name.
     pub easing: Option<Spanned<String>>,
@@ -559,34 +717,34 @@ pub struct Action {
     /// Queue: start at this marker of the current clip.
     pub at_marker: Option<Spanned<String>>,
     /// Speed, seek time, layer weight, morph weight, IK weight.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "value")]
     pub value: Option<f32>,
     /// Blend space parameter.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "param")]
     pub param: Option<Vec<f32>>,
     /// Morph target name or index.
     pub target: Option<Spanned<String>>,
     /// IK chain name.
     pub chain: Option<Spanned<String>>,
     /// IK target / place position.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "position")]
     pub position: Option<[f32; 3]>,
     /// IK pole position.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "pole")]
     pub pole: Option<[f32; 3]>,
     /// Place heading, degrees.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "yaw_deg")]
     pub yaw_deg: Option<f32>,
     /// Ragdoll: the joint hit or made limp.
     pub joint: Option<Spanned<String>>,
     /// Ragdoll: impulse in N·s.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "impulse")]
     pub impulse: Option<[f32; 3]>,
     /// Ragdoll: motor stiffness.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "stiffness")]
     pub stiffness: Option<f32>,
     /// Ragdoll: motor damping.
-    #[serde(default, deserialize_with = "finite")]
+    #[serde(default, deserialize_with = "damping")]
     pub damping: Option<f32>,
     /// Blend back: the clip when lying face down (`clip` is the face-up one).
     pub clip_down: Option<Spanned<String>>,
@@ -597,16 +755,16 @@ pub struct Action {
 #[serde(deny_unknown_fields)]
 pub struct CameraKey {
     /// Seconds.
-    #[serde(deserialize_with = "finite")]
+    #[serde(deserialize_with = "camera_t")]
     pub t: Spanned<f32>,
     /// Eye position.
-    #[serde(deserialize_with = "finite")]
+    #[serde(deserialize_with = "position")]
     pub position: [f32; 3],
     /// Look-at point.
-    #[serde(deserialize_with = "finite")]
+    #[serde(deserialize_with = "target")]
     pub target: [f32; 3],
     /// Vertical field of view, degrees.
-    #[serde(default = "default_fov", deserialize_with = "finite")]
+    #[serde(default = "default_fov", deserialize_with = "fov_deg")]
     pub fov_deg: f32,
 }
 
@@ -701,33 +859,46 @@ mod tests {
     }
 
     #[test]
-    fn a_number_that_is_not_finite_is_refused_where_it_is_written() {
-        let finite = "must be a finite number: not nan or inf, and within ±3.4e38";
+    fn a_number_that_is_not_finite_is_refused_where_it_is_written_naming_its_key() {
         let cases = [
             (
                 "[[character]]\nname = \"a\"\nasset = \"x\"\nposition = [nan, 0.0, 0.0]\n",
                 "[nan, 0.0, 0.0]",
+                "`position` must be finite and within ±10000 (metres), got NaN",
             ),
             (
                 "[[character]]\nname = \"a\"\nasset = \"x\"\nyaw_deg = inf\n",
                 "inf",
+                "`yaw_deg` must be a finite number: not nan or inf, and within ±3.4e38 (degrees), got inf",
             ),
             (
                 "[[crowd]]\nname = \"c\"\nasset = \"x\"\ncount = 3\narea = [1e39, 1.0]\n",
                 "[1e39, 1.0]",
+                "`area` must be finite, more than 0 and at most 20000 (metres), got inf",
             ),
             (
                 "[[timeline]]\nat = 1.0\ndo = \"speed\"\nvalue = nan\n",
                 "nan",
+                "`value` must be a finite number: not nan or inf, and within ±3.4e38, got NaN",
             ),
             (
                 "[[timeline]]\nat = 1.0\ndo = \"place\"\nposition = [0.0, -inf, 0.0]\n",
                 "[0.0, -inf, 0.0]",
+                "`position` must be finite and within ±10000 (metres), got -inf",
             ),
         ];
-        for (text, at) in cases {
-            assert_eq!(refusal(text), (finite.to_owned(), at.to_owned()), "{text}");
+        for (text, at, message) in cases {
+            assert_eq!(refusal(text), (message.to_owned(), at.to_owned()), "{text}");
         }
+    }
+
+    #[test]
+    fn a_vector_is_read_with_exactly_its_length() {
+        let (message, at) = refusal(
+            "[[character]]\nname = \"a\"\nasset = \"x\"\nposition = [1.0, 2.0, 3.0, 4.0]\n",
+        );
+        assert_eq!(at, "[1.0, 2.0, 3.0, 4.0]");
+        assert_eq!(message, "must be a list of exactly 3 numbers, got 4");
     }
 
     #[test]

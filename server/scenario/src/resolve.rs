@@ -12,7 +12,7 @@ use rigstream_sim::{CharacterAsset, Command, Easing, LayerOp, Queued, RagdollCom
 use toml::Spanned;
 
 use crate::ScenarioError;
-use crate::format::Action;
+use crate::format::{Action, MAX_FADE_S, MAX_MORPH_WEIGHT, MAX_SPEED};
 use crate::scenario::DEFAULT_MOTOR_STIFFNESS;
 
 /// Line and column (1-based) of a byte offset.
@@ -166,7 +166,10 @@ pub(crate) fn resolve_action(
     let layer = layer_of(ctx, a, asset)?;
     let ease = easing(ctx, &a.easing)?;
     let on_layer = |op| Command::Layer { layer, op };
-    let value = || need(ctx, &a.op, &a.value, "value").copied();
+    let value = |lo, hi| {
+        let v = *need(ctx, &a.op, &a.value, "value")?;
+        value_in(ctx, a, v, lo, hi)
+    };
     Ok(match a.op.get_ref().as_str() {
         "play" | "crossfade" => on_layer(LayerOp::Play {
             clip: clip_of(ctx, asset, need(ctx, &a.op, &a.clip, "clip")?)?,
@@ -179,10 +182,10 @@ pub(crate) fn resolve_action(
             fade: a.duration,
             easing: ease,
         }),
-        "speed" => on_layer(LayerOp::Speed(value()?)),
-        "seek" => on_layer(LayerOp::Seek(value()?)),
+        "speed" => on_layer(LayerOp::Speed(value(-MAX_SPEED, MAX_SPEED)?)),
+        "seek" => on_layer(LayerOp::Seek(value(0.0, MAX_FADE_S)?)),
         "weight" => on_layer(LayerOp::Weight {
-            weight: value()?,
+            weight: value(0.0, 1.0)?,
             duration: a.duration,
             easing: ease,
         }),
@@ -221,6 +224,21 @@ pub(crate) fn resolve_action(
             ));
         }
     })
+}
+
+/// A timeline `value` within its command's range (`docs/scenarios.md`, "Ranges"), refused at
+/// the entry's `do` naming the key and the command.
+fn value_in(ctx: &Ctx<'_>, a: &Action, v: f32, lo: f32, hi: f32) -> Result<f32, ScenarioError> {
+    if (lo..=hi).contains(&v) {
+        return Ok(v);
+    }
+    Err(ctx.err(
+        a.op.span(),
+        format!(
+            "`value` of `{}` must be within {lo}..={hi}, got {v}",
+            a.op.get_ref()
+        ),
+    ))
 }
 
 /// The layer an action names, the base layer (0) when it names none.
@@ -340,7 +358,11 @@ fn morph_command(
         })?;
     Ok(Command::Morph {
         index: index as u16,
-        target: a.value.map(|v| (v, a.duration, ease)),
+        target: a
+            .value
+            .map(|v| value_in(ctx, a, v, -MAX_MORPH_WEIGHT, MAX_MORPH_WEIGHT))
+            .transpose()?
+            .map(|v| (v, a.duration, ease)),
     })
 }
 
@@ -358,7 +380,7 @@ fn ik_command(ctx: &Ctx<'_>, a: &Action, asset: &CharacterAsset) -> Result<Comma
         chain: chain as u16,
         target,
         pole: a.pole.map(Vec3::from_array),
-        weight: a.value.unwrap_or(1.0),
+        weight: value_in(ctx, a, a.value.unwrap_or(1.0), 0.0, 1.0)?,
         duration: a.duration,
     })
 }

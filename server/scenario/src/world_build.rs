@@ -176,7 +176,7 @@ impl SceneBuild<'_> {
             if total > MAX_CHARACTERS {
                 return Err(ctx.err(
                     crowd.count.span(),
-                    format!("{total} characters is over the limit of {MAX_CHARACTERS}"),
+                    format!("`count`: {total} characters is over the limit of {MAX_CHARACTERS}"),
                 ));
             }
             if crowd.clips.is_empty() {

@@ -25,12 +25,17 @@ fn position(text: &str, needle: &str) -> (usize, usize) {
     (line, column)
 }
 
-/// `text` is refused at `value` (the last place it occurs) with a message naming `key`.
-fn refused_at(text: &str, value: &str, key: &str) {
-    let e = match load(text) {
+/// Why `text` is refused.
+fn refusal(text: &str) -> ScenarioError {
+    match load(text) {
         Ok(_) => panic!("accepted:\n{text}"),
         Err(e) => e,
-    };
+    }
+}
+
+/// `text` is refused at `value` (the last place it occurs) with a message naming `key`.
+fn refused_at(text: &str, value: &str, key: &str) {
+    let e = refusal(text);
     let ScenarioError::Invalid {
         line,
         column,
@@ -78,7 +83,7 @@ fn positions_beyond_ten_kilometres_are_refused_naming_the_key() {
 fn a_vector_has_exactly_three_numbers() {
     for v in ["[1.0, 2.0, 3.0, 4.0]", "[1.0, 2.0]"] {
         let text = FOX.replace("clip = \"Walk\"\n", &format!("position = {v}\n"));
-        let e = load(&text).err().expect("refused");
+        let e = refusal(&text);
         let ScenarioError::Invalid { line, .. } = e else {
             panic!("{e}")
         };
@@ -124,13 +129,14 @@ fn a_timeline_value_is_checked_against_its_command_range() {
         ("weight", "1.5", ""),
         ("morph", "50.0", "target = \"0\"\n"),
     ];
+    // The morphing cube for `morph` (the Fox has no morph targets).
+    let cube = "[[asset]]\nname = \"cube\"\nfile = \"../../assets/AnimatedMorphCube.glb\"\n\n[[character]]\nname = \"a\"\nasset = \"cube\"\n";
     for (op, bad, extra) in cases {
+        let base = if op == "morph" { cube } else { FOX };
         let text = format!(
-            "{FOX}\n[[timeline]]\nat = 1.0\ncharacter = \"a\"\ndo = \"{op}\"\n{extra}value = {bad}\n"
+            "{base}\n[[timeline]]\nat = 1.0\ncharacter = \"a\"\ndo = \"{op}\"\n{extra}value = {bad}\n"
         );
-        let e = load(&text)
-            .err()
-            .unwrap_or_else(|| panic!("{op} {bad} accepted"));
+        let e = refusal(&text);
         let ScenarioError::Invalid { line, message, .. } = &e else {
             panic!("{e}")
         };
