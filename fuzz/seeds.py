@@ -111,6 +111,26 @@ def commands() -> list[c.Command]:
     return cmds + hostile
 
 
+def views() -> list[s.View]:
+    """A view in range, and one with every field out of it."""
+    ok = s.ViewCamera(
+        position=vec(0, 1.6, 5),
+        orientation=t.Quat(x=0, y=0, z=0, w=1),
+        vfov_rad=0.8,
+        viewport_height_px=720,
+    )
+    bad = s.ViewCamera(
+        position=vec(NAN, 1e7, -INF),
+        orientation=t.Quat(x=0, y=0, z=0, w=0),
+        vfov_rad=4.0,
+        viewport_height_px=0,
+    )
+    return [
+        s.View(camera=ok, budget_bytes_per_s=100_000),
+        s.View(camera=bad, budget_bytes_per_s=4294967295),
+    ]
+
+
 def grpc_messages() -> dict[str, list]:
     cmds = commands()
     return {
@@ -305,6 +325,16 @@ def main() -> None:
         "resync",
         s.ClientMessage(resync=s.Resync()).SerializeToString(),
     )
+    for i, v in enumerate(views()):
+        write(
+            "client_message", f"view_{i}", s.ClientMessage(view=v).SerializeToString()
+        )
+        sub = s.SubscribeRequest(scene_id="s", view=v)
+        write(
+            "client_message",
+            f"subscribe_view_{i}",
+            s.ClientMessage(subscribe=sub).SerializeToString(),
+        )
     write("client_message", "empty", b"")
     write("client_message", "truncated_varint", b"\x0a\xff\xff\xff\xff")
     write(

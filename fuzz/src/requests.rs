@@ -15,9 +15,17 @@ use crate::scenario::scenario;
 const MAX_WS_MESSAGE_BYTES: usize = 64 << 10;
 
 /// A binary WebSocket frame: `rigstream_api::decode_client_message` within the server's
-/// default limit.
+/// default limit, and the view it carries (a view update, or a subscription's) checked.
 pub fn client_message(data: &[u8]) {
+    use pb::client_message::Message as M;
     if let Ok(m) = rigstream_api::decode_client_message(data, MAX_WS_MESSAGE_BYTES) {
+        match &m.message {
+            Some(M::View(v)) => {
+                let _ = rigstream_api::check_view(v);
+            }
+            Some(M::Subscribe(s)) => s.check(),
+            Some(M::Resync(_)) | None => {}
+        }
         reencodes(&m);
     }
 }
@@ -98,6 +106,14 @@ impl Checked for pb::SpawnCharacterRequest {
     }
 }
 
+impl Checked for pb::SubscribeRequest {
+    fn check(&self) {
+        if let Some(v) = &self.view {
+            let _ = rigstream_api::check_view(v);
+        }
+    }
+}
+
 impl Checked for pb::CreateSceneRequest {
     fn check(&self) {
         if !self.scenario.is_empty() {
@@ -129,7 +145,6 @@ decoded_only!(
     CreateTenantRequest,
     CreateTokenRequest,
     CreateTicketRequest,
-    SubscribeRequest,
     RenderRequest,
 );
 
