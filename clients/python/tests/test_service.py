@@ -8,12 +8,14 @@ import contextlib
 import inspect
 import itertools
 import json
+import math
 import os
 import re
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -486,3 +488,158 @@ def test_a_third_rate_stream_interpolated_to_60_hz_tracks_the_full_rate_stream(c
     # blending keeps within a few millimetres of the full-rate poses.
     assert max(blended) < 0.02, max(blended)
     assert np.mean(blended) < 0.5 * np.mean(held), (np.mean(blended), np.mean(held))
+
+
+# Viewer budgets (docs/viewer-budgets.md): a Fox at its real size (0.75 m) at the origin and
+# CesiumMan 2 m to its side, a camera 6 m in front of them.
+VIEW_SCENARIO = SCENARIO.replace('file = "Fox.glb"', 'file = "Fox.glb"\nscale = 0.01')
+FACING = rigstream.Camera.look_at((1.0, 1.0, 6.0), (1.0, 0.8, 0.0), height=720, width=1280)
+# The same eye looking the other way: both characters 6 m behind it.
+AWAY = rigstream.Camera.look_at((1.0, 1.0, 6.0), (1.0, 1.0, 12.0), height=720, width=1280)
+BUDGET = 1_000_000
+
+
+def _frames(it, n: int) -> list[rigstream.Frame]:
+    return [next(it) for _ in range(n)]
+
+
+@pytest.mark.parametrize("transport", ["grpc", "ws"])
+def test_a_view_is_accepted_and_frames_flow(client, transport):
+    scene = client.create_scene("py-view", VIEW_SCENARIO).id
+    view = rigstream.View(FACING, BUDGET)
+    with client.subscribe(scene, transport=transport, view=view) as sub:
+        it = iter(sub)
+        first = _frames(it, 30)
+        assert set(first[-1].characters) == {0, 1}
+        assert all(b.tick > a.tick for a, b in itertools.pairwise(first))
+        # A new budget keeps the camera; both characters stay in view.
+        assert sub.set_view(budget_bytes_per_s=BUDGET // 2) == rigstream.View(FACING, BUDGET // 2)
+        later = _frames(it, 30)
+        assert set(later[-1].characters) == {0, 1}
+        assert list(sub.view_rejections) == []
+    client.delete_scene(scene)
+
+
+@pytest.mark.parametrize("transport", ["grpc", "ws"])
+def test_a_nan_camera_is_refused_naming_the_field_and_frames_keep_coming(client, transport):
+    scene = client.create_scene("py-view-nan", VIEW_SCENARIO).id
+    seen: list[rigstream.ViewRejection] = []
+    with client.subscribe(
+        scene,
+        transport=transport,
+        view=rigstream.View(FACING, BUDGET),
+        on_view_rejected=seen.append,
+    ) as sub:
+        it = iter(sub)
+        _frames(it, 5)
+        bad = sub.set_view(camera=rigstream.Camera(position=(math.nan, 1.0, 6.0)))
+        frames = []
+        while not sub.view_rejections:
+            frames.append(next(it))
+            assert len(frames) < 300, "no ViewRejected within 5 s"
+        r = sub.view_rejections[0]
+        assert r.field == "camera.position.x" and "NaN" in r.reason, r
+        assert r.retry_after_ms == 0 and seen == [r]
+        # The client's mirror of the checks names the same field.
+        assert bad.check() is not None and bad.check()[0] == r.field
+        # The stream goes on with the last valid view: both characters, ticks advancing.
+        after = _frames(it, 20)
+        assert all(b.tick > a.tick for a, b in itertools.pairwise(after))
+        assert set(after[-1].characters) == {0, 1}
+        # A bad budget names its field too.
+        sub.set_view(rigstream.View(FACING, 100))
+        while len(sub.view_rejections) < 2:
+            next(it)
+        assert sub.view_rejections[1].field == "budget_bytes_per_s"
+    client.delete_scene(scene)
+
+
+@pytest.mark.parametrize("transport", ["grpc", "ws"])
+def test_set_view_faster_than_ten_a_second_is_coalesced_by_the_client(client, transport):
+    """A view set on every received frame (60 a second) for 1.5 s: the client sends at most
+    10 a second, the newest of each slot, and the server refuses none."""
+    scene = client.create_scene("py-view-fast", VIEW_SCENARIO).id
+    with client.subscribe(scene, transport=transport, view=rigstream.View(FACING, BUDGET)) as sub:
+        it = iter(sub)
+        start = time.monotonic()
+        sets = 0
+        while time.monotonic() - start < 1.5:
+            next(it)
+            x = 1.0 + 0.001 * sets
+            sub.set_view(camera=rigstream.Camera.look_at((x, 1.0, 6.0), (1.0, 0.8, 0.0)))
+            sets += 1
+        elapsed = time.monotonic() - start
+        # Read on for the server's answers to the last views.
+        end = time.monotonic()
+        while time.monotonic() - end < 0.5:
+            next(it)
+        pacer = sub.view_pacer
+        assert sets >= 45, sets
+        assert pacer.sent <= 10 * elapsed + 2, (pacer.sent, elapsed)
+        assert pacer.sent + pacer.coalesced == sets and pacer.pending() is None
+        assert list(sub.view_rejections) == []
+    client.delete_scene(scene)
+
+
+@pytest.mark.parametrize("transport", ["grpc", "ws"])
+def test_a_camera_turned_away_receives_no_characters_after_the_grace(client, transport):
+    """docs/viewer-budgets.md: off-screen characters cost the viewer 0 bytes after a grace of
+    2 refreshes (12 ticks) once they leave the frustum and its 3 m margin."""
+    scene = client.create_scene("py-view-away", VIEW_SCENARIO).id
+    with client.subscribe(scene, transport=transport, view=rigstream.View(FACING, BUDGET)) as sub:
+        it = iter(sub)
+        assert set(_frames(it, 20)[-1].characters) == {0, 1}
+        sub.set_view(camera=AWAY)
+        frames = []
+        while not frames or frames[-1].characters:
+            frames.append(next(it))
+            assert len(frames) < 120, "characters still streamed 2 s after turning away"
+        gone = {c for f in frames for c in f.removed}
+        assert gone == {0, 1}
+        assert all(not f.characters for f in _frames(it, 30))
+        sub.set_view(camera=FACING)
+        back = []
+        while len(back) < 120 and set(back[-1].characters if back else ()) != {0, 1}:
+            back.append(next(it))
+        assert set(back[-1].characters) == {0, 1}
+        assert list(sub.view_rejections) == []
+    client.delete_scene(scene)
+
+
+def test_async_subscriptions_take_views_and_report_refusals(server):
+    async def run(transport: str) -> tuple[list[rigstream.ViewRejection], int]:
+        async with rigstream.AsyncClient(server["grpc"], server["token"], http=server["http"]) as c:
+            scene = (await c.create_scene("async-view", VIEW_SCENARIO)).id
+            sub = c.subscribe(scene, transport=transport, view=rigstream.View(FACING, BUDGET))
+            async with sub:
+                got = 0
+                async for f in sub:
+                    got += 1
+                    if got == 5:
+                        sub.set_view(camera=rigstream.Camera(position=(0.0, math.inf, 0.0)))
+                    if sub.view_rejections and got > 5 + 20:
+                        assert set(f.characters) == {0, 1}
+                        break
+                    assert got < 400
+            await c.delete_scene(scene)
+            return list(sub.view_rejections), got
+
+    for transport in ("grpc", "ws"):
+        rejections, _ = asyncio.run(run(transport))
+        assert [r.field for r in rejections] == ["camera.position.y"], transport
+
+
+def test_set_view_on_a_grpc_subscribe_stream_says_to_use_watch(client):
+    scene = client.create_scene("py-view-subscribe", VIEW_SCENARIO).id
+    with (
+        client.subscribe(scene) as sub,
+        pytest.raises(ValueError, match=r"view= or watch=True"),
+    ):
+        sub.set_view(rigstream.View(FACING, BUDGET))
+    with client.subscribe(scene, watch=True) as sub:
+        it = iter(sub)
+        _frames(it, 3)
+        sub.set_view(rigstream.View(FACING, BUDGET))
+        assert set(_frames(it, 30)[-1].characters) == {0, 1}
+        assert list(sub.view_rejections) == []
+    client.delete_scene(scene)

@@ -9,6 +9,9 @@
 - ``commands.py``: controller commands from dicts in the JSON API's shape (:func:`command`).
 - ``frame_arrays.py``: :func:`collect` / :func:`collect_async`, a subscription's frames as
   frames-by-joints arrays (:class:`FrameArrays`).
+- ``view.py``: viewer budgets, a :class:`View` (a :class:`Camera` and a byte budget) a
+  subscription states and changes (``sub.set_view``), paced to 10 a second by
+  :class:`ViewPacer` (``outbox.py`` sends it), refusals as :class:`ViewRejection`.
 - ``interpolate.py``: :func:`at_display_rate`, 60 Hz poses from a stream below it (received
   frames blended as the browser viewer blends them).
 - ``errors.py``: :class:`RigstreamError` and a subclass per kind of server status.
@@ -20,6 +23,7 @@
 
 from rigstream.client import (
     AsyncClient,
+    AsyncSubscription,
     Client,
     Event,
     Frame,
@@ -53,11 +57,14 @@ from rigstream.results import (
     Ticket,
     Token,
 )
+from rigstream.view import Camera, View, ViewPacer, ViewRejection
 
 __all__ = [
     "Ack",
     "AssetInfo",
     "AsyncClient",
+    "AsyncSubscription",
+    "Camera",
     "CharacterPose",
     "CharacterState",
     "Client",
@@ -86,6 +93,9 @@ __all__ = [
     "Token",
     "UnauthenticatedError",
     "UnavailableError",
+    "View",
+    "ViewPacer",
+    "ViewRejection",
     "at_display_rate",
     "blend_pose",
     "blend_rows",

@@ -6,17 +6,25 @@ dataclasses (``results.py``).
 
 Errors the server returns are raised as :class:`RigstreamError` subclasses (``errors.py``)
 carrying the server's status name and message.
+
+A subscription may carry a view (``view.py``: a camera and a byte budget) and change it while
+it streams (:meth:`Subscription.set_view`): over WebSocket as ``ClientMessage.view``, over
+gRPC on ``StreamService.Watch`` (taken when a view is given, or with ``watch=True``). Views
+leave at most 10 a second, the newest winning (``outbox.py``); a refused one is kept in
+``view_rejections`` and the stream goes on.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import threading
 import time
 import urllib.error
 import urllib.request
-from collections.abc import AsyncIterator, Iterable, Iterator
-from dataclasses import dataclass, field
+from collections import deque
+from collections.abc import AsyncIterator, Callable, Iterable, Iterator
+from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
 import grpc
@@ -38,12 +46,15 @@ from rigstream.errors import (
     UnavailableError,
     from_rpc_error,
 )
+from rigstream.outbox import AsyncOutbox, Outbox, watch_request
 from rigstream.poses import CharacterPose, Skeleton
 from rigstream.results import Ack, AssetInfo, Scene, SceneState, Tenant, Ticket, Token
 from rigstream.v1 import control_pb2_grpc, stream_pb2, stream_pb2_grpc, types_pb2
+from rigstream.view import Camera, View, ViewPacer, ViewRejection
 
 __all__ = [
     "AsyncClient",
+    "AsyncSubscription",
     "Client",
     "Event",
     "FailedPreconditionError",
@@ -70,6 +81,8 @@ _PROFILES = {
     "crowd": types_pb2.PROFILE_CROWD,
 }
 MAX_MESSAGE_BYTES = 64 << 20
+#: Refusals a subscription keeps in ``view_rejections`` (the oldest go first).
+VIEW_REJECTIONS_KEPT = 256
 
 
 @dataclass
@@ -107,11 +120,18 @@ class Frame:
 
 
 class FrameDecoder:
-    """Turns a subscription's server messages into :class:`Frame` objects."""
+    """Turns a subscription's server messages into :class:`Frame` objects, and keeps the
+    views the server refused (``view_rejections``, each also passed to
+    ``on_view_rejected`` when set)."""
 
-    def __init__(self) -> None:
+    def __init__(self, on_view_rejected: Callable[[ViewRejection], None] | None = None) -> None:
         self._chars: dict[int, tuple[Skeleton, Decoder, np.ndarray | None]] = {}
         self.ack: stream_pb2.SubscribeAck | None = None
+        #: Refused views, oldest first (the last :data:`VIEW_REJECTIONS_KEPT`); kept across
+        #: reconnects.
+        self.view_rejections: deque[ViewRejection] = deque(maxlen=VIEW_REJECTIONS_KEPT)
+        #: Called with each refused view as it is read.
+        self.on_view_rejected = on_view_rejected
 
     def reset(self) -> None:
         """Forgets every character (a new connection starts from keyframes)."""
@@ -134,6 +154,12 @@ class FrameDecoder:
             return None
         if kind == "close":
             raise StreamClosedError(m.close.code, m.close.reason)
+        if kind == "view_rejected":
+            r = ViewRejection.from_proto(m.view_rejected)
+            self.view_rejections.append(r)
+            if self.on_view_rejected is not None:
+                self.on_view_rejected(r)
+            return None
         if kind != "frame":
             return None
         f = m.frame
@@ -188,8 +214,11 @@ def subscribe_request(
     interest: tuple[tuple[float, float, float], float] | None = None,
     joints: list[str] | None = None,
     events: bool = False,
+    view: View | None = None,
 ) -> stream_pb2.SubscribeRequest:
-    """Builds a ``SubscribeRequest`` (docs/service.md, "Streaming")."""
+    """Builds a ``SubscribeRequest`` (docs/service.md, "Streaming"); ``view`` is the first view
+    (docs/viewer-budgets.md: with one, ``rate_divisor`` and ``joints`` are the finest a tier
+    may use)."""
     if profile not in _PROFILES:
         raise ValueError(f"profile must be one of {sorted(_PROFILES)}, got {profile!r}")
     req = stream_pb2.SubscribeRequest(
@@ -204,7 +233,67 @@ def subscribe_request(
         (x, y, z), r = interest
         req.interest.center.x, req.interest.center.y, req.interest.center.z = x, y, z
         req.interest.radius = r
+    if view is not None:
+        req.view.CopyFrom(view.to_proto())
     return req
+
+
+def _next_view(
+    last: View | None, view: View | None, camera: Camera | None, budget_bytes_per_s: int | None
+) -> View:
+    """What ``set_view`` sends: ``view``, or ``last`` with the camera or budget given."""
+    if view is not None:
+        if camera is not None or budget_bytes_per_s is not None:
+            raise ValueError("pass a View, or camera= and budget_bytes_per_s=, not both")
+        return view
+    if last is None:
+        if camera is None or budget_bytes_per_s is None:
+            raise ValueError("the first view needs both camera= and budget_bytes_per_s=")
+        return View(camera, budget_bytes_per_s)
+    if camera is not None:
+        last = replace(last, camera=camera)
+    if budget_bytes_per_s is not None:
+        last = replace(last, budget_bytes_per_s=budget_bytes_per_s)
+    return last
+
+
+class _Views:
+    """A subscription's views, shared by the sync and async flavours: the pacer, the newest
+    view set, and the newest one within the documented limits (a reconnect subscribes with
+    it, since a first view the server refuses refuses the subscription)."""
+
+    def __init__(self, req: stream_pb2.SubscribeRequest, transport: str, watch: bool) -> None:
+        self.req, self.transport = req, transport
+        self.watch = watch or req.HasField("view")
+        self.pacer = ViewPacer()
+        self.latest: View | None = None
+        self.valid: View | None = None
+
+    def first(self, view: View | None) -> None:
+        self.latest = view
+        if view is not None and view.check() is None:
+            self.valid = view
+
+    def next(
+        self, view: View | None, camera: Camera | None, budget_bytes_per_s: int | None
+    ) -> View:
+        if self.transport == "grpc" and not self.watch:
+            raise ValueError(
+                "this gRPC subscription runs on Subscribe, which takes no views: "
+                "subscribe with view= or watch=True (StreamService.Watch)"
+            )
+        v = _next_view(self.latest, view, camera, budget_bytes_per_s)
+        self.first(v)
+        return v
+
+    def request(self) -> stream_pb2.SubscribeRequest:
+        """The subscribe request of a new connection: with the newest valid view, if any."""
+        if self.valid is None:
+            return self.req
+        req = stream_pb2.SubscribeRequest()
+        req.CopyFrom(self.req)
+        req.view.CopyFrom(self.valid.to_proto())
+        return req
 
 
 # Close codes after which a new connection is pointless.
@@ -213,8 +302,13 @@ _FINAL_CLOSES = {4003, 4004, 4400, 4429, 1002, 1008, 1009}
 
 class Subscription:
     """A pose subscription (sync): iterate it for :class:`Frame` objects, or pass it to
-    :func:`rigstream.collect`; reconnects (with a keyframe resync) when the connection drops,
-    up to ``max_reconnects`` times in a row. A ``with`` block closes it."""
+    :func:`rigstream.collect`; reconnects (with a keyframe resync, and the newest valid view)
+    when the connection drops, up to ``max_reconnects`` times in a row. A ``with`` block
+    closes it.
+
+    :meth:`set_view` changes the view while it streams (paced to 10 a second, newest wins);
+    views the server refuses land in :attr:`view_rejections` (and ``on_view_rejected``) as
+    the frames are read, and the stream goes on with the last valid view."""
 
     def __init__(
         self,
@@ -223,17 +317,59 @@ class Subscription:
         transport: str,
         reconnect: bool,
         max_reconnects: int,
+        *,
+        watch: bool = False,
+        on_view_rejected: Callable[[ViewRejection], None] | None = None,
+        view: View | None = None,
     ) -> None:
         if transport not in ("grpc", "ws"):
             raise ValueError("transport must be 'grpc' or 'ws'")
-        self._client, self._req, self.transport = client, req, transport
+        self._client, self.transport = client, transport
+        self._views = _Views(req, transport, watch)
+        self._views.first(view)
         self._reconnect, self._max = reconnect, max_reconnects
-        self.decoder = FrameDecoder()
+        self.decoder = FrameDecoder(on_view_rejected)
         self.reconnects = 0
         self._conn: object = None
+        self._outbox: Outbox | None = None
         self._closed = False
         self._messages = self._connect()
         self._frames: Iterator[Frame] | None = None
+
+    @property
+    def view(self) -> View | None:
+        """The newest view set (sent, or waiting for its slot)."""
+        return self._views.latest
+
+    @property
+    def view_rejections(self) -> deque[ViewRejection]:
+        """Views the server refused, oldest first, as read with the frames."""
+        return self.decoder.view_rejections
+
+    @property
+    def view_pacer(self) -> ViewPacer:
+        """The pacer of this subscription's views (``sent`` and ``coalesced`` count them)."""
+        return self._views.pacer
+
+    def set_view(
+        self,
+        view: View | None = None,
+        *,
+        camera: Camera | None = None,
+        budget_bytes_per_s: int | None = None,
+    ) -> View:
+        """Sends a new view: ``view``, or the last one with ``camera`` and/or
+        ``budget_bytes_per_s`` changed (the first needs both). Sent at once when the last
+        went out at least 100 ms ago, else when that slot opens, replaced by any newer view
+        set meanwhile; returns the view set. A refusal comes back in
+        :attr:`view_rejections`. Raises ``ValueError`` on a gRPC subscription that runs on
+        ``Subscribe`` (subscribe with ``view=`` or ``watch=True``)."""
+        v = self._views.next(view, camera, budget_bytes_per_s)
+        if self._outbox is not None:
+            self._outbox.view(v)
+        else:
+            self._views.pacer.offer(v)
+        return v
 
     def _connect(self) -> Iterator[stream_pb2.ServerMessage]:
         """Opens a connection and waits for the server's acknowledgement, so frames of ticks
@@ -251,8 +387,26 @@ class Subscription:
     def _open(self) -> Iterator[stream_pb2.ServerMessage]:
         self.decoder.reset()
         self.decoder.ack = None
+        if self._outbox is not None:
+            self._outbox.close()
+        self._outbox = None
+        req = self._views.request()
+        if self.transport == "grpc" and not self._views.watch:
+            call = self._client._stream.Subscribe(req, metadata=self._client._metadata)
+            self._conn = call
+            return iter(call)
+        # A view set before this connection and not sent yet goes out of the new outbox
+        # when its slot opens (the pacer is the subscription's).
+        outbox = Outbox(self._views.pacer)
+        self._outbox = outbox
         if self.transport == "grpc":
-            call = self._client._stream.Subscribe(self._req, metadata=self._client._metadata)
+
+            def requests() -> Iterator[stream_pb2.WatchRequest]:
+                yield stream_pb2.WatchRequest(subscribe=req)
+                while (m := outbox.next()) is not None:
+                    yield watch_request(m)
+
+            call = self._client._stream.Watch(requests(), metadata=self._client._metadata)
             self._conn = call
             return iter(call)
         from websockets.sync.client import connect
@@ -261,13 +415,14 @@ class Subscription:
         # drop_connection/close or when the connection ends.
         ws = contextlib.ExitStack().enter_context(
             connect(
-                self._client.ws_url(self._req.scene_id),
+                self._client.ws_url(req.scene_id),
                 additional_headers={"Authorization": f"Bearer {self._client.token}"},
                 max_size=MAX_MESSAGE_BYTES,
             )
         )
         self._conn = ws
-        ws.send(stream_pb2.ClientMessage(subscribe=self._req).SerializeToString())
+        ws.send(stream_pb2.ClientMessage(subscribe=req).SerializeToString())
+        threading.Thread(target=_send_all, args=(outbox, ws), daemon=True).start()
 
         def messages() -> Iterator[stream_pb2.ServerMessage]:
             from websockets.exceptions import ConnectionClosed
@@ -285,6 +440,8 @@ class Subscription:
 
     def drop_connection(self) -> None:
         """Closes the current connection underneath (the next read reconnects)."""
+        if self._outbox is not None:
+            self._outbox.close()
         c = self._conn
         if c is None:
             return
@@ -294,10 +451,9 @@ class Subscription:
             c.close()
 
     def resync(self) -> None:
-        """Asks for keyframes of every character (WebSocket only)."""
-        if self.transport == "ws" and self._conn is not None:
-            msg = stream_pb2.ClientMessage(resync=stream_pb2.Resync())
-            self._conn.send(msg.SerializeToString())
+        """Asks for keyframes of every character (WebSocket, or gRPC on ``Watch``)."""
+        if self._outbox is not None:
+            self._outbox.resync()
 
     def close(self) -> None:
         """Ends the subscription."""
@@ -360,6 +516,19 @@ class Subscription:
             if failures > self._max:
                 raise UnavailableError("UNAVAILABLE", f"gave up after {self._max} reconnects")
             time.sleep(min(2.0, 0.05 * 2**failures))
+
+
+def _send_all(outbox: Outbox, ws: Any) -> None:
+    """A WebSocket connection's sender thread: each queued message until the outbox closes or
+    the connection does (the reader then sees the close)."""
+    from websockets.exceptions import ConnectionClosed
+
+    while (m := outbox.next()) is not None:
+        try:
+            ws.send(m.SerializeToString())
+        except (ConnectionClosed, OSError):
+            outbox.close()
+            return
 
 
 def _channel_options() -> list[tuple[str, int]]:
@@ -547,12 +716,29 @@ class Client:
         transport: str = "grpc",
         reconnect: bool = True,
         max_reconnects: int = 5,
+        view: View | None = None,
+        watch: bool = False,
+        on_view_rejected: Callable[[ViewRejection], None] | None = None,
         **options: object,
     ) -> Subscription:
         """Subscribes to a scene's poses; options as :func:`subscribe_request`. Returns once
-        the server has acknowledged, so no frame of a later tick is missed."""
-        req = subscribe_request(scene_id, **options)  # type: ignore[arg-type]
-        return Subscription(self, req, transport, reconnect, max_reconnects)
+        the server has acknowledged, so no frame of a later tick is missed.
+
+        ``view`` is a first view (docs/viewer-budgets.md); :meth:`Subscription.set_view`
+        changes it. Over gRPC a subscription with a view (or ``watch=True``) runs on
+        ``StreamService.Watch`` so views can follow; without, on ``Subscribe``.
+        ``on_view_rejected`` is called with each view the server refuses."""
+        req = subscribe_request(scene_id, view=view, **options)  # type: ignore[arg-type]
+        return Subscription(
+            self,
+            req,
+            transport,
+            reconnect,
+            max_reconnects,
+            watch=watch,
+            on_view_rejected=on_view_rejected,
+            view=view,
+        )
 
 
 class AsyncClient:
@@ -696,32 +882,163 @@ class AsyncClient:
         return await self._run(calls.create_ticket(scene_id))
 
     # Streaming.
-    async def subscribe(
-        self, scene_id: str, *, transport: str = "grpc", **options: object
-    ) -> AsyncIterator[Frame]:
+    def subscribe(
+        self,
+        scene_id: str,
+        *,
+        transport: str = "grpc",
+        view: View | None = None,
+        watch: bool = False,
+        on_view_rejected: Callable[[ViewRejection], None] | None = None,
+        **options: object,
+    ) -> AsyncSubscription:
         """Streams frames, options as :func:`subscribe_request` (one connection; reconnecting
-        is the sync client's job)."""
-        req = subscribe_request(scene_id, **options)  # type: ignore[arg-type]
-        dec = FrameDecoder()
-        if transport == "grpc":
-            call = self._stream.Subscribe(req, metadata=self._metadata)
-            try:
-                async for m in call:
-                    f = dec.apply(m)
-                    if f is not None:
-                        yield f
-            except grpc.aio.AioRpcError as e:
-                raise from_rpc_error(e) from None
-            return
-        from websockets.asyncio.client import connect
+        is the sync client's job): an :class:`AsyncSubscription`, an async iterator that
+        connects on its first read. ``view``, ``watch`` and ``on_view_rejected`` as
+        :meth:`Client.subscribe`."""
+        req = subscribe_request(scene_id, view=view, **options)  # type: ignore[arg-type]
+        return AsyncSubscription(self, req, transport, watch, on_view_rejected, view)
 
+
+class AsyncSubscription:
+    """A pose subscription (asyncio): an async iterator of :class:`Frame` objects on one
+    connection, opened at the first read; ``aclose()`` (or ``async with``) ends it. Views as
+    on :class:`Subscription`: :meth:`set_view`, :attr:`view_rejections`."""
+
+    def __init__(
+        self,
+        client: AsyncClient,
+        req: stream_pb2.SubscribeRequest,
+        transport: str,
+        watch: bool,
+        on_view_rejected: Callable[[ViewRejection], None] | None,
+        view: View | None,
+    ) -> None:
+        if transport not in ("grpc", "ws"):
+            raise ValueError("transport must be 'grpc' or 'ws'")
+        self._client, self.transport = client, transport
+        self._views = _Views(req, transport, watch)
+        self._views.first(view)
+        self.decoder = FrameDecoder(on_view_rejected)
+        self._outbox: AsyncOutbox | None = None
+        self._frames = self._read_frames()
+
+    @property
+    def view(self) -> View | None:
+        """The newest view set (sent, or waiting for its slot)."""
+        return self._views.latest
+
+    @property
+    def view_rejections(self) -> deque[ViewRejection]:
+        """Views the server refused, oldest first, as read with the frames."""
+        return self.decoder.view_rejections
+
+    @property
+    def view_pacer(self) -> ViewPacer:
+        """The pacer of this subscription's views (``sent`` and ``coalesced`` count them)."""
+        return self._views.pacer
+
+    def set_view(
+        self,
+        view: View | None = None,
+        *,
+        camera: Camera | None = None,
+        budget_bytes_per_s: int | None = None,
+    ) -> View:
+        """As :meth:`Subscription.set_view` (call it from the event loop's thread)."""
+        v = self._views.next(view, camera, budget_bytes_per_s)
+        if self._outbox is not None:
+            self._outbox.view(v)
+        else:
+            self._views.pacer.offer(v)
+        return v
+
+    def resync(self) -> None:
+        """Asks for keyframes of every character (WebSocket, or gRPC on ``Watch``)."""
+        if self._outbox is not None:
+            self._outbox.resync()
+
+    def __aiter__(self) -> AsyncSubscription:
+        return self
+
+    async def __anext__(self) -> Frame:
+        return await self._frames.__anext__()
+
+    async def aclose(self) -> None:
+        """Ends the subscription and its connection."""
+        if self._outbox is not None:
+            self._outbox.close()
+        await self._frames.aclose()
+
+    async def __aenter__(self) -> AsyncSubscription:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    async def _read_frames(self) -> AsyncIterator[Frame]:
+        c = self._client
+        req = self._views.request()
+        if self.transport == "grpc" and not self._views.watch:
+            call = c._stream.Subscribe(req, metadata=c._metadata)
+            async for f in self._grpc_frames(call):
+                yield f
+            return
+        self._outbox = outbox = AsyncOutbox(self._views.pacer)
+        if self.transport == "grpc":
+
+            async def requests() -> AsyncIterator[stream_pb2.WatchRequest]:
+                yield stream_pb2.WatchRequest(subscribe=req)
+                while (m := await outbox.next()) is not None:
+                    yield watch_request(m)
+
+            try:
+                async for f in self._grpc_frames(c._stream.Watch(requests(), metadata=c._metadata)):
+                    yield f
+            finally:
+                outbox.close()
+            return
+        async for f in self._ws_frames(req, outbox):
+            yield f
+
+    async def _grpc_frames(self, call: Any) -> AsyncIterator[Frame]:
+        try:
+            async for m in call:
+                f = self.decoder.apply(m)
+                if f is not None:
+                    yield f
+        except grpc.aio.AioRpcError as e:
+            raise from_rpc_error(e) from None
+        finally:
+            call.cancel()
+
+    async def _ws_frames(
+        self, req: stream_pb2.SubscribeRequest, outbox: AsyncOutbox
+    ) -> AsyncIterator[Frame]:
+        from websockets.asyncio.client import connect
+        from websockets.exceptions import ConnectionClosed
+
+        c = self._client
         async with connect(
-            self.ws_url(scene_id),
-            additional_headers={"Authorization": f"Bearer {self.token}"},
+            c.ws_url(req.scene_id),
+            additional_headers={"Authorization": f"Bearer {c.token}"},
             max_size=MAX_MESSAGE_BYTES,
         ) as ws:
             await ws.send(stream_pb2.ClientMessage(subscribe=req).SerializeToString())
-            async for data in ws:
-                f = dec.apply(stream_pb2.ServerMessage.FromString(data))
-                if f is not None:
-                    yield f
+
+            async def send_all() -> None:
+                while (m := await outbox.next()) is not None:
+                    try:
+                        await ws.send(m.SerializeToString())
+                    except (ConnectionClosed, OSError):
+                        return
+
+            sender = asyncio.create_task(send_all())
+            try:
+                async for data in ws:
+                    f = self.decoder.apply(stream_pb2.ServerMessage.FromString(data))
+                    if f is not None:
+                        yield f
+            finally:
+                outbox.close()
+                sender.cancel()
