@@ -1,7 +1,9 @@
 /**
  * Pose streams in the browser: `FrameDecoder` turns server messages into per-character poses
  * (every joint, uncoded ones at rest), and `PoseStream` keeps a WebSocket subscription
- * alive: ticket auth, reconnect with backoff, and a resync from keyframes after a drop.
+ * alive: ticket auth, reconnect with backoff, and a resync from keyframes after a drop. A
+ * stream may carry a view (`view.ts`: a camera and a byte budget) and change it with
+ * `setView`, at most 10 a second, the newest winning; refusals come to `onViewRejected`.
  */
 import { Decoder, type Layout, parseLayout } from "./codec.js";
 import {
@@ -13,6 +15,7 @@ import {
   decodeServerMessage,
   encodeSubscribe,
 } from "./proto.js";
+import { type View, ViewPacer, type ViewRejected, checkView, encodeView } from "./view.js";
 
 /** A skeleton as the client uses it. */
 export interface Skeleton {
@@ -179,6 +182,10 @@ export interface StreamStatus {
   messages: number;
   closeCode?: number;
   closeReason?: string;
+  /** Views sent, views a newer one replaced before their slot (`ViewPacer`), views the server refused. */
+  views: { sent: number; coalesced: number; rejected: number };
+  /** The server's last refusal of a view. */
+  lastViewRejected?: ViewRejected;
 }
 
 /** Options of a `PoseStream`. */
@@ -186,9 +193,19 @@ export interface PoseStreamOptions {
   /** `ws://host/v1/scenes/{id}/stream?ticket=…` for a fresh ticket. */
   url: () => Promise<string>;
   request: SubscribeRequest;
+  /** A first view, sent with `subscribe` (a bad one refuses the subscription: close 4400). */
+  view?: View;
   onFrame: (f: PoseFrame) => void;
   onStatus?: (s: StreamStatus) => void;
   onError?: (e: Error) => void;
+  /** A view the server refused; the stream goes on with the last valid one. */
+  onViewRejected?: (r: ViewRejected) => void;
+}
+
+/** `ServerMessage{view_rejected}` as protobufjs reads it (the message type of proto.ts predates it). */
+function viewRejectedOf(m: ServerMessage): ViewRejected | null {
+  const r = (m as { viewRejected?: ViewRejected | null }).viewRejected;
+  return (m.message as string) === "viewRejected" && r ? r : null;
 }
 
 /** Close codes after which reconnecting cannot help. */
@@ -197,12 +214,47 @@ const FINAL = new Set([1000, 4003, 4004, 4400, 4429]);
 /** A pose subscription over WebSocket that reconnects (with a fresh ticket) when dropped. */
 export class PoseStream {
   readonly decoder = new FrameDecoder();
-  readonly status: StreamStatus = { state: "connecting", reconnects: 0, bytes: 0, messages: 0 };
+  readonly status: StreamStatus = { state: "connecting", reconnects: 0, bytes: 0, messages: 0, views: { sent: 0, coalesced: 0, rejected: 0 } };
   private ws: WebSocket | null = null;
   private stopped = false;
   private backoffMs = 250;
+  private readonly pacer = new ViewPacer((v) => this.sendView(v));
+  /** The newest view set, and the newest within the documented limits (a reconnect subscribes with it). */
+  private latestView: View | null;
+  private validView: View | null;
 
-  constructor(private readonly opts: PoseStreamOptions) {}
+  constructor(private readonly opts: PoseStreamOptions) {
+    this.latestView = opts.view ?? null;
+    this.validView = opts.view && checkView(opts.view) === null ? opts.view : null;
+  }
+
+  /** The newest view set (sent, or waiting for its slot). */
+  get view(): View | null {
+    return this.latestView;
+  }
+
+  /**
+   * Sends a new view: at once when the last went out at least 100 ms ago, else when that slot
+   * opens, replaced by any newer view set meanwhile. A refusal comes to `onViewRejected`.
+   */
+  setView(view: View): void {
+    this.latestView = view;
+    if (checkView(view) === null) this.validView = view;
+    this.pacer.offer(view);
+    this.status.views.coalesced = this.pacer.coalesced;
+  }
+
+  /** The subscribe message of a new connection: with the newest valid view, if any. */
+  subscribeMessage(): Uint8Array {
+    const req: SubscribeRequest & { view?: View } = this.validView ? { ...this.opts.request, view: this.validView } : this.opts.request;
+    return encodeSubscribe(req);
+  }
+
+  private sendView(v: View): void {
+    this.status.views.sent = this.pacer.sent;
+    // Between connections the view is not lost: the next subscribe carries the newest valid one.
+    if (this.ws?.readyState === WebSocket.OPEN) this.ws.send(new Uint8Array(encodeView(v)));
+  }
 
   /** Connects. */
   start(): void {
@@ -212,6 +264,7 @@ export class PoseStream {
   /** Closes for good. */
   stop(): void {
     this.stopped = true;
+    this.pacer.cancel();
     this.ws?.close(1000, "client stopped");
     this.setState("closed");
   }
@@ -242,7 +295,7 @@ export class PoseStream {
     ws.onopen = () => {
       this.backoffMs = 250;
       this.decoder.reset();
-      ws.send(new Uint8Array(encodeSubscribe(this.opts.request)));
+      ws.send(new Uint8Array(this.subscribeMessage()));
       this.setState("open");
     };
     ws.onmessage = (ev: MessageEvent) => {
@@ -255,6 +308,13 @@ export class PoseStream {
         if (m.message === "close" && m.close) {
           this.status.closeCode = m.close.code;
           this.status.closeReason = m.close.reason;
+          return;
+        }
+        const rejected = viewRejectedOf(m);
+        if (rejected) {
+          this.status.views.rejected++;
+          this.status.lastViewRejected = rejected;
+          this.opts.onViewRejected?.(rejected);
           return;
         }
         const f = this.decoder.apply(m);
