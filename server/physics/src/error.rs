@@ -37,6 +37,14 @@ pub enum PhysicsError {
         /// What was given.
         value: f32,
     },
+    /// A ragdoll override out of its range (`Overrides::validate`): fix the field named.
+    #[error("ragdoll overrides: `{field}` {message}")]
+    BadOverride {
+        /// The field, as the overrides spell it (`joints.LeftLeg.limits_deg`).
+        field: String,
+        /// What it must be, and what it is.
+        message: String,
+    },
     /// A saved physics state that does not fit.
     #[error("ragdoll: saved physics state does not fit: {0}; save it again from this version")]
     State(String),

@@ -13,6 +13,7 @@
 //! body. Anything else (a tail, an unknown rig) gets generic bodies and limits.
 //! [`Overrides`] change any of it per asset.
 
+use crate::error::PhysicsError;
 use std::collections::BTreeMap;
 
 /// What part of the body a rigid body is.
@@ -167,6 +168,127 @@ pub struct Overrides {
     /// limits when absent.
     #[serde(default)]
     pub soft_limits: Option<[f32; 2]>,
+}
+
+/// The most entries of each override list or table (`merge`, `split`, `joints`, `radius_m`).
+pub const MAX_OVERRIDE_ENTRIES: usize = 512;
+/// The longest joint name an override gives, bytes.
+pub const MAX_OVERRIDE_NAME_BYTES: usize = 256;
+/// The heaviest ragdoll, kg.
+pub const MAX_MASS_KG: f32 = 10_000.0;
+/// The thickest capsule, metres.
+pub const MAX_RADIUS_M: f32 = 10.0;
+
+impl Overrides {
+    /// Checks every field before a ragdoll is built from them: the mass and radii finite,
+    /// above 0 and capped, joint limits finite, in order and within a turn (a swing within
+    /// 0..=180°), soft limits a positive frequency and a non-negative damping ratio, and the
+    /// lists, tables and names within their caps.
+    ///
+    /// # Errors
+    /// [`PhysicsError::BadOverride`] naming the first field that is wrong
+    /// (`joints.LeftLeg.limits_deg`).
+    pub fn validate(&self) -> Result<(), PhysicsError> {
+        let bad =
+            |field: String, message: String| Err(PhysicsError::BadOverride { field, message });
+        if let Some(m) = self.mass_kg
+            && !(m.is_finite() && m > 0.0 && m <= MAX_MASS_KG)
+        {
+            return bad(
+                "mass_kg".into(),
+                format!("must be finite, more than 0 and at most {MAX_MASS_KG} kg, got {m}"),
+            );
+        }
+        for (field, names) in [("merge", &self.merge), ("split", &self.split)] {
+            check_names(field, names.iter())?;
+        }
+        check_names("joints", self.joints.keys())?;
+        check_names("radius_m", self.radius_m.keys())?;
+        for (name, r) in &self.radius_m {
+            if !(r.is_finite() && *r > 0.0 && *r <= MAX_RADIUS_M) {
+                return bad(
+                    format!("radius_m.{name}"),
+                    format!("must be finite, more than 0 and at most {MAX_RADIUS_M} m, got {r}"),
+                );
+            }
+        }
+        for (name, limits) in &self.joints {
+            match limits {
+                JointLimits::Spherical {
+                    twist_deg,
+                    swing_deg,
+                } => {
+                    check_range(&format!("joints.{name}.twist_deg"), *twist_deg)?;
+                    if !(swing_deg.is_finite() && (0.0..=180.0).contains(swing_deg)) {
+                        return bad(
+                            format!("joints.{name}.swing_deg"),
+                            format!("must be finite and within 0..=180 degrees, got {swing_deg}"),
+                        );
+                    }
+                }
+                JointLimits::Revolute { limits_deg } => {
+                    check_range(&format!("joints.{name}.limits_deg"), *limits_deg)?;
+                }
+                JointLimits::Free | JointLimits::Fixed => {}
+            }
+        }
+        if let Some([hz, ratio]) = self.soft_limits
+            && !(hz.is_finite()
+                && hz > 0.0
+                && hz <= 1_000.0
+                && ratio.is_finite()
+                && (0.0..=100.0).contains(&ratio))
+        {
+            return bad(
+                "soft_limits".into(),
+                format!(
+                    "must be [frequency more than 0 and at most 1000 Hz, damping ratio 0..=100], got [{hz}, {ratio}]"
+                ),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A list or table of joint names within [`MAX_OVERRIDE_ENTRIES`] and
+/// [`MAX_OVERRIDE_NAME_BYTES`].
+fn check_names<'a>(
+    field: &str,
+    names: impl ExactSizeIterator<Item = &'a String>,
+) -> Result<(), PhysicsError> {
+    let n = names.len();
+    if n > MAX_OVERRIDE_ENTRIES {
+        return Err(PhysicsError::BadOverride {
+            field: field.into(),
+            message: format!("has {n} entries; at most {MAX_OVERRIDE_ENTRIES}"),
+        });
+    }
+    for name in names {
+        if name.len() > MAX_OVERRIDE_NAME_BYTES {
+            return Err(PhysicsError::BadOverride {
+                field: field.into(),
+                message: format!(
+                    "names a joint of {} bytes; names are at most {MAX_OVERRIDE_NAME_BYTES}",
+                    name.len()
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// A [min, max] limit in degrees: finite, min ≤ max, both within ±180.
+fn check_range(field: &str, [lo, hi]: [f32; 2]) -> Result<(), PhysicsError> {
+    let ok = lo.is_finite() && hi.is_finite() && lo <= hi && lo >= -180.0 && hi <= 180.0;
+    if ok {
+        return Ok(());
+    }
+    Err(PhysicsError::BadOverride {
+        field: field.into(),
+        message: format!(
+            "must be [min, max] degrees, finite, min at most max, within ±180, got [{lo}, {hi}]"
+        ),
+    })
 }
 
 /// Which side of the body a joint's name says it is on, if any.

@@ -134,13 +134,16 @@ impl RagdollDef {
     ///
     /// # Errors
     /// [`PhysicsError::Rig`] for a rig with no candidate joint or no extent,
-    /// [`PhysicsError::UnknownJoint`] for an override naming a joint the rig lacks.
+    /// [`PhysicsError::UnknownJoint`] for an override naming a joint the rig lacks,
+    /// [`PhysicsError::BadOverride`] for an override out of its range.
     pub fn build(
         skeleton: &Skeleton,
         pose: &[rigstream_anim::Transform],
         input: &RigInput,
         overrides: &Overrides,
     ) -> Result<Self, PhysicsError> {
+        // Every override field in its range before any of it is used.
+        overrides.validate()?;
         // The build pose in model space and the joint tree's subtree statistics.
         let rig = Rig::measure(skeleton, pose, input)?;
         let mut b = Builder::new(skeleton, input, overrides, rig);

@@ -295,8 +295,11 @@ fn ragdoll_file(ctx: &Ctx<'_>, def: &AssetDef) -> Result<Option<Overrides>, Scen
         )
     })?;
     let text = read(f.get_ref()).map_err(|e| ctx.err(f.span(), e))?;
-    let overrides = toml::from_str(&text)
+    let overrides: Overrides = toml::from_str(&text)
         .map_err(|e| ctx.err(f.span(), format!("{}: {}", f.get_ref(), e.message())))?;
+    overrides
+        .validate()
+        .map_err(|e| ctx.err(f.span(), format!("{}: {e}", f.get_ref())))?;
     Ok(Some(overrides))
 }
 
