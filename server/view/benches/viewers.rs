@@ -1,7 +1,7 @@
 //! The per-tick cost of viewer budgets on one core: 10,000 characters over 200 m × 200 m,
 //! 1,000 viewers placed in the crowd (1080 px, 60° cameras, 2 Mbit/s budgets), each tick the
 //! grid rebuilt and a sixth of the viewers refreshed (frustum query, tiers with hysteresis,
-//! allocation), every viewer's bytes recorded.
+//! allocation: the stages of `Viewer::refresh`, timed apart), every viewer's bytes recorded.
 //!
 //! ```text
 //! CARGO_TARGET_DIR=$HOME/.cache/rigstream-target cargo bench -j 1 -p rigstream-view --bench viewers
@@ -10,7 +10,10 @@
 use std::time::{Duration, Instant};
 
 use rigstream_anim::glam::{Quat, Vec3};
-use rigstream_view::{AssetCosts, Body, Camera, Grid, TIER_COUNT, TierTable, View, Viewer};
+use rigstream_view::{
+    Allocator, AssetCosts, Body, ByteAccountant, Camera, Grid, Seen, TIER_COUNT, TierTable,
+    TierTracker, Tracked, View, Viewer,
+};
 
 const CHARACTERS: u32 = 10_000;
 const VIEWERS: u32 = 1_000;
@@ -98,18 +101,95 @@ fn scene(rng: &mut Lcg) -> (Vec<Body>, Vec<Viewer>) {
 struct Figures {
     ticks: Vec<Duration>,
     builds: Vec<Duration>,
-    refreshes: Vec<Duration>,
+    /// Per tick: frustum queries, tier refreshes, allocations (and commits).
+    stages: Vec<[Duration; 3]>,
     refreshed: u64,
     tracked: u64,
     per_tier: [u64; TIER_COUNT],
 }
 
+/// One viewer's state, its stages timed apart: the steps of `Viewer::refresh`, in order.
+struct Staged {
+    phase: u32,
+    view: View,
+    tracker: TierTracker,
+    allocator: Allocator,
+    accountant: ByteAccountant,
+    seen: Vec<Seen>,
+    tracked: Vec<Tracked>,
+    skeletons: Vec<bool>,
+    steady: f64,
+}
+
+impl Staged {
+    fn new(phase: u32, viewer: &Viewer) -> Self {
+        Self {
+            phase,
+            view: *viewer.view().expect("a view"),
+            tracker: TierTracker::new(),
+            allocator: Allocator::new(),
+            accountant: ByteAccountant::new(HZ),
+            seen: Vec::new(),
+            tracked: Vec::new(),
+            skeletons: vec![true; 2],
+            steady: 0.0,
+        }
+    }
+
+    /// A refresh (when due), adding each stage's time to `t`.
+    fn refresh(
+        &mut self,
+        tick: u64,
+        grid: &Grid,
+        table: &TierTable,
+        costs: &[AssetCosts],
+        t: &mut [Duration; 3],
+    ) -> Option<[u32; TIER_COUNT]> {
+        if !table.refresh_due(tick, self.phase) {
+            return None;
+        }
+        let t0 = Instant::now();
+        let frustum = Viewer::frustum(&self.view.camera, grid.max_radius(), table);
+        self.seen.clear();
+        grid.query(&frustum, table.near_margin_m, &mut self.seen);
+        let t1 = Instant::now();
+        self.tracker
+            .refresh(&self.seen, &frustum, table, &mut self.tracked);
+        let t2 = Instant::now();
+        let room = self
+            .accountant
+            .room(self.view.budget_bytes_per_s, u32::from(table.refresh_ticks));
+        let plan = self
+            .allocator
+            .allocate(
+                &mut self.tracked,
+                costs,
+                &self.skeletons,
+                room,
+                self.accountant.correction(),
+            )
+            .expect("known assets");
+        self.tracker.commit(&self.tracked);
+        let t3 = Instant::now();
+        self.steady = plan.steady_bytes_per_s;
+        for (acc, d) in t.iter_mut().zip([t1 - t0, t2 - t1, t3 - t2]) {
+            *acc += d;
+        }
+        Some(plan.per_tier)
+    }
+}
+
 /// The ticks: the crowd moves (not timed: the simulation's work), the grid is rebuilt, every
 /// viewer is offered the tick (a sixth refresh) and records its bytes.
-fn run(bodies: &mut [Body], viewers: &mut [Viewer], rng: &mut Lcg) -> Figures {
+fn run(bodies: &mut [Body], viewers: &[Viewer], rng: &mut Lcg) -> Figures {
     let table = TierTable::standard();
     let costs = costs(&table);
     let mut grid = Grid::new(8.0).expect("a valid cell size");
+    let mut staged: Vec<Staged> = viewers
+        .iter()
+        .enumerate()
+        .map(|(i, v)| Staged::new(i as u32, v))
+        .collect();
     let mut fig = Figures::default();
     for tick in 0..WARM_TICKS + TICKS {
         for b in bodies.iter_mut() {
@@ -120,25 +200,25 @@ fn run(bodies: &mut [Body], viewers: &mut [Viewer], rng: &mut Lcg) -> Figures {
         let t0 = Instant::now();
         grid.rebuild(bodies);
         let t1 = Instant::now();
-        for v in viewers.iter_mut() {
-            let refreshed = v
-                .refresh(tick, &grid, &table, &costs)
-                .expect("known assets");
-            if refreshed && measured {
+        let mut stages = [Duration::ZERO; 3];
+        for v in &mut staged {
+            if let Some(per_tier) = v.refresh(tick, &grid, &table, &costs, &mut stages)
+                && measured
+            {
                 fig.refreshed += 1;
-                fig.tracked += v.tracked().len() as u64;
-                for (s, n) in fig.per_tier.iter_mut().zip(v.plan().per_tier) {
+                fig.tracked += v.tracked.len() as u64;
+                for (s, n) in fig.per_tier.iter_mut().zip(per_tier) {
                     *s += u64::from(n);
                 }
             }
-            let steady = v.plan().steady_bytes_per_s / f64::from(HZ);
-            v.record_tick(steady as u32, 0);
+            let sent = (v.steady / f64::from(HZ)) as u32;
+            v.accountant.record(sent, 0, f64::from(sent));
         }
         let t2 = Instant::now();
         if measured {
             fig.ticks.push(t2 - t0);
             fig.builds.push(t1 - t0);
-            fig.refreshes.push(t2 - t1);
+            fig.stages.push(stages);
         }
     }
     fig
@@ -146,8 +226,8 @@ fn run(bodies: &mut [Body], viewers: &mut [Viewer], rng: &mut Lcg) -> Figures {
 
 fn main() {
     let mut rng = Lcg(7);
-    let (mut bodies, mut viewers) = scene(&mut rng);
-    let fig = run(&mut bodies, &mut viewers, &mut rng);
+    let (mut bodies, viewers) = scene(&mut rng);
+    let fig = run(&mut bodies, &viewers, &mut rng);
     let mean = |d: &[Duration]| d.iter().sum::<Duration>().as_secs_f64() * 1e3 / d.len() as f64;
     let mut sorted = fig.ticks.clone();
     sorted.sort_unstable();
@@ -163,11 +243,22 @@ fn main() {
         percentile(&sorted, 1.0)
     );
     let per = |x: u64| x as f64 / fig.refreshed.max(1) as f64;
+    let stage = |k: usize| {
+        fig.stages
+            .iter()
+            .map(|s| s[k])
+            .sum::<Duration>()
+            .as_secs_f64()
+            * 1e6
+            / fig.refreshed.max(1) as f64
+    };
     println!(
-        "  grid build {:.3} ms; refreshes and accounting {:.3} ms ({:.1} us per refreshed viewer)",
+        "  grid build {:.3} ms; per refreshed viewer: frustum query {:.1} us, tiers {:.1} us, \
+         allocation {:.1} us",
         mean(&fig.builds),
-        mean(&fig.refreshes),
-        mean(&fig.refreshes) * 1e3 * TICKS as f64 / fig.refreshed.max(1) as f64
+        stage(0),
+        stage(1),
+        stage(2)
     );
     println!(
         "  per refresh: {:.0} characters tracked; assigned per tier {:.0} / {:.0} / {:.0} / {:.0}",

@@ -24,19 +24,16 @@
 //! significance for its next drop, so far characters drop a tier first and the nearest keep
 //! their detail longest, without the farthest simply vanishing. Ties go to the lower id.
 //! Characters outside the frustum (near it, or streaming through their grace) have
-//! significance 0, so they go first, and straight to off. The queue is a binary heap:
-//! O(n log n) for n characters, each stepping at most [`TIER_COUNT`] times. Then, while the
-//! window limit is
-//! broken, one-offs that can wait do, least significant first: a character the viewer does
-//! not receive yet stays off until a later refresh, a promoted one stays in its tier. So a
+//! significance 0, so they go first, and straight to off. Each character steps at most
+//! [`TIER_COUNT`] times; the steps are bucketed by key, so this is linear in them plus a sort
+//! of one bucket (`Allocator::demote`). Then, while the window limit is broken, one-offs
+//! that can wait do, least significant first: a character the viewer does not receive yet
+//! stays off until a later refresh, a promoted one stays in its tier (a sort of those). So a
 //! viewer that turns round gets the characters it now faces most significant first, as many
 //! as the window leaves room for at each refresh.
 //!
 //! A budget change resets the look-back: from the viewer's first refresh after it (at most
 //! `P` later), 1 s windows are within the new budget when the estimates are exact.
-
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
 
 use crate::ViewError;
 use crate::tier::{TIER_COUNT, Tier, Tracked};
@@ -90,8 +87,10 @@ pub struct Plan {
 /// The allocator's reusable scratch (one per viewer or per thread).
 #[derive(Debug, Clone, Default)]
 pub struct Allocator {
-    /// The demotion queue: `(key bits, id, index)`, smallest first ([`step_key`]).
-    queue: BinaryHeap<Reverse<(u32, u32, u32)>>,
+    /// Per key level, the savings of the steps in it.
+    levels: Vec<f64>,
+    /// The steps of the cut level: `(key bits, id, index)`.
+    cut: Vec<(u32, u32, u32)>,
     /// Characters whose one-off can wait: `(significance bits, id, index)`.
     deferrable: Vec<(u32, u32, u32)>,
     /// Per asset: characters assigned a tier that sends.
@@ -160,7 +159,7 @@ impl Allocator {
     /// Sets each character's `assigned` tier (never finer than `wanted`) so the plan fits
     /// `room`. `costs` is indexed by asset, `skeleton_sent` says which assets' skeletons the
     /// viewer holds, and every estimate is multiplied by `correction`
-    /// ([`ByteAccountant::correction`]). O(n log n) in the characters given.
+    /// ([`ByteAccountant::correction`]). O(n log n) at worst in the characters given.
     ///
     /// # Errors
     /// [`ViewError::UnknownAsset`] when a character names an asset `costs` lacks.
@@ -202,13 +201,11 @@ impl Allocator {
         Ok(plan)
     }
 
-    /// Stage 1: `assigned = wanted` for every character, the tally of that, and each
-    /// character's first step in the queue.
+    /// Stage 1: `assigned = wanted` for every character, and the tally of that.
     fn start(&mut self, tracked: &mut [Tracked], tally: &mut Tally<'_>) -> Result<(), ViewError> {
         self.asset_on.clear();
         self.asset_on.resize(tally.costs.len(), 0);
-        self.queue.clear();
-        for (i, c) in tracked.iter_mut().enumerate() {
+        for c in tracked.iter_mut() {
             if usize::from(c.asset) >= tally.costs.len() {
                 return Err(ViewError::UnknownAsset {
                     id: c.id,
@@ -227,34 +224,96 @@ impl Allocator {
                 tally.one_off += tally.skeleton(c.asset);
             }
             *on += 1;
-            self.queue.push(Reverse(step_key(c, i as u32)));
         }
         Ok(())
     }
 
-    /// Stage 2: one tier coarser at a time, the queue's first character each time, until
-    /// the tally holds the sustained limit; returns the steps taken.
+    /// Stage 2: the demotion steps in key order ([`step_key`]) until the tally holds the
+    /// sustained limit; returns the steps taken.
+    ///
+    /// Stepping one at a time through a heap costs a heap operation per step, and a crowd
+    /// far over its budget takes thousands of steps. So the steps' savings are summed in a
+    /// histogram of key levels (the key's f32 bits over 2^17: 64 levels an octave, in order),
+    /// every step below the level where the savings reach the excess is taken at once, and
+    /// only that level's steps are sorted and taken one by one. Skeleton savings are left out
+    /// of the histogram (they are not one step's), so the bulk never overshoots; the steps of
+    /// the last level are taken with the exact tally. Linear in the steps, plus a sort of one
+    /// level.
     fn demote(&mut self, tracked: &mut [Tracked], tally: &mut Tally<'_>, room: &Room) -> u32 {
-        let mut steps = 0;
-        while !tally.sustained(room) {
-            let Some(Reverse((_, _, i))) = self.queue.pop() else {
+        if tally.sustained(room) {
+            return 0;
+        }
+        let excess = tally.steady * room.window_s + tally.one_off - room.window_bytes;
+        // Stage 2a: each level's savings.
+        self.levels.clear();
+        self.levels.resize(LEVELS, 0.0);
+        for c in tracked.iter() {
+            for (k, from, to) in steps(c) {
+                let saving = (tally.steady(c, from) - tally.steady(c, to)) * room.window_s
+                    + tally.one_off(c, from)
+                    - tally.one_off(c, to);
+                self.levels[level(c, k)] += saving;
+            }
+        }
+        // Stage 2b: the level whose savings reach the excess.
+        let mut saved = 0.0;
+        let cut = self
+            .levels
+            .iter()
+            .position(|&s| {
+                saved += s;
+                saved >= excess
+            })
+            .unwrap_or(LEVELS - 1);
+        // Stage 2c: every step below it at once; the cut level's steps collected.
+        let mut taken = 0;
+        self.cut.clear();
+        for (i, c) in tracked.iter_mut().enumerate() {
+            let mut to = c.assigned;
+            for (k, _, next) in steps(c) {
+                match level(c, k).cmp(&cut) {
+                    std::cmp::Ordering::Less => {
+                        to = next;
+                        taken += 1;
+                    }
+                    std::cmp::Ordering::Equal => self.cut.push(step_key(c, k, i as u32)),
+                    std::cmp::Ordering::Greater => {}
+                }
+            }
+            c.assigned = to;
+        }
+        self.retally(tracked, tally);
+        // Stage 2d: the cut level's steps in key order, until the tally fits.
+        self.cut.sort_unstable();
+        for k in 0..self.cut.len() {
+            if tally.sustained(room) {
                 break;
-            };
-            let c = &mut tracked[i as usize];
-            // Off-screen characters (near the frustum, or in their grace) go straight to
-            // off: a coarser chain would cost a keyframe for something not shown.
+            }
+            let c = &mut tracked[self.cut[k].2 as usize];
             let to = if c.significance > 0.0 {
                 c.assigned.coarser()
             } else {
                 Tier::OFF
             };
             self.assign(c, to, tally);
-            steps += 1;
-            if !to.is_off() {
-                self.queue.push(Reverse(step_key(c, i)));
-            }
+            taken += 1;
         }
-        steps
+        taken
+    }
+
+    /// The tally and per-asset counts of the tiers assigned now.
+    fn retally(&mut self, tracked: &[Tracked], tally: &mut Tally<'_>) {
+        (tally.steady, tally.one_off) = (0.0, 0.0);
+        self.asset_on.iter_mut().for_each(|n| *n = 0);
+        for c in tracked.iter().filter(|c| !c.assigned.is_off()) {
+            tally.steady += tally.steady(c, c.assigned);
+            tally.one_off += tally.one_off(c, c.assigned);
+            let on = &mut self.asset_on[usize::from(c.asset)];
+            if *on == 0 {
+                tally.one_off += tally.skeleton(c.asset);
+            }
+            *on += 1;
+        }
     }
 
     /// Stage 3: while the window limit is broken, the least significant character with a
@@ -305,15 +364,44 @@ impl Allocator {
 /// How much more significant each tier a character has already dropped makes it for its
 /// next drop: the least significant characters drop a tier first, and a character drops a
 /// second tier only before ones more than this many times as significant drop their first.
+/// A power of two, so a step's key differs from the one before by one in its f32 exponent.
 pub const PASS_WEIGHT: f32 = 2.0;
 
-/// A character's place in the demotion queue: its significance times [`PASS_WEIGHT`] to the
-/// tiers it has already dropped, as bits that sort as the number does (it is never
-/// negative), then its id.
-fn step_key(c: &Tracked, i: u32) -> (u32, u32, u32) {
-    let pass = c.assigned.index().saturating_sub(c.wanted.index()) as i32;
-    let key = c.significance.max(0.0) * PASS_WEIGHT.powi(pass);
+/// Key levels: the f32 bits of a key (a finite significance below the viewport cap, times
+/// `PASS_WEIGHT` to at most the tier count) over 2^17, 64 levels an octave.
+const LEVELS: usize = (0x4800_0000u32 >> 17) as usize;
+
+/// The demotion steps of a character from its wanted tier: `(k, from, to)` for the k-th
+/// (0-based). Off-screen characters (near the frustum, or in their grace) have one step,
+/// straight to off: a coarser chain would cost a keyframe for something not shown.
+fn steps(c: &Tracked) -> impl Iterator<Item = (u32, Tier, Tier)> {
+    let direct = c.significance.is_nan() || c.significance <= 0.0;
+    let n = if c.wanted.is_off() {
+        0
+    } else if direct {
+        1
+    } else {
+        TIER_COUNT - c.wanted.index()
+    };
+    let wanted = c.wanted;
+    (0..n as u32).map(move |k| {
+        let from = Tier::new(wanted.index() + k as usize).unwrap_or(Tier::OFF);
+        let to = if direct { Tier::OFF } else { from.coarser() };
+        (k, from, to)
+    })
+}
+
+/// A step's key: the character's significance times [`PASS_WEIGHT`] to the tiers it has
+/// already dropped (`k`), as bits that sort as the number does (it is never negative); then
+/// its id, then its index.
+fn step_key(c: &Tracked, k: u32, i: u32) -> (u32, u32, u32) {
+    let key = c.significance.clamp(0.0, 16_384.0) * PASS_WEIGHT.powi(k as i32);
     (key.to_bits(), c.id, i)
+}
+
+/// A step's key level.
+fn level(c: &Tracked, k: u32) -> usize {
+    ((step_key(c, k, 0).0 >> 17) as usize).min(LEVELS - 1)
 }
 
 /// One completed 1 s window of a viewer's bytes.
@@ -558,6 +646,77 @@ mod tests {
                 assets: 0
             })
         ));
+    }
+
+    /// The step-by-step greedy the bucketed demotion must equal: every step of every
+    /// character sorted by key, taken one at a time until the sustained limit holds.
+    fn reference(tracked: &mut [Tracked], costs: &[AssetCosts], room: &Room) {
+        let sent = [true; 2];
+        let mut tally = Tally {
+            costs,
+            skeleton_sent: &sent,
+            correction: 1.0,
+            steady: 0.0,
+            one_off: 0.0,
+        };
+        let mut all = Vec::new();
+        for (i, c) in tracked.iter_mut().enumerate() {
+            c.assigned = c.wanted;
+            tally.steady += tally.steady(c, c.assigned);
+            tally.one_off += tally.one_off(c, c.assigned);
+            for (k, _, to) in steps(c) {
+                let (key, id, _) = step_key(c, k, i as u32);
+                all.push((key, id, i, to));
+            }
+        }
+        all.sort_by_key(|s| (s.0, s.1));
+        for (_, _, i, to) in all {
+            if tally.sustained(room) {
+                break;
+            }
+            let c = &mut tracked[i];
+            let from = c.assigned;
+            tally.steady += tally.steady(c, to) - tally.steady(c, from);
+            tally.one_off += tally.one_off(c, to) - tally.one_off(c, from);
+            c.assigned = to;
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn bucketed_demotion_equals_the_step_by_step_greedy(
+            seed in proptest::prelude::any::<u64>(),
+            n in 1usize..400,
+            share in 0.0f64..1.2,
+        ) {
+            let table = crate::TierTable::standard();
+            let mut s = seed;
+            let mut next = move || {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (s >> 40) as f32 / (1u64 << 24) as f32
+            };
+            let mut t: Vec<Tracked> = (0..n as u32)
+                .map(|id| {
+                    // Some off screen, some sharing one significance (ties by id).
+                    let r = next();
+                    let significance = if r < 0.1 { 0.0 } else if r < 0.2 { 5.0 } else { 0.5 + next() * 200.0 };
+                    let wanted = if significance == 0.0 { Tier::COARSEST } else { table.tier_for(significance) };
+                    let sent = Tier::new((next() * 5.0) as usize).unwrap_or(Tier::OFF);
+                    Tracked { id: id * 7 % 1009, asset: (id % 2) as u16, significance, wanted, sent, assigned: wanted }
+                })
+                .collect();
+            let mut costs = costs();
+            costs.push(costs[0]);
+            let mut want = t.clone();
+            let full: f64 = t.iter().map(|c| f64::from(costs[0].rate_bytes_per_s.get(c.wanted.index()).copied().unwrap_or(0.0))).sum();
+            let mut r = room(full * share);
+            r.period_bytes = 1.0e12;
+            Allocator::new().allocate(&mut t, &costs, &[true, true], r, 1.0).unwrap();
+            reference(&mut want, &costs, &r);
+            proptest::prop_assert_eq!(t, want);
+        }
     }
 
     #[test]

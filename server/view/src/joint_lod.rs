@@ -51,9 +51,10 @@ pub struct LodSet {
 /// One asset's levels of detail, a [`LodSet`] per tier.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JointLod {
-    /// The bounding sphere of every joint over the clips: centre in model metres.
+    /// The bounding sphere of one pose (the largest over the clips): its centre in model
+    /// metres, where the poses are on average ...
     pub centre_m: Vec3,
-    /// ... and radius (at least 1 cm): the sphere the grid and significance use.
+    /// ... and its radius (at least 1 cm): the sphere the grid and significance use.
     pub radius_m: f32,
     /// Per joint, the fill error of dropping its subtree (the largest over the clips).
     pub subtree_motion_m: Vec<f32>,
@@ -293,28 +294,30 @@ impl<'a> Motion<'a> {
         self.models.iter().flatten()
     }
 
-    /// The bounding sphere of every joint position over every frame (the rest pose's when
-    /// there are no clips), radius at least 1 cm.
+    /// The bounding sphere of one pose: the radius the largest over the frames (the rest
+    /// pose's alone when there are no clips) of every joint's distance from the pose's box
+    /// centre, at least 1 cm; the centre where those box centres are on average. A clip
+    /// that walks away from the origin moves the character, not its sphere's size.
     fn sphere(&self) -> (Vec3, f32) {
         let mut rest = vec![Affine3A::IDENTITY; self.skeleton.joint_count()];
-        let _ = local_to_model(
-            self.skeleton,
-            self.skeleton.rest_pose(),
-            &self.root,
-            &mut rest,
-        );
-        let mut lo = Vec3A::splat(f32::INFINITY);
-        let mut hi = Vec3A::splat(f32::NEG_INFINITY);
-        for m in self.frames().chain(std::iter::once(&rest)).flatten() {
-            lo = lo.min(m.translation);
-            hi = hi.max(m.translation);
+        let _ = local_to_model(self.skeleton, self.skeleton.rest_pose(), &self.root, &mut rest);
+        let (mut sum, mut count, mut radius) = (Vec3A::ZERO, 0u32, 0.01f32);
+        let poses = self.frames().count();
+        for pose in self.frames().chain((poses == 0).then_some(&rest)) {
+            let mut lo = Vec3A::splat(f32::INFINITY);
+            let mut hi = Vec3A::splat(f32::NEG_INFINITY);
+            for m in pose {
+                lo = lo.min(m.translation);
+                hi = hi.max(m.translation);
+            }
+            let centre = (lo + hi) * 0.5;
+            for m in pose {
+                radius = radius.max(m.translation.distance(centre));
+            }
+            sum += centre;
+            count += 1;
         }
-        let centre = (lo + hi) * 0.5;
-        let mut r = 0.01f32;
-        for m in self.frames().chain(std::iter::once(&rest)).flatten() {
-            r = r.max(m.translation.distance(centre));
-        }
-        (centre.into(), r)
+        ((sum / count.max(1) as f32).into(), radius)
     }
 
     /// Per joint, the largest fill error of dropping its subtree, over every frame.
