@@ -300,7 +300,12 @@ impl<'a> Motion<'a> {
     /// that walks away from the origin moves the character, not its sphere's size.
     fn sphere(&self) -> (Vec3, f32) {
         let mut rest = vec![Affine3A::IDENTITY; self.skeleton.joint_count()];
-        let _ = local_to_model(self.skeleton, self.skeleton.rest_pose(), &self.root, &mut rest);
+        let _ = local_to_model(
+            self.skeleton,
+            self.skeleton.rest_pose(),
+            &self.root,
+            &mut rest,
+        );
         let (mut sum, mut count, mut radius) = (Vec3A::ZERO, 0u32, 0.01f32);
         let poses = self.frames().count();
         for pose in self.frames().chain((poses == 0).then_some(&rest)) {
