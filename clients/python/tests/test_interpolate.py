@@ -48,11 +48,11 @@ def test_ticks_between_frames_are_blended_and_received_ticks_are_as_received():
         assert np.abs(got.local[0, 3:7] - want.local[0, 3:7]).max() < 1e-3
 
 
-def test_no_blend_across_a_resync_and_absent_characters_hold_their_pose():
+def test_no_blend_across_a_resync_and_removed_characters_hold_their_pose_until_they_leave():
     skel = _skeleton(1)
     frames = [
         _frame(0, {1: _pose(1, 0, skel), 2: _pose(2, 0, skel)}),
-        _frame(2, {1: _pose(1, 2, skel)}),
+        _frame(2, {1: _pose(1, 2, skel)}, removed=[2]),
         _frame(4, {1: _pose(1, 40, skel)}, resynced=True),
     ]
     shown = list(rigstream.at_display_rate(frames))
@@ -71,3 +71,25 @@ def test_display_rate_below_the_stream_and_bad_rates():
     assert [d.tick for d in rigstream.at_display_rate(frames, display_hz=30)] == [0, 2, 4, 6]
     with pytest.raises(ValueError, match="display_hz"):
         list(rigstream.at_display_rate(frames, display_hz=0))
+
+
+def test_a_character_at_a_lower_rate_than_the_frames_is_shown_on_every_tick():
+    """A view streams each character at its own rate: character 1 every tick, character 2
+    every third. Character 2 is never missing; it is blended from its own last pose wherever
+    the next frame carries it, and held where its next pose has not arrived yet."""
+    skel = _skeleton(1)
+    frames = [
+        _frame(t, {1: _pose(1, t, skel)} | ({2: _pose(2, t, skel)} if t % 3 == 0 else {}))
+        for t in range(10)
+    ]
+    shown = list(rigstream.at_display_rate(frames))
+    assert [d.tick for d in shown] == list(range(10))
+    assert all(set(d.characters) == {1, 2} for d in shown)
+    for d in shown:
+        got = d.characters[2].local[0, 0]
+        t = int(d.tick)
+        # Ticks 1, 4, 7: the next pose of character 2 (3, 6, 9) is one frame away: held.
+        # Ticks 2, 5, 8: blended from 0 towards 3 (from 3 towards 6 ...) by 2/3: exact.
+        want = 0.01 * (t - t % 3) if t % 3 == 1 else 0.01 * t
+        assert abs(got - want) < 1e-6, (t, got, want)
+        assert abs(d.characters[1].local[0, 0] - 0.01 * t) < 1e-6

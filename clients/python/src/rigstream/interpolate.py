@@ -5,9 +5,13 @@ frame_buffer.ts``, ``blendRows``): translations, scales and morph weights lerped
 nlerped on the shortest path and renormalised.
 
 Playback is one received frame behind the newest: the poses between frames ``a`` and ``b``
-are only known once ``b`` arrived. A character in ``a`` but not in ``b`` (removed, or gone
-from the interest region) is shown as in ``a`` until ``b``'s tick; one that first appears in
-``b`` appears at ``b``'s tick. Frames after a resync, a skip or a skeleton change are not
+are only known once ``b`` arrived. Each character is blended from its own last received
+pose, so a character that comes at a lower rate than the frame's (the per-character rates a
+view gets, docs/viewer-budgets.md) is shown on every display tick: blended towards ``b``
+where ``b`` carries it, held where its next pose has not arrived yet. A character leaves
+when a frame lists it as removed (despawned, gone from the interest region or from the
+view): shown as it last was until that frame's tick, gone from it on; one that first appears
+in ``b`` appears at ``b``'s tick. Frames after a resync, a skip or a skeleton change are not
 blended across.
 """
 
@@ -61,21 +65,28 @@ def _blendable(a: Frame, b: Frame) -> bool:
     return b.tick > a.tick and not b.resynced and b.skipped_ticks == 0
 
 
-def _between(a: Frame, b: Frame, step: float, start: float) -> Iterator[DisplayFrame]:
-    """Display ticks ``start, start + step, …`` before ``b.tick``, blended from ``a`` to ``b``."""
+#: Each shown character's last received pose and its tick.
+_Last = dict[int, tuple[int, CharacterPose]]
+
+
+def _between(
+    last: _Last, b: Frame, blend: bool, step: float, start: float
+) -> Iterator[DisplayFrame]:
+    """Display ticks ``start, start + step, …`` before ``b.tick``: each character blended
+    from its last received pose towards its pose in ``b``, or held where ``b`` lacks it."""
     t = start
-    span = b.tick - a.tick
-    blend = _blendable(a, b)
     while t < b.tick - 1e-9:
-        s = (t - a.tick) / span
-        if not blend or s <= 0:
-            yield DisplayFrame(t, dict(a.characters), False)
-        else:
-            poses = {}
-            for cid, pa in a.characters.items():
-                pb = b.characters.get(cid)
-                poses[cid] = blend_pose(pa, pb, s) if pb is not None else pa
-            yield DisplayFrame(t, poses, True)
+        poses = {}
+        blended = False
+        for cid, (ta, pa) in last.items():
+            pb = b.characters.get(cid)
+            s = (t - ta) / (b.tick - ta)
+            if blend and pb is not None and s > 0:
+                poses[cid] = blend_pose(pa, pb, s)
+                blended = True
+            else:
+                poses[cid] = pa
+        yield DisplayFrame(t, poses, blended)
         t += step
 
 
@@ -93,16 +104,20 @@ def at_display_rate(
         raise ValueError(f"tick_rate and display_hz must be > 0, got {tick_rate} and {display_hz}")
     step = tick_rate / display_hz
     prev: Frame | None = None
+    last: _Last = {}
     t = 0.0
     for f in frames:
+        if prev is not None and f.tick <= prev.tick:
+            continue
         if prev is None:
-            prev, t = f, float(f.tick)
-            continue
-        if f.tick <= prev.tick:
-            continue
-        for shown in _between(prev, f, step, t):
-            yield shown
-            t = shown.tick + step
+            t = float(f.tick)
+        else:
+            for shown in _between(last, f, _blendable(prev, f), step, t):
+                yield shown
+                t = shown.tick + step
+        for r in f.removed:
+            last.pop(r, None)
+        last.update((cid, (f.tick, p)) for cid, p in f.characters.items())
         prev = f
     if prev is not None and t <= prev.tick + 1e-9:
-        yield DisplayFrame(float(prev.tick), dict(prev.characters), False)
+        yield DisplayFrame(float(prev.tick), {cid: p for cid, (_, p) in last.items()}, False)
