@@ -5,12 +5,14 @@
  * from the decoded frames, so the browser's GPU skins and morphs (`CharacterView`). Or shows
  * the server-rendered frame stream instead. A memory-bounded buffer of received frames
  * (`FrameBuffer`) gives pause, scrub, loop and speed (`Playback`); frames are interpolated
- * when drawing faster than the stream.
+ * when drawing faster than the stream. With a view budget (`budget=` bytes/s, or the budget
+ * field) the orbit camera goes to the server as the stream's view whenever it moves, at most
+ * 10 times a second (`PoseStream.setView`), and the server streams what that camera sees.
  */
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 
-import { ControlClient, type PoseFrame, PoseStream, type Skeleton, decodeRenderResponse } from "../src/index.js";
+import { ControlClient, type PoseFrame, PoseStream, type Skeleton, type View, type ViewRejected, decodeRenderResponse } from "../src/index.js";
 import { AssetLibrary } from "./asset_library.js";
 import { CharacterView, type Shading, type Skinning, shadingOf } from "./character_view.js";
 import { FrameBuffer, type Shown } from "./frame_buffer.js";
@@ -25,7 +27,7 @@ const showError = (e: unknown): void => {
   errorBox.textContent = e instanceof Error ? e.message : String(e);
 };
 
-// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu).
+// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu&budget=bytes/s).
 const tokenInput = $<HTMLInputElement>("token");
 tokenInput.value = params.get("token") ?? localStorage.getItem("rigstream-token") ?? "";
 const base = location.origin;
@@ -46,6 +48,7 @@ const ui = {
   t0: $("t0"),
   t1: $("t1"),
   serverFrame: $<HTMLImageElement>("server-frame"),
+  budget: $<HTMLInputElement>("budget"),
 };
 
 // ---- three.js
@@ -180,6 +183,52 @@ function removeCharacter(id: number): void {
   listDirty = true;
 }
 
+// ---- the view: the orbit camera and a byte budget, sent when either changes
+/** Bytes a second the stream may take; null: no view (every character at the subscription's rate). */
+let budget: number | null = budgetOf(params.get("budget"));
+ui.budget.value = budget === null ? "" : String(budget);
+/** The last view handed to the stream, as a key of rounded figures (a still camera sends nothing). */
+let viewKey = "";
+let lastRejected: ViewRejected | null = null;
+function budgetOf(s: string | null | undefined): number | null {
+  const n = Number(s);
+  return s && Number.isFinite(n) && n > 0 ? Math.round(n) : null;
+}
+/** The orbit camera as a view: camera-to-world pose (three.js cameras look along -z, as the wire's), fov and the drawing buffer's size. */
+function cameraView(bytesPerS: number): View {
+  const p = camera.position;
+  const q = camera.quaternion;
+  const size = renderer.getDrawingBufferSize(new THREE.Vector2());
+  const px = (v: number): number => Math.min(16_384, Math.max(1, Math.round(v)));
+  return {
+    camera: {
+      position: { x: p.x, y: p.y, z: p.z },
+      orientation: { x: q.x, y: q.y, z: q.z, w: q.w },
+      vfovRad: THREE.MathUtils.degToRad(camera.fov),
+      viewportHeightPx: px(size.y),
+      viewportWidthPx: px(size.x),
+    },
+    budgetBytesPerS: bytesPerS,
+  };
+}
+/** A view's figures rounded (mm, 10⁻⁴ rad): views with the same key look the same. */
+function keyOf(v: View): string {
+  const c = v.camera;
+  const r = (x: number, k: number): string => (Math.round(x * k) / k).toString();
+  const metres = [c.position.x, c.position.y, c.position.z].map((x) => r(x, 1e3));
+  const radians = [c.orientation.x, c.orientation.y, c.orientation.z, c.orientation.w, c.vfovRad].map((x) => r(x, 1e4));
+  return [...metres, ...radians, c.viewportHeightPx, c.viewportWidthPx ?? 0, v.budgetBytesPerS].join(",");
+}
+/** Hands the stream the camera's view when it moved or the budget changed; the stream paces them to 10 a second. */
+function updateView(): void {
+  if (budget === null || !stream) return;
+  const v = cameraView(budget);
+  const key = keyOf(v);
+  if (key === viewKey) return;
+  viewKey = key;
+  stream.setView(v);
+}
+
 function onFrame(f: PoseFrame): void {
   latest = f;
   latencyMs = f.receivedMs - f.serverTimeUnixNs / 1e6;
@@ -226,6 +275,7 @@ function loop(now: number): void {
   if (listDirty) refreshCharacterList();
   noteLoaded(now);
   controls.update();
+  updateView();
   renderer.render(scene, camera);
   record(timings.work, performance.now() - now);
   drawn++;
@@ -290,7 +340,17 @@ function updateStats(now: number, write: boolean): void {
     `bandwidth  ${(bandwidth / 1024).toFixed(1)} KiB/s\n` +
     `latency    ${latencyMs.toFixed(1)} ms\n` +
     `buffer     ${buffer.length} frames, ${buffer.durationS.toFixed(1)} s, ${(buffer.bytes / 2 ** 20).toFixed(0)} MiB\n` +
-    `stream     ${stream?.status.state ?? "-"}, ${stream?.status.reconnects ?? 0} reconnects, ${(tickRate / rateDivisor).toFixed(0)} Hz`;
+    `stream     ${stream?.status.state ?? "-"}, ${stream?.status.reconnects ?? 0} reconnects, ${(tickRate / rateDivisor).toFixed(0)} Hz` +
+    viewStats();
+}
+
+/** The view's line of the stats panel: the budget, the bandwidth's share of it, views sent, coalesced and refused. */
+function viewStats(): string {
+  if (budget === null) return "";
+  const v = stream?.status.views;
+  const share = budget > 0 ? (100 * bandwidth) / budget : 0;
+  const refused = lastRejected ? `\nrefused    ${lastRejected.field || "rate"}: ${lastRejected.reason}` : "";
+  return `\nview       ${(budget / 1000).toFixed(0)} kB/s budget (${share.toFixed(0)} % used), ${v?.sent ?? 0} sent, ${v?.coalesced ?? 0} coalesced, ${v?.rejected ?? 0} refused` + refused;
 }
 
 /** Frames every shown character from the default direction. */
@@ -403,12 +463,19 @@ async function openScene(id: string): Promise<void> {
       framed = true;
     }
   }
+  lastRejected = null;
+  const first = budget === null ? undefined : cameraView(budget);
   stream = new PoseStream({
     url: async () => `${base.replace(/^http/, "ws")}/v1/scenes/${id}/stream?ticket=${await c.ticket(id)}`,
     request: { sceneId: id, profile: "PROFILE_EXACT", events: true, rateDivisor },
+    view: first,
     onFrame,
     onError: showError,
+    onViewRejected: (r) => {
+      lastRejected = r;
+    },
   });
+  viewKey = first ? keyOf(first) : "";
   stream.start();
   if (ui.mode.value === "server") await openFrameStream();
 }
@@ -510,6 +577,10 @@ controls.addEventListener("end", () => {
   if (frameSocket) void openFrameStream();
 });
 $("drop").onclick = () => stream?.dropConnection();
+ui.budget.onchange = () => {
+  budget = budgetOf(ui.budget.value);
+  updateView();
+};
 $<HTMLSelectElement>("scene").onchange = (e) => void openScene((e.target as HTMLSelectElement).value).catch(showError);
 tokenInput.onchange = () => void connect().catch(showError);
 applyShading();
@@ -554,6 +625,16 @@ window.rigstreamViewer = {
   frameTimes: () => [...timings.frames],
   /** The orbit camera: position and target. */
   camera: () => ({ position: camera.position.toArray(), target: controls.target.toArray() }),
+  /** Moves the orbit camera, as dragging it would. */
+  setCamera: (position: [number, number, number], target: [number, number, number]) => {
+    camera.position.set(...position);
+    controls.target.set(...target);
+    controls.update();
+  },
+  /** The view: the budget (null: none), views sent, coalesced and refused, the last refusal. */
+  view: () => ({ budget, ...(stream?.status.views ?? { sent: 0, coalesced: 0, rejected: 0 }), lastRejected }),
+  /** The newest received frame: its tick and how many characters it carried. */
+  lastFrame: () => ({ tick: latest?.tick ?? -1, characters: latest?.characters.size ?? 0 }),
   morphInfluences: (id: number) => views.get(id)?.morphInfluences() ?? [],
   morphNames: (id: number) => views.get(id)?.skeleton.morphSets.flatMap((s) => s.names) ?? [],
   /** As picking it in the character list: the keyboard drives it and the camera focuses on it. */

@@ -3,8 +3,9 @@
 // Checks the characters move, a morph changes the mesh, a dropped connection resyncs, picking
 // a character focuses the camera on it, the server-rendered stream shows in the page (lit and
 // toon), for a paused scene at one tick, one camera, flat unlit shading the browser's
-// silhouette matches the server-rendered one (IoU ≥ 0.97), and a crowd of 200 Foxes of one
-// asset loads with one glTF parse and draws (its load and frame times are printed).
+// silhouette matches the server-rendered one (IoU ≥ 0.97), a viewer with a view budget streams
+// what its camera sees (nothing once it turns away from every character), and a crowd of 200
+// Foxes of one asset loads with one glTF parse and draws (its load and frame times are printed).
 // Screenshots and figures go to target/e2e-artifacts/.
 import { type ChildProcess, spawn } from "node:child_process";
 import { mkdirSync, mkdtempSync, writeFileSync } from "node:fs";
@@ -87,6 +88,9 @@ type Viewer = {
     skinning: "cpu" | "gpu";
   };
   camera(): { position: number[]; target: number[] };
+  setCamera(position: [number, number, number], target: [number, number, number]): void;
+  view(): { budget: number | null; sent: number; coalesced: number; rejected: number; lastRejected: { field: string; reason: string } | null };
+  lastFrame(): { tick: number; characters: number };
   frameTimes(): number[];
   ticks(): { displayed: number; received: number; buffered: number };
   morphInfluences(id: number): number[];
@@ -246,6 +250,45 @@ test("a morph weight changes the morph cube's mesh", async () => {
   const full = await pixels(page, await canvasShot(page, "viewer_morph_1"));
   expect(meanDiff(rest, full), "full morph weights must change the cube on screen").toBeGreaterThan(1);
   await api("POST", `/v1/scenes/${sceneId}/control`, { pause: false });
+  await page.close();
+});
+
+test("with budget= the viewer sends its camera as a view, and turned away from every character it receives none", async () => {
+  // The four skinned characters at least (the morph cube, one joint, may count as too small to
+  // see: its size on screen comes from its skeleton's extent).
+  const page = await browser.newPage();
+  page.on("pageerror", (e) => console.error("page error:", e.message));
+  await page.goto(`${http}/viewer/#${new URLSearchParams({ token, scene: sceneId, size: "480x320", camera: CAMERA, budget: "250000" })}`);
+  await page.waitForFunction(() => (window.rigstreamViewer?.stats().inScene ?? 0) >= 4, undefined, { timeout: 60_000, polling: 100 });
+  const v = (): Promise<ReturnType<Viewer["view"]>> => page.evaluate(() => window.rigstreamViewer.view());
+  expect((await v()).budget).toBe(250_000);
+  const facing = await page.evaluate(() => window.rigstreamViewer.lastFrame());
+  expect(facing.characters).toBeGreaterThanOrEqual(4);
+  // Orbit a little: the moved camera goes out as views, at most 10 a second.
+  const start = Date.now();
+  for (let i = 0; i < 20; i++) {
+    await page.evaluate((x) => window.rigstreamViewer.setCamera([x, 2.2, 7.5], [0, 1, -1]), 1.5 + 0.05 * i);
+    await page.waitForTimeout(25);
+  }
+  const orbited = await v();
+  expect(orbited.sent).toBeGreaterThanOrEqual(2);
+  expect(orbited.sent).toBeLessThanOrEqual(2 + Math.ceil(((Date.now() - start) / 1000) * 10));
+  // Every character is more than 10 m behind this camera: after the grace (12 ticks) the
+  // server sends them no more, and the frames go on without characters.
+  await page.evaluate(() => window.rigstreamViewer.setCamera([0, 1.5, 12], [0, 1.5, 30]));
+  await page.waitForFunction(() => window.rigstreamViewer.lastFrame().characters === 0 && window.rigstreamViewer.characters().length === 0, undefined, { timeout: 10_000, polling: 50 });
+  const away = await page.evaluate(() => window.rigstreamViewer.lastFrame());
+  await page.waitForTimeout(500);
+  const later = await page.evaluate(() => window.rigstreamViewer.lastFrame());
+  expect(later.tick, "frames keep coming").toBeGreaterThan(away.tick);
+  expect(later.characters).toBe(0);
+  // Turned back, the characters stream again.
+  await page.evaluate((c) => window.rigstreamViewer.setCamera(c.p, c.t), { p: [1.5, 2.2, 7.5] as [number, number, number], t: [0, 1, -1] as [number, number, number] });
+  await page.waitForFunction((n) => window.rigstreamViewer.stats().inScene >= n, facing.characters, { timeout: 20_000, polling: 100 });
+  const end = await v();
+  expect(end.rejected, JSON.stringify(end.lastRejected)).toBe(0);
+  await canvasShot(page, "viewer_view_budget");
+  expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
   await page.close();
 });
 
