@@ -12,14 +12,14 @@
 # the repository's corpus; a crash leaves its input in fuzz/artifacts/<target>/ and stops
 # the run (exit 1). Add such an input to fuzz/corpus/<target>/ with the fix.
 #
-# RUNS (default 5000) inputs per target, SEED (default 1), SANITIZER (default none: the
+# RUNS (default 50000) inputs per target, SEED (default 1), SANITIZER (default none: the
 # workspace forbids unsafe code, so AddressSanitizer would only watch dependencies, at twice
 # the build time; SANITIZER=address for it), JOBS (default 1) build jobs. The build uses
 # $CARGO_TARGET_DIR when set.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-runs=${RUNS:-5000}
+runs=${RUNS:-50000}
 seed=${SEED:-1}
 sanitizer=${SANITIZER:-none}
 jobs=${JOBS:-1}
