@@ -4,12 +4,15 @@
 //! with no branch on a lane's values (selects instead), which the compiler turns into
 //! vector code — 256-bit AVX2 where the CPU has it (the same source compiled a second time
 //! with the feature on, chosen at run time), SSE2 otherwise. Both copies do the same f32
-//! operations in the same order (no fused multiply-add), so they write the same bits.
+//! operations in the same order (no fused multiply-add), and those are the one-chain
+//! [`Encoder`]'s (glam's order for a quaternion's product and its rotation of a vector), so
+//! a lane's frame is the bytes that encoder writes for the same pose.
 //!
 //! Per node, in the order the scalar [`Encoder`] runs them: load the lanes' local
-//! transforms (checked to be, where uncoded, at the default; a value that is not finite
-//! fails the bound check below as NaN, or leaves a translation's grid), the original
-//! model-space transform; the translation quantised against the decoded parent (error
+//! transforms (checked to be, where uncoded, finite and at the default within that
+//! encoder's tolerance, by its own test; a coded value that is not finite fails the bound
+//! check below as NaN, or leaves a translation's grid), the original model-space transform from the pose's
+//! values, coded or not; the translation quantised against the decoded parent (error
 //! compensation); where the node or an ancestor is scaled, the model scales, composed
 //! apart as the scalar encoder composes them (a child's position is its parent's plus the
 //! parent's rotation of the parent's model scale times its translation; a model scale is
@@ -30,7 +33,7 @@
     reason = "lane loops index parallel per-lane arrays: the shape that vectorises"
 )]
 
-use crate::encoder::{CHECK_FRACTION, Encoder, PoseRef};
+use crate::encoder::{CHECK_FRACTION, Encoder, PoseRef, near_default_rotation, near_default_vec};
 use crate::encoder_batch::BATCH;
 use crate::layout::{HALF_RANGE, Layout, NodeLayout, VIRTUAL_VERTEX_M};
 use crate::quant::{FINE_BITS, quantise_linear};
@@ -108,7 +111,9 @@ impl Q {
         o
     }
 
-    /// `q` (conjugated when `conj`) applied to `v`: `v + w·t + u × t` with `t = 2 u × v`.
+    /// `q` (conjugated when `conj`) applied to `v` as glam's `Quat * Vec3` computes it, so
+    /// a lane's positions are the one-chain encoder's to the bit: `v·(w² − u·u) +
+    /// u·(2 v·u) + (u × v)·2w`, each dot product summed left to right.
     #[inline(always)]
     fn rotate(q: &Q, v: &V, conj: bool) -> V {
         let s = if conj { -1.0 } else { 1.0 };
@@ -116,12 +121,13 @@ impl Q {
         for l in 0..L {
             let (ux, uy, uz, w) = (q.x[l] * s, q.y[l] * s, q.z[l] * s, q.w[l]);
             let (vx, vy, vz) = (v.x[l], v.y[l], v.z[l]);
-            let tx = 2.0 * (uy * vz - uz * vy);
-            let ty = 2.0 * (uz * vx - ux * vz);
-            let tz = 2.0 * (ux * vy - uy * vx);
-            o.x[l] = vx + w * tx + (uy * tz - uz * ty);
-            o.y[l] = vy + w * ty + (uz * tx - ux * tz);
-            o.z[l] = vz + w * tz + (ux * ty - uy * tx);
+            let a = w * w - (ux * ux + uy * uy + uz * uz);
+            let d = (vx * ux + vy * uy + vz * uz) * 2.0;
+            let w2 = w * 2.0;
+            let (cx, cy, cz) = (uy * vz - vy * uz, uz * vx - vz * ux, ux * vy - vx * uy);
+            o.x[l] = vx * a + ux * d + cx * w2;
+            o.y[l] = vy * a + uy * d + cy * w2;
+            o.z[l] = vz * a + uz * d + cz * w2;
         }
         o
     }
@@ -172,6 +178,13 @@ impl V {
             o.z[l] -= b.z[l];
         }
         o
+    }
+
+    /// Whether the first `n` lanes are (1, 1, 1): a node whose lanes all are composes no
+    /// scale (multiplying by one changes no bit, so either way gives the same bits).
+    #[inline(always)]
+    fn is_one(&self, n: usize) -> bool {
+        (0..n).all(|l| self.x[l] == 1.0 && self.y[l] == 1.0 && self.z[l] == 1.0)
     }
 
     /// The component-wise product `a · b`.
@@ -371,9 +384,11 @@ fn run(
             parent_scale.as_ref().map(|s| &s.1),
         );
         let dec_pos = s.translation(k, node, parent_dec, &orig_pos);
-        // Scale: where the node is scaled, the model scales, a coded one quantised against
-        // the decoded parent's.
-        let scaled = node.channels.scale || node.default.scale != Vec3::ONE;
+        // Scale: where the node is scaled (its scale coded, its default or a lane's pose
+        // off one), the model scales, a coded one quantised against the decoded parent's.
+        let scaled = node.channels.scale
+            || node.default.scale != Vec3::ONE
+            || !local_scale.is_one(s.poses.len());
         if scaled || parent_scale.is_some() {
             let (orig_scale, dec_scale) = s.scale(k, node, parent_scale.as_ref(), &local_scale);
             orig_scale.store(&mut s.planes[k], ORIG_SCALE);
@@ -400,10 +415,11 @@ fn run(
 
 impl Lanes<'_, '_> {
     /// Node `k`'s local rotation (normalised where it is off unit length, across the lanes),
-    /// translation and scale (the default where uncoded) per lane; lanes whose uncoded
-    /// channels are off their defaults leave the vector path. Values that are not finite are
-    /// not checked here: they reach the bound check as NaN, which fails it, or a translation
-    /// or scale off its grid.
+    /// translation and scale per lane, as the pose holds them; lanes whose uncoded channels
+    /// are off their defaults by more than the one-chain encoder's tolerance
+    /// ([`near_default_vec`], [`near_default_rotation`]) leave the vector path, and so do
+    /// uncoded values that are not finite. Coded ones are not checked here: they reach the
+    /// bound check as NaN, which fails it, or a translation or scale off its grid.
     #[inline(always)]
     fn load(&mut self, k: usize, node: &NodeLayout) -> (Q, V, V) {
         let mut rot = Q::splat(node.default.rotation);
@@ -417,12 +433,14 @@ impl Lanes<'_, '_> {
             let (q, v) = (t.rotation, t.translation);
             (rot.x[l], rot.y[l], rot.z[l], rot.w[l]) = (q.x, q.y, q.z, q.w);
             (pos.x[l], pos.y[l], pos.z[l]) = (v.x, v.y, v.z);
-            if coded_scale {
-                (scale.x[l], scale.y[l], scale.z[l]) = (t.scale.x, t.scale.y, t.scale.z);
-            }
-            self.ok[l] &= (coded_scale || t.scale == d.scale)
-                && (coded_rot || q == d.rotation)
-                && (coded_pos || v == d.translation);
+            // The original model transform is the pose's, coded or not, as the one-chain
+            // encoder composes it (an uncoded channel decodes as the default all the same).
+            (scale.x[l], scale.y[l], scale.z[l]) = (t.scale.x, t.scale.y, t.scale.z);
+            // An uncoded channel counts as its default by the one-chain encoder's own test
+            // (within its tolerance), so the lanes take every pose that encoder takes.
+            self.ok[l] &= (coded_scale || near_default_vec(t.scale, d.scale))
+                && (coded_rot || near_default_rotation(q, d.rotation))
+                && (coded_pos || near_default_vec(v, d.translation));
         }
         for l in 0..L {
             let q = (rot.x[l], rot.y[l], rot.z[l], rot.w[l]);

@@ -963,9 +963,17 @@ fn near_rotation(q: Quat, d: Quat) -> bool {
         && (Vec4::from(q) - Vec4::from(d)).abs().max_element() <= UNCODED_TOLERANCE * 0.5
 }
 
+/// Whether an uncoded rotation `q` counts as its default `d`: equal, or within
+/// [`UNCODED_TOLERANCE`] of it as rotations ([`near_rotation`] first, the normalised
+/// [`quat_distance`] where that fails). The crowd lanes take a pose by the same test.
+#[inline]
+pub(crate) fn near_default_rotation(q: Quat, d: Quat) -> bool {
+    q == d || near_rotation(q, d) || quat_distance(q, d) <= UNCODED_TOLERANCE
+}
+
 #[cold]
 fn check_default_rotation(k: usize, q: Quat, d: Quat) -> Result<(), CodecError> {
-    if q == d || quat_distance(q, d) <= UNCODED_TOLERANCE {
+    if near_default_rotation(q, d) {
         Ok(())
     } else {
         Err(CodecError::PoseMismatch(format!(
@@ -975,9 +983,21 @@ fn check_default_rotation(k: usize, q: Quat, d: Quat) -> Result<(), CodecError> 
     }
 }
 
+/// Whether an uncoded translation or scale `v` counts as its default `d`: equal, or finite
+/// with every component within [`UNCODED_TOLERANCE`] of it (relative where `d` is over 1).
+/// The crowd lanes take a pose by the same test; finiteness matters only to them (the
+/// one-chain encoder refuses a value that is not finite before it asks), since
+/// `max_element` passes over a NaN component.
+#[inline]
+pub(crate) fn near_default_vec(v: Vec3, d: Vec3) -> bool {
+    v == d
+        || (v.is_finite()
+            && (v - d).abs().max_element() <= UNCODED_TOLERANCE * d.abs().max_element().max(1.0))
+}
+
 #[cold]
 fn check_default_vec(k: usize, what: &str, v: Vec3, d: Vec3) -> Result<(), CodecError> {
-    if v == d || (v - d).abs().max_element() <= UNCODED_TOLERANCE * d.abs().max_element().max(1.0) {
+    if near_default_vec(v, d) {
         Ok(())
     } else {
         Err(CodecError::PoseMismatch(format!(

@@ -499,8 +499,6 @@ fn a_bad_pose_in_one_crowd_lane_is_that_lanes_error() {
 /// keyframe go through the lanes, counted as the scale-on-lanes test counts them), and every
 /// lane writes the bytes a one-chain encoder writes for the same poses.
 #[test]
-#[ignore = "open: the lanes refuse near-default channels (11 of 1472 lane-frames); accepting \
-            them by the scalar encoder's test still writes other bytes on 71 lane-frames"]
 fn regression_the_crowd_lanes_take_near_default_channels_and_write_one_chains_bytes() {
     let t = take("gltf/CesiumMan.glb", 1.0, 60.0, Profile::Crowd);
     let frames = t.poses.len();
@@ -525,9 +523,48 @@ fn regression_the_crowd_lanes_take_near_default_channels_and_write_one_chains_by
         }
     }
     let all = (span as u64 - 1) * BATCH as u64;
+    println!(
+        "{} of {all} lane-frames on the lanes",
+        batch.vector_frames()
+    );
     assert!(
         batch.vector_frames() * 10 >= all * 8,
         "{} of {all} lane-frames on the lanes",
         batch.vector_frames()
     );
+}
+
+/// A lane whose uncoded scale or translation holds a NaN component, on a leaf joint (no
+/// child composes it, so no bound check downstream sees it), gets the one-chain encoder's
+/// "not finite" error: the lanes' tolerance test refuses what is not finite (a component-wise
+/// maximum passes over a NaN) instead of encoding the rest.
+#[test]
+fn a_nan_in_an_uncoded_channel_of_a_crowd_lane_is_that_lanes_error() {
+    let t = take("bvh/cmu_02_01_walk.bvh", 0.0564, 60.0, Profile::Crowd);
+    let leaf = (0..t.parents.len())
+        .find(|&j| !t.parents.contains(&(j as u16)) && !t.layout.nodes[j + 1].channels.translation)
+        .unwrap();
+    assert!(!t.layout.nodes[leaf + 1].channels.scale);
+    let mut scale = t.poses[1].0.clone();
+    scale[leaf].scale.y = f32::NAN;
+    let mut translation = t.poses[1].0.clone();
+    translation[leaf].translation.z = f32::NAN;
+    let mut batch = EncoderBatch::new(t.layout.clone());
+    for tick in 0..2u64 {
+        let refs: [PoseRef<'_>; BATCH] = std::array::from_fn(|l| match (tick, l) {
+            (1, 4) => pose(&scale),
+            (1, 6) => pose(&translation),
+            _ => pose(&t.poses[tick as usize].0),
+        });
+        let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::new());
+        for (l, r) in batch.encode(tick, &refs, &mut outs).iter().enumerate() {
+            match (tick, l) {
+                (1, 4 | 6) => assert_eq!(r.as_ref().unwrap_err().code(), "unrepresentable"),
+                _ => assert!(r.is_ok(), "lane {l}: {r:?}"),
+            }
+        }
+    }
+    assert_eq!(batch.lane(4).tick(), Some(0));
+    assert_eq!(batch.lane(6).tick(), Some(0));
+    assert_eq!(batch.vector_frames(), BATCH as u64 - 2);
 }
