@@ -3,6 +3,7 @@
 //! writes the scene's encoded messages as they are.
 
 use std::sync::Arc;
+use std::time::Duration;
 
 use rigstream_proto::v1 as pb;
 use rigstream_proto::v1::control_service_server::ControlService;
@@ -199,7 +200,7 @@ impl Grpc {
         r: Request<pb::SubscribeRequest>,
     ) -> Result<Response<EncodedStream>, Status> {
         let p = self.principal(&r)?;
-        let (mut sub, slot) = self
+        let (sub, slot) = self
             .app
             .subscribe(&p, r.into_inner(), "grpc")
             .await
@@ -207,30 +208,129 @@ impl Grpc {
         let bytes = self.app.metrics.bytes_of("grpc");
         let stream = async_stream(move |tx| async move {
             let _slot = slot;
-            let ack = pb::ServerMessage {
-                message: Some(pb::server_message::Message::Ack(sub.ack.clone())),
-            };
-            if tx.send(Ok(Encoded::from(&ack))).await.is_err() {
+            write_subscription(sub, &bytes, &tx).await;
+        });
+        Ok(Response::new(stream))
+    }
+
+    /// StreamService's `Watch`: the first message must be `subscribe` (within 10 s), then
+    /// the stream is `Subscribe`'s while the client's `view` and `resync` messages are read
+    /// beside it, at most `ws_messages_per_s` a second (a burst of twice that) as on the
+    /// WebSocket: past it the call ends RESOURCE_EXHAUSTED. A refused view gets a
+    /// `ViewRejected` in the stream, which goes on with the last valid view.
+    pub(crate) async fn watch(
+        &self,
+        r: Request<tonic::Streaming<pb::WatchRequest>>,
+    ) -> Result<Response<EncodedStream>, Status> {
+        let p = self.principal(&r)?;
+        let mut incoming = r.into_inner();
+        let first = tokio::time::timeout(Duration::from_secs(10), incoming.message()).await;
+        let bad = |m: &str| self.count(ServiceError::InvalidArgument(m.to_owned()));
+        let req = match first {
+            Err(_) => return Err(bad("no subscribe message within 10 s")),
+            Ok(Err(status)) => return Err(status),
+            Ok(Ok(Some(pb::WatchRequest {
+                message: Some(pb::watch_request::Message::Subscribe(s)),
+            }))) => s,
+            Ok(Ok(_)) => return Err(bad("the first message must be `subscribe`")),
+        };
+        let (sub, slot) = self
+            .app
+            .subscribe(&p, req, "grpc")
+            .await
+            .map_err(|e| self.count(e))?;
+        let bytes = self.app.metrics.bytes_of("grpc");
+        let app = self.app.clone();
+        let stream = async_stream(move |tx| async move {
+            let _slot = slot;
+            let reader = tokio::spawn(read_watch(app, incoming, sub.control.clone(), tx.clone()));
+            write_subscription(sub, &bytes, &tx).await;
+            reader.abort();
+        });
+        Ok(Response::new(stream))
+    }
+}
+
+/// A subscription's messages into a gRPC stream: the acknowledgement, every batch the
+/// scene queues (already encoded), then the close reason, if the server ended the stream.
+async fn write_subscription(
+    mut sub: crate::scene::Subscription,
+    bytes: &prometheus_client::metrics::counter::Counter,
+    tx: &tokio::sync::mpsc::Sender<Result<Encoded, Status>>,
+) {
+    let ack = pb::ServerMessage {
+        message: Some(pb::server_message::Message::Ack(sub.ack.clone())),
+    };
+    if tx.send(Ok(Encoded::from(&ack))).await.is_err() {
+        return;
+    }
+    while let Some(batch) = sub.rx.recv().await {
+        for m in batch {
+            bytes.inc_by(m.len() as u64);
+            if tx.send(Ok(Encoded(m))).await.is_err() {
                 return;
             }
-            while let Some(batch) = sub.rx.recv().await {
-                for m in batch {
-                    bytes.inc_by(m.len() as u64);
-                    if tx.send(Ok(Encoded(m))).await.is_err() {
+        }
+    }
+    if let Some(c) = sub.control.close_reason() {
+        let close = pb::ServerMessage {
+            message: Some(pb::server_message::Message::Close(c.clone())),
+        };
+        let _ = tx.send(Ok(Encoded::from(&close))).await;
+        let _ = tx.send(Err(close_status(&c))).await;
+    }
+}
+
+/// A `Watch` call's client messages after `subscribe`: views offered to the subscription
+/// (a refusal's `ViewRejected` written into the stream), resyncs flagged; a second
+/// `subscribe` or a rate past the cap ends the call with its status. The client closing
+/// its side leaves the stream running.
+async fn read_watch(
+    app: Arc<App>,
+    mut incoming: tonic::Streaming<pb::WatchRequest>,
+    control: Arc<crate::scene::SubControl>,
+    tx: tokio::sync::mpsc::Sender<Result<Encoded, Status>>,
+) {
+    use governor::{Quota, RateLimiter};
+    use std::num::NonZeroU32;
+    let per_s = NonZeroU32::new(app.config.limits.ws_messages_per_s).unwrap_or(NonZeroU32::MIN);
+    let burst = NonZeroU32::new(per_s.get().saturating_mul(2)).unwrap_or(per_s);
+    let limiter = RateLimiter::direct(Quota::per_second(per_s).allow_burst(burst));
+    let status = loop {
+        let m = match incoming.message().await {
+            Ok(Some(m)) => m,
+            Ok(None) => return,
+            Err(status) => break status,
+        };
+        if limiter.check().is_err() {
+            app.metrics.count_close("rate_limited");
+            break Status::resource_exhausted("too many messages per second");
+        }
+        match m.message {
+            Some(pb::watch_request::Message::View(v)) => {
+                if let Err(r) = control.offer_view(&v) {
+                    app.metrics.views_rejected.inc();
+                    let m = pb::ServerMessage {
+                        message: Some(pb::server_message::Message::ViewRejected(r)),
+                    };
+                    if tx.send(Ok(Encoded::from(&m))).await.is_err() {
                         return;
                     }
                 }
             }
-            if let Some(c) = sub.control.close_reason() {
-                let close = pb::ServerMessage {
-                    message: Some(pb::server_message::Message::Close(c.clone())),
-                };
-                let _ = tx.send(Ok(Encoded::from(&close))).await;
-                let _ = tx.send(Err(close_status(&c))).await;
+            Some(pb::watch_request::Message::Resync(_)) => {
+                control
+                    .resync
+                    .store(true, std::sync::atomic::Ordering::Relaxed);
             }
-        });
-        Ok(Response::new(stream))
-    }
+            Some(pb::watch_request::Message::Subscribe(_)) | None => {
+                break Status::invalid_argument(
+                    "already subscribed; only `view` and `resync` may follow",
+                );
+            }
+        }
+    };
+    let _ = tx.send(Err(status)).await;
 }
 
 #[tonic::async_trait]

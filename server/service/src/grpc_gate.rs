@@ -4,8 +4,10 @@
 //! (every rigstream method takes one message; a second one refuses the call, and the
 //! unread rest of the stream is reset), an upload is admitted under the bytes-in-flight
 //! budget by the length its message's prefix declares, and a message tonic cannot decode is
-//! answered INVALID_ARGUMENT rather than tonic's INTERNAL. Health and reflection pass as
-//! they are.
+//! answered INVALID_ARGUMENT rather than tonic's INTERNAL. `StreamService/Watch` is the one
+//! client-streaming method: after its token its body passes as it comes, each message held
+//! to `max_request_bytes` by tonic's decoder and the stream's own message-rate cap
+//! ([`crate::grpc::Grpc::watch`]). Health and reflection pass as they are.
 
 use std::convert::Infallible;
 use std::sync::Arc;
@@ -23,6 +25,9 @@ use crate::error::ServiceError;
 
 /// The method whose message is an upload (its own size limit, and admission).
 const UPLOAD_PATH: &str = "/rigstream.v1.ControlService/UploadAsset";
+
+/// The bidirectional method, whose body is a stream of messages.
+const WATCH_PATH: &str = "/rigstream.v1.StreamService/Watch";
 
 /// The gRPC message prefix: a compression flag and a big-endian length.
 const PREFIX: usize = 5;
@@ -108,6 +113,9 @@ async fn admit(
         .get("authorization")
         .and_then(|v| v.to_str().ok());
     app.auth.verify_header(token)?;
+    if req.uri().path() == WATCH_PATH {
+        return Ok((req, None));
+    }
     let l = &app.config.limits;
     let upload = req.uri().path() == UPLOAD_PATH;
     let limit = if upload {

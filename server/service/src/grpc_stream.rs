@@ -2,7 +2,8 @@
 //! the generated server encodes every `ServerMessage` it sends, but a subscriber's messages
 //! reach the transport already encoded, and a frame's bytes are shared by every subscriber
 //! with equal members ([`crate::scene::Batch`]). [`StreamServer`] writes them as they are.
-//! The wire is the same `rigstream.v1.StreamService/Subscribe`.
+//! The wire is the same `rigstream.v1.StreamService/Subscribe` and `/Watch` (bidirectional:
+//! `subscribe` first, then views and resyncs).
 
 use std::convert::Infallible;
 use std::pin::Pin;
@@ -21,8 +22,11 @@ use crate::grpc::Grpc;
 /// The service's name, as the generated server names it.
 pub const SERVICE_NAME: &str = "rigstream.v1.StreamService";
 
-/// The one method's path.
+/// The server-streaming method's path.
 const SUBSCRIBE_PATH: &str = "/rigstream.v1.StreamService/Subscribe";
+
+/// The bidirectional method's path.
+const WATCH_PATH: &str = "/rigstream.v1.StreamService/Watch";
 
 /// An encoded `ServerMessage`, written to the stream as it is. The server only sends these;
 /// decoding one skips every field.
@@ -98,11 +102,20 @@ where
     }
 
     fn call(&mut self, req: http::Request<B>) -> Self::Future {
+        let max = self.max_decoding_message_size;
+        if req.uri().path() == WATCH_PATH {
+            let method = WatchMethod(self.inner.clone());
+            return Box::pin(async move {
+                let codec = tonic_prost::ProstCodec::<Encoded, pb::WatchRequest>::default();
+                let mut grpc =
+                    tonic::server::Grpc::new(codec).apply_max_message_size_config(Some(max), None);
+                Ok(grpc.streaming(method, req).await)
+            });
+        }
         if req.uri().path() != SUBSCRIBE_PATH {
             return Box::pin(async { Ok(Status::unimplemented("no such method").into_http()) });
         }
         let method = SubscribeMethod(self.inner.clone());
-        let max = self.max_decoding_message_size;
         Box::pin(async move {
             let codec = tonic_prost::ProstCodec::<Encoded, pb::SubscribeRequest>::default();
             let mut grpc =
@@ -123,6 +136,20 @@ impl tonic::server::ServerStreamingService<pb::SubscribeRequest> for SubscribeMe
     fn call(&mut self, request: Request<pb::SubscribeRequest>) -> Self::Future {
         let grpc = self.0.clone();
         Box::pin(async move { grpc.subscribe(request).await })
+    }
+}
+
+/// `Watch`, as tonic's bidirectional machinery calls it.
+struct WatchMethod(Arc<Grpc>);
+
+impl tonic::server::StreamingService<pb::WatchRequest> for WatchMethod {
+    type Response = Encoded;
+    type ResponseStream = EncodedStream;
+    type Future = BoxFuture<Response<EncodedStream>, Status>;
+
+    fn call(&mut self, request: Request<tonic::Streaming<pb::WatchRequest>>) -> Self::Future {
+        let grpc = self.0.clone();
+        Box::pin(async move { grpc.watch(request).await })
     }
 }
 

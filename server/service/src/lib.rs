@@ -26,7 +26,11 @@
 //! - `scene/membership.rs`: which characters a subscriber streams; the chains they hold.
 //! - `scene/fan_out.rs`: each tick's publication: events, membership, one encode per due
 //!   chain, frames through bounded queues with backpressure and resync.
+//! - `scene/viewers.rs`: viewer budgets: the grid of character spheres, each viewer's tier
+//!   refresh and the members it chooses, measured costs, bytes recorded per viewer.
 //! - `scene/tests.rs`: membership and fan-out on a real store and asset.
+//! - `scene/view_tests.rs`: viewer budgets on a real crowd: budgets, grace, turning round,
+//!   shared chains.
 //! - `app.rs`: what both transports share: auth, tenancy, quotas, acknowledgement after
 //!   commit.
 //! - `auth.rs`: tokens, single-use tickets, rate limits.

@@ -1,6 +1,7 @@
 //! Prometheus metrics (`GET /metrics`): tick duration, scenes, characters, subscribers,
 //! bytes and frames sent, frames dropped, resyncs, closes, control calls, journal commits,
-//! renders; per scene (labelled `scene` and `tenant`) the tick duration, characters and
+//! renders; viewer budgets (each viewer's 1 s windows against its budget, characters per
+//! tier, tier changes, refused views, chains encoded); per scene (labelled `scene` and `tenant`) the tick duration, characters and
 //! subscribers; and the process's own (`process_*`, [`crate::process_metrics`]).
 //!
 //! Per-scene series are bounded: at most [`MAX_SCENE_SERIES`] scenes have their own labels
@@ -58,6 +59,13 @@ pub struct SceneMetrics {
     pub subscribers: Gauge,
 }
 
+/// A detail tier label (`docs/viewer-budgets.md`).
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct TierLabel {
+    /// `0` (finest) to `3`.
+    pub tier: String,
+}
+
 /// A status label.
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct StatusLabel {
@@ -86,6 +94,18 @@ pub struct Metrics {
     /// Frames built: one per distinct frame of a tick (subscribers with equal members share
     /// one), so `frames_sent / frames_built` is the sharing.
     pub frames_built: Counter,
+    /// Chain frames encoded: one per due chain per tick, however many subscribers receive
+    /// it, so `chains_encoded` against the viewers shows that encoding is per chain.
+    pub chains_encoded: Counter,
+    /// Per closed 1 s window of each viewer: bytes sent over its budget's bytes (a ratio, so
+    /// one histogram serves every viewer and the cardinality stays bounded).
+    pub viewer_window_ratio: Histogram,
+    /// Characters viewers receive, per tier, summed over viewers as of their last refresh.
+    pub viewer_characters: Family<TierLabel, Gauge>,
+    /// Characters whose tier changed for a viewer (off to on, between tiers, on to off).
+    pub viewer_tier_changes: Counter,
+    /// View updates refused (bad field or too fast); the stream goes on.
+    pub views_rejected: Counter,
     /// Character poses evaluated, over every tick (a character no subscriber watches and no
     /// rule reads is skipped).
     pub evaluated_characters: Counter,
@@ -137,6 +157,13 @@ impl Default for Metrics {
             frames_sent: Counter::default(),
             frames_built: Counter::default(),
             evaluated_characters: Counter::default(),
+            chains_encoded: Counter::default(),
+            viewer_window_ratio: Histogram::new([
+                0.25, 0.5, 0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25, 1.5, 2.0,
+            ]),
+            viewer_characters: Family::default(),
+            viewer_tier_changes: Counter::default(),
+            views_rejected: Counter::default(),
             frames_dropped: Counter::default(),
             resyncs: Counter::default(),
             closed: Family::default(),
@@ -171,6 +198,11 @@ impl Default for Metrics {
             "frames_sent", "Frames queued to subscribers", frames_sent;
             "frames_built", "Distinct frames built (subscribers with equal members share one)", frames_built;
             "frames_dropped", "Frames slow subscribers skipped", frames_dropped;
+            "chains_encoded", "Chain frames encoded (one per due chain per tick, shared by its viewers)", chains_encoded;
+            "viewer_window_bytes_ratio", "Per viewer 1 s window: bytes sent over the budget's bytes", viewer_window_ratio;
+            "viewer_characters", "Characters viewers receive, per tier (summed over viewers)", viewer_characters;
+            "viewer_tier_changes", "Characters whose tier changed for a viewer", viewer_tier_changes;
+            "views_rejected", "View updates refused (bad field or too fast)", views_rejected;
             "evaluated_characters", "Character poses evaluated (unwatched ones no rule reads are skipped)", evaluated_characters;
             "resyncs", "Keyframe resyncs sent", resyncs;
             "subscribers_closed", "Subscriptions closed by the server, by reason", closed;
@@ -217,6 +249,15 @@ impl Metrics {
         self.bytes_sent
             .get_or_create(&TransportLabel {
                 transport: transport.into(),
+            })
+            .clone()
+    }
+
+    /// The gauge of viewers' characters in `tier`.
+    pub fn viewer_characters_in(&self, tier: usize) -> Gauge {
+        self.viewer_characters
+            .get_or_create(&TierLabel {
+                tier: tier.to_string(),
             })
             .clone()
     }

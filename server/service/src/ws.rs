@@ -166,14 +166,16 @@ async fn serve_socket(app: Arc<App>, p: Principal, scene_id: String, mut socket:
     // re-arm (and zero) the read buffer once per frame.
     let (mut sink, stream) = futures_util::StreamExt::split(socket);
     let (ended_tx, ended) = tokio::sync::oneshot::channel::<Option<Verdict>>();
+    let (rejected_tx, rejected) = tokio::sync::mpsc::channel(REJECTIONS_QUEUED);
     let reader = tokio::spawn(read_client(
         app.clone(),
         stream,
         sub.control.clone(),
+        rejected_tx,
         ended_tx,
     ));
     let control = sub.control.clone();
-    let ending = write_frames(&app, &mut sink, sub, ended).await;
+    let ending = write_frames(&app, &mut sink, sub, rejected, ended).await;
     reader.abort();
     match ending {
         Ending::Gone => {}
@@ -226,12 +228,18 @@ async fn read_subscribe(
     }))
 }
 
-/// Reads the client's messages after `subscribe` (only `resync` may follow), at most the
-/// configured messages per second; sends why it stopped (`None`: the client closed).
+/// `ViewRejected` messages waiting for the writer, at most (more are dropped: views are
+/// rate-limited, so a client that sends them this fast is told often enough).
+const REJECTIONS_QUEUED: usize = 8;
+
+/// Reads the client's messages after `subscribe` (`resync` and `view` may follow), at most
+/// the configured messages per second; a refused view's `ViewRejected` goes to the writer
+/// and the stream goes on. Sends why it stopped (`None`: the client closed).
 async fn read_client(
     app: Arc<App>,
     mut stream: SplitStream<WebSocket>,
     control: Arc<SubControl>,
+    rejected: tokio::sync::mpsc::Sender<pb::ViewRejected>,
     ended: tokio::sync::oneshot::Sender<Option<Verdict>>,
 ) {
     let per_s = NonZeroU32::new(app.config.limits.ws_messages_per_s).unwrap_or(NonZeroU32::MIN);
@@ -259,10 +267,18 @@ async fn read_client(
             })) => control
                 .resync
                 .store(true, std::sync::atomic::Ordering::Relaxed),
+            Ok(Some(pb::ClientMessage {
+                message: Some(pb::client_message::Message::View(v)),
+            })) => {
+                if let Err(r) = control.offer_view(&v) {
+                    app.metrics.views_rejected.inc();
+                    let _ = rejected.try_send(r);
+                }
+            }
             Ok(Some(_)) => {
                 break Some((
                     close_code::PROTOCOL,
-                    "already subscribed; only `resync` may follow".to_owned(),
+                    "already subscribed; only `resync` and `view` may follow".to_owned(),
                 ));
             }
             Ok(None) => {}
@@ -283,11 +299,13 @@ enum Ending {
 }
 
 /// Writes each batch the scene queues (one message per `ServerMessage`, one flush per
-/// batch), each within `max_behind_s`, until the reader or the scene ends the stream.
+/// batch) and each `ViewRejected` the reader hands over, each within `max_behind_s`, until
+/// the reader or the scene ends the stream.
 async fn write_frames(
     app: &App,
     sink: &mut SplitSink<WebSocket, Message>,
     mut sub: Subscription,
+    mut rejected: tokio::sync::mpsc::Receiver<pb::ViewRejected>,
     mut ended: tokio::sync::oneshot::Receiver<Option<Verdict>>,
 ) -> Ending {
     let bytes = app.metrics.bytes_of("ws");
@@ -310,6 +328,15 @@ async fn write_frames(
                         app.metrics.count_close("write_timeout");
                         return Ending::Gone;
                     }
+                }
+            }
+            Some(r) = rejected.recv() => {
+                let m = pb::ServerMessage {
+                    message: Some(pb::server_message::Message::ViewRejected(r)),
+                };
+                let send = sink.send(Message::Binary(m.encode_to_vec().into()));
+                if !matches!(tokio::time::timeout(write_timeout, send).await, Ok(Ok(()))) {
+                    return Ending::Gone;
                 }
             }
             verdict = &mut ended => return Ending::Client(verdict.ok().flatten()),

@@ -49,6 +49,8 @@ pub(super) struct Actor {
     pub idem: HashMap<String, Vec<u8>>,
     pub subs: Vec<Sub>,
     pub chains: ChainTable,
+    /// Viewer budgets: the grid and tiers of the subscribers that sent a view.
+    pub views: super::viewers::ViewStage,
     /// The [`ChainTable`] version the world's pose demand was set from (none: not yet, so
     /// the world evaluates every character).
     pub demand_version: Option<u64>,
@@ -151,6 +153,7 @@ impl Actor {
             idem,
             subs: Vec::new(),
             chains: ChainTable::default(),
+            views: super::viewers::ViewStage::default(),
             demand_version: None,
             scene_metrics,
             pending_state: Vec::new(),
@@ -539,6 +542,7 @@ impl Actor {
                 epoch: self.sim.epoch,
                 ..SubState::default()
             },
+            viewer: None,
         });
         Ok(Subscription { ack, rx, control })
     }

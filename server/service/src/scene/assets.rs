@@ -1,6 +1,6 @@
 //! The assets a scene's characters play, each known by an [`AssetId`]: what characters of one
-//! kind need on the wire (their library import and [`ChainSource`]) and what a saved state
-//! calls them.
+//! kind need on the wire (their library import and [`ChainSource`]), what a saved state
+//! calls them, and their levels of detail for viewers (built once per asset).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -10,8 +10,13 @@ use rigstream_codec::{ChainSource, Channels, channels_from_clip};
 use rigstream_scenario::{Runner, Scenario};
 use rigstream_sim::{CharacterAsset, IkChain};
 
+use super::viewers::ViewAsset;
 use crate::error::{Result, ServiceError};
 use crate::library::{AssetLibrary, Imported};
+
+/// What a `CharacterAdded` adds to its skeleton description: the id, the codec layout
+/// written into it and the envelope (an estimate; viewers' accountants correct it).
+const ADDED_OVERHEAD_BYTES: u32 = 64;
 
 /// A scene's name for one of its character assets, given when the asset is registered.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -50,6 +55,9 @@ pub(super) struct AssetTable {
     /// The scenario's file names (as it writes them) with the content hash each resolved
     /// to, by file: what its revision is recorded with.
     pub files: std::collections::BTreeMap<String, String>,
+    /// Each asset's viewer-budget side, built the first time a viewer's grid needs it
+    /// (`None`: the asset has no library import, or its levels of detail did not build).
+    views: HashMap<AssetId, Option<ViewAsset>>,
 }
 
 /// The identity [`AssetTable`] looks characters' assets up by.
@@ -73,6 +81,37 @@ impl AssetTable {
         self.held.push(asset.clone());
         self.records.insert(id, Record { entry, save_key });
         id
+    }
+
+    /// The number of assets registered (asset ids are `0..len`).
+    pub fn len(&self) -> usize {
+        self.held.len()
+    }
+
+    /// A character asset's index as the view crate's tables hold it, with its levels of
+    /// detail for `table` at `hz` (built on first use, from its clips at the tick rate,
+    /// against the preview profile's 1 mm).
+    pub fn lod(
+        &mut self,
+        asset: &Arc<CharacterAsset>,
+        hz: u32,
+        table: &rigstream_view::TierTable,
+    ) -> Option<(u16, &rigstream_view::JointLod)> {
+        let id = self.id_of(asset)?;
+        let index = u16::try_from(id.0).ok()?;
+        if !self.views.contains_key(&id) {
+            let entry = self.records.get(&id).and_then(|r| r.entry.clone());
+            let built = entry.and_then(|e| view_asset(asset, &e, hz, table));
+            self.views.insert(id, built);
+        }
+        let va = self.views.get(&id)?.as_ref()?;
+        Some((index, &va.lod))
+    }
+
+    /// The viewer-budget side of the asset with view index `index`, once built
+    /// ([`AssetTable::lod`]).
+    pub fn view_asset(&self, index: u16) -> Option<&ViewAsset> {
+        self.views.get(&AssetId(u32::from(index)))?.as_ref()
     }
 
     /// Every asset the scene holds.
@@ -125,6 +164,31 @@ impl AssetTable {
         });
         let id = self.register(asset, Some(entry), format!("hash:{hash}"));
         self.by_hash.insert(hash.to_owned(), id);
+    }
+}
+
+/// An asset's levels of detail and `CharacterAdded` size (`None`, logged, when its clips
+/// do not sample on its skeleton).
+fn view_asset(
+    asset: &CharacterAsset,
+    entry: &AssetEntry,
+    hz: u32,
+    table: &rigstream_view::TierTable,
+) -> Option<ViewAsset> {
+    let lod = rigstream_view::JointLodBuilder::new(&asset.skeleton, &asset.clips)
+        .sample_hz(hz as f32)
+        .build(table);
+    match lod {
+        Ok(lod) => Some(ViewAsset {
+            lod,
+            joint_count: asset.skeleton.joint_count(),
+            added_bytes: prost::Message::encoded_len(&entry.imported.description) as u32
+                + ADDED_OVERHEAD_BYTES,
+        }),
+        Err(err) => {
+            tracing::warn!(asset = %asset.name, "no levels of detail: {err}");
+            None
+        }
     }
 }
 

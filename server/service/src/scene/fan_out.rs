@@ -1,6 +1,7 @@
-//! Each tick's publication: events buffered for the subscribers that want them, membership,
-//! one encode per due chain (equal layouts batched on vector lanes), and the fan-out of each
-//! subscriber's frame through its bounded queue.
+//! Each tick's publication: events buffered for the subscribers that want them, viewers'
+//! tiers refreshed (`viewers.rs`), membership, one encode per due chain (equal layouts
+//! batched on vector lanes), the fan-out of each subscriber's frame through its bounded
+//! queue, and what each viewer was sent recorded against its budget.
 
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
@@ -27,6 +28,14 @@ impl Actor {
         self.drop_closed_subscribers();
         if !self.subs.is_empty() {
             self.buffer_events();
+            // Viewers' tiers: what each viewer's members should be from this tick.
+            self.views.refresh(
+                &mut self.subs,
+                &self.sim.runner.scenario.world,
+                self.sim.epoch,
+                &mut self.sim.assets,
+                &self.metrics,
+            );
             // Membership first: chains are made before this tick's encode.
             for si in 0..self.subs.len() {
                 if tick.is_multiple_of(u64::from(self.subs[si].options.rate)) {
@@ -36,6 +45,14 @@ impl Actor {
             self.ensure_watched_poses();
             self.encode_due_chains(tick);
             self.fan_out(tick, false);
+            // What each viewer was sent, against its budget.
+            self.views.record(
+                &mut self.subs,
+                &self.chains,
+                &self.sim.assets,
+                tick,
+                &self.metrics,
+            );
         }
         self.update_demand();
         let world = &self.sim.runner.scenario.world;
@@ -127,6 +144,7 @@ impl Actor {
             }
         }
         due.sort_by_key(|d| (d.0, d.1));
+        self.metrics.chains_encoded.inc_by(due.len() as u64);
         let (ids, mut work): (Vec<u32>, Vec<_>) = due
             .into_iter()
             .map(|(_, id, chain, pose)| (id, (chain, pose)))
@@ -225,8 +243,12 @@ impl Actor {
             let s = &mut self.subs[si];
             // Steady frames carried the buffered events.
             s.state.event_buf.clear();
+            let bytes: usize = batch.iter().map(prost::bytes::Bytes::len).sum();
             if s.tx.try_send(batch).is_ok() {
                 self.metrics.frames_sent.inc();
+                s.state.sent.bytes = s.state.sent.bytes.saturating_add(bytes as u32);
+            } else {
+                s.state.sent = super::viewers::Sent::default();
             }
         }
         for (id, key) in plan.to_release {
@@ -427,13 +449,21 @@ impl FrameBuilder<'_> {
                         continue;
                     };
                     bytes += added.skeleton.as_ref().map_or(0, Message::encoded_len);
-                    out.push(pb::ServerMessage {
+                    let m = pb::ServerMessage {
                         message: Some(pb::server_message::Message::CharacterAdded(added)),
-                    });
+                    };
+                    let len = m.encoded_len() as u32;
+                    st.sent.one_off = st.sent.one_off.saturating_add(len);
+                    st.sent.added.push((id, len));
+                    out.push(m);
                     sent_fresh.push(id);
                 }
                 match chain.join() {
-                    Ok((_, k)) => k,
+                    Ok((_, k)) => {
+                        st.sent.one_off = st.sent.one_off.saturating_add(k.len() as u32);
+                        st.sent.keyframes.push((id, k.len() as u32));
+                        k
+                    }
                     Err(_) => continue,
                 }
             } else {

@@ -70,9 +70,65 @@ pub struct SubControl {
     pub resync: AtomicBool,
     /// Why the server ended the subscription (read once the queue ends).
     pub close: Mutex<Option<pb::Close>>,
+    /// The views the client sent: admitted on the transport's task as they arrive, taken
+    /// by the scene thread at its next tick.
+    views: Mutex<ViewInbox>,
+}
+
+/// A subscription's view updates between its transport and its scene.
+#[derive(Debug)]
+struct ViewInbox {
+    /// The rate limit and the last valid view (`rigstream_view::ViewUpdates`).
+    updates: rigstream_view::ViewUpdates,
+    /// The clock the rate limit counts on.
+    since: std::time::Instant,
+    /// The last valid view the scene has not taken yet.
+    pending: Option<rigstream_view::View>,
+}
+
+impl Default for ViewInbox {
+    fn default() -> Self {
+        Self {
+            updates: rigstream_view::ViewUpdates::new(Duration::ZERO),
+            since: std::time::Instant::now(),
+            pending: None,
+        }
+    }
 }
 
 impl SubControl {
+    /// Offers a view update from the client: rate-limited (a bucket of
+    /// [`rigstream_view::VIEW_UPDATE_BURST`] refilled at
+    /// [`rigstream_view::VIEW_UPDATES_PER_S`] a second; every update takes a token), then
+    /// checked field by field. An accepted one reaches the scene at its next tick.
+    ///
+    /// # Errors
+    /// The `ViewRejected` to send; the stream goes on with the last valid view.
+    pub fn offer_view(&self, view: &pb::View) -> std::result::Result<(), pb::ViewRejected> {
+        let mut inbox = self
+            .views
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let now = inbox.since.elapsed();
+        match inbox.updates.offer(rigstream_api::view(view), now) {
+            Ok(v) => {
+                let v = *v;
+                inbox.pending = Some(v);
+                Ok(())
+            }
+            Err(e) => Err(rigstream_api::view_rejected(&e)),
+        }
+    }
+
+    /// The last valid view the client sent since the scene last asked.
+    pub(super) fn take_view(&self) -> Option<rigstream_view::View> {
+        self.views
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .pending
+            .take()
+    }
+
     /// The close reason, if the server closed the subscription.
     pub fn close_reason(&self) -> Option<pb::Close> {
         self.close

@@ -112,6 +112,10 @@ pub(super) fn update(
         st.clear_members();
         st.fresh.clear();
     }
+    if sub.viewer.is_some() {
+        follow_viewer(sub, world, assets, chains);
+        return;
+    }
     let desired = desired(&sub.options.filter, world);
     if desired.len() == st.members.len() && desired.iter().all(|id| st.members.contains_key(id)) {
         return;
@@ -149,6 +153,56 @@ pub(super) fn update(
             continue;
         }
         st.add_member(id, key);
+        st.fresh.insert(id);
+    }
+}
+
+/// A viewer's members follow what its last refresh chose (`super::viewers`): characters
+/// leaving (or gone from the world) are released and listed as removed; a member whose
+/// tier changed moves to its new chain and is fresh again (it gets `CharacterAdded` with
+/// the new chain's layout and a keyframe, which replace what the client held for that id);
+/// characters entering get their chain and are fresh.
+fn follow_viewer(sub: &mut Sub, world: &World, assets: &AssetTable, chains: &mut ChainTable) {
+    let Some(v) = sub.viewer.as_ref() else {
+        return;
+    };
+    let st = &mut sub.state;
+    let stale: Vec<(u32, bool)> = st
+        .members
+        .iter()
+        .filter_map(|(id, key)| match v.desired.get(id) {
+            Some(k) if k == key && world.character(*id).is_some() => None,
+            Some(_) if world.character(*id).is_some() => Some((*id, false)),
+            _ => Some((*id, true)),
+        })
+        .collect();
+    for (id, gone) in stale {
+        if let Some(key) = st.remove_member(id) {
+            chains.release(id, &key);
+        }
+        st.fresh.remove(&id);
+        if gone {
+            st.removed.push(u64::from(id));
+        }
+    }
+    for (&id, key) in &v.desired {
+        if st.members.contains_key(&id) {
+            continue;
+        }
+        let Some(c) = world.character(id) else {
+            continue;
+        };
+        let Some(entry) = assets.entry(&c.asset) else {
+            continue;
+        };
+        let character = chains.chains.entry(id).or_insert_with(|| {
+            chains.version += 1;
+            CharacterChains::new(entry.source.clone())
+        });
+        if character.retain(key).is_err() {
+            continue;
+        }
+        st.add_member(id, key.clone());
         st.fresh.insert(id);
     }
 }

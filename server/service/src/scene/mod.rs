@@ -8,7 +8,8 @@
 //! Data flows one way through the files: the [`SceneHandle`] (`handle.rs`) sends the actor
 //! (`actor.rs`) an [`Op`] (`ops.rs`); the actor executes it on its `Sim` (`sim.rs`,
 //! `execute.rs`, assets in `assets.rs`), ticks, and publishes each tick (`fan_out.rs`) to
-//! its subscribers (`subscriber.rs`), whose members hold codec chains (`membership.rs`).
+//! its subscribers (`subscriber.rs`), whose members hold codec chains (`membership.rs`);
+//! subscribers that sent a view get their members from their tiers (`viewers.rs`).
 //! The state snapshot refuses non-finite floats before it is written (`finite.rs`).
 
 mod actor;
@@ -23,6 +24,9 @@ mod sim;
 mod subscriber;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod view_tests;
+mod viewers;
 
 pub use actor::{SceneSpec, start};
 pub(crate) use assets::bundled_ragdoll_file;

@@ -39,6 +39,9 @@ pub(super) struct SubOptions {
     pub joints: Option<Vec<String>>,
     /// Whether it wants animation events.
     pub events: bool,
+    /// The request's first view, checked, until the scene makes the subscriber a viewer
+    /// with it (`super::viewers`).
+    pub view: Option<rigstream_view::View>,
 }
 
 impl SubOptions {
@@ -81,6 +84,12 @@ impl SubOptions {
             rate,
             joints: (!req.joints.is_empty()).then(|| req.joints.clone()),
             events: req.events,
+            view: req
+                .view
+                .as_ref()
+                .map(rigstream_api::check_view)
+                .transpose()
+                .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?,
         })
     }
 
@@ -184,6 +193,8 @@ pub(super) struct SubState {
     pub skipped: u64,
     /// The world epoch its members belong to.
     pub epoch: u64,
+    /// What this tick's fan-out queued to it (a viewer's accountant records it).
+    pub sent: super::viewers::Sent,
 }
 
 impl SubState {
@@ -236,6 +247,8 @@ pub(super) struct Sub {
     pub gauge: prometheus_client::metrics::gauge::Gauge,
     /// Per-tick state.
     pub state: SubState,
+    /// Its viewer, once it sent a valid view (`super::viewers`).
+    pub viewer: Option<super::viewers::ViewerState>,
 }
 
 #[cfg(test)]

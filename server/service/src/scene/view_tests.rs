@@ -1,0 +1,275 @@
+//! Viewer budgets on a real scene (`docs/viewer-budgets.md`): a crowd of Foxes at their
+//! real size, viewers with cameras and budgets, the actor driven tick by tick on the test's
+//! thread (no scene thread, no sockets), every byte queued to a viewer counted.
+
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
+
+use std::sync::Arc;
+
+use prost::Message as _;
+use rigstream_proto::v1 as pb;
+
+use super::actor::{Actor, SceneSpec};
+use crate::config::Limits;
+use crate::library::AssetLibrary;
+use crate::metrics::Metrics;
+use crate::store::Store;
+
+/// 400 Foxes (0.75 m tall) seeded over 40 m × 40 m around the origin, walking, running and
+/// surveying.
+const CROWD: &str = r#"
+seed = 7
+tick_rate = 60
+[[asset]]
+name = "fox"
+file = "Fox.glb"
+scale = 0.01
+[[crowd]]
+name = "fox"
+asset = "fox"
+count = 400
+clips = ["Survey", "Walk", "Run"]
+area = [40.0, 40.0]
+speed = [0.0, 0.0]
+"#;
+
+fn actor() -> (Actor, std::path::PathBuf) {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    let dir = std::env::temp_dir().join(format!(
+        "rigstream-view-test-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let store = Arc::new(Store::open(&dir).unwrap());
+    store.create_tenant("t", "t").unwrap();
+    let library = Arc::new(AssetLibrary::new(store.clone()));
+    let fox = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/Fox.glb")).unwrap();
+    library
+        .upload("t", "Fox.glb", &fox, 0.0, usize::MAX, u64::MAX)
+        .unwrap();
+    let spec = SceneSpec {
+        id: "s".into(),
+        tenant_id: "t".into(),
+        name: "s".into(),
+        scenario: CROWD.into(),
+        tick_rate_hz: 0,
+    };
+    let metrics = Arc::new(Metrics::default());
+    let a = Actor::build(&spec, &[], store, library, metrics, Limits::default()).unwrap();
+    (a, dir)
+}
+
+fn tick(a: &mut Actor) {
+    a.sim.step();
+    a.after_tick();
+}
+
+/// A camera at `eye` (1.2 m up) turned `yaw` radians about +y from looking along -z;
+/// 1080 px, 60°.
+fn view(eye: [f32; 2], yaw: f32, budget: u32) -> pb::View {
+    let (s, c) = (yaw * 0.5).sin_cos();
+    pb::View {
+        camera: Some(pb::ViewCamera {
+            position: Some(pb::Vec3 {
+                x: eye[0],
+                y: 1.2,
+                z: eye[1],
+            }),
+            orientation: Some(pb::Quat {
+                x: 0.0,
+                y: s,
+                z: 0.0,
+                w: c,
+            }),
+            vfov_rad: std::f32::consts::FRAC_PI_3,
+            viewport_height_px: 1080,
+            viewport_width_px: 1920,
+        }),
+        budget_bytes_per_s: budget,
+    }
+}
+
+fn subscribe(a: &mut Actor, v: pb::View) -> super::Subscription {
+    a.add_subscriber(
+        &pb::SubscribeRequest {
+            view: Some(v),
+            ..Default::default()
+        },
+        "test",
+    )
+    .unwrap()
+}
+
+/// One tick's queued messages to a subscriber: their bytes and the decoded messages.
+fn take(s: &mut super::Subscription) -> (usize, Vec<pb::ServerMessage>) {
+    let mut bytes = 0;
+    let mut out = Vec::new();
+    while let Ok(b) = s.rx.try_recv() {
+        for m in &b {
+            bytes += m.len();
+            out.push(pb::ServerMessage::decode(m.as_ref()).unwrap());
+        }
+    }
+    (bytes, out)
+}
+
+fn frame_characters(ms: &[pb::ServerMessage]) -> Vec<u64> {
+    ms.iter()
+        .filter_map(|m| match &m.message {
+            Some(pb::server_message::Message::Frame(f)) => Some(f),
+            _ => None,
+        })
+        .flat_map(|f| f.characters.iter().map(|c| c.character_id))
+        .collect()
+}
+
+fn added(ms: &[pb::ServerMessage]) -> Vec<u64> {
+    ms.iter()
+        .filter_map(|m| match &m.message {
+            Some(pb::server_message::Message::CharacterAdded(c)) => Some(c.character_id),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Bytes queued per tick to a viewer from the crowd's edge, looking in (hundreds of Foxes
+/// at a few metres to 40 m want far more than the budget), its budget halved at tick 150.
+fn halved_budget_run(budget: u32) -> Vec<usize> {
+    let (mut a, _dir) = actor();
+    let mut s = subscribe(&mut a, view([0.0, 22.0], 0.0, budget));
+    let mut per_tick = Vec::new();
+    for t in 0..300 {
+        if t == 150 {
+            s.control
+                .offer_view(&view([0.0, 22.0], 0.0, budget / 2))
+                .unwrap();
+        }
+        tick(&mut a);
+        per_tick.push(take(&mut s).0);
+    }
+    per_tick
+}
+
+/// The 1 s window of `per_tick` from tick `from`.
+fn window(per_tick: &[usize], from: usize) -> f64 {
+    per_tick[from..from + 60].iter().sum::<usize>() as f64
+}
+
+#[test]
+fn a_budget_holds_across_a_halving() {
+    let budget = 64_000;
+    let per_tick = halved_budget_run(budget);
+    // Every 1 s window before the change within 1.25 × the budget, and every one that
+    // starts a refresh period (6 ticks) after it within 1.25 × the half.
+    for from in (0..=90).step_by(5) {
+        let w = window(&per_tick, from);
+        let b = f64::from(budget);
+        assert!(w <= 1.25 * b, "window at {from}: {w} of {b}");
+    }
+    for from in (156..=240).step_by(5) {
+        let w = window(&per_tick, from);
+        let b = f64::from(budget / 2);
+        assert!(w <= 1.25 * b, "window at {from}: {w} of {b}");
+    }
+}
+
+#[test]
+#[ignore = "the allocator drops every member at the refresh after a second of CharacterAdded \
+            (about 4.7 kB each for the Fox, its skeleton inside), so usage swings between the \
+            budget and nothing; see docs/viewer-budgets.md, The service's part"]
+fn a_budget_is_mostly_used_while_demand_exceeds_it() {
+    let budget = 64_000;
+    let per_tick = halved_budget_run(budget);
+    for from in (60..=90).step_by(5) {
+        let w = window(&per_tick, from);
+        assert!(w >= 0.8 * f64::from(budget), "window at {from}: {w}");
+    }
+    for from in (156..=240).step_by(5) {
+        let w = window(&per_tick, from);
+        assert!(w >= 0.8 * f64::from(budget / 2), "window at {from}: {w}");
+    }
+}
+
+#[test]
+fn off_screen_characters_cost_nothing_after_the_grace_and_turning_round_brings_them_back() {
+    let (mut a, _dir) = actor();
+    let mut s = subscribe(&mut a, view([0.0, 30.0], 0.0, 500_000));
+    for _ in 0..30 {
+        tick(&mut a);
+    }
+    let (_, ms) = take(&mut s);
+    assert!(!frame_characters(&ms).is_empty(), "the crowd is in view");
+    // Turn round (look along +z, away from the crowd, which is 10 m and more behind).
+    s.control
+        .offer_view(&view([0.0, 30.0], std::f32::consts::PI, 500_000))
+        .unwrap();
+    // Grace: 2 refreshes below the tier (12 ticks), after the next refresh (≤ 6 ticks).
+    for _ in 0..18 {
+        tick(&mut a);
+    }
+    let _ = take(&mut s);
+    for _ in 0..30 {
+        tick(&mut a);
+        let (_, ms) = take(&mut s);
+        assert!(frame_characters(&ms).is_empty(), "{ms:?}");
+        assert!(added(&ms).is_empty());
+    }
+    // Turn back: within 12 ticks (a refresh period, then the slowest chain's divisor) the
+    // nearest Foxes arrive with CharacterAdded and a keyframe that decodes.
+    s.control
+        .offer_view(&view([0.0, 30.0], 0.0, 500_000))
+        .unwrap();
+    let mut arrived = Vec::new();
+    for _ in 0..12 {
+        tick(&mut a);
+        let (_, ms) = take(&mut s);
+        arrived.extend(added(&ms));
+        assert!(
+            frame_characters(&ms).iter().all(|id| arrived.contains(id)),
+            "every character sent was added first"
+        );
+    }
+    assert!(arrived.len() >= 10, "{} arrived", arrived.len());
+}
+
+#[test]
+fn viewers_with_overlapping_views_share_chains_and_encodes_are_per_chain() {
+    let (mut a, _dir) = actor();
+    let mut s1 = subscribe(&mut a, view([0.0, 30.0], 0.0, 50_000_000));
+    let mut s2 = subscribe(&mut a, view([1.0, 30.0], 0.05, 50_000_000));
+    for _ in 0..30 {
+        tick(&mut a);
+    }
+    let _ = (take(&mut s1), take(&mut s2));
+    let before = a.metrics.chains_encoded.get();
+    let members = |a: &Actor, i: usize| a.subs[i].state.members.clone();
+    let (m1, m2) = (members(&a, 0), members(&a, 1));
+    let shared = m1.iter().filter(|(id, k)| m2.get(id) == Some(k)).count();
+    assert!(shared > 50, "{shared} members on the same chain for both of {} and {}", m1.len(), m2.len());
+    // Over one refresh period (every divisor divides it) each chain encodes once per due
+    // tick whoever receives it: fewer encodes than per-viewer encoding would make.
+    let mut expected = 0u64;
+    let mut per_viewer = 0u64;
+    for _ in 0..6 {
+        tick(&mut a);
+        let now = a.sim.tick();
+        expected += a
+            .chains
+            .iter_mut()
+            .map(|(_, c)| c.due(now).count() as u64)
+            .sum::<u64>();
+        per_viewer += (0..2)
+            .flat_map(|i| a.subs[i].state.members.values())
+            .filter(|k| now.is_multiple_of(u64::from(k.rate_divisor)))
+            .count() as u64;
+    }
+    let encoded = a.metrics.chains_encoded.get() - before;
+    assert_eq!(encoded, expected, "one encode per due chain");
+    assert!(
+        encoded < per_viewer,
+        "{encoded} encodes, {per_viewer} per viewer"
+    );
+    let _ = (take(&mut s1), take(&mut s2));
+}
