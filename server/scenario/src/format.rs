@@ -84,17 +84,22 @@ pub struct ColliderSpec {
     pub radius: Option<f32>,
 }
 
-/// Values made of numbers (one, an array, a list, optional or with a span): read strictly
-/// (an array takes a list of exactly its length: serde's array reader alone would take the
-/// first three of a longer list) and seen as their numbers for the range checks.
+/// Values made of numbers (one, an array, a list, optional or with a span): read as their
+/// `Raw` form and then checked into shape (an array takes a list of exactly its length:
+/// serde's array reader alone would take the first three of a longer list), and seen as
+/// their numbers for the range checks.
 trait Numbers: Sized {
-    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error>;
+    /// What serde reads.
+    type Raw: for<'de> Deserialize<'de>;
+    /// The value from what was read; a list of the wrong length names `key`.
+    fn shaped(raw: Self::Raw, key: &str) -> Result<Self, String>;
     fn numbers(&self) -> Vec<f32>;
 }
 
 impl Numbers for f32 {
-    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        f32::deserialize(d)
+    type Raw = f32;
+    fn shaped(raw: f32, _: &str) -> Result<Self, String> {
+        Ok(raw)
     }
     fn numbers(&self) -> Vec<f32> {
         vec![*self]
@@ -102,13 +107,13 @@ impl Numbers for f32 {
 }
 
 impl<const N: usize> Numbers for [f32; N] {
-    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let v = Vec::<f32>::deserialize(d)?;
-        <[f32; N]>::try_from(v.as_slice()).map_err(|_| {
-            de::Error::custom(format!(
-                "must be a list of exactly {N} numbers, got {}",
-                v.len()
-            ))
+    type Raw = Vec<f32>;
+    fn shaped(raw: Vec<f32>, key: &str) -> Result<Self, String> {
+        <[f32; N]>::try_from(raw.as_slice()).map_err(|_| {
+            format!(
+                "`{key}` must be a list of exactly {N} numbers, got {}",
+                raw.len()
+            )
         })
     }
     fn numbers(&self) -> Vec<f32> {
@@ -117,35 +122,30 @@ impl<const N: usize> Numbers for [f32; N] {
 }
 
 impl Numbers for Vec<f32> {
-    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        Vec::<f32>::deserialize(d)
+    type Raw = Vec<f32>;
+    fn shaped(raw: Vec<f32>, _: &str) -> Result<Self, String> {
+        Ok(raw)
     }
     fn numbers(&self) -> Vec<f32> {
         self.clone()
     }
 }
 
-/// A [`Numbers`] value read strictly wherever serde reads it (inside an `Option`).
-struct Strict<T>(T);
-
-impl<'de, T: Numbers> Deserialize<'de> for Strict<T> {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        T::read(d).map(Strict)
-    }
-}
-
 impl<T: Numbers> Numbers for Option<T> {
-    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        Ok(Option::<Strict<T>>::deserialize(d)?.map(|s| s.0))
+    type Raw = Option<T::Raw>;
+    fn shaped(raw: Option<T::Raw>, key: &str) -> Result<Self, String> {
+        raw.map(|r| T::shaped(r, key)).transpose()
     }
     fn numbers(&self) -> Vec<f32> {
         self.as_ref().map_or_else(Vec::new, Numbers::numbers)
     }
 }
 
-impl<T: Numbers + for<'a> Deserialize<'a>> Numbers for Spanned<T> {
-    fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        Spanned::<T>::deserialize(d)
+/// A spanned number or list (read as it is: no shape to check).
+impl<T: Numbers<Raw = T> + for<'de> Deserialize<'de>> Numbers for Spanned<T> {
+    type Raw = Spanned<T>;
+    fn shaped(raw: Spanned<T>, _: &str) -> Result<Self, String> {
+        Ok(raw)
     }
     fn numbers(&self) -> Vec<f32> {
         self.get_ref().numbers()
@@ -222,7 +222,7 @@ macro_rules! ranges {
             D: serde::Deserializer<'de>,
             T: Numbers,
         {
-            let v = T::read(d)?;
+            let v = T::shaped(T::Raw::deserialize(d)?, $key).map_err(de::Error::custom)?;
             let range = Range { key: $key, lo: $lo, hi: $hi, above_lo: $above, unit: $unit };
             range.check(&v.numbers()).map_err(de::Error::custom)?;
             Ok(v)
@@ -898,7 +898,10 @@ mod tests {
             "[[character]]\nname = \"a\"\nasset = \"x\"\nposition = [1.0, 2.0, 3.0, 4.0]\n",
         );
         assert_eq!(at, "[1.0, 2.0, 3.0, 4.0]");
-        assert_eq!(message, "must be a list of exactly 3 numbers, got 4");
+        assert_eq!(
+            message,
+            "`position` must be a list of exactly 3 numbers, got 4"
+        );
     }
 
     #[test]

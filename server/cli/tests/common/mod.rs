@@ -378,6 +378,7 @@ impl Decoders {
                 self.frames.push(f.tick);
             }
             M::Close(c) => panic!("closed: {c:?}"),
+            M::ViewRejected(v) => panic!("view rejected: {v:?}"),
         }
     }
 
