@@ -149,3 +149,22 @@ test("the stream is thinned to every n-th tick only for crowds", () => {
   expect(rateDivisorFor(200, 60)).toBe(4);
   expect(rateDivisorFor(100_000, 60)).toBe(6);
 });
+
+test("a character at a lower rate than the frames is blended between its own poses, and held where the next has not come", () => {
+  // Character 0 every tick, character 1 every third tick (a view's per-character rates).
+  const b = new FrameBuffer();
+  const push = (tick: number): void => {
+    const characters = new Map<number, CharacterPose>([[0, pose(0, tick)]]);
+    if (tick % 3 === 0) characters.set(1, pose(1, tick));
+    b.push({ tick, simTimeS: tick / 60, characters, removed: [] });
+  };
+  for (let t = 0; t <= 6; t++) push(t);
+  for (const tick of [0.5, 1, 2.5, 4, 5.5]) {
+    const shown = b.sample(tick / 60, true)!;
+    expect(shown.poses.get(0)!.local[0]).toBeCloseTo(tick, 4);
+    expect(shown.poses.get(1)!.local[0], `character 1 at tick ${tick}`).toBeCloseTo(tick, 4);
+  }
+  // Tick 6.5: character 1's next pose (tick 9) has not arrived: held at tick 6.
+  push(7);
+  expect(b.sample(6.5 / 60, true)!.poses.get(1)!.local[0]).toBeCloseTo(6, 4);
+});

@@ -13,6 +13,8 @@ export interface BufferedFrame {
   readonly t: number;
   /** Characters that did not come with this tick carry their previous pose. */
   readonly poses: ReadonlyMap<number, CharacterPose>;
+  /** The tick each character's pose arrived with (this tick, or an earlier one for a carried pose). */
+  readonly since: ReadonlyMap<number, number>;
   /** Estimated heap bytes this frame added (see `FrameBuffer`). */
   readonly bytes: number;
 }
@@ -116,14 +118,19 @@ export class FrameBuffer {
     const last = this.newest;
     if (last && f.simTimeS < last.t) this.clear();
     const poses = new Map(this.newest?.poses ?? []);
-    for (const r of f.removed) poses.delete(r);
-    let bytes = FRAME_OBJECT_BYTES + poses.size * MAP_ENTRY_BYTES;
+    const since = new Map(this.newest?.since ?? []);
+    for (const r of f.removed) {
+      poses.delete(r);
+      since.delete(r);
+    }
+    let bytes = FRAME_OBJECT_BYTES + poses.size * 2 * MAP_ENTRY_BYTES;
     for (const [id, p] of f.characters) {
-      if (!poses.has(id)) bytes += MAP_ENTRY_BYTES;
+      if (!poses.has(id)) bytes += 2 * MAP_ENTRY_BYTES;
       poses.set(id, p);
+      since.set(id, f.tick);
       bytes += poseBytes(p);
     }
-    const frame: BufferedFrame = { tick: f.tick, t: f.simTimeS, poses, bytes };
+    const frame: BufferedFrame = { tick: f.tick, t: f.simTimeS, poses, since, bytes };
     this.frames.push(frame);
     this.heldBytes += bytes;
     this.evict();
@@ -181,18 +188,55 @@ export class FrameBuffer {
 
   /**
    * The poses at `t`: between two received frames blended (`interpolate`), else the last
-   * frame at or before `t`. The tick is the nearer frame's.
+   * frame at or before `t`. The tick is the nearer frame's. Each character is blended between
+   * its own received poses: one that comes at a lower rate than the frames (a view's
+   * per-character rates) is blended from the tick its pose in `a` arrived with towards its
+   * next received pose, looked for up to `SLOWEST_GAP_TICKS` ticks ahead, and held where that
+   * has not arrived yet.
    */
   sample(t: number, interpolate: boolean): Shown | null {
     const i = this.indexAt(t);
     const a = this.frames[i];
     if (!a) return null;
     const b = this.frames[i + 1];
-    if (!b || !interpolate || b.t <= a.t || t <= a.t) return a;
-    const s = Math.min((t - a.t) / (b.t - a.t), 1);
-    return { tick: s < 0.5 ? a.tick : b.tick, poses: blendPoses(a.poses, b.poses, s) };
+    if (!b || !interpolate || b.t <= a.t) return a;
+    // On `a`'s own time characters that came with it show as they came; a held one blends.
+    const s = Math.min(Math.max((t - a.t) / (b.t - a.t), 0), 1);
+    const tick = a.tick + s * (b.tick - a.tick);
+    const poses = new Map<number, CharacterPose>();
+    let blended = false;
+    for (const [id, pa] of a.poses) {
+      const from = a.since.get(id) ?? a.tick;
+      const next = this.nextPose(i + 1, id, from);
+      const pb = next && blendPartner(next.frame.poses, id, pa);
+      const k = next ? Math.min((tick - from) / (next.tick - from), 1) : 0;
+      blended ||= Boolean(pb) && k > 0;
+      poses.set(id, pb && k > 0 ? blendPose(pa, pb, k) : pa);
+    }
+    // Nothing to blend (every pose exactly as received): the frame itself, so a held frame is not posed again.
+    if (!blended) return a;
+    return { tick: s < 0.5 ? a.tick : b.tick, poses };
+  }
+
+  /** The first frame from index `j` on whose pose of `id` arrived after tick `from`, within `SLOWEST_GAP_TICKS` of it. */
+  private nextPose(j: number, id: number, from: number): { frame: BufferedFrame; tick: number } | null {
+    for (; j < this.frames.length; j++) {
+      const f = this.frames[j];
+      if (!f || f.tick - from > SLOWEST_GAP_TICKS) return null;
+      const at = f.since.get(id);
+      if (at === undefined) return null;
+      if (at > from) return { frame: f, tick: at };
+    }
+    return null;
   }
 }
+
+/**
+ * The longest gap between two received poses of one character that is blended across: the
+ * slowest tier's rate divisor (docs/viewer-budgets.md: 10 Hz at a 60 Hz tick). A longer one
+ * is held (a character that left the view and came back).
+ */
+export const SLOWEST_GAP_TICKS = 6;
 
 const lerp = (a: Float32Array, b: Float32Array, s: number): Float32Array => {
   const out = new Float32Array(a.length);
@@ -217,12 +261,17 @@ export function blendRows(a: Float32Array, b: Float32Array, s: number): Float32A
   return out;
 }
 
+/** `pa` blended towards `pb` by `s`. */
+function blendPose(pa: CharacterPose, pb: CharacterPose, s: number): CharacterPose {
+  return { ...pa, world: blendRows(pa.world, pb.world, s), local: blendRows(pa.local, pb.local, s), morph: lerp(pa.morph, pb.morph, s) };
+}
+
 /** Every character of `a` blended towards its pose in `b` by `s` (as in `a` where `b` lacks it). */
 export function blendPoses(a: ReadonlyMap<number, CharacterPose>, b: ReadonlyMap<number, CharacterPose>, s: number): Map<number, CharacterPose> {
   const poses = new Map<number, CharacterPose>();
   for (const [id, pa] of a) {
     const pb = blendPartner(b, id, pa);
-    poses.set(id, pb ? { ...pa, world: blendRows(pa.world, pb.world, s), local: blendRows(pa.local, pb.local, s), morph: lerp(pa.morph, pb.morph, s) } : pa);
+    poses.set(id, pb ? blendPose(pa, pb, s) : pa);
   }
   return poses;
 }

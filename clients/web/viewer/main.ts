@@ -15,7 +15,7 @@ import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { ControlClient, type PoseFrame, PoseStream, type Skeleton, type View, type ViewRejected, decodeRenderResponse } from "../src/index.js";
 import { AssetLibrary } from "./asset_library.js";
 import { CharacterView, type Shading, type Skinning, shadingOf } from "./character_view.js";
-import { FrameBuffer, type Shown } from "./frame_buffer.js";
+import { FrameBuffer, SLOWEST_GAP_TICKS, type Shown } from "./frame_buffer.js";
 import { DEFAULT_DIRECTION, fitClipPlanes, frameBox } from "./framing.js";
 import { Playback } from "./playback.js";
 import { rateDivisorFor } from "./stream_rate.js";
@@ -285,7 +285,10 @@ function loop(now: number): void {
 let lastPanelsAt = -Infinity;
 
 function advance(dt: number): Shown | null {
-  const delayS = ui.interp.checked ? rateDivisor / tickRate : 0;
+  // With a view, characters come at their own rates, down to every 6th tick: play that far
+  // behind so each is blended between its own poses rather than held.
+  const behind = budget === null ? rateDivisor : Math.max(rateDivisor, SLOWEST_GAP_TICKS);
+  const delayS = ui.interp.checked ? behind / tickRate : 0;
   // When no frame comes for a while (a paused scene), live shows the newest as it is.
   const stale = latest !== null && Date.now() - latest.receivedMs > 3000 * Math.max(delayS, 1 / 60);
   return playback.step(dt, { interpolate: ui.interp.checked, delayS, stale });
