@@ -583,8 +583,8 @@ def test_set_view_faster_than_ten_a_second_is_coalesced_by_the_client(client, tr
 
 @pytest.mark.parametrize("transport", ["grpc", "ws"])
 def test_a_camera_turned_away_receives_no_characters_after_the_grace(client, transport):
-    """docs/viewer-budgets.md: off-screen characters cost the viewer 0 bytes after a grace of
-    2 refreshes (12 ticks) once they leave the frustum and its 3 m margin."""
+    """docs/viewer-budgets.md: off-screen characters cost the viewer 0 bytes after the grace
+    once they leave the frustum and its 3 m margin (this waits up to 120 ticks)."""
     scene = client.create_scene("py-view-away", VIEW_SCENARIO).id
     with client.subscribe(scene, transport=transport, view=rigstream.View(FACING, BUDGET)) as sub:
         it = iter(sub)

@@ -273,7 +273,7 @@ test("with budget= the viewer sends its camera as a view, and turned away from e
   const orbited = await v();
   expect(orbited.sent).toBeGreaterThanOrEqual(2);
   expect(orbited.sent).toBeLessThanOrEqual(2 + Math.ceil(((Date.now() - start) / 1000) * 10));
-  // Every character is more than 10 m behind this camera: after the grace (12 ticks) the
+  // Every character is more than 10 m behind this camera: after the grace (docs/viewer-budgets.md) the
   // server sends them no more, and the frames go on without characters.
   await page.evaluate(() => window.rigstreamViewer.setCamera([0, 1.5, 12], [0, 1.5, 30]));
   await page.waitForFunction(() => window.rigstreamViewer.lastFrame().characters === 0 && window.rigstreamViewer.characters().length === 0, undefined, { timeout: 10_000, polling: 50 });
