@@ -393,6 +393,26 @@ fn regression_stride_below_the_element_size_is_an_error() {
     );
 }
 
+/// Found by the `import_gltf` fuzzer: an animation channel whose target node does not exist
+/// made the `gltf` crate index its nodes unchecked and panic (caught, but as a parser panic
+/// rather than an error naming the channel). The input (a mutated SimpleSkin.gltf) is kept
+/// beside this file.
+#[test]
+fn regression_channel_to_a_missing_node_is_an_error() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/regressions/fuzz_channel_to_missing_node.gltf");
+    let err = import_file(&path, 1.0, &Limits::default()).unwrap_err();
+    assert!(
+        !matches!(err, AssetError::ParserPanic { .. }),
+        "refused before the parser: {err}"
+    );
+    assert!(
+        err.to_string()
+            .contains("animation 0 channel 0 targets node 4"),
+        "{err}"
+    );
+}
+
 /// Found by the `import_gltf` fuzzer: an animation channel whose target path is not one the
 /// `gltf` crate knows made its accessor `unwrap` and panic. The input (a mutated
 /// RiggedFigure.glb, CC-BY 4.0 like its source) is kept beside this file.
