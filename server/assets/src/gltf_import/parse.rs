@@ -1,5 +1,6 @@
-//! Stage 1: the container and the JSON. The GLB header, attribute accessor indices and enum
-//! fields are checked where the `gltf` crate would index or unwrap them unchecked.
+//! Stage 1: the container and the JSON. The GLB header, attribute accessor indices, animation
+//! indices and enum fields are checked where the `gltf` crate would index or unwrap them
+//! unchecked.
 
 use crate::AssetError;
 
@@ -22,6 +23,7 @@ impl Importer<'_> {
         let raw = gltf::Gltf::from_slice_without_validation(bytes)
             .map_err(|e| self.gltf_err(e.to_string()))?;
         check_attribute_indices(raw.document.as_json()).map_err(|d| self.gltf_err(d))?;
+        check_animation_indices(raw.document.as_json()).map_err(|d| self.gltf_err(d))?;
         let blob = raw.blob;
         let document = gltf::Document::from_json(raw.document.into_json())
             .map_err(|e| self.gltf_err(e.to_string()))?;
@@ -49,6 +51,40 @@ fn check_attribute_indices(root: &gltf::json::Root) -> Result<(), String> {
                     return Err(format!(
                         "mesh {m} primitive {p} uses accessor {}, but the file has {n}",
                         i.value()
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Every animation channel must name an existing node and sampler of its animation, and
+/// every sampler existing accessors: the `gltf` crate's `Channel::target` and
+/// `Channel::sampler` index them unchecked (found by the `import_gltf` fuzzer).
+fn check_animation_indices(root: &gltf::json::Root) -> Result<(), String> {
+    let (nodes, accessors) = (root.nodes.len(), root.accessors.len());
+    for (a, anim) in root.animations.iter().enumerate() {
+        for (c, ch) in anim.channels.iter().enumerate() {
+            let node = ch.target.node.value();
+            if node >= nodes {
+                return Err(format!(
+                    "animation {a} channel {c} targets node {node}, but the file has {nodes}"
+                ));
+            }
+            let sampler = ch.sampler.value();
+            if sampler >= anim.samplers.len() {
+                return Err(format!(
+                    "animation {a} channel {c} uses sampler {sampler}, but the animation has {}",
+                    anim.samplers.len()
+                ));
+            }
+        }
+        for (i, sm) in anim.samplers.iter().enumerate() {
+            for (what, acc) in [("input", sm.input.value()), ("output", sm.output.value())] {
+                if acc >= accessors {
+                    return Err(format!(
+                        "animation {a} sampler {i}'s {what} is accessor {acc}, but the file has {accessors}"
                     ));
                 }
             }
