@@ -3,6 +3,8 @@
 //! that went through every command kind restores from its state snapshot, not by a replay
 //! from tick 0; a long step runs in slices between which the scene answers reads.
 
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
+
 mod common;
 
 use std::path::Path;
