@@ -339,3 +339,36 @@ fn a_long_step_runs_in_slices_and_the_scene_answers_reads_meanwhile() {
     assert_eq!(a["tick"], b["tick"]);
     assert_eq!(a["digest"], b["digest"]);
 }
+
+#[test]
+fn a_scene_row_that_cannot_be_read_is_listed_damaged_and_the_others_start() {
+    let data = data_dir("damaged-rows");
+    let s = Server::start(&data, &["--no-demo"]);
+    let t = s.admin.clone();
+    let no_revision = s.create_scene(&t, FOX);
+    let bad_name = s.create_scene(&t, FOX);
+    let good = s.create_scene(&t, FOX);
+    assert_eq!(s.stop(), Some(0));
+    let db = data.join("rigstream.db");
+    sql(
+        &db,
+        &format!(
+            "DELETE FROM scenario_revisions WHERE scene_id = '{no_revision}'; \
+             UPDATE scenes SET name = X'00ff' WHERE id = '{bad_name}'"
+        ),
+    );
+    let s = Server::start(&data, &["--no-demo"]);
+    for (id, says) in [(&no_revision, "scenario"), (&bad_name, "name")] {
+        let l = listed(&s, &t, id);
+        assert_eq!(l["status"], "SCENE_STATUS_DAMAGED", "{l}");
+        let reason = l["damageReason"].as_str().unwrap();
+        assert!(reason.contains(says), "{reason}");
+    }
+    assert_eq!(listed(&s, &t, &good)["status"], "SCENE_STATUS_RUNNING");
+    assert_eq!(s.metric("rigstream_scenes_damaged"), 2.0);
+    for id in [&no_revision, &bad_name] {
+        let (st, v) = s.http("DELETE", &format!("/v1/scenes/{id}"), Some(&t), None);
+        assert_eq!(st, 200, "{v}");
+    }
+    assert_eq!(s.metric("rigstream_scenes_damaged"), 0.0);
+}
