@@ -289,33 +289,44 @@ fn a_long_step_runs_in_slices_and_the_scene_answers_reads_meanwhile() {
             json!({ "seekTick": "0" }),
         );
     }
-    // Size the long step to about 4 s of this build's ticks.
+    // Size the long step to about 4 s of this build's ticks (a longer one if it ends before
+    // three reads: other tests share the CPUs).
     let t0 = Instant::now();
-    s.step(&t, &sliced, 20);
-    let per_tick = t0.elapsed().as_secs_f64() / 20.0;
-    s.step(&t, &pieces, 20);
-    let n = ((4.0 / per_tick) as u32).clamp(100, 1_000_000);
-    let (step_s, reads) = std::thread::scope(|scope| {
-        let long = scope.spawn(|| {
-            let t0 = Instant::now();
-            s.step(&t, &sliced, n);
-            t0.elapsed()
+    s.step(&t, &sliced, 1000);
+    let per_tick = t0.elapsed().as_secs_f64() / 1000.0;
+    let mut stepped = 1000;
+    let mut n = ((4.0 / per_tick) as u32).clamp(1000, 200_000);
+    let mut reads = Vec::new();
+    for _ in 0..3 {
+        let step_s;
+        (step_s, reads) = std::thread::scope(|scope| {
+            let long = scope.spawn(|| {
+                let t0 = Instant::now();
+                s.step(&t, &sliced, n);
+                t0.elapsed()
+            });
+            let mut reads = Vec::new();
+            std::thread::sleep(Duration::from_millis(50));
+            while !long.is_finished() {
+                let t0 = Instant::now();
+                let (st, v) = s.http("GET", &format!("/v1/scenes/{sliced}/state"), Some(&t), None);
+                reads.push((st, t0.elapsed(), v["tick"].clone()));
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            (long.join().unwrap(), reads)
         });
-        let mut reads = Vec::new();
-        std::thread::sleep(Duration::from_millis(200));
-        while !long.is_finished() {
-            let t0 = Instant::now();
-            let (st, v) = s.http("GET", &format!("/v1/scenes/{sliced}/state"), Some(&t), None);
-            reads.push((st, t0.elapsed(), v["tick"].clone()));
-            std::thread::sleep(Duration::from_millis(100));
+        stepped += n;
+        eprintln!(
+            "step {n} ticks of 100 Foxes: {step_s:?} ({:.2} ms a tick before); {} reads meanwhile",
+            per_tick * 1e3,
+            reads.len()
+        );
+        // Enough reads, or one that waited (the failure this test is for): no longer step.
+        if reads.len() >= 3 || reads.iter().any(|r| r.1 >= Duration::from_secs(1)) {
+            break;
         }
-        (long.join().unwrap(), reads)
-    });
-    eprintln!(
-        "step {n} ticks of 100 Foxes: {step_s:?} ({:.1} ms a tick before); {} reads meanwhile",
-        per_tick * 1e3,
-        reads.len()
-    );
+        n = n.saturating_mul(4).min(1_000_000);
+    }
     assert!(
         reads.len() >= 3,
         "reads answered while the step ran: {reads:?}"
@@ -327,10 +338,10 @@ fn a_long_step_runs_in_slices_and_the_scene_answers_reads_meanwhile() {
             "GET /state took {took:?} during the step"
         );
     }
-    // The sliced step computed what steps of 20 ticks compute.
-    let mut left = n;
+    // The sliced steps computed what steps of at most 500 ticks compute.
+    let mut left = stepped;
     while left > 0 {
-        let k = left.min(20);
+        let k = left.min(500);
         s.step(&t, &pieces, k);
         left -= k;
     }
