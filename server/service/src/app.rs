@@ -171,14 +171,7 @@ impl App {
         }
         let a = app.clone();
         blocking(move || a.import_bundled()).await?;
-        let rows = app.store.live_scenes()?;
-        for row in rows {
-            let a = app.clone();
-            let kept = row.clone();
-            if let Err(e) = blocking(move || a.start_scene(row)).await {
-                app.mark_damaged(kept, &e);
-            }
-        }
+        app.restore_scenes().await?;
         if first && app.config.demo {
             let demo = app.config.assets_dir.join("demo.toml");
             let text = std::fs::read_to_string(&demo).map_err(|e| {
@@ -201,6 +194,25 @@ impl App {
             .await?;
         }
         Ok((app, admin))
+    }
+
+    /// Starts every stored scene (replaying its journal); one that cannot be restored is
+    /// kept as damaged ([`App::mark_damaged`]).
+    async fn restore_scenes(self: &Arc<Self>) -> Result<()> {
+        let rows = self.store.live_scenes()?;
+        for stored in rows {
+            let row = stored.row;
+            if let Some(reason) = stored.damage {
+                self.mark_damaged(row, &ServiceError::FailedPrecondition(reason));
+                continue;
+            }
+            let a = self.clone();
+            let kept = row.clone();
+            if let Err(e) = blocking(move || a.start_scene(row)).await {
+                self.mark_damaged(kept, &e);
+            }
+        }
+        Ok(())
     }
 
     /// Stores the bundled assets (every glTF/GLB/BVH file of the assets directory) as

@@ -185,6 +185,16 @@ pub struct SceneRow {
     pub scenario: String,
 }
 
+/// A stored scene as the start reads it: its row, and why it cannot be restored when one of
+/// its fields cannot be read.
+#[derive(Debug, Clone)]
+pub struct StoredScene {
+    /// The row (an unreadable field empty).
+    pub row: SceneRow,
+    /// What could not be read, if anything.
+    pub damage: Option<String>,
+}
+
 /// Stored asset metadata (the bytes are in `assets/<hash>`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct AssetRow {
@@ -465,27 +475,69 @@ impl Store {
         Ok(())
     }
 
-    /// Scenes not deleted, oldest first.
+    /// Scenes not deleted, oldest first. A row whose fields cannot be read (a name that is
+    /// not text, a first scenario revision that is missing) comes back with the reason, so
+    /// the scene is listed damaged instead of stopping the start; a row without a readable
+    /// id or tenant cannot be attributed and is logged and left out.
     ///
     /// # Errors
     /// Store errors.
-    pub fn live_scenes(&self) -> Result<Vec<SceneRow>> {
+    pub fn live_scenes(&self) -> Result<Vec<StoredScene>> {
         let db = self.db();
         let mut st = db.prepare(
             "SELECT s.id, s.tenant_id, s.name, s.tick_rate_hz, r.text FROM scenes s
-             JOIN scenario_revisions r ON r.scene_id = s.id AND r.revision = 1
+             LEFT JOIN scenario_revisions r ON r.scene_id = s.id AND r.revision = 1
              WHERE s.deleted = 0 ORDER BY s.created_unix, s.rowid",
         )?;
-        let rows = st.query_map([], |r| {
-            Ok(SceneRow {
-                id: r.get(0)?,
-                tenant_id: r.get(1)?,
-                name: r.get(2)?,
-                tick_rate_hz: r.get(3)?,
-                scenario: r.get(4)?,
-            })
-        })?;
-        Ok(rows.collect::<std::result::Result<_, _>>()?)
+        let mut rows = st.query([])?;
+        let mut out = Vec::new();
+        while let Some(r) = rows.next()? {
+            let (id, tenant_id) = match (r.get::<_, String>(0), r.get::<_, String>(1)) {
+                (Ok(id), Ok(tenant)) => (id, tenant),
+                (id, tenant) => {
+                    tracing::error!(
+                        ?id,
+                        ?tenant,
+                        "a scene row without a readable id or tenant is left out"
+                    );
+                    continue;
+                }
+            };
+            let mut damage = None;
+            let mut field = |what: &str, e: rusqlite::Error| {
+                damage.get_or_insert_with(|| format!("its stored {what} cannot be read ({e})"));
+            };
+            let name = r.get::<_, String>(2).unwrap_or_else(|e| {
+                field("name", e);
+                String::new()
+            });
+            let tick_rate_hz = r.get::<_, u32>(3).unwrap_or_else(|e| {
+                field("tick rate", e);
+                0
+            });
+            let scenario = match r.get::<_, Option<String>>(4) {
+                Ok(Some(text)) => text,
+                Ok(None) => {
+                    damage.get_or_insert_with(|| "its first scenario revision is missing".into());
+                    String::new()
+                }
+                Err(e) => {
+                    field("first scenario revision", e);
+                    String::new()
+                }
+            };
+            out.push(StoredScene {
+                row: SceneRow {
+                    id,
+                    tenant_id,
+                    name,
+                    tick_rate_hz,
+                    scenario,
+                },
+                damage,
+            });
+        }
+        Ok(out)
     }
 
     /// Stores a scenario revision of a scene (RunScenario).
