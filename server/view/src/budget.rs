@@ -7,26 +7,37 @@
 //! chain), `CharacterAdded` for a character the viewer did not receive, and an asset's
 //! skeleton the first time the viewer receives a character of it.
 //!
-//! The allocator holds two limits per refresh period `P` (the tier refresh, 6 ticks) and
-//! window `W` (1 s), with `B` the budget in bytes per second:
+//! The allocator holds three limits per refresh period `P` (the tier refresh, 6 ticks) and
+//! window `W` (1 s), with `B` the budget in bytes per second. A character is **kept** when
+//! the viewer receives it already (its `CharacterAdded` and first keyframe are paid) and
+//! **new** when it does not:
 //!
-//! - **sustained:** `steady · W + one-offs ≤ B · W − one-offs sent in the last W − P`: the
-//!   steady rate and every one-off of the last second fit one second's budget (a one-off is
-//!   paid for by a second of lower steady rate, so a keyframe weighs about as much as a
-//!   second of a coarse chain);
+//! - **kept:** `steady(kept) · W + one-offs(kept) ≤ B · W`: the characters the viewer
+//!   receives keep their places ahead of new ones; only their steady rate (and the keyframe
+//!   of a tier change) competes for the budget, since dropping one would waste what was paid
+//!   for it and bring nothing back of the one-offs already sent;
+//! - **sustained:** `steady · W + one-offs ≤ B · W − one-offs sent in the last W − P`: a new
+//!   character is admitted only while the steady rate of all and every one-off of the last
+//!   second still fit one second's budget (a one-off is paid for by a second of lower steady
+//!   rate, so a keyframe weighs about as much as a second of a coarse chain), so a second
+//!   spent on `CharacterAdded` is followed by the steady rate of what it added, not by a
+//!   drop of everything and a second burst;
 //! - **window:** `steady · P + one-offs ≤ (1 + WINDOW_SLACK) · B · W − bytes sent in the
 //!   last W − P`: the window that ends with this period stays within [`WINDOW_SLACK`] of
 //!   the budget while the steady rate is still coming down (a viewer that turns round).
 //!
-//! It starts every character at the tier its significance wants. While the sustained limit
-//! is broken it moves the least significant character one tier coarser, down to off; a
+//! It starts every kept character at the tier its significance wants. While the kept limit
+//! is broken it moves the least significant kept character one tier coarser, down to off; a
 //! character that has already dropped `k` tiers counts [`PASS_WEIGHT`]`^k` times its
 //! significance for its next drop, so far characters drop a tier first and the nearest keep
 //! their detail longest, without the farthest simply vanishing. Ties go to the lower id.
 //! Characters outside the frustum (near it, or streaming through their grace) have
 //! significance 0, so they go first, and straight to off. Each character steps at most
 //! [`TIER_COUNT`] times; the steps are bucketed by key, so this is linear in them plus a sort
-//! of one bucket (`Allocator::demote`). Then, while the window limit is broken, one-offs
+//! of one bucket (`Allocator::demote`). Then every new character starts at the tier it
+//! wants, and while the sustained limit is broken the new ones step coarser in the same
+//! order, kept ones untouched (a new one that reaches off waits for a later refresh). Then,
+//! while the window limit is broken, one-offs
 //! that can wait do, least significant first: a character the viewer does not receive yet
 //! stays off until a later refresh, a promoted one stays in its tier (a sort of those). So a
 //! viewer that turns round gets the characters it now faces most significant first, as many
@@ -58,6 +69,8 @@ pub struct AssetCosts {
 /// The bytes a viewer may spend in the coming refresh period ([`ByteAccountant::room`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Room {
+    /// `B · W`: what one window may hold (the kept limit's right side).
+    pub budget_bytes: f64,
     /// `B · W` less the one-offs sent in the last `W − P` (the sustained limit's right side).
     pub window_bytes: f64,
     /// `(1 + WINDOW_SLACK) · B · W` less everything sent in the last `W − P` (the window
@@ -95,6 +108,8 @@ pub struct Allocator {
     deferrable: Vec<(u32, u32, u32)>,
     /// Per asset: characters assigned a tier that sends.
     asset_on: Vec<u32>,
+    /// Per character: the tier stage 2 left it at, the coarsest stage 3 may move it to.
+    floor: Vec<Tier>,
 }
 
 /// The running estimate while tiers are moved.
@@ -139,9 +154,10 @@ impl Tally<'_> {
         }
     }
 
-    /// The sustained limit.
-    fn sustained(&self, room: &Room) -> bool {
-        self.steady * room.window_s + self.one_off <= room.window_bytes
+    /// The limit of `class`: the kept limit over kept characters alone, the sustained limit
+    /// over all.
+    fn holds(&self, room: &Room, class: Class) -> bool {
+        self.steady * room.window_s + self.one_off <= class.limit(room)
     }
 
     /// The window limit.
@@ -178,14 +194,25 @@ impl Allocator {
             steady: 0.0,
             one_off: 0.0,
         };
-        // Stage 1: every character at the tier it wants, and what that costs.
+        // Stage 1: every kept character at the tier it has (or the coarser one it wants),
+        // everything else off, and what that costs.
         self.start(tracked, &mut tally)?;
-        // Stage 2: one tier coarser at a time, least significant for its tier first, until
-        // the sustained limit holds.
-        let mut demotions = self.demote(tracked, &mut tally, &room);
-        // Stage 3: one-offs deferred, least significant first, until the window limit holds.
+        // Stage 2: kept characters one tier coarser at a time, least significant for its
+        // tier first, until the kept limit holds.
+        let mut demotions = self.demote(tracked, &mut tally, &room, Class::Kept);
+        // Stage 3: new characters and promotions at the tier they want, then one tier
+        // coarser at a time in the same order, down to where stage 2 left them, until the
+        // sustained limit holds.
+        self.floor.clear();
+        for c in tracked.iter_mut() {
+            self.floor.push(c.assigned);
+            c.assigned = c.assigned.min(c.wanted);
+        }
+        self.retally(tracked, &mut tally);
+        demotions += self.demote(tracked, &mut tally, &room, Class::Rest);
+        // Stage 4: one-offs deferred, least significant first, until the window limit holds.
         demotions += self.defer(tracked, &mut tally, &room);
-        // Stage 4: what the plan holds.
+        // Stage 5: what the plan holds.
         let mut plan = Plan {
             steady_bytes_per_s: tally.steady,
             one_off_bytes: tally.one_off,
@@ -201,7 +228,8 @@ impl Allocator {
         Ok(plan)
     }
 
-    /// Stage 1: `assigned = wanted` for every character, and the tally of that.
+    /// Stage 1: every kept character at [`Class::kept_start`], every other one off, and the
+    /// tally of that.
     fn start(&mut self, tracked: &mut [Tracked], tally: &mut Tally<'_>) -> Result<(), ViewError> {
         self.asset_on.clear();
         self.asset_on.resize(tally.costs.len(), 0);
@@ -213,7 +241,7 @@ impl Allocator {
                     assets: tally.costs.len(),
                 });
             }
-            c.assigned = c.wanted;
+            c.assigned = Class::kept_start(c).unwrap_or(Tier::OFF);
             if c.assigned.is_off() {
                 continue;
             }
@@ -228,8 +256,8 @@ impl Allocator {
         Ok(())
     }
 
-    /// Stage 2: the demotion steps in key order ([`step_key`]) until the tally holds the
-    /// sustained limit; returns the steps taken.
+    /// Stages 2 and 3: the demotion steps of the characters of `class` in key order
+    /// ([`step_key`]) until the tally holds the class's limit; returns the steps taken.
     ///
     /// Stepping one at a time through a heap costs a heap operation per step, and a crowd
     /// far over its budget takes thousands of steps. So the steps' savings are summed in a
@@ -239,23 +267,29 @@ impl Allocator {
     /// of the histogram (they are not one step's), so the bulk never overshoots; the steps of
     /// the last level are taken with the exact tally. Linear in the steps, plus a sort of one
     /// level.
-    fn demote(&mut self, tracked: &mut [Tracked], tally: &mut Tally<'_>, room: &Room) -> u32 {
-        if tally.sustained(room) {
+    fn demote(
+        &mut self,
+        tracked: &mut [Tracked],
+        tally: &mut Tally<'_>,
+        room: &Room,
+        class: Class,
+    ) -> u32 {
+        if tally.holds(room, class) {
             return 0;
         }
-        let excess = tally.steady * room.window_s + tally.one_off - room.window_bytes;
-        // Stage 2a: each level's savings.
+        let excess = tally.steady * room.window_s + tally.one_off - class.limit(room);
+        // a: each level's savings.
         self.levels.clear();
         self.levels.resize(LEVELS, 0.0);
-        for c in tracked.iter() {
-            for (k, from, to) in steps(c) {
+        for (i, c) in tracked.iter().enumerate() {
+            for (k, from, to) in self.class_steps(c, i, class) {
                 let saving = (tally.steady(c, from) - tally.steady(c, to)) * room.window_s
                     + tally.one_off(c, from)
                     - tally.one_off(c, to);
                 self.levels[level(c, k)] += saving;
             }
         }
-        // Stage 2b: the level whose savings reach the excess.
+        // b: the level whose savings reach the excess.
         let mut saved = 0.0;
         let cut = self
             .levels
@@ -265,12 +299,12 @@ impl Allocator {
                 saved >= excess
             })
             .unwrap_or(LEVELS - 1);
-        // Stage 2c: every step below it at once; the cut level's steps collected.
+        // c: every step below it at once; the cut level's steps collected.
         let mut taken = 0;
         self.cut.clear();
         for (i, c) in tracked.iter_mut().enumerate() {
             let mut to = c.assigned;
-            for (k, _, next) in steps(c) {
+            for (k, _, next) in self.class_steps(c, i, class) {
                 match level(c, k).cmp(&cut) {
                     std::cmp::Ordering::Less => {
                         to = next;
@@ -283,10 +317,10 @@ impl Allocator {
             c.assigned = to;
         }
         self.retally(tracked, tally);
-        // Stage 2d: the cut level's steps in key order, until the tally fits.
+        // d: the cut level's steps in key order, until the tally fits.
         self.cut.sort_unstable();
         for k in 0..self.cut.len() {
-            if tally.sustained(room) {
+            if tally.holds(room, class) {
                 break;
             }
             let c = &mut tracked[self.cut[k].2 as usize];
@@ -299,6 +333,22 @@ impl Allocator {
             taken += 1;
         }
         taken
+    }
+
+    /// The demotion steps of character `c` (at index `i`) in a pass over `class`: a kept
+    /// character's from [`Class::kept_start`] down to off; in the pass over the rest, from
+    /// the tier it wants down to where stage 2 left it (off for one that is not kept).
+    fn class_steps(
+        &self,
+        c: &Tracked,
+        i: usize,
+        class: Class,
+    ) -> impl Iterator<Item = (u32, Tier, Tier)> + use<> {
+        let (start, floor) = match class {
+            Class::Kept => (Class::kept_start(c).unwrap_or(Tier::OFF), Tier::OFF),
+            Class::Rest => (c.wanted, self.floor.get(i).copied().unwrap_or(Tier::OFF)),
+        };
+        steps(c, start, floor)
     }
 
     /// The tally and per-asset counts of the tiers assigned now.
@@ -361,6 +411,34 @@ impl Allocator {
     }
 }
 
+/// Which demotion pass steps a character, and the limit it holds them to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Class {
+    /// Characters the viewer receives and sees (significance above 0): what they cost to
+    /// start is paid, so they hold the tier they have against the budget alone.
+    Kept,
+    /// New characters, off-screen ones and the promotions of kept ones: each one-off they
+    /// would cost is held to what the one-offs of the last window leave.
+    Rest,
+}
+
+impl Class {
+    /// Where a kept character starts (the tier it has, or the coarser one it wants now), or
+    /// `None` when it is not kept.
+    fn kept_start(c: &Tracked) -> Option<Tier> {
+        (!c.sent.is_off() && c.significance > 0.0).then(|| c.sent.max(c.wanted))
+    }
+
+    /// The right side of the class's limit: the budget of a window for kept characters,
+    /// what the one-offs of the last window leave of it for the rest.
+    fn limit(self, room: &Room) -> f64 {
+        match self {
+            Class::Kept => room.budget_bytes,
+            Class::Rest => room.window_bytes,
+        }
+    }
+}
+
 /// How much more significant each tier a character has already dropped makes it for its
 /// next drop: the least significant characters drop a tier first, and a character drops a
 /// second tier only before ones more than this many times as significant drop their first.
@@ -371,23 +449,24 @@ pub const PASS_WEIGHT: f32 = 2.0;
 /// `PASS_WEIGHT` to at most the tier count) over 2^17, 64 levels an octave.
 const LEVELS: usize = (0x4800_0000u32 >> 17) as usize;
 
-/// The demotion steps of a character from its wanted tier: `(k, from, to)` for the k-th
-/// (0-based). Off-screen characters (near the frustum, or in their grace) have one step,
-/// straight to off: a coarser chain would cost a keyframe for something not shown.
-fn steps(c: &Tracked) -> impl Iterator<Item = (u32, Tier, Tier)> {
+/// The demotion steps of a character from tier `start` (its wanted tier or coarser) down to
+/// `floor`: `(k, from, to)` with `k` the tiers `from` is below the wanted one. Off-screen
+/// characters (near the frustum, or in their grace) have one step, straight to off: a
+/// coarser chain would cost a keyframe for something not shown.
+fn steps(c: &Tracked, start: Tier, floor: Tier) -> impl Iterator<Item = (u32, Tier, Tier)> + use<> {
     let direct = c.significance.is_nan() || c.significance <= 0.0;
-    let n = if c.wanted.is_off() {
+    let n = if start >= floor {
         0
     } else if direct {
         1
     } else {
-        TIER_COUNT - c.wanted.index()
+        floor.index() - start.index()
     };
-    let wanted = c.wanted;
-    (0..n as u32).map(move |k| {
-        let from = Tier::new(wanted.index() + k as usize).unwrap_or(Tier::OFF);
+    let dropped = start.index().saturating_sub(c.wanted.index()) as u32;
+    (0..n as u32).map(move |j| {
+        let from = Tier::new(start.index() + j as usize).unwrap_or(Tier::OFF);
         let to = if direct { Tier::OFF } else { from.coarser() };
-        (k, from, to)
+        (dropped + j, from, to)
     })
 }
 
@@ -511,6 +590,7 @@ impl ByteAccountant {
         }
         let b = f64::from(budget_bytes_per_s);
         Room {
+            budget_bytes: b,
             window_bytes: b - one_off as f64,
             period_bytes: b * (1.0 + WINDOW_SLACK) - all as f64,
             period_s: f64::from(period_ticks) / w as f64,
@@ -551,6 +631,7 @@ mod tests {
 
     fn room(b: f64) -> Room {
         Room {
+            budget_bytes: b,
             window_bytes: b,
             period_bytes: b,
             period_s: 0.1,
@@ -648,8 +729,12 @@ mod tests {
         ));
     }
 
-    /// The step-by-step greedy the bucketed demotion must equal: every step of every
-    /// character sorted by key, taken one at a time until the sustained limit holds.
+    /// The step-by-step greedy the bucketed demotion must equal. First the kept characters
+    /// (received, significance above 0) at the tier they have or the coarser one they want:
+    /// all their steps sorted by key, taken one at a time until they alone hold the kept
+    /// limit. Then every character finer than that at the tier it wants, with the rest at
+    /// those tiers: the steps down to where the first pass left each (off for one not kept)
+    /// sorted by key, taken one at a time until all hold the sustained limit.
     fn reference(tracked: &mut [Tracked], costs: &[AssetCosts], room: &Room) {
         let sent = [true; 2];
         let mut tally = Tally {
@@ -659,27 +744,45 @@ mod tests {
             steady: 0.0,
             one_off: 0.0,
         };
+        let greedy = |tracked: &mut [Tracked],
+                      tally: &mut Tally<'_>,
+                      mut all: Vec<(u32, u32, usize, Tier)>,
+                      limit: f64| {
+            all.sort_by_key(|s| (s.0, s.1));
+            for (_, _, i, to) in all {
+                if tally.steady * room.window_s + tally.one_off <= limit {
+                    break;
+                }
+                let c = &mut tracked[i];
+                let from = c.assigned;
+                tally.steady += tally.steady(c, to) - tally.steady(c, from);
+                tally.one_off += tally.one_off(c, to) - tally.one_off(c, from);
+                c.assigned = to;
+            }
+        };
         let mut all = Vec::new();
         for (i, c) in tracked.iter_mut().enumerate() {
-            c.assigned = c.wanted;
-            tally.steady += tally.steady(c, c.assigned);
-            tally.one_off += tally.one_off(c, c.assigned);
-            for (k, _, to) in steps(c) {
-                let (key, id, _) = step_key(c, k, i as u32);
-                all.push((key, id, i, to));
+            let start = Class::kept_start(c).unwrap_or(Tier::OFF);
+            c.assigned = start;
+            tally.steady += tally.steady(c, start);
+            tally.one_off += tally.one_off(c, start);
+            for (k, _, to) in steps(c, start, Tier::OFF) {
+                all.push((step_key(c, k, 0).0, c.id, i, to));
             }
         }
-        all.sort_by_key(|s| (s.0, s.1));
-        for (_, _, i, to) in all {
-            if tally.sustained(room) {
-                break;
+        greedy(tracked, &mut tally, all, room.budget_bytes);
+        let mut all = Vec::new();
+        for (i, c) in tracked.iter_mut().enumerate() {
+            let floor = c.assigned;
+            let start = c.wanted.min(floor);
+            tally.steady += tally.steady(c, start) - tally.steady(c, floor);
+            tally.one_off += tally.one_off(c, start) - tally.one_off(c, floor);
+            c.assigned = start;
+            for (k, _, to) in steps(c, start, floor) {
+                all.push((step_key(c, k, 0).0, c.id, i, to));
             }
-            let c = &mut tracked[i];
-            let from = c.assigned;
-            tally.steady += tally.steady(c, to) - tally.steady(c, from);
-            tally.one_off += tally.one_off(c, to) - tally.one_off(c, from);
-            c.assigned = to;
         }
+        greedy(tracked, &mut tally, all, room.window_bytes);
     }
 
     proptest::proptest! {
@@ -690,6 +793,7 @@ mod tests {
             seed in proptest::prelude::any::<u64>(),
             n in 1usize..400,
             share in 0.0f64..1.2,
+            paid in 0.0f64..1.0,
         ) {
             let table = crate::TierTable::standard();
             let mut s = seed;
@@ -712,6 +816,8 @@ mod tests {
             let mut want = t.clone();
             let full: f64 = t.iter().map(|c| f64::from(costs[0].rate_bytes_per_s.get(c.wanted.index()).copied().unwrap_or(0.0))).sum();
             let mut r = room(full * share);
+            // One-offs sent in the look-back leave new characters less than kept ones.
+            r.window_bytes = full * share * (1.0 - paid);
             r.period_bytes = 1.0e12;
             Allocator::new().allocate(&mut t, &costs, &[true, true], r, 1.0).unwrap();
             reference(&mut want, &costs, &r);

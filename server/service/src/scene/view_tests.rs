@@ -176,17 +176,18 @@ fn a_budget_holds_across_a_halving() {
 }
 
 #[test]
-#[ignore = "the allocator drops every member at the refresh after a second of CharacterAdded \
-            (about 4.7 kB each for the Fox, its skeleton inside), so usage swings between the \
-            budget and nothing; see docs/viewer-budgets.md, The service's part"]
 fn a_budget_is_mostly_used_while_demand_exceeds_it() {
     let budget = 64_000;
     let per_tick = halved_budget_run(budget);
+    // Each budget from its second 1 s window on: the first second of a stream is spent on
+    // `CharacterAdded` (about 4.7 kB a Fox, its skeleton inside), and the first after the
+    // halving on the keyframes of the characters it moved a tier coarser; the characters
+    // those one-offs paid for are kept, so the windows after them carry their steady rate.
     for from in (60..=90).step_by(5) {
         let w = window(&per_tick, from);
         assert!(w >= 0.8 * f64::from(budget), "window at {from}: {w}");
     }
-    for from in (156..=240).step_by(5) {
+    for from in (216..=240).step_by(4) {
         let w = window(&per_tick, from);
         assert!(w >= 0.8 * f64::from(budget / 2), "window at {from}: {w}");
     }
@@ -247,7 +248,12 @@ fn viewers_with_overlapping_views_share_chains_and_encodes_are_per_chain() {
     let members = |a: &Actor, i: usize| a.subs[i].state.members.clone();
     let (m1, m2) = (members(&a, 0), members(&a, 1));
     let shared = m1.iter().filter(|(id, k)| m2.get(id) == Some(k)).count();
-    assert!(shared > 50, "{shared} members on the same chain for both of {} and {}", m1.len(), m2.len());
+    assert!(
+        shared > 50,
+        "{shared} members on the same chain for both of {} and {}",
+        m1.len(),
+        m2.len()
+    );
     // Over one refresh period (every divisor divides it) each chain encodes once per due
     // tick whoever receives it: fewer encodes than per-viewer encoding would make.
     let mut expected = 0u64;
