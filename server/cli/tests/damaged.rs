@@ -13,18 +13,11 @@ use std::time::{Duration, Instant};
 use common::{Server, data_dir};
 use serde_json::{Value, json};
 
-/// Runs SQL on a stopped server's database with the `sqlite3` shell.
+/// Runs SQL on a stopped server's database (rusqlite, the server's own SQLite).
 fn sql(db: &Path, statement: &str) {
-    let out = std::process::Command::new("sqlite3")
-        .arg(db)
-        .arg(statement)
-        .output()
-        .expect("the sqlite3 shell corrupts the stored rows (install sqlite3)");
-    assert!(
-        out.status.success(),
-        "sqlite3 {statement}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let c = rusqlite::Connection::open(db).expect("the stopped server's database opens");
+    c.execute_batch(statement)
+        .unwrap_or_else(|e| panic!("{statement}: {e}"));
 }
 
 /// One Fox walking.
