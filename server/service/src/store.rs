@@ -861,3 +861,51 @@ fn write_private_with(path: &Path, text: &str, new: bool) -> Result<()> {
         .and_then(|mut f| f.write_all(text.as_bytes()))
         .map_err(|e| ServiceError::Internal(format!("cannot write {}: {e}", path.display())))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_digests_keep_only_each_scenes_latest_row() {
+        let dir = std::env::temp_dir().join(format!("rigstream-store-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = Store::open(&dir).unwrap();
+        let digest = |scene: &str, seq, tick| Snapshot {
+            scene_id: scene.into(),
+            seq,
+            tick,
+            digest: format!("d{seq}:{tick}"),
+        };
+        // A scene's digests every 60 ticks over two journal rows, and another scene's.
+        for tick in (60..=6000).step_by(60) {
+            store.snapshot(digest("a", if tick < 3000 { 1 } else { 2 }, tick));
+        }
+        store.snapshot(digest("b", 0, 60));
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .build()
+            .unwrap();
+        rt.block_on(store.flush());
+        let rows = |scene: &str| -> i64 {
+            store
+                .db()
+                .query_row(
+                    "SELECT COUNT(*) FROM snapshots WHERE scene_id = ?1",
+                    params![scene],
+                    |r| r.get(0),
+                )
+                .unwrap()
+        };
+        assert_eq!(
+            (rows("a"), rows("b")),
+            (1, 1),
+            "the table does not grow with ticks"
+        );
+        let latest = store.last_snapshot("a", 2).unwrap().unwrap();
+        assert_eq!((latest.tick, latest.digest.as_str()), (6000, "d2:6000"));
+        assert!(store.last_snapshot("a", 1).unwrap().is_none());
+        drop(store);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
