@@ -774,8 +774,15 @@ fn writer_loop(
                         )?;
                     }
                     WriterMsg::Snapshot(s) => {
+                        // Only a scene's latest digest is read (`last_snapshot`, at the
+                        // journal's last row, by a restart): older rows go, so the table
+                        // does not grow with ticks.
                         tx.execute(
-                            "INSERT OR REPLACE INTO snapshots(scene_id, seq, tick, digest) VALUES (?1, ?2, ?3, ?4)",
+                            "DELETE FROM snapshots WHERE scene_id = ?1",
+                            params![s.scene_id],
+                        )?;
+                        tx.execute(
+                            "INSERT INTO snapshots(scene_id, seq, tick, digest) VALUES (?1, ?2, ?3, ?4)",
                             params![s.scene_id, s.seq as i64, s.tick as i64, s.digest],
                         )?;
                     }
