@@ -23,8 +23,11 @@
 //! check of the node's virtual vertices (`|Δp| + 2·3 cm·|Δq|` ≤ 0.95 of the bound). A
 //! joint over the bound is sent exactly (an escape) on the spot, so its children are
 //! quantised against the refined parent; a lane whose joint is still over it (the error
-//! comes from above), or whose pose the lanes cannot take, is left to its own encoder,
-//! which refines further or returns the error. What the lanes quantise is written to each
+//! comes from above), whose estimate the check's own f32 rounding could carry past the
+//! bound (a large character, or one far from the origin: the reach times
+//! [`F32_ROUNDING_PER_M`]; the one-chain encoder settles those in f64), or whose pose the
+//! lanes cannot take, is left to its own encoder, which refines further or returns the
+//! error. What the lanes quantise is written to each
 //! lane's [`Encoder`] and coded by it ([`Encoder::emit`]), so each lane's stream is an
 //! ordinary crowd chain.
 
@@ -33,7 +36,9 @@
     reason = "lane loops index parallel per-lane arrays: the shape that vectorises"
 )]
 
-use crate::encoder::{CHECK_FRACTION, Encoder, PoseRef, near_default_rotation, near_default_vec};
+use crate::encoder::{
+    CHECK_FRACTION, Encoder, F32_ROUNDING_PER_M, PoseRef, near_default_rotation, near_default_vec,
+};
 use crate::encoder_batch::BATCH;
 use crate::layout::{HALF_RANGE, Layout, NodeLayout, VIRTUAL_VERTEX_M};
 use crate::quant::{FINE_BITS, quantise_linear};
@@ -44,12 +49,12 @@ use rigstream_anim::{NO_PARENT, Transform};
 /// which keeps a pass's planes and chain states within the first-level cache.
 const L: usize = 8;
 /// One node's original and decoded model-space rotation (xyzw), position (xyz) and scale
-/// (xyz), a plane of lanes per component.
+/// (xyz), and its reach, a plane of lanes per component.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Planes {
     /// The components, at [`ORIG_ROT`], [`ORIG_POS`], [`ORIG_SCALE`], [`DEC_ROT`],
-    /// [`DEC_POS`] and [`DEC_SCALE`].
-    p: [[f32; L]; 20],
+    /// [`DEC_POS`], [`DEC_SCALE`] and [`REACH`].
+    p: [[f32; L]; 21],
     /// Whether the node's model scale may be off one (its own scale coded or off one, or an
     /// ancestor's): only then do its scale planes hold values, and only then do its
     /// children compose their positions with them.
@@ -58,7 +63,7 @@ pub(crate) struct Planes {
 
 impl Planes {
     const ZERO: Planes = Planes {
-        p: [[0.0; L]; 20],
+        p: [[0.0; L]; 21],
         scaled: false,
     };
 }
@@ -227,13 +232,16 @@ impl V {
 }
 
 /// Where a node's transforms live in its [`Planes`]: original rotation and position, then
-/// decoded, then the original and decoded scales (only where the node is scaled).
+/// decoded, then the original and decoded scales (only where the node is scaled), then the
+/// reach (the largest coordinate of the original position of the node and its ancestors,
+/// as the one-chain encoder's bound check sizes its f32 rounding).
 const ORIG_ROT: usize = 0;
 const ORIG_POS: usize = 4;
 const DEC_ROT: usize = 7;
 const DEC_POS: usize = 11;
 const ORIG_SCALE: usize = 14;
 const DEC_SCALE: usize = 17;
+const REACH: usize = 20;
 
 /// What one lane reads of its chain and writes for it.
 struct Lane<'a> {
@@ -255,6 +263,8 @@ struct Lanes<'a, 'p> {
     ok: [bool; L],
     planes: &'a mut [Planes],
     limit: f32,
+    /// The bound itself, metres.
+    bound: f32,
     /// Joints refined (sent exactly) per lane.
     refined: [u64; L],
 }
@@ -359,6 +369,7 @@ fn run(
         ok: ready,
         planes,
         limit: layout.bound_m * CHECK_FRACTION,
+        bound: layout.bound_m,
         refined: [0; L],
     };
     for (k, node) in layout.nodes.iter().enumerate() {
@@ -396,8 +407,11 @@ fn run(
         }
         // Rotation: smallest-three on the fine grid against the decoded parent, DPCM to the
         // nearest unit, refined on the spot where the bound check fails.
-        let dec_rot = s.rotation(k, node, &parent_rot, &orig_rot, &orig_pos, &dec_pos);
+        let reach = s.reach(node, &orig_pos);
+        let model = (&orig_rot, &orig_pos, &dec_pos, &reach);
+        let dec_rot = s.rotation(k, node, &parent_rot, model);
         let p = &mut s.planes[k];
+        p.p[REACH] = reach;
         orig_rot.store(p, ORIG_ROT);
         orig_pos.store(p, ORIG_POS);
         dec_rot.store(p, DEC_ROT);
@@ -464,6 +478,24 @@ impl Lanes<'_, '_> {
             let p = &self.planes[node.parent as usize];
             (Q::load(p, rot), V::load(p, pos))
         }
+    }
+
+    /// The node's reach per lane: the larger of its parent's and its own original
+    /// position's largest coordinate.
+    #[inline(always)]
+    fn reach(&self, node: &NodeLayout, orig_pos: &V) -> F {
+        let mut r = [0f32; L];
+        for l in 0..L {
+            let own = orig_pos.x[l]
+                .abs()
+                .max(orig_pos.y[l].abs().max(orig_pos.z[l].abs()));
+            r[l] = if node.parent == NO_PARENT {
+                own
+            } else {
+                self.planes[node.parent as usize].p[REACH][l].max(own)
+            };
+        }
+        r
     }
 
     /// The parent's original and decoded model scales where it is scaled (`None` for node 0
@@ -570,28 +602,23 @@ impl Lanes<'_, '_> {
     /// Rotation: a coded one as smallest-three against the decoded parent, its residuals
     /// rounded to the nearest unit, escaped (sent exactly) where its dropped component
     /// changed, its residual leaves the grid or the bound check fails; an uncoded one at its
-    /// default. Lanes that still fail the bound leave the vector path. Returns the node's
-    /// decoded model-space rotation.
+    /// default. Lanes that still fail the bound leave the vector path, and so do lanes the
+    /// f32 check cannot settle (the one-chain encoder checks those in f64). `model` is the
+    /// node's original rotation and position, decoded position and reach. Returns the
+    /// node's decoded model-space rotation.
     #[inline(always)]
-    fn rotation(
-        &mut self,
-        k: usize,
-        node: &NodeLayout,
-        pr: &Q,
-        orig_rot: &Q,
-        orig_pos: &V,
-        dec_pos: &V,
-    ) -> Q {
+    fn rotation(&mut self, k: usize, node: &NodeLayout, pr: &Q, model: (&Q, &V, &V, &F)) -> Q {
         let n = self.lanes.len();
         if !node.channels.rotation {
             let dec_rot = Q::mul(pr, &Q::splat(node.default.rotation), false);
-            let viol = self.violations(&dec_rot, orig_rot, orig_pos, dec_pos);
+            let (viol, unsure) = self.violations(&dec_rot, model);
             for l in 0..n {
                 self.lanes[l].escape[k] = false;
-                self.ok[l] &= !viol[l];
+                self.ok[l] &= !viol[l] && !unsure[l];
             }
             return dec_rot;
         }
+        let orig_rot = model.0;
         let c = self.node_first[k] as usize;
         let target = Q::mul(pr, orig_rot, true);
         let mut prev = [0u32; L];
@@ -609,7 +636,7 @@ impl Lanes<'_, '_> {
         }
         q.apply_exact(&g, q.escape);
         let mut dec_rot = Q::mul(pr, &dequantise(&idx, &q.x), false);
-        let mut viol = self.violations(&dec_rot, orig_rot, orig_pos, dec_pos);
+        let (mut viol, mut unsure) = self.violations(&dec_rot, model);
         let mut refine = [false; L];
         for l in 0..L {
             refine[l] = viol[l] && !q.escape[l] && self.ok[l];
@@ -617,10 +644,10 @@ impl Lanes<'_, '_> {
         if refine.iter().any(|&r| r) {
             q.apply_exact(&g, refine);
             dec_rot = Q::mul(pr, &dequantise(&idx, &q.x), false);
-            viol = self.violations(&dec_rot, orig_rot, orig_pos, dec_pos);
+            (viol, unsure) = self.violations(&dec_rot, model);
         }
         for (l, lane) in self.lanes.iter_mut().enumerate() {
-            self.ok[l] &= !viol[l];
+            self.ok[l] &= !viol[l] && !unsure[l];
             self.refined[l] += u64::from(refine[l]);
             for a in 0..3 {
                 lane.x_new[c + a] = q.x[a][l];
@@ -633,10 +660,14 @@ impl Lanes<'_, '_> {
     }
 
     /// The bound check of a node per lane: `|Δp| + 2·3 cm·|Δq|` over the limit (or NaN),
-    /// `Δq` the four-component difference of the sign-aligned rotations.
+    /// `Δq` the four-component difference of the sign-aligned rotations; and the lanes
+    /// where the check's f32 rounding (the reach times [`F32_ROUNDING_PER_M`]) could carry
+    /// the estimate past the bound, which the one-chain encoder settles in f64.
     #[inline(always)]
-    fn violations(&self, dec_rot: &Q, orig_rot: &Q, orig_pos: &V, dec_pos: &V) -> [bool; L] {
+    fn violations(&self, dec_rot: &Q, model: (&Q, &V, &V, &F)) -> ([bool; L], [bool; L]) {
+        let (orig_rot, orig_pos, dec_pos, reach) = model;
         let mut out = [false; L];
+        let mut unsure = [false; L];
         for l in 0..L {
             let (dx, dy, dz) = (
                 dec_pos.x[l] - orig_pos.x[l],
@@ -657,8 +688,9 @@ impl Lanes<'_, '_> {
             // Written so that NaN (a pose that is not finite) fails the check.
             let e = dp + 2.0 * VIRTUAL_VERTEX_M * dq;
             out[l] = e > self.limit || e.is_nan();
+            unsure[l] = e + reach[l] * F32_ROUNDING_PER_M > self.bound;
         }
-        out
+        (out, unsure)
     }
 
     /// Weights: each lane's morph and physics weights on their linear grids; a lane with a

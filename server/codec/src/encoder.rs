@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use rigstream_anim::Transform;
-use rigstream_anim::glam::{Quat, Vec3, Vec4};
+use rigstream_anim::glam::{DQuat, DVec3, DVec4, Quat, Vec3, Vec4};
 
 use crate::CodecError;
 use crate::bits::BitWriter;
@@ -59,6 +59,42 @@ pub(crate) struct Scratch {
     pub(crate) escape: Vec<bool>,
     refine: Vec<bool>,
     raw_new: Vec<f32>,
+    /// Each node's decoded local transform, for the bound check composed in f64.
+    dec_local: Vec<Transform>,
+    /// Each node's reach: the largest coordinate of its original model-space position and
+    /// its ancestors', which sizes the f32 composition's rounding ([`F32_ROUNDING_PER_M`]).
+    reach: Vec<f32>,
+    /// The original and decoded model-space transforms in f64, where the bound check needs
+    /// them ([`Encoder::mark_violations`]).
+    wide: Vec<[Wide; 2]>,
+}
+
+/// A model-space rotation, position and scale in f64, composed from the f32 local
+/// transforms as the error metric composes them ([`crate::ErrorStats`]).
+#[derive(Debug, Clone, Copy)]
+struct Wide {
+    rot: DQuat,
+    pos: DVec3,
+    scale: DVec3,
+}
+
+impl Wide {
+    const IDENTITY: Self = Self {
+        rot: DQuat::IDENTITY,
+        pos: DVec3::ZERO,
+        scale: DVec3::ONE,
+    };
+
+    /// `local` (its rotation normalised in f64) below `self`.
+    fn compose(&self, local: &Transform) -> Self {
+        let q = local.rotation;
+        let rot = DQuat::from_xyzw(q.x.into(), q.y.into(), q.z.into(), q.w.into()).normalize();
+        Self {
+            rot: self.rot * rot,
+            pos: self.pos + self.rot * (self.scale * local.translation.as_dvec3()),
+            scale: self.scale * local.scale.as_dvec3(),
+        }
+    }
 }
 
 /// Encodes a sequence of poses of one character into frames. One encoder per chain
@@ -87,9 +123,16 @@ pub struct Encoder {
 /// Most quantisation passes per frame before every rotation is sent exactly.
 const MAX_PASSES: usize = 3;
 /// The encoder's own error check runs against this fraction of the bound, leaving room for
-/// f32 rounding between its estimate and an f64 measurement (the Fox, modelled in
-/// centimetres, needs 5 %).
+/// f32 rounding between its estimate and an f64 measurement; where the rounding can be
+/// larger than that room ([`F32_ROUNDING_PER_M`]), the check settles the joint in f64.
 pub(crate) const CHECK_FRACTION: f32 = 0.95;
+/// The f32 composition's rounding of a node's original and decoded model-space positions
+/// together, per metre of the node's reach: at most 1.15e-6 over the test assets (the 15
+/// BVHs, CesiumMan, the Fox at its file's 78 m), with room above that. Where the reach
+/// times this passes the check's slack (`1 − CHECK_FRACTION` of the bound: 3.3 m at
+/// `exact`, 33 m at 1 mm), the f32 estimate can be off by more than the slack, and a joint
+/// it puts near the bound is checked again in f64 ([`Encoder::mark_violations`]).
+pub(crate) const F32_ROUNDING_PER_M: f32 = 1.5e-6;
 
 impl Encoder {
     /// A fresh chain on `layout`; its first frame will be a keyframe.
@@ -109,6 +152,9 @@ impl Encoder {
             escape: vec![false; n],
             refine: vec![false; n],
             raw_new: vec![0.0; map.raw_len],
+            dec_local: vec![Transform::IDENTITY; n],
+            reach: vec![0.0; n],
+            wide: vec![[Wide::IDENTITY; 2]; n],
         };
         let mut kid_nodes = Vec::new();
         let kids = (0..n)
@@ -204,7 +250,7 @@ impl Encoder {
             if self.layout.profile == Profile::Raw {
                 break;
             }
-            match self.mark_violations(pass) {
+            match self.mark_violations(pass, pose) {
                 Some(first) => from = first,
                 None => break,
             }
@@ -303,19 +349,41 @@ impl Encoder {
     /// error, usually enough), after later passes every rotation on the chain above it.
     /// Returns `None` when no node exceeded the bound, else the first node newly marked
     /// (the node count when none was: only the last pass changes anything then).
-    fn mark_violations(&mut self, pass: usize) -> Option<usize> {
+    ///
+    /// The estimate is composed in f32 and checked against [`CHECK_FRACTION`] of the bound.
+    /// Where the f32 rounding of the node's positions ([`F32_ROUNDING_PER_M`] times its
+    /// reach) could carry an estimate under that limit past the bound (a large character, or
+    /// one far from the origin), the frame is composed again in f64 from the same local
+    /// transforms, as the error metric composes it, and the node exceeds the bound when its
+    /// f64 estimate does.
+    fn mark_violations(&mut self, pass: usize, pose: &PoseRef<'_>) -> Option<usize> {
         let depth = if pass == 0 { 1 } else { usize::MAX };
         let layout = &*self.layout;
         let limit = layout.bound_m * CHECK_FRACTION;
         let sc = &mut self.scratch;
         let mut any = false;
         let mut first = layout.nodes.len();
-        for k in 0..layout.nodes.len() {
+        let mut wide = false;
+        for (k, node) in layout.nodes.iter().enumerate() {
+            let own = sc.orig_pos[k].abs().max_element();
+            sc.reach[k] = match node.parent {
+                rigstream_anim::NO_PARENT => own,
+                p => sc.reach[p as usize].max(own),
+            };
             let dp = (sc.dec_pos[k] - sc.orig_pos[k]).length();
             let (a, b) = (sc.dec_rot[k], sc.orig_rot[k]);
             let b = if a.dot(b) < 0.0 { -b } else { b };
             let dq = (Vec4::from(a) - Vec4::from(b)).length();
-            if dp + 2.0 * crate::layout::VIRTUAL_VERTEX_M * dq > limit {
+            let e = dp + 2.0 * crate::layout::VIRTUAL_VERTEX_M * dq;
+            let over = e > limit
+                || (e + sc.reach[k] * F32_ROUNDING_PER_M > layout.bound_m && {
+                    if !wide {
+                        compose_wide(layout, pose, sc);
+                        wide = true;
+                    }
+                    wide_estimate(&sc.wide[k]) > f64::from(layout.bound_m)
+                });
+            if over {
                 any = true;
                 let mut j = k;
                 let mut marked = 0;
@@ -569,6 +637,7 @@ impl<'a> Quantiser<'a, '_> {
         let orig_scale = sc.orig_scale[k];
         let dec_s = quantise_vec3(k, &scale, || orig_scale / ps_d, &mut sc.x_new, &mut c)?;
         sc.dec_scale[k] = ps_d * dec_s;
+        (sc.dec_local[k].translation, sc.dec_local[k].scale) = (dec_t, dec_s);
         Ok(())
     }
 
@@ -590,6 +659,7 @@ impl<'a> Quantiser<'a, '_> {
             node.default.rotation
         };
         self.sc.dec_rot[k] = pr_d * dec_local_rot;
+        self.sc.dec_local[k].rotation = dec_local_rot;
         Ok(())
     }
 
@@ -909,6 +979,36 @@ fn best_rounding(cost: &[f32; 8], nearest: usize) -> usize {
         }
     }
     best
+}
+
+/// Every node's original (from `pose`) and decoded (from the scratch's decoded local
+/// transforms) model-space transform in f64, into `sc.wide`.
+fn compose_wide(layout: &Layout, pose: &PoseRef<'_>, sc: &mut Scratch) {
+    for (k, node) in layout.nodes.iter().enumerate() {
+        let parent = match node.parent {
+            rigstream_anim::NO_PARENT => [Wide::IDENTITY; 2],
+            p => sc.wide[p as usize],
+        };
+        let orig = if k == 0 {
+            &pose.world
+        } else {
+            &pose.local[k - 1]
+        };
+        sc.wide[k] = [parent[0].compose(orig), parent[1].compose(&sc.dec_local[k])];
+    }
+}
+
+/// The bound check's estimate `|Δp| + 2·3 cm·|Δq|` of one node in f64, from its original
+/// and decoded model-space transforms.
+fn wide_estimate([orig, dec]: &[Wide; 2]) -> f64 {
+    let dp = (dec.pos - orig.pos).length();
+    let b = if dec.rot.dot(orig.rot) < 0.0 {
+        -orig.rot
+    } else {
+        orig.rot
+    };
+    let dq = (DVec4::from(dec.rot) - DVec4::from(b)).length();
+    dp + 2.0 * f64::from(crate::layout::VIRTUAL_VERTEX_M) * dq
 }
 
 fn raw_node(k: usize, node: &NodeLayout, t: &Transform, out: &mut [f32]) -> Result<(), CodecError> {

@@ -577,6 +577,11 @@ mod avx512 {
         /// Lanes still on the vector path.
         ok: M,
         limit: F,
+        /// The bound itself.
+        bound: F,
+        /// The largest coordinate of an original position so far in the frame (the nodes
+        /// come parents first, so at least the one-chain encoder's reach of the node).
+        reach: F,
         max: i32,
         inv_step: F,
         h: F,
@@ -649,6 +654,8 @@ mod avx512 {
             n,
             ok,
             limit: F::splat(layout.bound_m * crate::encoder::CHECK_FRACTION),
+            bound: F::splat(layout.bound_m),
+            reach: F::splat(0.0),
             max: (1i32 << FINE_BITS) - 1,
             inv_step: F::splat(Layout::inv_rot_step(FINE_BITS)),
             h: F::splat(HALF_RANGE),
@@ -671,11 +678,14 @@ mod avx512 {
             let mut force: M = 0;
             let dec_rot = loop {
                 let dec_rot = b.rotation(k, node, &loaded, dec_pos, force);
-                let broken = b.exceeds_bound(&loaded, dec_pos, dec_rot);
+                let (broken, unsure) = b.exceeds_bound(&loaded, dec_pos, dec_rot);
                 if broken != 0 && force == 0 && node.channels.rotation {
                     force = broken;
                     continue;
                 }
+                // Lanes the f32 check cannot settle leave too: their own encoder checks
+                // them in f64.
+                b.ok &= !unsure;
                 b.refine(force, broken);
                 break dec_rot;
             };
@@ -712,6 +722,11 @@ mod avx512 {
             }
             let orig_rot = qmul(pr_o, rot);
             let orig_pos = add3(pp_o, qrot(pr_o, mul3(ps_o, lt)));
+            let own = orig_pos[0]
+                .abs()
+                .max(orig_pos[1].abs())
+                .max(orig_pos[2].abs());
+            self.reach = self.reach.max(own);
             let orig_scale = mul3(ps_o, ls);
             Loaded {
                 lt,
@@ -1098,10 +1113,12 @@ mod avx512 {
         }
 
         /// The bound check, as the scalar encoder's: the lanes still on the vector path
-        /// whose `|Δp| + 2·3 cm·|Δq|` passes the checked bound.
+        /// whose `|Δp| + 2·3 cm·|Δq|` passes the checked bound, and those where the check's
+        /// f32 rounding (the reach times [`crate::encoder::F32_ROUNDING_PER_M`]) could
+        /// carry it past the bound.
         #[target_feature(enable = "avx512f")]
         #[inline]
-        fn exceeds_bound(&self, loaded: &Loaded, dec_pos: V3, dec_rot: Q) -> M {
+        fn exceeds_bound(&self, loaded: &Loaded, dec_pos: V3, dec_rot: Q) -> (M, M) {
             let (zero, one, limit, ok) = (self.zero, self.one, self.limit, self.ok);
             let Model {
                 rot: orig_rot,
@@ -1121,7 +1138,9 @@ mod avx512 {
                 let e = dec_rot[a] - orig_rot[a] * flip;
                 dq2 = dq2 + e * e;
             }
-            (dp + F::splat(2.0 * VIRTUAL_VERTEX_M) * dq2.sqrt()).gt(limit) & ok
+            let e = dp + F::splat(2.0 * VIRTUAL_VERTEX_M) * dq2.sqrt();
+            let rounding = self.reach * F::splat(crate::encoder::F32_ROUNDING_PER_M);
+            (e.gt(limit) & ok, (e + rounding).gt(self.bound) & ok)
         }
 
         /// The first refinement settled: lanes still `broken` leave the vector path, and

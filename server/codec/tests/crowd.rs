@@ -568,3 +568,59 @@ fn a_nan_in_an_uncoded_channel_of_a_crowd_lane_is_that_lanes_error() {
     assert_eq!(batch.lane(6).tick(), Some(0));
     assert_eq!(batch.vector_frames(), BATCH as u64 - 2);
 }
+
+/// Sixteen walkers 150 m from the origin on a layout that codes the world transform: there
+/// the f32 bound check's own rounding (about 1.5e-4 m at that reach) passes its slack, so
+/// the one-chain encoder settles joints near the bound in f64; a lane the f32 check cannot
+/// settle leaves the lanes for its own encoder. Every lane writes the one chain's bytes and
+/// decodes within the 1 mm bound.
+#[test]
+fn far_crowd_lanes_write_one_chains_bytes_and_keep_the_bound() {
+    let t = take_clip(
+        "bvh/cmu_02_01_walk.bvh",
+        0.0564,
+        0,
+        Channels::ALL,
+        60.0,
+        Profile::Crowd,
+    );
+    let frames = t.poses.len();
+    let offset = |l: usize| l * frames / 64;
+    let span = frames - offset(BATCH - 1);
+    let world = |l: usize, _i: usize| Transform {
+        translation: Vec3::new(150.0 + 2.0 * l as f32, 0.0, -100.0),
+        rotation: Quat::from_rotation_y(0.3 * l as f32),
+        scale: Vec3::ONE,
+    };
+    let mut batch = EncoderBatch::new(t.layout.clone());
+    let mut singles: Vec<Encoder> = (0..BATCH).map(|_| Encoder::new(t.layout.clone())).collect();
+    let mut streams: Vec<Vec<(u64, Vec<u8>)>> = vec![Vec::new(); BATCH];
+    for tick in 0..span {
+        let refs: [PoseRef<'_>; BATCH] =
+            std::array::from_fn(|l| placed(world(l, tick), &t.poses[offset(l) + tick].0));
+        let mut outs: [Vec<u8>; BATCH] = std::array::from_fn(|_| Vec::new());
+        for r in batch.encode(tick as u64, &refs, &mut outs) {
+            r.unwrap();
+        }
+        for (l, one) in singles.iter_mut().enumerate() {
+            let mut out = Vec::new();
+            one.encode(tick as u64, &refs[l], &mut out).unwrap();
+            assert_eq!(
+                out, outs[l],
+                "lane {l}, tick {tick}: lanes and one chain differ"
+            );
+        }
+        for (s, o) in streams.iter_mut().zip(outs) {
+            s.push((tick as u64, o));
+        }
+    }
+    println!(
+        "{} of {} lane-frames on the lanes",
+        batch.vector_frames(),
+        (span - 1) * BATCH
+    );
+    for (l, s) in streams.iter().enumerate() {
+        let max = max_error_placed(&t, offset(l), |i| world(l, i), s);
+        assert!(max <= 1e-3, "lane {l}: max error {max} m");
+    }
+}

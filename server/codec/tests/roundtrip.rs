@@ -106,38 +106,21 @@ fn error_diffusion_lowers_the_error_at_the_same_precision() {
     );
 }
 
-/// The largest distance of a rest-pose joint from the model origin.
-fn model_extent(asset: &rigstream_assets::Asset) -> f32 {
-    let sk = &asset.skeleton;
-    let mut m = vec![rigstream_anim::glam::Affine3A::IDENTITY; sk.joint_count()];
-    rigstream_anim::local_to_model(
-        sk,
-        sk.rest_pose(),
-        &rigstream_anim::glam::Affine3A::IDENTITY,
-        &mut m,
-    )
-    .unwrap();
-    m.iter().map(|a| a.translation.length()).fold(1.0, f32::max)
-}
-
+/// Every glTF clip at its file's size keeps the `exact` bound: the Fox is modelled in
+/// centimetres and imported at 78 m, joints up to 78 m from the origin, where the f32
+/// bound check's own rounding (about 5e-5 m) passes its 5 % slack; the encoder checks such
+/// joints again in f64 (1.0101e-4 and 1.0127e-4 m on the Fox's first and third clips with
+/// the f32 check alone).
 #[test]
-fn error_bound_holds_on_every_gltf_clip() {
+fn regression_error_bound_holds_on_every_gltf_clip_at_its_files_size() {
     let dir = common::root().join("tests/assets/gltf");
     for entry in std::fs::read_dir(&dir).unwrap() {
         let name = entry.unwrap().file_name().into_string().unwrap();
         let asset = common::asset(&format!("gltf/{name}"), 1.0);
-        // The bound, plus what f32 itself can resolve at the model's size: the Fox is
-        // modelled in centimetres (joints ~100 units from the origin, where one f32 step is
-        // 7.6e-6), and the metric composes a dozen f32 transforms per joint.
-        let extent = model_extent(&asset);
-        let tolerance = 1e-4 + 16.0 * f32::EPSILON * extent;
         for clip in 0..asset.clips.len() {
             let (poses, stream) = common::clip_stream(&asset, clip, 60.0, Profile::Exact, 240);
             let max = measure(asset.skeleton.parents(), &poses, &stream);
-            assert!(
-                max <= tolerance,
-                "{name} clip {clip}: {max} m (tolerance {tolerance})"
-            );
+            assert!(max <= 1e-4, "{name} clip {clip}: {max} m");
         }
     }
 }

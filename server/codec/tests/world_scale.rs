@@ -219,16 +219,16 @@ fn lanes(t: &Take, layout: &Arc<Layout>, scale: f32) -> (f32, u64) {
     (stats.summary().max_m, batch.vector_frames())
 }
 
-/// The error the sweep allows: the profile's bound, except at scale 1000. There the Fox is
-/// 780 m and the walker 1.7 km tall, and f32 positions that far from the world node are
-/// 6e-5 to 1.2e-4 m apart, as coarse as the exact bound and a tenth of the others: the
-/// encoder's per-frame check, in f32, cannot tell the last tenth of a millimetre, so the
-/// worst frames pass the bound by up to 20 % (preview, crowd) and 7× (exact).
+/// The error the sweep allows: the profile's bound, except for `exact` at scale 1000. There
+/// the Fox is 780 m and the walker 1.7 km tall, and f32 positions that far from the world
+/// node are 6e-5 to 1.2e-4 m apart, as coarse as the exact bound: the encoder's bound check
+/// settles such joints in f64, but it quantises in f32 on positions that coarse, so the
+/// worst frames pass the exact bound (3.6e-4 m on the Fox, 5.5e-4 m on the walker, one
+/// chain). Preview and crowd hold their 1 mm there.
 fn allowed(profile: Profile, scale: f32) -> f32 {
     match (profile, scale >= 1000.0) {
-        (_, false) => profile.bound_m(),
         (Profile::Exact, true) => 10.0 * profile.bound_m(),
-        (_, true) => 1.25 * profile.bound_m(),
+        _ => profile.bound_m(),
     }
 }
 
@@ -267,8 +267,11 @@ fn regression_the_bound_holds_in_world_space_at_every_world_scale() {
                 }
                 if profile == Profile::Crowd && layout.is_some() {
                     let all = (FRAMES as u64 - 1) * BATCH as u64;
-                    // At 1000 the f32 noise of the check sends more lanes to their encoder.
-                    let tenths = if scale >= 1000.0 { 7 } else { 8 };
+                    // At 1000 the check's own f32 rounding (the reach times
+                    // F32_ROUNDING_PER_M, over a millimetre) could pass the bound at every
+                    // joint, so the lanes hand every frame to its one-chain encoder, which
+                    // settles it in f64.
+                    let tenths = if scale >= 1000.0 { 0 } else { 8 };
                     if lane_frames * 10 < all * tenths {
                         failures.push(format!(
                             "{} at {scale}: {lane_frames} of {all} lane-frames on the crowd lanes",
