@@ -88,15 +88,15 @@ impl AssetTable {
         self.held.len()
     }
 
-    /// A character asset's index as the view crate's tables hold it, with its levels of
-    /// detail for `table` at `hz` (built on first use, from its clips at the tick rate,
-    /// against the preview profile's 1 mm).
+    /// A character asset's index as the view crate's tables hold it, with its viewer-budget
+    /// side for `table` at `hz` (built on first use: levels of detail from its clips at the
+    /// tick rate, against the preview profile's 1 mm, and its bounding sphere).
     pub fn lod(
         &mut self,
         asset: &Arc<CharacterAsset>,
         hz: u32,
         table: &rigstream_view::TierTable,
-    ) -> Option<(u16, &rigstream_view::JointLod)> {
+    ) -> Option<(u16, &ViewAsset)> {
         let id = self.id_of(asset)?;
         let index = u16::try_from(id.0).ok()?;
         if !self.views.contains_key(&id) {
@@ -105,7 +105,7 @@ impl AssetTable {
             self.views.insert(id, built);
         }
         let va = self.views.get(&id)?.as_ref()?;
-        Some((index, &va.lod))
+        Some((index, va))
     }
 
     /// The viewer-budget side of the asset with view index `index`, once built
@@ -180,6 +180,7 @@ fn view_asset(
         .build(table);
     match lod {
         Ok(lod) => Some(ViewAsset {
+            sphere: bounding_sphere(&entry.imported.asset, (lod.centre_m, lod.radius_m)),
             lod,
             joint_count: asset.skeleton.joint_count(),
             added_bytes: prost::Message::encoded_len(&entry.imported.description) as u32
@@ -190,6 +191,48 @@ fn view_asset(
             None
         }
     }
+}
+
+/// The smallest radius a character's sphere is given, so that no character is invisible to
+/// viewers (a one-joint asset's joints span nothing).
+pub(super) const MIN_SPHERE_RADIUS_M: f32 = 0.05;
+
+/// An asset's bounding sphere in model metres at its scale: around its meshes' vertices at
+/// the rest pose (skinned ones skinned, rigid ones placed by their joint), or `joints` (the
+/// joints' sphere over the clips) when it has no mesh; never below [`MIN_SPHERE_RADIUS_M`].
+fn bounding_sphere(
+    asset: &rigstream_assets::Asset,
+    joints: (rigstream_anim::glam::Vec3, f32),
+) -> (rigstream_anim::glam::Vec3, f32) {
+    use rigstream_anim::glam::{Affine3A, Vec3};
+    let sk = &asset.skeleton;
+    let mut model = vec![Affine3A::IDENTITY; sk.joint_count()];
+    let posed = rigstream_anim::local_to_model(sk, sk.rest_pose(), &Affine3A::IDENTITY, &mut model);
+    let mut points: Vec<Vec3> = asset.rest_vertices().into_iter().map(|(p, _)| p).collect();
+    if posed.is_ok() {
+        for m in asset.meshes.iter().filter(|m| m.skin.is_none()) {
+            let Some(place) = model.get(usize::from(m.joint)) else {
+                continue;
+            };
+            points.extend(
+                m.primitive
+                    .positions
+                    .iter()
+                    .map(|p| place.transform_point3(*p)),
+            );
+        }
+    }
+    points.retain(|p| p.is_finite());
+    let (centre, radius) = if points.is_empty() {
+        joints
+    } else {
+        let lo = points.iter().fold(Vec3::INFINITY, |a, p| a.min(*p));
+        let hi = points.iter().fold(Vec3::NEG_INFINITY, |a, p| a.max(*p));
+        let centre = (lo + hi) * 0.5;
+        let radius = points.iter().fold(0.0f32, |r, p| r.max(p.distance(centre)));
+        (centre, radius)
+    };
+    (centre, radius.max(MIN_SPHERE_RADIUS_M))
 }
 
 /// The codec's view of an asset: the channels its clips and IK chains animate.

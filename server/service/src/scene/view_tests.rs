@@ -34,6 +34,11 @@ speed = [0.0, 0.0]
 "#;
 
 fn actor() -> (Actor, std::path::PathBuf) {
+    actor_of(CROWD, &["Fox.glb"])
+}
+
+/// An actor on `scenario`, with `files` of the bundled assets in its tenant's library.
+fn actor_of(scenario: &str, files: &[&str]) -> (Actor, std::path::PathBuf) {
     use std::sync::atomic::{AtomicU64, Ordering};
     static N: AtomicU64 = AtomicU64::new(0);
     let dir = std::env::temp_dir().join(format!(
@@ -45,15 +50,18 @@ fn actor() -> (Actor, std::path::PathBuf) {
     let store = Arc::new(Store::open(&dir).unwrap());
     store.create_tenant("t", "t").unwrap();
     let library = Arc::new(AssetLibrary::new(store.clone()));
-    let fox = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/Fox.glb")).unwrap();
-    library
-        .upload("t", "Fox.glb", &fox, 0.0, usize::MAX, u64::MAX)
-        .unwrap();
+    for file in files {
+        let path = format!("{}/../../assets/{file}", env!("CARGO_MANIFEST_DIR"));
+        let bytes = std::fs::read(path).unwrap();
+        library
+            .upload("t", file, &bytes, 0.0, usize::MAX, u64::MAX)
+            .unwrap();
+    }
     let spec = SceneSpec {
         id: "s".into(),
         tenant_id: "t".into(),
         name: "s".into(),
-        scenario: CROWD.into(),
+        scenario: scenario.into(),
         tick_rate_hz: 0,
     };
     let metrics = Arc::new(Metrics::default());
@@ -278,4 +286,50 @@ fn viewers_with_overlapping_views_share_chains_and_encodes_are_per_chain() {
         "{encoded} encodes, {per_viewer} per viewer"
     );
     let _ = (take(&mut s1), take(&mut s2));
+}
+
+#[test]
+fn regression_the_morph_cube_streams_with_a_view_that_sees_it() {
+    // The demo scene: the morphing cube (one joint) at (0, 1, -2), the Foxes, CesiumMan and
+    // the figure around the origin; a camera 5 m in front of the cube looking at it. The cube
+    // is the scene's one asset of a single joint.
+    let demo = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/demo.toml"
+    ))
+    .unwrap();
+    let (mut a, _dir) = actor_of(
+        &demo,
+        &[
+            "Fox.glb",
+            "CesiumMan.glb",
+            "RiggedFigure.glb",
+            "AnimatedMorphCube.glb",
+        ],
+    );
+    let cube = a
+        .sim
+        .runner
+        .scenario
+        .world
+        .characters()
+        .iter()
+        .find(|c| c.asset.skeleton.joint_count() == 1)
+        .map(|c| u64::from(c.id))
+        .expect("the demo scene has the cube");
+    let mut s = subscribe(&mut a, view([0.0, 3.0], 0.0, 10_000_000));
+    let mut sent = Vec::new();
+    for _ in 0..12 {
+        tick(&mut a);
+        sent.extend(frame_characters(&take(&mut s).1));
+    }
+    let members = &a.subs[0].state.members;
+    assert!(
+        members.contains_key(&(cube as u32)),
+        "the cube {cube} is not among the members {:?}",
+        members.keys().collect::<Vec<_>>()
+    );
+    assert!(sent.contains(&cube), "the cube's frames were sent");
+    // Sized by its mesh, it is large on screen: tier 0, every frame.
+    assert_eq!(members[&(cube as u32)].rate_divisor, 1);
 }

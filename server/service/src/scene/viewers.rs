@@ -208,20 +208,21 @@ impl ViewStage {
         }
     }
 
-    /// Every character with a library asset as a sphere: the asset's `JointLod` sphere
-    /// placed and scaled by the character's world transform.
+    /// Every character with a library asset as a sphere: the asset's bounding sphere
+    /// ([`ViewAsset::sphere`]) placed and scaled by the character's world transform.
     fn rebuild_grid(&mut self, world: &World, assets: &mut AssetTable) {
         self.bodies.clear();
         for c in world.characters() {
-            let Some((index, lod)) = assets.lod(&c.asset, world.tick_hz(), &self.table) else {
+            let Some((index, va)) = assets.lod(&c.asset, world.tick_hz(), &self.table) else {
                 continue;
             };
+            let (centre, radius) = va.sphere;
             let w = &c.world;
             self.bodies.push(Body {
                 id: c.id,
                 asset: index,
-                centre: w.translation + w.rotation * (w.scale * lod.centre_m),
-                radius: lod.radius_m * w.scale.abs().max_element(),
+                centre: w.translation + w.rotation * (w.scale * centre),
+                radius: radius * w.scale.abs().max_element(),
             });
         }
         self.grid.rebuild(&self.bodies);
@@ -423,6 +424,10 @@ impl ViewerState {
 pub(super) struct ViewAsset {
     /// The levels of detail per tier.
     pub lod: JointLod,
+    /// The bounding sphere `(centre, radius)` in model metres that sizes a character of this
+    /// asset on screen: its meshes at the rest pose, else its joints, at least
+    /// `MIN_SPHERE_RADIUS_M`.
+    pub sphere: (rigstream_anim::glam::Vec3, f32),
     /// Joints in the skeleton.
     pub joint_count: usize,
     /// Bytes of a `CharacterAdded` of this asset (the skeleton description inside).
