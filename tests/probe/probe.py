@@ -480,6 +480,10 @@ class Healthy:
             self.counters[MAX_LAT_MS] = 0.0
             self._t = time.monotonic()
 
+    def gaps(self) -> int:
+        """Skipped ticks since the subscriber started."""
+        return int(self.counters[GAPS])
+
     def since(self) -> tuple[int, int, float, float, bool]:
         """Frames, skipped ticks and the highest latency since `mark`, the seconds, closed."""
         with self.counters.get_lock():
@@ -546,6 +550,19 @@ def item_baseline(c: Ctx) -> None:
         "-",
         True,
     )
+
+
+def ws_status(s: Server, token: str, scene: str) -> int:
+    """The HTTP status of a WebSocket handshake to `scene`'s stream (101 when upgraded)."""
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    url = f"ws://{s.http_addr}/v1/scenes/{scene}/stream"
+    try:
+        with connect(url, additional_headers={"Authorization": f"Bearer {token}"}):
+            return 101
+    except InvalidStatus as e:
+        return e.response.status_code
 
 
 # ---------------------------------------------------------------------------------------
@@ -651,6 +668,29 @@ def item_quota(c: Ctx) -> None:
     )
     for x in (sid, sid2):
         s.http("DELETE", f"/v1/scenes/{x}", token=tok)
+    # Another tenant's scene is not there for this one.
+    other = s.tenant("other")
+    foreign = [
+        ("GET", f"/v1/scenes/{c.healthy_scene}", None),
+        ("GET", f"/v1/scenes/{c.healthy_scene}/state", None),
+        (
+            "POST",
+            f"/v1/scenes/{c.healthy_scene}/commands",
+            {"commands": [{"speed": 2}]},
+        ),
+        ("POST", f"/v1/scenes/{c.healthy_scene}/control", {"pause": True}),
+        ("DELETE", f"/v1/scenes/{c.healthy_scene}", None),
+    ]
+    got = [s.http(m, p, b, other)[0] for m, p, b in foreign]
+    got.append(ws_status(s, other, c.healthy_scene))
+    r.add(
+        "1",
+        "another tenant's control token on the healthy scene: get, state, commands, "
+        "control, delete, stream",
+        "404 each",
+        ", ".join(str(x) for x in got),
+        all(x == 404 for x in got),
+    )
     # The scene quota (scenes_per_tenant 32).
     tok2 = s.tenant("scenes")
     made, st, v = [], 200, None
@@ -1335,6 +1375,7 @@ def item_upload_flood(c: Ctx) -> None:
     body = garbage_glb(63_000_000)
     time.sleep(1.0)
     for transport in ("HTTP", "gRPC"):
+        gaps0 = c.healthy.gaps() if c.healthy else 0
         idle = s.rss_mib()
         s.reset_hwm()
         with RssSampler(s) as rs:
@@ -1371,7 +1412,9 @@ def item_upload_flood(c: Ctx) -> None:
             "6",
             f"server RSS, {transport} uploads",
             f"peak ≤ 2 x idle + 256 MiB = {bound:.0f} MiB; within 64 MiB of idle within 10 s after",
-            f"idle {idle:.0f} MiB, peak {hwm:.0f} MiB, {after:.0f} MiB {back:.1f} s after",
+            f"idle {idle:.0f} MiB, peak {hwm:.0f} MiB, {after:.0f} MiB {back:.1f} s after "
+            f"(the healthy subscriber skipped "
+            f"{(c.healthy.gaps() - gaps0) if c.healthy else '-'} ticks meanwhile)",
             hwm <= bound and after <= idle + 64,
         )
 
