@@ -41,12 +41,32 @@ struct Counts {
     by_address: HashMap<IpAddr, usize>,
 }
 
+/// Refused connections answered at once, at most: past it a refused connection is closed
+/// unanswered, so a burst of refused clients cannot use up the descriptors that the total
+/// cap leaves spare (64 of the open-file limit, [`ConnectionLimiter::new`]).
+pub const MAX_REFUSALS_IN_FLIGHT: usize = 16;
+
 /// The open connections, counted per address and in total.
 #[derive(Debug)]
 pub struct ConnectionLimiter {
     per_address: usize,
     total: usize,
     counts: Mutex<Counts>,
+    refusing: std::sync::atomic::AtomicUsize,
+}
+
+/// A refusal being answered ([`ConnectionLimiter::refusal_slot`]); dropping it frees its place.
+#[derive(Debug)]
+pub struct RefusalSlot {
+    limiter: Arc<ConnectionLimiter>,
+}
+
+impl Drop for RefusalSlot {
+    fn drop(&mut self) {
+        self.limiter
+            .refusing
+            .fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+    }
 }
 
 /// One admitted connection; dropping it frees its place.
@@ -75,7 +95,19 @@ impl ConnectionLimiter {
             per_address: limits.max_connections_per_address,
             total,
             counts: Mutex::new(Counts::default()),
+            refusing: std::sync::atomic::AtomicUsize::new(0),
         })
+    }
+
+    /// A place to answer a refused connection with its 503, or `None` when
+    /// [`MAX_REFUSALS_IN_FLIGHT`] refusals are being answered already (then close it at once).
+    pub fn refusal_slot(self: &Arc<Self>) -> Option<RefusalSlot> {
+        use std::sync::atomic::Ordering;
+        let before = self.refusing.fetch_add(1, Ordering::Relaxed);
+        let slot = RefusalSlot {
+            limiter: self.clone(),
+        };
+        (before < MAX_REFUSALS_IN_FLIGHT).then_some(slot)
     }
 
     /// Admits a connection from `ip`, or says which cap refuses it.
@@ -273,5 +305,23 @@ mod tests {
         drop(p1);
         assert_eq!(l.open(), 2);
         l.admit(a).unwrap();
+    }
+
+    #[test]
+    fn refusals_answered_at_once_are_capped_and_their_places_come_back() {
+        let l = ConnectionLimiter::new(&Limits::default());
+        let slots: Vec<RefusalSlot> = (0..MAX_REFUSALS_IN_FLIGHT)
+            .map(|_| l.refusal_slot().expect("a place"))
+            .collect();
+        assert!(
+            l.refusal_slot().is_none(),
+            "past the cap: closed unanswered"
+        );
+        assert!(l.refusal_slot().is_none());
+        drop(slots);
+        assert!(
+            l.refusal_slot().is_some(),
+            "places come back when refusals end"
+        );
     }
 }

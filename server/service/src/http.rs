@@ -422,7 +422,9 @@ async fn upload(
             pb::UploadAssetRequest {
                 name,
                 format: String::new(),
-                data: data.to_vec(),
+                // The body's own buffer when it is the only reference (no second copy
+                // of an upload of up to `max_upload_bytes`).
+                data: Vec::from(data),
                 unit_scale: q.unit_scale,
             },
         )

@@ -220,9 +220,16 @@ fn http_server(
                         async move { conn.serve(GuardedStream::new(tcp, permit, None)).await },
                     );
                 }
-                // Plain HTTP hears why; a TLS client would read the 503 as a bad handshake.
+                // Plain HTTP hears why (while few refusals are in flight: each holds a
+                // descriptor for up to a second); a TLS client would read the 503 as a bad
+                // handshake. Otherwise the connection is closed at once.
                 Err(why) if conn.tls.is_none() => {
-                    tokio::spawn(crate::connections::refuse_http(tcp, why));
+                    if let Some(slot) = limiter.refusal_slot() {
+                        tokio::spawn(async move {
+                            crate::connections::refuse_http(tcp, why).await;
+                            drop(slot);
+                        });
+                    }
                 }
                 Err(_) => {}
             }
