@@ -333,3 +333,214 @@ fn regression_the_morph_cube_streams_with_a_view_that_sees_it() {
     // Sized by its mesh, it is large on screen: tier 0, every frame.
     assert_eq!(members[&(cube as u32)].rate_divisor, 1);
 }
+
+/// 80 Foxes over 16 m × 16 m around the origin, playing at their clips' speed.
+const MOVING_CROWD: &str = r#"
+seed = 11
+tick_rate = 60
+[[asset]]
+name = "fox"
+file = "Fox.glb"
+scale = 0.01
+[[crowd]]
+name = "fox"
+asset = "fox"
+count = 80
+clips = ["Survey", "Walk", "Run"]
+area = [16.0, 16.0]
+"#;
+
+fn transform_of(t: Option<&pb::Transform>) -> rigstream_anim::Transform {
+    use rigstream_anim::glam::{Quat, Vec3};
+    let Some(t) = t else {
+        return rigstream_anim::Transform::IDENTITY;
+    };
+    let v = |v: Option<&pb::Vec3>, or: Vec3| v.map_or(or, |v| Vec3::new(v.x, v.y, v.z));
+    rigstream_anim::Transform {
+        translation: v(t.translation.as_ref(), Vec3::ZERO),
+        rotation: t
+            .rotation
+            .as_ref()
+            .map_or(Quat::IDENTITY, |q| Quat::from_xyzw(q.x, q.y, q.z, q.w)),
+        scale: v(t.scale.as_ref(), Vec3::ONE),
+    }
+}
+
+/// What a client holds of one character: its chain's decoder, the skeleton joint of each
+/// coded joint, and the rest pose the uncoded joints stay at.
+struct Held {
+    decoder: rigstream_codec::Decoder,
+    coded: Vec<usize>,
+    rest: Vec<rigstream_anim::Transform>,
+}
+
+impl Held {
+    fn of(c: &pb::CharacterAdded) -> Self {
+        let sk = c.skeleton.as_ref().expect("a skeleton");
+        let layout = rigstream_codec::Layout::read(&mut rigstream_codec::bytes::ByteReader::new(
+            &sk.codec_layout,
+        ))
+        .unwrap();
+        let coded: Vec<usize> = if c.coded_joints.is_empty() {
+            (0..sk.joints.len()).collect()
+        } else {
+            c.coded_joints.iter().map(|&j| j as usize).collect()
+        };
+        assert_eq!(coded.len(), layout.joint_count(), "one coded joint a node");
+        Self {
+            decoder: rigstream_codec::Decoder::new(Arc::new(layout)),
+            coded,
+            rest: sk
+                .joints
+                .iter()
+                .map(|j| transform_of(j.rest.as_ref()))
+                .collect(),
+        }
+    }
+
+    /// The held pose as a client shows it: the world transform and the local pose, the
+    /// joints the chain does not code at rest.
+    fn shown(&self) -> (rigstream_anim::Transform, Vec<rigstream_anim::Transform>) {
+        let mut p = rigstream_codec::DecodedPose::new(self.decoder.layout());
+        self.decoder.pose(&mut p).unwrap();
+        let mut local = self.rest.clone();
+        for (&j, t) in self.coded.iter().zip(&p.local) {
+            local[j] = *t;
+        }
+        (p.world, local)
+    }
+}
+
+/// World-space joint positions of `local` under `world` (FK, parents first).
+fn joint_positions(
+    skeleton: &rigstream_anim::Skeleton,
+    world: &rigstream_anim::Transform,
+    local: &[rigstream_anim::Transform],
+) -> Vec<rigstream_anim::glam::Vec3> {
+    let mut model = vec![rigstream_anim::glam::Affine3A::IDENTITY; local.len()];
+    rigstream_anim::local_to_model(skeleton, local, &world.to_affine(), &mut model).unwrap();
+    model.iter().map(|m| m.translation.into()).collect()
+}
+
+/// The eye of a camera that holds 3 m from the crowd's near edge (z = 8), dollies back to
+/// 60 m over 3 s, holds, and comes back over 3 s: the Foxes go from tier 0 to tier 1 (and
+/// some to 2) and back.
+fn dolly_z(tick: u64) -> f32 {
+    let (near, far) = (11.0, 68.0);
+    let t = tick as f32;
+    match tick {
+        0..60 => near,
+        60..240 => near + (far - near) * (t - 60.0) / 180.0,
+        240..300 => far,
+        300..480 => far - (far - near) * (t - 300.0) / 180.0,
+        _ => near,
+    }
+}
+
+/// A camera dollying back from the crowd and returning moves every Fox from tier 0 to a
+/// coarser tier and back (each change a new `CharacterAdded` that replaces the client's
+/// decoder, and the new chain's keyframe); every frame is decoded as a client does (joints
+/// the chain does not code at rest) and every on-screen joint position is compared with
+/// the world's exact pose of that tick, in pixels of the camera the viewer last sent.
+/// Views land one tick after the viewer's refresh, so its tiers lag the camera by the
+/// longest the refresh period allows (5 ticks).
+#[test]
+fn tier_changes_keep_decoded_poses_within_a_pixel() {
+    let (mut a, _dir) = actor_of(MOVING_CROWD, &["Fox.glb"]);
+    let mut s = subscribe(&mut a, view([0.0, dolly_z(0)], 0.0, 50_000_000));
+    let mut held: std::collections::HashMap<u64, Held> = std::collections::HashMap::new();
+    let (mut replaced, mut checked, mut subset_frames) = (0usize, 0usize, 0usize);
+    let mut replaced_ids = std::collections::HashMap::<u64, u32>::new();
+    // The worst error in pixels: (px, tick, character, joint, metres, distance).
+    let mut worst = (0f32, 0u64, 0u64, 0usize, 0f32, 0f32);
+    // The worst of the frames of a joint subset (tiers that drop joints).
+    let mut worst_subset = 0f32;
+    let mut camera = rigstream_api::view(&view([0.0, dolly_z(0)], 0.0, 50_000_000)).camera;
+    for t in 0..540u64 {
+        // The camera moves 10 times a second, as the browser viewer sends it. The view goes
+        // in as the scene takes a subscription's pending one: the transport's rate limit
+        // counts wall-clock time, and this test runs ticks faster than real time.
+        if t % 6 == 0 {
+            let v = rigstream_api::view(&view([0.0, dolly_z(t)], 0.0, 50_000_000));
+            a.subs[0].options.view = Some(v);
+            camera = v.camera;
+        }
+        tick(&mut a);
+        let frustum = rigstream_view::Frustum::new(&camera, 10_000.0);
+        let (_, ms) = take(&mut s);
+        for m in &ms {
+            match &m.message {
+                Some(pb::server_message::Message::CharacterAdded(c)) => {
+                    // A second one for a known id is a tier change: a new chain.
+                    let known = held.insert(c.character_id, Held::of(c)).is_some();
+                    if known {
+                        replaced += 1;
+                        *replaced_ids.entry(c.character_id).or_default() += 1;
+                    }
+                }
+                Some(pb::server_message::Message::Frame(f)) => {
+                    for id in &f.removed_characters {
+                        held.remove(id);
+                    }
+                    assert_eq!(f.tick, a.sim.tick(), "this tick's frame");
+                    for cf in &f.characters {
+                        let h = held.get_mut(&cf.character_id).expect("added first");
+                        h.decoder.decode(f.tick, &cf.payload).unwrap();
+                        let c = a
+                            .sim
+                            .runner
+                            .scenario
+                            .world
+                            .character(cf.character_id as u32);
+                        let c = c.expect("a live character");
+                        assert_eq!(c.pose_tick, f.tick, "the exact pose is this tick's");
+                        subset_frames += usize::from(h.coded.len() < h.rest.len());
+                        let (world, local) = h.shown();
+                        let exact = joint_positions(&c.asset.skeleton, &c.world, &c.pose);
+                        let shown = joint_positions(&c.asset.skeleton, &world, &local);
+                        for (j, (e, d)) in exact.iter().zip(&shown).enumerate() {
+                            // Only what is on screen is displayed.
+                            if !frustum.intersects_sphere(*e, 0.0) {
+                                continue;
+                            }
+                            let dist = e.distance(camera.position);
+                            let err = e.distance(*d);
+                            let px = err / frustum.metres_per_px(dist);
+                            checked += 1;
+                            if h.coded.len() < h.rest.len() {
+                                worst_subset = worst_subset.max(px);
+                            }
+                            if px > worst.0 {
+                                worst = (px, f.tick, cf.character_id, j, err, dist);
+                            }
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    let there_and_back = replaced_ids.values().filter(|&&n| n >= 2).count();
+    let changes = a.metrics.viewer_tier_changes.get();
+    eprintln!(
+        "{checked} on-screen joint positions, {subset_frames} frames of a joint subset; \
+         {replaced} decoders replaced ({there_and_back} characters at least twice), \
+         {changes} tier changes; worst (px, tick, character, joint, error m, distance m) \
+         {worst:?}, of a joint subset {worst_subset} px"
+    );
+    assert!(
+        there_and_back >= 10,
+        "{there_and_back} characters changed tier there and back"
+    );
+    assert!(changes >= 2, "{changes} tier changes");
+    assert!(
+        subset_frames > 1_000,
+        "{subset_frames} frames of a joint subset (uncoded joints at rest)"
+    );
+    assert!(checked > 10_000, "{checked} joint positions checked");
+    let (px, tick, id, joint, err, dist) = worst;
+    assert!(
+        px <= 1.0,
+        "character {id} joint {joint} at tick {tick}: {px} px ({err} m at {dist} m)"
+    );
+}
