@@ -6,6 +6,9 @@
 //! ```text
 //! CARGO_TARGET_DIR=$HOME/.cache/rigstream-target cargo bench -j 1 -p rigstream-view --bench viewers
 //! ```
+//!
+//! Without `--bench` (as `cargo test --all-targets` runs it) it runs a few ticks only, to
+//! show it still runs.
 
 use std::time::{Duration, Instant};
 
@@ -21,6 +24,8 @@ const SIDE_M: f32 = 200.0;
 const HZ: u32 = 60;
 const WARM_TICKS: u64 = 120;
 const TICKS: u64 = 600;
+/// The ticks of a run without `--bench` (under `cargo test`): warm-up and measured.
+const SMOKE_TICKS: (u64, u64) = (6, 6);
 
 /// A small deterministic generator (the bench needs no dependency for it).
 struct Lcg(u64);
@@ -159,6 +164,7 @@ impl Staged {
         let room = self
             .accountant
             .room(self.view.budget_bytes_per_s, u32::from(table.refresh_ticks));
+        self.allocator.set_table(table);
         let plan = self
             .allocator
             .allocate(
@@ -181,7 +187,12 @@ impl Staged {
 
 /// The ticks: the crowd moves (not timed: the simulation's work), the grid is rebuilt, every
 /// viewer is offered the tick (a sixth refresh) and records its bytes.
-fn run(bodies: &mut [Body], viewers: &[Viewer], rng: &mut Lcg) -> Figures {
+fn run(
+    bodies: &mut [Body],
+    viewers: &[Viewer],
+    rng: &mut Lcg,
+    (warm_ticks, ticks): (u64, u64),
+) -> Figures {
     let table = TierTable::standard();
     let costs = costs(&table);
     let mut grid = Grid::new(8.0).expect("a valid cell size");
@@ -191,12 +202,12 @@ fn run(bodies: &mut [Body], viewers: &[Viewer], rng: &mut Lcg) -> Figures {
         .map(|(i, v)| Staged::new(i as u32, v))
         .collect();
     let mut fig = Figures::default();
-    for tick in 0..WARM_TICKS + TICKS {
+    for tick in 0..warm_ticks + ticks {
         for b in bodies.iter_mut() {
             b.centre.x += (rng.unit() - 0.5) * 0.05;
             b.centre.z += (rng.unit() - 0.5) * 0.05;
         }
-        let measured = tick >= WARM_TICKS;
+        let measured = tick >= warm_ticks;
         let t0 = Instant::now();
         grid.rebuild(bodies);
         let t1 = Instant::now();
@@ -227,13 +238,19 @@ fn run(bodies: &mut [Body], viewers: &[Viewer], rng: &mut Lcg) -> Figures {
 fn main() {
     let mut rng = Lcg(7);
     let (mut bodies, viewers) = scene(&mut rng);
-    let fig = run(&mut bodies, &viewers, &mut rng);
+    let lengths = if std::env::args().any(|a| a == "--bench") {
+        (WARM_TICKS, TICKS)
+    } else {
+        SMOKE_TICKS
+    };
+    let fig = run(&mut bodies, &viewers, &mut rng, lengths);
     let mean = |d: &[Duration]| d.iter().sum::<Duration>().as_secs_f64() * 1e3 / d.len() as f64;
     let mut sorted = fig.ticks.clone();
     sorted.sort_unstable();
     println!(
         "viewer budgets: {CHARACTERS} characters over {SIDE_M} m x {SIDE_M} m, {VIEWERS} viewers \
-         (1080 px, 60 deg, 250 kB/s), a sixth refreshed per tick, {TICKS} ticks, one core"
+         (1080 px, 60 deg, 250 kB/s), a sixth refreshed per tick, {} ticks, one core",
+        lengths.1
     );
     println!(
         "tick: mean {:.3} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",

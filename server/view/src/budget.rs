@@ -30,7 +30,9 @@
 //! is broken it moves the least significant kept character one tier coarser, down to off; a
 //! character that has already dropped `k` tiers counts [`PASS_WEIGHT`]`^k` times its
 //! significance for its next drop, so far characters drop a tier first and the nearest keep
-//! their detail longest, without the farthest simply vanishing. Ties go to the lower id.
+//! their detail longest, without the farthest simply vanishing; the [`PROTECTED_NEAREST`]
+//! most significant on screen step only once every other character is off, so they keep the
+//! full rate whenever the budget can pay for them. Ties go to the lower id.
 //! Characters outside the frustum (near it, or streaming through their grace) have
 //! significance 0, so they go first, and straight to off. Each character steps at most
 //! [`TIER_COUNT`] times; the steps are bucketed by key, so this is linear in them plus a sort
@@ -110,6 +112,15 @@ pub struct Allocator {
     asset_on: Vec<u32>,
     /// Per character: the tier stage 2 left it at, the coarsest stage 3 may move it to.
     floor: Vec<Tier>,
+    /// The significance from which a character is among the [`PROTECTED_NEAREST`] most
+    /// significant on screen ([`protect_threshold`]).
+    protect_px: f32,
+    /// Scratch of the on-screen significances.
+    significances: Vec<f32>,
+    /// Each tier's upper significance (px; the next finer tier's `min_px`), from
+    /// [`Allocator::set_table`]: how far a character may be turned coarser
+    /// ([`MAX_DEMOTED_PX`]). Unset, no limit.
+    uppers: Option<[f32; TIER_COUNT]>,
 }
 
 /// The running estimate while tiers are moved.
@@ -172,6 +183,13 @@ impl Allocator {
         Self::default()
     }
 
+    /// Takes the tier table's bands: from then on a character is turned coarser only to a
+    /// tier whose error bound at its distance is at most [`MAX_DEMOTED_PX`] pixels, and
+    /// straight off past that.
+    pub fn set_table(&mut self, table: &crate::TierTable) {
+        self.uppers = Some(uppers(table));
+    }
+
     /// Sets each character's `assigned` tier (never finer than `wanted`) so the plan fits
     /// `room`. `costs` is indexed by asset, `skeleton_sent` says which assets' skeletons the
     /// viewer holds, and every estimate is multiplied by `correction`
@@ -195,8 +213,9 @@ impl Allocator {
             one_off: 0.0,
         };
         // Stage 1: every kept character at the tier it has (or the coarser one it wants),
-        // everything else off, and what that costs.
+        // everything else off, and what that costs; which characters are the nearest.
         self.start(tracked, &mut tally)?;
+        self.protect_px = protect_threshold(tracked, &mut self.significances);
         // Stage 2: kept characters one tier coarser at a time, least significant for its
         // tier first, until the kept limit holds.
         let mut demotions = self.demote(tracked, &mut tally, &room, Class::Kept);
@@ -286,7 +305,7 @@ impl Allocator {
                 let saving = (tally.steady(c, from) - tally.steady(c, to)) * room.window_s
                     + tally.one_off(c, from)
                     - tally.one_off(c, to);
-                self.levels[level(c, k)] += saving;
+                self.levels[level(c, k, self.protect_px)] += saving;
             }
         }
         // b: the level whose savings reach the excess.
@@ -305,12 +324,14 @@ impl Allocator {
         for (i, c) in tracked.iter_mut().enumerate() {
             let mut to = c.assigned;
             for (k, _, next) in self.class_steps(c, i, class) {
-                match level(c, k).cmp(&cut) {
+                match level(c, k, self.protect_px).cmp(&cut) {
                     std::cmp::Ordering::Less => {
                         to = next;
                         taken += 1;
                     }
-                    std::cmp::Ordering::Equal => self.cut.push(step_key(c, k, i as u32)),
+                    std::cmp::Ordering::Equal => {
+                        self.cut.push(step_key(c, k, i as u32, self.protect_px));
+                    }
                     std::cmp::Ordering::Greater => {}
                 }
             }
@@ -324,11 +345,7 @@ impl Allocator {
                 break;
             }
             let c = &mut tracked[self.cut[k].2 as usize];
-            let to = if c.significance > 0.0 {
-                c.assigned.coarser()
-            } else {
-                Tier::OFF
-            };
+            let to = step_to(c, c.assigned, limit(c, self.uppers.as_ref()));
             self.assign(c, to, tally);
             taken += 1;
         }
@@ -348,7 +365,7 @@ impl Allocator {
             Class::Kept => (Class::kept_start(c).unwrap_or(Tier::OFF), Tier::OFF),
             Class::Rest => (c.wanted, self.floor.get(i).copied().unwrap_or(Tier::OFF)),
         };
-        steps(c, start, floor)
+        steps(c, start, floor, limit(c, self.uppers.as_ref()))
     }
 
     /// The tally and per-asset counts of the tiers assigned now.
@@ -446,41 +463,117 @@ impl Class {
 pub const PASS_WEIGHT: f32 = 2.0;
 
 /// Key levels: the f32 bits of a key (a finite significance below the viewport cap, times
-/// `PASS_WEIGHT` to at most the tier count) over 2^17, 64 levels an octave.
-const LEVELS: usize = (0x4800_0000u32 >> 17) as usize;
+/// `PASS_WEIGHT` to at most the tier count, times `PROTECT_WEIGHT`: below 2^27) over 2^17,
+/// 64 levels an octave.
+const LEVELS: usize = (0x4D00_0000u32 >> 17) as usize;
+
+/// The most a demotion may add to a character's displayed error, pixels: a character is
+/// turned coarser only to a tier whose error bound (one pixel at the tier's nearest
+/// distance) is at most this at the character's own distance; past that it goes off, since
+/// a character shown with a larger error is worse than one not shown.
+pub const MAX_DEMOTED_PX: f32 = 2.0;
+
+/// Each tier's upper significance in `table` (infinite for the finest).
+fn uppers(table: &crate::TierTable) -> [f32; TIER_COUNT] {
+    let mut u = [f32::INFINITY; TIER_COUNT];
+    for (upper, finer) in u[1..].iter_mut().zip(&table.tiers) {
+        *upper = finer.min_px;
+    }
+    u
+}
+
+/// The coarsest tier character `c` may be shown in: the coarsest whose error bound at its
+/// size on screen, `significance / upper`, is at most [`MAX_DEMOTED_PX`] (every tier
+/// without `uppers`).
+fn limit(c: &Tracked, uppers: Option<&[f32; TIER_COUNT]>) -> Tier {
+    let Some(u) = uppers else {
+        return Tier::COARSEST;
+    };
+    (0..TIER_COUNT)
+        .rev()
+        .find(|&t| c.significance <= MAX_DEMOTED_PX * u[t])
+        .and_then(Tier::new)
+        .unwrap_or(Tier::FULL)
+}
+
+/// Where one demotion step from `from` takes `c`: the next coarser tier, or off for a
+/// character off screen or past its `limit`.
+fn step_to(c: &Tracked, from: Tier, limit: Tier) -> Tier {
+    let direct = c.significance.is_nan() || c.significance <= 0.0;
+    let to = from.coarser();
+    if direct || to > limit { Tier::OFF } else { to }
+}
 
 /// The demotion steps of a character from tier `start` (its wanted tier or coarser) down to
-/// `floor`: `(k, from, to)` with `k` the tiers `from` is below the wanted one. Off-screen
-/// characters (near the frustum, or in their grace) have one step, straight to off: a
-/// coarser chain would cost a keyframe for something not shown.
-fn steps(c: &Tracked, start: Tier, floor: Tier) -> impl Iterator<Item = (u32, Tier, Tier)> + use<> {
-    let direct = c.significance.is_nan() || c.significance <= 0.0;
-    let n = if start >= floor {
-        0
-    } else if direct {
-        1
-    } else {
-        floor.index() - start.index()
-    };
+/// `floor`: `(k, from, to)` with `k` the tiers `from` is below the wanted one. Each step is
+/// [`step_to`]'s: off-screen characters (near the frustum, or in their grace) have one step,
+/// straight to off, since a coarser chain would cost a keyframe for something not shown;
+/// a character past its `limit` goes straight off too (when its floor allows off).
+fn steps(
+    c: &Tracked,
+    start: Tier,
+    floor: Tier,
+    limit: Tier,
+) -> impl Iterator<Item = (u32, Tier, Tier)> + use<> {
+    let c = *c;
     let dropped = start.index().saturating_sub(c.wanted.index()) as u32;
-    (0..n as u32).map(move |j| {
-        let from = Tier::new(start.index() + j as usize).unwrap_or(Tier::OFF);
-        let to = if direct { Tier::OFF } else { from.coarser() };
-        (dropped + j, from, to)
-    })
+    let next = move |from: Tier| -> Option<Tier> {
+        if from >= floor {
+            return None;
+        }
+        let to = step_to(&c, from, limit);
+        let direct = c.significance.is_nan() || c.significance <= 0.0;
+        (direct || to <= floor).then_some(to)
+    };
+    std::iter::successors(
+        next(start).map(|to| (dropped, start, to)),
+        move |&(k, _, from)| next(from).map(|to| (k + 1, from, to)),
+    )
+}
+
+/// How many of the most significant on-screen characters the budget turns coarser only
+/// once every other character is off: a viewer's nearest characters get the full rate
+/// whenever the budget can pay for them. The goal names the 50 nearest whose joints show on
+/// screen; significance counts every sphere the frustum touches and ranks by size, not
+/// distance, so 14 more keep those 50 inside (with 50, 3 % of the 50 nearest missed a
+/// 60 Hz frame in a 10-viewer crowd run; with 64, none).
+pub const PROTECTED_NEAREST: usize = 64;
+
+/// The factor on a protected character's keys: more than [`PASS_WEIGHT`] to the tier count,
+/// so its first step comes after the last step of every character less significant.
+const PROTECT_WEIGHT: f32 = 256.0;
+
+/// The significance of the [`PROTECTED_NEAREST`]-th most significant character on screen
+/// (every one on screen when fewer are; infinity when none is).
+fn protect_threshold(tracked: &[Tracked], scratch: &mut Vec<f32>) -> f32 {
+    scratch.clear();
+    scratch.extend(tracked.iter().map(|c| c.significance).filter(|&s| s > 0.0));
+    if scratch.is_empty() {
+        return f32::INFINITY;
+    }
+    let n = scratch.len();
+    if n <= PROTECTED_NEAREST {
+        return scratch.iter().copied().fold(f32::INFINITY, f32::min);
+    }
+    let (_, &mut nth, _) = scratch.select_nth_unstable_by(n - PROTECTED_NEAREST, f32::total_cmp);
+    nth
 }
 
 /// A step's key: the character's significance times [`PASS_WEIGHT`] to the tiers it has
-/// already dropped (`k`), as bits that sort as the number does (it is never negative); then
-/// its id, then its index.
-fn step_key(c: &Tracked, k: u32, i: u32) -> (u32, u32, u32) {
-    let key = c.significance.clamp(0.0, 16_384.0) * PASS_WEIGHT.powi(k as i32);
+/// already dropped (`k`), times [`PROTECT_WEIGHT`] when it is at least `protect_px` (one of
+/// the nearest), as bits that sort as the number does (it is never negative); then its id,
+/// then its index.
+fn step_key(c: &Tracked, k: u32, i: u32, protect_px: f32) -> (u32, u32, u32) {
+    let mut key = c.significance.clamp(0.0, 16_384.0) * PASS_WEIGHT.powi(k as i32);
+    if c.significance >= protect_px {
+        key *= PROTECT_WEIGHT;
+    }
     (key.to_bits(), c.id, i)
 }
 
 /// A step's key level.
-fn level(c: &Tracked, k: u32) -> usize {
-    ((step_key(c, k, 0).0 >> 17) as usize).min(LEVELS - 1)
+fn level(c: &Tracked, k: u32, protect_px: f32) -> usize {
+    ((step_key(c, k, 0, protect_px).0 >> 17) as usize).min(LEVELS - 1)
 }
 
 /// One completed 1 s window of a viewer's bytes.
@@ -664,6 +757,81 @@ mod tests {
     }
 
     #[test]
+    fn the_nearest_keep_the_full_rate_while_the_budget_pays_for_them() {
+        // 400 characters from 40 px down (14 want tier 0, 67 tier 1, the rest tier 2 or 3):
+        // 135 kB/s in all, 63.6 kB/s for the nearest 64 at the tiers they want.
+        let mut t = crowd(400);
+        let mut a = Allocator::new();
+        let budget = 66_000.0;
+        let plan = a
+            .allocate(&mut t, &costs(), &[true], room(budget), 1.0)
+            .unwrap();
+        assert!(plan.steady_bytes_per_s <= budget);
+        for c in &t[..PROTECTED_NEAREST] {
+            assert_eq!(
+                c.assigned, c.wanted,
+                "character {} was turned coarser",
+                c.id
+            );
+        }
+        assert!(
+            t[PROTECTED_NEAREST..].iter().any(|c| c.assigned > c.wanted),
+            "the rest pay for it"
+        );
+        // Below what the nearest need, they too go coarser, the least significant first.
+        let need: f64 = t[..PROTECTED_NEAREST]
+            .iter()
+            .map(|c| f64::from(costs()[0].rate_bytes_per_s[c.wanted.index()]))
+            .sum();
+        a.allocate(&mut t, &costs(), &[true], room(need * 0.5), 1.0)
+            .unwrap();
+        assert!(t[PROTECTED_NEAREST..].iter().all(|c| c.assigned.is_off()));
+        assert_eq!(t[0].assigned, t[0].wanted, "the nearest last");
+        assert!(t[PROTECTED_NEAREST - 1].assigned > t[PROTECTED_NEAREST - 1].wanted);
+    }
+
+    #[test]
+    fn a_character_is_turned_coarser_only_within_two_pixels_then_off() {
+        let table = crate::TierTable::standard();
+        let c = |significance: f32| Tracked {
+            id: 0,
+            asset: 0,
+            significance,
+            wanted: table.tier_for(significance),
+            sent: Tier::OFF,
+            assigned: Tier::OFF,
+        };
+        let u = uppers(&table);
+        // 40 px wants tier 0; tier 1's bound there is 40 / 24 px, tier 2's 40 / 8.
+        assert_eq!(limit(&c(40.0), Some(&u)), Tier::new(1).unwrap());
+        assert_eq!(limit(&c(12.0), Some(&u)), Tier::new(2).unwrap());
+        assert_eq!(limit(&c(3.0), Some(&u)), Tier::COARSEST);
+        let from_0: Vec<Tier> = steps(&c(40.0), Tier::FULL, Tier::OFF, limit(&c(40.0), Some(&u)))
+            .map(|(_, _, to)| to)
+            .collect();
+        assert_eq!(
+            from_0,
+            vec![Tier::new(1).unwrap(), Tier::OFF],
+            "tier 1, then off"
+        );
+        // Without the table's bands every tier is allowed.
+        assert_eq!(limit(&c(40.0), None), Tier::COARSEST);
+        // Under pressure a demoted character is never shown past the limit.
+        let mut t = crowd(400);
+        let mut a = Allocator::new();
+        a.set_table(&table);
+        a.allocate(&mut t, &costs(), &[true], room(20_000.0), 1.0)
+            .unwrap();
+        for x in &t {
+            if !x.assigned.is_off() && x.assigned.index() > 0 {
+                let bound_px = x.significance / u[x.assigned.index()];
+                assert!(bound_px <= MAX_DEMOTED_PX, "{x:?}: {bound_px} px");
+            }
+        }
+        assert!(t.iter().any(|x| x.assigned > x.wanted), "some were demoted");
+    }
+
+    #[test]
     fn ties_are_broken_by_id_and_the_result_is_deterministic() {
         let mut t: Vec<Tracked> = crowd(50)
             .into_iter()
@@ -735,8 +903,14 @@ mod tests {
     /// limit. Then every character finer than that at the tier it wants, with the rest at
     /// those tiers: the steps down to where the first pass left each (off for one not kept)
     /// sorted by key, taken one at a time until all hold the sustained limit.
-    fn reference(tracked: &mut [Tracked], costs: &[AssetCosts], room: &Room) {
+    fn reference(
+        tracked: &mut [Tracked],
+        costs: &[AssetCosts],
+        room: &Room,
+        uppers: Option<&[f32; TIER_COUNT]>,
+    ) {
         let sent = [true; 2];
+        let protect = protect_threshold(tracked, &mut Vec::new());
         let mut tally = Tally {
             costs,
             skeleton_sent: &sent,
@@ -766,8 +940,8 @@ mod tests {
             c.assigned = start;
             tally.steady += tally.steady(c, start);
             tally.one_off += tally.one_off(c, start);
-            for (k, _, to) in steps(c, start, Tier::OFF) {
-                all.push((step_key(c, k, 0).0, c.id, i, to));
+            for (k, _, to) in steps(c, start, Tier::OFF, limit(c, uppers)) {
+                all.push((step_key(c, k, 0, protect).0, c.id, i, to));
             }
         }
         greedy(tracked, &mut tally, all, room.budget_bytes);
@@ -778,8 +952,8 @@ mod tests {
             tally.steady += tally.steady(c, start) - tally.steady(c, floor);
             tally.one_off += tally.one_off(c, start) - tally.one_off(c, floor);
             c.assigned = start;
-            for (k, _, to) in steps(c, start, floor) {
-                all.push((step_key(c, k, 0).0, c.id, i, to));
+            for (k, _, to) in steps(c, start, floor, limit(c, uppers)) {
+                all.push((step_key(c, k, 0, protect).0, c.id, i, to));
             }
         }
         greedy(tracked, &mut tally, all, room.window_bytes);
@@ -819,8 +993,13 @@ mod tests {
             // One-offs sent in the look-back leave new characters less than kept ones.
             r.window_bytes = full * share * (1.0 - paid);
             r.period_bytes = 1.0e12;
-            Allocator::new().allocate(&mut t, &costs, &[true, true], r, 1.0).unwrap();
-            reference(&mut want, &costs, &r);
+            let mut a = Allocator::new();
+            let limited = seed % 2 == 0;
+            if limited {
+                a.set_table(&table);
+            }
+            a.allocate(&mut t, &costs, &[true, true], r, 1.0).unwrap();
+            reference(&mut want, &costs, &r, limited.then(|| uppers(&table)).as_ref());
             proptest::prop_assert_eq!(t, want);
         }
     }

@@ -35,7 +35,8 @@ pub mod tier;
 pub mod viewer;
 
 pub use budget::{
-    Allocator, AssetCosts, ByteAccountant, PASS_WEIGHT, Plan, Room, WINDOW_SLACK, WindowReport,
+    Allocator, AssetCosts, ByteAccountant, MAX_DEMOTED_PX, PASS_WEIGHT, PROTECTED_NEAREST, Plan,
+    Room, WINDOW_SLACK, WindowReport,
 };
 pub use camera::{
     Camera, DEFAULT_ASPECT, MAX_BUDGET_BYTES_PER_S, MAX_POSITION_M, MAX_VIEWPORT_PX,

@@ -141,6 +141,7 @@ impl Viewer {
             .accountant
             .room(view.budget_bytes_per_s, u32::from(table.refresh_ticks));
         let correction = self.accountant.correction();
+        self.allocator.set_table(table);
         self.plan = self.allocator.allocate(
             &mut self.tracked,
             costs,
