@@ -86,3 +86,46 @@ def test_a_second_character_added_replaces_the_decoder_and_its_keyframe_decodes(
     # The keyframe holds the preview stream's first pose, to the bit.
     np.testing.assert_array_equal(pose.world.view(np.uint32), want.world[0].view(np.uint32))
     np.testing.assert_array_equal(pose.local.view(np.uint32), want.local[0].view(np.uint32))
+
+
+def test_a_character_added_naming_a_skeleton_sent_before_uses_it() -> None:
+    """A stream sends each skeleton in full once with its ``skeleton_id``; later characters of
+    it carry only the id (and their layout), and an id never sent is refused."""
+    import pytest
+
+    exact = (VECTORS / "cmu_02_01_walk_exact_60.rgst").read_bytes()
+    full = added(exact)
+    full.character_added.character_id = 1
+    full.character_added.skeleton.skeleton_id = 3
+    stub = stream_pb2.ServerMessage()
+    stub.character_added.character_id = 2
+    stub.character_added.skeleton.skeleton_id = 3
+    stub.character_added.skeleton.codec_layout = layout_bytes(exact)
+    d = FrameDecoder()
+    d.apply(full)
+    d.apply(stub)
+    tick, key = read_stream(exact)[4][0]
+    f = d.apply(
+        stream_pb2.ServerMessage(
+            frame=stream_pb2.Frame(
+                tick=tick,
+                characters=[
+                    stream_pb2.CharacterFrame(character_id=1, payload=key),
+                    stream_pb2.CharacterFrame(character_id=2, payload=key),
+                ],
+            )
+        )
+    )
+    assert f is not None
+    one, two = f.characters[1], f.characters[2]
+    assert two.skeleton.names == one.skeleton.names and len(two.skeleton.names) > 0
+    np.testing.assert_array_equal(two.local, one.local)
+    unknown = stream_pb2.ServerMessage()
+    unknown.character_added.character_id = 4
+    unknown.character_added.skeleton.skeleton_id = 9
+    unknown.character_added.skeleton.codec_layout = layout_bytes(exact)
+    with pytest.raises(ValueError, match="skeleton 9, which this stream has not sent"):
+        d.apply(unknown)
+    d.reset()
+    with pytest.raises(ValueError, match="not sent"):
+        d.apply(stub)

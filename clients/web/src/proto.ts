@@ -44,13 +44,18 @@ export interface WireMorphSet {
   defaultWeights: number[];
 }
 
-/** A character's skeleton, skins, morph sets and codec layout. */
+/**
+ * A character's skeleton, skins, morph sets and codec layout. A stream sends each skeleton in
+ * full once, with its `skeletonId`; later characters of it carry only the id, the asset hash
+ * and their codec layout.
+ */
 export interface SkeletonDescription {
   assetHash: string;
   joints: WireJoint[];
   skins: WireSkin[];
   morphSets: WireMorphSet[];
   codecLayout: Uint8Array;
+  skeletonId: number;
 }
 
 /** A simulation event. */

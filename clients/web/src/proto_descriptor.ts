@@ -154,6 +154,11 @@ export const descriptor = {
          "type": "bytes",
          "id": 5,
          "protoName": "codec_layout"
+        },
+        "skeletonId": {
+         "type": "uint32",
+         "id": 6,
+         "protoName": "skeleton_id"
         }
        }
       },

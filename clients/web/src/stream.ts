@@ -108,11 +108,27 @@ function withStreamRest(skeleton: Skeleton, layout: Layout, coded: Int32Array | 
 /** Applies server messages; keeps one decoder per character. */
 export class FrameDecoder {
   private chars = new Map<number, { skeleton: Skeleton; decoder: Decoder; coded: Int32Array | null }>();
+  /** Skeletons by `skeletonId`: a stream sends each in full once, then only its id. */
+  private skeletons = new Map<number, Skeleton>();
   tickRateHz = 0;
 
   /** Forgets every character (a new connection starts from keyframes). */
   reset(): void {
     this.chars.clear();
+    this.skeletons.clear();
+  }
+
+  /** The skeleton a `characterAdded` names: read from a full description (and kept by its id), or the one this stream sent before with that id. */
+  private skeletonOf(d: SkeletonDescription): Skeleton {
+    const id = Number(d.skeletonId ?? 0);
+    if (d.joints.length > 0 || id === 0) {
+      const sk = skeletonOf(d);
+      if (id !== 0) this.skeletons.set(id, sk);
+      return sk;
+    }
+    const sk = this.skeletons.get(id);
+    if (!sk) throw new Error(`characterAdded names skeleton ${id}, which this stream has not sent`);
+    return sk;
   }
 
   /** Characters known now. */
@@ -132,7 +148,7 @@ export class FrameDecoder {
       if (!layout.ok) throw layout.error;
       const coded = a.codedJoints.length > 0 ? Int32Array.from(a.codedJoints) : null;
       this.chars.set(a.characterId, {
-        skeleton: withStreamRest(skeletonOf(a.skeleton), layout.value, coded),
+        skeleton: withStreamRest(this.skeletonOf(a.skeleton), layout.value, coded),
         decoder: new Decoder(layout.value),
         coded,
       });

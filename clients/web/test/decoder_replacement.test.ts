@@ -94,3 +94,28 @@ test("a second characterAdded replaces the decoder and the new layout's keyframe
   expect(Array.from(p.world)).toEqual(Array.from(pose.world));
   expect(Array.from(p.local)).toEqual(Array.from(pose.local.subarray(0, want.value.jointNames.length * 10)));
 });
+
+test("a characterAdded naming a skeleton sent before uses it, and one never sent is refused", () => {
+  const exact = new Uint8Array(readFileSync(join(vectors, "cmu_02_01_walk_exact_60.rgst")));
+  const s = decodeStream(exact);
+  assert.ok(s.ok);
+  const joints = s.value.parents.map((p, i) => ({ name: s.value.jointNames[i], parent: p, sourceIndex: i }));
+  const layout = split(exact).layout;
+  const dec = new FrameDecoder();
+  // The first character of a skeleton carries it in full with its id; the next only the id.
+  dec.apply(enc({ characterAdded: { characterId: 1, skeleton: { assetHash: "h", joints, codecLayout: layout, skeletonId: 3 } } }));
+  dec.apply(enc({ characterAdded: { characterId: 2, skeleton: { assetHash: "h", codecLayout: layout, skeletonId: 3 } } }));
+  const [tick, key] = split(exact).frames[0] ?? [0, new Uint8Array()];
+  const f = dec.apply(enc({ frame: { sceneId: "s", tick, characters: [{ characterId: 1, payload: key }, { characterId: 2, payload: key }] } }));
+  const one = f?.characters.get(1);
+  const two = f?.characters.get(2);
+  assert.ok(one && two);
+  expect(two.skeleton.names).toEqual(s.value.jointNames);
+  expect(Array.from(two.local)).toEqual(Array.from(one.local));
+  expect(() => dec.apply(enc({ characterAdded: { characterId: 4, skeleton: { assetHash: "h", codecLayout: layout, skeletonId: 9 } } }))).toThrow(
+    /skeleton 9, which this stream has not sent/,
+  );
+  // A new connection forgets the skeletons with the characters.
+  dec.reset();
+  expect(() => dec.apply(enc({ characterAdded: { characterId: 2, skeleton: { assetHash: "h", codecLayout: layout, skeletonId: 3 } } }))).toThrow(/not sent/);
+});

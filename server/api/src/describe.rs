@@ -56,6 +56,7 @@ pub fn skeleton_description(hash: &str, asset: &Asset) -> pb::SkeletonDescriptio
         skins,
         morph_sets,
         codec_layout: Vec::new(),
+        skeleton_id: 0,
     }
 }
 

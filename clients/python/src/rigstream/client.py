@@ -49,7 +49,7 @@ from rigstream.errors import (
 from rigstream.outbox import AsyncOutbox, Outbox, watch_request
 from rigstream.poses import CharacterPose, Skeleton
 from rigstream.results import Ack, AssetInfo, Scene, SceneState, Tenant, Ticket, Token
-from rigstream.v1 import control_pb2_grpc, stream_pb2, stream_pb2_grpc, types_pb2
+from rigstream.v1 import control_pb2_grpc, skeleton_pb2, stream_pb2, stream_pb2_grpc, types_pb2
 from rigstream.view import Camera, View, ViewPacer, ViewRejection
 
 __all__ = [
@@ -126,6 +126,8 @@ class FrameDecoder:
 
     def __init__(self, on_view_rejected: Callable[[ViewRejection], None] | None = None) -> None:
         self._chars: dict[int, tuple[Skeleton, Decoder, np.ndarray | None]] = {}
+        # Skeletons by ``skeleton_id``: a stream sends each in full once, then only its id.
+        self._skeletons: dict[int, Skeleton] = {}
         self.ack: stream_pb2.SubscribeAck | None = None
         #: Refused views, oldest first (the last :data:`VIEW_REJECTIONS_KEPT`); kept across
         #: reconnects.
@@ -136,6 +138,22 @@ class FrameDecoder:
     def reset(self) -> None:
         """Forgets every character (a new connection starts from keyframes)."""
         self._chars.clear()
+        self._skeletons.clear()
+
+    def _skeleton_of(self, d: skeleton_pb2.SkeletonDescription) -> Skeleton:
+        """The skeleton a ``CharacterAdded`` names: read from a full description (and kept by
+        its ``skeleton_id``), or the one this stream sent before with that id."""
+        if d.joints or not d.skeleton_id:
+            sk = Skeleton.from_description(d)
+            if d.skeleton_id:
+                self._skeletons[d.skeleton_id] = sk
+            return sk
+        sk = self._skeletons.get(d.skeleton_id)
+        if sk is None:
+            raise ValueError(
+                f"CharacterAdded names skeleton {d.skeleton_id}, which this stream has not sent"
+            )
+        return sk
 
     def apply(self, m: stream_pb2.ServerMessage) -> Frame | None:
         """Applies one message; returns a frame for ``Frame`` messages.
@@ -148,7 +166,7 @@ class FrameDecoder:
             return None
         if kind == "character_added":
             a = m.character_added
-            sk = Skeleton.from_description(a.skeleton)
+            sk = self._skeleton_of(a.skeleton)
             coded = np.array(a.coded_joints, dtype=np.int64) if a.coded_joints else None
             self._chars[a.character_id] = (sk, Decoder(read_layout(a.skeleton.codec_layout)), coded)
             return None

@@ -14,8 +14,8 @@ use super::viewers::ViewAsset;
 use crate::error::{Result, ServiceError};
 use crate::library::{AssetLibrary, Imported};
 
-/// What a `CharacterAdded` adds to its skeleton description: the id, the codec layout
-/// written into it and the envelope (an estimate; viewers' accountants correct it).
+/// A `CharacterAdded` without its skeleton: the ids, the codec layout and the envelope (an
+/// estimate until the scene measures one; viewers' accountants correct the rest).
 const ADDED_OVERHEAD_BYTES: u32 = 64;
 
 /// A scene's name for one of its character assets, given when the asset is registered.
@@ -124,6 +124,12 @@ impl AssetTable {
         self.by_address.get(&address(asset)).copied()
     }
 
+    /// The `skeleton_id` the wire gives a character's asset's skeleton: its [`AssetId`] + 1
+    /// (0 means none on the wire).
+    pub fn skeleton_id(&self, asset: &Arc<CharacterAsset>) -> Option<u32> {
+        self.id_of(asset).map(|AssetId(i)| i.saturating_add(1))
+    }
+
     /// The wire side of a character's asset (none for an asset not from the library).
     pub fn entry(&self, asset: &Arc<CharacterAsset>) -> Option<&Arc<AssetEntry>> {
         self.id_of(asset)
@@ -183,8 +189,8 @@ fn view_asset(
             sphere: bounding_sphere(&entry.imported.asset, (lod.centre_m, lod.radius_m)),
             lod,
             joint_count: asset.skeleton.joint_count(),
-            added_bytes: prost::Message::encoded_len(&entry.imported.description) as u32
-                + ADDED_OVERHEAD_BYTES,
+            added_bytes: ADDED_OVERHEAD_BYTES,
+            skeleton_bytes: prost::Message::encoded_len(&entry.imported.description) as u32,
         }),
         Err(err) => {
             tracing::warn!(asset = %asset.name, "no levels of detail: {err}");

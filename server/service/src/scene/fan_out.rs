@@ -3,7 +3,7 @@
 //! batched on vector lanes), the fan-out of each subscriber's frame through its bounded
 //! queue, and what each viewer was sent recorded against its budget.
 
-use std::collections::HashMap;
+use std::collections::{BTreeSet, HashMap};
 use std::sync::atomic::Ordering;
 
 use prost::Message;
@@ -445,7 +445,9 @@ impl FrameBuilder<'_> {
                         deferred.push(id);
                         continue;
                     }
-                    let Some(added) = self.character_added(id, key, chain) else {
+                    let Some((added, skeleton_len)) =
+                        self.character_added(id, key, chain, &mut st.skeletons)
+                    else {
                         continue;
                     };
                     bytes += added.skeleton.as_ref().map_or(0, Message::encoded_len);
@@ -454,7 +456,8 @@ impl FrameBuilder<'_> {
                     };
                     let len = m.encoded_len() as u32;
                     st.sent.one_off = st.sent.one_off.saturating_add(len);
-                    st.sent.added.push((id, len));
+                    // The message without the skeleton it carried the first time.
+                    st.sent.added.push((id, len.saturating_sub(skeleton_len)));
                     out.push(m);
                     sent_fresh.push(id);
                 }
@@ -528,27 +531,43 @@ impl FrameBuilder<'_> {
     }
 
     /// The `CharacterAdded` of a member joining on `chain`: its skeleton with the chain's
-    /// codec layout, and the coded joints of a joint subset.
+    /// codec layout, and the coded joints of a joint subset; and the bytes of the skeleton
+    /// description in it. The skeleton goes in full the first time this subscriber gets it
+    /// (its id is then added to `sent`), as `asset_hash` and `skeleton_id` only after that.
     fn character_added(
         &self,
         id: u32,
         key: &ChainKey,
         chain: &rigstream_codec::Chain,
-    ) -> Option<pb::CharacterAdded> {
+        sent: &mut BTreeSet<u32>,
+    ) -> Option<(pb::CharacterAdded, u32)> {
         let c = self.world.character(id)?;
         let entry = self.assets.entry(&c.asset)?;
-        let mut skeleton = entry.imported.description.clone();
+        let skeleton_id = self.assets.skeleton_id(&c.asset)?;
+        let (mut skeleton, skeleton_len) = if sent.insert(skeleton_id) {
+            let full = entry.imported.description.clone();
+            let len = Message::encoded_len(&full) as u32;
+            (full, len)
+        } else {
+            let stub = pb::SkeletonDescription {
+                asset_hash: entry.imported.description.asset_hash.clone(),
+                ..Default::default()
+            };
+            (stub, 0)
+        };
+        skeleton.skeleton_id = skeleton_id;
         chain.layout.write(&mut skeleton.codec_layout);
         let coded_joints = if key.joints.is_some() {
             chain.joint_map.iter().map(|&j| u32::from(j)).collect()
         } else {
             Vec::new()
         };
-        Some(pb::CharacterAdded {
+        let added = pb::CharacterAdded {
             character_id: u64::from(id),
             skeleton: Some(skeleton),
             coded_joints,
-        })
+        };
+        Some((added, skeleton_len))
     }
 }
 

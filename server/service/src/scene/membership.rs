@@ -111,6 +111,8 @@ pub(super) fn update(
             .extend(st.members.keys().map(|&id| u64::from(id)));
         st.clear_members();
         st.fresh.clear();
+        // The rebuilt world's asset table may give ids to other assets.
+        st.skeletons.clear();
     }
     if sub.viewer.is_some() {
         follow_viewer(sub, world, assets, chains);

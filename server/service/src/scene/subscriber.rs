@@ -195,6 +195,9 @@ pub(super) struct SubState {
     pub epoch: u64,
     /// What this tick's fan-out queued to it (a viewer's accountant records it).
     pub sent: super::viewers::Sent,
+    /// The `skeleton_id`s whose full description it was sent in this epoch: later
+    /// `CharacterAdded`s of them carry only the id.
+    pub skeletons: BTreeSet<u32>,
 }
 
 impl SubState {

@@ -557,3 +557,64 @@ fn joiners_of_a_scene_paused_off_their_rate_grid_decode_on_when_it_steps() {
     assert_eq!(decode_all(&drain(&mut own), &mut d_own), [4, 6, 9, 12]);
     assert_eq!(d_own.len(), 3, "every character joined the new chains");
 }
+
+#[test]
+fn a_subscriber_gets_each_skeleton_in_full_once_and_again_after_the_world_is_rebuilt() {
+    let (mut a, _dir) = actor(Limits::default());
+    let mut s = a
+        .add_subscriber(&pb::SubscribeRequest::default(), "test")
+        .unwrap();
+    tick(&mut a);
+    let first = drain(&mut s);
+    let sk: Vec<&pb::SkeletonDescription> = added(&first)
+        .iter()
+        .map(|c| c.skeleton.as_ref().unwrap())
+        .collect();
+    assert_eq!(sk.len(), 3, "three Foxes");
+    let id = sk[0].skeleton_id;
+    assert_ne!(id, 0, "a stream names its skeletons");
+    assert!(!sk[0].joints.is_empty(), "the first in full");
+    for later in &sk[1..] {
+        assert_eq!(later.skeleton_id, id, "one asset, one id");
+        assert!(
+            later.joints.is_empty() && later.skins.is_empty() && later.morph_sets.is_empty(),
+            "later ones carry only the id"
+        );
+        assert_eq!(later.asset_hash, sk[0].asset_hash);
+        assert!(
+            !later.codec_layout.is_empty(),
+            "each its own chain's layout"
+        );
+    }
+    // A later one is its codec layout and a few bytes of ids.
+    let full = prost::Message::encoded_len(sk[0]);
+    let stub = prost::Message::encoded_len(sk[1]);
+    assert!(
+        stub < sk[1].codec_layout.len() + 96 && stub * 2 < full,
+        "{stub} B against {full} B in full"
+    );
+    // A second subscriber gets its own full copy.
+    let mut other = a
+        .add_subscriber(&pb::SubscribeRequest::default(), "test")
+        .unwrap();
+    tick(&mut a);
+    let theirs = drain(&mut other);
+    let full_ones = added(&theirs)
+        .iter()
+        .filter(|c| !c.skeleton.as_ref().unwrap().joints.is_empty())
+        .count();
+    assert_eq!(full_ones, 1);
+    // A new epoch (the world rebuilt): the ids may name other assets, so the full
+    // description comes again.
+    drain(&mut s);
+    a.sim.epoch += 1;
+    a.chains.clear();
+    tick(&mut a);
+    let again = drain(&mut s);
+    let full_ones = added(&again)
+        .iter()
+        .filter(|c| !c.skeleton.as_ref().unwrap().joints.is_empty())
+        .count();
+    assert_eq!(added(&again).len(), 3);
+    assert_eq!(full_ones, 1, "in full once more after the rebuild");
+}

@@ -188,7 +188,7 @@ fn a_budget_is_mostly_used_while_demand_exceeds_it() {
     let budget = 64_000;
     let per_tick = halved_budget_run(budget);
     // Each budget from its second 1 s window on: the first second of a stream is spent on
-    // `CharacterAdded` (about 4.7 kB a Fox, its skeleton inside), and the first after the
+    // `CharacterAdded` (about 4.7 kB for the first Fox, its skeleton inside), and the first after the
     // halving on the keyframes of the characters it moved a tier coarser; the characters
     // those one-offs paid for are kept, so the windows after them carry their steady rate.
     for from in (60..=90).step_by(5) {
@@ -375,14 +375,27 @@ struct Held {
 }
 
 impl Held {
-    fn of(c: &pb::CharacterAdded) -> Self {
+    /// The character a `CharacterAdded` adds; `rests` holds the rest pose of each skeleton
+    /// the stream sent in full, by `skeleton_id` (later ones carry only the id).
+    fn of(
+        c: &pb::CharacterAdded,
+        rests: &mut std::collections::HashMap<u32, Vec<rigstream_anim::Transform>>,
+    ) -> Self {
         let sk = c.skeleton.as_ref().expect("a skeleton");
         let layout = rigstream_codec::Layout::read(&mut rigstream_codec::bytes::ByteReader::new(
             &sk.codec_layout,
         ))
         .unwrap();
+        if !sk.joints.is_empty() {
+            let rest = sk.joints.iter().map(|j| transform_of(j.rest.as_ref()));
+            rests.insert(sk.skeleton_id, rest.collect());
+        }
+        let rest = rests
+            .get(&sk.skeleton_id)
+            .expect("a skeleton sent in full before")
+            .clone();
         let coded: Vec<usize> = if c.coded_joints.is_empty() {
-            (0..sk.joints.len()).collect()
+            (0..rest.len()).collect()
         } else {
             c.coded_joints.iter().map(|&j| j as usize).collect()
         };
@@ -390,11 +403,7 @@ impl Held {
         Self {
             decoder: rigstream_codec::Decoder::new(Arc::new(layout)),
             coded,
-            rest: sk
-                .joints
-                .iter()
-                .map(|j| transform_of(j.rest.as_ref()))
-                .collect(),
+            rest,
         }
     }
 
@@ -449,6 +458,7 @@ fn tier_changes_keep_decoded_poses_within_a_pixel() {
     let (mut a, _dir) = actor_of(MOVING_CROWD, &["Fox.glb"]);
     let mut s = subscribe(&mut a, view([0.0, dolly_z(0)], 0.0, 50_000_000));
     let mut held: std::collections::HashMap<u64, Held> = std::collections::HashMap::new();
+    let mut rests = std::collections::HashMap::new();
     let (mut replaced, mut checked, mut subset_frames) = (0usize, 0usize, 0usize);
     let mut replaced_ids = std::collections::HashMap::<u64, u32>::new();
     // The worst error in pixels: (px, tick, character, joint, metres, distance).
@@ -472,7 +482,9 @@ fn tier_changes_keep_decoded_poses_within_a_pixel() {
             match &m.message {
                 Some(pb::server_message::Message::CharacterAdded(c)) => {
                     // A second one for a known id is a tier change: a new chain.
-                    let known = held.insert(c.character_id, Held::of(c)).is_some();
+                    let known = held
+                        .insert(c.character_id, Held::of(c, &mut rests))
+                        .is_some();
                     if known {
                         replaced += 1;
                         *replaced_ids.entry(c.character_id).or_default() += 1;

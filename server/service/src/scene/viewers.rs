@@ -16,8 +16,9 @@
 //! of [`FIRST_DELTA_BYTES_PER_JOINT`] and [`FIRST_KEYFRAME_BYTES_PER_JOINT`] bytes per coded
 //! joint, replaced by what the scene's chains measure (a running mean of each tier's frame
 //! and keyframe sizes, [`MEASURE_WEIGHT`] per sample); the viewer's accountant corrects the
-//! rest from what was really sent. The skeleton travels inside every `CharacterAdded` on
-//! this wire, so `added_bytes` is that message's size and `skeleton_bytes` is 0.
+//! rest from what was really sent. A subscriber gets each skeleton in full once (in the
+//! first `CharacterAdded` of its asset), so `skeleton_bytes` is the description's size and
+//! `added_bytes` what a `CharacterAdded` measures without it.
 
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;
@@ -241,7 +242,7 @@ impl ViewStage {
                     rate_bytes_per_s: [0.0; TIER_COUNT],
                     keyframe_bytes: [0; TIER_COUNT],
                     added_bytes: self.added.get(&i).copied().unwrap_or(va.added_bytes),
-                    skeleton_bytes: 0,
+                    skeleton_bytes: va.skeleton_bytes,
                 };
                 for t in 0..TIER_COUNT {
                     let set = &va.lod.sets[t];
@@ -430,8 +431,10 @@ pub(super) struct ViewAsset {
     pub sphere: (rigstream_anim::glam::Vec3, f32),
     /// Joints in the skeleton.
     pub joint_count: usize,
-    /// Bytes of a `CharacterAdded` of this asset (the skeleton description inside).
+    /// Bytes of a `CharacterAdded` of this asset without the skeleton: a first estimate.
     pub added_bytes: u32,
+    /// Bytes of the asset's skeleton description, sent once per subscriber.
+    pub skeleton_bytes: u32,
 }
 
 impl ViewAsset {

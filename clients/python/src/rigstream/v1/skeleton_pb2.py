@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from rigstream.v1 import types_pb2 as rigstream_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1brigstream/v1/skeleton.proto\x12\x0crigstream.v1\x1a\x18rigstream/v1/types.proto\"b\n\x05Joint\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0e\n\x06parent\x18\x02 \x01(\x05\x12%\n\x04rest\x18\x03 \x01(\x0b\x32\x17.rigstream.v1.Transform\x12\x14\n\x0csource_index\x18\x04 \x01(\r\"C\n\x04Skin\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0e\n\x06joints\x18\x02 \x03(\r\x12\x1d\n\x15inverse_bind_matrices\x18\x03 \x03(\x02\"H\n\x08MorphSet\x12\r\n\x05joint\x18\x01 \x01(\r\x12\x14\n\x0ctarget_names\x18\x02 \x03(\t\x12\x17\n\x0f\x64\x65\x66\x61ult_weights\x18\x03 \x03(\x02\"\xb3\x01\n\x13SkeletonDescription\x12\x12\n\nasset_hash\x18\x01 \x01(\t\x12#\n\x06joints\x18\x02 \x03(\x0b\x32\x13.rigstream.v1.Joint\x12!\n\x05skins\x18\x03 \x03(\x0b\x32\x12.rigstream.v1.Skin\x12*\n\nmorph_sets\x18\x04 \x03(\x0b\x32\x16.rigstream.v1.MorphSet\x12\x14\n\x0c\x63odec_layout\x18\x05 \x01(\x0c\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1brigstream/v1/skeleton.proto\x12\x0crigstream.v1\x1a\x18rigstream/v1/types.proto\"b\n\x05Joint\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0e\n\x06parent\x18\x02 \x01(\x05\x12%\n\x04rest\x18\x03 \x01(\x0b\x32\x17.rigstream.v1.Transform\x12\x14\n\x0csource_index\x18\x04 \x01(\r\"C\n\x04Skin\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0e\n\x06joints\x18\x02 \x03(\r\x12\x1d\n\x15inverse_bind_matrices\x18\x03 \x03(\x02\"H\n\x08MorphSet\x12\r\n\x05joint\x18\x01 \x01(\r\x12\x14\n\x0ctarget_names\x18\x02 \x03(\t\x12\x17\n\x0f\x64\x65\x66\x61ult_weights\x18\x03 \x03(\x02\"\xc8\x01\n\x13SkeletonDescription\x12\x12\n\nasset_hash\x18\x01 \x01(\t\x12#\n\x06joints\x18\x02 \x03(\x0b\x32\x13.rigstream.v1.Joint\x12!\n\x05skins\x18\x03 \x03(\x0b\x32\x12.rigstream.v1.Skin\x12*\n\nmorph_sets\x18\x04 \x03(\x0b\x32\x16.rigstream.v1.MorphSet\x12\x14\n\x0c\x63odec_layout\x18\x05 \x01(\x0c\x12\x13\n\x0bskeleton_id\x18\x06 \x01(\rb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -39,5 +39,5 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_MORPHSET']._serialized_start=240
   _globals['_MORPHSET']._serialized_end=312
   _globals['_SKELETONDESCRIPTION']._serialized_start=315
-  _globals['_SKELETONDESCRIPTION']._serialized_end=494
+  _globals['_SKELETONDESCRIPTION']._serialized_end=515
 # @@protoc_insertion_point(module_scope)

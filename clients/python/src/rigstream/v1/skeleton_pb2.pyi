@@ -40,15 +40,17 @@ class MorphSet(_message.Message):
     def __init__(self, joint: _Optional[int] = ..., target_names: _Optional[_Iterable[str]] = ..., default_weights: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class SkeletonDescription(_message.Message):
-    __slots__ = ("asset_hash", "joints", "skins", "morph_sets", "codec_layout")
+    __slots__ = ("asset_hash", "joints", "skins", "morph_sets", "codec_layout", "skeleton_id")
     ASSET_HASH_FIELD_NUMBER: _ClassVar[int]
     JOINTS_FIELD_NUMBER: _ClassVar[int]
     SKINS_FIELD_NUMBER: _ClassVar[int]
     MORPH_SETS_FIELD_NUMBER: _ClassVar[int]
     CODEC_LAYOUT_FIELD_NUMBER: _ClassVar[int]
+    SKELETON_ID_FIELD_NUMBER: _ClassVar[int]
     asset_hash: str
     joints: _containers.RepeatedCompositeFieldContainer[Joint]
     skins: _containers.RepeatedCompositeFieldContainer[Skin]
     morph_sets: _containers.RepeatedCompositeFieldContainer[MorphSet]
     codec_layout: bytes
-    def __init__(self, asset_hash: _Optional[str] = ..., joints: _Optional[_Iterable[_Union[Joint, _Mapping]]] = ..., skins: _Optional[_Iterable[_Union[Skin, _Mapping]]] = ..., morph_sets: _Optional[_Iterable[_Union[MorphSet, _Mapping]]] = ..., codec_layout: _Optional[bytes] = ...) -> None: ...
+    skeleton_id: int
+    def __init__(self, asset_hash: _Optional[str] = ..., joints: _Optional[_Iterable[_Union[Joint, _Mapping]]] = ..., skins: _Optional[_Iterable[_Union[Skin, _Mapping]]] = ..., morph_sets: _Optional[_Iterable[_Union[MorphSet, _Mapping]]] = ..., codec_layout: _Optional[bytes] = ..., skeleton_id: _Optional[int] = ...) -> None: ...
