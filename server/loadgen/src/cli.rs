@@ -74,6 +74,23 @@ pub struct Args {
     /// Fraction of subscribers fully decoded (at least one).
     #[arg(long, default_value_t = 0.05)]
     pub decode_fraction: f64,
+    /// Give every subscriber a camera in the crowd (eye height, seeded heading, 1920 × 1080,
+    /// 60°) and measure what its decoding subscribers display: the displayed error in pixels,
+    /// whether the nearest on-screen characters arrive at 60 Hz, how many are shown within
+    /// 1 px. The crowd's Foxes get their real size (scale 0.01), and the crowd is replayed
+    /// here afterwards from the working directory's `assets/` for the exact poses. With
+    /// `--interest-kind sphere` the sphere is centred on the camera (the fixed-options
+    /// baseline of `--view-budget`).
+    #[arg(long)]
+    pub cameras: bool,
+    /// Send each subscriber's camera as its view with this budget, bytes per second
+    /// (16,000 to 125,000,000): the server chooses tiers per viewer. Implies --cameras, and
+    /// every subscriber's interest is the whole scene.
+    #[arg(long, value_name = "BYTES_PER_S")]
+    pub view_budget: Option<u32>,
+    /// --cameras: displayed ticks measured per decoding subscriber.
+    #[arg(long, default_value_t = 60)]
+    pub error_ticks: u64,
     /// Write the summary here (JSON).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -167,6 +184,7 @@ impl Args {
         if self.soak {
             self.check_soak()?;
         }
+        self.check_cameras()?;
         Ok(transport)
     }
 
@@ -202,6 +220,35 @@ impl Args {
             return Err("--slope-last must hold at least two samples and fit in --seconds".into());
         }
         Ok(())
+    }
+
+    /// The camera flags: a budget the server takes, the crowd (which is replayed), a bounded
+    /// measured span.
+    fn check_cameras(&self) -> Result<(), BoxError> {
+        if let Some(b) = self.view_budget
+            && !(16_000..=125_000_000).contains(&b)
+        {
+            return Err(format!(
+                "--view-budget {b}: send bytes per second from 16000 to 125000000"
+            )
+            .into());
+        }
+        if self.with_cameras() && (self.scenario.is_some() || self.soak) {
+            return Err(
+                "--cameras and --view-budget run the crowd (it is replayed for the exact poses): \
+                 leave out --scenario and --soak"
+                    .into(),
+            );
+        }
+        if !(1..=600).contains(&self.error_ticks) {
+            return Err("--error-ticks must be 1 to 600".into());
+        }
+        Ok(())
+    }
+
+    /// Whether subscribers have cameras (`--cameras` or `--view-budget`).
+    pub fn with_cameras(&self) -> bool {
+        self.cameras || self.view_budget.is_some()
     }
 
     /// Seconds at the end of a soak its slopes are fitted over.

@@ -41,14 +41,19 @@
 //! - `db_size.rs`: the SQLite database's bytes on disk and in use, read from its files
 //! - `fit.rs`: least squares: a series' slope, a linear fit of three regressors
 //! - `subscriber.rs`: one subscriber's connection, frame checks and counters
+//! - `camera.rs`: `--cameras`: a camera per subscriber placed in the crowd, its projection
+//! - `displayed.rs`: the frames a decoding viewer kept, displayed as a client does, against
+//!   the crowd replayed here: the displayed error, the nearest characters' rate
 //! - `frame_scan.rs`: the few fields of a frame read without decoding it
 //! - `metrics_scrape.rs`: the server's /metrics (tick histogram, counters) and CPU time
 //! - `report.rs`: the run summary as a printed table line, and the invocation's JSON file
 //! - `threshold.rs`: `--threshold` expressions, the metrics they name, the check table
 //! - `plot.rs`: the SVG of one run or of a sweep (plotters)
 
+mod camera;
 mod cli;
 mod db_size;
+mod displayed;
 mod fit;
 mod frame_scan;
 mod metrics_scrape;
@@ -83,6 +88,12 @@ fn main() -> ExitCode {
             };
         }
     };
+    // Flags that parse but do not make a run (a bounded run, the soak's and the cameras'
+    // rules) are refused as bad flags too, before anything starts.
+    if let Err(e) = args.check() {
+        eprintln!("rigstream-loadgen: {e}");
+        return ExitCode::from(64);
+    }
     let rt = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()

@@ -84,6 +84,34 @@ pub struct RunSummary {
     pub loadgen_cpu_cores: Option<f64>,
     /// Latency p99 of each second of the measured phase.
     pub latency_p99_per_second_ms: Vec<f64>,
+    /// A camera run (`--cameras`, `--view-budget`): bytes per viewer and what was displayed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub views: Option<ViewSummary>,
+}
+
+/// What the subscribers of a camera run received and displayed.
+#[derive(Debug, Serialize, Clone)]
+pub struct ViewSummary {
+    /// The budget each view stated (none: the fixed-options baseline).
+    pub budget_bytes_per_s: Option<u32>,
+    /// Viewer windows: subscribers × whole seconds of the measured phase.
+    pub viewer_windows: usize,
+    /// Bytes one viewer received in one window (everything it was sent): p1.
+    pub window_bytes_p1: f64,
+    /// The mean over the windows.
+    pub window_bytes_mean: f64,
+    /// p99 over the windows.
+    pub window_bytes_p99: f64,
+    /// The largest window.
+    pub window_bytes_max: f64,
+    /// `window_bytes_p99 / budget`.
+    pub window_ratio_p99: Option<f64>,
+    /// `window_bytes_max / budget`.
+    pub window_ratio_max: Option<f64>,
+    /// `window_bytes_p1 / budget`: how much of the budget the leanest windows used.
+    pub window_ratio_p1: Option<f64>,
+    /// The decoding viewers' displayed ticks against the crowd replayed.
+    pub displayed: crate::displayed::DisplayedReport,
 }
 
 /// The JSON file of one invocation. Fields are written in this order; tools read them by
@@ -169,9 +197,12 @@ pub fn rfc3339_utc(t: SystemTime) -> String {
     )
 }
 
-/// Prints the run's line of the table, and its first error under it.
+/// Prints the run's line of the table, the views' line of a camera run, and its first error.
 pub fn print_run(r: &RunSummary) {
     println!("{}", table_line(r));
+    if let Some(v) = &r.views {
+        println!("  {}", view_line(v));
+    }
     if let Some(e) = &r.first_error {
         println!("  first error: {e}");
     }
@@ -203,6 +234,34 @@ fn table_line(r: &RunSummary) -> String {
             .map_or("?".into(), |c| format!("{c:.2}")),
         r.loadgen_cpu_cores
             .map_or("?".into(), |c| format!("{c:.2}")),
+    )
+}
+
+/// A camera run: bytes per viewer-second against the budget, and what was displayed.
+fn view_line(v: &ViewSummary) -> String {
+    let d = &v.displayed;
+    let ratio = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.3}"));
+    format!(
+        "views: budget {}, bytes per viewer-second p1/mean/p99/max {:.0}/{:.0}/{:.0}/{:.0} (× budget p1 {}, p99 {}, max {}); displayed error p50/p99/max {:.3}/{:.3}/{:.3} px over {} character-ticks; on screen {:.0}, displayed {:.0}, within 1 px {:.0} per viewer-tick; nearest {} at 60 Hz {:.4} (all of them {:.4})",
+        v.budget_bytes_per_s
+            .map_or("none".into(), |b| format!("{b} B/s")),
+        v.window_bytes_p1,
+        v.window_bytes_mean,
+        v.window_bytes_p99,
+        v.window_bytes_max,
+        ratio(v.window_ratio_p1),
+        ratio(v.window_ratio_p99),
+        ratio(v.window_ratio_max),
+        d.error_px_p50,
+        d.error_px_p99,
+        d.error_px_max,
+        d.error_samples,
+        d.on_screen_mean,
+        d.displayed_mean,
+        d.within_1px_mean,
+        crate::displayed::NEAREST,
+        d.nearest_at_60hz_share,
+        d.nearest_all_share,
     )
 }
 
@@ -247,6 +306,7 @@ pub(crate) mod tests {
             server_cpu_cores: None,
             loadgen_cpu_cores: Some(0.25),
             latency_p99_per_second_ms: vec![1.0, 4.5],
+            views: None,
         }
     }
 

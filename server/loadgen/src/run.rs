@@ -9,9 +9,11 @@ use rigstream_proto::v1 as pb;
 use tokio::task::JoinHandle;
 
 use crate::BoxError;
+use crate::camera::{ViewerCamera, view};
 use crate::cli::{Args, InterestKind, Transport};
+use crate::displayed::DisplayedReport;
 use crate::metrics_scrape::{Scrape, Window};
-use crate::report::RunSummary;
+use crate::report::{RunSummary, ViewSummary};
 use crate::subscriber::{Shared, SubStats, subscriber};
 use crate::target::Target;
 
@@ -26,6 +28,12 @@ pub async fn one_run(
     transport: Transport,
     characters: usize,
 ) -> Result<RunSummary, BoxError> {
+    // A camera run replays the crowd afterwards: its assets must be there before it starts.
+    let assets = if args.with_cameras() {
+        Some(replay_assets()?)
+    } else {
+        None
+    };
     let _bar = PhaseBar::start(args);
     // The scene, and the characters the server made of it.
     let scene = create_scene(t, args, characters).await?;
@@ -37,10 +45,85 @@ pub async fn one_run(
     tokio::time::sleep(Duration::from_secs_f64(args.warmup)).await;
     // The measured phase, then every subscriber stopped and its counters merged.
     let (measured, measure_start) = subs.measure(t, args.seconds, &scene).await?;
-    let all = subs.join().await?;
+    let mut all = subs.join().await?;
     // Teardown: the scene goes, whatever the summary says.
     t.delete_scene(&scene).await;
-    Ok(summarise(args, n, &idle, &measured, &all, measure_start))
+    let mut summary = summarise(args, n, &idle, &measured, &all, measure_start);
+    // A camera run: what the decoding viewers displayed, against the crowd replayed here.
+    if let Some(assets) = assets {
+        let samples = std::mem::take(&mut all.samples);
+        let displayed = replay_displayed(args, characters, assets, samples).await?;
+        summary.views = Some(view_summary(
+            args,
+            &all,
+            measure_start,
+            measured.seconds(),
+            displayed,
+        ));
+    }
+    Ok(summary)
+}
+
+/// The working directory's `assets/`, where the crowd's `Fox.glb` is for the replay.
+fn replay_assets() -> Result<std::path::PathBuf, BoxError> {
+    let assets = std::env::current_dir()?.join("assets");
+    if !assets.join("Fox.glb").is_file() {
+        return Err(format!(
+            "--cameras replays the crowd for its exact poses and needs {}; run from the checkout",
+            assets.join("Fox.glb").display()
+        )
+        .into());
+    }
+    Ok(assets)
+}
+
+/// The decoding viewers' displayed ticks measured against the crowd replayed from `assets`
+/// (on a blocking thread: it simulates the whole crowd again).
+async fn replay_displayed(
+    args: &Args,
+    characters: usize,
+    assets: std::path::PathBuf,
+    samples: Vec<crate::displayed::ViewerSamples>,
+) -> Result<DisplayedReport, BoxError> {
+    let text = crowd_for(args, characters);
+    tokio::task::spawn_blocking(move || crate::displayed::measure(&text, &assets, &samples)).await?
+}
+
+/// Every viewer's bytes in each whole second of the measured phase, against the budget.
+fn view_summary(
+    args: &Args,
+    all: &SubStats,
+    measure_start: u64,
+    seconds: f64,
+    displayed: DisplayedReport,
+) -> ViewSummary {
+    // Whole seconds only: the first and last of the phase are partial.
+    let whole = (measure_start + 1)..(measure_start + seconds.floor() as u64);
+    let budget = args.view_budget.map(f64::from);
+    let mut bytes: Vec<f64> = Vec::new();
+    for viewer in &all.viewer_seconds {
+        for s in whole.clone() {
+            bytes.push(viewer.get(&s).copied().unwrap_or(0) as f64);
+        }
+    }
+    bytes.sort_by(f64::total_cmp);
+    let q = |p: f64| match bytes.len() {
+        0 => 0.0,
+        n => bytes[((n as f64 * p) as usize).min(n - 1)],
+    };
+    let mean = bytes.iter().sum::<f64>() / bytes.len().max(1) as f64;
+    ViewSummary {
+        budget_bytes_per_s: args.view_budget,
+        viewer_windows: bytes.len(),
+        window_bytes_p1: q(0.01),
+        window_bytes_mean: mean,
+        window_bytes_p99: q(0.99),
+        window_bytes_max: bytes.last().copied().unwrap_or(0.0),
+        window_ratio_p99: budget.map(|b| q(0.99) / b),
+        window_ratio_max: budget.map(|b| bytes.last().copied().unwrap_or(0.0) / b),
+        window_ratio_p1: budget.map(|b| q(0.01) / b),
+        displayed,
+    }
 }
 
 /// A progress bar over a run's timed phases (warm-up, idle baseline, warm-up, measured),
@@ -86,16 +169,34 @@ impl Drop for PhaseBar {
 async fn create_scene(t: &Target, args: &Args, characters: usize) -> Result<String, BoxError> {
     let scenario = match &args.scenario {
         Some(p) => std::fs::read_to_string(p)?,
-        None => crowd(characters),
+        None => crowd_for(args, characters),
     };
     t.create_scene(&scenario).await
 }
 
-/// A crowd of `n` foxes walking in a square that grows with the square root of `n`.
-pub fn crowd(n: usize) -> String {
-    let side = ((n as f64).sqrt() * 2.0).max(4.0);
+/// The crowd of this run: at the Fox's real size (0.75 m, scale 0.01) when subscribers have
+/// cameras, since sizes on screen decide their tiers; at the file's units (75 m) otherwise,
+/// as the earlier load figures were measured.
+fn crowd_for(args: &Args, n: usize) -> String {
+    crowd(n, if args.with_cameras() { 0.01 } else { 1.0 })
+}
+
+/// The side of the square a crowd of `n` walks in, metres: a quarter of a character per m².
+pub fn crowd_side(n: usize) -> f64 {
+    ((n as f64).sqrt() * 2.0).max(4.0)
+}
+
+/// A crowd of `n` foxes of `scale` metres per file unit walking in a square that grows with
+/// the square root of `n`.
+pub fn crowd(n: usize, scale: f64) -> String {
+    let side = crowd_side(n);
+    let scale = if scale == 1.0 {
+        String::new()
+    } else {
+        format!("scale = {scale}\n")
+    };
     format!(
-        "seed = 1\ntick_rate = 60\n[[asset]]\nname = \"fox\"\nfile = \"Fox.glb\"\n[[crowd]]\nname = \"fox\"\nasset = \"fox\"\ncount = {n}\nclips = [\"Survey\", \"Walk\", \"Run\"]\narea = [{side}, {side}]\nspeed = [0.8, 1.2]\n"
+        "seed = 1\ntick_rate = 60\n[[asset]]\nname = \"fox\"\nfile = \"Fox.glb\"\n{scale}[[crowd]]\nname = \"fox\"\nasset = \"fox\"\ncount = {n}\nclips = [\"Survey\", \"Walk\", \"Run\"]\narea = [{side}, {side}]\nspeed = [0.8, 1.2]\n"
     )
 }
 
@@ -135,20 +236,26 @@ impl Subscribers {
             measuring: AtomicBool::new(false),
             stop: AtomicBool::new(false),
             start: Instant::now(),
+            per_viewer_seconds: args.with_cameras(),
+            error_ticks: args.error_ticks,
         });
         let (profile, every) = (args.profile(), args.decode_every());
         let mut tasks = Vec::new();
         for i in 0..args.subscribers {
+            let camera = args
+                .with_cameras()
+                .then(|| ViewerCamera::in_crowd(i, characters));
             let req = pb::SubscribeRequest {
                 scene_id: scene.to_owned(),
                 rate_divisor: args.rate,
                 profile,
-                ..interest(args.interest_kind, i, args.interest, characters)
+                ..subscription(args, i, characters, camera)
             };
             tasks.push(tokio::spawn(subscriber(
                 shared.clone(),
                 req,
                 i % every == 0,
+                camera,
             )));
             if i % CONNECT_BURST == CONNECT_BURST - 1 {
                 tokio::time::sleep(Duration::from_millis(20)).await;
@@ -192,6 +299,35 @@ impl Subscribers {
     }
 }
 
+/// Subscriber `i`'s interest and view: with `--view-budget` the whole scene and its camera as
+/// the view; with a camera and `--interest-kind sphere`, a sphere of about `--interest`
+/// characters around the camera; otherwise as [`interest`] draws it.
+fn subscription(
+    args: &Args,
+    i: usize,
+    characters: usize,
+    camera: Option<ViewerCamera>,
+) -> pb::SubscribeRequest {
+    match (camera, args.view_budget) {
+        (Some(c), Some(budget)) => pb::SubscribeRequest {
+            view: Some(view(c, budget)),
+            ..Default::default()
+        },
+        (Some(c), None) if args.interest_kind == InterestKind::Sphere => pb::SubscribeRequest {
+            interest: Some(pb::Sphere {
+                center: Some(pb::Vec3 {
+                    x: c.position.x,
+                    y: 0.0,
+                    z: c.position.z,
+                }),
+                ..sphere(i, args.interest, characters)
+            }),
+            ..Default::default()
+        },
+        _ => interest(args.interest_kind, i, args.interest, characters),
+    }
+}
+
 /// Subscriber `i`'s interest of about `k` of `characters` characters, drawn as `kind` says
 /// (the request's `character_ids` or `interest` fields).
 fn interest(kind: InterestKind, i: usize, k: usize, characters: usize) -> pb::SubscribeRequest {
@@ -232,7 +368,7 @@ fn random_set(i: usize, k: usize, characters: usize) -> Vec<u64> {
 /// point of the square drawn from a generator seeded with `i`.
 fn sphere(i: usize, k: usize, characters: usize) -> pb::Sphere {
     use rand::{RngExt, SeedableRng};
-    let side = ((characters as f64).sqrt() * 2.0).max(4.0) as f32;
+    let side = crowd_side(characters) as f32;
     let mut rng = rand::rngs::StdRng::seed_from_u64(i as u64);
     let mut coordinate = || (rng.random::<f32>() - 0.5) * side;
     let (x, z) = (coordinate(), coordinate());
@@ -309,6 +445,7 @@ pub fn summarise(
             .range(measure_start..)
             .map(|(_, h)| ms(h.value_at_quantile(0.99)))
             .collect(),
+        views: None,
     }
 }
 

@@ -284,7 +284,7 @@ impl<'a> Soak<'a> {
             .data_dir
             .clone()
             .ok_or("--soak reads the server's database: give --serve BIN, or --data-dir DIR")?;
-        let scene = t.create_scene(&crowd(args.characters)).await?;
+        let scene = t.create_scene(&crowd(args.characters, 1.0)).await?;
         let n = t.scene_characters(&scene).await?;
         let fox_bytes = std::fs::read(Path::new("assets").join("Fox.glb")).ok();
         let (fox, cube) = asset_hashes(t).await?;
@@ -522,6 +522,8 @@ impl<'a> Soak<'a> {
             measuring: AtomicBool::new(true),
             stop: AtomicBool::new(false),
             start: self.start,
+            per_viewer_seconds: false,
+            error_ticks: 0,
         });
         let req = pb::SubscribeRequest {
             scene_id: self.scene.clone(),
@@ -531,7 +533,7 @@ impl<'a> Soak<'a> {
             ..Default::default()
         };
         let decode = i.is_multiple_of(self.args.decode_every());
-        let task = tokio::spawn(subscriber(shared.clone(), req, decode));
+        let task = tokio::spawn(subscriber(shared.clone(), req, decode, None));
         self.open.push(Open {
             shared,
             task,

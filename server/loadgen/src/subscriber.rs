@@ -15,7 +15,9 @@ use rigstream_proto::v1 as pb;
 use tokio_tungstenite::tungstenite::Message as WsMessage;
 
 use crate::BoxError;
+use crate::camera::ViewerCamera;
 use crate::cli::Transport;
+use crate::displayed::ViewerSamples;
 use crate::frame_scan::{ScannedFrame, scan_frame};
 
 /// A client WebSocket over plain TCP.
@@ -42,6 +44,10 @@ pub struct Shared {
     pub stop: AtomicBool,
     /// The run's clock; latency per second is keyed by whole seconds since it.
     pub start: Instant,
+    /// Count every subscriber's bytes per second of the run's clock (a camera run).
+    pub per_viewer_seconds: bool,
+    /// A camera run: displayed ticks each decoding subscriber keeps frames for.
+    pub error_ticks: u64,
 }
 
 /// One subscriber's counters over the measured phase (or several subscribers', merged).
@@ -64,6 +70,11 @@ pub struct SubStats {
     pub per_second: BTreeMap<u64, Histogram<u64>>,
     /// The first failure's message.
     pub first_error: Option<String>,
+    /// A camera run: per subscriber, the bytes of every message it received by whole second
+    /// of the run's clock (frames, `CharacterAdded` and the rest).
+    pub viewer_seconds: Vec<BTreeMap<u64, u64>>,
+    /// A camera run: the frames the decoding subscribers kept, with their cameras.
+    pub samples: Vec<ViewerSamples>,
 }
 
 impl Default for SubStats {
@@ -79,6 +90,8 @@ impl Default for SubStats {
             latency_us: latency_histogram(),
             per_second: BTreeMap::new(),
             first_error: None,
+            viewer_seconds: Vec::new(),
+            samples: Vec::new(),
         }
     }
 }
@@ -95,6 +108,8 @@ impl SubStats {
         if self.first_error.is_none() {
             self.first_error = s.first_error;
         }
+        self.viewer_seconds.extend(s.viewer_seconds);
+        self.samples.extend(s.samples);
         let _ = self.latency_us.add(&s.latency_us);
         for (k, h) in s.per_second {
             let _ = self
@@ -112,11 +127,24 @@ fn latency_histogram() -> Histogram<u64> {
 }
 
 /// Runs one subscriber until `stop`, fully decoding every frame when `decode`; a failure
-/// ends it and counts as one error.
-pub async fn subscriber(shared: Arc<Shared>, req: pb::SubscribeRequest, decode: bool) -> SubStats {
+/// ends it and counts as one error. With a `camera`, a decoding subscriber keeps the frames
+/// of its displayed ticks.
+pub async fn subscriber(
+    shared: Arc<Shared>,
+    req: pb::SubscribeRequest,
+    decode: bool,
+    camera: Option<ViewerCamera>,
+) -> SubStats {
+    let error_ticks = shared.error_ticks;
     let mut sub = Subscriber {
         ticks: TickSequence::new(u64::from(req.rate_divisor.max(1))),
         decoders: decode.then(BTreeMap::new),
+        coded: BTreeMap::new(),
+        samples: camera
+            .filter(|_| decode)
+            .map(|c| ViewerSamples::new(c, error_ticks)),
+        seconds: BTreeMap::new(),
+        may_be_empty: req.view.is_some(),
         stats: SubStats::default(),
         shared,
     };
@@ -128,6 +156,12 @@ pub async fn subscriber(shared: Arc<Shared>, req: pb::SubscribeRequest, decode: 
         sub.stats.errors += 1;
         sub.stats.first_error.get_or_insert(e.to_string());
     }
+    if sub.shared.per_viewer_seconds {
+        sub.stats
+            .viewer_seconds
+            .push(std::mem::take(&mut sub.seconds));
+    }
+    sub.stats.samples.extend(sub.samples.take());
     sub.stats
 }
 
@@ -138,6 +172,14 @@ struct Subscriber {
     ticks: TickSequence,
     /// A decoder per character of the interest set, when this subscriber decodes.
     decoders: Option<BTreeMap<u64, rigstream_codec::Decoder>>,
+    /// The skeleton joint of each coded joint, per character (empty: all), when decoding.
+    coded: BTreeMap<u64, Arc<[u32]>>,
+    /// The frames of the displayed ticks, when decoding with a camera.
+    samples: Option<ViewerSamples>,
+    /// Bytes received by whole second of the run's clock while measuring (a camera run).
+    seconds: BTreeMap<u64, u64>,
+    /// A viewer's frame may carry no character: none of its chains was due that tick.
+    may_be_empty: bool,
     stats: SubStats,
 }
 
@@ -149,6 +191,7 @@ impl Subscriber {
         while let Some(m) = next_until_stop(&mut stream, &shared.stop, "the stream ended").await? {
             let m = m?;
             let size = m.encoded_len();
+            self.count_bytes(size);
             self.message(m, size)?;
         }
         Ok(())
@@ -172,6 +215,7 @@ impl Subscriber {
     /// A WebSocket message: a frame is only scanned unless this subscriber decodes; anything
     /// else is decoded and handled.
     fn binary(&mut self, b: &[u8]) -> Result<(), BoxError> {
+        self.count_bytes(b.len());
         if self.decoders.is_none()
             && let Some(f) = scan_frame(b)
         {
@@ -204,6 +248,33 @@ impl Subscriber {
             a.character_id,
             rigstream_codec::Decoder::new(Arc::new(layout)),
         );
+        self.coded.insert(a.character_id, Arc::from(a.coded_joints));
+        Ok(())
+    }
+
+    /// A camera run counts every message's bytes by second while measuring.
+    fn count_bytes(&mut self, size: usize) {
+        if self.shared.per_viewer_seconds && self.shared.measuring.load(Ordering::Relaxed) {
+            let sec = self.shared.start.elapsed().as_secs();
+            *self.seconds.entry(sec).or_default() += size as u64;
+        }
+    }
+
+    /// Keeps the decoded pose of character `id` when this tick is a displayed one.
+    fn keep(&mut self, id: u64, tick: u64) -> Result<(), BoxError> {
+        let (Some(samples), Some(decoders)) = (self.samples.as_mut(), self.decoders.as_ref())
+        else {
+            return Ok(());
+        };
+        if !self.shared.measuring.load(Ordering::Relaxed) || !samples.wants(tick) {
+            return Ok(());
+        }
+        let d = decoders.get(&id).ok_or("frame before CharacterAdded")?;
+        let mut pose = rigstream_codec::DecodedPose::new(d.layout());
+        d.pose(&mut pose)?;
+        let all: Arc<[u32]> = Arc::from(Vec::new());
+        let coded = self.coded.get(&id).unwrap_or(&all);
+        samples.push(id, tick, &pose, coded);
         Ok(())
     }
 
@@ -226,6 +297,11 @@ impl Subscriber {
                     .ok_or("frame before CharacterAdded")?;
                 d.decode(f.tick, &c.payload)?;
             }
+        }
+        for c in &f.characters {
+            self.keep(c.character_id, f.tick)?;
+        }
+        if let Some(decoders) = self.decoders.as_mut() {
             for r in &f.removed_characters {
                 decoders.remove(r);
             }
@@ -237,7 +313,7 @@ impl Subscriber {
     /// A scanned frame: characters unless it skipped (the first may be empty), strictly in
     /// sequence, then counted.
     fn scanned(&mut self, f: ScannedFrame, size: usize) -> Result<(), BoxError> {
-        if f.characters == 0 && f.skipped_ticks == 0 && self.ticks.started() {
+        if f.characters == 0 && f.skipped_ticks == 0 && self.ticks.started() && !self.may_be_empty {
             return Err("a frame without characters".into());
         }
         if let Some(prev) = self.ticks.advance(f.tick, f.skipped_ticks) {

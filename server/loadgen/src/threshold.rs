@@ -13,7 +13,7 @@ use crate::soak::SoakSummary;
 type Metric = (&'static str, fn(&RunSummary) -> Option<f64>);
 
 /// Every metric a threshold may name, in the summary's order.
-const METRICS: [Metric; 24] = [
+const METRICS: [Metric; 31] = [
     ("seconds", |r| Some(r.seconds)),
     ("decoded_subscribers", |r| {
         Some(r.decoded_subscribers as f64)
@@ -44,6 +44,27 @@ const METRICS: [Metric; 24] = [
     ("decoded_frames", |r| Some(r.decoded_frames as f64)),
     ("server_cpu_cores", |r| r.server_cpu_cores),
     ("loadgen_cpu_cores", |r| r.loadgen_cpu_cores),
+    ("view_window_ratio_p99", |r| {
+        r.views.as_ref().and_then(|v| v.window_ratio_p99)
+    }),
+    ("view_window_ratio_max", |r| {
+        r.views.as_ref().and_then(|v| v.window_ratio_max)
+    }),
+    ("view_window_ratio_p1", |r| {
+        r.views.as_ref().and_then(|v| v.window_ratio_p1)
+    }),
+    ("displayed_error_px_p99", |r| {
+        r.views.as_ref().map(|v| v.displayed.error_px_p99)
+    }),
+    ("displayed_error_px_max", |r| {
+        r.views.as_ref().map(|v| v.displayed.error_px_max)
+    }),
+    ("nearest_at_60hz_share", |r| {
+        r.views.as_ref().map(|v| v.displayed.nearest_at_60hz_share)
+    }),
+    ("within_1px_mean", |r| {
+        r.views.as_ref().map(|v| v.displayed.within_1px_mean)
+    }),
 ];
 
 /// A metric only a soak has: its name and its value in the soak's summary.
@@ -86,12 +107,16 @@ pub const HELP: &str = "A pass/fail check on every run's summary: `METRIC OP NUM
 <, <=, >, >=, == (e.g. 'tick_p99_ms<16.7', 'frames_ratio>0.99'); repeatable. Any failed \
 check makes the exit status 99. A metric the run could not measure (a CPU without the \
 server's pid) fails. The metrics from rss_slope_mb_per_min on are a soak's (--soak); a soak \
-answers the others over its whole length. METRIC is one of: seconds, decoded_subscribers, idle_tick_p50_ms, \
+answers the others over its whole length. The view_ and displayed_ metrics, \
+nearest_at_60hz_share and within_1px_mean are a camera run's (--cameras, --view-budget). \
+METRIC is one of: seconds, decoded_subscribers, idle_tick_p50_ms, \
 idle_tick_p99_ms, idle_server_cpu_cores, tick_p50_ms, tick_p99_ms, latency_p50_ms, \
 latency_p99_ms, latency_max_ms, frames_per_s, bytes_per_s, expected_frames_per_s, \
 frames_ratio, skipped_ticks, resyncs, server_frames_dropped, server_resyncs, \
 server_frames_built_per_s, server_frames_sent_per_s, errors, \
-decoded_frames, server_cpu_cores, loadgen_cpu_cores, rss_slope_mb_per_min, \
+decoded_frames, server_cpu_cores, loadgen_cpu_cores, view_window_ratio_p99, \
+view_window_ratio_max, view_window_ratio_p1, displayed_error_px_p99, displayed_error_px_max, \
+nearest_at_60hz_share, within_1px_mean, rss_slope_mb_per_min, \
 fds_slope_per_min, threads_slope_per_min, db_growth_bytes, db_bytes_per_command, \
 db_bytes_per_uploaded_mb, db_bytes_per_1k_ticks, db_quiet_bytes_per_1k_ticks, \
 store_bytes_per_new_upload_byte, \

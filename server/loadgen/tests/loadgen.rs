@@ -238,3 +238,80 @@ fn a_bad_threshold_exits_64_before_anything_runs() {
         "{help}"
     );
 }
+
+#[test]
+fn a_camera_run_measures_bytes_per_viewer_and_what_it_displays_against_the_replayed_crowd() {
+    let json = scratch("views.json");
+    // 400 Foxes (a 40 m square), two viewers with cameras in it and a 2 Mbit/s budget that
+    // pays for about 120 of the 200 they see: they decode, keep 30 ticks and compare them
+    // with the crowd replayed here.
+    let out = serve_and_load(&[
+        "--characters",
+        "400",
+        "--subscribers",
+        "2",
+        "--view-budget",
+        "250000",
+        "--seconds",
+        "3",
+        "--warmup",
+        "2",
+        "--decode-fraction",
+        "1",
+        "--error-ticks",
+        "30",
+        "--threshold",
+        "errors==0",
+        "--threshold",
+        "displayed_error_px_max<2.5",
+        "--out",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", both(&out));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let views = &v["runs"][0]["views"];
+    assert_eq!(views["budget_bytes_per_s"], 250_000, "{views}");
+    assert!(views["viewer_windows"].as_u64().unwrap() >= 2, "{views}");
+    // Every message counts, and the budget holds within the window slack.
+    let max = views["window_ratio_max"].as_f64().unwrap();
+    assert!(max > 0.3 && max <= 1.25, "{views}");
+    let d = &views["displayed"];
+    assert_eq!(d["viewer_ticks"], 60, "two viewers × 30 ticks: {d}");
+    assert!(d["error_samples"].as_u64().unwrap() > 100, "{d}");
+    // The decoded poses are those of the same ticks of the same crowd: a wrong tick, asset
+    // or scale would be pixels off at once.
+    assert!(d["error_px_p50"].as_f64().unwrap() < 0.5, "{d}");
+    assert!(d["error_px_p99"].as_f64().unwrap() <= 1.0, "{d}");
+    assert!(
+        d["displayed_mean"].as_f64().unwrap() < d["on_screen_mean"].as_f64().unwrap(),
+        "the budget leaves some out: {d}"
+    );
+    assert_eq!(d["nearest_at_60hz_share"], 1.0, "{d}");
+}
+
+#[test]
+fn camera_flags_are_checked_before_anything_runs() {
+    for (args, says) in [
+        (&["--view-budget", "10"][..], "--view-budget 10"),
+        (
+            &["--cameras", "--scenario", "x.toml"][..],
+            "leave out --scenario",
+        ),
+        (&["--cameras", "--error-ticks", "0"][..], "--error-ticks"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_rigstream-loadgen"))
+            .args([
+                "--http",
+                "127.0.0.1:1",
+                "--grpc",
+                "127.0.0.1:2",
+                "--token",
+                "t",
+            ])
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(64), "{args:?}: {}", both(&out));
+        assert!(both(&out).contains(says), "{args:?}: {}", both(&out));
+    }
+}
