@@ -344,8 +344,10 @@ impl Allocator {
             if tally.holds(room, class) {
                 break;
             }
-            let c = &mut tracked[self.cut[k].2 as usize];
-            let to = step_to(c, c.assigned, limit(c, self.uppers.as_ref()));
+            let i = self.cut[k].2 as usize;
+            let floor = self.class_floor(i, class);
+            let c = &mut tracked[i];
+            let to = step_to(c, c.assigned, limit(c, self.uppers.as_ref()), floor);
             self.assign(c, to, tally);
             taken += 1;
         }
@@ -361,11 +363,21 @@ impl Allocator {
         i: usize,
         class: Class,
     ) -> impl Iterator<Item = (u32, Tier, Tier)> + use<> {
-        let (start, floor) = match class {
-            Class::Kept => (Class::kept_start(c).unwrap_or(Tier::OFF), Tier::OFF),
-            Class::Rest => (c.wanted, self.floor.get(i).copied().unwrap_or(Tier::OFF)),
+        let start = match class {
+            Class::Kept => Class::kept_start(c).unwrap_or(Tier::OFF),
+            Class::Rest => c.wanted,
         };
+        let floor = self.class_floor(i, class);
         steps(c, start, floor, limit(c, self.uppers.as_ref()))
+    }
+
+    /// The coarsest tier a pass over `class` may move character `i` to: off for kept
+    /// characters, where stage 2 left it for the rest.
+    fn class_floor(&self, i: usize, class: Class) -> Tier {
+        match class {
+            Class::Kept => Tier::OFF,
+            Class::Rest => self.floor.get(i).copied().unwrap_or(Tier::OFF),
+        }
     }
 
     /// The tally and per-asset counts of the tiers assigned now.
@@ -497,18 +509,26 @@ fn limit(c: &Tracked, uppers: Option<&[f32; TIER_COUNT]>) -> Tier {
 }
 
 /// Where one demotion step from `from` takes `c`: the next coarser tier, or off for a
-/// character off screen or past its `limit`.
-fn step_to(c: &Tracked, from: Tier, limit: Tier) -> Tier {
+/// character off screen; past its `limit`, off, or `floor` when the pass may not go below
+/// it (a kept character promoted past its limit goes back to the tier it had).
+fn step_to(c: &Tracked, from: Tier, limit: Tier, floor: Tier) -> Tier {
     let direct = c.significance.is_nan() || c.significance <= 0.0;
     let to = from.coarser();
-    if direct || to > limit { Tier::OFF } else { to }
+    if direct {
+        Tier::OFF
+    } else if to > limit {
+        floor
+    } else {
+        to
+    }
 }
 
 /// The demotion steps of a character from tier `start` (its wanted tier or coarser) down to
 /// `floor`: `(k, from, to)` with `k` the tiers `from` is below the wanted one. Each step is
 /// [`step_to`]'s: off-screen characters (near the frustum, or in their grace) have one step,
 /// straight to off, since a coarser chain would cost a keyframe for something not shown;
-/// a character past its `limit` goes straight off too (when its floor allows off).
+/// a character past its `limit` goes straight off too, or to its `floor` when the pass may
+/// not go below it.
 fn steps(
     c: &Tracked,
     start: Tier,
@@ -518,12 +538,7 @@ fn steps(
     let c = *c;
     let dropped = start.index().saturating_sub(c.wanted.index()) as u32;
     let next = move |from: Tier| -> Option<Tier> {
-        if from >= floor {
-            return None;
-        }
-        let to = step_to(&c, from, limit);
-        let direct = c.significance.is_nan() || c.significance <= 0.0;
-        (direct || to <= floor).then_some(to)
+        (from < floor).then(|| step_to(&c, from, limit, floor))
     };
     std::iter::successors(
         next(start).map(|to| (dropped, start, to)),
@@ -829,6 +844,28 @@ mod tests {
             }
         }
         assert!(t.iter().any(|x| x.assigned > x.wanted), "some were demoted");
+    }
+
+    #[test]
+    fn a_kept_character_promoted_past_its_limit_can_go_back_to_the_tier_it_had() {
+        let table = crate::TierTable::standard();
+        // Held at tier 2, grown to 17 px: it wants tier 1, and its limit is tier 1 (tier 2's
+        // bound is 17 / 8 px there), so the way down from tier 1 is back to tier 2.
+        let mut t = vec![Tracked {
+            id: 0,
+            asset: 0,
+            significance: 17.0,
+            wanted: table.tier_for(17.0),
+            sent: Tier::new(2).unwrap(),
+            assigned: Tier::new(2).unwrap(),
+        }];
+        assert_eq!(t[0].wanted, Tier::new(1).unwrap());
+        let mut a = Allocator::new();
+        a.set_table(&table);
+        // Room for tier 2's rate (200 B/s), not for tier 1's (600) and its keyframe.
+        a.allocate(&mut t, &costs(), &[true], room(300.0), 1.0)
+            .unwrap();
+        assert_eq!(t[0].assigned, Tier::new(2).unwrap(), "{:?}", t[0]);
     }
 
     #[test]
