@@ -14,9 +14,14 @@ use super::viewers::ViewAsset;
 use crate::error::{Result, ServiceError};
 use crate::library::{AssetLibrary, Imported};
 
-/// A `CharacterAdded` without its skeleton: the ids, the codec layout and the envelope (an
-/// estimate until the scene measures one; viewers' accountants correct the rest).
+/// A `CharacterAdded` without its skeleton and its codec layout: the ids, the asset hash and
+/// the envelope (part of a first estimate until the scene measures one; viewers'
+/// accountants correct the rest).
 const ADDED_OVERHEAD_BYTES: u32 = 64;
+
+/// The codec layout's bytes per joint in a first estimate (the Fox's: 1.5 kB for 26
+/// joints).
+const LAYOUT_BYTES_PER_JOINT: u32 = 60;
 
 /// A scene's name for one of its character assets, given when the asset is registered.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -189,7 +194,8 @@ fn view_asset(
             sphere: bounding_sphere(&entry.imported.asset, (lod.centre_m, lod.radius_m)),
             lod,
             joint_count: asset.skeleton.joint_count(),
-            added_bytes: ADDED_OVERHEAD_BYTES,
+            added_bytes: ADDED_OVERHEAD_BYTES
+                + LAYOUT_BYTES_PER_JOINT * asset.skeleton.joint_count() as u32,
             skeleton_bytes: prost::Message::encoded_len(&entry.imported.description) as u32,
         }),
         Err(err) => {
