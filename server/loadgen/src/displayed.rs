@@ -26,9 +26,10 @@ use serde::Serialize;
 use crate::BoxError;
 use crate::camera::ViewerCamera;
 
-/// The longest gap between two received frames a client interpolates across, ticks: the
-/// slowest tier's divisor (6) twice, for a tier change in between.
-pub const MAX_GAP: u64 = 12;
+/// The longest gap between two received frames of a character that a client blends across,
+/// ticks: the slowest tier's divisor, as the browser viewer's `SLOWEST_GAP_TICKS`; past it
+/// the client holds the last pose.
+pub const MAX_GAP: u64 = 6;
 /// How many of the nearest on-screen characters must arrive at 60 Hz.
 pub const NEAREST: usize = 50;
 
@@ -46,8 +47,12 @@ struct Sample {
 pub struct ViewerSamples {
     camera: ViewerCamera,
     first: Option<u64>,
+    /// The last tick it saw a frame of while keeping.
+    last: u64,
     span: u64,
     by_character: BTreeMap<u64, Vec<Sample>>,
+    /// The ticks whose frames listed a character as removed.
+    removed: BTreeMap<u64, Vec<u64>>,
 }
 
 impl ViewerSamples {
@@ -56,15 +61,26 @@ impl ViewerSamples {
         Self {
             camera,
             first: None,
+            last: 0,
             span: error_ticks + 2 * MAX_GAP,
             by_character: BTreeMap::new(),
+            removed: BTreeMap::new(),
         }
     }
 
     /// Whether the frames of `tick` are kept; the first tick asked about starts the span.
     pub fn wants(&mut self, tick: u64) -> bool {
         let first = *self.first.get_or_insert(tick);
-        tick >= first && tick <= first + self.span
+        let kept = tick >= first && tick <= first + self.span;
+        if kept {
+            self.last = self.last.max(tick);
+        }
+        kept
+    }
+
+    /// Character `id` left this viewer's stream with the frame of `tick`.
+    pub fn remove(&mut self, id: u64, tick: u64) {
+        self.removed.entry(id).or_default().push(tick);
     }
 
     /// Keeps character `id`'s decoded pose of `tick`.
@@ -77,16 +93,20 @@ impl ViewerSamples {
         });
     }
 
-    /// The displayed ticks: after a gap's worth of kept frames, `error_ticks` of them.
+    /// The displayed ticks: after a gap's worth of kept frames, `error_ticks` of them, and
+    /// none within a gap of the last frame kept (a scene slower than real time may not reach
+    /// the end of the span while measuring).
     fn displayed_ticks(&self) -> Option<std::ops::Range<u64>> {
         let first = self.first? + MAX_GAP;
-        Some(first..first + self.span - 2 * MAX_GAP)
+        let end = (first + self.span - 2 * MAX_GAP).min((self.last + 1).saturating_sub(MAX_GAP));
+        Some(first..end.max(first))
     }
 
-    /// What the client displays of character `id` at `tick`: the frame of that tick, or the
-    /// two around it interpolated (translations and scales lerped, rotations nlerped), with
-    /// every skeleton joint filled (`rest` where the layout leaves one out); `None` when it
-    /// has no frames around `tick`.
+    /// What the client displays of character `id` at `tick`, as the browser viewer's
+    /// `FrameBuffer::sample` does: its last received pose at or before `tick`, blended towards
+    /// its next one when that came within [`MAX_GAP`] ticks (translations and scales lerped,
+    /// rotations nlerped), held otherwise, every skeleton joint filled (`rest` where the
+    /// layout leaves one out); `None` before its first pose and after it left the stream.
     fn displayed(
         &self,
         id: u64,
@@ -94,19 +114,25 @@ impl ViewerSamples {
         rest: &[Transform],
     ) -> Option<(Transform, Vec<Transform>)> {
         let s = self.by_character.get(&id)?;
-        let after = s.partition_point(|x| x.tick < tick);
-        let b = s.get(after)?;
-        if b.tick == tick {
-            return Some((b.world, fill(b, rest)));
-        }
+        let after = s.partition_point(|x| x.tick <= tick);
         let a = &s[after.checked_sub(1)?];
-        if b.tick - a.tick > MAX_GAP {
+        let left = self
+            .removed
+            .get(&id)
+            .is_some_and(|r| r.iter().any(|&at| at > a.tick && at <= tick));
+        if left {
             return None;
         }
-        let w = (tick - a.tick) as f32 / (b.tick - a.tick) as f32;
-        let (la, lb) = (fill(a, rest), fill(b, rest));
-        let local = la.iter().zip(&lb).map(|(x, y)| mix(x, y, w)).collect();
-        Some((mix(&a.world, &b.world, w), local))
+        let la = fill(a, rest);
+        match s.get(after) {
+            Some(b) if a.tick < tick && b.tick - a.tick <= MAX_GAP => {
+                let w = ((tick - a.tick) as f32 / (b.tick - a.tick) as f32).min(1.0);
+                let lb = fill(b, rest);
+                let local = la.iter().zip(&lb).map(|(x, y)| mix(x, y, w)).collect();
+                Some((mix(&a.world, &b.world, w), local))
+            }
+            _ => Some((a.world, la)),
+        }
     }
 
     /// Whether character `id` received a frame of `tick`.
@@ -372,6 +398,9 @@ mod tests {
             !v.wants(99) && !v.wants(100 + 30 + 2 * MAX_GAP + 1),
             "outside the span"
         );
+        for t in [106, 130, 131] {
+            assert!(v.wants(t));
+        }
         v.push(1, 100, &pose_at(0.0), &all);
         v.push(1, 106, &pose_at(6.0), &all);
         v.push(1, 130, &pose_at(30.0), &all);
@@ -379,13 +408,17 @@ mod tests {
         let (w, _) = v.displayed(1, 104, &rest).unwrap();
         assert!((w.translation.x - 4.0).abs() < 1e-6, "interpolated: {w:?}");
         assert_eq!(v.displayed(1, 106, &rest).unwrap().0.translation.x, 6.0);
-        assert!(
-            v.displayed(1, 120, &rest).is_none(),
-            "a gap over {MAX_GAP} ticks"
+        let (held, _) = v.displayed(1, 120, &rest).unwrap();
+        assert_eq!(
+            held.translation.x, 6.0,
+            "held over a gap of more than {MAX_GAP}"
         );
         assert!(v.displayed(2, 104, &rest).is_none(), "never received");
+        v.remove(1, 110);
+        assert!(v.displayed(1, 120, &rest).is_none(), "left the stream");
         assert!(v.received(1, 106) && !v.received(1, 104));
-        assert_eq!(v.displayed_ticks(), Some(112..142));
+        // Up to a gap before the last frame kept (131), not to the span's end.
+        assert_eq!(v.displayed_ticks(), Some(106..126));
     }
 
     #[test]

@@ -301,6 +301,11 @@ impl Subscriber {
         for c in &f.characters {
             self.keep(c.character_id, f.tick)?;
         }
+        if let Some(samples) = self.samples.as_mut() {
+            for &r in &f.removed_characters {
+                samples.remove(r, f.tick);
+            }
+        }
         if let Some(decoders) = self.decoders.as_mut() {
             for r in &f.removed_characters {
                 decoders.remove(r);
