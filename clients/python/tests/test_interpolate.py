@@ -75,8 +75,8 @@ def test_display_rate_below_the_stream_and_bad_rates():
 
 def test_a_character_at_a_lower_rate_than_the_frames_is_shown_on_every_tick():
     """A view streams each character at its own rate: character 1 every tick, character 2
-    every third. Character 2 is never missing; it is blended from its own last pose wherever
-    the next frame carries it, and held where its next pose has not arrived yet."""
+    every third. Character 2 is never missing: blended from its own last pose towards its own
+    next one, looked for up to 6 ticks ahead, on every tick (its motion is linear: exact)."""
     skel = _skeleton(1)
     frames = [
         _frame(t, {1: _pose(1, t, skel)} | ({2: _pose(2, t, skel)} if t % 3 == 0 else {}))
@@ -88,8 +88,29 @@ def test_a_character_at_a_lower_rate_than_the_frames_is_shown_on_every_tick():
     for d in shown:
         got = d.characters[2].local[0, 0]
         t = int(d.tick)
-        # Ticks 1, 4, 7: the next pose of character 2 (3, 6, 9) is one frame away: held.
-        # Ticks 2, 5, 8: blended from 0 towards 3 (from 3 towards 6 ...) by 2/3: exact.
-        want = 0.01 * (t - t % 3) if t % 3 == 1 else 0.01 * t
+        # Ticks 1, 2: blended from 0 towards 3 by 1/3 and 2/3 (4, 5 from 3 towards 6 ...).
+        want = 0.01 * t
         assert abs(got - want) < 1e-6, (t, got, want)
         assert abs(d.characters[1].local[0, 0] - 0.01 * t) < 1e-6
+
+
+def test_a_gap_longer_than_the_slowest_tier_is_held_and_display_waits_for_the_look_ahead():
+    skel = _skeleton(1)
+    frames = [_frame(0, {3: _pose(3, 0, skel)}), _frame(9, {3: _pose(3, 9, skel)})]
+    shown = list(rigstream.at_display_rate(frames))
+    assert [d.tick for d in shown] == list(range(10))
+    # 9 ticks apart, over the 6 a client blends across: held at tick 0's pose until 9.
+    assert all(d.characters[3].local[0, 0] == 0.0 for d in shown[:9])
+    assert not any(d.interpolated for d in shown)
+    # Display runs 6 ticks behind the newest frame: tick 0 is shown once tick 6 arrived.
+    consumed = []
+
+    def stream():
+        for t in range(20):
+            consumed.append(t)
+            yield _frame(t, {3: _pose(3, t, skel)})
+
+    it = rigstream.at_display_rate(stream())
+    assert next(it).tick == 0
+    assert consumed[-1] == 6
+    assert next(it).tick == 1 and consumed[-1] == 7

@@ -4,11 +4,12 @@ received frames by blending them, as the browser viewer does (``clients/web/view
 frame_buffer.ts``, ``blendRows``): translations, scales and morph weights lerped, rotations
 nlerped on the shortest path and renormalised.
 
-Playback is one received frame behind the newest: the poses between frames ``a`` and ``b``
-are only known once ``b`` arrived. Each character is blended from its own last received
-pose, so a character that comes at a lower rate than the frame's (the per-character rates a
-view gets, docs/viewer-budgets.md) is shown on every display tick: blended towards ``b``
-where ``b`` carries it, held where its next pose has not arrived yet. A character leaves
+Playback runs :data:`SLOWEST_GAP_TICKS` (6) ticks behind the newest frame: a pose between
+two received ones is only known once the later one arrived. Each character is blended from
+its own last received pose towards its own next one, looked for up to 6 ticks ahead as the
+browser viewer does, so a character that comes at a lower rate than the frames (the
+per-character rates a view gets, docs/viewer-budgets.md) is blended on every display tick,
+and held only where its next pose is further away than that. A character leaves
 when a frame lists it as removed (despawned, gone from the interest region or from the
 view): shown as it last was until that frame's tick, gone from it on; one that first appears
 in ``b`` appears at ``b``'s tick. Frames after a resync, a skip or a skeleton change are not
@@ -61,33 +62,51 @@ def blend_pose(a: CharacterPose, b: CharacterPose, s: float) -> CharacterPose:
     return CharacterPose(a.character_id, a.skeleton, world, blend_rows(a.local, b.local, s), morph)
 
 
-def _blendable(a: Frame, b: Frame) -> bool:
-    return b.tick > a.tick and not b.resynced and b.skipped_ticks == 0
-
+#: The longest gap between two received poses of one character that is blended across, in
+#: ticks: the slowest tier's rate divisor, as the browser viewer's ``SLOWEST_GAP_TICKS``. A
+#: longer one is held, and display runs this many ticks behind the newest frame so that a
+#: character's next pose within it has arrived.
+SLOWEST_GAP_TICKS = 6
 
 #: Each shown character's last received pose and its tick.
 _Last = dict[int, tuple[int, CharacterPose]]
 
 
-def _between(
-    last: _Last, b: Frame, blend: bool, step: float, start: float
-) -> Iterator[DisplayFrame]:
-    """Display ticks ``start, start + step, …`` before ``b.tick``: each character blended
-    from its last received pose towards its pose in ``b``, or held where ``b`` lacks it."""
-    t = start
-    while t < b.tick - 1e-9:
-        poses = {}
-        blended = False
-        for cid, (ta, pa) in last.items():
-            pb = b.characters.get(cid)
-            s = (t - ta) / (b.tick - ta)
-            if blend and pb is not None and s > 0:
-                poses[cid] = blend_pose(pa, pb, s)
-                blended = True
-            else:
-                poses[cid] = pa
-        yield DisplayFrame(t, poses, blended)
-        t += step
+def _next_pose(ahead: list[Frame], cid: int, since: int) -> tuple[int, CharacterPose] | None:
+    """Character ``cid``'s first pose in the frames ahead, within :data:`SLOWEST_GAP_TICKS` of
+    its last one at ``since``; none past a resync, a skip or its removal."""
+    for f in ahead:
+        if f.tick - since > SLOWEST_GAP_TICKS or f.resynced or f.skipped_ticks != 0:
+            return None
+        p = f.characters.get(cid)
+        if p is not None:
+            return f.tick, p
+        if cid in f.removed:
+            return None
+    return None
+
+
+def _shown(last: _Last, ahead: list[Frame], t: float) -> DisplayFrame:
+    """The display tick ``t``: each character blended from its last received pose towards
+    its next one (:func:`_next_pose`), held where that is not there."""
+    poses = {}
+    blended = False
+    for cid, (ta, pa) in last.items():
+        nxt = _next_pose(ahead, cid, ta)
+        s = 0.0 if nxt is None else min((t - ta) / (nxt[0] - ta), 1.0)
+        if nxt is not None and s > 0:
+            poses[cid] = blend_pose(pa, nxt[1], s)
+            blended = True
+        else:
+            poses[cid] = pa
+    return DisplayFrame(t, poses, blended)
+
+
+def _take(last: _Last, f: Frame) -> None:
+    """A received frame's removals and poses into the shown state."""
+    for r in f.removed:
+        last.pop(r, None)
+    last.update((cid, (f.tick, p)) for cid, p in f.characters.items())
 
 
 def at_display_rate(
@@ -96,28 +115,32 @@ def at_display_rate(
     """Poses at ``display_hz`` from frames of a scene ticking at ``tick_rate``.
 
     Yields a :class:`DisplayFrame` every ``tick_rate / display_hz`` ticks from the first frame's
-    tick on, each received frame's tick included when it falls on the display grid, one
-    received frame behind (the last frame's own poses are yielded when the frames end).
+    tick on, each received frame's tick included when it falls on the display grid,
+    :data:`SLOWEST_GAP_TICKS` ticks behind the newest frame (the rest when the frames end).
     ``frames`` is a :class:`rigstream.Subscription` or any iterator of frames in tick order.
     """
     if not (tick_rate > 0 and display_hz > 0):
         raise ValueError(f"tick_rate and display_hz must be > 0, got {tick_rate} and {display_hz}")
     step = tick_rate / display_hz
-    prev: Frame | None = None
     last: _Last = {}
-    t = 0.0
+    ahead: list[Frame] = []
+    t: float | None = None
+    newest = -1
+
+    def due(until: float) -> Iterator[DisplayFrame]:
+        nonlocal t
+        while t is not None and t <= until + 1e-9:
+            while ahead and ahead[0].tick <= t + 1e-9:
+                _take(last, ahead.pop(0))
+            yield _shown(last, ahead, t)
+            t += step
+
     for f in frames:
-        if prev is not None and f.tick <= prev.tick:
+        if f.tick <= newest:
             continue
-        if prev is None:
+        newest = f.tick
+        ahead.append(f)
+        if t is None:
             t = float(f.tick)
-        else:
-            for shown in _between(last, f, _blendable(prev, f), step, t):
-                yield shown
-                t = shown.tick + step
-        for r in f.removed:
-            last.pop(r, None)
-        last.update((cid, (f.tick, p)) for cid, p in f.characters.items())
-        prev = f
-    if prev is not None and t <= prev.tick + 1e-9:
-        yield DisplayFrame(float(prev.tick), {cid: p for cid, (_, p) in last.items()}, False)
+        yield from due(newest - SLOWEST_GAP_TICKS)
+    yield from due(float(newest))
