@@ -21,12 +21,14 @@
 //!   joint set and rate divisor ([`JointLodBuilder`], [`JointLod`]).
 //! - `budget.rs`: the [`Allocator`] that fits tiers into a viewer's budget, and the per-viewer
 //!   [`ByteAccountant`] of 1 s windows.
+//! - `demotion.rs`: the allocator's demotion steps, their order and key levels.
 //! - `viewer.rs`: one subscriber's state and the refresh that runs the stages in order
 //!   ([`Viewer`]).
 //! - `error.rs`: [`ViewError`], the crate's one error type.
 
 pub mod budget;
 pub mod camera;
+mod demotion;
 mod error;
 pub mod frustum;
 pub mod grid;
