@@ -5,9 +5,10 @@
  * The file's node translations are kept so a character can tell the scale its scenario
  * gave the asset (`fileScale`). Unindexed geometry without morph targets is indexed once
  * per asset (three.js `mergeVertices`), so each shared vertex is skinned once: the Fox's
- * 1,728 vertices are 434.
+ * 1,728 vertices are 434. A file that is not glTF (the server serves a BVH take's own text)
+ * gives a template without meshes: its characters are drawn as bones (`BoneView`).
  */
-import type * as THREE from "three";
+import * as THREE from "three";
 import { type GLTF, GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 import { mergeVertices } from "three/addons/utils/BufferGeometryUtils.js";
 import { clone as cloneSkinned } from "three/addons/utils/SkeletonUtils.js";
@@ -28,8 +29,9 @@ export class AssetTemplate {
   constructor(
     readonly hash: string,
     private readonly root: THREE.Object3D,
-    gltf: Pick<GLTF, "parser">,
+    gltf: Pick<GLTF, "parser"> | null,
   ) {
+    if (!gltf) return;
     const nodeOf = (o: THREE.Object3D | null): number | undefined => {
       for (let x = o; x; x = x.parent) {
         const a = gltf.parser.associations.get(x);
@@ -50,6 +52,11 @@ export class AssetTemplate {
       const skin = (o as THREE.SkinnedMesh).isSkinnedMesh && node !== undefined ? nodes?.[node]?.skin : undefined;
       this.meshes.push({ node, skin });
     });
+  }
+
+  /** A template without meshes, for an asset that is a skeleton only (a BVH take). */
+  static skeletonOnly(hash: string): AssetTemplate {
+    return new AssetTemplate(hash, new THREE.Group(), null);
   }
 
   /** A fresh copy's meshes, in `meshes` order: own nodes and skeletons, shared geometry and materials. */
@@ -97,10 +104,19 @@ export class AssetLibrary {
 
   private async load(hash: string): Promise<AssetTemplate> {
     const bytes = await this.fetchBytes(hash);
+    if (!isGltf(bytes)) return AssetTemplate.skeletonOnly(hash);
     this.parses++;
     const gltf = await this.loader.parseAsync(bytes, "");
     return new AssetTemplate(hash, gltf.scene, gltf);
   }
+}
+
+/** Whether `bytes` are glTF: a GLB (magic `glTF`) or JSON (first non-blank byte `{`). */
+export function isGltf(bytes: ArrayBuffer): boolean {
+  const b = new Uint8Array(bytes, 0, Math.min(bytes.byteLength, 64));
+  if (b[0] === 0x67 && b[1] === 0x6c && b[2] === 0x54 && b[3] === 0x46) return true;
+  const first = b.find((c) => c !== 0x20 && c !== 0x09 && c !== 0x0a && c !== 0x0d && c !== 0xef && c !== 0xbb && c !== 0xbf);
+  return first === 0x7b;
 }
 
 /**

@@ -4,12 +4,15 @@
  * bind matrix and take `model[joint] · inverseBind` from the stream as their bone matrices
  * (three.js's own `skeleton.update` is switched off), rigid meshes take their joint's model
  * matrix, and morph weights go to `morphTargetInfluences`. With `cpu` skinning a skinned
- * mesh is drawn as the plain mesh of a `CpuSkin` instead, posed from the same palette.
+ * mesh is drawn as the plain mesh of a `CpuSkin` instead, posed from the same palette. A
+ * character whose asset has no mesh (a BVH take) is drawn as its bones (`BoneView`), and
+ * `showBones` draws them over any character's mesh.
  */
 import * as THREE from "three";
 
 import { type CharacterPose, type Skeleton, modelMatrices, skinPalette } from "../src/index.js";
 import { type AssetTemplate, fileScale } from "./asset_library.js";
+import { BoneView } from "./bone_view.js";
 import { CpuSkin } from "./cpu_skin.js";
 
 /** The shadings the viewer draws, as the server's frame stream names them (`shading=`). */
@@ -78,6 +81,11 @@ export class CharacterView {
    */
   readonly scale: number;
   private readonly scaleMatrix = new THREE.Matrix4();
+  /** The skeleton drawn as bones: always for a character without meshes, else when `showBones` asks. */
+  bones: BoneView | null = null;
+  /** Whether the character has no mesh, so its bones are all it draws. */
+  readonly bonesOnly: boolean;
+  private flat = false;
 
   constructor(
     readonly id: number,
@@ -118,7 +126,24 @@ export class CharacterView {
       const influences = cpu?.influences ?? mesh.morphTargetInfluences;
       if (set && influences && influences.length > 0) this.morphs.push({ influences, offset: set.offset, count: influences.length });
     });
+    this.bonesOnly = this.group.children.length === 0;
+    if (this.bonesOnly) this.showBones(true);
     this.setShading(shading);
+  }
+
+  /** Draws the bones over the meshes (a character without meshes always shows them). */
+  showBones(on: boolean): void {
+    if (this.bonesOnly) on = true;
+    if (on === (this.bones !== null)) return;
+    if (!on) {
+      this.bones?.dispose();
+      this.bones = null;
+      return;
+    }
+    this.bones = new BoneView(this.skeleton, !this.bonesOnly);
+    this.bones.setFlat(this.flat);
+    this.group.add(this.bones.group);
+    if (this.lastPose) this.bones.update(modelMatrices(this.skeleton.parents, this.lastPose.local, this.lastPose.world));
   }
 
   /**
@@ -136,6 +161,8 @@ export class CharacterView {
   /** Swaps every mesh to the shading's materials (the asset's own for `lit`). */
   setShading(s: Shading): void {
     for (const [mesh, m] of this.materials) mesh.material = materialFor(m, s);
+    this.flat = s === "flat";
+    this.bones?.setFlat(this.flat);
   }
 
   /** Poses the meshes: bone palettes, rigid node matrices, morph weights. */
@@ -146,6 +173,7 @@ export class CharacterView {
       for (let i = 0; i < count; i++) influences[i] = p.morph[offset + i] ?? 0;
     }
     const model = modelMatrices(this.skeleton.parents, p.local, p.world);
+    this.bones?.update(model);
     for (const { mesh, skin, inverseBind, cpu } of this.skinned) {
       const s = this.skeleton.skins[skin];
       if (!s) continue;
@@ -194,6 +222,7 @@ export class CharacterView {
       mesh.skeleton.dispose();
       cpu?.dispose();
     }
+    this.bones?.dispose();
     this.group.removeFromParent();
   }
 }

@@ -8,6 +8,9 @@
  * when drawing faster than the stream. With a view budget (`budget=` bytes/s, or the budget
  * field) the orbit camera goes to the server as the stream's view whenever it moves, at most
  * 10 times a second (`PoseStream.setView`), and the server streams what that camera sees.
+ * A character without a mesh (a BVH take) is drawn as its bones, and `bones=1` (or the
+ * checkbox) draws every skeleton over its mesh; hovering a joint names it, a click selects it
+ * (`JointPicker`).
  */
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
@@ -17,6 +20,7 @@ import { AssetLibrary } from "./asset_library.js";
 import { CharacterView, type Shading, type Skinning, shadingOf } from "./character_view.js";
 import { FrameBuffer, SLOWEST_GAP_TICKS, type Shown } from "./frame_buffer.js";
 import { DEFAULT_DIRECTION, fitClipPlanes, frameBox } from "./framing.js";
+import { JointPicker, jointsOnScreen } from "./joint_picker.js";
 import { Playback } from "./playback.js";
 import { rateDivisorFor } from "./stream_rate.js";
 
@@ -27,13 +31,15 @@ const showError = (e: unknown): void => {
   errorBox.textContent = e instanceof Error ? e.message : String(e);
 };
 
-// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu&budget=bytes/s).
+// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu&budget=bytes/s&bones=1).
 const tokenInput = $<HTMLInputElement>("token");
 tokenInput.value = params.get("token") ?? localStorage.getItem("rigstream-token") ?? "";
 const base = location.origin;
 const fixedSize = params.get("size")?.split("x").map(Number);
 const cameraParam = params.get("camera");
 let shading: Shading = shadingOf(params.get("shading"));
+/** Whether bones are drawn over every character's mesh (characters without one always show theirs). */
+let bonesOn = params.get("bones") === "1";
 
 const ui = {
   interp: $<HTMLInputElement>("interp"),
@@ -49,6 +55,8 @@ const ui = {
   t1: $("t1"),
   serverFrame: $<HTMLImageElement>("server-frame"),
   budget: $<HTMLInputElement>("budget"),
+  bones: $<HTMLInputElement>("bones"),
+  joint: $("joint"),
 };
 
 // ---- three.js
@@ -169,6 +177,9 @@ function character(id: number, skeleton: Skeleton): void {
       if (generation !== sceneGeneration || !loading.has(id)) return;
       loading.delete(id);
       const v = new CharacterView(id, skeleton, template, shading, skinning);
+      v.showBones(bonesOn);
+      const sel = joints.selected;
+      if (sel?.id === id) v.bones?.select(sel.joint);
       views.set(id, v);
       scene.add(v.group);
       listDirty = true;
@@ -182,6 +193,16 @@ function removeCharacter(id: number): void {
   loading.delete(id);
   listDirty = true;
 }
+
+// ---- joints: hover names one, a click selects it
+const joints = new JointPicker(renderer.domElement, $("joint-tip"), () => views.values(), camera, (s) => {
+  ui.joint.textContent = s ? `joint      ${s.name} (character ${names.get(s.id) ?? s.id})` : "";
+});
+ui.bones.checked = bonesOn;
+ui.bones.onchange = () => {
+  bonesOn = ui.bones.checked;
+  for (const v of views.values()) v.showBones(bonesOn);
+};
 
 // ---- the view: the orbit camera and a byte budget, sent when either changes
 /** Bytes a second the stream may take; null: no view (every character at the subscription's rate). */
@@ -639,6 +660,16 @@ window.rigstreamViewer = {
   /** The newest received frame: its tick and how many characters it carried. */
   lastFrame: () => ({ tick: latest?.tick ?? -1, characters: latest?.characters.size ?? 0 }),
   morphInfluences: (id: number) => views.get(id)?.morphInfluences() ?? [],
+  /** Characters drawn as bones only (no mesh). */
+  bonesOnly: () => [...views].filter(([, v]) => v.bonesOnly).map(([id]) => id),
+  /** A character's joints in the last drawn pose, in CSS pixels of the canvas (none unless its bones show). */
+  jointsOnScreen: (id: number) => {
+    const v = views.get(id);
+    const [w, h] = joints.size();
+    return v ? jointsOnScreen(v, camera, w, h) : [];
+  },
+  /** The joint the tooltip names, and the selected one. */
+  joints: () => ({ hovered: joints.hovered?.name ?? null, selected: joints.selected, tip: $("joint-tip").textContent }),
   morphNames: (id: number) => views.get(id)?.skeleton.morphSets.flatMap((s) => s.names) ?? [],
   /** As picking it in the character list: the keyboard drives it and the camera focuses on it. */
   selectCharacter,

@@ -23,11 +23,14 @@
 //! - `bvh.rs`: BVH import (any rotation order; End Sites as `<parent>_EndSite` leaf joints).
 //! - `import_transform.rs`: [`ImportTransform`], a uniform scale and an up-axis change
 //!   applied to a whole asset (skeleton, skins, meshes and clips together).
+//! - `bone_mesh.rs`: [`bone_mesh`], a skeleton as a skinned mesh of bones and joint
+//!   diamonds (what a renderer draws for an asset without a mesh, such as a BVH take).
 //! - `evaluate.rs`: a whole asset posed, morphed and skinned at one time (the reference
 //!   `rigstream asset pose` prints).
 //! - `error.rs`: [`AssetError`], the crate's one error type.
 
 pub mod asset;
+pub mod bone_mesh;
 pub mod bvh;
 mod error;
 pub mod evaluate;
@@ -37,6 +40,7 @@ pub mod import_transform;
 use std::path::Path;
 
 pub use asset::{Asset, AssetFormat, ImageData, Limits, Material, MeshInstance};
+pub use bone_mesh::bone_mesh;
 pub use bvh::import_bvh;
 pub use error::AssetError;
 pub use evaluate::{DeformedMesh, EvaluatedPose, evaluate};

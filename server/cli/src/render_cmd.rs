@@ -192,9 +192,6 @@ fn load(
             let Some(file) = scenario.asset_files.get(name) else {
                 continue;
             };
-            if file.to_ascii_lowercase().ends_with(".bvh") {
-                continue; // mocap has no mesh to draw
-            }
             // The meshes scaled and turned as the scenario's poses are.
             let placement = scenario
                 .asset_transforms
@@ -205,7 +202,8 @@ fn load(
             let h = match uploaded.get(&key) {
                 Some(h) => *h,
                 None => {
-                    let a = import_file(&base.join(file), 1.0, &Limits::default())?;
+                    let unit = scenario.asset_unit_scales.get(name).copied().unwrap_or(1.0);
+                    let a = import_file(&base.join(file), unit, &Limits::default())?;
                     let h = renderer.upload(&placement.apply(a)?)?;
                     uploaded.insert(key, h);
                     h
@@ -219,9 +217,6 @@ fn load(
         })
     } else {
         let asset = import_file(input, 1.0, &Limits::default())?;
-        if asset.meshes.is_empty() {
-            return Err(format!("{}: no mesh to render", input.display()).into());
-        }
         let clip = match clip {
             None => None,
             Some(c) => Some(asset.find_clip(c).ok_or_else(|| {

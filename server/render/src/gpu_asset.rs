@@ -1,6 +1,7 @@
 //! An asset's meshes, materials and textures uploaded once: vertex buffers (with joints and
 //! weights widened to 8 slots), index buffers, every morph target's deltas in one storage
-//! buffer per primitive, and one texture per base-colour image.
+//! buffer per primitive, and one texture per base-colour image. An asset without a mesh (a
+//! BVH take) is drawn as its skeleton's bones (`rigstream_assets::bone_mesh`).
 
 use rigstream_anim::glam::{Vec2, Vec3};
 use rigstream_anim::{MeshPrimitive, Skin};
@@ -186,13 +187,21 @@ impl GpuAsset {
         // Materials, plus the glTF default material last.
         let materials = upload_materials(s, asset, &textures);
         let default_material = materials.len() - 1;
-        // Meshes: every primitive with vertices.
-        let meshes: Vec<GpuMesh> = asset
+        // Meshes: every primitive with vertices, or the skeleton as bones when there is none
+        // (a BVH take), bound by a skin of its own after the asset's.
+        let mut skins = asset.skins.clone();
+        let mut meshes: Vec<GpuMesh> = asset
             .meshes
             .iter()
             .filter(|m| m.primitive.vertex_count() > 0)
             .map(|m| upload_mesh(s, m, default_material))
             .collect();
+        if meshes.is_empty()
+            && let Some((skin, bones)) = rigstream_assets::bone_mesh(asset, skins.len())
+        {
+            skins.push(skin);
+            meshes.push(upload_mesh(s, &bones, default_material));
+        }
         let radius = meshes.iter().map(|m| m.radius).fold(0.0, f32::max);
         let morph_slots = asset
             .skeleton
@@ -204,7 +213,7 @@ impl GpuAsset {
             name: asset.name.clone(),
             meshes,
             materials,
-            skins: asset.skins.clone(),
+            skins,
             joint_count: asset.skeleton.joint_count(),
             morph_slots,
             radius,

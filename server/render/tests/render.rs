@@ -170,3 +170,65 @@ fn without_msaa_the_silhouette_is_the_same_with_harder_edges() {
     );
     assert_ne!(smooth, hard, "multisampling must soften some edge pixels");
 }
+
+/// A BVH take has no mesh: the renderer draws its skeleton as bones, so every joint's
+/// projected position is covered (its diamond), and what is drawn stays near the skeleton.
+#[test]
+fn a_bvh_take_without_a_mesh_is_drawn_as_its_bones() {
+    let (r, inst) = one("bvh/cmu_02_01_walk.bvh", Some(0), 0.5);
+    let camera = framed(&r, &inst);
+    let (w, h) = (320u32, 320u32);
+    let mut frame = Frame::new(w, h, camera, &inst);
+    frame.shading = Shading::Flat;
+    frame.background = [0.0, 0.0, 0.0, 1.0];
+    frame.msaa = false;
+    let img = r.render(&frame).unwrap();
+    std::fs::write(
+        common::artifacts().join("bvh_bones_flat.png"),
+        img.encode(rigstream_render::Encoding::Png).unwrap(),
+    )
+    .unwrap();
+    let view_proj = camera.view_proj(w as f32 / h as f32);
+    let lit = |x: u32, y: u32| img.pixel(x, y)[0] > 127;
+    let mut hits = 0;
+    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+    for m in &inst[0].joints {
+        let ndc = view_proj.project_point3(Vec3::from(m.translation));
+        let (px, py) = (
+            (ndc.x + 1.0) * 0.5 * w as f32,
+            (1.0 - ndc.y) * 0.5 * h as f32,
+        );
+        lo = [lo[0].min(px), lo[1].min(py)];
+        hi = [hi[0].max(px), hi[1].max(py)];
+        let (x, y) = (px.floor() as u32, py.floor() as u32);
+        assert!(x < w && y < h, "joint off the framed image at ({px}, {py})");
+        // The joint's pixel or one of its neighbours (a diamond a few pixels across).
+        let near = (x.saturating_sub(1)..=(x + 1).min(w - 1))
+            .flat_map(|x| (y.saturating_sub(1)..=(y + 1).min(h - 1)).map(move |y| (x, y)))
+            .any(|(x, y)| lit(x, y));
+        hits += near as usize;
+    }
+    let joints = inst[0].joints.len();
+    assert_eq!(hits, joints, "{hits} of {joints} joints drawn");
+    // Nothing outside the joints' screen box grown by 10 %: bones, not a blob.
+    let pad = 0.1 * (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    let mut outside = 0;
+    for y in 0..h {
+        for x in 0..w {
+            let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
+            let inside =
+                fx >= lo[0] - pad && fx <= hi[0] + pad && fy >= lo[1] - pad && fy <= hi[1] + pad;
+            if !inside && lit(x, y) {
+                outside += 1;
+            }
+        }
+    }
+    assert_eq!(outside, 0, "{outside} pixels drawn away from the skeleton");
+    // Bones are thin: they cover a small share of the skeleton's box.
+    let area = (hi[0] - lo[0]) * (hi[1] - lo[1]);
+    let covered = covered(&img, [0, 0, 0]) as f32;
+    assert!(
+        covered > 0.02 * area && covered < 0.5 * area,
+        "{covered} pixels over a box of {area}"
+    );
+}

@@ -55,6 +55,9 @@ pub struct Scenario {
     /// the file's meshes for this scenario's poses applies the same
     /// ([`ImportTransform::apply`]).
     pub asset_transforms: BTreeMap<String, ImportTransform>,
+    /// Each asset's `unit_scale` (metres per file unit of a BVH; 1 for glTF), which a
+    /// drawer of the file passes to its import.
+    pub asset_unit_scales: BTreeMap<String, f32>,
     /// Character names, by id.
     pub names: Vec<String>,
     /// Commands by tick.
@@ -194,7 +197,8 @@ impl Scenario {
         // Top level: the tick rate and the default run length.
         check_top_level(&ctx, &file)?;
         // [[asset]]: every asset imported and built once.
-        let (assets, asset_files, asset_transforms) = build_assets(&ctx, &file.assets)?;
+        let (assets, asset_files, asset_transforms, asset_unit_scales) =
+            build_assets(&ctx, &file.assets)?;
         let world = World::new(file.tick_rate, threads)
             .map_err(|e| ctx.key_err("tick_rate", e.to_string()))?;
         let mut scene = SceneBuild {
@@ -220,6 +224,7 @@ impl Scenario {
             assets: scene.assets,
             asset_files,
             asset_transforms,
+            asset_unit_scales,
             names: scene.names,
             timeline,
             handlers,
@@ -312,11 +317,13 @@ fn check_top_level(ctx: &Ctx<'_>, file: &ScenarioFile) -> Result<(), ScenarioErr
     Ok(())
 }
 
-/// Every asset built, by name, and each one's main file as the scenario writes it.
+/// Every asset built, by name, and each one's main file, transform and unit scale as the
+/// scenario writes them.
 fn build_assets(ctx: &Ctx<'_>, defs: &[AssetDef]) -> Result<AssetsByName, ScenarioError> {
     let mut assets = BTreeMap::new();
     let mut asset_files = BTreeMap::new();
     let mut transforms = BTreeMap::new();
+    let mut unit_scales = BTreeMap::new();
     for def in defs {
         if assets.contains_key(def.name.get_ref()) {
             return Err(ctx.err(
@@ -327,14 +334,16 @@ fn build_assets(ctx: &Ctx<'_>, defs: &[AssetDef]) -> Result<AssetsByName, Scenar
         let a = build_asset(ctx, def)?;
         asset_files.insert(def.name.get_ref().clone(), def.file.get_ref().clone());
         transforms.insert(def.name.get_ref().clone(), import_transform(ctx, def)?);
+        unit_scales.insert(def.name.get_ref().clone(), def.unit_scale);
         assets.insert(def.name.get_ref().clone(), Arc::new(a));
     }
-    Ok((assets, asset_files, transforms))
+    Ok((assets, asset_files, transforms, unit_scales))
 }
 
-/// Assets by name, their main files and their import transforms by name.
+/// Assets by name, their main files, their import transforms and unit scales by name.
 type AssetsByName = (
     BTreeMap<String, Arc<CharacterAsset>>,
     BTreeMap<String, String>,
     BTreeMap<String, ImportTransform>,
+    BTreeMap<String, f32>,
 );

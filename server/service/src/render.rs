@@ -279,9 +279,6 @@ fn instances(g: &mut Gpus, j: &Job) -> Result<Vec<Instance>> {
         let Some(imported) = j.assets.get(&c.asset_hash) else {
             continue;
         };
-        if imported.asset.meshes.is_empty() {
-            continue;
-        }
         let key = Arc::as_ptr(&imported.asset) as usize;
         let handle = match g.uploaded.get(&key) {
             Some((_, h)) => *h,

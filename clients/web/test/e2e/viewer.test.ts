@@ -5,7 +5,8 @@
 // toon), for a paused scene at one tick, one camera, flat unlit shading the browser's
 // silhouette matches the server-rendered one (IoU ≥ 0.97), a viewer with a view budget streams
 // what its camera sees (nothing once it turns away from every character), and a crowd of 200
-// Foxes of one asset loads with one glTF parse and draws (its load and frame times are printed).
+// Foxes of one asset loads with one glTF parse and draws (its load and frame times are printed),
+// and a BVH take, which has no mesh, is drawn as bones whose joints can be hovered and picked.
 // Screenshots and figures go to target/e2e-artifacts/.
 import { type ChildProcess, spawn } from "node:child_process";
 import { mkdirSync, mkdtempSync, writeFileSync } from "node:fs";
@@ -95,6 +96,9 @@ type Viewer = {
   ticks(): { displayed: number; received: number; buffered: number };
   morphInfluences(id: number): number[];
   morphNames(id: number): string[];
+  bonesOnly(): number[];
+  jointsOnScreen(id: number): Array<{ id: number; joint: number; name: string; x: number; y: number }>;
+  joints(): { hovered: string | null; selected: { id: number; joint: number; name: string } | null; tip: string | null };
   stream(): { state: string; reconnects: number } | undefined;
   dropConnection(): void;
   error(): string;
@@ -338,6 +342,79 @@ test.each(["cpu", "gpu"] as const)("a paused tick's silhouette in the browser (%
   expect(walkers.iou).toBeGreaterThanOrEqual(0.97);
   await api("POST", `/v1/scenes/${sceneId}/control`, { pause: false });
   await page.close();
+});
+
+test("a BVH take without a mesh is drawn as bones: its joints' pixels are lit, hovering names a joint, a click marks it", async () => {
+  const scenario = [
+    "seed = 3",
+    "tick_rate = 60",
+    "[[asset]]",
+    'name = "walk"',
+    'file = "cmu_02_01_walk.bvh"',
+    "unit_scale = 0.056444",
+    "[[character]]",
+    'name = "walker"',
+    'asset = "walk"',
+    'clip = "cmu_02_01_walk"',
+  ].join("\n");
+  const take = (await api("POST", "/v1/scenes", { name: "bvh-bones-e2e", scenario })) as { id: string };
+  await api("POST", `/v1/scenes/${take.id}/control`, { pause: true });
+  // No camera: the viewer frames the skeleton itself. Flat: white bones on black.
+  const [w, h] = [640, 480];
+  const page = await open({ scene: take.id, size: `${w}x${h}`, shading: "flat" }, 1);
+  const id = (await page.evaluate(() => window.rigstreamViewer.bonesOnly()))[0];
+  expect(id, "the take's character is drawn as bones").toBeDefined();
+  await page.waitForTimeout(700);
+  const joints = await page.evaluate((i) => window.rigstreamViewer.jointsOnScreen(i), id!);
+  expect(joints.length, "every joint of the CMU rig (End Sites included)").toBeGreaterThanOrEqual(31);
+  const shot = await pixels(page, await canvasShot(page, "viewer_bvh_bones"));
+  const at = (x: number, y: number) => {
+    const i = (Math.min(h - 1, Math.max(0, Math.round(y))) * w + Math.min(w - 1, Math.max(0, Math.round(x)))) * 4;
+    return [shot.data[i] ?? 0, shot.data[i + 1] ?? 0, shot.data[i + 2] ?? 0];
+  };
+  // Each joint's projected position, or a pixel next to it, is drawn (its diamond).
+  const near = (x: number, y: number, lit: (p: number[]) => boolean) => [-1, 0, 1].some((dx) => [-1, 0, 1].some((dy) => lit(at(x + dx, y + dy))));
+  const white = (p: number[]) => (p[0] ?? 0) > 127 && (p[1] ?? 0) > 127;
+  const drawnJoints = joints.filter((j) => near(j.x, j.y, white));
+  expect(drawnJoints.length, `joints drawn: ${joints.length - drawnJoints.length} missing`).toBe(joints.length);
+  // And nothing is drawn away from the skeleton: no lit pixel outside its joints' box grown by 10 %.
+  const xs = joints.map((j) => j.x);
+  const ys = joints.map((j) => j.y);
+  const box = { x0: Math.min(...xs), x1: Math.max(...xs), y0: Math.min(...ys), y1: Math.max(...ys) };
+  const pad = 0.1 * Math.max(box.x1 - box.x0, box.y1 - box.y0);
+  let outside = 0;
+  let inside = 0;
+  for (let y = 0; y < h; y++) {
+    for (let x = 0; x < w; x++) {
+      const lit = (shot.data[(y * w + x) * 4] ?? 0) > 127;
+      if (!lit) continue;
+      if (x < box.x0 - pad || x > box.x1 + pad || y < box.y0 - pad || y > box.y1 + pad) outside++;
+      else inside++;
+    }
+  }
+  expect(outside, "pixels drawn away from the skeleton").toBe(0);
+  expect(inside, "bones, not a blob").toBeLessThan(0.5 * (box.x1 - box.x0) * (box.y1 - box.y0));
+  // Hover the joint farthest from its neighbours on screen: the tooltip names it. A click marks it.
+  const apart = joints
+    .map((j) => ({ j, d: Math.min(...joints.filter((k) => k !== j).map((k) => Math.hypot(k.x - j.x, k.y - j.y))) }))
+    .sort((a, b) => b.d - a.d)[0]!.j;
+  const canvas = (await page.locator("#view canvas").boundingBox())!;
+  await page.mouse.move(canvas.x + apart.x, canvas.y + apart.y);
+  await page.waitForFunction((n) => window.rigstreamViewer.joints().hovered === n, apart.name, { timeout: 5_000 });
+  expect((await page.evaluate(() => window.rigstreamViewer.joints())).tip).toBe(apart.name);
+  await page.mouse.click(canvas.x + apart.x, canvas.y + apart.y);
+  await page.waitForFunction((n) => window.rigstreamViewer.joints().selected?.name === n, apart.name, { timeout: 5_000 });
+  await page.mouse.move(0, 0);
+  await page.waitForTimeout(300);
+  const marked = await pixels(page, await canvasShot(page, "viewer_bvh_bones_selected"));
+  const i = (Math.round(apart.y) * w + Math.round(apart.x)) * 4;
+  const [r = 0, g = 0, b = 0] = [marked.data[i], marked.data[i + 1], marked.data[i + 2]];
+  console.log(`BVH bones: ${joints.length} joints drawn, ${inside} lit pixels; hovered and selected ${apart.name}, marker pixel ${r},${g},${b}`);
+  expect(r, "the selected joint's marker").toBeGreaterThan(200);
+  expect(g, "the marker is pink, not a white bone").toBeLessThan(120);
+  expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
+  await page.close();
+  await api("DELETE", `/v1/scenes/${take.id}`);
 });
 
 test("200 Foxes of one asset load with one glTF parse, and frames render", async () => {
