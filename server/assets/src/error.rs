@@ -117,4 +117,15 @@ pub enum AssetError {
         /// The panic message.
         detail: String,
     },
+    /// A take cannot be written in the format asked for.
+    ///
+    /// To fix: see the reason (give frames, a positive frame time, joint names without
+    /// spaces).
+    #[error("cannot export {format}: {reason}")]
+    Export {
+        /// The format (`BVH`).
+        format: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
 }

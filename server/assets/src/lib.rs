@@ -21,6 +21,8 @@
 //! - `gltf_import/material.rs`: stage 8, base colours and the images base-colour textures
 //!   sample.
 //! - `bvh.rs`: BVH import (any rotation order; End Sites as `<parent>_EndSite` leaf joints).
+//! - `bvh_export.rs`: [`export_bvh`], a skeleton and its poses as BVH text the importer
+//!   reads back to the same poses.
 //! - `import_transform.rs`: [`ImportTransform`], a uniform scale and an up-axis change
 //!   applied to a whole asset (skeleton, skins, meshes and clips together).
 //! - `bone_mesh.rs`: [`bone_mesh`], a skeleton as a skinned mesh of bones and joint
@@ -32,6 +34,7 @@
 pub mod asset;
 pub mod bone_mesh;
 pub mod bvh;
+pub mod bvh_export;
 mod error;
 pub mod evaluate;
 pub mod gltf_import;
@@ -42,6 +45,7 @@ use std::path::Path;
 pub use asset::{Asset, AssetFormat, ImageData, Limits, Material, MeshInstance};
 pub use bone_mesh::bone_mesh;
 pub use bvh::import_bvh;
+pub use bvh_export::{BvhExport, export_bvh};
 pub use error::AssetError;
 pub use evaluate::{DeformedMesh, EvaluatedPose, evaluate};
 pub use gltf_import::{BufferSource, import_gltf};

@@ -1,0 +1,32 @@
+//! Mocap cleanup for rigstream: a take (a clip sampled at a fixed rate) and a
+//! non-destructive stack of filters over it, offline (zero-phase) or live (causal), each
+//! reporting before/after figures. No I/O: takes come from and go back to the animation
+//! core's clips.
+//!
+//! # Layout
+//! - `take.rs`: [`Take`], a clip as one local pose per frame, and back.
+//! - `stack.rs`: [`FilterStack`] and [`FilterSpec`], the filters as data, checked against
+//!   the take and applied in order ([`Mode`]), with a [`FilterReport`] each.
+//! - `apply.rs`: each filter applied: the joints it selects through it, and its figures.
+//! - `rotation_space.rs`: rotations as unwrapped rotation vectors about each joint's mean,
+//!   where filters may treat them as vectors.
+//! - `butterworth.rs`: causal and zero-phase Butterworth low-passes.
+//! - `one_euro.rs`: the one-euro filter (causal, speed-adaptive).
+//! - `spikes.rs`: spike and pop removal (a Hampel test, offline centred or live causal).
+//! - `figures.rs`: the before/after figures ([`Figure`]).
+//! - `error.rs`: [`MocapError`], the crate's one error type.
+
+mod apply;
+pub mod butterworth;
+mod error;
+pub mod figures;
+pub mod one_euro;
+pub mod rotation_space;
+pub mod spikes;
+pub mod stack;
+pub mod take;
+
+pub use error::MocapError;
+pub use figures::Figure;
+pub use stack::{FilterReport, FilterSpec, FilterStack, Mode};
+pub use take::Take;
