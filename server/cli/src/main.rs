@@ -7,6 +7,7 @@
 //! cargo run -p rigstream-cli -- asset pose assets/Fox.glb --clip Walk --time 0.3 --json
 //! cargo run -p rigstream-cli -- render assets/demo.toml --time 2 --out frame.png
 //! cargo run -p rigstream-cli -- serve --http 127.0.0.1:8080 --grpc 127.0.0.1:50051
+//! cargo run -p rigstream-cli -- mocap clean assets/cmu_02_01_walk.bvh --unit-scale 0.056444 --filter '{"kind":"butterworth","cutoff_hz":8}' --out clean.bvh
 //! cargo run -p rigstream-cli -- codec bench tests/assets/bvh/cmu_02_01_walk.bvh --unit-scale 0.0564 --hz 60 --profile exact
 //! ```
 //!
@@ -18,6 +19,7 @@
 //!   `scenario validate`.
 //! - `scenario_diff.rs`: `scenario diff`, the first tick and character where two runs part.
 //! - `bench_cmd.rs`: `bench crowd`, `bench ragdoll` and `bench render`.
+//! - `mocap_cmd.rs`: `mocap clean`: a take through a filter stack, exported as BVH.
 //! - `render_cmd.rs`: `render`: a scenario or an asset to PNG or JPEG frames.
 //! - `progress.rs`: progress bars of long commands (on a terminal only).
 
@@ -25,6 +27,7 @@ mod asset_cmd;
 mod bench_cmd;
 mod codec_bench;
 mod codec_cmd;
+mod mocap_cmd;
 mod progress;
 mod render_cmd;
 mod scenario_cmd;
@@ -54,6 +57,9 @@ enum Command {
     /// Benchmarks of the simulation.
     #[command(subcommand)]
     Bench(bench_cmd::BenchCommand),
+    /// Clean mocap takes: filter stacks with before/after figures, BVH export.
+    #[command(subcommand)]
+    Mocap(mocap_cmd::MocapCommand),
     /// Render frames of a scenario or an asset on the GPU (headless wgpu) to PNG/JPEG.
     Render(render_cmd::RenderArgs),
     /// Run the service: gRPC, HTTP/WebSocket, the demo scene (docs/service.md).
@@ -80,6 +86,7 @@ fn main() -> std::process::ExitCode {
         Command::Codec(cmd) => codec_cmd::run(cmd),
         Command::Scenario(cmd) => scenario_cmd::run(cmd),
         Command::Bench(cmd) => bench_cmd::run(cmd),
+        Command::Mocap(cmd) => mocap_cmd::run(cmd),
         Command::Render(args) => render_cmd::run(args),
     };
     match result {
