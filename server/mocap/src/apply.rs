@@ -6,6 +6,7 @@ use rigstream_anim::glam::{DVec3, Quat, Vec3};
 
 use crate::butterworth::Butterworth;
 use crate::figures::{self, Figure};
+use crate::foot_lock::{self, Contact, Leg};
 use crate::one_euro::OneEuro;
 use crate::rotation_space::RotationTrack;
 use crate::spikes::Hampel;
@@ -34,6 +35,19 @@ pub(crate) fn selection(
         }
     }
     Ok((0..on.len()).filter(|&j| on[j]).collect())
+}
+
+/// The legs ending at the ankles `feet` names.
+pub(crate) fn legs(take: &Take, feet: &[String], parameter: &str) -> Result<Vec<Leg>, MocapError> {
+    feet.iter()
+        .map(|name| {
+            let ankle = take.joint(name, parameter)?;
+            Leg::of(&take.skeleton, ankle).ok_or_else(|| MocapError::UnknownJoint {
+                parameter: format!("{parameter} (a joint with a knee and a hip above it)"),
+                joint: name.clone(),
+            })
+        })
+        .collect()
 }
 
 /// Joints of `selected` whose translation moves during the take.
@@ -73,11 +87,7 @@ pub(crate) fn apply_one(
         } => {
             let sel = selection(take, joints, chains, "joints", "chains")?;
             let run = low_pass(*cutoff_hz, *order);
-            let mut out = take.clone();
-            map_rotations(&mut out, &sel, mode, |v| per_axis(v, &run));
-            map_translations(&mut out, &moving(take, &sel), |v| per_axis(v, &run));
-            let figs = jitter_figures(take, &out, &sel, cutoff);
-            Ok((out, figs))
+            Ok(smoothed(take, &sel, mode, cutoff, |v| per_axis(v, &run)))
         }
         FilterSpec::OneEuro {
             min_cutoff_hz,
@@ -91,11 +101,9 @@ pub(crate) fn apply_one(
                 beta: *beta,
                 d_cutoff_hz: 1.0,
             };
-            let mut out = take.clone();
-            map_rotations(&mut out, &sel, Mode::Live, |v| oe.run(v, rate));
-            map_translations(&mut out, &moving(take, &sel), |v| oe.run(v, rate));
-            let figs = jitter_figures(take, &out, &sel, cutoff);
-            Ok((out, figs))
+            Ok(smoothed(take, &sel, Mode::Live, cutoff, |v| {
+                oe.run(v, rate)
+            }))
         }
         FilterSpec::Spikes {
             half_window,
@@ -112,19 +120,25 @@ pub(crate) fn apply_one(
             };
             Ok(spikes(take, &sel, h, mode))
         }
+        FilterSpec::FootLock {
+            feet,
+            max_speed_m_s,
+            max_height_m,
+            min_plant_s,
+            blend_s,
+        } => {
+            let c = Contact {
+                max_speed: *max_speed_m_s,
+                max_height: *max_height_m,
+                min_plant_s: *min_plant_s,
+                blend_s: *blend_s,
+            };
+            Ok(locked(take, &legs(take, feet, "feet")?, &c, mode))
+        }
         FilterSpec::RootSmooth { cutoff_hz } => Ok(root_smooth(take, low_pass(*cutoff_hz, 2))),
         FilterSpec::Trim { start_s, end_s } => {
             let (a, b) = frame_range(take, *start_s, *end_s);
-            let out = Take {
-                frames: take.frames[a..=b].to_vec(),
-                ..take.clone()
-            };
-            let frames = Figure {
-                name: "frames".into(),
-                before: take.frame_count() as f64,
-                after: out.frame_count() as f64,
-            };
-            Ok((out, vec![frames]))
+            Ok(trimmed(take, a, b))
         }
         FilterSpec::Loop {
             start_s,
@@ -135,6 +149,45 @@ pub(crate) fn apply_one(
             Ok(looped(take, a, b, (blend_s * rate).round() as usize))
         }
     }
+}
+
+/// `take` with its plants held, with coverage, sliding and the knees' peak speed.
+fn locked(take: &Take, legs: &[Leg], c: &Contact, mode: Mode) -> (Take, Vec<Figure>) {
+    let (out, f) = foot_lock::lock(take, legs, c, mode);
+    let figs = vec![
+        Figure {
+            name: "frames with a foot planted (share of the take)".into(),
+            before: f.coverage,
+            after: f.coverage,
+        },
+        Figure {
+            name: "ankle sliding during plants, mean (cm/s)".into(),
+            before: f.sliding_before * 100.0,
+            after: f.sliding_after * 100.0,
+        },
+        Figure {
+            name: "knee peak angular speed (degrees/s)".into(),
+            before: f.knee_peak.0.to_degrees(),
+            after: f.knee_peak.1.to_degrees(),
+        },
+    ];
+    (out, figs)
+}
+
+/// `sel`'s rotations (in `mode`'s rotation space) and moving translations through `run`,
+/// with the jitter figures.
+fn smoothed(
+    take: &Take,
+    sel: &[usize],
+    mode: Mode,
+    cutoff: f64,
+    mut run: impl FnMut(&mut [DVec3]),
+) -> (Take, Vec<Figure>) {
+    let mut out = take.clone();
+    map_rotations(&mut out, sel, mode, &mut run);
+    map_translations(&mut out, &moving(take, sel), &mut run);
+    let figs = jitter_figures(take, &out, sel, cutoff);
+    (out, figs)
 }
 
 /// Jitter above `cutoff` before and after, and the change below it.
@@ -204,6 +257,20 @@ fn root_smooth(take: &Take, run: impl Fn(&mut [f64])) -> (Take, Vec<Figure>) {
         after: accel(&out),
     };
     (out, vec![fig])
+}
+
+/// Frames `a..=b` only.
+fn trimmed(take: &Take, a: usize, b: usize) -> (Take, Vec<Figure>) {
+    let out = Take {
+        frames: take.frames[a..=b].to_vec(),
+        ..take.clone()
+    };
+    let frames = Figure {
+        name: "frames".into(),
+        before: take.frame_count() as f64,
+        after: out.frame_count() as f64,
+    };
+    (out, vec![frames])
 }
 
 /// Frames `a..b` as a loop (see `loop_frames`), with the seam before and after.

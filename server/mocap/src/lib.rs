@@ -13,6 +13,8 @@
 //! - `butterworth.rs`: causal and zero-phase Butterworth low-passes.
 //! - `one_euro.rs`: the one-euro filter (causal, speed-adaptive).
 //! - `spikes.rs`: spike and pop removal (a Hampel test, offline centred or live causal).
+//! - `foot_lock.rs`: foot contacts (slow and low ankles) and the lock that holds them
+//!   with two-bone IK, blended in and out.
 //! - `figures.rs`: the before/after figures ([`Figure`]).
 //! - `error.rs`: [`MocapError`], the crate's one error type.
 
@@ -20,6 +22,7 @@ mod apply;
 pub mod butterworth;
 mod error;
 pub mod figures;
+pub mod foot_lock;
 pub mod one_euro;
 pub mod rotation_space;
 pub mod spikes;

@@ -46,6 +46,21 @@ fn d_root_cutoff() -> f64 {
 fn d_blend() -> f64 {
     0.25
 }
+fn d_feet() -> Vec<String> {
+    vec!["LeftFoot".into(), "RightFoot".into()]
+}
+fn d_speed() -> f64 {
+    0.25
+}
+fn d_height() -> f64 {
+    0.06
+}
+fn d_min_plant() -> f64 {
+    0.05
+}
+fn d_lock_blend() -> f64 {
+    0.1
+}
 
 /// One filter, as the API and scenarios write it (`{"kind": "butterworth", "cutoff_hz": 6}`).
 /// `joints` names joints and `chains` names joints whose whole subtree is meant; with
@@ -101,6 +116,28 @@ pub enum FilterSpec {
         #[serde(default)]
         chains: Vec<String>,
     },
+    /// Foot contacts found and held: while an ankle is slower than `max_speed_m_s` and
+    /// within `max_height_m` of its lowest point, for at least `min_plant_s`, its leg's
+    /// two-bone IK holds it still, fading in and out over `blend_s`. Lengths in metres (a
+    /// take imported at its unit scale).
+    FootLock {
+        /// The ankle joints (each with a knee and hip above it); default `LeftFoot` and
+        /// `RightFoot`.
+        #[serde(default = "d_feet")]
+        feet: Vec<String>,
+        /// 0.01..=2 m/s (0.25).
+        #[serde(default = "d_speed")]
+        max_speed_m_s: f64,
+        /// 0.005..=0.5 m (0.06).
+        #[serde(default = "d_height")]
+        max_height_m: f64,
+        /// 0..=2 s (0.05).
+        #[serde(default = "d_min_plant")]
+        min_plant_s: f64,
+        /// 0..=1 s (0.1).
+        #[serde(default = "d_lock_blend")]
+        blend_s: f64,
+    },
     /// The roots' translation low-passed (a wobbling hip path), 0.05 Hz..=0.45 × the rate.
     RootSmooth {
         /// The cut-off, Hz.
@@ -135,6 +172,7 @@ impl FilterSpec {
             Self::Butterworth { .. } => "butterworth",
             Self::OneEuro { .. } => "one_euro",
             Self::Spikes { .. } => "spikes",
+            Self::FootLock { .. } => "foot_lock",
             Self::RootSmooth { .. } => "root_smooth",
             Self::Trim { .. } => "trim",
             Self::Loop { .. } => "loop",
@@ -160,6 +198,88 @@ pub struct FilterStack {
     /// The cut-off the jitter figures split at, Hz (default 6).
     #[serde(default)]
     pub report_cutoff_hz: Option<f64>,
+}
+
+/// One filter's parameters checked against `take` and `mode`.
+fn validate_filter(i: usize, f: &FilterSpec, take: &Take, mode: Mode) -> Result<(), MocapError> {
+    let rate = take.rate_hz as f64;
+    let duration = take.duration() as f64;
+    let at = |name: &str| format!("filters[{i}].{name}");
+    match f {
+        FilterSpec::Butterworth {
+            cutoff_hz,
+            order,
+            joints,
+            chains,
+        } => {
+            check(at("cutoff_hz"), *cutoff_hz, 0.1, 0.45 * rate)?;
+            if *order != 2 && *order != 4 {
+                return Err(MocapError::BadParameter {
+                    parameter: at("order"),
+                    value: *order as f64,
+                    range: "2 or 4".into(),
+                });
+            }
+            selection(take, joints, chains, &at("joints"), &at("chains"))?;
+        }
+        FilterSpec::OneEuro {
+            min_cutoff_hz,
+            beta,
+            joints,
+            chains,
+        } => {
+            check(at("min_cutoff_hz"), *min_cutoff_hz, 0.01, 0.45 * rate)?;
+            check(at("beta"), *beta, 0.0, 100.0)?;
+            selection(take, joints, chains, &at("joints"), &at("chains"))?;
+        }
+        FilterSpec::Spikes {
+            half_window,
+            threshold_sigma,
+            floor_deg,
+            joints,
+            chains,
+        } => {
+            check(at("half_window"), *half_window as f64, 1.0, 30.0)?;
+            check(at("threshold_sigma"), *threshold_sigma, 1.0, 50.0)?;
+            check(at("floor_deg"), *floor_deg, 0.0, 180.0)?;
+            selection(take, joints, chains, &at("joints"), &at("chains"))?;
+        }
+        FilterSpec::FootLock {
+            feet,
+            max_speed_m_s,
+            max_height_m,
+            min_plant_s,
+            blend_s,
+        } => {
+            check(at("max_speed_m_s"), *max_speed_m_s, 0.01, 2.0)?;
+            check(at("max_height_m"), *max_height_m, 0.005, 0.5)?;
+            check(at("min_plant_s"), *min_plant_s, 0.0, 2.0)?;
+            check(at("blend_s"), *blend_s, 0.0, 1.0)?;
+            crate::apply::legs(take, feet, &at("feet"))?;
+        }
+        FilterSpec::RootSmooth { cutoff_hz } => {
+            check(at("cutoff_hz"), *cutoff_hz, 0.05, 0.45 * rate)?;
+        }
+        FilterSpec::Trim { start_s, end_s } | FilterSpec::Loop { start_s, end_s, .. } => {
+            if mode == Mode::Live {
+                return Err(MocapError::OfflineOnly {
+                    parameter: format!("filters[{i}]"),
+                    kind: f.kind(),
+                });
+            }
+            check(at("start_s"), *start_s, 0.0, duration)?;
+            check(
+                at("end_s"),
+                *end_s,
+                *start_s + 1.0 / rate,
+                duration.max(*start_s + 1.0 / rate),
+            )?;
+            if let FilterSpec::Loop { blend_s, .. } = f {
+                check(at("blend_s"), *blend_s, 0.0, 0.5 * (end_s - start_s))?;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// `value` within `lo..=hi`, or the error naming `parameter`.
@@ -192,67 +312,8 @@ impl FilterStack {
         if let Some(c) = self.report_cutoff_hz {
             check("report_cutoff_hz".into(), c, 0.1, 0.45 * rate)?;
         }
-        let duration = take.duration() as f64;
         for (i, f) in self.filters.iter().enumerate() {
-            let at = |name: &str| format!("filters[{i}].{name}");
-            match f {
-                FilterSpec::Butterworth {
-                    cutoff_hz,
-                    order,
-                    joints,
-                    chains,
-                } => {
-                    check(at("cutoff_hz"), *cutoff_hz, 0.1, 0.45 * rate)?;
-                    check(at("order"), *order as f64, 2.0, 4.0)?;
-                    if *order == 3 {
-                        check(at("order"), 3.0, 2.0, 2.0)?;
-                    }
-                    selection(take, joints, chains, &at("joints"), &at("chains"))?;
-                }
-                FilterSpec::OneEuro {
-                    min_cutoff_hz,
-                    beta,
-                    joints,
-                    chains,
-                } => {
-                    check(at("min_cutoff_hz"), *min_cutoff_hz, 0.01, 0.45 * rate)?;
-                    check(at("beta"), *beta, 0.0, 100.0)?;
-                    selection(take, joints, chains, &at("joints"), &at("chains"))?;
-                }
-                FilterSpec::Spikes {
-                    half_window,
-                    threshold_sigma,
-                    floor_deg,
-                    joints,
-                    chains,
-                } => {
-                    check(at("half_window"), *half_window as f64, 1.0, 30.0)?;
-                    check(at("threshold_sigma"), *threshold_sigma, 1.0, 50.0)?;
-                    check(at("floor_deg"), *floor_deg, 0.0, 180.0)?;
-                    selection(take, joints, chains, &at("joints"), &at("chains"))?;
-                }
-                FilterSpec::RootSmooth { cutoff_hz } => {
-                    check(at("cutoff_hz"), *cutoff_hz, 0.05, 0.45 * rate)?;
-                }
-                FilterSpec::Trim { start_s, end_s } | FilterSpec::Loop { start_s, end_s, .. } => {
-                    if mode == Mode::Live {
-                        return Err(MocapError::OfflineOnly {
-                            parameter: format!("filters[{i}]"),
-                            kind: f.kind(),
-                        });
-                    }
-                    check(at("start_s"), *start_s, 0.0, duration)?;
-                    check(
-                        at("end_s"),
-                        *end_s,
-                        *start_s + 1.0 / rate,
-                        duration.max(*start_s + 1.0 / rate),
-                    )?;
-                    if let FilterSpec::Loop { blend_s, .. } = f {
-                        check(at("blend_s"), *blend_s, 0.0, 0.5 * (end_s - start_s))?;
-                    }
-                }
-            }
+            validate_filter(i, f, take, mode)?;
         }
         Ok(())
     }

@@ -393,3 +393,72 @@ fn bad_parameters_name_the_parameter() {
             .contains("cutof")
     );
 }
+
+#[test]
+fn foot_lock_finds_the_plants_of_a_walk_and_holds_them_without_popping_the_knee() {
+    for (file, unit) in [
+        ("cmu_02_01_walk.bvh", 0.056444),
+        ("accad_male2_B3_walk.bvh", 0.01),
+    ] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../assets")
+            .join(file);
+        let take = take_of(&import_file(&path, unit, &Limits::default()).unwrap());
+        let lock: FilterSpec = serde_json::from_str(r#"{"kind": "foot_lock"}"#).unwrap();
+        for mode in [Mode::Offline, Mode::Live] {
+            let (_, reports) = stack(vec![lock.clone()]).apply(&take, mode).unwrap();
+            let f = &reports[0].figures;
+            eprintln!(
+                "{file} {mode:?}: plants cover {:.1} % of frames; sliding {:.3} → {:.4} cm/s; knee peak {:.0} → {:.0} °/s",
+                f[0].after * 100.0,
+                f[1].before,
+                f[1].after,
+                f[2].before,
+                f[2].after
+            );
+            // Offline detection sees whole plants; live holds a plant only once it has lasted
+            // `min_plant_s`, so it covers less.
+            if mode == Mode::Offline {
+                assert!(f[0].after >= 0.3, "{file}: plants cover {}", f[0].after);
+            }
+            let bound = if mode == Mode::Offline { 0.1 } else { 0.5 };
+            assert!(
+                f[1].after <= bound,
+                "{file} {mode:?}: {} cm/s sliding",
+                f[1].after
+            );
+            assert!(f[1].after < f[1].before);
+            assert!(
+                f[2].after <= f[2].before * 1.0001,
+                "{file} {mode:?}: the knee pops"
+            );
+        }
+    }
+}
+
+#[test]
+fn live_foot_lock_reads_no_later_frame() {
+    let take = take_of(&cmu());
+    let lock: FilterSpec = serde_json::from_str(r#"{"kind": "foot_lock"}"#).unwrap();
+    let s = stack(vec![lock]);
+    let (live, _) = s.apply(&take, Mode::Live).unwrap();
+    let (offline, _) = s.apply(&take, Mode::Offline).unwrap();
+    // From frame 150 (inside a stance of the right foot) on, the take stands still.
+    let mut later = take.clone();
+    let still = later.frames[150].clone();
+    for p in &mut later.frames[150..] {
+        p.clone_from(&still);
+    }
+    let (live2, _) = s.apply(&later, Mode::Live).unwrap();
+    let (offline2, _) = s.apply(&later, Mode::Offline).unwrap();
+    assert_eq!(
+        live.frames[..150],
+        live2.frames[..150],
+        "live frames before 150 unchanged"
+    );
+    assert_ne!(
+        offline.frames[..150],
+        offline2.frames[..150],
+        "offline plants see the whole take"
+    );
+}
