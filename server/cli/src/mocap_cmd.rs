@@ -1,12 +1,13 @@
-//! `rigstream mocap clean`: a take (a BVH or glTF clip) through a filter stack, its
-//! before/after figures as JSON (`rigstream.mocap-clean/1`, docs/cli-json.md), and the
-//! cleaned take written as BVH.
+//! `rigstream mocap clean`: a take (a BVH or glTF clip), optionally retargeted onto a glTF
+//! humanoid, through a filter stack; its figures as JSON (`rigstream.mocap-clean/1`,
+//! docs/cli-json.md), and the cleaned take written as BVH.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
 use rigstream_assets::{BvhExport, Limits, export_bvh, import_file};
-use rigstream_mocap::{FilterSpec, FilterStack, Mode, Take};
+use rigstream_mocap::{FilterSpec, FilterStack, Mode, Take, retarget};
 use serde_json::json;
 
 /// Mocap subcommands.
@@ -39,9 +40,29 @@ pub struct CleanArgs {
     /// Run the stack as it runs on live takes (causal filters; no trim or loop).
     #[arg(long)]
     live: bool,
-    /// Write the cleaned take here as BVH (lengths in file units of `--unit-scale`).
+    /// Retarget the take onto this glTF humanoid first (the filters then run on it).
+    #[arg(long)]
+    onto: Option<PathBuf>,
+    /// A bone map for the target: JSON of humanoid bone → joint name (`{"LeftFoot": "l_ankle"}`).
+    #[arg(long)]
+    bone_map: Option<PathBuf>,
+    /// A bone map for the source take, as `--bone-map`.
+    #[arg(long)]
+    source_bone_map: Option<PathBuf>,
+    /// Write the cleaned take here as BVH (lengths in file units of `--unit-scale`; a
+    /// retargeted take in metres).
     #[arg(long)]
     out: Option<PathBuf>,
+}
+
+/// A bone map file: humanoid bone → joint name.
+fn bone_map(
+    path: Option<&PathBuf>,
+) -> Result<BTreeMap<String, String>, Box<dyn std::error::Error>> {
+    let Some(p) = path else {
+        return Ok(BTreeMap::new());
+    };
+    Ok(serde_json::from_slice(&std::fs::read(p)?).map_err(|e| format!("{}: {e}", p.display()))?)
 }
 
 /// Runs a mocap subcommand.
@@ -74,16 +95,31 @@ fn clean(a: CleanArgs) -> Result<(), Box<dyn std::error::Error>> {
             serde_json::from_str(f).map_err(|e| format!("--filter #{}: {e}", i + 1))?;
         stack.filters.push(spec);
     }
-    let take = Take::from_clip(&asset.skeleton, clip, rate)?;
+    let mut take = Take::from_clip(&asset.skeleton, clip, rate)?;
+    let (mut end_site, mut unit_scale) = (asset.end_site.clone(), a.unit_scale);
+    let mut retargeted = None;
+    if let Some(onto) = &a.onto {
+        let target = import_file(onto, 1.0, &Limits::default())?;
+        let (on, f) = retarget(
+            &take,
+            &target.skeleton,
+            &bone_map(a.source_bone_map.as_ref())?,
+            &bone_map(a.bone_map.as_ref())?,
+        )?;
+        retargeted = Some(
+            json!({"onto": onto.display().to_string(), "bones": f.bones, "direction_max_deg": f.direction_max_deg, "leg_scale": f.scale}),
+        );
+        (take, end_site, unit_scale) = (on, target.end_site, 1.0);
+    }
     let mode = if a.live { Mode::Live } else { Mode::Offline };
     let (clean, reports) = stack.apply(&take, mode)?;
     if let Some(out) = &a.out {
         let text = export_bvh(&BvhExport {
             skeleton: &clean.skeleton,
-            end_site: &asset.end_site,
+            end_site: &end_site,
             frames: &clean.frames,
             frame_time: 1.0 / rate as f64,
-            unit_scale: a.unit_scale,
+            unit_scale,
         })?;
         std::fs::write(out, text)?;
     }
@@ -93,6 +129,7 @@ fn clean(a: CleanArgs) -> Result<(), Box<dyn std::error::Error>> {
         "clip": clip.name,
         "rate_hz": rate,
         "mode": if a.live { "live" } else { "offline" },
+        "retarget": retargeted,
         "frames_in": take.frame_count(),
         "frames_out": clean.frame_count(),
         "filters": reports,

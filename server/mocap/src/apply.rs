@@ -37,8 +37,17 @@ pub(crate) fn selection(
     Ok((0..on.len()).filter(|&j| on[j]).collect())
 }
 
-/// The legs ending at the ankles `feet` names.
+/// The legs ending at the ankles `feet` names, or at the bone map's feet when it names none.
 pub(crate) fn legs(take: &Take, feet: &[String], parameter: &str) -> Result<Vec<Leg>, MocapError> {
+    if feet.is_empty() {
+        let map = crate::BoneMap::new(&take.skeleton, &std::collections::BTreeMap::new())?;
+        let ankles = [map.get("LeftFoot"), map.get("RightFoot")];
+        return Ok(ankles
+            .into_iter()
+            .flatten()
+            .filter_map(|a| Leg::of(&take.skeleton, a))
+            .collect());
+    }
     feet.iter()
         .map(|name| {
             let ankle = take.joint(name, parameter)?;

@@ -44,6 +44,14 @@ pub enum MocapError {
         /// The filter's kind.
         kind: &'static str,
     },
+    /// A skeleton without some of the humanoid bones a retarget needs.
+    #[error("the skeleton lacks the humanoid bones {}: name them in a bone map (an override file of humanoid bone → joint name, e.g. {{\"LeftFoot\": \"l_ankle\"}}); its joints are {}", missing.join(", "), joints.join(", "))]
+    Unmappable {
+        /// The required bones not found.
+        missing: Vec<String>,
+        /// The skeleton's joint names, to choose from.
+        joints: Vec<String>,
+    },
     /// The animation core refused the take (a clip that does not fit the skeleton, a
     /// non-finite value): fix the source clip.
     #[error(transparent)]

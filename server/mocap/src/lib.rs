@@ -8,6 +8,10 @@
 //! - `stack.rs`: [`FilterStack`] and [`FilterSpec`], the filters as data, checked against
 //!   the take and applied in order ([`Mode`]), with a [`FilterReport`] each.
 //! - `apply.rs`: each filter applied: the joints it selects through it, and its figures.
+//! - `bone_map.rs`: [`BoneMap`], the joints playing each humanoid bone, from names,
+//!   structure and an override map.
+//! - `retarget.rs`: [`retarget`], a take onto another humanoid skeleton (rest alignment,
+//!   the hips' path scaled by leg length), with its direction error.
 //! - `rotation_space.rs`: rotations as unwrapped rotation vectors about each joint's mean,
 //!   where filters may treat them as vectors.
 //! - `butterworth.rs`: causal and zero-phase Butterworth low-passes.
@@ -19,17 +23,21 @@
 //! - `error.rs`: [`MocapError`], the crate's one error type.
 
 mod apply;
+pub mod bone_map;
 pub mod butterworth;
 mod error;
 pub mod figures;
 pub mod foot_lock;
 pub mod one_euro;
+pub mod retarget;
 pub mod rotation_space;
 pub mod spikes;
 pub mod stack;
 pub mod take;
 
+pub use bone_map::BoneMap;
 pub use error::MocapError;
 pub use figures::Figure;
+pub use retarget::{RetargetFigures, retarget};
 pub use stack::{FilterReport, FilterSpec, FilterStack, Mode};
 pub use take::Take;

@@ -46,9 +46,6 @@ fn d_root_cutoff() -> f64 {
 fn d_blend() -> f64 {
     0.25
 }
-fn d_feet() -> Vec<String> {
-    vec!["LeftFoot".into(), "RightFoot".into()]
-}
 fn d_speed() -> f64 {
     0.25
 }
@@ -121,9 +118,9 @@ pub enum FilterSpec {
     /// two-bone IK holds it still, fading in and out over `blend_s`. Lengths in metres (a
     /// take imported at its unit scale).
     FootLock {
-        /// The ankle joints (each with a knee and hip above it); default `LeftFoot` and
-        /// `RightFoot`.
-        #[serde(default = "d_feet")]
+        /// The ankle joints (each with a knee and hip above it); by default the humanoid
+        /// feet of the skeleton's bone map (`BoneMap`).
+        #[serde(default)]
         feet: Vec<String>,
         /// 0.01..=2 m/s (0.25).
         #[serde(default = "d_speed")]
