@@ -191,7 +191,6 @@ fn retarget_filter_export_and_reimport_give_the_same_poses() {
     let back = import_bvh("man.bvh", text.as_bytes(), 1.0, &Limits::default()).unwrap();
     let again = Take::from_clip(&back.skeleton, &back.clips[0], 60.0).unwrap();
     assert_eq!(again.frame_count(), clean.frame_count());
-    let n = clean.skeleton.joint_count();
     let world = |sk: &Skeleton, p: &[Transform]| {
         let mut m = vec![rigstream_anim::glam::Affine3A::IDENTITY; sk.joint_count()];
         rigstream_anim::local_to_model(sk, p, &rigstream_anim::glam::Affine3A::IDENTITY, &mut m)
@@ -206,9 +205,9 @@ fn retarget_filter_export_and_reimport_give_the_same_poses() {
     let mut worst = 0.0f32;
     for (a, b) in clean.frames.iter().zip(&again.frames) {
         let (x, y) = (world(&clean.skeleton, a), world(&back.skeleton, b));
-        for j in 0..n {
+        for (j, p) in x.iter().enumerate() {
             let k = back.skeleton.find(&clean.skeleton.names()[j]).unwrap();
-            worst = worst.max(x[j].distance(y[k]));
+            worst = worst.max(p.distance(y[k]));
         }
     }
     eprintln!(
