@@ -99,7 +99,9 @@ impl Drop for SubscriberSlot {
     }
 }
 
-async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T> + Send + 'static) -> Result<T> {
+pub(crate) async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T> + Send + 'static,
+) -> Result<T> {
     tokio::task::spawn_blocking(move || {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|_| {
             Err(ServiceError::Internal(
@@ -339,7 +341,7 @@ impl App {
 
     /// A changing call's common gate: not shutting down, scope. (The adapters count every
     /// authenticated call against the token's rate limit.)
-    fn gate(&self, p: &Principal, need: Scope) -> Result<()> {
+    pub(crate) fn gate(&self, p: &Principal, need: Scope) -> Result<()> {
         self.check_open()?;
         p.require(need)
     }

@@ -117,6 +117,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/assets", get(list_assets))
         .route("/v1/assets/{hash}", get(asset_bytes))
         .route("/v1/assets/{hash}/info", get(asset_info))
+        .route("/v1/mocap/bake", post(bake_mocap))
         .route("/v1/tenants", post(create_tenant))
         .route("/v1/tenants/{id}/tokens", post(create_token))
         .layer(DefaultBodyLimit::max(limits.max_request_bytes));
@@ -462,6 +463,16 @@ async fn asset_bytes(
         _ => "application/octet-stream",
     };
     Ok(([(header::CONTENT_TYPE, mime)], bytes).into_response())
+}
+
+async fn bake_mocap(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> ApiResult {
+    let p = principal(&app, &h)?;
+    let req: crate::mocap::BakeRequest = body(&app, b)?;
+    done(&app, app.bake_mocap(&p, req).await)
 }
 
 async fn create_tenant(

@@ -46,6 +46,7 @@
 //! - `http.rs`: the axum JSON API, health, metrics and frame routes.
 //! - `ws.rs`: the WebSocket pose stream: subscribe, reader task, writer loop, close.
 //! - `metrics.rs`: Prometheus metrics.
+//! - `mocap.rs`: `POST /v1/mocap/bake`: a take retargeted and filtered into a new BVH asset.
 //! - `render.rs`: server-rendered frames on one GPU thread (assets uploaded once by hash,
 //!   a bounded queue, 503 without a GPU).
 //! - `convert.rs`: wire ↔ simulation types (`rigstream-api`'s, refusals as `ServiceError`).
@@ -66,6 +67,7 @@ pub mod grpc_stream;
 pub mod http;
 pub mod library;
 pub mod metrics;
+pub mod mocap;
 pub mod process_metrics;
 pub mod render;
 pub mod scene;

@@ -1,0 +1,141 @@
+//! `POST /v1/mocap/bake`: a take (an asset's clip), optionally retargeted onto a humanoid
+//! asset, through a filter stack, baked into a new BVH asset. The result is stored like an
+//! upload, by the hash of its bytes, so a recipe baked again gives the same asset, and a
+//! scene that plays a baked asset replays the same motion whatever later versions of the
+//! retarget or the filters would bake (the bytes are what the scene stored).
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use rigstream_assets::{BvhExport, export_bvh};
+use rigstream_mocap::{FilterStack, Mode, Take, retarget};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use crate::app::{App, blocking};
+use crate::auth::Principal;
+use crate::auth::Scope;
+use crate::error::{Result, ServiceError};
+
+/// The most entries a bone map may hold (there are 21 humanoid bones).
+const MAX_BONE_MAP: usize = 64;
+
+/// The body of `POST /v1/mocap/bake`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "camelCase")]
+pub struct BakeRequest {
+    /// The take: an asset's content hash.
+    pub take: String,
+    /// Its clip, by name or index (default the first).
+    #[serde(default)]
+    pub clip: Option<String>,
+    /// Frames a second the take is sampled at (default 60).
+    #[serde(default)]
+    pub rate_hz: Option<f32>,
+    /// Retarget onto this humanoid asset (content hash) first.
+    #[serde(default)]
+    pub onto: Option<String>,
+    /// The target's bone map: humanoid bone → joint name.
+    #[serde(default)]
+    pub bone_map: BTreeMap<String, String>,
+    /// The take's bone map.
+    #[serde(default)]
+    pub source_bone_map: BTreeMap<String, String>,
+    /// The filters (docs/mocap.md), applied offline.
+    #[serde(default)]
+    pub stack: FilterStack,
+}
+
+impl App {
+    /// Bakes a take: retarget, filters, BVH, stored as an asset of the caller's tenant.
+    ///
+    /// # Errors
+    /// [`ServiceError::InvalidArgument`] naming the field or filter parameter at fault (an
+    /// unmappable skeleton lists the bones it lacks); not found for an unknown asset; the
+    /// upload's size and quota errors.
+    pub async fn bake_mocap(self: &Arc<Self>, p: &Principal, req: BakeRequest) -> Result<Value> {
+        self.gate(p, Scope::Control)?;
+        for (what, map) in [
+            ("boneMap", &req.bone_map),
+            ("sourceBoneMap", &req.source_bone_map),
+        ] {
+            if map.len() > MAX_BONE_MAP || map.iter().any(|(k, v)| k.len() > 256 || v.len() > 256) {
+                return Err(ServiceError::InvalidArgument(format!(
+                    "{what}: at most {MAX_BONE_MAP} entries of at most 256 bytes"
+                )));
+            }
+        }
+        let (app, tenant) = (self.clone(), p.tenant_id.clone());
+        blocking(move || app.bake_blocking(&tenant, &req)).await
+    }
+
+    fn bake_blocking(&self, tenant: &str, req: &BakeRequest) -> Result<Value> {
+        let bad = |e: &dyn std::fmt::Display| ServiceError::InvalidArgument(e.to_string());
+        let source = self.library.get(tenant, &req.take)?;
+        let asset = &source.asset;
+        let clip = match &req.clip {
+            None => asset.clips.first(),
+            Some(c) => asset.find_clip(c).map(|i| &asset.clips[i]),
+        }
+        .ok_or_else(|| {
+            ServiceError::InvalidArgument(format!(
+                "clip: `{}` has no clip {}",
+                asset.name,
+                req.clip.as_deref().unwrap_or("0")
+            ))
+        })?;
+        let rate = req.rate_hz.unwrap_or(60.0);
+        let mut take = Take::from_clip(&asset.skeleton, clip, rate).map_err(|e| bad(&e))?;
+        let (mut end_site, mut unit_scale, mut stem) = (
+            asset.end_site.clone(),
+            source.row.unit_scale,
+            clip.name.clone(),
+        );
+        let mut retargeted = Value::Null;
+        if let Some(onto) = &req.onto {
+            let target = self.library.get(tenant, onto)?;
+            let (on, f) = retarget(
+                &take,
+                &target.asset.skeleton,
+                &req.source_bone_map,
+                &req.bone_map,
+            )
+            .map_err(|e| bad(&e))?;
+            retargeted = json!({"onto": onto, "bones": f.bones, "directionMaxDeg": f.direction_max_deg, "legScale": f.scale});
+            stem = format!(
+                "{stem}-on-{}",
+                target
+                    .asset
+                    .name
+                    .trim_end_matches(".glb")
+                    .trim_end_matches(".gltf")
+            );
+            (take, end_site, unit_scale) = (on, target.asset.end_site.clone(), 1.0);
+        }
+        let (clean, reports) = req.stack.apply(&take, Mode::Offline).map_err(|e| bad(&e))?;
+        let text = export_bvh(&BvhExport {
+            skeleton: &clean.skeleton,
+            end_site: &end_site,
+            frames: &clean.frames,
+            frame_time: 1.0 / rate as f64,
+            unit_scale,
+        })
+        .map_err(|e| bad(&e))?;
+        let l = &self.config.limits;
+        let name = format!("{stem}-baked.bvh");
+        let stored = self.library.upload(
+            tenant,
+            &name,
+            text.as_bytes(),
+            unit_scale,
+            l.max_upload_bytes,
+            l.upload_bytes_per_tenant,
+        )?;
+        Ok(json!({
+            "asset": serde_json::to_value(stored.info()).map_err(|e| ServiceError::Internal(e.to_string()))?,
+            "retarget": retargeted,
+            "frames": clean.frame_count(),
+            "filters": reports,
+        }))
+    }
+}
