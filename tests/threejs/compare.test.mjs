@@ -11,29 +11,19 @@ import { execFileSync } from 'node:child_process';
 import { readdirSync } from 'node:fs';
 import { dirname, join, resolve } from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { loadGltf, referencePose } from './reference.mjs';
+import { comparePose, loadGltf, referencePose } from './reference.mjs';
 
 const here = dirname(fileURLToPath(import.meta.url));
 const root = resolve(here, '..', '..');
 const bin = process.env.RIGSTREAM_BIN ?? join(root, 'target', 'debug', 'rigstream');
 const assetDir = join(root, 'tests', 'assets', 'gltf');
 const FRACTIONS = [0, 0.13, 0.37, 0.5, 0.71, 0.94, 1];
-const TOL = 1e-4;
 
 function rigstream(...args) {
   const out = execFileSync(bin, args, { maxBuffer: 1 << 28 }).toString();
   return JSON.parse(out);
 }
 
-function bboxDiagonal(meshes) {
-  const lo = [Infinity, Infinity, Infinity];
-  const hi = [-Infinity, -Infinity, -Infinity];
-  for (const m of meshes) for (const p of m.positions) for (let k = 0; k < 3; k++) {
-    lo[k] = Math.min(lo[k], p[k]);
-    hi[k] = Math.max(hi[k], p[k]);
-  }
-  return Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
-}
 
 const files = readdirSync(assetDir).filter((f) => /\.(glb|gltf)$/i.test(f)).sort();
 const summary = [];
@@ -56,36 +46,9 @@ for (const file of files) {
         if (clip !== null) args.push('--clip', String(clip));
         const ours = rigstream(...args);
         const ref = referencePose(gltf, clip ?? -1, time);
-        const diag = Math.max(bboxDiagonal(ref.meshes), 1e-6);
-        // Joints: every skin joint's world matrix.
-        for (const j of ours.joints) {
-          const m = ref.joints.get(j.node);
-          assert.ok(m, `${file}: three.js has no object for node ${j.node}`);
-          for (let c = 0; c < 3; c++) {
-            const colLen = Math.hypot(m[4 * c], m[4 * c + 1], m[4 * c + 2]);
-            for (let r = 0; r < 3; r++) {
-              const d = Math.abs(j.world[4 * c + r] - m[4 * c + r]) / Math.max(colLen, 1e-6);
-              assert.ok(d <= TOL, `${file} clip ${clip} t=${time}: joint ${j.name} [${c},${r}] off by ${d}`);
-            }
-          }
-          const dt = Math.hypot(j.world[12] - m[12], j.world[13] - m[13], j.world[14] - m[14]) / diag;
-          worstJoint = Math.max(worstJoint, dt);
-          assert.ok(dt <= TOL, `${file} clip ${clip} t=${time}: joint ${j.name} position off by ${dt} of the diagonal`);
-        }
-        // Meshes: every primitive instance's deformed vertices.
-        assert.equal(ours.meshes.length, ref.meshes.length, `${file}: mesh instance count`);
-        for (const m of ours.meshes) {
-          const r = ref.meshes.find((x) => x.node === m.node && x.mesh === m.mesh && x.primitive === m.primitive);
-          assert.ok(r, `${file}: three.js lacks node ${m.node} mesh ${m.mesh} primitive ${m.primitive}`);
-          assert.equal(m.positions.length, r.positions.length, `${file}: vertex count`);
-          for (let i = 0; i < m.positions.length; i++) {
-            const a = m.positions[i];
-            const b = r.positions[i];
-            const d = Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]) / diag;
-            worstVertex = Math.max(worstVertex, d);
-            assert.ok(d <= TOL, `${file} clip ${clip} t=${time}: vertex ${i} of mesh ${m.mesh} off by ${d} of the diagonal`);
-          }
-        }
+        const w = comparePose(`${file} clip ${clip} t=${time}`, ours, ref);
+        worstJoint = Math.max(worstJoint, w.joint);
+        worstVertex = Math.max(worstVertex, w.vertex);
         checks++;
       }
     }

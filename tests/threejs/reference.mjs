@@ -4,6 +4,7 @@
 // then skinning) in scene space.
 //
 //   node tests/threejs/reference.mjs FILE CLIP_INDEX TIME
+import assert from 'node:assert/strict';
 import { readFileSync } from 'node:fs';
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
@@ -93,6 +94,61 @@ export function referencePose(gltf, clipIndex, time) {
   mixer.stopAllAction();
   mixer.uncacheRoot(scene);
   return { joints, meshes };
+}
+
+/** The tolerance of every comparison: 1e-4 of the bounding-box diagonal (positions) or of the column length (the joints' 3×3 parts). */
+export const TOL = 1e-4;
+
+/** The diagonal of the box of every deformed vertex of `meshes`. */
+export function bboxDiagonal(meshes) {
+  const lo = [Infinity, Infinity, Infinity];
+  const hi = [-Infinity, -Infinity, -Infinity];
+  for (const m of meshes) for (const p of m.positions) for (let k = 0; k < 3; k++) {
+    lo[k] = Math.min(lo[k], p[k]);
+    hi[k] = Math.max(hi[k], p[k]);
+  }
+  return Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
+}
+
+/**
+ * Asserts `rigstream asset pose --json` output `ours` matches three.js's `ref` (every joint's
+ * world matrix, every mesh primitive's deformed vertices) within `TOL`; the worst joint and
+ * vertex distances as shares of the diagonal.
+ */
+export function comparePose(label, ours, ref) {
+  let worstJoint = 0;
+  let worstVertex = 0;
+  const diag = Math.max(bboxDiagonal(ref.meshes), 1e-6);
+  // Joints: every skin joint's world matrix.
+  for (const j of ours.joints) {
+    const m = ref.joints.get(j.node);
+    assert.ok(m, `${label}: three.js has no object for node ${j.node}`);
+    for (let c = 0; c < 3; c++) {
+      const colLen = Math.hypot(m[4 * c], m[4 * c + 1], m[4 * c + 2]);
+      for (let r = 0; r < 3; r++) {
+        const d = Math.abs(j.world[4 * c + r] - m[4 * c + r]) / Math.max(colLen, 1e-6);
+        assert.ok(d <= TOL, `${label}: joint ${j.name} [${c},${r}] off by ${d}`);
+      }
+    }
+    const dt = Math.hypot(j.world[12] - m[12], j.world[13] - m[13], j.world[14] - m[14]) / diag;
+    worstJoint = Math.max(worstJoint, dt);
+    assert.ok(dt <= TOL, `${label}: joint ${j.name} position off by ${dt} of the diagonal`);
+  }
+  // Meshes: every primitive instance's deformed vertices.
+  assert.equal(ours.meshes.length, ref.meshes.length, `${label}: mesh instance count`);
+  for (const m of ours.meshes) {
+    const r = ref.meshes.find((x) => x.node === m.node && x.mesh === m.mesh && x.primitive === m.primitive);
+    assert.ok(r, `${label}: three.js lacks node ${m.node} mesh ${m.mesh} primitive ${m.primitive}`);
+    assert.equal(m.positions.length, r.positions.length, `${label}: vertex count`);
+    for (let i = 0; i < m.positions.length; i++) {
+      const a = m.positions[i];
+      const b = r.positions[i];
+      const d = Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]) / diag;
+      worstVertex = Math.max(worstVertex, d);
+      assert.ok(d <= TOL, `${label}: vertex ${i} of mesh ${m.mesh} off by ${d} of the diagonal`);
+    }
+  }
+  return { joint: worstJoint, vertex: worstVertex };
 }
 
 if (process.argv[1] && process.argv[1].endsWith('reference.mjs') && process.argv.length >= 5) {

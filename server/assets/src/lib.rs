@@ -23,6 +23,8 @@
 //! - `bvh.rs`: BVH import (any rotation order; End Sites as `<parent>_EndSite` leaf joints).
 //! - `bvh_export.rs`: [`export_bvh`], a skeleton and its poses as BVH text the importer
 //!   reads back to the same poses.
+//! - `gltf_export.rs`: [`export_glb_animation`], a target's GLB with a take appended as
+//!   one more animation.
 //! - `import_transform.rs`: [`ImportTransform`], a uniform scale and an up-axis change
 //!   applied to a whole asset (skeleton, skins, meshes and clips together).
 //! - `bone_mesh.rs`: [`bone_mesh`], a skeleton as a skinned mesh of bones and joint
@@ -37,6 +39,7 @@ pub mod bvh;
 pub mod bvh_export;
 mod error;
 pub mod evaluate;
+pub mod gltf_export;
 pub mod gltf_import;
 pub mod import_transform;
 
@@ -48,6 +51,7 @@ pub use bvh::import_bvh;
 pub use bvh_export::{BvhExport, export_bvh};
 pub use error::AssetError;
 pub use evaluate::{DeformedMesh, EvaluatedPose, evaluate};
+pub use gltf_export::{GlbAnimationExport, export_glb_animation};
 pub use gltf_import::{BufferSource, import_gltf};
 pub use import_transform::{ImportTransform, UpAxis};
 

@@ -6,7 +6,9 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
-use rigstream_assets::{BvhExport, Limits, export_bvh, import_file};
+use rigstream_assets::{
+    BvhExport, GlbAnimationExport, Limits, export_bvh, export_glb_animation, import_file,
+};
 use rigstream_mocap::{FilterSpec, FilterStack, Mode, Take, retarget};
 use serde_json::json;
 
@@ -49,8 +51,9 @@ pub struct CleanArgs {
     /// A bone map for the source take, as `--bone-map`.
     #[arg(long)]
     source_bone_map: Option<PathBuf>,
-    /// Write the cleaned take here as BVH (lengths in file units of `--unit-scale`; a
-    /// retargeted take in metres).
+    /// Write the cleaned take here: `.bvh` (lengths in file units of `--unit-scale`; a
+    /// retargeted take in metres), or `.glb`: the target's (or the input's) GLB with the take
+    /// as one more animation, `baked`.
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -98,8 +101,11 @@ fn clean(a: CleanArgs) -> Result<(), Box<dyn std::error::Error>> {
     let mut take = Take::from_clip(&asset.skeleton, clip, rate)?;
     let (mut end_site, mut unit_scale) = (asset.end_site.clone(), a.unit_scale);
     let mut retargeted = None;
+    // The skeleton's own file, for a `.glb` out: the target's, else the input's.
+    let mut owner = (a.input.clone(), asset.clone());
     if let Some(onto) = &a.onto {
         let target = import_file(onto, 1.0, &Limits::default())?;
+        owner = (onto.clone(), target.clone());
         let (on, f) = retarget(
             &take,
             &target.skeleton,
@@ -114,14 +120,28 @@ fn clean(a: CleanArgs) -> Result<(), Box<dyn std::error::Error>> {
     let mode = if a.live { Mode::Live } else { Mode::Offline };
     let (clean, reports) = stack.apply(&take, mode)?;
     if let Some(out) = &a.out {
-        let text = export_bvh(&BvhExport {
-            skeleton: &clean.skeleton,
-            end_site: &end_site,
-            frames: &clean.frames,
-            frame_time: 1.0 / rate as f64,
-            unit_scale,
-        })?;
-        std::fs::write(out, text)?;
+        let bytes = if out
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("glb"))
+        {
+            export_glb_animation(&GlbAnimationExport {
+                glb: &std::fs::read(&owner.0)?,
+                asset: &owner.1,
+                frames: &clean.frames,
+                frame_time: 1.0 / rate as f64,
+                name: "baked",
+            })?
+        } else {
+            export_bvh(&BvhExport {
+                skeleton: &clean.skeleton,
+                end_site: &end_site,
+                frames: &clean.frames,
+                frame_time: 1.0 / rate as f64,
+                unit_scale,
+            })?
+            .into_bytes()
+        };
+        std::fs::write(out, bytes)?;
     }
     let report = json!({
         "schema": "rigstream.mocap-clean/1",

@@ -29,12 +29,7 @@ fn a_take_baked_onto_cesium_man_is_a_content_addressed_asset_a_scene_can_play() 
     let t = s.admin.clone();
     let walk = hash_of(&s, &t, "cmu_02_01_walk.bvh");
     let man = hash_of(&s, &t, "CesiumMan.glb");
-    let recipe = json!({
-        "take": walk,
-        "onto": man,
-        "rateHz": 60,
-        "stack": {"filters": [{"kind": "butterworth", "cutoff_hz": 8}, {"kind": "foot_lock"}, {"kind": "trim", "start_s": 0.5, "end_s": 2.5}]},
-    });
+    let recipe = recipe_of(&walk, &man);
     let baked = s.post_ok("/v1/mocap/bake", &t, recipe.clone());
     assert_eq!(baked["frames"], 121);
     assert!(
@@ -79,7 +74,38 @@ fn a_take_baked_onto_cesium_man_is_a_content_addressed_asset_a_scene_can_play() 
         first["characters"][0]["local"], later["characters"][0]["local"],
         "the baked clip plays"
     );
+    // As glTF: CesiumMan's own file with the take as one more animation, his mesh and all;
+    // a scene plays him with it.
+    let mut glb = recipe_of(&walk, &man);
+    glb["format"] = json!("glb");
+    let baked = s.post_ok("/v1/mocap/bake", &t, glb);
+    assert!(
+        baked["asset"]["clips"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c == "baked"),
+        "{baked}"
+    );
+    let hash = baked["asset"]["hash"].as_str().unwrap();
+    let scene = s.create_scene(&t, &format!("[[asset]]\nname = \"man\"\nfile = \"{hash}\"\n\n[[character]]\nname = \"man\"\nasset = \"man\"\nclip = \"baked\"\n"));
+    s.pause(&t, &scene, true);
+    s.step(&t, &scene, 10);
+    assert_eq!(
+        s.state(&t, &scene)["characters"].as_array().unwrap().len(),
+        1
+    );
     s.stop();
+}
+
+/// The CMU walk onto CesiumMan, Butterworth, foot lock, trimmed to 0.5–2.5 s.
+fn recipe_of(walk: &str, man: &str) -> Value {
+    json!({
+        "take": walk,
+        "onto": man,
+        "rateHz": 60,
+        "stack": {"filters": [{"kind": "butterworth", "cutoff_hz": 8}, {"kind": "foot_lock"}, {"kind": "trim", "start_s": 0.5, "end_s": 2.5}]},
+    })
 }
 
 #[test]

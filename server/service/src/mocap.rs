@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use rigstream_assets::{BvhExport, export_bvh};
+use rigstream_assets::{Asset, BvhExport, GlbAnimationExport, export_bvh, export_glb_animation};
 use rigstream_mocap::{FilterStack, Mode, Take, retarget};
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -16,6 +16,28 @@ use crate::app::{App, blocking};
 use crate::auth::Principal;
 use crate::auth::Scope;
 use crate::error::{Result, ServiceError};
+
+/// `asset`'s clip (by name or index; the first when `None`) sampled at `rate` Hz, and its name.
+fn sampled(
+    asset: &rigstream_assets::Asset,
+    clip: Option<&str>,
+    rate: f32,
+) -> Result<(Take, String)> {
+    let found = match clip {
+        None => asset.clips.first(),
+        Some(c) => asset.find_clip(c).map(|i| &asset.clips[i]),
+    };
+    let clip = found.ok_or_else(|| {
+        ServiceError::InvalidArgument(format!(
+            "clip: `{}` has no clip {}",
+            asset.name,
+            clip.unwrap_or("0")
+        ))
+    })?;
+    let take = Take::from_clip(&asset.skeleton, clip, rate)
+        .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+    Ok((take, clip.name.clone()))
+}
 
 /// The most entries a bone map may hold (there are 21 humanoid bones).
 const MAX_BONE_MAP: usize = 64;
@@ -44,6 +66,10 @@ pub struct BakeRequest {
     /// The filters (docs/mocap.md), applied offline.
     #[serde(default)]
     pub stack: FilterStack,
+    /// `bvh` (the default): the take alone; `glb`: the target's (or the take's own) GLB
+    /// with the take as one more animation, `baked`, meshes and all.
+    #[serde(default)]
+    pub format: Option<String>,
 }
 
 impl App {
@@ -69,28 +95,64 @@ impl App {
         blocking(move || app.bake_blocking(&tenant, &req)).await
     }
 
+    /// The take as a file: BVH of its frames, or `owner`'s GLB (fetched by hash) with it
+    /// as one more animation; the extension and the unit scale to store it at.
+    fn file_of(
+        &self,
+        tenant: &str,
+        owner: &(String, Arc<Asset>, f32),
+        clean: &Take,
+        glb: bool,
+        frame_time: f64,
+    ) -> Result<(Vec<u8>, &'static str, f32)> {
+        let bad = |e: &dyn std::fmt::Display| ServiceError::InvalidArgument(e.to_string());
+        if glb {
+            let (_, file) = self.library.bytes(tenant, &owner.0)?;
+            let e = GlbAnimationExport {
+                glb: &file,
+                asset: &owner.1,
+                frames: &clean.frames,
+                frame_time,
+                name: "baked",
+            };
+            return Ok((export_glb_animation(&e).map_err(|e| bad(&e))?, "glb", 1.0));
+        }
+        let e = BvhExport {
+            skeleton: &clean.skeleton,
+            end_site: &owner.1.end_site,
+            frames: &clean.frames,
+            frame_time,
+            unit_scale: owner.2,
+        };
+        Ok((
+            export_bvh(&e).map_err(|e| bad(&e))?.into_bytes(),
+            "bvh",
+            owner.2,
+        ))
+    }
+
     fn bake_blocking(&self, tenant: &str, req: &BakeRequest) -> Result<Value> {
         let bad = |e: &dyn std::fmt::Display| ServiceError::InvalidArgument(e.to_string());
+        let glb = match req.format.as_deref() {
+            None | Some("bvh") => false,
+            Some("glb") => true,
+            Some(other) => {
+                return Err(ServiceError::InvalidArgument(format!(
+                    "format `{other}` is not bvh or glb"
+                )));
+            }
+        };
+        // Stage 1: the take, sampled.
         let source = self.library.get(tenant, &req.take)?;
-        let asset = &source.asset;
-        let clip = match &req.clip {
-            None => asset.clips.first(),
-            Some(c) => asset.find_clip(c).map(|i| &asset.clips[i]),
-        }
-        .ok_or_else(|| {
-            ServiceError::InvalidArgument(format!(
-                "clip: `{}` has no clip {}",
-                asset.name,
-                req.clip.as_deref().unwrap_or("0")
-            ))
-        })?;
         let rate = req.rate_hz.unwrap_or(60.0);
-        let mut take = Take::from_clip(&asset.skeleton, clip, rate).map_err(|e| bad(&e))?;
-        let (mut end_site, mut unit_scale, mut stem) = (
-            asset.end_site.clone(),
+        let (mut take, clip_name) = sampled(&source.asset, req.clip.as_deref(), rate)?;
+        // Stage 2: onto the target. `owner` is the skeleton's own asset (hash, import).
+        let mut owner = (
+            req.take.clone(),
+            source.asset.clone(),
             source.row.unit_scale,
-            clip.name.clone(),
         );
+        let mut stem = clip_name;
         let mut retargeted = Value::Null;
         if let Some(onto) = &req.onto {
             let target = self.library.get(tenant, onto)?;
@@ -110,24 +172,20 @@ impl App {
                     .trim_end_matches(".glb")
                     .trim_end_matches(".gltf")
             );
-            (take, end_site, unit_scale) = (on, target.asset.end_site.clone(), 1.0);
+            take = on;
+            owner = (onto.clone(), target.asset.clone(), 1.0);
         }
+        // Stage 3: the filters.
         let (clean, reports) = req.stack.apply(&take, Mode::Offline).map_err(|e| bad(&e))?;
-        let text = export_bvh(&BvhExport {
-            skeleton: &clean.skeleton,
-            end_site: &end_site,
-            frames: &clean.frames,
-            frame_time: 1.0 / rate as f64,
-            unit_scale,
-        })
-        .map_err(|e| bad(&e))?;
+        // Stage 4: the file, stored by the hash of its bytes.
+        let (bytes, ext, scale) = self.file_of(tenant, &owner, &clean, glb, 1.0 / rate as f64)?;
+        let name = format!("{stem}-baked.{ext}");
         let l = &self.config.limits;
-        let name = format!("{stem}-baked.bvh");
         let stored = self.library.upload(
             tenant,
             &name,
-            text.as_bytes(),
-            unit_scale,
+            &bytes,
+            scale,
             l.max_upload_bytes,
             l.upload_bytes_per_tenant,
         )?;
