@@ -363,10 +363,15 @@ impl Actor {
     pub(super) fn after_tick(&mut self) {
         let tick = self.sim.tick();
         self.publish(tick);
-        if tick.is_multiple_of(self.limits.snapshot_every_ticks) {
+        // Inside a step or seek the journal's last row (`self.seq`) is that operation, not
+        // yet fully applied: a snapshot taken now would be labelled as if it were, and a
+        // restore from it would skip the operation's remaining ticks. Its snapshots are
+        // taken when it finishes (`finish_op`).
+        let mid_op = self.advancing.is_some();
+        if !mid_op && tick.is_multiple_of(self.limits.snapshot_every_ticks) {
             self.snapshot();
         }
-        if tick.is_multiple_of(self.limits.state_snapshot_every_ticks) {
+        if !mid_op && tick.is_multiple_of(self.limits.state_snapshot_every_ticks) {
             self.save_state();
         }
         self.publish_info();
@@ -503,7 +508,7 @@ impl Actor {
     }
 
     /// What follows an operation once its ticks are run: a new epoch drops the chains and
-    /// publishes the tick (subscribers resync), a control call writes a checkpoint.
+    /// publishes the tick (subscribers resync), a control call writes a checkpoint and a state snapshot (labelled with its own journal row, now applied).
     fn finish_op(&mut self, epoch: u64, control: bool) {
         if self.sim.epoch != epoch {
             self.chains.clear();
@@ -511,6 +516,7 @@ impl Actor {
         }
         if control {
             self.snapshot();
+            self.save_state();
         }
         self.publish_info();
     }
