@@ -508,7 +508,8 @@ impl Actor {
     }
 
     /// What follows an operation once its ticks are run: a new epoch drops the chains and
-    /// publishes the tick (subscribers resync), a control call writes a checkpoint and a state snapshot (labelled with its own journal row, now applied).
+    /// publishes the tick (subscribers resync), a control call writes a checkpoint and a
+    /// state snapshot (labelled with its own journal row, now applied).
     fn finish_op(&mut self, epoch: u64, control: bool) {
         if self.sim.epoch != epoch {
             self.chains.clear();
