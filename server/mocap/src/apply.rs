@@ -40,13 +40,16 @@ pub(crate) fn selection(
 /// The legs ending at the ankles `feet` names, or at the bone map's feet when it names none.
 pub(crate) fn legs(take: &Take, feet: &[String], parameter: &str) -> Result<Vec<Leg>, MocapError> {
     if feet.is_empty() {
-        let map = crate::BoneMap::new(&take.skeleton, &std::collections::BTreeMap::new())?;
-        let ankles = [map.get("LeftFoot"), map.get("RightFoot")];
-        return Ok(ankles
+        let legs: Vec<Leg> = crate::BoneMap::feet(&take.skeleton)
             .into_iter()
-            .flatten()
             .filter_map(|a| Leg::of(&take.skeleton, a))
-            .collect());
+            .collect();
+        if legs.is_empty() {
+            return Err(MocapError::NoFeet {
+                parameter: parameter.to_string(),
+            });
+        }
+        return Ok(legs);
     }
     feet.iter()
         .map(|name| {

@@ -164,6 +164,17 @@ impl BoneMap {
         let mut map = Self { joints };
         map.limbs(skeleton);
         map.torso(skeleton);
+        let mut seen = BTreeMap::new();
+        for (&bone, &j) in &map.joints {
+            if let Some(other) = seen.insert(j, bone) {
+                return Err(MocapError::UnknownJoint {
+                    parameter: format!(
+                        "bone map: `{other}` and `{bone}` are both mapped to one joint; map each humanoid bone to its own joint"
+                    ),
+                    joint: skeleton.names()[j].clone(),
+                });
+            }
+        }
         let missing: Vec<String> = REQUIRED
             .iter()
             .filter(|b| !map.joints.contains_key(**b))
@@ -176,6 +187,21 @@ impl BoneMap {
             });
         }
         Ok(map)
+    }
+
+    /// The feet of `skeleton` found by name alone (no other bone needed): what foot locking
+    /// holds when it is not told which joints.
+    pub fn feet(skeleton: &Skeleton) -> Vec<usize> {
+        let names: Vec<String> = skeleton.names().iter().map(|n| normalised(n)).collect();
+        NAMES
+            .iter()
+            .filter(|(bone, _)| bone.ends_with("Foot"))
+            .filter_map(|(_, aliases)| {
+                aliases
+                    .iter()
+                    .find_map(|a| names.iter().position(|n| n == a))
+            })
+            .collect()
     }
 
     /// The joint of `bone`, if mapped.

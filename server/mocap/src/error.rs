@@ -52,6 +52,14 @@ pub enum MocapError {
         /// The skeleton's joint names, to choose from.
         joints: Vec<String>,
     },
+    /// Foot locking without `feet` on a skeleton none of whose joints is named as a foot.
+    #[error(
+        "{parameter}: no joint of the skeleton is named as a foot (LeftFoot, LeftAnkle, lFoot, leg_joint_L_3, …); list the ankle joints in `feet`"
+    )]
+    NoFeet {
+        /// The filter's parameter (`filters[1].feet`).
+        parameter: String,
+    },
     /// The animation core refused the take (a clip that does not fit the skeleton, a
     /// non-finite value): fix the source clip.
     #[error(transparent)]

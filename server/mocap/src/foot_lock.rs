@@ -191,7 +191,8 @@ fn within_reach(
             }
         }
         let long_enough = mode == Mode::Live || e + 1 - s >= min_len;
-        if long_enough && (s..=e).all(|t| reachable(t, spot(path, (s, e), mode))) {
+        let at = spot(path, (s, e), mode);
+        if long_enough && (s..=e).all(|t| reachable(t, at)) {
             out.push((s, e));
         }
     }
@@ -300,7 +301,11 @@ fn fades(
     mode: Mode,
 ) -> Vec<Option<(usize, bool, f32)>> {
     let mut out: Vec<Option<(usize, bool, f32)>> = vec![None; n];
-    let inside = |t: usize| found.iter().any(|&(s, e)| (s..=e).contains(&t));
+    let mut planted = vec![false; n];
+    for &(s, e) in found {
+        planted[s..=e].iter_mut().for_each(|p| *p = true);
+    }
+    let inside = |t: usize| planted[t];
     for (i, &(s, e)) in found.iter().enumerate() {
         for k in 1..=blend {
             let w = smoothstep(1.0 - k as f32 / (blend + 1) as f32);

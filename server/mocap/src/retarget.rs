@@ -114,13 +114,23 @@ impl Aim {
         Self { child, across }
     }
 
-    /// The bone's aim in a pose's world positions as a rotation (identity where it has no child).
-    fn rotation(&self, joint: usize, pos: &[DVec3]) -> Option<DQuat> {
-        let c = self.child?;
-        let along = pos[c] - pos[joint];
-        Some(match self.across {
-            Some((l, r)) => frame(along, pos[l] - pos[r]),
-            None => frame(along, along.any_orthonormal_vector()),
+    /// The rotation that turns `target`'s aim (at `t`, in `tgt_pos`) onto this one's (at
+    /// `s`, in `src_pos`): by two directions (a frame) for the hips and chest, by the
+    /// shortest arc for a bone aimed by one, which adds no twist about it.
+    fn align(
+        &self,
+        target: &Aim,
+        (s, src_pos): (usize, &[DVec3]),
+        (t, tgt_pos): (usize, &[DVec3]),
+    ) -> Option<DQuat> {
+        let (sc, tc) = (self.child?, target.child?);
+        let (sd, td) = (src_pos[sc] - src_pos[s], tgt_pos[tc] - tgt_pos[t]);
+        Some(match (self.across, target.across) {
+            (Some((sl, sr)), Some((tl, tr))) => {
+                frame(sd, src_pos[sl] - src_pos[sr])
+                    * frame(td, tgt_pos[tl] - tgt_pos[tr]).inverse()
+            }
+            _ => DQuat::from_rotation_arc(td.normalize_or_zero(), sd.normalize_or_zero()),
         })
     }
 }
@@ -230,8 +240,8 @@ fn drive(
         let Some(s) = smap.get(bone) else { continue };
         let child = pair.aim_child(bone);
         let (sa, ta) = (Aim::of(bone, smap, child), Aim::of(bone, tmap, child));
-        if let (Some(sq), Some(tq)) = (sa.rotation(s, src_pos), ta.rotation(t, tgt_pos)) {
-            aligns.insert(t, sq * tq.inverse());
+        if let Some(a) = sa.align(&ta, (s, src_pos), (t, tgt_pos)) {
+            aligns.insert(t, a);
         }
         let aim = sa.child.map(|c| {
             (

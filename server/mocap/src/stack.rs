@@ -197,10 +197,38 @@ pub struct FilterStack {
     pub report_cutoff_hz: Option<f64>,
 }
 
+/// The most names a filter's `joints` or `chains` may list (`feet`: 8).
+pub const MAX_NAMES: usize = 256;
+
+/// The lists of names `f` holds, with their parameter names and the most each may hold.
+fn names_of(f: &FilterSpec) -> Vec<(&'static str, &[String], usize)> {
+    match f {
+        FilterSpec::Butterworth { joints, chains, .. }
+        | FilterSpec::OneEuro { joints, chains, .. }
+        | FilterSpec::Spikes { joints, chains, .. } => {
+            vec![("joints", joints, MAX_NAMES), ("chains", chains, MAX_NAMES)]
+        }
+        FilterSpec::FootLock { feet, .. } => vec![("feet", feet, 8)],
+        _ => Vec::new(),
+    }
+}
+
 /// One filter's parameters checked against `take` and `mode`.
-fn validate_filter(i: usize, f: &FilterSpec, take: &Take, mode: Mode) -> Result<(), MocapError> {
+pub(crate) fn validate_filter(
+    i: usize,
+    f: &FilterSpec,
+    take: &Take,
+    mode: Mode,
+) -> Result<(), MocapError> {
+    for (name, list, most) in names_of(f) {
+        check(
+            format!("filters[{i}].{name} (count)"),
+            list.len() as f64,
+            0.0,
+            most as f64,
+        )?;
+    }
     let rate = take.rate_hz as f64;
-    let duration = take.duration() as f64;
     let at = |name: &str| format!("filters[{i}].{name}");
     match f {
         FilterSpec::Butterworth {
@@ -257,24 +285,39 @@ fn validate_filter(i: usize, f: &FilterSpec, take: &Take, mode: Mode) -> Result<
         FilterSpec::RootSmooth { cutoff_hz } => {
             check(at("cutoff_hz"), *cutoff_hz, 0.05, 0.45 * rate)?;
         }
-        FilterSpec::Trim { start_s, end_s } | FilterSpec::Loop { start_s, end_s, .. } => {
-            if mode == Mode::Live {
-                return Err(MocapError::OfflineOnly {
-                    parameter: format!("filters[{i}]"),
-                    kind: f.kind(),
-                });
-            }
-            check(at("start_s"), *start_s, 0.0, duration)?;
-            check(
-                at("end_s"),
-                *end_s,
-                *start_s + 1.0 / rate,
-                duration.max(*start_s + 1.0 / rate),
-            )?;
-            if let FilterSpec::Loop { blend_s, .. } = f {
-                check(at("blend_s"), *blend_s, 0.0, 0.5 * (end_s - start_s))?;
-            }
-        }
+        FilterSpec::Trim { .. } | FilterSpec::Loop { .. } => validate_range(i, f, take, mode)?,
+    }
+    Ok(())
+}
+
+/// A trim's or loop's range checked against `take` (offline only; at least 2 frames).
+fn validate_range(i: usize, f: &FilterSpec, take: &Take, mode: Mode) -> Result<(), MocapError> {
+    let (FilterSpec::Trim { start_s, end_s } | FilterSpec::Loop { start_s, end_s, .. }) = f else {
+        return Ok(());
+    };
+    let rate = take.rate_hz as f64;
+    let duration = take.duration() as f64;
+    let at = |name: &str| format!("filters[{i}].{name}");
+    if mode == Mode::Live {
+        return Err(MocapError::OfflineOnly {
+            parameter: format!("filters[{i}]"),
+            kind: f.kind(),
+        });
+    }
+    check(
+        at("start_s"),
+        *start_s,
+        0.0,
+        (duration - 1.0 / rate).max(0.0),
+    )?;
+    check(
+        at("end_s"),
+        *end_s,
+        *start_s + 1.0 / rate,
+        duration.max(*start_s + 1.0 / rate),
+    )?;
+    if let FilterSpec::Loop { blend_s, .. } = f {
+        check(at("blend_s"), *blend_s, 0.0, 0.5 * (end_s - start_s))?;
     }
     Ok(())
 }
@@ -335,7 +378,9 @@ impl FilterStack {
             .min(0.45 * take.rate_hz as f64);
         let mut now = take.clone();
         let mut reports = Vec::with_capacity(self.filters.len());
-        for f in &self.filters {
+        for (i, f) in self.filters.iter().enumerate() {
+            // Checked again on the take the filters before it made (a trim shortens it).
+            validate_filter(i, f, &now, mode)?;
             let before = now.clone();
             let (next, figures) = apply_one(f, &before, mode, cutoff)?;
             now = next;

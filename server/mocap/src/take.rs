@@ -10,6 +10,9 @@ use crate::MocapError;
 
 /// The most frames a take may hold (10 minutes at 120 Hz).
 pub const MAX_FRAMES: usize = 72_000;
+/// The most joint-frames a take may hold (frames × joints: 10 minutes at 120 Hz of a
+/// 55-joint rig, about 160 MB of transforms), so one request cannot ask for gigabytes.
+pub const MAX_JOINT_FRAMES: usize = 4_000_000;
 
 /// A take: one local pose per frame at `rate_hz`, frame 0 at time 0.
 #[derive(Debug, Clone, PartialEq)]
@@ -38,13 +41,14 @@ impl Take {
             });
         }
         let count = (clip.duration() as f64 * rate_hz as f64 + 1e-4).floor() as usize + 1;
-        if count > MAX_FRAMES {
+        if count > MAX_FRAMES || count.saturating_mul(skeleton.joint_count()) > MAX_JOINT_FRAMES {
             return Err(MocapError::BadParameter {
                 parameter: "rate_hz".into(),
                 value: rate_hz as f64,
                 range: format!(
-                    "at most {MAX_FRAMES} frames over the clip's {} s",
-                    clip.duration()
+                    "at most {MAX_FRAMES} frames and {MAX_JOINT_FRAMES} joint-frames over the clip's {} s of {} joints",
+                    clip.duration(),
+                    skeleton.joint_count()
                 ),
             });
         }

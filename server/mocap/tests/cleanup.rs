@@ -381,6 +381,27 @@ fn bad_parameters_name_the_parameter() {
         blend_s: 0.9,
     };
     assert!(err(stack(vec![wide]), Mode::Offline).contains("filters[0].blend_s"));
+    // A trim that would leave one frame, a second trim past the first one's end, too many feet.
+    let last = take.duration() as f64;
+    let one = FilterSpec::Trim {
+        start_s: last,
+        end_s: last + 1.0,
+    };
+    assert!(err(stack(vec![one]), Mode::Offline).contains("filters[0].start_s"));
+    let first = FilterSpec::Trim {
+        start_s: 0.0,
+        end_s: 1.0,
+    };
+    let second = FilterSpec::Trim {
+        start_s: 1.5,
+        end_s: 2.0,
+    };
+    assert!(err(stack(vec![first, second]), Mode::Offline).contains("filters[1].start_s"));
+    let feet: FilterSpec = serde_json::from_value(
+        serde_json::json!({"kind": "foot_lock", "feet": vec!["LeftFoot"; 9]}),
+    )
+    .unwrap();
+    assert!(err(stack(vec![feet]), Mode::Offline).contains("filters[0].feet (count)"));
     // As JSON: an unknown kind or field is refused by name.
     let json = |s: &str| {
         serde_json::from_str::<FilterStack>(s)

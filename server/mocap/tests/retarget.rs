@@ -138,6 +138,14 @@ fn a_skeleton_without_feet_is_refused_with_the_bones_it_lacks_and_an_override_ma
     .collect();
     let map = BoneMap::new(&pawed, &overrides).unwrap();
     assert_eq!(map.get("LeftLowerLeg"), pawed.find("mixamorig:LeftLeg"));
+    // Two humanoid bones on one joint would leave one of them undriven: refused.
+    let twice: BTreeMap<String, String> =
+        [("Neck".to_string(), "mixamorig:Head".to_string())].into();
+    let text = BoneMap::new(&rig, &twice).unwrap_err().to_string();
+    assert!(
+        text.contains("`Head` and `Neck`") || text.contains("`Neck` and `Head`"),
+        "{text}"
+    );
     let bad: BTreeMap<String, String> = [("LeftFoot".to_string(), "nothing".to_string())].into();
     assert!(
         BoneMap::new(&pawed, &bad)

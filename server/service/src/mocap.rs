@@ -6,6 +6,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rigstream_assets::{Asset, BvhExport, GlbAnimationExport, export_bvh, export_glb_animation};
 use rigstream_mocap::{FilterStack, Mode, Take, retarget};
@@ -37,6 +38,32 @@ fn sampled(
     let take = Take::from_clip(&asset.skeleton, clip, rate)
         .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
     Ok((take, clip.name.clone()))
+}
+
+/// Bakes run at once across the process (each takes a core for up to seconds); more are
+/// refused with a retry hint rather than queued behind the scenes' threads.
+const MAX_BAKES_AT_ONCE: usize = 2;
+static BAKES: AtomicUsize = AtomicUsize::new(0);
+
+/// A place among the running bakes, given back on drop.
+struct BakeSlot;
+
+impl BakeSlot {
+    fn take() -> Result<Self> {
+        if BAKES.fetch_add(1, Ordering::AcqRel) >= MAX_BAKES_AT_ONCE {
+            BAKES.fetch_sub(1, Ordering::AcqRel);
+            return Err(ServiceError::RateLimited(format!(
+                "{MAX_BAKES_AT_ONCE} bakes are running; retry in a few seconds"
+            )));
+        }
+        Ok(Self)
+    }
+}
+
+impl Drop for BakeSlot {
+    fn drop(&mut self) {
+        BAKES.fetch_sub(1, Ordering::AcqRel);
+    }
 }
 
 /// The most entries a bone map may hold (there are 21 humanoid bones).
@@ -91,8 +118,19 @@ impl App {
                 )));
             }
         }
+        if req.stack.filters.len() > rigstream_mocap::stack::MAX_FILTERS {
+            return Err(ServiceError::InvalidArgument(format!(
+                "stack.filters: at most {} filters",
+                rigstream_mocap::stack::MAX_FILTERS
+            )));
+        }
+        let slot = BakeSlot::take()?;
         let (app, tenant) = (self.clone(), p.tenant_id.clone());
-        blocking(move || app.bake_blocking(&tenant, &req)).await
+        blocking(move || {
+            let _slot = slot;
+            app.bake_blocking(&tenant, &req)
+        })
+        .await
     }
 
     /// The take as a file: BVH of its frames, or `owner`'s GLB (fetched by hash) with it
