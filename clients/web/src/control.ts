@@ -22,6 +22,38 @@ export class ApiError extends Error {
 }
 
 /** Calls the control API with a bearer token. */
+/** One asset as `GET /v1/assets` lists it. */
+export interface AssetSummary {
+  hash: string;
+  name: string;
+  format: string;
+  clips?: string[];
+}
+
+/** One cleanup filter (docs/mocap.md): `{kind: "butterworth", cutoff_hz: 8}` and the like. */
+export type MocapFilter = { kind: string } & Record<string, unknown>;
+
+/** The body of `POST /v1/mocap/bake`. */
+export interface BakeRequest {
+  take: string;
+  clip?: string;
+  rateHz?: number;
+  onto?: string;
+  boneMap?: Record<string, string>;
+  sourceBoneMap?: Record<string, string>;
+  stack?: { filters: MocapFilter[]; report_cutoff_hz?: number };
+  /** `bvh` (the default) or `glb` (the target's GLB with the take as animation `baked`). */
+  format?: "bvh" | "glb";
+}
+
+/** What a bake stored and measured. */
+export interface BakeResult {
+  asset: AssetSummary;
+  retarget: { onto: string; bones: number; directionMaxDeg: number; legScale: number } | null;
+  frames: number;
+  filters: Array<{ filter: string; figures: Array<{ name: string; before: number; after: number }> }>;
+}
+
 export class ControlClient {
   constructor(
     readonly base: string,
@@ -82,6 +114,19 @@ export class ControlClient {
   /** Controller commands (proto3 JSON `Command`s). */
   commands(id: string, commands: unknown[]): Promise<unknown> {
     return this.call("POST", `/v1/scenes/${id}/commands`, { commands });
+  }
+
+  /** The tenant's assets (name, content hash, format, clips). */
+  async listAssets(): Promise<AssetSummary[]> {
+    return (await this.call<{ assets?: AssetSummary[] }>("GET", "/v1/assets")).assets ?? [];
+  }
+
+  /**
+   * Bakes a take (docs/mocap.md): an asset's clip, optionally retargeted onto a humanoid
+   * asset, through a filter stack, stored as a new asset (`POST /v1/mocap/bake`).
+   */
+  bakeMocap(req: BakeRequest): Promise<BakeResult> {
+    return this.call("POST", "/v1/mocap/bake", req);
   }
 
   /** A single-use WebSocket ticket for the scene. */

@@ -7,7 +7,7 @@
 export { CodecError, Decoder, decodeStream, parseLayout } from "./codec.js";
 export type { Layout, NodeLayout, Pose, Profile, Result, Stream } from "./codec.js";
 export { ApiError, ControlClient } from "./control.js";
-export type { SceneInfo } from "./control.js";
+export type { AssetSummary, BakeRequest, BakeResult, MocapFilter, SceneInfo } from "./control.js";
 export { modelMatrices, mul4, skinPalette, trsMatrix } from "./pose.js";
 export { decodeRenderResponse, decodeServerMessage, encodeResync, encodeSubscribe } from "./proto.js";
 export type { RenderResponse, ServerMessage, SkeletonDescription, SubscribeRequest } from "./proto.js";

@@ -137,6 +137,11 @@ export class FrameBuffer {
     return frame;
   }
 
+  /** The live frames, oldest first (a copy of the list; the frames are shared). */
+  all(): BufferedFrame[] {
+    return this.frames.slice(this.head);
+  }
+
   /** Drops the oldest frames until the buffer is within its limits (the newest stays). */
   private evict(): void {
     const newestT = this.newest?.t ?? 0;

@@ -10,7 +10,13 @@
  * 10 times a second (`PoseStream.setView`), and the server streams what that camera sees.
  * A character without a mesh (a BVH take) is drawn as its bones, and `bones=1` (or the
  * checkbox) draws every skeleton over its mesh; hovering a joint names it, a click selects it
- * (`JointPicker`).
+ * (`JointPicker`). The take panel plots the selected joint's curves and bakes the
+ * character's take with cleanup filters on the server (`TakePanel`).
+ *
+ * This file is the page's wiring (state, the loop, connecting, each control's handler) and
+ * runs past 600 lines for that reason: the work of each part lives in its own module
+ * (`AssetLibrary`, `CharacterView`, `BoneView`, `FrameBuffer`, `Playback`, `JointPicker`,
+ * `TakePanel`, `framing`).
  */
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
@@ -22,6 +28,8 @@ import { FrameBuffer, SLOWEST_GAP_TICKS, type Shown } from "./frame_buffer.js";
 import { DEFAULT_DIRECTION, fitClipPlanes, frameBox } from "./framing.js";
 import { JointPicker, jointsOnScreen } from "./joint_picker.js";
 import { Playback } from "./playback.js";
+import { TakePanel } from "./take_panel.js";
+import "uplot/dist/uPlot.min.css";
 import { rateDivisorFor } from "./stream_rate.js";
 
 const $ = <T extends HTMLElement>(id: string): T => document.getElementById(id) as T;
@@ -204,6 +212,25 @@ ui.bones.onchange = () => {
   for (const v of views.values()) v.showBones(bonesOn);
 };
 
+// ---- the take panel: the selected joint's curves, and baking the character's take
+const take = new TakePanel(
+  {
+    curves: $("curves"),
+    spikes: $<HTMLInputElement>("f-spikes"),
+    butterworth: $<HTMLInputElement>("f-butter"),
+    cutoff: $<HTMLInputElement>("f-cutoff"),
+    footLock: $<HTMLInputElement>("f-lock"),
+    onto: $<HTMLSelectElement>("onto"),
+    bake: $<HTMLButtonElement>("bake"),
+    out: $("bake-out"),
+    download: $<HTMLAnchorElement>("download"),
+  },
+  () => client,
+  buffer,
+  () => joints.selected,
+  () => views.get(joints.selected?.id ?? Number(ui.character.value))?.skeleton.assetHash ?? null,
+);
+
 // ---- the view: the orbit camera and a byte budget, sent when either changes
 /** Bytes a second the stream may take; null: no view (every character at the subscription's rate). */
 let budget: number | null = budgetOf(params.get("budget"));
@@ -297,6 +324,7 @@ function loop(now: number): void {
   noteLoaded(now);
   controls.update();
   updateView();
+  take.update(now);
   renderer.render(scene, camera);
   record(timings.work, performance.now() - now);
   drawn++;
@@ -444,6 +472,7 @@ async function connect(): Promise<void> {
   const c = new ControlClient(base, token);
   client = c;
   assets = new AssetLibrary((hash) => c.assetBytes(hash));
+  void take.refreshTargets().catch(showError);
   const scenes = await c.listScenes();
   const select = $<HTMLSelectElement>("scene");
   select.innerHTML = "";
@@ -668,6 +697,8 @@ window.rigstreamViewer = {
     const [w, h] = joints.size();
     return v ? jointsOnScreen(v, camera, w, h) : [];
   },
+  /** The take panel: points in the curves, the form's filters, the last bake. */
+  take: () => ({ points: take.points, filters: take.filters(), lastBake: take.lastBake }),
   /** The joint the tooltip names, and the selected one. */
   joints: () => ({ hovered: joints.hovered?.name ?? null, selected: joints.selected, tip: $("joint-tip").textContent }),
   morphNames: (id: number) => views.get(id)?.skeleton.morphSets.flatMap((s) => s.names) ?? [],

@@ -99,6 +99,11 @@ type Viewer = {
   bonesOnly(): number[];
   jointsOnScreen(id: number): Array<{ id: number; joint: number; name: string; x: number; y: number }>;
   joints(): { hovered: string | null; selected: { id: number; joint: number; name: string } | null; tip: string | null };
+  take(): {
+    points: number;
+    filters: Array<{ kind: string }>;
+    lastBake: { asset: { name: string; hash: string }; retarget: { directionMaxDeg: number } | null; filters: Array<{ filter: string }> } | null;
+  };
   stream(): { state: string; reconnects: number } | undefined;
   dropConnection(): void;
   error(): string;
@@ -412,6 +417,35 @@ test("a BVH take without a mesh is drawn as bones: its joints' pixels are lit, h
   console.log(`BVH bones: ${joints.length} joints drawn, ${inside} lit pixels; hovered and selected ${apart.name}, marker pixel ${r},${g},${b}`);
   expect(r, "the selected joint's marker").toBeGreaterThan(200);
   expect(g, "the marker is pink, not a white bone").toBeLessThan(120);
+  // The take panel: with the scene playing, the selected joint's curves fill with the
+  // buffered frames and the plot draws.
+  await api("POST", `/v1/scenes/${take.id}/control`, { pause: false });
+  await page.waitForFunction(() => window.rigstreamViewer.take().points > 30, undefined, { timeout: 30_000 });
+  const plotted = await page.evaluate(() => {
+    const c = document.querySelector("#curves canvas") as HTMLCanvasElement | null;
+    if (!c) return 0;
+    const d = c.getContext("2d")!.getImageData(0, 0, c.width, c.height).data;
+    let lit = 0;
+    for (let i = 3; i < d.length; i += 4) if ((d[i] ?? 0) > 0) lit++;
+    return lit;
+  });
+  expect(plotted, "the curves' canvas has strokes").toBeGreaterThan(200);
+  // Bake the take onto CesiumMan with a foot lock: the server stores a GLB whose figures the
+  // panel lists, and offers it for download.
+  await page.check("#f-lock");
+  await page.waitForFunction(() => [...(document.getElementById("onto") as HTMLSelectElement).options].some((o) => o.text === "CesiumMan.glb"), undefined, { timeout: 10_000 });
+  await page.selectOption("#onto", { label: "CesiumMan.glb" });
+  await page.click("#bake");
+  await page.waitForFunction(() => window.rigstreamViewer.take().lastBake !== null, undefined, { timeout: 60_000 });
+  const baked = (await page.evaluate(() => window.rigstreamViewer.take())).lastBake!;
+  expect(baked.asset.name).toMatch(/-on-CesiumMan-baked\.glb$/);
+  expect(baked.retarget!.directionMaxDeg).toBeLessThanOrEqual(5);
+  expect(baked.filters.map((f) => f.filter)).toEqual(["butterworth", "foot_lock"]);
+  expect(await page.textContent("#bake-out")).toContain("foot_lock: ankle sliding");
+  expect(await page.getAttribute("#download", "download")).toBe(baked.asset.name);
+  expect(await page.getAttribute("#download", "href")).toMatch(/^blob:/);
+  await canvasShot(page, "viewer_bvh_take_panel");
+  writeFileSync(join(artifacts, "viewer_take_panel.png"), await page.screenshot());
   expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
   await page.close();
   await api("DELETE", `/v1/scenes/${take.id}`);

@@ -1,0 +1,2 @@
+/** Style sheets imported for their side effect (vite bundles them into the page). */
+declare module "*.css";
