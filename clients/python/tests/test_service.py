@@ -643,3 +643,46 @@ def test_set_view_on_a_grpc_subscribe_stream_says_to_use_watch(client):
         assert set(_frames(it, 30)[-1].characters) == {0, 1}
         assert list(sub.view_rejections) == []
     client.delete_scene(scene)
+
+
+def test_bake_mocap_retargets_filters_and_stores_a_glb_and_names_a_bad_parameter(
+    client, server, tmp_path
+):
+    by_name = {a.name: a.hash for a in client.list_assets()}
+    r = client.bake_mocap(
+        by_name["cmu_02_01_walk.bvh"],
+        onto=by_name["CesiumMan.glb"],
+        filters=[{"kind": "butterworth", "cutoff_hz": 8}, {"kind": "foot_lock"}],
+        fmt="glb",
+    )
+    assert r["asset"]["name"].endswith("-on-CesiumMan-baked.glb")
+    assert "baked" in r["asset"]["clips"]
+    assert r["retarget"]["directionMaxDeg"] <= 5
+    lock = r["filters"][1]["figures"][1]
+    assert lock["after"] < lock["before"] and lock["after"] < 0.1
+    glb = client.download_asset(r["asset"]["hash"])
+    assert glb[:4] == b"glTF"
+    with pytest.raises(rigstream.RigstreamError) as e:
+        client.bake_mocap(
+            by_name["cmu_02_01_walk.bvh"], filters=[{"kind": "butterworth", "cutoff_hz": 90}]
+        )
+    assert "filters[0].cutoff_hz = 90" in str(e.value)
+    # The example does the same from the command line.
+    out = tmp_path / "walk.glb"
+    run = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "clients/python/examples/bake_take.py"),
+            server["grpc"],
+            server["token"],
+            "--http",
+            server["http"],
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "foot_lock" in run.stdout and out.read_bytes()[:4] == b"glTF"

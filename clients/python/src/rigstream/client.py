@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import threading
 import time
 import urllib.error
@@ -571,6 +572,39 @@ def _download(http: str | None, token: str, asset_hash: str) -> bytes:
         raise RigstreamError(str(e.code), e.read().decode("utf-8", "replace")) from None
 
 
+def _bake(http: str | None, token: str, request: dict[str, Any]) -> dict[str, Any]:
+    """``POST /v1/mocap/bake`` (blocking): the server's answer as a dict."""
+    if http is None:
+        raise ValueError("pass http='host:port' to bake takes")
+    req = urllib.request.Request(
+        f"http://{http}/v1/mocap/bake",
+        data=json.dumps(request).encode(),
+        headers={"Authorization": f"Bearer {token}", "Content-Type": "application/json"},
+        method="POST",
+    )
+    try:
+        with urllib.request.urlopen(req, timeout=120) as r:
+            return json.loads(r.read())
+    except urllib.error.HTTPError as e:
+        body = e.read().decode("utf-8", "replace")
+        try:
+            err = json.loads(body)["error"]
+            raise RigstreamError(err.get("status", str(e.code)), err.get("message", body)) from None
+        except (ValueError, KeyError, TypeError):
+            raise RigstreamError(str(e.code), body) from None
+
+
+def _bake_request(
+    take: str, onto: str | None, filters: Iterable[dict[str, Any]], fmt: str, rate_hz: float | None
+) -> dict[str, Any]:
+    req: dict[str, Any] = {"take": take, "stack": {"filters": list(filters)}, "format": fmt}
+    if onto:
+        req["onto"] = onto
+    if rate_hz:
+        req["rateHz"] = rate_hz
+    return req
+
+
 def _ws_url(http: str | None, scene_id: str) -> str:
     if http is None:
         raise ValueError("pass http='host:port' to use WebSocket streams")
@@ -712,6 +746,21 @@ class Client:
     def download_asset(self, asset_hash: str) -> bytes:
         """An asset's bytes (HTTP ``GET /v1/assets/{hash}``)."""
         return _download(self.http, self.token, asset_hash)
+
+    def bake_mocap(
+        self,
+        take: str,
+        onto: str | None = None,
+        filters: Iterable[dict[str, Any]] = (),
+        fmt: str = "bvh",
+        rate_hz: float | None = None,
+    ) -> dict[str, Any]:
+        """Bakes a take (an asset's first clip) into a new asset (HTTP ``POST
+        /v1/mocap/bake``, docs/mocap.md): retargeted onto the asset ``onto`` if given, through
+        ``filters`` (``{"kind": "foot_lock"}``, ...), as ``fmt`` ``bvh`` or ``glb``. Returns the
+        server's answer: ``asset`` (the stored asset's info), ``retarget``, ``frames`` and
+        each filter's before/after ``figures``."""
+        return _bake(self.http, self.token, _bake_request(take, onto, filters, fmt, rate_hz))
 
     # Tenants.
     def create_tenant(self, name: str) -> Tenant:
@@ -885,6 +934,18 @@ class AsyncClient:
     async def download_asset(self, asset_hash: str) -> bytes:
         """An asset's bytes (HTTP ``GET /v1/assets/{hash}``, in a worker thread)."""
         return await asyncio.to_thread(_download, self.http, self.token, asset_hash)
+
+    async def bake_mocap(
+        self,
+        take: str,
+        onto: str | None = None,
+        filters: Iterable[dict[str, Any]] = (),
+        fmt: str = "bvh",
+        rate_hz: float | None = None,
+    ) -> dict[str, Any]:
+        """:meth:`Client.bake_mocap`, in a worker thread."""
+        request = _bake_request(take, onto, filters, fmt, rate_hz)
+        return await asyncio.to_thread(_bake, self.http, self.token, request)
 
     # Tenants.
     async def create_tenant(self, name: str) -> Tenant:
