@@ -41,6 +41,8 @@ pub struct App {
     pub render: crate::render::RenderWorker,
     /// The uploads' bytes-in-flight budget (both transports).
     pub uploads: crate::admission::UploadBudget,
+    /// The open review rooms of takes.
+    pub reviews: crate::review::Reviews,
 }
 
 /// A stored scene whose state could not be restored at start (a state snapshot row that
@@ -157,6 +159,7 @@ impl App {
             shutting_down: false.into(),
             render: crate::render::RenderWorker::start(),
             uploads: crate::admission::UploadBudget::new(config.limits.upload_bytes_in_flight),
+            reviews: crate::review::Reviews::default(),
             config,
         });
         let mut admin = None;

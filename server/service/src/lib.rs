@@ -45,6 +45,8 @@
 //!   they are.
 //! - `http.rs`: the axum JSON API, health, metrics and frame routes.
 //! - `ws.rs`: the WebSocket pose stream: subscribe, reader task, writer loop, close.
+//! - `markers.rs`: markers with notes on a take's timeline, stored with the take.
+//! - `review.rs`: shared review rooms of takes: one driver's playhead relayed to the others.
 //! - `metrics.rs`: Prometheus metrics.
 //! - `mocap.rs`: `POST /v1/mocap/bake`: a take retargeted and filtered into a new BVH asset.
 //! - `render.rs`: server-rendered frames on one GPU thread (assets uploaded once by hash,
@@ -66,10 +68,12 @@ pub mod grpc_gate;
 pub mod grpc_stream;
 pub mod http;
 pub mod library;
+pub mod markers;
 pub mod metrics;
 pub mod mocap;
 pub mod process_metrics;
 pub mod render;
+pub mod review;
 pub mod scene;
 pub mod server;
 pub mod store;

@@ -46,12 +46,16 @@ CREATE TABLE IF NOT EXISTS state_snapshots(
 CREATE TABLE IF NOT EXISTS snapshots(
   scene_id TEXT NOT NULL, seq INTEGER NOT NULL, tick INTEGER NOT NULL, digest TEXT NOT NULL,
   PRIMARY KEY(scene_id, seq, tick));
+CREATE TABLE IF NOT EXISTS take_markers(
+  id INTEGER PRIMARY KEY AUTOINCREMENT, tenant_id TEXT NOT NULL, asset_hash TEXT NOT NULL,
+  t_s REAL NOT NULL, note TEXT NOT NULL, author TEXT NOT NULL, created_unix INTEGER NOT NULL);
+CREATE INDEX IF NOT EXISTS take_markers_take ON take_markers(tenant_id, asset_hash);
 ";
 
 /// The tenant every public (bundled) asset belongs to.
 pub const PUBLIC_TENANT: &str = "*";
 
-fn now_unix() -> i64 {
+pub(crate) fn now_unix() -> i64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs() as i64)
@@ -354,7 +358,7 @@ impl Store {
         }
     }
 
-    fn db(&self) -> std::sync::MutexGuard<'_, Connection> {
+    pub(crate) fn db(&self) -> std::sync::MutexGuard<'_, Connection> {
         self.db
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)

@@ -52,6 +52,25 @@ pub(crate) async fn stream(
     Ok(ws.on_upgrade(move |socket| serve_socket(app2, p, id, socket)))
 }
 
+/// `GET /v1/reviews/{hash}/ws`: a reviewer joins the take's review room (`review.rs`).
+pub(crate) async fn review(
+    State(app): State<AppState>,
+    h: HeaderMap,
+    Path(hash): Path<String>,
+    q: Result<Query<StreamQuery>, axum::extract::rejection::QueryRejection>,
+    ws: UpgradeResult,
+) -> ApiResult {
+    let (ws, Query(q)) = ws_request(&app, ws, q)?;
+    let p = ws_principal(&app, &h, &format!("review:{hash}"), q.ticket.as_deref())?;
+    let (a, t, h) = (app.clone(), p.tenant_id.clone(), hash.clone());
+    crate::app::blocking(move || a.library.get(&t, &h).map(|_| ()))
+        .await
+        .map_err(|e| counted(&app, e))?;
+    let ws = ws.max_message_size(4096).max_frame_size(4096);
+    let app2 = app.clone();
+    Ok(ws.on_upgrade(move |socket| crate::review::serve(app2, p, hash, socket)))
+}
+
 type UpgradeResult =
     Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
 
@@ -100,7 +119,11 @@ fn ws_principal(
     };
     p.require(crate::auth::Scope::View)
         .map_err(|e| counted(app, e))?;
-    app.scene(&p, id).map_err(|e| counted(app, e))?;
+    // A review room's id names a take (`review:HASH`), checked by its handler; any other
+    // names a scene of the tenant.
+    if !id.starts_with("review:") {
+        app.scene(&p, id).map_err(|e| counted(app, e))?;
+    }
     Ok(p)
 }
 
