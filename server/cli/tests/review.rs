@@ -208,7 +208,23 @@ async fn one_reviewer_drives_the_playhead_and_the_others_follow() {
         &lead,
         json!({"tS": 2.0, "note": "seam"}),
     );
-    assert_eq!(next(&mut b).await["markers"][0]["note"], "seam");
+    assert_eq!(next(&mut b).await["marker"]["note"], "seam");
+    // A review ticket opens the room and nothing else: the scene route still wants a scene.
+    let ticket = s.post_ok(&format!("/v1/reviews/{hash}/tickets"), &viewer, json!({}))["ticket"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let url = format!(
+        "ws://{}/v1/scenes/review:{hash}/stream?ticket={ticket}",
+        s.http
+    );
+    match tokio_tungstenite::connect_async(url).await {
+        Err(tungstenite::Error::Http(r)) => assert_eq!(r.status().as_u16(), 404),
+        other => panic!(
+            "a review ticket opened a scene socket: {:?}",
+            other.map(|_| ())
+        ),
+    }
     // A new reviewer joins with the playhead and the markers as they are.
     let (_d, jd) = join(&s, &hash, &viewer).await;
     assert_eq!(jd["driver"], idc);

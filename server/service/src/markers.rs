@@ -13,9 +13,9 @@ use crate::error::{Result, ServiceError};
 use crate::store::{Store, now_unix};
 
 /// The most markers one take may hold per tenant.
-pub const MAX_MARKERS: usize = 1000;
+pub const MAX_MARKERS: usize = 500;
 /// The longest note, bytes.
-pub const MAX_NOTE_BYTES: usize = 2000;
+pub const MAX_NOTE_BYTES: usize = 500;
 
 /// One marker.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -81,7 +81,19 @@ impl Store {
     ) -> Result<Marker> {
         self.check_writable()?;
         let created_unix = now_unix();
+        // Counted and inserted under one hold of the connection: concurrent adds cannot
+        // pass the cap together.
         let db = self.db();
+        let n: i64 = db.query_row(
+            "SELECT COUNT(*) FROM take_markers WHERE tenant_id = ?1 AND asset_hash = ?2",
+            params![tenant, hash],
+            |r| r.get(0),
+        )?;
+        if n as usize >= MAX_MARKERS {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "the take has {MAX_MARKERS} markers; delete some first"
+            )));
+        }
         db.execute(
             "INSERT INTO take_markers(tenant_id, asset_hash, t_s, note, author, created_unix) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
             params![tenant, hash, t_s, note, author, created_unix],
@@ -141,7 +153,8 @@ impl App {
     /// Adds a marker (control scope) and tells the take's review room.
     ///
     /// # Errors
-    /// Scope; a time or note out of range; the take's [`MAX_MARKERS`]; not found.
+    /// Scope; a time or note out of range; the take's [`MAX_MARKERS`] (failed precondition);
+    /// not found.
     pub async fn add_marker(
         self: &Arc<Self>,
         p: &Principal,
@@ -169,18 +182,12 @@ impl App {
         );
         let marker = blocking(move || {
             app.library.get(&tenant, &take)?;
-            if app.store.markers(&tenant, &take)?.len() >= MAX_MARKERS {
-                return Err(ServiceError::QuotaExceeded(format!(
-                    "the take has {MAX_MARKERS} markers; delete some first"
-                )));
-            }
             app.store
                 .add_marker(&tenant, &take, m.t_s, &m.note, &author)
         })
         .await?;
         self.reviews
-            .announce_markers(self, &p.tenant_id, hash)
-            .await;
+            .announce(&p.tenant_id, hash, &serde_json::json!({ "marker": marker }));
         Ok(marker)
     }
 
@@ -197,9 +204,11 @@ impl App {
                 "marker {id} of take {hash}"
             )));
         }
-        self.reviews
-            .announce_markers(self, &p.tenant_id, hash)
-            .await;
+        self.reviews.announce(
+            &p.tenant_id,
+            hash,
+            &serde_json::json!({ "markerDeleted": id }),
+        );
         Ok(())
     }
 }

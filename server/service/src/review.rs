@@ -9,7 +9,9 @@
 //! `{"handOver": MEMBER}`, `{"playhead": {"tS", "speed", "playing", "loop": [A, B] | null}}`.
 //! Server to client: `{"joined": {"you", "driver", "playhead", "markers"}}`,
 //! `{"driver": MEMBER | null}`, `{"playhead": {…, "by", "serverUnixMs"}}`,
-//! `{"driveRequested": MEMBER}`, `{"markers": [...]}`, `{"refused": REASON}`.
+//! `{"driveRequested": MEMBER}`, `{"marker": MARKER}` (added), `{"markerDeleted": ID}`,
+//! `{"refused": REASON}`. A member that does not keep up with its queue is dropped from
+//! the room (its socket closes; joining again brings the whole state).
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -25,6 +27,8 @@ use crate::auth::{Principal, Scope};
 
 /// The most members a room holds.
 pub const MAX_MEMBERS: usize = 32;
+/// The most members a tenant holds across its rooms (which bounds its rooms too).
+pub const MAX_MEMBERS_PER_TENANT: usize = 128;
 /// The most playhead moves a driver may send a second (more are refused, not queued).
 pub const MAX_MOVES_PER_S: u32 = 120;
 /// Messages queued for a member that reads slowly; past it, moves to it are dropped (the
@@ -44,11 +48,16 @@ struct Room {
 }
 
 impl Room {
-    fn send_all(&self, text: &str, except: Option<u64>) {
-        for (id, m) in &self.members {
-            if Some(*id) != except {
-                let _ = m.tx.try_send(text.to_owned());
-            }
+    /// Queues `text` for every member but `except`; a member whose queue is full is dropped
+    /// (its sender goes, so its socket's loop ends), so no one holds a stale view.
+    fn send_all(&mut self, text: &str, except: Option<u64>) {
+        self.members
+            .retain(|id, m| Some(*id) == except || m.tx.try_send(text.to_owned()).is_ok());
+        if self.driver.is_some_and(|d| !self.members.contains_key(&d)) {
+            self.driver = None;
+            let free = json!({"driver": Value::Null}).to_string();
+            self.members
+                .retain(|_, m| m.tx.try_send(free.clone()).is_ok());
         }
     }
 }
@@ -109,24 +118,20 @@ fn checked_playhead(v: &Value) -> Result<Value, String> {
 }
 
 impl Reviews {
-    /// Tells the take's room (if open) its markers now.
-    pub async fn announce_markers(&self, app: &Arc<App>, tenant: &str, hash: &str) {
-        let open = self
-            .rooms
+    /// Tells the take's room (if open) of a marker change: `{"marker": …}` or
+    /// `{"markerDeleted": id}` (changes, not the list, so messages stay small and in any
+    /// order give the same set).
+    pub fn announce(&self, tenant: &str, hash: &str, change: &Value) {
+        let mut rooms = self.lock();
+        if let Some(room) = rooms.get_mut(&(tenant.to_owned(), hash.to_owned())) {
+            room.send_all(&change.to_string(), None);
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<(String, String), Room>> {
+        self.rooms
             .lock()
-            .is_ok_and(|r| r.contains_key(&(tenant.to_owned(), hash.to_owned())));
-        if !open {
-            return;
-        }
-        let Ok(markers) = app.list_markers_unchecked(tenant, hash).await else {
-            return;
-        };
-        let text = json!({"markers": markers}).to_string();
-        if let Ok(rooms) = self.rooms.lock()
-            && let Some(room) = rooms.get(&(tenant.to_owned(), hash.to_owned()))
-        {
-            room.send_all(&text, None);
-        }
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     fn join(
@@ -134,10 +139,17 @@ impl Reviews {
         key: &(String, String),
         scope: Scope,
     ) -> Result<(u64, mpsc::Receiver<String>, Value), String> {
-        let mut rooms = self
-            .rooms
-            .lock()
-            .map_err(|_| "the review rooms are unavailable".to_string())?;
+        let mut rooms = self.lock();
+        let tenant_members: usize = rooms
+            .iter()
+            .filter(|(k, _)| k.0 == key.0)
+            .map(|(_, r)| r.members.len())
+            .sum();
+        if tenant_members >= MAX_MEMBERS_PER_TENANT {
+            return Err(format!(
+                "the tenant has {MAX_MEMBERS_PER_TENANT} reviewers in its rooms"
+            ));
+        }
         let room = rooms.entry(key.clone()).or_default();
         if room.members.len() >= MAX_MEMBERS {
             return Err(format!("the review has {MAX_MEMBERS} members"));
@@ -153,9 +165,7 @@ impl Reviews {
     }
 
     fn leave(&self, key: &(String, String), id: u64) {
-        let Ok(mut rooms) = self.rooms.lock() else {
-            return;
-        };
+        let mut rooms = self.lock();
         let Some(room) = rooms.get_mut(key) else {
             return;
         };
@@ -175,9 +185,7 @@ impl Reviews {
         let Ok(v) = serde_json::from_str::<Value>(text) else {
             return refuse("a JSON object is needed: drive, handOver or playhead");
         };
-        let Ok(mut rooms) = self.rooms.lock() else {
-            return refuse("the review rooms are unavailable");
-        };
+        let mut rooms = self.lock();
         let room = rooms.get_mut(key)?;
         let scope = room.members.get(&id)?.scope;
         if let Some(want) = v.get("drive").and_then(Value::as_bool) {
@@ -228,9 +236,9 @@ impl Reviews {
                 Ok(p) => p,
                 Err(e) => return refuse(&e),
             };
-            room.playhead = Some(p.clone());
             p["by"] = json!(id);
             p["serverUnixMs"] = json!(now_ms());
+            room.playhead = Some(p.clone());
             room.send_all(&json!({"playhead": p}).to_string(), Some(id));
             return None;
         }
@@ -250,6 +258,12 @@ pub(crate) async fn serve(app: Arc<App>, p: Principal, hash: String, mut socket:
             return;
         }
     };
+    // Leaves the room however this task ends (the socket closes, the task is dropped).
+    let _member = Leave {
+        app: app.clone(),
+        key: key.clone(),
+        id,
+    };
     let markers = app
         .list_markers_unchecked(&p.tenant_id, &hash)
         .await
@@ -263,7 +277,19 @@ pub(crate) async fn serve(app: Arc<App>, p: Principal, hash: String, mut socket:
     {
         relay(&app, &key, id, &mut socket, &mut rx).await;
     }
-    app.reviews.leave(&key, id);
+}
+
+/// A member's place in its room, given up on drop.
+struct Leave {
+    app: Arc<App>,
+    key: (String, String),
+    id: u64,
+}
+
+impl Drop for Leave {
+    fn drop(&mut self) {
+        self.app.reviews.leave(&self.key, self.id);
+    }
 }
 
 /// Member `id`'s loop: its messages handled, the room's messages written to it.

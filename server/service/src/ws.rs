@@ -61,7 +61,7 @@ pub(crate) async fn review(
     ws: UpgradeResult,
 ) -> ApiResult {
     let (ws, Query(q)) = ws_request(&app, ws, q)?;
-    let p = ws_principal(&app, &h, &format!("review:{hash}"), q.ticket.as_deref())?;
+    let p = ws_caller(&app, &h, &format!("review:{hash}"), q.ticket.as_deref())?;
     let (a, t, h) = (app.clone(), p.tenant_id.clone(), hash.clone());
     crate::app::blocking(move || a.library.get(&t, &h).map(|_| ()))
         .await
@@ -90,9 +90,10 @@ fn ws_request<Q>(
     Ok((ws, q))
 }
 
-/// Who opens a WebSocket on scene `id`: an allowed Origin (browsers), then a single-use
-/// ticket or a bearer token, with view scope on an existing scene.
-fn ws_principal(
+/// Who opens a WebSocket on `id` (a scene, or a review room `review:HASH`): an allowed
+/// Origin (browsers), then a single-use ticket for that id or a bearer token, with view
+/// scope.
+fn ws_caller(
     app: &App,
     h: &HeaderMap,
     id: &str,
@@ -119,11 +120,18 @@ fn ws_principal(
     };
     p.require(crate::auth::Scope::View)
         .map_err(|e| counted(app, e))?;
-    // A review room's id names a take (`review:HASH`), checked by its handler; any other
-    // names a scene of the tenant.
-    if !id.starts_with("review:") {
-        app.scene(&p, id).map_err(|e| counted(app, e))?;
-    }
+    Ok(p)
+}
+
+/// [`ws_caller`] of a scene's socket: the scene must be the tenant's.
+fn ws_principal(
+    app: &App,
+    h: &HeaderMap,
+    id: &str,
+    ticket: Option<&str>,
+) -> Result<Principal, ApiError> {
+    let p = ws_caller(app, h, id, ticket)?;
+    app.scene(&p, id).map_err(|e| counted(app, e))?;
     Ok(p)
 }
 
