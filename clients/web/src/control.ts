@@ -129,6 +129,16 @@ export class ControlClient {
     return this.call("POST", "/v1/mocap/bake", req);
   }
 
+  /** A single-use ticket for a take's review room (`/v1/reviews/{hash}/ws`). */
+  reviewTicket(hash: string): Promise<{ ticket: string }> {
+    return this.call("POST", `/v1/reviews/${hash}/tickets`, {});
+  }
+
+  /** Adds a marker with a note to a take's timeline. */
+  addMarker(hash: string, tS: number, note: string): Promise<{ id: number; tS: number; note: string }> {
+    return this.call("POST", `/v1/assets/${hash}/markers`, { tS, note });
+  }
+
   /** A single-use WebSocket ticket for the scene. */
   async ticket(id: string): Promise<string> {
     return (await this.call<{ ticket: string }>("POST", `/v1/scenes/${id}/tickets`, {})).ticket;

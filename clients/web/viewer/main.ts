@@ -11,7 +11,9 @@
  * A character without a mesh (a BVH take) is drawn as its bones, and `bones=1` (or the
  * checkbox) draws every skeleton over its mesh; hovering a joint names it, a click selects it
  * (`JointPicker`). The take panel plots the selected joint's curves and bakes the
- * character's take with cleanup filters on the server (`TakePanel`).
+ * character's take with cleanup filters on the server (`TakePanel`). With `review=HASH` the
+ * page reviews one take instead of a scene, on a playhead shared with the other reviewers
+ * (`ReviewMode`).
  *
  * This file is the page's wiring (state, the loop, connecting, each control's handler) and
  * runs past 600 lines for that reason: the work of each part lives in its own module
@@ -28,6 +30,7 @@ import { FrameBuffer, SLOWEST_GAP_TICKS, type Shown } from "./frame_buffer.js";
 import { DEFAULT_DIRECTION, fitClipPlanes, frameBox } from "./framing.js";
 import { JointPicker, jointsOnScreen } from "./joint_picker.js";
 import { Playback } from "./playback.js";
+import { ReviewMode } from "./review_mode.js";
 import { TakePanel } from "./take_panel.js";
 import "uplot/dist/uPlot.min.css";
 import { rateDivisorFor } from "./stream_rate.js";
@@ -39,7 +42,7 @@ const showError = (e: unknown): void => {
   errorBox.textContent = e instanceof Error ? e.message : String(e);
 };
 
-// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu&budget=bytes/s&bones=1).
+// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu&budget=bytes/s&bones=1&review=<take asset hash>).
 const tokenInput = $<HTMLInputElement>("token");
 tokenInput.value = params.get("token") ?? localStorage.getItem("rigstream-token") ?? "";
 const base = location.origin;
@@ -231,6 +234,42 @@ const take = new TakePanel(
   () => views.get(joints.selected?.id ?? Number(ui.character.value))?.skeleton.assetHash ?? null,
 );
 
+// ---- review mode: a take on a playhead shared through its review room (`#review=HASH`)
+const reviewHash = params.get("review");
+let review: ReviewMode | null = null;
+async function startReview(c: ControlClient, hash: string): Promise<void> {
+  const r = new ReviewMode(c, hash, reviewChanged);
+  review = r;
+  scene.add(r.root);
+  await r.start();
+  frameBox(camera, controls.target, new THREE.Box3().setFromObject(r.root), { direction: DEFAULT_DIRECTION, margin: 1.4, minRadius: 0.5 });
+  framed = true;
+  $("review").style.display = "block";
+  ui.scrub.oninput = () => r.set({ tS: (Number(ui.scrub.value) / 1000) * r.duration });
+  ui.play.onclick = () => r.set({ playing: !r.playhead.playing });
+  $<HTMLSelectElement>("speed").onchange = (e) => r.set({ speed: Number((e.target as HTMLSelectElement).value) });
+  $("r-drive").onclick = () => r.drive(!r.driving);
+  $("r-mark").onclick = () => void r.addMarker(r.playhead.tS, $<HTMLInputElement>("r-note").value).catch(showError);
+  reviewChanged();
+}
+function reviewChanged(): void {
+  const r = review;
+  if (!r) return;
+  const who = r.driver === null ? "no one drives" : r.driving ? "you drive" : `member ${r.driver} drives`;
+  $("r-status").textContent = `${who}${r.lastRefused ? `\nrefused: ${r.lastRefused}` : ""}`;
+  $("r-drive").textContent = r.driving ? "let go" : "drive";
+  $("r-markers").textContent = r.markers.map((m) => `${m.tS.toFixed(2)} s  ${m.note}`).join("\n");
+}
+function updateReview(dt: number, now: number): void {
+  const r = review;
+  if (!r) return;
+  r.update(dt, now);
+  if (document.activeElement !== ui.scrub && r.duration > 0) ui.scrub.value = String(Math.round((r.playhead.tS / r.duration) * 1000));
+  ui.t0.textContent = "0.0";
+  ui.t1.textContent = r.duration.toFixed(1);
+  ui.play.textContent = r.playhead.playing ? "pause" : "play";
+}
+
 // ---- the view: the orbit camera and a byte budget, sent when either changes
 /** Bytes a second the stream may take; null: no view (every character at the subscription's rate). */
 let budget: number | null = budgetOf(params.get("budget"));
@@ -325,6 +364,7 @@ function loop(now: number): void {
   controls.update();
   updateView();
   take.update(now);
+  if (review) updateReview(dt, now);
   renderer.render(scene, camera);
   record(timings.work, performance.now() - now);
   drawn++;
@@ -473,6 +513,10 @@ async function connect(): Promise<void> {
   client = c;
   assets = new AssetLibrary((hash) => c.assetBytes(hash));
   void take.refreshTargets().catch(showError);
+  if (reviewHash) {
+    await startReview(c, reviewHash);
+    return;
+  }
   const scenes = await c.listScenes();
   const select = $<HTMLSelectElement>("scene");
   select.innerHTML = "";
@@ -697,6 +741,12 @@ window.rigstreamViewer = {
     const [w, h] = joints.size();
     return v ? jointsOnScreen(v, camera, w, h) : [];
   },
+  /** Review mode: the playhead, who drives, the markers; and the driver's actions. */
+  review: () =>
+    review && { ...review.playhead, duration: review.duration, you: review.you, driver: review.driver, driving: review.driving, markers: review.markers, received: review.received, lastRefused: review.lastRefused },
+  reviewDrive: (on: boolean) => review?.drive(on),
+  reviewSet: (p: { tS?: number; playing?: boolean; speed?: number; loop?: [number, number] | null }) => review?.set(p),
+  reviewAddMarker: (tS: number, note: string) => review?.addMarker(tS, note),
   /** The take panel: points in the curves, the form's filters, the last bake. */
   take: () => ({ points: take.points, filters: take.filters(), lastBake: take.lastBake }),
   /** The joint the tooltip names, and the selected one. */

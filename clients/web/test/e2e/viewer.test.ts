@@ -99,6 +99,10 @@ type Viewer = {
   bonesOnly(): number[];
   jointsOnScreen(id: number): Array<{ id: number; joint: number; name: string; x: number; y: number }>;
   joints(): { hovered: string | null; selected: { id: number; joint: number; name: string } | null; tip: string | null };
+  review(): { tS: number; speed: number; playing: boolean; duration: number; you: number; driver: number | null; driving: boolean; markers: Array<{ note: string }>; received: number; lastRefused: string } | null;
+  reviewDrive(on: boolean): void;
+  reviewSet(p: { tS?: number; playing?: boolean; speed?: number }): void;
+  reviewAddMarker(tS: number, note: string): Promise<void>;
   take(): {
     points: number;
     filters: Array<{ kind: string }>;
@@ -449,6 +453,79 @@ test("a BVH take without a mesh is drawn as bones: its joints' pixels are lit, h
   expect(await page.evaluate(() => window.rigstreamViewer.error())).toBe("");
   await page.close();
   await api("DELETE", `/v1/scenes/${take.id}`);
+});
+
+test("two reviewers in two browsers share a take's playhead: one drives, the other follows, markers reach both", async () => {
+  // The take: the CMU walk baked onto CesiumMan as a GLB (its mesh and the take as `baked`).
+  const assets = (await api("GET", "/v1/assets")) as { assets: Array<{ name: string; hash: string }> };
+  const hashOf = (n: string) => assets.assets.find((a) => a.name === n)!.hash;
+  const baked = (await api("POST", "/v1/mocap/bake", { take: hashOf("cmu_02_01_walk.bvh"), onto: hashOf("CesiumMan.glb"), format: "glb", stack: { filters: [{ kind: "foot_lock" }] } })) as { asset: { hash: string } };
+  const hash = baked.asset.hash;
+  const second = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir(), "rigstream-chromium-b-")), {
+    executablePath: chromiumPath,
+    headless: true,
+    args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"],
+    viewport: { width: 900, height: 600 },
+  });
+  const openReview = async (ctx: BrowserContext) => {
+    const page = await ctx.newPage();
+    page.on("pageerror", (e) => console.error("page error:", e.message));
+    await page.goto(`${http}/viewer/#${new URLSearchParams({ token, review: hash, size: "480x320", shading: "flat" })}`);
+    await page.waitForFunction(() => (window.rigstreamViewer.review()?.duration ?? 0) > 1, undefined, { timeout: 60_000 });
+    return page;
+  };
+  const a = await openReview(browser);
+  const b = await openReview(second);
+  const state = (p: Page) => p.evaluate(() => window.rigstreamViewer.review()!);
+  // A takes the free wheel; B sees who drives.
+  await a.evaluate(() => window.rigstreamViewer.reviewDrive(true));
+  await a.waitForFunction(() => window.rigstreamViewer.review()!.driving, undefined, { timeout: 10_000 });
+  const you = (await state(a)).you;
+  await b.waitForFunction((d) => window.rigstreamViewer.review()!.driver === d, you, { timeout: 10_000 });
+  // A paused move reaches B exactly, and B's picture follows the pose.
+  const moveTo = async (t: number) => {
+    await a.evaluate((x) => window.rigstreamViewer.reviewSet({ tS: x, playing: false }), t);
+    await b.waitForFunction((x) => Math.abs(window.rigstreamViewer.review()!.tS - x) < 1e-9, t, { timeout: 10_000 });
+    await b.waitForTimeout(200);
+    return pixels(b, await b.locator("#view canvas").screenshot());
+  };
+  const at05 = await moveTo(0.5);
+  const at15 = await moveTo(1.5);
+  expect(meanDiff(at05, at15), "B's CesiumMan moves with A's playhead").toBeGreaterThan(0.2);
+  // Playing at half speed: B plays along, within a tenth of a second of A.
+  await a.evaluate(() => window.rigstreamViewer.reviewSet({ playing: true, speed: 0.5 }));
+  await b.waitForFunction(() => window.rigstreamViewer.review()!.playing, undefined, { timeout: 10_000 });
+  await b.waitForTimeout(1000);
+  const [ta, tb] = await Promise.all([state(a), state(b)]);
+  expect(tb.speed).toBe(0.5);
+  expect(Math.abs(ta.tS - tb.tS), `A at ${ta.tS}, B at ${tb.tS}`).toBeLessThan(0.1);
+  // B cannot move the playhead, and asking to drive while A drives is refused with A asked.
+  await b.evaluate(() => window.rigstreamViewer.reviewSet({ tS: 0 }));
+  expect((await state(b)).lastRefused).toContain("only the driver");
+  await b.evaluate(() => window.rigstreamViewer.reviewDrive(true));
+  await b.waitForFunction(() => window.rigstreamViewer.review()!.lastRefused.includes("hand over"), undefined, { timeout: 10_000 });
+  // A marker from A reaches B (and is stored with the take).
+  await a.evaluate(() => window.rigstreamViewer.reviewAddMarker(1.0, "heel strike"));
+  await b.waitForFunction(() => window.rigstreamViewer.review()!.markers.some((m) => m.note === "heel strike"), undefined, { timeout: 10_000 });
+  const stored = (await api("GET", `/v1/assets/${hash}/markers`)) as { markers: Array<{ note: string }> };
+  expect(stored.markers.map((m) => m.note)).toContain("heel strike");
+  // How long a move takes to reach the other browser (a figure, not a bound).
+  await a.evaluate(() => window.rigstreamViewer.reviewSet({ playing: false }));
+  const lags: number[] = [];
+  for (let k = 0; k < 20; k++) {
+    const t = 0.1 + 0.05 * k;
+    const t0 = performance.now();
+    await a.evaluate((x) => window.rigstreamViewer.reviewSet({ tS: x }), t);
+    await b.waitForFunction((x) => Math.abs(window.rigstreamViewer.review()!.tS - x) < 1e-9, t, { timeout: 10_000, polling: 5 });
+    lags.push(performance.now() - t0);
+  }
+  lags.sort((x, y) => x - y);
+  console.log(`review: a playhead move reached the other browser in p50 ${lags[10]!.toFixed(1)} ms, max ${lags[19]!.toFixed(1)} ms over 20 (page round trips and 5 ms polling included)`);
+  writeFileSync(join(artifacts, "viewer_review_b.png"), await b.screenshot());
+  expect(await a.evaluate(() => window.rigstreamViewer.error())).toBe("");
+  expect(await b.evaluate(() => window.rigstreamViewer.error())).toBe("");
+  await a.close();
+  await second.close();
 });
 
 test("200 Foxes of one asset load with one glTF parse, and frames render", async () => {
