@@ -42,7 +42,7 @@ const showError = (e: unknown): void => {
   errorBox.textContent = e instanceof Error ? e.message : String(e);
 };
 
-// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu&budget=bytes/s&bones=1&review=<take asset hash>).
+// Settings from the URL fragment (#token=…&scene=…&size=512x512&camera=…&shading=flat|toon|lit&msaa=true|false&skinning=cpu|gpu&budget=bytes/s&bones=1&review=<take asset hash>&ghost=<the take before cleanup>).
 const tokenInput = $<HTMLInputElement>("token");
 tokenInput.value = params.get("token") ?? localStorage.getItem("rigstream-token") ?? "";
 const base = location.origin;
@@ -238,7 +238,7 @@ const take = new TakePanel(
 const reviewHash = params.get("review");
 let review: ReviewMode | null = null;
 async function startReview(c: ControlClient, hash: string): Promise<void> {
-  const r = new ReviewMode(c, hash, reviewChanged);
+  const r = new ReviewMode(c, hash, reviewChanged, params.get("ghost"));
   review = r;
   scene.add(r.root);
   await r.start();
@@ -743,7 +743,7 @@ window.rigstreamViewer = {
   },
   /** Review mode: the playhead, who drives, the markers; and the driver's actions. */
   review: () =>
-    review && { ...review.playhead, duration: review.duration, you: review.you, driver: review.driver, driving: review.driving, markers: review.markers, received: review.received, lastRefused: review.lastRefused },
+    review && { ...review.playhead, ghost: review.root.getObjectByName("ghost") !== undefined, duration: review.duration, you: review.you, driver: review.driver, driving: review.driving, markers: review.markers, received: review.received, lastRefused: review.lastRefused },
   reviewDrive: (on: boolean) => review?.drive(on),
   reviewSet: (p: { tS?: number; playing?: boolean; speed?: number; loop?: [number, number] | null }) => review?.set(p),
   reviewAddMarker: (tS: number, note: string) => review?.addMarker(tS, note),

@@ -4,7 +4,9 @@
  * take's review room on the server (`/v1/reviews/{hash}/ws`, docs/service.md): the member
  * who drives moves it (scrub, play, speed, loop), everyone else follows, placing a playing
  * playhead by the time its move left the server. Markers with notes sit on the timeline and
- * arrive as reviewers add them.
+ * arrive as reviewers add them. With a ghost (`&ghost=<asset hash>`: the same take before
+ * cleanup, baked onto the same character without filters) the raw take plays beside it,
+ * translucent, on the same playhead: the before/after overlay.
  */
 import * as THREE from "three";
 import { BVHLoader } from "three/addons/loaders/BVHLoader.js";
@@ -35,6 +37,8 @@ const RESEND_MS = 250;
 export class ReviewMode {
   readonly root = new THREE.Group();
   private mixer: THREE.AnimationMixer | null = null;
+  /** The ghost's mixer, when there is a ghost. */
+  private ghostMixer: THREE.AnimationMixer | null = null;
   private action: THREE.AnimationAction | null = null;
   duration = 0;
   playhead: Playhead = { tS: 0, speed: 1, playing: false, loop: null };
@@ -51,33 +55,57 @@ export class ReviewMode {
     private readonly client: ControlClient,
     readonly hash: string,
     private readonly onChange: () => void,
+    readonly ghost: string | null = null,
   ) {}
 
-  /** Loads the take and joins its room. */
+  /** Loads the take (and its ghost) and joins its room. */
   async start(): Promise<void> {
-    const bytes = await this.client.assetBytes(this.hash);
-    let clip: THREE.AnimationClip | undefined;
-    if (isGltf(bytes)) {
-      const gltf = await new GLTFLoader().parseAsync(bytes, "");
-      this.root.add(gltf.scene);
-      clip = gltf.animations.find((a) => a.name === "baked") ?? gltf.animations[0];
-      this.mixer = new THREE.AnimationMixer(gltf.scene);
-    } else {
-      const bvh = new BVHLoader().parse(new TextDecoder().decode(bytes));
-      const bones = bvh.skeleton.bones[0];
-      if (bones) {
-        this.root.add(bones);
-        this.root.add(new THREE.SkeletonHelper(bones));
-        this.mixer = new THREE.AnimationMixer(bones);
-      }
-      clip = bvh.clip;
-    }
-    if (this.mixer && clip) {
-      this.action = this.mixer.clipAction(clip);
+    const take = await this.load(this.hash);
+    if (take) {
+      this.root.add(take.object);
+      this.mixer = take.mixer;
+      this.action = take.mixer.clipAction(take.clip);
       this.action.play();
-      this.duration = clip.duration;
+      this.duration = take.clip.duration;
+    }
+    if (this.ghost) {
+      const g = await this.load(this.ghost);
+      if (g) {
+        g.object.traverse((o) => {
+          const m = (o as THREE.Mesh).material as THREE.Material | THREE.Material[] | undefined;
+          for (const x of m ? (Array.isArray(m) ? m : [m]) : []) {
+            x.transparent = true;
+            x.opacity = 0.35;
+            x.depthWrite = false;
+            // Over the take, not behind it: where the two agree the ghost tints the body,
+            // where they part it shows beside it.
+            x.depthTest = false;
+          }
+          o.renderOrder = 1;
+        });
+        g.object.name = "ghost";
+        this.root.add(g.object);
+        g.mixer.clipAction(g.clip).play();
+        this.ghostMixer = g.mixer;
+      }
     }
     await this.join();
+  }
+
+  /** An asset as something to draw, its mixer and its take's clip (a GLB's `baked`, or its first). */
+  private async load(hash: string): Promise<{ object: THREE.Object3D; mixer: THREE.AnimationMixer; clip: THREE.AnimationClip } | null> {
+    const bytes = await this.client.assetBytes(hash);
+    if (isGltf(bytes)) {
+      const gltf = await new GLTFLoader().parseAsync(bytes, "");
+      const clip = gltf.animations.find((a) => a.name === "baked") ?? gltf.animations[0];
+      return clip ? { object: gltf.scene, mixer: new THREE.AnimationMixer(gltf.scene), clip } : null;
+    }
+    const bvh = new BVHLoader().parse(new TextDecoder().decode(bytes));
+    const bones = bvh.skeleton.bones[0];
+    if (!bones) return null;
+    const group = new THREE.Group();
+    group.add(bones, new THREE.SkeletonHelper(bones));
+    return { object: group, mixer: new THREE.AnimationMixer(bones), clip: bvh.clip };
   }
 
   private async join(): Promise<void> {
@@ -166,6 +194,7 @@ export class ReviewMode {
     const p = this.playhead;
     if (p.playing) p.tS = this.wrap(p.tS + dt * p.speed, p.loop);
     if (this.mixer) this.mixer.setTime(p.tS);
+    if (this.ghostMixer) this.ghostMixer.setTime(p.tS);
     if (this.driving && p.playing && now - this.lastSent >= RESEND_MS) this.sendPlayhead();
   }
 

@@ -99,7 +99,7 @@ type Viewer = {
   bonesOnly(): number[];
   jointsOnScreen(id: number): Array<{ id: number; joint: number; name: string; x: number; y: number }>;
   joints(): { hovered: string | null; selected: { id: number; joint: number; name: string } | null; tip: string | null };
-  review(): { tS: number; speed: number; playing: boolean; duration: number; you: number; driver: number | null; driving: boolean; markers: Array<{ note: string }>; received: number; lastRefused: string } | null;
+  review(): { tS: number; speed: number; playing: boolean; ghost: boolean; duration: number; you: number; driver: number | null; driving: boolean; markers: Array<{ note: string }>; received: number; lastRefused: string } | null;
   reviewDrive(on: boolean): void;
   reviewSet(p: { tS?: number; playing?: boolean; speed?: number }): void;
   reviewAddMarker(tS: number, note: string): Promise<void>;
@@ -522,6 +522,23 @@ test("two reviewers in two browsers share a take's playhead: one drives, the oth
   lags.sort((x, y) => x - y);
   console.log(`review: a playhead move reached the other browser in p50 ${lags[10]!.toFixed(1)} ms, max ${lags[19]!.toFixed(1)} ms over 20 (page round trips and 5 ms polling included)`);
   writeFileSync(join(artifacts, "viewer_review_b.png"), await b.screenshot());
+  // Before/after: the same take baked without filters plays as a translucent ghost on the
+  // same playhead; the picture with it differs from the one without.
+  const raw = (await api("POST", "/v1/mocap/bake", { take: hashOf("cmu_02_01_walk.bvh"), onto: hashOf("CesiumMan.glb"), format: "glb" })) as { asset: { hash: string } };
+  const g = await browser.newPage();
+  await g.goto(`${http}/viewer/#${new URLSearchParams({ token, review: hash, ghost: raw.asset.hash, size: "480x320", shading: "flat" })}`);
+  await g.waitForFunction(() => (window.rigstreamViewer.review()?.duration ?? 0) > 1, undefined, { timeout: 60_000 });
+  await g.waitForFunction(() => window.rigstreamViewer.review()!.ghost, undefined, { timeout: 30_000 });
+  await a.evaluate(() => window.rigstreamViewer.reviewSet({ tS: 1.2, playing: false }));
+  for (const p of [g, b]) await p.waitForFunction(() => Math.abs(window.rigstreamViewer.review()!.tS - 1.2) < 1e-9, undefined, { timeout: 10_000 });
+  await g.waitForTimeout(300);
+  const withGhost = await pixels(g, await g.locator("#view canvas").screenshot());
+  const without = await pixels(b, await b.locator("#view canvas").screenshot());
+  let changed = 0;
+  for (let i = 0; i < withGhost.data.length; i += 4) if (Math.abs((withGhost.data[i] ?? 0) - (without.data[i] ?? 0)) > 8) changed++;
+  writeFileSync(join(artifacts, "viewer_review_ghost.png"), await g.locator("#view canvas").screenshot());
+  expect(changed, "the ghost shows").toBeGreaterThan(300);
+  await g.close();
   expect(await a.evaluate(() => window.rigstreamViewer.error())).toBe("");
   expect(await b.evaluate(() => window.rigstreamViewer.error())).toBe("");
   await a.close();
