@@ -248,6 +248,11 @@ async function startReview(c: ControlClient, hash: string): Promise<void> {
   ui.scrub.oninput = () => r.set({ tS: (Number(ui.scrub.value) / 1000) * r.duration });
   ui.play.onclick = () => r.set({ playing: !r.playhead.playing });
   $<HTMLSelectElement>("speed").onchange = (e) => r.set({ speed: Number((e.target as HTMLSelectElement).value) });
+  // The loop checkbox and its range loop the take (seconds into it) for everyone.
+  ui.loopA.disabled = ui.loopB.disabled = false;
+  ui.loopB.value = r.duration.toFixed(1);
+  ui.loop.onchange = ui.loopA.onchange = ui.loopB.onchange = () =>
+    r.set({ loop: ui.loop.checked ? [Number(ui.loopA.value), Math.max(Number(ui.loopB.value), Number(ui.loopA.value) + 0.1)] : null });
   $("r-drive").onclick = () => r.drive(!r.driving);
   $("r-mark").onclick = () => void r.addMarker(r.playhead.tS, $<HTMLInputElement>("r-note").value).catch(showError);
   reviewChanged();
@@ -268,6 +273,7 @@ function updateReview(dt: number, now: number): void {
   ui.t0.textContent = "0.0";
   ui.t1.textContent = r.duration.toFixed(1);
   ui.play.textContent = r.playhead.playing ? "pause" : "play";
+  if (document.activeElement !== ui.loop) ui.loop.checked = r.playhead.loop !== null;
 }
 
 // ---- the view: the orbit camera and a byte budget, sent when either changes

@@ -99,9 +99,9 @@ type Viewer = {
   bonesOnly(): number[];
   jointsOnScreen(id: number): Array<{ id: number; joint: number; name: string; x: number; y: number }>;
   joints(): { hovered: string | null; selected: { id: number; joint: number; name: string } | null; tip: string | null };
-  review(): { tS: number; speed: number; playing: boolean; ghost: boolean; duration: number; you: number; driver: number | null; driving: boolean; markers: Array<{ note: string }>; received: number; lastRefused: string } | null;
+  review(): { tS: number; speed: number; playing: boolean; loop: [number, number] | null; ghost: boolean; duration: number; you: number; driver: number | null; driving: boolean; markers: Array<{ note: string }>; received: number; lastRefused: string } | null;
   reviewDrive(on: boolean): void;
-  reviewSet(p: { tS?: number; playing?: boolean; speed?: number }): void;
+  reviewSet(p: { tS?: number; playing?: boolean; speed?: number; loop?: [number, number] | null }): void;
   reviewAddMarker(tS: number, note: string): Promise<void>;
   take(): {
     points: number;
@@ -499,6 +499,17 @@ test("two reviewers in two browsers share a take's playhead: one drives, the oth
   const [ta, tb] = await Promise.all([state(a), state(b)]);
   expect(tb.speed).toBe(0.5);
   expect(Math.abs(ta.tS - tb.tS), `A at ${ta.tS}, B at ${tb.tS}`).toBeLessThan(0.1);
+  // A loop range: B's playhead stays inside it.
+  await a.evaluate(() => window.rigstreamViewer.reviewSet({ loop: [0.5, 1.0], tS: 0.6, playing: true, speed: 1 }));
+  await b.waitForFunction(() => window.rigstreamViewer.review()!.loop !== null, undefined, { timeout: 10_000 });
+  const inLoop: number[] = [];
+  for (let k = 0; k < 10; k++) {
+    inLoop.push((await state(b)).tS);
+    await b.waitForTimeout(150);
+  }
+  expect(inLoop.every((t) => t >= 0.5 - 1e-9 && t <= 1.0 + 1e-9), `B's times ${inLoop}`).toBe(true);
+  expect(await b.isChecked("#loop"), "B's loop box shows the shared loop").toBe(true);
+  await a.evaluate(() => window.rigstreamViewer.reviewSet({ loop: null, playing: true, speed: 0.5 }));
   // B cannot move the playhead, and asking to drive while A drives is refused with A asked.
   await b.evaluate(() => window.rigstreamViewer.reviewSet({ tS: 0 }));
   expect((await state(b)).lastRefused).toContain("only the driver");
