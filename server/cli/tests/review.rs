@@ -234,3 +234,32 @@ async fn one_reviewer_drives_the_playhead_and_the_others_follow() {
     c.close(None).await.unwrap();
     assert!(next(&mut a).await["driver"].is_null());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_driver_that_goes_quiet_is_dropped_and_frees_the_wheel() {
+    let data = data_dir("review-idle");
+    let cfg = data.join("rigstream.toml");
+    std::fs::write(&cfg, "[limits]\nreview_idle_s = 1\n").unwrap();
+    let s = Server::start(&data, &["--no-demo", "--config", cfg.to_str().unwrap()]);
+    let t = s.admin.clone();
+    let hash = take_hash(&s, &t);
+    let (mut a, ja) = join(&s, &hash, &t).await;
+    let (mut b, _) = join(&s, &hash, &t).await;
+    send(&mut a, json!({"drive": true})).await;
+    assert_eq!(next(&mut b).await["driver"], ja["you"]);
+    // A stops reading (so it answers no ping) and sends nothing; B listens on (its pongs go
+    // out as it reads). Within a few seconds A is dropped and B hears the wheel is free.
+    let started = Instant::now();
+    let freed = loop {
+        let m = next(&mut b).await;
+        if m.get("driver").is_some_and(Value::is_null) {
+            break started.elapsed();
+        }
+    };
+    eprintln!(
+        "a quiet driver was dropped after {:.2} s (review_idle_s = 1)",
+        freed.as_secs_f64()
+    );
+    assert!(freed < Duration::from_secs(5));
+    drop(a);
+}

@@ -154,6 +154,9 @@ pub struct Limits {
     /// transports; an upload past it gets 503 with `Retry-After` (UNAVAILABLE on gRPC).
     /// At least `max_upload_bytes`.
     pub upload_bytes_in_flight: u64,
+    /// Seconds a review-room member may send nothing (pongs to the server's pings count)
+    /// before it is dropped, so a quiet driver does not hold the wheel.
+    pub review_idle_s: u32,
 }
 
 impl Default for Limits {
@@ -185,6 +188,7 @@ impl Default for Limits {
             max_connections_per_address: 4096,
             max_connections: 16_384,
             upload_bytes_in_flight: 256 << 20,
+            review_idle_s: 60,
         }
     }
 }
@@ -388,6 +392,7 @@ fn must_be_positive(l: &Limits) -> Vec<(&'static str, u64)> {
             l.subscribers_per_tenant as u64,
         ),
         ("limits.max_upload_bytes", l.max_upload_bytes as u64),
+        ("limits.review_idle_s", u64::from(l.review_idle_s)),
         ("limits.max_request_bytes", l.max_request_bytes as u64),
         ("limits.max_ws_message_bytes", l.max_ws_message_bytes as u64),
         ("limits.max_frame_bytes", l.max_frame_bytes as u64),

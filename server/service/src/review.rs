@@ -301,6 +301,12 @@ async fn relay(
     rx: &mut mpsc::Receiver<String>,
 ) {
     let (mut window, mut moves) = (Instant::now(), 0u32);
+    // A member that sends nothing for `review_idle_s` (pongs count) is dropped; pings go
+    // out three times in that span, so a live client that only listens stays.
+    let idle = Duration::from_secs(u64::from(app.config.limits.review_idle_s));
+    let mut ping = tokio::time::interval(idle / 3);
+    ping.tick().await;
+    let mut heard = Instant::now();
     loop {
         tokio::select! {
             out = rx.recv() => {
@@ -309,7 +315,13 @@ async fn relay(
                     return;
                 }
             }
+            _ = ping.tick() => {
+                if heard.elapsed() >= idle || socket.send(Message::Ping(Vec::new().into())).await.is_err() {
+                    return;
+                }
+            }
             msg = socket.recv() => {
+                heard = Instant::now();
                 let text = match msg {
                     Some(Ok(Message::Text(t))) => t.to_string(),
                     Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
