@@ -66,7 +66,7 @@ pub(crate) fn counted(app: &App, e: ServiceError) -> ApiError {
     ApiError(e)
 }
 
-fn body<T: DeserializeOwned + Default>(
+pub(crate) fn body<T: DeserializeOwned + Default>(
     app: &App,
     b: Result<Bytes, BytesRejection>,
 ) -> Result<T, ApiError> {
@@ -84,7 +84,7 @@ fn body<T: DeserializeOwned + Default>(
     rigstream_api::parse_json_body(&b).map_err(|e| counted(app, e.into()))
 }
 
-fn done<T: serde::Serialize>(app: &App, r: Result<T, ServiceError>) -> ApiResult {
+pub(crate) fn done<T: serde::Serialize>(app: &App, r: Result<T, ServiceError>) -> ApiResult {
     match r {
         Ok(v) => json(app, &v),
         Err(e) => Err(counted(app, e)),
@@ -117,14 +117,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/assets", get(list_assets))
         .route("/v1/assets/{hash}", get(asset_bytes))
         .route("/v1/assets/{hash}/info", get(asset_info))
-        .route("/v1/mocap/bake", post(bake_mocap))
-        .route(
-            "/v1/assets/{hash}/markers",
-            get(list_markers).post(add_marker),
-        )
-        .route("/v1/assets/{hash}/markers/{mid}", delete(delete_marker))
-        .route("/v1/reviews/{hash}/tickets", post(review_ticket))
-        .route("/v1/reviews/{hash}/ws", get(crate::ws::review))
+        .merge(crate::http_takes::routes())
         .route("/v1/tenants", post(create_tenant))
         .route("/v1/tenants/{id}/tokens", post(create_token))
         .layer(DefaultBodyLimit::max(limits.max_request_bytes));
@@ -470,74 +463,6 @@ async fn asset_bytes(
         _ => "application/octet-stream",
     };
     Ok(([(header::CONTENT_TYPE, mime)], bytes).into_response())
-}
-
-async fn list_markers(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(hash): Path<String>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    done(
-        &app,
-        app.list_markers(&p, &hash)
-            .await
-            .map(|m| serde_json::json!({ "markers": m })),
-    )
-}
-
-async fn add_marker(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(hash): Path<String>,
-    b: Result<Bytes, BytesRejection>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    let m: crate::markers::NewMarker = body(&app, b)?;
-    done(&app, app.add_marker(&p, &hash, m).await)
-}
-
-async fn delete_marker(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path((hash, mid)): Path<(String, i64)>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    done(
-        &app,
-        app.delete_marker(&p, &hash, mid)
-            .await
-            .map(|()| serde_json::json!({})),
-    )
-}
-
-/// A single-use ticket for a take's review room (the browser's WebSocket cannot send a
-/// bearer header).
-async fn review_ticket(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    Path(hash): Path<String>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    let r = async {
-        p.require(crate::auth::Scope::View)?;
-        let (a, t, hh) = (app.clone(), p.tenant_id.clone(), hash.clone());
-        crate::app::blocking(move || a.library.get(&t, &hh).map(|_| ())).await?;
-        let (ticket, _) = app.auth.create_ticket(&p, &format!("review:{hash}"))?;
-        Ok(serde_json::json!({ "ticket": ticket }))
-    }
-    .await;
-    done(&app, r)
-}
-
-async fn bake_mocap(
-    State(app): State<AppState>,
-    h: HeaderMap,
-    b: Result<Bytes, BytesRejection>,
-) -> ApiResult {
-    let p = principal(&app, &h)?;
-    let req: crate::mocap::BakeRequest = body(&app, b)?;
-    done(&app, app.bake_mocap(&p, req).await)
 }
 
 async fn create_tenant(

@@ -44,6 +44,7 @@
 //! - `grpc_stream.rs`: StreamService served by hand, writing the scene's encoded messages as
 //!   they are.
 //! - `http.rs`: the axum JSON API, health, metrics and frame routes.
+//! - `http_takes.rs`: the API's take routes: mocap bakes, markers, review rooms.
 //! - `ws.rs`: the WebSocket pose stream: subscribe, reader task, writer loop, close.
 //! - `markers.rs`: markers with notes on a take's timeline, stored with the take.
 //! - `review.rs`: shared review rooms of takes: one driver's playhead relayed to the others.
@@ -67,6 +68,7 @@ pub mod grpc;
 pub mod grpc_gate;
 pub mod grpc_stream;
 pub mod http;
+pub mod http_takes;
 pub mod library;
 pub mod markers;
 pub mod metrics;
