@@ -749,7 +749,7 @@ window.rigstreamViewer = {
   },
   /** Review mode: the playhead, who drives, the markers; and the driver's actions. */
   review: () =>
-    review && { ...review.playhead, ghost: review.root.getObjectByName("ghost") !== undefined, duration: review.duration, you: review.you, driver: review.driver, driving: review.driving, markers: review.markers, received: review.received, lastRefused: review.lastRefused },
+    review && { ...review.playhead, ghost: review.root.getObjectByName("ghost") !== undefined, duration: review.duration, you: review.you, driver: review.driver, driving: review.driving, markers: review.markers, received: review.received, delivery: [...review.delivery], lastRefused: review.lastRefused },
   reviewDrive: (on: boolean) => review?.drive(on),
   reviewSet: (p: { tS?: number; playing?: boolean; speed?: number; loop?: [number, number] | null }) => review?.set(p),
   reviewAddMarker: (tS: number, note: string) => review?.addMarker(tS, note),

@@ -48,6 +48,8 @@ export class ReviewMode {
   lastRefused = "";
   /** Playhead messages received from the driver. */
   received = 0;
+  /** Per received move, ms from the driver's send to its arrival here (the last 200). */
+  readonly delivery: number[] = [];
   private ws: WebSocket | null = null;
   private lastSent = 0;
 
@@ -130,6 +132,11 @@ export class ReviewMode {
       this.driver = (m.driver as number | null) ?? null;
     } else if (m.playhead) {
       this.received++;
+      const sent = (m.playhead as { sentUnixMs?: number }).sentUnixMs;
+      if (typeof sent === "number") {
+        this.delivery.push(Date.now() - sent);
+        if (this.delivery.length > 200) this.delivery.shift();
+      }
       this.follow(m.playhead as Playhead & { serverUnixMs?: number });
     } else if (m.marker) {
       this.markers = [...this.markers, m.marker as ReviewMarker].sort((a, b) => a.tS - b.tS);
@@ -175,7 +182,7 @@ export class ReviewMode {
 
   private sendPlayhead(): void {
     this.lastSent = performance.now();
-    this.send({ playhead: this.playhead });
+    this.send({ playhead: { ...this.playhead, sentUnixMs: Date.now() } });
   }
 
   private send(v: unknown): void {

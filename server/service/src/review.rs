@@ -6,7 +6,8 @@
 //! member. The room lives in memory (a playhead is live state); markers are stored.
 //!
 //! Messages are JSON text. Client to server: `{"drive": true|false}`,
-//! `{"handOver": MEMBER}`, `{"playhead": {"tS", "speed", "playing", "loop": [A, B] | null}}`.
+//! `{"handOver": MEMBER}`, `{"playhead": {"tS", "speed", "playing", "loop": [A, B] | null,
+//! "sentUnixMs"?}}` (the driver's send time, relayed as it is).
 //! Server to client: `{"joined": {"you", "driver", "playhead", "markers"}}`,
 //! `{"driver": MEMBER | null}`, `{"playhead": {…, "by", "serverUnixMs"}}`,
 //! `{"driveRequested": MEMBER}`, `{"marker": MARKER}` (added), `{"markerDeleted": ID}`,
@@ -114,7 +115,17 @@ fn checked_playhead(v: &Value) -> Result<Value, String> {
         }
         Some(_) => return Err("playhead.loop: [start, end] or null".into()),
     };
-    Ok(json!({"tS": t, "speed": speed, "playing": playing, "loop": lp}))
+    let mut out = json!({"tS": t, "speed": speed, "playing": playing, "loop": lp});
+    // The driver's own send time, passed through as it is (a finite number), so followers
+    // can time the whole path.
+    if let Some(sent) = v
+        .get("sentUnixMs")
+        .and_then(Value::as_f64)
+        .filter(|x| x.is_finite())
+    {
+        out["sentUnixMs"] = json!(sent);
+    }
+    Ok(out)
 }
 
 impl Reviews {

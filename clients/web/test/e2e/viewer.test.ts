@@ -99,7 +99,7 @@ type Viewer = {
   bonesOnly(): number[];
   jointsOnScreen(id: number): Array<{ id: number; joint: number; name: string; x: number; y: number }>;
   joints(): { hovered: string | null; selected: { id: number; joint: number; name: string } | null; tip: string | null };
-  review(): { tS: number; speed: number; playing: boolean; loop: [number, number] | null; ghost: boolean; duration: number; you: number; driver: number | null; driving: boolean; markers: Array<{ note: string }>; received: number; lastRefused: string } | null;
+  review(): { tS: number; speed: number; playing: boolean; loop: [number, number] | null; ghost: boolean; duration: number; you: number; driver: number | null; driving: boolean; markers: Array<{ note: string }>; received: number; delivery: number[]; lastRefused: string } | null;
   reviewDrive(on: boolean): void;
   reviewSet(p: { tS?: number; playing?: boolean; speed?: number; loop?: [number, number] | null }): void;
   reviewAddMarker(tS: number, note: string): Promise<void>;
@@ -532,6 +532,12 @@ test("two reviewers in two browsers share a take's playhead: one drives, the oth
   }
   lags.sort((x, y) => x - y);
   console.log(`review: a playhead move reached the other browser in p50 ${lags[10]!.toFixed(1)} ms, max ${lags[19]!.toFixed(1)} ms over 20 (page round trips and 5 ms polling included)`);
+  // In the pages themselves: each move's time from A's send to its arrival at B (one clock).
+  const delivery = [...(await state(b)).delivery].sort((x, y) => x - y);
+  expect(delivery.length, "B timed the moves it received").toBeGreaterThanOrEqual(20);
+  const q = (f: number) => delivery[Math.min(delivery.length - 1, Math.floor(f * delivery.length))]!;
+  console.log(`review: driver's send to the follower's page, in-page: p50 ${q(0.5)} ms, p99 ${q(0.99)} ms, max ${delivery[delivery.length - 1]} ms over ${delivery.length} moves (goal p99 <= 50 ms)`);
+  writeFileSync(join(artifacts, "review_delivery.json"), JSON.stringify({ delivery }, null, 1));
   writeFileSync(join(artifacts, "viewer_review_b.png"), await b.screenshot());
   // Before/after: the same take baked without filters plays as a translucent ghost on the
   // same playhead; the picture with it differs from the one without.
