@@ -3,7 +3,7 @@
 //! take with odd-reflected ends, for offline cleanup: no lag, the magnitude response squared).
 
 /// One second-order section, transposed direct form II.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 struct Biquad {
     b: [f64; 3],
     a: [f64; 2],
@@ -29,19 +29,23 @@ impl Biquad {
     /// Filters `x` in place, starting from the steady state of its first value.
     fn run(&self, x: &mut [f64]) {
         let Some(&x0) = x.first() else { return };
-        let [mut z1, mut z2] = self.steady(x0);
+        let mut z = self.steady(x0);
         for v in x.iter_mut() {
-            let input = *v;
-            let y = self.b[0] * input + z1;
-            z1 = self.b[1] * input - self.a[0] * y + z2;
-            z2 = self.b[2] * input - self.a[1] * y;
-            *v = y;
+            *v = self.step(&mut z, *v);
         }
+    }
+
+    /// One sample through the section with state `z`.
+    fn step(&self, z: &mut [f64; 2], input: f64) -> f64 {
+        let y = self.b[0] * input + z[0];
+        z[0] = self.b[1] * input - self.a[0] * y + z[1];
+        z[1] = self.b[2] * input - self.a[1] * y;
+        y
     }
 }
 
 /// A Butterworth low-pass of order 2 or 4.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Butterworth {
     sections: Vec<Biquad>,
     /// Samples each end is padded with for the zero-phase pass.
@@ -72,6 +76,22 @@ impl Butterworth {
         }
     }
 
+    /// One sample of a causal stream whose state is `z` (one pair per section; empty
+    /// before the first sample, which starts each section at its steady state as
+    /// [`Butterworth::causal`] does). A stream of samples gives [`Butterworth::causal`]'s
+    /// bits over the same samples.
+    pub fn stream(&self, z: &mut Vec<[f64; 2]>, x: f64) -> f64 {
+        let first = z.is_empty();
+        let mut v = x;
+        for (i, s) in self.sections.iter().enumerate() {
+            if first {
+                z.push(s.steady(v));
+            }
+            v = s.step(&mut z[i], v);
+        }
+        v
+    }
+
     /// Forward and backward over `x` padded at each end with its odd reflection
     /// (`2·x₀ − x_k`), so the ends keep their level and slope. No phase lag.
     pub fn zero_phase(&self, x: &mut [f64]) {
@@ -100,6 +120,19 @@ mod tests {
         (0..n)
             .map(|i| (std::f64::consts::TAU * hz * i as f64 / rate).sin())
             .collect()
+    }
+
+    #[test]
+    fn a_stream_gives_the_causal_passs_bits() {
+        let f = Butterworth::new(6.0, 120.0, 4);
+        let x: Vec<f64> = (0..300)
+            .map(|i| (i as f64 * 0.07).sin() + 0.1 * ((i * 7919) % 13) as f64)
+            .collect();
+        let mut batch = x.clone();
+        f.causal(&mut batch);
+        let mut z = Vec::new();
+        let streamed: Vec<f64> = x.iter().map(|&v| f.stream(&mut z, v)).collect();
+        assert_eq!(streamed, batch);
     }
 
     #[test]

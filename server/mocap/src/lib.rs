@@ -17,6 +17,8 @@
 //! - `butterworth.rs`: causal and zero-phase Butterworth low-passes.
 //! - `one_euro.rs`: the one-euro filter (causal, speed-adaptive).
 //! - `spikes.rs`: spike and pop removal (a Hampel test, offline centred or live causal).
+//! - `live.rs`: [`LiveFilter`], a live take's causal filter sample by sample, with its
+//!   state.
 //! - `foot_lock.rs`: foot contacts (slow and low ankles) and the lock that holds them
 //!   with two-bone IK, blended in and out.
 //! - `figures.rs`: the before/after figures ([`Figure`]).
@@ -28,6 +30,7 @@ pub mod butterworth;
 mod error;
 pub mod figures;
 pub mod foot_lock;
+pub mod live;
 pub mod one_euro;
 pub mod retarget;
 pub mod rotation_space;
@@ -38,6 +41,7 @@ pub mod take;
 pub use bone_map::BoneMap;
 pub use error::MocapError;
 pub use figures::Figure;
+pub use live::{LiveFilter, LiveFilterSpec};
 pub use retarget::{RetargetFigures, retarget};
 pub use stack::{FilterReport, FilterSpec, FilterStack, Mode};
 pub use take::Take;

@@ -21,19 +21,36 @@ fn alpha(cutoff: f64, dt: f64) -> f64 {
     1.0 / (1.0 + tau / dt)
 }
 
+/// A one-euro stream's state: the last output and the speed estimate.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OneEuroState {
+    /// The last output.
+    pub prev: DVec3,
+    /// The filtered speed, units per second.
+    pub speed: DVec3,
+}
+
 impl OneEuro {
     /// Filters `x` (samples `1 / rate_hz` apart) in place.
     pub fn run(&self, x: &mut [DVec3], rate_hz: f64) {
-        let dt = 1.0 / rate_hz;
         let Some(&first) = x.first() else { return };
-        let (mut prev, mut speed) = (first, DVec3::ZERO);
+        let mut state = OneEuroState {
+            prev: first,
+            speed: DVec3::ZERO,
+        };
         for v in x.iter_mut().skip(1) {
-            let raw = *v;
-            let d = (raw - prev) / dt;
-            speed += (d - speed) * alpha(self.d_cutoff_hz, dt);
-            let cutoff = self.min_cutoff_hz + self.beta * speed.length();
-            prev += (raw - prev) * alpha(cutoff, dt);
-            *v = prev;
+            *v = self.step(&mut state, *v, rate_hz);
         }
+    }
+
+    /// One sample after the first (which starts `state` at itself, speed zero): the
+    /// output, as [`OneEuro::run`] computes it.
+    pub fn step(&self, state: &mut OneEuroState, raw: DVec3, rate_hz: f64) -> DVec3 {
+        let dt = 1.0 / rate_hz;
+        let d = (raw - state.prev) / dt;
+        state.speed += (d - state.speed) * alpha(self.d_cutoff_hz, dt);
+        let cutoff = self.min_cutoff_hz + self.beta * state.speed.length();
+        state.prev += (raw - state.prev) * alpha(cutoff, dt);
+        state.prev
     }
 }

@@ -76,7 +76,7 @@ pub fn exp(v: DVec3) -> DQuat {
 }
 
 /// The rotation vector of `q` whose branch `axis · (θ + 2πk)` lies nearest `near`.
-fn nearest_branch(q: DQuat, near: DVec3) -> DVec3 {
+pub(crate) fn nearest_branch(q: DQuat, near: DVec3) -> DVec3 {
     let xyz = DVec3::new(q.x, q.y, q.z);
     let s = xyz.length();
     if s < 1e-15 {

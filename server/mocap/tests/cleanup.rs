@@ -483,3 +483,47 @@ fn live_foot_lock_reads_no_later_frame() {
         "offline plants see the whole take"
     );
 }
+
+/// The walk pushed one pose at a time through a [`LiveFilter`] gives, sample by sample, the
+/// bits of the live stack over the whole take: the streamed filter reads no later sample and
+/// is the same filter.
+#[test]
+fn a_live_filter_streams_the_live_stacks_bits() {
+    use rigstream_mocap::{LiveFilter, LiveFilterSpec};
+    let take = take_of(&cmu());
+    let specs = [
+        (
+            LiveFilterSpec::Butterworth {
+                cutoff_hz: 6.0,
+                order: 2,
+            },
+            butterworth(6.0),
+        ),
+        (
+            LiveFilterSpec::OneEuro {
+                min_cutoff_hz: 1.0,
+                beta: 0.3,
+            },
+            FilterSpec::OneEuro {
+                min_cutoff_hz: 1.0,
+                beta: 0.3,
+                joints: vec![],
+                chains: vec![],
+            },
+        ),
+    ];
+    for (live, spec) in specs {
+        let (batch, _) = stack(vec![spec]).apply(&take, Mode::Live).unwrap();
+        let mut f = LiveFilter::new(live, f64::from(RATE)).unwrap();
+        let mut pose = take.skeleton.rest_pose().to_vec();
+        for (i, frame) in take.frames.iter().enumerate() {
+            let rotations: Vec<Quat> = frame.iter().map(|t| t.rotation).collect();
+            f.push(&rotations, Some((0, frame[0].translation)), &mut pose)
+                .unwrap();
+            for (j, (got, want)) in pose.iter().zip(&batch.frames[i]).enumerate() {
+                assert_eq!(got.rotation, want.rotation, "{live:?} frame {i} joint {j}");
+            }
+            assert_eq!(pose[0].translation, batch.frames[i][0].translation);
+        }
+    }
+}

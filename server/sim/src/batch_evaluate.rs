@@ -77,7 +77,7 @@ pub(crate) struct BatchEvaluate {
 /// modes other than [`PhysicsMode::Animated`] and active IK goals keep a character on the
 /// one-at-a-time path (the stages after Evaluate rework its pose).
 fn batchable(c: &Character) -> Option<(u16, f32)> {
-    if c.physics != PhysicsMode::Animated {
+    if c.physics != PhysicsMode::Animated || c.live.is_some() {
         return None;
     }
     if c.ik.iter().any(|(g, r)| g.weight * r.value() > 0.0) {
@@ -186,6 +186,7 @@ fn evaluate_one(c: &mut Character) {
         let s = &mut *s.borrow_mut();
         let (mut pose, mut morph) = (std::mem::take(&mut c.pose), std::mem::take(&mut c.morph));
         let _ = c.controller.evaluate(&c.asset, s, &mut pose, &mut morph);
+        crate::live::show_live_pose(c.live.as_deref(), &mut pose);
         c.pose = pose;
         c.morph = morph;
     });

@@ -164,6 +164,7 @@ impl World {
 fn evaluate_alone(c: &mut Character, s: &mut EvalScratch) {
     let (mut pose, mut morph) = (std::mem::take(&mut c.pose), std::mem::take(&mut c.morph));
     let _ = c.controller.evaluate(&c.asset, s, &mut pose, &mut morph);
+    crate::live::show_live_pose(c.live.as_deref(), &mut pose);
     c.pose = pose;
     c.morph = morph;
 }

@@ -124,6 +124,15 @@ impl Character {
             w.f32(goal.weight);
             w.ramp(ramp);
         }
+        if let Some(l) = &self.live {
+            // A live take drives the pose: its samples and filtered pose are state.
+            w.u32(l.sequence as u32);
+            w.u32((l.sequence >> 32) as u32);
+            w.u32(l.samples as u32);
+            for t in &l.pose {
+                w.transform(t);
+            }
+        }
         if self.physics_weight != 0.0 {
             // Physics drives the pose: it is state, not a function of the controller.
             for t in &self.pose {

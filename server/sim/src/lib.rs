@@ -32,6 +32,8 @@
 //! - `ik.rs`: two-bone IK by the law of cosines with a pole and bend limits, and look-at
 //!   with a largest angle.
 //! - `root_motion.rs`: a clip's root trajectory on the ground plane, extracted once.
+//! - `live.rs`: live takes: pushed poses through a causal filter instead of the controller
+//!   ([`World::schedule_live`], [`live::LiveSource`]).
 //! - `ragdoll.rs`: ragdoll commands and the Physics stage on `rigstream-physics`.
 //! - `crowd.rs`: the benchmark crowd of `rigstream bench crowd` and the criterion bench.
 //! - `error.rs`: [`SimError`], the crate's one error type.
@@ -47,6 +49,7 @@ pub mod easing;
 mod error;
 pub mod event;
 pub mod ik;
+pub mod live;
 pub mod ragdoll;
 pub mod ramp;
 pub mod root_motion;

@@ -84,6 +84,8 @@ pub struct Character {
     /// The tick whose pose `pose` and `morph` hold (a character the Evaluate stage skipped
     /// keeps an older one: `crate::demand`).
     pub pose_tick: u64,
+    /// The live take driving the pose instead of the controller, if any (`crate::live`).
+    pub live: Option<Box<crate::live::LiveSource>>,
 }
 
 impl Character {
@@ -97,6 +99,9 @@ impl Character {
             + self.controller.live_bytes()
             + self.controller.morph_override.capacity() * size_of::<Option<Ramp>>()
             + self.ik.capacity() * size_of::<(IkGoal, Ramp)>()
+            + self.live.as_ref().map_or(0, |l| {
+                size_of::<crate::live::LiveSource>() + l.pose.len() * 40
+            })
     }
 }
 
@@ -175,6 +180,9 @@ pub struct CharacterState {
     /// The pose a blend back starts from.
     #[serde(default)]
     pub blend_from: Vec<Transform>,
+    /// The live take, filter state included.
+    #[serde(default)]
+    pub live: Option<Box<crate::live::LiveSource>>,
 }
 
 /// A world's saved state: what later ticks depend on ([`World::save_state`]).
@@ -193,6 +201,9 @@ pub struct WorldState {
     /// The physics world (rapier's whole state, JSON), when the world has one.
     #[serde(default)]
     pub physics: Option<String>,
+    /// Scheduled live-take commands by tick.
+    #[serde(default)]
+    pub live_scheduled: Vec<(u64, Vec<(u32, crate::live::LiveCommand)>)>,
 }
 
 /// The stages of a tick, in order.
@@ -227,13 +238,15 @@ pub struct World {
     pub(crate) characters: Vec<Character>,
     next_id: u32,
     scheduled: BTreeMap<u64, Vec<(u32, Command)>>,
+    /// Live-take commands by tick (`crate::live`), applied after the tick's commands.
+    pub(crate) live_scheduled: BTreeMap<u64, Vec<(u32, crate::live::LiveCommand)>>,
     stages: Vec<Stage>,
     pub(crate) pool: rayon::ThreadPool,
     /// Events of the last tick, in character order.
     pub(crate) events: Vec<Event>,
     /// Commands refused at the last tick (a scheduled command can turn invalid, e.g. its
     /// character despawned): (character, error).
-    rejected: Vec<(u32, SimError)>,
+    pub(crate) rejected: Vec<(u32, SimError)>,
     /// The ragdoll physics, created with the first collider or ragdoll.
     pub(crate) physics: Option<rigstream_physics::RagdollWorld>,
     /// Settings the physics world is created with.
@@ -278,6 +291,7 @@ impl World {
             characters: Vec::new(),
             next_id: 0,
             scheduled: BTreeMap::new(),
+            live_scheduled: BTreeMap::new(),
             stages: STAGES.to_vec(),
             pool,
             events: Vec::new(),
@@ -368,6 +382,7 @@ impl World {
             blend_from: Vec::new(),
             // Its rest pose is what the tick so far holds for it.
             pose_tick: self.tick,
+            live: None,
             world,
             asset,
         });
@@ -393,7 +408,7 @@ impl World {
         Ok(())
     }
 
-    fn index(&self, id: u32) -> Result<usize, SimError> {
+    pub(crate) fn index(&self, id: u32) -> Result<usize, SimError> {
         self.characters
             .binary_search_by_key(&id, |c| c.id)
             .map_err(|_| SimError::UnknownCharacter(id))
@@ -464,6 +479,7 @@ impl World {
                             self.rejected.push((id, e));
                         }
                     }
+                    self.apply_live(tick);
                 }
                 Stage::Advance => {
                     let per: Vec<Vec<Event>> = self.pool.install(|| {
@@ -552,6 +568,7 @@ impl World {
                     ik: c.ik.clone(),
                     ragdoll: c.ragdoll.clone(),
                     blend_from: c.blend_from.clone(),
+                    live: c.live.clone(),
                 })
                 .collect(),
             scheduled: self
@@ -563,6 +580,11 @@ impl World {
                 .physics
                 .as_ref()
                 .and_then(|p| serde_json::to_string(p).ok()),
+            live_scheduled: self
+                .live_scheduled
+                .iter()
+                .map(|(t, v)| (*t, v.clone()))
+                .collect(),
         }
     }
 
@@ -585,7 +607,14 @@ impl World {
                     c.id, c.asset
                 ))
             })?;
-            if c.controller.layers.len() != asset.layers.len() || c.ik.len() != asset.ik.len() {
+            let live_fits = c
+                .live
+                .as_ref()
+                .is_none_or(|l| l.pose.len() == asset.skeleton.joint_count());
+            if c.controller.layers.len() != asset.layers.len()
+                || c.ik.len() != asset.ik.len()
+                || !live_fits
+            {
                 return Err(SimError::Definition(format!(
                     "saved character {} does not fit asset `{}`",
                     c.id, c.asset
@@ -602,6 +631,7 @@ impl World {
                 ik: c.ik,
                 ragdoll: c.ragdoll,
                 blend_from: c.blend_from,
+                live: c.live,
                 // Re-derived below, with the restored tick.
                 pose_tick: u64::MAX,
                 asset,
@@ -619,6 +649,7 @@ impl World {
         self.next_id = state.next_id;
         self.characters = characters;
         self.scheduled = state.scheduled.into_iter().collect();
+        self.live_scheduled = state.live_scheduled.into_iter().collect();
         self.physics = physics;
         self.events.clear();
         self.rejected.clear();
