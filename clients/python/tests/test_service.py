@@ -16,6 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -331,11 +332,15 @@ def test_async_client_has_the_sync_clients_calls():
         return {
             name: inspect.signature(f)
             for name, f in vars(cls).items()
-            if callable(f) and not name.startswith("_") and name != "subscribe"
+            if callable(f) and not name.startswith("_")
         }
 
+    # Streams differ by flavour (an iterator or an async one, a push stream on a thread or
+    # a task); a push stream's arguments do not.
     sync, async_ = calls(rigstream.Client), calls(rigstream.AsyncClient)
     assert set(sync) == set(async_)
+    del sync["subscribe"], async_["subscribe"]
+    assert list(sync.pop("push_poses").parameters) == list(async_.pop("push_poses").parameters)
     for name, sig in sync.items():
         assert list(sig.parameters) == list(async_[name].parameters), name
         assert sig.return_annotation == async_[name].return_annotation, name
@@ -686,3 +691,131 @@ def test_bake_mocap_retargets_filters_and_stores_a_glb_and_names_a_bad_parameter
     )
     assert run.returncode == 0, run.stderr
     assert "foot_lock" in run.stdout and out.read_bytes()[:4] == b"glTF"
+
+
+CMU_WALK = ROOT / "assets/cmu_02_01_walk.bvh"
+CMU_SCALE = 0.056444
+
+
+def _serve(data: Path, config: Path | None = None) -> tuple[subprocess.Popen, dict]:
+    env = {**os.environ, "RIGSTREAM_LOG": "warn"}
+    if config is not None:
+        env["RIGSTREAM_CONFIG"] = str(config)
+    proc = subprocess.Popen(
+        [
+            _binary(),
+            "serve",
+            "--http",
+            "127.0.0.1:0",
+            "--grpc",
+            "127.0.0.1:0",
+            "--data-dir",
+            str(data),
+            "--assets-dir",
+            str(ROOT / "assets"),
+            "--no-demo",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=sys.stderr,
+        text=True,
+        env=env,
+    )
+    line = json.loads(proc.stdout.readline())
+    assert line["event"] == "listening"
+    token = (data / "admin-token").read_text().strip()
+    return proc, {"grpc": line["grpc"], "http": line["http"], "token": token}
+
+
+def _metric(http: str, name: str) -> float:
+    with urllib.request.urlopen(f"http://{http}/metrics", timeout=10) as r:
+        text = r.read().decode()
+    for line in text.splitlines():
+        if line.startswith(name + " ") or line.startswith(name + "{"):
+            return float(line.rsplit(" ", 1)[1])
+    raise AssertionError(f"no metric {name}")
+
+
+def _live_character(client: rigstream.Client) -> tuple[str, int, list[str]]:
+    """A scene ticking at 120 Hz with one character of the CMU walk's skeleton, no clip."""
+    info = client.upload_asset("walk.bvh", CMU_WALK.read_bytes(), unit_scale=CMU_SCALE)
+    names = [j.name for j in info.proto.skeleton.joints]
+    scene = client.create_scene("live", "", tick_rate_hz=120).id
+    return scene, client.spawn(scene, info.hash), names
+
+
+def _assert_rotations_close(got: np.ndarray, want: np.ndarray, what: str) -> None:
+    sign = np.sign(np.sum(got * want, axis=1, keepdims=True))
+    assert np.abs(got * sign - want).max() < 5e-3, what
+
+
+def test_a_live_push_is_viewed_recorded_and_replayed_to_the_same_frames(tmp_path):
+    """A BVH take pushed at 120 Hz into a character: a subscriber sees each sample's pose;
+    the server, killed and restarted, replays the journal's samples to the same ticks (its
+    checkpoint digests cover every tick's state, the live pose included, and the latest
+    one's poses); and a seek back replays them to the same sample at the same tick."""
+    config = tmp_path / "rigstream.toml"
+    # No state snapshot during the test: the restart must replay the samples.
+    config.write_text("[limits]\nstate_snapshot_every_ticks = 1000000\n")
+    data = tmp_path / "data"
+    data.mkdir()
+    proc, srv = _serve(data, config)
+    try:
+        with rigstream.Client(srv["grpc"], srv["token"]) as client:
+            scene, cid, names = _live_character(client)
+            rate, poses = rigstream.bvh_poses(CMU_WALK, names, CMU_SCALE)
+            assert rate == pytest.approx(120.0, rel=1e-3)
+            poses = poses[:240]
+            sub = client.subscribe(scene, profile="exact")
+            it = iter(sub)
+            frames = [next(it)]
+            with client.push_poses(scene, cid, rate_hz=rate) as push:
+                period = 1.0 / rate
+                t0 = time.perf_counter()
+                for i, pose in enumerate(poses):
+                    push.send(pose)
+                    time.sleep(max(0.0, t0 + (i + 1) * period - time.perf_counter()))
+            while frames[-1].live.get(cid, (0, 0))[0] < len(poses):
+                frames.append(next(it))
+            # Past the next checkpoint (every 60 ticks), so the restart checks a tick after
+            # the last sample.
+            last_tick = frames[-1].tick
+            while frames[-1].tick < last_tick + 70:
+                frames.append(next(it))
+            sub.close()
+            shown = [f for f in frames if cid in f.live and cid in f.characters]
+            assert len({f.live[cid][0] for f in shown}) > 0.8 * len(poses)
+            for f in shown:
+                seq = f.live[cid][0]
+                local = f.characters[cid].local
+                what = f"tick {f.tick} sample {seq}"
+                _assert_rotations_close(local[:, 3:7], poses[seq - 1].rotations, what)
+                root = poses[seq - 1].root_translation
+                assert np.abs(local[0, 0:3] - root).max() < 2e-3, what
+            mark_at = {f.tick: f.live[cid][0] for f in shown}
+        proc.kill()
+        proc.wait(timeout=20)
+        proc, srv = _serve(data, config)
+        # Restarted with no state snapshot since the scene was made: every sample replayed
+        # from the journal, checked against the latest checkpoint's digests.
+        assert _metric(srv["http"], "rigstream_state_snapshot_restores_total") == 0
+        assert _metric(srv["http"], "rigstream_replayed_ticks_total") >= last_tick
+        assert _metric(srv["http"], "rigstream_replay_mismatches_total") == 0
+        with rigstream.Client(srv["grpc"], srv["token"]) as client:
+            client.pause(scene)
+            held = client.state(scene).characters[0].local
+            _assert_rotations_close(held[:, 3:7], poses[-1].rotations, "after the restart")
+            # A seek back into the take replays the recorded samples up to that tick.
+            middle = sorted(mark_at)[len(mark_at) // 2]
+            client.seek(scene, middle)
+            sub = client.subscribe(scene, profile="exact")
+            first = next(iter(sub))
+            sub.close()
+            assert first.tick == middle
+            assert first.live[cid][0] == mark_at[middle]
+            local = client.state(scene).characters[0].local
+            _assert_rotations_close(
+                local[:, 3:7], poses[mark_at[middle] - 1].rotations, f"seek to {middle}"
+            )
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)

@@ -392,6 +392,29 @@ export const descriptor = {
          "type": "uint64",
          "id": 8,
          "protoName": "skipped_ticks"
+        },
+        "live": {
+         "rule": "repeated",
+         "type": "LiveMark",
+         "id": 9
+        }
+       }
+      },
+      "LiveMark": {
+       "fields": {
+        "characterId": {
+         "type": "uint64",
+         "id": 1,
+         "protoName": "character_id"
+        },
+        "sequence": {
+         "type": "uint64",
+         "id": 2
+        },
+        "sentUnixNs": {
+         "type": "int64",
+         "id": 3,
+         "protoName": "sent_unix_ns"
         }
        }
       },
@@ -1575,6 +1598,150 @@ export const descriptor = {
         "RenderFrame": {
          "requestType": "RenderRequest",
          "responseType": "RenderResponse"
+        }
+       }
+      },
+      "LiveFilter": {
+       "oneofs": {
+        "kind": {
+         "oneof": [
+          "butterworth",
+          "oneEuro"
+         ]
+        }
+       },
+       "fields": {
+        "butterworth": {
+         "type": "LiveButterworth",
+         "id": 1
+        },
+        "oneEuro": {
+         "type": "LiveOneEuro",
+         "id": 2,
+         "protoName": "one_euro"
+        }
+       }
+      },
+      "LiveButterworth": {
+       "fields": {
+        "cutoffHz": {
+         "type": "float",
+         "id": 1,
+         "protoName": "cutoff_hz"
+        },
+        "order": {
+         "type": "uint32",
+         "id": 2
+        }
+       }
+      },
+      "LiveOneEuro": {
+       "fields": {
+        "minCutoffHz": {
+         "type": "float",
+         "id": 1,
+         "protoName": "min_cutoff_hz"
+        },
+        "beta": {
+         "type": "float",
+         "id": 2
+        }
+       }
+      },
+      "LiveStart": {
+       "fields": {
+        "rateHz": {
+         "type": "float",
+         "id": 1,
+         "protoName": "rate_hz"
+        },
+        "filter": {
+         "type": "LiveFilter",
+         "id": 2
+        },
+        "rootJoint": {
+         "type": "string",
+         "id": 3,
+         "protoName": "root_joint"
+        }
+       }
+      },
+      "LiveSample": {
+       "fields": {
+        "sequence": {
+         "type": "uint64",
+         "id": 1
+        },
+        "rotations": {
+         "rule": "repeated",
+         "type": "float",
+         "id": 2
+        },
+        "rootTranslation": {
+         "rule": "repeated",
+         "type": "float",
+         "id": 3,
+         "protoName": "root_translation"
+        },
+        "sentUnixNs": {
+         "type": "int64",
+         "id": 4,
+         "protoName": "sent_unix_ns"
+        }
+       }
+      },
+      "PushPosesRequest": {
+       "fields": {
+        "sceneId": {
+         "type": "string",
+         "id": 1,
+         "protoName": "scene_id"
+        },
+        "characterId": {
+         "type": "uint64",
+         "id": 2,
+         "protoName": "character_id"
+        },
+        "start": {
+         "type": "LiveStart",
+         "id": 3
+        },
+        "samples": {
+         "rule": "repeated",
+         "type": "LiveSample",
+         "id": 4
+        }
+       }
+      },
+      "PushPosesResponse": {
+       "fields": {
+        "samples": {
+         "type": "uint64",
+         "id": 1
+        },
+        "lastSequence": {
+         "type": "uint64",
+         "id": 2,
+         "protoName": "last_sequence"
+        },
+        "lastTick": {
+         "type": "uint64",
+         "id": 3,
+         "protoName": "last_tick"
+        },
+        "journalSeq": {
+         "type": "uint64",
+         "id": 4,
+         "protoName": "journal_seq"
+        }
+       }
+      },
+      "LiveService": {
+       "methods": {
+        "PushPoses": {
+         "requestType": "PushPosesRequest",
+         "requestStream": true,
+         "responseType": "PushPosesResponse"
         }
        }
       }

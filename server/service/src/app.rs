@@ -43,6 +43,8 @@ pub struct App {
     pub uploads: crate::admission::UploadBudget,
     /// The open review rooms of takes.
     pub reviews: crate::review::Reviews,
+    /// Each tenant's journal bytes of live takes.
+    pub live_quota: crate::live::LiveQuota,
 }
 
 /// A stored scene whose state could not be restored at start (a state snapshot row that
@@ -160,6 +162,7 @@ impl App {
             render: crate::render::RenderWorker::start(),
             uploads: crate::admission::UploadBudget::new(config.limits.upload_bytes_in_flight),
             reviews: crate::review::Reviews::default(),
+            live_quota: crate::live::LiveQuota::default(),
             config,
         });
         let mut admin = None;
@@ -513,6 +516,7 @@ impl App {
         }
         let s = self.scene(p, id)?;
         self.store.delete_scene(id)?;
+        self.live_quota.forget(&p.tenant_id);
         self.scenes
             .write()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
@@ -530,6 +534,26 @@ impl App {
     }
 
     async fn op(&self, p: &Principal, scene_id: &str, op: Op) -> Result<Vec<u8>> {
+        let t0 = Instant::now();
+        let accepted = self.submit(p, scene_id, op).await?;
+        if let Some(commit) = accepted.commit {
+            commit
+                .await
+                .map_err(|_| ServiceError::Internal("the journal writer stopped".into()))??;
+            self.metrics
+                .journal_commit_seconds
+                .observe(t0.elapsed().as_secs_f64());
+        }
+        Ok(accepted.response)
+    }
+
+    /// An operation applied by its scene, its journal commit still pending.
+    pub(crate) async fn submit(
+        &self,
+        p: &Principal,
+        scene_id: &str,
+        op: Op,
+    ) -> Result<scene::Accepted> {
         self.gate(p, Scope::Control)?;
         // Refused before the scene applies it: an operation it cannot journal would be
         // seen by viewers and lost at the next restart.
@@ -543,17 +567,7 @@ impl App {
             .limits
             .characters_per_tenant
             .saturating_sub(others);
-        let t0 = Instant::now();
-        let accepted = s.op(op, max_characters).await?;
-        if let Some(commit) = accepted.commit {
-            commit
-                .await
-                .map_err(|_| ServiceError::Internal("the journal writer stopped".into()))??;
-            self.metrics
-                .journal_commit_seconds
-                .observe(t0.elapsed().as_secs_f64());
-        }
-        Ok(accepted.response)
+        s.op(op, max_characters).await
     }
 
     fn decode_ack(bytes: &[u8]) -> Result<pb::Ack> {

@@ -157,6 +157,15 @@ pub struct Limits {
     /// Seconds a review-room member may send nothing (pongs to the server's pings count)
     /// before it is dropped, so a quiet driver does not hold the wheel.
     pub review_idle_s: u32,
+    /// Journal bytes of live takes per tenant, over all its scenes (a 65-joint character
+    /// pushed at 120 Hz writes about 130 kB a second); a push past it is refused. Deleting
+    /// a scene frees its takes' bytes.
+    pub live_journal_bytes_per_tenant: u64,
+    /// Samples a second one push stream may send (a token bucket holding a quarter
+    /// second's worth); a faster stream is refused.
+    pub live_samples_per_s: u32,
+    /// One message of a push stream, encoded.
+    pub live_message_bytes: usize,
 }
 
 impl Default for Limits {
@@ -189,6 +198,9 @@ impl Default for Limits {
             max_connections: 16_384,
             upload_bytes_in_flight: 256 << 20,
             review_idle_s: 60,
+            live_journal_bytes_per_tenant: 256 << 20,
+            live_samples_per_s: 130,
+            live_message_bytes: 256 << 10,
         }
     }
 }
@@ -393,6 +405,12 @@ fn must_be_positive(l: &Limits) -> Vec<(&'static str, u64)> {
         ),
         ("limits.max_upload_bytes", l.max_upload_bytes as u64),
         ("limits.review_idle_s", u64::from(l.review_idle_s)),
+        (
+            "limits.live_journal_bytes_per_tenant",
+            l.live_journal_bytes_per_tenant,
+        ),
+        ("limits.live_samples_per_s", u64::from(l.live_samples_per_s)),
+        ("limits.live_message_bytes", l.live_message_bytes as u64),
         ("limits.max_request_bytes", l.max_request_bytes as u64),
         ("limits.max_ws_message_bytes", l.max_ws_message_bytes as u64),
         ("limits.max_frame_bytes", l.max_frame_bytes as u64),

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use rigstream_proto::v1 as pb;
 use rigstream_proto::v1::control_service_server::ControlService;
+use rigstream_proto::v1::live_service_server::LiveService;
 use rigstream_proto::v1::render_service_server::RenderService;
 use tonic::{Request, Response, Status};
 
@@ -331,6 +332,44 @@ async fn read_watch(
         }
     };
     let _ = tx.send(Err(status)).await;
+}
+
+#[tonic::async_trait]
+impl LiveService for Grpc {
+    /// Each message admitted and applied as it comes ([`App::live_push`]); the first
+    /// refusal ends the call with its status, and what came before it stays recorded.
+    async fn push_poses(
+        &self,
+        r: Request<tonic::Streaming<pb::PushPosesRequest>>,
+    ) -> Result<Response<pb::PushPosesResponse>, Status> {
+        let p = self.principal(&r)?;
+        let mut stream = r.into_inner();
+        let mut push = crate::live::LivePush::default();
+        loop {
+            let m = match stream.message().await {
+                Ok(Some(m)) => m,
+                Ok(None) => break,
+                Err(s) if s.code() == tonic::Code::OutOfRange => {
+                    return Err(self.count(ServiceError::TooLarge(format!(
+                        "a push message past limits.live_message_bytes ({} bytes): send \
+                         fewer samples a message; the samples before it are recorded",
+                        self.app.config.limits.live_message_bytes
+                    ))));
+                }
+                Err(s) => {
+                    return Err(self.count(ServiceError::InvalidArgument(format!(
+                        "a push message that does not decode ({}); the samples before it \
+                         are recorded",
+                        s.message()
+                    ))));
+                }
+            };
+            if let Err(e) = self.app.live_push(&p, &mut push, m).await {
+                return Err(self.count(e));
+            }
+        }
+        self.done(self.app.live_finish(&mut push).await)
+    }
 }
 
 #[tonic::async_trait]

@@ -4,7 +4,8 @@
 //! (every rigstream method takes one message; a second one refuses the call, and the
 //! unread rest of the stream is reset), an upload is admitted under the bytes-in-flight
 //! budget by the length its message's prefix declares, and a message tonic cannot decode is
-//! answered INVALID_ARGUMENT rather than tonic's INTERNAL. `StreamService/Watch` is the one
+//! answered INVALID_ARGUMENT rather than tonic's INTERNAL. `StreamService/Watch` (and
+//! `LiveService/PushPoses`, its rate held by `crate::live::LivePush`) is a
 //! client-streaming method: after its token its body passes as it comes, each message held
 //! to `max_request_bytes` by tonic's decoder and the stream's own message-rate cap
 //! ([`crate::grpc::Grpc::watch`]). Health and reflection pass as they are.
@@ -28,6 +29,10 @@ const UPLOAD_PATH: &str = "/rigstream.v1.ControlService/UploadAsset";
 
 /// The bidirectional method, whose body is a stream of messages.
 const WATCH_PATH: &str = "/rigstream.v1.StreamService/Watch";
+
+/// The live push method, a client stream (its messages held to `live_message_bytes` by
+/// tonic's decoder, its rate by [`crate::live::LivePush`]).
+const PUSH_PATH: &str = "/rigstream.v1.LiveService/PushPoses";
 
 /// The gRPC message prefix: a compression flag and a big-endian length.
 const PREFIX: usize = 5;
@@ -113,7 +118,7 @@ async fn admit(
         .get("authorization")
         .and_then(|v| v.to_str().ok());
     app.auth.verify_header(token)?;
-    if req.uri().path() == WATCH_PATH {
+    if req.uri().path() == WATCH_PATH || req.uri().path() == PUSH_PATH {
         return Ok((req, None));
     }
     let l = &app.config.limits;

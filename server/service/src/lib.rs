@@ -18,6 +18,8 @@
 //! - `scene/sim.rs`: the deterministic part of a scene: world, assets, saved state.
 //! - `scene/finite.rs`: the state snapshot's check that every float is finite (JSON holds no NaN).
 //! - `scene/execute.rs`: `Sim::execute`, one function per operation (live and in replay).
+//! - `scene/live.rs`: live pushes held to the character's skeleton and sample numbers,
+//!   then scheduled; the live marks each frame carries.
 //! - `scene/assets.rs`: a scene's assets by `AssetId`: library import, codec chain source,
 //!   saved-state name.
 //! - `scene/actor.rs`: the scene thread: build (snapshot, journal replay), the real-time
@@ -37,7 +39,9 @@
 //! - `admission.rs`: the uploads' bytes-in-flight budget; free memory given back after.
 //! - `connections.rs`: connection caps per address and in total, the gRPC idle timeout.
 //! - `error.rs`: the crate's error and its gRPC, HTTP and WebSocket close-code mappings.
-//! - `grpc.rs`: tonic services, health and reflection.
+//! - `grpc.rs`: tonic services (LiveService's push streams too), health and reflection.
+//! - `live.rs`: live takes' admission: a push stream's rate and scene, the tenants'
+//!   journal-bytes quota.
 //! - `grpc_gate.rs`: before tonic decodes: the token, one message within its limit and
 //!   timeout, upload admission, decode errors as INVALID_ARGUMENT.
 //! - `process_metrics.rs`: the process's own metrics (`process_*`) from `/proc/self`.
@@ -70,6 +74,7 @@ pub mod grpc_stream;
 pub mod http;
 pub mod http_takes;
 pub mod library;
+pub mod live;
 pub mod markers;
 pub mod metrics;
 pub mod mocap;

@@ -60,6 +60,12 @@ fn format_of(name: &str, bytes: &[u8]) -> &'static str {
     }
 }
 
+/// The cache's key of an import: the bytes' hash and the unit scale they were imported at
+/// (one BVH file stored by two tenants at two scales is two skeletons).
+fn cache_key(row: &AssetRow) -> String {
+    format!("{}@{:08x}", row.hash, row.unit_scale.to_bits())
+}
+
 fn is_hash(s: &str) -> bool {
     s.len() == 64
         && s.bytes()
@@ -81,7 +87,7 @@ impl AssetLibrary {
             .cache
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .get(&row.hash)
+            .get(&cache_key(&row))
         {
             return Ok(Arc::new(Imported {
                 row,
@@ -108,7 +114,7 @@ impl AssetLibrary {
         self.cache
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .entry(imported.row.hash.clone())
+            .entry(cache_key(&imported.row))
             .or_insert_with(|| imported.clone());
         imported
     }
@@ -222,11 +228,24 @@ impl AssetLibrary {
             )));
         }
         let scale = if unit_scale == 0.0 { 1.0 } else { unit_scale };
+        let hash = sha256_hex(bytes);
+        if let Some(old) = self
+            .store
+            .assets_for(tenant)?
+            .into_iter()
+            .find(|r| r.hash == hash && r.tenant_id == tenant && r.unit_scale != scale)
+        {
+            return Err(ServiceError::InvalidArgument(format!(
+                "these bytes are stored as asset {hash} with unit_scale {}; scenes replay \
+                 it at that scale, so it cannot change (upload it with unit_scale {})",
+                old.unit_scale, old.unit_scale
+            )));
+        }
         let asset = import_bytes(name, bytes, scale, &self.limits)
             .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
         let row = AssetRow {
             tenant_id: tenant.to_owned(),
-            hash: sha256_hex(bytes),
+            hash,
             name: name.to_owned(),
             format: format_of(name, bytes).to_owned(),
             size_bytes: bytes.len() as u64,
@@ -245,5 +264,64 @@ impl AssetLibrary {
         let bytes = std::fs::read(self.store.asset_path(hash))
             .map_err(|e| ServiceError::Internal(format!("asset {hash}: {e}")))?;
         Ok((row, bytes))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One BVH file stored by two tenants at two unit scales: each tenant's import has its
+    /// own scale, whichever was imported first, and a tenant cannot change its own.
+    #[test]
+    fn one_file_at_two_scales_is_two_imports() {
+        let dir = std::env::temp_dir().join(format!(
+            "rigstream-library-test-{}-{:x}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = Arc::new(Store::open(&dir).unwrap());
+        store.create_tenant("a", "a").unwrap();
+        store.create_tenant("b", "b").unwrap();
+        let bvh = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../assets/cmu_02_01_walk.bvh"
+        ))
+        .unwrap();
+        let lib = AssetLibrary::new(store.clone());
+        let a = lib
+            .upload("a", "w.bvh", &bvh, 0.05, usize::MAX, u64::MAX)
+            .unwrap();
+        let b = lib
+            .upload("b", "w.bvh", &bvh, 1.0, usize::MAX, u64::MAX)
+            .unwrap();
+        assert_eq!(a.row.hash, b.row.hash);
+        let leg = |i: &Imported| {
+            let rest = i.asset.skeleton.rest_pose();
+            rest.iter()
+                .map(|t| t.translation.length())
+                .fold(0.0f32, f32::max)
+        };
+        let (la, lb) = (
+            leg(&lib.get("a", &a.row.hash).unwrap()),
+            leg(&lib.get("b", &b.row.hash).unwrap()),
+        );
+        assert!((lb / la - 20.0).abs() < 1e-3, "{la} {lb}");
+        // A fresh library (a restart) imports each at its own scale again.
+        let fresh = AssetLibrary::new(store);
+        assert_eq!(leg(&fresh.get("b", &b.row.hash).unwrap()), lb);
+        assert_eq!(leg(&fresh.get("a", &a.row.hash).unwrap()), la);
+        let e = lib
+            .upload("a", "w.bvh", &bvh, 2.0, usize::MAX, u64::MAX)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unit_scale 0.05"), "{e}");
+        lib.upload("a", "w.bvh", &bvh, 0.05, usize::MAX, u64::MAX)
+            .unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -146,6 +146,10 @@ async fn grpc_server(
         )
         .add_service(StreamServer::new(g.clone(), l.max_request_bytes))
         .add_service(
+            rigstream_proto::v1::live_service_server::LiveServiceServer::new(g.clone())
+                .max_decoding_message_size(l.live_message_bytes),
+        )
+        .add_service(
             RenderServiceServer::new(g)
                 .max_decoding_message_size(l.max_request_bytes)
                 .max_encoding_message_size(64 << 20),

@@ -653,6 +653,20 @@ impl Store {
         Ok(n as u64)
     }
 
+    /// Journal bytes of `tenant`'s live takes, over its scenes not deleted.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn tenant_live_bytes(&self, tenant: &str) -> Result<u64> {
+        let n: i64 = self.db().query_row(
+            "SELECT COALESCE(SUM(length(j.body)), 0) FROM journal j JOIN scenes s \
+             ON s.id = j.scene_id WHERE s.tenant_id = ?1 AND s.deleted = 0 AND j.kind = 'live'",
+            [tenant],
+            |r| r.get(0),
+        )?;
+        Ok(n as u64)
+    }
+
     /// A scene's journal, in order.
     ///
     /// # Errors

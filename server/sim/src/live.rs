@@ -25,6 +25,9 @@ pub struct LiveSample {
     pub rotations: Vec<Quat>,
     /// The root joint's local translation (none: its last one).
     pub root_translation: Option<Vec3>,
+    /// When the source captured it, Unix ns (carried for latency figures; no stage reads
+    /// it and the digest leaves it out).
+    pub sent_unix_ns: i64,
 }
 
 /// What a push does to a character.
@@ -57,6 +60,8 @@ pub struct LiveSource {
     pub sequence: u64,
     /// Samples applied.
     pub samples: u64,
+    /// The last applied sample's [`LiveSample::sent_unix_ns`].
+    pub sent_unix_ns: i64,
     /// The filtered pose the character shows (local transforms).
     pub pose: Vec<Transform>,
 }
@@ -94,6 +99,7 @@ impl LiveSource {
             .push(&rotations, root, &mut self.pose)
             .map_err(|e| SimError::Definition(format!("live sample {}: {e}", s.sequence)))?;
         self.sequence = s.sequence;
+        self.sent_unix_ns = s.sent_unix_ns;
         self.samples += 1;
         Ok(())
     }
@@ -131,6 +137,23 @@ impl World {
         Ok(())
     }
 
+    /// The live take of `character` once everything scheduled has applied: `None` without
+    /// one, else the last sample's number (0: none yet). What the next push must follow.
+    pub fn live_sequence_scheduled(&self, character: u32) -> Option<u64> {
+        let i = self.index(character).ok()?;
+        let mut last = self.characters[i].live.as_ref().map(|l| l.sequence);
+        for cmds in self.live_scheduled.values() {
+            for (_, cmd) in cmds.iter().filter(|(id, _)| *id == character) {
+                last = match cmd {
+                    LiveCommand::Start { .. } => Some(0),
+                    LiveCommand::Sample(s) => last.map(|_| s.sequence),
+                    LiveCommand::End => None,
+                };
+            }
+        }
+        last
+    }
+
     /// The live commands due at `tick`, applied in order (refusals land in
     /// [`World::rejected`]).
     pub(crate) fn apply_live(&mut self, tick: u64) {
@@ -158,6 +181,7 @@ impl World {
                             root,
                             sequence: 0,
                             samples: 0,
+                            sent_unix_ns: 0,
                             pose: c.asset.skeleton.rest_pose().to_vec(),
                         }));
                         Ok(())

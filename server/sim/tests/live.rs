@@ -51,6 +51,7 @@ fn sample(sequence: u64, angle: f32) -> LiveCommand {
             Quat::from_rotation_z(angle),
         ],
         root_translation: Some(Vec3::new(angle, 0.9, 0.0)),
+        sent_unix_ns: 0,
     })
 }
 
@@ -120,11 +121,13 @@ fn a_bad_sample_is_refused_and_the_take_goes_on() {
         sequence: 6,
         rotations: vec![Quat::IDENTITY, Quat::from_xyzw(f32::NAN, 0.0, 0.0, 1.0)],
         root_translation: None,
+        sent_unix_ns: 0,
     });
     let short = LiveCommand::Sample(LiveSample {
         sequence: 7,
         rotations: vec![Quat::IDENTITY],
         root_translation: None,
+        sent_unix_ns: 0,
     });
     for bad in [nan, short, sample(5, 0.9)] {
         w.schedule_live(w.tick() + 1, id, bad).unwrap();
@@ -174,4 +177,20 @@ fn a_world_saved_mid_take_goes_on_with_the_same_bits() {
     // The filter smooths: the shown arm lags the raw sample.
     let last = straight[119][1].rotation;
     assert!(last.angle_between(Quat::from_rotation_z(angle(120))) > 1e-4);
+}
+
+#[test]
+fn the_next_push_follows_what_is_scheduled() {
+    let (mut w, id) = world(LiveFilterSpec::None);
+    assert_eq!(
+        w.live_sequence_scheduled(id),
+        Some(0),
+        "started, no sample yet"
+    );
+    w.schedule_live(1, id, sample(4, 0.1)).unwrap();
+    assert_eq!(w.live_sequence_scheduled(id), Some(4));
+    w.step();
+    assert_eq!(w.live_sequence_scheduled(id), Some(4));
+    w.schedule_live(2, id, LiveCommand::End).unwrap();
+    assert_eq!(w.live_sequence_scheduled(id), None);
 }

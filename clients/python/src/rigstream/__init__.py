@@ -19,6 +19,8 @@
 - ``poses.py``: transform rows, forward kinematics, palettes and :func:`skin_cpu`;
   :class:`rigstream.gpu.GpuSkinner` (wgpu, the ``[gpu]`` extra): skinning on the GPU.
 - ``gltf.py``: the skinned primitives of a GLB, for skinning.
+- ``live.py``: live takes, poses pushed into a character (:class:`LivePush`,
+  :meth:`Client.push_poses`), a BVH file's frames as samples (:func:`bvh_poses`).
 """
 
 from rigstream.client import (
@@ -46,6 +48,7 @@ from rigstream.errors import (
 )
 from rigstream.frame_arrays import FrameArrays, collect, collect_async
 from rigstream.interpolate import DisplayFrame, at_display_rate, blend_pose, blend_rows
+from rigstream.live import LivePose, LivePush, PushResult, bvh_poses, live_filter
 from rigstream.poses import CharacterPose, Skeleton, model_matrices, skin_cpu, trs_matrices
 from rigstream.results import (
     Ack,
@@ -78,8 +81,11 @@ __all__ = [
     "FrameDecoder",
     "InvalidArgumentError",
     "Layout",
+    "LivePose",
+    "LivePush",
     "NotFoundError",
     "PermissionDeniedError",
+    "PushResult",
     "ResourceExhaustedError",
     "RigstreamError",
     "Scene",
@@ -99,10 +105,12 @@ __all__ = [
     "at_display_rate",
     "blend_pose",
     "blend_rows",
+    "bvh_poses",
     "collect",
     "collect_async",
     "command",
     "decode_stream",
+    "live_filter",
     "model_matrices",
     "read_stream",
     "skin_cpu",

@@ -47,10 +47,18 @@ from rigstream.errors import (
     UnavailableError,
     from_rpc_error,
 )
+from rigstream.live import AsyncLivePush, LivePush, push_request
 from rigstream.outbox import AsyncOutbox, Outbox, watch_request
 from rigstream.poses import CharacterPose, Skeleton
 from rigstream.results import Ack, AssetInfo, Scene, SceneState, Tenant, Ticket, Token
-from rigstream.v1 import control_pb2_grpc, skeleton_pb2, stream_pb2, stream_pb2_grpc, types_pb2
+from rigstream.v1 import (
+    control_pb2_grpc,
+    live_pb2,
+    skeleton_pb2,
+    stream_pb2,
+    stream_pb2_grpc,
+    types_pb2,
+)
 from rigstream.view import Camera, View, ViewPacer, ViewRejection
 
 __all__ = [
@@ -113,6 +121,9 @@ class Frame:
     removed: list[int] = field(default_factory=list)
     skipped_ticks: int = 0
     resynced: bool = False
+    #: Live characters: id → (the pushed sample's number its pose shows, when that sample
+    #: was sent, Unix ns).
+    live: dict[int, tuple[int, int]] = field(default_factory=dict)
 
     @property
     def latency_s(self) -> float:
@@ -221,6 +232,7 @@ class FrameDecoder:
             removed=list(f.removed_characters),
             skipped_ticks=f.skipped_ticks,
             resynced=keyframes > 0 and f.skipped_ticks > 0,
+            live={m.character_id: (m.sequence, m.sent_unix_ns) for m in f.live},
         )
 
 
@@ -762,6 +774,22 @@ class Client:
         each filter's before/after ``figures``."""
         return _bake(self.http, self.token, _bake_request(take, onto, filters, fmt, rate_hz))
 
+    # Live takes.
+    def push_poses(
+        self,
+        scene_id: str,
+        character_id: int,
+        rate_hz: float = 120.0,
+        filter: live_pb2.LiveFilter | None = None,
+        root_joint: str = "",
+    ) -> LivePush:
+        """Opens a push stream into a character (``LiveService.PushPoses``, control scope):
+        samples at ``rate_hz`` through ``filter`` (:func:`rigstream.live.live_filter`; none:
+        as pushed), ``root_joint``'s translation carried by each sample (empty: the
+        skeleton's first joint). See :class:`rigstream.live.LivePush`."""
+        first = push_request(scene_id, character_id, rate_hz, filter, root_joint)
+        return LivePush(self._channel, self._metadata, first)
+
     # Tenants.
     def create_tenant(self, name: str) -> Tenant:
         """Creates a tenant (operator admins)."""
@@ -948,6 +976,18 @@ class AsyncClient:
         return await asyncio.to_thread(_bake, self.http, self.token, request)
 
     # Tenants.
+    def push_poses(
+        self,
+        scene_id: str,
+        character_id: int,
+        rate_hz: float = 120.0,
+        filter: live_pb2.LiveFilter | None = None,
+        root_joint: str = "",
+    ) -> AsyncLivePush:
+        """:meth:`Client.push_poses` for asyncio (call it inside the running loop)."""
+        first = push_request(scene_id, character_id, rate_hz, filter, root_joint)
+        return AsyncLivePush(self._channel, self._metadata, first)
+
     async def create_tenant(self, name: str) -> Tenant:
         """Creates a tenant (operator admins)."""
         return await self._run(calls.create_tenant(name))

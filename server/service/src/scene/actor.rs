@@ -671,7 +671,7 @@ fn check_replay(
             tracing::info!(scene = %scene, tick = snap.tick, "checkpoint from an older digest definition: not compared");
         } else if checkpoint_digest(sim) != snap.digest {
             metrics.replay_mismatches.inc();
-            tracing::error!(scene = %scene, tick = snap.tick, "replay digest differs from the snapshot");
+            tracing::error!(scene = %scene, tick = snap.tick, stored = %snap.digest, replayed = %checkpoint_digest(sim), "replay digest differs from the snapshot");
         }
     }
     Ok(())

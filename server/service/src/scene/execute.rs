@@ -41,6 +41,10 @@ impl Sim {
                 out.tick = 1;
                 false
             }
+            Op::Live(req) => {
+                out.tick = self.live(req)?;
+                true
+            }
         };
         if replayed {
             self.history.push((now, op.clone()));
@@ -243,6 +247,7 @@ impl Sim {
                 Ok(())
             }
             Op::Scenario(req) => self.check_scenario_quota(req, max_characters),
+            Op::Live(req) => self.check_live(req),
             Op::Control(_) => self.check_work(op),
             Op::Despawn(_) => Ok(()),
         }

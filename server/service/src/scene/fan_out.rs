@@ -209,6 +209,7 @@ impl Actor {
             assets: &self.sim.assets,
             max_frame_bytes: self.limits.max_frame_bytes,
             time_ns: now_unix_ns(),
+            live: super::live::live_marks(world),
         };
         let mut plan = plan_deliveries(
             &mut self.subs,
@@ -406,6 +407,8 @@ struct FrameBuilder<'a> {
     max_frame_bytes: usize,
     /// The server time every frame of this fan-out carries.
     time_ns: i64,
+    /// The scene's live takes and the sample each shows.
+    live: Vec<pb::LiveMark>,
 }
 
 impl FrameBuilder<'_> {
@@ -505,6 +508,7 @@ impl FrameBuilder<'_> {
             events: Vec::new(),
             removed_characters: Vec::new(),
             skipped_ticks: 0,
+            live: self.live.clone(),
         }
     }
 

@@ -19,6 +19,8 @@ pub enum Op {
     Control(pb::SceneControlRequest),
     /// Replace the scene's content with a scenario (the clock restarts at 0).
     Scenario(pb::RunScenarioRequest),
+    /// One message of a live push stream, `scene_id` and `character_id` filled in.
+    Live(pb::PushPosesRequest),
 }
 
 impl Op {
@@ -30,6 +32,7 @@ impl Op {
             Op::Despawn(_) => "despawn",
             Op::Control(_) => "control",
             Op::Scenario(_) => "scenario",
+            Op::Live(_) => "live",
         }
     }
 
@@ -41,6 +44,7 @@ impl Op {
             Op::Despawn(m) => m.encode_to_vec(),
             Op::Control(m) => m.encode_to_vec(),
             Op::Scenario(m) => m.encode_to_vec(),
+            Op::Live(m) => m.encode_to_vec(),
         }
     }
 
@@ -53,6 +57,7 @@ impl Op {
             "despawn" => Op::Despawn(pb::DespawnCharacterRequest::decode(body).map_err(e)?),
             "control" => Op::Control(pb::SceneControlRequest::decode(body).map_err(e)?),
             "scenario" => Op::Scenario(pb::RunScenarioRequest::decode(body).map_err(e)?),
+            "live" => Op::Live(pb::PushPosesRequest::decode(body).map_err(e)?),
             other => {
                 return Err(ServiceError::Internal(format!(
                     "journal row of unknown kind `{other}`"
@@ -69,6 +74,8 @@ impl Op {
             Op::Despawn(m) => &m.idempotency_key,
             Op::Control(m) => &m.idempotency_key,
             Op::Scenario(m) => &m.idempotency_key,
+            // A push stream's messages are told apart by their sample numbers.
+            Op::Live(_) => "",
         }
     }
 }
@@ -128,6 +135,16 @@ mod tests {
             }),
             Op::Scenario(pb::RunScenarioRequest {
                 scenario: "[scene]\n".into(),
+                ..Default::default()
+            }),
+            Op::Live(pb::PushPosesRequest {
+                scene_id: "s".into(),
+                character_id: 2,
+                samples: vec![pb::LiveSample {
+                    sequence: 9,
+                    rotations: vec![0.0, 0.0, 0.0, 1.0],
+                    ..Default::default()
+                }],
                 ..Default::default()
             }),
         ];

@@ -127,7 +127,7 @@ class CharacterAdded(_message.Message):
     def __init__(self, character_id: _Optional[int] = ..., skeleton: _Optional[_Union[_skeleton_pb2.SkeletonDescription, _Mapping]] = ..., coded_joints: _Optional[_Iterable[int]] = ...) -> None: ...
 
 class Frame(_message.Message):
-    __slots__ = ("scene_id", "tick", "sim_time_s", "server_time_unix_ns", "characters", "events", "removed_characters", "skipped_ticks")
+    __slots__ = ("scene_id", "tick", "sim_time_s", "server_time_unix_ns", "characters", "events", "removed_characters", "skipped_ticks", "live")
     SCENE_ID_FIELD_NUMBER: _ClassVar[int]
     TICK_FIELD_NUMBER: _ClassVar[int]
     SIM_TIME_S_FIELD_NUMBER: _ClassVar[int]
@@ -136,6 +136,7 @@ class Frame(_message.Message):
     EVENTS_FIELD_NUMBER: _ClassVar[int]
     REMOVED_CHARACTERS_FIELD_NUMBER: _ClassVar[int]
     SKIPPED_TICKS_FIELD_NUMBER: _ClassVar[int]
+    LIVE_FIELD_NUMBER: _ClassVar[int]
     scene_id: str
     tick: int
     sim_time_s: float
@@ -144,7 +145,18 @@ class Frame(_message.Message):
     events: _containers.RepeatedCompositeFieldContainer[Event]
     removed_characters: _containers.RepeatedScalarFieldContainer[int]
     skipped_ticks: int
-    def __init__(self, scene_id: _Optional[str] = ..., tick: _Optional[int] = ..., sim_time_s: _Optional[float] = ..., server_time_unix_ns: _Optional[int] = ..., characters: _Optional[_Iterable[_Union[CharacterFrame, _Mapping]]] = ..., events: _Optional[_Iterable[_Union[Event, _Mapping]]] = ..., removed_characters: _Optional[_Iterable[int]] = ..., skipped_ticks: _Optional[int] = ...) -> None: ...
+    live: _containers.RepeatedCompositeFieldContainer[LiveMark]
+    def __init__(self, scene_id: _Optional[str] = ..., tick: _Optional[int] = ..., sim_time_s: _Optional[float] = ..., server_time_unix_ns: _Optional[int] = ..., characters: _Optional[_Iterable[_Union[CharacterFrame, _Mapping]]] = ..., events: _Optional[_Iterable[_Union[Event, _Mapping]]] = ..., removed_characters: _Optional[_Iterable[int]] = ..., skipped_ticks: _Optional[int] = ..., live: _Optional[_Iterable[_Union[LiveMark, _Mapping]]] = ...) -> None: ...
+
+class LiveMark(_message.Message):
+    __slots__ = ("character_id", "sequence", "sent_unix_ns")
+    CHARACTER_ID_FIELD_NUMBER: _ClassVar[int]
+    SEQUENCE_FIELD_NUMBER: _ClassVar[int]
+    SENT_UNIX_NS_FIELD_NUMBER: _ClassVar[int]
+    character_id: int
+    sequence: int
+    sent_unix_ns: int
+    def __init__(self, character_id: _Optional[int] = ..., sequence: _Optional[int] = ..., sent_unix_ns: _Optional[int] = ...) -> None: ...
 
 class SubscribeAck(_message.Message):
     __slots__ = ("scene_id", "tick_rate_hz", "rate_divisor", "profile")

@@ -1,0 +1,212 @@
+//! Live takes' admission: one push stream's state ([`LivePush`]: its scene and character,
+//! a token bucket on its sample rate, what it has recorded), the tenants' journal-bytes
+//! quota ([`LiveQuota`]), and [`App::live_push`], which sends an admitted message to its
+//! scene as a journaled [`Op::Live`]. The scene checks the samples against the character
+//! (`scene/live.rs`).
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use prost::Message;
+use rigstream_proto::v1 as pb;
+use tokio::sync::oneshot;
+
+use crate::app::App;
+use crate::auth::Principal;
+use crate::config::Limits;
+use crate::error::{Result, ServiceError};
+use crate::scene::Op;
+use crate::store::Store;
+
+/// Each tenant's journal bytes held by live takes, read from the store on first use and
+/// kept up to date as pushes are accepted.
+#[derive(Debug, Default)]
+pub struct LiveQuota {
+    used: Mutex<HashMap<String, u64>>,
+}
+
+impl LiveQuota {
+    /// Counts `bytes` more for `tenant`, or refuses them past `limit`.
+    fn reserve(&self, store: &Store, tenant: &str, bytes: u64, limit: u64) -> Result<()> {
+        let mut used = self
+            .used
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let have = match used.get(tenant) {
+            Some(&n) => n,
+            None => store.tenant_live_bytes(tenant)?,
+        };
+        if have + bytes > limit {
+            used.insert(tenant.to_owned(), have);
+            return Err(ServiceError::QuotaExceeded(format!(
+                "the tenant's live takes hold {have} journal bytes and this push adds {bytes}: \
+                 past limits.live_journal_bytes_per_tenant ({limit}); delete scenes whose \
+                 takes are no longer needed"
+            )));
+        }
+        used.insert(tenant.to_owned(), have + bytes);
+        Ok(())
+    }
+
+    /// Gives back `bytes` a refused push had reserved.
+    fn release(&self, tenant: &str, bytes: u64) {
+        let mut used = self
+            .used
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(n) = used.get_mut(tenant) {
+            *n = n.saturating_sub(bytes);
+        }
+    }
+
+    /// Drops `tenant`'s count, so the next push reads it from the store (after a scene,
+    /// and its takes, were deleted).
+    pub fn forget(&self, tenant: &str) {
+        self.used
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .remove(tenant);
+    }
+}
+
+/// One push stream on the server.
+#[derive(Debug)]
+pub struct LivePush {
+    scene_id: String,
+    character_id: u64,
+    /// Samples the stream may still send now, and when that was counted.
+    tokens: f64,
+    counted: Instant,
+    reply: pb::PushPosesResponse,
+    /// The last accepted message's journal commit, awaited at the end.
+    commit: Option<oneshot::Receiver<Result<()>>>,
+}
+
+impl Default for LivePush {
+    fn default() -> Self {
+        Self {
+            scene_id: String::new(),
+            character_id: 0,
+            tokens: f64::NAN,
+            counted: Instant::now(),
+            reply: pb::PushPosesResponse::default(),
+            commit: None,
+        }
+    }
+}
+
+impl LivePush {
+    /// The stream's next message with its scene and character filled in, once it carries
+    /// something, names no other character and keeps to `limits.live_samples_per_s` (a
+    /// bucket of a quarter second's samples, 16 at least; an empty message costs one).
+    fn admit(
+        &mut self,
+        mut m: pb::PushPosesRequest,
+        limits: &Limits,
+    ) -> Result<pb::PushPosesRequest> {
+        if self.scene_id.is_empty() {
+            if m.scene_id.is_empty() {
+                return Err(ServiceError::InvalidArgument(
+                    "a push stream's first message names scene_id and character_id".into(),
+                ));
+            }
+            self.scene_id.clone_from(&m.scene_id);
+            self.character_id = m.character_id;
+        } else if (!m.scene_id.is_empty() && m.scene_id != self.scene_id)
+            || (m.character_id != 0 && m.character_id != self.character_id)
+        {
+            return Err(ServiceError::InvalidArgument(format!(
+                "a push stream feeds one character (scene {}, character {}); open another \
+                 stream for another",
+                self.scene_id, self.character_id
+            )));
+        }
+        if m.start.is_none() && m.samples.is_empty() {
+            return Err(ServiceError::InvalidArgument(
+                "a push message carries `start` or samples".into(),
+            ));
+        }
+        let rate = f64::from(limits.live_samples_per_s);
+        let capacity = (rate / 4.0).max(16.0);
+        let now = Instant::now();
+        self.tokens = if self.tokens.is_nan() {
+            capacity
+        } else {
+            (self.tokens + now.duration_since(self.counted).as_secs_f64() * rate).min(capacity)
+        };
+        self.counted = now;
+        let cost = m.samples.len().max(1) as f64;
+        if self.tokens < cost {
+            return Err(ServiceError::RateLimited(format!(
+                "samples pushed faster than limits.live_samples_per_s ({rate} a second); \
+                 the samples before this message are recorded"
+            )));
+        }
+        self.tokens -= cost;
+        m.scene_id.clone_from(&self.scene_id);
+        m.character_id = self.character_id;
+        Ok(m)
+    }
+}
+
+impl App {
+    /// One message of a push stream: admitted ([`LivePush`]), counted against the
+    /// tenant's live journal bytes, then applied and journaled by its scene (the commit is
+    /// awaited by [`App::live_finish`], so a slow disk does not hold the next sample).
+    ///
+    /// # Errors
+    /// Scope, not found, what the stream's limits, the quota or the scene refuse.
+    pub async fn live_push(
+        &self,
+        p: &Principal,
+        push: &mut LivePush,
+        m: pb::PushPosesRequest,
+    ) -> Result<()> {
+        if let Some(c) = push.commit.as_mut()
+            && let Ok(r) = c.try_recv()
+        {
+            r?;
+            push.commit = None;
+        }
+        let req = push.admit(m, &self.config.limits)?;
+        let samples = req.samples.len() as u64;
+        let last = req.samples.last().map(|s| s.sequence);
+        let bytes = req.encoded_len() as u64;
+        let limit = self.config.limits.live_journal_bytes_per_tenant;
+        self.live_quota
+            .reserve(&self.store, &p.tenant_id, bytes, limit)?;
+        let scene_id = req.scene_id.clone();
+        let accepted = match self.submit(p, &scene_id, Op::Live(req)).await {
+            Ok(a) => a,
+            Err(e) => {
+                self.live_quota.release(&p.tenant_id, bytes);
+                return Err(e);
+            }
+        };
+        let ack = pb::Ack::decode(accepted.response.as_slice())
+            .map_err(|e| ServiceError::Internal(format!("live push response: {e}")))?;
+        push.reply.samples += samples;
+        if let Some(s) = last {
+            push.reply.last_sequence = s;
+        }
+        push.reply.last_tick = ack.tick;
+        push.reply.journal_seq = ack.journal_seq;
+        if accepted.commit.is_some() {
+            push.commit = accepted.commit;
+        }
+        Ok(())
+    }
+
+    /// The end of a push stream: its last message committed, and what it recorded.
+    ///
+    /// # Errors
+    /// The journal's commit error.
+    pub async fn live_finish(&self, push: &mut LivePush) -> Result<pb::PushPosesResponse> {
+        if let Some(c) = push.commit.take() {
+            c.await
+                .map_err(|_| ServiceError::Internal("the journal writer stopped".into()))??;
+        }
+        Ok(push.reply)
+    }
+}
