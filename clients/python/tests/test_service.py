@@ -19,6 +19,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import grpc
 import numpy as np
 import pytest
 
@@ -819,3 +820,121 @@ def test_a_live_push_is_viewed_recorded_and_replayed_to_the_same_frames(tmp_path
     finally:
         proc.terminate()
         proc.wait(timeout=20)
+
+
+def _shown_sample(client: rigstream.Client, scene: str, cid: int) -> int:
+    with client.subscribe(scene, profile="preview") as sub:
+        return next(iter(sub)).live[cid][0]
+
+
+def test_bad_live_pushes_are_refused_with_a_reason_and_the_take_is_kept(client):
+    scene, cid, names = _live_character(client)
+    _, poses = rigstream.bvh_poses(CMU_WALK, names, CMU_SCALE)
+    good = poses[0]
+
+    def pushed(*bad: rigstream.LivePose, fast: int = 0) -> rigstream.RigstreamError:
+        """Three good samples, then `bad` (or `fast` samples at once); the error raised."""
+        push = client.push_poses(scene, cid)
+        for _ in range(3):
+            push.send(good)
+            time.sleep(1 / 120)
+        with pytest.raises(rigstream.RigstreamError) as e:
+            for p in bad:
+                push.send(p)
+            for _ in range(fast):
+                push.send(good)
+            push.close()
+        return e.value
+
+    def kept() -> None:
+        # The three good samples of the refused stream are recorded and shown.
+        deadline = time.monotonic() + 5
+        while _shown_sample(client, scene, cid) != 3:
+            assert time.monotonic() < deadline, "the take before the refusal is kept"
+
+    nan = good.rotations.copy()
+    nan[5, 2] = np.nan
+    e = pushed(rigstream.LivePose(nan, good.root_translation))
+    assert e.status == "INVALID_ARGUMENT" and "samples[0].rotations[22] is NaN" in e.message
+    kept()
+    e = pushed(rigstream.LivePose(good.rotations[:-1], None))
+    assert e.status == "INVALID_ARGUMENT"
+    assert f"the character's {len(names)} joints need {4 * len(names)}" in e.message
+    kept()
+    e = pushed(rigstream.LivePose(np.zeros_like(good.rotations), None))
+    assert "rotation is zero" in e.message
+    kept()
+    e = pushed(fast=200)
+    assert e.status == "RESOURCE_EXHAUSTED" and "live_samples_per_s" in e.message
+    # Malformed bytes where a message should be.
+    call = client._channel.stream_unary(
+        "/rigstream.v1.LiveService/PushPoses",
+        request_serializer=lambda b: b,
+        response_deserializer=lambda b: b,
+    )
+    with pytest.raises(grpc.RpcError) as rpc:
+        call(iter([b"\x0a\xff\xff\xff"]), metadata=client._metadata)
+    assert rpc.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert "does not decode" in rpc.value.details()
+    # A bad filter parameter is named; so is a character the scene does not have.
+    bad_filter = rigstream.live_filter("butterworth", cutoff_hz=90.0)
+    with pytest.raises(rigstream.InvalidArgumentError, match=r"start\.filter\.cutoff_hz = 90"):
+        client.push_poses(scene, cid, filter=bad_filter).close()
+    with pytest.raises(rigstream.NotFoundError, match="no character 99"):
+        client.push_poses(scene, 99).close()
+    client.delete_scene(scene)
+
+
+def test_live_takes_count_against_the_tenants_journal_bytes(tmp_path):
+    config = tmp_path / "rigstream.toml"
+    config.write_text("[limits]\nlive_journal_bytes_per_tenant = 40000\n")
+    data = tmp_path / "data"
+    data.mkdir()
+    proc, srv = _serve(data, config)
+    try:
+        with rigstream.Client(srv["grpc"], srv["token"]) as client:
+            scene, cid, names = _live_character(client)
+            _, poses = rigstream.bvh_poses(CMU_WALK, names, CMU_SCALE)
+            push = client.push_poses(scene, cid)
+            with pytest.raises(rigstream.ResourceExhaustedError) as e:
+                for p in poses[:200]:
+                    push.send(p)
+                    time.sleep(1 / 100)
+                push.close()
+            assert "live_journal_bytes_per_tenant (40000)" in e.value.message
+            sent = push.sequence
+            # A sample is about 700 bytes here: the quota held some tens of them.
+            assert 20 < sent < 100
+            # Deleting the scene frees its takes' bytes.
+            client.delete_scene(scene)
+            scene, cid, _ = _live_character(client)
+            with client.push_poses(scene, cid) as again:
+                again.send(poses[0])
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+
+
+def test_the_push_example_streams_a_bvh_as_live_and_reports_latency_and_filter_lag(server):
+    run = subprocess.run(
+        [
+            sys.executable,
+            str(EXAMPLES / "push_live_take.py"),
+            server["grpc"],
+            server["token"],
+            "--frames",
+            "120",
+            "--filter",
+            "butterworth",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert out["pushed"] == 120 and out["shown"] > 60
+    assert 0 < out["latency_ms"]["p50"] <= out["latency_ms"]["p99"] <= out["latency_ms"]["max"]
+    # A 6 Hz low-pass lags the raw take by a few samples.
+    assert 2 <= out["filter_lag_samples"] <= 10
