@@ -223,6 +223,7 @@ const take = new TakePanel(
     butterworth: $<HTMLInputElement>("f-butter"),
     cutoff: $<HTMLInputElement>("f-cutoff"),
     footLock: $<HTMLInputElement>("f-lock"),
+    handLock: $<HTMLInputElement>("f-hand-lock"),
     onto: $<HTMLSelectElement>("onto"),
     bake: $<HTMLButtonElement>("bake"),
     out: $("bake-out"),

@@ -52,6 +52,7 @@ export class TakePanel {
       butterworth: HTMLInputElement;
       cutoff: HTMLInputElement;
       footLock: HTMLInputElement;
+      handLock: HTMLInputElement;
       onto: HTMLSelectElement;
       bake: HTMLButtonElement;
       out: HTMLElement;
@@ -87,6 +88,7 @@ export class TakePanel {
     if (this.el.spikes.checked) out.push({ kind: "spikes" });
     if (this.el.butterworth.checked) out.push({ kind: "butterworth", cutoff_hz: Number(this.el.cutoff.value) || 8 });
     if (this.el.footLock.checked) out.push({ kind: "foot_lock" });
+    if (this.el.handLock.checked) out.push({ kind: "hand_lock" });
     return out;
   }
 

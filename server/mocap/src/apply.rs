@@ -39,18 +39,43 @@ pub(crate) fn selection(
 
 /// The legs ending at the ankles `feet` names, or at the bone map's feet when it names none.
 pub(crate) fn legs(take: &Take, feet: &[String], parameter: &str) -> Result<Vec<Leg>, MocapError> {
-    if feet.is_empty() {
-        let legs: Vec<Leg> = crate::BoneMap::feet(&take.skeleton)
+    limbs(take, feet, parameter, Limb::Leg)
+}
+
+/// Which limbs a lock holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Limb {
+    Leg,
+    Arm,
+}
+
+/// The two-bone chains ending at the joints `ends` names, or at the bone map's feet or
+/// hands when it names none.
+pub(crate) fn limbs(
+    take: &Take,
+    ends: &[String],
+    parameter: &str,
+    limb: Limb,
+) -> Result<Vec<Leg>, MocapError> {
+    if ends.is_empty() {
+        let found = match limb {
+            Limb::Leg => crate::BoneMap::feet(&take.skeleton),
+            Limb::Arm => crate::BoneMap::hands(&take.skeleton),
+        };
+        let legs: Vec<Leg> = found
             .into_iter()
             .filter_map(|a| Leg::of(&take.skeleton, a))
             .collect();
         if legs.is_empty() {
-            return Err(MocapError::NoFeet {
-                parameter: parameter.to_string(),
+            let parameter = parameter.to_string();
+            return Err(match limb {
+                Limb::Leg => MocapError::NoFeet { parameter },
+                Limb::Arm => MocapError::NoHands { parameter },
             });
         }
         return Ok(legs);
     }
+    let feet = ends;
     feet.iter()
         .map(|name| {
             let ankle = take.joint(name, parameter)?;
@@ -132,21 +157,7 @@ pub(crate) fn apply_one(
             };
             Ok(spikes(take, &sel, h, mode))
         }
-        FilterSpec::FootLock {
-            feet,
-            max_speed_m_s,
-            max_height_m,
-            min_plant_s,
-            blend_s,
-        } => {
-            let c = Contact {
-                max_speed: *max_speed_m_s,
-                max_height: *max_height_m,
-                min_plant_s: *min_plant_s,
-                blend_s: *blend_s,
-            };
-            Ok(locked(take, &legs(take, feet, "feet")?, &c, mode))
-        }
+        FilterSpec::FootLock { .. } | FilterSpec::HandLock { .. } => apply_lock(f, take, mode),
         FilterSpec::RootSmooth { cutoff_hz } => Ok(root_smooth(take, low_pass(*cutoff_hz, 2))),
         FilterSpec::Trim { start_s, end_s } => {
             let (a, b) = frame_range(take, *start_s, *end_s);
@@ -163,22 +174,76 @@ pub(crate) fn apply_one(
     }
 }
 
-/// `take` with its plants held, with coverage, sliding and the knees' peak speed.
-fn locked(take: &Take, legs: &[Leg], c: &Contact, mode: Mode) -> (Take, Vec<Figure>) {
+/// A `foot_lock` or `hand_lock`: the limbs it holds and the contacts it looks for.
+fn apply_lock(f: &FilterSpec, take: &Take, mode: Mode) -> Result<(Take, Vec<Figure>), MocapError> {
+    match f {
+        FilterSpec::FootLock {
+            feet,
+            max_speed_m_s,
+            max_height_m,
+            min_plant_s,
+            blend_s,
+        } => {
+            let c = Contact {
+                max_speed: *max_speed_m_s,
+                max_height: *max_height_m,
+                min_plant_s: *min_plant_s,
+                blend_s: *blend_s,
+                max_drift: f64::INFINITY,
+            };
+            Ok(locked(
+                take,
+                &legs(take, feet, "feet")?,
+                &c,
+                mode,
+                Limb::Leg,
+            ))
+        }
+        FilterSpec::HandLock {
+            hands,
+            max_speed_m_s,
+            max_drift_m,
+            min_plant_s,
+            blend_s,
+        } => {
+            // A hand rests at any height: its speed and how far it creeps say it holds on.
+            let c = Contact {
+                max_speed: *max_speed_m_s,
+                max_height: f64::INFINITY,
+                min_plant_s: *min_plant_s,
+                blend_s: *blend_s,
+                max_drift: *max_drift_m,
+            };
+            let mut arms = limbs(take, hands, "hands", Limb::Arm)?;
+            for a in &mut arms {
+                a.pole_ahead = false;
+            }
+            Ok(locked(take, &arms, &c, mode, Limb::Arm))
+        }
+        _ => Ok((take.clone(), Vec::new())),
+    }
+}
+
+/// `take` with its contacts held, with coverage, sliding and the middle joints' peak speed.
+fn locked(take: &Take, legs: &[Leg], c: &Contact, mode: Mode, limb: Limb) -> (Take, Vec<Figure>) {
     let (out, f) = foot_lock::lock(take, legs, c, mode);
+    let (planted, end, middle) = match limb {
+        Limb::Leg => ("a foot planted", "ankle sliding during plants", "knee"),
+        Limb::Arm => ("a hand held", "wrist sliding during holds", "elbow"),
+    };
     let figs = vec![
         Figure {
-            name: "frames with a foot planted (share of the take)".into(),
+            name: format!("frames with {planted} (share of the take)"),
             before: f.coverage,
             after: f.coverage,
         },
         Figure {
-            name: "ankle sliding during plants, mean (cm/s)".into(),
+            name: format!("{end}, mean (cm/s)"),
             before: f.sliding_before * 100.0,
             after: f.sliding_after * 100.0,
         },
         Figure {
-            name: "knee peak angular speed (degrees/s)".into(),
+            name: format!("{middle} peak angular speed (degrees/s)"),
             before: f.knee_peak.0.to_degrees(),
             after: f.knee_peak.1.to_degrees(),
         },

@@ -192,10 +192,21 @@ impl BoneMap {
     /// The feet of `skeleton` found by name alone (no other bone needed): what foot locking
     /// holds when it is not told which joints.
     pub fn feet(skeleton: &Skeleton) -> Vec<usize> {
+        Self::ends(skeleton, "Foot")
+    }
+
+    /// The hands of `skeleton` found by name alone: what hand locking holds when it is not
+    /// told which joints.
+    pub fn hands(skeleton: &Skeleton) -> Vec<usize> {
+        Self::ends(skeleton, "Hand")
+    }
+
+    /// The joints playing the humanoid bones whose name ends with `end`, by name.
+    fn ends(skeleton: &Skeleton, end: &str) -> Vec<usize> {
         let names: Vec<String> = skeleton.names().iter().map(|n| normalised(n)).collect();
         NAMES
             .iter()
-            .filter(|(bone, _)| bone.ends_with("Foot"))
+            .filter(|(bone, _)| bone.ends_with(end))
             .filter_map(|(_, aliases)| {
                 aliases
                     .iter()

@@ -60,6 +60,14 @@ pub enum MocapError {
         /// The filter's parameter (`filters[1].feet`).
         parameter: String,
     },
+    /// Hand locking without `hands` on a skeleton none of whose joints is named as a hand.
+    #[error(
+        "{parameter}: no joint of the skeleton is named as a hand (LeftHand, LeftWrist, lHand, …); list the wrist joints in `hands`"
+    )]
+    NoHands {
+        /// The filter's parameter (`filters[1].hands`).
+        parameter: String,
+    },
     /// The animation core refused the take (a clip that does not fit the skeleton, a
     /// non-finite value): fix the source clip.
     #[error(transparent)]

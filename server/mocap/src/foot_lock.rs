@@ -25,6 +25,9 @@ pub struct Contact {
     pub min_plant_s: f64,
     /// Frames over which a lock fades in before a plant and out after it, s.
     pub blend_s: f64,
+    /// Farthest the joint may move from where a contact began and still be in it, m (a
+    /// hand that creeps away has let go; feet: unbounded, their height says it).
+    pub max_drift: f64,
 }
 
 /// One foot: the ankle joint and the two above it (knee, hip).
@@ -36,6 +39,9 @@ pub struct Leg {
     pub knee: usize,
     /// Ankle joint, the one held.
     pub ankle: usize,
+    /// Whether the bend leans towards where the joint's first child points when the limb
+    /// straightens (a knee over the toes); an arm's elbow keeps its animated plane.
+    pub pole_ahead: bool,
 }
 
 impl Leg {
@@ -43,7 +49,12 @@ impl Leg {
     pub fn of(skeleton: &Skeleton, ankle: usize) -> Option<Self> {
         let knee = skeleton.parent(ankle)?;
         let hip = skeleton.parent(knee)?;
-        Some(Self { hip, knee, ankle })
+        Some(Self {
+            hip,
+            knee,
+            ankle,
+            pole_ahead: true,
+        })
     }
 }
 
@@ -100,20 +111,22 @@ pub fn plants(path: &[Vec3], rate: f64, c: &Contact, mode: Mode) -> Vec<(usize, 
     let min_len = (c.min_plant_s * rate).ceil() as usize;
     let mut out = Vec::new();
     let mut t = 0;
+    let mut prev_drifted = false;
     while t < slow.len() {
         if !slow[t] {
             t += 1;
             continue;
         }
         let s = t;
-        while t < slow.len() && slow[t] {
+        while t < slow.len() && slow[t] && f64::from(path[t].distance(path[s])) <= c.max_drift {
             t += 1;
         }
+        let drifted = t < slow.len() && slow[t];
         match mode {
             // A gap shorter than a plant between two slow spells is one plant (a frame or
-            // two of noise over the thresholds).
+            // two of noise over the thresholds); a spell ended by drifting stands alone.
             Mode::Offline => match out.last_mut() {
-                Some((_, e)) if s - *e <= min_len.max(2) => *e = t - 1,
+                Some((_, e)) if s - *e <= min_len.max(2) && !prev_drifted => *e = t - 1,
                 _ => out.push((s, t - 1)),
             },
             // Live, a plant is known once it has lasted `min_len` frames: it is held from
@@ -125,6 +138,7 @@ pub fn plants(path: &[Vec3], rate: f64, c: &Contact, mode: Mode) -> Vec<(usize, 
                 }
             }
         }
+        prev_drifted = drifted;
     }
     if mode == Mode::Offline {
         out.retain(|&(s, e)| e + 1 - s >= min_len.max(2));
@@ -365,7 +379,9 @@ fn hold(sk: &Skeleton, pose: &mut [Transform], leg: &Leg, target: Vec3) {
     let (ankle_rot, now) = global(sk, pose, leg.ankle);
     // The bend plane through a pole ahead of the knee, where the toes point (the animated
     // knee alone leaves the plane undefined when the leg is straight, and the knee flips).
-    let toe = (0..sk.joint_count()).find(|&j| sk.parent(j) == Some(leg.ankle));
+    let toe = (0..sk.joint_count())
+        .find(|&j| sk.parent(j) == Some(leg.ankle))
+        .filter(|_| leg.pole_ahead);
     let ahead = toe
         .map(|t| global(sk, pose, t).1 - now)
         .map(|d| DVec3::new(d.x, 0.0, d.z).normalize_or_zero())

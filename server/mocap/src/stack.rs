@@ -58,6 +58,15 @@ fn d_min_plant() -> f64 {
 fn d_lock_blend() -> f64 {
     0.1
 }
+fn d_hand_speed() -> f64 {
+    0.05
+}
+fn d_hand_hold() -> f64 {
+    0.25
+}
+fn d_hand_drift() -> f64 {
+    0.03
+}
 
 /// One filter, as the API and scenarios write it (`{"kind": "butterworth", "cutoff_hz": 6}`).
 /// `joints` names joints and `chains` names joints whose whole subtree is meant; with
@@ -135,6 +144,29 @@ pub enum FilterSpec {
         #[serde(default = "d_lock_blend")]
         blend_s: f64,
     },
+    /// Hand contacts found and held: while a wrist is slower than `max_speed_m_s` for at
+    /// least `min_plant_s` (a hand on a rail, a table, a hip), its arm's two-bone IK
+    /// (shoulder, elbow, wrist) holds it on one spot, fading in and out over `blend_s`, as
+    /// `foot_lock` holds feet. Lengths in metres.
+    HandLock {
+        /// The wrist joints (each with an elbow and a shoulder above it); by default the
+        /// humanoid hands of the skeleton's bone map (`BoneMap`).
+        #[serde(default)]
+        hands: Vec<String>,
+        /// 0.005..=1 m/s (0.05).
+        #[serde(default = "d_hand_speed")]
+        max_speed_m_s: f64,
+        /// How far a held wrist may creep from where the hold began, 0.001..=0.5 m (0.03):
+        /// past it the hand has let go.
+        #[serde(default = "d_hand_drift")]
+        max_drift_m: f64,
+        /// 0..=5 s (0.25).
+        #[serde(default = "d_hand_hold")]
+        min_plant_s: f64,
+        /// 0..=1 s (0.1).
+        #[serde(default = "d_lock_blend")]
+        blend_s: f64,
+    },
     /// The roots' translation low-passed (a wobbling hip path), 0.05 Hz..=0.45 × the rate.
     RootSmooth {
         /// The cut-off, Hz.
@@ -170,6 +202,7 @@ impl FilterSpec {
             Self::OneEuro { .. } => "one_euro",
             Self::Spikes { .. } => "spikes",
             Self::FootLock { .. } => "foot_lock",
+            Self::HandLock { .. } => "hand_lock",
             Self::RootSmooth { .. } => "root_smooth",
             Self::Trim { .. } => "trim",
             Self::Loop { .. } => "loop",
@@ -209,6 +242,7 @@ fn names_of(f: &FilterSpec) -> Vec<(&'static str, &[String], usize)> {
             vec![("joints", joints, MAX_NAMES), ("chains", chains, MAX_NAMES)]
         }
         FilterSpec::FootLock { feet, .. } => vec![("feet", feet, 8)],
+        FilterSpec::HandLock { hands, .. } => vec![("hands", hands, 8)],
         _ => Vec::new(),
     }
 }
@@ -269,6 +303,19 @@ pub(crate) fn validate_filter(
             check(at("floor_deg"), *floor_deg, 0.0, 180.0)?;
             selection(take, joints, chains, &at("joints"), &at("chains"))?;
         }
+        FilterSpec::FootLock { .. } | FilterSpec::HandLock { .. } => validate_lock(i, f, take)?,
+        FilterSpec::RootSmooth { cutoff_hz } => {
+            check(at("cutoff_hz"), *cutoff_hz, 0.05, 0.45 * rate)?;
+        }
+        FilterSpec::Trim { .. } | FilterSpec::Loop { .. } => validate_range(i, f, take, mode)?,
+    }
+    Ok(())
+}
+
+/// A `foot_lock`'s or `hand_lock`'s parameters and limbs checked against `take`.
+fn validate_lock(i: usize, f: &FilterSpec, take: &Take) -> Result<(), MocapError> {
+    let at = |name: &str| format!("filters[{i}].{name}");
+    match f {
         FilterSpec::FootLock {
             feet,
             max_speed_m_s,
@@ -282,10 +329,21 @@ pub(crate) fn validate_filter(
             check(at("blend_s"), *blend_s, 0.0, 1.0)?;
             crate::apply::legs(take, feet, &at("feet"))?;
         }
-        FilterSpec::RootSmooth { cutoff_hz } => {
-            check(at("cutoff_hz"), *cutoff_hz, 0.05, 0.45 * rate)?;
+        FilterSpec::HandLock {
+            hands,
+            max_speed_m_s,
+            max_drift_m,
+            min_plant_s,
+            blend_s,
+        } => {
+            check(at("max_speed_m_s"), *max_speed_m_s, 0.005, 1.0)?;
+            check(at("max_drift_m"), *max_drift_m, 0.001, 0.5)?;
+            check(at("min_plant_s"), *min_plant_s, 0.0, 5.0)?;
+            check(at("blend_s"), *blend_s, 0.0, 1.0)?;
+            let arm = crate::apply::Limb::Arm;
+            crate::apply::limbs(take, hands, &at("hands"), arm)?;
         }
-        FilterSpec::Trim { .. } | FilterSpec::Loop { .. } => validate_range(i, f, take, mode)?,
+        _ => {}
     }
     Ok(())
 }

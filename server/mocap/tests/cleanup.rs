@@ -527,3 +527,50 @@ fn a_live_filter_streams_the_live_stacks_bits() {
         }
     }
 }
+
+/// The ACCAD idle stands with its hands hanging nearly still: `hand_lock` finds those holds
+/// and pins the wrists through the arms' two-bone IK without speeding up the elbows; on a
+/// skeleton without hands it says to name them.
+#[test]
+fn hand_lock_holds_resting_hands_without_popping_the_elbow() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/accad_male2_A1_stand_idle.bvh");
+    let take = take_of(&import_file(&path, 0.01, &Limits::default()).unwrap());
+    let lock: FilterSpec = serde_json::from_str(r#"{"kind": "hand_lock"}"#).unwrap();
+    for mode in [Mode::Offline, Mode::Live] {
+        let (out, reports) = stack(vec![lock.clone()]).apply(&take, mode).unwrap();
+        let f = &reports[0].figures;
+        eprintln!(
+            "ACCAD idle {mode:?}: holds cover {:.1} % of frames; wrist sliding {:.3} → {:.4} cm/s; elbow peak {:.0} → {:.0} °/s",
+            f[0].after * 100.0,
+            f[1].before,
+            f[1].after,
+            f[2].before,
+            f[2].after
+        );
+        assert!(f[0].name.contains("hand held"), "{}", f[0].name);
+        assert!(f[0].after > 0.1, "{mode:?}: holds cover {}", f[0].after);
+        assert!(
+            f[1].after < 0.1 && f[1].after < f[1].before,
+            "{mode:?}: {}",
+            f[1].after
+        );
+        assert!(
+            f[2].after <= f[2].before * 1.0001,
+            "{mode:?}: the elbow pops"
+        );
+        // The legs are not touched.
+        let knee = take.joint("LeftLeg", "test").unwrap();
+        for (a, b) in out.frames.iter().zip(&take.frames) {
+            assert_eq!(a[knee].rotation, b[knee].rotation);
+        }
+    }
+    let (swing, _) = swing(240);
+    let e = stack(vec![lock])
+        .validate(&swing, Mode::Offline)
+        .unwrap_err();
+    assert!(
+        e.to_string().contains("list the wrist joints in `hands`"),
+        "{e}"
+    );
+}
