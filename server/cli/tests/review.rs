@@ -27,7 +27,9 @@ async fn join(s: &Server, hash: &str, token: &str) -> (Ws, Value) {
     .unwrap();
     r.headers_mut()
         .insert("authorization", format!("Bearer {token}").parse().unwrap());
-    let (mut ws, _) = tokio_tungstenite::connect_async(r).await.unwrap();
+    let (mut ws, _) = tokio_tungstenite::connect_async_with_config(r, None, true)
+        .await
+        .unwrap();
     let hello = next(&mut ws).await;
     (ws, hello["joined"].clone())
 }

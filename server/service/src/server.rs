@@ -169,6 +169,7 @@ fn grpc_incoming(
             match l.accept().await {
                 Ok((tcp, peer)) => match limiter.admit(peer.ip()) {
                     Ok(permit) => {
+                        no_delay(&tcp);
                         let io = GuardedStream::new(tcp, permit, Some(idle));
                         return Some((Ok(io), (l, limiter)));
                     }
@@ -184,6 +185,15 @@ fn grpc_incoming(
             }
         }
     })
+}
+
+/// Frames, playhead moves and pushes are small writes that must leave at once: without
+/// `TCP_NODELAY` Nagle's algorithm holds one until the peer acknowledges the last, and a
+/// peer delaying its acknowledgement (40 ms on Linux) stalls the stream that long.
+fn no_delay(tcp: &TcpStream) {
+    if let Err(e) = tcp.set_nodelay(true) {
+        tracing::debug!("TCP_NODELAY not set: {e}");
+    }
 }
 
 /// The HTTP server on `listener` (TLS when configured), accepting until `stop`: each
@@ -219,6 +229,7 @@ fn http_server(
             };
             match limiter.admit(peer.ip()) {
                 Ok(permit) => {
+                    no_delay(&tcp);
                     let conn = conn.clone();
                     tokio::spawn(
                         async move { conn.serve(GuardedStream::new(tcp, permit, None)).await },
