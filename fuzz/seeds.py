@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 
 from rigstream.v1 import control_pb2 as c
+from rigstream.v1 import live_pb2 as lv
 from rigstream.v1 import render_pb2 as r
 from rigstream.v1 import stream_pb2 as s
 from rigstream.v1 import types_pb2 as t
@@ -39,6 +40,7 @@ GRPC_TYPES = [
     "CreateTicketRequest",
     "SubscribeRequest",
     "RenderRequest",
+    "PushPosesRequest",
 ]
 
 
@@ -203,6 +205,38 @@ def grpc_messages() -> dict[str, list]:
                 camera=r.Camera(
                     position=vec(NAN, 0, 0), target=vec(0, 0, 0), fov_y_deg=INF
                 ),
+            ),
+        ],
+        "PushPosesRequest": [
+            lv.PushPosesRequest(
+                scene_id="s",
+                character_id=1,
+                start=lv.LiveStart(
+                    rate_hz=120,
+                    filter=lv.LiveFilter(
+                        butterworth=lv.LiveButterworth(cutoff_hz=6, order=4)
+                    ),
+                    root_joint="b_Root_00",
+                ),
+                samples=[lv.LiveSample(sequence=1, rotations=[0, 0, 0, 1] * 24)],
+            ),
+            lv.PushPosesRequest(
+                start=lv.LiveStart(
+                    rate_hz=INF,
+                    filter=lv.LiveFilter(
+                        one_euro=lv.LiveOneEuro(min_cutoff_hz=NAN, beta=1e38)
+                    ),
+                    root_joint="nope",
+                ),
+                samples=[
+                    lv.LiveSample(
+                        sequence=0, rotations=[NAN, 0, 0, 1], root_translation=[INF]
+                    ),
+                    lv.LiveSample(sequence=2, rotations=[0, 0, 0, 0] * 24),
+                    lv.LiveSample(
+                        sequence=3, rotations=[1e38] * 96, root_translation=[1, 2]
+                    ),
+                ],
             ),
         ],
     }

@@ -36,8 +36,8 @@ pub fn grpc_request(data: &[u8]) {
     let Some((&pick, bytes)) = data.split_first() else {
         return;
     };
-    // Every request type the gRPC services (control, stream, render) take.
-    let decoders: [fn(&[u8]); 16] = [
+    // Every request type the gRPC services (control, stream, render, live) take.
+    let decoders: [fn(&[u8]); 17] = [
         grpc::<pb::CreateSceneRequest>,
         grpc::<pb::ListScenesRequest>,
         grpc::<pb::SceneRef>,
@@ -54,6 +54,7 @@ pub fn grpc_request(data: &[u8]) {
         grpc::<pb::CreateTicketRequest>,
         grpc::<pb::SubscribeRequest>,
         grpc::<pb::RenderRequest>,
+        grpc::<pb::PushPosesRequest>,
     ];
     decoders[usize::from(pick) % decoders.len()](bytes);
 }
@@ -102,6 +103,18 @@ impl Checked for pb::SpawnCharacterRequest {
         }
         if !self.clip.is_empty() {
             let _ = rigstream_api::clip(fox_character(), &self.clip);
+        }
+    }
+}
+
+impl Checked for pb::PushPosesRequest {
+    fn check(&self) {
+        let fox = fox_character();
+        if let Some(s) = &self.start {
+            let _ = rigstream_api::live_start(fox, s);
+        }
+        for (i, s) in self.samples.iter().enumerate() {
+            let _ = rigstream_api::live_sample(i, s, fox.skeleton.joint_count());
         }
     }
 }

@@ -9,7 +9,8 @@
 
 use rigstream_anim::Transform;
 use rigstream_anim::glam::{Quat, Vec3};
-use rigstream_mocap::{LiveFilter, LiveFilterSpec};
+use rigstream_mocap::LiveFilter;
+pub use rigstream_mocap::LiveFilterSpec;
 
 use crate::{SimError, World};
 

@@ -32,5 +32,4 @@ mod viewers;
 pub use actor::{SceneSpec, start};
 pub(crate) use assets::bundled_ragdoll_file;
 pub use handle::{Accepted, Batch, SceneHandle, SceneInfo, SubControl, Subscription, close_code};
-pub use live::MAX_SAMPLES_PER_MESSAGE;
 pub use ops::Op;
