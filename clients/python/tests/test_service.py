@@ -793,6 +793,7 @@ def test_a_live_push_is_viewed_recorded_and_replayed_to_the_same_frames(tmp_path
                 root = poses[seq - 1].root_translation
                 assert np.abs(local[0, 0:3] - root).max() < 2e-3, what
             mark_at = {f.tick: f.live[cid][0] for f in shown}
+            live_pose = {f.tick: f.characters[cid].local.copy() for f in shown}
         proc.kill()
         proc.wait(timeout=20)
         proc, srv = _serve(data, config)
@@ -813,6 +814,11 @@ def test_a_live_push_is_viewed_recorded_and_replayed_to_the_same_frames(tmp_path
             sub.close()
             assert first.tick == middle
             assert first.live[cid][0] == mark_at[middle]
+            # The frame the live stream showed at that tick, to the exact profile's error (a
+            # keyframe now, a delta then: each within the codec's bound of the same pose).
+            again_pose, then = first.characters[cid].local, live_pose[middle]
+            _assert_rotations_close(again_pose[:, 3:7], then[:, 3:7], f"frame at {middle}")
+            assert np.abs(again_pose[:, 0:3] - then[:, 0:3]).max() < 2e-3
             local = client.state(scene).characters[0].local
             _assert_rotations_close(
                 local[:, 3:7], poses[mark_at[middle] - 1].rotations, f"seek to {middle}"
