@@ -2,7 +2,7 @@
 measure the latency from each push to the first frame that shows it.
 
     python clients/python/examples/push_live_take.py 127.0.0.1:50051 "$(cat data/admin-token)" \\
-        --bvh assets/cmu_02_01_walk.bvh --unit-scale 0.056444 --filter butterworth
+        --bvh assets/cmu_02_01_walk.bvh --unit-scale 0.0564 --filter butterworth
 
 Uploads the file (the character's skeleton is the take's own), makes a scene ticking at the
 take's rate with one character, and pushes every frame at that rate on
@@ -52,7 +52,7 @@ def main() -> None:
     ap.add_argument("grpc", help="gRPC address, host:port")
     ap.add_argument("token", help="bearer token (a local server's data/admin-token)")
     ap.add_argument("--bvh", default=str(ROOT / "assets/cmu_02_01_walk.bvh"), help="the take")
-    ap.add_argument("--unit-scale", type=float, default=0.056444, help="metres per file unit")
+    ap.add_argument("--unit-scale", type=float, default=0.0564, help="metres per file unit")
     ap.add_argument("--frames", type=int, default=0, help="frames to push (0: all)")
     ap.add_argument("--filter", choices=["none", "butterworth", "one_euro"], default="none")
     ap.add_argument("--cutoff-hz", type=float, default=6.0, help="the Butterworth cut-off")

@@ -695,7 +695,8 @@ def test_bake_mocap_retargets_filters_and_stores_a_glb_and_names_a_bad_parameter
 
 
 CMU_WALK = ROOT / "assets/cmu_02_01_walk.bvh"
-CMU_SCALE = 0.056444
+# The bundled copy of the same file is stored at this scale (a hash has one scale).
+CMU_SCALE = 0.0564
 
 
 def _serve(data: Path, config: Path | None = None) -> tuple[subprocess.Popen, dict]:
@@ -823,6 +824,21 @@ def test_a_live_push_is_viewed_recorded_and_replayed_to_the_same_frames(tmp_path
             _assert_rotations_close(
                 local[:, 3:7], poses[mark_at[middle] - 1].rotations, f"seek to {middle}"
             )
+        proc.terminate()
+        assert proc.wait(timeout=20) == 0
+        # Restored from the state snapshot written at the stop, whose seek history names
+        # the take's journal rows: a seek further back still replays the samples.
+        proc, srv = _serve(data, config)
+        assert _metric(srv["http"], "rigstream_state_snapshot_restores_total") == 1
+        with rigstream.Client(srv["grpc"], srv["token"]) as client:
+            quarter = sorted(mark_at)[len(mark_at) // 4]
+            client.seek(scene, quarter)
+            with client.subscribe(scene, profile="exact") as sub:
+                assert next(iter(sub)).live[cid][0] == mark_at[quarter]
+            local = client.state(scene).characters[0].local
+            _assert_rotations_close(
+                local[:, 3:7], poses[mark_at[quarter] - 1].rotations, f"seek to {quarter}"
+            )
     finally:
         proc.terminate()
         proc.wait(timeout=20)
@@ -870,8 +886,39 @@ def test_bad_live_pushes_are_refused_with_a_reason_and_the_take_is_kept(client):
     e = pushed(rigstream.LivePose(np.zeros_like(good.rotations), None))
     assert "rotation is zero" in e.message
     kept()
-    e = pushed(fast=200)
+    huge = good.rotations.copy()
+    huge[3] = 1e30
+    e = pushed(rigstream.LivePose(huge, None))
+    assert "joint 3's rotation is zero or huge" in e.message
+    kept()
+    e = pushed(rigstream.LivePose(good.rotations, np.array([2e4, 0.0, 0.0], np.float32)))
+    assert "root_translation must be finite and within" in e.message
+    kept()
+    # Far faster than the limit, and more than the client's queue holds: refused, not stuck.
+    e = pushed(fast=600)
     assert e.status == "RESOURCE_EXHAUSTED" and "live_samples_per_s" in e.message
+    time.sleep(0.5)
+    # A take ended by its stream goes back to the controller: frames no longer mark it.
+    push = client.push_poses(scene, cid)
+    push.send(good)
+    push.close(end_take=True)
+    deadline = time.monotonic() + 5
+    while True:
+        with client.subscribe(scene, profile="preview") as sub:
+            if cid not in next(iter(sub)).live:
+                break
+        assert time.monotonic() < deadline, "the take ends"
+    # A paused scene takes no pushes (they would wait for a tick it does not reach).
+    client.pause(scene)
+    with (
+        pytest.raises(rigstream.FailedPreconditionError, match="paused"),
+        client.push_poses(scene, cid) as p,
+    ):
+        p.send(good)
+    client.pause(scene, False)
+    # The take is stored at one unit scale (as is the bundled copy): one hash, one scale.
+    with pytest.raises(rigstream.InvalidArgumentError, match=r"with unit_scale 0\.0564"):
+        client.upload_asset("walk.bvh", CMU_WALK.read_bytes(), unit_scale=0.056444)
     # Malformed bytes where a message should be.
     call = client._channel.stream_unary(
         "/rigstream.v1.LiveService/PushPoses",

@@ -1710,6 +1710,10 @@ export const descriptor = {
          "rule": "repeated",
          "type": "LiveSample",
          "id": 4
+        },
+        "end": {
+         "type": "bool",
+         "id": 5
         }
        }
       },

@@ -5,7 +5,9 @@
 use rigstream_anim::glam::{Quat, Vec3};
 use rigstream_proto::v1 as pb;
 use rigstream_sim::CharacterAsset;
-use rigstream_sim::live::{LiveCommand, LiveFilterSpec, LiveSample};
+use rigstream_sim::live::{LiveCommand, LiveFilterSpec, LiveSample, unit_rotation};
+
+use crate::MAX_POSITION_M;
 
 use crate::ApiError;
 use crate::error::bad;
@@ -75,16 +77,25 @@ pub fn live_sample(i: usize, s: &pb::LiveSample, joints: usize) -> Result<LiveSa
         .chunks_exact(4)
         .map(|q| Quat::from_xyzw(q[0], q[1], q[2], q[3]))
         .collect();
-    if let Some(j) = rotations.iter().position(|q| q.length() <= 1e-6) {
+    if let Some(j) = rotations.iter().position(|q| unit_rotation(*q).is_none()) {
         return Err(bad(format!(
-            "samples[{i}]: joint {j}'s rotation is zero; send a unit quaternion"
+            "samples[{i}]: joint {j}'s rotation is zero or huge (its length must be within \
+             1e-6..=1e6); send a unit quaternion"
         )));
     }
     let root_translation = match s.root_translation.as_slice() {
         [] => None,
-        [x, y, z] if [x, y, z].iter().all(|v| v.is_finite()) => Some(Vec3::new(*x, *y, *z)),
+        [x, y, z]
+            if [x, y, z]
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= MAX_POSITION_M) =>
+        {
+            Some(Vec3::new(*x, *y, *z))
+        }
         [_, _, _] => {
-            return Err(bad(format!("samples[{i}].root_translation is not finite")));
+            return Err(bad(format!(
+                "samples[{i}].root_translation must be finite and within ±{MAX_POSITION_M} m"
+            )));
         }
         other => {
             return Err(bad(format!(

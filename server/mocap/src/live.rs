@@ -140,6 +140,34 @@ impl LiveFilter {
         self.spec
     }
 
+    /// Every number the filter's next output depends on (each joint's reference and last
+    /// raw vector, every channel's state), as bits in a fixed order: what a digest of the
+    /// state covers.
+    pub fn state_bits(&self, mut out: impl FnMut(u64)) {
+        let channel = |c: &Channel, out: &mut dyn FnMut(u64)| match c {
+            Channel::None => out(0),
+            Channel::Butterworth(axes) => {
+                for z in axes.iter().flatten() {
+                    out(z[0].to_bits());
+                    out(z[1].to_bits());
+                }
+            }
+            Channel::OneEuro(None) => out(1),
+            Channel::OneEuro(Some(s)) => {
+                for v in s.prev.to_array().into_iter().chain(s.speed.to_array()) {
+                    out(v.to_bits());
+                }
+            }
+        };
+        for r in &self.rotations {
+            for v in r.reference.to_array().into_iter().chain(r.raw.to_array()) {
+                out(v.to_bits());
+            }
+            channel(&r.channel, &mut out);
+        }
+        channel(&self.root, &mut out);
+    }
+
     fn fresh_channel(&self) -> Channel {
         match self.spec {
             LiveFilterSpec::None => Channel::None,

@@ -516,7 +516,7 @@ impl App {
         }
         let s = self.scene(p, id)?;
         self.store.delete_scene(id)?;
-        self.live_quota.forget(&p.tenant_id);
+        self.live_quota.forget(&p.tenant_id, id);
         self.scenes
             .write()
             .unwrap_or_else(std::sync::PoisonError::into_inner)

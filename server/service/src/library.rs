@@ -233,12 +233,19 @@ impl AssetLibrary {
             .store
             .assets_for(tenant)?
             .into_iter()
-            .find(|r| r.hash == hash && r.tenant_id == tenant && r.unit_scale != scale)
+            .find(|r| r.hash == hash && r.unit_scale != scale)
         {
+            // Scenes name assets by hash, and the tenant's own row would shadow a public
+            // one: another scale under one hash would change what they replay.
+            let whose = if old.tenant_id == tenant {
+                "this tenant's"
+            } else {
+                "a bundled"
+            };
             return Err(ServiceError::InvalidArgument(format!(
-                "these bytes are stored as asset {hash} with unit_scale {}; scenes replay \
+                "these bytes are {whose} asset {hash} ({}) with unit_scale {}; scenes replay \
                  it at that scale, so it cannot change (upload it with unit_scale {})",
-                old.unit_scale, old.unit_scale
+                old.name, old.unit_scale, old.unit_scale
             )));
         }
         let asset = import_bytes(name, bytes, scale, &self.limits)
@@ -312,7 +319,7 @@ mod tests {
         );
         assert!((lb / la - 20.0).abs() < 1e-3, "{la} {lb}");
         // A fresh library (a restart) imports each at its own scale again.
-        let fresh = AssetLibrary::new(store);
+        let fresh = AssetLibrary::new(store.clone());
         assert_eq!(leg(&fresh.get("b", &b.row.hash).unwrap()), lb);
         assert_eq!(leg(&fresh.get("a", &a.row.hash).unwrap()), la);
         let e = lib
@@ -322,6 +329,20 @@ mod tests {
         assert!(e.contains("unit_scale 0.05"), "{e}");
         lib.upload("a", "w.bvh", &bvh, 0.05, usize::MAX, u64::MAX)
             .unwrap();
+        // A public copy at one scale: a tenant's upload at another would shadow it.
+        let glb =
+            std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/Fox.glb")).unwrap();
+        let _ = store.create_tenant(PUBLIC_TENANT, "public");
+        lib.upload(PUBLIC_TENANT, "Fox.glb", &glb, 1.0, usize::MAX, u64::MAX)
+            .unwrap();
+        let e = lib
+            .upload("b", "f.glb", &glb, 0.5, usize::MAX, u64::MAX)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a bundled asset") && e.contains("Fox.glb"),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

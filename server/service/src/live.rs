@@ -4,7 +4,7 @@
 //! scene as a journaled [`Op::Live`]. The scene checks the samples against the character
 //! (`scene/live.rs`).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -20,10 +20,12 @@ use crate::scene::Op;
 use crate::store::Store;
 
 /// Each tenant's journal bytes held by live takes, read from the store on first use and
-/// kept up to date as pushes are accepted.
+/// kept up to date as pushes are accepted; and each live character's sample bucket, shared
+/// by every stream into it (two streams into one character share its rate).
 #[derive(Debug, Default)]
 pub struct LiveQuota {
     used: Mutex<HashMap<String, u64>>,
+    buckets: Mutex<HashMap<(String, u64), (f64, Instant)>>,
 }
 
 impl LiveQuota {
@@ -60,50 +62,64 @@ impl LiveQuota {
         }
     }
 
-    /// Drops `tenant`'s count, so the next push reads it from the store (after a scene,
-    /// and its takes, were deleted).
-    pub fn forget(&self, tenant: &str) {
+    /// Drops `tenant`'s count, so the next push reads it from the store, and the buckets
+    /// of `scene`'s characters (after the scene, and its takes, were deleted).
+    pub fn forget(&self, tenant: &str, scene: &str) {
         self.used
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
             .remove(tenant);
+        self.buckets
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .retain(|(s, _), _| s != scene);
+    }
+
+    /// Takes `cost` samples from the character's bucket (`rate` a second, holding a quarter
+    /// second's worth and at least 16), or refuses them.
+    fn take(&self, scene: &str, character: u64, cost: f64, rate: f64) -> Result<()> {
+        let capacity = (rate / 4.0).max(16.0);
+        let now = Instant::now();
+        let mut buckets = self
+            .buckets
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let (tokens, at) = buckets
+            .entry((scene.to_owned(), character))
+            .or_insert((capacity, now));
+        *tokens = (*tokens + now.duration_since(*at).as_secs_f64() * rate).min(capacity);
+        *at = now;
+        if *tokens < cost {
+            return Err(ServiceError::RateLimited(format!(
+                "samples pushed into character {character} faster than \
+                 limits.live_samples_per_s ({rate} a second, over every stream into it); the \
+                 samples before this message are recorded"
+            )));
+        }
+        *tokens -= cost;
+        Ok(())
     }
 }
 
 /// One push stream on the server.
-#[derive(Debug)]
+#[derive(Debug, Default)]
 pub struct LivePush {
     scene_id: String,
     character_id: u64,
-    /// Samples the stream may still send now, and when that was counted.
-    tokens: f64,
-    counted: Instant,
     reply: pb::PushPosesResponse,
-    /// The last accepted message's journal commit, awaited at the end.
-    commit: Option<oneshot::Receiver<Result<()>>>,
-}
-
-impl Default for LivePush {
-    fn default() -> Self {
-        Self {
-            scene_id: String::new(),
-            character_id: 0,
-            tokens: f64::NAN,
-            counted: Instant::now(),
-            reply: pb::PushPosesResponse::default(),
-            commit: None,
-        }
-    }
+    /// The accepted messages' journal commits not yet seen, oldest first.
+    commits: VecDeque<oneshot::Receiver<Result<()>>>,
 }
 
 impl LivePush {
     /// The stream's next message with its scene and character filled in, once it carries
-    /// something, names no other character and keeps to `limits.live_samples_per_s` (a
-    /// bucket of a quarter second's samples, 16 at least; an empty message costs one).
+    /// something, names no other character and keeps to `limits.live_samples_per_s` (the
+    /// character's bucket, [`LiveQuota`]; a message without samples costs one).
     fn admit(
         &mut self,
         mut m: pb::PushPosesRequest,
         limits: &Limits,
+        quota: &LiveQuota,
     ) -> Result<pb::PushPosesRequest> {
         if self.scene_id.is_empty() {
             if m.scene_id.is_empty() {
@@ -122,28 +138,14 @@ impl LivePush {
                 self.scene_id, self.character_id
             )));
         }
-        if m.start.is_none() && m.samples.is_empty() {
+        if m.start.is_none() && m.samples.is_empty() && !m.end {
             return Err(ServiceError::InvalidArgument(
-                "a push message carries `start` or samples".into(),
+                "a push message carries `start`, samples or `end`".into(),
             ));
         }
         let rate = f64::from(limits.live_samples_per_s);
-        let capacity = (rate / 4.0).max(16.0);
-        let now = Instant::now();
-        self.tokens = if self.tokens.is_nan() {
-            capacity
-        } else {
-            (self.tokens + now.duration_since(self.counted).as_secs_f64() * rate).min(capacity)
-        };
-        self.counted = now;
         let cost = m.samples.len().max(1) as f64;
-        if self.tokens < cost {
-            return Err(ServiceError::RateLimited(format!(
-                "samples pushed faster than limits.live_samples_per_s ({rate} a second); \
-                 the samples before this message are recorded"
-            )));
-        }
-        self.tokens -= cost;
+        quota.take(&self.scene_id, self.character_id, cost, rate)?;
         m.scene_id.clone_from(&self.scene_id);
         m.character_id = self.character_id;
         Ok(m)
@@ -163,13 +165,21 @@ impl App {
         push: &mut LivePush,
         m: pb::PushPosesRequest,
     ) -> Result<()> {
-        if let Some(c) = push.commit.as_mut()
-            && let Ok(r) = c.try_recv()
-        {
-            r?;
-            push.commit = None;
+        // Every commit that has landed is looked at, oldest first: a failed one ends the
+        // stream even when a later one succeeded.
+        while let Some(c) = push.commits.front_mut() {
+            match c.try_recv() {
+                Ok(r) => {
+                    push.commits.pop_front();
+                    r?;
+                }
+                Err(oneshot::error::TryRecvError::Empty) => break,
+                Err(oneshot::error::TryRecvError::Closed) => {
+                    return Err(ServiceError::Internal("the journal writer stopped".into()));
+                }
+            }
         }
-        let req = push.admit(m, &self.config.limits)?;
+        let req = push.admit(m, &self.config.limits, &self.live_quota)?;
         let samples = req.samples.len() as u64;
         let last = req.samples.last().map(|s| s.sequence);
         let bytes = req.encoded_len() as u64;
@@ -192,18 +202,16 @@ impl App {
         }
         push.reply.last_tick = ack.tick;
         push.reply.journal_seq = ack.journal_seq;
-        if accepted.commit.is_some() {
-            push.commit = accepted.commit;
-        }
+        push.commits.extend(accepted.commit);
         Ok(())
     }
 
-    /// The end of a push stream: its last message committed, and what it recorded.
+    /// The end of a push stream: every message committed, and what it recorded.
     ///
     /// # Errors
     /// The journal's commit error.
     pub async fn live_finish(&self, push: &mut LivePush) -> Result<pb::PushPosesResponse> {
-        if let Some(c) = push.commit.take() {
+        while let Some(c) = push.commits.pop_front() {
             c.await
                 .map_err(|_| ServiceError::Internal("the journal writer stopped".into()))??;
         }

@@ -6,7 +6,9 @@
 //!   tick. A character's state words are what its later ticks follow from: its world
 //!   transform, its controller ([`crate::Controller`]'s layers, entries, playheads, fades,
 //!   queues, commanded morph weights), its physics mode and weight, its IK goals and their
-//!   ramps, and, while physics drives it (a physics weight above 0), its local pose. Poses
+//!   ramps, while physics drives it (a physics weight above 0) its local pose, and while a
+//!   live take drives it ([`crate::live`]) the take's sample count, root joint, shown pose
+//!   and every number of its filter's state. Poses
 //!   that animation alone computes are a function of that state, so they are not hashed
 //!   every tick: 10,000 characters' poses are about 9.6 MB a tick, their state words about
 //!   2.5 MB, and their records 120 KB through SHA-256.
@@ -129,9 +131,14 @@ impl Character {
             w.u32(l.sequence as u32);
             w.u32((l.sequence >> 32) as u32);
             w.u32(l.samples as u32);
+            w.u32(u32::from(l.root));
             for t in &l.pose {
                 w.transform(t);
             }
+            l.filter.state_bits(|b| {
+                w.u32(b as u32);
+                w.u32((b >> 32) as u32);
+            });
         }
         if self.physics_weight != 0.0 {
             // Physics drives the pose: it is state, not a function of the controller.

@@ -14,8 +14,18 @@ pub use rigstream_mocap::LiveFilterSpec;
 
 use crate::{SimError, World};
 
-/// The most joints a live sample may carry (the skeleton's count, within this cap).
-pub const MAX_LIVE_JOINTS: usize = 1024;
+/// A pushed rotation as a unit quaternion: normalised in f64, so a finite but huge one
+/// does not overflow its length; `None` for one that is not finite or whose length is
+/// outside 1e-6..=1e6 (nothing a capture sends).
+pub fn unit_rotation(q: Quat) -> Option<Quat> {
+    let d = q.as_dquat();
+    let len = d.length();
+    if !(1e-6..=1e6).contains(&len) {
+        return None;
+    }
+    let u = (d / len).as_quat();
+    u.is_finite().then_some(u)
+}
 
 /// One pushed pose.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -83,18 +93,14 @@ impl LiveSource {
                 self.pose.len()
             )));
         }
-        let finite = s
-            .rotations
-            .iter()
-            .all(|q| q.is_finite() && q.length() > 1e-6)
-            && s.root_translation.is_none_or(|t| t.is_finite());
-        if !finite {
+        let rotations: Option<Vec<Quat>> = s.rotations.iter().map(|q| unit_rotation(*q)).collect();
+        let finite = s.root_translation.is_none_or(|t| t.is_finite());
+        let (Some(rotations), true) = (rotations, finite) else {
             return Err(SimError::Definition(format!(
                 "live sample {} holds a value that is not finite (or a zero rotation)",
                 s.sequence
             )));
-        }
-        let rotations: Vec<Quat> = s.rotations.iter().map(|q| q.normalize()).collect();
+        };
         let root = s.root_translation.map(|t| (usize::from(self.root), t));
         self.filter
             .push(&rotations, root, &mut self.pose)

@@ -12,6 +12,7 @@ samples for a skeleton, so a recorded take can be streamed as if it were live.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import queue
 import threading
 import time
@@ -123,27 +124,46 @@ class LivePush:
             self._error = e
 
     def _raise_if_ended(self) -> None:
+        # Alive first: a thread that ends between the two checks has set its error.
+        alive = self._thread.is_alive()
         if self._error is not None:
             raise self._error
-        if not self._thread.is_alive():
+        if not alive:
             raise RuntimeError("the push stream has ended")
 
+    def _put(self, m: Any) -> None:
+        """Queues ``m``, waiting while the queue is full, unless the stream ends meanwhile."""
+        while True:
+            self._raise_if_ended()
+            try:
+                self._queue.put(m, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
     def send(self, *poses: LivePose) -> int:
-        """Sends samples in one message (at most :data:`MAX_SAMPLES_PER_MESSAGE`), stamped
-        with the time now; returns the last one's number."""
+        """Sends samples in one message (1 to :data:`MAX_SAMPLES_PER_MESSAGE`), stamped with
+        the time now; returns the last one's number."""
+        if not 1 <= len(poses) <= MAX_SAMPLES_PER_MESSAGE:
+            raise ValueError(f"send 1 to {MAX_SAMPLES_PER_MESSAGE} poses in one message")
         self._raise_if_ended()
         now = time.time_ns()
         samples = []
         for p in poses:
             self.sequence += 1
             samples.append(sample_message(self.sequence, p, now))
-        self._queue.put(live_pb2.PushPosesRequest(samples=samples))
+        self._put(live_pb2.PushPosesRequest(samples=samples))
         return self.sequence
 
-    def close(self, timeout: float = 30.0) -> PushResult:
-        """Ends the stream and waits for what it recorded."""
+    def close(self, timeout: float = 30.0, end_take: bool = False) -> PushResult:
+        """Ends the stream and waits for what it recorded. With ``end_take`` the character
+        goes back to its controller; without, it holds the last pose."""
         if self._thread.is_alive():
-            self._queue.put(_END)
+            if end_take:
+                with contextlib.suppress(Exception):
+                    self._put(live_pb2.PushPosesRequest(end=True))
+            with contextlib.suppress(Exception):
+                self._put(_END)
             self._thread.join(timeout)
         if self._error is not None:
             raise self._error
@@ -194,25 +214,44 @@ class AsyncLivePush:
             self._result = PushResult(r.samples, r.last_sequence, r.last_tick, r.journal_seq)
         except grpc.aio.AioRpcError as e:
             self._error = from_rpc_error(e)
+        except Exception as e:  # the task must report, not vanish
+            self._error = e
+
+    async def _put(self, m: Any) -> None:
+        """Queues ``m``, waiting while the queue is full, unless the stream ends meanwhile."""
+        while True:
+            done = self._task.done()
+            if self._error is not None:
+                raise self._error
+            if done:
+                raise RuntimeError("the push stream has ended")
+            try:
+                await asyncio.wait_for(self._queue.put(m), timeout=0.1)
+                return
+            except TimeoutError:
+                continue
 
     async def send(self, *poses: LivePose) -> int:
         """Sends samples in one message, stamped now; returns the last one's number."""
-        if self._error is not None:
-            raise self._error
-        if self._task.done():
-            raise RuntimeError("the push stream has ended")
+        if not 1 <= len(poses) <= MAX_SAMPLES_PER_MESSAGE:
+            raise ValueError(f"send 1 to {MAX_SAMPLES_PER_MESSAGE} poses in one message")
         now = time.time_ns()
         samples = []
         for p in poses:
             self.sequence += 1
             samples.append(sample_message(self.sequence, p, now))
-        await self._queue.put(live_pb2.PushPosesRequest(samples=samples))
+        await self._put(live_pb2.PushPosesRequest(samples=samples))
         return self.sequence
 
-    async def close(self) -> PushResult:
-        """Ends the stream and waits for what it recorded."""
+    async def close(self, end_take: bool = False) -> PushResult:
+        """Ends the stream and waits for what it recorded (``end_take``: as
+        :meth:`LivePush.close`)."""
         if not self._task.done():
-            await self._queue.put(_END)
+            if end_take:
+                with contextlib.suppress(Exception):
+                    await self._put(live_pb2.PushPosesRequest(end=True))
+            with contextlib.suppress(Exception):
+                await self._put(_END)
         await self._task
         if self._error is not None:
             raise self._error

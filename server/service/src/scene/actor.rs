@@ -136,7 +136,8 @@ impl Actor {
         metrics: Arc<Metrics>,
         limits: Limits,
     ) -> Result<Actor> {
-        let (mut sim, from_seq) = restore_or_load(spec, &store, library, &metrics, &limits)?;
+        let (mut sim, from_seq) =
+            restore_or_load(spec, &store, library, &metrics, &limits, journal)?;
         let (seq, idem) = replay_journal(&mut sim, journal, from_seq)?;
         check_replay(&spec.id, &mut sim, &store, &metrics, seq)?;
         let _ = check_revision_assets(&spec.id, &sim, &store);
@@ -466,6 +467,7 @@ impl Actor {
         self.sim.check_acceptance(&op, max_characters)?;
         let after = self.sim.tick();
         let epoch = self.sim.epoch;
+        self.sim.op_seq = self.seq + 1;
         let outcome = self.sim.execute(&op)?;
         if let Op::Scenario(req) = &op {
             match self.store.add_scenario_revision(&self.id, &req.scenario) {
@@ -571,6 +573,7 @@ fn restore_or_load(
     library: Arc<AssetLibrary>,
     metrics: &Metrics,
     limits: &Limits,
+    journal: &[JournalRow],
 ) -> Result<(Sim, u64)> {
     let saved = store.last_state_snapshot(&spec.id).map_err(|e| {
         damaged(format!(
@@ -579,7 +582,7 @@ fn restore_or_load(
         ))
     })?;
     let restored = saved.and_then(|(seq, tick, bytes)| {
-        match Sim::restore(library.clone(), &spec.tenant_id, &bytes, limits.clone()) {
+        match Sim::restore(library.clone(), &spec.tenant_id, &bytes, limits.clone(), journal) {
             Ok(sim) => Some((sim, seq)),
             Err(e) => {
                 tracing::error!(scene = %spec.id, tick, "state snapshot not usable, replaying from the start: {e}");
@@ -628,6 +631,7 @@ fn replay_journal(
             continue;
         }
         sim.advance_to(row.after_tick);
+        sim.op_seq = row.seq;
         let op = Op::decode(&row.kind, &row.body).map_err(|e| {
             damaged(format!(
                 "journal row {} ({}) cannot be decoded ({})",

@@ -47,7 +47,7 @@ impl Sim {
             }
         };
         if replayed {
-            self.history.push((now, op.clone()));
+            self.history.push((now, op.clone(), self.op_seq));
         }
         Ok(out)
     }
@@ -195,17 +195,18 @@ impl Sim {
             )));
         }
         if t < now {
-            let keep: Vec<(u64, Op)> = self
+            let keep: Vec<(u64, Op, u64)> = self
                 .history
                 .iter()
-                .filter(|(after, _)| *after < t)
+                .filter(|(after, _, _)| *after < t)
                 .cloned()
                 .collect();
             let text = self.scenario_text.clone();
             self.rebuild(&text)?;
             let paused = self.paused;
-            for (after, op) in &keep {
+            for (after, op, seq) in &keep {
                 self.advance_to(*after);
+                self.op_seq = *seq;
                 let o = self.execute(op)?;
                 for _ in 0..o.advance {
                     self.step();

@@ -426,6 +426,7 @@ impl FrameBuilder<'_> {
         let st = &mut s.state;
         let mut out = Vec::new();
         let mut frame = self.frame(tick, st.members.len());
+        frame.live = self.live_marks_of(st);
         frame.events = std::mem::take(&mut st.event_buf);
         frame.removed_characters = std::mem::take(&mut st.removed);
         frame.skipped_ticks = std::mem::take(&mut st.skipped);
@@ -497,6 +498,15 @@ impl FrameBuilder<'_> {
         (out, released)
     }
 
+    /// The live marks of `st`'s members (a subscriber hears only of characters it streams).
+    fn live_marks_of(&self, st: &SubState) -> Vec<pb::LiveMark> {
+        self.live
+            .iter()
+            .filter(|m| u32::try_from(m.character_id).is_ok_and(|id| st.members.contains_key(&id)))
+            .copied()
+            .collect()
+    }
+
     /// An empty frame of `tick` with room for `members` characters.
     fn frame(&self, tick: u64, members: usize) -> pb::Frame {
         pb::Frame {
@@ -508,7 +518,7 @@ impl FrameBuilder<'_> {
             events: Vec::new(),
             removed_characters: Vec::new(),
             skipped_ticks: 0,
-            live: self.live.clone(),
+            live: Vec::new(),
         }
     }
 
@@ -517,6 +527,7 @@ impl FrameBuilder<'_> {
     /// chains only, so subscribers with equal members and events get it from one build.
     fn build_steady(&self, st: &SubState, chains: &ChainTable, tick: u64) -> prost::bytes::Bytes {
         let mut frame = self.frame(tick, st.members.len());
+        frame.live = self.live_marks_of(st);
         frame.events.clone_from(&st.event_buf);
         for (&id, key) in &st.members {
             let latest = chains.get(id).and_then(|c| c.get(key)?.latest());

@@ -16,6 +16,13 @@ impl Sim {
     /// fits the skeleton, is finite and is numbered above the last.
     pub(super) fn check_live(&self, req: &pb::PushPosesRequest) -> Result<()> {
         let asset = self.character_asset(req.character_id)?;
+        if self.paused {
+            return Err(ServiceError::FailedPrecondition(
+                "the scene is paused: resume it to push live samples (they apply at its next \
+                 tick, which a paused scene does not reach)"
+                    .into(),
+            ));
+        }
         if req.samples.len() > MAX_SAMPLES_PER_MESSAGE {
             return Err(ServiceError::TooLarge(format!(
                 "{} samples in one push message; the limit is {MAX_SAMPLES_PER_MESSAGE}",
@@ -66,6 +73,9 @@ impl Sim {
         let joints = asset.skeleton.joint_count();
         for (i, s) in req.samples.iter().enumerate() {
             commands.push(LiveCommand::Sample(live_sample(i, s, joints)?));
+        }
+        if req.end {
+            commands.push(LiveCommand::End);
         }
         let world = &mut self.runner.scenario.world;
         for c in commands {

@@ -15,6 +15,7 @@ use crate::config::Limits;
 use crate::convert;
 use crate::error::{Result, ServiceError};
 use crate::library::AssetLibrary;
+use crate::store::JournalRow;
 
 /// The deterministic part of a scene: its world and everything that changes it.
 pub(super) struct Sim {
@@ -23,8 +24,11 @@ pub(super) struct Sim {
     pub runner: Runner,
     pub scenario_text: String,
     pub assets: AssetTable,
-    /// Operations since the last scenario load, for seeking back.
-    pub history: Vec<(u64, Op)>,
+    /// Operations since the last scenario load, for seeking back: the tick each came
+    /// after, the operation, and its journal row (0: not known).
+    pub history: Vec<(u64, Op, u64)>,
+    /// The journal row of the operation [`Sim::execute`] runs now (set by its caller).
+    pub op_seq: u64,
     pub paused: bool,
     /// Bumped whenever the world is rebuilt or jumps: subscribers resync.
     pub epoch: u64,
@@ -32,6 +36,33 @@ pub(super) struct Sim {
     /// Ticks this `Sim` has computed since it was built or restored (a restart's replay
     /// cost, `rigstream_replayed_ticks_total`).
     pub steps: u64,
+}
+
+/// The `kind` of a saved history entry that names a journal row (its number, as text).
+const LIVE_REF: &str = "journal-row";
+
+/// A saved history entry: an operation as it was, or the journal row [`LIVE_REF`] names.
+fn history_entry(
+    t: u64,
+    kind: &str,
+    body: &[u8],
+    journal: &[JournalRow],
+) -> Result<(u64, Op, u64)> {
+    if kind != LIVE_REF {
+        return Op::decode(kind, body).map(|op| (t, op, 0));
+    }
+    let seq: u64 = std::str::from_utf8(body)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| ServiceError::Internal("state snapshot: a bad journal-row entry".into()))?;
+    let row = journal
+        .binary_search_by_key(&seq, |r| r.seq)
+        .ok()
+        .map(|i| &journal[i])
+        .ok_or_else(|| {
+            ServiceError::Internal(format!("state snapshot: journal row {seq} is gone"))
+        })?;
+    Op::decode(&row.kind, &row.body).map(|op| (t, op, seq))
 }
 
 /// A scene's saved state (the `state_snapshots` rows).
@@ -59,6 +90,7 @@ impl Sim {
             scenario_text: text.to_owned(),
             assets,
             history: Vec::new(),
+            op_seq: 0,
             paused: false,
             epoch: 0,
             limits,
@@ -128,7 +160,10 @@ impl Sim {
     }
 
     /// The scene's saved state (JSON): scenario, pause, seek history and the runner; refused
-    /// when a float in it is not finite (`finite.rs`: JSON could not read it back).
+    /// when a float in it is not finite (`finite.rs`: JSON could not read it back). A live
+    /// push in the history is saved as its journal row's number ([`LIVE_REF`]), not its
+    /// samples: a take's samples are most of its journal, and would be written again at
+    /// every state snapshot.
     pub fn save(&self) -> Result<Vec<u8>> {
         let assets = &self.assets;
         let snap = SavedScene {
@@ -137,7 +172,10 @@ impl Sim {
             history: self
                 .history
                 .iter()
-                .map(|(t, op)| (*t, op.kind().to_owned(), op.encode()))
+                .map(|(t, op, seq)| match op {
+                    Op::Live(_) if *seq > 0 => (*t, LIVE_REF.to_owned(), seq.to_string().into()),
+                    _ => (*t, op.kind().to_owned(), op.encode()),
+                })
                 .collect(),
             runner: self.runner.save(|a| assets.save_key(a)),
         };
@@ -146,12 +184,14 @@ impl Sim {
             .map_err(|e| ServiceError::Internal(format!("state snapshot: {e}")))
     }
 
-    /// A scene continued from a saved state.
+    /// A scene continued from a saved state (`journal`: the scene's rows, where the live
+    /// pushes of its history are read).
     pub fn restore(
         library: Arc<AssetLibrary>,
         tenant: &str,
         bytes: &[u8],
         limits: Limits,
+        journal: &[JournalRow],
     ) -> Result<Sim> {
         let snap: SavedScene = serde_json::from_slice(bytes)
             .map_err(|e| ServiceError::Internal(format!("state snapshot: {e}")))?;
@@ -169,7 +209,7 @@ impl Sim {
         sim.history = snap
             .history
             .into_iter()
-            .map(|(t, kind, body)| Op::decode(&kind, &body).map(|op| (t, op)))
+            .map(|(t, kind, body)| history_entry(t, &kind, &body, journal))
             .collect::<Result<_>>()?;
         Ok(sim)
     }

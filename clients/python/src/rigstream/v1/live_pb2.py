@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x17rigstream/v1/live.proto\x12\x0crigstream.v1\"y\n\nLiveFilter\x12\x34\n\x0b\x62utterworth\x18\x01 \x01(\x0b\x32\x1d.rigstream.v1.LiveButterworthH\x00\x12-\n\x08one_euro\x18\x02 \x01(\x0b\x32\x19.rigstream.v1.LiveOneEuroH\x00\x42\x06\n\x04kind\"3\n\x0fLiveButterworth\x12\x11\n\tcutoff_hz\x18\x01 \x01(\x02\x12\r\n\x05order\x18\x02 \x01(\r\"2\n\x0bLiveOneEuro\x12\x15\n\rmin_cutoff_hz\x18\x01 \x01(\x02\x12\x0c\n\x04\x62\x65ta\x18\x02 \x01(\x02\"Z\n\tLiveStart\x12\x0f\n\x07rate_hz\x18\x01 \x01(\x02\x12(\n\x06\x66ilter\x18\x02 \x01(\x0b\x32\x18.rigstream.v1.LiveFilter\x12\x12\n\nroot_joint\x18\x03 \x01(\t\"a\n\nLiveSample\x12\x10\n\x08sequence\x18\x01 \x01(\x04\x12\x11\n\trotations\x18\x02 \x03(\x02\x12\x18\n\x10root_translation\x18\x03 \x03(\x02\x12\x14\n\x0csent_unix_ns\x18\x04 \x01(\x03\"\x8d\x01\n\x10PushPosesRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x14\n\x0c\x63haracter_id\x18\x02 \x01(\x04\x12&\n\x05start\x18\x03 \x01(\x0b\x32\x17.rigstream.v1.LiveStart\x12)\n\x07samples\x18\x04 \x03(\x0b\x32\x18.rigstream.v1.LiveSample\"c\n\x11PushPosesResponse\x12\x0f\n\x07samples\x18\x01 \x01(\x04\x12\x15\n\rlast_sequence\x18\x02 \x01(\x04\x12\x11\n\tlast_tick\x18\x03 \x01(\x04\x12\x13\n\x0bjournal_seq\x18\x04 \x01(\x04\x32]\n\x0bLiveService\x12N\n\tPushPoses\x12\x1e.rigstream.v1.PushPosesRequest\x1a\x1f.rigstream.v1.PushPosesResponse(\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x17rigstream/v1/live.proto\x12\x0crigstream.v1\"y\n\nLiveFilter\x12\x34\n\x0b\x62utterworth\x18\x01 \x01(\x0b\x32\x1d.rigstream.v1.LiveButterworthH\x00\x12-\n\x08one_euro\x18\x02 \x01(\x0b\x32\x19.rigstream.v1.LiveOneEuroH\x00\x42\x06\n\x04kind\"3\n\x0fLiveButterworth\x12\x11\n\tcutoff_hz\x18\x01 \x01(\x02\x12\r\n\x05order\x18\x02 \x01(\r\"2\n\x0bLiveOneEuro\x12\x15\n\rmin_cutoff_hz\x18\x01 \x01(\x02\x12\x0c\n\x04\x62\x65ta\x18\x02 \x01(\x02\"Z\n\tLiveStart\x12\x0f\n\x07rate_hz\x18\x01 \x01(\x02\x12(\n\x06\x66ilter\x18\x02 \x01(\x0b\x32\x18.rigstream.v1.LiveFilter\x12\x12\n\nroot_joint\x18\x03 \x01(\t\"a\n\nLiveSample\x12\x10\n\x08sequence\x18\x01 \x01(\x04\x12\x11\n\trotations\x18\x02 \x03(\x02\x12\x18\n\x10root_translation\x18\x03 \x03(\x02\x12\x14\n\x0csent_unix_ns\x18\x04 \x01(\x03\"\x9a\x01\n\x10PushPosesRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x14\n\x0c\x63haracter_id\x18\x02 \x01(\x04\x12&\n\x05start\x18\x03 \x01(\x0b\x32\x17.rigstream.v1.LiveStart\x12)\n\x07samples\x18\x04 \x03(\x0b\x32\x18.rigstream.v1.LiveSample\x12\x0b\n\x03\x65nd\x18\x05 \x01(\x08\"c\n\x11PushPosesResponse\x12\x0f\n\x07samples\x18\x01 \x01(\x04\x12\x15\n\rlast_sequence\x18\x02 \x01(\x04\x12\x11\n\tlast_tick\x18\x03 \x01(\x04\x12\x13\n\x0bjournal_seq\x18\x04 \x01(\x04\x32]\n\x0bLiveService\x12N\n\tPushPoses\x12\x1e.rigstream.v1.PushPosesRequest\x1a\x1f.rigstream.v1.PushPosesResponse(\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -42,9 +42,9 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_LIVESAMPLE']._serialized_start=361
   _globals['_LIVESAMPLE']._serialized_end=458
   _globals['_PUSHPOSESREQUEST']._serialized_start=461
-  _globals['_PUSHPOSESREQUEST']._serialized_end=602
-  _globals['_PUSHPOSESRESPONSE']._serialized_start=604
-  _globals['_PUSHPOSESRESPONSE']._serialized_end=703
-  _globals['_LIVESERVICE']._serialized_start=705
-  _globals['_LIVESERVICE']._serialized_end=798
+  _globals['_PUSHPOSESREQUEST']._serialized_end=615
+  _globals['_PUSHPOSESRESPONSE']._serialized_start=617
+  _globals['_PUSHPOSESRESPONSE']._serialized_end=716
+  _globals['_LIVESERVICE']._serialized_start=718
+  _globals['_LIVESERVICE']._serialized_end=811
 # @@protoc_insertion_point(module_scope)

@@ -53,16 +53,18 @@ class LiveSample(_message.Message):
     def __init__(self, sequence: _Optional[int] = ..., rotations: _Optional[_Iterable[float]] = ..., root_translation: _Optional[_Iterable[float]] = ..., sent_unix_ns: _Optional[int] = ...) -> None: ...
 
 class PushPosesRequest(_message.Message):
-    __slots__ = ("scene_id", "character_id", "start", "samples")
+    __slots__ = ("scene_id", "character_id", "start", "samples", "end")
     SCENE_ID_FIELD_NUMBER: _ClassVar[int]
     CHARACTER_ID_FIELD_NUMBER: _ClassVar[int]
     START_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    END_FIELD_NUMBER: _ClassVar[int]
     scene_id: str
     character_id: int
     start: LiveStart
     samples: _containers.RepeatedCompositeFieldContainer[LiveSample]
-    def __init__(self, scene_id: _Optional[str] = ..., character_id: _Optional[int] = ..., start: _Optional[_Union[LiveStart, _Mapping]] = ..., samples: _Optional[_Iterable[_Union[LiveSample, _Mapping]]] = ...) -> None: ...
+    end: bool
+    def __init__(self, scene_id: _Optional[str] = ..., character_id: _Optional[int] = ..., start: _Optional[_Union[LiveStart, _Mapping]] = ..., samples: _Optional[_Iterable[_Union[LiveSample, _Mapping]]] = ..., end: _Optional[bool] = ...) -> None: ...
 
 class PushPosesResponse(_message.Message):
     __slots__ = ("samples", "last_sequence", "last_tick", "journal_seq")
