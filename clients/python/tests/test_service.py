@@ -908,13 +908,12 @@ def test_bad_live_pushes_are_refused_with_a_reason_and_the_take_is_kept(client):
             if cid not in next(iter(sub)).live:
                 break
         assert time.monotonic() < deadline, "the take ends"
-    # A paused scene takes no pushes (they would wait for a tick it does not reach).
+    # A paused scene's pushes wait for its next step (at most 256 samples of a character).
     client.pause(scene)
-    with (
-        pytest.raises(rigstream.FailedPreconditionError, match="paused"),
-        client.push_poses(scene, cid) as p,
-    ):
+    with client.push_poses(scene, cid) as p:
         p.send(good)
+    client.step(scene, 1)
+    assert _shown_sample(client, scene, cid) == 1
     client.pause(scene, False)
     # The take is stored at one unit scale (as is the bundled copy): one hash, one scale.
     with pytest.raises(rigstream.InvalidArgumentError, match=r"with unit_scale 0\.0564"):

@@ -35,7 +35,7 @@ pub use command::{clip, command, easing, loop_mode};
 pub use decode::{decode_client_message, parse_json_body};
 pub use describe::{event_kind, skeleton_description};
 pub use error::ApiError;
-pub use live::{MAX_SAMPLES_PER_MESSAGE, live_sample, live_start};
+pub use live::{MAX_SAMPLES_PER_MESSAGE, live_sample, live_sample_as_sent, live_start};
 pub use ranges::{
     MAX_MORPH_WEIGHT, MAX_POSITION_M, SCALE_RANGE, check_command_ranges, check_transform_ranges,
 };

@@ -55,6 +55,25 @@ pub fn live_start(asset: &CharacterAsset, s: &pb::LiveStart) -> Result<LiveComma
     })
 }
 
+/// One pushed sample as it was sent, unchecked: what a replay schedules for a sample that
+/// [`live_sample`] accepted once (the world refuses, into its rejections, what no longer
+/// fits; a replay never refuses what was acknowledged).
+pub fn live_sample_as_sent(s: &pb::LiveSample) -> LiveSample {
+    LiveSample {
+        sequence: s.sequence,
+        rotations: s
+            .rotations
+            .chunks_exact(4)
+            .map(|q| Quat::from_xyzw(q[0], q[1], q[2], q[3]))
+            .collect(),
+        root_translation: match s.root_translation.as_slice() {
+            [x, y, z] => Some(Vec3::new(*x, *y, *z)),
+            _ => None,
+        },
+        sent_unix_ns: s.sent_unix_ns,
+    }
+}
+
 /// One pushed sample checked against a skeleton of `joints` joints (`i`: its place in the
 /// message, for the error).
 pub fn live_sample(i: usize, s: &pb::LiveSample, joints: usize) -> Result<LiveSample, ApiError> {

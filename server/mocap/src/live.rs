@@ -144,6 +144,17 @@ impl LiveFilter {
     /// raw vector, every channel's state), as bits in a fixed order: what a digest of the
     /// state covers.
     pub fn state_bits(&self, mut out: impl FnMut(u64)) {
+        let (kind, a, b) = match self.spec {
+            LiveFilterSpec::None => (0, 0.0, 0.0),
+            LiveFilterSpec::Butterworth { cutoff_hz, order } => (1, cutoff_hz, f64::from(order)),
+            LiveFilterSpec::OneEuro {
+                min_cutoff_hz,
+                beta,
+            } => (2, min_cutoff_hz, beta),
+        };
+        for v in [kind, a.to_bits(), b.to_bits(), self.rate_hz.to_bits()] {
+            out(v);
+        }
         let channel = |c: &Channel, out: &mut dyn FnMut(u64)| match c {
             Channel::None => out(0),
             Channel::Butterworth(axes) => {

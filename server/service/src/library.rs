@@ -229,12 +229,13 @@ impl AssetLibrary {
         }
         let scale = if unit_scale == 0.0 { 1.0 } else { unit_scale };
         let hash = sha256_hex(bytes);
-        if let Some(old) = self
-            .store
-            .assets_for(tenant)?
-            .into_iter()
-            .find(|r| r.hash == hash && r.unit_scale != scale)
-        {
+        // The row a scene resolves the hash to: the tenant's own, else the public one.
+        let visible = self.store.assets_for(tenant)?;
+        let resolved = visible
+            .iter()
+            .find(|r| r.hash == hash && r.tenant_id == tenant)
+            .or_else(|| visible.iter().find(|r| r.hash == hash));
+        if let Some(old) = resolved.filter(|r| r.unit_scale != scale) {
             // Scenes name assets by hash, and the tenant's own row would shadow a public
             // one: another scale under one hash would change what they replay.
             let whose = if old.tenant_id == tenant {

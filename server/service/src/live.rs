@@ -13,8 +13,7 @@ use rigstream_proto::v1 as pb;
 use tokio::sync::oneshot;
 
 use crate::app::App;
-use crate::auth::Principal;
-use crate::config::Limits;
+use crate::auth::{Principal, Scope};
 use crate::error::{Result, ServiceError};
 use crate::scene::Op;
 use crate::store::Store;
@@ -84,6 +83,11 @@ impl LiveQuota {
             .buckets
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if buckets.len() >= 4096 {
+            // Buckets idle long enough to have refilled are full: dropping them loses nothing.
+            let full_after = capacity / rate;
+            buckets.retain(|_, (_, at)| now.duration_since(*at).as_secs_f64() < full_after);
+        }
         let (tokens, at) = buckets
             .entry((scene.to_owned(), character))
             .or_insert((capacity, now));
@@ -113,14 +117,13 @@ pub struct LivePush {
 
 impl LivePush {
     /// The stream's next message with its scene and character filled in, once it carries
-    /// something, names no other character and keeps to `limits.live_samples_per_s` (the
-    /// character's bucket, [`LiveQuota`]; a message without samples costs one).
-    fn admit(
-        &mut self,
-        mut m: pb::PushPosesRequest,
-        limits: &Limits,
-        quota: &LiveQuota,
-    ) -> Result<pb::PushPosesRequest> {
+    /// something and names no other character.
+    fn admit(&mut self, mut m: pb::PushPosesRequest) -> Result<pb::PushPosesRequest> {
+        if m.scene_id.len() > 128 {
+            return Err(ServiceError::InvalidArgument(
+                "scene_id is at most 128 bytes".into(),
+            ));
+        }
         if self.scene_id.is_empty() {
             if m.scene_id.is_empty() {
                 return Err(ServiceError::InvalidArgument(
@@ -143,9 +146,6 @@ impl LivePush {
                 "a push message carries `start`, samples or `end`".into(),
             ));
         }
-        let rate = f64::from(limits.live_samples_per_s);
-        let cost = m.samples.len().max(1) as f64;
-        quota.take(&self.scene_id, self.character_id, cost, rate)?;
         m.scene_id.clone_from(&self.scene_id);
         m.character_id = self.character_id;
         Ok(m)
@@ -179,7 +179,14 @@ impl App {
                 }
             }
         }
-        let req = push.admit(m, &self.config.limits, &self.live_quota)?;
+        let req = push.admit(m)?;
+        // Who pushes, into a scene of theirs, before anything is counted for the character.
+        self.gate(p, Scope::Control)?;
+        self.scene(p, &req.scene_id)?;
+        let rate = f64::from(self.config.limits.live_samples_per_s);
+        let cost = req.samples.len().max(1) as f64;
+        self.live_quota
+            .take(&req.scene_id, req.character_id, cost, rate)?;
         let samples = req.samples.len() as u64;
         let last = req.samples.last().map(|s| s.sequence);
         let bytes = req.encoded_len() as u64;

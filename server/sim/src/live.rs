@@ -161,6 +161,15 @@ impl World {
         last
     }
 
+    /// Live samples of `character` scheduled and not yet applied.
+    pub fn live_pending(&self, character: u32) -> usize {
+        self.live_scheduled
+            .values()
+            .flatten()
+            .filter(|(id, c)| *id == character && matches!(c, LiveCommand::Sample(_)))
+            .count()
+    }
+
     /// The live commands due at `tick`, applied in order (refusals land in
     /// [`World::rejected`]).
     pub(crate) fn apply_live(&mut self, tick: u64) {

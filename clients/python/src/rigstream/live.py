@@ -101,6 +101,7 @@ class LivePush:
         self.sequence = first_sequence - 1
         self._result: PushResult | None = None
         self._error: BaseException | None = None
+        self._call: grpc.Future | None = None
         stub = live_pb2_grpc.LiveServiceStub(channel)
         self._thread = threading.Thread(
             target=self._run, args=(stub, metadata), name="rigstream-push", daemon=True
@@ -116,7 +117,8 @@ class LivePush:
 
     def _run(self, stub: live_pb2_grpc.LiveServiceStub, metadata: Any) -> None:
         try:
-            r = stub.PushPoses(self._requests(), metadata=metadata)
+            self._call = stub.PushPoses.future(self._requests(), metadata=metadata)
+            r = self._call.result()
             self._result = PushResult(r.samples, r.last_sequence, r.last_tick, r.journal_seq)
         except grpc.RpcError as e:
             self._error = from_rpc_error(e)
@@ -131,15 +133,30 @@ class LivePush:
         if not alive:
             raise RuntimeError("the push stream has ended")
 
-    def _put(self, m: Any) -> None:
-        """Queues ``m``, waiting while the queue is full, unless the stream ends meanwhile."""
+    def _put(self, m: Any, timeout: float = 30.0) -> None:
+        """Queues ``m``, waiting while the queue is full, unless the stream ends meanwhile;
+        a server that reads nothing for ``timeout`` seconds gets the call cancelled."""
+        deadline = time.monotonic() + timeout
         while True:
             self._raise_if_ended()
             try:
                 self._queue.put(m, timeout=0.1)
                 return
             except queue.Full:
-                continue
+                if time.monotonic() > deadline:
+                    self._cancel()
+                    raise TimeoutError("the server took no sample for 30 s") from None
+
+    def _cancel(self) -> None:
+        """Ends the call now (its thread stops), whatever it was doing."""
+        if self._call is not None:
+            self._call.cancel()
+
+    def _end_requests(self) -> None:
+        """Lets the request iterator finish, even when the call has ended: gRPC's thread
+        reading it would otherwise wait on the queue for ever."""
+        with contextlib.suppress(queue.Full):
+            self._queue.put_nowait(_END)
 
     def send(self, *poses: LivePose) -> int:
         """Sends samples in one message (1 to :data:`MAX_SAMPLES_PER_MESSAGE`), stamped with
@@ -161,10 +178,14 @@ class LivePush:
         if self._thread.is_alive():
             if end_take:
                 with contextlib.suppress(Exception):
-                    self._put(live_pb2.PushPosesRequest(end=True))
+                    self._put(live_pb2.PushPosesRequest(end=True), timeout)
             with contextlib.suppress(Exception):
-                self._put(_END)
+                self._put(_END, timeout)
             self._thread.join(timeout)
+            if self._thread.is_alive():
+                self._cancel()
+                self._thread.join(5.0)
+        self._end_requests()
         if self._error is not None:
             raise self._error
         if self._result is None:
@@ -177,9 +198,10 @@ class LivePush:
     def __exit__(self, *exc: object) -> None:
         if exc[0] is None:
             self.close()
-        elif self._thread.is_alive():
-            self._queue.put(_END)
-            self._thread.join(5.0)
+            return
+        self._cancel()
+        self._end_requests()
+        self._thread.join(5.0)
 
 
 class AsyncLivePush:

@@ -426,7 +426,6 @@ impl FrameBuilder<'_> {
         let st = &mut s.state;
         let mut out = Vec::new();
         let mut frame = self.frame(tick, st.members.len());
-        frame.live = self.live_marks_of(st);
         frame.events = std::mem::take(&mut st.event_buf);
         frame.removed_characters = std::mem::take(&mut st.removed);
         frame.skipped_ticks = std::mem::take(&mut st.skipped);
@@ -493,18 +492,28 @@ impl FrameBuilder<'_> {
             .filter_map(|id| st.remove_member(id).map(|key| (id, key)))
             .collect();
         out.push(pb::ServerMessage {
-            message: Some(pb::server_message::Message::Frame(frame)),
+            message: Some(pb::server_message::Message::Frame(
+                self.with_live_marks(frame),
+            )),
         });
         (out, released)
     }
 
-    /// The live marks of `st`'s members (a subscriber hears only of characters it streams).
-    fn live_marks_of(&self, st: &SubState) -> Vec<pb::LiveMark> {
-        self.live
+    /// `frame` with the live marks of the characters it carries (a subscriber hears only of
+    /// characters it streams, and only in a frame that holds their pose).
+    fn with_live_marks(&self, mut frame: pb::Frame) -> pb::Frame {
+        frame.live = self
+            .live
             .iter()
-            .filter(|m| u32::try_from(m.character_id).is_ok_and(|id| st.members.contains_key(&id)))
+            .filter(|m| {
+                frame
+                    .characters
+                    .iter()
+                    .any(|c| c.character_id == m.character_id)
+            })
             .copied()
-            .collect()
+            .collect();
+        frame
     }
 
     /// An empty frame of `tick` with room for `members` characters.
@@ -527,7 +536,6 @@ impl FrameBuilder<'_> {
     /// chains only, so subscribers with equal members and events get it from one build.
     fn build_steady(&self, st: &SubState, chains: &ChainTable, tick: u64) -> prost::bytes::Bytes {
         let mut frame = self.frame(tick, st.members.len());
-        frame.live = self.live_marks_of(st);
         frame.events.clone_from(&st.event_buf);
         for (&id, key) in &st.members {
             let latest = chains.get(id).and_then(|c| c.get(key)?.latest());
@@ -541,7 +549,9 @@ impl FrameBuilder<'_> {
             }
         }
         encode(&pb::ServerMessage {
-            message: Some(pb::server_message::Message::Frame(frame)),
+            message: Some(pb::server_message::Message::Frame(
+                self.with_live_marks(frame),
+            )),
         })
     }
 

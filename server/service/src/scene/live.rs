@@ -2,12 +2,16 @@
 //! skeleton and the sample numbers so far before it is accepted, and [`Sim::live`] schedules
 //! its start and samples at the next tick (live and in replay alike).
 
-use rigstream_api::{MAX_SAMPLES_PER_MESSAGE, live_sample, live_start};
+use rigstream_api::{MAX_SAMPLES_PER_MESSAGE, live_sample, live_sample_as_sent, live_start};
 use rigstream_proto::v1 as pb;
 use rigstream_sim::live::LiveCommand;
 
 use super::sim::Sim;
 use crate::error::{Result, ServiceError};
+
+/// The most samples of one character waiting for a tick (a paused scene's pushes wait for
+/// its next step): more are refused.
+const MAX_PENDING: usize = 256;
 
 impl Sim {
     /// What a push message must pass before it is accepted: the character exists, the
@@ -16,12 +20,14 @@ impl Sim {
     /// fits the skeleton, is finite and is numbered above the last.
     pub(super) fn check_live(&self, req: &pb::PushPosesRequest) -> Result<()> {
         let asset = self.character_asset(req.character_id)?;
-        if self.paused {
-            return Err(ServiceError::FailedPrecondition(
-                "the scene is paused: resume it to push live samples (they apply at its next \
-                 tick, which a paused scene does not reach)"
-                    .into(),
-            ));
+        let world = &self.runner.scenario.world;
+        let pending = world.live_pending(req.character_id as u32);
+        if pending + req.samples.len() > MAX_PENDING {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "{pending} samples of character {} wait for the scene's next tick (it is \
+                 paused, or behind); step or resume it, or push slower",
+                req.character_id
+            )));
         }
         if req.samples.len() > MAX_SAMPLES_PER_MESSAGE {
             return Err(ServiceError::TooLarge(format!(
@@ -70,9 +76,8 @@ impl Sim {
         if let Some(s) = &req.start {
             commands.push(live_start(&asset, s)?);
         }
-        let joints = asset.skeleton.joint_count();
-        for (i, s) in req.samples.iter().enumerate() {
-            commands.push(LiveCommand::Sample(live_sample(i, s, joints)?));
+        for s in &req.samples {
+            commands.push(LiveCommand::Sample(live_sample_as_sent(s)));
         }
         if req.end {
             commands.push(LiveCommand::End);

@@ -59,8 +59,11 @@ fn history_entry(
         .binary_search_by_key(&seq, |r| r.seq)
         .ok()
         .map(|i| &journal[i])
+        .filter(|r| r.kind == "live" && r.after_tick == t)
         .ok_or_else(|| {
-            ServiceError::Internal(format!("state snapshot: journal row {seq} is gone"))
+            ServiceError::Internal(format!(
+                "state snapshot: journal row {seq} is gone or is not the live push after tick {t}"
+            ))
         })?;
     Op::decode(&row.kind, &row.body).map(|op| (t, op, seq))
 }
