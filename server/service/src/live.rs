@@ -30,16 +30,20 @@ pub struct LiveQuota {
 impl LiveQuota {
     /// Counts `bytes` more for `tenant`, or refuses them past `limit`.
     fn reserve(&self, store: &Store, tenant: &str, bytes: u64, limit: u64) -> Result<()> {
-        let mut used = self
-            .used
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let have = match used.get(tenant) {
-            Some(&n) => n,
+        let lock = || {
+            self.used
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+        };
+        // The store is read without the lock held (other tenants' pushes go on meanwhile).
+        let cached = lock().get(tenant).copied();
+        let stored = match cached {
+            Some(_) => 0,
             None => store.tenant_live_bytes(tenant)?,
         };
+        let mut used = lock();
+        let have = *used.entry(tenant.to_owned()).or_insert(stored);
         if have + bytes > limit {
-            used.insert(tenant.to_owned(), have);
             return Err(ServiceError::QuotaExceeded(format!(
                 "the tenant's live takes hold {have} journal bytes and this push adds {bytes}: \
                  past limits.live_journal_bytes_per_tenant ({limit}); delete scenes whose \
