@@ -990,3 +990,42 @@ def test_the_push_example_streams_a_bvh_as_live_and_reports_latency_and_filter_l
     assert 0 < out["latency_ms"]["p50"] <= out["latency_ms"]["p99"] <= out["latency_ms"]["max"]
     # A 6 Hz low-pass lags the raw take by a few samples.
     assert 2 <= out["filter_lag_samples"] <= 10
+
+
+def test_a_live_push_over_websocket_is_acknowledged_shown_and_refused_with_a_close_code(
+    client, server
+):
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    from rigstream.v1 import live_pb2
+
+    scene, cid, names = _live_character(client)
+    _, poses = rigstream.bvh_poses(CMU_WALK, names, CMU_SCALE)
+    url = f"ws://{server['http']}/v1/scenes/{scene}/live"
+    auth = {"Authorization": f"Bearer {server['token']}"}
+    first = rigstream.live.push_request(scene, cid, 120.0)
+    with connect(url, additional_headers=auth) as ws:
+        ws.send(first.SerializeToString())
+        assert live_pb2.PushPosesResponse.FromString(ws.recv(timeout=10)).samples == 0
+        for i, p in enumerate(poses[:30]):
+            m = live_pb2.PushPosesRequest(samples=[rigstream.live.sample_message(i + 1, p, 0)])
+            ws.send(m.SerializeToString())
+            ack = live_pb2.PushPosesResponse.FromString(ws.recv(timeout=10))
+            assert (ack.samples, ack.last_sequence) == (i + 1, i + 1)
+            time.sleep(1 / 120)
+        # A NaN closes the socket with 4400 and the field; what came before is kept.
+        bad = rigstream.live.sample_message(31, poses[30], 0)
+        bad.rotations[2] = math.nan
+        ws.send(live_pb2.PushPosesRequest(samples=[bad]).SerializeToString())
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=10)
+    assert closed.value.rcvd.code == 4400
+    assert "samples[0].rotations[2] is NaN" in closed.value.rcvd.reason
+    assert _shown_sample(client, scene, cid) == 30
+    with connect(url, additional_headers=auth) as ws:
+        ws.send("hello")
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=10)
+    assert closed.value.rcvd.code == 1002
+    client.delete_scene(scene)

@@ -105,6 +105,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/scenes/{id}/scenario", post(run_scenario))
         .route("/v1/scenes/{id}/tickets", post(create_ticket))
         .route("/v1/scenes/{id}/stream", get(crate::ws::stream))
+        .route("/v1/scenes/{id}/live", get(crate::ws_live::live))
         .route(
             "/v1/scenes/{id}/frame.png",
             frame_route(pb::ImageFormat::Png),

@@ -40,6 +40,8 @@
 //! - `connections.rs`: connection caps per address and in total, the gRPC idle timeout.
 //! - `error.rs`: the crate's error and its gRPC, HTTP and WebSocket close-code mappings.
 //! - `grpc.rs`: tonic services (LiveService's push streams too), health and reflection.
+//! - `ws_live.rs`: live pushes over WebSocket (`/v1/scenes/{id}/live`), one
+//!   `PushPosesRequest` a message.
 //! - `live.rs`: live takes' admission: a push stream's rate and scene, the tenants'
 //!   journal-bytes quota.
 //! - `grpc_gate.rs`: before tonic decodes: the token, one message within its limit and
@@ -86,6 +88,7 @@ pub mod server;
 pub mod store;
 pub mod tls;
 pub mod ws;
+pub mod ws_live;
 
 pub use app::App;
 pub use config::{Config, Limits, ServeArgs};

@@ -120,6 +120,11 @@ pub struct LivePush {
 }
 
 impl LivePush {
+    /// What the stream has recorded so far.
+    pub fn reply(&self) -> pb::PushPosesResponse {
+        self.reply
+    }
+
     /// The stream's next message with its scene and character filled in, once it carries
     /// something and names no other character.
     fn admit(&mut self, mut m: pb::PushPosesRequest) -> Result<pb::PushPosesRequest> {

@@ -29,7 +29,7 @@ type Verdict = (u32, String);
 
 #[derive(Debug, Deserialize)]
 pub(crate) struct StreamQuery {
-    ticket: Option<String>,
+    pub(crate) ticket: Option<String>,
 }
 
 /// `GET /v1/scenes/{id}/stream`: the pose stream's upgrade.
@@ -71,11 +71,11 @@ pub(crate) async fn review(
     Ok(ws.on_upgrade(move |socket| crate::review::serve(app2, p, hash, socket)))
 }
 
-type UpgradeResult =
+pub(crate) type UpgradeResult =
     Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
 
 /// A WebSocket request's upgrade and query, or the error naming which is wrong.
-fn ws_request<Q>(
+pub(crate) fn ws_request<Q>(
     app: &App,
     ws: UpgradeResult,
     q: Result<Query<Q>, axum::extract::rejection::QueryRejection>,
@@ -93,7 +93,7 @@ fn ws_request<Q>(
 /// Who opens a WebSocket on `id` (a scene, or a review room `review:HASH`): an allowed
 /// Origin (browsers), then a single-use ticket for that id or a bearer token, with view
 /// scope.
-fn ws_caller(
+pub(crate) fn ws_caller(
     app: &App,
     h: &HeaderMap,
     id: &str,
@@ -394,7 +394,7 @@ async fn send_server_close(sink: &mut SplitSink<WebSocket, Message>, control: &S
 }
 
 /// A close frame; the reason is cut to 120 bytes (a close frame holds 123).
-fn close_frame(code: u32, reason: &str) -> Message {
+pub(crate) fn close_frame(code: u32, reason: &str) -> Message {
     let mut reason = reason.to_owned();
     while reason.len() > 120 {
         reason.pop();
