@@ -79,6 +79,8 @@ export interface WireFrame {
   events: WireEvent[];
   removedCharacters: number[];
   skippedTicks: number;
+  /** Live characters of the frame and the pushed sample each shows (`LiveMark`). */
+  live: Array<{ characterId: number; sequence: number; sentUnixNs: number }>;
 }
 
 /** A message from the server on a pose stream. */

@@ -62,6 +62,8 @@ export interface PoseFrame {
   skippedTicks: number;
   /** Whether a character's frame was a keyframe after skipped ticks (a resync). */
   resynced: boolean;
+  /** Live characters: id → the pushed sample their pose shows and when it was sent (Unix ns). */
+  live: Map<number, { sequence: number; sentUnixNs: number }>;
 }
 
 function row(t: WireTransform | null | undefined, out: Float32Array, o: number): void {
@@ -186,6 +188,7 @@ export class FrameDecoder {
       removed: f.removedCharacters,
       skippedTicks: f.skippedTicks,
       resynced: keyframes > 0 && f.skippedTicks > 0,
+      live: new Map((f.live ?? []).map((m) => [m.characterId, { sequence: m.sequence, sentUnixNs: m.sentUnixNs }])),
     };
   }
 }

@@ -91,6 +91,10 @@ test("FrameDecoder gives the stream decoder's poses from wire messages", () => {
     expect(Array.from(p.local)).toEqual(Array.from(want.local.subarray(0, joints * 10)));
     expect(Array.from(p.world)).toEqual(Array.from(want.world));
   });
+  // A frame's live marks: which pushed sample each live character shows.
+  const live = dec.apply(decodeServerMessage(enc({ frame: { tick: 99998, live: [{ characterId: 7, sequence: 41, sentUnixNs: 1_700_000_000_000 }] } })));
+  expect(live?.live.get(7)).toEqual({ sequence: 41, sentUnixNs: 1_700_000_000_000 });
+  expect(live?.live.size).toBe(1);
   // A frame for a character that was never added is skipped, not a crash.
   const stray = dec.apply(decodeServerMessage(enc({ frame: { tick: 99999, characters: [{ characterId: 8, payload: new Uint8Array([1, 2]) }] } })));
   expect(stray?.characters.size).toBe(0);
