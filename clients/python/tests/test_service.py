@@ -70,29 +70,8 @@ def _binary() -> str:
 @pytest.fixture(scope="module")
 def server():
     data = Path(tempfile.mkdtemp(prefix="rigstream-py-"))
-    proc = subprocess.Popen(
-        [
-            _binary(),
-            "serve",
-            "--http",
-            "127.0.0.1:0",
-            "--grpc",
-            "127.0.0.1:0",
-            "--data-dir",
-            str(data),
-            "--assets-dir",
-            str(ROOT / "assets"),
-            "--no-demo",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=sys.stderr,
-        text=True,
-        env={**os.environ, "RIGSTREAM_LOG": "warn"},
-    )
-    line = json.loads(proc.stdout.readline())
-    assert line["event"] == "listening"
-    token = (data / "admin-token").read_text().strip()
-    yield {"grpc": line["grpc"], "http": line["http"], "token": token}
+    proc, addresses = _serve(data)
+    yield addresses
     proc.terminate()
     assert proc.wait(timeout=20) == 0
     shutil.rmtree(data, ignore_errors=True)

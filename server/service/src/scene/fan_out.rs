@@ -493,27 +493,10 @@ impl FrameBuilder<'_> {
             .collect();
         out.push(pb::ServerMessage {
             message: Some(pb::server_message::Message::Frame(
-                self.with_live_marks(frame),
+                super::live::with_live_marks(&self.live, frame),
             )),
         });
         (out, released)
-    }
-
-    /// `frame` with the live marks of the characters it carries (a subscriber hears only of
-    /// characters it streams, and only in a frame that holds their pose).
-    fn with_live_marks(&self, mut frame: pb::Frame) -> pb::Frame {
-        frame.live = self
-            .live
-            .iter()
-            .filter(|m| {
-                frame
-                    .characters
-                    .iter()
-                    .any(|c| c.character_id == m.character_id)
-            })
-            .copied()
-            .collect();
-        frame
     }
 
     /// An empty frame of `tick` with room for `members` characters.
@@ -550,7 +533,7 @@ impl FrameBuilder<'_> {
         }
         encode(&pb::ServerMessage {
             message: Some(pb::server_message::Message::Frame(
-                self.with_live_marks(frame),
+                super::live::with_live_marks(&self.live, frame),
             )),
         })
     }

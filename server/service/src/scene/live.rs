@@ -107,3 +107,19 @@ pub(super) fn live_marks(world: &rigstream_sim::World) -> Vec<pb::LiveMark> {
         })
         .collect()
 }
+
+/// `frame` with the live marks of the characters it carries (a subscriber hears only of
+/// characters it streams, and only in a frame that holds their pose).
+pub(super) fn with_live_marks(live: &[pb::LiveMark], mut frame: pb::Frame) -> pb::Frame {
+    frame.live = live
+        .iter()
+        .filter(|m| {
+            frame
+                .characters
+                .iter()
+                .any(|c| c.character_id == m.character_id)
+        })
+        .copied()
+        .collect();
+    frame
+}
