@@ -15,11 +15,16 @@ if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 
   rustup component add rustfmt clippy
 fi
 
-step "system packages (lavapipe: the GPU of the wgpu tests; chromium: the browser test)"
-if { [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; } || [ ! -x /usr/bin/chromium ]; then
+step "system packages (lavapipe: the GPU of the wgpu tests; chromium: the browser test; PostgreSQL: the shared store's tests)"
+have_pg() { compgen -G '/usr/lib/postgresql/*/bin/initdb' >/dev/null && id postgres >/dev/null 2>&1; }
+if { [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; } || [ ! -x /usr/bin/chromium ] || ! have_pg; then
   sudo_=""; [ "$(id -u)" = 0 ] || sudo_="sudo"
   $sudo_ apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 chromium
+  # The tests start throwaway PostgreSQL clusters of their own; the package's own cluster is
+  # not needed, so none is created.
+  $sudo_ mkdir -p /etc/postgresql-common/createcluster.d
+  echo 'create_main_cluster = false' | $sudo_ tee /etc/postgresql-common/createcluster.d/rigstream.conf >/dev/null
+  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 chromium postgresql
 fi
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 chmod 700 "$XDG_RUNTIME_DIR"

@@ -131,7 +131,10 @@ impl App {
     pub async fn open(config: Config) -> Result<(Arc<App>, Option<String>)> {
         let c = config.clone();
         let (store, first) = blocking(move || {
-            let store = Arc::new(Store::open_checked(&c.data_dir, c.integrity_check)?);
+            let store = Arc::new(match &c.store_url {
+                Some(url) => Store::connect(url, &c.data_dir)?,
+                None => Store::open_checked(&c.data_dir, c.integrity_check)?,
+            });
             let first = store.is_empty()?;
             let token = c.data_dir.join("admin-token");
             if first && token.exists() {
@@ -214,6 +217,11 @@ impl App {
                 self.mark_damaged(row, &ServiceError::FailedPrecondition(reason));
                 continue;
             }
+            if let Some(holder) = scene::lease::held_elsewhere(&self.store, &row.id)? {
+                tracing::info!(scene = %row.id, holder, "the scene runs elsewhere: not started here");
+                self.metrics.scenes_held_elsewhere.inc();
+                continue;
+            }
             let a = self.clone();
             let kept = row.clone();
             if let Err(e) = blocking(move || a.start_scene(row)).await {
@@ -271,7 +279,6 @@ impl App {
     }
 
     fn start_scene(&self, row: SceneRow) -> Result<()> {
-        let journal = self.store.journal(&row.id)?;
         let handle = scene::start(
             SceneSpec {
                 id: row.id.clone(),
@@ -280,7 +287,6 @@ impl App {
                 scenario: row.scenario,
                 tick_rate_hz: row.tick_rate_hz,
             },
-            journal,
             self.store.clone(),
             self.library.clone(),
             self.metrics.clone(),

@@ -85,6 +85,11 @@ pub struct ServeArgs {
     /// table) instead of the quick check of every page.
     #[arg(long, env = "RIGSTREAM_INTEGRITY_CHECK")]
     pub integrity_check: bool,
+    /// Keep the store in this PostgreSQL database (a libpq connection string or URL)
+    /// instead of SQLite under the data directory, which then holds only the admin token
+    /// and a cache of asset bytes. Several servers may share one such database.
+    #[arg(long, env = "RIGSTREAM_STORE_URL", hide_env_values = true)]
+    pub store_url: Option<String>,
 }
 
 /// Limits on everything a client controls. Every field can be set in the file's `[limits]`.
@@ -218,6 +223,7 @@ struct FileConfig {
     allowed_origins: Option<Vec<String>>,
     tls_cert: Option<PathBuf>,
     tls_key: Option<PathBuf>,
+    store_url: Option<String>,
     limits: Limits,
 }
 
@@ -245,6 +251,8 @@ pub struct Config {
     pub tls: Option<crate::tls::TlsFiles>,
     /// How the database is checked at start.
     pub integrity_check: crate::store::IntegrityCheck,
+    /// The PostgreSQL store, when not SQLite under [`Config::data_dir`].
+    pub store_url: Option<String>,
     /// Limits.
     pub limits: Limits,
 }
@@ -325,6 +333,7 @@ impl Config {
             } else {
                 crate::store::IntegrityCheck::Quick
             },
+            store_url: args.store_url.clone().or(file.store_url),
             limits: file.limits,
         };
         config.validate()?;

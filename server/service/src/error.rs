@@ -160,9 +160,16 @@ impl From<rigstream_api::ApiError> for ServiceError {
     }
 }
 
-impl From<rusqlite::Error> for ServiceError {
-    fn from(e: rusqlite::Error) -> Self {
-        ServiceError::Internal(format!("store: {e}"))
+impl From<rigstream_store::StoreError> for ServiceError {
+    /// The store's refusals as the service's: a store that takes no writes or cannot be
+    /// reached (and a lost lease) are unavailable, a failed query or file is internal.
+    fn from(e: rigstream_store::StoreError) -> Self {
+        use rigstream_store::StoreError as E;
+        match e {
+            E::Unavailable(m) => ServiceError::StoreUnavailable(m),
+            e @ E::Fenced { .. } => ServiceError::Unavailable(e.to_string()),
+            e @ (E::Query(_) | E::Io(_)) => ServiceError::Internal(e.to_string()),
+        }
     }
 }
 

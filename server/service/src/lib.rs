@@ -8,8 +8,8 @@
 //!
 //! # Layout
 //! - `config.rs`: the configuration file, `RIGSTREAM_*` variables and flags; exit 64.
-//! - `store.rs`: SQLite (WAL): tenants, hashed tokens, scenes, scenario revisions, assets,
-//!   the journal with group commit, state snapshots and tick digests.
+//! - `store.rs`: the store (`rigstream-store`: SQLite, or PostgreSQL with `--store-url`) as
+//!   the service uses it, and helpers for ids, hashes and private files.
 //! - `library.rs`: uploads validated and stored by hash, imported once.
 //! - `scene/mod.rs`: one scene as a module by job; its files follow.
 //! - `scene/handle.rs`: the `SceneHandle` the service holds, live `SceneInfo`, subscriptions
@@ -18,6 +18,8 @@
 //! - `scene/sim.rs`: the deterministic part of a scene: world, assets, saved state.
 //! - `scene/finite.rs`: the state snapshot's check that every float is finite (JSON holds no NaN).
 //! - `scene/execute.rs`: `Sim::execute`, one function per operation (live and in replay).
+//! - `scene/lease.rs`: a scene's lease in a shared store, renewed by its thread; its epoch
+//!   fences every write.
 //! - `scene/live.rs`: live pushes held to the character's skeleton and sample numbers,
 //!   then scheduled; the live marks each frame carries.
 //! - `scene/assets.rs`: a scene's assets by `AssetId`: library import, codec chain source,

@@ -95,7 +95,7 @@ impl AssetLibrary {
                 description: hit.description.clone(),
             }));
         }
-        let bytes = std::fs::read(self.store.asset_path(&row.hash)).map_err(|e| {
+        let bytes = self.store.asset_bytes(&row.hash).map_err(|e| {
             ServiceError::Internal(format!("asset {} is missing from the store: {e}", row.hash))
         })?;
         let asset = import_bytes(&row.name, &bytes, row.unit_scale, &self.limits)
@@ -269,7 +269,9 @@ impl AssetLibrary {
     /// [`ServiceError::NotFound`].
     pub fn bytes(&self, tenant: &str, hash: &str) -> Result<(AssetRow, Vec<u8>)> {
         let row = self.row(tenant, hash)?;
-        let bytes = std::fs::read(self.store.asset_path(hash))
+        let bytes = self
+            .store
+            .asset_bytes(hash)
             .map_err(|e| ServiceError::Internal(format!("asset {hash}: {e}")))?;
         Ok((row, bytes))
     }

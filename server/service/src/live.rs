@@ -116,7 +116,7 @@ pub struct LivePush {
     character_id: u64,
     reply: pb::PushPosesResponse,
     /// The accepted messages' journal commits not yet seen, oldest first.
-    commits: VecDeque<oneshot::Receiver<Result<()>>>,
+    commits: VecDeque<oneshot::Receiver<rigstream_store::Result<()>>>,
 }
 
 impl LivePush {

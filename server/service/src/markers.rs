@@ -4,13 +4,12 @@
 
 use std::sync::Arc;
 
-use rusqlite::params;
 use serde::{Deserialize, Serialize};
 
 use crate::app::{App, blocking};
 use crate::auth::{Principal, Scope};
 use crate::error::{Result, ServiceError};
-use crate::store::{Store, now_unix};
+use crate::store::Store;
 
 /// The most markers one take may hold per tenant.
 pub const MAX_MARKERS: usize = 500;
@@ -44,81 +43,25 @@ pub struct NewMarker {
     pub note: String,
 }
 
-impl Store {
-    /// The markers of a take, by time.
-    ///
-    /// # Errors
-    /// Store errors.
-    pub fn markers(&self, tenant: &str, hash: &str) -> Result<Vec<Marker>> {
-        let db = self.db();
-        let mut st = db.prepare(
-            "SELECT id, t_s, note, author, created_unix FROM take_markers
-             WHERE tenant_id = ?1 AND asset_hash = ?2 ORDER BY t_s, id",
-        )?;
-        let rows = st.query_map(params![tenant, hash], |r| {
-            Ok(Marker {
-                id: r.get(0)?,
-                t_s: r.get(1)?,
-                note: r.get(2)?,
-                author: r.get(3)?,
-                created_unix: r.get(4)?,
-            })
-        })?;
-        Ok(rows.collect::<std::result::Result<Vec<_>, _>>()?)
-    }
-
-    /// Stores a marker.
-    ///
-    /// # Errors
-    /// The store cannot take writes; store errors.
-    pub fn add_marker(
-        &self,
-        tenant: &str,
-        hash: &str,
-        t_s: f64,
-        note: &str,
-        author: &str,
-    ) -> Result<Marker> {
-        self.check_writable()?;
-        let created_unix = now_unix();
-        // Counted and inserted under one hold of the connection: concurrent adds cannot
-        // pass the cap together.
-        let db = self.db();
-        let n: i64 = db.query_row(
-            "SELECT COUNT(*) FROM take_markers WHERE tenant_id = ?1 AND asset_hash = ?2",
-            params![tenant, hash],
-            |r| r.get(0),
-        )?;
-        if n as usize >= MAX_MARKERS {
-            return Err(ServiceError::FailedPrecondition(format!(
-                "the take has {MAX_MARKERS} markers; delete some first"
-            )));
+impl From<rigstream_store::Marker> for Marker {
+    fn from(m: rigstream_store::Marker) -> Self {
+        Marker {
+            id: m.id,
+            t_s: m.t_s,
+            note: m.note,
+            author: m.author,
+            created_unix: m.created_unix,
         }
-        db.execute(
-            "INSERT INTO take_markers(tenant_id, asset_hash, t_s, note, author, created_unix) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-            params![tenant, hash, t_s, note, author, created_unix],
-        )?;
-        Ok(Marker {
-            id: db.last_insert_rowid(),
-            t_s,
-            note: note.to_owned(),
-            author: author.to_owned(),
-            created_unix,
-        })
     }
+}
 
-    /// Deletes a marker; whether there was one.
-    ///
-    /// # Errors
-    /// The store cannot take writes; store errors.
-    pub fn delete_marker(&self, tenant: &str, hash: &str, id: i64) -> Result<bool> {
-        self.check_writable()?;
-        let n = self.db().execute(
-            "DELETE FROM take_markers WHERE tenant_id = ?1 AND asset_hash = ?2 AND id = ?3",
-            params![tenant, hash, id],
-        )?;
-        Ok(n > 0)
-    }
+/// A take's markers as the API shows them.
+fn listed(store: &Store, tenant: &str, hash: &str) -> Result<Vec<Marker>> {
+    Ok(store
+        .markers(tenant, hash)?
+        .into_iter()
+        .map(Marker::from)
+        .collect())
 }
 
 impl App {
@@ -131,7 +74,7 @@ impl App {
         let (app, tenant, hash) = (self.clone(), p.tenant_id.clone(), hash.to_owned());
         blocking(move || {
             app.library.get(&tenant, &hash)?;
-            app.store.markers(&tenant, &hash)
+            listed(&app.store, &tenant, &hash)
         })
         .await
     }
@@ -147,7 +90,7 @@ impl App {
         hash: &str,
     ) -> Result<Vec<Marker>> {
         let (app, tenant, hash) = (self.clone(), tenant.to_owned(), hash.to_owned());
-        blocking(move || app.store.markers(&tenant, &hash)).await
+        blocking(move || listed(&app.store, &tenant, &hash)).await
     }
 
     /// Adds a marker (control scope) and tells the take's review room.
@@ -183,7 +126,13 @@ impl App {
         let marker = blocking(move || {
             app.library.get(&tenant, &take)?;
             app.store
-                .add_marker(&tenant, &take, m.t_s, &m.note, &author)
+                .add_marker(&tenant, &take, m.t_s, &m.note, &author, MAX_MARKERS)?
+                .map(Marker::from)
+                .ok_or_else(|| {
+                    ServiceError::FailedPrecondition(format!(
+                        "the take has {MAX_MARKERS} markers; delete some first"
+                    ))
+                })
         })
         .await?;
         self.reviews
@@ -198,7 +147,7 @@ impl App {
     pub async fn delete_marker(self: &Arc<Self>, p: &Principal, hash: &str, id: i64) -> Result<()> {
         self.gate(p, Scope::Control)?;
         let (app, tenant, h) = (self.clone(), p.tenant_id.clone(), hash.to_owned());
-        let gone = blocking(move || app.store.delete_marker(&tenant, &h, id)).await?;
+        let gone = blocking(move || Ok(app.store.delete_marker(&tenant, &h, id)?)).await?;
         if !gone {
             return Err(ServiceError::NotFound(format!(
                 "marker {id} of take {hash}"

@@ -138,6 +138,10 @@ pub struct Metrics {
     /// Scenes whose stored state could not be restored at start (listed damaged until
     /// deleted).
     pub scenes_damaged: Gauge,
+    /// Scenes this process stopped because another process took their lease (shared store).
+    pub lease_step_downs: Counter,
+    /// Stored scenes not started here because another process holds their lease.
+    pub scenes_held_elsewhere: Gauge,
     /// Ticks computed at start to bring scenes to their stored tick (journal replay after
     /// the state snapshot, or from tick 0 without one).
     pub replayed_ticks: Counter,
@@ -178,6 +182,8 @@ impl Default for Metrics {
             replay_mismatches: Counter::default(),
             state_restores: Counter::default(),
             scenes_damaged: Gauge::default(),
+            lease_step_downs: Counter::default(),
+            scenes_held_elsewhere: Gauge::default(),
             replayed_ticks: Counter::default(),
             registry: Registry::default(),
         };
@@ -211,6 +217,8 @@ impl Default for Metrics {
             "replay_mismatches", "Restarts whose replayed digest differed from the snapshot", replay_mismatches;
             "state_snapshot_restores", "Scenes restored from a state snapshot at start", state_restores;
             "scenes_damaged", "Scenes whose stored state could not be restored (listed damaged)", scenes_damaged;
+            "lease_step_downs", "Scenes stopped here because another process took their lease", lease_step_downs;
+            "scenes_held_elsewhere", "Stored scenes not started here: another process holds their lease", scenes_held_elsewhere;
             "replayed_ticks", "Ticks computed at start to bring scenes to their stored tick", replayed_ticks;
             "scene_tick_duration_seconds", "Seconds per tick of one scene", scene_tick_seconds;
             "scene_characters", "Characters of one scene", scene_characters;

@@ -63,6 +63,8 @@ pub(super) struct Actor {
     /// Messages that came while advancing and wait for its end (everything but reads),
     /// handled in order then. Empty whenever nothing is advancing.
     pub queued: VecDeque<Msg>,
+    /// The scene's lease in a shared store (none in a store of one process).
+    pub lease: Option<super::lease::Held>,
 }
 
 /// How long one slice of a step or seek runs before the scene thread serves reads.
@@ -100,13 +102,16 @@ pub(super) struct Advancing {
 /// [`ServiceError::InvalidArgument`] for a scenario that does not load.
 pub fn start(
     spec: SceneSpec,
-    journal: Vec<JournalRow>,
     store: Arc<Store>,
     library: Arc<AssetLibrary>,
     metrics: Arc<Metrics>,
     limits: Limits,
 ) -> Result<Arc<SceneHandle>> {
-    let actor = Actor::build(&spec, &journal, store, library, metrics, limits)?;
+    // The lease first, then the journal: what a takeover reads is final for the old epoch.
+    let lease = super::lease::take(&store, &spec.id)?;
+    let journal = store.journal(&spec.id)?;
+    let mut actor = Actor::build(&spec, &journal, store, library, metrics, limits)?;
+    actor.lease = lease;
     let (tx, rx) = mpsc::channel();
     let handle = Arc::new(SceneHandle {
         id: spec.id.clone(),
@@ -161,6 +166,7 @@ impl Actor {
             limits,
             advancing: None,
             queued: VecDeque::new(),
+            lease: None,
         })
     }
 
@@ -193,23 +199,33 @@ impl Actor {
             .inc_by(i64::from(n) - i64::from(old));
     }
 
+    /// The fencing epoch of the scene's writes, when it holds a lease.
+    fn fence(&self) -> Option<u64> {
+        self.lease.as_ref().map(|l| l.lease().epoch)
+    }
+
     fn save_state(&self) {
         match self.sim.save() {
-            Ok(bytes) => self
-                .store
-                .state_snapshot(&self.id, self.seq, self.sim.tick(), bytes),
+            Ok(bytes) => self.store.state_snapshot_fenced(
+                &self.id,
+                self.seq,
+                self.sim.tick(),
+                bytes,
+                self.fence(),
+            ),
             Err(e) => tracing::error!(scene = %self.id, "{e}"),
         }
     }
 
     fn snapshot(&mut self) {
         let digest = checkpoint_digest(&mut self.sim);
-        self.store.snapshot(Snapshot {
+        let s = Snapshot {
             scene_id: self.id.clone(),
             seq: self.seq,
             tick: self.sim.tick(),
             digest,
-        });
+        };
+        self.store.snapshot_fenced(s, self.fence());
     }
 
     /// The thread's loop: a message or the next tick, whichever comes first; while a step
@@ -217,6 +233,9 @@ impl Actor {
     fn run(mut self, rx: mpsc::Receiver<Msg>) {
         let mut next = Instant::now();
         loop {
+            if !self.keep_lease() {
+                return;
+            }
             if self.advancing.is_some() {
                 self.advance_slice();
                 while let Ok(m) = rx.try_recv() {
@@ -269,6 +288,27 @@ impl Actor {
                 next = Instant::now();
             }
         }
+    }
+
+    /// Renews the scene's lease when due; on losing it, closes the subscribers (they
+    /// reconnect to the new owner) and answers `false`: the thread ends without writing.
+    fn keep_lease(&mut self) -> bool {
+        let Some(held) = self.lease.as_mut() else {
+            return true;
+        };
+        if held.keep(&self.store) {
+            return true;
+        }
+        tracing::warn!(scene = %self.id, epoch = held.lease().epoch, "the scene's lease was lost: stepping down");
+        self.metrics.lease_step_downs.inc();
+        self.close_all(&pb::Close {
+            code: super::close_code::GOING_AWAY,
+            reason: "the scene moved to another server (its lease was taken over); reconnect"
+                .into(),
+        });
+        self.metrics.scenes.dec();
+        self.metrics.forget_scene(&self.scene_metrics);
+        false
     }
 
     /// Handles a message; true when it stopped the scene.
@@ -479,7 +519,7 @@ impl Actor {
         }
         self.seq += 1;
         let response = outcome.response_bytes(self.seq);
-        let commit = self.store.append_journal(JournalRow {
+        let row = JournalRow {
             scene_id: self.id.clone(),
             seq: self.seq,
             after_tick: after,
@@ -487,7 +527,11 @@ impl Actor {
             body: op.encode(),
             idempotency_key: (!key.is_empty()).then(|| key.clone()),
             response: response.clone(),
-        })?;
+        };
+        let commit = match &self.lease {
+            Some(held) => self.store.append_journal_fenced(row, held.lease())?,
+            None => self.store.append_journal(row)?,
+        };
         if !key.is_empty() {
             self.idem.insert(key, response.clone());
         }
@@ -577,8 +621,7 @@ fn restore_or_load(
 ) -> Result<(Sim, u64)> {
     let saved = store.last_state_snapshot(&spec.id).map_err(|e| {
         damaged(format!(
-            "its latest state snapshot row cannot be read ({})",
-            e.detail()
+            "its latest state snapshot row cannot be read ({e})"
         ))
     })?;
     let restored = saved.and_then(|(seq, tick, bytes)| {

@@ -44,7 +44,7 @@ pub struct Accepted {
     /// Encoded response.
     pub response: Vec<u8>,
     /// Resolves when the journal row is committed.
-    pub commit: Option<oneshot::Receiver<Result<()>>>,
+    pub commit: Option<oneshot::Receiver<rigstream_store::Result<()>>>,
 }
 
 /// Live numbers of a scene, readable without asking its thread.

@@ -18,6 +18,7 @@ mod execute;
 mod fan_out;
 mod finite;
 mod handle;
+pub mod lease;
 mod live;
 mod membership;
 mod ops;
