@@ -43,6 +43,10 @@ if [ ! -x clients/web/node_modules/.bin/vitest ] || [ ! -d clients/web/node_modu
   (cd clients/web && npm ci --no-audit --no-fund --loglevel=error)
 fi
 
+step "pinned tools (nats-server, helm, kubeconform: go install, cached)"
+tools_bin=$(bash tests/tools.sh | tail -1)
+export RIGSTREAM_NATS_SERVER="$tools_bin/nats-server"
+
 step "cargo fmt --check"
 cargo fmt --all -- --check
 

@@ -64,6 +64,12 @@ enum Command {
     Render(render_cmd::RenderArgs),
     /// Run the service: gRPC, HTTP/WebSocket, the demo scene (docs/service.md).
     Serve(rigstream_service::ServeArgs),
+    /// Run a cluster's simulation role: own scenes through leases in the shared PostgreSQL
+    /// store, answer their calls over NATS (deploy/README.md).
+    Sim(rigstream_cluster::roles::RoleArgs),
+    /// Run a cluster's stateless edge: the same API as `serve`, every scene reached on its
+    /// owning sim over NATS (deploy/README.md).
+    Edge(rigstream_cluster::roles::RoleArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -82,6 +88,8 @@ fn main() -> std::process::ExitCode {
     };
     let result = match cli.command {
         Command::Serve(args) => return rigstream_service::main(&args),
+        Command::Sim(args) => return rigstream_cluster::roles::main_sim(&args),
+        Command::Edge(args) => return rigstream_cluster::roles::main_edge(&args),
         Command::Asset(cmd) => asset_cmd::run(cmd),
         Command::Codec(cmd) => codec_cmd::run(cmd),
         Command::Scenario(cmd) => scenario_cmd::run(cmd),

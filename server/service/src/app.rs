@@ -45,7 +45,12 @@ pub struct App {
     pub reviews: crate::review::Reviews,
     /// Each tenant's journal bytes of live takes.
     pub live_quota: crate::live::LiveQuota,
+    /// The cluster role, when not `rigstream serve`.
+    pub role: Option<Arc<dyn crate::role::Role>>,
 }
+
+/// Scene handles [`App::adopt_scenes`] dropped, each with whether its scene was deleted.
+type DroppedScenes = Vec<(Arc<SceneHandle>, bool)>;
 
 /// A stored scene whose state could not be restored at start (a state snapshot row that
 /// cannot be read, a journal row that no longer decodes or applies, a scenario asset gone
@@ -129,6 +134,18 @@ impl App {
     /// # Errors
     /// Store and scenario errors.
     pub async fn open(config: Config) -> Result<(Arc<App>, Option<String>)> {
+        Self::open_as(config, None).await
+    }
+
+    /// [`App::open`] for a cluster role: an edge's scenes are handles to other processes,
+    /// a sim's hold leases in the shared store.
+    ///
+    /// # Errors
+    /// As [`App::open`].
+    pub async fn open_as(
+        config: Config,
+        role: Option<Arc<dyn crate::role::Role>>,
+    ) -> Result<(Arc<App>, Option<String>)> {
         let c = config.clone();
         let (store, first) = blocking(move || {
             let store = Arc::new(match &c.store_url {
@@ -166,6 +183,7 @@ impl App {
             uploads: crate::admission::UploadBudget::new(config.limits.upload_bytes_in_flight),
             reviews: crate::review::Reviews::default(),
             live_quota: crate::live::LiveQuota::default(),
+            role,
             config,
         });
         let mut admin = None;
@@ -207,6 +225,104 @@ impl App {
         Ok((app, admin))
     }
 
+    /// Whether this process's scenes all run elsewhere (an edge).
+    fn scenes_are_remote(&self) -> bool {
+        self.role.as_ref().is_some_and(|r| r.scenes_are_remote())
+    }
+
+    /// The scenes this process holds (a sim: those it runs; an edge: its handles).
+    pub fn scene_handles(&self) -> Vec<Arc<SceneHandle>> {
+        self.scenes
+            .read()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .values()
+            .cloned()
+            .collect()
+    }
+
+    /// Brings this process's scenes in line with the shared store: drops the handles of
+    /// scenes deleted elsewhere (their subscribers get 4004) or whose thread stopped (its
+    /// lease was lost), and starts the stored scenes not held here: a sim those whose lease
+    /// is free (a dead owner's, after its lease ran out), an edge a handle for each. Returns
+    /// how many it started. The cluster roles call it periodically.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub async fn adopt_scenes(self: &Arc<Self>) -> Result<usize> {
+        let app = self.clone();
+        let (gone, started) = blocking(move || app.adopt_blocking()).await?;
+        for (h, deleted) in gone {
+            if deleted {
+                h.shutdown(pb::Close {
+                    code: scene::close_code::SCENE_GONE,
+                    reason: format!("scene {} was deleted", h.id),
+                })
+                .await;
+            }
+        }
+        Ok(started)
+    }
+
+    /// [`App::adopt_scenes`]'s store part: the handles dropped (and whether deleted), and
+    /// the count started.
+    fn adopt_blocking(self: &Arc<Self>) -> Result<(DroppedScenes, usize)> {
+        use std::sync::atomic::Ordering::Relaxed;
+        let stored = self.store.live_scenes()?;
+        let live: std::collections::HashSet<&str> =
+            stored.iter().map(|s| s.row.id.as_str()).collect();
+        let gone: Vec<(Arc<SceneHandle>, bool)> = {
+            let mut scenes = self
+                .scenes
+                .write()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            let ids: Vec<String> = scenes
+                .iter()
+                .filter(|(id, h)| !live.contains(id.as_str()) || h.info.stopped.load(Relaxed))
+                .map(|(id, _)| id.clone())
+                .collect();
+            ids.iter()
+                .filter_map(|id| scenes.remove(id))
+                .map(|h| {
+                    let deleted = !live.contains(h.id.as_str());
+                    (h, deleted)
+                })
+                .collect()
+        };
+        let mut started = 0;
+        for s in stored {
+            let id = s.row.id.clone();
+            let held_here = self
+                .scenes
+                .read()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .contains_key(&id)
+                || self
+                    .damaged
+                    .read()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .contains_key(&id);
+            if held_here || s.damage.is_some() {
+                continue;
+            }
+            if !self.scenes_are_remote()
+                && scene::lease::held_elsewhere(&self.store, &id)?.is_some()
+            {
+                continue;
+            }
+            let row = s.row;
+            match self.start_scene(row.clone()) {
+                Ok(()) => {
+                    tracing::info!(scene = %id, "scene adopted");
+                    started += 1;
+                }
+                // Another process took the lease first.
+                Err(ServiceError::Unavailable(m)) => tracing::debug!(scene = %id, "{m}"),
+                Err(e) => self.mark_damaged(row, &e),
+            }
+        }
+        Ok((gone, started))
+    }
+
     /// Starts every stored scene (replaying its journal); one that cannot be restored is
     /// kept as damaged ([`App::mark_damaged`]).
     async fn restore_scenes(self: &Arc<Self>) -> Result<()> {
@@ -217,7 +333,9 @@ impl App {
                 self.mark_damaged(row, &ServiceError::FailedPrecondition(reason));
                 continue;
             }
-            if let Some(holder) = scene::lease::held_elsewhere(&self.store, &row.id)? {
+            if !self.scenes_are_remote()
+                && let Some(holder) = scene::lease::held_elsewhere(&self.store, &row.id)?
+            {
                 tracing::info!(scene = %row.id, holder, "the scene runs elsewhere: not started here");
                 self.metrics.scenes_held_elsewhere.inc();
                 continue;
@@ -278,7 +396,34 @@ impl App {
         Ok(())
     }
 
+    /// An edge's handle for a scene another edge created since the last
+    /// [`App::adopt_scenes`] pass, looked up in the shared store (edges only: a sim takes
+    /// scenes by lease).
+    fn scene_from_store(&self, p: &Principal, id: &str) -> Option<Arc<SceneHandle>> {
+        if !self.scenes_are_remote() {
+            return None;
+        }
+        let row = self.store.live_scene(id).ok()??;
+        if row.tenant_id != p.tenant_id {
+            return None;
+        }
+        self.start_scene(row).ok()?;
+        self.scenes
+            .read()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .get(id)
+            .cloned()
+    }
+
     fn start_scene(&self, row: SceneRow) -> Result<()> {
+        if let Some(remote) = self.role.as_ref().and_then(|r| r.remote_scene(&row)) {
+            let handle = remote?;
+            self.scenes
+                .write()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .insert(row.id, handle);
+            return Ok(());
+        }
         let handle = scene::start(
             SceneSpec {
                 id: row.id.clone(),
@@ -371,6 +516,9 @@ impl App {
             .filter(|s| s.tenant_id == p.tenant_id)
             .cloned();
         if let Some(s) = live {
+            return Ok(s);
+        }
+        if let Some(s) = self.scene_from_store(p, id) {
             return Ok(s);
         }
         if let Some(d) = self.damaged_scene(p, id) {

@@ -232,6 +232,8 @@ async fn readyz(State(app): State<AppState>) -> Response {
         (StatusCode::SERVICE_UNAVAILABLE, "shutting down\n").into_response()
     } else if let Some(why) = app.store.unwritable() {
         (StatusCode::SERVICE_UNAVAILABLE, format!("store: {why}\n")).into_response()
+    } else if let Some(why) = app.role.as_ref().and_then(|r| r.not_ready()) {
+        (StatusCode::SERVICE_UNAVAILABLE, format!("{why}\n")).into_response()
     } else {
         "ready\n".into_response()
     }

@@ -55,6 +55,8 @@
 //! - `http_takes.rs`: the API's take routes: mocap bakes, markers, review rooms.
 //! - `ws.rs`: the WebSocket pose stream: subscribe, reader task, writer loop, close.
 //! - `markers.rs`: markers with notes on a take's timeline, stored with the take.
+//! - `role.rs`: the hook a cluster role (`rigstream sim`, `rigstream edge`) gives the
+//!   service: remote scenes, its own tasks, its readiness.
 //! - `review.rs`: shared review rooms of takes: one driver's playhead relayed to the others.
 //! - `metrics.rs`: Prometheus metrics.
 //! - `mocap.rs`: `POST /v1/mocap/bake`: a take retargeted and filtered into a new BVH asset.
@@ -85,6 +87,7 @@ pub mod mocap;
 pub mod process_metrics;
 pub mod render;
 pub mod review;
+pub mod role;
 pub mod scene;
 pub mod server;
 pub mod store;
@@ -95,4 +98,4 @@ pub mod ws_live;
 pub use app::App;
 pub use config::{Config, Limits, ServeArgs};
 pub use error::ServiceError;
-pub use server::{Addresses, main, serve};
+pub use server::{Addresses, RoleFactory, main, main_as, serve, serve_as};

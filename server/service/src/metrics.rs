@@ -142,12 +142,25 @@ pub struct Metrics {
     pub lease_step_downs: Counter,
     /// Stored scenes not started here because another process holds their lease.
     pub scenes_held_elsewhere: Gauge,
+    /// Cluster messages dropped on arrival (truncated, another tenant or scene, another
+    /// version), by reason: never applied, never sent to a client.
+    pub cluster_dropped: Family<ReasonLabel, Counter>,
+    /// Subscriptions an edge moved to a scene's new owner (or through another bus node).
+    pub cluster_resubscribes: Counter,
+    /// Calls an edge forwarded to the owning sim, and calls a sim answered.
+    pub cluster_calls: Family<ReasonLabel, Counter>,
+    /// Placement passes that could not read the shared store (a sim takes no scenes then).
+    pub cluster_store_errors: Counter,
     /// Ticks computed at start to bring scenes to their stored tick (journal replay after
     /// the state snapshot, or from tick 0 without one).
     pub replayed_ticks: Counter,
 }
 
 impl Default for Metrics {
+    #[expect(
+        clippy::too_many_lines,
+        reason = "one line per metric: the registry reads as the list of what is exported"
+    )]
     fn default() -> Self {
         let mut root = Registry::default();
         root.register_collector(Box::new(crate::process_metrics::ProcessCollector));
@@ -184,6 +197,10 @@ impl Default for Metrics {
             scenes_damaged: Gauge::default(),
             lease_step_downs: Counter::default(),
             scenes_held_elsewhere: Gauge::default(),
+            cluster_dropped: Family::default(),
+            cluster_resubscribes: Counter::default(),
+            cluster_calls: Family::default(),
+            cluster_store_errors: Counter::default(),
             replayed_ticks: Counter::default(),
             registry: Registry::default(),
         };
@@ -219,6 +236,10 @@ impl Default for Metrics {
             "scenes_damaged", "Scenes whose stored state could not be restored (listed damaged)", scenes_damaged;
             "lease_step_downs", "Scenes stopped here because another process took their lease", lease_step_downs;
             "scenes_held_elsewhere", "Stored scenes not started here: another process holds their lease", scenes_held_elsewhere;
+            "cluster_dropped", "Cluster bus messages dropped on arrival, by reason", cluster_dropped;
+            "cluster_resubscribes", "Subscriptions an edge moved to a scene's new owner", cluster_resubscribes;
+            "cluster_calls", "Calls forwarded (edge) or answered (sim) over the cluster bus, by kind", cluster_calls;
+            "cluster_store_errors", "Placement passes that could not read the shared store", cluster_store_errors;
             "replayed_ticks", "Ticks computed at start to bring scenes to their stored tick", replayed_ticks;
             "scene_tick_duration_seconds", "Seconds per tick of one scene", scene_tick_seconds;
             "scene_characters", "Characters of one scene", scene_characters;

@@ -43,6 +43,19 @@ async fn bind(what: &str, addr: SocketAddr) -> Result<TcpListener> {
 /// # Errors
 /// [`ServiceError::Config`] for addresses that cannot be bound; store errors.
 pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>)) -> Result<()> {
+    serve_as(config, None, ready).await
+}
+
+/// [`serve`] in a cluster role (`rigstream sim`, `rigstream edge`): the same listeners and
+/// API, with the role's scenes and readiness.
+///
+/// # Errors
+/// As [`serve`].
+pub async fn serve_as(
+    config: Config,
+    role: Option<Arc<dyn crate::role::Role>>,
+    ready: impl FnOnce(&Addresses, Option<&str>),
+) -> Result<()> {
     // Bind first, so a taken port fails before the store is opened.
     let http_l = bind("http", config.http).await?;
     let grpc_l = bind("grpc", config.grpc).await?;
@@ -59,7 +72,10 @@ pub async fn serve(config: Config, ready: impl FnOnce(&Addresses, Option<&str>))
         grpc: local(&grpc_l)?,
         metrics: metrics_l.as_ref().and_then(|l| l.local_addr().ok()),
     };
-    let (app, admin) = App::open(config).await?;
+    let (app, admin) = App::open_as(config, role).await?;
+    if let Some(r) = &app.role {
+        r.started(&app);
+    }
     let (stop_tx, stop_rx) = watch::channel(false);
     // One count of connections for both listeners: they share the process's descriptors.
     let limiter = ConnectionLimiter::new(&app.config.limits);
@@ -335,11 +351,30 @@ async fn shutdown_signal() {
 /// `rigstream serve`: loads the configuration (exit 64 when invalid), runs the service, and
 /// prints where it listens (one JSON line on stdout first, then a human summary).
 pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
+    main_as("serve", args, None)
+}
+
+/// Makes a cluster role once the configuration is loaded, on the service's runtime.
+pub type RoleFactory = Box<
+    dyn FnOnce(
+        &Config,
+    ) -> std::pin::Pin<
+        Box<dyn Future<Output = Result<Arc<dyn crate::role::Role>>> + Send>,
+    >,
+>;
+
+/// [`main`] for `rigstream <command>`, in the role `role` makes (none: `serve`). A role
+/// that cannot be made exits 64 for a configuration error, 70 otherwise.
+pub fn main_as(
+    command: &str,
+    args: &crate::config::ServeArgs,
+    role: Option<RoleFactory>,
+) -> std::process::ExitCode {
     init_logging();
     let config = match Config::load(args) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("rigstream serve: {e}");
+            eprintln!("rigstream {command}: {e}");
             return std::process::ExitCode::from(64);
         }
     };
@@ -349,23 +384,30 @@ pub fn main(args: &crate::config::ServeArgs) -> std::process::ExitCode {
     {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("rigstream serve: cannot start the runtime: {e}");
+            eprintln!("rigstream {command}: cannot start the runtime: {e}");
             return std::process::ExitCode::from(70);
         }
     };
     let data_dir = config.data_dir.clone();
     let tls = config.tls.is_some();
-    let r = runtime.block_on(serve(config, move |a, admin| {
-        print_listening(a, admin, tls, &data_dir);
-    }));
+    let r = runtime.block_on(async move {
+        let role = match role {
+            Some(make) => Some(make(&config).await?),
+            None => None,
+        };
+        serve_as(config, role, move |a, admin| {
+            print_listening(a, admin, tls, &data_dir);
+        })
+        .await
+    });
     match r {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e @ ServiceError::Config(_)) => {
-            eprintln!("rigstream serve: {e}");
+            eprintln!("rigstream {command}: {e}");
             std::process::ExitCode::from(64)
         }
         Err(e) => {
-            eprintln!("rigstream serve: {e}");
+            eprintln!("rigstream {command}: {e}");
             std::process::ExitCode::from(70)
         }
     }

@@ -51,6 +51,7 @@ pub(crate) trait Backend: Send + Sync {
     fn insert_scene(&self, s: &SceneRow, idempotency_key: Option<&str>) -> Result<Option<String>>;
     fn delete_scene(&self, id: &str) -> Result<()>;
     fn live_scenes(&self) -> Result<Vec<StoredScene>>;
+    fn live_scene(&self, id: &str) -> Result<Option<SceneRow>>;
     fn add_scenario_revision(&self, scene: &str, text: &str) -> Result<()>;
     fn record_revision_assets(&self, scene: &str, files: &[(String, String)]) -> Result<()>;
     fn revision_assets(&self, scene: &str) -> Result<Vec<(String, String)>>;

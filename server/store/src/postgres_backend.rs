@@ -291,6 +291,27 @@ impl Backend for PgBackend {
         })
     }
 
+    fn live_scene(&self, id: &str) -> Result<Option<SceneRow>> {
+        let id = id.to_owned();
+        self.call(move |c| {
+            let row = c.query_opt(
+                "SELECT s.id, s.tenant_id, s.name, s.tick_rate_hz, r.text FROM scenes s
+                 JOIN scenario_revisions r ON r.scene_id = s.id AND r.revision = 1
+                 WHERE NOT s.deleted AND s.id = $1",
+                &[&id],
+            )?;
+            Ok(row.and_then(|r| {
+                Some(SceneRow {
+                    id: r.get(0),
+                    tenant_id: r.get(1),
+                    name: r.get(2),
+                    tick_rate_hz: u32::try_from(r.get::<_, i64>(3)).ok()?,
+                    scenario: r.get(4),
+                })
+            }))
+        })
+    }
+
     fn add_scenario_revision(&self, scene: &str, text: &str) -> Result<()> {
         let (scene, text) = (scene.to_owned(), text.to_owned());
         self.call(move |c| {

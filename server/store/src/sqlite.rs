@@ -287,6 +287,27 @@ impl Backend for SqliteBackend {
         Ok(out)
     }
 
+    fn live_scene(&self, id: &str) -> Result<Option<SceneRow>> {
+        Ok(self
+            .db()
+            .query_row(
+                "SELECT s.id, s.tenant_id, s.name, s.tick_rate_hz, r.text FROM scenes s
+                 JOIN scenario_revisions r ON r.scene_id = s.id AND r.revision = 1
+                 WHERE s.deleted = 0 AND s.id = ?1",
+                [id],
+                |r| {
+                    Ok(SceneRow {
+                        id: r.get(0)?,
+                        tenant_id: r.get(1)?,
+                        name: r.get(2)?,
+                        tick_rate_hz: r.get(3)?,
+                        scenario: r.get(4)?,
+                    })
+                },
+            )
+            .optional()?)
+    }
+
     fn add_scenario_revision(&self, scene: &str, text: &str) -> Result<()> {
         self.db().execute(
             "INSERT INTO scenario_revisions(scene_id, revision, text, created_unix)

@@ -208,6 +208,14 @@ impl Store {
         self.backend.live_scenes()
     }
 
+    /// One scene not deleted, if it is stored and readable.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn live_scene(&self, id: &str) -> Result<Option<SceneRow>> {
+        self.backend.live_scene(id)
+    }
+
     /// Stores a scenario revision of a scene (RunScenario).
     ///
     /// # Errors

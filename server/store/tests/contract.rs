@@ -146,6 +146,9 @@ fn tenants_tokens_and_scenes(f: &dyn Fixture) {
     let ids: Vec<&str> = live.iter().map(|l| l.row.id.as_str()).collect();
     assert_eq!(ids, ["a", "d"], "oldest first, the deleted one left out");
     assert_eq!(live[0].row, scene("a", "t1"));
+    assert_eq!(other.live_scene("a").unwrap(), Some(scene("a", "t1")));
+    assert_eq!(other.live_scene("c").unwrap(), None, "deleted");
+    assert_eq!(other.live_scene("zz").unwrap(), None);
     assert!(live.iter().all(|l| l.damage.is_none()));
 
     s.add_scenario_revision("a", "rev 2").unwrap();

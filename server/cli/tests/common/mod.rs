@@ -58,9 +58,21 @@ impl Server {
     }
 
     fn spawn(data: &Path, extra: &[&str], env: &[(&str, &str)], stderr: Stdio) -> Server {
+        Self::spawn_role("serve", data, extra, env, stderr)
+    }
+
+    /// Starts `rigstream <role>` (`serve`, `sim`, `edge`) on `data` with extra flags; waits
+    /// for its listening line. The admin token is read from `data/admin-token`.
+    pub fn spawn_role(
+        role: &str,
+        data: &Path,
+        extra: &[&str],
+        env: &[(&str, &str)],
+        stderr: Stdio,
+    ) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_rigstream"))
             .envs(env.iter().copied())
-            .arg("serve")
+            .arg(role)
             .args(["--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"])
             .arg("--data-dir")
             .arg(data)

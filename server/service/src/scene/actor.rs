@@ -122,9 +122,13 @@ pub fn start(
     });
     actor.publish_info();
     actor.metrics.scenes.inc();
+    let info = actor.info.clone();
     std::thread::Builder::new()
         .name(format!("scene-{}", spec.id))
-        .spawn(move || actor.run(rx))
+        .spawn(move || {
+            actor.run(rx);
+            info.stopped.store(true, Ordering::Relaxed);
+        })
         .map_err(|e| ServiceError::Internal(format!("scene thread: {e}")))?;
     Ok(handle)
 }

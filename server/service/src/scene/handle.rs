@@ -61,6 +61,8 @@ pub struct SceneInfo {
     /// The scene's assets by content hash, as it draws them (its `scale` and `up_axis`
     /// applied): what a server render of the scene uploads.
     pub drawn: std::sync::Mutex<std::collections::HashMap<String, Arc<crate::library::Imported>>>,
+    /// The scene's thread has ended (it was shut down, or its lease was lost).
+    pub stopped: AtomicBool,
 }
 
 /// Shared between a subscription's transport and its scene.
@@ -84,6 +86,8 @@ struct ViewInbox {
     since: std::time::Instant,
     /// The last valid view the scene has not taken yet.
     pending: Option<rigstream_view::View>,
+    /// The same view as the client sent it, until a remote scene's forwarder takes it.
+    pending_wire: Option<pb::View>,
 }
 
 impl Default for ViewInbox {
@@ -92,6 +96,7 @@ impl Default for ViewInbox {
             updates: rigstream_view::ViewUpdates::new(Duration::ZERO),
             since: std::time::Instant::now(),
             pending: None,
+            pending_wire: None,
         }
     }
 }
@@ -114,6 +119,7 @@ impl SubControl {
             Ok(v) => {
                 let v = *v;
                 inbox.pending = Some(v);
+                inbox.pending_wire = Some(*view);
                 Ok(())
             }
             Err(e) => Err(rigstream_api::view_rejected(&e)),
@@ -127,6 +133,22 @@ impl SubControl {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
             .pending
             .take()
+    }
+
+    /// The last valid view as the client sent it, for a scene another process runs (the
+    /// cluster role forwards it there, where it is admitted again).
+    pub fn take_view_wire(&self) -> Option<pb::View> {
+        self.views
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .pending_wire
+            .take()
+    }
+
+    /// Records why the subscription ends, for a scene another process runs (the cluster
+    /// role relays the close the owner sent).
+    pub fn set_remote_close(&self, code: u32, reason: &str) {
+        self.set_close(code, reason);
     }
 
     /// The close reason, if the server closed the subscription.
@@ -165,8 +187,11 @@ pub struct Subscription {
     pub control: Arc<SubControl>,
 }
 
-/// What the scene thread is asked to do.
-pub(super) enum Msg {
+/// What a scene's thread is asked to do: by its [`SceneHandle`], or, for a scene another
+/// process runs, by the handle [`SceneHandle::detached`] made, whose receiver a cluster role
+/// forwards.
+#[derive(Debug)]
+pub enum Msg {
     /// Apply an operation; the scene may hold at most this many characters after it (the
     /// tenant's quota less its other scenes' characters).
     Op(Op, usize, oneshot::Sender<Result<Accepted>>),
@@ -197,6 +222,25 @@ pub struct SceneHandle {
 }
 
 impl SceneHandle {
+    /// A handle whose messages go to the returned receiver instead of a scene thread here:
+    /// an edge's handle of a scene a sim runs (the role forwards each [`Msg`] and keeps
+    /// [`SceneHandle::info`] current).
+    pub fn detached(
+        id: &str,
+        tenant_id: &str,
+        name: &str,
+    ) -> (Arc<SceneHandle>, mpsc::Receiver<Msg>) {
+        let (tx, rx) = mpsc::channel();
+        let handle = Arc::new(SceneHandle {
+            id: id.to_owned(),
+            tenant_id: tenant_id.to_owned(),
+            name: name.to_owned(),
+            info: Arc::new(SceneInfo::default()),
+            tx: Mutex::new(tx),
+        });
+        (handle, rx)
+    }
+
     fn send(&self, m: Msg) -> Result<()> {
         self.tx
             .lock()

@@ -32,5 +32,7 @@ mod viewers;
 
 pub use actor::{SceneSpec, start};
 pub(crate) use assets::bundled_ragdoll_file;
-pub use handle::{Accepted, Batch, SceneHandle, SceneInfo, SubControl, Subscription, close_code};
+pub use handle::{
+    Accepted, Batch, Msg, SceneHandle, SceneInfo, SubControl, Subscription, close_code,
+};
 pub use ops::Op;

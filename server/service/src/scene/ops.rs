@@ -25,7 +25,7 @@ pub enum Op {
 
 impl Op {
     /// The journal row's `kind`.
-    pub(super) fn kind(&self) -> &'static str {
+    pub fn kind(&self) -> &'static str {
         match self {
             Op::Commands(_) => "commands",
             Op::Spawn(_) => "spawn",
@@ -37,7 +37,7 @@ impl Op {
     }
 
     /// The journal row's body: the request's protobuf encoding.
-    pub(super) fn encode(&self) -> Vec<u8> {
+    pub fn encode(&self) -> Vec<u8> {
         match self {
             Op::Commands(m) => m.encode_to_vec(),
             Op::Spawn(m) => m.encode_to_vec(),
@@ -49,7 +49,7 @@ impl Op {
     }
 
     /// The operation a journal row stored.
-    pub(super) fn decode(kind: &str, body: &[u8]) -> Result<Op> {
+    pub fn decode(kind: &str, body: &[u8]) -> Result<Op> {
         let e = |e: prost::DecodeError| ServiceError::Internal(format!("journal row: {e}"));
         Ok(match kind {
             "commands" => Op::Commands(pb::CommandRequest::decode(body).map_err(e)?),

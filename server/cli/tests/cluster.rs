@@ -1,0 +1,541 @@
+//! A cluster on this machine: a 3-node NATS cluster (real `nats-server` processes), a
+//! throwaway PostgreSQL, 2 `rigstream sim` and 2 `rigstream edge` processes, clients over
+//! real sockets. What a client sees on an edge is what `serve` would show it; a sim killed
+//! with `kill -9` hands its scenes to the other, bit for bit.
+#![allow(clippy::too_many_lines, reason = "a test reads as one scenario")]
+
+mod common;
+
+use std::io::{Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use common::{Decoders, Server, data_dir, ws_next};
+use rigstream_proto::v1 as pb;
+use rigstream_store::Store;
+use rigstream_store::pg_cluster::PgCluster;
+use serde_json::json;
+
+const FOX: &str = r#"
+tick_rate = 60
+[[asset]]
+name = "fox"
+file = "Fox.glb"
+[[character]]
+name = "fox"
+asset = "fox"
+clip = "Walk"
+[[character]]
+name = "fox2"
+asset = "fox"
+clip = "Run"
+position = [2.0, 0.0, 0.0]
+"#;
+
+/// The `nats-server` binary: `RIGSTREAM_NATS_SERVER`, else where `./test.sh` installs it.
+fn nats_server_bin() -> PathBuf {
+    if let Ok(p) = std::env::var("RIGSTREAM_NATS_SERVER") {
+        return p.into();
+    }
+    let home = std::env::var("HOME").unwrap_or_else(|_| "/root".into());
+    let p = PathBuf::from(home).join(".cache/rigstream-tools/bin/nats-server");
+    assert!(
+        p.exists(),
+        "nats-server is not installed at {}: ./test.sh installs it (tests/tools.sh), or set \
+         RIGSTREAM_NATS_SERVER",
+        p.display()
+    );
+    p
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A NATS cluster of real `nats-server` processes on loopback.
+struct Nats {
+    nodes: Vec<Option<Child>>,
+    urls: Vec<String>,
+    monitors: Vec<u16>,
+}
+
+impl Nats {
+    fn start(n: usize, dir: &std::path::Path) -> Nats {
+        let bin = nats_server_bin();
+        let ports: Vec<(u16, u16, u16)> = (0..n)
+            .map(|_| (free_port(), free_port(), free_port()))
+            .collect();
+        let mut nodes = Vec::new();
+        for (i, (client, route, monitor)) in ports.iter().enumerate() {
+            let routes: Vec<String> = ports
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, (_, r, _))| format!("nats://127.0.0.1:{r}"))
+                .collect();
+            let log = std::fs::File::create(dir.join(format!("nats-{i}.log"))).unwrap();
+            let child = Command::new(&bin)
+                .args([
+                    "-a",
+                    "127.0.0.1",
+                    "-p",
+                    &client.to_string(),
+                    "-m",
+                    &monitor.to_string(),
+                ])
+                .args(["-n", &format!("n{i}"), "--cluster_name", "rigstream-test"])
+                .args(["--cluster", &format!("nats://127.0.0.1:{route}")])
+                .args(["--routes", &routes.join(",")])
+                .stdout(Stdio::null())
+                .stderr(log)
+                .spawn()
+                .expect("start nats-server");
+            nodes.push(Some(child));
+        }
+        let nats = Nats {
+            nodes,
+            urls: ports
+                .iter()
+                .map(|(c, _, _)| format!("nats://127.0.0.1:{c}"))
+                .collect(),
+            monitors: ports.iter().map(|(_, _, m)| *m).collect(),
+        };
+        nats.wait_routed();
+        nats
+    }
+
+    /// Waits until every node routes to every other.
+    fn wait_routed(&self) {
+        let peers = self.nodes.len() - 1;
+        let deadline = Instant::now() + Duration::from_secs(20);
+        for m in &self.monitors {
+            loop {
+                assert!(Instant::now() < deadline, "NATS routes did not form");
+                // Each peer's name appears once per pooled route; count the distinct ones.
+                let routed = http_get(*m, "/routez").map_or(0, |b| {
+                    let names: std::collections::BTreeSet<&str> = b
+                        .split("\"remote_name\": \"")
+                        .skip(1)
+                        .filter_map(|r| r.split('"').next())
+                        .collect();
+                    names.len()
+                });
+                if routed >= peers {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+    }
+
+    fn all(&self) -> String {
+        self.urls.join(",")
+    }
+
+    fn kill(&mut self, i: usize) {
+        if let Some(mut c) = self.nodes[i].take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for Nats {
+    fn drop(&mut self) {
+        for i in 0..self.nodes.len() {
+            self.kill(i);
+        }
+    }
+}
+
+fn http_get(port: u16, path: &str) -> Option<String> {
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
+    write!(s, "GET {path} HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n").ok()?;
+    let mut out = String::new();
+    s.read_to_string(&mut out).ok()?;
+    Some(out)
+}
+
+/// The whole cluster.
+struct Cluster {
+    _pg: PgCluster,
+    url: String,
+    nats: Nats,
+    sims: Vec<Option<Server>>,
+    edges: Vec<Option<Server>>,
+    admin: String,
+    name: String,
+}
+
+impl Cluster {
+    fn start(name: &str) -> Cluster {
+        let pg = PgCluster::start().expect("start a throwaway PostgreSQL");
+        let url = pg.create_database(name).unwrap();
+        let dir = data_dir(&format!("{name}-nats"));
+        let nats = Nats::start(3, &dir);
+        let mut c = Cluster {
+            _pg: pg,
+            url,
+            nats,
+            sims: Vec::new(),
+            edges: Vec::new(),
+            admin: String::new(),
+            name: name.to_owned(),
+        };
+        // The first process on the empty store makes the operator's token.
+        let first = c.spawn("sim", 0, &c.nats.all());
+        c.admin = first.admin.clone();
+        c.sims.push(Some(first));
+        let s2 = c.spawn("sim", 1, &c.nats.all());
+        c.sims.push(Some(s2));
+        for i in 0..2 {
+            let e = c.spawn("edge", i, &c.nats.all());
+            c.edges.push(Some(e));
+        }
+        c
+    }
+
+    fn spawn(&self, role: &str, i: usize, nats: &str) -> Server {
+        let data = data_dir(&format!("{}-{role}-{i}", self.name));
+        if !self.admin.is_empty() {
+            std::fs::write(data.join("admin-token"), format!("{}\n", self.admin)).unwrap();
+        }
+        let log = std::fs::File::create(data.join("log")).unwrap();
+        Server::spawn_role(
+            role,
+            &data,
+            &["--no-demo", "--store-url", &self.url, "--nats", nats],
+            &[("RIGSTREAM_LOG", "info")],
+            Stdio::from(log),
+        )
+    }
+
+    fn edge(&self, i: usize) -> &Server {
+        self.edges[i].as_ref().unwrap()
+    }
+
+    fn store(&self) -> Store {
+        Store::connect(&self.url, &data_dir(&format!("{}-reader", self.name))).unwrap()
+    }
+
+    /// The index of the sim that owns `scene` (by the lease's owner, `host/pid/salt`).
+    fn owner(&self, scene: &str) -> (usize, u64) {
+        let lease = self
+            .store()
+            .lease(scene)
+            .unwrap()
+            .expect("the scene has a lease");
+        let pid: u32 = lease.owner.split('/').nth(1).unwrap().parse().unwrap();
+        let i = self
+            .sims
+            .iter()
+            .position(|s| s.as_ref().is_some_and(|s| s.child.id() == pid))
+            .unwrap_or_else(|| panic!("no running sim is {}", lease.owner));
+        (i, lease.epoch)
+    }
+}
+
+fn subscribe_all(scene: &str) -> pb::SubscribeRequest {
+    pb::SubscribeRequest {
+        scene_id: scene.into(),
+        ..Default::default()
+    }
+}
+
+/// A WebSocket client decoding everything it gets on a task; the latest state is shared.
+struct Viewer {
+    decoded: Arc<Mutex<Decoders>>,
+    task: tokio::task::JoinHandle<Option<(u16, String)>>,
+}
+
+impl Viewer {
+    fn open(rt: &tokio::runtime::Runtime, on: &Server, scene: &str, token: &str) -> Viewer {
+        let mut ws = rt.block_on(on.ws(scene, token, subscribe_all(scene)));
+        let decoded = Arc::new(Mutex::new(Decoders::default()));
+        let d = decoded.clone();
+        let task = rt.spawn(async move {
+            loop {
+                match ws_next(&mut ws).await {
+                    Ok(m) => d.lock().unwrap().apply(&m),
+                    Err(close) => return close,
+                }
+            }
+        });
+        Viewer { decoded, task }
+    }
+
+    /// Waits until it decoded the frame of `tick`.
+    fn until(&self, tick: u64) {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            if self.decoded.lock().unwrap().frames.contains(&tick) {
+                return;
+            }
+            assert!(
+                !self.task.is_finished(),
+                "the stream ended before tick {tick}"
+            );
+            assert!(Instant::now() < deadline, "tick {tick} did not arrive");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn pose(&self, id: u64) -> String {
+        format!("{:?}", self.decoded.lock().unwrap().pose(id).local)
+    }
+}
+
+fn tick_of(s: &Server, scene: &str) -> u64 {
+    s.state(&s.admin, scene)["tick"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn two_edges_watch_one_scene_and_either_reaches_its_owner() {
+    let c = Cluster::start("edges");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let (e1, e2) = (c.edge(0), c.edge(1));
+    let scene = e1.create_scene(&c.admin, FOX);
+    e1.pause(&c.admin, &scene, true);
+    let v1 = Viewer::open(&rt, e1, &scene, &c.admin);
+    let v2 = Viewer::open(&rt, e2, &scene, &c.admin);
+    let t0 = tick_of(e2, &scene);
+    // A command through one edge, steps through the other: both reach the owner.
+    e1.post_ok(
+        &format!("/v1/scenes/{scene}/commands"),
+        &c.admin,
+        json!({ "commands": [{ "characterId": "0", "crossfade": { "clip": "Run", "durationS": 0.2 } }] }),
+    );
+    e2.step(&c.admin, &scene, 20);
+    assert_eq!(
+        tick_of(e1, &scene),
+        t0 + 20,
+        "both edges see the owner's tick"
+    );
+    v1.until(t0 + 20);
+    v2.until(t0 + 20);
+    for id in [0, 1] {
+        assert_eq!(
+            v1.pose(id),
+            v2.pose(id),
+            "character {id}: the same pose on both edges"
+        );
+    }
+    let (owner, epoch) = c.owner(&scene);
+    assert_eq!(epoch, 1);
+    let sim = c.sims[owner].as_ref().unwrap();
+    assert!(
+        sim.metric("rigstream_cluster_calls_total") > 0.0 || sim.metric("rigstream_scenes") >= 1.0
+    );
+}
+
+/// The first half of a script on any server (paused, seek, crossfade at tick 20, 30 steps,
+/// a spawn with an idempotency key): the spawn's answer.
+fn first_half(s: &Server, admin: &str, scene: &str) -> serde_json::Value {
+    s.pause(admin, scene, true);
+    s.post_ok(
+        &format!("/v1/scenes/{scene}/control"),
+        admin,
+        json!({ "seekTick": "5" }),
+    );
+    s.post_ok(
+        &format!("/v1/scenes/{scene}/commands"),
+        admin,
+        json!({ "commands": [{ "characterId": "0", "crossfade": { "clip": "Run", "durationS": 0.5 } }], "atTick": "20" }),
+    );
+    s.step(admin, scene, 30);
+    spawn(s, admin, scene)
+}
+
+fn spawn(s: &Server, admin: &str, scene: &str) -> serde_json::Value {
+    let hash = s.state(admin, scene)["characters"][0]["assetHash"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    s.post_ok(
+        &format!("/v1/scenes/{scene}/characters"),
+        admin,
+        json!({ "assetHash": hash, "clip": "Survey", "world": { "translation": { "x": 3.0 } }, "idempotencyKey": "spawn-1" }),
+    )
+}
+
+fn second_half(s: &Server, admin: &str, scene: &str) -> String {
+    s.step(admin, scene, 25);
+    s.post_ok(
+        &format!("/v1/scenes/{scene}/commands"),
+        admin,
+        json!({ "commands": [{ "characterId": "1", "speed": 1.7 }] }),
+    );
+    s.step(admin, scene, 40);
+    s.state(admin, scene)["digest"].as_str().unwrap().to_owned()
+}
+
+#[test]
+fn a_sim_killed_mid_script_hands_its_scene_to_the_other_bit_for_bit() {
+    // The uninterrupted run, on `serve` alone.
+    let plain = data_dir("cluster-plain");
+    let r = Server::start(&plain, &["--no-demo"]);
+    let scene = r.create_scene(&r.admin, FOX);
+    first_half(&r, &r.admin, &scene);
+    let expected = second_half(&r, &r.admin, &scene);
+    r.stop();
+
+    let mut c = Cluster::start("failover");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let admin = c.admin.clone();
+    let scene = c.edge(0).create_scene(&admin, FOX);
+    let spawned = first_half(c.edge(0), &admin, &scene);
+    let v1 = Viewer::open(&rt, c.edge(0), &scene, &admin);
+    let v2 = Viewer::open(&rt, c.edge(1), &scene, &admin);
+    let at = tick_of(c.edge(1), &scene);
+    v1.until(at);
+    v2.until(at);
+
+    let (owner, epoch) = c.owner(&scene);
+    let t0 = Instant::now();
+    c.sims[owner].take().unwrap().kill9();
+    // The other sim takes the scene once the lease runs out.
+    let (new_owner, new_epoch) = loop {
+        if let Some(l) = c.store().lease(&scene).unwrap()
+            && l.epoch > epoch
+        {
+            break c.owner(&scene);
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "no sim took the scene over"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let takeover = t0.elapsed();
+    eprintln!("takeover after kill -9: {:.2} s", takeover.as_secs_f64());
+    assert_ne!(new_owner, owner, "the owner changed");
+    assert_eq!(new_epoch, epoch + 1, "the lease epoch went up");
+    assert!(
+        takeover < Duration::from_secs(8),
+        "taken over in {takeover:?}; bound 8 s"
+    );
+
+    // Every acknowledged command is there: the key answers as before, through the other edge.
+    assert_eq!(spawn(c.edge(1), &admin, &scene), spawned);
+    let digest = second_half(c.edge(1), &admin, &scene);
+    assert_eq!(digest, expected, "the same run as without the kill");
+    let end = tick_of(c.edge(0), &scene);
+    // Both viewers went on: resynced onto the new owner and decoded to the end.
+    v1.until(end);
+    v2.until(end);
+    for id in [0, 1, 2] {
+        assert_eq!(
+            v1.pose(id),
+            v2.pose(id),
+            "character {id} after the failover"
+        );
+    }
+    let moved: f64 = (0..2)
+        .map(|i| c.edge(i).metric("rigstream_cluster_resubscribes_total"))
+        .sum();
+    assert!(
+        moved >= 2.0,
+        "both subscriptions moved to the new owner ({moved})"
+    );
+}
+
+#[test]
+fn an_edge_without_nats_is_not_ready_and_says_why() {
+    let pg = PgCluster::start().expect("start a throwaway PostgreSQL");
+    let url = pg.create_database("nonats").unwrap();
+    let data = data_dir("edge-nonats");
+    let dead = format!("nats://127.0.0.1:{}", free_port());
+    let log = std::fs::File::create(data.join("log")).unwrap();
+    let e = Server::spawn_role(
+        "edge",
+        &data,
+        &["--no-demo", "--store-url", &url, "--nats", &dead],
+        &[],
+        Stdio::from(log),
+    );
+    let (status, body) = e.http("GET", "/readyz", None, None);
+    assert_eq!(status, 503, "{body}");
+    assert!(body.to_string().contains("NATS is not reachable"), "{body}");
+}
+
+#[test]
+fn malformed_bus_messages_are_dropped_and_counted_and_reach_no_client() {
+    let c = Cluster::start("malformed");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let admin = c.admin.clone();
+    let scene = c.edge(0).create_scene(&admin, FOX);
+    let v = Viewer::open(&rt, c.edge(1), &scene, &admin);
+    let t = tick_of(c.edge(1), &scene);
+    v.until(t + 1);
+    let (owner, _) = c.owner(&scene);
+    let tenant = "default";
+    rt.block_on(async {
+        let bus = async_nats::connect(c.nats.urls[0].clone()).await.unwrap();
+        let calls = format!("rs1.{tenant}.{scene}.call");
+        let info = format!("rs1.{tenant}.{scene}.info");
+        let good = rigstream_cluster::wire::envelope(
+            tenant,
+            &scene,
+            rigstream_cluster::wire::Body::State(0),
+        );
+        let truncated = good[..good.len() - 2].to_vec();
+        let other_tenant = rigstream_cluster::wire::envelope(
+            "someone-else",
+            &scene,
+            rigstream_cluster::wire::Body::State(0),
+        );
+        let mut v2 = prost::Message::decode(good.as_slice())
+            .map(|e: rigstream_cluster::wire::Envelope| e)
+            .unwrap();
+        v2.version = 2;
+        let other_version = prost::Message::encode_to_vec(&v2);
+        for bad in [
+            truncated.clone(),
+            other_tenant,
+            other_version,
+            b"\xff\x00junk".to_vec(),
+        ] {
+            let inbox = bus.new_inbox();
+            bus.publish_with_reply(calls.clone(), inbox, bad.clone().into())
+                .await
+                .unwrap();
+            bus.publish(info.clone(), bad.into()).await.unwrap();
+        }
+        bus.flush().await.unwrap();
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    let sim = c.sims[owner].as_ref().unwrap();
+    for reason in ["malformed", "wrong_scene", "version"] {
+        let n = dropped(sim, reason);
+        assert!(n >= 1.0, "the sim counted {reason}: {n}");
+        let e = dropped(c.edge(1), reason);
+        assert!(e >= 1.0, "the edge counted {reason}: {e}");
+    }
+    // Both still serve, and the viewer still streams.
+    let t = tick_of(c.edge(0), &scene);
+    v.until(t + 2);
+    assert_eq!(c.edge(1).http("GET", "/readyz", None, None).0, 200);
+    assert_eq!(sim.http("GET", "/readyz", None, None).0, 200);
+}
+
+/// `rigstream_cluster_dropped_total{reason}` of a process.
+fn dropped(s: &Server, reason: &str) -> f64 {
+    let (_, v) = s.http("GET", "/metrics", None, None);
+    let label = format!("rigstream_cluster_dropped_total{{reason=\"{reason}\"}} ");
+    v.as_str()
+        .unwrap()
+        .lines()
+        .filter_map(|l| l.strip_prefix(&label)?.trim().parse::<f64>().ok())
+        .sum()
+}

@@ -1,0 +1,313 @@
+//! `rigstream sim`: runs scenes whose leases it holds in the shared store, takes over the
+//! scenes of a dead sim once their leases run out ([`App::adopt_scenes`], every
+//! [`PLACE_EVERY`]), and answers each of its scenes' calls on the bus: operations
+//! (answered once journaled in the shared store), state, and subscriptions, whose frames it
+//! publishes to the subscribing edge.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use async_nats::Client;
+use futures_util::StreamExt;
+use prost::Message;
+use rigstream_proto::v1 as pb;
+use rigstream_service::ServiceError;
+use rigstream_service::app::App;
+use rigstream_service::metrics::{Metrics, ReasonLabel};
+use rigstream_service::role::Role;
+use rigstream_service::scene::{Op, SceneHandle, Subscription};
+use rigstream_service::store::SceneRow;
+
+use crate::reply::reply;
+use crate::wire::{self, Body, Control, Frames, Info};
+
+/// How often a sim looks for scenes to take (and for scenes it lost).
+pub const PLACE_EVERY: Duration = Duration::from_millis(300);
+
+/// How often a scene's live numbers are published.
+const INFO_EVERY: Duration = Duration::from_millis(250);
+
+/// A subscription whose edge sent nothing (no control, no ping) this long is dropped.
+const EDGE_SILENT: Duration = Duration::from_secs(5);
+
+/// The sim role.
+#[derive(Debug)]
+pub struct SimRole {
+    bus: Client,
+}
+
+impl SimRole {
+    /// The role over a connected bus.
+    pub fn new(bus: Client) -> Arc<SimRole> {
+        Arc::new(SimRole { bus })
+    }
+}
+
+/// The bridges of the scenes running here, by scene.
+type Bridges = HashMap<String, tokio::task::AbortHandle>;
+
+/// Bridges every scene running here that is not bridged yet, and ends the bridges of scenes
+/// that stopped (deleted, or their lease lost).
+fn bridge_new(bus: &Client, app: &Arc<App>, bridged: &mut Bridges) {
+    let handles = app.scene_handles();
+    bridged.retain(|id, task| {
+        let running = handles
+            .iter()
+            .any(|h| &h.id == id && !h.info.stopped.load(std::sync::atomic::Ordering::Relaxed));
+        if !running {
+            task.abort();
+        }
+        running
+    });
+    for h in handles {
+        if bridged.contains_key(&h.id) || h.info.stopped.load(std::sync::atomic::Ordering::Relaxed)
+        {
+            continue;
+        }
+        let task = tokio::spawn(bridge(bus.clone(), h.clone(), app.metrics.clone()));
+        bridged.insert(h.id.clone(), task.abort_handle());
+    }
+}
+
+impl Role for SimRole {
+    fn remote_scene(
+        &self,
+        _row: &SceneRow,
+    ) -> Option<rigstream_service::error::Result<Arc<SceneHandle>>> {
+        None
+    }
+
+    fn scenes_are_remote(&self) -> bool {
+        false
+    }
+
+    fn started(&self, app: &Arc<App>) {
+        let (app, bus) = (app.clone(), self.bus.clone());
+        tokio::spawn(async move {
+            let mut every = tokio::time::interval(PLACE_EVERY);
+            let mut bridged = Bridges::new();
+            loop {
+                every.tick().await;
+                if crate::bus::not_ready(&bus).is_none()
+                    && let Err(e) = app.adopt_scenes().await
+                {
+                    // No scene is taken without the store: the lease is its proof.
+                    tracing::error!(
+                        "placement: the shared store cannot be read ({e}); no scenes are taken"
+                    );
+                    app.metrics.cluster_store_errors.inc();
+                }
+                bridge_new(&bus, &app, &mut bridged);
+            }
+        });
+    }
+
+    fn not_ready(&self) -> Option<String> {
+        crate::bus::not_ready(&self.bus)
+    }
+}
+
+fn dropped(metrics: &Metrics, why: wire::Dropped) {
+    metrics
+        .cluster_dropped
+        .get_or_create(&ReasonLabel {
+            reason: why.label().into(),
+        })
+        .inc();
+}
+
+/// Serves one scene's calls until the scene stops, and publishes its live numbers.
+async fn bridge(bus: Client, h: Arc<SceneHandle>, metrics: Arc<Metrics>) {
+    let info_task = tokio::spawn(publish_info(bus.clone(), h.clone()));
+    let mut calls = match bus.subscribe(wire::calls(&h.tenant_id, &h.id)).await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!(scene = %h.id, "cannot subscribe to the scene's calls: {e}");
+            info_task.abort();
+            return;
+        }
+    };
+    while let Some(m) = calls.next().await {
+        let Some(reply_to) = m.reply.clone() else {
+            dropped(&metrics, wire::Dropped::WrongBody);
+            continue;
+        };
+        let body = match wire::open(&m.payload, &h.tenant_id, &h.id) {
+            Ok(b) => b,
+            Err(why) => {
+                dropped(&metrics, why);
+                continue;
+            }
+        };
+        let (bus, h, metrics) = (bus.clone(), h.clone(), metrics.clone());
+        tokio::spawn(async move {
+            let answer = match answer(&bus, &h, body, &metrics).await {
+                Some(a) => a,
+                None => return,
+            };
+            let bytes = wire::envelope(&h.tenant_id, &h.id, Body::Reply(reply(answer)));
+            let _ = bus.publish(reply_to, bytes.into()).await;
+        });
+    }
+    info_task.abort();
+}
+
+/// One call's answer (`None`: the body is not a call, dropped).
+async fn answer(
+    bus: &Client,
+    h: &Arc<SceneHandle>,
+    body: Body,
+    metrics: &Arc<Metrics>,
+) -> Option<Result<Vec<u8>, ServiceError>> {
+    let kind = match &body {
+        Body::Op(_) => "op",
+        Body::State(_) => "state",
+        Body::Subscribe(_) => "subscribe",
+        _ => {
+            dropped(metrics, wire::Dropped::WrongBody);
+            return None;
+        }
+    };
+    metrics
+        .cluster_calls
+        .get_or_create(&ReasonLabel {
+            reason: format!("answered_{kind}"),
+        })
+        .inc();
+    Some(match body {
+        Body::Op(call) => apply(h, call).await,
+        Body::State(tick) => h.state(tick).await.map(|s| s.encode_to_vec()),
+        Body::Subscribe(call) => subscribe(bus, h, call, metrics.clone()).await,
+        _ => return None,
+    })
+}
+
+/// Applies an operation and answers once its journal row is committed in the shared store.
+async fn apply(h: &SceneHandle, call: wire::OpCall) -> Result<Vec<u8>, ServiceError> {
+    let op = Op::decode(&call.kind, &call.body)
+        .map_err(|e| ServiceError::InvalidArgument(format!("operation from the bus: {e}")))?;
+    let max = usize::try_from(call.max_characters).unwrap_or(usize::MAX);
+    let accepted = h.op(op, max).await?;
+    if let Some(commit) = accepted.commit {
+        commit
+            .await
+            .map_err(|_| ServiceError::Internal("the journal writer stopped".into()))??;
+    }
+    Ok(accepted.response)
+}
+
+async fn subscribe(
+    bus: &Client,
+    h: &Arc<SceneHandle>,
+    call: wire::SubscribeCall,
+    metrics: Arc<Metrics>,
+) -> Result<Vec<u8>, ServiceError> {
+    let req = pb::SubscribeRequest::decode(call.request.as_slice()).map_err(|e| {
+        ServiceError::InvalidArgument(format!("subscribe request from the bus: {e}"))
+    })?;
+    let controls = bus
+        .subscribe(wire::controls(&call.sub_id))
+        .await
+        .map_err(|e| ServiceError::Unavailable(format!("bus: {e}")))?;
+    let sub = h.subscribe(req, &call.transport).await?;
+    let ack = sub.ack.encode_to_vec();
+    tokio::spawn(pump(
+        bus.clone(),
+        h.clone(),
+        sub,
+        controls,
+        call.sub_id,
+        metrics,
+    ));
+    Ok(ack)
+}
+
+/// Publishes a subscription's batches to its edge and applies the edge's controls, until
+/// the scene ends it, the edge unsubscribes, or the edge goes silent.
+async fn pump(
+    bus: Client,
+    h: Arc<SceneHandle>,
+    mut sub: Subscription,
+    mut controls: async_nats::Subscriber,
+    sub_id: String,
+    metrics: Arc<Metrics>,
+) {
+    let subject = wire::frames(&sub_id);
+    let mut heard = Instant::now();
+    let mut check = tokio::time::interval(Duration::from_secs(1));
+    loop {
+        tokio::select! {
+            batch = sub.rx.recv() => {
+                let frames = match batch {
+                    Some(b) => Frames { messages: b.iter().map(|m| m.to_vec()).collect(), end: None },
+                    None => Frames { messages: Vec::new(), end: Some(sub.control.close_reason().unwrap_or(pb::Close {
+                        code: rigstream_service::scene::close_code::GOING_AWAY,
+                        reason: "the subscription ended".into(),
+                    })) },
+                };
+                let end = frames.end.is_some();
+                let bytes = wire::envelope(&h.tenant_id, &h.id, Body::Frames(frames));
+                if bus.publish(subject.clone(), bytes.into()).await.is_err() || end {
+                    break;
+                }
+            }
+            m = controls.next() => {
+                let Some(m) = m else { break };
+                heard = Instant::now();
+                if let Some(reply_to) = m.reply.clone() {
+                    // A liveness ping (its payload is empty).
+                    let _ = bus.publish(reply_to, bytes::Bytes::new()).await;
+                    continue;
+                }
+                match wire::open(&m.payload, &h.tenant_id, &h.id) {
+                    Ok(Body::Control(c)) => {
+                        if apply_control(&sub, &c) {
+                            break;
+                        }
+                    }
+                    Ok(_) => dropped(&metrics, wire::Dropped::WrongBody),
+                    Err(why) => dropped(&metrics, why),
+                }
+            }
+            _ = check.tick() => {
+                if heard.elapsed() > EDGE_SILENT {
+                    tracing::info!(scene = %h.id, sub_id, "the subscriber's edge went silent: subscription dropped");
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// Applies an edge's control; `true` when the subscriber went away.
+fn apply_control(sub: &Subscription, c: &Control) -> bool {
+    if c.resync {
+        sub.control
+            .resync
+            .store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+    if let Some(v) = &c.view {
+        // The edge admitted it already; the scene's own admission runs again here.
+        let _ = sub.control.offer_view(v);
+    }
+    c.unsubscribe
+}
+
+async fn publish_info(bus: Client, h: Arc<SceneHandle>) {
+    use std::sync::atomic::Ordering::Relaxed;
+    let subject = wire::info(&h.tenant_id, &h.id);
+    let mut every = tokio::time::interval(INFO_EVERY);
+    loop {
+        every.tick().await;
+        let i = &h.info;
+        let info = Info {
+            tick: i.tick.load(Relaxed),
+            paused: i.paused.load(Relaxed),
+            tick_rate_hz: i.tick_rate_hz.load(Relaxed),
+            characters: i.characters.load(Relaxed),
+        };
+        let bytes = wire::envelope(&h.tenant_id, &h.id, Body::Info(info));
+        let _ = bus.publish(subject.clone(), bytes.into()).await;
+    }
+}
