@@ -252,23 +252,29 @@ fn subscribe_all(scene: &str) -> pb::SubscribeRequest {
 /// A WebSocket client decoding everything it gets on a task; the latest state is shared.
 struct Viewer {
     decoded: Arc<Mutex<Decoders>>,
-    task: tokio::task::JoinHandle<Option<(u16, String)>>,
+    /// How the stream ended, once it did (the close code and reason, if any).
+    ended: Arc<Mutex<Option<Option<(u16, String)>>>>,
 }
 
 impl Viewer {
     fn open(rt: &tokio::runtime::Runtime, on: &Server, scene: &str, token: &str) -> Viewer {
         let mut ws = rt.block_on(on.ws(scene, token, subscribe_all(scene)));
         let decoded = Arc::new(Mutex::new(Decoders::default()));
-        let d = decoded.clone();
-        let task = rt.spawn(async move {
-            loop {
+        let ended = Arc::new(Mutex::new(None));
+        let (d, e) = (decoded.clone(), ended.clone());
+        rt.spawn(async move {
+            let end = loop {
                 match ws_next(&mut ws).await {
+                    Ok(pb::ServerMessage {
+                        message: Some(pb::server_message::Message::Close(c)),
+                    }) => break Some((c.code as u16, c.reason)),
                     Ok(m) => d.lock().unwrap().apply(&m),
-                    Err(close) => return close,
+                    Err(close) => break close,
                 }
-            }
+            };
+            *e.lock().unwrap() = Some(end);
         });
-        Viewer { decoded, task }
+        Viewer { decoded, ended }
     }
 
     /// Waits until it decoded the frame of `tick`.
@@ -278,10 +284,9 @@ impl Viewer {
             if self.decoded.lock().unwrap().frames.contains(&tick) {
                 return;
             }
-            assert!(
-                !self.task.is_finished(),
-                "the stream ended before tick {tick}"
-            );
+            if let Some(end) = self.ended.lock().unwrap().clone() {
+                panic!("the stream ended before tick {tick}: {end:?}");
+            }
             assert!(Instant::now() < deadline, "tick {tick} did not arrive");
             std::thread::sleep(Duration::from_millis(20));
         }
@@ -538,4 +543,109 @@ fn dropped(s: &Server, reason: &str) -> f64 {
         .lines()
         .filter_map(|l| l.strip_prefix(&label)?.trim().parse::<f64>().ok())
         .sum()
+}
+
+/// A little longer than the service's lease TTL (`LEASE_TTL_MS`, 3 s).
+const PAST_LEASE: Duration = Duration::from_millis(3_600);
+
+fn wait_for(what: &str, within: Duration, mut done: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !done() {
+        assert!(t0.elapsed() < within, "{what}: not within {within:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn a_sim_stopped_past_its_lease_cannot_write_and_steps_down() {
+    let c = Cluster::start("fencing");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let admin = c.admin.clone();
+    let scene = c.edge(0).create_scene(&admin, FOX);
+    let path = format!("/v1/scenes/{scene}/commands");
+    let command = json!({ "commands": [{ "characterId": "0", "speed": 1.5 }] });
+    c.edge(0).post_ok(&path, &admin, command.clone());
+    let v = Viewer::open(&rt, c.edge(1), &scene, &admin);
+    let (owner, epoch) = c.owner(&scene);
+    let old = c.sims[owner].as_ref().unwrap();
+    let pid = old.child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-STOP", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    std::thread::sleep(PAST_LEASE);
+    let store = c.store();
+    wait_for(
+        "the other sim takes the scene",
+        Duration::from_secs(5),
+        || store.lease(&scene).unwrap().unwrap().epoch > epoch,
+    );
+    // While the old owner is stopped, the edges reach the new one.
+    c.edge(0).post_ok(&path, &admin, command.clone());
+    assert!(
+        Command::new("kill")
+            .args(["-CONT", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    wait_for("the old owner steps down", Duration::from_secs(5), || {
+        old.metric("rigstream_lease_step_downs_total") == 1.0
+    });
+    // Commands after it resumed are answered by the new owner only, once each.
+    for _ in 0..5 {
+        c.edge(1).post_ok(&path, &admin, command.clone());
+    }
+    assert_eq!(
+        store.journal(&scene).unwrap().len(),
+        7,
+        "exactly the 7 acknowledged commands are journaled"
+    );
+    let (new_owner, new_epoch) = c.owner(&scene);
+    assert_ne!(new_owner, owner);
+    assert_eq!(new_epoch, epoch + 1);
+    let t = tick_of(c.edge(1), &scene);
+    v.until(t + 5);
+}
+
+#[test]
+fn streams_go_on_through_the_other_nats_nodes_when_one_dies() {
+    let mut c = Cluster::start("natsnode");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let admin = c.admin.clone();
+    let scene = c.edge(0).create_scene(&admin, FOX);
+    let v0 = Viewer::open(&rt, c.edge(0), &scene, &admin);
+    let v1 = Viewer::open(&rt, c.edge(1), &scene, &admin);
+    let t = tick_of(c.edge(0), &scene);
+    v0.until(t + 5);
+    v1.until(t + 5);
+    // Every process was given all three nodes; the first is where clients connect first.
+    c.nats.kill(0);
+    let path = format!("/v1/scenes/{scene}/commands");
+    let command = json!({ "commands": [{ "characterId": "0", "speed": 1.2 }] });
+    // A call may meet the reconnection (503, retry); none may crash anything.
+    wait_for(
+        "a command is acknowledged again",
+        Duration::from_secs(15),
+        || {
+            c.edge(1)
+                .http(
+                    "POST",
+                    &path,
+                    Some(&admin),
+                    Some(command.to_string().as_bytes()),
+                )
+                .0
+                == 200
+        },
+    );
+    let t = tick_of(c.edge(0), &scene);
+    v0.until(t + 30);
+    v1.until(t + 30);
+    for s in c.sims.iter_mut().chain(c.edges.iter_mut()).flatten() {
+        assert!(s.child.try_wait().unwrap().is_none(), "a process exited");
+    }
 }

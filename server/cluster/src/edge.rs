@@ -171,6 +171,26 @@ impl Remote {
 
     /// A call on the scene's subject, tried again while no owner answers.
     async fn call(&self, body: Body) -> Result<Vec<u8>, ServiceError> {
+        // An operation that timed out may have been applied: it is not sent again (the
+        // client retries with its idempotency key). A state read is sent again to
+        // whichever owner answers.
+        let (attempt, again) = match body {
+            Body::Op(_) => (Duration::from_secs(5), false),
+            _ => (Duration::from_secs(1), true),
+        };
+        self.call_with(body, attempt, again, Instant::now() + OWNER_WAIT)
+            .await
+    }
+
+    /// [`Remote::call`] with each attempt's timeout, whether a timed-out one is sent
+    /// again, and the deadline.
+    async fn call_with(
+        &self,
+        body: Body,
+        attempt: Duration,
+        again_on_timeout: bool,
+        deadline: Instant,
+    ) -> Result<Vec<u8>, ServiceError> {
         let kind = match &body {
             Body::Op(_) => "forwarded_op",
             Body::State(_) => "forwarded_state",
@@ -184,9 +204,11 @@ impl Remote {
             .inc();
         let subject = wire::calls(&self.tenant, &self.scene);
         let payload: bytes::Bytes = wire::envelope(&self.tenant, &self.scene, body).into();
-        let deadline = Instant::now() + OWNER_WAIT;
         loop {
-            match self.bus.request(subject.clone(), payload.clone()).await {
+            let request = async_nats::Request::new()
+                .payload(payload.clone())
+                .timeout(Some(attempt));
+            match self.bus.send_request(subject.clone(), request).await {
                 Ok(m) => {
                     return match wire::open(&m.payload, &self.tenant, &self.scene) {
                         Ok(Body::Reply(r)) => outcome(r),
@@ -201,9 +223,11 @@ impl Remote {
                         }
                     };
                 }
-                // Nobody got it: safe to send again.
+                // Nobody got it (or it does not matter who did): safe to send again.
                 Err(e)
-                    if e.kind() == RequestErrorKind::NoResponders && Instant::now() < deadline =>
+                    if Instant::now() < deadline
+                        && (e.kind() == RequestErrorKind::NoResponders
+                            || (again_on_timeout && e.kind() == RequestErrorKind::TimedOut)) =>
                 {
                     tokio::time::sleep(Duration::from_millis(50)).await;
                 }
@@ -256,22 +280,32 @@ impl Remote {
         request: &[u8],
         transport: &str,
     ) -> Result<(async_nats::Subscriber, String, Vec<u8>), ServiceError> {
-        let sub_id = async_nats::Subject::from(self.bus.new_inbox())
-            .to_string()
-            .replace("_INBOX.", "");
-        let frames = self
-            .bus
-            .subscribe(wire::frames(&sub_id))
-            .await
-            .map_err(|e| ServiceError::Unavailable(format!("bus: {e}")))?;
-        let ack = self
-            .call(Body::Subscribe(SubscribeCall {
+        let deadline = Instant::now() + OWNER_WAIT;
+        loop {
+            // A new id each attempt: an owner that got a timed-out attempt publishes to a
+            // subject nobody reads, and its pump ends when no control reaches it.
+            let sub_id = self.bus.new_inbox().replace("_INBOX.", "");
+            let mut frames = self
+                .bus
+                .subscribe(wire::frames(&sub_id))
+                .await
+                .map_err(|e| ServiceError::Unavailable(format!("bus: {e}")))?;
+            let call = Body::Subscribe(SubscribeCall {
                 request: request.to_vec(),
                 transport: transport.into(),
                 sub_id: sub_id.clone(),
-            }))
-            .await?;
-        Ok((frames, sub_id, ack))
+            });
+            match self
+                .call_with(call, Duration::from_secs(1), false, deadline)
+                .await
+            {
+                Ok(ack) => return Ok((frames, sub_id, ack)),
+                Err(ServiceError::Unavailable(_)) if Instant::now() < deadline => {
+                    let _ = frames.unsubscribe().await;
+                }
+                Err(e) => return Err(e),
+            }
+        }
     }
 
     /// Keeps the handle's live numbers from the owner's publications.
@@ -311,6 +345,9 @@ struct Relay {
 /// What ends a relay: a close for the client, or nothing (the client went away).
 type Ending = Option<(u32, String)>;
 
+/// Not a close code: the owner let go of the scene, so the relay moves to the next owner.
+const MOVE: u32 = 0;
+
 impl Relay {
     async fn run(self, mut frames: async_nats::Subscriber, mut sub_id: String) {
         let mut closed = self.remote.closed.subscribe();
@@ -321,8 +358,15 @@ impl Relay {
             tokio::select! {
                 m = frames.next() => {
                     let Some(m) = m else { break Some((close_code::GOING_AWAY, "the bus closed".into())) };
-                    if let Some(end) = self.deliver(&m.payload) {
-                        break end;
+                    match self.deliver(&m.payload) {
+                        Some(Some((MOVE, _))) => {
+                            if let Err(e) = self.move_to_owner(&mut frames, &mut sub_id).await {
+                                break Some((close_code::GOING_AWAY, format!("the scene's owner stopped and no other took it ({e}); reconnect")));
+                            }
+                            missed = 0;
+                        }
+                        Some(end) => break end,
+                        None => {}
                     }
                 }
                 _ = poll.tick() => {
@@ -379,7 +423,13 @@ impl Relay {
                 Err(mpsc::error::TrySendError::Closed(_)) => return Some(None),
             }
         }
-        f.end.map(|c| Some((c.code, c.reason)))
+        match f.end {
+            // The owner stopped the scene without deleting it (it shut down, or lost the
+            // lease): its next owner takes the subscription over.
+            Some(c) if c.code == close_code::GOING_AWAY => Some(Some((MOVE, c.reason))),
+            Some(c) => Some(Some((c.code, c.reason))),
+            None => None,
+        }
     }
 
     /// Forwards the client's resync request and view, if any.

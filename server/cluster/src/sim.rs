@@ -129,6 +129,16 @@ async fn bridge(bus: Client, h: Arc<SceneHandle>, metrics: Arc<Metrics>) {
         }
     };
     while let Some(m) = calls.next().await {
+        if !h.info.may_answer() {
+            // Stopped past its lease (or stepping down): the scene may be another's now.
+            metrics
+                .cluster_calls
+                .get_or_create(&ReasonLabel {
+                    reason: "unanswered_lease_unsure".into(),
+                })
+                .inc();
+            continue;
+        }
         let Some(reply_to) = m.reply.clone() else {
             dropped(&metrics, wire::Dropped::WrongBody);
             continue;

@@ -111,7 +111,10 @@ pub fn start(
     let lease = super::lease::take(&store, &spec.id)?;
     let journal = store.journal(&spec.id)?;
     let mut actor = Actor::build(&spec, &journal, store, library, metrics, limits)?;
-    actor.lease = lease;
+    actor.lease = lease.map(|mut held| {
+        held.publish_to(actor.info.clone());
+        held
+    });
     let (tx, rx) = mpsc::channel();
     let handle = Arc::new(SceneHandle {
         id: spec.id.clone(),

@@ -63,6 +63,30 @@ pub struct SceneInfo {
     pub drawn: std::sync::Mutex<std::collections::HashMap<String, Arc<crate::library::Imported>>>,
     /// The scene's thread has ended (it was shut down, or its lease was lost).
     pub stopped: AtomicBool,
+    /// Until when (Unix ms) the scene's lease in a shared store is known to be held: its
+    /// last renewal plus the TTL. 0: no lease (a store of one process).
+    pub lease_valid_until_ms: AtomicU64,
+}
+
+impl SceneInfo {
+    /// Whether this process may answer for the scene now: it runs, and its lease (if any)
+    /// has not run out since its last renewal. A process stopped past its lease answers
+    /// nothing until it renewed again or stepped down, so it never speaks for a scene
+    /// another process may have taken.
+    pub fn may_answer(&self) -> bool {
+        if self.stopped.load(Ordering::Relaxed) {
+            return false;
+        }
+        let until = self.lease_valid_until_ms.load(Ordering::Relaxed);
+        until == 0 || unix_ms() < until
+    }
+}
+
+/// The clock leases are compared on, Unix milliseconds.
+pub(crate) fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
 }
 
 /// Shared between a subscription's transport and its scene.

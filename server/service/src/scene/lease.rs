@@ -3,9 +3,11 @@
 //! whose lease was taken over stops at once ([`Held::keep`] answers `false`): the store
 //! refuses its writes from then on anyway. A store of one process (SQLite) has no leases.
 
-use std::sync::OnceLock;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
+use super::handle::SceneInfo;
 use crate::error::Result;
 use crate::store::{Lease, Store};
 
@@ -44,6 +46,7 @@ pub fn take(store: &Store, scene: &str) -> Result<Option<Held>> {
         Some(lease) => Ok(Some(Held {
             lease,
             renewed: Instant::now(),
+            info: None,
         })),
         None => {
             let holder = store.lease(scene)?;
@@ -78,6 +81,8 @@ pub fn held_elsewhere(store: &Store, scene: &str) -> Result<Option<String>> {
 pub struct Held {
     lease: Lease,
     renewed: Instant,
+    /// Where the scene says how long its lease holds ([`SceneInfo::may_answer`]).
+    info: Option<Arc<SceneInfo>>,
 }
 
 impl Held {
@@ -86,15 +91,30 @@ impl Held {
         &self.lease
     }
 
+    /// Publishes the lease's validity on the scene's live numbers from now on.
+    pub fn publish_to(&mut self, info: Arc<SceneInfo>) {
+        // Counted from before the lease was taken: never later than the store's expiry.
+        let until =
+            super::handle::unix_ms() + LEASE_TTL_MS - self.renewed.elapsed().as_millis() as u64;
+        info.lease_valid_until_ms.store(until, Ordering::Relaxed);
+        self.info = Some(info);
+    }
+
     /// Renews when due. `false` when the lease is lost: another owner took it, or the
     /// store could not renew it before it ran out.
     pub fn keep(&mut self, store: &Store) -> bool {
         if self.renewed.elapsed() < RENEW_EVERY {
             return true;
         }
+        let asked = Instant::now();
+        let asked_ms = super::handle::unix_ms();
         match store.renew_lease(&self.lease, LEASE_TTL_MS) {
             Ok(true) => {
-                self.renewed = Instant::now();
+                self.renewed = asked;
+                if let Some(info) = &self.info {
+                    info.lease_valid_until_ms
+                        .store(asked_ms + LEASE_TTL_MS, Ordering::Relaxed);
+                }
                 true
             }
             Ok(false) => false,
