@@ -113,7 +113,8 @@ impl Nats {
     /// Waits until every node routes to every other.
     fn wait_routed(&self) {
         let peers = self.nodes.len() - 1;
-        let deadline = Instant::now() + Duration::from_secs(20);
+        // Generous: on a loaded 2-core machine the routes settle in seconds.
+        let deadline = Instant::now() + Duration::from_secs(45);
         for m in &self.monitors {
             loop {
                 assert!(Instant::now() < deadline, "NATS routes did not form");
@@ -253,8 +254,11 @@ fn subscribe_all(scene: &str) -> pb::SubscribeRequest {
 struct Viewer {
     decoded: Arc<Mutex<Decoders>>,
     /// How the stream ended, once it did (the close code and reason, if any).
-    ended: Arc<Mutex<Option<Option<(u16, String)>>>>,
+    ended: Arc<Mutex<Option<Ending>>>,
 }
+
+/// How a stream ended: its close code and reason, if it sent one.
+type Ending = Option<(u16, String)>;
 
 impl Viewer {
     fn open(rt: &tokio::runtime::Runtime, on: &Server, scene: &str, token: &str) -> Viewer {

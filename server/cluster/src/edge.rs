@@ -34,6 +34,9 @@ pub const OWNER_WAIT: Duration = Duration::from_secs(10);
 /// 4001, as `serve` closes one that stays behind.
 const QUEUE: usize = 256;
 
+/// How long an operation's answer is waited for; after it the outcome is unknown.
+const OP_WAIT: Duration = Duration::from_secs(60);
+
 /// How often a subscription's owner is pinged; two missed pings move the subscription.
 const PING_EVERY: Duration = Duration::from_millis(500);
 
@@ -121,7 +124,7 @@ impl Remote {
             closed: watch::channel(None).0,
         };
         let rt = tokio::runtime::Handle::current();
-        let info = rt.spawn(remote.clone().follow_info(handle.clone()));
+        let info = rt.spawn(remote.clone().follow_info(handle.info.clone()));
         std::thread::Builder::new()
             .name(format!("edge-{}", row.id))
             .spawn(move || {
@@ -175,7 +178,8 @@ impl Remote {
         // client retries with its idempotency key). A state read is sent again to
         // whichever owner answers.
         let (attempt, again) = match body {
-            Body::Op(_) => (Duration::from_secs(5), false),
+            // Long enough for the longest step or seek the scene runs in slices.
+            Body::Op(_) => (OP_WAIT, false),
             _ => (Duration::from_secs(1), true),
         };
         self.call_with(body, attempt, again, Instant::now() + OWNER_WAIT)
@@ -231,6 +235,14 @@ impl Remote {
                 {
                     tokio::time::sleep(Duration::from_millis(50)).await;
                 }
+                Err(e) if e.kind() == RequestErrorKind::TimedOut && !again_on_timeout => {
+                    return Err(ServiceError::Unavailable(format!(
+                        "scene {}: the owner did not answer within {} s; the operation may have \
+                         been applied: retry it with its idempotency key",
+                        self.scene,
+                        attempt.as_secs()
+                    )));
+                }
                 Err(e) => {
                     return Err(ServiceError::Unavailable(format!(
                         "scene {}: no sim answers for it now ({e}); retry",
@@ -268,6 +280,7 @@ impl Remote {
             transport,
             control: control.clone(),
             tx,
+            last_view: std::sync::Mutex::new(None),
         };
         tokio::spawn(relay.run(frames, sub_id));
         Ok(Subscription { ack, rx, control })
@@ -309,7 +322,7 @@ impl Remote {
     }
 
     /// Keeps the handle's live numbers from the owner's publications.
-    async fn follow_info(self, handle: Arc<SceneHandle>) {
+    async fn follow_info(self, info: Arc<rigstream_service::scene::SceneInfo>) {
         let Ok(mut sub) = self
             .bus
             .subscribe(wire::info(&self.tenant, &self.scene))
@@ -320,7 +333,6 @@ impl Remote {
         while let Some(m) = sub.next().await {
             match wire::open(&m.payload, &self.tenant, &self.scene) {
                 Ok(Body::Info(i)) => {
-                    let info = &handle.info;
                     info.tick.store(i.tick, Relaxed);
                     info.paused.store(i.paused, Relaxed);
                     info.tick_rate_hz.store(i.tick_rate_hz, Relaxed);
@@ -340,6 +352,8 @@ struct Relay {
     transport: String,
     control: Arc<SubControl>,
     tx: mpsc::Sender<rigstream_service::scene::Batch>,
+    /// The client's last view, sent again to a new owner.
+    last_view: std::sync::Mutex<Option<pb::View>>,
 }
 
 /// What ends a relay: a close for the client, or nothing (the client went away).
@@ -354,16 +368,19 @@ impl Relay {
         let mut ping = tokio::time::interval(PING_EVERY);
         let mut poll = tokio::time::interval(Duration::from_millis(20));
         let mut missed = 0;
+        // The owner numbers its messages from 1; a new subscription starts again at 1.
+        let mut next_seq = 1;
         let ending: Ending = loop {
             tokio::select! {
                 m = frames.next() => {
                     let Some(m) = m else { break Some((close_code::GOING_AWAY, "the bus closed".into())) };
-                    match self.deliver(&m.payload) {
-                        Some(Some((MOVE, _))) => {
+                    match self.deliver(&m.payload, &mut next_seq) {
+                        Some(Some((MOVE, why))) => {
+                            tracing::info!(scene = %self.remote.scene, "subscription reopened: {why}");
                             if let Err(e) = self.move_to_owner(&mut frames, &mut sub_id).await {
                                 break Some((close_code::GOING_AWAY, format!("the scene's owner stopped and no other took it ({e}); reconnect")));
                             }
-                            missed = 0;
+                            (missed, next_seq) = (0, 1);
                         }
                         Some(end) => break end,
                         None => {}
@@ -383,7 +400,7 @@ impl Relay {
                     missed = if matches!(pinged, Ok(Ok(_))) { 0 } else { missed + 1 };
                     if missed >= 2 {
                         match self.move_to_owner(&mut frames, &mut sub_id).await {
-                            Ok(()) => missed = 0,
+                            Ok(()) => (missed, next_seq) = (0, 1),
                             Err(e) => break Some((close_code::GOING_AWAY, format!("the scene's owner is gone and no other took it ({e}); reconnect"))),
                         }
                     }
@@ -397,8 +414,10 @@ impl Relay {
         self.finish(&sub_id, ending).await;
     }
 
-    /// Passes one frames message to the client: `Some` when it ends the relay.
-    fn deliver(&self, payload: &[u8]) -> Option<Ending> {
+    /// Passes one frames message to the client: `Some` when it ends the relay (or, with
+    /// [`MOVE`], when the subscription must be opened again: the owner let go, or a message
+    /// was lost, and the client must not get a delta whose base it never had).
+    fn deliver(&self, payload: &[u8], next_seq: &mut u64) -> Option<Ending> {
         let f = match wire::open(payload, &self.remote.tenant, &self.remote.scene) {
             Ok(Body::Frames(f)) => f,
             Ok(_) => {
@@ -410,6 +429,24 @@ impl Relay {
                 return None;
             }
         };
+        if f.seq != *next_seq {
+            self.remote
+                .metrics
+                .cluster_dropped
+                .get_or_create(&ReasonLabel {
+                    reason: "gap".into(),
+                })
+                .inc();
+            return Some(Some((
+                MOVE,
+                format!(
+                    "messages {} to {} were lost on the bus",
+                    next_seq,
+                    f.seq.saturating_sub(1)
+                ),
+            )));
+        }
+        *next_seq += 1;
         if !f.messages.is_empty() {
             let batch = f.messages.into_iter().map(bytes::Bytes::from).collect();
             match self.tx.try_send(batch) {
@@ -436,6 +473,12 @@ impl Relay {
     async fn send_controls(&self, sub_id: &str) {
         let resync = self.control.resync.swap(false, Relaxed);
         let view = self.control.take_view_wire();
+        if let Some(v) = &view {
+            *self
+                .last_view
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(*v);
+        }
         if resync || view.is_some() {
             let c = Control {
                 resync,
@@ -481,6 +524,19 @@ impl Relay {
         *frames = f;
         *sub_id = id;
         self.remote.metrics.cluster_resubscribes.inc();
+        // The new owner starts from the request; the client's last view goes after it.
+        let view = *self
+            .last_view
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if view.is_some() {
+            let c = Control {
+                resync: false,
+                view,
+                unsubscribe: false,
+            };
+            self.publish_control(sub_id, c).await;
+        }
         Ok(())
     }
 

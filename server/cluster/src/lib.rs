@@ -15,11 +15,13 @@
 //! - `wire.rs`: the envelope between the tiers, its subjects, and what is dropped.
 //! - `reply.rs`: a call's answer, the service's errors carried with their kind.
 //! - `bus.rs`: the NATS connection and its readiness.
+//! - `agones.rs`: a sim as an Agones GameServer (Ready, Health, the `scenes` counter).
 //! - `sim.rs`: the sim role: placement, each scene's calls, subscription pumps.
 //! - `edge.rs`: the edge role: remote scene handles and subscription relays.
 //! - `roles.rs`: `rigstream sim` and `rigstream edge`: their flags and start.
 //! - `error.rs`: [`ClusterError`].
 
+pub mod agones;
 pub mod bus;
 pub mod edge;
 mod error;

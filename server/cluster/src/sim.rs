@@ -44,29 +44,30 @@ impl SimRole {
     }
 }
 
-/// The bridges of the scenes running here, by scene.
-type Bridges = HashMap<String, tokio::task::AbortHandle>;
+/// The bridges of the scenes running here, by scene: the handle bridged and its task.
+type Bridges = HashMap<String, (Arc<SceneHandle>, tokio::task::AbortHandle)>;
 
 /// Bridges every scene running here that is not bridged yet, and ends the bridges of scenes
 /// that stopped (deleted, or their lease lost).
 fn bridge_new(bus: &Client, app: &Arc<App>, bridged: &mut Bridges) {
+    use std::sync::atomic::Ordering::Relaxed;
     let handles = app.scene_handles();
-    bridged.retain(|id, task| {
-        let running = handles
-            .iter()
-            .any(|h| &h.id == id && !h.info.stopped.load(std::sync::atomic::Ordering::Relaxed));
+    // The very handle, not its id: a scene that stopped and was taken again here has a
+    // new handle, and the old bridge must not answer through the dead one.
+    bridged.retain(|_, (bridged_handle, task)| {
+        let running = !bridged_handle.info.stopped.load(Relaxed)
+            && handles.iter().any(|h| Arc::ptr_eq(h, bridged_handle));
         if !running {
             task.abort();
         }
         running
     });
     for h in handles {
-        if bridged.contains_key(&h.id) || h.info.stopped.load(std::sync::atomic::Ordering::Relaxed)
-        {
+        if bridged.contains_key(&h.id) || h.info.stopped.load(Relaxed) {
             continue;
         }
         let task = tokio::spawn(bridge(bus.clone(), h.clone(), app.metrics.clone()));
-        bridged.insert(h.id.clone(), task.abort_handle());
+        bridged.insert(h.id.clone(), (h, task.abort_handle()));
     }
 }
 
@@ -83,6 +84,9 @@ impl Role for SimRole {
     }
 
     fn started(&self, app: &Arc<App>) {
+        if let Some(sdk) = crate::agones::sdk_from_env() {
+            tokio::spawn(crate::agones::run(sdk, app.clone()));
+        }
         let (app, bus) = (app.clone(), self.bus.clone());
         tokio::spawn(async move {
             let mut every = tokio::time::interval(PLACE_EVERY);
@@ -244,17 +248,19 @@ async fn pump(
     metrics: Arc<Metrics>,
 ) {
     let subject = wire::frames(&sub_id);
+    let mut seq = 0;
     let mut heard = Instant::now();
     let mut check = tokio::time::interval(Duration::from_secs(1));
     loop {
         tokio::select! {
             batch = sub.rx.recv() => {
+                seq += 1;
                 let frames = match batch {
-                    Some(b) => Frames { messages: b.iter().map(|m| m.to_vec()).collect(), end: None },
+                    Some(b) => Frames { messages: b.iter().map(|m| m.to_vec()).collect(), end: None, seq },
                     None => Frames { messages: Vec::new(), end: Some(sub.control.close_reason().unwrap_or(pb::Close {
                         code: rigstream_service::scene::close_code::GOING_AWAY,
                         reason: "the subscription ended".into(),
-                    })) },
+                    })), seq },
                 };
                 let end = frames.end.is_some();
                 let bytes = wire::envelope(&h.tenant_id, &h.id, Body::Frames(frames));

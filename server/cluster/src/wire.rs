@@ -149,6 +149,11 @@ pub struct Frames {
     /// Set on the last: the subscription ended with this close.
     #[prost(message, optional, tag = "2")]
     pub end: Option<rigstream_proto::v1::Close>,
+    /// 1 for the subscription's first message, one more for each after it: an edge that
+    /// sees a gap (the bus lost a message, as NATS may when a node dies) opens the
+    /// subscription again instead of passing a delta whose base the client never got.
+    #[prost(uint64, tag = "3")]
+    pub seq: u64,
 }
 
 /// From a subscriber's edge to the owner.

@@ -249,6 +249,12 @@ impl App {
     /// # Errors
     /// Store errors.
     pub async fn adopt_scenes(self: &Arc<Self>) -> Result<usize> {
+        if self
+            .shutting_down
+            .load(std::sync::atomic::Ordering::Relaxed)
+        {
+            return Ok(0);
+        }
         let app = self.clone();
         let (gone, started) = blocking(move || app.adopt_blocking()).await?;
         for (h, deleted) in gone {
@@ -315,8 +321,11 @@ impl App {
                     tracing::info!(scene = %id, "scene adopted");
                     started += 1;
                 }
-                // Another process took the lease first.
-                Err(ServiceError::Unavailable(m)) => tracing::debug!(scene = %id, "{m}"),
+                // Another process took the lease first, or the store did not answer: tried
+                // again at the next pass, never listed damaged for it.
+                Err(ServiceError::Unavailable(m) | ServiceError::StoreUnavailable(m)) => {
+                    tracing::debug!(scene = %id, "not adopted now: {m}");
+                }
                 Err(e) => self.mark_damaged(row, &e),
             }
         }
@@ -342,8 +351,16 @@ impl App {
             }
             let a = self.clone();
             let kept = row.clone();
-            if let Err(e) = blocking(move || a.start_scene(row)).await {
-                self.mark_damaged(kept, &e);
+            match blocking(move || a.start_scene(row)).await {
+                Ok(()) => {}
+                // On a shared store: another process took it first, or the store did not
+                // answer; the adoption passes try again.
+                Err(ServiceError::Unavailable(m) | ServiceError::StoreUnavailable(m))
+                    if self.store.backend_name() == "postgres" =>
+                {
+                    tracing::info!(scene = %kept.id, "not started now: {m}");
+                }
+                Err(e) => self.mark_damaged(kept, &e),
             }
         }
         Ok(())

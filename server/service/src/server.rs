@@ -75,6 +75,8 @@ pub async fn serve_as(
     let (app, admin) = App::open_as(config, role).await?;
     if let Some(r) = &app.role {
         r.started(&app);
+    } else if app.store.backend_name() == "postgres" {
+        tokio::spawn(adopt_forever(app.clone()));
     }
     let (stop_tx, stop_rx) = watch::channel(false);
     // One count of connections for both listeners: they share the process's descriptors.
@@ -107,6 +109,18 @@ pub async fn serve_as(
     })
     .await;
     Ok(())
+}
+
+/// `serve` on a shared store: takes the stored scenes whose leases run out (another
+/// server's, or its own before a restart) as the cluster's sims do.
+async fn adopt_forever(app: Arc<App>) {
+    let mut every = tokio::time::interval(Duration::from_millis(300));
+    loop {
+        every.tick().await;
+        if let Err(e) = app.adopt_scenes().await {
+            tracing::warn!("the shared store cannot be read ({e}); no scenes are taken");
+        }
+    }
 }
 
 /// The gRPC server on `listener` (health, reflection, the three services with their message

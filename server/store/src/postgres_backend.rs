@@ -10,6 +10,7 @@
 
 use std::sync::Mutex;
 use std::sync::mpsc;
+use std::time::Duration;
 
 use postgres::{Client, NoTls};
 
@@ -72,38 +73,46 @@ const NOW_MS: &str = "(extract(epoch FROM clock_timestamp()) * 1000)::bigint";
 
 type Job = Box<dyn FnOnce(&mut Client) + Send>;
 
+/// How long one call may wait for its answer: a database that stopped answering (a silent
+/// partition) is an error after this, never a hang.
+const CALL_TIMEOUT: Duration = Duration::from_secs(10);
+
 fn open(url: &str) -> Result<Client> {
-    Client::connect(url, NoTls).map_err(|e| {
+    let unreachable = |e: &dyn std::fmt::Display| {
         StoreError::Unavailable(format!(
             "cannot reach PostgreSQL at the configured store URL ({e}); start it or fix the URL"
         ))
-    })
+    };
+    let mut config: postgres::Config = url.parse().map_err(|e| unreachable(&e))?;
+    // A peer that vanished without closing is noticed by the keepalives and the TCP user
+    // timeout; a query that hangs past the statement timeout is cancelled by the server.
+    if config.get_connect_timeout().is_none() {
+        config.connect_timeout(Duration::from_secs(5));
+    }
+    config
+        .keepalives(true)
+        .keepalives_idle(Duration::from_secs(5))
+        .tcp_user_timeout(Duration::from_secs(10))
+        .options("-c statement_timeout=10000");
+    config.connect(NoTls).map_err(|e| unreachable(&e))
 }
 
-/// The PostgreSQL backend.
-pub(crate) struct PgBackend {
-    url: String,
+/// A connection on a thread of its own, opened again after the server closed it.
+struct Conn {
     jobs: Mutex<mpsc::Sender<Job>>,
 }
 
-impl PgBackend {
-    /// Connects, creates the schema if missing, and starts the connection's thread.
-    pub(crate) fn connect(url: &str) -> Result<PgBackend> {
-        let mut client = open(url)?;
-        let mut tx = client.transaction()?;
-        tx.execute("SELECT pg_advisory_xact_lock($1)", &[&SCHEMA_LOCK])?;
-        tx.batch_execute(SCHEMA)?;
-        tx.commit()?;
+impl Conn {
+    fn start(name: &str, url: &str, client: Option<Client>) -> Result<Conn> {
         let (send, recv) = mpsc::channel::<Job>();
-        let thread_url = url.to_owned();
+        let url = url.to_owned();
         std::thread::Builder::new()
-            .name("rigstream-store".into())
+            .name(name.into())
             .spawn(move || {
-                let mut client = Some(client);
+                let mut client = client;
                 while let Ok(job) = recv.recv() {
-                    // A connection the server closed is opened again for the next call.
                     if client.as_ref().is_none_or(Client::is_closed) {
-                        client = open(&thread_url).ok();
+                        client = open(&url).ok();
                     }
                     match client.as_mut() {
                         Some(c) => job(c),
@@ -112,13 +121,12 @@ impl PgBackend {
                 }
             })
             .map_err(|e| StoreError::Io(format!("store thread: {e}")))?;
-        Ok(PgBackend {
-            url: url.to_owned(),
+        Ok(Conn {
             jobs: Mutex::new(send),
         })
     }
 
-    /// Runs `f` on the connection's thread and waits for its answer.
+    /// Runs `f` on the connection's thread and waits (at most [`CALL_TIMEOUT`]).
     fn call<T: Send + 'static>(
         &self,
         f: impl FnOnce(&mut Client) -> Result<T> + Send + 'static,
@@ -132,11 +140,54 @@ impl PgBackend {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
             .send(job)
             .map_err(|_| StoreError::Unavailable("the store's connection thread stopped".into()))?;
-        rx.recv().unwrap_or_else(|_| {
-            Err(StoreError::Unavailable(
+        match rx.recv_timeout(CALL_TIMEOUT) {
+            Ok(r) => r,
+            Err(mpsc::RecvTimeoutError::Timeout) => Err(StoreError::Unavailable(format!(
+                "PostgreSQL did not answer within {} s; nothing is known to be stored",
+                CALL_TIMEOUT.as_secs()
+            ))),
+            Err(mpsc::RecvTimeoutError::Disconnected) => Err(StoreError::Unavailable(
                 "PostgreSQL cannot be reached; nothing was stored".into(),
-            ))
+            )),
+        }
+    }
+}
+
+/// The PostgreSQL backend: one connection for reads and direct writes, one for leases (so a
+/// long read never delays a renewal), and the writer's.
+pub(crate) struct PgBackend {
+    url: String,
+    main: Conn,
+    leases: Conn,
+}
+
+impl PgBackend {
+    /// Connects, creates the schema if missing, and starts the connection's thread.
+    pub(crate) fn connect(url: &str) -> Result<PgBackend> {
+        let mut client = open(url)?;
+        let mut tx = client.transaction()?;
+        tx.execute("SELECT pg_advisory_xact_lock($1)", &[&SCHEMA_LOCK])?;
+        tx.batch_execute(SCHEMA)?;
+        tx.commit()?;
+        Ok(PgBackend {
+            url: url.to_owned(),
+            main: Conn::start("rigstream-store", url, Some(client))?,
+            leases: Conn::start("rigstream-leases", url, None)?,
         })
+    }
+
+    fn call<T: Send + 'static>(
+        &self,
+        f: impl FnOnce(&mut Client) -> Result<T> + Send + 'static,
+    ) -> Result<T> {
+        self.main.call(f)
+    }
+
+    fn lease_call<T: Send + 'static>(
+        &self,
+        f: impl FnOnce(&mut Client) -> Result<T> + Send + 'static,
+    ) -> Result<T> {
+        self.leases.call(f)
     }
 }
 
@@ -538,7 +589,7 @@ impl Backend for PgBackend {
 
     fn acquire_lease(&self, scene: &str, owner: &str, ttl_ms: u64) -> Result<Option<Lease>> {
         let (scene, owner) = (scene.to_owned(), owner.to_owned());
-        self.call(move |c| {
+        self.lease_call(move |c| {
             let sql = format!(
                 "INSERT INTO scene_leases(scene_id, owner, epoch, expires_ms)
                  VALUES ($1, $2, 1, {NOW_MS} + $3)
@@ -559,7 +610,7 @@ impl Backend for PgBackend {
 
     fn renew_lease(&self, lease: &Lease, ttl_ms: u64) -> Result<bool> {
         let l = lease.clone();
-        self.call(move |c| {
+        self.lease_call(move |c| {
             let sql = format!(
                 "UPDATE scene_leases SET expires_ms = {NOW_MS} + $4
                  WHERE scene_id = $1 AND owner = $2 AND epoch = $3"
@@ -574,7 +625,7 @@ impl Backend for PgBackend {
 
     fn release_lease(&self, lease: &Lease) -> Result<()> {
         let l = lease.clone();
-        self.call(move |c| {
+        self.lease_call(move |c| {
             c.execute(
                 "UPDATE scene_leases SET expires_ms = 0 WHERE scene_id = $1 AND owner = $2 AND epoch = $3",
                 &[&l.scene_id, &l.owner, &(l.epoch as i64)],
@@ -585,7 +636,7 @@ impl Backend for PgBackend {
 
     fn lease(&self, scene: &str) -> Result<Option<Lease>> {
         let scene = scene.to_owned();
-        self.call(move |c| {
+        self.lease_call(move |c| {
             let sql = format!(
                 "SELECT owner, epoch, expires_ms - {NOW_MS} FROM scene_leases WHERE scene_id = $1"
             );

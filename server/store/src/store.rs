@@ -1,6 +1,7 @@
 //! [`Store`]: the one interface the service uses, over either backend, with the group-commit
 //! writer thread and the local files of asset bytes.
 
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
@@ -31,6 +32,8 @@ pub struct Store {
     read_only: Option<String>,
     /// The last journal commit's failure, until a commit succeeds again.
     failing: Arc<Mutex<Option<String>>>,
+    /// Scenes a write of which failed or was fenced, until [`Store::take_write_failure`].
+    failed_scenes: Arc<Mutex<HashSet<String>>>,
 }
 
 impl std::fmt::Debug for Store {
@@ -90,11 +93,12 @@ impl Store {
     ) -> Result<Store> {
         let conn = backend.writer()?;
         let failing = Arc::new(Mutex::new(None));
+        let failed_scenes = Arc::new(Mutex::new(HashSet::new()));
         let (tx, rx) = mpsc::channel();
-        let f = failing.clone();
+        let (f, fs) = (failing.clone(), failed_scenes.clone());
         std::thread::Builder::new()
             .name("rigstream-journal".into())
-            .spawn(move || writer_loop(conn, &rx, &f))
+            .spawn(move || writer_loop(conn, &rx, &f, &fs))
             .map_err(|e| StoreError::Io(format!("journal thread: {e}")))?;
         Ok(Store {
             backend,
@@ -103,7 +107,15 @@ impl Store {
             assets_dir,
             read_only,
             failing,
+            failed_scenes,
         })
+    }
+
+    /// Whether a write of `scene` failed or was fenced since the last call (and forgets
+    /// it): its journal may then lack what the scene applied, so a scene on a shared store
+    /// stops and is restored from what the store holds.
+    pub fn take_write_failure(&self, scene: &str) -> bool {
+        lock(&self.failed_scenes).remove(scene)
     }
 
     /// `sqlite` or `postgres`.
@@ -515,6 +527,7 @@ fn writer_loop(
     mut conn: Box<dyn WriterConn>,
     rx: &mpsc::Receiver<WriterMsg>,
     failing: &Mutex<Option<String>>,
+    failed_scenes: &Mutex<HashSet<String>>,
 ) {
     while let Ok(first) = rx.recv() {
         let mut batch = vec![first];
@@ -541,6 +554,13 @@ fn writer_loop(
                 .collect(),
             Err(_) => Vec::new(),
         };
+        {
+            let mut failed = lock(failed_scenes);
+            if result.is_err() {
+                failed.extend(writes.iter().map(|(w, _)| w.scene().to_owned()));
+            }
+            failed.extend(fenced.iter().map(|(scene, _)| scene.clone()));
+        }
         drop(writes);
         let flushed = batch.iter().any(|m| matches!(m, WriterMsg::Flush(_)));
         if result.is_ok() && flushed {

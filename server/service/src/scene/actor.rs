@@ -108,9 +108,21 @@ pub fn start(
     limits: Limits,
 ) -> Result<Arc<SceneHandle>> {
     // The lease first, then the journal: what a takeover reads is final for the old epoch.
-    let lease = super::lease::take(&store, &spec.id)?;
-    let journal = store.journal(&spec.id)?;
-    let mut actor = Actor::build(&spec, &journal, store, library, metrics, limits)?;
+    let mut lease = super::lease::take(&store, &spec.id)?;
+    // Renewed meanwhile: a restore may take longer than the lease runs.
+    let built = super::lease::renewing(lease.as_mut(), &store, || {
+        let journal = store.journal(&spec.id)?;
+        Actor::build(&spec, &journal, store.clone(), library, metrics, limits)
+    });
+    let mut actor = match built {
+        Ok(a) => a,
+        Err(e) => {
+            if let Some(held) = &lease {
+                let _ = store.release_lease(held.lease());
+            }
+            return Err(e);
+        }
+    };
     actor.lease = lease.map(|mut held| {
         held.publish_to(actor.info.clone());
         held
@@ -303,10 +315,14 @@ impl Actor {
         let Some(held) = self.lease.as_mut() else {
             return true;
         };
-        if held.keep(&self.store) {
+        // A write that failed or was fenced: the journal may lack what was applied here,
+        // so the scene is restored from the store (here or by another sim).
+        let write_failed = self.store.take_write_failure(&self.id);
+        if !write_failed && held.keep(&self.store) {
             return true;
         }
-        tracing::warn!(scene = %self.id, epoch = held.lease().epoch, "the scene's lease was lost: stepping down");
+        tracing::warn!(scene = %self.id, epoch = held.lease().epoch, write_failed, "the scene's lease was lost or its write failed: stepping down");
+        let _ = self.store.release_lease(held.lease());
         self.metrics.lease_step_downs.inc();
         self.close_all(&pb::Close {
             code: super::close_code::GOING_AWAY,
@@ -390,6 +406,11 @@ impl Actor {
         self.close_all(close);
         self.snapshot();
         self.save_state();
+        // Let go at once: another process can take the scene without waiting for the TTL.
+        // Writes still queued carry this epoch and are refused once it has.
+        if let Some(held) = &self.lease {
+            let _ = self.store.release_lease(held.lease());
+        }
         self.metrics.scenes.dec();
         self.metrics
             .characters

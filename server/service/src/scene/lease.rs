@@ -62,6 +62,36 @@ pub fn take(store: &Store, scene: &str) -> Result<Option<Held>> {
     }
 }
 
+/// Runs `f` (a scene's restore) while a thread renews `held` every renewal period, so a
+/// restore longer than the TTL keeps its lease.
+///
+/// # Errors
+/// `f`'s.
+pub fn renewing<T: Send>(
+    held: Option<&mut Held>,
+    store: &Store,
+    f: impl FnOnce() -> Result<T>,
+) -> Result<T> {
+    let Some(held) = held else {
+        return f();
+    };
+    let done = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|s| {
+        let renewer = s.spawn(|| {
+            while !done.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+                if !held.keep(store) {
+                    return;
+                }
+            }
+        });
+        let r = f();
+        done.store(true, Ordering::Relaxed);
+        let _ = renewer.join();
+        r
+    })
+}
+
 /// Who else holds `scene`'s running lease in a shared store, if anyone.
 ///
 /// # Errors
