@@ -31,7 +31,7 @@ chmod 700 "$XDG_RUNTIME_DIR"
 
 step "python environment (.venv)"
 if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
-if ! .venv/bin/python -c 'import numpy, pytest, bvh, hypothesis, grpc, grpc_tools, websockets, wgpu, rigstream.client' 2>/dev/null || [ ! -x .venv/bin/ruff ]; then
+if ! .venv/bin/python -c 'import numpy, pytest, bvh, hypothesis, grpc, grpc_tools, websockets, wgpu, yaml, jsonschema, rigstream.client' 2>/dev/null || [ ! -x .venv/bin/ruff ]; then
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
 fi
 
@@ -71,6 +71,9 @@ step "licences of the Python and npm packages (allowed: deny.toml's list)"
 
 step "SBOM (deploy/sbom.cdx.json current with Cargo.lock)"
 .venv/bin/python tests/sbom.py --check
+
+step "deploy/ (helm lint, kubeconform -strict on vendored schemas, compose schema, Dockerfile)"
+bash deploy/check.sh
 
 step "cargo test"
 cargo test --workspace --all-targets

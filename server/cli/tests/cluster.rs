@@ -68,8 +68,17 @@ struct Nats {
 impl Nats {
     fn start(n: usize, dir: &std::path::Path) -> Nats {
         let bin = nats_server_bin();
+        // All held open while they are chosen, so no two are the same.
+        let held: Vec<std::net::TcpListener> = (0..3 * n)
+            .map(|_| std::net::TcpListener::bind("127.0.0.1:0").unwrap())
+            .collect();
+        let p: Vec<u16> = held
+            .iter()
+            .map(|l| l.local_addr().unwrap().port())
+            .collect();
+        drop(held);
         let ports: Vec<(u16, u16, u16)> = (0..n)
-            .map(|_| (free_port(), free_port(), free_port()))
+            .map(|i| (p[3 * i], p[3 * i + 1], p[3 * i + 2]))
             .collect();
         let mut nodes = Vec::new();
         for (i, (client, route, monitor)) in ports.iter().enumerate() {
