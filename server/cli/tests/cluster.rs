@@ -662,3 +662,72 @@ fn streams_go_on_through_the_other_nats_nodes_when_one_dies() {
         assert!(s.child.try_wait().unwrap().is_none(), "a process exited");
     }
 }
+
+/// A stand-in for the Agones SDK sidecar's REST gateway: answers 200 `{}` to everything and
+/// records each request's method, path and body.
+fn agones_stand_in() -> (u16, Arc<Mutex<Vec<String>>>) {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let s = seen.clone();
+    std::thread::spawn(move || {
+        for conn in l.incoming() {
+            let Ok(mut c) = conn else { continue };
+            let mut buf = Vec::new();
+            let mut chunk = [0u8; 4096];
+            // Headers, then the body its Content-Length names.
+            let (head, body) = loop {
+                let Ok(n) = c.read(&mut chunk) else { break (String::new(), String::new()) };
+                if n == 0 {
+                    break (String::new(), String::new());
+                }
+                buf.extend_from_slice(&chunk[..n]);
+                let text = String::from_utf8_lossy(&buf).to_string();
+                if let Some(i) = text.find("\r\n\r\n") {
+                    let head = text[..i].to_owned();
+                    let len: usize = head
+                        .lines()
+                        .find_map(|l| l.to_ascii_lowercase().strip_prefix("content-length:").map(|v| v.trim().parse().unwrap_or(0)))
+                        .unwrap_or(0);
+                    if text.len() >= i + 4 + len {
+                        break (head, text[i + 4..i + 4 + len].to_owned());
+                    }
+                }
+            };
+            let line = head.lines().next().unwrap_or("").to_owned();
+            s.lock().unwrap().push(format!("{line} {body}"));
+            let _ = c.write_all(b"HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncontent-length: 2\r\nconnection: close\r\n\r\n{}");
+        }
+    });
+    (port, seen)
+}
+
+#[test]
+fn a_sim_under_agones_is_ready_healthy_and_counts_its_scenes() {
+    let pg = PgCluster::start().expect("start a throwaway PostgreSQL");
+    let url = pg.create_database("agones").unwrap();
+    let dir = data_dir("agones-nats");
+    let nats = Nats::start(1, &dir);
+    let (port, seen) = agones_stand_in();
+    let data = data_dir("agones-sim");
+    let log = std::fs::File::create(data.join("log")).unwrap();
+    let sim = Server::spawn_role(
+        "sim",
+        &data,
+        &["--no-demo", "--store-url", &url, "--nats", &nats.all()],
+        &[("AGONES_SDK_HTTP_PORT", &port.to_string())],
+        Stdio::from(log),
+    );
+    let scene = sim.create_scene(&sim.admin, FOX);
+    assert!(!scene.is_empty());
+    wait_for("Ready, health pings and the scenes counter", Duration::from_secs(15), || {
+        let s = seen.lock().unwrap();
+        s.iter().any(|r| r.starts_with("POST /ready "))
+            && s.iter().filter(|r| r.starts_with("POST /health ")).count() >= 2
+            && s.iter().any(|r| r.starts_with("PATCH /v1beta1/counters/scenes ") && r.ends_with("{\"count\":1}"))
+    });
+    let s = seen.lock().unwrap();
+    let ready = s.iter().position(|r| r.starts_with("POST /ready ")).unwrap();
+    let health = s.iter().position(|r| r.starts_with("POST /health ")).unwrap();
+    assert!(ready < health, "Ready before the first health ping: {s:?}");
+}

@@ -24,7 +24,7 @@ import time
 import urllib.error
 import urllib.request
 from collections import deque
-from collections.abc import AsyncIterator, Callable, Iterable, Iterator
+from collections.abc import AsyncIterator, Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
@@ -546,6 +546,8 @@ class Subscription:
             self.reconnects += 1
             if failures > self._max:
                 raise UnavailableError("UNAVAILABLE", f"gave up after {self._max} reconnects")
+            # Another edge of the cluster, when several were given.
+            self._client.next_address()
             time.sleep(min(2.0, 0.05 * 2**failures))
 
 
@@ -623,21 +625,59 @@ def _ws_url(http: str | None, scene_id: str) -> str:
     return f"ws://{http}/v1/scenes/{scene_id}/stream"
 
 
+def addresses(given: str | Sequence[str] | None) -> list[str]:
+    """Several addresses as a list: a sequence, or one string with commas between them."""
+    if given is None:
+        return []
+    items = given.split(",") if isinstance(given, str) else list(given)
+    return [a.strip() for a in items if a.strip()]
+
+
 class Client:
     """A synchronous client. ``target`` is the gRPC address (``host:port``), ``token`` a
     bearer token (``data/admin-token`` of a local server), ``http`` the HTTP address (for
     WebSocket streams and asset downloads).
 
+    Each address may be several (a list, or one string with commas): the edges of a cluster
+    (deploy/README.md). The client uses the first; a subscription whose connection fails
+    moves to the next (:meth:`next_address`) before it reconnects, so it goes on through
+    another edge when one dies. A control call is not sent again by itself (it may have been
+    applied); after an ``UnavailableError`` call :meth:`next_address` and retry it, with an
+    idempotency key where it has one.
+
     Control calls return the dataclasses of :mod:`rigstream.results` (each with the
     protobuf message as ``.proto``); :meth:`call` gives the raw answer of any method.
     """
 
-    def __init__(self, target: str, token: str, http: str | None = None) -> None:
-        self.target, self.token, self.http = target, token, http
-        self._channel = grpc.insecure_channel(target, options=_channel_options())
+    def __init__(
+        self, target: str | Sequence[str], token: str, http: str | Sequence[str] | None = None
+    ) -> None:
+        self.targets, self.https = addresses(target), addresses(http)
+        if not self.targets:
+            raise ValueError("target: give at least one gRPC address (host:port)")
+        if self.https and len(self.https) != len(self.targets):
+            raise ValueError("http: give one HTTP address per gRPC address, in the same order")
+        self.token = token
+        self._at = 0
+        self._metadata = (("authorization", f"Bearer {token}"),)
+        self._open_channel()
+
+    def _open_channel(self) -> None:
+        self.target = self.targets[self._at]
+        self.http = self.https[self._at] if self.https else None
+        self._channel = grpc.insecure_channel(self.target, options=_channel_options())
         self._control = control_pb2_grpc.ControlServiceStub(self._channel)
         self._stream = stream_pb2_grpc.StreamServiceStub(self._channel)
-        self._metadata = (("authorization", f"Bearer {token}"),)
+
+    def next_address(self) -> bool:
+        """Moves to the next of the addresses given (the first after the last); ``False``
+        when there is only one."""
+        if len(self.targets) < 2:
+            return False
+        self._channel.close()
+        self._at = (self._at + 1) % len(self.targets)
+        self._open_channel()
+        return True
 
     def close(self) -> None:
         """Closes the channel."""
