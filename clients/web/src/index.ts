@@ -11,7 +11,7 @@ export type { AssetSummary, BakeRequest, BakeResult, MocapFilter, SceneInfo } fr
 export { modelMatrices, mul4, skinPalette, trsMatrix } from "./pose.js";
 export { decodeRenderResponse, decodeServerMessage, encodeResync, encodeSubscribe } from "./proto.js";
 export type { RenderResponse, ServerMessage, SkeletonDescription, SubscribeRequest } from "./proto.js";
-export { FrameDecoder, PoseStream, skeletonOf } from "./stream.js";
+export { FrameDecoder, PoseStream, edgeUrls, skeletonOf } from "./stream.js";
 export type { CharacterPose, PoseFrame, PoseStreamOptions, Skeleton, StreamStatus } from "./stream.js";
 export { MAX_BUDGET_BYTES_PER_S, MIN_BUDGET_BYTES_PER_S, VIEW_UPDATES_PER_S, ViewPacer, checkView, encodeView, lookAt } from "./view.js";
 export type { PacerClock, View, ViewCamera, ViewRejected } from "./view.js";

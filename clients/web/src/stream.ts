@@ -209,8 +209,11 @@ export interface StreamStatus {
 
 /** Options of a `PoseStream`. */
 export interface PoseStreamOptions {
-  /** `ws://host/v1/scenes/{id}/stream?ticket=…` for a fresh ticket. */
-  url: () => Promise<string>;
+  /**
+   * `ws://host/v1/scenes/{id}/stream?ticket=…` for a fresh ticket; `attempt` counts the
+   * reconnects so far, so a caller with several edges can move to the next (`edgeUrls`).
+   */
+  url: (attempt: number) => Promise<string>;
   request: SubscribeRequest;
   /** A first view, sent with `subscribe` (a bad one refuses the subscription: close 4400). */
   view?: View;
@@ -225,6 +228,25 @@ export interface PoseStreamOptions {
 function viewRejectedOf(m: ServerMessage): ViewRejected | null {
   const r = (m as { viewRejected?: ViewRejected | null }).viewRejected;
   return (m.message as string) === "viewRejected" && r ? r : null;
+}
+
+/**
+ * The `url` of a `PoseStream` over several edges of a cluster (`deploy/README.md`): the
+ * first connection goes to the first edge, each reconnect to the next, so the stream goes on
+ * through another edge when one dies. A ticket is single-use and issued per edge, so each
+ * connection asks the edge it connects to (`ticket(base)`).
+ */
+export function edgeUrls(
+  bases: readonly string[],
+  sceneId: string,
+  ticket: (base: string) => Promise<string>,
+): (attempt: number) => Promise<string> {
+  if (bases.length === 0) throw new Error("edgeUrls: give at least one edge (http://host:port)");
+  return async (attempt: number) => {
+    const base = (bases[attempt % bases.length] ?? bases[0] ?? "").replace(/\/$/, "");
+    const t = await ticket(base);
+    return `${base.replace(/^http/, "ws")}/v1/scenes/${encodeURIComponent(sceneId)}/stream?ticket=${encodeURIComponent(t)}`;
+  };
 }
 
 /** Close codes after which reconnecting cannot help. */
@@ -302,7 +324,7 @@ export class PoseStream {
     if (this.stopped) return;
     let url: string;
     try {
-      url = await this.opts.url();
+      url = await this.opts.url(this.status.reconnects);
     } catch (e) {
       this.opts.onError?.(e as Error);
       this.retry();
