@@ -677,7 +677,9 @@ fn agones_stand_in() -> (u16, Arc<Mutex<Vec<String>>>) {
             let mut chunk = [0u8; 4096];
             // Headers, then the body its Content-Length names.
             let (head, body) = loop {
-                let Ok(n) = c.read(&mut chunk) else { break (String::new(), String::new()) };
+                let Ok(n) = c.read(&mut chunk) else {
+                    break (String::new(), String::new());
+                };
                 if n == 0 {
                     break (String::new(), String::new());
                 }
@@ -687,7 +689,11 @@ fn agones_stand_in() -> (u16, Arc<Mutex<Vec<String>>>) {
                     let head = text[..i].to_owned();
                     let len: usize = head
                         .lines()
-                        .find_map(|l| l.to_ascii_lowercase().strip_prefix("content-length:").map(|v| v.trim().parse().unwrap_or(0)))
+                        .find_map(|l| {
+                            l.to_ascii_lowercase()
+                                .strip_prefix("content-length:")
+                                .map(|v| v.trim().parse().unwrap_or(0))
+                        })
                         .unwrap_or(0);
                     if text.len() >= i + 4 + len {
                         break (head, text[i + 4..i + 4 + len].to_owned());
@@ -720,14 +726,122 @@ fn a_sim_under_agones_is_ready_healthy_and_counts_its_scenes() {
     );
     let scene = sim.create_scene(&sim.admin, FOX);
     assert!(!scene.is_empty());
-    wait_for("Ready, health pings and the scenes counter", Duration::from_secs(15), || {
-        let s = seen.lock().unwrap();
-        s.iter().any(|r| r.starts_with("POST /ready "))
-            && s.iter().filter(|r| r.starts_with("POST /health ")).count() >= 2
-            && s.iter().any(|r| r.starts_with("PATCH /v1beta1/counters/scenes ") && r.ends_with("{\"count\":1}"))
-    });
+    wait_for(
+        "Ready, health pings and the scenes counter",
+        Duration::from_secs(15),
+        || {
+            let s = seen.lock().unwrap();
+            s.iter().any(|r| r.starts_with("POST /ready "))
+                && s.iter().filter(|r| r.starts_with("POST /health ")).count() >= 2
+                && s.iter().any(|r| {
+                    r.starts_with("PATCH /v1beta1/counters/scenes ") && r.ends_with("{\"count\":1}")
+                })
+        },
+    );
     let s = seen.lock().unwrap();
-    let ready = s.iter().position(|r| r.starts_with("POST /ready ")).unwrap();
-    let health = s.iter().position(|r| r.starts_with("POST /health ")).unwrap();
+    let ready = s
+        .iter()
+        .position(|r| r.starts_with("POST /ready "))
+        .unwrap();
+    let health = s
+        .iter()
+        .position(|r| r.starts_with("POST /health "))
+        .unwrap();
     assert!(ready < health, "Ready before the first health ping: {s:?}");
+}
+
+/// The failover figures of docs/benchmarks.md, not a check: 10 times, `kill -9` the sim that
+/// owns a scene watched on both edges, and time the takeover (the lease's epoch goes up) and
+/// the viewers' first frame from the new owner; the killed sim is started again each time.
+///
+///     cargo test -p rigstream-cli --test cluster failover_figures -- --ignored --nocapture
+#[test]
+#[ignore = "a measurement for docs/benchmarks.md (10 kills, about a minute)"]
+fn failover_figures() {
+    let mut c = Cluster::start("figures");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let admin = c.admin.clone();
+    let (mut takeover, mut resumed) = (Vec::new(), Vec::new());
+    for round in 0..10 {
+        let scene = c.edge(0).create_scene(&admin, FOX);
+        let v = Viewer::open(&rt, c.edge(1), &scene, &admin);
+        let t = tick_of(c.edge(1), &scene);
+        v.until(t + 2);
+        let (owner, epoch) = c.owner(&scene);
+        let t0 = Instant::now();
+        c.sims[owner].take().unwrap().kill9();
+        let store = c.store();
+        wait_for("takeover", Duration::from_secs(15), || {
+            store
+                .lease(&scene)
+                .unwrap()
+                .is_some_and(|l| l.epoch > epoch)
+        });
+        takeover.push(t0.elapsed().as_secs_f64());
+        let moved = c.edge(1).metric("rigstream_cluster_resubscribes_total");
+        wait_for(
+            "the viewer's first frame from the new owner",
+            Duration::from_secs(15),
+            || {
+                c.edge(1).metric("rigstream_cluster_resubscribes_total") > moved
+                    && v.decoded.lock().unwrap().frames.len() > 5
+            },
+        );
+        let seen = v.decoded.lock().unwrap().frames.len();
+        wait_for("frames again", Duration::from_secs(15), || {
+            v.decoded.lock().unwrap().frames.len() > seen
+        });
+        resumed.push(t0.elapsed().as_secs_f64());
+        c.sims[owner] = Some(c.spawn("sim", 10 + round, &c.nats.all()));
+    }
+    let stats = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (v[v.len() / 2], v[v.len() - 1])
+    };
+    let (tp50, tmax) = stats(&mut takeover);
+    let (rp50, rmax) = stats(&mut resumed);
+    println!(
+        "failover over 10 kills: takeover p50 {tp50:.2} s, max {tmax:.2} s; viewer resumed p50 {rp50:.2} s, max {rmax:.2} s"
+    );
+}
+
+#[test]
+fn a_sim_that_cannot_reach_the_store_takes_no_scenes_and_says_so() {
+    let pg = PgCluster::start().expect("start a throwaway PostgreSQL");
+    let url = pg.create_database("nostore").unwrap();
+    let dir = data_dir("nostore-nats");
+    let nats = Nats::start(1, &dir);
+    let data = data_dir("nostore-sim");
+    let log_path = data.join("log");
+    let log = std::fs::File::create(&log_path).unwrap();
+    let sim = Server::spawn_role(
+        "sim",
+        &data,
+        &["--no-demo", "--store-url", &url, "--nats", &nats.all()],
+        &[("RIGSTREAM_LOG", "info")],
+        Stdio::from(log),
+    );
+    pg.stop().unwrap();
+    wait_for(
+        "the sim counts placement passes without the store",
+        Duration::from_secs(30),
+        || sim.metric("rigstream_cluster_store_errors_total") >= 2.0,
+    );
+    let logged = std::fs::read_to_string(&log_path).unwrap();
+    assert!(
+        logged.contains("no scenes are taken"),
+        "the log says why: {logged}"
+    );
+    assert_eq!(sim.metric("rigstream_scenes"), 0.0);
+    pg.restart().unwrap();
+    // With the store back it takes scenes again: a scene created through it runs.
+    wait_for(
+        "the store is reachable again",
+        Duration::from_secs(30),
+        || sim.http("GET", "/v1/scenes", Some(&sim.admin), None).0 == 200,
+    );
+    let scene = sim.create_scene(&sim.admin, FOX);
+    wait_for("the new scene runs", Duration::from_secs(15), || {
+        tick_of(&sim, &scene) > 0
+    });
 }

@@ -104,6 +104,8 @@ struct Remote {
     metrics: Arc<Metrics>,
     /// Set when the scene is shut down here: its subscriptions end.
     closed: watch::Sender<Option<pb::Close>>,
+    /// The handle's live numbers.
+    info: Arc<rigstream_service::scene::SceneInfo>,
 }
 
 impl Remote {
@@ -122,6 +124,7 @@ impl Remote {
             scene: row.id.clone(),
             metrics,
             closed: watch::channel(None).0,
+            info: handle.info.clone(),
         };
         let rt = tokio::runtime::Handle::current();
         let info = rt.spawn(remote.clone().follow_info(handle.info.clone()));
@@ -163,6 +166,18 @@ impl Remote {
             Msg::Subscribe(req, transport, reply) => {
                 let _ = reply.send(self.subscribe(*req, transport).await);
             }
+            Msg::Refresh(done) => {
+                match self.call(Body::Info(wire::Info::default())).await {
+                    Ok(b) => match wire::Info::decode(b.as_slice()) {
+                        Ok(i) => store_info(&self.info, &i),
+                        Err(_) => self.dropped(wire::Dropped::Malformed),
+                    },
+                    Err(e) => {
+                        tracing::debug!(scene = %self.scene, "live numbers not refreshed: {e}")
+                    }
+                }
+                let _ = done.send(());
+            }
             Msg::Shutdown(close, done) => {
                 // The scene was deleted, or this edge stops: its own subscriptions end; the
                 // owner stops the scene itself when the store says it was deleted.
@@ -198,6 +213,7 @@ impl Remote {
         let kind = match &body {
             Body::Op(_) => "forwarded_op",
             Body::State(_) => "forwarded_state",
+            Body::Info(_) => "forwarded_info",
             _ => "forwarded_subscribe",
         };
         self.metrics
@@ -332,17 +348,20 @@ impl Remote {
         };
         while let Some(m) = sub.next().await {
             match wire::open(&m.payload, &self.tenant, &self.scene) {
-                Ok(Body::Info(i)) => {
-                    info.tick.store(i.tick, Relaxed);
-                    info.paused.store(i.paused, Relaxed);
-                    info.tick_rate_hz.store(i.tick_rate_hz, Relaxed);
-                    info.characters.store(i.characters, Relaxed);
-                }
+                Ok(Body::Info(i)) => store_info(&info, &i),
                 Ok(_) => self.dropped(wire::Dropped::WrongBody),
                 Err(why) => self.dropped(why),
             }
         }
     }
+}
+
+/// A scene's live numbers as its owner sent them.
+fn store_info(info: &rigstream_service::scene::SceneInfo, i: &wire::Info) {
+    info.tick.store(i.tick, Relaxed);
+    info.paused.store(i.paused, Relaxed);
+    info.tick_rate_hz.store(i.tick_rate_hz, Relaxed);
+    info.characters.store(i.characters, Relaxed);
 }
 
 /// One subscription relayed from its owner to the client's queue.

@@ -178,6 +178,7 @@ async fn answer(
         Body::Op(_) => "op",
         Body::State(_) => "state",
         Body::Subscribe(_) => "subscribe",
+        Body::Info(_) => "info",
         _ => {
             dropped(metrics, wire::Dropped::WrongBody);
             return None;
@@ -193,6 +194,7 @@ async fn answer(
         Body::Op(call) => apply(h, call).await,
         Body::State(tick) => h.state(tick).await.map(|s| s.encode_to_vec()),
         Body::Subscribe(call) => subscribe(bus, h, call, metrics.clone()).await,
+        Body::Info(_) => Ok(info_of(h).encode_to_vec()),
         _ => return None,
     })
 }
@@ -310,19 +312,24 @@ fn apply_control(sub: &Subscription, c: &Control) -> bool {
     c.unsubscribe
 }
 
-async fn publish_info(bus: Client, h: Arc<SceneHandle>) {
+/// The scene's live numbers now.
+fn info_of(h: &SceneHandle) -> Info {
     use std::sync::atomic::Ordering::Relaxed;
+    let i = &h.info;
+    Info {
+        tick: i.tick.load(Relaxed),
+        paused: i.paused.load(Relaxed),
+        tick_rate_hz: i.tick_rate_hz.load(Relaxed),
+        characters: i.characters.load(Relaxed),
+    }
+}
+
+async fn publish_info(bus: Client, h: Arc<SceneHandle>) {
     let subject = wire::info(&h.tenant_id, &h.id);
     let mut every = tokio::time::interval(INFO_EVERY);
     loop {
         every.tick().await;
-        let i = &h.info;
-        let info = Info {
-            tick: i.tick.load(Relaxed),
-            paused: i.paused.load(Relaxed),
-            tick_rate_hz: i.tick_rate_hz.load(Relaxed),
-            characters: i.characters.load(Relaxed),
-        };
+        let info = info_of(&h);
         let bytes = wire::envelope(&h.tenant_id, &h.id, Body::Info(info));
         let _ = bus.publish(subject.clone(), bytes.into()).await;
     }

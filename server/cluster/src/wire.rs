@@ -61,7 +61,7 @@ pub enum Body {
     /// A call's answer (owner to edge).
     #[prost(message, tag = "7")]
     Reply(Reply),
-    /// The scene's live numbers (owner to every edge).
+    /// The scene's live numbers (owner to every edge), or, as a call, a request for them.
     #[prost(message, tag = "8")]
     Info(Info),
     /// A tick's messages of one subscription, or its end (owner to edge).

@@ -629,7 +629,12 @@ impl App {
             Ok(id)
         })
         .await?;
-        Ok(self.scene(p, &id)?.to_proto())
+        let scene = self.scene(p, &id)?;
+        if self.scenes_are_remote() {
+            // Its owner's numbers (the characters it made), as `serve` answers them.
+            scene.refresh().await;
+        }
+        Ok(scene.to_proto())
     }
 
     /// ListScenes: the running scenes and the damaged ones, by id.

@@ -351,6 +351,10 @@ impl Actor {
         let publishing = self.advancing.as_ref().is_some_and(|a| a.publish);
         match m {
             Msg::State(tick, reply) => self.state_at(tick, reply),
+            Msg::Refresh(reply) => {
+                self.publish_info();
+                let _ = reply.send(());
+            }
             Msg::Subscribe(..) if publishing => self.handle(m),
             other => self.queued.push_back(other),
         }
@@ -476,6 +480,10 @@ impl Actor {
                 }
             },
             Msg::State(tick, reply) => self.state_at(tick, reply),
+            Msg::Refresh(reply) => {
+                self.publish_info();
+                let _ = reply.send(());
+            }
             Msg::Subscribe(req, transport, reply) => {
                 let r = self.add_subscriber(&req, &transport);
                 let joined = r.is_ok();

@@ -229,6 +229,8 @@ pub enum Msg {
     ),
     /// Close every subscriber, write a final snapshot, stop.
     Shutdown(pb::Close, oneshot::Sender<()>),
+    /// Bring [`SceneHandle::info`] up to date now (a remote scene asks its owner).
+    Refresh(oneshot::Sender<()>),
 }
 
 /// A running scene, as the service holds it.
@@ -316,6 +318,15 @@ impl SceneHandle {
     ) -> Result<Subscription> {
         let t = transport.to_owned();
         self.ask(|tx| Msg::Subscribe(Box::new(req), t, tx)).await
+    }
+
+    /// Brings the live numbers up to date (for a scene another process runs, from its
+    /// owner: a new scene's character count is known when this returns).
+    pub async fn refresh(&self) {
+        let (tx, rx) = oneshot::channel();
+        if self.send(Msg::Refresh(tx)).is_ok() {
+            let _ = rx.await;
+        }
     }
 
     /// Stops the scene: subscribers get `close`, a final snapshot is written.
