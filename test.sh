@@ -17,14 +17,15 @@ fi
 
 step "system packages (lavapipe: the GPU of the wgpu tests; chromium: the browser test; PostgreSQL: the shared store's tests)"
 have_pg() { compgen -G '/usr/lib/postgresql/*/bin/initdb' >/dev/null && id postgres >/dev/null 2>&1; }
-if { [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; } || [ ! -x /usr/bin/chromium ] || ! have_pg; then
+# nftables: the partition test's packet loss inside its network namespace.
+if { [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; } || [ ! -x /usr/bin/chromium ] || ! have_pg || ! command -v nft >/dev/null; then
   sudo_=""; [ "$(id -u)" = 0 ] || sudo_="sudo"
   $sudo_ apt-get update -qq
   # The tests start throwaway PostgreSQL clusters of their own; the package's own cluster is
   # not needed, so none is created.
   $sudo_ mkdir -p /etc/postgresql-common/createcluster.d
   echo 'create_main_cluster = false' | $sudo_ tee /etc/postgresql-common/createcluster.d/rigstream.conf >/dev/null
-  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 chromium postgresql
+  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 chromium postgresql nftables iproute2
 fi
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 chmod 700 "$XDG_RUNTIME_DIR"
@@ -43,7 +44,7 @@ if [ ! -x clients/web/node_modules/.bin/vitest ] || [ ! -d clients/web/node_modu
   (cd clients/web && npm ci --no-audit --no-fund --loglevel=error)
 fi
 
-step "pinned tools (nats-server, helm, kubeconform: go install, cached)"
+step "pinned tools (nats-server, helm, kubeconform, toxiproxy: go install, cached)"
 tools_bin=$(bash tests/tools.sh | tail -1)
 export RIGSTREAM_NATS_SERVER="$tools_bin/nats-server"
 

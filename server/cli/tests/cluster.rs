@@ -67,6 +67,12 @@ struct Nats {
 
 impl Nats {
     fn start(n: usize, dir: &std::path::Path) -> Nats {
+        Self::start_on(n, dir, "127.0.0.1")
+    }
+
+    /// [`Nats::start`] listening for clients on `addr` (e.g. `0.0.0.0`, for a client in a
+    /// test's own network namespace).
+    fn start_on(n: usize, dir: &std::path::Path, addr: &str) -> Nats {
         let bin = nats_server_bin();
         // All held open while they are chosen, so no two are the same.
         let held: Vec<std::net::TcpListener> = (0..3 * n)
@@ -92,7 +98,7 @@ impl Nats {
             let child = Command::new(&bin)
                 .args([
                     "-a",
-                    "127.0.0.1",
+                    addr,
                     "-p",
                     &client.to_string(),
                     "-m",
@@ -844,4 +850,283 @@ fn a_sim_that_cannot_reach_the_store_takes_no_scenes_and_says_so() {
     wait_for("the new scene runs", Duration::from_secs(15), || {
         tick_of(&sim, &scene) > 0
     });
+}
+
+/// A network namespace of the test's own with a veth pair to this machine: the host end
+/// `10.201.<k>.1`, the namespace's `10.201.<k>.2`. Removed on drop.
+struct Netns {
+    name: String,
+    host_ip: String,
+    ns_ip: String,
+    veth: String,
+}
+
+fn run(cmd: &[&str]) {
+    let out = Command::new(cmd[0]).args(&cmd[1..]).output().expect(cmd[0]);
+    assert!(
+        out.status.success(),
+        "{}: {}",
+        cmd.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+impl Netns {
+    fn new() -> Netns {
+        assert!(
+            Command::new("id")
+                .arg("-u")
+                .output()
+                .is_ok_and(|o| o.stdout.starts_with(b"0")),
+            "the partition test makes a network namespace: it runs as root (CI does)"
+        );
+        let k = std::process::id() % 200 + 20;
+        let name = format!("rs-part-{k}");
+        let (host, ns) = (format!("rsh{k}"), format!("rsn{k}"));
+        let _ = Command::new("ip").args(["netns", "del", &name]).output();
+        run(&["ip", "netns", "add", &name]);
+        run(&[
+            "ip", "link", "add", &host, "type", "veth", "peer", "name", &ns,
+        ]);
+        run(&["ip", "link", "set", &ns, "netns", &name]);
+        let (host_ip, ns_ip) = (format!("10.201.{k}.1"), format!("10.201.{k}.2"));
+        run(&["ip", "addr", "add", &format!("{host_ip}/24"), "dev", &host]);
+        run(&["ip", "link", "set", &host, "up"]);
+        let exec = |args: &[&str]| {
+            let mut v = vec!["ip", "netns", "exec", name.as_str()];
+            v.extend_from_slice(args);
+            run(&v);
+        };
+        exec(&["ip", "addr", "add", &format!("{ns_ip}/24"), "dev", &ns]);
+        exec(&["ip", "link", "set", &ns, "up"]);
+        exec(&["ip", "link", "set", "lo", "up"]);
+        Netns {
+            name,
+            host_ip,
+            ns_ip,
+            veth: ns,
+        }
+    }
+
+    fn exec(&self, args: &[&str]) {
+        let mut v = vec!["ip", "netns", "exec", self.name.as_str()];
+        v.extend_from_slice(args);
+        run(&v);
+    }
+
+    /// Drops `percent` % of the packets in and out of the namespace's veth (nftables).
+    fn lose(&self, percent: u32) {
+        let p = percent.to_string();
+        self.exec(&["nft", "add", "table", "inet", "rsloss"]);
+        for (chain, hook, dir) in [("in", "input", "iifname"), ("out", "output", "oifname")] {
+            let spec = format!("{{ type filter hook {hook} priority 0 ; }}");
+            self.exec(&["nft", "add", "chain", "inet", "rsloss", chain, &spec]);
+            self.exec(&[
+                "nft", "add", "rule", "inet", "rsloss", chain, dir, &self.veth, "numgen", "random",
+                "mod", "100", "<", &p, "drop",
+            ]);
+        }
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        let _ = Command::new("ip")
+            .args(["netns", "del", &self.name])
+            .output();
+    }
+}
+
+fn toxiproxy_bin() -> PathBuf {
+    let p = nats_server_bin().with_file_name("toxiproxy-server");
+    assert!(
+        p.exists(),
+        "toxiproxy-server is not at {}: ./test.sh installs it (tests/tools.sh)",
+        p.display()
+    );
+    p
+}
+
+/// `POST` a JSON body to toxiproxy's API.
+fn toxi(api: &str, path: &str, body: &serde_json::Value) {
+    let mut s = std::net::TcpStream::connect(api).expect("toxiproxy API");
+    let b = body.to_string();
+    write!(s, "POST {path} HTTP/1.0\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{b}", b.len()).unwrap();
+    let mut out = String::new();
+    s.read_to_string(&mut out).unwrap();
+    assert!(
+        out.starts_with("HTTP/1.0 20") || out.starts_with("HTTP/1.1 20"),
+        "toxiproxy {path}: {out}"
+    );
+}
+
+/// World-space joint positions of a pose given as local transforms, a world transform and
+/// the layout's parents.
+fn joint_positions(
+    parents: &[u16],
+    world: &rigstream_anim::Transform,
+    local: &[rigstream_anim::Transform],
+) -> Vec<rigstream_anim::glam::Vec3> {
+    let root = world.to_affine();
+    let mut model: Vec<rigstream_anim::glam::Affine3A> = Vec::with_capacity(local.len());
+    for (i, t) in local.iter().enumerate() {
+        let parent = parents[i];
+        let m = if usize::from(parent) < i {
+            model[usize::from(parent)]
+        } else {
+            root
+        } * t.to_affine();
+        model.push(m);
+    }
+    model
+        .iter()
+        .map(|m| rigstream_anim::glam::Vec3::from(m.translation))
+        .collect()
+}
+
+#[test]
+fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
+    let netns = Netns::new();
+    let pg = PgCluster::start_reachable_from(&netns.host_ip, &format!("{}/32", netns.ns_ip))
+        .expect("start a throwaway PostgreSQL");
+    let url = pg.create_database("partition").unwrap();
+    let dir = data_dir("partition-nats");
+    let nats = Nats::start_on(1, &dir, "0.0.0.0");
+    let nats_port: u16 = nats.urls[0].rsplit(':').next().unwrap().parse().unwrap();
+    // toxiproxy in the namespace: the sim reaches NATS and PostgreSQL only through it,
+    // 100 ms each way.
+    let api = format!("{}:{}", netns.ns_ip, free_port());
+    let mut toxiproxy = Command::new("ip")
+        .args(["netns", "exec", &netns.name])
+        .arg(toxiproxy_bin())
+        .args([
+            "-host",
+            &netns.ns_ip,
+            "-port",
+            api.rsplit(':').next().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start toxiproxy");
+    wait_for("toxiproxy's API", Duration::from_secs(10), || {
+        std::net::TcpStream::connect(&api).is_ok()
+    });
+    let (nats_in, pg_in) = (free_port(), free_port());
+    for (name, listen, upstream) in [
+        ("nats", nats_in, format!("{}:{nats_port}", netns.host_ip)),
+        ("pg", pg_in, format!("{}:{}", netns.host_ip, pg.port())),
+    ] {
+        toxi(
+            &api,
+            "/proxies",
+            &json!({ "name": name, "listen": format!("127.0.0.1:{listen}"), "upstream": upstream, "enabled": true }),
+        );
+        for stream in ["upstream", "downstream"] {
+            toxi(
+                &api,
+                &format!("/proxies/{name}/toxics"),
+                &json!({ "name": format!("delay_{stream}"), "type": "latency", "stream": stream, "attributes": { "latency": 100, "jitter": 10 } }),
+            );
+        }
+    }
+    netns.lose(5);
+
+    // The only sim, behind the partition; two edges on this machine.
+    let sim_data = data_dir("partition-sim");
+    let ns_store = url.replace(&format!("port={}", pg.port()), &format!("port={pg_in}"));
+    let sim = Server::spawn_wrapped(
+        &["ip", "netns", "exec", &netns.name],
+        "sim",
+        &sim_data,
+        &[
+            "--no-demo",
+            "--store-url",
+            &ns_store,
+            "--nats",
+            &format!("nats://127.0.0.1:{nats_in}"),
+        ],
+        &[("RIGSTREAM_LOG", "info")],
+        Stdio::from(std::fs::File::create(sim_data.join("log")).unwrap()),
+    );
+    let admin = sim.admin.clone();
+    let edges: Vec<Server> = (0..2)
+        .map(|i| {
+            let data = data_dir(&format!("partition-edge-{i}"));
+            std::fs::write(data.join("admin-token"), format!("{admin}\n")).unwrap();
+            Server::spawn_role(
+                "edge",
+                &data,
+                &["--no-demo", "--store-url", &url, "--nats", &nats.all()],
+                &[("RIGSTREAM_LOG", "info")],
+                Stdio::from(std::fs::File::create(data.join("log")).unwrap()),
+            )
+        })
+        .collect();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    // The reference: the same script on `serve` alone, without a partition. The stream's
+    // decoded poses are compared with its decoded poses, tick by tick (both are the codec's
+    // output for the same deterministic world, each within the profile's bound of it).
+    let plain = data_dir("partition-plain");
+    let reference = Server::start(&plain, &["--no-demo"]);
+    let start = |s: &Server, token: &str| {
+        let scene = s.create_scene(token, FOX);
+        s.pause(token, &scene, true);
+        s.post_ok(
+            &format!("/v1/scenes/{scene}/control"),
+            token,
+            json!({ "seekTick": "5" }),
+        );
+        scene
+    };
+    let ref_scene = start(&reference, &reference.admin);
+    let scene = start(&edges[0], &admin);
+    let ref_viewer = Viewer::open(&rt, &reference, &ref_scene, &reference.admin);
+    let viewers: Vec<Viewer> = edges
+        .iter()
+        .map(|e| Viewer::open(&rt, e, &scene, &admin))
+        .collect();
+    let bound = rigstream_codec::Profile::Preview.bound_m();
+    const TICKS: usize = 8;
+    let mut worst = 0f32;
+    let t0 = Instant::now();
+    for _ in 0..TICKS {
+        edges[1].step(&admin, &scene, 1);
+        reference.step(&reference.admin, &ref_scene, 1);
+        let tick = tick_of(&edges[1], &scene);
+        assert_eq!(
+            tick,
+            tick_of(&reference, &ref_scene),
+            "both at the same tick"
+        );
+        ref_viewer.until(tick);
+        let want = ref_viewer.decoded.lock().unwrap();
+        for v in &viewers {
+            v.until(tick);
+            let got = v.decoded.lock().unwrap();
+            for (&id, (dec, _)) in &want.decoders {
+                let parents: Vec<u16> = dec.layout().nodes.iter().map(|n| n.parent).collect();
+                let (a, b) = (want.pose(id), got.pose(id));
+                let pa = joint_positions(&parents, &a.world, &a.local);
+                let pb = joint_positions(&parents, &b.world, &b.local);
+                for (x, y) in pa.iter().zip(&pb) {
+                    worst = worst.max(x.distance(*y));
+                }
+            }
+        }
+    }
+    let moved: f64 = edges
+        .iter()
+        .map(|e| e.metric("rigstream_cluster_resubscribes_total"))
+        .sum();
+    eprintln!(
+        "partition: {TICKS} ticks in {:.1} s, worst joint difference from the unpartitioned run {worst:.6} m (two streams, each within {bound} m), subscriptions reopened {moved}",
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(
+        worst <= 2.0 * bound + 1e-5,
+        "a pose decoded through the partition is {worst} m off the unpartitioned run's"
+    );
+    let _ = toxiproxy.kill();
+    let _ = toxiproxy.wait();
 }

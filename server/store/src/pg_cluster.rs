@@ -15,6 +15,9 @@ pub struct PgCluster {
     bin: PathBuf,
     port: u16,
     run_as: Option<String>,
+    /// Listen addresses besides loopback (comma separated), for clients in another network
+    /// namespace.
+    also_listen: String,
 }
 
 fn bin_dir() -> Result<PathBuf, String> {
@@ -60,6 +63,16 @@ impl PgCluster {
     /// # Errors
     /// What failed, with `initdb`'s or `pg_ctl`'s output.
     pub fn start() -> Result<PgCluster, String> {
+        Self::start_reachable_from("", "")
+    }
+
+    /// [`PgCluster::start`] listening on `addr` too (an address of this machine, e.g. the
+    /// host end of a veth pair) and trusting clients of `net` (CIDR), for a client in a test's
+    /// own network namespace.
+    ///
+    /// # Errors
+    /// As [`PgCluster::start`].
+    pub fn start_reachable_from(addr: &str, net: &str) -> Result<PgCluster, String> {
         let bin = bin_dir()?;
         let dir = std::env::temp_dir().join(format!(
             "rigstream-pg-{}-{}",
@@ -83,6 +96,7 @@ impl PgCluster {
             bin,
             port: 0,
             run_as,
+            also_listen: addr.to_owned(),
         };
         let data = cluster.data_dir();
         cluster.run(
@@ -100,6 +114,13 @@ impl PgCluster {
                 "--no-sync",
             ],
         )?;
+        if !net.is_empty() {
+            let hba = cluster.dir.join("data/pg_hba.conf");
+            let mut text =
+                std::fs::read_to_string(&hba).map_err(|e| format!("{}: {e}", hba.display()))?;
+            text.push_str(&format!("host all all {net} trust\n"));
+            std::fs::write(&hba, text).map_err(|e| format!("{}: {e}", hba.display()))?;
+        }
         cluster.port = free_port()?;
         cluster.start_server()?;
         Ok(cluster)
@@ -136,8 +157,13 @@ impl PgCluster {
     }
 
     fn start_server(&self) -> Result<(), String> {
+        let listen = if self.also_listen.is_empty() {
+            "127.0.0.1".to_owned()
+        } else {
+            format!("'127.0.0.1,{}'", self.also_listen)
+        };
         let opts = format!(
-            "-p {} -k {} -c listen_addresses=127.0.0.1 -F -c max_connections=200",
+            "-p {} -k {} -c listen_addresses={listen} -F -c max_connections=200",
             self.port,
             self.dir.display()
         );

@@ -70,7 +70,28 @@ impl Server {
         env: &[(&str, &str)],
         stderr: Stdio,
     ) -> Server {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rigstream"))
+        Self::spawn_wrapped(&[], role, data, extra, env, stderr)
+    }
+
+    /// [`Server::spawn_role`] run through `wrapper` (e.g. `ip netns exec NAME`).
+    pub fn spawn_wrapped(
+        wrapper: &[&str],
+        role: &str,
+        data: &Path,
+        extra: &[&str],
+        env: &[(&str, &str)],
+        stderr: Stdio,
+    ) -> Server {
+        let bin = env!("CARGO_BIN_EXE_rigstream");
+        let mut cmd = match wrapper.split_first() {
+            Some((first, rest)) => {
+                let mut c = Command::new(first);
+                c.args(rest).arg(bin);
+                c
+            }
+            None => Command::new(bin),
+        };
+        let mut child = cmd
             .envs(env.iter().copied())
             .arg(role)
             .args(["--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"])
