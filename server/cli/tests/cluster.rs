@@ -355,6 +355,41 @@ fn two_edges_watch_one_scene_and_either_reaches_its_owner() {
             "character {id}: the same pose on both edges"
         );
     }
+    // A token made through one edge works on the other; a ticket issued by one opens a
+    // stream on the other, once.
+    let made = e1.post_ok(
+        "/v1/tenants/default/tokens",
+        &c.admin,
+        json!({ "scopes": ["SCOPE_VIEW"] }),
+    );
+    let viewer_token = made["secret"].as_str().unwrap().to_owned();
+    assert_eq!(
+        e2.http("GET", "/v1/scenes", Some(&viewer_token), None).0,
+        200
+    );
+    let ticket = e1.post_ok(&format!("/v1/scenes/{scene}/tickets"), &c.admin, json!({}))["ticket"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let with_ticket = |on: &Server| {
+        let mut r = tokio_tungstenite::tungstenite::client::IntoClientRequest::into_client_request(
+            format!("ws://{}/v1/scenes/{scene}/stream?ticket={ticket}", on.http),
+        )
+        .unwrap();
+        r.headers_mut()
+            .insert("origin", "http://localhost:5173".parse().unwrap());
+        r
+    };
+    assert!(
+        rt.block_on(tokio_tungstenite::connect_async(with_ticket(e2)))
+            .is_ok(),
+        "redeemed on the other edge"
+    );
+    assert!(
+        rt.block_on(tokio_tungstenite::connect_async(with_ticket(e1)))
+            .is_err(),
+        "and only once"
+    );
     let (owner, epoch) = c.owner(&scene);
     assert_eq!(epoch, 1);
     let sim = c.sims[owner].as_ref().unwrap();

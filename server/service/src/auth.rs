@@ -85,6 +85,9 @@ pub struct Auth {
     tickets: std::sync::Mutex<HashMap<String, Ticket>>,
     ticket_ttl: Duration,
     control_limit: DefaultKeyedRateLimiter<String>,
+    /// A store shared with other processes (PostgreSQL): tokens another process made are
+    /// looked up there, and tickets live there, so each works on every edge.
+    shared: Option<std::sync::Arc<Store>>,
 }
 
 impl std::fmt::Debug for Auth {
@@ -97,6 +100,9 @@ fn b64(bytes: &[u8]) -> String {
     base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(bytes)
 }
 
+/// The most unexpired tickets open at once (over a cluster, on a shared store).
+const MAX_OPEN_TICKETS: u64 = 100_000;
+
 /// The operator tenant (created on first start; its admins create tenants).
 pub const OPERATOR_TENANT: &str = "default";
 
@@ -105,7 +111,11 @@ impl Auth {
     ///
     /// # Errors
     /// Store errors.
-    pub fn load(store: &Store, ticket_ttl_s: u32, control_per_s: u32) -> Result<Auth> {
+    pub fn load(
+        store: &std::sync::Arc<Store>,
+        ticket_ttl_s: u32,
+        control_per_s: u32,
+    ) -> Result<Auth> {
         let tokens = store
             .tokens()?
             .into_iter()
@@ -118,6 +128,7 @@ impl Auth {
             tickets: std::sync::Mutex::new(HashMap::new()),
             ticket_ttl: Duration::from_secs(u64::from(ticket_ttl_s)),
             control_limit: RateLimiter::keyed(Quota::per_second(per_s).allow_burst(burst)),
+            shared: (store.backend_name() == "postgres").then(|| store.clone()),
         })
     }
 
@@ -159,11 +170,16 @@ impl Auth {
         };
         let rest = token.strip_prefix("rst_").ok_or_else(bad)?;
         let (id, secret) = rest.split_once('.').ok_or_else(bad)?;
-        let tokens = self
+        let known = self
             .tokens
             .read()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let row = tokens.get(id).ok_or_else(bad)?;
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .get(id)
+            .cloned();
+        let row = match known {
+            Some(row) => row,
+            None => self.shared_token(id).ok_or_else(bad)?,
+        };
         // Both sides are hashes: comparing them leaks nothing about the secret.
         if sha256_hex(secret.as_bytes()) != row.secret_sha256 {
             return Err(bad());
@@ -173,6 +189,16 @@ impl Auth {
             token_id: row.id.clone(),
             scope: Scope::from_level(row.scope).ok_or_else(bad)?,
         })
+    }
+
+    /// A token another process of a cluster made, from the shared store (kept once found).
+    fn shared_token(&self, id: &str) -> Option<TokenRow> {
+        let row = self.shared.as_ref()?.token(id).ok()??;
+        self.tokens
+            .write()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .insert(row.id.clone(), row.clone());
+        Some(row)
     }
 
     /// Checks an `Authorization` header value.
@@ -215,13 +241,30 @@ impl Auth {
     pub fn create_ticket(&self, p: &Principal, scene_id: &str) -> Result<(String, Instant)> {
         let ticket = format!("rtk_{}", b64(&random_bytes(24)?));
         let expires = Instant::now() + self.ticket_ttl;
+        if let Some(store) = &self.shared {
+            let now = crate::scene::unix_ms() as i64;
+            let row = rigstream_store::TicketRow {
+                sha256: sha256_hex(ticket.as_bytes()),
+                tenant_id: p.tenant_id.clone(),
+                token_id: p.token_id.clone(),
+                scope: p.scope as u8,
+                scene_id: scene_id.to_owned(),
+                expires_ms: now + self.ticket_ttl.as_millis() as i64,
+            };
+            if !store.put_ticket(&row, now, MAX_OPEN_TICKETS)? {
+                return Err(ServiceError::RateLimited(
+                    "too many open tickets; use the ones issued".into(),
+                ));
+            }
+            return Ok((ticket, expires));
+        }
         let mut t = self
             .tickets
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         let now = Instant::now();
         t.retain(|_, v| v.expires > now);
-        if t.len() >= 100_000 {
+        if t.len() as u64 >= MAX_OPEN_TICKETS {
             return Err(ServiceError::RateLimited(
                 "too many open tickets; use the ones issued".into(),
             ));
@@ -243,6 +286,9 @@ impl Auth {
     /// [`ServiceError::Unauthenticated`] for an unknown, used or expired ticket, or one for
     /// another scene.
     pub fn redeem_ticket(&self, ticket: &str, scene_id: &str) -> Result<Principal> {
+        if let Some(store) = &self.shared {
+            return self.redeem_shared(store, ticket, scene_id);
+        }
         let mut t = self
             .tickets
             .lock()
@@ -265,5 +311,37 @@ impl Auth {
             )));
         }
         Ok(entry.principal)
+    }
+
+    /// [`Auth::redeem_ticket`] on a shared store: taken from it, so it works once, on
+    /// whichever edge the client connects to.
+    fn redeem_shared(&self, store: &Store, ticket: &str, scene_id: &str) -> Result<Principal> {
+        let row = store
+            .take_ticket(&sha256_hex(ticket.as_bytes()))?
+            .ok_or_else(|| {
+                ServiceError::Unauthenticated(
+                "unknown or already used ticket; ask POST /v1/scenes/{id}/tickets for a new one"
+                    .into(),
+            )
+            })?;
+        if row.expires_ms <= crate::scene::unix_ms() as i64 {
+            return Err(ServiceError::Unauthenticated(
+                "the ticket has expired; ask for a new one".into(),
+            ));
+        }
+        if row.scene_id != scene_id {
+            return Err(ServiceError::Unauthenticated(format!(
+                "the ticket is for scene {}, not {scene_id}",
+                row.scene_id
+            )));
+        }
+        let scope = Scope::from_level(row.scope).ok_or_else(|| {
+            ServiceError::Unauthenticated("the ticket's scope is not known".into())
+        })?;
+        Ok(Principal {
+            tenant_id: row.tenant_id,
+            token_id: row.token_id,
+            scope,
+        })
     }
 }

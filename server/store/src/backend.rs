@@ -2,7 +2,9 @@
 //! connection that commits the journal's batches.
 
 use crate::error::Result;
-use crate::rows::{AssetRow, JournalRow, Lease, Marker, SceneRow, Snapshot, StoredScene, TokenRow};
+use crate::rows::{
+    AssetRow, JournalRow, Lease, Marker, SceneRow, Snapshot, StoredScene, TicketRow, TokenRow,
+};
 
 /// A write the writer thread commits in a batch.
 #[derive(Debug)]
@@ -48,6 +50,12 @@ pub(crate) trait Backend: Send + Sync {
     fn tenant_exists(&self, id: &str) -> Result<bool>;
     fn insert_token(&self, t: &TokenRow) -> Result<()>;
     fn tokens(&self) -> Result<Vec<TokenRow>>;
+    fn token(&self, id: &str) -> Result<Option<TokenRow>>;
+    /// Stores a ticket unless `cap` unexpired ones are open (expired ones are dropped first):
+    /// `false` at the cap.
+    fn put_ticket(&self, t: &TicketRow, now_ms: i64, cap: u64) -> Result<bool>;
+    /// Removes and returns a ticket (so it is used once).
+    fn take_ticket(&self, sha256: &str) -> Result<Option<TicketRow>>;
     fn insert_scene(&self, s: &SceneRow, idempotency_key: Option<&str>) -> Result<Option<String>>;
     fn delete_scene(&self, id: &str) -> Result<()>;
     fn live_scenes(&self) -> Result<Vec<StoredScene>>;

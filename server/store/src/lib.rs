@@ -35,7 +35,7 @@ mod store;
 pub use error::{Result, StoreError};
 pub use rows::{
     AssetRow, IntegrityCheck, JournalRow, Lease, Marker, PUBLIC_TENANT, SceneRow, Snapshot,
-    StoredScene, TokenRow,
+    StoredScene, TicketRow, TokenRow,
 };
 pub use store::Store;
 

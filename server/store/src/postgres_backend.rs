@@ -18,12 +18,16 @@ use crate::backend::{Backend, Write, WriterConn};
 use crate::error::{Result, StoreError};
 use crate::now_unix;
 use crate::rows::{
-    AssetRow, JournalRow, Lease, Marker, PUBLIC_TENANT, SceneRow, Snapshot, StoredScene, TokenRow,
+    AssetRow, JournalRow, Lease, Marker, PUBLIC_TENANT, SceneRow, Snapshot, StoredScene, TicketRow,
+    TokenRow,
 };
 
 /// Serialises schema creation among sims starting together (`CREATE TABLE IF NOT EXISTS`
 /// races in PostgreSQL).
 const SCHEMA_LOCK: i64 = 0x7269_6773_7472_6561; // "rigstrea"
+
+/// Serialises ticket issuing (its cap counts every process's open tickets).
+const TICKET_LOCK: i64 = 0x7269_6774_6963_6b74; // "rigtickt"
 
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS tenants(
@@ -63,6 +67,9 @@ CREATE TABLE IF NOT EXISTS take_markers(
   t_s DOUBLE PRECISION NOT NULL, note TEXT NOT NULL, author TEXT NOT NULL,
   created_unix BIGINT NOT NULL);
 CREATE INDEX IF NOT EXISTS take_markers_take ON take_markers(tenant_id, asset_hash);
+CREATE TABLE IF NOT EXISTS tickets(
+  sha256 TEXT PRIMARY KEY, tenant_id TEXT NOT NULL, token_id TEXT NOT NULL,
+  scope SMALLINT NOT NULL, scene_id TEXT NOT NULL, expires_ms BIGINT NOT NULL);
 CREATE TABLE IF NOT EXISTS scene_leases(
   scene_id TEXT PRIMARY KEY, owner TEXT NOT NULL, epoch BIGINT NOT NULL,
   expires_ms BIGINT NOT NULL);
@@ -263,6 +270,61 @@ impl Backend for PgBackend {
                 scope: r.get::<_, i16>(3).clamp(0, 255) as u8,
             })
             .collect())
+        })
+    }
+
+    fn token(&self, id: &str) -> Result<Option<TokenRow>> {
+        let id = id.to_owned();
+        self.call(move |c| {
+            Ok(c.query_opt(
+                "SELECT id, tenant_id, secret_sha256, scope FROM tokens WHERE id = $1",
+                &[&id],
+            )?
+            .map(|r| TokenRow {
+                id: r.get(0),
+                tenant_id: r.get(1),
+                secret_sha256: r.get(2),
+                scope: r.get::<_, i16>(3).clamp(0, 255) as u8,
+            }))
+        })
+    }
+
+    fn put_ticket(&self, t: &TicketRow, now_ms: i64, cap: u64) -> Result<bool> {
+        let t = t.clone();
+        self.call(move |c| {
+            let mut tx = c.transaction()?;
+            // One issuer at a time past this point: the cap holds across processes.
+            tx.execute("SELECT pg_advisory_xact_lock($1)", &[&TICKET_LOCK])?;
+            tx.execute("DELETE FROM tickets WHERE expires_ms <= $1", &[&now_ms])?;
+            let open: i64 = tx.query_one("SELECT COUNT(*) FROM tickets", &[])?.get(0);
+            if open as u64 >= cap {
+                return Ok(false);
+            }
+            tx.execute(
+                "INSERT INTO tickets(sha256, tenant_id, token_id, scope, scene_id, expires_ms) VALUES ($1, $2, $3, $4, $5, $6)",
+                &[&t.sha256, &t.tenant_id, &t.token_id, &i16::from(t.scope), &t.scene_id, &t.expires_ms],
+            )?;
+            tx.commit()?;
+            Ok(true)
+        })
+    }
+
+    fn take_ticket(&self, sha256: &str) -> Result<Option<TicketRow>> {
+        let sha256 = sha256.to_owned();
+        self.call(move |c| {
+            Ok(c.query_opt(
+                "DELETE FROM tickets WHERE sha256 = $1
+                 RETURNING sha256, tenant_id, token_id, scope, scene_id, expires_ms",
+                &[&sha256],
+            )?
+            .map(|r| TicketRow {
+                sha256: r.get(0),
+                tenant_id: r.get(1),
+                token_id: r.get(2),
+                scope: r.get::<_, i16>(3).clamp(0, 255) as u8,
+                scene_id: r.get(4),
+                expires_ms: r.get(5),
+            }))
         })
     }
 

@@ -115,6 +115,24 @@ pub struct Marker {
     pub created_unix: i64,
 }
 
+/// A single-use WebSocket ticket as the store keeps it (shared by every edge of a cluster):
+/// the secret only as a hash.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TicketRow {
+    /// SHA-256 of the ticket, hex.
+    pub sha256: String,
+    /// The tenant it was issued to.
+    pub tenant_id: String,
+    /// The token that asked for it.
+    pub token_id: String,
+    /// That token's scope level.
+    pub scope: u8,
+    /// The scene it opens.
+    pub scene_id: String,
+    /// When it expires, Unix milliseconds.
+    pub expires_ms: i64,
+}
+
 /// The right to run and write one scene, held in the store: `epoch` goes up each time
 /// another owner takes the scene, and every write of the holder carries it, so a holder
 /// whose lease was taken over cannot write ([`crate::StoreError::Fenced`]).

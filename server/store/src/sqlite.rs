@@ -11,7 +11,7 @@ use crate::error::{Result, StoreError};
 use crate::now_unix;
 use crate::rows::{
     AssetRow, IntegrityCheck, JournalRow, Lease, Marker, PUBLIC_TENANT, SceneRow, Snapshot,
-    StoredScene, TokenRow,
+    StoredScene, TicketRow, TokenRow,
 };
 
 const SCHEMA: &str = "
@@ -50,6 +50,9 @@ CREATE TABLE IF NOT EXISTS take_markers(
   id INTEGER PRIMARY KEY AUTOINCREMENT, tenant_id TEXT NOT NULL, asset_hash TEXT NOT NULL,
   t_s REAL NOT NULL, note TEXT NOT NULL, author TEXT NOT NULL, created_unix INTEGER NOT NULL);
 CREATE INDEX IF NOT EXISTS take_markers_take ON take_markers(tenant_id, asset_hash);
+CREATE TABLE IF NOT EXISTS tickets(
+  sha256 TEXT PRIMARY KEY, tenant_id TEXT NOT NULL, token_id TEXT NOT NULL,
+  scope INTEGER NOT NULL, scene_id TEXT NOT NULL, expires_ms INTEGER NOT NULL);
 CREATE TABLE IF NOT EXISTS scene_leases(
   scene_id TEXT PRIMARY KEY, owner TEXT NOT NULL, epoch INTEGER NOT NULL,
   expires_ms INTEGER NOT NULL);
@@ -235,6 +238,61 @@ impl Backend for SqliteBackend {
                 scope: r.get(3)?,
             })
         })?)
+    }
+
+    fn token(&self, id: &str) -> Result<Option<TokenRow>> {
+        Ok(self
+            .db()
+            .query_row(
+                "SELECT id, tenant_id, secret_sha256, scope FROM tokens WHERE id = ?1",
+                [id],
+                |r| {
+                    Ok(TokenRow {
+                        id: r.get(0)?,
+                        tenant_id: r.get(1)?,
+                        secret_sha256: r.get(2)?,
+                        scope: r.get(3)?,
+                    })
+                },
+            )
+            .optional()?)
+    }
+
+    fn put_ticket(&self, t: &TicketRow, now_ms: i64, cap: u64) -> Result<bool> {
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        tx.execute("DELETE FROM tickets WHERE expires_ms <= ?1", [now_ms])?;
+        let open: i64 = tx.query_row("SELECT COUNT(*) FROM tickets", [], |r| r.get(0))?;
+        if open as u64 >= cap {
+            return Ok(false);
+        }
+        tx.execute(
+            "INSERT INTO tickets(sha256, tenant_id, token_id, scope, scene_id, expires_ms) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+            params![t.sha256, t.tenant_id, t.token_id, t.scope, t.scene_id, t.expires_ms],
+        )?;
+        tx.commit()?;
+        Ok(true)
+    }
+
+    fn take_ticket(&self, sha256: &str) -> Result<Option<TicketRow>> {
+        Ok(self
+            .db()
+            .query_row(
+                "DELETE FROM tickets WHERE sha256 = ?1
+                 RETURNING sha256, tenant_id, token_id, scope, scene_id, expires_ms",
+                [sha256],
+                |r| {
+                    Ok(TicketRow {
+                        sha256: r.get(0)?,
+                        tenant_id: r.get(1)?,
+                        token_id: r.get(2)?,
+                        scope: r.get(3)?,
+                        scene_id: r.get(4)?,
+                        expires_ms: r.get(5)?,
+                    })
+                },
+            )
+            .optional()?)
     }
 
     fn insert_scene(&self, s: &SceneRow, idempotency_key: Option<&str>) -> Result<Option<String>> {

@@ -11,7 +11,8 @@ use tokio::sync::oneshot;
 use crate::backend::{Backend, Write, WriterConn};
 use crate::error::{Result, StoreError};
 use crate::rows::{
-    AssetRow, IntegrityCheck, JournalRow, Lease, Marker, SceneRow, Snapshot, StoredScene, TokenRow,
+    AssetRow, IntegrityCheck, JournalRow, Lease, Marker, SceneRow, Snapshot, StoredScene,
+    TicketRow, TokenRow,
 };
 
 /// The most writes one group commit holds.
@@ -184,6 +185,31 @@ impl Store {
     /// Store errors.
     pub fn tokens(&self) -> Result<Vec<TokenRow>> {
         self.backend.tokens()
+    }
+
+    /// One token by id (a token made by another process of a cluster).
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn token(&self, id: &str) -> Result<Option<TokenRow>> {
+        self.backend.token(id)
+    }
+
+    /// Stores a single-use ticket unless `cap` unexpired ones are open: `false` at the cap.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn put_ticket(&self, t: &TicketRow, now_ms: i64, cap: u64) -> Result<bool> {
+        self.check_writable()?;
+        self.backend.put_ticket(t, now_ms, cap)
+    }
+
+    /// Removes and returns a ticket, so it opens one stream only, on whichever process.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn take_ticket(&self, sha256: &str) -> Result<Option<TicketRow>> {
+        self.backend.take_ticket(sha256)
     }
 
     /// Stores a new scene with its first scenario revision. Returns the existing scene id

@@ -79,6 +79,7 @@ const CHECKS: &[(&str, Check)] = &[
     ("markers", markers),
     ("leases", leases),
     ("fencing", fencing),
+    ("tickets", tickets),
 ];
 
 #[test]
@@ -313,6 +314,54 @@ fn markers(f: &dyn Fixture) {
     assert!(
         !s.delete_marker("t2", "take", b.id).unwrap(),
         "not another tenant's"
+    );
+}
+
+fn tickets(f: &dyn Fixture) {
+    use rigstream_store::TicketRow;
+    let (one, two) = (f.open(), f.open());
+    one.create_tenant("t1", "one").unwrap();
+    let token = TokenRow {
+        id: "tok".into(),
+        tenant_id: "t1".into(),
+        secret_sha256: "ab".into(),
+        scope: 2,
+    };
+    one.insert_token(&token).unwrap();
+    assert_eq!(
+        two.token("tok").unwrap(),
+        Some(token),
+        "a token made by another process"
+    );
+    assert_eq!(two.token("nope").unwrap(), None);
+    let ticket = |n: u32, expires_ms| TicketRow {
+        sha256: format!("h{n}"),
+        tenant_id: "t1".into(),
+        token_id: "tok".into(),
+        scope: 2,
+        scene_id: "s".into(),
+        expires_ms,
+    };
+    assert!(one.put_ticket(&ticket(1, 2_000), 1_000, 2).unwrap());
+    assert!(one.put_ticket(&ticket(2, 1_500), 1_000, 2).unwrap());
+    assert!(
+        !one.put_ticket(&ticket(3, 2_000), 1_000, 2).unwrap(),
+        "the cap"
+    );
+    assert!(
+        one.put_ticket(&ticket(3, 3_000), 1_600, 2).unwrap(),
+        "expired ones freed a place"
+    );
+    assert_eq!(
+        two.take_ticket("h1").unwrap(),
+        Some(ticket(1, 2_000)),
+        "redeemed on another process"
+    );
+    assert_eq!(one.take_ticket("h1").unwrap(), None, "once");
+    assert_eq!(
+        one.take_ticket("h2").unwrap(),
+        None,
+        "dropped when it expired"
     );
 }
 

@@ -32,6 +32,7 @@ mod viewers;
 
 pub use actor::{SceneSpec, start};
 pub(crate) use assets::bundled_ragdoll_file;
+pub(crate) use handle::unix_ms;
 pub use handle::{
     Accepted, Batch, Msg, SceneHandle, SceneInfo, SubControl, Subscription, close_code,
 };
