@@ -134,3 +134,49 @@ def test_a_client_given_two_edges_goes_on_through_the_second_one(transport: str)
                     p.kill()
                 p.wait()
             shutil.rmtree(root, ignore_errors=True)
+
+
+def test_the_async_client_moves_to_the_next_edge_when_asked() -> None:
+    """An async subscription is one connection: after the edge dies the caller moves on."""
+    import asyncio
+
+    with _postgres() as store, _nats() as nats:
+        root = Path(tempfile.mkdtemp(prefix="rigstream-py-cluster-"))
+        procs = []
+        try:
+            for d in ("sim", "e1", "e2"):
+                (root / d).mkdir()
+            sim, _ = _role("sim", root / "sim", store, nats)
+            procs.append(sim)
+            token = (root / "sim" / "admin-token").read_text().strip()
+            edges = []
+            for name in ("e1", "e2"):
+                (root / name / "admin-token").write_text(token + "\n")
+                p, a = _role("edge", root / name, store, nats)
+                procs.append(p)
+                edges.append((p, a))
+
+            async def run() -> list[int]:
+                c = rigstream.AsyncClient([a["grpc"] for _, a in edges], token)
+                scene = (await c.create_scene(scenario=SCENARIO)).id
+                edges[0][0].kill()
+                edges[0][0].wait()
+                assert await c.next_address()
+                assert c.target == edges[1][1]["grpc"]
+                ticks = []
+                async with c.subscribe(scene) as sub:
+                    async for f in sub:
+                        ticks.append(f.tick)
+                        if len(ticks) == 5:
+                            break
+                await c.close()
+                return ticks
+
+            ticks = asyncio.run(run())
+            assert len(ticks) == 5 and ticks == sorted(ticks)
+        finally:
+            for p in procs:
+                with contextlib.suppress(ProcessLookupError):
+                    p.kill()
+                p.wait()
+            shutil.rmtree(root, ignore_errors=True)

@@ -880,12 +880,36 @@ class AsyncClient:
     """The asyncio client: the same control calls as :class:`Client`, awaitable and with the
     same results, and :meth:`subscribe` as an async iterator of :class:`Frame` objects."""
 
-    def __init__(self, target: str, token: str, http: str | None = None) -> None:
-        self.target, self.token, self.http = target, token, http
-        self._channel = grpc.aio.insecure_channel(target, options=_channel_options())
+    def __init__(
+        self, target: str | Sequence[str], token: str, http: str | Sequence[str] | None = None
+    ) -> None:
+        self.targets, self.https = addresses(target), addresses(http)
+        if not self.targets:
+            raise ValueError("target: give at least one gRPC address (host:port)")
+        if self.https and len(self.https) != len(self.targets):
+            raise ValueError("http: give one HTTP address per gRPC address, in the same order")
+        self.token = token
+        self._at = 0
+        self._metadata = (("authorization", f"Bearer {token}"),)
+        self._open_channel()
+
+    def _open_channel(self) -> None:
+        self.target = self.targets[self._at]
+        self.http = self.https[self._at] if self.https else None
+        self._channel = grpc.aio.insecure_channel(self.target, options=_channel_options())
         self._control = control_pb2_grpc.ControlServiceStub(self._channel)
         self._stream = stream_pb2_grpc.StreamServiceStub(self._channel)
-        self._metadata = (("authorization", f"Bearer {token}"),)
+
+    async def next_address(self) -> bool:
+        """Moves to the next of the addresses given (as :meth:`Client.next_address`); an
+        async subscription is one connection, so after it ends with ``UnavailableError``
+        call this and subscribe again."""
+        if len(self.targets) < 2:
+            return False
+        await self._channel.close()
+        self._at = (self._at + 1) % len(self.targets)
+        self._open_channel()
+        return True
 
     async def close(self) -> None:
         """Closes the channel."""
