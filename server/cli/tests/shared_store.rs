@@ -216,3 +216,36 @@ fn an_owner_stopped_past_its_lease_cannot_write_and_steps_down() {
     a.stop();
     c.stop();
 }
+
+#[test]
+fn a_tokens_rate_limit_holds_across_servers_on_one_store() {
+    let pg = PgCluster::start().expect("start a throwaway PostgreSQL");
+    let url = pg.create_database("rates").unwrap();
+    let limited = |name: &str, admin: Option<&str>| {
+        let data = data_dir(name);
+        if let Some(a) = admin {
+            std::fs::write(data.join("admin-token"), format!("{a}\n")).unwrap();
+        }
+        let cfg = data.join("c.toml");
+        // 5 a second, bursts of 10: per server, 8 calls pass.
+        std::fs::write(&cfg, "[limits]\ncontrol_per_s = 5\n").unwrap();
+        let cfg = cfg.to_str().unwrap().to_owned();
+        Server::start(&data, &["--no-demo", "--config", &cfg, "--store-url", &url])
+    };
+    let a = limited("rates-a", None);
+    let b = limited("rates-b", Some(&a.admin));
+    // 8 calls on each within one second: 16 against the token's 10 in a second.
+    let start = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1_010 - u64::from(start.subsec_millis())));
+    let mut refused = 0;
+    for _ in 0..8 {
+        for s in [&a, &b] {
+            let (status, _) = s.http("GET", "/v1/scenes", Some(&a.admin), None);
+            assert!(status == 200 || status == 429, "{status}");
+            refused += usize::from(status == 429);
+        }
+    }
+    assert!(refused >= 6, "only {refused} of 16 calls refused: the limit is per server");
+}

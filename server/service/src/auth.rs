@@ -85,6 +85,8 @@ pub struct Auth {
     tickets: std::sync::Mutex<HashMap<String, Ticket>>,
     ticket_ttl: Duration,
     control_limit: DefaultKeyedRateLimiter<String>,
+    /// The most calls a token may make in one second, over a cluster.
+    burst: u32,
     /// A store shared with other processes (PostgreSQL): tokens another process made are
     /// looked up there, and tickets live there, so each works on every edge.
     shared: Option<std::sync::Arc<Store>>,
@@ -129,6 +131,7 @@ impl Auth {
             ticket_ttl: Duration::from_secs(u64::from(ticket_ttl_s)),
             control_limit: RateLimiter::keyed(Quota::per_second(per_s).allow_burst(burst)),
             shared: (store.backend_name() == "postgres").then(|| store.clone()),
+            burst: burst.get(),
         })
     }
 
@@ -227,11 +230,26 @@ impl Auth {
     /// # Errors
     /// [`ServiceError::RateLimited`].
     pub fn check_rate(&self, p: &Principal) -> Result<()> {
-        self.control_limit.check_key(&p.token_id).map_err(|_| {
+        let refused = || {
             ServiceError::RateLimited(
                 "too many control calls for this token; slow down and retry".into(),
             )
-        })
+        };
+        self.control_limit
+            .check_key(&p.token_id)
+            .map_err(|_| refused())?;
+        // Over every process of a shared store too: the burst in any one second.
+        if let Some(store) = &self.shared {
+            let window = (crate::scene::unix_ms() / 1000) as i64;
+            match store.count_call(&p.token_id, window, u64::from(self.burst)) {
+                Ok(true) => {}
+                Ok(false) => return Err(refused()),
+                // The limit protects the service; a store that does not answer fails
+                // the call's own work anyway.
+                Err(e) => tracing::warn!("cluster rate count: {e}"),
+            }
+        }
+        Ok(())
     }
 
     /// Issues a single-use ticket for a browser's WebSocket to `scene_id`.

@@ -56,6 +56,8 @@ pub(crate) trait Backend: Send + Sync {
     fn put_ticket(&self, t: &TicketRow, now_ms: i64, cap: u64) -> Result<bool>;
     /// Removes and returns a ticket (so it is used once).
     fn take_ticket(&self, sha256: &str) -> Result<Option<TicketRow>>;
+    /// Counts one call of `token` in the one-second window `window_s`: how many it has now.
+    fn count_call(&self, token: &str, window_s: i64) -> Result<u64>;
     fn insert_scene(&self, s: &SceneRow, idempotency_key: Option<&str>) -> Result<Option<String>>;
     fn delete_scene(&self, id: &str) -> Result<()>;
     fn live_scenes(&self) -> Result<Vec<StoredScene>>;

@@ -70,6 +70,9 @@ CREATE INDEX IF NOT EXISTS take_markers_take ON take_markers(tenant_id, asset_ha
 CREATE TABLE IF NOT EXISTS tickets(
   sha256 TEXT PRIMARY KEY, tenant_id TEXT NOT NULL, token_id TEXT NOT NULL,
   scope SMALLINT NOT NULL, scene_id TEXT NOT NULL, expires_ms BIGINT NOT NULL);
+CREATE TABLE IF NOT EXISTS call_windows(
+  token_id TEXT NOT NULL, window_s BIGINT NOT NULL, n BIGINT NOT NULL,
+  PRIMARY KEY(token_id, window_s));
 CREATE TABLE IF NOT EXISTS scene_leases(
   scene_id TEXT PRIMARY KEY, owner TEXT NOT NULL, epoch BIGINT NOT NULL,
   expires_ms BIGINT NOT NULL);
@@ -325,6 +328,28 @@ impl Backend for PgBackend {
                 scene_id: r.get(4),
                 expires_ms: r.get(5),
             }))
+        })
+    }
+
+    fn count_call(&self, token: &str, window_s: i64) -> Result<u64> {
+        let token = token.to_owned();
+        // On the lease connection: a long read on the main one must not hold up every call.
+        self.lease_call(move |c| {
+            if window_s % 16 == 0 {
+                c.execute(
+                    "DELETE FROM call_windows WHERE window_s < $1",
+                    &[&(window_s - 2)],
+                )?;
+            }
+            let n: i64 = c
+                .query_one(
+                    "INSERT INTO call_windows(token_id, window_s, n) VALUES ($1, $2, 1)
+                     ON CONFLICT (token_id, window_s) DO UPDATE SET n = call_windows.n + 1
+                     RETURNING n",
+                    &[&token, &window_s],
+                )?
+                .get(0);
+            Ok(n as u64)
         })
     }
 

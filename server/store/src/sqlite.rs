@@ -53,6 +53,9 @@ CREATE INDEX IF NOT EXISTS take_markers_take ON take_markers(tenant_id, asset_ha
 CREATE TABLE IF NOT EXISTS tickets(
   sha256 TEXT PRIMARY KEY, tenant_id TEXT NOT NULL, token_id TEXT NOT NULL,
   scope INTEGER NOT NULL, scene_id TEXT NOT NULL, expires_ms INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS call_windows(
+  token_id TEXT NOT NULL, window_s INTEGER NOT NULL, n INTEGER NOT NULL,
+  PRIMARY KEY(token_id, window_s));
 CREATE TABLE IF NOT EXISTS scene_leases(
   scene_id TEXT PRIMARY KEY, owner TEXT NOT NULL, epoch INTEGER NOT NULL,
   expires_ms INTEGER NOT NULL);
@@ -293,6 +296,23 @@ impl Backend for SqliteBackend {
                 },
             )
             .optional()?)
+    }
+
+    fn count_call(&self, token: &str, window_s: i64) -> Result<u64> {
+        let db = self.db();
+        if window_s % 16 == 0 {
+            db.execute(
+                "DELETE FROM call_windows WHERE window_s < ?1",
+                [window_s - 2],
+            )?;
+        }
+        let n: i64 = db.query_row(
+            "INSERT INTO call_windows(token_id, window_s, n) VALUES (?1, ?2, 1)
+             ON CONFLICT(token_id, window_s) DO UPDATE SET n = call_windows.n + 1 RETURNING n",
+            params![token, window_s],
+            |r| r.get(0),
+        )?;
+        Ok(n as u64)
     }
 
     fn insert_scene(&self, s: &SceneRow, idempotency_key: Option<&str>) -> Result<Option<String>> {

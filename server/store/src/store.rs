@@ -212,6 +212,16 @@ impl Store {
         self.backend.take_ticket(sha256)
     }
 
+    /// Counts one call of `token` in the current one-second window (Unix seconds
+    /// `window_s`) over every process of the store, and whether it is within `limit`: a
+    /// token's rate limit across a cluster's edges.
+    ///
+    /// # Errors
+    /// Store errors.
+    pub fn count_call(&self, token: &str, window_s: i64, limit: u64) -> Result<bool> {
+        Ok(self.backend.count_call(token, window_s)? <= limit)
+    }
+
     /// Stores a new scene with its first scenario revision. Returns the existing scene id
     /// when the tenant already used `idempotency_key`.
     ///

@@ -363,6 +363,16 @@ fn tickets(f: &dyn Fixture) {
         None,
         "dropped when it expired"
     );
+    // A token's calls counted over both processes, per one-second window.
+    assert!(one.count_call("tok", 100, 3).unwrap());
+    assert!(two.count_call("tok", 100, 3).unwrap());
+    assert!(one.count_call("tok", 100, 3).unwrap());
+    assert!(
+        !two.count_call("tok", 100, 3).unwrap(),
+        "the fourth call in the window"
+    );
+    assert!(two.count_call("tok", 101, 3).unwrap(), "a new window");
+    assert!(one.count_call("other", 100, 3).unwrap(), "per token");
 }
 
 fn leases(f: &dyn Fixture) {
