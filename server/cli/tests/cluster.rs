@@ -390,6 +390,45 @@ fn two_edges_watch_one_scene_and_either_reaches_its_owner() {
             .is_err(),
         "and only once"
     );
+    // A frame rendered through an edge is drawn by the owning sim: the same picture as
+    // `serve` draws of the same scene at the same tick.
+    let plain = data_dir("edges-plain");
+    let r = Server::start(&plain, &["--no-demo"]);
+    let at = |s: &Server, token: &str, scene: &str| {
+        s.post_ok(
+            &format!("/v1/scenes/{scene}/control"),
+            token,
+            json!({ "seekTick": "40" }),
+        );
+        let (code, png) = s.http_raw(
+            "GET",
+            &format!("/v1/scenes/{scene}/frame.png?width=96&height=64"),
+            Some(token),
+            None,
+            &[],
+        );
+        assert_eq!(code, 200, "{}", String::from_utf8_lossy(&png));
+        rigstream_render::Image::from_png(&png).unwrap()
+    };
+    let ref_scene = r.create_scene(&r.admin, FOX);
+    r.pause(&r.admin, &ref_scene, true);
+    let want = at(&r, &r.admin, &ref_scene);
+    let fresh = e1.create_scene(&c.admin, FOX);
+    e1.pause(&c.admin, &fresh, true);
+    let got = at(e2, &c.admin, &fresh);
+    assert_eq!((got.width, got.height), (96, 64));
+    let differ = (0..got.height)
+        .flat_map(|y| (0..got.width).map(move |x| (x, y)))
+        .filter(|&(x, y)| {
+            let (a, b) = (want.pixel(x, y), got.pixel(x, y));
+            (0..3).any(|k| (i32::from(a[k]) - i32::from(b[k])).abs() > 8)
+        })
+        .count();
+    assert!(
+        differ * 100 <= (96 * 64),
+        "{differ} of {} pixels differ from serve's render",
+        96 * 64
+    );
     let (owner, epoch) = c.owner(&scene);
     assert_eq!(epoch, 1);
     let sim = c.sims[owner].as_ref().unwrap();

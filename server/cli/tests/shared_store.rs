@@ -238,7 +238,9 @@ fn a_tokens_rate_limit_holds_across_servers_on_one_store() {
     let start = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1_010 - u64::from(start.subsec_millis())));
+    std::thread::sleep(Duration::from_millis(
+        1_010 - u64::from(start.subsec_millis()),
+    ));
     let mut refused = 0;
     for _ in 0..8 {
         for s in [&a, &b] {
@@ -247,5 +249,8 @@ fn a_tokens_rate_limit_holds_across_servers_on_one_store() {
             refused += usize::from(status == 429);
         }
     }
-    assert!(refused >= 6, "only {refused} of 16 calls refused: the limit is per server");
+    assert!(
+        refused >= 6,
+        "only {refused} of 16 calls refused: the limit is per server"
+    );
 }

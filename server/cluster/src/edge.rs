@@ -34,6 +34,9 @@ pub const OWNER_WAIT: Duration = Duration::from_secs(10);
 /// 4001, as `serve` closes one that stays behind.
 const QUEUE: usize = 256;
 
+/// How long a render is waited for (the owner's GPU worker queues them).
+const RENDER_WAIT: Duration = Duration::from_secs(30);
+
 /// How long an operation's answer is waited for; after it the outcome is unknown.
 const OP_WAIT: Duration = Duration::from_secs(60);
 
@@ -166,6 +169,22 @@ impl Remote {
             Msg::Subscribe(req, transport, reply) => {
                 let _ = reply.send(self.subscribe(*req, transport).await);
             }
+            Msg::Render(req, reply) => {
+                let r = self
+                    .call_with(
+                        Body::Render(req.encode_to_vec()),
+                        RENDER_WAIT,
+                        false,
+                        Instant::now() + OWNER_WAIT,
+                    )
+                    .await
+                    .and_then(|b| {
+                        pb::RenderResponse::decode(b.as_slice()).map_err(|e| {
+                            ServiceError::Internal(format!("render from the owner: {e}"))
+                        })
+                    });
+                let _ = reply.send(r);
+            }
             Msg::Refresh(done) => {
                 match self.call(Body::Info(wire::Info::default())).await {
                     Ok(b) => match wire::Info::decode(b.as_slice()) {
@@ -214,6 +233,7 @@ impl Remote {
             Body::Op(_) => "forwarded_op",
             Body::State(_) => "forwarded_state",
             Body::Info(_) => "forwarded_info",
+            Body::Render(_) => "forwarded_render",
             _ => "forwarded_subscribe",
         };
         self.metrics

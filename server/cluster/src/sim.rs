@@ -66,7 +66,7 @@ fn bridge_new(bus: &Client, app: &Arc<App>, bridged: &mut Bridges) {
         if bridged.contains_key(&h.id) || h.info.stopped.load(Relaxed) {
             continue;
         }
-        let task = tokio::spawn(bridge(bus.clone(), h.clone(), app.metrics.clone()));
+        let task = tokio::spawn(bridge(bus.clone(), h.clone(), app.clone()));
         bridged.insert(h.id.clone(), (h, task.abort_handle()));
     }
 }
@@ -122,7 +122,8 @@ fn dropped(metrics: &Metrics, why: wire::Dropped) {
 }
 
 /// Serves one scene's calls until the scene stops, and publishes its live numbers.
-async fn bridge(bus: Client, h: Arc<SceneHandle>, metrics: Arc<Metrics>) {
+async fn bridge(bus: Client, h: Arc<SceneHandle>, app: Arc<App>) {
+    let metrics = app.metrics.clone();
     let info_task = tokio::spawn(publish_info(bus.clone(), h.clone()));
     let mut calls = match bus.subscribe(wire::calls(&h.tenant_id, &h.id)).await {
         Ok(s) => s,
@@ -154,13 +155,22 @@ async fn bridge(bus: Client, h: Arc<SceneHandle>, metrics: Arc<Metrics>) {
                 continue;
             }
         };
-        let (bus, h, metrics) = (bus.clone(), h.clone(), metrics.clone());
+        let (bus, h, app) = (bus.clone(), h.clone(), app.clone());
         tokio::spawn(async move {
-            let answer = match answer(&bus, &h, body, &metrics).await {
+            let answer = match answer(&bus, &h, body, &app).await {
                 Some(a) => a,
                 None => return,
             };
-            let bytes = wire::envelope(&h.tenant_id, &h.id, Body::Reply(reply(answer)));
+            let mut bytes = wire::envelope(&h.tenant_id, &h.id, Body::Reply(reply(answer)));
+            let max = bus.server_info().max_payload;
+            if bytes.len() > max {
+                let too_big = ServiceError::TooLarge(format!(
+                    "the answer is {} bytes, past the message bus's max_payload of {max}: ask \
+                     for less (a smaller frame, a JPEG) or raise NATS's max_payload",
+                    bytes.len()
+                ));
+                bytes = wire::envelope(&h.tenant_id, &h.id, Body::Reply(reply(Err(too_big))));
+            }
             let _ = bus.publish(reply_to, bytes.into()).await;
         });
     }
@@ -172,13 +182,15 @@ async fn answer(
     bus: &Client,
     h: &Arc<SceneHandle>,
     body: Body,
-    metrics: &Arc<Metrics>,
+    app: &Arc<App>,
 ) -> Option<Result<Vec<u8>, ServiceError>> {
+    let metrics = &app.metrics;
     let kind = match &body {
         Body::Op(_) => "op",
         Body::State(_) => "state",
         Body::Subscribe(_) => "subscribe",
         Body::Info(_) => "info",
+        Body::Render(_) => "render",
         _ => {
             dropped(metrics, wire::Dropped::WrongBody);
             return None;
@@ -195,8 +207,22 @@ async fn answer(
         Body::State(tick) => h.state(tick).await.map(|s| s.encode_to_vec()),
         Body::Subscribe(call) => subscribe(bus, h, call, metrics.clone()).await,
         Body::Info(_) => Ok(info_of(h).encode_to_vec()),
+        Body::Render(req) => render(app, h, &req).await,
         _ => return None,
     })
+}
+
+/// Renders a frame of the scene here (the edge checked the caller's scope and tenant).
+async fn render(app: &App, h: &SceneHandle, req: &[u8]) -> Result<Vec<u8>, ServiceError> {
+    let mut req = pb::RenderRequest::decode(req)
+        .map_err(|e| ServiceError::InvalidArgument(format!("render request from the bus: {e}")))?;
+    req.scene_id.clone_from(&h.id);
+    let p = rigstream_service::auth::Principal {
+        tenant_id: h.tenant_id.clone(),
+        token_id: "edge".into(),
+        scope: rigstream_service::auth::Scope::View,
+    };
+    Ok(app.render_frame(&p, req).await?.encode_to_vec())
 }
 
 /// Applies an operation and answers once its journal row is committed in the shared store.

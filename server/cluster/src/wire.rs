@@ -42,7 +42,7 @@ pub struct Envelope {
     #[prost(string, tag = "3")]
     pub scene: String,
     /// What it says.
-    #[prost(oneof = "Body", tags = "4, 5, 6, 7, 8, 9, 10")]
+    #[prost(oneof = "Body", tags = "4, 5, 6, 7, 8, 9, 10, 11")]
     pub body: Option<Body>,
 }
 
@@ -70,6 +70,10 @@ pub enum Body {
     /// A subscriber's resync, view, end or liveness ping (edge to owner).
     #[prost(message, tag = "10")]
     Control(Control),
+    /// Render a frame on the owner, with the scene's own scaled assets (edge to owner): the
+    /// client's `RenderRequest`, encoded.
+    #[prost(bytes = "vec", tag = "11")]
+    Render(Vec<u8>),
 }
 
 /// An operation, as its journal row stores it.

@@ -1078,6 +1078,10 @@ impl App {
         p.require(Scope::View)?;
         let mut job = crate::render::RenderJob::from_request(&req)?;
         let scene = self.scene(p, &req.scene_id)?;
+        if self.scenes_are_remote() {
+            // Drawn by the owning sim, with the scene's own scaled assets.
+            return scene.render_remote(req).await;
+        }
         let state = scene.state(req.tick).await?;
         if req.camera.is_none()
             && let Some(c) = &state.scenario_camera

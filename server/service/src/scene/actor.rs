@@ -484,6 +484,11 @@ impl Actor {
                 self.publish_info();
                 let _ = reply.send(());
             }
+            Msg::Render(_, reply) => {
+                let _ = reply.send(Err(ServiceError::Internal(
+                    "a scene of this process is rendered by the app, not its thread".into(),
+                )));
+            }
             Msg::Subscribe(req, transport, reply) => {
                 let r = self.add_subscriber(&req, &transport);
                 let joined = r.is_ok();

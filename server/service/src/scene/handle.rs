@@ -231,6 +231,12 @@ pub enum Msg {
     Shutdown(pb::Close, oneshot::Sender<()>),
     /// Bring [`SceneHandle::info`] up to date now (a remote scene asks its owner).
     Refresh(oneshot::Sender<()>),
+    /// Render a frame where the scene runs (a remote scene's owner draws it with its own
+    /// scaled assets; a scene of this process is drawn by [`crate::App::render_frame`]).
+    Render(
+        Box<pb::RenderRequest>,
+        oneshot::Sender<Result<pb::RenderResponse>>,
+    ),
 }
 
 /// A running scene, as the service holds it.
@@ -327,6 +333,14 @@ impl SceneHandle {
         if self.send(Msg::Refresh(tx)).is_ok() {
             let _ = rx.await;
         }
+    }
+
+    /// Renders a frame on the process that runs the scene (a remote scene's owner).
+    ///
+    /// # Errors
+    /// What the owner refuses.
+    pub async fn render_remote(&self, req: pb::RenderRequest) -> Result<pb::RenderResponse> {
+        self.ask(|tx| Msg::Render(Box::new(req), tx)).await
     }
 
     /// Stops the scene: subscribers get `close`, a final snapshot is written.
