@@ -18,7 +18,7 @@ fi
 step "system packages (lavapipe: the GPU of the wgpu tests; chromium: the browser test; PostgreSQL: the shared store's tests)"
 have_pg() { compgen -G '/usr/lib/postgresql/*/bin/initdb' >/dev/null && id postgres >/dev/null 2>&1; }
 # nftables: the partition test's packet loss inside its network namespace.
-if { [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; } || [ ! -x /usr/bin/chromium ] || ! have_pg || ! command -v nft >/dev/null; then
+if { [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.aarch64.json ]; } || [ ! -x /usr/bin/chromium ] || ! have_pg || ! command -v nft >/dev/null || ! command -v ip >/dev/null; then
   sudo_=""; [ "$(id -u)" = 0 ] || sudo_="sudo"
   $sudo_ apt-get update -qq
   # The tests start throwaway PostgreSQL clusters of their own; the package's own cluster is

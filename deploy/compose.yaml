@@ -24,8 +24,9 @@ x-rigstream: &rigstream
 services:
   nats:
     image: nats:2.10-alpine
+    # Reached by the sims and edges on the compose network only: the bus has no login, so
+    # it is not published on the host.
     command: ["--name", "nats", "-m", "8222"]
-    ports: ["4222:4222", "8222:8222"]
 
   postgres:
     image: postgres:15-bookworm

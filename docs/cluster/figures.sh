@@ -5,6 +5,8 @@
 #
 #   REL=~/.cache/rigstream-release/release bash docs/cluster/figures.sh [characters] [subscribers]
 #
+#   SPREAD=1 REL=… bash docs/cluster/figures.sh 2000 200   # two scenes, one per edge, at once
+#
 # Needs release builds of rigstream and rigstream-loadgen in $REL, PostgreSQL's server
 # binaries and nats-server (tests/tools.sh). JSON summaries go to docs/load/cluster/.
 set -euo pipefail
@@ -55,11 +57,28 @@ start() {
   [ -f "$work/token" ] || cp "$work/$name/admin-token" "$work/token"
   python3 -c 'import json,sys; l=json.loads(open(sys.argv[1]).readline()); print(l["http"], l["grpc"])' "$work/$name.out"
 }
-start sim sim-1 >/dev/null
-start sim sim-2 >/dev/null
+read -r s1_http _ < <(start sim sim-1)
+read -r s2_http _ < <(start sim sim-2)
 read -r e1_http e1_grpc < <(start edge edge-1)
-start edge edge-2 >/dev/null
+read -r e2_http e2_grpc < <(start edge edge-2)
 token=$(cat "$work/token")
+scenes_on() { curl -s "http://$1/metrics" | awk '$1 == "rigstream_scenes" { print $2 }'; }
+
+if [ "${SPREAD:-0}" = 1 ]; then
+  # Two scenes of n/2 characters, each with m/2 subscribers on its own edge, at once; the
+  # sims take the scenes as they come (the counts below say where they went).
+  echo "== spread: 2 x $((n / 2)) characters x $((m / 2)) subscribers, one load generator per edge"
+  "$rel/rigstream-loadgen" --http "$e1_http" --grpc "$e1_grpc" --token "$token" \
+    --characters $((n / 2)) --subscribers $((m / 2)) --seconds 10 --warmup 3 --out "$out/spread-1-$n-$m.json" &
+  a=$!
+  "$rel/rigstream-loadgen" --http "$e2_http" --grpc "$e2_grpc" --token "$token" \
+    --characters $((n / 2)) --subscribers $((m / 2)) --seconds 10 --warmup 3 --out "$out/spread-2-$n-$m.json" &
+  b=$!
+  sleep 8
+  echo "scenes per sim during the run: sim-1 $(scenes_on "$s1_http"), sim-2 $(scenes_on "$s2_http")"
+  wait $a $b
+  exit 0
+fi
 
 echo "== serve alone: $n characters x $m subscribers"
 "$rel/rigstream-loadgen" --serve "$rel/rigstream" --characters "$n" --subscribers "$m" \

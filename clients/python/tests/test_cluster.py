@@ -180,3 +180,15 @@ def test_the_async_client_moves_to_the_next_edge_when_asked() -> None:
                     p.kill()
                 p.wait()
             shutil.rmtree(root, ignore_errors=True)
+
+
+def test_addresses_split_host_port_lists_but_not_grpc_targets() -> None:
+    from rigstream.client import addresses
+
+    assert addresses("a:1, b:2") == ["a:1", "b:2"]
+    assert addresses(["a:1", "b:2"]) == ["a:1", "b:2"]
+    assert addresses("ipv4:10.0.0.1:1,10.0.0.2:2") == ["ipv4:10.0.0.1:1,10.0.0.2:2"]
+    assert addresses("dns:///edges.local:50051") == ["dns:///edges.local:50051"]
+    assert addresses(None) == []
+    with pytest.raises(ValueError, match="one HTTP address per gRPC address"):
+        rigstream.Client(["a:1", "b:2"], "t", http=["h:1"])

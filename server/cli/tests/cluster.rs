@@ -12,7 +12,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::{Decoders, Server, data_dir, ws_next};
+use common::{Decoders, Server, data_dir};
 use rigstream_proto::v1 as pb;
 use rigstream_store::Store;
 use rigstream_store::pg_cluster::PgCluster;
@@ -283,7 +283,9 @@ impl Viewer {
         let (d, e) = (decoded.clone(), ended.clone());
         rt.spawn(async move {
             let end = loop {
-                match ws_next(&mut ws).await {
+                // No deadline of its own: a paused scene may be silent while a step crosses a
+                // slow network; the waits (`until`) bound the test.
+                match next_message(&mut ws).await {
                     Ok(pb::ServerMessage {
                         message: Some(pb::server_message::Message::Close(c)),
                     }) => break Some((c.code as u16, c.reason)),
@@ -428,6 +430,10 @@ fn two_edges_watch_one_scene_and_either_reaches_its_owner() {
         differ * 100 <= (96 * 64),
         "{differ} of {} pixels differ from serve's render",
         96 * 64
+    );
+    assert!(
+        forwarded(e2, "forwarded_render") >= 1.0,
+        "the edge forwarded the render to the owner"
     );
     let (owner, epoch) = c.owner(&scene);
     assert_eq!(epoch, 1);
@@ -933,6 +939,7 @@ struct Netns {
     host_ip: String,
     ns_ip: String,
     veth: String,
+    host_veth: String,
 }
 
 fn run(cmd: &[&str]) {
@@ -957,29 +964,42 @@ impl Netns {
         let k = std::process::id() % 200 + 20;
         let name = format!("rs-part-{k}");
         let (host, ns) = (format!("rsh{k}"), format!("rsn{k}"));
+        // What an earlier run left, if it was killed.
         let _ = Command::new("ip").args(["netns", "del", &name]).output();
+        let _ = Command::new("ip").args(["link", "del", &host]).output();
         run(&["ip", "netns", "add", &name]);
+        // Made now, so everything after is undone on drop, also when a step fails.
+        let netns = Netns {
+            name,
+            host_ip: format!("10.201.{k}.1"),
+            ns_ip: format!("10.201.{k}.2"),
+            veth: ns.clone(),
+            host_veth: host.clone(),
+        };
         run(&[
             "ip", "link", "add", &host, "type", "veth", "peer", "name", &ns,
         ]);
-        run(&["ip", "link", "set", &ns, "netns", &name]);
-        let (host_ip, ns_ip) = (format!("10.201.{k}.1"), format!("10.201.{k}.2"));
-        run(&["ip", "addr", "add", &format!("{host_ip}/24"), "dev", &host]);
+        run(&["ip", "link", "set", &ns, "netns", &netns.name]);
+        run(&[
+            "ip",
+            "addr",
+            "add",
+            &format!("{}/24", netns.host_ip),
+            "dev",
+            &host,
+        ]);
         run(&["ip", "link", "set", &host, "up"]);
-        let exec = |args: &[&str]| {
-            let mut v = vec!["ip", "netns", "exec", name.as_str()];
-            v.extend_from_slice(args);
-            run(&v);
-        };
-        exec(&["ip", "addr", "add", &format!("{ns_ip}/24"), "dev", &ns]);
-        exec(&["ip", "link", "set", &ns, "up"]);
-        exec(&["ip", "link", "set", "lo", "up"]);
-        Netns {
-            name,
-            host_ip,
-            ns_ip,
-            veth: ns,
-        }
+        netns.exec(&[
+            "ip",
+            "addr",
+            "add",
+            &format!("{}/24", netns.ns_ip),
+            "dev",
+            &ns,
+        ]);
+        netns.exec(&["ip", "link", "set", &ns, "up"]);
+        netns.exec(&["ip", "link", "set", "lo", "up"]);
+        netns
     }
 
     fn exec(&self, args: &[&str]) {
@@ -1005,9 +1025,32 @@ impl Netns {
 
 impl Drop for Netns {
     fn drop(&mut self) {
+        // Whatever still runs inside (a process a failed test did not stop) goes first, or
+        // the namespace outlives its name.
+        if let Ok(o) = Command::new("ip")
+            .args(["netns", "pids", &self.name])
+            .output()
+        {
+            for pid in String::from_utf8_lossy(&o.stdout).split_whitespace() {
+                let _ = Command::new("kill").args(["-9", pid]).output();
+            }
+        }
         let _ = Command::new("ip")
             .args(["netns", "del", &self.name])
             .output();
+        let _ = Command::new("ip")
+            .args(["link", "del", &self.host_veth])
+            .output();
+    }
+}
+
+/// A child process killed when dropped (also when a test fails).
+struct Killed(std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
     }
 }
 
@@ -1070,7 +1113,7 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
     // toxiproxy in the namespace: the sim reaches NATS and PostgreSQL only through it,
     // 100 ms each way.
     let api = format!("{}:{}", netns.ns_ip, free_port());
-    let mut toxiproxy = Command::new("ip")
+    let _toxiproxy = Command::new("ip")
         .args(["netns", "exec", &netns.name])
         .arg(toxiproxy_bin())
         .args([
@@ -1082,6 +1125,7 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
+        .map(Killed)
         .expect("start toxiproxy");
     wait_for("toxiproxy's API", Duration::from_secs(10), || {
         std::net::TcpStream::connect(&api).is_ok()
@@ -1165,9 +1209,26 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
     let mut worst = 0f32;
     let t0 = Instant::now();
     for _ in 0..TICKS {
-        edges[1].step(&admin, &scene, 1);
+        // Through the partition a call may fail (the sim may step down and take the scene
+        // again): sent again under its idempotency key, so a step is applied once.
+        step_once(
+            &edges[1],
+            &admin,
+            &scene,
+            &format!("step-{}", t0.elapsed().as_nanos()),
+        );
         reference.step(&reference.admin, &ref_scene, 1);
-        let tick = tick_of(&edges[1], &scene);
+        let tick = patiently(|| {
+            let (code, body) = quietly(
+                &edges[1],
+                "GET",
+                &format!("/v1/scenes/{scene}/state"),
+                &admin,
+                "",
+            )?;
+            let v: serde_json::Value = serde_json::from_str(&body).ok()?;
+            (code == 200).then(|| v["tick"].as_str()?.parse::<u64>().ok())?
+        });
         assert_eq!(
             tick,
             tick_of(&reference, &ref_scene),
@@ -1201,6 +1262,88 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
         worst <= 2.0 * bound + 1e-5,
         "a pose decoded through the partition is {worst} m off the unpartitioned run's"
     );
-    let _ = toxiproxy.kill();
-    let _ = toxiproxy.wait();
+    // The partition was there: each step's call and its journal commit cross it.
+    assert!(
+        t0.elapsed() >= Duration::from_millis(200) * TICKS as u32,
+        "{TICKS} steps in {:?}: no latency was added",
+        t0.elapsed()
+    );
+}
+
+/// `rigstream_cluster_calls_total{reason}` of a process.
+fn forwarded(s: &Server, reason: &str) -> f64 {
+    let (_, v) = s.http("GET", "/metrics", None, None);
+    let label = format!("rigstream_cluster_calls_total{{reason=\"{reason}\"}} ");
+    v.as_str()
+        .unwrap()
+        .lines()
+        .filter_map(|l| l.strip_prefix(&label)?.trim().parse::<f64>().ok())
+        .sum()
+}
+
+/// The next server message of a WebSocket, with no deadline (`common::ws_next` gives up after
+/// 20 s of silence).
+async fn next_message(ws: &mut common::Ws) -> Result<pb::ServerMessage, Option<(u16, String)>> {
+    use futures_util::StreamExt;
+    use tokio_tungstenite::tungstenite::Message;
+    loop {
+        match ws.next().await {
+            None | Some(Err(_)) => return Err(None),
+            Some(Ok(Message::Binary(b))) => {
+                return Ok(prost::Message::decode(b.as_ref()).unwrap());
+            }
+            Some(Ok(Message::Close(c))) => {
+                return Err(c.map(|c| (u16::from(c.code), c.reason.to_string())));
+            }
+            Some(Ok(_)) => {}
+        }
+    }
+}
+
+/// Tries `f` until it answers, for at most 90 s.
+fn patiently<T>(mut f: impl FnMut() -> Option<T>) -> T {
+    let t0 = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(90),
+            "no answer within 90 s"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// Steps a paused scene one tick, sending the call again under `key` until it is answered.
+fn step_once(s: &Server, token: &str, scene: &str, key: &str) {
+    let body = json!({ "step": 1, "idempotencyKey": key }).to_string();
+    patiently(|| {
+        let (code, _) = quietly(
+            s,
+            "POST",
+            &format!("/v1/scenes/{scene}/control"),
+            token,
+            &body,
+        )?;
+        (code == 200).then_some(())
+    });
+}
+
+/// One HTTP/1.0 request that gives `None` instead of panicking when the connection fails or
+/// no answer comes within 40 s: the status and the body.
+fn quietly(s: &Server, method: &str, path: &str, token: &str, body: &str) -> Option<(u16, String)> {
+    let mut c = std::net::TcpStream::connect(&s.http).ok()?;
+    c.set_read_timeout(Some(Duration::from_secs(40))).ok()?;
+    write!(
+        c,
+        "{method} {path} HTTP/1.0\r\nHost: x\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .ok()?;
+    let mut out = String::new();
+    c.read_to_string(&mut out).ok()?;
+    let (head, rest) = out.split_once("\r\n\r\n")?;
+    let code = head.split_whitespace().nth(1)?.parse().ok()?;
+    Some((code, rest.to_owned()))
 }

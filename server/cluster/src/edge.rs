@@ -251,6 +251,13 @@ impl Remote {
             match self.bus.send_request(subject.clone(), request).await {
                 Ok(m) => {
                     return match wire::open(&m.payload, &self.tenant, &self.scene) {
+                        // The owner let go of the scene before applying it: its next owner.
+                        Ok(Body::Reply(r))
+                            if crate::reply::moved(&r) && Instant::now() < deadline =>
+                        {
+                            tokio::time::sleep(Duration::from_millis(50)).await;
+                            continue;
+                        }
                         Ok(Body::Reply(r)) => outcome(r),
                         Ok(_) => Err(ServiceError::Internal("the owner answered no reply".into())),
                         Err(why) => {

@@ -5,6 +5,15 @@ use rigstream_service::ServiceError;
 
 use crate::wire::{Failure, Reply};
 
+/// The failure kind of "this process no longer runs the scene; nothing was applied": the
+/// edge sends the call again, to whichever process takes the scene.
+pub const MOVED: &str = "Moved";
+
+/// Whether an answer says the scene moved (see [`MOVED`]).
+pub fn moved(r: &Reply) -> bool {
+    r.error.as_ref().is_some_and(|f| f.kind == MOVED)
+}
+
 /// An answer to send back.
 pub fn reply(result: Result<Vec<u8>, ServiceError>) -> Reply {
     match result {

@@ -161,7 +161,7 @@ async fn bridge(bus: Client, h: Arc<SceneHandle>, app: Arc<App>) {
                 Some(a) => a,
                 None => return,
             };
-            let mut bytes = wire::envelope(&h.tenant_id, &h.id, Body::Reply(reply(answer)));
+            let mut bytes = wire::envelope(&h.tenant_id, &h.id, Body::Reply(sent_back(&h, answer)));
             let max = bus.server_info().max_payload;
             if bytes.len() > max {
                 let too_big = ServiceError::TooLarge(format!(
@@ -202,14 +202,34 @@ async fn answer(
             reason: format!("answered_{kind}"),
         })
         .inc();
-    Some(match body {
+    let r = match body {
         Body::Op(call) => apply(h, call).await,
         Body::State(tick) => h.state(tick).await.map(|s| s.encode_to_vec()),
         Body::Subscribe(call) => subscribe(bus, h, call, metrics.clone()).await,
         Body::Info(_) => Ok(info_of(h).encode_to_vec()),
         Body::Render(req) => render(app, h, &req).await,
         _ => return None,
-    })
+    };
+    Some(r)
+}
+
+/// An answer as it goes back: a scene that stopped here meanwhile (it stepped down, or this
+/// sim shuts down) applied nothing, and says so, so the edge asks its next owner.
+fn sent_back(h: &SceneHandle, r: Result<Vec<u8>, ServiceError>) -> wire::Reply {
+    match r {
+        Err(ServiceError::NotFound(m))
+            if h.info.stopped.load(std::sync::atomic::Ordering::Relaxed) =>
+        {
+            wire::Reply {
+                ok: Vec::new(),
+                error: Some(wire::Failure {
+                    kind: crate::reply::MOVED.into(),
+                    message: m,
+                }),
+            }
+        }
+        other => reply(other),
+    }
 }
 
 /// Renders a frame of the scene here (the edge checked the caller's scope and tenant).

@@ -87,6 +87,9 @@ pub struct Auth {
     control_limit: DefaultKeyedRateLimiter<String>,
     /// The most calls a token may make in one second, over a cluster.
     burst: u32,
+    /// Token ids just looked up in the shared store and not found, with when: a client
+    /// repeating a made-up token costs one lookup a second, not one a request.
+    missed: std::sync::Mutex<HashMap<String, Instant>>,
     /// A store shared with other processes (PostgreSQL): tokens another process made are
     /// looked up there, and tickets live there, so each works on every edge.
     shared: Option<std::sync::Arc<Store>>,
@@ -102,7 +105,7 @@ fn b64(bytes: &[u8]) -> String {
     base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(bytes)
 }
 
-/// The most unexpired tickets open at once (over a cluster, on a shared store).
+/// The most unexpired tickets open at once (per tenant over a cluster, on a shared store).
 const MAX_OPEN_TICKETS: u64 = 100_000;
 
 /// The operator tenant (created on first start; its admins create tenants).
@@ -132,6 +135,7 @@ impl Auth {
             control_limit: RateLimiter::keyed(Quota::per_second(per_s).allow_burst(burst)),
             shared: (store.backend_name() == "postgres").then(|| store.clone()),
             burst: burst.get(),
+            missed: std::sync::Mutex::new(HashMap::new()),
         })
     }
 
@@ -196,7 +200,33 @@ impl Auth {
 
     /// A token another process of a cluster made, from the shared store (kept once found).
     fn shared_token(&self, id: &str) -> Option<TokenRow> {
-        let row = self.shared.as_ref()?.token(id).ok()??;
+        let store = self.shared.as_ref()?;
+        // Ids are hex (`create_token`): anything else is not looked up.
+        if id.is_empty() || id.len() > 32 || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return None;
+        }
+        {
+            let mut missed = self
+                .missed
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            if missed.len() > 4096 {
+                missed.clear();
+            }
+            if missed
+                .get(id)
+                .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
+            {
+                return None;
+            }
+        }
+        let Some(row) = store.token(id).ok().flatten() else {
+            self.missed
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .insert(id.to_owned(), Instant::now());
+            return None;
+        };
         self.tokens
             .write()
             .unwrap_or_else(std::sync::PoisonError::into_inner)

@@ -51,8 +51,8 @@ pub(crate) trait Backend: Send + Sync {
     fn insert_token(&self, t: &TokenRow) -> Result<()>;
     fn tokens(&self) -> Result<Vec<TokenRow>>;
     fn token(&self, id: &str) -> Result<Option<TokenRow>>;
-    /// Stores a ticket unless `cap` unexpired ones are open (expired ones are dropped first):
-    /// `false` at the cap.
+    /// Stores a ticket unless its tenant has `cap` unexpired ones open (its expired ones are
+    /// dropped first): `false` at the cap.
     fn put_ticket(&self, t: &TicketRow, now_ms: i64, cap: u64) -> Result<bool>;
     /// Removes and returns a ticket (so it is used once).
     fn take_ticket(&self, sha256: &str) -> Result<Option<TicketRow>>;

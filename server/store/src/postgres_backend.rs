@@ -26,8 +26,9 @@ use crate::rows::{
 /// races in PostgreSQL).
 const SCHEMA_LOCK: i64 = 0x7269_6773_7472_6561; // "rigstrea"
 
-/// Serialises ticket issuing (its cap counts every process's open tickets).
-const TICKET_LOCK: i64 = 0x7269_6774_6963_6b74; // "rigtickt"
+/// The advisory lock class that serialises one tenant's ticket issuing (its cap counts
+/// every process's open tickets of the tenant).
+const TICKET_LOCK_CLASS: i32 = 0x7274_6b74; // "rtkt"
 
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS tenants(
@@ -70,6 +71,7 @@ CREATE INDEX IF NOT EXISTS take_markers_take ON take_markers(tenant_id, asset_ha
 CREATE TABLE IF NOT EXISTS tickets(
   sha256 TEXT PRIMARY KEY, tenant_id TEXT NOT NULL, token_id TEXT NOT NULL,
   scope SMALLINT NOT NULL, scene_id TEXT NOT NULL, expires_ms BIGINT NOT NULL);
+CREATE INDEX IF NOT EXISTS tickets_tenant ON tickets(tenant_id, expires_ms);
 CREATE TABLE IF NOT EXISTS call_windows(
   token_id TEXT NOT NULL, window_s BIGINT NOT NULL, n BIGINT NOT NULL,
   PRIMARY KEY(token_id, window_s));
@@ -164,11 +166,13 @@ impl Conn {
 }
 
 /// The PostgreSQL backend: one connection for reads and direct writes, one for leases (so a
-/// long read never delays a renewal), and the writer's.
+/// long read never delays a renewal), one for counting clients' calls (so a flood of calls
+/// delays neither), and the writer's.
 pub(crate) struct PgBackend {
     url: String,
     main: Conn,
     leases: Conn,
+    calls: Conn,
 }
 
 impl PgBackend {
@@ -183,6 +187,7 @@ impl PgBackend {
             url: url.to_owned(),
             main: Conn::start("rigstream-store", url, Some(client))?,
             leases: Conn::start("rigstream-leases", url, None)?,
+            calls: Conn::start("rigstream-calls", url, None)?,
         })
     }
 
@@ -296,10 +301,18 @@ impl Backend for PgBackend {
         let t = t.clone();
         self.call(move |c| {
             let mut tx = c.transaction()?;
-            // One issuer at a time past this point: the cap holds across processes.
-            tx.execute("SELECT pg_advisory_xact_lock($1)", &[&TICKET_LOCK])?;
-            tx.execute("DELETE FROM tickets WHERE expires_ms <= $1", &[&now_ms])?;
-            let open: i64 = tx.query_one("SELECT COUNT(*) FROM tickets", &[])?.get(0);
+            // One issuer per tenant at a time past this point: the cap holds across processes.
+            tx.execute(
+                "SELECT pg_advisory_xact_lock($1, hashtext($2))",
+                &[&TICKET_LOCK_CLASS, &t.tenant_id],
+            )?;
+            tx.execute(
+                "DELETE FROM tickets WHERE tenant_id = $1 AND expires_ms <= $2",
+                &[&t.tenant_id, &now_ms],
+            )?;
+            let open: i64 = tx
+                .query_one("SELECT COUNT(*) FROM tickets WHERE tenant_id = $1", &[&t.tenant_id])?
+                .get(0);
             if open as u64 >= cap {
                 return Ok(false);
             }
@@ -333,8 +346,7 @@ impl Backend for PgBackend {
 
     fn count_call(&self, token: &str, window_s: i64) -> Result<u64> {
         let token = token.to_owned();
-        // On the lease connection: a long read on the main one must not hold up every call.
-        self.lease_call(move |c| {
+        self.calls.call(move |c| {
             if window_s % 16 == 0 {
                 c.execute(
                     "DELETE FROM call_windows WHERE window_s < $1",

@@ -53,6 +53,7 @@ CREATE INDEX IF NOT EXISTS take_markers_take ON take_markers(tenant_id, asset_ha
 CREATE TABLE IF NOT EXISTS tickets(
   sha256 TEXT PRIMARY KEY, tenant_id TEXT NOT NULL, token_id TEXT NOT NULL,
   scope INTEGER NOT NULL, scene_id TEXT NOT NULL, expires_ms INTEGER NOT NULL);
+CREATE INDEX IF NOT EXISTS tickets_tenant ON tickets(tenant_id, expires_ms);
 CREATE TABLE IF NOT EXISTS call_windows(
   token_id TEXT NOT NULL, window_s INTEGER NOT NULL, n INTEGER NOT NULL,
   PRIMARY KEY(token_id, window_s));
@@ -264,8 +265,15 @@ impl Backend for SqliteBackend {
     fn put_ticket(&self, t: &TicketRow, now_ms: i64, cap: u64) -> Result<bool> {
         let mut db = self.db();
         let tx = db.transaction()?;
-        tx.execute("DELETE FROM tickets WHERE expires_ms <= ?1", [now_ms])?;
-        let open: i64 = tx.query_row("SELECT COUNT(*) FROM tickets", [], |r| r.get(0))?;
+        tx.execute(
+            "DELETE FROM tickets WHERE tenant_id = ?1 AND expires_ms <= ?2",
+            params![t.tenant_id, now_ms],
+        )?;
+        let open: i64 = tx.query_row(
+            "SELECT COUNT(*) FROM tickets WHERE tenant_id = ?1",
+            [&t.tenant_id],
+            |r| r.get(0),
+        )?;
         if open as u64 >= cap {
             return Ok(false);
         }

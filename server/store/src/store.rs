@@ -195,7 +195,8 @@ impl Store {
         self.backend.token(id)
     }
 
-    /// Stores a single-use ticket unless `cap` unexpired ones are open: `false` at the cap.
+    /// Stores a single-use ticket unless its tenant has `cap` unexpired ones open: `false`
+    /// at the cap (one tenant cannot use up another's).
     ///
     /// # Errors
     /// Store errors.

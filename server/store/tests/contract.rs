@@ -348,6 +348,12 @@ fn tickets(f: &dyn Fixture) {
         !one.put_ticket(&ticket(3, 2_000), 1_000, 2).unwrap(),
         "the cap"
     );
+    let mut other = ticket(9, 2_000);
+    other.tenant_id = "t2".into();
+    assert!(
+        one.put_ticket(&other, 1_000, 2).unwrap(),
+        "another tenant's cap is its own"
+    );
     assert!(
         one.put_ticket(&ticket(3, 3_000), 1_600, 2).unwrap(),
         "expired ones freed a place"

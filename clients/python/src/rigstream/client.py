@@ -508,6 +508,8 @@ class Subscription:
     def _read_frames(self) -> Iterator[Frame]:
         failures = 0
         while not self._closed:
+            # Set when the address itself failed (not a drop this client asked for).
+            unreachable = False
             try:
                 messages, self._messages = self._messages, None
                 if messages is None:
@@ -532,22 +534,27 @@ class Subscription:
                     or not self._reconnect
                 ):
                     raise err from None
+                unreachable = e.code() == grpc.StatusCode.UNAVAILABLE
             except StreamClosedError as e:
                 if self._closed:
                     return
                 if e.code in _FINAL_CLOSES or not self._reconnect:
                     raise
+                # The server is going away (1001) or the connection broke (1006).
+                unreachable = e.code in (1001, 1006)
             except (UnavailableError, OSError):
                 if self._closed:
                     return
                 if not self._reconnect:
                     raise
+                unreachable = True
             failures += 1
             self.reconnects += 1
             if failures > self._max:
                 raise UnavailableError("UNAVAILABLE", f"gave up after {self._max} reconnects")
-            # Another edge of the cluster, when several were given.
-            self._client.next_address()
+            # Another edge of the cluster, when several were given and this one failed.
+            if unreachable:
+                self._client.next_address()
             time.sleep(min(2.0, 0.05 * 2**failures))
 
 
@@ -626,10 +633,17 @@ def _ws_url(http: str | None, scene_id: str) -> str:
 
 
 def addresses(given: str | Sequence[str] | None) -> list[str]:
-    """Several addresses as a list: a sequence, or one string with commas between them."""
+    """Several addresses as a list: a sequence, or one string of ``host:port``s with commas
+    between them. A gRPC target with a scheme (``ipv4:a:1,b:2``, ``dns:///…``) is one
+    address, as gRPC reads it."""
     if given is None:
         return []
-    items = given.split(",") if isinstance(given, str) else list(given)
+    if isinstance(given, str):
+        scheme = given.split(":", 1)[0]
+        one = "://" in given or scheme in ("ipv4", "ipv6", "dns", "unix", "unix-abstract", "xds")
+        items = [given] if one else given.split(",")
+    else:
+        items = list(given)
     return [a.strip() for a in items if a.strip()]
 
 
@@ -660,12 +674,19 @@ class Client:
         self.token = token
         self._at = 0
         self._metadata = (("authorization", f"Bearer {token}"),)
-        self._open_channel()
+        # One channel per address, kept open: moving on does not cancel calls and streams
+        # still running on the one before.
+        self._channels: dict[int, grpc.Channel] = {}
+        self._lock = threading.Lock()
+        self._use(0)
 
-    def _open_channel(self) -> None:
-        self.target = self.targets[self._at]
-        self.http = self.https[self._at] if self.https else None
-        self._channel = grpc.insecure_channel(self.target, options=_channel_options())
+    def _use(self, at: int) -> None:
+        self._at = at
+        self.target = self.targets[at]
+        self.http = self.https[at] if self.https else None
+        if at not in self._channels:
+            self._channels[at] = grpc.insecure_channel(self.target, options=_channel_options())
+        self._channel = self._channels[at]
         self._control = control_pb2_grpc.ControlServiceStub(self._channel)
         self._stream = stream_pb2_grpc.StreamServiceStub(self._channel)
 
@@ -674,14 +695,14 @@ class Client:
         when there is only one."""
         if len(self.targets) < 2:
             return False
-        self._channel.close()
-        self._at = (self._at + 1) % len(self.targets)
-        self._open_channel()
+        with self._lock:
+            self._use((self._at + 1) % len(self.targets))
         return True
 
     def close(self) -> None:
-        """Closes the channel."""
-        self._channel.close()
+        """Closes the channels."""
+        for c in self._channels.values():
+            c.close()
 
     def __enter__(self) -> Client:
         return self
@@ -891,12 +912,16 @@ class AsyncClient:
         self.token = token
         self._at = 0
         self._metadata = (("authorization", f"Bearer {token}"),)
-        self._open_channel()
+        self._channels: dict[int, grpc.aio.Channel] = {}
+        self._use(0)
 
-    def _open_channel(self) -> None:
-        self.target = self.targets[self._at]
-        self.http = self.https[self._at] if self.https else None
-        self._channel = grpc.aio.insecure_channel(self.target, options=_channel_options())
+    def _use(self, at: int) -> None:
+        self._at = at
+        self.target = self.targets[at]
+        self.http = self.https[at] if self.https else None
+        if at not in self._channels:
+            self._channels[at] = grpc.aio.insecure_channel(self.target, options=_channel_options())
+        self._channel = self._channels[at]
         self._control = control_pb2_grpc.ControlServiceStub(self._channel)
         self._stream = stream_pb2_grpc.StreamServiceStub(self._channel)
 
@@ -906,14 +931,13 @@ class AsyncClient:
         call this and subscribe again."""
         if len(self.targets) < 2:
             return False
-        await self._channel.close()
-        self._at = (self._at + 1) % len(self.targets)
-        self._open_channel()
+        self._use((self._at + 1) % len(self.targets))
         return True
 
     async def close(self) -> None:
-        """Closes the channel."""
-        await self._channel.close()
+        """Closes the channels."""
+        for c in self._channels.values():
+            await c.close()
 
     async def __aenter__(self) -> AsyncClient:
         return self

@@ -91,6 +91,8 @@ impl Server {
             }
             None => Command::new(bin),
         };
+        // The default log filter first, so the caller's variables win.
+        cmd.env("RIGSTREAM_LOG", "warn");
         let mut child = cmd
             .envs(env.iter().copied())
             .arg(role)
@@ -100,7 +102,6 @@ impl Server {
             .arg("--assets-dir")
             .arg(root().join("assets"))
             .args(extra)
-            .env("RIGSTREAM_LOG", "warn")
             .stdout(Stdio::piped())
             .stderr(stderr)
             .spawn()
