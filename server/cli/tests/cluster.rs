@@ -1077,28 +1077,54 @@ fn toxi(api: &str, path: &str, body: &serde_json::Value) {
     );
 }
 
-/// World-space joint positions of a pose given as local transforms, a world transform and
-/// the layout's parents.
-fn joint_positions(
-    parents: &[u16],
+/// The codec's error metric's points (docs/wire-format.md § 4): for every joint its origin
+/// and three virtual vertices 3 cm along its x, y and z axes, in world space after FK.
+/// `node_parents` are the layout's (node 0 is the world node; joint `j` is node `j + 1`).
+fn virtual_vertices(
+    node_parents: &[u16],
     world: &rigstream_anim::Transform,
     local: &[rigstream_anim::Transform],
 ) -> Vec<rigstream_anim::glam::Vec3> {
+    use rigstream_anim::glam::{Affine3A, Vec3, Vec3A};
     let root = world.to_affine();
-    let mut model: Vec<rigstream_anim::glam::Affine3A> = Vec::with_capacity(local.len());
-    for (i, t) in local.iter().enumerate() {
-        let parent = parents[i];
-        let m = if usize::from(parent) < i {
-            model[usize::from(parent)]
+    let mut model: Vec<Affine3A> = Vec::with_capacity(local.len());
+    for (j, t) in local.iter().enumerate() {
+        let parent = usize::from(node_parents[j + 1]);
+        let base = if (1..=j).contains(&parent) {
+            model[parent - 1]
         } else {
             root
-        } * t.to_affine();
-        model.push(m);
+        };
+        model.push(base * t.to_affine());
     }
-    model
-        .iter()
-        .map(|m| rigstream_anim::glam::Vec3::from(m.translation))
-        .collect()
+    let mut out = Vec::with_capacity(model.len() * 4);
+    for m in &model {
+        let o = m.translation;
+        out.push(Vec3::from(o));
+        for axis in [Vec3A::X, Vec3A::Y, Vec3A::Z] {
+            out.push(Vec3::from(
+                o + m.transform_vector3a(axis).normalize() * 0.03,
+            ));
+        }
+    }
+    out
+}
+
+/// A transform of the JSON API (proto3 JSON leaves a zero component out).
+fn from_json(t: &serde_json::Value) -> rigstream_anim::Transform {
+    use rigstream_anim::glam::{Quat, Vec3};
+    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(0.0) as f32;
+    let v3 = |v: &serde_json::Value| Vec3::new(f(v, "x"), f(v, "y"), f(v, "z"));
+    let r = &t["rotation"];
+    rigstream_anim::Transform {
+        translation: v3(&t["translation"]),
+        rotation: Quat::from_xyzw(f(r, "x"), f(r, "y"), f(r, "z"), f(r, "w")),
+        scale: if t["scale"].is_object() {
+            v3(&t["scale"])
+        } else {
+            Vec3::ONE
+        },
+    }
 }
 
 #[test]
@@ -1206,7 +1232,9 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
         .collect();
     let bound = rigstream_codec::Profile::Preview.bound_m();
     const TICKS: usize = 8;
-    let mut worst = 0f32;
+    // Against the state at each tick (the codec's metric), and against the same script's
+    // stream without a partition.
+    let (mut worst, mut worst_ref) = (0f32, 0f32);
     let t0 = Instant::now();
     for _ in 0..TICKS {
         // Through the partition a call may fail (the sim may step down and take the scene
@@ -1218,7 +1246,7 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
             &format!("step-{}", t0.elapsed().as_nanos()),
         );
         reference.step(&reference.admin, &ref_scene, 1);
-        let tick = patiently(|| {
+        let state = patiently(|| {
             let (code, body) = quietly(
                 &edges[1],
                 "GET",
@@ -1226,9 +1254,9 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
                 &admin,
                 "",
             )?;
-            let v: serde_json::Value = serde_json::from_str(&body).ok()?;
-            (code == 200).then(|| v["tick"].as_str()?.parse::<u64>().ok())?
+            (code == 200).then(|| serde_json::from_str::<serde_json::Value>(&body).ok())?
         });
+        let tick: u64 = state["tick"].as_str().unwrap().parse().unwrap();
         assert_eq!(
             tick,
             tick_of(&reference, &ref_scene),
@@ -1239,13 +1267,23 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
         for v in &viewers {
             v.until(tick);
             let got = v.decoded.lock().unwrap();
-            for (&id, (dec, _)) in &want.decoders {
+            for c in state["characters"].as_array().unwrap() {
+                let id: u64 = c["characterId"].as_str().unwrap_or("0").parse().unwrap();
+                let (dec, _) = &got.decoders[&id];
                 let parents: Vec<u16> = dec.layout().nodes.iter().map(|n| n.parent).collect();
+                let exact_local: Vec<_> = c["local"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(from_json)
+                    .collect();
+                let exact = virtual_vertices(&parents, &from_json(&c["world"]), &exact_local);
                 let (a, b) = (want.pose(id), got.pose(id));
-                let pa = joint_positions(&parents, &a.world, &a.local);
-                let pb = joint_positions(&parents, &b.world, &b.local);
-                for (x, y) in pa.iter().zip(&pb) {
+                let decoded = virtual_vertices(&parents, &b.world, &b.local);
+                let reference = virtual_vertices(&parents, &a.world, &a.local);
+                for ((x, y), r) in exact.iter().zip(&decoded).zip(&reference) {
                     worst = worst.max(x.distance(*y));
+                    worst_ref = worst_ref.max(r.distance(*y));
                 }
             }
         }
@@ -1255,12 +1293,18 @@ fn a_partitioned_sim_sends_late_frames_but_never_a_wrong_pose() {
         .map(|e| e.metric("rigstream_cluster_resubscribes_total"))
         .sum();
     eprintln!(
-        "partition: {TICKS} ticks in {:.1} s, worst joint difference from the unpartitioned run {worst:.6} m (two streams, each within {bound} m), subscriptions reopened {moved}",
+        "partition: {TICKS} ticks in {:.1} s, worst virtual-vertex error against the state {worst:.6} m (bound {bound} m), against the unpartitioned stream {worst_ref:.6} m, subscriptions reopened {moved}",
         t0.elapsed().as_secs_f64()
     );
+    // f32 FK of a 78-unit figure rounds at about 1e-5.
     assert!(
-        worst <= 2.0 * bound + 1e-5,
-        "a pose decoded through the partition is {worst} m off the unpartitioned run's"
+        worst <= bound + 1e-4,
+        "a pose decoded through the partition is {worst} m off the state at its tick"
+    );
+    // Each stream within the bound of the state: at most twice it apart.
+    assert!(
+        worst_ref <= 2.0 * bound + 1e-4,
+        "and {worst_ref} m off the same script's stream without a partition"
     );
     // The partition was there: each step's call and its journal commit cross it.
     assert!(
