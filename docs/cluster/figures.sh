@@ -44,7 +44,8 @@ pids+=($!)
 sleep 0.5
 nats="nats://127.0.0.1:$nats_port"
 
-# role name -> prints "http grpc" of the started process
+# Starts `rigstream <role>` as <name> in this shell (so the exit trap can stop it) and waits
+# for its listening line; `addr <name>` prints its "http grpc".
 start() {
   local role=$1 name=$2
   mkdir -p "$work/$name"
@@ -55,12 +56,18 @@ start() {
   pids+=($!)
   for _ in $(seq 100); do [ -s "$work/$name.out" ] && break; sleep 0.1; done
   [ -f "$work/token" ] || cp "$work/$name/admin-token" "$work/token"
-  python3 -c 'import json,sys; l=json.loads(open(sys.argv[1]).readline()); print(l["http"], l["grpc"])' "$work/$name.out"
 }
-read -r s1_http _ < <(start sim sim-1)
-read -r s2_http _ < <(start sim sim-2)
-read -r e1_http e1_grpc < <(start edge edge-1)
-read -r e2_http e2_grpc < <(start edge edge-2)
+addr() {
+  python3 -c 'import json,sys; l=json.loads(open(sys.argv[1]).readline()); print(l["http"], l["grpc"])' "$work/$1.out"
+}
+start sim sim-1
+start sim sim-2
+start edge edge-1
+start edge edge-2
+read -r s1_http _ < <(addr sim-1)
+read -r s2_http _ < <(addr sim-2)
+read -r e1_http e1_grpc < <(addr edge-1)
+read -r e2_http e2_grpc < <(addr edge-2)
 token=$(cat "$work/token")
 scenes_on() { curl -s "http://$1/metrics" | awk '$1 == "rigstream_scenes" { print $2 }'; }
 
