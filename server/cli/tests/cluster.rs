@@ -822,6 +822,8 @@ fn a_sim_under_agones_is_ready_healthy_and_counts_its_scenes() {
                 && s.iter().any(|r| {
                     r.starts_with("PATCH /v1beta1/counters/scenes ") && r.ends_with("{\"count\":1}")
                 })
+                // Running a scene, it is allocated: a scale-down does not remove it.
+                && s.iter().any(|r| r.starts_with("POST /allocate "))
         },
     );
     let s = seen.lock().unwrap();
@@ -834,6 +836,11 @@ fn a_sim_under_agones_is_ready_healthy_and_counts_its_scenes() {
         .position(|r| r.starts_with("POST /health "))
         .unwrap();
     assert!(ready < health, "Ready before the first health ping: {s:?}");
+    let allocated = s
+        .iter()
+        .position(|r| r.starts_with("POST /allocate "))
+        .unwrap();
+    assert!(ready < allocated, "allocated after it was Ready: {s:?}");
 }
 
 /// The failover figures of docs/benchmarks.md, not a check: 10 times, `kill -9` the sim that

@@ -1,7 +1,8 @@
 //! A sim as an Agones GameServer: when Agones runs it (it sets `AGONES_SDK_HTTP_PORT`), the
 //! sim talks to the SDK sidecar's REST gateway on localhost: `Ready` once it serves,
-//! `Health` pings every [`HEALTH_EVERY`], and the `scenes` counter set to the scenes it
-//! runs, so the Fleet's autoscaler and allocation see its load. Nothing here changes what
+//! `Health` pings every [`HEALTH_EVERY`], the `scenes` counter set to the scenes it runs, and
+//! `Allocate` while it runs any (an allocated GameServer is not removed when the Fleet scales
+//! down; `Ready` again once it runs none), so the Fleet's autoscaler sees its load. Nothing here changes what
 //! the sim does; a sidecar that is down is retried and logged.
 
 use std::sync::Arc;
@@ -46,12 +47,22 @@ pub async fn run(sdk: String, app: Arc<App>) {
     tracing::info!("agones: the GameServer is Ready");
     let mut every = tokio::time::interval(HEALTH_EVERY);
     let mut last = None;
+    // Whether the GameServer is Allocated (it runs scenes) or Ready, as last told.
+    let mut allocated = Some(false);
     loop {
         every.tick().await;
         if let Err(e) = post(&http, &format!("{sdk}/health"), serde_json::json!({})).await {
             tracing::warn!("agones: health ping failed: {e}");
         }
         let scenes = app.scene_handles().len() as i64;
+        let busy = scenes > 0;
+        if allocated != Some(busy) {
+            let state = if busy { "allocate" } else { "ready" };
+            match post(&http, &format!("{sdk}/{state}"), serde_json::json!({})).await {
+                Ok(()) => allocated = Some(busy),
+                Err(e) => tracing::warn!("agones: {state} failed: {e}"),
+            }
+        }
         if last != Some(scenes) {
             let url = format!("{sdk}/v1beta1/counters/{SCENES_COUNTER}");
             match http
