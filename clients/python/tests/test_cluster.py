@@ -92,12 +92,13 @@ def _role(role: str, data: Path, store: str, nats: str) -> tuple[subprocess.Pope
     return proc, {"grpc": line["grpc"], "http": line["http"]}
 
 
-@pytest.mark.parametrize("transport", ["grpc", "ws"])
-def test_a_client_given_two_edges_goes_on_through_the_second_one(transport: str) -> None:
-    """Killing the edge the client uses: its subscription reconnects to the other edge."""
+@contextlib.contextmanager
+def _cluster() -> Iterator[tuple[str, list[tuple[subprocess.Popen, dict]]]]:
+    """PostgreSQL, one nats-server, one sim and two edges; yields the operator token and the
+    edges (process, addresses). Everything is stopped and removed afterwards."""
     with _postgres() as store, _nats() as nats:
         root = Path(tempfile.mkdtemp(prefix="rigstream-py-cluster-"))
-        procs = []
+        procs: list[subprocess.Popen] = []
         try:
             for d in ("sim", "e1", "e2"):
                 (root / d).mkdir()
@@ -110,76 +111,63 @@ def test_a_client_given_two_edges_goes_on_through_the_second_one(transport: str)
                 p, a = _role("edge", root / name, store, nats)
                 procs.append(p)
                 edges.append((p, a))
-            client = rigstream.Client(
-                [a["grpc"] for _, a in edges], token, http=[a["http"] for _, a in edges]
-            )
-            scene = client.create_scene(scenario=SCENARIO).id
-            sub = client.subscribe(scene, transport=transport, max_reconnects=8)
-            frames = iter(sub)
-            before = [next(frames).tick for _ in range(10)]
-            edges[0][0].kill()
-            edges[0][0].wait()
-            after = [next(frames) for _ in range(30)]
-            assert sub.reconnects >= 1, "the subscription reconnected"
-            assert client.target == edges[1][1]["grpc"], "it moved to the second edge"
-            ticks = [f.tick for f in after]
-            assert ticks == sorted(ticks) and ticks[0] > before[-1], (before, ticks)
-            for f in after[-5:]:
-                for c in f.characters.values():
-                    assert np.isfinite(c.local).all()
-            client.close()
+            yield token, edges
         finally:
             for p in procs:
                 with contextlib.suppress(ProcessLookupError):
                     p.kill()
                 p.wait()
             shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.mark.parametrize("transport", ["grpc", "ws"])
+def test_a_client_given_two_edges_goes_on_through_the_second_one(transport: str) -> None:
+    """Killing the edge the client uses: its subscription reconnects to the other edge."""
+    with _cluster() as (token, edges):
+        client = rigstream.Client(
+            [a["grpc"] for _, a in edges], token, http=[a["http"] for _, a in edges]
+        )
+        scene = client.create_scene(scenario=SCENARIO).id
+        sub = client.subscribe(scene, transport=transport, max_reconnects=8)
+        frames = iter(sub)
+        before = [next(frames).tick for _ in range(10)]
+        edges[0][0].kill()
+        edges[0][0].wait()
+        after = [next(frames) for _ in range(30)]
+        assert sub.reconnects >= 1, "the subscription reconnected"
+        assert client.target == edges[1][1]["grpc"], "it moved to the second edge"
+        ticks = [f.tick for f in after]
+        assert ticks == sorted(ticks) and ticks[0] > before[-1], (before, ticks)
+        for f in after[-5:]:
+            for c in f.characters.values():
+                assert np.isfinite(c.local).all()
+        client.close()
 
 
 def test_the_async_client_moves_to_the_next_edge_when_asked() -> None:
     """An async subscription is one connection: after the edge dies the caller moves on."""
     import asyncio
 
-    with _postgres() as store, _nats() as nats:
-        root = Path(tempfile.mkdtemp(prefix="rigstream-py-cluster-"))
-        procs = []
-        try:
-            for d in ("sim", "e1", "e2"):
-                (root / d).mkdir()
-            sim, _ = _role("sim", root / "sim", store, nats)
-            procs.append(sim)
-            token = (root / "sim" / "admin-token").read_text().strip()
-            edges = []
-            for name in ("e1", "e2"):
-                (root / name / "admin-token").write_text(token + "\n")
-                p, a = _role("edge", root / name, store, nats)
-                procs.append(p)
-                edges.append((p, a))
+    with _cluster() as (token, edges):
 
-            async def run() -> list[int]:
-                c = rigstream.AsyncClient([a["grpc"] for _, a in edges], token)
-                scene = (await c.create_scene(scenario=SCENARIO)).id
-                edges[0][0].kill()
-                edges[0][0].wait()
-                assert await c.next_address()
-                assert c.target == edges[1][1]["grpc"]
-                ticks = []
-                async with c.subscribe(scene) as sub:
-                    async for f in sub:
-                        ticks.append(f.tick)
-                        if len(ticks) == 5:
-                            break
-                await c.close()
-                return ticks
+        async def run() -> list[int]:
+            c = rigstream.AsyncClient([a["grpc"] for _, a in edges], token)
+            scene = (await c.create_scene(scenario=SCENARIO)).id
+            edges[0][0].kill()
+            edges[0][0].wait()
+            assert await c.next_address()
+            assert c.target == edges[1][1]["grpc"]
+            ticks = []
+            async with c.subscribe(scene) as sub:
+                async for f in sub:
+                    ticks.append(f.tick)
+                    if len(ticks) == 5:
+                        break
+            await c.close()
+            return ticks
 
-            ticks = asyncio.run(run())
-            assert len(ticks) == 5 and ticks == sorted(ticks)
-        finally:
-            for p in procs:
-                with contextlib.suppress(ProcessLookupError):
-                    p.kill()
-                p.wait()
-            shutil.rmtree(root, ignore_errors=True)
+        ticks = asyncio.run(run())
+        assert len(ticks) == 5 and ticks == sorted(ticks)
 
 
 def test_addresses_split_host_port_lists_but_not_grpc_targets() -> None:

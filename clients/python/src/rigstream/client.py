@@ -647,6 +647,18 @@ def addresses(given: str | Sequence[str] | None) -> list[str]:
     return [a.strip() for a in items if a.strip()]
 
 
+def _paired_addresses(
+    target: str | Sequence[str], http: str | Sequence[str] | None
+) -> tuple[list[str], list[str]]:
+    """A client's gRPC addresses and, if given, one HTTP address for each."""
+    targets, https = addresses(target), addresses(http)
+    if not targets:
+        raise ValueError("target: give at least one gRPC address (host:port)")
+    if https and len(https) != len(targets):
+        raise ValueError("http: give one HTTP address per gRPC address, in the same order")
+    return targets, https
+
+
 class Client:
     """A synchronous client. ``target`` is the gRPC address (``host:port``), ``token`` a
     bearer token (``data/admin-token`` of a local server), ``http`` the HTTP address (for
@@ -666,11 +678,7 @@ class Client:
     def __init__(
         self, target: str | Sequence[str], token: str, http: str | Sequence[str] | None = None
     ) -> None:
-        self.targets, self.https = addresses(target), addresses(http)
-        if not self.targets:
-            raise ValueError("target: give at least one gRPC address (host:port)")
-        if self.https and len(self.https) != len(self.targets):
-            raise ValueError("http: give one HTTP address per gRPC address, in the same order")
+        self.targets, self.https = _paired_addresses(target, http)
         self.token = token
         self._at = 0
         self._metadata = (("authorization", f"Bearer {token}"),)
@@ -904,11 +912,7 @@ class AsyncClient:
     def __init__(
         self, target: str | Sequence[str], token: str, http: str | Sequence[str] | None = None
     ) -> None:
-        self.targets, self.https = addresses(target), addresses(http)
-        if not self.targets:
-            raise ValueError("target: give at least one gRPC address (host:port)")
-        if self.https and len(self.https) != len(self.targets):
-            raise ValueError("http: give one HTTP address per gRPC address, in the same order")
+        self.targets, self.https = _paired_addresses(target, http)
         self.token = token
         self._at = 0
         self._metadata = (("authorization", f"Bearer {token}"),)
